@@ -1,0 +1,1 @@
+"""Opening detectors on rectified façade images (see :mod:`facadex.detect.base`)."""

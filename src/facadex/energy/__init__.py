@@ -1,0 +1,1 @@
+"""Use of the results: WWR tables and energy-model export."""

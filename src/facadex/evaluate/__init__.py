@@ -1,0 +1,1 @@
+"""Scores: FRDS as the paper defines it, ground-truth metrics, cross-view agreement."""

@@ -1,0 +1,1 @@
+"""Pure geometry: the spherical camera, rotations, wall frames and CRS helpers."""

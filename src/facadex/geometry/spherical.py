@@ -1,0 +1,155 @@
+"""The exact equirectangular (spherical) camera.
+
+An equirectangular pixel is a ray; nothing needs to be estimated. Conventions (pinned by
+tests, written out with formulas in docs/conventions.md):
+
+* image array ``(H, W[, C])`` with ``W == 2 H``; pixel centres at integer ``(col, row)``,
+  so ``col`` in ``[0, W)`` and ``row`` in ``[0, H)`` (continuous);
+* azimuth ``az`` in radians, clockwise from the image's centre column,
+  ``az = (col / W - 0.5) * 2π``, in ``[-π, π)``;
+* elevation ``el`` in radians, up from the horizon, ``el = (0.5 - row / H) * π``, in
+  ``(-π/2, π/2]``;
+* camera-frame unit vector ``d = (cos el · sin az, cos el · cos az, sin el)``
+  (x right, y forward, z up).
+
+Every function is vectorised over leading axes; coordinates sit on the last axis.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from facadex.errors import GeometryError, InputError
+from facadex.geometry.checks import as_points
+from facadex.geometry.rotation import R_local_from_cam
+
+TWO_PI = 2.0 * np.pi
+
+
+def pixel_to_angles(col, row, width: int) -> tuple[np.ndarray, np.ndarray]:
+    """Pixel coordinates → (azimuth, elevation) in radians, camera frame.
+
+    ``height`` is ``width / 2``. Azimuth in [-π, π) for ``col`` in [0, W), elevation in
+    (-π/2, π/2] for ``row`` in [0, H).
+
+    >>> az, el = pixel_to_angles(4000, 2000, 8000)
+    >>> float(az), float(el)
+    (0.0, 0.0)
+    """
+    col = np.asarray(col, dtype=np.float64)
+    row = np.asarray(row, dtype=np.float64)
+    height = width / 2.0
+    return (col / width - 0.5) * TWO_PI, (0.5 - row / height) * np.pi
+
+
+def angles_to_pixel(az, el, width: int) -> tuple[np.ndarray, np.ndarray]:
+    """(azimuth, elevation) in radians → continuous pixel coordinates (col, row).
+
+    Azimuth is wrapped so that ``col`` lies in [0, W).
+
+    >>> col, row = angles_to_pixel(np.pi / 2, 0.0, 8000)
+    >>> float(col), float(row)
+    (6000.0, 2000.0)
+    """
+    az = np.asarray(az, dtype=np.float64)
+    el = np.asarray(el, dtype=np.float64)
+    height = width / 2.0
+    col = np.mod(az / TWO_PI + 0.5, 1.0) * width
+    row = (0.5 - el / np.pi) * height
+    return col, row
+
+
+def angles_to_vector(az, el) -> np.ndarray:
+    """(azimuth, elevation) → unit vectors in the camera frame, shape ``(..., 3)``."""
+    az = np.asarray(az, dtype=np.float64)
+    el = np.asarray(el, dtype=np.float64)
+    ce = np.cos(el)
+    return np.stack([ce * np.sin(az), ce * np.cos(az), np.sin(el)], axis=-1)
+
+
+def vector_to_angles(d) -> tuple[np.ndarray, np.ndarray]:
+    """Camera-frame vectors (any length > 0) → (azimuth, elevation) in radians."""
+    d = as_points(d, 3, "d")
+    norm = np.linalg.norm(d, axis=-1)
+    if np.any(norm == 0):
+        raise GeometryError("a zero-length direction has no azimuth or elevation")
+    az = np.arctan2(d[..., 0], d[..., 1])
+    el = np.arcsin(np.clip(d[..., 2] / norm, -1.0, 1.0))
+    return az, el
+
+
+def pixel_to_vector(col, row, width: int) -> np.ndarray:
+    """Pixel coordinates → unit vectors in the camera frame, ``(..., 3)``."""
+    return angles_to_vector(*pixel_to_angles(col, row, width))
+
+
+def vector_to_pixel(d, width: int) -> tuple[np.ndarray, np.ndarray]:
+    """Camera-frame vectors → continuous pixel coordinates (col, row)."""
+    return angles_to_pixel(*vector_to_angles(d), width)
+
+
+@dataclass(frozen=True)
+class SphericalCamera:
+    """An equirectangular panorama placed in the local frame.
+
+    Attributes
+    ----------
+    position : (3,) float64
+        Camera centre in the local frame (metres).
+    R_local_from_cam : (3, 3) float64
+        Orientation, see :func:`facadex.geometry.rotation.R_local_from_cam`.
+    width : int
+        Image width in pixels (height is ``width // 2``).
+    """
+
+    position: np.ndarray
+    R_local_from_cam: np.ndarray
+    width: int
+    _R_cam_from_local: np.ndarray = field(init=False, repr=False, compare=False)
+
+    def __post_init__(self):
+        pos = as_points(self.position, 3, "position").reshape(3)
+        R = np.asarray(self.R_local_from_cam, dtype=np.float64)
+        if R.shape != (3, 3):
+            raise InputError(f"R_local_from_cam must be (3, 3); got {R.shape}")
+        if int(self.width) <= 0 or int(self.width) % 2:
+            raise InputError(f"panorama width must be a positive even number; got {self.width}")
+        object.__setattr__(self, "position", pos)
+        object.__setattr__(self, "R_local_from_cam", R)
+        object.__setattr__(self, "width", int(self.width))
+        object.__setattr__(self, "_R_cam_from_local", R.T.copy())
+
+    @classmethod
+    def from_pose(cls, position, heading_deg: float, pitch_deg: float, roll_deg: float, width: int):
+        """Build from a position and heading/pitch/roll in degrees (grid heading)."""
+        return cls(np.asarray(position, float), R_local_from_cam(heading_deg, pitch_deg, roll_deg), width)
+
+    @property
+    def height(self) -> int:
+        return self.width // 2
+
+    def with_width(self, width: int) -> "SphericalCamera":
+        """The same camera for an image decoded at another resolution."""
+        return SphericalCamera(self.position, self.R_local_from_cam, width)
+
+    def pixel_to_ray(self, col, row) -> np.ndarray:
+        """Pixels → unit ray directions in the local frame, ``(..., 3)``."""
+        return pixel_to_vector(col, row, self.width) @ self.R_local_from_cam.T
+
+    def project(self, points) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Local-frame points → (col, row, range_m).
+
+        Every point has an image position (the sphere sees all directions); the range
+        tells how far it is, 0 for the camera centre itself (whose pixel is undefined
+        and returned as NaN).
+        """
+        p = as_points(points, 3, "points")
+        d = (p - self.position) @ self._R_cam_from_local.T
+        rng = np.linalg.norm(d, axis=-1)
+        safe = np.where(rng[..., None] > 0, d, np.array([0.0, 1.0, 0.0]))
+        col, row = vector_to_pixel(safe, self.width)
+        col = np.where(rng > 0, col, np.nan)
+        row = np.where(rng > 0, row, np.nan)
+        return col, row, rng

@@ -1,0 +1,1 @@
+"""Panoramas in: metadata tables and source adapters, image decoding, rectification."""

@@ -1,0 +1,67 @@
+"""Panorama records: one row of a metadata table, and the same panorama placed in the model."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from facadex.geometry.rotation import R_local_from_cam
+from facadex.geometry.spherical import SphericalCamera
+
+
+@dataclass(frozen=True)
+class PanoramaRecord:
+    """A panorama as described by its metadata table (canonical columns, see docs/formats.md).
+
+    ``heading_deg`` is the compass bearing (true north, clockwise) of the image's centre
+    column; pitch and roll as in :mod:`facadex.geometry.rotation`.
+    """
+
+    image_id: str
+    image_path: Path
+    lat: float
+    lon: float
+    heading_deg: float
+    pitch_deg: float = 0.0
+    roll_deg: float = 0.0
+    captured_at: str | None = None
+    camera_z_m: float | None = None
+    altitude_ellipsoidal_m: float | None = None
+    camera_height_m: float | None = None
+    source: str | None = None
+
+
+@dataclass(frozen=True)
+class PlacedPanorama:
+    """A panorama placed in a city model's local frame.
+
+    Attributes
+    ----------
+    record : PanoramaRecord
+    position : (3,) float64
+        Camera centre, local frame (model CRS minus the model's origin), metres.
+    heading_grid_deg : float
+        Heading relative to grid north of the model CRS (true heading corrected for the
+        meridian convergence at the camera).
+    z_source : str
+        How the camera elevation was obtained: "camera_z_m", "geoid", "ground+height".
+    """
+
+    record: PanoramaRecord
+    position: np.ndarray
+    heading_grid_deg: float
+    z_source: str
+
+    @property
+    def image_id(self) -> str:
+        return self.record.image_id
+
+    @property
+    def R_local_from_cam(self) -> np.ndarray:
+        return R_local_from_cam(self.heading_grid_deg, self.record.pitch_deg, self.record.roll_deg)
+
+    def camera(self, width: int) -> SphericalCamera:
+        """The exact spherical camera for this panorama decoded at ``width`` pixels."""
+        return SphericalCamera(self.position, self.R_local_from_cam, width)

@@ -1,0 +1,1 @@
+"""One building as a pure step, the batch runner and its schedulers."""

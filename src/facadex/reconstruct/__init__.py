@@ -1,0 +1,2 @@
+"""From panoramas and façades to openings: view selection, rectification, openings from masks,
+regularisation, fusion."""

@@ -1,0 +1,73 @@
+"""The opening record: a window or door in a façade's (u, v) frame."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Literal
+
+import numpy as np
+
+OpeningKind = Literal["window", "door"]
+OPENING_KINDS: tuple[str, ...] = ("window", "door")
+
+
+@dataclass(frozen=True)
+class Opening:
+    """A window or door on a façade.
+
+    Attributes
+    ----------
+    facade_id : str
+        The façade (see :class:`facadex.citymodel.facade.Facade`).
+    kind : {"window", "door"}
+    polygon_uv : (N, 2) float64
+        Outline in the façade's (u, v) metres, counter-clockwise, not closed.
+    score : float
+        Detector confidence in [0, 1] (1 for truth).
+    panorama_id : str or None
+        The panorama it was seen in (None for truth).
+    captured_at : str or None
+        That panorama's capture time (ISO 8601).
+    """
+
+    facade_id: str
+    kind: OpeningKind
+    polygon_uv: np.ndarray
+    score: float = 1.0
+    panorama_id: str | None = None
+    captured_at: str | None = None
+
+    def __post_init__(self):
+        if self.kind not in OPENING_KINDS:
+            raise ValueError(f"opening kind must be one of {OPENING_KINDS}; got {self.kind!r}")
+        poly = np.asarray(self.polygon_uv, dtype=np.float64)
+        if poly.ndim != 2 or poly.shape[1] != 2 or len(poly) < 3:
+            raise ValueError(f"polygon_uv must be (N>=3, 2); got {poly.shape}")
+        object.__setattr__(self, "polygon_uv", poly)
+
+    @property
+    def bounds(self) -> tuple[float, float, float, float]:
+        """(u_min, v_min, u_max, v_max)."""
+        return (*self.polygon_uv.min(axis=0), *self.polygon_uv.max(axis=0))
+
+    @property
+    def width_m(self) -> float:
+        return float(np.ptp(self.polygon_uv[:, 0]))
+
+    @property
+    def height_m(self) -> float:
+        return float(np.ptp(self.polygon_uv[:, 1]))
+
+    @property
+    def sill_m(self) -> float:
+        return float(self.polygon_uv[:, 1].min())
+
+    @property
+    def area_m2(self) -> float:
+        x, y = self.polygon_uv[:, 0], self.polygon_uv[:, 1]
+        return float(0.5 * abs(np.dot(x, np.roll(y, -1)) - np.dot(y, np.roll(x, -1))))
+
+
+def rectangle_uv(u0: float, v0: float, u1: float, v1: float) -> np.ndarray:
+    """Counter-clockwise rectangle ``(4, 2)`` from two corners."""
+    return np.array([[u0, v0], [u1, v0], [u1, v1], [u0, v1]], dtype=np.float64)

@@ -1,0 +1,1 @@
+"""Ground-truth street scenes and the panorama renderer."""
