@@ -1,0 +1,99 @@
+"""Fusion of the openings that several panoramas give for one façade.
+
+Views are taken best first (by their view-selection score). Openings of a later view
+that match an opening already kept (IoU in the wall plane ≥ ``match_iou``) refine it: the
+rectangle edges become the weighted mean (weight = view score × detection score), the
+kind and provenance of the heavier side stay. An opening that only a later view has is
+added when the earlier views did not see that part of the wall (less than
+``seen_fraction`` of its area valid in their rectified images): where the better view
+looked and found nothing, it is trusted.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, replace
+
+import numpy as np
+from scipy.optimize import linear_sum_assignment
+from shapely.geometry import Polygon
+
+from facadex.panorama.rectified import RectifiedFacade
+from facadex.reconstruct.opening import Opening, rectangle_uv
+from facadex.reconstruct.regularise import is_axis_rectangle
+
+
+@dataclass(frozen=True)
+class ViewOpenings:
+    """The openings one panorama gave for a façade, with what that view could see."""
+
+    panorama_id: str
+    weight: float
+    openings: tuple[Opening, ...]
+    rectified: RectifiedFacade | None = None
+
+
+def iou_matrix(a: list[Opening], b: list[Opening]) -> np.ndarray:
+    """Wall-plane IoU of every pair, shape ``(len(a), len(b))``."""
+    pa = [Polygon(o.polygon_uv) for o in a]
+    pb = [Polygon(o.polygon_uv) for o in b]
+    m = np.zeros((len(pa), len(pb)))
+    for i, p in enumerate(pa):
+        for j, q in enumerate(pb):
+            if p.intersects(q):
+                inter = p.intersection(q).area
+                m[i, j] = inter / (p.area + q.area - inter)
+    return m
+
+
+def seen_fraction(rectified: RectifiedFacade, polygon_uv: np.ndarray) -> float:
+    """Fraction of a polygon's bounding box that is valid in a rectified view."""
+    xy = rectified.uv_to_px(polygon_uv)
+    h, w = rectified.valid.shape
+    x0, y0 = np.floor(xy.min(axis=0) + 0.5).astype(int)
+    x1, y1 = np.ceil(xy.max(axis=0) + 0.5).astype(int)
+    x0, x1 = np.clip([x0, x1], 0, w)
+    y0, y1 = np.clip([y0, y1], 0, h)
+    full = max((np.ptp(xy[:, 0])) * (np.ptp(xy[:, 1])), 1.0)
+    if x1 <= x0 or y1 <= y0:
+        return 0.0
+    return float(min(1.0, rectified.valid[y0:y1, x0:x1].sum() / full))
+
+
+def _merge(a: Opening, wa: float, b: Opening, wb: float) -> Opening:
+    heavier = a if wa >= wb else b
+    if not (is_axis_rectangle(a.polygon_uv) and is_axis_rectangle(b.polygon_uv)):
+        return heavier
+    ba, bb = np.array(a.bounds), np.array(b.bounds)
+    u0, v0, u1, v1 = (wa * ba + wb * bb) / (wa + wb)
+    return replace(heavier, polygon_uv=rectangle_uv(u0, v0, u1, v1), score=max(a.score, b.score))
+
+
+def fuse_views(views: list[ViewOpenings], *, match_iou: float = 0.3, seen_threshold: float = 0.5) -> list[Opening]:
+    """Merge the openings of several views of the same façade (module docstring)."""
+    views = sorted(views, key=lambda v: -v.weight)
+    if not views:
+        return []
+    fused = list(views[0].openings)
+    weights = [views[0].weight * max(o.score, 1e-3) for o in fused]
+    earlier = [views[0]]
+    for view in views[1:]:
+        new = list(view.openings)
+        matched_new = set()
+        if fused and new:
+            m = iou_matrix(fused, new)
+            rows, cols = linear_sum_assignment(-m)
+            for i, j in zip(rows, cols):
+                if m[i, j] >= match_iou:
+                    wj = view.weight * max(new[j].score, 1e-3)
+                    fused[i] = _merge(fused[i], weights[i], new[j], wj)
+                    weights[i] += wj
+                    matched_new.add(j)
+        for j, o in enumerate(new):
+            if j in matched_new:
+                continue
+            seen = max((seen_fraction(e.rectified, o.polygon_uv) for e in earlier if e.rectified is not None), default=0.0)
+            if seen < seen_threshold:
+                fused.append(o)
+                weights.append(view.weight * max(o.score, 1e-3))
+        earlier.append(view)
+    return fused

@@ -1,0 +1,46 @@
+import numpy as np
+import pytest
+
+from facadex.panorama.rectified import RectifiedFacade
+from facadex.reconstruct.fusion import ViewOpenings, fuse_views, iou_matrix, seen_fraction
+from facadex.reconstruct.opening import Opening, rectangle_uv
+
+
+def win(u0, v0, u1, v1, pano, score=1.0):
+    return Opening("b/0", "window", rectangle_uv(u0, v0, u1, v1), score=score, panorama_id=pano)
+
+
+def rect(valid):
+    h, w = valid.shape
+    return RectifiedFacade("b/0", "x", np.zeros((h, w, 3), np.uint8), valid, 10.0, 0.0, h / 10.0)
+
+
+def test_iou_matrix_known():
+    m = iou_matrix([win(0, 0, 1, 1, "a")], [win(0.5, 0, 1.5, 1, "b"), win(5, 5, 6, 6, "b")])
+    assert m[0, 0] == pytest.approx(1 / 3) and m[0, 1] == 0.0
+
+
+def test_matched_openings_average_by_weight():
+    a = ViewOpenings("a", 3.0, (win(1.0, 1.0, 2.0, 2.0, "a"),))
+    b = ViewOpenings("b", 1.0, (win(1.4, 1.0, 2.4, 2.0, "b"),))
+    out = fuse_views([b, a])
+    assert len(out) == 1
+    assert out[0].bounds[0] == pytest.approx(1.1) and out[0].panorama_id == "a"
+
+
+def test_unmatched_from_worse_view_kept_only_where_better_view_was_blind():
+    valid = np.ones((100, 100), bool)
+    valid[:, 50:] = False  # the better view saw only u < 5 m
+    a = ViewOpenings("a", 2.0, (win(1, 1, 2, 2, "a"),), rect(valid))
+    b = ViewOpenings("b", 1.0, (win(3, 3, 4, 4, "b"), win(7, 3, 8, 4, "b")), rect(np.ones((100, 100), bool)))
+    out = fuse_views([a, b])
+    assert sorted(o.bounds[0] for o in out) == [1, 7]
+
+
+def test_seen_fraction_bounds():
+    valid = np.zeros((100, 100), bool)
+    valid[:, :50] = True
+    r = rect(valid)
+    assert seen_fraction(r, rectangle_uv(1, 1, 3, 3)) == pytest.approx(1.0)
+    assert seen_fraction(r, rectangle_uv(6, 1, 8, 3)) == pytest.approx(0.0)
+    assert seen_fraction(r, rectangle_uv(4, 1, 6, 3)) == pytest.approx(0.5, abs=0.06)

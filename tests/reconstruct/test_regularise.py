@@ -1,0 +1,84 @@
+import numpy as np
+import pytest
+
+from facadex.citymodel.facade import Facade, FacadeSegment
+from facadex.reconstruct.opening import Opening, rectangle_uv
+from facadex.reconstruct.regularise import (
+    RegulariseOptions,
+    is_axis_rectangle,
+    regularise,
+    resolve_overlaps,
+    snap_rows_and_columns,
+)
+
+
+def wall(width=12.0, height=9.0, gable=False):
+    poly = [[0, 0], [width, 0], [width, height], [0, height]]
+    if gable:
+        poly = [[0, 0], [width, 0], [width, height], [width / 2, height + 4], [0, height]]
+    seg = FacadeSegment(
+        origin=np.zeros(3), u_axis=np.array([1.0, 0, 0]), v_axis=np.array([0, 0, 1.0]),
+        normal=np.array([0, -1.0, 0]), u_start=0.0, u_end=width,
+    )
+    return Facade("b/0", "b", ("b",), "2.2", (seg,), np.array(poly, float))
+
+
+def win(u0, v0, u1, v1, kind="window", score=0.9):
+    return Opening("b/0", kind, rectangle_uv(u0, v0, u1, v1), score=score)
+
+
+def test_rows_and_columns_snap_to_median():
+    ops = [win(1.02, 3.0, 2.0, 4.5), win(4.0, 3.08, 5.0, 4.46), win(7.0, 2.95, 8.05, 4.52)]
+    out = snap_rows_and_columns(ops, 0.15)
+    sills = {round(o.bounds[1], 6) for o in out}
+    heads = {round(o.bounds[3], 6) for o in out}
+    assert sills == {3.0} and heads == {4.5}
+    # columns are not shared here: u edges unchanged
+    assert [o.bounds[0] for o in out] == pytest.approx([1.02, 4.0, 7.0])
+
+
+def test_isolated_edges_are_not_moved():
+    ops = [win(1.0, 1.0, 2.0, 2.0), win(5.0, 5.0, 6.0, 6.5)]
+    out = snap_rows_and_columns(ops, 0.15)
+    assert [o.bounds for o in out] == [o.bounds for o in ops]
+
+
+def test_clip_drop_and_sizes():
+    f = wall()
+    ops = [
+        win(11.0, 3.0, 12.6, 4.5),  # 1.0 of 1.6 m on the wall: clipped
+        win(11.8, 3.0, 13.5, 4.5),  # mostly outside: dropped
+        win(3.0, 3.0, 3.1, 3.1),  # 0.1 m: implausible
+        win(2.0, 6.0, 3.0, 7.5),
+    ]
+    out = regularise(ops, f)
+    bounds = sorted(o.bounds for o in out)
+    assert bounds == [pytest.approx((2.0, 6.0, 3.0, 7.5)), pytest.approx((11.0, 3.0, 12.0, 4.5))]
+
+
+def test_door_snaps_to_ground_only_when_close():
+    f = wall()
+    near = regularise([win(5.0, 0.3, 6.2, 2.4, kind="door")], f)
+    assert near[0].bounds[1] == pytest.approx(0.0)
+    assert near[0].height_m == pytest.approx(2.4)
+    high = regularise([win(5.0, 2.0, 6.2, 4.2, kind="door")], f)
+    assert high[0].bounds[1] == pytest.approx(2.0)
+
+
+def test_overlaps_drop_weaker_and_split_slight():
+    strong = win(1.0, 1.0, 3.0, 3.0, score=0.9)
+    weak_dup = win(1.1, 1.1, 3.1, 3.1, score=0.5)
+    out = resolve_overlaps([weak_dup, strong], 0.3)
+    assert len(out) == 1 and out[0].score == 0.9
+    a, b = win(1.0, 1.0, 2.1, 3.0), win(2.0, 1.0, 3.0, 3.0)
+    out = resolve_overlaps([a, b], 0.3)
+    assert len(out) == 2
+    assert out[0].bounds[2] == pytest.approx(2.05) and out[1].bounds[0] == pytest.approx(2.05)
+
+
+def test_polygon_openings_survive_and_gable_clip():
+    f = wall(gable=True)
+    arch = Opening("b/0", "window", np.array([[5, 9], [7, 9], [7, 10], [6, 10.8], [5, 10]], float))
+    out = regularise([arch], f)
+    assert len(out) == 1 and not is_axis_rectangle(out[0].polygon_uv)
+    assert out[0].area_m2 == pytest.approx(arch.area_m2)
