@@ -1,0 +1,76 @@
+"""The openings table: one row per opening, as CSV and as GeoJSON in the model CRS."""
+
+from __future__ import annotations
+
+import csv
+import io
+import json
+from collections.abc import Iterable, Mapping
+from pathlib import Path
+
+import numpy as np
+
+from facadex.citymodel.facade import Facade
+from facadex.fileio import atomic_write_text
+from facadex.reconstruct.opening import Opening
+
+COLUMNS = (
+    "building_id", "facade_id", "type", "width_m", "height_m", "sill_height_m", "area_m2",
+    "panorama_id", "captured_at", "score", "centre_x", "centre_y", "centre_z",
+)
+
+
+def opening_rows(openings: Iterable[Opening], facades: Mapping[str, Facade], origin) -> list[dict]:
+    """Table rows; ``centre_*`` is the opening's centre in world (model CRS) coordinates."""
+    origin = np.asarray(origin, float)
+    rows = []
+    for o in openings:
+        f = facades[o.facade_id]
+        u0, v0, u1, v1 = o.bounds
+        centre = f.to_local([(u0 + u1) / 2, (v0 + v1) / 2]) + origin
+        rows.append({
+            "building_id": f.building_id,
+            "facade_id": o.facade_id,
+            "type": o.kind,
+            "width_m": round(o.width_m, 3),
+            "height_m": round(o.height_m, 3),
+            "sill_height_m": round(o.sill_m - f.v_range[0], 3),
+            "area_m2": round(o.area_m2, 3),
+            "panorama_id": o.panorama_id or "",
+            "captured_at": o.captured_at or "",
+            "score": round(float(o.score), 4),
+            "centre_x": round(float(centre[0]), 3),
+            "centre_y": round(float(centre[1]), 3),
+            "centre_z": round(float(centre[2]), 3),
+        })
+    return rows
+
+
+def write_openings_csv(rows: list[dict], path: str | Path) -> Path:
+    buf = io.StringIO()
+    writer = csv.DictWriter(buf, fieldnames=COLUMNS, lineterminator="\n")
+    writer.writeheader()
+    writer.writerows(rows)
+    return atomic_write_text(path, buf.getvalue())
+
+
+def write_openings_geojson(openings: Iterable[Opening], facades: Mapping[str, Facade], origin, crs: str | None,
+                           path: str | Path) -> Path:
+    """GeoJSON FeatureCollection of 3D opening polygons in the model CRS (not WGS84).
+
+    The CRS is named in a ``crs`` member (the GeoJSON 2008 form, which GIS tools still
+    read) so that the file is not mistaken for WGS84.
+    """
+    openings = list(openings)
+    rows = opening_rows(openings, facades, origin)
+    origin = np.asarray(origin, float)
+    features = []
+    for o, row in zip(openings, rows):
+        ring = facades[o.facade_id].to_local(o.polygon_uv) + origin
+        ring = np.vstack([ring, ring[:1]]).round(3).tolist()
+        features.append({"type": "Feature", "properties": row, "geometry": {"type": "Polygon", "coordinates": [ring]}})
+    doc = {"type": "FeatureCollection", "features": features}
+    if crs:
+        code = crs.split(":")[-1]
+        doc["crs"] = {"type": "name", "properties": {"name": f"urn:ogc:def:crs:EPSG::{code}"}}
+    return atomic_write_text(path, json.dumps(doc))

@@ -1,0 +1,32 @@
+import csv
+import json
+
+import numpy as np
+import pytest
+
+from facadex.citymodel.facade import Facade, FacadeSegment
+from facadex.pipeline.tables import opening_rows, write_openings_csv, write_openings_geojson
+from facadex.reconstruct.opening import Opening, rectangle_uv
+
+
+def facade():
+    seg = FacadeSegment(np.array([0.0, 0, 0]), np.array([1.0, 0, 0]), np.array([0, 0, 1.0]),
+                        np.array([0, -1.0, 0]), 0.0, 10.0)
+    return Facade("b/0", "b", ("b",), "2.2", (seg,), np.array([[0, 0], [10, 0], [10, 8], [0, 8]], float))
+
+
+def test_rows_csv_geojson(tmp_path):
+    f = facade()
+    ops = [Opening("b/0", "window", rectangle_uv(2, 3, 3.2, 4.5), 0.8, "p1", "2020-01-01")]
+    origin = [1000.0, 2000.0, 1.0]
+    rows = opening_rows(ops, {"b/0": f}, origin)
+    assert rows[0]["width_m"] == pytest.approx(1.2) and rows[0]["sill_height_m"] == pytest.approx(3.0)
+    assert (rows[0]["centre_x"], rows[0]["centre_y"], rows[0]["centre_z"]) == pytest.approx((1002.6, 2000.0, 4.75))
+    write_openings_csv(rows, tmp_path / "o.csv")
+    back = list(csv.DictReader(open(tmp_path / "o.csv")))
+    assert back[0]["type"] == "window" and float(back[0]["area_m2"]) == pytest.approx(1.8)
+    write_openings_geojson(ops, {"b/0": f}, origin, "EPSG:7415", tmp_path / "o.geojson")
+    gj = json.loads((tmp_path / "o.geojson").read_text())
+    ring = gj["features"][0]["geometry"]["coordinates"][0]
+    assert ring[0] == ring[-1] and ring[0] == [1002.0, 2000.0, 4.0]
+    assert gj["crs"]["properties"]["name"].endswith("7415")
