@@ -1,0 +1,354 @@
+"""Read CityJSON 1.1/2.0 files and CityJSONSeq streams into a :class:`CityModel`.
+
+What is read
+------------
+* **CityJSON** (``.json``, ``.city.json``): one document; ``transform`` is undone so that
+  :attr:`CityModel.vertices` holds world coordinates (float64).
+* **CityJSONSeq** (``.jsonl``, ``.city.jsonl``): the first line is a ``CityJSON`` header
+  (``transform``, ``metadata``, empty ``CityObjects``), each further line a
+  ``CityJSONFeature`` with its own ``vertices``, quantised with the header's transform.
+  The features are merged: their vertices are appended to one global array and their
+  boundary indices are offset accordingly; :attr:`CityModel.feature_roots` keeps each
+  feature's object ids in file order.
+* **A lone CityJSONFeature** (one JSON document of type ``CityJSONFeature`` and no
+  header, as 3DBAG's CityBuf test data has): without a header there is no transform, so
+  its vertices are taken as world coordinates. When the objects' ``geographicalExtent``
+  says otherwise (the vertices were quantised), loading fails and asks for the header.
+
+The CRS comes from ``metadata.referenceSystem`` (:func:`facadex.geometry.crs.parse_reference_system`).
+The local origin (:attr:`CityModel.origin`) is the centre of the vertices' bounding box
+rounded to 100 m in x and y, and 0 in z (heights stay in the model's vertical datum).
+
+Appearance (textures, materials) of CityJSONSeq features is not merged; geometry
+templates are kept in the document but buildings that use them are refused
+(:class:`~facadex.errors.UnsupportedGeometryError`), since walls cannot be read from them.
+"""
+
+from __future__ import annotations
+
+import json
+from collections.abc import Sequence
+from pathlib import Path
+
+import numpy as np
+
+from facadex.citymodel.lod import (
+    BUILDING_SUBTYPES,
+    available_lods,
+    building_geometries,
+    building_ids,
+    building_parts,
+    choose_lod,
+    is_building_type,
+    normalise_lod,
+)
+from facadex.citymodel.model import DEFAULT_LOD_PREFERENCE, CityModel
+from facadex.errors import CityModelError, CRSError, UnsupportedGeometryError
+from facadex.geometry.crs import parse_reference_system
+
+__all__ = [
+    "DEFAULT_LOD_PREFERENCE",
+    "SUPPORTED_VERSIONS",
+    "load_city_model",
+    "load_city_model_from_dict",
+    "load_city_model_from_features",
+    "building_ids",
+    "building_geometries",
+    "building_parts",
+    "available_lods",
+    "choose_lod",
+    "normalise_lod",
+]
+
+SUPPORTED_VERSIONS: tuple[str, ...] = ("1.0", "1.1", "2.0")
+_ORIGIN_STEP_M = 100.0
+
+
+def _check_lod_preference(lod_preference) -> tuple[str, ...]:
+    if isinstance(lod_preference, (str, bytes)) or not isinstance(lod_preference, Sequence):
+        raise CityModelError(
+            f"lod_preference must be a sequence of LOD values such as ('2.2', '1.3'); got {lod_preference!r}"
+        )
+    return tuple(normalise_lod(v) for v in lod_preference)
+
+
+def _version(doc: dict, where: str) -> str:
+    raw = doc.get("version")
+    if raw is None:
+        raise CityModelError(f"{where}: the CityJSON document has no 'version'; expected one of {', '.join(SUPPORTED_VERSIONS)}")
+    text = str(raw).strip()
+    major_minor = ".".join(text.split(".")[:2])
+    if major_minor not in SUPPORTED_VERSIONS:
+        raise CityModelError(
+            f"{where}: CityJSON version {text!r} is not supported (supported: "
+            f"{', '.join(SUPPORTED_VERSIONS)}); upgrade the file with 'cjio FILE upgrade save OUT'"
+        )
+    return major_minor
+
+
+def _vertices(raw, transform: dict | None, where: str) -> np.ndarray:
+    if raw is None:
+        raw = []
+    try:
+        v = np.asarray(raw, dtype=np.float64)
+    except (TypeError, ValueError) as exc:
+        raise CityModelError(f"{where}: 'vertices' is not a list of [x, y, z] numbers ({exc})") from None
+    if v.size == 0:
+        return np.zeros((0, 3))
+    if v.ndim != 2 or v.shape[1] != 3:
+        raise CityModelError(f"{where}: 'vertices' must be a list of [x, y, z]; got an array of shape {v.shape}")
+    if transform is not None:
+        try:
+            scale = np.asarray(transform["scale"], dtype=np.float64).reshape(3)
+            translate = np.asarray(transform["translate"], dtype=np.float64).reshape(3)
+        except (KeyError, TypeError, ValueError) as exc:
+            raise CityModelError(f"{where}: 'transform' needs 'scale' and 'translate' of 3 numbers ({exc})") from None
+        v = v * scale + translate
+    return v
+
+
+def _shift(boundary, offset: int):
+    """Add ``offset`` to every vertex index of a nested boundary list (one comprehension per ring)."""
+    if not boundary:
+        return boundary
+    if isinstance(boundary[0], int):
+        return [i + offset for i in boundary]
+    return [_shift(b, offset) for b in boundary]
+
+
+def _check_geometries(objects: dict, where: str) -> None:
+    """Refuse templates on buildings and their parts (walls cannot be read from them)."""
+    for oid, obj in objects.items():
+        if not isinstance(obj, dict) or "type" not in obj:
+            raise CityModelError(f"{where}: city object {oid!r} has no 'type'")
+        otype = obj["type"]
+        if not (is_building_type(otype) or otype.lstrip("+") in BUILDING_SUBTYPES):
+            continue
+        for geom in obj.get("geometry", []) or []:
+            if geom.get("type") == "GeometryInstance":
+                raise UnsupportedGeometryError(
+                    f"{where}: city object {oid!r} ({otype}) uses a GeometryInstance (geometry "
+                    "template); facadex needs explicit surfaces: expand the templates first "
+                    "(e.g. 'cjio FILE vertices_clean save OUT' after resolving templates) or drop the object"
+                )
+
+
+def _origin(vertices: np.ndarray, fallback=None) -> np.ndarray:
+    if len(vertices) == 0:
+        base = np.zeros(3) if fallback is None else np.asarray(fallback, dtype=np.float64).reshape(3)
+        centre = base
+    else:
+        centre = 0.5 * (vertices.min(axis=0) + vertices.max(axis=0))
+    origin = np.round(centre / _ORIGIN_STEP_M) * _ORIGIN_STEP_M
+    origin[2] = 0.0
+    return origin
+
+
+def _crs(doc: dict, where: str) -> str | None:
+    metadata = doc.get("metadata") or {}
+    try:
+        return parse_reference_system(metadata.get("referenceSystem"))
+    except CRSError as exc:
+        raise CRSError(f"{where}: {exc}") from None
+
+
+def _require_cityjson(doc, where: str) -> dict:
+    if not isinstance(doc, dict) or doc.get("type") != "CityJSON":
+        got = doc.get("type") if isinstance(doc, dict) else type(doc).__name__
+        raise CityModelError(
+            f"{where} is not a CityJSON document (type={got!r}); facadex reads CityJSON 1.1/2.0 "
+            "(.city.json) and CityJSONSeq (.city.jsonl); convert CityGML with citygml-tools first"
+        )
+    if not isinstance(doc.get("CityObjects"), dict):
+        raise CityModelError(f"{where}: 'CityObjects' must be an object mapping ids to city objects")
+    return doc
+
+
+def load_city_model_from_dict(
+    doc: dict,
+    *,
+    lod_preference: Sequence = DEFAULT_LOD_PREFERENCE,
+    source_path: Path | None = None,
+) -> CityModel:
+    """Build a :class:`CityModel` from a parsed CityJSON document.
+
+    Parameters
+    ----------
+    doc : dict
+        A ``CityJSON`` document (1.0, 1.1 or 2.0). It is not modified; the model's
+        document is a shallow copy without ``vertices`` and ``transform``.
+    lod_preference : sequence of str
+        Checked for form here; the choice itself happens in :func:`building_geometries`.
+    source_path : Path, optional
+
+    Raises
+    ------
+    CityModelError, UnsupportedGeometryError, CRSError
+    """
+    _check_lod_preference(lod_preference)
+    where = str(source_path) if source_path else "CityJSON document"
+    doc = _require_cityjson(doc, where)
+    version = _version(doc, where)
+    vertices = _vertices(doc.get("vertices"), doc.get("transform"), where)
+    _check_geometries(doc["CityObjects"], where)
+    document = {k: v for k, v in doc.items() if k not in ("vertices", "transform")}
+    fallback = (doc.get("transform") or {}).get("translate")
+    return CityModel(
+        document=document,
+        vertices=vertices,
+        origin=_origin(vertices, fallback),
+        crs=_crs(doc, where),
+        version=version,
+        source_format="cityjson",
+        feature_roots=[list(doc["CityObjects"])],
+        source_path=source_path,
+    )
+
+
+def load_city_model_from_features(
+    header: dict,
+    features: Sequence[dict],
+    *,
+    lod_preference: Sequence = DEFAULT_LOD_PREFERENCE,
+    source_path: Path | None = None,
+) -> CityModel:
+    """Build a :class:`CityModel` from a CityJSONSeq header and its features.
+
+    Each feature's ``vertices`` are quantised with the header's ``transform``; they are
+    appended to one global array and the feature's boundary indices are offset by the
+    number of vertices before it.
+    """
+    _check_lod_preference(lod_preference)
+    where = str(source_path) if source_path else "CityJSONSeq"
+    header = _require_cityjson(header, f"{where} (header, line 1)")
+    version = _version(header, where)
+    transform = header.get("transform")
+    objects: dict = dict(header["CityObjects"])
+    roots: list[list[str]] = []
+    blocks = [_vertices(header.get("vertices"), transform, where)]
+    count = len(blocks[0])
+    for line_no, feature in enumerate(features, start=2):
+        fwhere = f"{where} line {line_no}"
+        if not isinstance(feature, dict) or feature.get("type") != "CityJSONFeature":
+            got = feature.get("type") if isinstance(feature, dict) else type(feature).__name__
+            raise CityModelError(f"{fwhere}: expected a CityJSONFeature, got type={got!r}")
+        fobjects = feature.get("CityObjects")
+        if not isinstance(fobjects, dict):
+            raise CityModelError(f"{fwhere}: the feature has no 'CityObjects'")
+        fverts = _vertices(feature.get("vertices"), transform, fwhere)
+        _check_geometries(fobjects, fwhere)
+        ids = []
+        for oid, obj in fobjects.items():
+            if oid in objects:
+                raise CityModelError(f"{fwhere}: city object id {oid!r} appears twice in the stream")
+            if count and obj.get("geometry"):
+                obj = dict(obj)
+                obj["geometry"] = [dict(g, boundaries=_shift(g.get("boundaries", []), count)) for g in obj["geometry"]]
+            objects[oid] = obj
+            ids.append(oid)
+        roots.append(ids)
+        blocks.append(fverts)
+        count += len(fverts)
+    vertices = np.concatenate(blocks, axis=0) if count else np.zeros((0, 3))
+    document = {k: v for k, v in header.items() if k not in ("vertices", "transform", "CityObjects")}
+    document["CityObjects"] = objects
+    return CityModel(
+        document=document,
+        vertices=vertices,
+        origin=_origin(vertices, (transform or {}).get("translate")),
+        crs=_crs(header, where),
+        version=version,
+        source_format="cityjsonseq",
+        feature_roots=roots,
+        source_path=source_path,
+    )
+
+
+def _lone_feature(feature: dict, lod_preference, path: Path) -> CityModel:
+    where = f"{path} (a CityJSONFeature without header)"
+    objects = feature.get("CityObjects")
+    if not isinstance(objects, dict):
+        raise CityModelError(f"{where}: the feature has no 'CityObjects'")
+    vertices = _vertices(feature.get("vertices"), None, where)
+    extents = np.array(
+        [o["geographicalExtent"] for o in objects.values() if len(o.get("geographicalExtent", []) or []) == 6],
+        dtype=np.float64,
+    )
+    if len(vertices) and len(extents):
+        lo, hi = extents[:, :3].min(axis=0), extents[:, 3:].max(axis=0)
+        margin = 1.0 + 0.01 * (hi - lo)
+        if np.any(vertices.min(axis=0) < lo - margin) or np.any(vertices.max(axis=0) > hi + margin):
+            raise CityModelError(
+                f"{where}: its vertices do not fall in the objects' geographicalExtent, so they "
+                "are quantised; put the CityJSONSeq header (with 'transform') on the first line"
+            )
+    header = {"type": "CityJSON", "version": "2.0", "CityObjects": {}, "vertices": []}
+    model = load_city_model_from_features(header, [feature], lod_preference=lod_preference, source_path=path)
+    return model
+
+
+def load_city_model(path, *, lod_preference: Sequence = DEFAULT_LOD_PREFERENCE) -> CityModel:
+    """Read a CityJSON file or CityJSONSeq stream.
+
+    Parameters
+    ----------
+    path : str or Path
+        ``.json`` / ``.city.json`` (CityJSON 1.1, 2.0; 1.0 is read too) or ``.jsonl`` /
+        ``.city.jsonl`` (CityJSONSeq). The content decides, not the suffix.
+    lod_preference : sequence of str
+        Checked for form; used later by :func:`building_geometries` and the façade
+        extraction (default 2.2 > 1.3 > 1.2 > highest present).
+
+    Returns
+    -------
+    CityModel
+        One global float64 vertex array in world coordinates, every object in
+        ``document["CityObjects"]``, ``crs`` as ``"EPSG:<code>"`` or None.
+
+    Raises
+    ------
+    CityModelError
+        Missing file, invalid JSON, a document that is not CityJSON, an unsupported
+        version; the message says what to do.
+    UnsupportedGeometryError
+        A building (or part) that uses a GeometryInstance; the message names the object.
+    CRSError
+        A ``referenceSystem`` that cannot be read.
+    """
+    path = Path(path)
+    if not path.exists():
+        raise CityModelError(f"city model file not found: {path}; check the path")
+    if not path.is_file():
+        raise CityModelError(f"{path} is not a file; give a .city.json or .city.jsonl file")
+    try:
+        text = path.read_text(encoding="utf-8-sig")
+    except (OSError, UnicodeDecodeError) as exc:
+        raise CityModelError(f"cannot read {path}: {exc}") from None
+    try:
+        doc = json.loads(text)
+    except json.JSONDecodeError as whole_error:
+        doc = None
+        lines = [ln for ln in text.splitlines() if ln.strip()]
+        try:
+            first = json.loads(lines[0]) if lines else None
+        except json.JSONDecodeError:
+            first = None
+        if not (isinstance(first, dict) and first.get("type") == "CityJSON"):
+            raise CityModelError(
+                f"{path} is not valid JSON ({whole_error.msg} at line {whole_error.lineno}, column "
+                f"{whole_error.colno}) nor a CityJSONSeq stream whose first line is a CityJSON header; "
+                "check that the file is complete (not truncated) and is CityJSON"
+            ) from None
+        features = []
+        for no, line in enumerate(lines[1:], start=2):
+            try:
+                features.append(json.loads(line))
+            except json.JSONDecodeError as exc:
+                raise CityModelError(
+                    f"{path} line {no} is not valid JSON ({exc.msg}); each line of a CityJSONSeq "
+                    "file must be one complete CityJSONFeature"
+                ) from None
+        return load_city_model_from_features(first, features, lod_preference=lod_preference, source_path=path)
+    if isinstance(doc, dict) and doc.get("type") == "CityJSONFeature":
+        return _lone_feature(doc, lod_preference, path)
+    return load_city_model_from_dict(doc, lod_preference=lod_preference, source_path=path)
