@@ -1,0 +1,249 @@
+"""Train the shipped window/door model on CMP, export it to ONNX, write its model card.
+
+Run ``facadex train-detector --out DIR`` or ``python -m facadex.training.train --out DIR``.
+CPU by default with 2 torch threads; ``--device cuda`` where a GPU exists (never needed).
+
+The loop draws one augmented ``crop × crop`` crop per training image per epoch
+(:mod:`facadex.training.augment`), optimises cross-entropy + soft Dice with AdamW and a
+warm-up + cosine schedule, validates the window IoU on the fixed CMP validation split every
+``val_every`` epochs (whole images at the training resolution), and keeps ``last.pt`` and
+``best.pt`` checkpoints in ``DIR``, so a stopped run can still be exported
+(:func:`export_onnx`). The schedule's progress is ``max(epoch / epochs, elapsed /
+time_limit)``, so a wall-clock budget anneals the learning rate as well as ending the run.
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+import math
+import time
+from dataclasses import asdict, dataclass
+from pathlib import Path
+
+import numpy as np
+
+from facadex.errors import InputError
+from facadex.training.augment import IGNORE, AugmentConfig, random_crop
+from facadex.training.cmp import TRAIN_M_PER_PX, load_sample, read_split, resample
+
+log = logging.getLogger(__name__)
+
+#: Resolution of the cached training images (finer than TRAIN_M_PER_PX, for scale jitter).
+CACHE_M_PER_PX = 0.04
+
+
+@dataclass(frozen=True)
+class TrainConfig:
+    out: str
+    data_root: str
+    epochs: int = 140
+    time_limit_min: float = 50.0
+    batch: int = 8
+    crop: int = 256
+    lr: float = 2e-3
+    weight_decay: float = 1e-4
+    door_weight: float = 2.0
+    val_every: int = 5
+    threads: int = 2
+    device: str = "cpu"
+    seed: int = 0
+
+
+def _cache(names, data_root, m_per_px):
+    out = []
+    for n in names:
+        s = resample(load_sample(n, data_root), m_per_px)
+        out.append((s.image, s.classes, s.m_per_px))
+        load_sample.cache_clear()
+    return out
+
+
+def _normalise(img_u8):
+    import torch
+
+    from facadex.training.network import MEAN, STD
+
+    x = torch.from_numpy(img_u8).float().div_(255.0)
+    x = x.permute(0, 3, 1, 2) if x.ndim == 4 else x.permute(2, 0, 1)[None]
+    mean = torch.tensor(MEAN).view(1, 3, 1, 1)
+    std = torch.tensor(STD).view(1, 3, 1, 1)
+    return (x - mean) / std
+
+
+def _loss(logits, target, weights):
+    import torch
+    from torch.nn import functional as F
+
+    ce = F.cross_entropy(logits, target, weight=weights, ignore_index=IGNORE)
+    valid = (target != IGNORE).unsqueeze(1).float()
+    prob = logits.softmax(1) * valid
+    onehot = F.one_hot(target.clamp(max=2), 3).permute(0, 3, 1, 2).float() * valid
+    inter = (prob * onehot).sum((0, 2, 3))
+    denom = prob.sum((0, 2, 3)) + onehot.sum((0, 2, 3))
+    dice = 1 - (2 * inter + 1) / (denom + 1)
+    return ce + 0.5 * dice[1:].mean(), ce.detach()
+
+
+def _pad32(img):
+    h, w = img.shape[:2]
+    ph, pw = (-h) % 32, (-w) % 32
+    return np.pad(img, ((0, ph), (0, pw), (0, 0))), h, w
+
+
+def validate(model, val, device) -> dict:
+    """Pixel IoU of window and door over the validation images (at the training scale)."""
+    import torch
+
+    model.eval()
+    inter = np.zeros(3)
+    union = np.zeros(3)
+    with torch.no_grad():
+        for img, cls, _ in val:
+            p, h, w = _pad32(img)
+            pred = model(_normalise(p).to(device)).argmax(1)[0, :h, :w].cpu().numpy()
+            for k in (1, 2):
+                a, b = pred == k, cls == k
+                inter[k] += np.logical_and(a, b).sum()
+                union[k] += np.logical_or(a, b).sum()
+    model.train()
+    iou = inter / np.maximum(union, 1)
+    return {"window_iou": float(iou[1]), "door_iou": float(iou[2])}
+
+
+def train(cfg: TrainConfig) -> Path:
+    """Run the training; returns the path of the best checkpoint."""
+    import torch
+
+    from facadex.training.network import FacadeNet, count_parameters
+
+    out = Path(cfg.out)
+    out.mkdir(parents=True, exist_ok=True)
+    torch.set_num_threads(cfg.threads)
+    torch.manual_seed(cfg.seed)
+    rng = np.random.default_rng(cfg.seed)
+    if cfg.device == "cuda" and not torch.cuda.is_available():
+        raise InputError("--device cuda asked for, but torch sees no CUDA device")
+    device = torch.device(cfg.device)
+
+    t0 = time.time()
+    train_names = read_split("train", cfg.data_root)
+    val_names = read_split("val", cfg.data_root)
+    train_set = _cache(train_names, cfg.data_root, CACHE_M_PER_PX)
+    val_set = _cache(val_names, cfg.data_root, TRAIN_M_PER_PX)
+    log.info("cached %d train / %d val images in %.0f s", len(train_set), len(val_set), time.time() - t0)
+
+    model = FacadeNet().to(device)
+    log.info("FacadeNet: %d parameters", count_parameters(model))
+    opt = torch.optim.AdamW(model.parameters(), lr=cfg.lr, weight_decay=cfg.weight_decay)
+    weights = torch.tensor([1.0, 1.0, cfg.door_weight], device=device)
+    aug = AugmentConfig(size=cfg.crop)
+    steps_per_epoch = math.ceil(len(train_set) / cfg.batch)
+    history = []
+    best = -1.0
+    t_start = time.time()
+    for epoch in range(cfg.epochs):
+        order = rng.permutation(len(train_set))
+        losses = []
+        for b in range(steps_per_epoch):
+            progress = max((epoch + b / steps_per_epoch) / cfg.epochs,
+                           (time.time() - t_start) / (60 * cfg.time_limit_min))
+            lr = cfg.lr * min(1.0, (epoch * steps_per_epoch + b + 1) / 100)
+            lr *= 0.5 * (1 + math.cos(math.pi * min(progress, 1.0)))
+            for g in opt.param_groups:
+                g["lr"] = max(lr, cfg.lr * 0.01)
+            idx = order[b * cfg.batch:(b + 1) * cfg.batch]
+            pairs = [random_crop(*train_set[i][:2], train_set[i][2], TRAIN_M_PER_PX, rng, aug) for i in idx]
+            x = _normalise(np.stack([p[0] for p in pairs])).to(device)
+            y = torch.from_numpy(np.stack([p[1] for p in pairs]).astype(np.int64)).to(device)
+            loss, ce = _loss(model(x), y, weights)
+            opt.zero_grad(set_to_none=True)
+            loss.backward()
+            opt.step()
+            losses.append(float(loss.detach()))
+        elapsed = time.time() - t_start
+        done = elapsed > 60 * cfg.time_limit_min or epoch == cfg.epochs - 1
+        rec = {"epoch": epoch + 1, "loss": float(np.mean(losses)), "elapsed_s": round(elapsed)}
+        if (epoch + 1) % cfg.val_every == 0 or done:
+            rec.update(validate(model, val_set, device))
+            if rec["window_iou"] > best:
+                best = rec["window_iou"]
+                torch.save({"model": model.state_dict(), "epoch": epoch + 1, "val": rec}, out / "best.pt")
+        torch.save({"model": model.state_dict(), "epoch": epoch + 1, "config": asdict(cfg)}, out / "last.pt")
+        history.append(rec)
+        (out / "history.json").write_text(json.dumps(history, indent=1))
+        log.info("%s", rec)
+        if done:
+            break
+    return out / "best.pt"
+
+
+def export_onnx(checkpoint: str | Path, onnx_path: str | Path, opset: int = 17) -> Path:
+    """Export a checkpoint to ONNX (input ``image`` N×3×H×W, output ``logits``; dynamic N/H/W)."""
+    import torch
+
+    from facadex.training.network import FacadeNet
+
+    model = FacadeNet()
+    state = torch.load(checkpoint, map_location="cpu", weights_only=False)
+    model.load_state_dict(state["model"])
+    model.eval()
+    onnx_path = Path(onnx_path)
+    onnx_path.parent.mkdir(parents=True, exist_ok=True)
+    dummy = torch.zeros(1, 3, 256, 256)
+    torch.onnx.export(
+        model, dummy, str(onnx_path), input_names=["image"], output_names=["logits"],
+        dynamic_axes={"image": {0: "n", 2: "h", 3: "w"}, "logits": {0: "n", 2: "h", 3: "w"}},
+        opset_version=opset, dynamo=False,
+    )
+    return onnx_path
+
+
+def main(argv=None) -> int:
+    import argparse
+
+    p = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    p.add_argument("--out", required=True)
+    p.add_argument("--data", default=None, help="CMP folder or data root (default: ../shared/data or $FACADEX_DATA)")
+    p.add_argument("--epochs", type=int, default=TrainConfig.epochs)
+    p.add_argument("--minutes", type=float, default=TrainConfig.time_limit_min)
+    p.add_argument("--device", default="cpu", choices=["cpu", "cuda"])
+    p.add_argument("--threads", type=int, default=2)
+    p.add_argument("--no-card", action="store_true", help="skip the evaluation + model card")
+    a = p.parse_args(argv)
+    logging.basicConfig(level=logging.INFO, format="%(asctime)s %(message)s")
+    run(a.out, a.data, a.epochs, a.minutes, a.device, a.threads, card=not a.no_card)
+    return 0
+
+
+def default_data_root() -> str:
+    import os
+
+    env = os.environ.get("FACADEX_DATA")
+    if env:
+        return env
+    return str(Path(__file__).resolve().parents[3].parent / "shared" / "data")
+
+
+def run(out, data=None, epochs=TrainConfig.epochs, minutes=TrainConfig.time_limit_min,
+        device="cpu", threads=2, card=True) -> Path:
+    """Train, export ``DIR/facade_openings.onnx`` and (optionally) write ``DIR/MODEL_CARD.md``."""
+    data = data or default_data_root()
+    cfg = TrainConfig(out=str(out), data_root=str(data), epochs=epochs, time_limit_min=minutes,
+                      device=device, threads=threads)
+    best = train(cfg)
+    onnx_path = export_onnx(best, Path(out) / "facade_openings.onnx")
+    if card:
+        from facadex.training.card import write_model_card
+
+        write_model_card(Path(out), onnx_path, data, command=_command(cfg))
+    return onnx_path
+
+
+def _command(cfg: TrainConfig) -> str:
+    return (f"facadex train-detector --out {cfg.out} --epochs {cfg.epochs} "
+            f"--minutes {cfg.time_limit_min:g} --device {cfg.device}")
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
