@@ -1,0 +1,639 @@
+"""Executor backends for the batch runner: in-process, a local process pool, Dask.
+
+All three sit behind one small interface, :class:`Backend`, whose only job is
+:meth:`Backend.map_unordered`: call a picklable function on each item of an iterable and
+yield :class:`Completed` records in the order they finish, with **a bounded number of items
+in flight** (a 10k-building city never becomes 10k futures at once). A backend never
+decides what a failure means; it hands the error back and the batch runner records it.
+
+Per-worker state lives here too: :func:`worker_state` is a plain dict private to the
+process (or, for threaded Dask workers, shared by the threads of one process), and
+:class:`BoundedCache` / :func:`worker_cache` give an LRU cache in it, e.g. for decoded
+panoramas, so each worker decodes an image once and memory stays bounded.
+
+Dask is imported only inside :class:`DaskBackend`; without it the error names
+``pip install 'facadex[dask]'``.
+"""
+
+from __future__ import annotations
+
+import multiprocessing
+import sys
+import threading
+import uuid
+from abc import ABC, abstractmethod
+from collections import OrderedDict, deque
+from collections.abc import Callable, Hashable, Iterable, Iterator
+from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
+from concurrent.futures.process import BrokenProcessPool
+from typing import Any, Generic, NamedTuple, TypeVar
+
+from facadex.errors import FacadexError, InputError
+
+T = TypeVar("T")
+V = TypeVar("V")
+
+__all__ = [
+    "Backend",
+    "BoundedCache",
+    "Completed",
+    "DaskBackend",
+    "MissingDependencyError",
+    "ProcessPoolBackend",
+    "SchedulerError",
+    "SerialBackend",
+    "WorkerInitError",
+    "WorkerLostError",
+    "ensure_worker_initialised",
+    "make_backend",
+    "worker_cache",
+    "worker_state",
+]
+
+
+# --------------------------------------------------------------------------- errors
+
+
+class MissingDependencyError(FacadexError, ImportError):
+    """An optional dependency (an extra such as ``facadex[dask]``) is not installed."""
+
+
+class SchedulerError(FacadexError, RuntimeError):
+    """A scheduler that cannot be reached or started."""
+
+
+class WorkerInitError(FacadexError, RuntimeError):
+    """The per-worker initialiser failed: no building can run on that worker."""
+
+
+class WorkerLostError(FacadexError, RuntimeError):
+    """A worker process died (killed, out of memory, a crash in native code) mid-task."""
+
+
+# --------------------------------------------------------------------- worker state
+
+_WORKER_STATE: dict[str, Any] = {}
+_INIT_LOCK = threading.Lock()
+_INIT_DONE: dict[str, str | None] = {}  # init key -> None (ok) or the error message
+
+
+def worker_state() -> dict[str, Any]:
+    """The per-process state dict of the current worker.
+
+    Each worker process has its own; in the serial backend it is the calling process's.
+    Threads of one process (threaded Dask workers) share it, so objects kept here must be
+    safe to share (:class:`BoundedCache` is). Typical use, in a ``worker_init`` hook or
+    lazily inside the work function::
+
+        state = worker_state()
+        if "model" not in state:
+            state["model"] = load_city_model(path)
+
+    >>> worker_state()["example"] = 1
+    >>> worker_state()["example"]
+    1
+    >>> del worker_state()["example"]
+    """
+    return _WORKER_STATE
+
+
+def ensure_worker_initialised(key: str, init: Callable[[], None] | None) -> None:
+    """Run ``init`` once per process for this ``key`` (thread-safe); later calls are free.
+
+    A failed initialiser is remembered: every later call with the same key raises the
+    same :class:`WorkerInitError` at once instead of retrying the (probably expensive)
+    set-up for each building.
+    """
+    if init is None:
+        return
+    with _INIT_LOCK:
+        if key in _INIT_DONE:
+            message = _INIT_DONE[key]
+            if message is not None:
+                raise WorkerInitError(message)
+            return
+        try:
+            init()
+        except Exception as exc:
+            message = f"worker initialisation failed: {type(exc).__name__}: {exc}"
+            _INIT_DONE[key] = message
+            raise WorkerInitError(message) from exc
+        _INIT_DONE[key] = None
+
+
+def _default_sizeof(value: object) -> int:
+    nbytes = getattr(value, "nbytes", None)
+    return int(nbytes) if isinstance(nbytes, int) else 0
+
+
+class BoundedCache(Generic[V]):
+    """A thread-safe least-recently-used cache bounded by item count and, optionally, bytes.
+
+    Parameters
+    ----------
+    max_items
+        Most entries kept (≥ 1).
+    max_bytes
+        Most total size kept, measured by ``sizeof``; ``None`` for no byte bound. An
+        entry larger than ``max_bytes`` on its own is returned but not kept.
+    sizeof
+        Size of one value in bytes; by default ``value.nbytes`` when it has one (numpy
+        arrays), else 0.
+
+    Examples
+    --------
+    >>> cache = BoundedCache(max_items=2)
+    >>> cache.get_or_create("a", lambda: 1), cache.get_or_create("b", lambda: 2)
+    (1, 2)
+    >>> cache.get_or_create("a", lambda: -1)  # hit: the factory is not called
+    1
+    >>> _ = cache.get_or_create("c", lambda: 3)  # evicts "b", the least recently used
+    >>> sorted(cache.keys()), cache.hits, cache.misses, cache.evictions
+    (['a', 'c'], 1, 3, 1)
+    """
+
+    def __init__(
+        self,
+        max_items: int,
+        *,
+        max_bytes: int | None = None,
+        sizeof: Callable[[V], int] | None = None,
+    ) -> None:
+        if int(max_items) < 1:
+            raise InputError(f"BoundedCache max_items must be >= 1, got {max_items}")
+        if max_bytes is not None and int(max_bytes) < 0:
+            raise InputError(f"BoundedCache max_bytes must be >= 0, got {max_bytes}")
+        self.max_items = int(max_items)
+        self.max_bytes = None if max_bytes is None else int(max_bytes)
+        self._sizeof = sizeof or _default_sizeof
+        self._data: OrderedDict[Hashable, tuple[V, int]] = OrderedDict()
+        self._lock = threading.Lock()
+        self.nbytes = 0
+        self.hits = 0
+        self.misses = 0
+        self.evictions = 0
+
+    def __len__(self) -> int:
+        return len(self._data)
+
+    def __contains__(self, key: Hashable) -> bool:
+        return key in self._data
+
+    def keys(self) -> list[Hashable]:
+        """The keys, least recently used first."""
+        with self._lock:
+            return list(self._data)
+
+    def get(self, key: Hashable, default: V | None = None) -> V | None:
+        """The cached value (marking it recently used), or ``default``."""
+        with self._lock:
+            entry = self._data.get(key)
+            if entry is None:
+                self.misses += 1
+                return default
+            self._data.move_to_end(key)
+            self.hits += 1
+            return entry[0]
+
+    def put(self, key: Hashable, value: V) -> None:
+        """Store ``value``, evicting least recently used entries to respect the bounds."""
+        size = int(self._sizeof(value))
+        with self._lock:
+            old = self._data.pop(key, None)
+            if old is not None:
+                self.nbytes -= old[1]
+            if self.max_bytes is not None and size > self.max_bytes:
+                return
+            self._data[key] = (value, size)
+            self.nbytes += size
+            while len(self._data) > self.max_items or (
+                self.max_bytes is not None and self.nbytes > self.max_bytes
+            ):
+                _, (_, evicted_size) = self._data.popitem(last=False)
+                self.nbytes -= evicted_size
+                self.evictions += 1
+
+    def get_or_create(self, key: Hashable, factory: Callable[[], V]) -> V:
+        """The cached value, or ``factory()`` stored and returned.
+
+        The factory runs outside the lock, so two threads missing the same key at once may
+        both build it (the second result replaces the first); that costs time, never
+        correctness.
+        """
+        with self._lock:
+            entry = self._data.get(key)
+            if entry is not None:
+                self._data.move_to_end(key)
+                self.hits += 1
+                return entry[0]
+            self.misses += 1
+        value = factory()
+        self.put(key, value)
+        return value
+
+    def clear(self) -> None:
+        """Drop every entry (the counters stay)."""
+        with self._lock:
+            self._data.clear()
+            self.nbytes = 0
+
+
+def worker_cache(
+    name: str,
+    *,
+    max_items: int,
+    max_bytes: int | None = None,
+    sizeof: Callable[[Any], int] | None = None,
+) -> BoundedCache:
+    """The named :class:`BoundedCache` in :func:`worker_state`, created on first use.
+
+    The bounds of the first call win; later calls return the same cache.
+
+    >>> c = worker_cache("doctest-cache", max_items=4)
+    >>> c is worker_cache("doctest-cache", max_items=99), c.max_items
+    (True, 4)
+    >>> del worker_state()["doctest-cache"]
+    """
+    with _INIT_LOCK:
+        cache = _WORKER_STATE.get(name)
+        if cache is None:
+            cache = BoundedCache(max_items, max_bytes=max_bytes, sizeof=sizeof)
+            _WORKER_STATE[name] = cache
+        elif not isinstance(cache, BoundedCache):
+            raise InputError(f"worker_state()[{name!r}] holds a {type(cache).__name__}, not a cache")
+        return cache
+
+
+# -------------------------------------------------------------------------- backends
+
+
+class Completed(NamedTuple, Generic[T]):
+    """One finished item: ``value`` when the call returned, ``error`` when it raised."""
+
+    item: T
+    value: Any
+    error: Exception | None
+
+
+class Backend(ABC):
+    """Runs a function over items with bounded concurrency; one backend per batch.
+
+    Use as a context manager; :meth:`close` releases processes and connections.
+    """
+
+    name: str = "backend"
+
+    @property
+    @abstractmethod
+    def workers(self) -> int:
+        """How many items may run at the same time."""
+
+    @abstractmethod
+    def map_unordered(self, fn: Callable[[T], Any], items: Iterable[T]) -> Iterator[Completed[T]]:
+        """Yield a :class:`Completed` for each item, in completion order.
+
+        ``fn`` must be picklable for the process and Dask backends. An ``Exception`` raised
+        by ``fn`` (or by the machinery, e.g. a dead worker) comes back as
+        ``Completed.error``; ``BaseException`` such as ``KeyboardInterrupt`` propagates and
+        stops the run. ``items`` is consumed lazily.
+        """
+
+    def close(self) -> None:
+        """Release resources (idempotent)."""
+
+    def __enter__(self) -> Backend:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+    def describe(self) -> str:
+        """A short human-readable description, e.g. ``"process pool (2 workers)"``."""
+        return f"{self.name} ({self.workers} worker{'s' if self.workers != 1 else ''})"
+
+
+class SerialBackend(Backend):
+    """Runs each item in the calling process, one after another (easy to debug)."""
+
+    name = "serial"
+
+    @property
+    def workers(self) -> int:
+        return 1
+
+    def map_unordered(self, fn: Callable[[T], Any], items: Iterable[T]) -> Iterator[Completed[T]]:
+        for item in items:
+            try:
+                value = fn(item)
+            except Exception as exc:
+                yield Completed(item, None, exc)
+            else:
+                yield Completed(item, value, None)
+
+
+# The process pool ships the function once per worker (through the initialiser) rather
+# than once per item: a functools.partial carrying options is pickled `workers` times,
+# not `len(items)` times.
+_INSTALLED: dict[str, Callable[[Any], Any]] = {}
+
+
+def _install(token: str, fn: Callable[[Any], Any]) -> None:
+    _INSTALLED[token] = fn
+
+
+def _run_installed(token: str, item: Any) -> Any:
+    return _INSTALLED[token](item)
+
+
+def _default_start_method() -> str:
+    methods = multiprocessing.get_all_start_methods()
+    # fork is unsafe once threads exist (Dask, rich, BLAS pools); forkserver is as safe
+    # as spawn and starts workers faster on POSIX.
+    return "forkserver" if "forkserver" in methods and sys.platform != "darwin" else "spawn"
+
+
+class ProcessPoolBackend(Backend):
+    """A local :class:`~concurrent.futures.ProcessPoolExecutor` with bounded submissions.
+
+    Parameters
+    ----------
+    workers
+        Number of worker processes (≥ 1).
+    max_inflight
+        Most items submitted and not yet collected; default ``4 * workers``.
+    start_method
+        ``"forkserver"`` (default on Linux) or ``"spawn"``; never ``"fork"`` by default,
+        which is unsafe once the parent has threads.
+
+    When a worker process dies the pool is broken and every item in flight fails with it.
+    The backend then restarts the pool and reruns those items **one at a time**: an item
+    that kills its worker again is reported as :class:`WorkerLostError`, the innocent ones
+    complete normally.
+    """
+
+    name = "process pool"
+
+    def __init__(
+        self, workers: int, *, max_inflight: int | None = None, start_method: str | None = None
+    ) -> None:
+        if int(workers) < 1:
+            raise InputError(f"workers must be >= 1, got {workers}")
+        self._workers = int(workers)
+        self.max_inflight = int(max_inflight) if max_inflight else 4 * self._workers
+        if self.max_inflight < 1:
+            raise InputError(f"max_inflight must be >= 1, got {max_inflight}")
+        self.start_method = start_method or _default_start_method()
+        self.restarts = 0
+        self._executor: ProcessPoolExecutor | None = None
+
+    @property
+    def workers(self) -> int:
+        return self._workers
+
+    def _new_executor(self, token: str, fn: Callable[[Any], Any]) -> ProcessPoolExecutor:
+        return ProcessPoolExecutor(
+            max_workers=self._workers,
+            mp_context=multiprocessing.get_context(self.start_method),
+            initializer=_install,
+            initargs=(token, fn),
+        )
+
+    def _shutdown(self, *, wait_: bool) -> None:
+        if self._executor is not None:
+            self._executor.shutdown(wait=wait_, cancel_futures=True)
+            self._executor = None
+
+    def map_unordered(self, fn: Callable[[T], Any], items: Iterable[T]) -> Iterator[Completed[T]]:
+        token = uuid.uuid4().hex
+        source = iter(items)
+        exhausted = False
+        suspects: deque[T] = deque()  # in flight when a worker died: rerun alone
+        pending: dict[Future, tuple[T, bool]] = {}  # future -> (item, running alone)
+        self._executor = self._new_executor(token, fn)
+        try:
+            while True:
+                if suspects:
+                    if not pending:
+                        item = suspects.popleft()
+                        pending[self._executor.submit(_run_installed, token, item)] = (item, True)
+                else:
+                    while not exhausted and len(pending) < self.max_inflight:
+                        try:
+                            item = next(source)
+                        except StopIteration:
+                            exhausted = True
+                            break
+                        pending[self._executor.submit(_run_installed, token, item)] = (item, False)
+                if not pending:
+                    break
+                done, _ = wait(list(pending), return_when=FIRST_COMPLETED)
+                broken = False
+                for fut in done:
+                    item, alone = pending.pop(fut)
+                    try:
+                        value = fut.result()
+                    except BrokenProcessPool:
+                        broken = True
+                        if alone:
+                            yield Completed(item, None, WorkerLostError(
+                                "the worker process died while running this task "
+                                "(killed, out of memory, or a crash in native code)"))
+                        else:
+                            suspects.append(item)
+                    except Exception as exc:
+                        yield Completed(item, None, exc)
+                    else:
+                        yield Completed(item, value, None)
+                if broken:
+                    for fut, (item, _alone) in list(pending.items()):
+                        if fut.done() and not fut.cancelled() and fut.exception() is None:
+                            yield Completed(item, fut.result(), None)
+                        else:
+                            suspects.append(item)
+                    pending.clear()
+                    self._shutdown(wait_=True)
+                    self._executor = self._new_executor(token, fn)
+                    self.restarts += 1
+        except BaseException:
+            self._shutdown(wait_=False)
+            raise
+        self._shutdown(wait_=True)
+
+    def close(self) -> None:
+        self._shutdown(wait_=False)
+
+
+LOCAL_DASK = "local-dask"
+
+
+def _import_distributed():
+    try:
+        import distributed
+    except ImportError as exc:
+        raise MissingDependencyError(
+            "the Dask scheduler needs the optional Dask dependencies: "
+            "pip install 'facadex[dask]'"
+        ) from exc
+    return distributed
+
+
+class DaskBackend(Backend):
+    """Dask distributed: a scheduler address (``tcp://host:8786``) or a local cluster.
+
+    Parameters
+    ----------
+    address
+        ``"tcp://HOST:PORT"`` (any address ``distributed.Client`` accepts) or
+        ``"local-dask"`` to start a :class:`distributed.LocalCluster` here.
+    workers
+        For ``"local-dask"``: the number of worker processes (one thread each).
+    max_inflight
+        Most futures alive at once; default ``4 ×`` the cluster's total threads, measured
+        when the run starts.
+    processes
+        For ``"local-dask"``: worker processes (default; CPU-bound work needs them to get
+        past the GIL) or threads in this process (quick to start, for tests).
+    timeout_s
+        How long to wait for the scheduler before giving up.
+
+    Results come back to the client, so the result store only needs to be reachable
+    from the machine that calls :func:`facadex.pipeline.batch.run_batch`; the workers need
+    the inputs (city model, panoramas) at the same paths.
+    """
+
+    name = "dask"
+
+    def __init__(
+        self,
+        address: str,
+        *,
+        workers: int = 1,
+        max_inflight: int | None = None,
+        processes: bool = True,
+        timeout_s: float = 30.0,
+    ) -> None:
+        if address != LOCAL_DASK and "://" not in address:
+            raise InputError(
+                f"scheduler {address!r} is neither a Dask address such as "
+                f"'tcp://HOST:8786' nor {LOCAL_DASK!r}"
+            )
+        if int(workers) < 1:
+            raise InputError(f"workers must be >= 1, got {workers}")
+        self.address = address
+        self._n_local = int(workers)
+        self.max_inflight = max_inflight
+        self.processes = processes
+        self.timeout_s = float(timeout_s)
+        self._client = None
+        self._cluster = None
+        self._nthreads = 0
+
+    @property
+    def workers(self) -> int:
+        return self._nthreads or self._n_local
+
+    def describe(self) -> str:
+        where = "local cluster" if self.address == LOCAL_DASK else self.address
+        return f"dask {where} ({self.workers} threads)"
+
+    def _connect(self):
+        if self._client is not None:
+            return self._client
+        distributed = _import_distributed()
+        try:
+            if self.address == LOCAL_DASK:
+                import logging
+
+                self._cluster = distributed.LocalCluster(
+                    n_workers=self._n_local,
+                    threads_per_worker=1,
+                    processes=self.processes,
+                    dashboard_address=None,
+                    silence_logs=logging.ERROR,
+                )
+                self._client = distributed.Client(self._cluster, timeout=self.timeout_s)
+            else:
+                self._client = distributed.Client(self.address, timeout=self.timeout_s)
+        except (OSError, TimeoutError) as exc:
+            self.close()
+            raise SchedulerError(
+                f"cannot reach the Dask scheduler at {self.address}: {exc}"
+            ) from exc
+        return self._client
+
+    def map_unordered(self, fn: Callable[[T], Any], items: Iterable[T]) -> Iterator[Completed[T]]:
+        distributed = _import_distributed()
+        client = self._connect()
+        self._nthreads = max(1, sum(client.nthreads().values()))
+        limit = int(self.max_inflight) if self.max_inflight else 4 * self._nthreads
+        source = iter(items)
+        pending: dict[Any, T] = {}
+        queue = distributed.as_completed()
+
+        def submit_next() -> bool:
+            try:
+                item = next(source)
+            except StopIteration:
+                return False
+            fut = client.submit(fn, item, pure=False)
+            pending[fut] = item
+            queue.add(fut)
+            return True
+
+        try:
+            while len(pending) < limit and submit_next():
+                pass
+            while pending:
+                fut = next(queue)
+                item = pending.pop(fut)
+                try:
+                    value = fut.result()
+                except Exception as exc:
+                    yield Completed(item, None, exc)
+                else:
+                    yield Completed(item, value, None)
+                del fut  # drop our reference so the cluster can forget the result
+                while len(pending) < limit and submit_next():
+                    pass
+        except BaseException:
+            if pending:
+                try:
+                    client.cancel(list(pending))
+                except Exception:
+                    pass
+            raise
+
+    def close(self) -> None:
+        client, cluster = self._client, self._cluster
+        self._client = self._cluster = None
+        if client is not None:
+            try:
+                client.close()
+            except Exception:
+                pass
+        if cluster is not None:
+            try:
+                cluster.close()
+            except Exception:
+                pass
+
+
+def make_backend(
+    workers: int = 1, scheduler: str | None = None, *, max_inflight: int | None = None
+) -> Backend:
+    """The backend for the CLI's ``--workers N`` / ``--scheduler ADDRESS`` options.
+
+    >>> make_backend(1).describe()
+    'serial (1 worker)'
+    >>> make_backend(2).describe()
+    'process pool (2 workers)'
+    >>> make_backend(2, "local-dask").describe()
+    'dask local cluster (2 threads)'
+    """
+    if int(workers) < 1:
+        raise InputError(f"workers must be >= 1, got {workers}")
+    if scheduler is not None:
+        return DaskBackend(scheduler, workers=workers, max_inflight=max_inflight)
+    if int(workers) == 1:
+        return SerialBackend()
+    return ProcessPoolBackend(workers, max_inflight=max_inflight)

@@ -1,0 +1,334 @@
+"""The result store of a batch: one JSON file per building, written atomically.
+
+Layout under the store's root folder::
+
+    manifest.json              the run configuration the results were made with
+    buildings/<name>.json      one TaskOutcome per building
+
+``<name>`` is the building id with every character outside ``[A-Za-z0-9._-]`` percent-
+encoded (``"/"`` → ``%2F``, ``":"`` → ``%3A``; a leading ``"."`` → ``%2E``), so
+``NL.IMBAG.Pand.0503100000013175`` stays readable; over-long names are shortened and
+suffixed with a hash of the id. The id itself is stored inside the file, which is the
+authority: a file whose id does not match its name is never mistaken for another building.
+
+Every write goes through :func:`facadex.fileio.atomic_write_text`, so a file is complete
+or absent; a run killed at any moment loses nothing it had finished. One run writes to a
+store at a time.
+
+The manifest fingerprints the options that shape the results (detector, camera model,
+thresholds, input files...). Resuming into a store made with other options is refused
+(:class:`ManifestMismatchError`) with a message that names the changed keys and says to
+use a new folder or ``--no-resume``; mixing results from two configurations in one output
+would be silently wrong.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import os
+import re
+from collections.abc import Iterator, Mapping
+from pathlib import Path
+from typing import Any, NamedTuple
+from urllib.parse import quote
+
+from facadex.errors import InputError, OutputError
+from facadex.fileio import atomic_write_text
+from facadex.pipeline.batch import BuildingStatus, TaskOutcome
+
+__all__ = ["ManifestMismatchError", "ResultStore", "StoredStatus", "building_file_name"]
+
+MANIFEST_VERSION = 1
+_MAX_STEM = 160  # bytes; leaves room for the ".json" suffix and the temp-file affixes
+_SAFE = re.compile(r"[A-Za-z0-9._-]")
+
+
+class ManifestMismatchError(InputError):
+    """A store holds results made with other options than the ones asked for now."""
+
+
+class StoredStatus(NamedTuple):
+    """The status line of one stored outcome (what resuming needs, without the payload)."""
+
+    status: BuildingStatus
+    reason: str | None
+
+
+def building_file_name(building_id: str) -> str:
+    """The file name (``<stem>.json``) that holds a building's outcome.
+
+    Examples
+    --------
+    >>> building_file_name("NL.IMBAG.Pand.0503100000013175")
+    'NL.IMBAG.Pand.0503100000013175.json'
+    >>> building_file_name("tile/12:b 3")
+    'tile%2F12%3Ab%203.json'
+    >>> building_file_name(".hidden")
+    '%2Ehidden.json'
+    >>> len(building_file_name("x" * 1000)) <= _MAX_STEM + 5
+    True
+    """
+    if not isinstance(building_id, str) or not building_id:
+        raise InputError(f"a building id must be a non-empty string, got {building_id!r}")
+    stem = quote(building_id, safe="-._~").replace("~", "%7E")
+    if stem.startswith("."):
+        stem = "%2E" + stem[1:]
+    if len(stem) > _MAX_STEM:
+        digest = hashlib.sha256(building_id.encode("utf-8")).hexdigest()[:16]
+        stem = f"{stem[: _MAX_STEM - 17]}~{digest}"
+    return stem + ".json"
+
+
+def _canonical(config: Mapping[str, Any]) -> Any:
+    try:
+        return json.loads(json.dumps(dict(config), sort_keys=True, allow_nan=False))
+    except (TypeError, ValueError) as exc:
+        raise InputError(f"the run configuration must be JSON-serialisable: {exc}") from exc
+
+
+def _fingerprint(canonical: Any) -> str:
+    text = json.dumps(canonical, sort_keys=True, separators=(",", ":"))
+    return hashlib.sha256(text.encode("utf-8")).hexdigest()
+
+
+def _changed_keys(old: Mapping[str, Any], new: Mapping[str, Any]) -> list[str]:
+    lines = []
+    for key in sorted(set(old) | set(new)):
+        if key not in old:
+            lines.append(f"{key}: (absent) -> {json.dumps(new[key])}")
+        elif key not in new:
+            lines.append(f"{key}: {json.dumps(old[key])} -> (absent)")
+        elif old[key] != new[key]:
+            lines.append(f"{key}: {json.dumps(old[key])} -> {json.dumps(new[key])}")
+    return lines
+
+
+class ResultStore:
+    """One JSON file per building under ``root``; see the module docstring for the layout.
+
+    Constructing a store touches nothing on disk; :meth:`prepare` (called by
+    :func:`~facadex.pipeline.batch.run_batch`) creates the folders.
+    """
+
+    def __init__(self, root: str | os.PathLike) -> None:
+        self.root = Path(root)
+        self.buildings_dir = self.root / "buildings"
+        self.manifest_path = self.root / "manifest.json"
+
+    def __repr__(self) -> str:
+        return f"ResultStore({str(self.root)!r})"
+
+    # ----------------------------------------------------------------- set-up
+
+    def prepare(self) -> None:
+        """Create the folders, or raise :class:`OutputError` naming the unwritable path."""
+        try:
+            self.buildings_dir.mkdir(parents=True, exist_ok=True)
+        except OSError as exc:
+            raise OutputError(f"cannot create the result store {self.root}: {exc.strerror or exc}") from exc
+        if not os.access(self.buildings_dir, os.W_OK):
+            raise OutputError(f"cannot write to the result store {self.buildings_dir}: permission denied")
+
+    def remove_stale_temp_files(self) -> int:
+        """Delete temporary files left by a process killed mid-write; returns how many.
+
+        Only safe when no other run writes to this store at the same time.
+        """
+        removed = 0
+        for folder in (self.root, self.buildings_dir):
+            if not folder.is_dir():
+                continue
+            for path in folder.glob(".*.tmp"):
+                try:
+                    path.unlink()
+                    removed += 1
+                except FileNotFoundError:
+                    pass
+        return removed
+
+    # ----------------------------------------------------------------- outcomes
+
+    def path_for(self, building_id: str) -> Path:
+        """The file that holds (or will hold) a building's outcome."""
+        return self.buildings_dir / building_file_name(building_id)
+
+    def put(self, outcome: TaskOutcome) -> Path:
+        """Store ``outcome`` atomically, replacing any earlier outcome of that building."""
+        return self.put_json(outcome.building_id, outcome.to_json())
+
+    def put_json(self, building_id: str, text: str) -> Path:
+        """Store an outcome already serialised with :meth:`TaskOutcome.to_json`.
+
+        The batch runner uses this: workers serialise, the main process only writes.
+        Raises :class:`OutputError` when the file cannot be written, or when the file of
+        this name already holds a *different* building (ids that differ only in case on a
+        case-insensitive file system).
+        """
+        path = self.path_for(building_id)
+        if path.exists():
+            other = self._read_id(path)
+            if other is not None and other != building_id:
+                raise OutputError(
+                    f"cannot store building {building_id!r}: {path} already holds building "
+                    f"{other!r} (ids that differ only in case on a case-insensitive file system?)"
+                )
+        return atomic_write_text(path, text)
+
+    def get(self, building_id: str) -> TaskOutcome | None:
+        """The stored outcome of a building, or ``None`` when there is none (or it is unreadable)."""
+        path = self.path_for(building_id)
+        outcome = self._read(path)
+        if outcome is None or outcome.building_id != building_id:
+            return None
+        return outcome
+
+    def __contains__(self, building_id: str) -> bool:
+        return self.get(building_id) is not None
+
+    def delete(self, building_id: str) -> bool:
+        """Remove a building's outcome; returns whether there was one."""
+        try:
+            self.path_for(building_id).unlink()
+            return True
+        except FileNotFoundError:
+            return False
+
+    def clear(self) -> int:
+        """Remove every stored outcome and the manifest; returns how many outcomes went."""
+        removed = 0
+        if self.buildings_dir.is_dir():
+            for path in self.buildings_dir.glob("*.json"):
+                path.unlink(missing_ok=True)
+                removed += 1
+        self.manifest_path.unlink(missing_ok=True)
+        self.remove_stale_temp_files()
+        return removed
+
+    def _files(self) -> Iterator[Path]:
+        if not self.buildings_dir.is_dir():
+            return iter(())
+        return (p for p in sorted(self.buildings_dir.glob("*.json")) if not p.name.startswith("."))
+
+    @staticmethod
+    def _read(path: Path) -> TaskOutcome | None:
+        try:
+            return TaskOutcome.from_json(path.read_text(encoding="utf-8"))
+        except (OSError, ValueError, TypeError, KeyError):
+            return None
+
+    @staticmethod
+    def _read_id(path: Path) -> str | None:
+        try:
+            data = json.loads(path.read_text(encoding="utf-8"))
+            bid = data.get("building_id")
+            return bid if isinstance(bid, str) else None
+        except (OSError, ValueError, AttributeError):
+            return None
+
+    def iter_outcomes(self) -> Iterator[TaskOutcome]:
+        """Every readable stored outcome, one at a time (payloads are not all held at once).
+
+        Unreadable files (hand-edited, or from another program) are passed over; see
+        :meth:`scan` to find them.
+        """
+        for path in self._files():
+            outcome = self._read(path)
+            if outcome is not None:
+                yield outcome
+
+    def scan(self) -> tuple[dict[str, StoredStatus], list[Path]]:
+        """Status and reason of every stored building, and the files that could not be read."""
+        statuses: dict[str, StoredStatus] = {}
+        unreadable: list[Path] = []
+        for path in self._files():
+            outcome = self._read(path)
+            if outcome is None or building_file_name(outcome.building_id) != path.name:
+                unreadable.append(path)
+                continue
+            statuses[outcome.building_id] = StoredStatus(outcome.status, outcome.reason)
+        return statuses, unreadable
+
+    def statuses(self) -> dict[str, StoredStatus]:
+        """``{building_id: (status, reason)}`` for every readable stored outcome."""
+        return self.scan()[0]
+
+    def done_ids(self) -> set[str]:
+        """Ids whose stored status is ``"done"``."""
+        return {bid for bid, s in self.statuses().items() if s.status == "done"}
+
+    def finished_ids(self) -> set[str]:
+        """Ids that a resumed run does not redo: status ``"done"`` or ``"skipped"``.
+
+        A skip (no panorama within reach, ...) follows from the inputs and options, which the
+        manifest pins, so redoing it would give the same answer; failures are retried.
+        """
+        return {bid for bid, s in self.statuses().items() if s.status != "failed"}
+
+    def __len__(self) -> int:
+        return sum(1 for _ in self._files())
+
+    # ----------------------------------------------------------------- manifest
+
+    def read_manifest(self) -> dict[str, Any] | None:
+        """The stored run configuration, or ``None`` when there is no manifest."""
+        try:
+            data = json.loads(self.manifest_path.read_text(encoding="utf-8"))
+        except FileNotFoundError:
+            return None
+        except (OSError, ValueError) as exc:
+            raise InputError(f"cannot read the store manifest {self.manifest_path}: {exc}") from exc
+        if not isinstance(data, dict) or not isinstance(data.get("config"), dict):
+            raise InputError(f"{self.manifest_path} is not a facadex store manifest")
+        return data["config"]
+
+    def write_manifest(self, config: Mapping[str, Any]) -> Path:
+        """Record the run configuration (JSON-serialisable mapping) and its fingerprint."""
+        canonical = _canonical(config)
+        text = json.dumps(
+            {
+                "facadex_store": MANIFEST_VERSION,
+                "fingerprint": _fingerprint(canonical),
+                "config": canonical,
+            },
+            indent=2,
+            sort_keys=True,
+        )
+        return atomic_write_text(self.manifest_path, text + "\n")
+
+    def check_manifest(self, config: Mapping[str, Any]) -> str | None:
+        """Check that results in this store were made with ``config``.
+
+        Returns
+        -------
+        str or None
+            ``None`` when the manifest matches; a note when the store has no manifest and no
+            results yet (a fresh store: the caller writes the manifest).
+
+        Raises
+        ------
+        ManifestMismatchError
+            When the manifest differs (the message lists each changed key, old → new), or
+            when results exist without a manifest. The message says what to do: use a new
+            output folder, or run with ``--no-resume`` to redo everything in this one.
+        """
+        canonical = _canonical(config)
+        stored = self.read_manifest()
+        advice = (
+            "use a new output folder, or run with --no-resume to discard them and start over "
+            "in this one"
+        )
+        if stored is None:
+            n = len(self)
+            if n:
+                raise ManifestMismatchError(
+                    f"the result store {self.root} holds {n} building result(s) but no "
+                    f"manifest, so the options they were made with are unknown; {advice}"
+                )
+            return f"new result store at {self.root}"
+        if stored == canonical:
+            return None
+        changes = "; ".join(_changed_keys(stored, canonical))
+        raise ManifestMismatchError(
+            f"the results in {self.root} were made with other options ({changes}); {advice}"
+        )

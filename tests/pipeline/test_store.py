@@ -1,0 +1,225 @@
+"""ResultStore: file names, atomic round trips, statuses, manifest checks."""
+
+from __future__ import annotations
+
+import json
+import os
+import re
+
+import numpy as np
+import pytest
+from hypothesis import example, given, settings
+from hypothesis import strategies as st
+
+from facadex.errors import InputError, OutputError
+from facadex.pipeline.batch import TaskOutcome
+from facadex.pipeline.store import ManifestMismatchError, ResultStore, building_file_name
+
+NAME_RE = re.compile(r"^[A-Za-z0-9_%~-][A-Za-z0-9._%~-]*\.json$")
+
+
+def _files(root):
+    return sorted(p.relative_to(root).as_posix() for p in root.rglob("*") if p.is_file())
+
+
+# ----------------------------------------------------------------------------- names
+
+
+@pytest.mark.parametrize(
+    ("building_id", "name"),
+    [
+        ("NL.IMBAG.Pand.0503100000013175", "NL.IMBAG.Pand.0503100000013175.json"),
+        ("tile/12", "tile%2F12.json"),
+        ("urn:bag:42", "urn%3Abag%3A42.json"),
+        ("a%2Fb", "a%252Fb.json"),  # a literal "%" is escaped, so this differs from "a/b"
+        ("..", "%2E..json"),
+        ("x~y", "x%7Ey.json"),
+        ("Straße 1", "Stra%C3%9Fe%201.json"),
+    ],
+)
+def test_file_names_known_answers(building_id, name):
+    assert building_file_name(building_id) == name
+
+
+@given(st.lists(st.text(min_size=1, max_size=300), min_size=1, max_size=8, unique=True))
+@example(["a/b", "a%2Fb", "a:b", "a%3Ab"])
+@example(["x" * 400, "x" * 399 + "y"])
+@settings(max_examples=150, deadline=None)
+def test_file_names_are_safe_and_injective(ids):
+    names = [building_file_name(i) for i in ids]
+    assert len(set(names)) == len(ids)
+    for name in names:
+        assert NAME_RE.match(name), name
+        assert len(name.encode()) <= 165
+
+
+@pytest.mark.parametrize("bad", ["", None, 12])
+def test_file_name_rejects_empty_or_non_string(bad):
+    with pytest.raises(InputError, match="non-empty string"):
+        building_file_name(bad)
+
+
+# -------------------------------------------------------------------------- outcomes
+
+
+def test_put_get_round_trip_with_numpy_payload(tmp_path):
+    store = ResultStore(tmp_path / "s")
+    store.prepare()
+    outcome = TaskOutcome.done(
+        "NL.IMBAG.Pand.0503100000013175",
+        {"wwr": np.float64(0.25), "n": np.int64(7), "uv": np.array([[1.0, 2.0], [3.0, 4.5]]),
+         "facades": ("f0", "f1")},
+        seconds=1.5,
+    )
+    path = store.put(outcome)
+    assert path == tmp_path / "s" / "buildings" / "NL.IMBAG.Pand.0503100000013175.json"
+    back = store.get(outcome.building_id)
+    assert back == TaskOutcome.done(
+        outcome.building_id,
+        {"wwr": 0.25, "n": 7, "uv": [[1.0, 2.0], [3.0, 4.5]], "facades": ["f0", "f1"]},
+        seconds=1.5,
+    )
+    assert type(back.payload["n"]) is int
+    assert store.get("absent") is None
+    assert outcome.building_id in store and "absent" not in store
+
+
+def test_statuses_done_finished_and_iteration(tmp_path):
+    store = ResultStore(tmp_path)
+    store.prepare()
+    store.put(TaskOutcome.done("a/1", {"k": 1}))
+    store.put(TaskOutcome.skipped("b:2", "no panorama within 40 m"))
+    store.put(TaskOutcome.failed("c", "ValueError: boom"))
+    store.put(TaskOutcome.done("c", {"k": 3}, reason="retried"))  # replaces the failure
+    store.put(TaskOutcome.failed("d", "RuntimeError: x"))
+    assert store.done_ids() == {"a/1", "c"}
+    assert store.finished_ids() == {"a/1", "b:2", "c"}
+    assert store.statuses()["b:2"] == ("skipped", "no panorama within 40 m")
+    assert store.statuses()["d"].status == "failed"
+    assert sorted(o.building_id for o in store.iter_outcomes()) == ["a/1", "b:2", "c", "d"]
+    assert len(store) == 4
+    assert store.delete("d") and not store.delete("d")
+    assert len(store) == 3
+
+
+def test_unreadable_and_misplaced_files_are_reported_not_trusted(tmp_path):
+    store = ResultStore(tmp_path)
+    store.prepare()
+    store.put(TaskOutcome.done("good"))
+    (store.buildings_dir / "broken.json").write_text('{"facadex_outcome": 1, "building_id": ')
+    # a valid outcome under another building's file name
+    (store.buildings_dir / "elsewhere.json").write_text(TaskOutcome.done("moved").to_json())
+    statuses, unreadable = store.scan()
+    assert set(statuses) == {"good"}
+    assert sorted(p.name for p in unreadable) == ["broken.json", "elsewhere.json"]
+    assert store.get("broken") is None
+
+
+def test_case_collision_is_refused(tmp_path):
+    store = ResultStore(tmp_path)
+    store.prepare()
+    # what a case-insensitive file system does: "b" lands in the file of "B"
+    store.path_for("b").write_text(TaskOutcome.done("B").to_json())
+    with pytest.raises(OutputError, match="already holds building 'B'"):
+        store.put(TaskOutcome.done("b"))
+
+
+def test_failed_write_keeps_old_file_and_leaves_no_temp(tmp_path, monkeypatch):
+    store = ResultStore(tmp_path)
+    store.prepare()
+    store.put(TaskOutcome.done("a", {"v": 1}))
+
+    def broken_replace(src, dst):
+        raise OSError(28, "No space left on device")
+
+    monkeypatch.setattr(os, "replace", broken_replace)
+    with pytest.raises(OutputError, match="No space left on device"):
+        store.put(TaskOutcome.done("a", {"v": 2}))
+    monkeypatch.undo()
+    assert store.get("a").payload == {"v": 1}
+    assert _files(tmp_path) == ["buildings/a.json"]
+
+
+def test_stale_temp_files_removed(tmp_path):
+    store = ResultStore(tmp_path)
+    store.prepare()
+    store.put(TaskOutcome.done("a"))
+    (store.buildings_dir / ".b.json.x1y2.tmp").write_text('{"half')
+    (tmp_path / ".manifest.json.abc.tmp").write_text("")
+    assert store.remove_stale_temp_files() == 2
+    assert _files(tmp_path) == ["buildings/a.json"]
+
+
+def test_prepare_on_unwritable_root(tmp_path):
+    blocker = tmp_path / "file"
+    blocker.write_text("not a folder")
+    with pytest.raises(OutputError, match="cannot create the result store"):
+        ResultStore(blocker / "store").prepare()
+
+
+def test_clear_removes_outcomes_and_manifest(tmp_path):
+    store = ResultStore(tmp_path)
+    store.prepare()
+    store.write_manifest({"detector": "default"})
+    for i in range(3):
+        store.put(TaskOutcome.done(f"b{i}"))
+    assert store.clear() == 3
+    assert store.read_manifest() is None and len(store) == 0
+
+
+# -------------------------------------------------------------------------- manifest
+
+
+def test_manifest_fresh_match_and_mismatch(tmp_path):
+    store = ResultStore(tmp_path)
+    store.prepare()
+    config = {"detector": "default", "camera_model": "spherical", "px_per_m": 20, "max_range_m": 40.0,
+              "buildings": ("a", "b")}
+    assert store.check_manifest(config) == f"new result store at {tmp_path}"
+    store.write_manifest(config)
+    data = json.loads(store.manifest_path.read_text())
+    assert data["facadex_store"] == 1 and len(data["fingerprint"]) == 64
+    assert data["config"]["buildings"] == ["a", "b"]
+    # a tuple and a list are the same option once written as JSON
+    assert store.check_manifest({**config, "buildings": ["a", "b"]}) is None
+    store.put(TaskOutcome.done("a"))
+    changed = {**config, "detector": "classical", "max_range_m": 30.0}
+    del changed["px_per_m"]
+    changed["refine_pose"] = True
+    with pytest.raises(ManifestMismatchError) as info:
+        store.check_manifest(changed)
+    message = str(info.value)
+    assert 'detector: "default" -> "classical"' in message
+    assert "max_range_m: 40.0 -> 30.0" in message
+    assert "px_per_m: 20 -> (absent)" in message
+    assert "refine_pose: (absent) -> true" in message
+    assert "camera_model" not in message
+    assert "use a new output folder, or run with --no-resume" in message
+    assert isinstance(info.value, ValueError)
+
+
+def test_results_without_manifest_are_refused(tmp_path):
+    store = ResultStore(tmp_path)
+    store.prepare()
+    store.put(TaskOutcome.done("a"))
+    with pytest.raises(ManifestMismatchError, match="holds 1 building result.*but no manifest"):
+        store.check_manifest({"detector": "default"})
+
+
+def test_manifest_rejects_unserialisable_config(tmp_path):
+    store = ResultStore(tmp_path)
+    with pytest.raises(InputError, match="JSON-serialisable"):
+        store.write_manifest({"detector": object()})
+    with pytest.raises(InputError, match="JSON-serialisable"):
+        store.check_manifest({"threshold": float("nan")})
+
+
+def test_corrupt_manifest_is_a_clear_error(tmp_path):
+    store = ResultStore(tmp_path)
+    store.prepare()
+    store.manifest_path.write_text("[1, 2")
+    with pytest.raises(InputError, match="cannot read the store manifest"):
+        store.check_manifest({})
+    store.manifest_path.write_text('{"something": "else"}')
+    with pytest.raises(InputError, match="not a facadex store manifest"):
+        store.read_manifest()
