@@ -1,0 +1,48 @@
+"""Decode one 8000×4000 Amsterdam JPEG at full, 1/2, 1/4 and 1/8 scale (median of 5 runs).
+
+Usage: ``python benchmarks/bench_decode.py [IMAGE]`` (default: panorama 000149 in
+../shared/data/amsterdam or $FACADEX_DATA/amsterdam). Prints milliseconds per decode.
+"""
+
+from __future__ import annotations
+
+import os
+import statistics
+import sys
+import time
+from pathlib import Path
+
+from facadex.panorama.decode import decode_panorama, read_panorama_size
+
+
+def default_image() -> Path:
+    root = Path(os.environ.get("FACADEX_DATA", Path(__file__).resolve().parents[1].parent / "shared" / "data"))
+    return root / "amsterdam" / "TMX7316010203-000724_pano_0000_000149.jpg"
+
+
+def main(argv: list[str]) -> int:
+    path = Path(argv[1]) if len(argv) > 1 else default_image()
+    if not path.exists():
+        print(f"image not found: {path}", file=sys.stderr)
+        return 1
+    width, height = read_panorama_size(path)
+    t = []
+    for _ in range(20):
+        t0 = time.perf_counter()
+        read_panorama_size(path)
+        t.append(time.perf_counter() - t0)
+    print(f"{path.name}: {width}×{height}, {path.stat().st_size / 1e6:.1f} MB")
+    print(f"header only            {1000 * statistics.median(t):8.2f} ms")
+    for factor in (1, 2, 4, 8):
+        min_width = width // factor
+        runs = []
+        for _ in range(5):
+            t0 = time.perf_counter()
+            img = decode_panorama(path, min_width=min_width)
+            runs.append(time.perf_counter() - t0)
+        print(f"1/{factor} → {img.shape[1]:>4}×{img.shape[0]:<4}   {1000 * statistics.median(runs):8.1f} ms (median of 5)")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main(sys.argv))

@@ -1,0 +1,311 @@
+"""Panorama image decoding: header reads, JPEG DCT-scaled decoding, an LRU cache.
+
+A façade seen from 20 m needs far fewer pixels than an 8000 × 4000 panorama holds, so
+facadex decodes each panorama once, at the lowest power-of-two reduction (1, 1/2, 1/4,
+1/8) whose width still reaches what the façades need. For JPEG this uses libjpeg's DCT
+scaling (PIL ``Image.draft``), which skips most of the inverse DCT work; other formats are
+decoded in full and reduced with a box filter (``Image.reduce``) so that every format
+gives the same sizes.
+
+Images come back as RGB ``uint8`` arrays ``(H, W, 3)``, read-only (they may be shared
+through :class:`PanoramaCache`; call ``.copy()`` to modify one).
+
+Truncated files are errors even when some other library has set PIL's global
+``ImageFile.LOAD_TRUNCATED_IMAGES``: JPEG and PNG files are checked for their end marker
+before decoding.
+"""
+
+from __future__ import annotations
+
+import math
+import threading
+from collections import OrderedDict
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from facadex.errors import ImageError
+
+#: Reductions JPEG DCT scaling offers (libjpeg also has 3/8 etc.; PIL's draft uses these).
+REDUCTIONS: tuple[int, ...] = (1, 2, 4, 8)
+
+
+def _open(path: Path):
+    from PIL import Image, UnidentifiedImageError
+
+    try:
+        return Image.open(path)
+    except FileNotFoundError as exc:
+        raise ImageError(f"panorama image {path} does not exist") from exc
+    except UnidentifiedImageError as exc:
+        raise ImageError(f"{path} is not an image PIL can read") from exc
+    except Image.DecompressionBombError as exc:
+        raise ImageError(f"{path}: {exc}") from exc
+    except OSError as exc:
+        raise ImageError(f"cannot open {path}: {exc}") from exc
+
+
+def read_panorama_size(path) -> tuple[int, int]:
+    """``(width, height)`` of an image from its header, without decoding the pixels.
+
+    Raises
+    ------
+    ImageError
+        When the file is missing or not an image.
+    """
+    path = Path(path)
+    im = _open(path)
+    try:
+        return int(im.size[0]), int(im.size[1])
+    finally:
+        im.close()
+
+
+def check_equirectangular_size(width: int, height: int, path=None) -> None:
+    """Raise :class:`ImageError` unless ``width == 2 · height`` within one pixel.
+
+    >>> check_equirectangular_size(8000, 4000)
+    """
+    if width <= 0 or height <= 0 or abs(width - 2 * height) > 1:
+        where = f"{path}: " if path is not None else ""
+        raise ImageError(
+            f"{where}{width}×{height} is not a 2:1 equirectangular panorama (width must be twice the height)"
+        )
+
+
+def reduction_for(width: int, min_width: int | None) -> int:
+    """Largest factor in :data:`REDUCTIONS` with ``ceil(width / factor) >= min_width``.
+
+    ``min_width=None`` (or one above ``width``) gives 1: the full image.
+
+    >>> reduction_for(8000, 2000), reduction_for(8000, 2001), reduction_for(8000, None)
+    (4, 2, 1)
+    """
+    if min_width is None:
+        return 1
+    if min_width <= 0:
+        raise ImageError(f"min_width must be positive, got {min_width}")
+    for f in sorted(REDUCTIONS, reverse=True):
+        if math.ceil(width / f) >= min_width:
+            return f
+    return 1
+
+
+def decoded_width(width: int, min_width: int | None) -> int:
+    """Width :func:`decode_panorama` returns for an image ``width`` wide.
+
+    >>> decoded_width(8000, 1500)
+    2000
+    """
+    return math.ceil(width / reduction_for(width, min_width))
+
+
+def _check_complete(path: Path, fmt: str | None) -> None:
+    """Refuse JPEG/PNG files whose end marker is missing (a truncated download)."""
+    try:
+        with open(path, "rb") as fh:
+            fh.seek(0, 2)
+            size = fh.tell()
+            fh.seek(max(0, size - 1024))
+            tail = fh.read()
+    except OSError as exc:
+        raise ImageError(f"cannot read {path}: {exc}") from exc
+    if fmt == "JPEG" and b"\xff\xd9" not in tail:
+        raise ImageError(f"{path} is truncated: the JPEG end-of-image marker is missing ({size} bytes)")
+    if fmt == "PNG" and b"IEND" not in tail:
+        raise ImageError(f"{path} is truncated: the PNG IEND chunk is missing ({size} bytes)")
+
+
+def decode_panorama(path, *, min_width: int | None = None) -> np.ndarray:
+    """Decode an equirectangular panorama as RGB ``uint8``, as small as ``min_width`` allows.
+
+    Parameters
+    ----------
+    path : path-like
+    min_width : int, optional
+        The smallest width the caller needs. The image is decoded at the lowest reduction
+        1/2ᵏ (k ≤ 3) whose width is still ``>= min_width``; ``None`` decodes in full. A
+        ``min_width`` above the file's width gives the full image (never upsampled).
+
+    Returns
+    -------
+    (H, W, 3) uint8, read-only, ``W == 2H`` within one pixel.
+
+    Raises
+    ------
+    ImageError
+        Missing, unreadable, truncated or corrupt files; images that are not 2:1 (the
+        message names the file and its size).
+    """
+    from PIL import Image
+
+    path = Path(path)
+    im = _open(path)
+    try:
+        width, height = im.size
+        check_equirectangular_size(width, height, path)
+        factor = reduction_for(width, min_width)
+        target = (math.ceil(width / factor), math.ceil(height / factor))
+        fmt = im.format
+        _check_complete(path, fmt)
+        if fmt == "JPEG" and factor > 1:
+            im.draft("RGB", target)
+        try:
+            im.load()
+        except (OSError, SyntaxError, ValueError, IndexError, Image.DecompressionBombError) as exc:
+            raise ImageError(f"{path} is corrupt or truncated: {exc}") from exc
+        if im.mode != "RGB":
+            im = im.convert("RGB")
+        if im.size != target:
+            f = im.size[0] // target[0]
+            if f > 1:
+                im = im.reduce(f)
+            if im.size != target:
+                im = im.resize(target, Image.Resampling.BOX)
+        arr = np.asarray(im)
+    finally:
+        im.close()
+    if arr.dtype != np.uint8 or arr.ndim != 3 or arr.shape[2] != 3:
+        raise ImageError(f"{path}: decoded to {arr.dtype} {arr.shape}, expected (H, W, 3) uint8")
+    if arr.flags.writeable:
+        arr.flags.writeable = False
+    return arr
+
+
+@dataclass(frozen=True)
+class CacheStats:
+    """Counters of a :class:`PanoramaCache`."""
+
+    hits: int
+    misses: int
+    entries: int
+    bytes: int
+    max_bytes: int
+    evictions: int
+
+
+class PanoramaCache:
+    """A thread-safe LRU cache of decoded panoramas, bounded by bytes.
+
+    Keyed by ``(resolved path, decoded width)``. :meth:`decode` returns a cached image or
+    decodes it (once, even when several threads ask for the same key at the same time).
+    An image larger than ``max_bytes`` is returned but not kept.
+
+    Examples
+    --------
+    >>> cache = PanoramaCache(max_bytes=200 * 2**20)      # about two 8000×4000 RGB images
+    >>> cache.stats().entries
+    0
+    """
+
+    def __init__(self, max_bytes: int):
+        if max_bytes < 0:
+            raise ValueError(f"max_bytes must be >= 0, got {max_bytes}")
+        self.max_bytes = int(max_bytes)
+        self._items: OrderedDict[tuple[str, int], np.ndarray] = OrderedDict()
+        self._sizes: dict[str, tuple[int, int]] = {}
+        self._inflight: dict[tuple[str, int], threading.Event] = {}
+        self._lock = threading.Lock()
+        self._bytes = 0
+        self.hits = 0
+        self.misses = 0
+        self.evictions = 0
+
+    @staticmethod
+    def _key_path(path) -> str:
+        return str(Path(path).resolve())
+
+    def __len__(self) -> int:
+        with self._lock:
+            return len(self._items)
+
+    @property
+    def current_bytes(self) -> int:
+        with self._lock:
+            return self._bytes
+
+    def stats(self) -> CacheStats:
+        with self._lock:
+            return CacheStats(self.hits, self.misses, len(self._items), self._bytes, self.max_bytes, self.evictions)
+
+    def clear(self) -> None:
+        with self._lock:
+            self._items.clear()
+            self._bytes = 0
+
+    def get(self, path, width: int) -> np.ndarray | None:
+        """The cached image of ``path`` decoded at ``width``, or None (counts a hit or miss)."""
+        key = (self._key_path(path), int(width))
+        with self._lock:
+            img = self._items.get(key)
+            if img is None:
+                self.misses += 1
+                return None
+            self._items.move_to_end(key)
+            self.hits += 1
+            return img
+
+    def put(self, path, image: np.ndarray) -> None:
+        """Store ``image`` (decoded from ``path``) under its width; evict least recently used."""
+        key = (self._key_path(path), int(image.shape[1]))
+        with self._lock:
+            self._store(key, image)
+
+    def _store(self, key, image: np.ndarray) -> None:
+        nbytes = int(image.nbytes)
+        if nbytes > self.max_bytes:
+            return
+        old = self._items.pop(key, None)
+        if old is not None:
+            self._bytes -= int(old.nbytes)
+        self._items[key] = image
+        self._bytes += nbytes
+        while self._bytes > self.max_bytes and self._items:
+            _, ev = self._items.popitem(last=False)
+            self._bytes -= int(ev.nbytes)
+            self.evictions += 1
+
+    def _size_of(self, kp: str) -> tuple[int, int]:
+        with self._lock:
+            size = self._sizes.get(kp)
+        if size is None:
+            size = read_panorama_size(kp)
+            with self._lock:
+                self._sizes[kp] = size
+        return size
+
+    def decode(self, path, *, min_width: int | None = None) -> np.ndarray:
+        """Cached :func:`decode_panorama`: the same arguments give the same array object."""
+        kp = self._key_path(path)
+        width = decoded_width(self._size_of(kp)[0], min_width)
+        key = (kp, width)
+        while True:
+            with self._lock:
+                img = self._items.get(key)
+                if img is not None:
+                    self._items.move_to_end(key)
+                    self.hits += 1
+                    return img
+                ev = self._inflight.get(key)
+                if ev is None:
+                    self.misses += 1
+                    ev = threading.Event()
+                    self._inflight[key] = ev
+                    break
+            ev.wait()
+            with self._lock:  # the decoder may have failed or not kept it: decode ourselves
+                if key not in self._items and key not in self._inflight:
+                    self.misses += 1
+                    ev = threading.Event()
+                    self._inflight[key] = ev
+                    break
+        try:
+            img = decode_panorama(kp, min_width=min_width)
+            with self._lock:
+                self._store(key, img)
+            return img
+        finally:
+            with self._lock:
+                self._inflight.pop(key, None)
+            ev.set()
