@@ -1,0 +1,403 @@
+"""Procedural textures evaluated analytically at metric coordinates, and photo textures.
+
+Every texture here is a pure function of the surface coordinates (metres) and a seed, so a
+pixel's colour does not depend on the camera: the same wall point has the same colour in
+every panorama (a requirement for cross-view tests). Colours are float32 RGB in [0, 1]
+(linear-ish; the renderer applies exposure and converts to uint8 at the end).
+
+* :func:`value_noise` / :func:`fbm`: hashed lattice noise (no global state, no tables);
+* :class:`FacadeAppearance`: how one façade looks (material, colours, frames, glass,
+  curtains, doors, weathering), drawn by :func:`random_appearance`;
+* :func:`wall_rgb`: brick with mortar and bond, plaster, stone blocks, panels or
+  cladding, with plinth, cornice bands, streaks and dirt;
+* :class:`ImageTexture` and :func:`facade_texture_from_image`: texture a façade with a
+  real photo (e.g. a CMP rectified façade) whose opening boxes become the truth;
+  :func:`load_cmp_facade` reads a CMP image with its boxes.
+"""
+
+from __future__ import annotations
+
+import xml.etree.ElementTree as ET
+from dataclasses import dataclass, field, replace
+from pathlib import Path
+
+import numpy as np
+
+from facadex.errors import ImageError, InputError
+from facadex.reconstruct.opening import Opening, rectangle_uv
+
+MATERIALS: tuple[str, ...] = ("brick", "plaster", "stone", "panel", "cladding", "image")
+
+
+# ---------------------------------------------------------------------------------------
+# noise
+# ---------------------------------------------------------------------------------------
+def hash01(ix, iy, seed: int) -> np.ndarray:
+    """Hash integer lattice coordinates to float32 in [0, 1); vectorised, stateless.
+
+    >>> a = hash01(np.array([0, 1, -5]), np.array([0, 0, 7]), 3)
+    >>> bool(((a >= 0) & (a < 1)).all()), bool(np.array_equal(a, hash01(np.array([0, 1, -5]), np.array([0, 0, 7]), 3)))
+    (True, True)
+    """
+    x = np.asarray(ix).astype(np.int64).astype(np.uint32)
+    y = np.asarray(iy).astype(np.int64).astype(np.uint32)
+    h = x * np.uint32(0x8DA6B343) ^ y * np.uint32(0xD8163841) ^ np.uint32((seed * 0x9E3779B1 + 0x7F4A7C15) & 0xFFFFFFFF)
+    h ^= h >> np.uint32(15)
+    h *= np.uint32(0x2C1B3C6D)
+    h ^= h >> np.uint32(12)
+    h *= np.uint32(0x297A2D39)
+    h ^= h >> np.uint32(15)
+    return (h >> np.uint32(8)).astype(np.float32) * np.float32(1.0 / (1 << 24))
+
+
+def value_noise(x, y, seed: int) -> np.ndarray:
+    """Smooth value noise in [0, 1) at real coordinates (lattice spacing 1)."""
+    x = np.asarray(x, dtype=np.float32)
+    y = np.asarray(y, dtype=np.float32)
+    x0 = np.floor(x)
+    y0 = np.floor(y)
+    fx = x - x0
+    fy = y - y0
+    fx = fx * fx * (3 - 2 * fx)
+    fy = fy * fy * (3 - 2 * fy)
+    ix = x0.astype(np.int64)
+    iy = y0.astype(np.int64)
+    a = hash01(ix, iy, seed)
+    b = hash01(ix + 1, iy, seed)
+    c = hash01(ix, iy + 1, seed)
+    d = hash01(ix + 1, iy + 1, seed)
+    return (a + (b - a) * fx) * (1 - fy) + (c + (d - c) * fx) * fy
+
+
+def fbm(x, y, seed: int, octaves: int = 3) -> np.ndarray:
+    """Fractal sum of :func:`value_noise` octaves, normalised to [0, 1)."""
+    x = np.asarray(x, dtype=np.float32)
+    y = np.asarray(y, dtype=np.float32)
+    total = np.zeros(np.broadcast(x, y).shape, np.float32)
+    amp, norm, f = 1.0, 0.0, 1.0
+    for k in range(octaves):
+        total += amp * value_noise(x * f, y * f, seed + 101 * k)
+        norm += amp
+        amp *= 0.5
+        f *= 2.03
+    return total / norm
+
+
+# ---------------------------------------------------------------------------------------
+# appearance
+# ---------------------------------------------------------------------------------------
+@dataclass(frozen=True)
+class ImageTexture:
+    """A photo laid on a façade: image column 0 at ``u_range[0]``, row 0 at ``v_range[1]``.
+
+    Attributes
+    ----------
+    rgb : (H, W, 3) uint8
+    u_range, v_range : (float, float)
+        The façade rectangle (metres) the image covers; outside it the façade's procedural
+        material shows.
+    """
+
+    rgb: np.ndarray
+    u_range: tuple[float, float]
+    v_range: tuple[float, float]
+
+    def __post_init__(self):
+        rgb = np.asarray(self.rgb)
+        if rgb.ndim != 3 or rgb.shape[2] != 3 or rgb.dtype != np.uint8:
+            raise ImageError(f"an image texture must be (H, W, 3) uint8; got {rgb.shape} {rgb.dtype}")
+        if not (self.u_range[1] > self.u_range[0] and self.v_range[1] > self.v_range[0]):
+            raise InputError(f"image texture ranges must be increasing; got {self.u_range}, {self.v_range}")
+        object.__setattr__(self, "rgb", rgb)
+
+    def sample(self, u, v) -> tuple[np.ndarray, np.ndarray]:
+        """Bilinear colours at (u, v): ``(N, 3)`` float32 in [0, 1] and an inside mask."""
+        h, w = self.rgb.shape[:2]
+        (u0, u1), (v0, v1) = self.u_range, self.v_range
+        x = (np.asarray(u, np.float64) - u0) / (u1 - u0) * w - 0.5
+        y = (v1 - np.asarray(v, np.float64)) / (v1 - v0) * h - 0.5
+        inside = (x >= -0.5) & (x <= w - 0.5) & (y >= -0.5) & (y <= h - 0.5)
+        x = np.clip(x, 0, w - 1)
+        y = np.clip(y, 0, h - 1)
+        x0 = np.minimum(np.floor(x).astype(np.int64), w - 2 if w > 1 else 0)
+        y0 = np.minimum(np.floor(y).astype(np.int64), h - 2 if h > 1 else 0)
+        fx = (x - x0).astype(np.float32)[:, None]
+        fy = (y - y0).astype(np.float32)[:, None]
+        x1 = np.minimum(x0 + 1, w - 1)
+        y1 = np.minimum(y0 + 1, h - 1)
+        img = self.rgb
+        a, b = img[y0, x0].astype(np.float32), img[y0, x1].astype(np.float32)
+        c, d = img[y1, x0].astype(np.float32), img[y1, x1].astype(np.float32)
+        out = ((a + (b - a) * fx) * (1 - fy) + (c + (d - c) * fx) * fy) * np.float32(1.0 / 255.0)
+        return out, inside
+
+
+@dataclass(frozen=True)
+class FacadeAppearance:
+    """How one façade looks. Colours are RGB triples in [0, 1]; lengths in metres.
+
+    ``material`` is one of :data:`MATERIALS`; ``image`` (an :class:`ImageTexture`) replaces
+    the procedural wall *and* openings where it covers the façade ("image" material).
+    """
+
+    material: str = "plaster"
+    base_rgb: tuple[float, float, float] = (0.8, 0.78, 0.72)
+    mortar_rgb: tuple[float, float, float] = (0.75, 0.73, 0.7)
+    brick_m: tuple[float, float] = (0.21, 0.065)
+    joint_m: float = 0.012
+    noise_amp: float = 0.12
+    weathering: float = 0.3
+    plinth_m: float = 0.0
+    plinth_rgb: tuple[float, float, float] = (0.3, 0.3, 0.32)
+    band_v_m: tuple[float, ...] = ()
+    band_rgb: tuple[float, float, float] = (0.85, 0.84, 0.8)
+    band_m: float = 0.2
+    frame_rgb: tuple[float, float, float] = (0.95, 0.95, 0.93)
+    frame_m: float = 0.07
+    mullion: str = "cross"  # none | cross | vertical | transom | grid
+    glass_rgb: tuple[float, float, float] = (0.55, 0.62, 0.66)
+    reflectivity: float = 0.5
+    interior_rgb: tuple[float, float, float] = (0.08, 0.08, 0.09)
+    curtain_prob: float = 0.3
+    blind_prob: float = 0.2
+    curtain_rgb: tuple[float, float, float] = (0.85, 0.82, 0.75)
+    door_rgb: tuple[float, float, float] = (0.25, 0.15, 0.1)
+    door_style: str = "panel"  # panel | glass | plain
+    reveal_m: float = 0.12
+    sill_rgb: tuple[float, float, float] = (0.8, 0.8, 0.78)
+    seed: int = 0
+    image: ImageTexture | None = field(default=None, compare=False)
+
+
+_BRICKS = [(0.45, 0.2, 0.14), (0.55, 0.27, 0.18), (0.38, 0.18, 0.14), (0.6, 0.45, 0.3), (0.28, 0.16, 0.13),
+           (0.7, 0.58, 0.4), (0.5, 0.33, 0.25)]
+_PLASTERS = [(0.88, 0.86, 0.8), (0.93, 0.9, 0.78), (0.75, 0.74, 0.72), (0.86, 0.78, 0.64), (0.7, 0.78, 0.8),
+             (0.9, 0.8, 0.78), (0.6, 0.58, 0.55), (0.95, 0.95, 0.94)]
+_PANELS = [(0.35, 0.36, 0.38), (0.55, 0.56, 0.58), (0.2, 0.21, 0.23), (0.75, 0.72, 0.66), (0.45, 0.32, 0.22),
+           (0.62, 0.2, 0.16)]
+_FRAMES = [(0.95, 0.95, 0.93), (0.12, 0.12, 0.12), (0.1, 0.22, 0.15), (0.45, 0.3, 0.2), (0.6, 0.6, 0.62),
+           (0.85, 0.82, 0.72)]
+_DOORS = [(0.25, 0.15, 0.1), (0.08, 0.15, 0.1), (0.08, 0.08, 0.1), (0.5, 0.1, 0.08), (0.15, 0.2, 0.35),
+          (0.45, 0.32, 0.2), (0.7, 0.7, 0.7)]
+
+
+def _jitter(rng, rgb, amount=0.06):
+    return tuple(float(x) for x in np.clip(np.asarray(rgb) * (1 + rng.uniform(-amount, amount, 3)), 0, 1))
+
+
+def random_appearance(rng: np.random.Generator, style: str, *, floor_lines_m=()) -> FacadeAppearance:
+    """Draw a façade appearance for a building style ("canal", "modern", "shop", "plain")."""
+    if style == "canal":
+        material = rng.choice(["brick", "brick", "brick", "plaster", "stone"])
+    elif style == "modern":
+        material = rng.choice(["panel", "cladding", "plaster", "brick", "stone"])
+    else:
+        material = rng.choice(["brick", "plaster", "stone", "panel", "cladding"])
+    material = str(material)
+    pal = {"brick": _BRICKS, "plaster": _PLASTERS, "stone": _PLASTERS, "panel": _PANELS, "cladding": _PANELS}[material]
+    base = _jitter(rng, pal[rng.integers(len(pal))], 0.1)
+    mortar = _jitter(rng, (0.8, 0.78, 0.74) if rng.random() < 0.7 else (0.35, 0.34, 0.33))
+    brick_w = rng.uniform(0.18, 0.24) if material == "brick" else rng.uniform(0.4, 0.9)
+    brick_h = rng.uniform(0.05, 0.075) if material == "brick" else rng.uniform(0.25, 0.45)
+    if material == "panel":
+        brick_w, brick_h = rng.uniform(0.9, 2.5), rng.uniform(0.6, 3.0)
+    if material == "cladding":
+        brick_w, brick_h = rng.uniform(2.0, 5.0), rng.uniform(0.1, 0.3)
+    bands = tuple(float(v) for v in floor_lines_m) if rng.random() < 0.35 else ()
+    return FacadeAppearance(
+        material=material,
+        base_rgb=base,
+        mortar_rgb=mortar,
+        brick_m=(float(brick_w), float(brick_h)),
+        joint_m=float(rng.uniform(0.008, 0.015) if material == "brick" else rng.uniform(0.005, 0.02)),
+        noise_amp=float(rng.uniform(0.05, 0.25)),
+        weathering=float(rng.uniform(0.0, 0.8)),
+        plinth_m=float(rng.choice([0.0, rng.uniform(0.3, 0.9)])),
+        plinth_rgb=_jitter(rng, (0.3, 0.3, 0.32), 0.3),
+        band_v_m=bands,
+        band_rgb=_jitter(rng, (0.88, 0.87, 0.83), 0.1),
+        band_m=float(rng.uniform(0.1, 0.35)),
+        frame_rgb=_jitter(rng, _FRAMES[rng.integers(len(_FRAMES))], 0.05),
+        frame_m=float(rng.uniform(0.04, 0.12)),
+        mullion=str(rng.choice(["none", "cross", "vertical", "transom", "grid"], p=[0.3, 0.25, 0.2, 0.15, 0.1])),
+        glass_rgb=_jitter(rng, (0.5, 0.58, 0.62), 0.15),
+        reflectivity=float(rng.uniform(0.2, 0.85)),
+        interior_rgb=_jitter(rng, (0.07, 0.07, 0.08), 0.5),
+        curtain_prob=float(rng.uniform(0.0, 0.6)),
+        blind_prob=float(rng.uniform(0.0, 0.4)),
+        curtain_rgb=_jitter(rng, (0.85, 0.82, 0.75), 0.2),
+        door_rgb=_jitter(rng, _DOORS[rng.integers(len(_DOORS))], 0.1),
+        door_style=str(rng.choice(["panel", "glass", "plain"])),
+        reveal_m=float(rng.uniform(0.0, 0.25)),
+        sill_rgb=_jitter(rng, (0.8, 0.8, 0.78), 0.15),
+        seed=int(rng.integers(1 << 30)),
+    )
+
+
+# ---------------------------------------------------------------------------------------
+# wall texture
+# ---------------------------------------------------------------------------------------
+def _masonry(u, v, bw, bh, joint, seed, stagger=0.5):
+    """Brick-like blocks: per-block id hash and a joint mask."""
+    ph = bh + joint
+    pw = bw + joint
+    row = np.floor(v / ph)
+    off = np.where(np.mod(row, 2) == 1, stagger * pw, 0.0)
+    col = np.floor((u + off) / pw)
+    fu = (u + off) - col * pw
+    fv = v - row * ph
+    is_joint = (fu > bw) | (fv > bh)
+    return hash01(col.astype(np.int64), row.astype(np.int64), seed), is_joint
+
+
+def wall_rgb(app: FacadeAppearance, u, v) -> np.ndarray:
+    """Wall colour at façade coordinates ``(u, v)`` (metres), ``(N, 3)`` float32 in [0, 1]."""
+    u = np.asarray(u, dtype=np.float32).ravel()
+    v = np.asarray(v, dtype=np.float32).ravel()
+    base = np.asarray(app.base_rgb, np.float32)
+    s = app.seed
+    if app.material == "brick":
+        h, joint = _masonry(u, v, app.brick_m[0], app.brick_m[1], app.joint_m, s)
+        shade = 1.0 + app.noise_amp * 2.0 * (h - 0.5)
+        hue = hash01(np.floor(u / 0.23).astype(np.int64), np.floor(v / 0.077).astype(np.int64), s + 7)
+        rgb = base[None] * shade[:, None] * (1.0 + 0.08 * (hue[:, None] - 0.5) * np.array([1.0, -0.5, -1.0], np.float32))
+        rgb = np.where(joint[:, None], np.asarray(app.mortar_rgb, np.float32)[None], rgb)
+    elif app.material == "stone":
+        h, joint = _masonry(u, v, app.brick_m[0], app.brick_m[1], app.joint_m, s, stagger=0.37)
+        rgb = base[None] * (1.0 + app.noise_amp * (h - 0.5))[:, None]
+        rgb = np.where(joint[:, None], base[None] * 0.72, rgb)
+    elif app.material in ("panel", "cladding"):
+        h, joint = _masonry(u, v, app.brick_m[0], app.brick_m[1], app.joint_m, s, stagger=0.0 if app.material == "panel" else 0.3)
+        rgb = base[None] * (1.0 + 0.6 * app.noise_amp * (h - 0.5))[:, None]
+        rgb = np.where(joint[:, None], base[None] * 0.45, rgb)
+    else:  # plaster (and the fallback of "image" outside its photo)
+        rgb = np.broadcast_to(base[None], (len(u), 3)).copy()
+    grain = fbm(u * 3.0, v * 3.0, s + 11, 2) - 0.5
+    blotch = fbm(u * 0.35, v * 0.35, s + 13, 3) - 0.5
+    rgb = rgb * (1.0 + (0.25 * app.noise_amp * grain + 0.8 * app.noise_amp * blotch))[:, None]
+    if app.band_v_m:
+        bands = np.asarray(app.band_v_m, np.float32)
+        near = np.min(np.abs(v[:, None] - bands[None]), axis=1) < 0.5 * app.band_m
+        rgb = np.where(near[:, None], np.asarray(app.band_rgb, np.float32)[None] * (1 + 0.05 * grain[:, None]), rgb)
+    if app.plinth_m > 0:
+        rgb = np.where((v < app.plinth_m)[:, None], np.asarray(app.plinth_rgb, np.float32)[None] * (1 + 0.2 * grain[:, None]), rgb)
+    if app.weathering > 0:
+        streak = value_noise(u * 6.0, v * 0.15, s + 17) * value_noise(u * 1.1, v * 0.4, s + 19)
+        dirt = np.exp(-np.maximum(v, 0.0) / 0.7) * 0.35 + 0.45 * streak
+        rgb = rgb * (1.0 - app.weathering * dirt)[:, None]
+    return np.clip(rgb, 0.0, 1.0).astype(np.float32)
+
+
+def roof_rgb(base_rgb, a, b, seed: int, tiled: bool) -> np.ndarray:
+    """Roof colour at in-plane coordinates (``b`` up the slope): tiles or gravel."""
+    a = np.asarray(a, np.float32).ravel()
+    b = np.asarray(b, np.float32).ravel()
+    base = np.asarray(base_rgb, np.float32)
+    if tiled:
+        h, joint = _masonry(a, b, 0.24, 0.3, 0.02, seed)
+        rgb = base[None] * (0.85 + 0.3 * h)[:, None]
+        fv = np.mod(b, 0.32) / 0.32
+        rgb = rgb * (0.75 + 0.25 * fv)[:, None]
+        rgb = np.where(joint[:, None], base[None] * 0.5, rgb)
+    else:
+        rgb = base[None] * (0.85 + 0.3 * fbm(a * 4, b * 4, seed, 2))[:, None]
+    return np.clip(rgb, 0, 1).astype(np.float32)
+
+
+# ---------------------------------------------------------------------------------------
+# photo textures
+# ---------------------------------------------------------------------------------------
+def facade_texture_from_image(
+    image,
+    boxes_px,
+    kinds,
+    *,
+    facade_id: str,
+    u_range: tuple[float, float],
+    v_range: tuple[float, float],
+) -> tuple[ImageTexture, list[Opening]]:
+    """Lay a rectified façade photo on a façade and turn its opening boxes into truth.
+
+    Parameters
+    ----------
+    image : (H, W, 3) uint8
+        RGB photo of a rectified façade (row 0 at the top).
+    boxes_px : (K, 4) array_like
+        Opening boxes ``(x0, y0, x1, y1)`` in image pixels (edges, not centres:
+        ``0 <= x0 < x1 <= W``).
+    kinds : sequence of {"window", "door"}
+        One per box.
+    facade_id : str
+    u_range, v_range : (float, float)
+        The façade rectangle, metres, that the whole image covers.
+
+    Returns
+    -------
+    (ImageTexture, list of Opening)
+        Set ``FacadeAppearance(material="image", image=texture)`` on the façade and use the
+        openings as its truth (see :meth:`facadex.synthetic.scene.Scene.with_facade_photo`).
+
+    Examples
+    --------
+    >>> img = np.zeros((100, 50, 3), np.uint8)
+    >>> tex, ops = facade_texture_from_image(img, [[10, 20, 20, 40]], ["window"], facade_id="b/0",
+    ...                                      u_range=(0.0, 5.0), v_range=(0.0, 10.0))
+    >>> ops[0].bounds
+    (1.0, 6.0, 2.0, 8.0)
+    """
+    rgb = np.asarray(image)
+    tex = ImageTexture(rgb, (float(u_range[0]), float(u_range[1])), (float(v_range[0]), float(v_range[1])))
+    boxes = np.asarray(boxes_px, dtype=np.float64).reshape(-1, 4)
+    kinds = list(kinds)
+    if len(kinds) != len(boxes):
+        raise InputError(f"need one kind per box; got {len(kinds)} kinds for {len(boxes)} boxes")
+    h, w = rgb.shape[:2]
+    su = (u_range[1] - u_range[0]) / w
+    sv = (v_range[1] - v_range[0]) / h
+    openings = []
+    for (x0, y0, x1, y1), kind in zip(boxes, kinds):
+        if not (x1 > x0 and y1 > y0):
+            raise InputError(f"box {(x0, y0, x1, y1)} is empty")
+        u0, u1 = u_range[0] + x0 * su, u_range[0] + x1 * su
+        v0, v1 = v_range[1] - y1 * sv, v_range[1] - y0 * sv
+        openings.append(Opening(facade_id, kind, rectangle_uv(u0, v0, u1, v1)))
+    return tex, openings
+
+
+def load_cmp_facade(jpg_path) -> tuple[np.ndarray, np.ndarray, list[str]]:
+    """Read a CMP Facade Database image and its window/door boxes.
+
+    Returns the RGB image ``(H, W, 3)`` uint8, boxes ``(K, 4)`` in pixels
+    ``(x0, y0, x1, y1)`` and their kinds ("window", "door"), from the ``.xml`` beside the
+    ``.jpg`` (normalised ``<x>`` and ``<y>`` pairs, label 3 = window, 4 = door).
+    """
+    import cv2
+
+    path = Path(jpg_path)
+    bgr = cv2.imread(str(path), cv2.IMREAD_COLOR)
+    if bgr is None:
+        raise ImageError(f"cannot read image {path}")
+    rgb = cv2.cvtColor(bgr, cv2.COLOR_BGR2RGB)
+    xml_path = path.with_suffix(".xml")
+    try:
+        root = ET.fromstring("<root>" + xml_path.read_text(encoding="utf-8", errors="replace") + "</root>")
+    except (OSError, ET.ParseError) as exc:
+        raise InputError(f"cannot read CMP boxes {xml_path}: {exc}") from exc
+    h, w = rgb.shape[:2]
+    boxes, kinds = [], []
+    for obj in root.iter("object"):
+        label = (obj.findtext("labelname") or "").strip()
+        if label not in ("window", "door"):
+            continue
+        xs = sorted(float(x.text) for x in obj.iter("x"))
+        ys = sorted(float(y.text) for y in obj.iter("y"))
+        if len(xs) < 2 or len(ys) < 2:
+            continue
+        boxes.append([xs[0] * w, ys[0] * h, xs[-1] * w, ys[-1] * h])
+        kinds.append(label)
+    return rgb, np.asarray(boxes, dtype=np.float64).reshape(-1, 4), kinds
+
+
+def with_image(app: FacadeAppearance, texture: ImageTexture) -> FacadeAppearance:
+    """The same appearance with a photo laid on it."""
+    return replace(app, material="image", image=texture)
