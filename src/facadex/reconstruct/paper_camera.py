@@ -285,19 +285,48 @@ def perspective_crop(
     return PerspectiveCrop(image, valid, facade_mask, pin, facade.facade_id, panorama_id)
 
 
-def fill_polygons(polygons_xy: Iterable[np.ndarray], shape: tuple[int, int], shift: int = 8) -> np.ndarray:
+def fill_polygons(polygons_xy: Iterable[np.ndarray], shape: tuple[int, int]) -> np.ndarray:
     """Rasterise polygons in pixel coordinates (centres at integers) into a bool mask.
 
-    Vertices are rounded to ``1 / 2**shift`` px for ``cv2.fillPoly``; a pixel is set when
-    its centre is inside (OpenCV's rule on the boundary).
-    """
-    import cv2
+    A pixel is set when its centre lies inside a polygon (even-odd rule, per polygon; the
+    union over polygons), with the half-open rule on edges (``x_a <= col < x_b`` between
+    the crossings of the row, ``y_min <= row < y_max`` for an edge), so that two polygons
+    sharing an edge never both claim a pixel. Exact, unlike ``cv2.fillPoly``, which also
+    draws the outline and so grows every polygon by about half a pixel.
 
-    mask = np.zeros(shape, dtype=np.uint8)
-    pts = [np.round(np.asarray(p, dtype=np.float64) * (1 << shift)).astype(np.int32).reshape(-1, 1, 2) for p in polygons_xy]
-    if pts:
-        cv2.fillPoly(mask, pts, 1, lineType=cv2.LINE_8, shift=shift)
-    return mask.astype(bool)
+    >>> m = fill_polygons([np.array([[10.2, 5.0], [19.8, 5.0], [19.8, 15.0], [10.2, 15.0]])], (30, 30))
+    >>> int(m.sum()), np.nonzero(m.any(0))[0][[0, -1]].tolist()
+    (90, [11, 19])
+    """
+    H, W = int(shape[0]), int(shape[1])
+    mask = np.zeros((H, W), dtype=bool)
+    for poly in polygons_xy:
+        p = np.asarray(poly, dtype=np.float64).reshape(-1, 2)
+        if len(p) < 3 or not np.all(np.isfinite(p)):
+            raise GeometryError(f"cannot rasterise a polygon with {len(p)} vertices or non-finite ones")
+        r0 = max(0, int(np.ceil(p[:, 1].min())))
+        r1 = min(H - 1, int(np.floor(p[:, 1].max())))
+        if r1 < r0 or p[:, 0].max() < -0.5 or p[:, 0].min() > W - 0.5:
+            continue
+        rows = np.arange(r0, r1 + 1, dtype=np.float64)[:, None]
+        x0, y0 = p[:, 0], p[:, 1]
+        x1, y1 = np.roll(x0, -1), np.roll(y0, -1)
+        cross = (y0 <= rows) != (y1 <= rows)
+        with np.errstate(divide="ignore", invalid="ignore"):
+            xs = np.where(cross, x0 + (rows - y0) * (x1 - x0) / (y1 - y0), np.inf)
+        xs.sort(axis=1)
+        a, b = xs[:, 0::2], xs[:, 1::2]
+        k = min(a.shape[1], b.shape[1])
+        a, b = a[:, :k], b[:, :k]
+        ok = np.isfinite(a) & np.isfinite(b)
+        ri = np.broadcast_to(np.arange(len(rows))[:, None], a.shape)[ok]
+        start = np.clip(np.ceil(a[ok]), 0, W).astype(np.int64)
+        stop = np.clip(np.ceil(b[ok]), 0, W).astype(np.int64)
+        diff = np.zeros((len(rows), W + 1), dtype=np.int32)
+        np.add.at(diff, (ri, start), 1)
+        np.add.at(diff, (ri, stop), -1)
+        mask[r0 : r1 + 1] |= np.cumsum(diff[:, :W], axis=1) > 0
+    return mask
 
 
 # --------------------------------------------------------------------------------------
