@@ -1,0 +1,50 @@
+"""``facadex validate FILE``: CityJSON 2.0 schema + geometric checks (see facadex.citymodel.validate)."""
+
+from __future__ import annotations
+
+import json
+import sys
+from pathlib import Path
+
+import click
+
+
+@click.command("validate")
+@click.argument("file", type=click.Path(dir_okay=False, path_type=Path))
+@click.option("--json", "json_out", type=click.Path(dir_okay=False, path_type=Path), default=None,
+              help="Write every error as JSON to this file.")
+@click.option("--no-schema", is_flag=True, help="Skip the CityJSON 2.0 JSON-schema check.")
+@click.option("--no-geometry", is_flag=True, help="Skip the geometric and semantic checks.")
+@click.option("--tol", "tol_m", type=float, default=0.01, show_default=True,
+              help="Planarity and opening tolerance in metres.")
+def validate(file: Path, json_out: Path | None, no_schema: bool, no_geometry: bool, tol_m: float) -> None:
+    """Check FILE (CityJSON 2.0 or CityJSONSeq) against the schema and geometry rules.
+
+    Prints one line per error (object, surface, rule, message). Exit status: 0 valid,
+    1 invalid, 2 when FILE cannot be read as CityJSON.
+    """
+    from facadex.citymodel.validate import summarize
+    from facadex.citymodel.validate import validate as run_validate
+    from facadex.errors import FacadexError
+    from facadex.fileio import atomic_write_text
+
+    try:
+        errors = run_validate(file, schema=not no_schema, geometry=not no_geometry, tol_m=tol_m)
+    except FacadexError as exc:
+        click.echo(f"facadex validate: error: {exc}", err=True)
+        sys.exit(2)
+    if json_out is not None:
+        payload = {
+            "file": str(file),
+            "valid": not errors,
+            "counts": summarize(errors),
+            "errors": [e.to_dict() for e in errors],
+        }
+        atomic_write_text(json_out, json.dumps(payload, indent=1) + "\n")
+    for e in errors:
+        click.echo(str(e))
+    if errors:
+        counts = ", ".join(f"{k} {v}" for k, v in sorted(summarize(errors).items()))
+        click.echo(f"{file}: INVALID, {len(errors)} error(s): {counts}", err=True)
+        sys.exit(1)
+    click.echo(f"{file}: valid", err=True)

@@ -1,0 +1,58 @@
+"""The ``facadex validate`` command: exit codes, one line per error, the --json report."""
+
+from __future__ import annotations
+
+import json
+
+from click.testing import CliRunner
+
+from facadex.cli.main import cli
+from tests.citymodel.test_validate import WINDOW, box_lod3
+
+
+def _run(*args):
+    return CliRunner().invoke(cli, ["validate", *map(str, args)])
+
+
+def test_valid_file_exits_0(tmp_path):
+    path = tmp_path / "box.city.json"
+    path.write_text(json.dumps(box_lod3()))
+    out = tmp_path / "report.json"
+    res = _run(path, "--json", out)
+    assert res.exit_code == 0, res.output
+    report = json.loads(out.read_text())
+    assert report["valid"] is True and report["errors"] == [] and report["counts"] == {}
+
+
+def test_invalid_file_exits_1_with_a_line_per_error(tmp_path):
+    doc = box_lod3()
+    g = doc["CityObjects"]["B1-0"]["geometry"][0]
+    g["boundaries"][0][WINDOW][0].reverse()
+    g["lod"] = "7"
+    path = tmp_path / "broken.city.json"
+    path.write_text(json.dumps(doc))
+    out = tmp_path / "report.json"
+    res = _run(path, "--json", out, "--no-schema")
+    assert res.exit_code == 1
+    report = json.loads(out.read_text())
+    lines = [ln for ln in res.stdout.splitlines() if ln.strip()]
+    assert len(lines) == len(report["errors"]) >= 3
+    assert any(ln.startswith("object B1-0, geometry 0, surface 0/6: opening_orientation:") for ln in lines)
+    assert any(": lod:" in ln for ln in lines)
+    assert not any(e["rule"] == "schema" for e in report["errors"])  # --no-schema
+    flipped = [e for e in report["errors"] if e["rule"] == "opening_orientation"]
+    assert flipped == [{"object_id": "B1-0", "geometry_index": 0, "surface": [0, WINDOW],
+                        "rule": "opening_orientation", "message": flipped[0]["message"]}]
+    # with the schema the lod is also a schema error
+    res = _run(path)
+    assert res.exit_code == 1 and ": schema: " in res.stdout
+
+
+def test_not_json_exits_2(tmp_path):
+    path = tmp_path / "bad.city.json"
+    path.write_text("this is not json")
+    res = _run(path)
+    assert res.exit_code == 2
+    assert "not JSON" in res.output
+    res = _run(tmp_path / "missing.city.json")
+    assert res.exit_code == 2 and "cannot read" in res.output
