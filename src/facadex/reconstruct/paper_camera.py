@@ -675,7 +675,11 @@ def corner_error_study(
 
 
 def corner_error_table(rows: Sequence[CornerErrorRow]) -> str:
-    """A markdown table of :func:`corner_error_study` rows: paper median / max, exact max."""
+    """A markdown table of :func:`corner_error_study` rows.
+
+    Each cell: the paper camera's median / max corner error, and the exact camera's max,
+    in metres (rounded so that the table is the same on every platform).
+    """
     dists = sorted({r.distance_m for r in rows})
     angles = sorted({r.angle_deg for r in rows})
     cell = {(r.distance_m, r.angle_deg): r for r in rows}
@@ -689,6 +693,6 @@ def corner_error_table(rows: Sequence[CornerErrorRow]) -> str:
             if r is None or not np.isfinite(r.paper_median_m):
                 parts.append("n/a")
             else:
-                parts.append(f"{r.paper_median_m:.2f} / {r.paper_max_m:.2f} (exact {r.exact_max_m:.0e})")
+                parts.append(f"{r.paper_median_m:.2f} / {r.paper_max_m:.2f} (exact {r.exact_max_m:.3f})")
         lines.append(f"| {d:g} m | " + " | ".join(parts) + " |")
     return "\n".join(lines)
