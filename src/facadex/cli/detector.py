@@ -1,0 +1,68 @@
+"""``facadex evaluate-detector`` and ``facadex train-detector``: thin commands over
+:mod:`facadex.detect.evaluate` and :mod:`facadex.training.train`."""
+
+from __future__ import annotations
+
+import json
+import os
+from pathlib import Path
+
+import click
+
+from facadex.errors import InputError
+
+
+def _data_root(data: str | None) -> str:
+    if data:
+        return data
+    env = os.environ.get("FACADEX_DATA")
+    if env:
+        return env
+    guess = Path.cwd().parent / "shared" / "data"
+    if guess.is_dir():
+        return str(guess)
+    raise InputError("where is the CMP data? pass --data or set FACADEX_DATA")
+
+
+@click.command("evaluate-detector")
+@click.option("--detector", "specs", multiple=True, default=("default", "classical"), show_default=True,
+              help="Backend spec(s): default, onnx:PATH, classical, oracle. Repeat to compare.")
+@click.option("--split", default="val", show_default=True, type=click.Choice(["val", "train", "toy"]))
+@click.option("--data", default=None, help="CMP folder or data root (default: $FACADEX_DATA or ../shared/data).")
+@click.option("--limit", type=int, default=None, help="Only the first N images of the split.")
+@click.option("--threads", type=int, default=2, show_default=True, help="onnxruntime intra-op threads.")
+@click.option("--json", "json_out", type=click.Path(dir_okay=False), default=None, help="Write the rows as JSON.")
+def evaluate_detector(specs, split, data, limit, threads, json_out):
+    """Score detector backends: pixel IoU, instance P/R/F1@0.5 and AP50 per class."""
+    from facadex.detect.evaluate import evaluate, format_table
+    from facadex.detect.registry import get_detector
+    from facadex.fileio import atomic_write_text
+
+    root = None if split == "toy" else _data_root(data)
+    rows = [evaluate(get_detector(s, threads=threads), split, root, limit) for s in specs]
+    click.echo(format_table(rows))
+    if json_out:
+        atomic_write_text(json_out, json.dumps(rows, indent=1))
+
+
+@click.command("train-detector")
+@click.option("--out", required=True, type=click.Path(file_okay=False), help="Output folder.")
+@click.option("--data", default=None, help="CMP folder or data root.")
+@click.option("--epochs", type=int, default=140, show_default=True)
+@click.option("--minutes", type=float, default=50.0, show_default=True, help="Wall-clock budget.")
+@click.option("--device", type=click.Choice(["cpu", "cuda"]), default="cpu", show_default=True)
+@click.option("--threads", type=int, default=2, show_default=True, help="torch threads.")
+def train_detector(out, data, epochs, minutes, device, threads):
+    """Train the window/door model on CMP, export ONNX and write the model card (needs torch)."""
+    try:
+        import torch  # noqa: F401
+    except ImportError as exc:
+        raise InputError("training needs torch: pip install 'facadex[train]' (torch==2.13.0)") from exc
+    import logging
+
+    from facadex.training.train import run
+
+    logging.basicConfig(level=logging.INFO, format="%(asctime)s %(message)s")
+    path = run(out, _data_root(data), epochs, minutes, device, threads)
+    click.echo(f"model: {path}")
+    click.echo(f"card:  {Path(out) / 'MODEL_CARD.md'}")

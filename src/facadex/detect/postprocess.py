@@ -1,0 +1,378 @@
+"""Masks to openings: the post-processing shared by the ONNX and classical backends.
+
+Input: per-pixel class probabilities ``(3, H, W)`` (background, window, door) of a
+rectified façade image, its validity mask and its pixel size. Output:
+:class:`~facadex.detect.base.Detection` instances. The steps, each with a knob in
+:class:`PostprocessConfig`:
+
+1. **Opening mask**: ``P(window) + P(door) ≥ threshold``, cleaned by a morphological
+   opening of ``open_m`` metres.
+2. **Components**, then **invalid areas**: a component whose pixels lie mostly
+   (``> max_invalid_fraction``) under the invalid mask is dropped; the rest keep only
+   their valid pixels, so no opening extends into what was not seen.
+3. **Touching neighbours split**: a component's column (row) profile of mean opening
+   probability is searched for a valley deeper than ``valley_ratio`` of the peaks on both
+   sides with at least ``min_part_m`` on each side; the component is cut there, and the
+   parts are searched again (a mullion between two windows that the mask merged).
+4. **Shape**: the robust rectangle of a part is the span of rows / columns whose fill
+   reaches ``extent_fraction`` of the part's fullest row / column (a stray pixel does not
+   move an edge). Edges are then refined to the strongest image-gradient line within
+   ``refine_m`` (the paper's corner step, done on edges) when that line is clearly
+   stronger than its surroundings and does not step into invalid pixels. When the part
+   fills less than ``rect_fill_min`` of its rectangle (an arched top, a round window) it
+   becomes a simplified contour polygon instead (tolerance ``polygon_tol_m``).
+5. **Kind**: door when the door probability outweighs the window probability in the part
+   *and* the part touches the bottom of the visible façade (within ``door_bottom_m``) or
+   is at least ``door_min_tall_m`` tall; otherwise window.
+6. **Plausible sizes in metres** (:data:`SIZE_LIMITS_M`): windows 0.3–6 m wide and
+   0.3–6 m tall, doors 0.6–4 m wide and 1.5–5 m tall, any opening ≥ 0.1 m²; a "door" out
+   of its limits is judged as a window, and what fits neither is dropped.
+
+Polygons are in pixel coordinates ``(x=col, y=row)``, pixel centres at integers, so a
+rectangle covering columns ``c0..c1`` spans ``x ∈ [c0 − 0.5, c1 + 0.5]``. Vertices run
+counter-clockwise in the façade's (u, v) frame, i.e. clockwise on screen (y down).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from facadex.detect.base import Detection
+from facadex.errors import InputError
+
+#: (width min, width max, height min, height max) in metres, per kind.
+SIZE_LIMITS_M = {"window": (0.3, 6.0, 0.3, 6.0), "door": (0.6, 4.0, 1.5, 5.0)}
+MIN_AREA_M2 = 0.1
+
+
+@dataclass(frozen=True)
+class PostprocessConfig:
+    threshold: float = 0.5
+    open_m: float = 0.1
+    max_invalid_fraction: float = 0.5
+    valley_ratio: float = 0.55
+    min_part_m: float = 0.3
+    extent_fraction: float = 0.5
+    refine_edges: bool = True
+    refine_m: float = 0.1
+    rect_fill_min: float = 0.8
+    polygon_tol_m: float = 0.05
+    door_bottom_m: float = 0.6
+    door_min_tall_m: float = 1.8
+    min_score: float = 0.3
+
+
+def check_inputs(image: np.ndarray | None, valid: np.ndarray, m_per_px: float, shape=None):
+    """Validate the detector inputs named in :mod:`facadex.detect.base`; returns (H, W)."""
+    valid = np.asarray(valid)
+    if valid.ndim != 2:
+        raise InputError(f"valid must be (H, W) bool; got shape {valid.shape}")
+    if image is not None:
+        image = np.asarray(image)
+        if image.ndim != 3 or image.shape[2] != 3 or image.dtype != np.uint8:
+            raise InputError(f"image must be (H, W, 3) uint8 RGB; got {image.shape} {image.dtype}")
+        if image.shape[:2] != valid.shape:
+            raise InputError(f"image {image.shape[:2]} and valid {valid.shape} differ in size")
+    if shape is not None and tuple(shape) != valid.shape:
+        raise InputError(f"label image {tuple(shape)} and valid {valid.shape} differ in size")
+    if not (np.isfinite(m_per_px) and m_per_px > 0):
+        raise InputError(f"m_per_px must be a positive number; got {m_per_px!r}")
+    return valid.shape
+
+
+def rectangle_px(c0: float, r0: float, c1: float, r1: float) -> np.ndarray:
+    """Rectangle polygon covering pixel columns ``c0..c1`` and rows ``r0..r1`` (inclusive).
+
+    >>> rectangle_px(2, 3, 4, 5).tolist()
+    [[1.5, 5.5], [4.5, 5.5], [4.5, 2.5], [1.5, 2.5]]
+    """
+    x0, x1, y0, y1 = c0 - 0.5, c1 + 0.5, r0 - 0.5, r1 + 0.5
+    return np.array([[x0, y1], [x1, y1], [x1, y0], [x0, y0]], dtype=np.float64)
+
+
+def polygon_area(poly: np.ndarray) -> float:
+    """Unsigned shoelace area."""
+    x, y = poly[:, 0], poly[:, 1]
+    return float(0.5 * abs(np.dot(x, np.roll(y, -1)) - np.dot(y, np.roll(x, -1))))
+
+
+# ---------------------------------------------------------------------------- splitting
+def _valley_cut(profile: np.ndarray, ratio: float, min_part: int) -> int | None:
+    """Index to cut a 1-D profile at its deepest qualifying valley, or None."""
+    n = len(profile)
+    if n < 2 * min_part + 1:
+        return None
+    left_max = np.maximum.accumulate(profile)
+    right_max = np.maximum.accumulate(profile[::-1])[::-1]
+    idx = np.arange(n)
+    ok = (idx >= min_part) & (idx < n - min_part)
+    depth = np.minimum(left_max, right_max)
+    ok &= profile < ratio * depth
+    if not ok.any():
+        return None
+    score = np.where(ok, profile / np.maximum(depth, 1e-9), np.inf)
+    best = np.flatnonzero(score <= score.min() + 1e-6)
+    run = best[best - best[0] == np.arange(len(best))]  # the first run of minima
+    return int((run[0] + run[-1] + 1) // 2)
+
+
+def split_component(support: np.ndarray, min_part: int, ratio: float, depth: int = 0) -> list[tuple[slice, slice]]:
+    """Recursively cut a (h, w) soft support map at profile valleys.
+
+    Returns the parts as (row slice, column slice) windows of ``support``.
+
+    >>> s = np.zeros((10, 21)); s[:, :10] = 1; s[:, 11:] = 1; s[:, 10] = 0.2
+    >>> [(p[1].start, p[1].stop) for p in split_component(s, 3, 0.55)]
+    [(0, 10), (10, 21)]
+    """
+    h, w = support.shape
+    if depth > 6 or h == 0 or w == 0:
+        return [(slice(0, h), slice(0, w))]
+    col = support.mean(axis=0)
+    row = support.mean(axis=1)
+    cut_c = _valley_cut(col, ratio, min_part)
+    cut_r = _valley_cut(row, ratio, min_part)
+    # the deeper valley first
+    cands = []
+    if cut_c is not None:
+        cands.append((col[cut_c] / max(col.max(), 1e-9), 1, cut_c))
+    if cut_r is not None:
+        cands.append((row[cut_r] / max(row.max(), 1e-9), 0, cut_r))
+    if not cands:
+        return [(slice(0, h), slice(0, w))]
+    _, axis, cut = min(cands)
+    out = []
+    if axis == 1:
+        for a, b in ((0, cut), (cut, w)):
+            for rs, cs in split_component(support[:, a:b], min_part, ratio, depth + 1):
+                out.append((rs, slice(cs.start + a, cs.stop + a)))
+    else:
+        for a, b in ((0, cut), (cut, h)):
+            for rs, cs in split_component(support[a:b, :], min_part, ratio, depth + 1):
+                out.append((slice(rs.start + a, rs.stop + a), cs))
+    return out
+
+
+# ---------------------------------------------------------------------------- shapes
+def robust_extent(mask: np.ndarray, fraction: float) -> tuple[int, int, int, int] | None:
+    """``(r0, r1, c0, c1)`` inclusive: rows / columns filled ≥ fraction of the fullest one."""
+    rows = mask.sum(axis=1)
+    cols = mask.sum(axis=0)
+    if rows.max() == 0:
+        return None
+    rr = np.flatnonzero(rows >= fraction * rows.max())
+    cc = np.flatnonzero(cols >= fraction * cols.max())
+    return int(rr[0]), int(rr[-1]), int(cc[0]), int(cc[-1])
+
+
+def _refine_edge(grad_line: np.ndarray, pos: float, reach: int, lo: float, hi: float) -> float:
+    """Move an edge at boundary ``pos`` (between pixels) to the strongest gradient nearby.
+
+    ``grad_line[k]`` is the mean gradient across the boundary between pixel k and k+1.
+    """
+    k0 = int(round(pos - 0.5))  # boundary index: between pixel k0 and k0 + 1
+    a, b = max(0, k0 - reach), min(len(grad_line) - 1, k0 + reach)
+    if b <= a:
+        return pos
+    seg = grad_line[a:b + 1]
+    k = int(np.argmax(seg))
+    if seg[k] < 1.5 * np.median(grad_line[max(0, k0 - 4 * reach):k0 + 4 * reach + 1]) or seg[k] < 4.0:
+        return pos
+    new = a + k + 0.5
+    return float(min(max(new, lo), hi))
+
+
+def refine_rectangle(grey: np.ndarray, valid: np.ndarray, box, reach: int):
+    """Refine ``box = (x0, y0, x1, y1)`` (pixel-edge coordinates) on image gradients.
+
+    Each edge moves at most ``reach`` pixels, to the line of strongest mean gradient
+    along that edge, never into invalid pixels.
+    """
+    x0, y0, x1, y1 = box
+    h, w = grey.shape
+    r0, r1 = int(round(y0 + 0.5)), int(round(y1 - 0.5))
+    c0, c1 = int(round(x0 + 0.5)), int(round(x1 - 0.5))
+    r0, c0 = max(r0, 0), max(c0, 0)
+    r1, c1 = min(r1, h - 1), min(c1, w - 1)
+    if r1 - r0 < 2 or c1 - c0 < 2:
+        return box
+    ra, rb = max(0, r0 - reach - 1), min(h, r1 + reach + 2)
+    ca, cb = max(0, c0 - reach - 1), min(w, c1 + reach + 2)
+    g = grey[ra:rb, ca:cb].astype(np.float32)
+    gx = np.abs(np.diff(g, axis=1))[r0 - ra:r1 - ra + 1].mean(axis=0)  # boundaries between columns
+    gy = np.abs(np.diff(g, axis=0))[:, c0 - ca:c1 - ca + 1].mean(axis=1)
+    # positions in crop coordinates: boundary index k ↔ x = k + 0.5 (crop), global +ca
+    span_w = (x1 - x0) * 0.6
+    span_h = (y1 - y0) * 0.6
+    nx0 = _refine_edge(gx, x0 - ca, reach, -0.5, x1 - ca - span_w) + ca
+    nx1 = _refine_edge(gx, x1 - ca, reach, x0 - ca + span_w, cb - ca - 0.5) + ca
+    ny0 = _refine_edge(gy, y0 - ra, reach, -0.5, y1 - ra - span_h) + ra
+    ny1 = _refine_edge(gy, y1 - ra, reach, y0 - ra + span_h, rb - ra - 0.5) + ra
+
+    def grows_into_invalid(a, b, rows: bool):
+        lo, hi = int(round(min(a, b) + 0.5)), int(round(max(a, b) - 0.5))
+        if hi < lo:
+            return False
+        if rows:
+            strip = valid[max(lo, 0):hi + 1, max(c0, 0):c1 + 1]
+        else:
+            strip = valid[max(r0, 0):r1 + 1, max(lo, 0):hi + 1]
+        return strip.size > 0 and not strip.all()
+
+    if nx0 < x0 and grows_into_invalid(nx0, x0, False):
+        nx0 = x0
+    if nx1 > x1 and grows_into_invalid(x1, nx1, False):
+        nx1 = x1
+    if ny0 < y0 and grows_into_invalid(ny0, y0, True):
+        ny0 = y0
+    if ny1 > y1 and grows_into_invalid(y1, ny1, True):
+        ny1 = y1
+    return nx0, ny0, nx1, ny1
+
+
+def contour_polygon(mask: np.ndarray, tol_px: float, offset=(0, 0)) -> np.ndarray | None:
+    """Simplified outer contour of a binary mask as a polygon, area-matched to the pixels."""
+    import cv2
+
+    m = np.ascontiguousarray(mask.astype(np.uint8))
+    contours, _ = cv2.findContours(m, cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_NONE)
+    if not contours:
+        return None
+    c = max(contours, key=cv2.contourArea)
+    c = cv2.approxPolyDP(c, max(tol_px, 0.5), True)[:, 0, :].astype(np.float64)
+    if len(c) < 3:
+        return None
+    area = polygon_area(c)
+    if area <= 0:
+        return None
+    centre = c.mean(axis=0)
+    c = centre + (c - centre) * np.sqrt(mask.sum() / area)  # contours run on pixel centres
+    c = c + np.asarray(offset, dtype=np.float64)
+    return _orient(c)
+
+
+def _orient(poly: np.ndarray) -> np.ndarray:
+    """Clockwise on screen (y down) = counter-clockwise in (u, v)."""
+    x, y = poly[:, 0], poly[:, 1]
+    signed = 0.5 * (np.dot(x, np.roll(y, -1)) - np.dot(y, np.roll(x, -1)))
+    return poly[::-1].copy() if signed > 0 else poly
+
+
+# ---------------------------------------------------------------------------- kinds, sizes
+def judge_kind(door_vote: float, window_vote: float, bottom_gap_m: float, height_m: float,
+               width_m: float, cfg: PostprocessConfig) -> str | None:
+    """Window, door or None (implausible), from the class vote and the geometry."""
+    kind = "window"
+    if door_vote > window_vote and (bottom_gap_m <= cfg.door_bottom_m or height_m >= cfg.door_min_tall_m):
+        kind = "door"
+    for k in ((kind, "window") if kind == "door" else ("window",)):
+        wmin, wmax, hmin, hmax = SIZE_LIMITS_M[k]
+        if wmin <= width_m <= wmax and hmin <= height_m <= hmax and width_m * height_m >= MIN_AREA_M2:
+            return k
+    return None
+
+
+def _bottom_of_valid(valid: np.ndarray) -> np.ndarray:
+    """Per column: the lowest valid row (−1 where a column has none)."""
+    h = valid.shape[0]
+    any_v = valid.any(axis=0)
+    last = h - 1 - np.argmax(valid[::-1], axis=0)
+    return np.where(any_v, last, -1)
+
+
+# ---------------------------------------------------------------------------- main entry
+def probabilities_to_detections(probs: np.ndarray, valid: np.ndarray, m_per_px: float,
+                                image: np.ndarray | None = None,
+                                cfg: PostprocessConfig = PostprocessConfig()) -> list[Detection]:
+    """Openings from class probabilities ``(3, H, W)`` (background, window, door).
+
+    See the module text for the steps. ``image`` (RGB uint8) is used only to refine
+    rectangle edges on its gradients; without it the edges stay where the mask puts them.
+    """
+    import cv2
+    from scipy import ndimage
+
+    probs = np.asarray(probs, dtype=np.float32)
+    if probs.ndim != 3 or probs.shape[0] != 3:
+        raise InputError(f"probs must be (3, H, W); got {probs.shape}")
+    check_inputs(image, valid, m_per_px, probs.shape[1:])
+    valid = np.asarray(valid, dtype=bool)
+    p_open = probs[1] + probs[2]
+    mask = p_open >= cfg.threshold
+    k = int(round(cfg.open_m / m_per_px)) | 1  # odd: an even kernel shifts the mask
+    if k >= 3:
+        ker = cv2.getStructuringElement(cv2.MORPH_RECT, (k, k))
+        mask = cv2.morphologyEx(mask.astype(np.uint8), cv2.MORPH_OPEN, ker).astype(bool)
+    labels, n = ndimage.label(mask)
+    if n == 0:
+        return []
+    grey = None
+    if image is not None and cfg.refine_edges:
+        grey = cv2.cvtColor(np.ascontiguousarray(image), cv2.COLOR_RGB2GRAY)
+    bottom = _bottom_of_valid(valid)
+    min_part = max(2, int(round(cfg.min_part_m / m_per_px)))
+    reach = max(1, int(round(cfg.refine_m / m_per_px)))
+    tol = cfg.polygon_tol_m / m_per_px
+    out: list[Detection] = []
+    for lab_id, sl in enumerate(ndimage.find_objects(labels), start=1):
+        if sl is None:
+            continue
+        comp = labels[sl] == lab_id
+        v = valid[sl]
+        if (comp & ~v).sum() > cfg.max_invalid_fraction * comp.sum():
+            continue
+        comp &= v
+        support = np.where(comp, p_open[sl], 0.0)
+        for rs, cs in split_component(support, min_part, cfg.valley_ratio):
+            part = comp[rs, cs]
+            if part.sum() < 4:
+                continue
+            r_off, c_off = sl[0].start + rs.start, sl[1].start + cs.start
+            det = _part_to_detection(part, r_off, c_off, probs, valid, grey, bottom,
+                                     m_per_px, reach, tol, cfg)
+            if det is not None:
+                out.append(det)
+    return out
+
+
+def _part_to_detection(part, r_off, c_off, probs, valid, grey, bottom, m_per_px, reach, tol, cfg):
+    ext = robust_extent(part, cfg.extent_fraction)
+    if ext is None:
+        return None
+    r0, r1, c0, c1 = ext
+    inside = part[r0:r1 + 1, c0:c1 + 1]
+    fill = inside.mean()
+    rr, cc = np.nonzero(part)
+    pw = probs[1][rr + r_off, cc + c_off]
+    pd = probs[2][rr + r_off, cc + c_off]
+    score = float(np.mean(np.maximum(pw + pd, 0)))  # opening probability
+    if score < cfg.min_score:
+        return None
+    R0, R1, C0, C1 = r0 + r_off, r1 + r_off, c0 + c_off, c1 + c_off
+    if fill >= cfg.rect_fill_min:
+        x0, y0, x1, y1 = C0 - 0.5, R0 - 0.5, C1 + 0.5, R1 + 0.5
+        if grey is not None:
+            x0, y0, x1, y1 = refine_rectangle(grey, valid, (x0, y0, x1, y1), reach)
+        poly = np.array([[x0, y1], [x1, y1], [x1, y0], [x0, y0]], dtype=np.float64)
+    else:
+        poly = contour_polygon(part, tol, offset=(c_off, r_off))
+        if poly is None:
+            return None
+    width_m = float(np.ptp(poly[:, 0])) * m_per_px
+    height_m = float(np.ptp(poly[:, 1])) * m_per_px
+    cols = np.arange(max(C0, 0), C1 + 1)
+    bot = bottom[cols]
+    bot = bot[bot >= 0]
+    gap_px = (float(np.median(bot)) + 0.5 - poly[:, 1].max()) if len(bot) else np.inf
+    kind = judge_kind(float(pd.sum()), float(pw.sum()), gap_px * m_per_px, height_m, width_m, cfg)
+    if kind is None:
+        return None
+    return Detection(kind=kind, polygon_px=poly, score=score)
+
+
+def labels_to_probabilities(classes: np.ndarray) -> np.ndarray:
+    """One-hot ``(3, H, W)`` float32 from a class image (0 bg, 1 window, 2 door)."""
+    classes = np.asarray(classes)
+    return np.stack([(classes == k) for k in range(3)]).astype(np.float32)
