@@ -437,3 +437,24 @@ def test_task_outcome_validation():
         TaskOutcome.done("a", seconds=-1.0)
     with pytest.raises(InputError, match="not a facadex building outcome"):
         TaskOutcome.from_json('{"building_id": "a", "status": "done"}')
+
+
+class _FakeTerminal(io.StringIO):
+    def isatty(self) -> bool:
+        return True
+
+
+def test_rich_bar_on_a_terminal(tmp_path):
+    from facadex.pipeline.progress import RichProgress, make_progress
+
+    out = _FakeTerminal()
+    progress = make_progress(len(IDS), stream=out)
+    assert isinstance(progress, RichProgress)
+    run_batch(IDS, toy_work, store=ResultStore(tmp_path), progress=progress)
+    text = out.getvalue()
+    assert "\x1b[" in text  # live bar drawn with terminal control codes
+    assert "14/14" in text and "100%" in text and "3 skipped, 3 failed" in text
+    assert "[facadex] finished 14 buildings in " in text.rstrip().splitlines()[-1]
+    assert text.rstrip().endswith(": 8 done, 3 skipped, 3 failed")
+    assert isinstance(make_progress(3, stream=io.StringIO()), PlainProgress)
+    assert isinstance(make_progress(3, stream=out, plain=True), PlainProgress)

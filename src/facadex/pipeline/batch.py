@@ -58,6 +58,7 @@ from facadex.pipeline.schedulers import (
 
 if TYPE_CHECKING:
     from facadex.pipeline.progress import ProgressReporter
+    from facadex.pipeline.schedulers import Backend
     from facadex.pipeline.store import ResultStore
 
 __all__ = [
@@ -383,6 +384,7 @@ def run_batch(
     chunk: int = 1,
     config: Mapping[str, Any] | None = None,
     max_inflight: int | None = None,
+    backend: Backend | None = None,
 ) -> BatchSummary:
     """Run ``work`` on each building, storing each outcome as it arrives.
 
@@ -421,6 +423,10 @@ def run_batch(
         :class:`~facadex.pipeline.store.ManifestMismatchError`.
     max_inflight
         Most tasks submitted at once (default 4 × workers).
+    backend
+        An explicit :class:`~facadex.pipeline.schedulers.Backend` (e.g. a one-worker
+        process pool, or one of your own); overrides ``workers``, ``scheduler`` and
+        ``max_inflight``. ``run_batch`` closes it.
 
     Returns
     -------
@@ -478,7 +484,8 @@ def run_batch(
             reporter.note(f"{len(unreadable)} unreadable result file(s) in {store.root} will be redone")
     todo = [bid for bid in ids if bid not in statuses]
 
-    backend = make_backend(workers, scheduler, max_inflight=max_inflight)
+    if backend is None:
+        backend = make_backend(workers, scheduler, max_inflight=max_inflight)
     task = _BatchTask(work, worker_init, uuid.uuid4().hex)
     reporter.start(len(ids), completed=len(resumed))
     if resumed:
