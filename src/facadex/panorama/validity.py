@@ -1,0 +1,165 @@
+"""Which panorama pixels show the scene: the nadir mask band and uniform nadir blobs.
+
+Many sources cover the camera's own vehicle at the bottom of the panorama: the City of
+Amsterdam images carry a pure black band (from about 0.78·H down, with a wavy upper
+edge); other sources paint a uniform grey/colour cap or a blurred blob. Sampling a façade
+from those pixels would put black "openings" on the wall, so rectification masks them.
+
+:func:`usable_mask` finds the blob as the connected region, in the lower half of the
+image, of pixels close to the bottom row's colour and locally flat (low variance), that
+touches the bottom row; holes inside it (a logo on a nadir cap) are filled and the edge
+grown by a few pixels to cover JPEG ringing. A bottom row that is not uniform means there
+is no blob, and every pixel is usable.
+
+The search runs on a copy reduced to ``work_width`` columns and the edge is refined at
+full resolution, so an 8000 × 4000 image costs tens of milliseconds.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from facadex.errors import ImageError
+
+
+def _check_image(image) -> np.ndarray:
+    img = np.asarray(image)
+    if img.ndim != 3 or img.shape[2] != 3 or img.dtype != np.uint8:
+        raise ImageError(f"expected an RGB uint8 image of shape (H, W, 3); got {img.dtype} {img.shape}")
+    if img.shape[0] < 4 or img.shape[1] < 8:
+        raise ImageError(f"image {img.shape} is too small to look for a nadir mask")
+    return img
+
+
+def _nadir_reference(bottom: np.ndarray, flat_std: float) -> np.ndarray | None:
+    """Median colour of the bottom rows if they are uniform, else None."""
+    flat = bottom.reshape(-1, 3).astype(np.float32)
+    if float(flat.std(axis=0).max()) > flat_std:
+        return None
+    return np.median(flat, axis=0)
+
+
+def nadir_invalid_mask(
+    image,
+    *,
+    tol: float = 12.0,
+    flat_std: float = 6.0,
+    work_width: int = 1024,
+    grow_px: int = 2,
+) -> np.ndarray:
+    """``(H, W)`` bool, True on the nadir blob (the complement of :func:`usable_mask`).
+
+    Parameters
+    ----------
+    image : (H, W, 3) uint8
+    tol : float
+        Largest per-channel difference from the bottom row's colour, 0–255.
+    flat_std : float
+        Largest local standard deviation (5 × 5, grey) inside the blob, and largest spread
+        of the bottom rows for them to count as a blob at all.
+    work_width : int
+        Width of the reduced copy the connected region is searched on.
+    grow_px : int
+        Full-resolution pixels added around the blob (JPEG ringing at its edge).
+    """
+    import cv2
+    from scipy.ndimage import binary_fill_holes
+
+    img = _check_image(image)
+    H, W = img.shape[:2]
+    out = np.zeros((H, W), dtype=bool)
+    top = H // 2
+    lower = img[top:]
+    scale = max(1, int(np.ceil(W / work_width)))
+    small = cv2.resize(lower, (max(1, W // scale), max(1, lower.shape[0] // scale)), interpolation=cv2.INTER_AREA) if scale > 1 else lower
+    h, w = small.shape[:2]
+    bottom_rows = max(1, h // 100)
+    ref = _nadir_reference(small[h - bottom_rows :], flat_std)
+    if ref is None:
+        return out
+    diff = np.abs(small.astype(np.float32) - ref).max(axis=2)
+    gray = small.astype(np.float32).mean(axis=2)
+    mean = cv2.blur(gray, (5, 5), borderType=cv2.BORDER_REFLECT)
+    sq = cv2.blur(gray * gray, (5, 5), borderType=cv2.BORDER_REFLECT)
+    std = np.sqrt(np.maximum(sq - mean * mean, 0.0))
+    cand = (diff <= tol) & (std <= flat_std)
+    n, labels = cv2.connectedComponents(cand.astype(np.uint8), connectivity=8)
+    if n <= 1:
+        return out
+    touching = np.unique(labels[h - 1][cand[h - 1]])
+    blob = np.isin(labels, touching[touching > 0])
+    if not blob.any():
+        return out
+    # Fill holes: pad a True row below so regions open to the bottom edge stay filled.
+    blob = binary_fill_holes(np.vstack([blob, np.ones((1, w), bool)]))[:h]
+    # The flatness test (5 × 5 window) pulls the blob ~2 px inside its true edge: the
+    # rim three reduced pixels around it is decided per full-resolution pixel by colour.
+    kernel = np.ones((3, 3), np.uint8)
+    outer = cv2.dilate(blob.astype(np.uint8), kernel, iterations=3).astype(bool)
+    inner = cv2.erode(blob.astype(np.uint8), kernel, iterations=1).astype(bool)
+    if scale > 1:
+        ys = np.minimum(np.arange(lower.shape[0]) // scale, h - 1)
+        xs = np.minimum(np.arange(W) // scale, w - 1)
+        outer_f = outer[ys][:, xs]
+        inner_f = inner[ys][:, xs]
+        # Within the uncertain rim, decide per full-resolution pixel by colour.
+        rim = outer_f & ~inner_f
+        near = np.zeros_like(rim)
+        rr, cc = np.nonzero(rim)
+        near[rr, cc] = np.abs(lower[rr, cc].astype(np.float32) - ref).max(axis=1) <= 2 * tol
+        full = inner_f | near
+    else:
+        rim = outer & ~blob
+        full = blob | (rim & (diff <= 2 * tol))
+    if grow_px > 0:
+        k = 2 * grow_px + 1
+        full = cv2.dilate(full.astype(np.uint8), np.ones((k, k), np.uint8), iterations=1).astype(bool)
+    out[top:] = full
+    return out
+
+
+def usable_mask(image, **kwargs) -> np.ndarray:
+    """``(H, W)`` bool, True where a pixel shows the scene (not the nadir mask or blob).
+
+    Keyword arguments go to :func:`nadir_invalid_mask`.
+
+    Examples
+    --------
+    >>> img = np.full((50, 100, 3), 120, np.uint8)
+    >>> img += np.random.default_rng(0).integers(0, 60, img.shape, dtype=np.uint8)
+    >>> img[40:] = 0                                     # a black band, the last 10 rows
+    >>> m = usable_mask(img, grow_px=0)
+    >>> bool(m[:40].all()), bool(m[40:].any())
+    (True, False)
+    """
+    return ~nadir_invalid_mask(image, **kwargs)
+
+
+def nadir_cutoff_el_rad(image=None, *, mask=None, per_column: bool = False, **kwargs):
+    """Elevation (radians) above which every pixel is usable.
+
+    Parameters
+    ----------
+    image : (H, W, 3) uint8, optional
+        Used to compute the mask when ``mask`` is not given.
+    mask : (H, W) bool, optional
+        A :func:`usable_mask` result.
+    per_column : bool
+        Return one cutoff per column, ``(W,)``, instead of the highest over all columns.
+
+    Returns
+    -------
+    float or (W,) float64
+        The elevation of the upper edge of the highest unusable pixel
+        (``el = (0.5 − (row − 0.5) / H) · π``); ``−π/2`` where nothing is masked.
+    """
+    if mask is None:
+        if image is None:
+            raise ImageError("nadir_cutoff_el_rad needs an image or a mask")
+        mask = usable_mask(image, **kwargs)
+    bad = ~np.asarray(mask, dtype=bool)
+    H = bad.shape[0]
+    any_bad = bad.any(axis=0)
+    first = np.where(any_bad, np.argmax(bad, axis=0), H)  # topmost unusable row per column
+    el = np.where(any_bad, (0.5 - (first - 0.5) / H) * np.pi, -np.pi / 2)
+    return el if per_column else float(el.max())
