@@ -149,6 +149,15 @@ def test_tight_framing_touches_the_outline(wall):
     assert abs(xy[0] - (pin.width - 1) / 2) > 20
 
 
+def test_tall_narrow_facade_keeps_the_crop_bounded():
+    tower = planar_facade(1.0, 20.0)
+    pin = frame_facade(oblique_panorama(tower, 15.0, 0.0), tower, max_side=2048)
+    assert 2048 - 2048 / pin.width - 1 <= pin.height <= 2048 and pin.width < 200
+    c, _ = pin.project(tower.to_local(tower.polygon_uv))
+    assert np.all((c[:, 0] > -0.5) & (c[:, 0] < pin.width - 0.5))
+    assert np.all((c[:, 1] > -1.0) & (c[:, 1] < pin.height))
+
+
 def test_frame_refusals(wall):
     behind = SphericalCamera.from_pose([6.0, 15.0, 2.5], 180.0, 0, 0, 2048)
     with pytest.raises(GeometryError, match="behind"):

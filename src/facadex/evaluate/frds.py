@@ -111,7 +111,8 @@ def reproject_openings(openings: Sequence[Opening], facade: Facade, camera, shap
 
     Returns
     -------
-    (H, W) bool, True inside a re-projected opening (``cv2.fillPoly`` at 1/256 px).
+    (H, W) bool, True where a pixel centre is inside a re-projected opening
+    (:func:`facadex.reconstruct.paper_camera.fill_polygons`).
 
     Raises
     ------

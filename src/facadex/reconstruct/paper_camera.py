@@ -41,7 +41,7 @@ from facadex.errors import GeometryError, ImageError, InputError
 from facadex.geometry.checks import as_points
 from facadex.geometry.pinhole import PinholeCamera, intersect_rays_plane, intrinsics, look_at_rotation
 from facadex.geometry.rotation import rot_x, rot_z
-from facadex.geometry.spherical import SphericalCamera, vector_to_pixel
+from facadex.geometry.spherical import SphericalCamera, angles_to_pixel
 from facadex.reconstruct.opening import Opening, rectangle_uv
 
 Rotation = Literal["normal", "view"]
@@ -144,6 +144,7 @@ def frame_facade(
     fov_max_deg: float = 120.0,
     out_width: int = 1024,
     framing: Framing = "centred",
+    max_side: int = 4096,
 ) -> PinholeCamera:
     """The virtual pinhole camera of a crop that frames ``facade`` "as a person would".
 
@@ -161,7 +162,8 @@ def frame_facade(
 
     The width is ``out_width``; the height follows from the aspect, ``H = max(1,
     round(W · extent_y / extent_x))``, so the bottom edge sits within half a pixel of the
-    extent.
+    extent. Where that height would exceed ``max_side`` (a tall, narrow façade), the
+    width shrinks instead so that ``H <= max_side``.
 
     A chained (curved) façade is framed by its densified 3D outline; only
     :func:`estimate_paper_camera` and :func:`backproject` need a plane.
@@ -176,8 +178,8 @@ def frame_facade(
         raise InputError(f"margin must be >= 0; got {margin}")
     if not 0 < fov_max_deg < 180:
         raise InputError(f"fov_max_deg must be in (0, 180); got {fov_max_deg}")
-    if int(out_width) < 2:
-        raise InputError(f"out_width must be >= 2; got {out_width}")
+    if int(out_width) < 2 or int(max_side) < 2:
+        raise InputError(f"out_width and max_side must be >= 2; got {out_width}, {max_side}")
     if framing not in ("centred", "tight"):
         raise InputError(f"framing must be 'centred' or 'tight'; got {framing!r}")
     W = int(out_width)
@@ -208,6 +210,8 @@ def frame_facade(
             f"framing façade {facade.facade_id} needs a {fov[0]:.0f}° × {fov[1]:.0f}° view, "
             f"more than fov_max_deg = {fov_max_deg:g}°"
         )
+    if W * ext[1] / ext[0] > max_side:
+        W = max(2, int(np.floor(max_side * ext[0] / ext[1])))
     H = max(1, int(round(W * ext[1] / ext[0])))
     f = W / ext[0]
     # pixel x = f · x_n + c_x, with the crop's left edge (x = -0.5) at x_n = lo[0]
@@ -235,6 +239,7 @@ def perspective_crop(
     fov_max_deg: float = 120.0,
     out_width: int = 1024,
     framing: Framing = "centred",
+    max_side: int = 4096,
     panorama_valid: np.ndarray | None = None,
     panorama_id: str | None = None,
 ) -> PerspectiveCrop:
@@ -250,7 +255,7 @@ def perspective_crop(
         The panorama, decoded at any resolution (``camera`` is rescaled to it).
     camera : SphericalCamera
     facade : Facade
-    margin, fov_max_deg, out_width, framing
+    margin, fov_max_deg, out_width, framing, max_side
         See :func:`frame_facade`.
     panorama_valid : (Hp, Wp) bool, optional
         Usable panorama pixels (e.g. False on the car mask); sampled nearest.
@@ -266,10 +271,20 @@ def perspective_crop(
     _check_panorama(panorama_image)
     Hp, Wp = panorama_image.shape[:2]
     cam = camera if camera.width == Wp else camera.with_width(Wp)
-    pin = frame_facade(cam, facade, margin=margin, fov_max_deg=fov_max_deg, out_width=out_width, framing=framing)
-    xs, ys = np.meshgrid(np.arange(pin.width, dtype=np.float64), np.arange(pin.height, dtype=np.float64))
-    rays = pin.pixel_to_ray(np.stack([xs, ys], axis=-1))
-    col, row = vector_to_pixel(rays @ cam.R_local_from_cam, Wp)  # d_cam = R_cam_from_local · d
+    pin = frame_facade(
+        cam, facade, margin=margin, fov_max_deg=fov_max_deg, out_width=out_width, framing=framing, max_side=max_side
+    )
+    # crop pixel (x, y, 1) → panorama-camera direction in one 3 × 3 product (not unit length:
+    # azimuth and elevation do not need it): d = R_pano_cam_from_local · R_pinᵀ · K⁻¹ · (x, y, 1)
+    M = cam.R_local_from_cam.T @ pin.R_cam_from_local.T @ np.linalg.inv(pin.K)
+    xs = np.arange(pin.width, dtype=np.float64)
+    ys = np.arange(pin.height, dtype=np.float64)[:, None]
+    dx = M[0, 0] * xs + M[0, 1] * ys + M[0, 2]
+    dy = M[1, 0] * xs + M[1, 1] * ys + M[1, 2]
+    dz = M[2, 0] * xs + M[2, 1] * ys + M[2, 2]
+    az = np.arctan2(dx, dy)
+    el = np.arctan2(dz, np.hypot(dx, dy))
+    col, row = angles_to_pixel(az, el, Wp)
     map_x = col.astype(np.float32)
     map_y = np.clip(row, 0.0, Hp - 1.0).astype(np.float32)
     image = cv2.remap(panorama_image, map_x, map_y, cv2.INTER_LINEAR, borderMode=cv2.BORDER_WRAP)
