@@ -27,6 +27,7 @@ from facadex.reconstruct.paper_camera import (
     paper_rotation,
     perspective_crop,
     planar_facade,
+    reconstruct_with_paper_camera,
     true_camera,
     window_grid_uv,
 )
@@ -368,6 +369,36 @@ def test_openings_from_crop_true_and_paper(wall, corners):
     small = PinholeCamera(crop.K, crop.R_cam_from_local, crop.camera.t, 10, 10)
     with pytest.raises(InputError):
         openings_from_crop(dets, crop, wall, small)
+
+
+class _ProjectingDetector:
+    """A perfect detector for a known crop camera: the truth's projection, in crop pixels."""
+
+    name = "projecting"
+
+    def __init__(self, wall, polys, pano_cam, width):
+        self.wall, self.polys, self.pano_cam, self.width, self.seen = wall, polys, pano_cam, width, {}
+
+    def detect(self, image, valid, m_per_px):
+        self.seen = {"shape": image.shape, "valid": valid.copy(), "m_per_px": m_per_px}
+        pin = frame_facade(self.pano_cam, self.wall, margin=0.0, out_width=self.width)
+        return [Detection("window", pin.project(self.wall.to_local(p))[0], 0.8) for p in self.polys]
+
+
+def test_reconstruct_with_paper_camera_end_to_end(wall):
+    cam = oblique_panorama(wall, 15.0, 0.0, camera_height_m=4.5, width=1024)
+    pano = np.full((512, 1024, 3), 90, np.uint8)
+    truth = window_grid_uv(wall)
+    det = _ProjectingDetector(wall, truth, cam, 512)
+    res = reconstruct_with_paper_camera(pano, cam, wall, det, margin=0.0, out_width=512, panorama_id="p9")
+    assert det.seen["shape"] == (384, 512, 3)
+    assert det.seen["m_per_px"] == pytest.approx(12.0 / 512)  # the paper's own scale
+    assert det.seen["valid"].mean() > 0.95  # the wall fills the tight frontal crop
+    assert len(res.openings) == 12 and len(res.detections) == 12
+    assert all(o.panorama_id == "p9" and o.facade_id == wall.facade_id for o in res.openings)
+    for o, t in zip(res.openings, truth):  # frontal, centred, tight: the paper camera is exact
+        np.testing.assert_allclose(o.polygon_uv.mean(0), t.mean(0), atol=1e-6)
+    assert res.camera.K[0, 0] == pytest.approx(512 / 12.0)
 
 
 # ---------------------------------------------------------------- the study and its table

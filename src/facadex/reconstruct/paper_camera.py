@@ -25,6 +25,7 @@ The module provides
   only the crop's size, the façade and (for ``rotation="view"``) the panorama position;
 * :func:`backproject`, :func:`openings_from_crop`: crop pixels → façade ``(u, v)`` through
   either camera, so the difference shows what the paper's assumptions cost;
+* :func:`reconstruct_with_paper_camera`: crop → detector → openings, the whole baseline;
 * :func:`corner_error_study`: that difference on a synthetic wall over distances and angles.
 """
 
@@ -587,6 +588,58 @@ def openings_from_crop(
         uv = backproject(np.asarray(det.polygon_px, dtype=np.float64), cam, facade)
         out.append(Opening(facade.facade_id, det.kind, _ccw(uv), float(det.score), pid, captured_at))
     return out
+
+
+@dataclass(frozen=True)
+class PaperReconstruction:
+    """The reference method end to end for one façade and one panorama.
+
+    Attributes
+    ----------
+    openings : tuple of Opening
+        In the façade's (u, v) frame, through the paper's camera.
+    detections : tuple of Detection
+        What the detector returned, in crop pixels.
+    crop : PerspectiveCrop
+    camera : PaperCamera
+    """
+
+    openings: tuple[Opening, ...]
+    detections: tuple[Detection, ...]
+    crop: PerspectiveCrop
+    camera: PaperCamera
+
+
+def reconstruct_with_paper_camera(
+    panorama_image: np.ndarray,
+    camera: SphericalCamera,
+    facade: Facade,
+    detector,
+    *,
+    margin: float = 0.05,
+    fov_max_deg: float = 120.0,
+    out_width: int = 1024,
+    framing: Framing = "centred",
+    panorama_valid: np.ndarray | None = None,
+    panorama_id: str | None = None,
+    captured_at: str | None = None,
+) -> PaperReconstruction:
+    """Crop, detect, estimate ``K, R, t`` and back-project, as the reference method does.
+
+    ``detector`` follows :class:`facadex.detect.base.Detector`; it sees the crop image, the
+    crop's ``valid & facade_mask`` and, as ``m_per_px``, the paper camera's own scale
+    estimate ``2 / (f_x + f_y)`` (the crop has no single true scale). This is the
+    ``--camera-model paper`` path of the pipeline.
+    """
+    crop = perspective_crop(
+        panorama_image, camera, facade, margin=margin, fov_max_deg=fov_max_deg, out_width=out_width,
+        framing=framing, panorama_valid=panorama_valid, panorama_id=panorama_id,
+    )
+    paper = estimate_paper_camera(crop, facade)
+    m_per_px = 2.0 / (paper.K[0, 0] + paper.K[1, 1])
+    dets = tuple(detector.detect(crop.image, crop.valid & crop.facade_mask, m_per_px))
+    ops = openings_from_crop(dets, crop, facade, paper, captured_at=captured_at)
+    return PaperReconstruction(tuple(ops), dets, crop, paper)
 
 
 # --------------------------------------------------------------------------------------
