@@ -20,7 +20,7 @@ import pytest
 from facadex.errors import InputError, OutputError
 from facadex.pipeline.batch import BatchSummary, TaskOutcome, call_work, run_batch
 from facadex.pipeline.progress import PlainProgress
-from facadex.pipeline.schedulers import WorkerInitError, worker_state
+from facadex.pipeline.schedulers import SerialBackend, WorkerInitError, worker_state
 from facadex.pipeline.store import ManifestMismatchError, ResultStore
 
 REPO = Path(__file__).resolve().parents[2]
@@ -308,7 +308,7 @@ def test_keyboard_interrupt_keeps_finished_work(tmp_path):
     with pytest.raises(KeyboardInterrupt):
         run_batch(IDS, work, store=store, progress=PlainProgress(len(IDS), stream=out))
     assert sorted(o.building_id for o in store.iter_outcomes()) == sorted(IDS[:5])
-    assert "interrupted (KeyboardInterrupt): 5 result(s) of this run are stored" in out.getvalue()
+    assert "stopped (KeyboardInterrupt): 5 result(s) of this run are stored" in out.getvalue()
     assert_clean(tmp_path)
     rerun = InterruptAfter(10_000)
     summary = run_batch(IDS, rerun, store=store)
@@ -413,7 +413,7 @@ def test_plain_progress_lines_on_a_non_tty_stream(tmp_path):
         "[facadex] 6/10 buildings (60%), 2.0/s, ETA 2s, 1 skipped, 1 failed",
         "[facadex] 9/10 buildings (90%), 2.0/s, ETA 0s, 1 skipped, 2 failed",
         "[facadex] 10/10 buildings (100%), 2.0/s, ETA 0s, 2 skipped, 2 failed",
-        "[facadex] finished 7 buildings in 4s (1.8/s): 3 done, 2 skipped, 2 failed",
+        "[facadex] processed 7 buildings in 4s (1.8/s): 3 done, 2 skipped, 2 failed",
     ]
 
 
@@ -454,7 +454,45 @@ def test_rich_bar_on_a_terminal(tmp_path):
     text = out.getvalue()
     assert "\x1b[" in text  # live bar drawn with terminal control codes
     assert "14/14" in text and "100%" in text and "3 skipped, 3 failed" in text
-    assert "[facadex] finished 14 buildings in " in text.rstrip().splitlines()[-1]
+    assert "[facadex] processed 14 buildings in " in text.rstrip().splitlines()[-1]
     assert text.rstrip().endswith(": 8 done, 3 skipped, 3 failed")
     assert isinstance(make_progress(3, stream=io.StringIO()), PlainProgress)
     assert isinstance(make_progress(3, stream=out, plain=True), PlainProgress)
+
+
+def test_unpicklable_work_is_a_clear_error_for_the_pool(tmp_path):
+    def local_work(bid):  # a local function cannot be pickled by reference
+        return TaskOutcome.done(bid)
+
+    with pytest.raises(InputError, match="work function must be picklable to run in a process pool"):
+        run_batch(["a", "b"], local_work, store=ResultStore(tmp_path), workers=2)
+    assert len(ResultStore(tmp_path)) == 0
+    # the same function is fine in-process
+    assert run_batch(["a", "b"], local_work, store=ResultStore(tmp_path)).counts["done"] == 2
+
+
+class RecordingBackend(SerialBackend):
+    def __init__(self) -> None:
+        self.closed = 0
+        self.items: list = []
+
+    def map_unordered(self, fn, items):
+        for item in items:
+            self.items.append(item)
+            yield from super().map_unordered(fn, [item])
+
+    def close(self) -> None:
+        self.closed += 1
+
+
+def test_explicit_backend_is_used_and_closed(tmp_path):
+    backend = RecordingBackend()
+    summary = run_batch(IDS[:5], toy_work, store=ResultStore(tmp_path), backend=backend, chunk=2)
+    assert backend.items == [tuple(IDS[0:2]), tuple(IDS[2:4]), (IDS[4],)]
+    assert backend.closed == 1 and summary.backend == "serial (1 worker)"
+    idle = RecordingBackend()  # nothing left to run: still closed
+    assert run_batch(IDS[:5], toy_work, store=ResultStore(tmp_path), backend=idle).processed == 1
+    assert idle.closed == 1 and idle.items == [(IDS[3],)]  # only the failed one is retried
+    done = RecordingBackend()
+    run_batch(IDS[:3], toy_work, store=ResultStore(tmp_path), backend=done)
+    assert done.closed == 1 and done.items == []

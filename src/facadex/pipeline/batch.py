@@ -492,36 +492,40 @@ def run_batch(
         reporter.note(f"resuming: {len(resumed)} of {len(ids)} buildings already finished")
     processed = 0
     t0 = time.perf_counter()
+    results = backend.map_unordered(task, _chunks(todo, int(chunk))) if todo else iter(())
     try:
         if todo:
-            with backend:
-                for item in backend.map_unordered(task, _chunks(todo, int(chunk))):
-                    if item.error is not None:
-                        if isinstance(item.error, WorkerInitError):
-                            raise item.error
-                        records = [
-                            _record(_failure(bid, item.error, 0.0, prefix=f"{backend.name}: "))
-                            for bid in item.item
-                        ]
+            for item in results:
+                if item.error is not None:
+                    if isinstance(item.error, WorkerInitError):
+                        raise item.error
+                    records = [
+                        _record(_failure(bid, item.error, 0.0, prefix=f"{backend.name}: "))
+                        for bid in item.item
+                    ]
+                else:
+                    records = item.value
+                for r in records:
+                    store.put_json(r.building_id, r.text)
+                    statuses[r.building_id] = r.status
+                    if r.status != "done" and r.reason:
+                        reasons[r.building_id] = r.reason
                     else:
-                        records = item.value
-                    for r in records:
-                        store.put_json(r.building_id, r.text)
-                        statuses[r.building_id] = r.status
-                        if r.status != "done" and r.reason:
-                            reasons[r.building_id] = r.reason
-                        else:
-                            reasons.pop(r.building_id, None)
-                        processed += 1
-                        reporter.update(r.building_id, r.status)
+                        reasons.pop(r.building_id, None)
+                    processed += 1
+                    reporter.update(r.building_id, r.status)
     except BaseException as exc:
         if not isinstance(exc, WorkerInitError):
             reporter.note(
-                f"interrupted ({_error_text(exc)}): {processed} result(s) of this run are "
+                f"stopped ({_error_text(exc)}): {processed} result(s) of this run are "
                 f"stored in {store.root}; run again to finish the rest"
             )
         raise
     finally:
+        close = getattr(results, "close", None)
+        if close is not None:
+            close()  # a generator backend releases its futures/processes now, not at GC
+        backend.close()
         reporter.close()
     wall = time.perf_counter() - t0
 

@@ -149,7 +149,7 @@ class PlainProgress:
     >>> print(out.getvalue(), end="")
     [facadex] 2/4 buildings (50%), 1.0/s, ETA 2s, 1 failed
     [facadex] 4/4 buildings (100%), 1.0/s, ETA 0s, 1 skipped, 1 failed
-    [facadex] finished 4 buildings in 5s (0.80/s): 2 done, 1 skipped, 1 failed
+    [facadex] processed 4 buildings in 5s (0.80/s): 2 done, 1 skipped, 1 failed
     """
 
     def __init__(
@@ -215,7 +215,7 @@ class PlainProgress:
         c = self._c
         c.tick()
         counts = ", ".join(f"{c.by_status[s]} {s}" for s in ("done", "skipped", "failed"))
-        self._write(f"finished {c.processed} buildings in {format_duration(c.elapsed())} "
+        self._write(f"processed {c.processed} buildings in {format_duration(c.elapsed())} "
                     f"({_format_rate(c.rate())}): {counts}")
 
 
@@ -299,7 +299,7 @@ class RichProgress:
             self._progress.stop()
         c = self._c
         counts = ", ".join(f"{c.by_status[s]} {s}" for s in ("done", "skipped", "failed"))
-        self.note(f"finished {c.processed} buildings in {format_duration(c.elapsed())} "
+        self.note(f"processed {c.processed} buildings in {format_duration(c.elapsed())} "
                   f"({_format_rate(c.rate())}): {counts}")
 
 

@@ -18,6 +18,8 @@ Dask is imported only inside :class:`DaskBackend`; without it the error names
 from __future__ import annotations
 
 import multiprocessing
+import pickle
+import signal
 import sys
 import threading
 import uuid
@@ -338,6 +340,9 @@ _INSTALLED: dict[str, Callable[[Any], Any]] = {}
 
 
 def _install(token: str, fn: Callable[[Any], Any]) -> None:
+    # Ctrl-C reaches the whole process group: let the parent alone handle it (it stops the
+    # pool), instead of every worker printing its own KeyboardInterrupt traceback.
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
     _INSTALLED[token] = fn
 
 
@@ -404,6 +409,14 @@ class ProcessPoolBackend(Backend):
             self._executor = None
 
     def map_unordered(self, fn: Callable[[T], Any], items: Iterable[T]) -> Iterator[Completed[T]]:
+        try:
+            pickle.dumps(fn)
+        except Exception as exc:
+            raise InputError(
+                f"the work function must be picklable to run in a process pool (a module-level "
+                f"function, a functools.partial of one, or an instance of a module-level "
+                f"class); {type(exc).__name__}: {exc}"
+            ) from exc
         token = uuid.uuid4().hex
         source = iter(items)
         exhausted = False
