@@ -6,7 +6,14 @@ import pytest
 from facadex.citymodel.facade import Facade, FacadeSegment
 from facadex.detect.base import Detection
 from facadex.errors import GeometryError, InputError
-from facadex.evaluate.frds import frds, frds_for_facade, reproject_openings, reproject_openings_to_panorama
+from facadex.evaluate.frds import (
+    frds,
+    frds_for_facade,
+    reproject_openings,
+    reproject_openings_to_panorama,
+    reproject_openings_to_rectified,
+)
+from facadex.panorama.rectified import RectifiedFacade
 from facadex.geometry.pinhole import PinholeCamera, intrinsics, look_at_rotation
 from facadex.geometry.spherical import SphericalCamera
 from facadex.reconstruct.opening import Opening, rectangle_uv
@@ -175,3 +182,15 @@ def test_reproject_to_panorama_refuses_a_pole_and_bad_shapes():
         reproject_openings_to_panorama([op], ceiling, cam, (256, 512))
     with pytest.raises(InputError):
         reproject_openings_to_panorama([op], ceiling, cam, (256, 256))
+
+
+def test_reproject_to_rectified_known_pixels(wall):
+    rect = RectifiedFacade("b1/0", "p1", np.zeros((180, 240, 3), np.uint8), np.ones((180, 240), bool), 20.0, 0.0, 9.0)
+    op = Opening("b1/0", "window", rectangle_uv(1.0, 2.0, 2.5, 4.0))  # 30 × 40 px at 20 px/m
+    mask = reproject_openings_to_rectified([op], rect)
+    assert mask.sum() == 30 * 40
+    rows, cols = np.nonzero(mask)
+    assert (cols.min(), cols.max()) == (20, 49) and (rows.min(), rows.max()) == (100, 139)
+    assert frds(mask, mask) == 1.0
+    with pytest.raises(InputError):
+        reproject_openings_to_rectified([Opening("x/1", "window", op.polygon_uv)], rect)

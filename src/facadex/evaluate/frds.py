@@ -32,6 +32,7 @@ import numpy as np
 from facadex.citymodel.facade import Facade
 from facadex.errors import GeometryError, InputError
 from facadex.geometry.spherical import SphericalCamera
+from facadex.panorama.rectified import RectifiedFacade
 from facadex.reconstruct.opening import Opening
 from facadex.reconstruct.paper_camera import as_pinhole, fill_polygons, densify_uv
 
@@ -143,6 +144,21 @@ def frds_for_facade(openings: Sequence[Opening], facade: Facade, crop_or_camera,
     return frds(pred, ref, valid=valid, both_empty=both_empty)
 
 
+def reproject_openings_to_rectified(openings: Sequence[Opening], rectified: RectifiedFacade) -> np.ndarray:
+    """Rasterise openings into a rectified façade image (the exact pipeline's own view).
+
+    There the mapping is linear (:meth:`RectifiedFacade.uv_to_px`), so FRDS against the
+    detector's mask in the rectified view is ``frds(reproject_openings_to_rectified(...),
+    mask)``: as circular as the paper's, and reported only for comparison.
+    """
+    polys = []
+    for op in openings:
+        if op.facade_id != rectified.facade_id:
+            raise InputError(f"opening belongs to façade {op.facade_id}, not {rectified.facade_id}")
+        polys.append(rectified.uv_to_px(op.polygon_uv))
+    return fill_polygons(polys, rectified.shape)
+
+
 def _wrap_diff(d: np.ndarray, width: int) -> np.ndarray:
     return (d + width / 2.0) % width - width / 2.0
 
@@ -198,4 +214,10 @@ def reproject_openings_to_panorama(
     return fill_polygons(polys, (H, W))
 
 
-__all__ = ["frds", "frds_for_facade", "reproject_openings", "reproject_openings_to_panorama"]
+__all__ = [
+    "frds",
+    "frds_for_facade",
+    "reproject_openings",
+    "reproject_openings_to_panorama",
+    "reproject_openings_to_rectified",
+]
