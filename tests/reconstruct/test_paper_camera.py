@@ -337,6 +337,8 @@ def test_perspective_crop_validity_and_input_checks(wall):
     el = np.degrees(np.arcsin(crop.camera.pixel_to_ray(np.stack([xs, ys], -1))[..., 2]))
     far = np.abs(el + 14.06) > 0.5
     np.testing.assert_array_equal(crop.valid[far], (el < -14.06)[far])
+    with pytest.raises(InputError):
+        PerspectiveCrop(crop.image[:-1], crop.valid, crop.facade_mask, crop.camera, "b1/0")
     with pytest.raises(ImageError):
         perspective_crop(pano[:, :-2], cam, wall)
     with pytest.raises(ImageError):

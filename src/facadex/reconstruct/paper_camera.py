@@ -81,6 +81,17 @@ class PerspectiveCrop:
     facade_id: str
     panorama_id: str | None = None
 
+    def __post_init__(self):
+        if not isinstance(self.camera, PinholeCamera):
+            raise InputError(f"camera must be a PinholeCamera; got {type(self.camera).__name__}")
+        hw = self.camera.shape
+        img, valid, fm = np.asarray(self.image), np.asarray(self.valid), np.asarray(self.facade_mask)
+        if img.shape != (*hw, 3) or valid.shape != hw or fm.shape != hw:
+            raise InputError(
+                f"crop arrays must match the camera's {hw}: image {img.shape}, valid {valid.shape}, "
+                f"facade_mask {fm.shape}"
+            )
+
     @property
     def K(self) -> np.ndarray:
         return self.camera.K
