@@ -496,3 +496,57 @@ def test_explicit_backend_is_used_and_closed(tmp_path):
     done = RecordingBackend()
     run_batch(IDS[:3], toy_work, store=ResultStore(tmp_path), backend=done)
     assert done.closed == 1 and done.items == []
+
+
+def init_with_cache() -> None:
+    from facadex.pipeline.schedulers import worker_cache
+
+    worker_cache("test-init-cache", max_items=4).put("warm", os.getpid())
+
+
+def use_init_cache(building_id: str) -> TaskOutcome:
+    from facadex.pipeline.schedulers import worker_cache
+
+    cache = worker_cache("test-init-cache", max_items=4)
+    return TaskOutcome.done(building_id, {"warm": cache.get("warm") == os.getpid()})
+
+
+@pytest.mark.parametrize("workers", [1, 2])
+def test_worker_init_may_create_worker_caches(tmp_path, workers):
+    # the initialiser runs under the init lock; the caches must not need that same lock
+    import threading
+
+    result = {}
+
+    def run():
+        result["summary"] = run_batch(IDS[:4], use_init_cache, store=ResultStore(tmp_path),
+                                      workers=workers, worker_init=init_with_cache)
+
+    try:
+        thread = threading.Thread(target=run, daemon=True)  # a deadlock fails, not hangs
+        thread.start()
+        thread.join(timeout=60)
+        assert not thread.is_alive(), "run_batch deadlocked in worker_init"
+        assert result["summary"].counts["done"] == 4
+        assert all(o.payload["warm"] for o in ResultStore(tmp_path).iter_outcomes())
+    finally:
+        worker_state().pop("test-init-cache", None)
+
+
+def big_payload(building_id: str) -> TaskOutcome:
+    return TaskOutcome.done(building_id, {"mask": "x" * 200_000})
+
+
+def test_payloads_stream_to_the_store_not_memory(tmp_path):
+    import tracemalloc
+
+    ids = [f"b{i:05d}" for i in range(150)]  # 150 x 200 kB = 30 MB of payload
+    tracemalloc.start()
+    try:
+        summary = run_batch(ids, big_payload, store=ResultStore(tmp_path))
+        _, peak = tracemalloc.get_traced_memory()
+    finally:
+        tracemalloc.stop()
+    assert summary.counts["done"] == 150
+    assert peak < 3_000_000, f"peak {peak / 1e6:.1f} MB: payloads are being kept"
+    assert len(ResultStore(tmp_path).get("b00149").payload["mask"]) == 200_000

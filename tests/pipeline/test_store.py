@@ -97,6 +97,8 @@ def test_statuses_done_finished_and_iteration(tmp_path):
     assert store.statuses()["b:2"] == ("skipped", "no panorama within 40 m")
     assert store.statuses()["d"].status == "failed"
     assert sorted(o.building_id for o in store.iter_outcomes()) == ["a/1", "b:2", "c", "d"]
+    in_order = [o.building_id for o in store.iter_outcomes(["d", "nope", "a/1", "c"])]
+    assert in_order == ["d", "a/1", "c"]
     assert len(store) == 4
     assert store.delete("d") and not store.delete("d")
     assert len(store) == 3
@@ -223,3 +225,28 @@ def test_corrupt_manifest_is_a_clear_error(tmp_path):
     store.manifest_path.write_text('{"something": "else"}')
     with pytest.raises(InputError, match="not a facadex store manifest"):
         store.read_manifest()
+
+
+def test_input_fingerprint_known_answer_and_change_detection(tmp_path):
+    from facadex.pipeline.store import input_fingerprint
+
+    model = tmp_path / "data" / "model.city.json"
+    model.parent.mkdir()
+    model.write_bytes(b"abc")
+    fp = input_fingerprint(model)
+    assert fp == {"name": "model.city.json", "size": 3,
+                  "sha256": "ba7816bf8f01cfea414140de5dae2223b00361a396177a9cb410ff61f20015ad"}
+    assert input_fingerprint(model, content=False) == {"name": "model.city.json", "size": 3}
+    moved = tmp_path / "elsewhere" / "model.city.json"
+    moved.parent.mkdir()
+    moved.write_bytes(b"abc")
+    assert input_fingerprint(moved) == fp  # the folder does not matter
+    store = ResultStore(tmp_path / "out")
+    store.prepare()
+    store.write_manifest({"city_model": fp})
+    store.put(TaskOutcome.done("a"))
+    model.write_bytes(b"abd")
+    with pytest.raises(ManifestMismatchError, match="city_model: "):
+        store.check_manifest({"city_model": input_fingerprint(model)})
+    with pytest.raises(InputError, match="cannot read input"):
+        input_fingerprint(tmp_path / "missing.json")

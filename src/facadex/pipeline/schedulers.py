@@ -75,7 +75,8 @@ class WorkerLostError(FacadexError, RuntimeError):
 # --------------------------------------------------------------------- worker state
 
 _WORKER_STATE: dict[str, Any] = {}
-_INIT_LOCK = threading.Lock()
+_INIT_LOCK = threading.Lock()  # held while an initialiser runs
+_STATE_LOCK = threading.Lock()  # guards named caches; separate, so an initialiser may use them
 _INIT_DONE: dict[str, str | None] = {}  # init key -> None (ok) or the error message
 
 
@@ -256,7 +257,7 @@ def worker_cache(
     (True, 4)
     >>> del worker_state()["doctest-cache"]
     """
-    with _INIT_LOCK:
+    with _STATE_LOCK:
         cache = _WORKER_STATE.get(name)
         if cache is None:
             cache = BoundedCache(max_items, max_bytes=max_bytes, sizeof=sizeof)

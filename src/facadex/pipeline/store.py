@@ -28,7 +28,7 @@ import hashlib
 import json
 import os
 import re
-from collections.abc import Iterator, Mapping
+from collections.abc import Iterable, Iterator, Mapping
 from pathlib import Path
 from typing import Any, NamedTuple
 from urllib.parse import quote
@@ -37,7 +37,13 @@ from facadex.errors import InputError, OutputError
 from facadex.fileio import atomic_write_text
 from facadex.pipeline.batch import BuildingStatus, TaskOutcome
 
-__all__ = ["ManifestMismatchError", "ResultStore", "StoredStatus", "building_file_name"]
+__all__ = [
+    "ManifestMismatchError",
+    "ResultStore",
+    "StoredStatus",
+    "building_file_name",
+    "input_fingerprint",
+]
 
 MANIFEST_VERSION = 1
 _MAX_STEM = 160  # bytes; leaves room for the ".json" suffix and the temp-file affixes
@@ -78,6 +84,32 @@ def building_file_name(building_id: str) -> str:
         digest = hashlib.sha256(building_id.encode("utf-8")).hexdigest()[:16]
         stem = f"{stem[: _MAX_STEM - 17]}~{digest}"
     return stem + ".json"
+
+
+def input_fingerprint(path: str | os.PathLike, *, content: bool = True) -> dict[str, Any]:
+    """Identity of an input file for the run configuration: name, size and SHA-256.
+
+    Put it in the ``config`` of :func:`~facadex.pipeline.batch.run_batch` (e.g.
+    ``{"city_model": input_fingerprint(model_path)}``) so that resuming after the input
+    changed is refused. The folder is left out, so moving the data keeps the results valid.
+    ``content=False`` skips the hash (size only) for very large files. Fingerprint tables,
+    not folders of thousands of images.
+
+    Raises :class:`InputError` naming the file when it cannot be read.
+    """
+    path = Path(path)
+    try:
+        size = path.stat().st_size
+        out: dict[str, Any] = {"name": path.name, "size": size}
+        if content:
+            digest = hashlib.sha256()
+            with path.open("rb") as fh:
+                for block in iter(lambda: fh.read(1 << 20), b""):
+                    digest.update(block)
+            out["sha256"] = digest.hexdigest()
+    except OSError as exc:
+        raise InputError(f"cannot read input {path}: {exc.strerror or exc}") from exc
+    return out
 
 
 def _canonical(config: Mapping[str, Any]) -> Any:
@@ -226,12 +258,20 @@ class ResultStore:
         except (OSError, ValueError, AttributeError):
             return None
 
-    def iter_outcomes(self) -> Iterator[TaskOutcome]:
-        """Every readable stored outcome, one at a time (payloads are not all held at once).
+    def iter_outcomes(self, ids: Iterable[str] | None = None) -> Iterator[TaskOutcome]:
+        """Stored outcomes, one at a time (payloads are never all held at once).
 
-        Unreadable files (hand-edited, or from another program) are passed over; see
-        :meth:`scan` to find them.
+        With ``ids``: the outcomes of those buildings in that order (ids without a readable
+        outcome are passed over), e.g. to write the LOD3 model in request order. Without:
+        every readable outcome, in file-name order. Unreadable files (hand-edited, or from
+        another program) are passed over; see :meth:`scan` to find them.
         """
+        if ids is not None:
+            for bid in ids:
+                outcome = self.get(bid)
+                if outcome is not None:
+                    yield outcome
+            return
         for path in self._files():
             outcome = self._read(path)
             if outcome is not None:
