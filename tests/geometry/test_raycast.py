@@ -154,3 +154,22 @@ def test_empty_scene_and_bad_input():
         RayCaster(tri, idx.astype(float))
     with pytest.raises(InputError):
         rc.first_hit([0.0, 0], [1.0, 0])
+
+
+def test_blocked_own_building_tolerance():
+    # an L-shaped building 0 (two boxes) and a building 1 just in front of part of its wall
+    tri, idx = box_triangles([[0, 10, 0, 10, 20, 10], [10, 4, 0, 14, 20, 10], [-6, 9.9, 0, -4, 9.95, 3]])
+    ids = np.array([0] * 24 + [1] * 12)
+    rc = RayCaster(tri, ids)
+    cam = np.array([5.0, 0.0, 2.0])
+    targets = np.array([
+        [5.0, 10.0, 5.0],    # own wall, in view
+        [5.0, 10.1, 5.0],    # 10 cm behind the wall plane (a façade slightly off the mesh): forgiven
+        [5.0, 10.5, 5.0],    # 50 cm behind it: hidden by its own wall
+        [12.0, 20.0, 5.0],   # far side of the wing: hidden by the same building
+        [-5.0, 10.0, 1.0],   # behind building 1, which stands 5 cm in front of the plane
+    ])
+    cams = np.array([cam, cam, cam, cam, [-5.0, 0.0, 1.0]])
+    assert rc.blocked(cams, targets, own_id=0).tolist() == [False, False, True, True, True]
+    # without an own id, every triangle blocks from eps (5 cm)
+    assert rc.blocked(cams, targets).tolist() == [False, True, True, True, True]

@@ -215,7 +215,51 @@ class RayCaster:
             d = vec[idx] / L[idx, None]
             tmax = L[idx] - (eps + rel_eps * L[idx])
             _, tri = self._cast(
-                o[idx], d, np.full(idx.size, 1e-9), tmax, None if ign is None else ign[idx], any_hit=True
+                o[idx], d, np.full(idx.size, 1e-9), tmax,
+                None if ign is None else (ign[idx], np.full(idx.size, -np.inf)), any_hit=True,
+            )
+            out[idx] = tri >= 0
+        return out.reshape(shape)
+
+    def blocked(self, origins, targets, own_id=None, *, eps: float = 0.05, own_tolerance: float = 0.3):
+        """Occlusion of a building's own surface points, tolerant to its own mesh.
+
+        A target (a point on a façade of building ``own_id``) is blocked when a triangle
+        meets the segment more than ``own_tolerance`` before the target, or a triangle
+        whose id is not ``own_id`` meets it more than ``eps`` before the target (one
+        any-hit cast). So the façade never hides
+        itself (even where the façade's plane and the mesh differ by a few centimetres),
+        while other walls of the same building (an L-shaped block) and all other
+        buildings do hide it. With ``own_id=None`` every triangle blocks from ``eps``.
+
+        Parameters
+        ----------
+        origins, targets : (..., 3) float
+        own_id : int or (...) int, optional
+        eps, own_tolerance : float
+            Metres.
+
+        Returns
+        -------
+        (...) bool
+        """
+        if own_id is None:
+            return self.occluded(origins, targets, eps=eps, rel_eps=0.0)
+        o = as_points(origins, 3, "origins")
+        t = as_points(targets, 3, "targets")
+        o, t = np.broadcast_arrays(o, t)
+        shape = o.shape[:-1]
+        vec = (t - o).reshape(-1, 3)
+        L = np.linalg.norm(vec, axis=1)
+        own = np.broadcast_to(np.asarray(own_id, dtype=np.int64), shape).reshape(-1)
+        out = np.zeros(L.shape, dtype=bool)
+        live = L > eps
+        if np.any(live):
+            idx = np.flatnonzero(live)
+            Li = L[idx]
+            _, tri = self._cast(
+                o.reshape(-1, 3)[idx], vec[idx] / Li[:, None], np.full(idx.size, 1e-9), Li - eps,
+                (own[idx], Li - own_tolerance), any_hit=True,
             )
             out[idx] = tri >= 0
         return out.reshape(shape)
@@ -241,7 +285,8 @@ class RayCaster:
             return best_t, best_tri
         for s in range(0, n, self.chunk_rays):
             sl = slice(s, min(n, s + self.chunk_rays))
-            bt, btr = self._cast_chunk(o[sl], d[sl], tmin[sl], tmax[sl], None if ignore is None else ignore[sl], any_hit)
+            ig = None if ignore is None else (ignore[0][sl], ignore[1][sl])
+            bt, btr = self._cast_chunk(o[sl], d[sl], tmin[sl], tmax[sl], ig, any_hit)
             best_t[sl] = bt
             best_tri[sl] = btr
         return best_t, best_tri
@@ -283,7 +328,7 @@ class RayCaster:
             bound = lo + (cell + (step > 0)) * cs
             t_next = np.where(adx > 0, (bound - oo[:, :2]) / dd[:, :2], np.inf)
         t_lo_ray = tmin[ray]
-        ign = None if ignore is None else ignore[ray]
+        ign = None if ignore is None else (ignore[0][ray], ignore[1][ray])
         cur_best = np.full(ray.size, np.inf)
         cur_tri = np.full(ray.size, -1, dtype=np.int64)
 
@@ -319,7 +364,7 @@ class RayCaster:
                 cell, step, t_delta, t_next = cell[keep], step[keep], t_delta[keep], t_next[keep]
                 t_lo_ray, cur_best, cur_tri = t_lo_ray[keep], cur_best[keep], cur_tri[keep]
                 if ign is not None:
-                    ign = ign[keep]
+                    ign = (ign[0][keep], ign[1][keep])
         return best_t, best_tri
 
     def _test_pairs(self, cnt, cid, oo, dd, t_lo, t_end, ign, cur_best, cur_tri, any_hit):
@@ -332,8 +377,8 @@ class RayCaster:
         tri = self._cell_tris[pos]
         t, ok = _moller_trumbore(oo[pr], dd[pr], self._v0[tri], self._e1[tri], self._e2[tri], self._det_scale[tri])
         ok &= (t > t_lo[pr]) & (t <= t_end[pr])
-        if ign is not None:
-            ok &= self.ids[tri] != ign[pr]
+        if ign is not None:  # (id, t_own): triangles of that id only count up to t_own
+            ok &= (self.ids[tri] != ign[0][pr]) | (t <= ign[1][pr])
         t = np.where(ok, t, np.inf)
         gmin = np.minimum.reduceat(t, first)
         better = gmin < cur_best[nz]

@@ -319,11 +319,7 @@ def _occlusion_mask(sampling: FacadeSampling, camera, raycaster, facade_building
     cols = _coarse_index(w, step)
     pts = sampling.points[np.ix_(rows, cols)]
     C = camera.position
-    if facade_building_id is None:
-        occ = raycaster.occluded(C, pts, eps=eps_m)
-    else:
-        occ = raycaster.occluded(C, pts, ignore_id=int(facade_building_id), eps=eps_m)
-        occ |= raycaster.occluded(C, pts, eps=self_tol_m)
+    occ = raycaster.blocked(C, pts, facade_building_id, eps=eps_m, own_tolerance=self_tol_m)
     return _upsample(occ, rows, cols, (h, w)) >= 0.5
 
 
@@ -362,8 +358,8 @@ def rectify_facade(
         The raycaster id of the façade's own building. Its triangles only occlude when
         more than ``self_tolerance_m`` before the façade point (so the façade's own wall
         never hides itself even if the mesh differs slightly); other buildings occlude
-        from ``occlusion_eps_m`` before it. Without it, every triangle occludes from
-        ``occlusion_eps_m``.
+        from ``occlusion_eps_m`` before it (:meth:`RayCaster.blocked`). Without it, every
+        triangle occludes from ``occlusion_eps_m``.
     usable : (h, 2h) bool, optional
         Usable pixels of the panorama (any resolution), sampled with nearest neighbour.
     min_px_per_m : float, optional
