@@ -5,8 +5,10 @@ around them, and they repeat in floors and columns. The steps:
 
 1. **Wall colour**: the median CIELAB colour of the valid pixels.
 2. **Opening evidence**: a mix of darkness below the wall's lightness and colour distance
-   from the wall, each scaled by its 95th percentile, smoothed over ``smooth_m``; an
-   Otsu threshold over the valid pixels makes a binary map, cleaned by opening/closing.
+   from the wall, and edge density, each scaled by its 95th percentile, smoothed over
+   ``smooth_m``; an Otsu threshold over the valid pixels, together with an absolute
+   contrast of ``min_contrast`` CIELAB units (so a blank wall stays blank), makes a binary
+   map, cleaned by opening/closing.
 3. **Regular-grid prior**: the row profile of the binary map finds the floors (row bands
    where the profile is above half its robust maximum); inside each floor the column
    profile finds the window columns. Grid cells that are filled to at least
@@ -51,8 +53,10 @@ class ClassicalDetector:
     name = "classical"
 
     def __init__(self, smooth_m: float = 0.05, cell_fill: float = 0.45, band_fraction: float = 0.4,
+                 min_contrast: float = 12.0,
                  postprocess: PostprocessConfig = PostprocessConfig(refine_edges=True)):
         self.smooth_m = smooth_m
+        self.min_contrast = min_contrast
         self.cell_fill = cell_fill
         self.band_fraction = band_fraction
         self.postprocess = postprocess
@@ -84,7 +88,9 @@ class ClassicalDetector:
         ev[~v] = 0
         u8 = np.clip(ev / max(np.percentile(ev[v], 99.5), 1e-6) * 255, 0, 255).astype(np.uint8)
         thr, _ = cv2.threshold(u8[v][:, None], 0, 255, cv2.THRESH_BINARY + cv2.THRESH_OTSU)
-        binary = (u8 > thr) & v
+        # and an absolute contrast: Otsu splits even a blank wall's noise in two
+        contrast = cv2.GaussianBlur(np.maximum(dark, dist).astype(np.float32), (0, 0), sig)
+        binary = (u8 > thr) & v & (contrast >= self.min_contrast)
         k = max(1, int(round(0.15 / m_per_px)))
         ker = cv2.getStructuringElement(cv2.MORPH_RECT, (k, k))
         b = cv2.morphologyEx(binary.astype(np.uint8), cv2.MORPH_OPEN, ker)

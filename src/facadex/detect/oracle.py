@@ -4,7 +4,8 @@ A renderer gives per-pixel truth panoramas (instance ids and classes); rectified
 nearest-neighbour sampling they become label images on the façade. The oracle turns them
 into :class:`~facadex.detect.base.Detection` records exactly as a perfect detector would:
 one per instance id, class by majority vote, a rectangle where the instance fills its
-bounding box (≥ ``rect_fill_min``), else its simplified contour polygon. What the façade
+bounding box (≥ ``rect_fill_min``, corners filled: see
+:func:`facadex.detect.postprocess.is_rectangular`), else its simplified contour polygon. What the façade
 image does not show is not invented: an instance that lies mostly (``>
 max_invalid_fraction``) under the invalid mask is dropped, the rest is clipped to its valid
 pixels. No size plausibility is applied (that is the detector's guess, not truth).
@@ -15,7 +16,7 @@ from __future__ import annotations
 import numpy as np
 
 from facadex.detect.base import Detection
-from facadex.detect.postprocess import check_inputs, contour_polygon, rectangle_px
+from facadex.detect.postprocess import check_inputs, contour_polygon, is_rectangular, rectangle_px
 from facadex.errors import DetectorError, InputError
 
 _KINDS = {1: "window", 2: "door"}
@@ -101,9 +102,8 @@ class OracleDetector:
                 continue
             rr, cc = np.nonzero(vis)
             r0, r1, c0, c1 = rr.min(), rr.max(), cc.min(), cc.max()
-            fill = vis.sum() / ((r1 - r0 + 1) * (c1 - c0 + 1))
             R, C = sl[0].start, sl[1].start
-            if fill >= self.rect_fill_min:
+            if is_rectangular(vis[r0:r1 + 1, c0:c1 + 1], self.rect_fill_min):
                 poly = rectangle_px(C + c0, R + r0, C + c1, R + r1)
             else:
                 poly = contour_polygon(vis, self.polygon_tol_px, offset=(C, R))

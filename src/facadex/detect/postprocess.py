@@ -19,8 +19,10 @@ rectified façade image, its validity mask and its pixel size. Output:
    move an edge). Edges are then refined to the strongest image-gradient line within
    ``refine_m`` (the paper's corner step, done on edges) when that line is clearly
    stronger than its surroundings and does not step into invalid pixels. When the part
-   fills less than ``rect_fill_min`` of its rectangle (an arched top, a round window) it
-   becomes a simplified contour polygon instead (tolerance ``polygon_tol_m``).
+   fills less than ``rect_fill_min`` of its rectangle, or its top corners are empty while
+   the top middle is filled (an arched top; three empty corners: a round window, see
+   :func:`is_rectangular`), it becomes a simplified contour polygon instead (tolerance
+   ``polygon_tol_m``).
 5. **Kind**: door when the door probability outweighs the window probability in the part
    *and* the part touches the bottom of the visible façade (within ``door_bottom_m``) or
    is at least ``door_min_tall_m`` tall; otherwise window.
@@ -232,6 +234,35 @@ def refine_rectangle(grey: np.ndarray, valid: np.ndarray, box, reach: int):
     return nx0, ny0, nx1, ny1
 
 
+def is_rectangular(inside: np.ndarray, fill_min: float = 0.8, corner_max: float = 0.6) -> bool:
+    """Whether a mask (cropped to its robust rectangle) is a rectangle rather than a polygon.
+
+    Not a rectangle: it fills less than ``fill_min`` of the rectangle, or both top
+    corners (an arch) or three of the four corners (a round or pointed shape) are
+    emptier than ``corner_max`` while the middle of the top edge is filled. A corner
+    patch is a square of 0.2 × the rectangle's smaller side, so the rounded corners of a
+    blurry mask do not count.
+
+    >>> m = np.ones((20, 20), bool); is_rectangular(m)
+    True
+    >>> yy, xx = np.mgrid[0:20, 0:20]; is_rectangular((yy - 9.5) ** 2 + (xx - 9.5) ** 2 <= 100)
+    False
+    """
+    h, w = inside.shape
+    if inside.mean() < fill_min:
+        return False
+    s = max(1, int(round(0.2 * min(h, w))))
+    if h < 3 * s or w < 3 * s:
+        return True
+    corners = np.array([inside[:s, :s].mean(), inside[:s, -s:].mean(),
+                        inside[-s:, :s].mean(), inside[-s:, -s:].mean()])
+    top_mid = inside[:s, w // 2 - s // 2:w // 2 - s // 2 + s].mean()
+    empty = corners < corner_max
+    if top_mid < 0.85:
+        return True
+    return not ((empty[0] and empty[1]) or empty.sum() >= 3)
+
+
 def contour_polygon(mask: np.ndarray, tol_px: float, offset=(0, 0)) -> np.ndarray | None:
     """Simplified outer contour of a binary mask as a polygon, area-matched to the pixels."""
     import cv2
@@ -343,7 +374,7 @@ def _part_to_detection(part, r_off, c_off, probs, valid, grey, bottom, m_per_px,
         return None
     r0, r1, c0, c1 = ext
     inside = part[r0:r1 + 1, c0:c1 + 1]
-    fill = inside.mean()
+    rectangular = is_rectangular(inside, cfg.rect_fill_min)
     rr, cc = np.nonzero(part)
     pw = probs[1][rr + r_off, cc + c_off]
     pd = probs[2][rr + r_off, cc + c_off]
@@ -351,7 +382,7 @@ def _part_to_detection(part, r_off, c_off, probs, valid, grey, bottom, m_per_px,
     if score < cfg.min_score:
         return None
     R0, R1, C0, C1 = r0 + r_off, r1 + r_off, c0 + c_off, c1 + c_off
-    if fill >= cfg.rect_fill_min:
+    if rectangular:
         x0, y0, x1, y1 = C0 - 0.5, R0 - 0.5, C1 + 0.5, R1 + 0.5
         if grey is not None:
             x0, y0, x1, y1 = refine_rectangle(grey, valid, (x0, y0, x1, y1), reach)

@@ -48,6 +48,7 @@ class TrainConfig:
     threads: int = 2
     device: str = "cpu"
     seed: int = 0
+    resume: str | None = None
 
 
 def _cache(names, data_root, m_per_px):
@@ -134,6 +135,10 @@ def train(cfg: TrainConfig) -> Path:
     log.info("cached %d train / %d val images in %.0f s", len(train_set), len(val_set), time.time() - t0)
 
     model = FacadeNet().to(device)
+    if cfg.resume:
+        state = torch.load(cfg.resume, map_location="cpu", weights_only=False)
+        model.load_state_dict(state["model"])
+        log.info("resumed weights from %s (epoch %s)", cfg.resume, state.get("epoch"))
     log.info("FacadeNet: %d parameters", count_parameters(model))
     opt = torch.optim.AdamW(model.parameters(), lr=cfg.lr, weight_decay=cfg.weight_decay)
     weights = torch.tensor([1.0, 1.0, cfg.door_weight], device=device)
@@ -196,6 +201,15 @@ def export_onnx(checkpoint: str | Path, onnx_path: str | Path, opset: int = 17) 
         dynamic_axes={"image": {0: "n", 2: "h", 3: "w"}, "logits": {0: "n", 2: "h", 3: "w"}},
         opset_version=opset, dynamo=False,
     )
+    import onnx
+
+    proto = onnx.load(str(onnx_path))
+    for k, v in (("facadex.m_per_px", str(TRAIN_M_PER_PX)), ("facadex.classes", "background,window,door"),
+                 ("facadex.normalise", "rgb/255, mean 0.485,0.456,0.406, std 0.229,0.224,0.225"),
+                 ("facadex.data", "CMP Facade Database base (Tylecek & Sara, GCPR 2013), research use")):
+        entry = proto.metadata_props.add()
+        entry.key, entry.value = k, v
+    onnx.save(proto, str(onnx_path))
     return onnx_path
 
 
@@ -209,10 +223,23 @@ def main(argv=None) -> int:
     p.add_argument("--minutes", type=float, default=TrainConfig.time_limit_min)
     p.add_argument("--device", default="cpu", choices=["cpu", "cuda"])
     p.add_argument("--threads", type=int, default=2)
+    p.add_argument("--resume", default=None, help="start from this checkpoint's weights (.pt)")
+    p.add_argument("--lr", type=float, default=TrainConfig.lr)
     p.add_argument("--no-card", action="store_true", help="skip the evaluation + model card")
+    p.add_argument("--export-only", default=None, metavar="CKPT",
+                   help="only export CKPT to OUT/facade_openings.onnx (and write the card)")
     a = p.parse_args(argv)
     logging.basicConfig(level=logging.INFO, format="%(asctime)s %(message)s")
-    run(a.out, a.data, a.epochs, a.minutes, a.device, a.threads, card=not a.no_card)
+    if a.export_only:
+        onnx_path = export_onnx(a.export_only, Path(a.out) / "facade_openings.onnx")
+        if not a.no_card:
+            from facadex.training.card import write_model_card
+
+            write_model_card(Path(a.out), onnx_path, a.data or default_data_root(),
+                             command=f"python -m facadex.training.train --out {a.out} --export-only {a.export_only}")
+        return 0
+    run(a.out, a.data, a.epochs, a.minutes, a.device, a.threads, card=not a.no_card,
+        resume=a.resume, lr=a.lr)
     return 0
 
 
@@ -226,11 +253,11 @@ def default_data_root() -> str:
 
 
 def run(out, data=None, epochs=TrainConfig.epochs, minutes=TrainConfig.time_limit_min,
-        device="cpu", threads=2, card=True) -> Path:
+        device="cpu", threads=2, card=True, resume=None, lr=TrainConfig.lr) -> Path:
     """Train, export ``DIR/facade_openings.onnx`` and (optionally) write ``DIR/MODEL_CARD.md``."""
     data = data or default_data_root()
     cfg = TrainConfig(out=str(out), data_root=str(data), epochs=epochs, time_limit_min=minutes,
-                      device=device, threads=threads)
+                      device=device, threads=threads, resume=resume, lr=lr)
     best = train(cfg)
     onnx_path = export_onnx(best, Path(out) / "facade_openings.onnx")
     if card:
@@ -241,8 +268,12 @@ def run(out, data=None, epochs=TrainConfig.epochs, minutes=TrainConfig.time_limi
 
 
 def _command(cfg: TrainConfig) -> str:
-    return (f"facadex train-detector --out {cfg.out} --epochs {cfg.epochs} "
-            f"--minutes {cfg.time_limit_min:g} --device {cfg.device}")
+    cmd = (f"facadex train-detector --out {cfg.out} --epochs {cfg.epochs} "
+           f"--minutes {cfg.time_limit_min:g} --device {cfg.device}")
+    if cfg.resume:
+        cmd = f"python -m facadex.training.train --out {cfg.out} --resume {cfg.resume} --lr {cfg.lr:g} " \
+              f"--epochs {cfg.epochs} --minutes {cfg.time_limit_min:g}"
+    return cmd
 
 
 if __name__ == "__main__":

@@ -1,0 +1,130 @@
+"""The model card written next to a trained model (no torch needed).
+
+:func:`write_model_card` scores the exported model and the classical baseline on the CMP
+validation split (and the toy façades), and writes ``MODEL_CARD.md`` with the data set,
+its terms and citation, the target definition, the command and the score table; the rows
+also go to ``scores.json``.
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+CITATION = (
+    "R. Tyleček and R. Šára, \"Spatial Pattern Templates for Recognition of Objects with "
+    "Regular Structure\", Proc. GCPR 2013, Saarbrücken, Germany."
+)
+
+
+def _history_summary(folder: Path) -> str:
+    h = folder / "history.json"
+    if not h.exists():
+        return "(no training history next to the model)"
+    hist = json.loads(h.read_text())
+    vals = [r for r in hist if "window_iou" in r]
+    best = max(vals, key=lambda r: r["window_iou"]) if vals else None
+    s = f"{len(hist)} epochs in {hist[-1]['elapsed_s'] / 60:.0f} min; final loss {hist[-1]['loss']:.3f}"
+    if best:
+        s += (f"; best validation window IoU at the training scale {best['window_iou']:.3f} "
+              f"(epoch {best['epoch']}), the checkpoint exported")
+    return s
+
+
+def write_model_card(folder: Path, onnx_path: Path, data_root, command: str,
+                     extra_rows: list[dict] | None = None) -> Path:
+    """Evaluate ``onnx_path`` and the classical baseline, write ``folder/MODEL_CARD.md``."""
+    from facadex.detect.classical import ClassicalDetector
+    from facadex.detect.evaluate import evaluate, format_table
+    from facadex.detect.onnx_backend import OnnxDetector
+
+    folder = Path(folder)
+    model = OnnxDetector(onnx_path, name="shipped model (onnx)")
+    rows = [evaluate(model, "val", data_root), evaluate(ClassicalDetector(), "val", data_root)]
+    rows += [evaluate(model, "toy"), evaluate(ClassicalDetector(), "toy")]
+    rows += extra_rows or []
+    (folder / "scores.json").write_text(json.dumps(rows, indent=1))
+    size_mb = Path(onnx_path).stat().st_size / 1e6
+    m = rows[0]
+    verdict = (
+        f"window pixel IoU {m['window_iou']:.3f} (target ≥ 0.70), window F1@0.5 {m['window_f1']:.3f} "
+        f"(target ≥ 0.80), door F1@0.5 {m['door_f1']:.3f}"
+    )
+    text = f"""# Model card: facadex window/door segmentation (`{Path(onnx_path).name}`)
+
+## What it is
+A compact U-Net (`facadex.training.network.FacadeNet`: MobileNetV2-style inverted
+residual blocks, stride-2 stem, 5 levels, ≈ 0.8 M parameters, {size_mb:.1f} MB ONNX, opset 17,
+dynamic N/H/W) that labels each pixel of a **rectified façade image at 0.05 m/px
+(20 px/m)** as background, window or door. facadex's default detector
+(`get_detector("default")`) runs it with onnxruntime on the CPU and turns the masks into
+openings (`facadex.detect.postprocess`).
+
+Input `image`: float32 N×3×H×W, RGB / 255 normalised with mean (0.485, 0.456, 0.406) and
+std (0.229, 0.224, 0.225), H and W multiples of 32, invalid pixels black. Output
+`logits`: float32 N×3×H×W (background, window, door).
+
+## Data
+CMP Facade Database, base set (Tyleček & Šára): 331 rectified façade photographs with
+12-class label maps and per-object boxes. **Terms: research use** (as stated by the
+authors; cite the paper below). The data is not redistributed with facadex; the weights are
+derived from it and carry the same research-use terms.
+
+Citation: {CITATION}
+
+Split: a fixed validation list of 50 images (15 %, seeded choice, `seed=13`) committed as
+`facadex/training/cmp_val_split.txt`; the other 281 images train.
+
+Target — **whole openings**: CMP's label maps paint blinds and shutters (label 8) over the
+window (label 3), which cuts openings into pieces, while an energy modeller needs the
+whole opening. The xml object boxes (whose `<x>` tags hold the *row* fractions and `<y>`
+the column fractions) enclose each whole window/door with its blinds; inside each box the
+pixels labelled window, door or blind, holes filled, become the opening (the box itself
+when the label map disagrees with it). This keeps arched tops arched (the box corners above
+an arch are façade in the label map). Window/door label pixels outside every box keep their
+class. Doors win where a door box and a window box overlap. CMP labels French/balcony
+doors on upper floors as doors; we keep that.
+
+Scale: CMP has no metric scale; each image gets `m_per_px` from its median window-box
+height taken as 1.5 m (`facadex.training.cmp.estimate_m_per_px`), is resampled to 0.04 m/px
+for the cache and cropped at 0.05 m/px × a random scale factor in [0.7, 1.4]. The same
+assigned scale is given to the detectors in the CMP evaluation (scale only, never positions).
+
+Augmentation (`facadex.training.augment`): random scale, perspective residue (crop corners
+moved by N(0, 3 px)), horizontal flip, colour (saturation, brightness, contrast, white
+balance, gamma), Gaussian blur, noise, JPEG re-encoding, occluders (textured ellipses,
+ignored by the loss) and partial invalid masks (black half-planes and boxes labelled
+background).
+
+Training: 256×256 crops, batch 8, AdamW (lr 2e-3, weight decay 1e-4), warm-up + cosine
+schedule over the wall-clock budget, loss = cross-entropy (door weight 2) + 0.5 × soft Dice
+(window, door); CPU, 2 torch threads. {_history_summary(folder)}.
+
+Command:
+
+    {command}
+
+## Scores
+CMP validation split (50 images, each at its own resolution with the assigned scale;
+openings are what the detector returns, rasterised; instances matched at mask IoU ≥ 0.5,
+VOC rule) and the drawn toy façades (`facadex.detect.toy`). "mask win IoU" is the raw
+argmax mask before post-processing. The classical backend is the baseline.
+
+{format_table(rows)}
+
+Result: {verdict}.
+
+Reproduce: `facadex evaluate-detector --detector default --detector classical --split val`.
+
+## Limits
+* Trained on CMP only (mostly European, frontal, rectified photographs, many of them
+  ornate); rectified panorama façades are blurrier, have masked areas and are seen
+  obliquely, which the augmentation only approximates.
+* The scale is assigned from annotation statistics, so the model expects windows of
+  roughly 1–2.5 m height at 0.05 m/px; far smaller or larger openings are out of range.
+* Ground-floor shop fronts are labelled window or door inconsistently in CMP; door scores
+  rest on few instances ({m['door_n_true']} in the validation split).
+"""
+    out = folder / "MODEL_CARD.md"
+    out.write_text(text)
+    return out

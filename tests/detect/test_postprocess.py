@@ -1,0 +1,176 @@
+"""Masks to openings on hand-made probability maps with known answers."""
+
+import numpy as np
+import pytest
+
+from facadex.detect.postprocess import (
+    PostprocessConfig,
+    SIZE_LIMITS_M,
+    judge_kind,
+    polygon_area,
+    probabilities_to_detections,
+    rectangle_px,
+    split_component,
+)
+from facadex.errors import InputError
+
+M = 0.05  # 20 px/m
+
+
+def probs_from(window=None, door=None, shape=(120, 200), p=0.95):
+    pr = np.zeros((3, *shape), np.float32)
+    pr[0] = 1
+    for k, m in ((1, window), (2, door)):
+        if m is not None:
+            pr[k][m] = p
+            pr[0][m] = 1 - p
+    return pr
+
+
+def bounds(d):
+    return (*d.polygon_px.min(axis=0), *d.polygon_px.max(axis=0))
+
+
+def test_rectangle_exact_pixel_edges():
+    m = np.zeros((120, 200), bool)
+    m[20:60, 30:70] = True  # 2.0 m × 2.0 m
+    (d,) = probabilities_to_detections(probs_from(m), np.ones_like(m), M)
+    assert d.kind == "window"
+    assert bounds(d) == (29.5, 19.5, 69.5, 59.5)
+    assert len(d.polygon_px) == 4
+    assert d.score == pytest.approx(0.95, abs=1e-6)
+
+
+def test_two_touching_windows_become_two_rectangles():
+    m = np.zeros((120, 200), bool)
+    m[20:60, 30:110] = True
+    pr = probs_from(m)
+    pr[1][20:60, 69:71] = 0.5  # a mullion: the mask merges, the probability dips
+    pr[0][20:60, 69:71] = 0.5
+    ds = sorted(probabilities_to_detections(pr, np.ones_like(m), M), key=lambda d: bounds(d)[0])
+    assert len(ds) == 2
+    assert bounds(ds[0]) == (29.5, 19.5, 69.5, 59.5)
+    assert bounds(ds[1]) == (69.5, 19.5, 109.5, 59.5)
+
+
+def test_stacked_windows_split_vertically_by_a_thin_bridge():
+    m = np.zeros((160, 100), bool)
+    m[10:60, 30:60] = True
+    m[70:120, 30:60] = True
+    m[60:70, 44:46] = True  # a 2 px bridge joins them
+    ds = sorted(probabilities_to_detections(probs_from(m, shape=m.shape), np.ones_like(m), M,
+                                            cfg=PostprocessConfig(open_m=0.0)),
+                key=lambda d: bounds(d)[1])
+    assert len(ds) == 2
+    assert bounds(ds[0])[1] == 9.5 and bounds(ds[1])[3] == 119.5
+    assert all(abs(bounds(d)[0] - 29.5) < 1e-9 and abs(bounds(d)[2] - 59.5) < 1e-9 for d in ds)
+
+
+def test_arched_top_becomes_polygon():
+    h, w = 160, 120
+    yy, xx = np.mgrid[0:h, 0:w]
+    cx, r = 60, 30
+    m = ((xx >= cx - r) & (xx < cx + r) & (yy >= 60) & (yy < 140)) | (((xx - cx + 0.5) ** 2 + (yy - 60) ** 2) <= r * r)
+    (d,) = probabilities_to_detections(probs_from(m, shape=(h, w)), np.ones((h, w), bool), M)
+    assert len(d.polygon_px) > 4
+    assert polygon_area(d.polygon_px) == pytest.approx(m.sum(), rel=0.03)
+    x0, y0, x1, y1 = bounds(d)
+    assert 28 <= x0 <= 31 and 88 <= x1 <= 91 and 28 <= y0 <= 32 and 138 <= y1 <= 141
+    # counter-clockwise in (u, v) = negative signed area on screen (y down)
+    x, y = d.polygon_px[:, 0], d.polygon_px[:, 1]
+    assert 0.5 * (np.dot(x, np.roll(y, -1)) - np.dot(y, np.roll(x, -1))) < 0
+
+
+def test_component_under_invalid_mask_is_dropped_and_partial_one_clipped():
+    m = np.zeros((120, 200), bool)
+    m[20:60, 20:60] = True  # fully under the invalid area
+    m[20:60, 120:160] = True  # a quarter of it invalid
+    valid = np.ones_like(m)
+    valid[:, :80] = False
+    valid[:, 150:] = False
+    (d,) = probabilities_to_detections(probs_from(m), valid, M)
+    assert bounds(d) == (119.5, 19.5, 149.5, 59.5)  # not extended into the invalid part
+
+
+@pytest.mark.parametrize("width_px, kept", [(5, False), (8, True), (110, True), (130, False)])
+def test_window_widths_in_metres(width_px, kept):
+    # 5 px = 0.25 m (< 0.3 m), 8 px = 0.4 m, 110 px = 5.5 m, 130 px = 6.5 m (> 6 m)
+    m = np.zeros((120, 200), bool)
+    m[20:60, 10:10 + width_px] = True
+    ds = probabilities_to_detections(probs_from(m), np.ones_like(m), M, cfg=PostprocessConfig(open_m=0))
+    assert (len(ds) == 1) == kept
+
+
+def test_door_needs_vote_and_bottom_or_height():
+    shape = (120, 200)
+    valid = np.ones(shape, bool)
+    door = np.zeros(shape, bool)
+    door[70:120, 20:42] = True  # 2.5 m × 1.1 m on the bottom of the façade
+    (d,) = probabilities_to_detections(probs_from(door=door), valid, M)
+    assert d.kind == "door"
+    short = np.zeros(shape, bool)
+    short[30:60, 100:122] = True  # 1.5 m tall, floating: voted door, judged window
+    (d,) = probabilities_to_detections(probs_from(door=short), valid, M)
+    assert d.kind == "window"
+    # the bottom of the *visible* façade counts: rows below 100 invalid
+    valid2 = valid.copy()
+    valid2[100:] = False
+    d2 = np.zeros(shape, bool)
+    d2[65:100, 20:42] = True  # 1.75 m tall, ends at the last valid row
+    (d,) = probabilities_to_detections(probs_from(door=d2), valid2, M)
+    assert d.kind == "door"
+
+
+def test_judge_kind_limits():
+    cfg = PostprocessConfig()
+    assert judge_kind(10, 1, 0.0, 2.2, 1.0, cfg) == "door"
+    assert judge_kind(10, 1, 3.0, 2.2, 1.0, cfg) == "door"  # tall enough
+    assert judge_kind(10, 1, 3.0, 1.2, 1.0, cfg) == "window"
+    assert judge_kind(1, 10, 0.0, 2.2, 1.0, cfg) == "window"
+    assert judge_kind(1, 10, 0.0, 7.0, 1.0, cfg) is None
+    assert judge_kind(10, 1, 0.0, 5.5, 1.0, cfg) == "window"  # too tall a door, plausible window
+    assert SIZE_LIMITS_M["window"][0] == 0.3
+
+
+def test_edges_refine_a_loose_mask():
+    h, w = 120, 160
+    img = np.full((h, w, 3), 210, np.uint8)
+    img[30:70, 40:90] = 40  # the true window: cols 40..89, rows 30..69
+    m = np.zeros((h, w), bool)
+    m[32:68, 42:88] = True  # the mask is 2 px short on every side
+    (d,) = probabilities_to_detections(probs_from(m, shape=(h, w)), np.ones((h, w), bool), M, image=img)
+    assert bounds(d) == (39.5, 29.5, 89.5, 69.5)
+    (d0,) = probabilities_to_detections(probs_from(m, shape=(h, w)), np.ones((h, w), bool), M)
+    assert bounds(d0) == (41.5, 31.5, 87.5, 67.5)
+
+
+def test_edges_do_not_pull_into_invalid_pixels():
+    h, w = 120, 160
+    img = np.full((h, w, 3), 210, np.uint8)
+    img[30:70, 40:90] = 40
+    m = np.zeros((h, w), bool)
+    m[32:68, 42:88] = True
+    valid = np.ones((h, w), bool)
+    valid[:, :42] = False
+    (d,) = probabilities_to_detections(probs_from(m, shape=(h, w)), valid, M, image=img)
+    assert bounds(d)[0] == 41.5 and bounds(d)[2] == 89.5
+
+
+def test_split_component_known_cut_and_no_cut():
+    s = np.ones((10, 30))
+    assert split_component(s, 3, 0.55) == [(slice(0, 10), slice(0, 30))]
+    s[:, 14:16] = 0.1
+    parts = split_component(s, 3, 0.55)
+    assert [(p[1].start, p[1].stop) for p in parts] == [(0, 15), (15, 30)]
+
+
+def test_rectangle_px_and_errors():
+    assert polygon_area(rectangle_px(0, 0, 9, 4)) == 50.0
+    pr = np.zeros((3, 10, 10), np.float32)
+    with pytest.raises(InputError):
+        probabilities_to_detections(pr, np.ones((10, 11), bool), M)
+    with pytest.raises(InputError):
+        probabilities_to_detections(pr, np.ones((10, 10), bool), 0.0)
+    with pytest.raises(InputError):
+        probabilities_to_detections(pr[:2], np.ones((10, 10), bool), M)
+    assert probabilities_to_detections(pr, np.ones((10, 10), bool), M) == []
