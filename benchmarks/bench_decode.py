@@ -1,7 +1,7 @@
 """Decode one 8000×4000 Amsterdam JPEG at full, 1/2, 1/4 and 1/8 scale (median of 5 runs).
 
 Usage: ``python benchmarks/bench_decode.py [IMAGE]`` (default: panorama 000149 in
-../shared/data/amsterdam or $FACADEX_DATA/amsterdam). Prints milliseconds per decode.
+../shared/data/amsterdam or $FACADEX_DATA/amsterdam). Prints milliseconds per decode, and for the usable-pixel mask of each decode.
 """
 
 from __future__ import annotations
@@ -13,6 +13,7 @@ import time
 from pathlib import Path
 
 from facadex.panorama.decode import decode_panorama, read_panorama_size
+from facadex.panorama.validity import usable_mask
 
 
 def default_image() -> Path:
@@ -41,6 +42,12 @@ def main(argv: list[str]) -> int:
             img = decode_panorama(path, min_width=min_width)
             runs.append(time.perf_counter() - t0)
         print(f"1/{factor} → {img.shape[1]:>4}×{img.shape[0]:<4}   {1000 * statistics.median(runs):8.1f} ms (median of 5)")
+        mask_runs = []
+        for _ in range(3):
+            t0 = time.perf_counter()
+            usable_mask(img)
+            mask_runs.append(time.perf_counter() - t0)
+        print(f"    usable_mask            {1000 * statistics.median(mask_runs):8.1f} ms (median of 3)")
     return 0
 
 

@@ -97,24 +97,26 @@ def nadir_invalid_mask(
     kernel = np.ones((3, 3), np.uint8)
     outer = cv2.dilate(blob.astype(np.uint8), kernel, iterations=3).astype(bool)
     inner = cv2.erode(blob.astype(np.uint8), kernel, iterations=1).astype(bool)
+    # Only rows from the blob's top (less a margin) down need full-resolution work.
+    r_small = int(np.argmax(outer.any(axis=1)))
+    r0 = max(0, r_small * scale - grow_px - scale)
+    sub = lower[r0:]
     if scale > 1:
-        ys = np.minimum(np.arange(lower.shape[0]) // scale, h - 1)
-        xs = np.minimum(np.arange(W) // scale, w - 1)
-        outer_f = outer[ys][:, xs]
-        inner_f = inner[ys][:, xs]
+        size = (W, lower.shape[0])
+        outer_f = cv2.resize(outer.astype(np.uint8), size, interpolation=cv2.INTER_NEAREST)[r0:].astype(bool)
+        inner_f = cv2.resize(inner.astype(np.uint8), size, interpolation=cv2.INTER_NEAREST)[r0:].astype(bool)
         # Within the uncertain rim, decide per full-resolution pixel by colour.
         rim = outer_f & ~inner_f
-        near = np.zeros_like(rim)
         rr, cc = np.nonzero(rim)
-        near[rr, cc] = np.abs(lower[rr, cc].astype(np.float32) - ref).max(axis=1) <= 2 * tol
-        full = inner_f | near
+        full = inner_f
+        full[rr, cc] = np.abs(sub[rr, cc].astype(np.float32) - ref).max(axis=1) <= 2 * tol
     else:
-        rim = outer & ~blob
-        full = blob | (rim & (diff <= 2 * tol))
+        rim = (outer & ~blob)[r0:]
+        full = blob[r0:] | (rim & (diff[r0:] <= 2 * tol))
     if grow_px > 0:
         k = 2 * grow_px + 1
         full = cv2.dilate(full.astype(np.uint8), np.ones((k, k), np.uint8), iterations=1).astype(bool)
-    out[top:] = full
+    out[top + r0 :] = full
     return out
 
 
