@@ -34,7 +34,7 @@ def rasterize_polygon(poly: np.ndarray, shape: tuple[int, int]):
     ``mask`` covers only the polygon's bounding box, whose top-left pixel is ``(r0, c0)``.
 
     >>> m, o = rasterize_polygon(np.array([[1.5, 1.5], [4.5, 1.5], [4.5, 3.5], [1.5, 3.5]]), (10, 10))
-    >>> m.sum(), o
+    >>> int(m.sum()), o
     (6, (2, 2))
     """
     poly = np.asarray(poly, dtype=np.float64)

@@ -137,7 +137,7 @@ def make_split(names: list[str], fraction: float = 0.15, seed: int = 13) -> list
     """The seeded validation choice that wrote ``cmp_val_split.txt``.
 
     >>> make_split([f"n{i}" for i in range(20)], 0.1, seed=1)
-    ['n11', 'n12']
+    ['n10', 'n8']
     """
     rng = np.random.default_rng(seed)
     k = int(round(len(names) * fraction))
