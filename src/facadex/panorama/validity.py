@@ -134,7 +134,8 @@ def usable_mask(image, **kwargs) -> np.ndarray:
     >>> bool(m[:40].all()), bool(m[40:].any())
     (True, False)
     """
-    return ~nadir_invalid_mask(image, **kwargs)
+    inv = nadir_invalid_mask(image, **kwargs)
+    return np.logical_not(inv, out=inv)
 
 
 def nadir_cutoff_el_rad(image=None, *, mask=None, per_column: bool = False, **kwargs):
