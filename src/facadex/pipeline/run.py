@@ -1,0 +1,163 @@
+"""The ``reconstruct`` action: city model + panoramas in, LOD3 + tables + report out.
+
+Outputs for ``--out OUT.city.json`` (or ``.city.jsonl``)::
+
+    OUT.city.json            LOD3 CityJSON 2.0 (CityJSONSeq for .city.jsonl)
+    OUT.openings.csv         one row per opening
+    OUT.openings.geojson     the same, 3D polygons in the model CRS
+    OUT.summary.json         run summary + a status per building
+    OUT.work/                the prepared job and one result file per building (resume)
+    REPORT/index.html        with --report REPORT
+
+Every file is written atomically; a building's result is stored the moment it is done,
+so a killed run loses nothing finished and a rerun (resume) skips it.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+from facadex import __version__
+from facadex.errors import InputError, OutputError
+from facadex.fileio import atomic_write_text
+from facadex.pipeline.job import (
+    BuildingWorker,
+    PreparedJob,
+    ReconstructOptions,
+    opening_from_dict,
+    prepare_job,
+    save_job,
+    spatial_order,
+)
+
+CITYJSON_SUFFIXES = (".city.json", ".json")
+CITYJSONSEQ_SUFFIXES = (".city.jsonl", ".jsonl")
+
+
+@dataclass(frozen=True)
+class RunOutputs:
+    """Paths written by :func:`reconstruct` and the run summary."""
+
+    city_model: Path
+    openings_csv: Path
+    openings_geojson: Path
+    summary_json: Path
+    work_dir: Path
+    report: Path | None
+    summary: dict
+
+
+def output_stem(out: Path) -> Path:
+    """``a/b.city.json`` → ``a/b``: where the side files go."""
+    name = out.name
+    for suf in CITYJSONSEQ_SUFFIXES + CITYJSON_SUFFIXES:
+        if name.endswith(suf):
+            return out.with_name(name[: -len(suf)])
+    raise InputError(f"--out must end in .city.json, .json, .city.jsonl or .jsonl; got {out.name}")
+
+
+def check_writable(folder: Path) -> None:
+    """Fail before any work when the output folder cannot be written."""
+    probe = folder
+    while not probe.exists():
+        probe = probe.parent
+    if not probe.is_dir() or not os.access(probe, os.W_OK):
+        raise OutputError(f"cannot write to {folder}: {'not a folder' if not probe.is_dir() else 'permission denied'}")
+
+
+def reconstruct(city_model_path, panoramas_path, out_path, *, images_dir=None, options=ReconstructOptions(),
+                building_ids=None, workers: int = 1, scheduler: str | None = None, resume: bool = True,
+                report_dir=None, progress=None) -> RunOutputs:
+    """Run the whole pipeline (see the module docstring)."""
+    from facadex.citymodel.reader import load_city_model
+    from facadex.panorama.metadata import read_panorama_table
+    from facadex.pipeline.batch import run_batch
+    from facadex.pipeline.store import ResultStore
+
+    t0 = time.perf_counter()
+    out_path = Path(out_path)
+    stem = output_stem(out_path)
+    check_writable(out_path.parent)
+    if report_dir is not None:
+        check_writable(Path(report_dir))
+    model = load_city_model(city_model_path)
+    table = read_panorama_table(panoramas_path, images_dir=images_dir)
+    if progress is not None:
+        for line in table.describe().splitlines():
+            progress.note(line)
+    t_prep = time.perf_counter()
+    job = prepare_job(model, table, options, building_ids=building_ids, report_dir=report_dir)
+    t_prep = time.perf_counter() - t_prep
+    work_dir = stem.with_name(stem.name + ".work")
+    job_path = save_job(job, work_dir / "job.pkl")
+    store = ResultStore(work_dir / "results")
+    config = {"options": options.as_dict(), "city_model": str(Path(city_model_path).resolve()),
+              "panoramas": str(Path(panoramas_path).resolve()), "facadex": __version__}
+    order = spatial_order(job.facades, job.facades_by_building)
+    summary = run_batch(order, BuildingWorker(job_path), store=store, workers=workers, scheduler=scheduler,
+                        resume=resume, progress=progress, config=config)
+    return write_outputs(model, job, store, order, out_path, summary=summary.as_dict(),
+                         seconds={"prepare": round(t_prep, 3), "total": round(time.perf_counter() - t0, 3)},
+                         report_dir=report_dir, work_dir=work_dir, table_notes=table.describe())
+
+
+def collect(job: PreparedJob, store, building_ids) -> tuple[list, list[dict]]:
+    """Openings and stored outcomes of the given buildings."""
+    openings, outcomes = [], []
+    for b in building_ids:
+        oc = store.get(b)
+        if oc is None:
+            continue
+        outcomes.append(oc.as_dict())
+        for f in (oc.payload or {}).get("facades", []):
+            for d in f.get("openings", []):
+                openings.append(opening_from_dict(f["facade_id"], d))
+    return openings, outcomes
+
+
+def write_outputs(model, job: PreparedJob, store, building_ids, out_path: Path, *, summary: dict, seconds: dict,
+                  report_dir=None, work_dir=None, table_notes: str = "") -> RunOutputs:
+    from facadex.citymodel.lod3 import write_lod3
+    from facadex.pipeline.report import write_report
+    from facadex.pipeline.tables import opening_rows, write_openings_csv, write_openings_geojson
+
+    stem = output_stem(out_path)
+    openings, outcomes = collect(job, store, building_ids)
+    panos = sorted({o.panorama_id for o in openings if o.panorama_id})
+    dates = sorted({o.captured_at for o in openings if o.captured_at})
+    provenance = {"camera_model": job.options.camera_model, "detector": job.options.detector,
+                  "px_per_m": job.options.px_per_m, "panoramas": panos, "captured": dates}
+    facades = list(job.facades.values())
+    city = write_lod3(model, facades, openings, out_path, provenance=provenance)
+    csv_path = write_openings_csv(opening_rows(openings, job.facades, model.origin), stem.with_name(stem.name + ".openings.csv"))
+    gj_path = write_openings_geojson(openings, job.facades, model.origin, model.crs, stem.with_name(stem.name + ".openings.geojson"))
+    timings: dict[str, float] = {}
+    for oc in outcomes:
+        for k, v in (oc.get("payload") or {}).get("timings", {}).items():
+            timings[k] = timings.get(k, 0.0) + v
+    n_done = sum(1 for oc in outcomes if oc["status"] == "done")
+    full = {
+        "facadex": __version__,
+        "inputs": {"panorama_table": table_notes.splitlines()},
+        "options": job.options.as_dict(),
+        "batch": summary,
+        "seconds": seconds,
+        "stage_seconds_total": {k: round(v, 3) for k, v in sorted(timings.items())},
+        "counts": {"buildings": len(outcomes), "buildings_done": n_done, "facades": len(facades),
+                   "openings": len(openings), "windows": sum(o.kind == "window" for o in openings),
+                   "doors": sum(o.kind == "door" for o in openings)},
+        "buildings": [{"building_id": oc["building_id"], "status": oc["status"], "reason": oc.get("reason"),
+                       "facades": [{k: f.get(k) for k in ("facade_id", "status", "reason", "wwr", "n_windows", "n_doors")}
+                                   for f in (oc.get("payload") or {}).get("facades", [])]}
+                      for oc in outcomes],
+    }
+    summary_path = atomic_write_text(stem.with_name(stem.name + ".summary.json"), json.dumps(full, indent=1))
+    report = None
+    if report_dir is not None:
+        report = write_report(report_dir, {"camera model": job.options.camera_model, "detector": job.options.detector,
+                                           "openings file": city.name}, outcomes)
+    return RunOutputs(city, csv_path, gj_path, summary_path, Path(work_dir) if work_dir else stem, report, full)
