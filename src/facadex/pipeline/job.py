@@ -244,7 +244,7 @@ def decode_width(native_width: int, m_per_px_native: float, px_per_m: float, mar
     >>> decode_width(8000, 0.01, 20.0, 1.5)   # 100 px/m natively, 30 px/m needed
     2400
     """
-    need = native_width * min(1.0, m_per_px_native * px_per_m * margin)
+    need = round(native_width * min(1.0, m_per_px_native * px_per_m * margin), 6)
     return int(min(native_width, max(512, np.ceil(need))))
 
 
