@@ -674,6 +674,7 @@ def read_panorama_table(
         notes.append(f"{geom_used}: third coordinate ignored (its datum is not stated for source {src!r})")
     if looked_up:
         notes.append(f"image_path: {looked_up} image(s) found by id in {base}")
+        used_cols.setdefault("image_path", f"<image_id>.* under {base}")
     if missing_files:
         notes.append(f"image_path: {len(missing_files)} image file(s) do not exist (first: {missing_files[0]})")
     for canon, v in defaults.items():
