@@ -1,0 +1,87 @@
+"""Training data: CMP reading and the whole-opening target, augmentation, the network."""
+
+import numpy as np
+import pytest
+
+from facadex.detect.toy import grid_facade
+from facadex.training.augment import IGNORE, AugmentConfig, random_crop
+from facadex.training.cmp import (
+    CmpBox,
+    build_target,
+    estimate_m_per_px,
+    list_names,
+    load_sample,
+    parse_boxes,
+    read_split,
+)
+
+
+def test_whole_opening_target_unites_window_and_blind_inside_box():
+    labels = np.full((40, 40), 2, np.uint8)  # façade
+    labels[5:25, 5:15] = 3  # window
+    labels[5:25, 5:8] = 8  # a blind over its left part
+    labels[10, 10] = 6  # a sill pixel inside: a hole, filled
+    labels[30:40, 20:30] = 4  # a door
+    labels[0:3, 30:33] = 3  # window pixels outside every box
+    boxes = [CmpBox(3, 5, 25, 5, 15), CmpBox(4, 30, 40, 20, 30), CmpBox(3, 5, 25, 5, 15)]  # a duplicate
+    cls, inst, kinds = build_target(labels, boxes)
+    assert kinds == ("window", "door")
+    assert (cls[5:25, 5:15] == 1).all() and (inst[5:25, 5:15] == 1).all()
+    assert (cls[30:40, 20:30] == 2).all() and (inst[30:40, 20:30] == 2).all()
+    assert (cls[0:3, 30:33] == 1).all() and (inst[0:3, 30:33] == 0).all()
+    assert (cls == 1).sum() == 200 + 9 and (cls == 2).sum() == 100
+
+
+def test_scale_from_median_window_height():
+    boxes = [CmpBox(3, 0, 30, 0, 10), CmpBox(3, 0, 50, 0, 10), CmpBox(3, 0, 40, 0, 10)]
+    assert estimate_m_per_px(boxes) == pytest.approx(1.5 / 40)
+    assert estimate_m_per_px([CmpBox(4, 0, 90, 0, 40)]) == pytest.approx(1.5 / 60)
+
+
+def test_random_crop_shapes_labels_and_determinism():
+    f = grid_facade(rows=3, cols=4)
+    a = random_crop(f.image, f.classes, f.m_per_px, 0.05, np.random.default_rng(3), AugmentConfig(size=128))
+    b = random_crop(f.image, f.classes, f.m_per_px, 0.05, np.random.default_rng(3), AugmentConfig(size=128))
+    assert a[0].shape == (128, 128, 3) and a[0].dtype == np.uint8 and a[1].shape == (128, 128)
+    assert set(np.unique(a[1])) <= {0, 1, 2, IGNORE}
+    assert np.array_equal(a[0], b[0]) and np.array_equal(a[1], b[1])
+    plain = AugmentConfig(size=128, scale_range=(1.0, 1.0), corner_sigma_px=0.0, p_flip=0, p_blur=0,
+                          p_noise=0, p_jpeg=0, p_occluder=0, p_invalid=0)
+    # without geometric jitter the window fraction of a crop matches the façade's (± crop position)
+    fr = [np.mean(random_crop(f.image, f.classes, f.m_per_px, 0.05, np.random.default_rng(s), plain)[1] == 1)
+          for s in range(8)]
+    assert 0.5 * np.mean(f.classes == 1) <= np.mean(fr) <= 1.6 * np.mean(f.classes == 1)
+
+
+def test_network_shapes_and_size():
+    torch = pytest.importorskip("torch")
+    from facadex.training.network import FacadeNet, count_parameters
+
+    net = FacadeNet().eval()
+    n = count_parameters(net)
+    assert 0.5e6 <= n <= 2e6
+    with torch.no_grad():
+        y = net(torch.zeros(1, 3, 64, 96))
+    assert tuple(y.shape) == (1, 3, 64, 96)
+
+
+def test_parse_boxes_swapped_tags():
+    t = "<object>\r<points>\r<x>\r0.25\r</x>\r<x>\r0.5\r</x>\r<y>\r0.1\r</y>\r<y>\r0.2\r</y>\r</points>\r<label>\r4\r</label>\r</object>"
+    assert parse_boxes(t, (200, 100)) == [CmpBox(4, 50, 100, 10, 20)]
+
+
+@pytest.mark.data
+def test_cmp_boxes_hold_window_pixels_and_split_is_fixed(shared_data):
+    names = list_names(shared_data)
+    val, train = read_split("val", shared_data), read_split("train", shared_data)
+    assert len(val) == 50 and not set(val) & set(train) and sorted(val + train) == names
+    s = load_sample("cmp_b0050", str(shared_data))
+    assert set(np.unique(s.classes)) <= {0, 1, 2}
+    assert s.instance_kinds.count("window") == 9
+    assert 0.005 <= s.m_per_px <= 0.1
+    # each window instance is mostly real window pixels of the label image (tags read swapped)
+    from PIL import Image
+
+    lab = np.asarray(Image.open(shared_data / "cmp" / "base" / "cmp_b0050.png"))
+    for k in range(1, len(s.instance_kinds) + 1):
+        assert np.isin(lab[s.instances == k], (3, 4, 8)).mean() >= 0.9
