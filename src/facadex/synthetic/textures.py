@@ -19,6 +19,7 @@ from __future__ import annotations
 
 import xml.etree.ElementTree as ET
 from dataclasses import dataclass, field, replace
+from functools import lru_cache
 from pathlib import Path
 
 import numpy as np
@@ -39,8 +40,8 @@ def hash01(ix, iy, seed: int) -> np.ndarray:
     >>> bool(((a >= 0) & (a < 1)).all()), bool(np.array_equal(a, hash01(np.array([0, 1, -5]), np.array([0, 0, 7]), 3)))
     (True, True)
     """
-    x = np.asarray(ix).astype(np.int64).astype(np.uint32)
-    y = np.asarray(iy).astype(np.int64).astype(np.uint32)
+    x = np.asarray(ix).astype(np.int32, copy=False).view(np.uint32)
+    y = np.asarray(iy).astype(np.int32, copy=False).view(np.uint32)
     h = x * np.uint32(0x8DA6B343) ^ y * np.uint32(0xD8163841) ^ np.uint32((seed * 0x9E3779B1 + 0x7F4A7C15) & 0xFFFFFFFF)
     h ^= h >> np.uint32(15)
     h *= np.uint32(0x2C1B3C6D)
@@ -50,23 +51,48 @@ def hash01(ix, iy, seed: int) -> np.ndarray:
     return (h >> np.uint32(8)).astype(np.float32) * np.float32(1.0 / (1 << 24))
 
 
-def value_noise(x, y, seed: int) -> np.ndarray:
-    """Smooth value noise in [0, 1) at real coordinates (lattice spacing 1)."""
+_TABLE = 256
+_CHUNK = 4096
+
+
+@lru_cache(maxsize=512)
+def _noise_table(seed: int) -> np.ndarray:
+    """A 256×256 table of uniform values for one seed (the lattice of the noise)."""
+    return np.random.default_rng(seed & 0xFFFFFFFF).random((_TABLE, _TABLE), dtype=np.float32)
+
+
+def _lookup(table: np.ndarray, x, y, nearest: bool) -> np.ndarray:
+    """Sample a periodic table at real coordinates with OpenCV (bilinear or nearest)."""
+    import cv2
+
     x = np.asarray(x, dtype=np.float32)
     y = np.asarray(y, dtype=np.float32)
-    x0 = np.floor(x)
-    y0 = np.floor(y)
-    fx = x - x0
-    fy = y - y0
-    fx = fx * fx * (3 - 2 * fx)
-    fy = fy * fy * (3 - 2 * fy)
-    ix = x0.astype(np.int64)
-    iy = y0.astype(np.int64)
-    a = hash01(ix, iy, seed)
-    b = hash01(ix + 1, iy, seed)
-    c = hash01(ix, iy + 1, seed)
-    d = hash01(ix + 1, iy + 1, seed)
-    return (a + (b - a) * fx) * (1 - fy) + (c + (d - c) * fx) * fy
+    shape = np.broadcast(x, y).shape
+    xf = np.broadcast_to(x, shape).ravel()
+    yf = np.broadcast_to(y, shape).ravel()
+    n = xf.size
+    if n == 0:
+        return np.zeros(shape, np.float32)
+    interp = cv2.INTER_NEAREST if nearest else cv2.INTER_LINEAR
+    out = np.empty(n, np.float32)
+    main = (n // _CHUNK) * _CHUNK
+    if main:
+        out[:main] = cv2.remap(table, xf[:main].reshape(-1, _CHUNK), yf[:main].reshape(-1, _CHUNK), interp,
+                               borderMode=cv2.BORDER_WRAP).ravel()
+    if main < n:
+        out[main:] = cv2.remap(table, xf[main:].reshape(1, -1), yf[main:].reshape(1, -1), interp,
+                               borderMode=cv2.BORDER_WRAP).ravel()
+    return out.reshape(shape)
+
+
+def cell_value(ix, iy, seed: int) -> np.ndarray:
+    """A uniform value in [0, 1) per integer cell (periodic every 256 cells), fast."""
+    return _lookup(_noise_table(seed), np.asarray(ix, np.float32), np.asarray(iy, np.float32), True)
+
+
+def value_noise(x, y, seed: int) -> np.ndarray:
+    """Smooth value noise in [0, 1) at real coordinates (lattice spacing 1, period 256)."""
+    return _lookup(_noise_table(seed), x, y, False)
 
 
 def fbm(x, y, seed: int, octaves: int = 3) -> np.ndarray:
@@ -76,11 +102,11 @@ def fbm(x, y, seed: int, octaves: int = 3) -> np.ndarray:
     total = np.zeros(np.broadcast(x, y).shape, np.float32)
     amp, norm, f = 1.0, 0.0, 1.0
     for k in range(octaves):
-        total += amp * value_noise(x * f, y * f, seed + 101 * k)
+        total += np.float32(amp) * value_noise(x * np.float32(f), y * np.float32(f), seed + 101 * k)
         norm += amp
         amp *= 0.5
         f *= 2.03
-    return total / norm
+    return total / np.float32(norm)
 
 
 # ---------------------------------------------------------------------------------------
@@ -247,7 +273,7 @@ def _masonry(u, v, bw, bh, joint, seed, stagger=0.5):
     fu = (u + off) - col * pw
     fv = v - row * ph
     is_joint = (fu > bw) | (fv > bh)
-    return hash01(col.astype(np.int64), row.astype(np.int64), seed), is_joint
+    return cell_value(col, row, seed), is_joint
 
 
 def wall_rgb(app: FacadeAppearance, u, v) -> np.ndarray:
@@ -259,7 +285,7 @@ def wall_rgb(app: FacadeAppearance, u, v) -> np.ndarray:
     if app.material == "brick":
         h, joint = _masonry(u, v, app.brick_m[0], app.brick_m[1], app.joint_m, s)
         shade = 1.0 + app.noise_amp * 2.0 * (h - 0.5)
-        hue = hash01(np.floor(u / 0.23).astype(np.int64), np.floor(v / 0.077).astype(np.int64), s + 7)
+        hue = cell_value(np.floor(u / 0.23), np.floor(v / 0.077), s + 7)
         rgb = base[None] * shade[:, None] * (1.0 + 0.08 * (hue[:, None] - 0.5) * np.array([1.0, -0.5, -1.0], np.float32))
         rgb = np.where(joint[:, None], np.asarray(app.mortar_rgb, np.float32)[None], rgb)
     elif app.material == "stone":
@@ -342,8 +368,8 @@ def facade_texture_from_image(
     >>> img = np.zeros((100, 50, 3), np.uint8)
     >>> tex, ops = facade_texture_from_image(img, [[10, 20, 20, 40]], ["window"], facade_id="b/0",
     ...                                      u_range=(0.0, 5.0), v_range=(0.0, 10.0))
-    >>> ops[0].bounds
-    (1.0, 6.0, 2.0, 8.0)
+    >>> [float(b) for b in ops[0].bounds]
+    [1.0, 6.0, 2.0, 8.0]
     """
     rgb = np.asarray(image)
     tex = ImageTexture(rgb, (float(u_range[0]), float(u_range[1])), (float(v_range[0]), float(v_range[1])))

@@ -1,0 +1,919 @@
+"""The panorama renderer: exact equirectangular ray casting of a scene, in numpy.
+
+Every pixel ``(col, row)`` is the ray of :class:`facadex.geometry.spherical.SphericalCamera`
+(pixel centres at integers, ``R_local_from_cam = Rz(-heading)·Rx(pitch)·Ry(roll)``), so a
+point the renderer draws at a pixel projects back to that pixel with the project's own
+camera. How it stays fast without a GPU:
+
+* **Separable rays.** ``d_local = cos(el)·(sin(az)·R₀ + cos(az)·R₁) + sin(el)·R₂`` with
+  ``R_k`` the columns of ``R_local_from_cam``: a dot product of ``d`` with any fixed vector
+  is an outer product of a per-row and a per-column term, so ray–plane hits cost a few
+  multiply-adds per pixel.
+* **Per-surface pixel boxes.** Each planar piece (a façade segment, a roof plane) is
+  intersected only inside the pixel bounding box of its projected outline (densely
+  sampled edges; the azimuth wrap and the poles handled), with a z-buffer.
+* **Deferred shading.** Textures are evaluated once per visible pixel from the hit's
+  metric (u, v), analytically (:mod:`facadex.synthetic.textures`).
+
+Truth layers: ``instance_ids`` (0 = none, ``k + 1`` = ``scene.openings[k]``), ``classes``
+(0 none, 1 window, 2 door) and ``depth`` (range along the ray in metres, ``inf`` for sky).
+An opening's instance covers its whole outline in the wall plane (frame and reveal
+included) where nothing stands in front of it. Under the optional car mask the truth
+layers are 0 (nothing is seen there); ``depth`` keeps the geometric range.
+"""
+
+from __future__ import annotations
+
+import csv
+import io
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Sequence
+
+import numpy as np
+
+from facadex.errors import GeometryError, InputError
+from facadex.fileio import atomic_write_bytes, atomic_write_text
+from facadex.geometry.rotation import R_local_from_cam
+from facadex.geometry.spherical import SphericalCamera
+from facadex.synthetic.scene import Scene, newell_normal
+from facadex.synthetic.textures import FacadeAppearance, cell_value, fbm, hash01, roof_rgb, value_noise, wall_rgb
+
+CLASS_NONE, CLASS_WINDOW, CLASS_DOOR = 0, 1, 2
+_ID_SKY, _ID_GROUND = -1, -2
+_CELL_M = 0.025  # opening lookup grid on each façade
+
+
+@dataclass(frozen=True)
+class RenderedPanorama:
+    """One rendered panorama and its per-pixel truth.
+
+    Attributes
+    ----------
+    rgb : (H, W, 3) uint8
+    instance_ids : (H, W) int32
+        0 = no opening, ``k + 1`` = ``scene.openings[k]``.
+    classes : (H, W) uint8
+        0 none/background, 1 window, 2 door.
+    depth : (H, W) float32
+        Range along each ray (metres), ``inf`` where it meets nothing (sky).
+    position : (3,) float64
+        Camera centre, local frame.
+    heading_deg, pitch_deg, roll_deg : float
+        The pose rendered (heading relative to *grid* north of the model CRS).
+    image_id : str
+    """
+
+    rgb: np.ndarray
+    instance_ids: np.ndarray
+    classes: np.ndarray
+    depth: np.ndarray
+    position: np.ndarray
+    heading_deg: float
+    pitch_deg: float
+    roll_deg: float
+    image_id: str = "pano"
+
+    @property
+    def width(self) -> int:
+        return int(self.rgb.shape[1])
+
+    @property
+    def camera(self) -> SphericalCamera:
+        """The exact camera of this render."""
+        return SphericalCamera.from_pose(self.position, self.heading_deg, self.pitch_deg, self.roll_deg, self.width)
+
+
+# ---------------------------------------------------------------------------------------
+# scene compilation (cached on the scene)
+# ---------------------------------------------------------------------------------------
+@dataclass
+class _Plane:
+    o: np.ndarray
+    a: np.ndarray
+    b: np.ndarray
+    n: np.ndarray
+    a_off: float
+    poly: np.ndarray  # (K, 2) in (a + a_off, b)
+    rect: tuple | None  # (a0, b0, a1, b1) when poly is its own bounding box
+    kind: str  # "facade" | "roof"
+    index: int  # façade index or roof index
+    corners3d: np.ndarray = field(init=False)
+
+    def __post_init__(self):
+        self.corners3d = self.o + (self.poly[:, :1] - self.a_off) * self.a + self.poly[:, 1:] * self.b
+
+
+def _as_rect(poly: np.ndarray):
+    lo, hi = poly.min(axis=0), poly.max(axis=0)
+    if len(poly) == 4 and np.all(np.isclose(poly, lo, atol=1e-9) | np.isclose(poly, hi, atol=1e-9)):
+        return (float(lo[0]), float(lo[1]), float(hi[0]), float(hi[1]))
+    return None
+
+
+def _compile(scene: Scene) -> dict:
+    cached = scene._cache.get("compiled")
+    if cached is not None:
+        return cached
+    from shapely.geometry import Polygon, box
+
+    planes: list[_Plane] = []
+    for fi, f in enumerate(scene.facades):
+        outline = Polygon(f.polygon_uv)
+        for seg in f.segments:
+            if f.is_planar:
+                pieces = [np.asarray(f.polygon_uv)]
+            else:
+                part = outline.intersection(box(seg.u_start, -1e6, seg.u_end, 1e6))
+                geoms = getattr(part, "geoms", [part])
+                pieces = [np.asarray(g.exterior.coords)[:-1] for g in geoms if g.geom_type == "Polygon" and g.area > 1e-6]
+            for poly in pieces:
+                planes.append(_Plane(seg.origin, seg.u_axis, seg.v_axis, seg.normal, float(seg.u_start), poly,
+                                     _as_rect(poly), "facade", fi))
+    for ri, roof in enumerate(scene.roofs):
+        ring = roof.ring
+        try:
+            n = newell_normal(ring)
+        except GeometryError:
+            continue
+        e = ring[1] - ring[0]
+        a = e - (e @ n) * n
+        if np.linalg.norm(a) < 1e-9:
+            continue
+        a /= np.linalg.norm(a)
+        b = np.cross(n, a)
+        poly = np.stack([(ring - ring[0]) @ a, (ring - ring[0]) @ b], axis=-1)
+        planes.append(_Plane(ring[0], a, b, n, 0.0, poly, _as_rect(poly), "roof", ri))
+
+    # opening lookup grids per façade
+    import cv2
+
+    grids = {}
+    by_facade: dict[str, list[int]] = {}
+    for k, o in enumerate(scene.openings):
+        by_facade.setdefault(o.facade_id, []).append(k)
+    inner = {}
+    for fi, f in enumerate(scene.facades):
+        ks = by_facade.get(f.facade_id, [])
+        if not ks:
+            continue
+        (u0, u1), (v0, v1) = f.u_range, f.v_range
+        w = int(np.ceil((u1 - u0) / _CELL_M)) + 4
+        h = int(np.ceil((v1 - v0) / _CELL_M)) + 4
+        first = np.full((h, w), -1, np.int32)
+        last = np.full((h, w), -1, np.int32)
+        for k in ks:
+            poly = scene.openings[k].polygon_uv
+            grown = Polygon(poly).buffer(0.03, join_style=2)
+            pts = np.asarray(grown.exterior.coords)
+            px = np.round(np.stack([(pts[:, 0] - u0) / _CELL_M + 2, (pts[:, 1] - v0) / _CELL_M + 2], -1)).astype(np.int32)
+            m = np.zeros((h, w), np.uint8)
+            cv2.fillPoly(m, [px], 1)
+            m = cv2.dilate(m, np.ones((3, 3), np.uint8)).astype(bool)
+            last[m] = k
+            first[m & (first < 0)] = k
+            app = scene.appearances.get(f.facade_id, FacadeAppearance())
+            shrunk = Polygon(poly).buffer(-app.frame_m, join_style=2)
+            inner[k] = np.asarray(shrunk.exterior.coords)[:-1] if (not shrunk.is_empty and shrunk.geom_type == "Polygon") else None
+        grids[fi] = (u0, v0, first, last)
+    out = {"planes": planes, "grids": grids, "inner": inner}
+    scene._cache["compiled"] = out
+    return out
+
+
+# ---------------------------------------------------------------------------------------
+# geometry helpers
+# ---------------------------------------------------------------------------------------
+def _inside_poly(x, y, poly) -> np.ndarray:
+    """Crossing-number point-in-polygon test, vectorised over points."""
+    inside = np.zeros(x.shape, bool)
+    px, py = poly[:, 0], poly[:, 1]
+    qx, qy = np.roll(px, -1), np.roll(py, -1)
+    for x1, y1, x2, y2 in zip(px, py, qx, qy):
+        if y1 == y2:
+            continue
+        cond = (y1 > y) != (y2 > y)
+        xint = x1 + (y - y1) * ((x2 - x1) / (y2 - y1))
+        inside ^= cond & (x < xint)
+    return inside
+
+
+def _pixel_box(cam: SphericalCamera, pts3d: np.ndarray, closed: bool, W: int, H: int, pole_up: bool, pole_down: bool):
+    """Row range and column intervals covering the projection of a polygon's outline."""
+    P = np.asarray(pts3d)
+    if closed:
+        Q = np.roll(P, -1, axis=0)
+        seg_len = np.linalg.norm(Q - P, axis=1)
+        dist = np.maximum(np.minimum(np.linalg.norm(P - cam.position, axis=1), np.linalg.norm(Q - cam.position, axis=1)), 0.05)
+        n = np.clip(np.ceil(seg_len / dist * W / (2 * np.pi) / 3.0) + 2, 2, 4000).astype(int)
+        samples = [P[i] + np.linspace(0, 1, n[i], endpoint=False)[:, None] * (Q[i] - P[i]) for i in range(len(P))]
+        S = np.vstack(samples)
+    else:
+        S = P
+    col, row, rng = cam.project(S)
+    ok = rng > 1e-6
+    col, row = col[ok], row[ok]
+    if len(col) == 0:
+        return None
+    pad = 2
+    r0 = int(np.floor(row.min())) - pad
+    r1 = int(np.ceil(row.max())) + pad
+    if pole_up:
+        r0 = 0
+    if pole_down:
+        r1 = H - 1
+    r0, r1 = max(r0, 0), min(r1, H - 1)
+    if r1 < r0:
+        return None
+    if pole_up or pole_down:
+        return r0, r1, [(0, W - 1)]
+    c = np.sort(col)
+    gaps = np.diff(np.concatenate([c, [c[0] + W]]))
+    g = int(np.argmax(gaps))
+    if g == len(c) - 1:  # largest gap across the seam: no wrap
+        lo, hi = c[0], c[-1]
+        return r0, r1, [(max(int(np.floor(lo)) - pad, 0), min(int(np.ceil(hi)) + pad, W - 1))]
+    lo, hi = c[g + 1], c[g] + W  # covered arc wraps the seam
+    intervals = [(max(int(np.floor(lo)) - pad, 0), W - 1), (0, min(int(np.ceil(hi - W)) + pad, W - 1))]
+    if gaps[g] < 2 * pad + 2:
+        intervals = [(0, W - 1)]
+    return r0, r1, intervals
+
+
+class _Rays:
+    """Separable ray directions of one camera: per-row and per-column factors."""
+
+    def __init__(self, R: np.ndarray, W: int):
+        H = W // 2
+        az = (np.arange(W) / W - 0.5) * 2 * np.pi
+        el = (0.5 - np.arange(H) / H) * np.pi
+        self.sa, self.ca = np.sin(az), np.cos(az)
+        self.se, self.ce = np.sin(el), np.cos(el)
+        self.R = R
+        self.W, self.H = W, H
+
+    def dot(self, vec, r0, r1, c0, c1) -> np.ndarray:
+        """``vec · d`` over the pixel box, float32 ``(r1-r0+1, c1-c0+1)``."""
+        k = vec @ self.R  # components along the cam axes
+        col = (self.sa[c0:c1 + 1] * k[0] + self.ca[c0:c1 + 1] * k[1]).astype(np.float32)
+        ce = self.ce[r0:r1 + 1].astype(np.float32)[:, None]
+        se = (self.se[r0:r1 + 1] * k[2]).astype(np.float32)[:, None]
+        return ce * col[None, :] + se
+
+    def dirs_at(self, rows, cols) -> np.ndarray:
+        """Unit local directions at pixel indices, ``(N, 3)`` float32."""
+        if not hasattr(self, "_col"):
+            R = self.R
+            self._col = [(self.sa * R[j, 0] + self.ca * R[j, 1]).astype(np.float32) for j in range(3)]
+            self._row = [(self.se * R[j, 2]).astype(np.float32) for j in range(3)]
+            self._ce32 = self.ce.astype(np.float32)
+        ce = self._ce32[rows]
+        out = np.empty((len(rows), 3), np.float32)
+        for j in range(3):
+            out[:, j] = ce * self._col[j][cols] + self._row[j][rows]
+        return out
+
+
+# ---------------------------------------------------------------------------------------
+# shading
+# ---------------------------------------------------------------------------------------
+def _sky_rgb(d: np.ndarray, sky: dict) -> np.ndarray:
+    z = np.clip(d[:, 2], 0.0, 1.0).astype(np.float32)
+    t = np.sqrt(z)[:, None]
+    rgb = sky["horizon"][None] * (1 - t) + sky["zenith"][None] * t
+    if sky["clouds"] > 0:
+        zz = np.maximum(d[:, 2], 0.03)
+        cl = fbm(d[:, 0] / zz * 1.5, d[:, 1] / zz * 1.5, sky["seed"], 4)
+        c = np.clip((cl - (1.0 - sky["clouds"])) * 3.0, 0, 1)[:, None].astype(np.float32)
+        rgb = rgb * (1 - c) + sky["cloud_rgb"][None] * c
+    sun = sky["sun"]
+    glow = np.clip(d @ sun, 0, 1).astype(np.float32) ** 64
+    rgb = rgb + 0.5 * glow[:, None] * sky["sun_strength"]
+    return np.clip(rgb, 0, 1)
+
+
+def _reflection_rgb(r: np.ndarray, sky: dict, seed: int) -> np.ndarray:
+    """What glass mirrors: sky above, a blurred city band near the horizon, pavement below."""
+    out = _sky_rgb(r, sky)
+    el = r[:, 2]
+    az = np.arctan2(r[:, 0], r[:, 1])
+    city = (0.25 + 0.35 * fbm(az * 6.0, el * 3.0, seed, 3))[:, None] * np.array([1.0, 0.97, 0.93], np.float32)
+    wcity = np.clip(1.0 - el / 0.35, 0, 1)[:, None].astype(np.float32)
+    out = out * (1 - wcity) + city.astype(np.float32) * wcity
+    out[el < 0] = np.float32(0.3)
+    return out
+
+
+def _shade_openings(scene, comp, fi, app, u, v, d, n, u_axis, v_axis, rgb, inst, cls, light, sky):
+    """Colour opening pixels of one façade (in place) and fill the truth layers."""
+    grid = comp["grids"].get(fi)
+    if grid is None:
+        return
+    u0, v0, first, last = grid
+    gi = np.clip(((v - v0) / _CELL_M + 2).astype(np.int64), 0, first.shape[0] - 1)
+    gj = np.clip(((u - u0) / _CELL_M + 2).astype(np.int64), 0, first.shape[1] - 1)
+    cand = first[gi, gj]
+    cand2 = last[gi, gj]
+    idx = np.flatnonzero(cand >= 0)
+    if len(idx) == 0:
+        return
+    openings = scene.openings
+    owner = np.full(len(u), -1, np.int64)
+    for pass_cand in (cand, cand2):
+        todo = idx[owner[idx] < 0]
+        if len(todo) == 0:
+            break
+        ks = pass_cand[todo]
+        order = np.argsort(ks, kind="stable")
+        todo, ks = todo[order], ks[order]
+        bounds = np.flatnonzero(np.diff(ks)) + 1
+        for grp in np.split(np.arange(len(todo)), bounds):
+            k = int(ks[grp[0]])
+            sel = todo[grp]
+            poly = openings[k].polygon_uv
+            inside = _inside_poly(u[sel], v[sel], poly)
+            owner[sel[inside]] = k
+    hit = np.flatnonzero(owner >= 0)
+    if len(hit) == 0:
+        return
+    inst[hit] = owner[hit] + 1
+    kinds = np.array([CLASS_DOOR if openings[k].kind == "door" else CLASS_WINDOW for k in range(len(openings))], np.uint8)
+    cls[hit] = kinds[owner[hit]]
+    if app.material == "image" and app.image is not None:
+        return  # the photo shows its own openings
+    # per-opening shading
+    dn = d[hit] @ n
+    du = d[hit] @ u_axis
+    dv = d[hit] @ v_axis
+    cosang = np.clip(-dn, 0.05, 1.0)
+    uu, vv = u[hit].astype(np.float64), v[hit].astype(np.float64)
+    order = np.argsort(owner[hit], kind="stable")
+    ks = owner[hit][order]
+    bounds = np.flatnonzero(np.diff(ks)) + 1
+    base = np.asarray(app.base_rgb, np.float32)
+    refl_all = None
+    for grp in np.split(order, bounds):
+        k = int(owner[hit][grp[0]])
+        op = openings[k]
+        a0, b0, a1, b1 = op.bounds
+        depth = app.reveal_m if op.kind == "window" else 0.5 * app.reveal_m
+        s = depth / cosang[grp]
+        up = uu[grp] + du[grp] * s
+        vp = vv[grp] + dv[grp] * s
+        in_hole = _inside_poly(up, vp, op.polygon_uv) if depth > 0 else np.ones(len(grp), bool)
+        col = np.empty((len(grp), 3), np.float32)
+        # reveal: soffit darker, sill lighter, jambs between
+        rv = ~in_hole
+        if rv.any():
+            f = np.where(vp[rv] > b1, 0.45, np.where(vp[rv] < b0, 0.85, 0.62)).astype(np.float32)
+            col[rv] = base[None] * f[:, None] * light
+        g = np.flatnonzero(in_hole)
+        if len(g):
+            inner = comp["inner"].get(k)
+            in_glass = _inside_poly(up[g], vp[g], inner) if inner is not None else np.zeros(len(g), bool)
+            sx = (up[g] - a0) / max(a1 - a0, 1e-6)
+            ty = (vp[g] - b0) / max(b1 - b0, 1e-6)
+            mw = 0.6 * app.frame_m
+            wdt, hgt = a1 - a0, b1 - b0
+            frame = ~in_glass
+            if op.kind == "window":
+                m = app.mullion if (k % 7) else "none"
+                if m in ("cross", "vertical") and wdt > 0.7:
+                    frame |= np.abs(sx - 0.5) * wdt < mw / 2
+                if m in ("cross", "transom") and hgt > 1.0:
+                    frame |= np.abs(ty - 0.72) * hgt < mw / 2
+                if m == "grid":
+                    nx = max(1, int(round(wdt / 0.45)))
+                    ny = max(1, int(round(hgt / 0.45)))
+                    frame |= (np.abs(np.mod(sx * nx + 0.5, 1.0) - 0.5) * wdt / nx < mw / 3) & (sx > 0.02) & (sx < 0.98)
+                    frame |= (np.abs(np.mod(ty * ny + 0.5, 1.0) - 0.5) * hgt / ny < mw / 3) & (ty > 0.02) & (ty < 0.98)
+                fcol = np.asarray(app.frame_rgb, np.float32)[None] * light
+                glass_idx = np.flatnonzero(~frame)
+                c = np.broadcast_to(fcol, (len(g), 3)).copy()
+                if len(glass_idx):
+                    gg = grp[g[glass_idx]]
+                    dd = d[hit][gg]
+                    r = dd - 2.0 * (dd @ n)[:, None] * n[None]
+                    refl = _reflection_rgb(r, sky, app.seed + k)
+                    state = hash01(np.array([k]), np.array([scene.seed]), app.seed)[0]
+                    inside_rgb = np.broadcast_to(np.asarray(app.interior_rgb, np.float32), (len(gg), 3)).copy()
+                    inside_rgb *= (0.7 + 0.6 * value_noise(sx[glass_idx] * 3, ty[glass_idx] * 3, k))[:, None]
+                    cur = np.asarray(app.curtain_rgb, np.float32)
+                    sxg, tyg = sx[glass_idx], ty[glass_idx]
+                    if state < app.curtain_prob:  # side curtains with folds
+                        wc = 0.18 + 0.2 * hash01(np.array([k]), np.array([1]), app.seed)[0]
+                        m2 = (sxg < wc) | (sxg > 1 - wc)
+                        fold = (0.8 + 0.2 * np.sin(sxg * wdt * 40.0)).astype(np.float32)
+                        inside_rgb[m2] = cur[None] * fold[m2, None]
+                    elif state < app.curtain_prob + app.blind_prob:  # blinds down to a height
+                        hb = 0.3 + 0.6 * hash01(np.array([k]), np.array([2]), app.seed)[0]
+                        m2 = tyg > 1 - hb
+                        slat = (0.85 + 0.15 * (np.mod(tyg * hgt, 0.05) > 0.025)).astype(np.float32)
+                        inside_rgb[m2] = cur[None] * 0.9 * slat[m2, None]
+                    elif state > 0.92:  # net curtain: bright, translucent
+                        inside_rgb = inside_rgb * 0.3 + cur[None] * 0.6
+                    R = np.float32(app.reflectivity) * (0.35 + 0.65 * (1 - cosang[gg]) ** 3)[:, None].astype(np.float32)
+                    c[glass_idx] = (inside_rgb * np.asarray(app.glass_rgb, np.float32)[None] * 1.6 * light) * (1 - R) + refl * R
+                col[g] = c
+            else:  # door
+                dcol = np.asarray(app.door_rgb, np.float32)
+                c = np.broadcast_to(dcol[None] * light, (len(g), 3)).copy()
+                if app.door_style == "panel":
+                    groove = ((np.abs(sx - 0.15) * wdt < 0.02) | (np.abs(sx - 0.85) * wdt < 0.02)
+                              | (np.abs(ty - 0.1) * hgt < 0.02) | (np.abs(ty - 0.48) * hgt < 0.02)
+                              | (np.abs(ty - 0.55) * hgt < 0.02) | (np.abs(ty - 0.9) * hgt < 0.02))
+                    groove &= (sx > 0.13) & (sx < 0.87) & (ty > 0.08) & (ty < 0.92)
+                    c[groove] *= 0.55
+                elif app.door_style == "glass":
+                    gl = (ty > 0.55) & (ty < 0.92) & (sx > 0.15) & (sx < 0.85)
+                    c[gl] = np.asarray(app.glass_rgb, np.float32)[None] * 0.35
+                else:
+                    c *= (0.9 + 0.1 * (np.mod(sx * wdt, 0.12) > 0.01))[:, None].astype(np.float32)
+                handle = (np.abs(sx - 0.85) * wdt < 0.03) & (np.abs(ty - 0.42) * hgt < 0.03)
+                c[handle] = np.float32(0.8)
+                c[frame] = np.asarray(app.frame_rgb, np.float32)[None] * light * 0.9
+                col[g] = c
+        rgb[hit[grp]] = col
+
+
+def _ground_rgb(scene: Scene, x, y, d, sky, seed) -> np.ndarray:
+    """Pavement tiles, asphalt with lane marks and curbs, or canal water, at ground (x, y)."""
+    st = scene.street
+    tile = 0.3
+    h, joint = _tiles(x, y, tile, seed)
+    g = np.where(joint, np.float32(0.38), np.float32(0.52) + np.float32(0.12) * (h - np.float32(0.5)))
+    out = np.stack([g, g * np.float32(0.98), g * np.float32(0.95)], axis=-1)
+    if st is None:
+        return out
+    ox, oy = st.origin_xy
+    dx, dy = st.direction_xy
+    lat = (x - np.float32(ox)) * np.float32(-dy) + (y - np.float32(oy)) * np.float32(dx)
+    along = (x - np.float32(ox)) * np.float32(dx) + (y - np.float32(oy)) * np.float32(dy)
+    alat = np.abs(lat)
+    road = np.flatnonzero(alat < st.road_half_width_m)
+    if st.water:
+        if len(road):
+            r = d[road].copy()
+            r[:, 2] = -r[:, 2]
+            ripple = value_noise(along[road] * 2.0, lat[road] * 6.0, seed + 5)[:, None]
+            w = np.array([0.08, 0.13, 0.13], np.float32)[None] * (0.8 + 0.4 * ripple) + 0.35 * _sky_rgb(r, sky) * (0.7 + 0.3 * ripple)
+            out[road] = w
+    else:
+        if len(road):
+            a = np.float32(0.22) + np.float32(0.06) * value_noise(x[road] * 2.0, y[road] * 2.0, seed + 3)
+            mark = (alat[road] < 0.07) & (np.mod(along[road], 6.0) < 3.0)
+            a = np.where(mark, np.float32(0.85), a)
+            out[road] = np.stack([a, a, a * np.float32(1.03)], axis=-1)
+    edge = np.abs(alat - st.road_half_width_m) < (0.25 if st.water else 0.12)
+    out[edge] = np.float32(0.6)
+    return out
+
+
+def _tiles(x, y, size, seed):
+    row = np.floor(y / size)
+    col = np.floor(x / size)
+    fx = x - col * size
+    fy = y - row * size
+    return cell_value(col, row, seed), (fx < 0.01) | (fy < 0.01)
+
+
+# ---------------------------------------------------------------------------------------
+# occluders
+# ---------------------------------------------------------------------------------------
+def _occluder_hits(o, c, D):
+    """Ray hits of one occluder: (t, normal) with t = inf where missed; D is (N, 3)."""
+    if o.shape == "sphere":
+        oc = c - o.center
+        b = D @ oc
+        cc = oc @ oc - o.radius**2
+        disc = b * b - cc
+        ok = disc >= 0
+        t = np.where(ok, -b - np.sqrt(np.maximum(disc, 0)), np.inf)
+        t = np.where(t > 1e-6, t, np.inf)
+        p = c + np.where(np.isfinite(t), t, 0.0)[:, None] * D
+        nrm = (p - o.center) / o.radius
+        if o.sparsity > 0:
+            q = p
+            leaf = value_noise(q[:, 0] * 3.0 + q[:, 2] * 1.7, q[:, 1] * 3.0 - q[:, 2] * 2.3, 977)
+            t = np.where(leaf < o.sparsity, np.inf, t)
+        return t, nrm
+    if o.shape == "cylinder":
+        ox, oy = c[0] - o.center[0], c[1] - o.center[1]
+        a = D[:, 0] ** 2 + D[:, 1] ** 2
+        b = 2 * (ox * D[:, 0] + oy * D[:, 1])
+        cc = ox * ox + oy * oy - o.radius**2
+        disc = b * b - 4 * a * cc
+        ok = (disc >= 0) & (a > 1e-12)
+        t = np.where(ok, (-b - np.sqrt(np.maximum(disc, 0))) / np.maximum(2 * a, 1e-12), np.inf)
+        z = c[2] + np.where(np.isfinite(t), t, 0.0) * D[:, 2]
+        z = np.where(np.isfinite(t), z, -np.inf)
+        t = np.where((t > 1e-6) & (z >= o.center[2]) & (z <= o.center[2] + o.height), t, np.inf)
+        p = c + np.where(np.isfinite(t), t, 0)[:, None] * D
+        nrm = np.stack([p[:, 0] - o.center[0], p[:, 1] - o.center[1], np.zeros(len(t))], -1) / max(o.radius, 1e-9)
+        return t, nrm
+    # box
+    yaw = np.radians(o.yaw_deg)
+    cy, sy = np.cos(yaw), np.sin(yaw)
+    Rb = np.array([[cy, -sy, 0], [sy, cy, 0], [0, 0, 1.0]])  # box → local
+    oc = (c - o.center) @ Rb
+    Db = D @ Rb
+    hs = np.asarray(o.half_size)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        inv = 1.0 / Db
+        t1 = (-hs - oc) * inv
+        t2 = (hs - oc) * inv
+    tmin_ax = np.minimum(t1, t2)
+    tmax = np.nanmin(np.maximum(t1, t2), axis=1)
+    axis = np.nanargmax(tmin_ax, axis=1)
+    tmin = np.nanmax(tmin_ax, axis=1)
+    t = np.where((tmax >= tmin) & (tmin > 1e-6), tmin, np.inf)
+    nb = np.zeros_like(Db)
+    nb[np.arange(len(t)), axis] = -np.sign(Db[np.arange(len(t)), axis])
+    return t, nb @ Rb.T
+
+
+# ---------------------------------------------------------------------------------------
+# the renderer
+# ---------------------------------------------------------------------------------------
+def _sky_params(rng) -> dict:
+    kind = rng.choice(["clear", "hazy", "overcast"], p=[0.45, 0.3, 0.25])
+    if kind == "clear":
+        horizon, zenith, clouds = [0.78, 0.85, 0.92], [0.3, 0.5, 0.85], rng.uniform(0.0, 0.4)
+    elif kind == "hazy":
+        horizon, zenith, clouds = [0.85, 0.86, 0.86], [0.55, 0.65, 0.8], rng.uniform(0.2, 0.6)
+    else:
+        horizon, zenith, clouds = [0.75, 0.76, 0.78], [0.62, 0.64, 0.67], rng.uniform(0.0, 0.3)
+    sun_az, sun_el = rng.uniform(0, 2 * np.pi), rng.uniform(np.radians(15), np.radians(60))
+    sun = np.array([np.cos(sun_el) * np.sin(sun_az), np.cos(sun_el) * np.cos(sun_az), np.sin(sun_el)])
+    return {
+        "horizon": np.asarray(horizon, np.float32) * rng.uniform(0.95, 1.05, 3).astype(np.float32),
+        "zenith": np.asarray(zenith, np.float32) * rng.uniform(0.93, 1.07, 3).astype(np.float32),
+        "clouds": float(clouds),
+        "cloud_rgb": np.float32(rng.uniform(0.8, 0.97)) * np.ones(3, np.float32),
+        "sun": sun,
+        "sun_strength": np.float32(1.0 if kind == "clear" else 0.3),
+        "direct": float(rng.uniform(0.3, 0.55) if kind == "clear" else rng.uniform(0.05, 0.2)),
+        "seed": int(rng.integers(1 << 30)),
+    }
+
+
+def render_panorama(
+    scene: Scene,
+    position_local,
+    heading_deg: float = 0.0,
+    pitch_deg: float = 0.0,
+    roll_deg: float = 0.0,
+    width: int = 4096,
+    *,
+    seed: int,
+    car_mask: bool = False,
+    jpeg_quality: int | None = None,
+    exposure: float = 1.0,
+    noise: float = 0.0,
+    image_id: str = "pano",
+) -> RenderedPanorama:
+    """Render one equirectangular panorama of ``scene`` and its per-pixel truth.
+
+    Parameters
+    ----------
+    scene : Scene
+    position_local : (3,) array_like
+        Camera centre, local frame (metres).
+    heading_deg, pitch_deg, roll_deg : float
+        Pose as in :func:`facadex.geometry.rotation.R_local_from_cam` (heading relative to
+        grid north).
+    width : int
+        Image width (even); the height is ``width // 2``.
+    seed : int
+        Sky, sun and sensor noise (the scene's own look is fixed by the scene).
+    car_mask : bool
+        Black out the bottom of the panorama like a recording car's mask (truth 0 there).
+    jpeg_quality : int, optional
+        Pass the image through JPEG at this quality (1–100).
+    exposure : float
+        Gain on the linear colours (1 = as designed; e.g. 0.6–1.6 for exposure changes).
+    noise : float
+        Standard deviation of Gaussian sensor noise, in 8-bit levels.
+    image_id : str
+
+    Returns
+    -------
+    RenderedPanorama
+    """
+    if width <= 0 or width % 2:
+        raise InputError(f"width must be a positive even number; got {width}")
+    if jpeg_quality is not None and not 1 <= int(jpeg_quality) <= 100:
+        raise InputError(f"jpeg_quality must be in 1..100; got {jpeg_quality}")
+    rng = np.random.default_rng(seed)
+    sky = _sky_params(rng)
+    c = np.asarray(position_local, dtype=np.float64).reshape(3)
+    R = R_local_from_cam(heading_deg, pitch_deg, roll_deg)
+    cam = SphericalCamera(c, R, width)
+    W, H = width, width // 2
+    rays = _Rays(R, W)
+    comp = _compile(scene)
+    planes = comp["planes"]
+
+    depth = np.full((H, W), np.inf, np.float32)
+    ids = np.full((H, W), _ID_SKY, np.int32)
+    U = np.zeros((H, W), np.float32)
+    V = np.zeros((H, W), np.float32)
+    boxes = {}
+    up_dir, down_dir = R[:, 2], -R[:, 2]
+    for pi, pl in enumerate(planes):
+        num = float(pl.n @ (pl.o - c))
+        if abs(num) < 1e-6:
+            continue  # camera in the plane: sees it edge-on
+        poles = []
+        for pdir in (up_dir, down_dir):
+            den = float(pl.n @ pdir)
+            hitp = False
+            if abs(den) > 1e-12 and num / den > 0:
+                q = c + num / den * pdir
+                qa = (q - pl.o) @ pl.a + pl.a_off
+                qb = (q - pl.o) @ pl.b
+                hitp = bool(_inside_poly(np.array([qa]), np.array([qb]), pl.poly)[0])
+            poles.append(hitp)
+        box = _pixel_box(cam, pl.corners3d, True, W, H, poles[0], poles[1])
+        if box is None:
+            continue
+        r0, r1, intervals = box
+        ca = float((c - pl.o) @ pl.a + pl.a_off)
+        cb = float((c - pl.o) @ pl.b)
+        kept = []
+        for c0, c1 in intervals:
+            nd = rays.dot(pl.n, r0, r1, c0, c1)
+            with np.errstate(divide="ignore", invalid="ignore"):
+                t = np.float32(num) / nd
+            pa = np.float32(ca) + t * rays.dot(pl.a, r0, r1, c0, c1)
+            pb = np.float32(cb) + t * rays.dot(pl.b, r0, r1, c0, c1)
+            if pl.rect is not None:
+                a0, b0, a1, b1 = pl.rect
+                m = (pa >= a0) & (pa <= a1) & (pb >= b0) & (pb <= b1)
+            else:
+                m = _inside_poly(pa, pb, pl.poly)
+            dsub = depth[r0:r1 + 1, c0:c1 + 1]
+            m &= (t > 1e-4) & (t < dsub)
+            if not m.any():
+                continue
+            np.copyto(dsub, t, where=m)
+            np.copyto(ids[r0:r1 + 1, c0:c1 + 1], np.int32(pi), where=m)
+            np.copyto(U[r0:r1 + 1, c0:c1 + 1], pa, where=m)
+            np.copyto(V[r0:r1 + 1, c0:c1 + 1], pb, where=m)
+            kept.append((c0, c1))
+        boxes[pi] = (r0, r1, kept)
+
+    # ground plane (deferred), sky afterwards
+    dz = rays.dot(np.array([0.0, 0.0, 1.0]), 0, H - 1, 0, W - 1)
+    gz = np.float32(scene.ground_z - c[2])
+    with np.errstate(divide="ignore", invalid="ignore"):
+        tg = gz / dz
+    mg = (dz < -1e-7) & (tg > 0) & (tg < depth)
+    np.copyto(depth, tg, where=mg)
+    np.copyto(ids, np.int32(_ID_GROUND), where=mg)
+    del dz, tg
+
+    rgb = np.zeros((H, W, 3), np.float32)
+    # occluders: forward shaded
+    sun = sky["sun"]
+    for o in scene.occluders:
+        lo, hi = o.bounds()
+        corners = np.array([[x, y, z] for x in (lo[0], hi[0]) for y in (lo[1], hi[1]) for z in (lo[2], hi[2])])
+        over = lo[0] - 1 <= c[0] <= hi[0] + 1 and lo[1] - 1 <= c[1] <= hi[1] + 1
+        edges = np.vstack([corners[i] + np.linspace(0, 1, 24)[:, None] * (corners[j] - corners[i])
+                           for i in range(8) for j in range(i + 1, 8)])
+        box = _pixel_box(cam, edges, False, W, H, over and hi[2] > c[2], over and lo[2] < c[2])
+        if box is None:
+            continue
+        r0, r1, intervals = box
+        ctr = 0.5 * (lo + hi)
+        oc = c - ctr
+        cc0 = np.float32(oc @ oc - 0.25 * float((hi - lo) @ (hi - lo)))
+        for c0, c1 in intervals:
+            # bounding-sphere pre-test, separable; exact test only on its pixels
+            bb = rays.dot(oc, r0, r1, c0, c1)
+            disc = bb * bb - cc0
+            cand = (disc >= 0) & (-bb - np.sqrt(np.maximum(disc, 0)) < depth[r0:r1 + 1, c0:c1 + 1])
+            rr, cc = np.nonzero(cand)
+            if len(rr) == 0:
+                continue
+            rr += r0
+            cc += c0
+            D = rays.dirs_at(rr, cc).astype(np.float64)
+            t, nrm = _occluder_hits(o, c, D)
+            m = np.isfinite(t) & (t < depth[rr, cc])
+            if not m.any():
+                continue
+            rr, cc, t, nrm = rr[m], cc[m], t[m], nrm[m]
+            depth[rr, cc] = t
+            ids[rr, cc] = len(planes) + 1  # occluder: no opening
+            lam = np.clip(nrm @ sun, 0, 1) * sky["direct"] + 0.65
+            p = c + t[:, None] * D[m]
+            tex = 0.85 + 0.3 * value_noise(p[:, 0] * 5 + p[:, 2] * 3, p[:, 1] * 5 - p[:, 2] * 2, 31)
+            col = np.asarray(o.rgb, np.float32)[None] * (lam * tex)[:, None].astype(np.float32)
+            if o.kind == "car":  # glossy paint mirrors the sky a little
+                r = D[m] - 2 * (np.sum(D[m] * nrm, axis=1))[:, None] * nrm
+                col = 0.75 * col + 0.25 * _sky_rgb(r, sky)
+            rgb[rr, cc] = col
+
+    inst = np.zeros((H, W), np.int32)
+    classes = np.zeros((H, W), np.uint8)
+    flat_rgb = rgb.reshape(-1, 3)
+    flat_inst = inst.reshape(-1)
+    flat_cls = classes.reshape(-1)
+    # façades and roofs: deferred shading in each plane's pixel box
+    for pi, (r0, r1, kept) in boxes.items():
+        pl = planes[pi]
+        for c0, c1 in kept:
+            sub = ids[r0:r1 + 1, c0:c1 + 1] == pi
+            rr, cc = np.nonzero(sub)
+            if len(rr) == 0:
+                continue
+            rr += r0
+            cc += c0
+            flat = rr * W + cc
+            u = U[rr, cc]
+            v = V[rr, cc]
+            light = np.float32(0.7 + sky["direct"] * max(0.0, float(pl.n @ sun)) + 0.05 * hash01(np.array([pi]), np.array([0]), scene.seed)[0])
+            if pl.kind == "roof":
+                roof = scene.roofs[pl.index]
+                flat_rgb[flat] = roof_rgb(roof.rgb, u, v, roof.seed, roof.tiled) * light
+                continue
+            f = scene.facades[pl.index]
+            app = scene.appearances.get(f.facade_id, FacadeAppearance())
+            col = wall_rgb(app, u, v)
+            if app.material == "image" and app.image is not None:
+                img, inside = app.image.sample(u, v)
+                col[inside] = img[inside]
+            col *= light
+            d = rays.dirs_at(rr, cc)
+            c_rgb = col
+            c_inst = np.zeros(len(u), np.int32)
+            c_cls = np.zeros(len(u), np.uint8)
+            _shade_openings(scene, comp, pl.index, app, u, v, d, pl.n, pl.a, pl.b, c_rgb, c_inst, c_cls, light, sky)
+            flat_rgb[flat] = c_rgb
+            flat_inst[flat] = c_inst
+            flat_cls[flat] = c_cls
+
+    # ground
+    gr, gc = np.nonzero(ids == _ID_GROUND)
+    if len(gr):
+        D = rays.dirs_at(gr, gc)
+        t = depth[gr, gc]
+        x = np.float32(c[0]) + t * D[:, 0]
+        y = np.float32(c[1]) + t * D[:, 1]
+        col = _ground_rgb(scene, x, y, D, sky, scene.seed + 1)
+        col *= np.float32(0.75 + sky["direct"] * max(0.0, float(sun[2])))
+        flat_rgb[gr * W + gc] = col
+    # sky: smooth, so shaded at a quarter of the resolution and interpolated
+    sky_mask = ids == _ID_SKY
+    if sky_mask.any():
+        import cv2
+
+        step = 4 if W >= 256 else 1
+        rs = np.arange(0, H, step)
+        cs = np.arange(0, W, step)
+        rr, cc = np.meshgrid(rs, cs, indexing="ij")
+        small = _sky_rgb(rays.dirs_at(rr.ravel(), cc.ravel()), sky).reshape(len(rs), len(cs), 3)
+        full = cv2.resize(small, (len(cs) * step, len(rs) * step), interpolation=cv2.INTER_LINEAR)[:H, :W]
+        np.copyto(rgb, full, where=sky_mask[:, :, None])
+
+    # camera: exposure, noise, mask, JPEG
+    img = rgb * np.float32(exposure * 255.0)
+    if noise > 0:
+        img += rng.standard_normal(size=img.shape, dtype=np.float32) * np.float32(noise)
+    out = np.clip(img + 0.5, 0, 255).astype(np.uint8)
+    if car_mask:
+        az = (np.arange(W) / W - 0.5) * 2 * np.pi
+        el_lim = np.radians(-62.0 + 10.0 * np.abs(np.cos(az)))  # longer car to the front and back
+        rows = np.arange(H)[:, None]
+        lim_row = (0.5 - el_lim / np.pi) * H
+        m = rows >= lim_row[None, :]
+        out[m] = 0
+        inst[m] = 0
+        classes[m] = 0
+    if jpeg_quality is not None:
+        import cv2
+
+        ok, buf = cv2.imencode(".jpg", out[:, :, ::-1], [cv2.IMWRITE_JPEG_QUALITY, int(jpeg_quality)])
+        if not ok:  # pragma: no cover
+            raise InputError("JPEG encoding failed")
+        out = cv2.imdecode(buf, cv2.IMREAD_COLOR)[:, :, ::-1].copy()
+    return RenderedPanorama(out, inst, classes, depth, c, float(heading_deg), float(pitch_deg), float(roll_deg), image_id)
+
+
+def render_scene(scene: Scene, width: int = 2048, *, seed: int = 0, **kwargs) -> list[RenderedPanorama]:
+    """Render every camera spot of a scene (ids ``"<kind><seed>_<label>"``)."""
+    out = []
+    for i, spot in enumerate(scene.cameras):
+        out.append(render_panorama(scene, spot.position, spot.heading_deg, 0.0, 0.0, width, seed=seed + i,
+                                   image_id=f"{scene.kind}{scene.seed}_{spot.label or i}", **kwargs))
+    return out
+
+
+# ---------------------------------------------------------------------------------------
+# metadata table
+# ---------------------------------------------------------------------------------------
+METADATA_COLUMNS = ("image_id", "image_path", "lat", "lon", "heading_deg", "pitch_deg", "roll_deg",
+                    "captured_at", "camera_z_m", "source")
+
+
+def _horizontal(crs: str):
+    try:
+        from facadex.geometry.geodesy import horizontal_crs
+
+        return horizontal_crs(crs)
+    except ImportError:  # pragma: no cover
+        import pyproj
+
+        c = pyproj.CRS.from_user_input(crs)
+        return c.sub_crs_list[0] if c.is_compound else c
+
+
+def _north_bearing(lon: float, lat: float, crs) -> float:
+    try:
+        from facadex.geometry.geodesy import grid_bearing_of_true_north_deg
+
+        return float(grid_bearing_of_true_north_deg(lon, lat, crs))
+    except ImportError:  # pragma: no cover
+        import pyproj
+
+        tr = pyproj.Transformer.from_crs("EPSG:4326", crs, always_xy=True)
+        x0, y0 = tr.transform(lon, lat)
+        x1, y1 = tr.transform(lon, lat + 1e-4)
+        return float(np.degrees(np.arctan2(x1 - x0, y1 - y0)))
+
+
+def save_panorama(render: RenderedPanorama, path, quality: int = 95) -> Path:
+    """Write the RGB image (JPEG for .jpg/.jpeg, else PNG), atomically."""
+    import cv2
+
+    path = Path(path)
+    ext = ".jpg" if path.suffix.lower() in (".jpg", ".jpeg") else ".png"
+    params = [cv2.IMWRITE_JPEG_QUALITY, int(quality)] if ext == ".jpg" else []
+    ok, buf = cv2.imencode(ext, render.rgb[:, :, ::-1], params)
+    if not ok:  # pragma: no cover
+        raise InputError(f"cannot encode {path}")
+    return atomic_write_bytes(path, buf.tobytes())
+
+
+def make_metadata_table(
+    scene: Scene,
+    renders: Sequence[RenderedPanorama],
+    path,
+    *,
+    gps_sigma_m: float = 0.0,
+    heading_sigma_deg: float = 0.0,
+    pitch_sigma_deg: float = 0.0,
+    roll_sigma_deg: float = 0.0,
+    height_sigma_m: float = 0.0,
+    seed: int = 0,
+    write_images: bool = True,
+    image_suffix: str = ".jpg",
+    start_time: str = "2024-06-01T10:00:00+00:00",
+    source: str = "facadex-synthetic",
+) -> Path:
+    """Write the canonical panorama table (CSV) for rendered panoramas, with injected errors.
+
+    Positions go from the local frame to the model CRS (``+ model.origin``) and to WGS84
+    through the CRS's horizontal part with pyproj (``always_xy=True``); headings become
+    compass bearings: ``heading_true = heading_grid - grid_bearing_of_true_north``. Errors
+    are drawn from ``np.random.default_rng(seed)``: GPS (σ per horizontal axis, metres),
+    heading/pitch/roll (σ, degrees), camera height (σ, metres, on ``camera_z_m``).
+
+    With ``write_images`` each render is saved beside the table as
+    ``<image_id><image_suffix>`` and ``image_path`` is that file name (relative to the
+    table's folder). ``captured_at`` counts seconds from ``start_time``.
+    """
+    import datetime
+
+    import pyproj
+
+    path = Path(path)
+    crs = scene.crs or "EPSG:7415"
+    horiz = _horizontal(crs)
+    tr = pyproj.Transformer.from_crs(horiz, "EPSG:4326", always_xy=True)
+    rng = np.random.default_rng(seed)
+    t0 = datetime.datetime.fromisoformat(start_time)
+    buf = io.StringIO()
+    w = csv.writer(buf, lineterminator="\n")
+    w.writerow(METADATA_COLUMNS)
+    origin = np.asarray(scene.model.origin, dtype=np.float64)
+    for i, r in enumerate(renders):
+        world = origin + r.position
+        ex, ey = rng.normal(0.0, gps_sigma_m, 2) if gps_sigma_m > 0 else (0.0, 0.0)
+        dh = rng.normal(0.0, heading_sigma_deg) if heading_sigma_deg > 0 else 0.0
+        dp = rng.normal(0.0, pitch_sigma_deg) if pitch_sigma_deg > 0 else 0.0
+        dr = rng.normal(0.0, roll_sigma_deg) if roll_sigma_deg > 0 else 0.0
+        dzh = rng.normal(0.0, height_sigma_m) if height_sigma_m > 0 else 0.0
+        lon, lat = tr.transform(world[0] + ex, world[1] + ey)
+        gamma = _north_bearing(lon, lat, horiz)
+        heading_true = (r.heading_deg - gamma + dh) % 360.0
+        name = f"{r.image_id}{image_suffix}"
+        if write_images:
+            save_panorama(r, path.parent / name)
+        w.writerow([
+            r.image_id, name, f"{lat:.9f}", f"{lon:.9f}", f"{heading_true:.6f}", f"{r.pitch_deg + dp:.6f}",
+            f"{r.roll_deg + dr:.6f}", (t0 + datetime.timedelta(seconds=i)).isoformat(), f"{world[2] + dzh:.4f}", source,
+        ])
+    return atomic_write_text(path, buf.getvalue())
