@@ -738,6 +738,7 @@ def _semantic_errors(f: _Flat, errors: list) -> None:
 
 def _opening_errors(f: _Flat, geo: _Geo, tol_m: float, err) -> None:
     import shapely
+    import shapely.errors
 
     geo.index()
     by_geom_sem = defaultdict(list)
@@ -771,8 +772,12 @@ def _opening_errors(f: _Flat, geo: _Geo, tol_m: float, err) -> None:
             err(s, "opening_orientation", f"{so['type']} faces the other way from its parent (flipped)")
         same_plane = [c for c, d in zip(cands, dists) if d <= tol_m]
         O = geo.polygon_in(best, s)
-        W = shapely.union_all([geo.polygon_in(best, c) for c in same_plane])
-        if not O.is_valid or not W.is_valid:
+        walls = [w for w in (geo.polygon_in(best, c) for c in same_plane) if w.is_valid]
+        if not O.is_valid or not walls:
+            continue  # invalid rings are reported by the ring/hole rules
+        try:
+            W = shapely.union_all(walls)
+        except shapely.errors.GEOSException:
             continue
         overlap = O.intersection(W).area
         if overlap > max(tol_m * O.length, 1e-6):
@@ -793,7 +798,11 @@ def _opening_errors(f: _Flat, geo: _Geo, tol_m: float, err) -> None:
         if isinstance(so, dict) and so.get("type") in OPENING_TYPES:
             continue
         kids = [c for k in (so.get("children") or []) if isinstance(k, int) for c in by_geom_sem.get((g, k), [])]
-        fill = shapely.union_all([geo.polygon_in(s, c) for c in kids if geo.plane_ok[c]]) if kids else shapely.Polygon()
+        fill_parts = [q for q in (geo.polygon_in(s, c) for c in kids if geo.plane_ok[c]) if q.is_valid]
+        try:
+            fill = shapely.union_all(fill_parts) if fill_parts else shapely.Polygon()
+        except shapely.errors.GEOSException:
+            continue
         c0, a, b = geo.centre[s], geo.e1[s], geo.e2[s]
         for k, r in enumerate(rr[1:], 1):
             ring = geo.P[geo.rstart[r]: geo.rstart[r] + geo.rlen[r]]
