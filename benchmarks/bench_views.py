@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import argparse
 import collections
+import os
 import time
 from pathlib import Path
 
@@ -81,26 +82,29 @@ def main() -> None:
           f"({time.perf_counter() - t:.2f} s)")
     t = time.perf_counter()
     rc = RayCaster(tri, ids)
+    print(f"load average: {os.getloadavg()[0]:.1f} on {os.cpu_count()} cores (wall times inflate on a busy machine)")
     print(f"RayCaster build: {1e3 * (time.perf_counter() - t):.0f} ms (cell {rc.cell_size_m:.1f} m, grid {rc._n[0]}×{rc._n[1]})")
     rng = np.random.default_rng(args.seed)
     n = args.rays
     o = np.column_stack([rng.uniform(0, 1000, n), rng.uniform(0, 960, n), np.full(n, 2.5)])
     d = rng.normal(size=(n, 3))
     d[:, 2] = np.abs(d[:, 2]) * 0.3
-    t = time.perf_counter()
+    t, c = time.perf_counter(), time.process_time()
     dist, _, _ = rc.first_hit(o, d, 60.0)
-    dt = time.perf_counter() - t
-    print(f"first_hit: {n} rays of 60 m in {dt:.2f} s ({n / dt / 1e3:.0f} k rays/s, {np.isfinite(dist).mean():.0%} hit)")
+    dt, dc = time.perf_counter() - t, time.process_time() - c
+    print(f"first_hit: {n} rays of 60 m in {dt:.2f} s wall, {dc:.2f} s CPU ({n / dt / 1e3:.0f} k rays/s wall, "
+          f"{np.isfinite(dist).mean():.0%} hit)")
     tg = o + d / np.linalg.norm(d, axis=1)[:, None] * 40.0
-    t = time.perf_counter()
+    t, c = time.perf_counter(), time.process_time()
     occ = rc.occluded(o, tg)
-    dt = time.perf_counter() - t
-    print(f"occluded: {n} segments of 40 m in {dt:.2f} s ({n / dt / 1e3:.0f} k rays/s, {occ.mean():.0%} occluded)")
-    t = time.perf_counter()
+    dt, dc = time.perf_counter() - t, time.process_time() - c
+    print(f"occluded: {n} segments of 40 m in {dt:.2f} s wall, {dc:.2f} s CPU ({n / dt / 1e3:.0f} k rays/s wall, "
+          f"{occ.mean():.0%} occluded)")
+    t, c = time.perf_counter(), time.process_time()
     sel = select_views(facades, pans, rc, building_ids=building_ids)
-    dt = time.perf_counter() - t
+    dt, dc = time.perf_counter() - t, time.process_time() - c
     reasons = collections.Counter(r.split(" (")[0] for r in sel.rejections.values())
-    print(f"select_views: {len(facades)} façades × {len(pans)} panoramas in {dt:.2f} s; "
+    print(f"select_views: {len(facades)} façades × {len(pans)} panoramas in {dt:.2f} s wall, {dc:.2f} s CPU; "
           f"{sel.stats['pairs']} pairs within reach, {sel.stats['rays']} rays, {sel.stats['rounds']} rounds")
     print(f"  chosen for {len(sel.chosen)} façades ({sum(len(v) for v in sel.chosen.values())} views); rejected: {dict(reasons)}")
 

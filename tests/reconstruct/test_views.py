@@ -63,8 +63,8 @@ def test_head_on_view_measures():
     assert v.distance_m == pytest.approx(10.0)
     assert 3.0 < v.angle_deg < 12.0  # reference point ≈ façade centre (5, 10, 4): atan(1.5 / 10) = 8.5°
     assert v.visible_fraction == 1.0
-    r = np.hypot(10.0, 1.5)
-    assert r * 2 * np.pi / 8000 < v.m_per_px < 1.05 * r * 2 * np.pi / 8000 / np.cos(np.radians(v.angle_deg))
+    r = 10.0 / np.cos(np.radians(v.angle_deg))  # range to the reference point on the plane y = 10
+    assert r * 2 * np.pi / 8000 <= v.m_per_px * (1 + 1e-9) and v.m_per_px < 1.05 * r * 2 * np.pi / 8000 / np.cos(np.radians(v.angle_deg))
     expect = v.visible_fraction * np.cos(np.radians(v.angle_deg)) * 0.05 / (0.05 + v.m_per_px)
     assert v.score == pytest.approx(expect)
     assert sel.rejections == {}
@@ -131,8 +131,9 @@ def test_curved_tower_sees_its_visible_half():
     rc = RayCaster(tri, np.zeros(len(tri), int))
     front = select_views([tower], [pano("front", [0, -40, 2.5])], rc, building_ids=["T"], max_samples=400)
     (v,) = front.views("T/0")
-    # facing samples: within acos(8/40) = 78° of the front, 156/180 of the arc
-    assert 0.8 < v.visible_fraction < 0.92 and v.distance_m == pytest.approx(32.0, abs=0.1)
+    # facing samples: within acos(8/40) = 78° of the front, 156/180 of the arc (less a sample
+    # column at each end, where the segment normals sit on the limit)
+    assert 0.75 < v.visible_fraction < 0.92 and v.distance_m == pytest.approx(32.0, abs=0.1)
     # reference point at mid-height (15 m) of the front seen from 2.5 m, 32 m away: atan(12.5 / 32) ≈ 21°
     assert abs(v.angle_deg - np.degrees(np.arctan2(12.5, 32))) < 4
     side = select_views([tower], [pano("side", [40, -1, 2.5])], rc, building_ids=["T"], max_samples=400)
@@ -160,3 +161,17 @@ def test_widths_and_inputs():
         select_views(facs, cams, None, widths={"other": 8000})
     with pytest.raises(InputError):
         select_views(facs, cams, None, max_views=0)
+
+
+def test_many_facades_and_panoramas_keep_their_ids():
+    # two buildings side by side, each seen head-on by its own camera and obliquely by the other's
+    boxes = [[0.0, 10.0, 0.0, 10.0, 20.0, 8.0], [30.0, 10.0, 0.0, 40.0, 20.0, 8.0]]
+    facs = box_facades(boxes[0], "A")[:1] + box_facades(boxes[1], "B")[:1]
+    tri, idx = box_triangles(boxes)
+    pans = [pano("far", [300, 300, 2]), pano("camB", [35, 0, 2.5]), pano("camA", [5, 0, 2.5])]
+    sel = select_views(facs, pans, RayCaster(tri, idx), building_ids=["A", "B"], max_views=2)
+    assert [v.image_id for v in sel.views("A/0")] == ["camA", "camB"]
+    assert [v.image_id for v in sel.views("B/0")] == ["camB", "camA"]
+    assert all(v.facade_id == f for f in ("A/0", "B/0") for v in sel.views(f))
+    assert sel.views("A/0")[1].distance_m == pytest.approx(np.hypot(25.0, 10.0))
+    assert sorted(sel.by_image()) == ["camA", "camB"]

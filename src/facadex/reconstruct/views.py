@@ -33,8 +33,9 @@ or the visible fraction is below ``min_visible_fraction`` (``"occluded (visible 
 Rays are cast only for candidates that pass the geometric tests, best provisional score
 (visible fraction taken as 1) first, in rounds over all façades at once, until each
 façade has ``max_views`` accepted views or no candidate left. A façade without an
-accepted view records the reason of its best-rejected candidate (occluded beats too
-oblique beats behind; ties by score, then angle), or ``"no panorama within 60 m"``.
+accepted view records the reason of its best-rejected candidate: the occluded one with
+the best score if any was ray cast, else the least oblique one, else ``"behind"``; or
+``"no panorama within 60 m"`` when no camera is that close to any point of it.
 """
 
 from __future__ import annotations
@@ -46,7 +47,7 @@ import numpy as np
 from scipy.spatial import cKDTree
 
 from facadex.errors import InputError
-from facadex.panorama.rectify import facade_grid, polygon_mask, surface_m_per_px
+from facadex.panorama.rectify import surface_m_per_px
 
 
 @dataclass(frozen=True)
@@ -105,38 +106,60 @@ class _Samples:
 
 
 def facade_samples(facade, spacing_m: float = 1.0, max_samples: int = 32) -> _Samples:
-    """Sample points of a façade: pixel centres of a coarse rectified grid inside its polygon.
+    """Sample points of a façade: centres of a regular grid over its (u, v) box, inside its polygon.
 
-    The spacing grows above ``spacing_m`` when the façade would need more than
-    ``max_samples`` points. A façade too small for any grid centre gets the mean of its
-    polygon vertices as its single sample.
+    The box is cut into ``ceil(extent / s)`` equal cells per axis, ``s`` the spacing:
+    ``spacing_m``, or larger when the façade would need more than ``max_samples``
+    points. A façade too small for any cell centre inside gets the mean of its polygon
+    vertices as its single sample.
     """
+    poly = np.asarray(facade.polygon_uv, dtype=np.float64)
+    lo, hi = poly.min(axis=0), poly.max(axis=0)
+    ext = np.maximum(hi - lo, 1e-9)
     area = max(facade.area_m2, 1e-9)
     s = max(float(spacing_m), float(np.sqrt(area / max_samples)))
-    grid = facade_grid(facade, 1.0 / s, max_size_px=10**6)
-    mask = polygon_mask(facade, grid)
-    uv = grid.pixel_uv()[mask]
-    if uv.shape[0] > max_samples:  # the bounding box was much larger than the polygon's area
-        keep = np.linspace(0, uv.shape[0] - 1, max_samples).round().astype(int)
-        uv = uv[keep]
+    n = np.maximum(np.ceil(ext / s - 1e-9), 1).astype(np.int64)
+    while n[0] * n[1] > 4 * max_samples and (n > 1).any():  # a polygon much smaller than its box
+        n = np.maximum(n // 2, 1)
+    gu = lo[0] + (np.arange(n[0]) + 0.5) * ext[0] / n[0]
+    gv = lo[1] + (np.arange(n[1]) + 0.5) * ext[1] / n[1]
+    uv = np.stack(np.meshgrid(gu, gv), axis=-1).reshape(-1, 2)
+    is_box = poly.shape[0] == 4 and np.all((poly == lo) | (poly == hi))
+    if not is_box:
+        uv = uv[_inside_polygon(uv, poly)]
+    if uv.shape[0] > max_samples:
+        uv = uv[np.linspace(0, uv.shape[0] - 1, max_samples).round().astype(np.int64)]
     if uv.shape[0] == 0:
-        uv = np.asarray(facade.polygon_uv, float).mean(axis=0, keepdims=True)
-    k = facade.segment_index(uv[:, 0])
+        uv = poly.mean(axis=0, keepdims=True)
     segs = facade.segments
-    X = facade.to_local(uv)
-    corners = facade.to_local(np.asarray(facade.polygon_uv, float))
-    allp = np.vstack([X, corners, np.stack([s.origin for s in segs])])
+    k = facade.segment_index(uv[:, 0])
+    allp = facade.to_local(np.vstack([uv, poly]))
+    X = allp[: uv.shape[0]]
     centre = 0.5 * (allp.min(axis=0) + allp.max(axis=0))
     radius = float(np.linalg.norm(allp - centre, axis=1).max())
+    if not facade.is_planar:  # chord corners of a curved façade are covered by its segment origins
+        o = np.stack([sg.origin for sg in segs])
+        radius = max(radius, float(np.linalg.norm(o - centre, axis=1).max()))
     return _Samples(
         X,
-        np.stack([s.normal for s in segs])[k],
-        np.stack([s.u_axis for s in segs])[k],
-        np.stack([s.v_axis for s in segs])[k],
+        np.stack([sg.normal for sg in segs])[k],
+        np.stack([sg.u_axis for sg in segs])[k],
+        np.stack([sg.v_axis for sg in segs])[k],
         uv,
         centre,
         radius,
     )
+
+
+def _inside_polygon(p, poly) -> np.ndarray:
+    """Even–odd test of 2D points ``(P, 2)`` against a polygon ``(E, 2)``."""
+    a = poly
+    b = poly[np.r_[1 : len(poly), 0]]
+    y = p[:, 1:2]
+    crosses = (a[None, :, 1] > y) != (b[None, :, 1] > y)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        xc = a[None, :, 0] + (y - a[None, :, 1]) * (b - a)[None, :, 0] / (b - a)[None, :, 1]
+    return (np.sum(crosses & (p[:, :1] < xc), axis=1) % 2) == 1
 
 
 def facade_distance(facade, points) -> np.ndarray:
@@ -169,19 +192,13 @@ def facade_distance(facade, points) -> np.ndarray:
 def _point_polygon_distance(p, poly):
     """2D points ``(P, 2)`` vs a polygon ``(E, 2)``: distance to its boundary, and inside (even–odd)."""
     a = poly
-    b = np.roll(poly, -1, axis=0)
-    ab = b - a
+    ab = poly[np.r_[1 : len(poly), 0]] - a
     L2 = np.maximum(np.sum(ab * ab, axis=1), 1e-300)
     ap = p[:, None, :] - a[None]
     t = np.clip(np.sum(ap * ab, axis=2) / L2, 0.0, 1.0)
-    q = a[None] + t[..., None] * ab[None]
-    dist = np.linalg.norm(p[:, None, :] - q, axis=2).min(axis=1)
-    y = p[:, 1:2]
-    crosses = (a[None, :, 1] > y) != (b[None, :, 1] > y)
-    with np.errstate(divide="ignore", invalid="ignore"):
-        xc = a[None, :, 0] + (y - a[None, :, 1]) * ab[None, :, 0] / ab[None, :, 1]
-    inside = (np.sum(crosses & (p[:, :1] < xc), axis=1) % 2) == 1
-    return dist, inside
+    q = ap - t[..., None] * ab[None]
+    dist = np.sqrt(np.min(np.sum(q * q, axis=2), axis=1))
+    return dist, _inside_polygon(p, poly)
 
 
 def _widths_for(panoramas, widths) -> np.ndarray:
@@ -194,18 +211,6 @@ def _widths_for(panoramas, widths) -> np.ndarray:
     if w <= 0 or w % 2:
         raise InputError(f"widths must be a positive even pixel count or a mapping; got {widths}")
     return np.full(len(panoramas), float(w))
-
-
-@dataclass
-class _Pair:
-    f: int  # façade index
-    p: int  # panorama index
-    distance: float
-    angle: float
-    mpp: float
-    geom_score: float
-    front: np.ndarray  # (S,) bool
-    visible: float = np.nan
 
 
 def select_views(
@@ -256,128 +261,120 @@ def select_views(
     facs = list(facades)
     W = _widths_for(pans, widths)
     m_ref = 1.0 / float(px_per_m)
-    own_index = None
-    if building_ids is not None:
-        own_index = {b: i for i, b in enumerate(building_ids)}
-    chosen: dict[str, tuple[ViewCandidate, ...]] = {}
-    rejections: dict[str, str] = {}
     stats = {"pairs": 0, "rays": 0, "rounds": 0}
-    if not facs:
-        return ViewSelection(chosen, rejections, stats)
     no_reach = f"no panorama within {max_distance_m:g} m"
+    if not facs:
+        return ViewSelection({}, {}, stats)
     if not pans:
-        return ViewSelection(chosen, {f.facade_id: no_reach for f in facs}, stats)
+        return ViewSelection({}, {f.facade_id: no_reach for f in facs}, stats)
 
     P = np.stack([np.asarray(p.position, float) for p in pans])
     R = np.stack([np.asarray(p.R_local_from_cam, float) for p in pans])
-    tree = cKDTree(P)
+    own_of_facade = np.full(len(facs), -1, dtype=np.int64)
+    if building_ids is not None:
+        index = {b: i for i, b in enumerate(building_ids)}
+        own_of_facade = np.array([index.get(f.building_id, -1) for f in facs], dtype=np.int64)
     samples = [facade_samples(f, sample_spacing_m, max_samples) for f in facs]
-    centres = np.stack([s.centre for s in samples])
-    radii = np.array([s.radius for s in samples]) + max_distance_m
-    near = tree.query_ball_point(centres, radii)
-    cos_max = np.cos(np.radians(max_angle_deg))
+    offsets = np.cumsum([0] + [smp.points.shape[0] for smp in samples])
+    pts = np.concatenate([smp.points for smp in samples])
+    nrm = np.concatenate([smp.normals for smp in samples])
+    uax = np.concatenate([smp.u_axes for smp in samples])
+    vax = np.concatenate([smp.v_axes for smp in samples])
+    tree = cKDTree(P)
+    centres = np.stack([smp.centre for smp in samples])
+    near = tree.query_ball_point(centres, np.array([smp.radius for smp in samples]) + max_distance_m)
 
-    geo_ok: list[list[_Pair]] = []
-    geo_bad: list[list[_Pair]] = []  # behind or too oblique
+    # per façade: candidates within reach, facing samples, reference sample
+    pf, pp, pdist, pref = [], [], [], []
+    fronts: list[np.ndarray] = []  # per façade (Q_f, S_f) bool
+    first_pair = np.zeros(len(facs) + 1, dtype=np.int64)
     for fi, (f, smp, cand) in enumerate(zip(facs, samples, near)):
-        ok_list: list[_Pair] = []
-        bad_list: list[_Pair] = []
-        geo_ok.append(ok_list)
-        geo_bad.append(bad_list)
-        if not cand:
-            continue
         cand = np.asarray(cand, dtype=np.int64)
-        dist = facade_distance(f, P[cand])
-        sel = dist <= max_distance_m
-        cand, dist = cand[sel], dist[sel]
+        if cand.size:
+            dist = facade_distance(f, P[cand])
+            keep = dist <= max_distance_m
+            cand, dist = cand[keep], dist[keep]
         if cand.size == 0:
+            fronts.append(np.zeros((0, smp.points.shape[0]), bool))
+            first_pair[fi + 1] = first_pair[fi]
             continue
-        stats["pairs"] += int(cand.size)
-        C = P[cand]  # (Q, 3)
-        to_cam = C[:, None, :] - smp.points[None]  # (Q, S, 3)
-        front = np.einsum("qsd,sd->qs", to_cam, smp.normals) > 0
-        ref = _reference_sample(smp, front)  # (Q,)
-        X = smp.points[ref]
-        n = smp.normals[ref]
-        vec = C - X
-        rng = np.linalg.norm(vec, axis=1)
-        cosang = np.einsum("qd,qd->q", vec, n) / np.maximum(rng, 1e-12)
-        angle = np.degrees(np.arccos(np.clip(cosang, -1.0, 1.0)))
-        mpp = surface_m_per_px(X, C, R[cand], W[cand], smp.u_axes[ref], smp.v_axes[ref])
-        geom = np.clip(cosang, 0.0, 1.0) * m_ref / (m_ref + mpp)
-        anyfront = front.any(axis=1)
-        for q in range(cand.size):
-            pair = _Pair(fi, int(cand[q]), float(dist[q]), float(angle[q]), float(mpp[q]), float(geom[q]), front[q])
-            if anyfront[q] and cosang[q] >= cos_max and cosang[q] > 0:
-                ok_list.append(pair)
-            else:
-                bad_list.append(pair)
-        ok_list.sort(key=lambda pr: -pr.geom_score)
+        front = np.einsum("qsd,sd->qs", P[cand][:, None, :] - smp.points[None], smp.normals) > 0
+        fronts.append(front)
+        pf.append(np.full(cand.size, fi))
+        pp.append(cand)
+        pdist.append(dist)
+        pref.append(offsets[fi] + _reference_sample(smp, front))
+        first_pair[fi + 1] = first_pair[fi] + cand.size
+    if not pf:
+        return ViewSelection({}, {f.facade_id: no_reach for f in facs}, stats)
+    pf = np.concatenate(pf)
+    pp = np.concatenate(pp)
+    pdist = np.concatenate(pdist)
+    pref = np.concatenate(pref)
+    n_front = np.concatenate([fr.sum(axis=1) for fr in fronts])
+    n_samp = np.diff(offsets)[pf]
+    stats["pairs"] = int(pf.size)
 
-    # ray casting in rounds over all façades at once
-    accepted: list[list[_Pair]] = [[] for _ in facs]
-    tested: list[list[_Pair]] = [[] for _ in facs]
-    cursor = np.zeros(len(facs), dtype=np.int64)
-    batch = max_views
+    # geometry of every pair at once
+    X, C = pts[pref], P[pp]
+    vec = C - X
+    cosang = np.einsum("qd,qd->q", vec, nrm[pref]) / np.maximum(np.linalg.norm(vec, axis=1), 1e-12)
+    angle = np.degrees(np.arccos(np.clip(cosang, -1.0, 1.0)))
+    mpp = surface_m_per_px(X, C, R[pp], W[pp], uax[pref], vax[pref])
+    geom = np.clip(cosang, 0.0, 1.0) * m_ref / (m_ref + mpp)
+    geo_ok = (n_front > 0) & (cosang >= np.cos(np.radians(max_angle_deg))) & (cosang > 0)
+
+    # rank of each geometrically acceptable pair within its façade, best provisional score first
+    order = np.lexsort((-geom, ~geo_ok, pf))
+    rank = np.empty(pf.size, dtype=np.int64)
+    grp_start = first_pair[pf[order]]
+    rank[order] = np.arange(pf.size) - grp_start
+    visible = np.full(pf.size, np.nan)
+    n_ok = np.bincount(pf[geo_ok], minlength=len(facs))
+    accepted = np.zeros(len(facs), dtype=np.int64)
+    done_upto = np.zeros(len(facs), dtype=np.int64)  # ranks [0, done_upto) have been tested
     while True:
-        todo: list[_Pair] = []
-        for fi in range(len(facs)):
-            need = max_views - len(accepted[fi])
-            if need <= 0 or cursor[fi] >= len(geo_ok[fi]):
-                continue
-            take = geo_ok[fi][cursor[fi] : cursor[fi] + max(batch, need)]
-            cursor[fi] += len(take)
-            todo.extend(take)
-        if not todo:
+        need = max_views - accepted
+        window = np.where(need > 0, np.minimum(done_upto + need, n_ok), done_upto)
+        todo = np.flatnonzero(geo_ok & (rank >= done_upto[pf]) & (rank < window[pf]))
+        if todo.size == 0:
             break
+        done_upto = window
         stats["rounds"] += 1
-        _measure_visibility(todo, samples, facs, P, raycaster, own_index, stats)
-        for pr in todo:
-            tested[pr.f].append(pr)
-            if pr.visible >= min_visible_fraction and len(accepted[pr.f]) < max_views:
-                accepted[pr.f].append(pr)
-        # keep the best views even if a later round found better ones than an earlier
-        for fi in {pr.f for pr in todo}:
-            accepted[fi].sort(key=lambda pr: -_score(pr))
+        visible[todo] = _visible_fractions(todo, pf, pp, first_pair, fronts, samples, P, raycaster, own_of_facade, stats)
+        accepted += np.bincount(pf[todo[visible[todo] >= min_visible_fraction]], minlength=len(facs))
 
+    score = np.where(np.isnan(visible), np.nan, visible * geom)
+    chosen: dict[str, tuple[ViewCandidate, ...]] = {}
+    rejections: dict[str, str] = {}
+    passed = np.flatnonzero(visible >= min_visible_fraction)
+    passed = passed[np.lexsort((-score[passed], pf[passed]))]
+    groups, starts = np.unique(pf[passed], return_index=True)
+    for fi, rows in zip(groups, np.split(passed, starts[1:])):
+        f = facs[fi]
+        chosen[f.facade_id] = tuple(
+            ViewCandidate(f.facade_id, pans[pp[q]].image_id, float(pdist[q]), float(angle[q]), float(visible[q]),
+                          float(mpp[q]), float(score[q]))
+            for q in rows[:max_views]
+        )
     for fi, f in enumerate(facs):
-        if accepted[fi]:
-            best = sorted((pr for pr in tested[fi] if pr.visible >= min_visible_fraction), key=lambda pr: -_score(pr))
-            chosen[f.facade_id] = tuple(_candidate(f, pans[pr.p], pr) for pr in best[:max_views])
+        if f.facade_id in chosen:
             continue
-        if not geo_ok[fi] and not geo_bad[fi]:
+        rows = np.arange(first_pair[fi], first_pair[fi + 1])
+        if rows.size == 0:
             rejections[f.facade_id] = no_reach
-        elif tested[fi]:
-            pr = max(tested[fi], key=_score_or_geom)
-            rejections[f.facade_id] = f"occluded (visible {100 * pr.visible:.0f}%)"
+            continue
+        tested = rows[~np.isnan(visible[rows])]
+        if tested.size:
+            q = tested[np.lexsort((-geom[tested], -score[tested]))[0]]
+            rejections[f.facade_id] = f"occluded (visible {100 * visible[q]:.0f}%)"
+            continue
+        oblique = rows[(n_front[rows] > 0) & (cosang[rows] > 0)]
+        if oblique.size:
+            rejections[f.facade_id] = f"too oblique ({angle[oblique].min():.0f}°)"
         else:
-            oblique = [pr for pr in geo_bad[fi] if pr.front.any() and pr.angle < 90.0]
-            if oblique:
-                pr = min(oblique, key=lambda pr: pr.angle)
-                rejections[f.facade_id] = f"too oblique ({pr.angle:.0f}°)"
-            else:
-                rejections[f.facade_id] = "behind"
+            rejections[f.facade_id] = "behind"
     return ViewSelection(chosen, rejections, stats)
-
-
-def _score(pr: _Pair) -> float:
-    return pr.visible * pr.geom_score
-
-
-def _score_or_geom(pr: _Pair) -> tuple[float, float]:
-    return (_score(pr), pr.geom_score)
-
-
-def _candidate(f, pan, pr: _Pair) -> ViewCandidate:
-    return ViewCandidate(
-        facade_id=f.facade_id,
-        image_id=pan.image_id,
-        distance_m=pr.distance,
-        angle_deg=pr.angle,
-        visible_fraction=pr.visible,
-        m_per_px=pr.mpp,
-        score=_score(pr),
-    )
 
 
 def _reference_sample(smp: _Samples, front: np.ndarray) -> np.ndarray:
@@ -397,21 +394,19 @@ def _reference_sample(smp: _Samples, front: np.ndarray) -> np.ndarray:
     return np.argmin(d2, axis=1)
 
 
-def _measure_visibility(todo, samples, facs, P, raycaster, own_index, stats):
-    """Fill ``visible`` of each pair: facing samples not blocked, over all samples."""
-    counts = np.array([int(pr.front.sum()) for pr in todo])
+def _visible_fractions(todo, pf, pp, first_pair, fronts, samples, P, raycaster, own_of_facade, stats):
+    """Visible fraction of the pairs ``todo``: facing samples not blocked, over all samples."""
+    masks = [fronts[pf[q]][q - first_pair[pf[q]]] for q in todo]
+    counts = np.array([int(m.sum()) for m in masks], dtype=np.int64)
+    n_samples = np.array([m.size for m in masks], dtype=np.float64)
     total = int(counts.sum())
     stats["rays"] += total
     if raycaster is None or total == 0:
-        for pr, c in zip(todo, counts):
-            pr.visible = c / pr.front.size
-        return
-    origins = np.repeat(np.stack([P[pr.p] for pr in todo]), counts, axis=0)
-    targets = np.concatenate([samples[pr.f].points[pr.front] for pr in todo])
-    own = None
-    if own_index is not None:
-        own = np.repeat(np.array([own_index.get(facs[pr.f].building_id, -1) for pr in todo]), counts)
-    blocked = raycaster.blocked(origins, targets, own)
-    seen = np.bincount(np.repeat(np.arange(len(todo)), counts), weights=~blocked, minlength=len(todo))
-    for k, pr in enumerate(todo):
-        pr.visible = float(seen[k]) / pr.front.size
+        return counts / n_samples
+    origins = np.repeat(P[pp[todo]], counts, axis=0)
+    targets = np.concatenate([samples[pf[q]].points[m] for q, m in zip(todo, masks)])
+    own = np.repeat(own_of_facade[pf[todo]], counts)
+    own_arg = None if np.all(own < 0) else own
+    blocked = raycaster.blocked(origins, targets, own_arg)
+    seen = np.bincount(np.repeat(np.arange(todo.size), counts), weights=~blocked, minlength=todo.size)
+    return seen / n_samples
