@@ -534,9 +534,8 @@ def _make_piece(surf, geo, members, sign) -> _Piece | None:
 
 
 def _translate(poly, du, dv):
-    from shapely import affinity
-
-    return affinity.translate(poly, du, dv)
+    shift = np.array([du, dv], dtype=np.float64)
+    return shapely.transform(poly, lambda xy: xy + shift)
 
 
 def _coplanar_groups(surf, geo, walls, sign, cos_tol, plane_tol) -> list[np.ndarray]:
