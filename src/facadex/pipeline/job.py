@@ -23,7 +23,7 @@ from typing import Literal
 import numpy as np
 
 from facadex.citymodel.facade import Facade
-from facadex.errors import InputError
+from facadex.errors import FacadexError, ImageError, InputError
 from facadex.pipeline.batch import TaskOutcome
 from facadex.pipeline.schedulers import worker_cache, worker_state
 from facadex.reconstruct.fusion import ViewOpenings, fuse_views
@@ -124,7 +124,7 @@ def prepare_job(model, table, options: ReconstructOptions, *, building_ids=None,
     from facadex.citymodel.facades import extract_facades
     from facadex.citymodel.mesh import building_triangles
     from facadex.geometry.raycast import RayCaster
-    from facadex.panorama.decode import read_panorama_size
+    from facadex.panorama.decode import check_equirectangular_size, read_panorama_size
     from facadex.panorama.placement import place_panoramas
     from facadex.reconstruct.views import select_views
 
@@ -143,9 +143,27 @@ def prepare_job(model, table, options: ReconstructOptions, *, building_ids=None,
     mesh = building_triangles(model, lod=options.lod)
     caster = RayCaster.from_building_mesh(mesh)
     records = list(table.records)
+    notes: list[str] = []
     placed = place_panoramas(records, crs=model.crs, origin=model.origin, facades=all_facades,
-                             default_camera_height_m=options.camera_height_m)
-    widths = {p.image_id: read_panorama_size(p.record.image_path)[0] for p in placed}
+                             default_camera_height_m=options.camera_height_m, skip_unplaceable=True)
+    placed_ids = {p.image_id for p in placed}
+    far = [r.image_id for r in records if r.image_id not in placed_ids]
+    if far:
+        notes.append(f"{len(far)} panoramas left out: no elevation given and no building within reach to "
+                     f"stand on ({', '.join(far[:3])}{' …' if len(far) > 3 else ''})")
+    widths, usable = {}, []
+    for p in placed:
+        try:  # a bad image costs its own views only, never the run
+            w, h = read_panorama_size(p.record.image_path)
+            check_equirectangular_size(w, h, p.record.image_path)
+        except ImageError as exc:
+            notes.append(f"panorama {p.image_id} left out: {exc}")
+            continue
+        widths[p.image_id] = w
+        usable.append(p)
+    placed = usable
+    if not placed:
+        raise InputError("no usable panorama: " + ("; ".join(notes) if notes else "the table is empty"))
     selection = select_views(facades, placed, caster, max_distance_m=options.max_distance_m,
                              max_angle_deg=options.max_angle_deg,
                              min_visible_fraction=options.min_visible_fraction,
@@ -163,6 +181,7 @@ def prepare_job(model, table, options: ReconstructOptions, *, building_ids=None,
         views={k: list(v) for k, v in selection.chosen.items()},
         rejections=dict(selection.rejections),
         report_dir=str(report_dir) if report_dir else None,
+        notes=tuple(notes),
     )
 
 
@@ -383,15 +402,20 @@ def process_building(building_id: str, job: PreparedJob) -> TaskOutcome:
                                 "reason": job.rejections.get(fid, "no usable view"),
                                 "area_m2": round(facade.area_m2, 3)})
             continue
-        views, view_rows = [], []
+        views, view_rows, errors = [], [], []
         for cand in cands:
             t0 = time.perf_counter()
-            if opts.camera_model == "paper":
-                seen, image, cam, dets, raw, t0 = _view_paper(job, facade, cand, timer, t0)
-                rect_for_fusion = None
-            else:
-                seen, image, cam, dets, raw, t0 = _view_spherical(job, facade, cand, timer, t0, building_index)
-                rect_for_fusion = seen
+            try:
+                if opts.camera_model == "paper":
+                    seen, image, cam, dets, raw, t0 = _view_paper(job, facade, cand, timer, t0)
+                    rect_for_fusion = None
+                else:
+                    seen, image, cam, dets, raw, t0 = _view_spherical(job, facade, cand, timer, t0, building_index)
+                    rect_for_fusion = seen
+            except FacadexError as exc:  # this view is lost, the others go on
+                errors.append(f"{cand.image_id}: {type(exc).__name__}: {exc}")
+                view_rows.append({"panorama_id": cand.image_id, "error": errors[-1]})
+                continue
             ops = regularise(raw, facade, reg)
             t0 = timer.add("regularise", t0)
             row = {"panorama_id": cand.image_id, "distance_m": round(cand.distance_m, 2),
@@ -407,6 +431,10 @@ def process_building(building_id: str, job: PreparedJob) -> TaskOutcome:
             timer.add("report", t0)
             view_rows.append(row)
             views.append(ViewOpenings(cand.image_id, cand.score, tuple(ops), rect_for_fusion))
+        if not views:
+            facades_out.append({"facade_id": fid, "status": "failed", "reason": "; ".join(errors)[:300],
+                                "views": view_rows, "area_m2": round(facade.area_m2, 3)})
+            continue
         t0 = time.perf_counter()
         fused = regularise(fuse_views(views), facade, reg) if len(views) > 1 else list(views[0].openings)
         timer.add("fuse", t0)
@@ -423,8 +451,10 @@ def process_building(building_id: str, job: PreparedJob) -> TaskOutcome:
     seconds = time.perf_counter() - t_start
     if any(f["status"] == "done" for f in facades_out):
         return TaskOutcome.done(building_id, payload, seconds=seconds)
-    reasons = sorted({f["reason"] for f in facades_out})
-    return TaskOutcome.skipped(building_id, "; ".join(reasons)[:300], payload, seconds=seconds)
+    reasons = "; ".join(sorted({f["reason"] for f in facades_out}))[:300]
+    if any(f["status"] == "failed" for f in facades_out):
+        return TaskOutcome.failed(building_id, reasons, payload, seconds=seconds)
+    return TaskOutcome.skipped(building_id, reasons, payload, seconds=seconds)
 
 
 def _report_images(job, facade, rect, image, cam, ops, dets) -> dict:

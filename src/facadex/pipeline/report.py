@@ -54,7 +54,9 @@ def wwr_histogram_svg(values: Iterable[float], bins: int = 10, width: int = 420,
 def _facade_html(f: dict) -> str:
     e = html.escape
     if f.get("status") != "done":
-        return f'<div class="facade skipped"><b>{e(f["facade_id"])}</b> — skipped: {e(str(f.get("reason", "")))}</div>'
+        status = f.get("status", "skipped")
+        return (f'<div class="facade {e(status)}"><b>{e(f["facade_id"])}</b> — {e(status)}: '
+                f'{e(str(f.get("reason", "")))}</div>')
     head = (f'<b>{e(f["facade_id"])}</b> — {f.get("n_windows", 0)} windows, {f.get("n_doors", 0)} doors, '
             f'WWR {f.get("wwr", 0):.3f}')
     rows, imgs = [], []

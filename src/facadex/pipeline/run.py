@@ -92,6 +92,9 @@ def reconstruct(city_model_path, panoramas_path, out_path, *, images_dir=None, o
     t_prep = time.perf_counter()
     job = prepare_job(model, table, options, building_ids=building_ids, report_dir=report_dir)
     t_prep = time.perf_counter() - t_prep
+    if progress is not None:
+        for line in job.notes:
+            progress.note(line)
     work_dir = stem.with_name(stem.name + ".work")
     job_path = save_job(job, work_dir / "job.pkl")
     store = ResultStore(work_dir / "results")
@@ -142,7 +145,7 @@ def write_outputs(model, job: PreparedJob, store, building_ids, out_path: Path, 
     n_done = sum(1 for oc in outcomes if oc["status"] == "done")
     full = {
         "facadex": __version__,
-        "inputs": {"panorama_table": table_notes.splitlines()},
+        "inputs": {"panorama_table": table_notes.splitlines(), "notes": list(job.notes)},
         "options": job.options.as_dict(),
         "batch": summary,
         "seconds": seconds,
