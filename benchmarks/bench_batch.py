@@ -42,16 +42,19 @@ def cpu_task(building_id: str, *, iterations: int) -> TaskOutcome:
 
 
 def calibrate(task_ms: float) -> int:
-    """Iterations of :func:`busy` that take about ``task_ms`` here (best of 5)."""
+    """Iterations of :func:`busy` that take about ``task_ms`` of CPU time here (best of 5).
+
+    CPU time, not wall time, so that a busy machine does not shrink the task.
+    """
     n = 100_000
     best = min(_timed(n) for _ in range(5))
     return max(1, int(n * task_ms / 1e3 / best))
 
 
 def _timed(n: int) -> float:
-    t0 = time.perf_counter()
+    t0 = time.process_time()
     busy(n)
-    return time.perf_counter() - t0
+    return time.process_time() - t0
 
 
 def run_once(label: str, ids, work, **kwargs) -> dict:

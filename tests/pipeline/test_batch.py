@@ -347,8 +347,8 @@ def test_killed_process_loses_nothing_finished(tmp_path):
     assert 8 <= k < 200
     assert all(s.status == "done" for s in stored.values())
     ids = [f"b{i:05d}" for i in range(200)]
-    # finished in order: the stored ones are exactly a prefix
-    assert sorted(stored) == ids[:k]
+    # serial work, writes overlapped by a few threads: what is stored is (nearly) a prefix
+    assert set(stored) <= set(ids[: k + 8])
     calls = []
 
     def counting(bid):
@@ -356,7 +356,7 @@ def test_killed_process_loses_nothing_finished(tmp_path):
         return TaskOutcome.done(bid, {"n": _number(bid)})
 
     summary = run_batch(ids, counting, store=store)
-    assert calls == ids[k:]
+    assert calls == [b for b in ids if b not in stored]  # exactly the rest, nothing twice
     assert summary.counts["done"] == 200 and len(summary.resumed) == k
     assert_clean(tmp_path)
 
@@ -537,16 +537,53 @@ def big_payload(building_id: str) -> TaskOutcome:
     return TaskOutcome.done(building_id, {"mask": "x" * 200_000})
 
 
-def test_payloads_stream_to_the_store_not_memory(tmp_path):
+def _peak_bytes(n: int, root: Path) -> int:
     import tracemalloc
 
-    ids = [f"b{i:05d}" for i in range(150)]  # 150 x 200 kB = 30 MB of payload
+    ids = [f"b{i:05d}" for i in range(n)]
     tracemalloc.start()
     try:
-        summary = run_batch(ids, big_payload, store=ResultStore(tmp_path))
-        _, peak = tracemalloc.get_traced_memory()
+        summary = run_batch(ids, big_payload, store=ResultStore(root))
+        return tracemalloc.get_traced_memory()[1]
     finally:
         tracemalloc.stop()
-    assert summary.counts["done"] == 150
-    assert peak < 3_000_000, f"peak {peak / 1e6:.1f} MB: payloads are being kept"
-    assert len(ResultStore(tmp_path).get("b00149").payload["mask"]) == 200_000
+        assert summary.counts["done"] == n
+
+
+def test_payloads_stream_to_the_store_not_memory(tmp_path):
+    # 200 kB payloads; the write queue holds at most 16 of them (about 3.2 MB of text)
+    peak_150 = _peak_bytes(150, tmp_path / "a")  # 30 MB of payload in all
+    peak_300 = _peak_bytes(300, tmp_path / "b")  # 60 MB
+    assert peak_150 < 8_000_000, f"peak {peak_150 / 1e6:.1f} MB"
+    assert peak_300 < 1.3 * peak_150 + 1_000_000, (peak_150, peak_300)  # flat, not doubling
+    assert len(ResultStore(tmp_path / "b").get("b00299").payload["mask"]) == 200_000
+
+
+class FailingStore(ResultStore):
+    """A store whose disk fills up at the n-th write."""
+
+    def __init__(self, root, fail_at: int) -> None:
+        super().__init__(root)
+        self.fail_at = fail_at
+        self.writes = 0
+
+    def put_json(self, building_id, text):
+        self.writes += 1
+        if self.writes == self.fail_at:
+            raise OutputError(f"cannot write {self.path_for(building_id)}: No space left on device")
+        return super().put_json(building_id, text)
+
+
+def test_store_write_error_stops_the_batch_and_keeps_the_rest(tmp_path):
+    store = FailingStore(tmp_path, fail_at=4)
+    ids = [f"b{i:05d}" for i in range(40)]
+    out = io.StringIO()
+    with pytest.raises(OutputError, match="No space left on device"):
+        run_batch(ids, never_fails, store=store, progress=PlainProgress(40, stream=out))
+    kept = ResultStore(tmp_path).statuses()
+    assert 3 <= len(kept) < 40 and ids[3] not in kept
+    assert f"stopped (OutputError: cannot write" in out.getvalue()
+    assert f"{len(kept)} result(s) of this run are stored" in out.getvalue()
+    assert_clean(tmp_path)
+    summary = run_batch(ids, never_fails, store=ResultStore(tmp_path))
+    assert summary.processed == 40 - len(kept) and summary.counts["done"] == 40

@@ -42,6 +42,7 @@ import math
 import time
 import traceback
 import uuid
+from collections import deque
 from collections.abc import Callable, Iterable, Iterator, Mapping, Sequence
 from dataclasses import dataclass, field
 from typing import TYPE_CHECKING, Any, Literal, NamedTuple, get_args
@@ -364,6 +365,49 @@ def _chunks(ids: Sequence[str], size: int) -> Iterator[tuple[str, ...]]:
         yield tuple(ids[start:start + size])
 
 
+class _StoreWriter:
+    """Writes outcomes to the store from a few threads, so fsyncs overlap.
+
+    An atomic write costs one fsync (milliseconds on most disks), which would cap a single
+    writing thread at a few hundred buildings per second, too few for a large cluster.
+    fsync releases the GIL, so a small pool overlaps the writes with each other and with
+    the work. At most ``max_pending`` writes wait at a time (bounded memory); a write error
+    surfaces at the next :meth:`submit` or at :meth:`flush`.
+    """
+
+    def __init__(self, store: ResultStore, threads: int = 4, max_pending: int = 16) -> None:
+        from concurrent.futures import ThreadPoolExecutor
+
+        self.store = store
+        self.max_pending = max_pending
+        self._pool = ThreadPoolExecutor(threads, thread_name_prefix="facadex-store")
+        self._pending: deque = deque()
+        self.written = 0
+
+    def submit(self, building_id: str, text: str) -> None:
+        self._pending.append(self._pool.submit(self.store.put_json, building_id, text))
+        while self._pending and (len(self._pending) > self.max_pending or self._pending[0].done()):
+            self._pending.popleft().result()  # re-raises OutputError from the writer
+            self.written += 1
+
+    def flush(self) -> None:
+        """Wait for every queued write; raise the first error after all have finished."""
+        first: Exception | None = None
+        while self._pending:
+            try:
+                self._pending.popleft().result()
+                self.written += 1
+            except Exception as exc:
+                first = first or exc
+        if first is not None:
+            raise first
+
+    def close(self) -> None:
+        """Finish queued writes (errors are dropped here: use :meth:`flush` to see them)."""
+        self._pool.shutdown(wait=True)
+        self._pending.clear()
+
+
 class _NoProgress:
     def start(self, total: int, completed: int = 0) -> None: ...
     def update(self, building_id: str, status: BuildingStatus) -> None: ...
@@ -493,6 +537,7 @@ def run_batch(
     processed = 0
     t0 = time.perf_counter()
     results = backend.map_unordered(task, _chunks(todo, int(chunk))) if todo else iter(())
+    writer = _StoreWriter(store)
     try:
         if todo:
             for item in results:
@@ -506,7 +551,7 @@ def run_batch(
                 else:
                     records = item.value
                 for r in records:
-                    store.put_json(r.building_id, r.text)
+                    writer.submit(r.building_id, r.text)
                     statuses[r.building_id] = r.status
                     if r.status != "done" and r.reason:
                         reasons[r.building_id] = r.reason
@@ -514,10 +559,15 @@ def run_batch(
                         reasons.pop(r.building_id, None)
                     processed += 1
                     reporter.update(r.building_id, r.status)
+        writer.flush()
     except BaseException as exc:
+        try:
+            writer.flush()  # what arrived is kept, also when stopping
+        except Exception:
+            pass
         if not isinstance(exc, WorkerInitError):
             reporter.note(
-                f"stopped ({_error_text(exc)}): {processed} result(s) of this run are "
+                f"stopped ({_error_text(exc)}): {writer.written} result(s) of this run are "
                 f"stored in {store.root}; run again to finish the rest"
             )
         raise
@@ -526,6 +576,7 @@ def run_batch(
         if close is not None:
             close()  # a generator backend releases its futures/processes now, not at GC
         backend.close()
+        writer.close()
         reporter.close()
     wall = time.perf_counter() - t0
 
