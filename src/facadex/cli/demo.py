@@ -27,8 +27,11 @@ def demo(out_dir, seed, n_buildings, width, detector, workers):
     click.echo(f"LOD3:   {res.outputs.city_model}")
     click.echo(f"report: {res.outputs.report}")
     click.echo("accuracy against the truth:")
-    for key in ("precision", "recall", "f1", "mean_iou", "corner_error_median_m", "corner_error_p95_m",
-                "wwr_abs_error_mean"):
-        if key in s and s[key] is not None:
-            click.echo(f"  {key:24s} {s[key]:.3f}")
+    o = s["overall"]
+    click.echo(f"  openings: {o['n_truth']} true, {o['n_pred']} found, {o['tp']} matched at IoU >= {s['iou_threshold']}")
+    for key in ("precision", "recall", "f1", "mean_iou", "corner_error_median_m", "corner_error_p95_m"):
+        if o.get(key) is not None:
+            click.echo(f"  {key:24s} {o[key]:.3f}")
+    if s.get("wwr") and s["wwr"].get("mean_abs_error") is not None:
+        click.echo(f"  {'wwr_abs_error_mean':24s} {s['wwr']['mean_abs_error']:.3f}")
     click.echo(f"done in {res.seconds:.1f} s")

@@ -96,5 +96,4 @@ def run_demo(out_dir, *, seed: int = 7, n_buildings: int = 6, width: int = 2048,
                           options=ReconstructOptions(detector=detector), workers=workers, resume=False,
                           report_dir=out_dir / "report", progress=progress)
     scores = evaluate_files(inputs.truth, outputs.city_model)
-    return DemoResult(inputs, outputs, scores.as_dict() if hasattr(scores, "as_dict") else dict(scores),
-                      time.perf_counter() - t0)
+    return DemoResult(inputs, outputs, scores.as_dict(), time.perf_counter() - t0)

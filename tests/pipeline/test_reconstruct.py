@@ -1,0 +1,124 @@
+"""End to end on a small synthetic street: accuracy bands, outputs, resume and bad input."""
+
+import csv
+import json
+import shutil
+
+import numpy as np
+import pytest
+
+from facadex.citymodel.validate import validate
+from facadex.errors import CityModelError, CRSError, FacadexError, MetadataError, OutputError
+from facadex.evaluate.metrics import evaluate_files
+from facadex.pipeline.demo import write_scene_inputs
+from facadex.pipeline.job import ReconstructOptions
+from facadex.pipeline.run import reconstruct
+from facadex.synthetic.street import make_street
+
+ORACLE = ReconstructOptions(detector="oracle")
+
+
+@pytest.fixture(scope="module")
+def street(tmp_path_factory):
+    folder = tmp_path_factory.mktemp("street")
+    scene = make_street(11, 4, kind="mixed")
+    inputs = write_scene_inputs(scene, folder, width=1536, seed=3)
+    return scene, inputs
+
+
+@pytest.fixture(scope="module")
+def run(street, tmp_path_factory):
+    _, inputs = street
+    out = tmp_path_factory.mktemp("out")
+    return reconstruct(inputs.city_model, inputs.panoramas, out / "lod3.city.json", options=ORACLE,
+                       resume=False, report_dir=out / "report")
+
+
+def test_oracle_accuracy_bands(street, run):
+    _, inputs = street
+    det = evaluate_files(inputs.truth, run.city_model).overall.as_dict()
+    assert 0.8 <= det["precision"] <= 1.0
+    assert 0.3 <= det["recall"] <= 1.0  # the street's far sides are seen obliquely or not at all
+    assert 0.85 <= det["mean_iou"] <= 1.0
+    assert 0.0 <= det["corner_error_median_m"] <= 0.08
+
+
+def test_outputs_are_valid_and_consistent(run):
+    assert validate(run.city_model) == []
+    rows = list(csv.DictReader(open(run.openings_csv)))
+    counts = run.summary["counts"]
+    assert len(rows) == counts["openings"] == counts["windows"] + counts["doors"] > 10
+    assert {r["type"] for r in rows} <= {"window", "door"}
+    gj = json.loads(run.openings_geojson.read_text())
+    assert len(gj["features"]) == len(rows)
+    summary = json.loads(run.summary_json.read_text())
+    statuses = {b["status"] for b in summary["buildings"]}
+    assert statuses <= {"done", "skipped"} and "done" in statuses
+    page = run.report.read_text()
+    imgs = [s.split('"')[1] for s in page.split('src=')[1:]]
+    assert imgs and all((run.report.parent / i).is_file() for i in imgs)
+
+
+def test_rerun_resumes(street, run):
+    _, inputs = street
+    again = reconstruct(inputs.city_model, inputs.panoramas, run.city_model, options=ORACLE)
+    batch = again.summary["batch"]
+    assert batch["processed"] == 0 and len(batch["resumed"]) == run.summary["counts"]["buildings"]
+    assert again.summary["counts"]["openings"] == run.summary["counts"]["openings"]
+
+
+def _copy_inputs(inputs, dst):
+    shutil.copytree(inputs.city_model.parent, dst)
+    return dst / inputs.city_model.name, dst / inputs.panoramas.name
+
+
+def test_corrupt_and_misshapen_images_cost_only_their_views(street, tmp_path):
+    _, inputs = street
+    model, table = _copy_inputs(inputs, tmp_path / "in")
+    rows = list(csv.DictReader(open(table)))
+    first = tmp_path / "in" / rows[0]["image_path"]
+    first.write_bytes(first.read_bytes()[: len(first.read_bytes()) // 3])  # truncated JPEG
+    out = reconstruct(model, table, tmp_path / "o.city.json", options=ORACLE, resume=False)
+    views = [v for b in json.loads(out.summary_json.read_text())["buildings"] for f in b["facades"] for v in [f]]
+    assert views  # the run finished and reported every building
+    payload_errors = []
+    for p in (tmp_path / "o.work" / "results" / "buildings").glob("*.json"):
+        for f in json.loads(p.read_text()).get("payload", {}).get("facades", []):
+            payload_errors += [v["error"] for v in f.get("views", []) if "error" in v]
+    assert payload_errors and all("ImageError" in e for e in payload_errors)
+    assert validate(out.city_model) == []
+
+    import cv2
+
+    second = tmp_path / "in" / rows[1]["image_path"]
+    cv2.imwrite(str(second), np.zeros((100, 300, 3), np.uint8))  # 3:1, not a panorama
+    out = reconstruct(model, table, tmp_path / "o2.city.json", options=ORACLE, resume=False)
+    assert any("not a 2:1" in n for n in out.summary["inputs"]["notes"])
+
+
+def test_bad_inputs_have_clear_messages(street, tmp_path):
+    _, inputs = street
+    bad_json = tmp_path / "bad.city.json"
+    bad_json.write_text("{not json")
+    with pytest.raises(CityModelError):
+        reconstruct(bad_json, inputs.panoramas, tmp_path / "x.city.json", options=ORACLE)
+    no_pos = tmp_path / "nopos.csv"
+    no_pos.write_text("image_id,image_path,heading_deg\na,a.jpg,0\n")
+    with pytest.raises(MetadataError):
+        reconstruct(inputs.city_model, no_pos, tmp_path / "x.city.json", options=ORACLE)
+    far = tmp_path / "far.csv"  # positions in Paris for a model in Amsterdam
+    rows = list(csv.DictReader(open(inputs.panoramas)))
+    with open(far, "w") as fh:
+        w = csv.DictWriter(fh, fieldnames=rows[0].keys())
+        w.writeheader()
+        for r in rows:
+            w.writerow({**r, "lat": 48.85, "lon": 2.35, "image_path": str(inputs.panoramas.parent / r["image_path"])})
+    with pytest.raises(CRSError):
+        reconstruct(inputs.city_model, far, tmp_path / "x.city.json", options=ORACLE)
+    blocker = tmp_path / "file"
+    blocker.write_text("")
+    with pytest.raises(OutputError):
+        reconstruct(inputs.city_model, inputs.panoramas, blocker / "x.city.json", options=ORACLE)
+    with pytest.raises(FacadexError, match="must end in"):
+        reconstruct(inputs.city_model, inputs.panoramas, tmp_path / "x.obj", options=ORACLE)
+    assert not list(tmp_path.glob("x.*"))  # nothing half-written
