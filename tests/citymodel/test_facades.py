@@ -252,7 +252,8 @@ def test_determinism_and_building_selection():
     with pytest.raises(CityModelError, match="no city object"):
         extract_facades(model, ["nope"])
     with pytest.raises(CityModelError, match="LOD 1.3"):
-        extract_facades(model, lod="1.3")
+        extract_facades(model, ["box"], lod="1.3")
+    assert extract_facades(model, lod="1.3") == []  # whole model: buildings without it are skipped
     with pytest.raises(InputError, match="coplanar_tol_deg"):
         extract_facades(model, coplanar_tol_deg=-1)
 

@@ -4,6 +4,7 @@ import pytest
 from facadex.citymodel.lod import building_ids
 from facadex.citymodel.mesh import BuildingMesh, _shapely_triangles, building_triangles, triangulate_polygon
 from facadex.citymodel.reader import load_city_model, load_city_model_from_dict
+from facadex.errors import CityModelError
 from tests.citymodel.test_facades import SEM, X0, Y0, box_model, box_parts, make_doc, tower_model
 
 
@@ -80,10 +81,20 @@ def test_tower_mesh_volume():
 
 def test_lod_option_and_errors():
     model = box_model()
-    with pytest.raises(Exception, match="LOD 1.2"):
-        building_triangles(model, lod="1.2")
-    with pytest.raises(Exception, match="no city object"):
+    # a building without the asked LOD still occludes: drawn at its preferred LOD
+    assert building_triangles(model, lod="1.2").n_triangles == 12
+    with pytest.raises(CityModelError, match="no city object"):
         building_triangles(model, ["ghost"])
+
+
+def test_lod_choice_in_mesh():
+    v, shell, values = box_parts()
+    v2, shell2, _ = box_parts(h=3.0)
+    shell2 = [[[i + len(v) for i in r] for r in s] for s in shell2]
+    geoms = [{"type": "Solid", "lod": "1.2", "boundaries": [shell2]}, {"type": "Solid", "lod": "2.2", "boundaries": [shell]}]
+    model = load_city_model_from_dict(make_doc({"b": {"type": "Building", "geometry": geoms}}, v + v2))
+    assert _volume(building_triangles(model).triangles) == pytest.approx(480.0, abs=1e-6)
+    assert _volume(building_triangles(model, lod=1.2).triangles) == pytest.approx(180.0, abs=1e-6)
 
 
 BAG = [

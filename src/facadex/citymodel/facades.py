@@ -67,7 +67,7 @@ from facadex.citymodel.facade import Facade, FacadeSegment, SurfaceRef
 from facadex.citymodel.lod import building_geometries, normalise_lod
 from facadex.citymodel.lod import building_ids as _all_building_ids
 from facadex.citymodel.model import DEFAULT_LOD_PREFERENCE, CityModel
-from facadex.errors import CityModelError, GeometryError, InputError
+from facadex.errors import CityModelError, GeometryError, InputError, UnsupportedGeometryError
 from facadex.geometry.plane import ring_area_vectors, wall_frame
 
 __all__ = [
@@ -887,7 +887,9 @@ def extract_facades(
     building_ids : sequence of str, optional
         Top-level buildings (see :func:`~facadex.citymodel.lod.building_ids`); default all.
     lod : str or number, optional
-        Explicit LOD (error if a building lacks it); default: ``lod_preference``.
+        Explicit LOD; default: ``lod_preference``. A building given in ``building_ids``
+        that lacks it is an error; with ``building_ids=None`` such buildings are skipped
+        (they have no façade at that LOD).
     coplanar_tol_deg : float
         Largest angle between the normals of two wall pieces merged into one plane.
     plane_tol_m : float
@@ -914,7 +916,9 @@ def extract_facades(
     Raises
     ------
     CityModelError
-        Unknown building id, or an explicit LOD the building lacks.
+        Unknown building id, or an explicit LOD a requested building lacks.
+    UnsupportedGeometryError
+        A building (or part) drawn with a GeometryInstance.
     InputError
         Tolerances out of range.
     """
@@ -945,7 +949,14 @@ def extract_facades(
     welded = weld_vertices(model.vertices)
     out: list[Facade] = []
     for bid in ids:
-        geoms = building_geometries(model, bid, lod=lod, lod_preference=lod_preference)
+        try:
+            geoms = building_geometries(model, bid, lod=lod, lod_preference=lod_preference)
+        except UnsupportedGeometryError:
+            raise
+        except CityModelError:
+            if building_ids is None and lod is not None:
+                continue  # whole model at an explicit LOD: buildings without it have no façades there
+            raise
         if geoms:
             out.extend(_facades_of_building(model, bid, geoms, vertices_local, welded, opts))
     return out

@@ -20,7 +20,7 @@ import numpy as np
 from facadex.citymodel.lod import building_geometries
 from facadex.citymodel.lod import building_ids as _all_building_ids
 from facadex.citymodel.model import DEFAULT_LOD_PREFERENCE, CityModel
-from facadex.errors import CityModelError
+from facadex.errors import CityModelError, UnsupportedGeometryError
 from facadex.geometry.plane import plane_basis
 
 __all__ = ["BuildingMesh", "triangulate_polygon", "triangulate_surfaces", "building_triangles"]
@@ -164,7 +164,8 @@ def building_triangles(
     building_ids : sequence of str, optional
         Default: every building (:func:`~facadex.citymodel.lod.building_ids`).
     lod : str or number, optional
-        Explicit LOD (error when a building lacks it); default ``lod_preference``.
+        Explicit LOD; default ``lod_preference``. A building without that LOD is drawn at
+        its preferred LOD instead, so that it still occludes.
 
     Returns
     -------
@@ -182,7 +183,16 @@ def building_triangles(
     welded = weld_vertices(model.vertices)
     tris, owners = [], []
     for k, bid in enumerate(ids):
-        geoms = building_geometries(model, bid, lod=lod, lod_preference=lod_preference)
+        try:
+            geoms = building_geometries(model, bid, lod=lod, lod_preference=lod_preference)
+        except UnsupportedGeometryError:
+            raise
+        except CityModelError:
+            if lod is None:
+                raise
+            # the explicit LOD is absent: draw the building at its preferred LOD so that it
+            # still occludes what lies behind it
+            geoms = building_geometries(model, bid, lod_preference=lod_preference)
         if not geoms:
             continue
         surf = collect_surfaces(model, geoms)
