@@ -55,6 +55,14 @@ def expected_outcome(building_id: str, scale: int = 1) -> tuple:
     return ("done", None, {"n": n, "square": scale * n * n, "corners": [0, n, 2 * n]})
 
 
+def toy_work_after_init(building_id: str, *, scale: int = 1) -> TaskOutcome:
+    """toy_work, but only in a process whose worker_init (init_counter) ran exactly once."""
+    calls = worker_state().get("init_calls")
+    if calls != 1 or worker_state().get("init_pid") != os.getpid():
+        raise RuntimeError(f"worker_init ran {calls} times in this process")
+    return toy_work(building_id, scale=scale)
+
+
 def never_fails(building_id: str) -> TaskOutcome:
     return TaskOutcome.done(building_id, {"n": _number(building_id), "retried": True})
 
@@ -162,7 +170,8 @@ def test_failed_outcome_keeps_error_and_traceback(tmp_path):
 def test_process_pool_gives_the_serial_outcomes(serial_reference, tmp_path):
     _, reference = serial_reference
     store = ResultStore(tmp_path)
-    summary = run_batch(IDS, toy_work, store=store, workers=2, max_inflight=3)
+    summary = run_batch(IDS, toy_work_after_init, store=store, workers=2, max_inflight=3,
+                        worker_init=init_counter)
     check_toy_summary(summary)
     assert summary.backend == "process pool (2 workers)"
     assert stored_view(store) == reference
@@ -173,8 +182,9 @@ def test_dask_local_cluster_gives_the_serial_outcomes(serial_reference, tmp_path
     pytest.importorskip("distributed")
     _, reference = serial_reference
     store = ResultStore(tmp_path)
-    work = functools.partial(toy_work, scale=1)
-    summary = run_batch(IDS, work, store=store, workers=2, scheduler="local-dask", chunk=2)
+    work = functools.partial(toy_work_after_init, scale=1)
+    summary = run_batch(IDS, work, store=store, workers=2, scheduler="local-dask", chunk=2,
+                        worker_init=init_counter)
     check_toy_summary(summary)
     assert summary.backend == "dask local cluster (2 threads)"
     assert stored_view(store) == reference
