@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import copy
 from dataclasses import dataclass
+from typing import Sequence
 
 import numpy as np
 
@@ -343,3 +344,43 @@ def make_street(
 def _reach(o: Occluder) -> float:
     lo, hi = o.bounds()
     return float(np.linalg.norm((hi - lo)[:2]) / 2)
+
+
+def make_box_scene(
+    openings_uv: Sequence[tuple[str, np.ndarray]] = (),
+    *,
+    width_m: float = 10.0,
+    height_m: float = 8.0,
+    depth_m: float = 8.0,
+    distance_m: float = 10.0,
+    roof_rise_m: float = 0.0,
+    seed: int = 0,
+    origin_world=(121000.0, 487000.0, 1.0),
+    appearance: FacadeAppearance | None = None,
+) -> Scene:
+    """One box building whose front façade faces grid south, for tests and demos.
+
+    The front wall runs from local ``(0, distance_m, 0)`` east to ``(width_m, distance_m,
+    0)`` (u = east, v = up, normal = −y) in the frame of the model; the camera spot is
+    at ``(width_m / 2, 0, 2)`` looking north (heading 0). ``openings_uv`` are
+    ``(kind, polygon_uv)`` pairs on the front façade; nothing else carries openings and
+    there are no occluders.
+    """
+    origin_world = np.round(np.asarray(origin_world, dtype=np.float64) * 1000.0) / 1000.0
+    b = _Building("NL.FACADEX.BOX", 1, 0.0, float(width_m), float(depth_m), float(height_m), float(roof_rise_m),
+                  True, "modern", True, True)
+    doc, roof_rings = street_document([b], {1: float(distance_m)}, 90.0, origin_world)
+    model = model_from_document(doc)
+    shift = origin_world - model.origin
+    facades = list(model_facades(model))
+    front = [f for f in facades if f.is_planar and float(f.segments[0].normal @ [0.0, -1.0, 0.0]) > 0.99]
+    if len(front) != 1:
+        raise InputError("the box building has no single south-facing façade")
+    fid = front[0].facade_id
+    openings = tuple(Opening(fid, kind, np.asarray(poly, float)) for kind, poly in openings_uv)
+    rng = np.random.default_rng(seed)
+    apps = {f.facade_id: (appearance if (appearance is not None and f.facade_id == fid) else random_appearance(rng, "modern"))
+            for f in facades}
+    roofs = tuple(Surface3D(r + shift, (0.33, 0.33, 0.32), roof_rise_m > 0, seed) for r in roof_rings[b.bid])
+    cam = CameraSpot(np.array([width_m / 2, 0.0, 2.0]) + shift, 0.0, "front")
+    return Scene(model, tuple(facades), openings, apps, (), (cam,), roofs, float(shift[2]), None, int(seed), "box")

@@ -1,0 +1,197 @@
+"""The renderer against the project's own spherical camera, on scenes with known answers."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from facadex.reconstruct.opening import rectangle_uv
+from facadex.synthetic.layout import arched_uv
+from facadex.synthetic.render import CLASS_DOOR, CLASS_WINDOW, render_panorama
+from facadex.synthetic.street import make_box_scene, make_street
+from facadex.synthetic.textures import FacadeAppearance, facade_texture_from_image
+
+W = 2048
+
+OPENINGS = [
+    ("window", rectangle_uv(1.0, 3.0, 2.2, 4.8)),
+    ("window", rectangle_uv(6.5, 3.2, 8.7, 4.6)),
+    ("door", rectangle_uv(4.2, 0.0, 5.3, 2.3)),
+    ("window", arched_uv(1.2, 0.8, 2.4, 2.6, 0.6)),
+]
+
+
+@pytest.fixture(scope="module")
+def box_render():
+    # plain wall, no reveal: the opening outlines are exactly what the camera sees
+    app = FacadeAppearance(material="plaster", reveal_m=0.0)
+    scene = make_box_scene(OPENINGS, distance_m=10.0, appearance=app)
+    spot = scene.cameras[0]
+    r = render_panorama(scene, spot.position, spot.heading_deg, 0.0, 0.0, W, seed=3)
+    return scene, r
+
+
+def _outline_pixels(scene, r, k, n=400):
+    """Projected outline of opening k, densely sampled, with the project's camera."""
+    o = scene.openings[k]
+    f = scene.facade_by_id[o.facade_id]
+    p = o.polygon_uv
+    q = np.roll(p, -1, axis=0)
+    t = np.linspace(0, 1, n, endpoint=False)[:, None, None]
+    pts = (p[None] + t * (q - p)[None]).reshape(-1, 2)
+    col, row, _ = r.camera.project(f.to_local(pts))
+    return col, row
+
+
+def test_frontal_instances_land_where_the_camera_projects_the_corners(box_render):
+    scene, r = box_render
+    cam = r.camera
+    for k, o in enumerate(scene.openings):
+        rows, cols = np.nonzero(r.instance_ids == k + 1)
+        assert len(rows) > 100
+        col, row = _outline_pixels(scene, r, k)
+        # the pixels of the instance are those whose centres fall inside the outline:
+        # extremes within one pixel of the projected outline's extremes
+        assert abs(cols.min() - col.min()) <= 1.0
+        assert abs(cols.max() - col.max()) <= 1.0
+        assert abs(rows.min() - row.min()) <= 1.0
+        assert abs(rows.max() - row.max()) <= 1.0
+        # and each true corner projects within one pixel (per axis) of an instance pixel
+        f = scene.facade_by_id[o.facade_id]
+        cc, rr, _ = cam.project(f.to_local(o.polygon_uv))
+        d = np.maximum(np.abs(cols[None, :] - cc[:, None]), np.abs(rows[None, :] - rr[:, None])).min(axis=1)
+        assert np.all(d <= 1.0), d
+
+
+def test_frontal_geometry_known_numbers(box_render):
+    scene, r = box_render
+    # the wall is 10 m north of the camera, which looks north: the image centre column
+    H = W // 2
+    rows, cols = np.nonzero(r.instance_ids == 3)  # the door, u 4.2..5.3 → x 4.2..5.3, camera x = 5
+    az_left = np.degrees(np.arctan2(4.2 - 5.0, 10.0))
+    az_right = np.degrees(np.arctan2(5.3 - 5.0, 10.0))
+    assert abs(cols.min() - (az_left / 360 + 0.5) * W) <= 1.0
+    assert abs(cols.max() - (az_right / 360 + 0.5) * W) <= 1.0
+    # the door touches the ground 2 m below the camera; bottom row at its nearest point
+    el_bottom = np.degrees(np.arctan2(-2.0, 10.0))
+    assert abs(rows.max() - (0.5 - el_bottom / 180) * H) <= 1.0
+    # depth at the door centre is the range to the wall
+    rc, cc = int(np.median(rows)), int(np.median(cols))
+    d = r.camera.pixel_to_ray(cc, rc)
+    assert r.depth[rc, cc] == pytest.approx(10.0 / d[1], rel=1e-4)
+
+
+def test_classes_and_pixel_counts(box_render):
+    scene, r = box_render
+    kinds = np.array([0] + [CLASS_DOOR if o.kind == "door" else CLASS_WINDOW for o in scene.openings])
+    assert np.array_equal(r.classes, kinds[r.instance_ids].astype(np.uint8))
+    assert np.count_nonzero(r.classes == CLASS_DOOR) == np.count_nonzero(r.instance_ids == 3)
+
+
+def test_pixel_counts_match_solid_angle(box_render):
+    from facadex.evaluate.agreement import points_in_polygon
+
+    scene, r = box_render
+    H = W // 2
+    cam = r.camera
+    for k, o in enumerate(scene.openings):
+        f = scene.facade_by_id[o.facade_id]
+        (u0, v0, u1, v1) = o.bounds
+        n = 300
+        du, dv = (u1 - u0) / n, (v1 - v0) / n
+        uu, vv = np.meshgrid(u0 + (np.arange(n) + 0.5) * du, v0 + (np.arange(n) + 0.5) * dv)
+        inside = points_in_polygon(uu, vv, o.polygon_uv)
+        pts = f.to_local(np.stack([uu[inside], vv[inside]], -1))
+        rel = pts - cam.position
+        rng = np.linalg.norm(rel, axis=1)
+        cos_inc = np.abs(rel @ f.segments[0].normal) / rng
+        d_omega = du * dv * cos_inc / rng**2
+        el = np.arcsin(rel[:, 2] / rng)
+        expected = np.sum(d_omega / ((2 * np.pi / W) * (np.pi / H) * np.cos(el)))
+        got = np.count_nonzero(r.instance_ids == k + 1)
+        assert got == pytest.approx(expected, rel=0.03), (k, got, expected)
+
+
+def test_seeds_reproduce_byte_identical_images():
+    scene = make_street(11, 4, "canal")
+    spot = scene.cameras[0]
+    kw = dict(seed=5, car_mask=True, jpeg_quality=80, noise=2.0, exposure=1.2)
+    a = render_panorama(scene, spot.position, spot.heading_deg, 1.0, -0.5, 512, **kw)
+    b = render_panorama(make_street(11, 4, "canal"), spot.position, spot.heading_deg, 1.0, -0.5, 512, **kw)
+    assert a.rgb.tobytes() == b.rgb.tobytes()
+    assert np.array_equal(a.instance_ids, b.instance_ids)
+    assert np.array_equal(a.depth, b.depth)
+    c = render_panorama(scene, spot.position, spot.heading_deg, 1.0, -0.5, 512, **{**kw, "seed": 6})
+    assert c.rgb.tobytes() != a.rgb.tobytes()
+    assert np.array_equal(c.instance_ids, a.instance_ids)  # truth does not depend on the look
+
+
+def test_car_mask_blacks_out_the_bottom_and_its_truth():
+    scene = make_box_scene(OPENINGS, distance_m=4.0)
+    spot = scene.cameras[0]
+    r = render_panorama(scene, spot.position, 0.0, 0.0, 0.0, 512, seed=1, car_mask=True)
+    H = 256
+    assert np.all(r.rgb[H - 5:] == 0)
+    assert np.all(r.instance_ids[H - 5:] == 0)
+    assert r.rgb[: H // 2].mean() > 20
+
+
+def test_pose_rotates_the_image():
+    """A heading of 90° moves the scene a quarter turn to the left in the image."""
+    scene = make_box_scene(OPENINGS, distance_m=10.0)
+    spot = scene.cameras[0]
+    a = render_panorama(scene, spot.position, 0.0, 0.0, 0.0, 512, seed=1)
+    b = render_panorama(scene, spot.position, 90.0, 0.0, 0.0, 512, seed=1)
+    assert np.array_equal(np.roll(a.instance_ids, -128, axis=1), b.instance_ids)
+
+
+def test_street_render_truth_agrees_with_projection():
+    """On a busy street (occluders, both sides) every instance pixel lies on its opening."""
+    scene = make_street(2, 8, "mixed")
+    spot = scene.cameras[len(scene.cameras) // 2]
+    r = render_panorama(scene, spot.position, spot.heading_deg, 0.0, 0.0, 1024, seed=2)
+    ids = np.unique(r.instance_ids)
+    ids = ids[ids > 0]
+    assert len(ids) >= 10
+    cam = r.camera
+    for k in ids[:: max(1, len(ids) // 10)]:
+        o = scene.openings[k - 1]
+        f = scene.facade_by_id[o.facade_id]
+        rows, cols = np.nonzero(r.instance_ids == k)
+        # back-project the instance pixels onto the façade plane: inside the opening (+ 1 px)
+        d = cam.pixel_to_ray(cols.astype(float), rows.astype(float))
+        seg = f.segments[0]
+        t = ((seg.origin - cam.position) @ seg.normal) / (d @ seg.normal)
+        uv = f.to_uv(cam.position + t[:, None] * d)
+        px_m = np.max(t) * 2 * np.pi / 1024 * 1.5
+        lo, hi = o.polygon_uv.min(axis=0) - px_m, o.polygon_uv.max(axis=0) + px_m
+        assert np.all((uv >= lo) & (uv <= hi))
+        assert np.allclose(r.depth[rows, cols], t, rtol=1e-3)
+
+
+def test_photo_texture_shows_the_photo_and_keeps_its_boxes():
+    h, w = 160, 200
+    img = np.zeros((h, w, 3), np.uint8)
+    img[:] = (20, 40, 200)  # blue wall
+    boxes = [[20, 30, 60, 90], [120, 100, 160, 160]]  # a window up left, a door at the bottom right
+    for x0, y0, x1, y1 in boxes:
+        img[y0:y1, x0:x1] = (220, 30, 30)  # red openings
+    scene = make_box_scene((), width_m=10.0, height_m=8.0)
+    fid = [f for f in scene.facades if f.segments[0].normal[1] < -0.99][0].facade_id
+    tex, ops = facade_texture_from_image(img, boxes, ["window", "door"], facade_id=fid, u_range=(0, 10), v_range=(0, 8))
+    assert ops[1].sill_m == pytest.approx(0.0) and ops[0].bounds == pytest.approx((1.0, 3.5, 3.0, 6.5))
+    scene = scene.with_facade_photo(fid, tex, ops)
+    spot = scene.cameras[0]
+    r = render_panorama(scene, spot.position, 0.0, 0.0, 0.0, 2048, seed=0)
+    for k in (1, 2):
+        m = r.instance_ids == k
+        assert m.sum() > 200
+        rgb = r.rgb[m].astype(float)
+        # inside the instance the photo's red shows (lit façade: scaled, not shifted in hue)
+        assert np.median(rgb[:, 0]) > 2.5 * np.median(rgb[:, 2])
+    # façade points outside the boxes show the blue wall, inside them the red openings
+    f = scene.facade_by_id[fid]
+    for (u, v), red in [((5.0, 5.0), False), ((0.5, 7.5), False), ((2.0, 5.0), True), ((7.0, 1.0), True)]:
+        c, rr, _ = r.camera.project(f.to_local([u, v]))
+        px = r.rgb[int(round(float(rr))), int(round(float(c)))].astype(float)
+        assert (px[0] > 2.5 * px[2]) if red else (px[2] > 2.5 * px[0]), (u, v, px)

@@ -1,0 +1,188 @@
+"""Scene generator: valid, realistic, reproducible layouts; truth files."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+from shapely.geometry import Point, Polygon
+
+from facadex.errors import InputError
+from facadex.reconstruct.opening import Opening, rectangle_uv
+from facadex.synthetic.layout import DOOR_SIZE_RANGE_M, MARGIN_M, MIN_GAP_M, WINDOW_SIZE_RANGE_M, arched_uv, layout_facade
+from facadex.synthetic.scene import load_openings, save_openings, scene_from_city_model
+from facadex.synthetic.street import make_street
+
+
+def _check_openings(scene):
+    by = {}
+    for o in scene.openings:
+        by.setdefault(o.facade_id, []).append(o)
+    for fid, ops in by.items():
+        f = scene.facade_by_id[fid]
+        outline = Polygon(f.polygon_uv)
+        shrunk = outline.buffer(-MARGIN_M + 1e-6, join_style=2)
+        shapes = [Polygon(o.polygon_uv) for o in ops]
+        for o, s in zip(ops, shapes):
+            assert s.is_valid and s.area > 0
+            if o.kind == "door":
+                assert o.sill_m == pytest.approx(f.v_range[0], abs=1e-9)  # on the ground
+                assert outline.buffer(1e-6).contains(s)
+                assert DOOR_SIZE_RANGE_M[0][0] <= o.width_m <= DOOR_SIZE_RANGE_M[0][1]
+                assert DOOR_SIZE_RANGE_M[1][0] <= o.height_m <= DOOR_SIZE_RANGE_M[1][1]
+            else:
+                assert shrunk.contains(s)
+                assert WINDOW_SIZE_RANGE_M[0][0] <= o.width_m <= WINDOW_SIZE_RANGE_M[0][1]
+                assert WINDOW_SIZE_RANGE_M[1][0] <= o.height_m <= WINDOW_SIZE_RANGE_M[1][1]
+            # counter-clockwise in (u, v)
+            x, y = o.polygon_uv[:, 0], o.polygon_uv[:, 1]
+            assert np.dot(x, np.roll(y, -1)) - np.dot(y, np.roll(x, -1)) > 0
+        for i in range(len(shapes)):
+            for j in range(i + 1, len(shapes)):
+                assert shapes[i].distance(shapes[j]) >= MIN_GAP_M - 1e-6
+
+
+@pytest.mark.parametrize("kind", ["canal", "modern", "mixed"])
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_street_openings_are_valid(kind, seed):
+    scene = make_street(seed, 8, kind)
+    assert len(scene.openings) > 20
+    assert set(scene.appearances) == {f.facade_id for f in scene.facades}
+    _check_openings(scene)
+    # every façade of the model is a façade of the scene, and ids are unique
+    assert len({f.facade_id for f in scene.facades}) == len(scene.facades)
+
+
+def test_styles_have_their_proportions():
+    def stats(kind):
+        ws, floors = [], []
+        for seed in range(4):
+            s = make_street(seed, 10, kind)
+            ws += [o.width_m for o in s.openings if o.kind == "window" and o.sill_m > 3.0]
+        return np.median(ws)
+
+    canal, modern = stats("canal"), stats("modern")
+    assert 0.8 <= canal <= 1.3  # tall narrow windows
+    assert modern >= 1.6  # wide windows and ribbons
+    # canal streets have arched tops somewhere, doors touch the ground everywhere
+    arched = sum(len(o.polygon_uv) > 4 for seed in range(4) for o in make_street(seed, 10, "canal").openings)
+    assert arched > 0
+
+
+def test_cameras_are_8_to_40_m_from_the_street_facades():
+    for seed, kind in [(0, "canal"), (1, "modern"), (2, "mixed")]:
+        scene = make_street(seed, 10, kind)
+        assert len(scene.cameras) >= 3
+        dxy = np.array([*scene.street.direction_xy, 0.0])
+        fronts = {o.facade_id for o in scene.openings if abs(scene.facade_by_id[o.facade_id].segments[0].normal @ dxy) < 0.1}
+        for spot in scene.cameras:
+            d = []
+            for fid in fronts:
+                f = scene.facade_by_id[fid]
+                seg = f.segments[0]
+                d.append(abs(float((spot.position - seg.origin) @ seg.normal)))
+            assert min(d) >= 8.0 - 1e-6
+            assert min(d) <= 40.0
+        # occluders keep clear of the cameras
+        for o in scene.occluders:
+            lo, hi = o.bounds()
+            for spot in scene.cameras:
+                p = spot.position
+                assert np.any(p < lo) or np.any(p > hi)
+    canal = make_street(0, 10, "canal")
+    far = [max(abs(float((c.position - canal.facade_by_id[f].segments[0].origin) @ canal.facade_by_id[f].segments[0].normal))
+               for f in {o.facade_id for o in canal.openings}
+               if abs(canal.facade_by_id[f].segments[0].normal @ [*canal.street.direction_xy, 0.0]) < 0.1) for c in canal.cameras]
+    assert max(far) >= 20.0  # the other side of the canal
+
+
+def test_seeded_and_reproducible():
+    a = make_street(7, 6, "mixed")
+    b = make_street(7, 6, "mixed")
+    c = make_street(8, 6, "mixed")
+    assert len(a.openings) == len(b.openings)
+    assert all(np.array_equal(x.polygon_uv, y.polygon_uv) and x.facade_id == y.facade_id for x, y in zip(a.openings, b.openings))
+    assert a.appearances == b.appearances
+    assert json.dumps(a.model.document, sort_keys=True) == json.dumps(b.model.document, sort_keys=True)
+    assert [o.facade_id for o in a.openings] != [o.facade_id for o in c.openings] or any(
+        not np.array_equal(x.polygon_uv, y.polygon_uv) for x, y in zip(a.openings, c.openings))
+
+
+def test_document_is_cityjson_2_lod2_in_rd():
+    scene = make_street(3, 4, "canal")
+    doc = scene.model.document
+    assert doc["version"] == "2.0"
+    assert doc["metadata"]["referenceSystem"].endswith("/EPSG/0/7415")
+    world = scene.model.vertices
+    assert 100_000 < world[:, 0].min() and world[:, 0].max() < 140_000  # Amsterdam in RD
+    assert 470_000 < world[:, 1].min() and world[:, 1].max() < 500_000
+    for obj in doc["CityObjects"].values():
+        g = obj["geometry"][0]
+        assert g["type"] == "Solid" and g["lod"] == "2.2"
+        types = [g["semantics"]["surfaces"][v]["type"] for v in g["semantics"]["values"][0]]
+        assert types.count("GroundSurface") == 1 and types.count("WallSurface") == 4 and "RoofSurface" in types
+
+
+def test_layout_rejects_bad_input_and_respects_small_facades():
+    rng = np.random.default_rng(0)
+    with pytest.raises(InputError):
+        layout_facade(rng, rectangle_uv(0, 0, 5, 5), "gothic", facade_id="f")
+    assert layout_facade(rng, rectangle_uv(0, 0, 0.4, 0.4), "canal", facade_id="f") == []
+    ops = layout_facade(rng, np.array([[0, 0], [6, 0], [6, 10], [3, 14], [0, 10]], float), "canal", facade_id="f")
+    assert any(o.sill_m > 10.0 for o in ops)  # an attic window in the gable
+
+
+def test_arched_outline():
+    p = arched_uv(0.0, 1.0, 1.2, 3.0, 0.6)
+    s = Polygon(p)
+    assert s.is_valid
+    # a round arch: the rectangle below the springing line plus half a disc
+    assert s.area == pytest.approx(1.2 * 1.4 + np.pi * 0.6**2 / 2, rel=2e-2)
+    assert p[:, 1].max() == pytest.approx(3.0)
+
+
+def test_openings_json_round_trip(tmp_path):
+    ops = [Opening("b/0", "window", rectangle_uv(0, 1, 2, 3), 0.7, "pano1", "2024-01-01T00:00:00Z"),
+           Opening("b/1", "door", arched_uv(0, 0, 1, 2.2, 0.5))]
+    path = save_openings(ops, tmp_path / "o.json")
+    back = load_openings(path)
+    assert [(o.facade_id, o.kind, o.score, o.panorama_id, o.captured_at) for o in back] == \
+        [(o.facade_id, o.kind, o.score, o.panorama_id, o.captured_at) for o in ops]
+    assert all(np.allclose(a.polygon_uv, b.polygon_uv) for a, b in zip(ops, back))
+    (tmp_path / "bad.json").write_text('{"format": "other"}')
+    with pytest.raises(InputError):
+        load_openings(tmp_path / "bad.json")
+
+
+def test_write_truth_round_trip(tmp_path):
+    pytest.importorskip("facadex.citymodel.lod3")
+    from facadex.evaluate.metrics import evaluate_files
+    from facadex.synthetic.scene import write_truth
+
+    scene = make_street(4, 3, "canal")
+    path = write_truth(scene, tmp_path / "truth.city.json")
+    res = evaluate_files(path, path)
+    assert res.overall.n_truth == len(scene.openings)
+    assert res.overall.f1 == 1.0 and res.overall.mean_iou == pytest.approx(1.0)
+    # the LOD3 file's façade areas are the scene's
+    assert sum(f.area_m2 for f in res.wwr.per_facade) == pytest.approx(sum(f.area_m2 for f in scene.facades), rel=1e-6)
+
+
+def test_scene_from_real_model(shared_data):
+    from facadex.citymodel.reader import load_city_model
+
+    model = load_city_model(shared_data / "cityjson" / "cjio_tests" / "multi_lod.json")
+    scene = scene_from_city_model(model, seed=3, n_cameras=6)
+    assert len(scene.openings) > 10
+    _check_openings(scene)
+    assert len(scene.cameras) == 6
+    # cameras stand outside every building: no façade plane is crossed on the way up
+    from shapely.ops import unary_union
+
+    prints = unary_union([Polygon(f.to_local(f.polygon_uv)[:, :2]).convex_hull for f in scene.facades if f.is_planar])
+    for spot in scene.cameras:
+        assert not prints.contains(Point(*spot.position[:2]))
+        assert spot.position[2] == pytest.approx(scene.ground_z + 2.5)
+    again = scene_from_city_model(model, seed=3, n_cameras=6)
+    assert [o.facade_id for o in again.openings] == [o.facade_id for o in scene.openings]
