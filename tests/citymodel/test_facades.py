@@ -1,7 +1,5 @@
 """Façades from hand-made buildings (known answers) and from the shared real files."""
 
-import json
-from pathlib import Path
 
 import numpy as np
 import pytest

@@ -209,7 +209,10 @@ def collect_surfaces(model: CityModel, geometries: Iterable[tuple[str, int]]) ->
                     ring_surface.append(si)
                     ring_outer.append(r == 0)
                 out.rings.append(these)
-    flat = np.fromiter((i for ring in idx_parts for i in ring), dtype=np.int64, count=sum(ring_len))
+    flat_list: list[int] = []
+    for ring in idx_parts:  # list.extend per ring, no per-vertex Python
+        flat_list.extend(ring)
+    flat = np.asarray(flat_list, dtype=np.int64)
     if len(flat) and (flat.min() < 0 or flat.max() >= n_vertices):
         bad = flat[(flat < 0) | (flat >= n_vertices)][0]
         raise CityModelError(
@@ -379,11 +382,14 @@ def _parity_votes(surf, geo, todo, triangles) -> np.ndarray:
     origins = tp[rep[have]].mean(axis=1)
     n = geo.normal[sel]
     total = np.zeros(len(sel))
+    chunk = max(1, 200_000 // max(len(tp), 1))  # bounds the (rays, triangles, 3) temporaries
     for pert in _PERTURB:
         d = n + pert
         d /= np.linalg.norm(d, axis=1, keepdims=True)
-        plus = _ray_parity(tp, tri_surface, origins, d, sel) % 2
-        minus = _ray_parity(tp, tri_surface, origins, -d, sel) % 2
+        plus = np.concatenate([_ray_parity(tp, tri_surface, origins[k:k + chunk], d[k:k + chunk], sel[k:k + chunk])
+                               for k in range(0, len(sel), chunk)]) % 2
+        minus = np.concatenate([_ray_parity(tp, tri_surface, origins[k:k + chunk], -d[k:k + chunk], sel[k:k + chunk])
+                                for k in range(0, len(sel), chunk)]) % 2
         total += np.where((plus == 0) & (minus == 1), 1.0, np.where((plus == 1) & (minus == 0), -1.0, 0.0))
     votes[have] = np.sign(total)
     return votes
@@ -538,47 +544,69 @@ def _translate(poly, du, dv):
     return shapely.transform(poly, lambda xy: xy + shift)
 
 
+def _box_pairs(lo: np.ndarray, hi: np.ndarray, tol: float) -> np.ndarray:
+    """Pairs (i < j) of boxes that overlap within ``tol`` (sweep and prune on x, vectorised)."""
+    W = len(lo)
+    if W < 2:
+        return np.zeros((0, 2), np.int64)
+    order = np.argsort(lo[:, 0], kind="stable")
+    lo_s, hi_s = lo[order], hi[order]
+    stop = np.searchsorted(lo_s[:, 0], hi_s[:, 0] + tol, side="right")
+    first = np.arange(W) + 1
+    count = np.maximum(stop - first, 0)
+    i = np.repeat(np.arange(W), count)
+    j = np.arange(count.sum()) - np.repeat(np.cumsum(count) - count, count) + np.repeat(first, count)
+    ok = np.all((lo_s[i] <= hi_s[j] + tol) & (lo_s[j] <= hi_s[i] + tol), axis=1)
+    pairs = np.stack([order[i[ok]], order[j[ok]]], axis=1)
+    return np.sort(pairs, axis=1)
+
+
 def _coplanar_groups(surf, geo, walls, sign, cos_tol, plane_tol) -> list[np.ndarray]:
-    """Connected components of (coplanar & touching) among wall surfaces."""
+    """Connected components of (coplanar & touching) among wall surfaces.
+
+    Only pairs whose bounding boxes touch are compared (sparse, so large buildings with
+    thousands of wall pieces stay linear in memory).
+    """
     W = len(walls)
     if W == 0:
         return []
     n = geo.normal[walls] * sign[walls, None]
     c = geo.centre[walls]
     d = np.einsum("ij,ij->i", n, c)
-    cos = n @ n.T
-    dist_ij = np.abs(c @ n.T - d[None, :])  # centre of i to plane of j
-    coplanar = (cos >= cos_tol) & (dist_ij <= plane_tol) & (dist_ij.T <= plane_tol)
-    np.fill_diagonal(coplanar, False)
-    # shared welded edges
-    a, b, s = _edges(surf, geo)
     local = np.full(surf.n_surfaces, -1, np.int64)
     local[walls] = np.arange(W)
-    keep = local[s] >= 0
-    a, b, s = a[keep], b[keep], local[s[keep]]
-    key = np.minimum(a, b) * (int(geo.welded.max()) + 1) + np.maximum(a, b)
-    order = np.lexsort((s, key))
-    key_sorted, s_sorted = key[order], s[order]
-    same = key_sorted[1:] == key_sorted[:-1]
-    shares = np.zeros((W, W), bool)
-    shares[s_sorted[:-1][same], s_sorted[1:][same]] = True
-    shares |= shares.T
-    adjacent = coplanar & shares
-    # T-junctions: coplanar pieces with no shared edge whose bounding boxes touch
+    # bounding boxes → candidate pairs
     lo = np.full((W, 3), np.inf)
     hi = np.full((W, 3), -np.inf)
     pw = local[surf.ring_surface[geo.ring_of]]
     sel = pw >= 0
     np.minimum.at(lo, pw[sel], geo.points[sel])
     np.maximum.at(hi, pw[sel], geo.points[sel])
-    touch_box = np.all((lo[:, None, :] <= hi[None, :, :] + plane_tol) & (lo[None, :, :] <= hi[:, None, :] + plane_tol), axis=2)
-    cand = np.argwhere(np.triu(coplanar & ~shares & touch_box, 1))
-    if len(cand):
+    cand = _box_pairs(lo, hi, plane_tol)
+    i, j = cand[:, 0], cand[:, 1]
+    cos = np.einsum("ij,ij->i", n[i], n[j])
+    dist_ij = np.abs(np.einsum("ij,ij->i", c[i], n[j]) - d[j])  # centre of i to plane of j
+    dist_ji = np.abs(np.einsum("ij,ij->i", c[j], n[i]) - d[i])
+    coplanar = (cos >= cos_tol) & (dist_ij <= plane_tol) & (dist_ji <= plane_tol)
+    cand = cand[coplanar]
+    # shared welded edges among the coplanar candidates
+    a, b, s = _edges(surf, geo)
+    keep = local[s] >= 0
+    a, b, s = a[keep], b[keep], local[s[keep]]
+    key = np.minimum(a, b) * (int(geo.welded.max()) + 1) + np.maximum(a, b)
+    order = np.lexsort((s, key))
+    key_sorted, s_sorted = key[order], s[order]
+    same = (key_sorted[1:] == key_sorted[:-1]) & (s_sorted[1:] != s_sorted[:-1])
+    edge_pairs = np.sort(np.stack([s_sorted[:-1][same], s_sorted[1:][same]], axis=1), axis=1)
+    shares = np.isin(cand[:, 0] * W + cand[:, 1], edge_pairs[:, 0] * W + edge_pairs[:, 1])
+    adjacent = cand[shares]
+    # T-junctions: coplanar pieces with no shared edge but an edge along the other's edge
+    rest = cand[~shares]
+    if len(rest):
         wpos = _welded_positions(geo)
-        touching = _collinear_overlap(wpos[a], wpos[b], s, cand, 2.0 * plane_tol)
-        adjacent[cand[touching, 0], cand[touching, 1]] = True
-        adjacent[cand[touching, 1], cand[touching, 0]] = True
-    graph = coo_matrix(adjacent.astype(np.int8))
+        touching = _collinear_overlap(wpos[a], wpos[b], s, rest, 2.0 * plane_tol)
+        adjacent = np.concatenate([adjacent, rest[touching]])
+    graph = coo_matrix((np.ones(len(adjacent), np.int8), (adjacent[:, 0], adjacent[:, 1])), shape=(W, W))
     n_comp, labels = connected_components(graph, directed=False)
     groups = []
     for k in range(n_comp):
