@@ -132,7 +132,7 @@ def _pieces_of(model: CityModel, facade: Facade) -> list[_Piece]:
             for p in xyz:
                 d = p - seg.origin
                 uv.append(np.stack([d @ seg.u_axis + seg.u_start, d @ seg.v_axis], axis=1))
-            poly = shapely.make_valid(Polygon(uv[0], uv[1:]))
+            poly = shapely.make_valid(shapely.set_precision(Polygon(uv[0], uv[1:]), GRID_M))
             if poly.geom_type != "Polygon" or poly.area <= 1e-6:
                 continue
             x, y = uv[0][:, 0], uv[0][:, 1]
@@ -219,6 +219,58 @@ def _place_openings(facade: Facade, pieces: list[_Piece], openings: list, opts: 
     return placed, dropped
 
 
+def _thin(poly) -> bool:
+    """Narrower than the weld distance (area / perimeter is half the width of a strip)."""
+    return poly.area < 0.5 * WELD_M * poly.length
+
+
+def _absorb_slivers(rest: list, parts: list) -> tuple[list, list]:
+    """Give each sliver (narrower than the weld distance, which would collapse when its
+    vertices are welded) to the neighbour it shares most boundary with, wall or opening."""
+    import shapely
+    import shapely.errors
+
+    def merge_into(sliver, targets) -> bool:
+        best, best_len = None, 0.0
+        for i, t in enumerate(targets):
+            try:
+                shared = shapely.intersection(sliver.boundary, t.boundary.buffer(WELD_M)).length
+            except shapely.errors.GEOSException:
+                continue
+            if shared > best_len:
+                best, best_len = i, shared
+        if best is None:
+            return False
+        try:
+            merged = _areal(shapely.union(targets[best], sliver, grid_size=GRID_M))
+        except shapely.errors.GEOSException:
+            return False
+        if merged.geom_type != "Polygon":
+            return False
+        targets[best] = merged
+        return True
+
+    walls = [w for w in rest if not _thin(w)]
+    for w in [w for w in rest if _thin(w)]:
+        polys = [q for _, _, q in parts]
+        if merge_into(w, polys):
+            for item, q in zip(parts, polys):
+                item[2] = q
+        elif not merge_into(w, walls) and w.area > 1e-6:
+            walls.append(w)
+    kept = [item for item in parts if not _thin(item[2])]
+    for item in [item for item in parts if _thin(item[2])]:
+        polys = [q for _, _, q in kept]
+        if merge_into(item[2], walls):
+            continue
+        if merge_into(item[2], polys):
+            for it, q in zip(kept, polys):
+                it[2] = q
+        elif item[2].area > 1e-6:
+            kept.append(item)
+    return walls, [tuple(item) for item in kept]
+
+
 def _cut_pieces(pieces: list[_Piece], placed: list[_Placed]) -> list[_Placed]:
     """Split the openings over the pieces; drop openings that would leave a wall empty."""
     import shapely
@@ -234,14 +286,15 @@ def _cut_pieces(pieces: list[_Piece], placed: list[_Placed]) -> list[_Placed]:
             if not p.polygon.intersects(union):
                 p.walls = [p.polygon]
                 continue
-            rest = [w for w in _polygons(shapely.difference(p.polygon, union, grid_size=GRID_M)) if w.area > 1e-4]
+            rest = [w for w in _polygons(shapely.difference(p.polygon, union, grid_size=GRID_M)) if w.area > 1e-9]
             parts = []
             for o in placed:
                 if not o.polygon.intersects(p.polygon):
                     continue
                 for q in _polygons(shapely.intersection(o.polygon, p.polygon, grid_size=GRID_M)):
-                    if q.area > 1e-6:
-                        parts.append((o.key, o.kind, q))
+                    if q.area > 1e-9:
+                        parts.append([o.key, o.kind, q])
+            rest, parts = _absorb_slivers(rest, parts)
             if parts and not rest:
                 killers.update(k for k, _, _ in parts)
             p.walls, p.parts = rest, parts
@@ -344,12 +397,32 @@ def _ring_ids(piece, facade, ring_uv: np.ndarray, verts: _Vertices) -> list[int]
     if (~is_src).any():
         lifted = _lift(piece, facade, ring_uv[~is_src])
         out[~is_src] = [verts.index(p) for p in lifted]
+    return _clean_ring(out.tolist())
+
+
+def _clean_ring(ring: list[int]) -> list[int]:
+    """Drop repeated vertices and the needles (``a b a``) that welding leaves behind.
+
+    >>> _clean_ring([1, 2, 2, 3, 4, 3, 5, 1])
+    [1, 2, 3, 5]
+    """
     ids: list[int] = []
-    for v in out.tolist():
+    for v in ring:
         if not ids or ids[-1] != v:
             ids.append(v)
     while len(ids) > 1 and ids[0] == ids[-1]:
         ids.pop()
+    changed = True
+    while changed and len(ids) >= 3:
+        changed = False
+        n = len(ids)
+        for i in range(n):
+            if ids[(i - 1) % n] == ids[(i + 1) % n]:
+                # remove the tip and one copy of its base
+                drop = {i, (i + 1) % n}
+                ids = [v for k, v in enumerate(ids) if k not in drop]
+                changed = True
+                break
     return ids
 
 
@@ -589,6 +662,8 @@ def build_lod3_document(
     CityModelError
         A façade whose source surfaces are not in the model.
     """
+    import shapely.errors
+
     from facadex import __version__
 
     lod = str(lod)
@@ -612,9 +687,15 @@ def build_lod3_document(
     for fi, f in enumerate(facades):
         pieces = _pieces_of(model, f)
         ops = [(fi, o) for o in grouped.get(f.facade_id, [])]
-        placed, dropped = _place_openings(f, pieces, ops, opts)
-        before = len(placed)
-        placed = _cut_pieces(pieces, placed)
+        try:
+            placed, dropped = _place_openings(f, pieces, ops, opts)
+            before = len(placed)
+            placed = _cut_pieces(pieces, placed)
+        except shapely.errors.GEOSException:
+            # a façade whose polygons GEOS cannot overlay keeps its wall, without openings
+            placed, dropped, before = [], len(ops), 0
+            for p in pieces:
+                p.walls, p.parts = [p.polygon], []
         placed_by_facade[f.facade_id] = placed
         dropped_by_facade[f.facade_id] = dropped + before - len(placed)
         for p in pieces:

@@ -37,7 +37,8 @@ checks run:
   ``opening_orientation``       a Window/Door facing the other way from its parent (flipped)
   ``opening_outside_parent``    a Window/Door that neither touches nor overlaps its parent
   ``opening_without_hole``      the parent surface still covers the opening (no hole)
-  ``hole_not_filled``           a hole of a wall/roof of an LOD3 geometry with no opening in it
+  ``hole_not_filled``           a hole (in a geometry with openings) that no opening or other
+                                surface in the same plane fills
   ============================  =============================================================
 
 The per-vertex and per-edge work is vectorised over the whole file (numpy, shapely's array
@@ -746,6 +747,16 @@ def _opening_errors(f: _Flat, geo: _Geo, tol_m: float, err) -> None:
         if sem >= 0:
             by_geom_sem[(g, sem)].append(s)
     geoms_with_openings = set()
+    geom_surfaces = defaultdict(list)
+    for s, g in enumerate(f.surf_geom):
+        if s in geo._by_s:
+            geom_surfaces[g].append(s)
+    openings_of_geom = defaultdict(list)
+    for s, (g, sem) in enumerate(zip(f.surf_geom, f.surf_sem)):
+        if sem >= 0:
+            so = f.geoms[g][2]["semantics"]["surfaces"][sem]
+            if isinstance(so, dict) and so.get("type") in OPENING_TYPES and s in geo._by_s:
+                openings_of_geom[g].append(s)
     for s, (g, sem) in enumerate(zip(f.surf_geom, f.surf_sem)):
         if sem < 0:
             continue
@@ -785,7 +796,16 @@ def _opening_errors(f: _Flat, geo: _Geo, tol_m: float, err) -> None:
             continue
         contact = O.boundary.intersection(W.boundary.buffer(tol_m)).length
         if contact < tol_m:
-            err(s, "opening_outside_parent", f"{so['type']} neither touches nor overlaps its parent surface")
+            # a piece of an opening split over several wall pieces may touch only the
+            # other pieces of openings in the same plane: that is attached too
+            others = [
+                o for o in openings_of_geom[g]
+                if o != s and geo.plane_ok[o] and np.abs((geo.surface_points(o) - geo.centre[best]) @ geo.normal[best]).max() <= tol_m
+            ]
+            near = [geo.polygon_in(best, o) for o in others]
+            near = [q for q in near if q.is_valid and q.distance(O) <= tol_m]
+            if not near or O.boundary.intersection(shapely.union_all([q.boundary for q in near]).buffer(tol_m)).length < tol_m:
+                err(s, "opening_outside_parent", f"{so['type']} neither touches nor overlaps its parent surface")
 
     # holes of LOD3 walls/roofs must be filled by openings
     for s, (g, sem) in enumerate(zip(f.surf_geom, f.surf_sem)):
@@ -797,8 +817,14 @@ def _opening_errors(f: _Flat, geo: _Geo, tol_m: float, err) -> None:
         so = f.geoms[g][2]["semantics"]["surfaces"][sem] if sem >= 0 else {}
         if isinstance(so, dict) and so.get("type") in OPENING_TYPES:
             continue
-        kids = [c for k in (so.get("children") or []) if isinstance(k, int) for c in by_geom_sem.get((g, k), [])]
-        fill_parts = [q for q in (geo.polygon_in(s, c) for c in kids if geo.plane_ok[c]) if q.is_valid]
+        # what may fill a hole: the surface's openings, or any other surface in its plane
+        # (a wall piece of the source model that fills it)
+        same = [
+            c for c in geom_surfaces[g]
+            if c != s and geo.plane_ok[c] and abs(float(geo.normal[c] @ geo.normal[s])) > 0.99
+            and abs(float((geo.centre[c] - geo.centre[s]) @ geo.normal[s])) <= tol_m
+        ]
+        fill_parts = [q for q in (geo.polygon_in(s, c) for c in same) if q.is_valid]
         try:
             fill = shapely.union_all(fill_parts) if fill_parts else shapely.Polygon()
         except shapely.errors.GEOSException:
