@@ -1,9 +1,10 @@
 """Façades from hand-made buildings (known answers) and from the shared real files."""
 
-
 import numpy as np
 import pytest
 import shapely
+from hypothesis import given, settings
+from hypothesis import strategies as st
 from shapely.geometry import Polygon
 
 from facadex.citymodel.facades import extract_facades
@@ -372,3 +373,53 @@ def test_kattenburg(shared_data):
     centre = model.vertices_local.mean(axis=0)
     for f in big:
         assert (f.centroid_local - centre)[:2] @ f.segments[0].normal[:2] > 3.0
+
+
+# ----------------------------------------------------------------------------- properties
+@settings(max_examples=25, deadline=None)
+@given(
+    st.floats(0, 2 * np.pi),
+    st.floats(3.0, 30.0),
+    st.floats(3.0, 30.0),
+    st.floats(2.5, 40.0),
+    st.integers(0, 1),
+)
+def test_rotated_boxes(theta, w, d, h, reverse):
+    """Any box, rotated about z: four façades whose frames rotate with it."""
+    v, shell, values = box_parts(w=w, d=d, h=h)
+    c, s = np.cos(theta), np.sin(theta)
+    xy = np.asarray(v, float)[:, :2] - [X0, Y0]
+    rot = xy @ np.array([[c, s], [-s, c]])
+    v = np.column_stack([rot + [X0, Y0], np.asarray(v)[:, 2]]).tolist()
+    if reverse:
+        shell = [[ring[::-1] for ring in surface] for surface in shell]
+    geom = {"type": "Solid", "lod": "2.2", "boundaries": [shell], "semantics": dict(SEM, values=[values])}
+    model = load_city_model_from_dict(make_doc({"b": {"type": "Building", "geometry": [geom]}}, v))
+    facades = extract_facades(model)
+    assert len(facades) == 4
+    widths = [f.u_range[1] for f in facades]
+    np.testing.assert_allclose(widths, [w, d, w, d], atol=3e-3)
+    np.testing.assert_allclose([f.v_range[1] for f in facades], h, atol=1e-3)
+    R = np.array([[c, -s, 0], [s, c, 0], [0, 0, 1]])
+    for f, n0 in zip(facades, ([0, -1, 0], [1, 0, 0], [0, 1, 0], [-1, 0, 0])):
+        assert_facade_invariants(f)
+        np.testing.assert_allclose(f.segments[0].normal, R @ n0, atol=1e-3)
+    # (u, v) → local → (u, v) round trip on a planar façade
+    uv = np.array([[0.5, 0.5], [w / 2, h / 3]])
+    np.testing.assert_allclose(facades[0].to_uv(facades[0].to_local(uv)), uv, atol=1e-9)
+
+
+def test_seq_and_plain_give_the_same_facades(tmp_path):
+    from tests.citymodel.test_reader import _to_seq, bag_like_document
+
+    doc = bag_like_document()
+    path = tmp_path / "m.city.jsonl"
+    path.write_text(_to_seq(doc))
+    plain = extract_facades(load_city_model_from_dict(doc))
+    seq = extract_facades(load_city_model(path))
+    assert [f.facade_id for f in plain] == [f.facade_id for f in seq]
+    assert len(plain) == 8
+    for a, b in zip(plain, seq):
+        np.testing.assert_allclose(a.polygon_uv, b.polygon_uv, atol=1e-9)
+        np.testing.assert_allclose(a.segments[0].origin, b.segments[0].origin, atol=1e-9)
+        assert a.object_ids == b.object_ids == (a.building_id + "-0",)
