@@ -8,8 +8,8 @@
    inner rings, Newell area vector (:func:`~facadex.geometry.plane.ring_area_vectors`).
 2. **Walls.** Surfaces whose semantic type is ``WallSurface``; where a surface has no
    semantics (the geometry has none, or its value is null), surfaces that are vertical
-   (``|n_z| < VERTICAL_NZ`` ≈ sin 10°). Semantic walls steeper than ``|n_z| >= MAX_WALL_NZ``
-   are dropped: they have no usable wall frame.
+   (``|n_z| < VERTICAL_NZ`` ≈ sin 10°). Semantic walls tilted by more than about 44°
+   (``|n_z| >= MAX_WALL_NZ``) are dropped: their wall frame would be meaningless.
 3. **Outward normals** (see :func:`outward_signs`). Per shell (a Solid's shell, or a whole
    MultiSurface/CompositeSurface geometry): a shell that is *closed and consistently
    oriented* (every edge used by exactly two of its surfaces, once in each direction) is
@@ -26,8 +26,9 @@
    ring orientation of the file is kept.
 4. **Coplanar merging.** Walls whose normals agree within ``coplanar_tol_deg`` and whose
    centres lie within ``plane_tol_m`` of each other's plane, and that share an edge (or
-   touch along at least ``MIN_SHARED_M`` in their common plane: T-junctions) form one
-   planar façade — 3DBAG cuts walls at every roof edge. A group whose vertices end up
+   have an edge running along the other's edge for at least ``MIN_SHARED_M``, within
+   ``2 · plane_tol_m``: T-junctions) form one planar façade — 3DBAG cuts walls at every
+   roof edge. A group whose vertices end up
    farther than ``2 · plane_tol_m`` from its fitted plane (slowly turning pieces) is not
    merged; its pieces go on to chaining.
    **Stacked pieces.** Wall pieces that share a *non-vertical* edge (one above the
@@ -35,9 +36,9 @@
    when their normals differ by at most ``stack_tol_deg`` and all their vertices lie
    within ``stack_plane_tol_m`` of the union's least-squares plane.
 5. **Chaining.** Planar façades (near-vertical ones) that share a vertical edge (its two
-   ends at the same xy within ``2 · plane_tol_m``) and whose
-   normals differ by at most ``chain_tol_deg`` are joined left to right (seen from
-   outside) into one façade with an *unrolled* frame: one
+   ends at the same xy within ``plane_tol_m``; the edge within ``2 · plane_tol_m`` of the
+   right end of one and the left end of the other) and whose normals differ by at most
+   ``chain_tol_deg`` are joined left to right (seen from outside) into one façade with an *unrolled* frame: one
    :class:`~facadex.citymodel.facade.FacadeSegment` per planar piece, ``u`` the distance
    along the footprint polyline, ``v`` the height above the chain's lowest point. A
    closed ring (a round tower) is cut at the piece whose normal has the smallest
