@@ -38,8 +38,9 @@
 5. **Chaining.** Planar façades (near-vertical ones) that share a vertical edge (its two
    ends at the same xy within ``plane_tol_m``; the edge within ``2 · plane_tol_m`` of the
    right end of one and the left end of the other) and whose normals differ by at most
-   ``chain_tol_deg`` are joined left to right (seen from outside) into one façade with an *unrolled* frame: one
-   :class:`~facadex.citymodel.facade.FacadeSegment` per planar piece, ``u`` the distance
+   ``chain_tol_deg`` are joined left to right (seen from outside) into one façade with
+   an *unrolled* frame: one :class:`~facadex.citymodel.facade.FacadeSegment` per planar
+   piece, ``u`` the distance
    along the footprint polyline, ``v`` the height above the chain's lowest point. A
    closed ring (a round tower) is cut at the piece whose normal has the smallest
    azimuth (clockwise from grid north).
