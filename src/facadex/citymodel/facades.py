@@ -40,10 +40,9 @@
    right end of one and the left end of the other) and whose normals differ by at most
    ``chain_tol_deg`` are joined left to right (seen from outside) into one façade with
    an *unrolled* frame: one :class:`~facadex.citymodel.facade.FacadeSegment` per planar
-   piece, ``u`` the distance
-   along the footprint polyline, ``v`` the height above the chain's lowest point. A
-   closed ring (a round tower) is cut at the piece whose normal has the smallest
-   azimuth (clockwise from grid north).
+   piece, ``u`` the distance along the footprint polyline, ``v`` the height above the
+   chain's lowest point. A closed ring (a round tower) is cut at the piece whose normal
+   has the smallest azimuth (clockwise from grid north).
 6. **Outline.** ``polygon_uv`` is the union of the pieces' polygons in the façade's
    (u, v) frame, exterior only, counter-clockwise, collinear vertices removed. Façades
    smaller than ``min_area_m2`` are dropped.
