@@ -37,7 +37,7 @@ from facadex.fileio import atomic_write_bytes, atomic_write_text
 from facadex.geometry.rotation import R_local_from_cam
 from facadex.geometry.spherical import SphericalCamera
 from facadex.synthetic.scene import Scene, newell_normal
-from facadex.synthetic.textures import FacadeAppearance, cell_value, fbm, hash01, roof_rgb, value_noise, wall_rgb
+from facadex.synthetic.textures import FacadeAppearance, _box_joint, cell_value, fbm, hash01, roof_rgb, value_noise, wall_rgb
 
 CLASS_NONE, CLASS_WINDOW, CLASS_DOOR = 0, 1, 2
 _ID_SKY, _ID_GROUND = -1, -2
@@ -153,6 +153,7 @@ def _compile(scene: Scene) -> dict:
     for k, o in enumerate(scene.openings):
         by_facade.setdefault(o.facade_id, []).append(k)
     inner = {}
+    decor = {}
     for fi, f in enumerate(scene.facades):
         ks = by_facade.get(f.facade_id, [])
         if not ks:
@@ -176,9 +177,69 @@ def _compile(scene: Scene) -> dict:
             shrunk = Polygon(poly).buffer(-app.frame_m, join_style=2)
             inner[k] = np.asarray(shrunk.exterior.coords)[:-1] if (not shrunk.is_empty and shrunk.geom_type == "Polygon") else None
         grids[fi] = (u0, v0, first, last)
-    out = {"planes": planes, "grids": grids, "inner": inner}
+        app = scene.appearances.get(f.facade_id, FacadeAppearance())
+        rects, colours, styles = _decorations(f, [scene.openings[k] for k in ks], app)
+        if rects:
+            dm = np.full((h, w), -1, np.int16)
+            for i, (a0, b0, a1, b1) in enumerate(rects):
+                c0 = int(round((a0 - u0) / _CELL_M + 2))
+                c1 = int(round((a1 - u0) / _CELL_M + 2))
+                r0 = int(round((b0 - v0) / _CELL_M + 2))
+                r1 = int(round((b1 - v0) / _CELL_M + 2))
+                dm[max(r0, 0):max(r1, 0), max(c0, 0):max(c1, 0)] = i
+            decor[fi] = (dm, np.asarray(colours, np.float32), np.asarray(styles, np.int8))
+    out = {"planes": planes, "grids": grids, "inner": inner, "decor": decor}
     scene._cache["compiled"] = out
     return out
+
+
+_SHUTTERS = [(0.1, 0.3, 0.15), (0.15, 0.25, 0.45), (0.9, 0.9, 0.88), (0.35, 0.2, 0.12), (0.5, 0.55, 0.5)]
+_SIGNS = [(0.7, 0.1, 0.1), (0.1, 0.2, 0.5), (0.08, 0.08, 0.08), (0.9, 0.75, 0.2), (0.1, 0.4, 0.2), (0.95, 0.95, 0.95)]
+
+
+def _decorations(facade, openings, app: FacadeAppearance):
+    """Wall paint around openings — sills, lintels, shutters, shop signs — seeded per façade.
+
+    They are distractors, not openings: each rectangle keeps clear of every opening and
+    stays on the façade. Returns (rects, colours, styles) with style 1 = lettering.
+    """
+    from shapely.geometry import Polygon, box
+    from shapely.ops import unary_union
+
+    if app.material == "image" or not openings:
+        return [], [], []
+    rng = np.random.default_rng(app.seed + 77)
+    outline = Polygon(facade.polygon_uv)
+    taken = unary_union([Polygon(o.polygon_uv).buffer(0.02) for o in openings])
+    sills = rng.random() < 0.6
+    lintels = rng.random() < (0.5 if app.material == "brick" else 0.2)
+    shutters = rng.random() < 0.2
+    signs = rng.random() < 0.7
+    sill_rgb = app.sill_rgb
+    lintel_rgb = tuple(float(x) for x in np.clip(np.asarray(app.base_rgb) * rng.uniform(0.6, 1.4), 0, 1))
+    shutter_rgb = _SHUTTERS[int(rng.integers(len(_SHUTTERS)))]
+    rects, colours, styles = [], [], []
+
+    def add(r, rgb, style=0):
+        b = box(*r)
+        if outline.contains(b) and not b.intersects(taken) and not any(b.intersects(box(*q)) for q in rects):
+            rects.append(r)
+            colours.append(rgb)
+            styles.append(style)
+
+    for o in openings:
+        a0, b0, a1, b1 = o.bounds
+        if o.kind == "window" and sills and b0 > 0.4:
+            add((a0 - 0.05, b0 - 0.075, a1 + 0.05, b0 - 0.005), sill_rgb)
+        if lintels and len(o.polygon_uv) == 4:
+            add((a0 - 0.08, b1 + 0.005, a1 + 0.08, b1 + 0.12), lintel_rgb)
+        if o.kind == "window" and shutters and a1 - a0 < 1.6:
+            sw = 0.5 * (a1 - a0)
+            add((a0 - sw - 0.04, b0, a0 - 0.04, b1), shutter_rgb)
+            add((a1 + 0.04, b0, a1 + sw + 0.04, b1), shutter_rgb)
+        if signs and b0 < 0.8 and b1 - b0 > 2.0 and a1 - a0 > 1.8:
+            add((a0, b1 + 0.15, a1, b1 + rng.uniform(0.45, 0.7)), _SIGNS[int(rng.integers(len(_SIGNS)))], 1)
+    return rects, colours, styles
 
 
 # ---------------------------------------------------------------------------------------
@@ -436,12 +497,13 @@ def _shade_openings(scene, comp, fi, app, u, v, d, n, u_axis, v_axis, rgb, inst,
         rgb[hit[grp]] = col
 
 
-def _ground_rgb(scene: Scene, x, y, d, sky, seed) -> np.ndarray:
+def _ground_rgb(scene: Scene, x, y, d, sky, seed, t=None, width: int = 4096) -> np.ndarray:
     """Pavement tiles, asphalt with lane marks and curbs, or canal water, at ground (x, y)."""
     st = scene.street
     tile = 0.3
-    h, joint = _tiles(x, y, tile, seed)
-    g = np.where(joint, np.float32(0.38), np.float32(0.52) + np.float32(0.12) * (h - np.float32(0.5)))
+    footprint = None if t is None else t * np.float32(2 * np.pi / width) / np.maximum(np.abs(d[:, 2]), np.float32(0.05))
+    h, jw = _tiles(x, y, tile, seed, footprint)
+    g = (np.float32(0.52) + np.float32(0.12) * (h - np.float32(0.5))) * (1 - jw) + np.float32(0.38) * jw
     out = np.stack([g, g * np.float32(0.98), g * np.float32(0.95)], axis=-1)
     if st is None:
         return out
@@ -469,12 +531,19 @@ def _ground_rgb(scene: Scene, x, y, d, sky, seed) -> np.ndarray:
     return out
 
 
-def _tiles(x, y, size, seed):
+def _tiles(x, y, size, seed, footprint=None):
+    """Pavement tiles: a value per tile and the joint coverage (box-filtered when far)."""
     row = np.floor(y / size)
     col = np.floor(x / size)
-    fx = x - col * size
-    fy = y - row * size
-    return cell_value(col, row, seed), (fx < 0.01) | (fy < 0.01)
+    if footprint is None:
+        fx = x - col * size
+        fy = y - row * size
+        cov = ((fx < 0.01) | (fy < 0.01)).astype(np.float32)
+    else:
+        cx = _box_joint(x, size, 0.01, footprint)
+        cy = _box_joint(y, size, 0.01, footprint)
+        cov = cx + cy - cx * cy
+    return cell_value(col, row, seed), cov
 
 
 # ---------------------------------------------------------------------------------------
@@ -494,7 +563,7 @@ def _occluder_hits(o, c, D):
         nrm = (p - o.center) / o.radius
         if o.sparsity > 0:
             q = p
-            leaf = value_noise(q[:, 0] * 3.0 + q[:, 2] * 1.7, q[:, 1] * 3.0 - q[:, 2] * 2.3, 977)
+            leaf = fbm(q[:, 0] * 7.0 + q[:, 2] * 4.1, q[:, 1] * 7.0 - q[:, 2] * 5.3, 977, 2)
             t = np.where(leaf < o.sparsity, np.inf, t)
         return t, nrm
     if o.shape == "cylinder":
@@ -741,7 +810,30 @@ def render_panorama(
                 continue
             f = scene.facades[pl.index]
             app = scene.appearances.get(f.facade_id, FacadeAppearance())
-            col = wall_rgb(app, u, v)
+            cos_inc = np.abs(rays.dirs_at(rr, cc) @ pl.n.astype(np.float32))
+            footprint = depth[rr, cc] * np.float32(2 * np.pi / W) / np.maximum(cos_inc, 0.2)
+            col = wall_rgb(app, u, v, footprint)
+            dec = comp["decor"].get(pl.index)
+            if dec is not None:
+                dm, dcol, dsty = dec
+                u0g, v0g = comp["grids"][pl.index][:2]
+                gi = np.clip(((v - v0g) / _CELL_M + 2).astype(np.int64), 0, dm.shape[0] - 1)
+                gj = np.clip(((u - u0g) / _CELL_M + 2).astype(np.int64), 0, dm.shape[1] - 1)
+                di = dm[gi, gj]
+                md = np.flatnonzero(di >= 0)
+                if len(md):
+                    dd = di[md]
+                    cd = dcol[dd] * (0.92 + 0.16 * value_noise(u[md] * 8.0, v[md] * 8.0, app.seed + 3))[:, None]
+                    letters = dsty[dd] == 1
+                    if letters.any():
+                        lu, lv = u[md][letters], v[md][letters]
+                        blk = cell_value(np.floor(lu / 0.11), np.floor(lv / 0.16), app.seed + 5) > 0.45
+                        gap = (np.mod(lu, 0.11) < 0.025) | (np.mod(lv, 0.16) < 0.03)
+                        ink = blk & ~gap
+                        cl = cd[letters]
+                        cl[ink] = 1.0 - cl[ink]
+                        cd[letters] = cl
+                    col[md] = cd
             if app.material == "image" and app.image is not None:
                 img, inside = app.image.sample(u, v)
                 col[inside] = img[inside]
@@ -762,7 +854,7 @@ def render_panorama(
         t = depth[gr, gc]
         x = np.float32(c[0]) + t * D[:, 0]
         y = np.float32(c[1]) + t * D[:, 1]
-        col = _ground_rgb(scene, x, y, D, sky, scene.seed + 1)
+        col = _ground_rgb(scene, x, y, D, sky, scene.seed + 1, t, W)
         col *= np.float32(0.75 + sky["direct"] * max(0.0, float(sun[2])))
         flat_rgb[gr * W + gc] = col
     # sky: smooth, so shaded at a quarter of the resolution and interpolated

@@ -55,10 +55,20 @@ _TABLE = 256
 _CHUNK = 4096
 
 
-@lru_cache(maxsize=512)
-def _noise_table(seed: int) -> np.ndarray:
-    """A 256×256 table of uniform values for one seed (the lattice of the noise)."""
-    return np.random.default_rng(seed & 0xFFFFFFFF).random((_TABLE, _TABLE), dtype=np.float32)
+_N_TABLES = 64
+
+
+@lru_cache(maxsize=_N_TABLES)
+def _base_table(k: int) -> np.ndarray:
+    return np.random.default_rng(0x5EED0000 + k).random((_TABLE, _TABLE), dtype=np.float32)
+
+
+def _noise_table(seed: int) -> tuple[np.ndarray, float, float]:
+    """The lattice of the noise for one seed: one of 64 shared tables and an offset."""
+    seed = int(seed) & 0xFFFFFFFF
+    h = hash01(np.array([seed]), np.array([seed >> 16]), 12345)[0]
+    g = hash01(np.array([seed]), np.array([seed >> 8]), 54321)[0]
+    return _base_table(seed % _N_TABLES), float(h) * _TABLE, float(g) * _TABLE
 
 
 def _lookup(table: np.ndarray, x, y, nearest: bool) -> np.ndarray:
@@ -87,12 +97,14 @@ def _lookup(table: np.ndarray, x, y, nearest: bool) -> np.ndarray:
 
 def cell_value(ix, iy, seed: int) -> np.ndarray:
     """A uniform value in [0, 1) per integer cell (periodic every 256 cells), fast."""
-    return _lookup(_noise_table(seed), np.asarray(ix, np.float32), np.asarray(iy, np.float32), True)
+    table, ox, oy = _noise_table(seed)
+    return _lookup(table, np.asarray(ix, np.float32) + np.float32(np.floor(ox)), np.asarray(iy, np.float32) + np.float32(np.floor(oy)), True)
 
 
 def value_noise(x, y, seed: int) -> np.ndarray:
     """Smooth value noise in [0, 1) at real coordinates (lattice spacing 1, period 256)."""
-    return _lookup(_noise_table(seed), x, y, False)
+    table, ox, oy = _noise_table(seed)
+    return _lookup(table, np.asarray(x, np.float32) + np.float32(ox), np.asarray(y, np.float32) + np.float32(oy), False)
 
 
 def fbm(x, y, seed: int, octaves: int = 3) -> np.ndarray:
@@ -263,39 +275,73 @@ def random_appearance(rng: np.random.Generator, style: str, *, floor_lines_m=())
 # ---------------------------------------------------------------------------------------
 # wall texture
 # ---------------------------------------------------------------------------------------
-def _masonry(u, v, bw, bh, joint, seed, stagger=0.5):
-    """Brick-like blocks: per-block id hash and a joint mask."""
+def _box_joint(x, period: float, joint: float, footprint):
+    """Share of a pixel ``footprint`` wide centred at ``x`` covered by joints.
+
+    The joints are the last ``joint`` metres of every ``period``; the coverage is the
+    exact box filter of that pulse train (so thin joints fade instead of aliasing).
+    """
+    def J(t):
+        k = np.floor(t / period)
+        return k * joint + np.clip(t - k * period - (period - joint), 0.0, joint)
+
+    f = np.maximum(np.asarray(footprint, np.float32), np.float32(1e-4))
+    return np.clip((J(x + 0.5 * f) - J(x - 0.5 * f)) / f, 0.0, 1.0)
+
+
+def _masonry(u, v, bw, bh, joint, seed, stagger=0.5, footprint=None):
+    """Brick-like blocks: a per-block value and the joint coverage of each point."""
     ph = bh + joint
     pw = bw + joint
     row = np.floor(v / ph)
-    off = np.where(np.mod(row, 2) == 1, stagger * pw, 0.0)
+    off = np.where(np.mod(row, 2) == 1, stagger * pw, 0.0).astype(np.float32)
     col = np.floor((u + off) / pw)
-    fu = (u + off) - col * pw
-    fv = v - row * ph
-    is_joint = (fu > bw) | (fv > bh)
-    return cell_value(col, row, seed), is_joint
+    if footprint is None:
+        fu = (u + off) - col * pw
+        fv = v - row * ph
+        cov = ((fu > bw) | (fv > bh)).astype(np.float32)
+    else:
+        cu = _box_joint(u + off, pw, joint, footprint)
+        cv = _box_joint(v, ph, joint, footprint)
+        cov = cu + cv - cu * cv
+    return cell_value(col, row, seed), cov
 
 
-def wall_rgb(app: FacadeAppearance, u, v) -> np.ndarray:
-    """Wall colour at façade coordinates ``(u, v)`` (metres), ``(N, 3)`` float32 in [0, 1]."""
+def wall_rgb(app: FacadeAppearance, u, v, footprint_m=None) -> np.ndarray:
+    """Wall colour at façade coordinates ``(u, v)`` (metres), ``(N, 3)`` float32 in [0, 1].
+
+    ``footprint_m`` (optional, per point) is the size of a pixel on the wall; masonry
+    joints and per-block variation fade to their mean where pixels grow larger than a
+    block (anti-aliasing).
+    """
     u = np.asarray(u, dtype=np.float32).ravel()
     v = np.asarray(v, dtype=np.float32).ravel()
     base = np.asarray(app.base_rgb, np.float32)
     s = app.seed
+    bw, bh = app.brick_m
+    fade = None
+    if footprint_m is not None:
+        fade = np.clip(1.0 - (np.asarray(footprint_m, np.float32).ravel() - 2 * app.joint_m) / max(bh, 1e-3), 0.0, 1.0)[:, None]
     if app.material == "brick":
-        h, joint = _masonry(u, v, app.brick_m[0], app.brick_m[1], app.joint_m, s)
-        shade = 1.0 + app.noise_amp * 2.0 * (h - 0.5)
+        h, jw = _masonry(u, v, bw, bh, app.joint_m, s, footprint=footprint_m)
+        jw = jw[:, None]
+        var = app.noise_amp * 2.0 * (h - 0.5)
         hue = cell_value(np.floor(u / 0.23), np.floor(v / 0.077), s + 7)
-        rgb = base[None] * shade[:, None] * (1.0 + 0.08 * (hue[:, None] - 0.5) * np.array([1.0, -0.5, -1.0], np.float32))
-        rgb = np.where(joint[:, None], np.asarray(app.mortar_rgb, np.float32)[None], rgb)
-    elif app.material == "stone":
-        h, joint = _masonry(u, v, app.brick_m[0], app.brick_m[1], app.joint_m, s, stagger=0.37)
-        rgb = base[None] * (1.0 + app.noise_amp * (h - 0.5))[:, None]
-        rgb = np.where(joint[:, None], base[None] * 0.72, rgb)
-    elif app.material in ("panel", "cladding"):
-        h, joint = _masonry(u, v, app.brick_m[0], app.brick_m[1], app.joint_m, s, stagger=0.0 if app.material == "panel" else 0.3)
-        rgb = base[None] * (1.0 + 0.6 * app.noise_amp * (h - 0.5))[:, None]
-        rgb = np.where(joint[:, None], base[None] * 0.45, rgb)
+        tint = 0.08 * (hue[:, None] - 0.5) * np.array([1.0, -0.5, -1.0], np.float32)
+        if fade is not None:
+            var, tint = var * fade[:, 0], tint * fade
+        brick = base[None] * (1.0 + var)[:, None] * (1.0 + tint)
+        rgb = brick * (1 - jw) + np.asarray(app.mortar_rgb, np.float32)[None] * jw
+    elif app.material in ("stone", "panel", "cladding"):
+        stagger = {"stone": 0.37, "panel": 0.0, "cladding": 0.3}[app.material]
+        h, jw = _masonry(u, v, bw, bh, app.joint_m, s, stagger=stagger, footprint=footprint_m)
+        jw = jw[:, None]
+        amp = app.noise_amp if app.material == "stone" else 0.6 * app.noise_amp
+        var = amp * (h - 0.5)
+        if fade is not None:
+            var = var * fade[:, 0]
+        block = base[None] * (1.0 + var)[:, None]
+        rgb = block * (1 - jw) + base[None] * (0.72 if app.material == "stone" else 0.45) * jw
     else:  # plaster (and the fallback of "image" outside its photo)
         rgb = np.broadcast_to(base[None], (len(u), 3)).copy()
     grain = fbm(u * 3.0, v * 3.0, s + 11, 2) - 0.5
@@ -320,11 +366,11 @@ def roof_rgb(base_rgb, a, b, seed: int, tiled: bool) -> np.ndarray:
     b = np.asarray(b, np.float32).ravel()
     base = np.asarray(base_rgb, np.float32)
     if tiled:
-        h, joint = _masonry(a, b, 0.24, 0.3, 0.02, seed)
+        h, jw = _masonry(a, b, 0.24, 0.3, 0.02, seed)
         rgb = base[None] * (0.85 + 0.3 * h)[:, None]
         fv = np.mod(b, 0.32) / 0.32
         rgb = rgb * (0.75 + 0.25 * fv)[:, None]
-        rgb = np.where(joint[:, None], base[None] * 0.5, rgb)
+        rgb = rgb * (1 - jw[:, None]) + base[None] * 0.5 * jw[:, None]
     else:
         rgb = base[None] * (0.85 + 0.3 * fbm(a * 4, b * 4, seed, 2))[:, None]
     return np.clip(rgb, 0, 1).astype(np.float32)
