@@ -423,3 +423,32 @@ def test_seq_and_plain_give_the_same_facades(tmp_path):
         np.testing.assert_allclose(a.polygon_uv, b.polygon_uv, atol=1e-9)
         np.testing.assert_allclose(a.segments[0].origin, b.segments[0].origin, atol=1e-9)
         assert a.object_ids == b.object_ids == (a.building_id + "-0",)
+
+
+def _two_parts_doc():
+    """Building with two BuildingPart boxes touching along x = X0 + 10 (same height)."""
+    va, sa, values = box_parts(w=10.0, d=6.0, h=8.0)
+    vb, sb, _ = box_parts(w=6.0, d=6.0, h=8.0)
+    vb = (np.asarray(vb) + [10.0, 0, 0]).tolist()
+    sb = [[[i + 8 for i in r] for r in s] for s in sb]
+    g = lambda sh: [{"type": "Solid", "lod": "2.2", "boundaries": [sh], "semantics": dict(SEM, values=[values])}]
+    objects = {
+        "B": {"type": "Building", "children": ["B-a", "B-b"]},
+        "B-a": {"type": "BuildingPart", "parents": ["B"], "geometry": g(sa)},
+        "B-b": {"type": "BuildingPart", "parents": ["B"], "geometry": g(sb)},
+    }
+    return make_doc(objects, va + vb)
+
+
+def test_touching_parts_interior_wall_dropped_and_fronts_merged():
+    model = load_city_model_from_dict(_two_parts_doc())
+    facades = extract_facades(model)
+    # the south and north fronts run over both parts (coplanar, sharing a vertical edge);
+    # the wall between the parts (drawn by each part) is gone
+    widths = sorted(round(f.u_range[1], 3) for f in facades)
+    assert widths == [6.0, 6.0, 16.0, 16.0]
+    front = [f for f in facades if f.u_range[1] > 15][0]
+    assert set(front.object_ids) == {"B-a", "B-b"}
+    assert front.area_m2 == pytest.approx(16 * 8, abs=1e-3)
+    kept = extract_facades(model, drop_interior_walls=False)
+    assert len(kept) == 6

@@ -43,6 +43,8 @@
    piece, ``u`` the distance along the footprint polyline, ``v`` the height above the
    chain's lowest point. A closed ring (a round tower) is cut at the piece whose normal
    has the smallest azimuth (clockwise from grid north).
+   **Interior walls** (the wall between two touching BuildingParts, drawn once by each,
+   with opposite normals) are dropped when at least 90 % of a piece is covered.
 6. **Outline.** ``polygon_uv`` is the union of the pieces' polygons in the façade's
    (u, v) frame, exterior only, counter-clockwise, collinear vertices removed. Façades
    smaller than ``min_area_m2`` are dropped.
@@ -856,6 +858,39 @@ def _facade_from_chain(chain, pieces, surf, building_id, lod) -> tuple[int, Faca
     return min(p.order for p in members), facade
 
 
+def _interior(pieces: list[_Piece], cos_tol: float, plane_tol: float, min_cover: float = 0.9) -> set[int]:
+    """Pieces that face another piece of the building in the same plane (interior walls).
+
+    Two BuildingParts (or shells) that touch draw the wall between them twice, with
+    opposite normals. A piece at least ``min_cover`` of whose area is covered by
+    opposite, coplanar pieces is inside the building, not a façade.
+    """
+    P = len(pieces)
+    if P < 2:
+        return set()
+    normals = np.array([p.normal for p in pieces])
+    origins = np.array([p.origin for p in pieces])
+    facing = (normals @ normals.T) <= -cos_tol
+    offset = np.abs(np.einsum("jk,ik->ij", origins, normals) - np.einsum("ik,ik->i", origins, normals)[:, None])
+    cand = np.argwhere(facing & (offset <= plane_tol))
+    if len(cand) == 0:
+        return set()
+    covered: dict[int, list] = {}
+    for i, j in cand:
+        pi, pj = pieces[i], pieces[j]
+        ring = np.asarray(pj.polygon.exterior.coords)
+        pts = pj.origin + ring[:, :1] * pj.u + ring[:, 1:2] * pj.v
+        d = pts - pi.origin
+        other = shapely.make_valid(Polygon(np.stack([d @ pi.u, d @ pi.v], axis=1)))
+        covered.setdefault(int(i), []).append(other)
+    out = set()
+    for i, others in covered.items():
+        area = pieces[i].polygon.area
+        if area > 0 and pieces[i].polygon.intersection(shapely.unary_union(others)).area >= min_cover * area:
+            out.add(i)
+    return out
+
+
 def _facades_of_building(model, building_id, geoms, vertices_local, welded, opts) -> list[Facade]:
     surf = collect_surfaces(model, geoms)
     if surf.n_surfaces == 0:
@@ -876,6 +911,9 @@ def _facades_of_building(model, building_id, geoms, vertices_local, welded, opts
     groups = _coplanar_groups(surf, geo, walls, sign, opts["cos_coplanar"], opts["plane_tol"])
     groups = _stack_merge(groups, surf, geo, sign, opts["cos_stack"], opts["stack_tol"], opts["plane_tol"])
     pieces = [p for p in (_make_piece(surf, geo, g, sign) for g in groups) if p is not None]
+    if opts["drop_interior"]:
+        inside = _interior(pieces, opts["cos_coplanar"], opts["plane_tol"])
+        pieces = [p for k, p in enumerate(pieces) if k not in inside]
     chains = _chains(pieces, surf, geo, opts["cos_chain"], opts["join_tol"])
     made = [f for f in (_facade_from_chain(c, pieces, surf, building_id, lod) for c in chains) if f is not None]
     made = [(o, f) for o, f in made if f.area_m2 >= opts["min_area"]]
@@ -906,6 +944,7 @@ def extract_facades(
     min_area_m2: float = 1.0,
     stack_tol_deg: float = 30.0,
     stack_plane_tol_m: float = 0.75,
+    drop_interior_walls: bool = True,
     lod_preference: Sequence = DEFAULT_LOD_PREFERENCE,
 ) -> list[Facade]:
     """The façades of some (default: all) buildings of a model.
@@ -933,6 +972,10 @@ def extract_facades(
         façade when all their vertices lie within ``stack_plane_tol_m`` of the union's
         least-squares plane (the Amsterdam conversion's leaning wall triangles). 0
         disables this step.
+    drop_interior_walls : bool
+        Drop wall pieces that are at least 90 % covered by an opposite, coplanar piece of
+        the same building (the wall between two touching BuildingParts, drawn twice).
+        Party walls between different buildings are kept.
     lod_preference : sequence of str
         Default 2.2 > 1.3 > 1.2 > highest present.
 
@@ -973,6 +1016,7 @@ def extract_facades(
         "min_area": float(min_area_m2),
         "cos_stack": float(np.cos(np.radians(stack_tol_deg))),
         "stack_tol": float(stack_plane_tol_m),
+        "drop_interior": bool(drop_interior_walls),
     }
     vertices_local = model.vertices_local
     welded = weld_vertices(model.vertices)
