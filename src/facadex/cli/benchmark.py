@@ -1,0 +1,44 @@
+"""``facadex benchmark``: benchmarks that score the whole pipeline (``accuracy``)."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import click
+
+
+@click.group("benchmark")
+def benchmark():
+    """Benchmarks of the whole pipeline on seeded synthetic scenes."""
+
+
+@benchmark.command("accuracy")
+@click.option("--quick", is_flag=True, help="One short street, oracle (and shipped) detector: 1–2 minutes.")
+@click.option("--out", "out_dir", type=click.Path(file_okay=False), default="facadex-accuracy", show_default=True,
+              help="Folder for the rendered inputs, the runs, accuracy.json and accuracy.md.")
+@click.option("--width", type=int, default=None, help="Panorama width (px) of the main table (default 2048).")
+@click.option("--must-hold-width", type=int, default=None,
+              help="Also render at this width for the Must-hold subset (full set: 4096; 0: off).")
+@click.option("--detector", "detectors", multiple=True,
+              help="Detectors to run (repeatable; default: oracle and default).")
+@click.option("--workers", type=int, default=1, show_default=True)
+def accuracy(quick, out_dir, width, must_hold_width, detectors, workers):
+    """Corner error, IoU, P/R/F1, WWR error, FRDS and time per building, by detector,
+    camera model and pose noise; prints the markdown table (also in OUT/accuracy.md)."""
+    from dataclasses import replace
+
+    from facadex.evaluate.benchmark import FULL_SET, QUICK_SET, run_accuracy_benchmark
+
+    bench = QUICK_SET if quick else FULL_SET
+    changes = {}
+    if width is not None:
+        changes["width"] = width
+    if must_hold_width is not None:
+        changes["must_hold_width"] = must_hold_width or None
+    if detectors:
+        changes["detectors"] = tuple(detectors)
+    if changes:
+        bench = replace(bench, **changes)
+    res = run_accuracy_benchmark(Path(out_dir), bench, workers=workers, progress=lambda m: click.echo(m, err=True))
+    click.echo(res.markdown())
+    click.echo(f"\n{res.seconds:.0f} s; results in {Path(out_dir) / 'accuracy.json'}", err=True)

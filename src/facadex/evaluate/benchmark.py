@@ -1,0 +1,604 @@
+"""The accuracy benchmark: seeded synthetic streets, reconstructed and scored against the truth.
+
+A fixed set of procedural streets (:func:`facadex.synthetic.street.make_street`, several
+kinds and seeds) is rendered once per street (:func:`write_benchmark_inputs`: the LOD2
+model, panorama JPEGs, per-pixel truth labels, the truth LOD3 file and one panorama table
+per pose-noise level), then reconstructed end to end with
+:func:`facadex.pipeline.run.reconstruct` for every (detector, camera model, pose noise)
+and scored with :func:`facadex.evaluate.metrics.evaluate_files` against the truth LOD3.
+
+What the table holds, per (detector, camera, noise), pooled over the streets:
+
+* openings matched one-to-one by IoU in the wall plane: precision / recall / F1 at IoU 0.5
+  (counts summed over streets), mean matched IoU, corner error median and 95th percentile
+  (all matched corners of all streets pooled);
+* WWR absolute error, the mean over all truth façades;
+* FRDS (the paper's Eq. 5), the mean of the per-view values the pipeline records (exact
+  camera only: the paper path records none);
+* seconds per building: wall time of ``reconstruct`` (preparation included) over the
+  buildings processed, and the process CPU time likewise (the machine may be shared).
+
+The **Must-hold subset** (issue 3): façades all of whose chosen views lie within
+``subset_distance_m`` (30 m) and ``subset_angle_deg`` (60°), oracle detector, exact poses,
+20 px/m. Those façades are read from the run's stored per-building results (their
+``views``), and their openings scored with :func:`facadex.evaluate.metrics.evaluate_openings`
+against the scene's truth openings (the scene and the pipeline take their façades from the
+same model with the same extractor, so façade ids agree; :func:`subset_scores` checks it).
+With ``must_hold_width`` set, the streets are also rendered at that width (4096 px: the
+panorama size of the issue) for this subset alone, because a 2048 px panorama samples a
+façade 30 m away at only ``2048 / (2π · 30) ≈ 11`` px/m, coarser than the 20 px/m grid.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import time
+from dataclasses import asdict, dataclass, field, replace
+from pathlib import Path
+from typing import Callable, Iterable, Mapping, Sequence
+
+import numpy as np
+
+from facadex.errors import DetectorError, InputError
+
+__all__ = [
+    "EXACT",
+    "FULL_SET",
+    "QUICK_SET",
+    "REALISTIC",
+    "BenchmarkInputs",
+    "BenchmarkResult",
+    "BenchmarkSet",
+    "PoseNoise",
+    "RunScores",
+    "StreetSpec",
+    "SubsetScores",
+    "facades_within",
+    "pool_scores",
+    "read_run_results",
+    "run_accuracy_benchmark",
+    "subset_scores",
+    "write_benchmark_inputs",
+]
+
+
+# ---------------------------------------------------------------------------------------
+# the set
+# ---------------------------------------------------------------------------------------
+@dataclass(frozen=True)
+class StreetSpec:
+    """One procedural street of the set: ``make_street(seed, n_buildings, kind=kind)``.
+
+    ``max_cameras`` keeps only the first cameras along the street (smaller, faster sets).
+    """
+
+    kind: str
+    seed: int
+    n_buildings: int
+    max_cameras: int | None = None
+
+    @property
+    def label(self) -> str:
+        return f"{self.kind}{self.seed}"
+
+    def make_scene(self):
+        from facadex.synthetic.street import make_street
+
+        scene = make_street(self.seed, self.n_buildings, kind=self.kind)
+        if self.max_cameras is not None:
+            if self.max_cameras < 1:
+                raise InputError(f"max_cameras must be >= 1; got {self.max_cameras}")
+            scene = replace(scene, cameras=scene.cameras[: self.max_cameras])
+        return scene
+
+
+@dataclass(frozen=True)
+class PoseNoise:
+    """Errors injected into the panorama table (σ of zero-mean Gaussians)."""
+
+    name: str
+    gps_sigma_m: float = 0.0
+    heading_sigma_deg: float = 0.0
+    height_sigma_m: float = 0.0
+    pitch_sigma_deg: float = 0.0
+    roll_sigma_deg: float = 0.0
+
+    @property
+    def is_exact(self) -> bool:
+        return not any((self.gps_sigma_m, self.heading_sigma_deg, self.height_sigma_m,
+                        self.pitch_sigma_deg, self.roll_sigma_deg))
+
+    def table_kwargs(self) -> dict:
+        """Keyword arguments of :func:`facadex.synthetic.render.make_metadata_table`."""
+        return {"gps_sigma_m": self.gps_sigma_m, "heading_sigma_deg": self.heading_sigma_deg,
+                "height_sigma_m": self.height_sigma_m, "pitch_sigma_deg": self.pitch_sigma_deg,
+                "roll_sigma_deg": self.roll_sigma_deg}
+
+
+EXACT = PoseNoise("exact")
+REALISTIC = PoseNoise("GPS 1 m, heading 1°, height 0.5 m", gps_sigma_m=1.0, heading_sigma_deg=1.0, height_sigma_m=0.5)
+
+
+@dataclass(frozen=True)
+class BenchmarkSet:
+    """Everything that fixes the benchmark (all of it goes into the result's ``config``).
+
+    Attributes
+    ----------
+    streets : tuple of StreetSpec
+    width : int
+        Rendered panorama width (px) of the main table.
+    detectors, camera_models : tuple of str
+        Every combination is run; a detector that cannot load (the shipped model not yet
+        in the package) is skipped with a note.
+    noise : tuple of PoseNoise
+    px_per_m, max_distance_m, max_angle_deg : float
+        Pipeline options: rectified resolution, and the views allowed (8–40 m and 0–70°
+        by default: the scenes put cameras at ≥ 8 m).
+    subset_distance_m, subset_angle_deg : float
+        The Must-hold subset.
+    must_hold_width : int or None
+        Also render the streets at this width for the Must-hold subset (oracle, exact
+        poses, every camera model); None: only the main width.
+    render_kwargs : mapping
+        For :func:`facadex.synthetic.render.render_panorama` (sensor noise, JPEG).
+    """
+
+    streets: tuple[StreetSpec, ...]
+    width: int = 2048
+    detectors: tuple[str, ...] = ("oracle", "default")
+    camera_models: tuple[str, ...] = ("spherical", "paper")
+    noise: tuple[PoseNoise, ...] = (EXACT, REALISTIC)
+    px_per_m: float = 20.0
+    max_distance_m: float = 40.0
+    max_angle_deg: float = 70.0
+    subset_distance_m: float = 30.0
+    subset_angle_deg: float = 60.0
+    must_hold_width: int | None = 4096
+    render_kwargs: Mapping = field(default_factory=lambda: {"jpeg_quality": 90, "noise": 2.0})
+
+    def __post_init__(self):
+        if not self.streets:
+            raise InputError("a benchmark set needs at least one street")
+        if not self.noise or not any(n.is_exact for n in self.noise):
+            raise InputError("a benchmark set needs the exact-pose level (the Must-hold subset uses it)")
+
+    def as_dict(self) -> dict:
+        d = asdict(self)
+        d["render_kwargs"] = dict(self.render_kwargs)
+        return d
+
+
+FULL_SET = BenchmarkSet(streets=(
+    StreetSpec("canal", 101, 8),
+    StreetSpec("modern", 202, 6),
+    StreetSpec("mixed", 303, 8),
+))
+QUICK_SET = BenchmarkSet(streets=(StreetSpec("mixed", 11, 6, max_cameras=3),), must_hold_width=None)
+
+
+# ---------------------------------------------------------------------------------------
+# inputs
+# ---------------------------------------------------------------------------------------
+@dataclass(frozen=True)
+class BenchmarkInputs:
+    """Files of one rendered street: model, truth and one panorama table per noise level."""
+
+    city_model: Path
+    truth: Path
+    tables: Mapping[str, Path]
+    n_panoramas: int
+    render_seconds: float
+
+
+def write_benchmark_inputs(scene, folder, *, width: int, noise: Sequence[PoseNoise] = (EXACT,), seed: int = 0,
+                           render_kwargs: Mapping | None = None, progress: Callable[[str], None] | None = None
+                           ) -> BenchmarkInputs:
+    """Render every camera of ``scene`` once and write the inputs of all noise levels.
+
+    Like :func:`facadex.pipeline.demo.write_scene_inputs`, but one rendering serves every
+    noise level: the images and labels are shared, each level gets its own table
+    (``panoramas_<k>.csv``, errors drawn from ``default_rng(seed)``). Renders are written
+    and dropped one at a time, so memory stays at one panorama.
+    """
+    from facadex.citymodel.lod3 import write_lod3
+    from facadex.pipeline.demo import save_labels
+    from facadex.synthetic.render import make_metadata_table, render_panorama, save_panorama
+    from facadex.synthetic.scene import write_truth
+
+    if not noise:
+        raise InputError("write_benchmark_inputs needs at least one noise level")
+    folder = Path(folder)
+    folder.mkdir(parents=True, exist_ok=True)
+    city = write_lod3(scene.model, [], [], folder / "street.city.json")
+    truth = write_truth(scene, folder / "truth.city.json")
+    poses = []
+    t0 = time.perf_counter()
+    for i, spot in enumerate(scene.cameras):
+        r = render_panorama(scene, spot.position, spot.heading_deg, 0.0, 0.0, width, seed=seed + i,
+                            image_id=f"{scene.kind}{scene.seed}_{spot.label or i}", **dict(render_kwargs or {}))
+        image = folder / f"{r.image_id}.jpg"
+        save_panorama(r, image)
+        save_labels(r, image)
+        tiny = np.zeros((1, 2), np.int32)
+        poses.append(replace(r, rgb=np.zeros((1, 2, 3), np.uint8), instance_ids=tiny, classes=tiny.astype(np.uint8),
+                             depth=tiny.astype(np.float32)))
+        if progress is not None:
+            progress(f"  rendered {i + 1}/{len(scene.cameras)} ({width} px)")
+    seconds = time.perf_counter() - t0
+    tables = {}
+    for k, level in enumerate(noise):
+        tables[level.name] = Path(make_metadata_table(scene, poses, folder / f"panoramas_{k}.csv", seed=seed,
+                                                      write_images=False, **level.table_kwargs()))
+    return BenchmarkInputs(Path(city), Path(truth), tables, len(poses), seconds)
+
+
+# ---------------------------------------------------------------------------------------
+# scoring helpers
+# ---------------------------------------------------------------------------------------
+def read_run_results(work_dir) -> tuple[list, dict[str, list[dict]]]:
+    """Predicted openings and the chosen views of every façade of a finished run.
+
+    Parameters
+    ----------
+    work_dir : path
+        ``RunOutputs.work_dir`` (its ``results`` store).
+
+    Returns
+    -------
+    openings : list of Opening
+        In the pipeline's façade frames (``facade_id`` as the pipeline names them).
+    views : dict facade_id → list of view dicts
+        ``distance_m``, ``angle_deg``, ``frds`` (exact camera), … as recorded per view;
+        façades skipped by view selection have an empty list.
+    """
+    from facadex.pipeline.job import opening_from_dict
+    from facadex.pipeline.store import ResultStore
+
+    store = ResultStore(Path(work_dir) / "results")
+    openings, views = [], {}
+    for oc in store.iter_outcomes():
+        for f in (oc.payload or {}).get("facades", []):
+            views[f["facade_id"]] = list(f.get("views") or [])
+            openings += [opening_from_dict(f["facade_id"], d) for d in f.get("openings", [])]
+    return openings, views
+
+
+def facades_within(views: Mapping[str, Sequence[Mapping]], max_distance_m: float, max_angle_deg: float) -> set[str]:
+    """Façades with at least one view, every one of them within both limits.
+
+    >>> sorted(facades_within({"a": [{"distance_m": 12, "angle_deg": 10}],
+    ...                        "b": [{"distance_m": 12, "angle_deg": 10}, {"distance_m": 35, "angle_deg": 5}],
+    ...                        "c": []}, 30, 60))
+    ['a']
+    """
+    return {fid for fid, vs in views.items()
+            if vs and all(float(v["distance_m"]) <= max_distance_m and float(v["angle_deg"]) <= max_angle_deg
+                          for v in vs)}
+
+
+@dataclass(frozen=True)
+class PooledScores:
+    """Detection and geometry scores pooled over several evaluations."""
+
+    n_truth: int
+    n_pred: int
+    tp: int
+    precision: float
+    recall: float
+    f1: float
+    mean_iou: float
+    corner_error_median_m: float
+    corner_error_p95_m: float
+    wwr_abs_error_mean: float
+    n_facades_wwr: int
+
+
+def pool_scores(results: Iterable) -> PooledScores:
+    """Pool :class:`~facadex.evaluate.metrics.EvaluationResult` s of disjoint scenes.
+
+    Counts add up; IoU and corner errors are pooled over all matches (so the median is
+    the median of all corners, not a median of medians); the WWR error is the mean over
+    all façades of all results.
+    """
+    from facadex.evaluate.metrics import detection_scores
+
+    results = list(results)
+    n_truth = sum(r.overall.n_truth for r in results)
+    n_pred = sum(r.overall.n_pred for r in results)
+    matches = [m for r in results for m in r.matches]
+    d = detection_scores(n_truth, n_pred, matches)
+    wwr = [f.abs_error for r in results if r.wwr is not None for f in r.wwr.per_facade]
+    return PooledScores(n_truth, n_pred, d.tp, d.precision, d.recall, d.f1, d.mean_iou, d.corner_error_median_m,
+                        d.corner_error_p95_m, float(np.mean(wwr)) if wwr else float("nan"), len(wwr))
+
+
+@dataclass(frozen=True)
+class SubsetScores:
+    """The Must-hold subset of one (camera, width) run, pooled over the streets."""
+
+    width: int
+    camera_model: str
+    n_facades: int
+    scores: PooledScores
+    corner_limit_m: float = 0.05
+    iou_min: float = 0.95
+
+    @property
+    def holds(self) -> bool:
+        s = self.scores
+        return bool(s.corner_error_median_m <= self.corner_limit_m and s.mean_iou >= self.iou_min)
+
+
+def subset_scores(scene, openings, views, max_distance_m: float, max_angle_deg: float):
+    """Score the façades of :func:`facades_within` against the scene's truth openings.
+
+    Returns ``(EvaluationResult, n_facades)``. Raises :class:`InputError` when a façade of
+    the run is unknown to the scene (the two façade extractions disagree: the subset would
+    be meaningless).
+    """
+    from facadex.evaluate.metrics import evaluate_openings
+
+    known = {f.facade_id for f in scene.facades}
+    unknown = sorted(set(views) - known)
+    if unknown:
+        raise InputError(f"{len(unknown)} façade id(s) of the run are not in the scene (e.g. {unknown[0]}); "
+                         "the pipeline and the scene extracted different façades")
+    keep = facades_within(views, max_distance_m, max_angle_deg)
+    truth = [o for o in scene.openings if o.facade_id in keep]
+    pred = [o for o in openings if o.facade_id in keep]
+    areas = {fid: a for fid, a in scene.facade_areas().items() if fid in keep}
+    return evaluate_openings(truth, pred, areas), len(keep)
+
+
+# ---------------------------------------------------------------------------------------
+# the run
+# ---------------------------------------------------------------------------------------
+@dataclass(frozen=True)
+class RunScores:
+    """One row of the table: a (detector, camera, noise) combination over all streets."""
+
+    detector: str
+    camera_model: str
+    noise: str
+    width: int
+    n_buildings: int
+    n_buildings_failed: int
+    n_facades_done: int
+    scores: PooledScores
+    frds_mean: float
+    n_frds_views: int
+    seconds_per_building: float
+    cpu_seconds_per_building: float
+
+
+@dataclass(frozen=True)
+class BenchmarkResult:
+    """The table rows, the Must-hold subset, the views used and notes."""
+
+    rows: tuple[RunScores, ...]
+    must_hold: tuple[SubsetScores, ...]
+    config: dict
+    view_stats: dict
+    notes: tuple[str, ...]
+    seconds: float
+
+    def as_dict(self) -> dict:
+        def clean(v):
+            if isinstance(v, float) and not math.isfinite(v):
+                return None
+            if isinstance(v, dict):
+                return {k: clean(x) for k, x in v.items()}
+            if isinstance(v, (list, tuple)):
+                return [clean(x) for x in v]
+            return v
+
+        return clean({
+            "config": self.config,
+            "rows": [asdict(r) for r in self.rows],
+            "must_hold": [{**asdict(s), "holds": s.holds} for s in self.must_hold],
+            "view_stats": self.view_stats,
+            "notes": list(self.notes),
+            "seconds": self.seconds,
+        })
+
+    def markdown(self) -> str:
+        """The main table, the Must-hold table and the views used, as markdown."""
+        return "\n".join([markdown_table(self.rows), "", markdown_must_hold(self.must_hold), "",
+                          markdown_views(self.view_stats)] + ([""] + [f"- {n}" for n in self.notes] if self.notes else []))
+
+
+def _f(v, digits: int = 3) -> str:
+    if v is None or (isinstance(v, float) and not math.isfinite(v)):
+        return "–"
+    return f"{v:.{digits}f}"
+
+
+def markdown_table(rows: Sequence[RunScores]) -> str:
+    """The main table (one row per detector, camera, noise).
+
+    >>> print(markdown_table([]).splitlines()[0][:31])
+    | detector | camera | poses | ope
+    """
+    head = ("| detector | camera | poses | openings (truth / found / matched) | corner error median (m) "
+            "| corner error p95 (m) | mean matched IoU | P@0.5 | R@0.5 | F1@0.5 | WWR abs. error | FRDS "
+            "| s / building (wall) | s / building (CPU) |")
+    lines = [head, "|" + "---|" * (head.count("|") - 1)]
+    for r in rows:
+        s = r.scores
+        lines.append(f"| {r.detector} | {r.camera_model} | {r.noise} | {s.n_truth} / {s.n_pred} / {s.tp} "
+                     f"| {_f(s.corner_error_median_m)} | {_f(s.corner_error_p95_m)} | {_f(s.mean_iou)} "
+                     f"| {_f(s.precision)} | {_f(s.recall)} | {_f(s.f1)} | {_f(s.wwr_abs_error_mean)} "
+                     f"| {_f(r.frds_mean)} | {_f(r.seconds_per_building, 2)} | {_f(r.cpu_seconds_per_building, 2)} |")
+    return "\n".join(lines)
+
+
+def markdown_must_hold(subsets: Sequence[SubsetScores]) -> str:
+    """The Must-hold table: oracle detector, exact poses, façades within the limits."""
+    head = ("| panorama width | camera | façades | openings (truth / found / matched) | corner error median (m) "
+            "| corner error p95 (m) | mean matched IoU | recall | median ≤ 0.05 m and IoU ≥ 0.95 |")
+    lines = [head, "|" + "---|" * (head.count("|") - 1)]
+    for s in subsets:
+        p = s.scores
+        lines.append(f"| {s.width} px | {s.camera_model} | {s.n_facades} | {p.n_truth} / {p.n_pred} / {p.tp} "
+                     f"| {_f(p.corner_error_median_m)} | {_f(p.corner_error_p95_m)} | {_f(p.mean_iou, 4)} "
+                     f"| {_f(p.recall)} | {'yes' if s.holds else 'no'} |")
+    return "\n".join(lines)
+
+
+def markdown_views(stats: Mapping) -> str:
+    """One paragraph: how many views, over which distances and angles."""
+    if not stats or not stats.get("n_views"):
+        return "Views used: none."
+    return (f"Views used (oracle, exact camera, exact poses, main width): {stats['n_views']} views of "
+            f"{stats['n_facades']} façades on {stats['n_buildings']} buildings; distance "
+            f"{stats['distance_m'][0]:.1f}–{stats['distance_m'][1]:.1f} m (median {stats['distance_median_m']:.1f}), "
+            f"angle to the normal {stats['angle_deg'][0]:.1f}–{stats['angle_deg'][1]:.1f}° "
+            f"(median {stats['angle_median_deg']:.1f}); {stats['n_facades_subset']} façades have every view within "
+            f"{stats['subset_distance_m']:g} m and {stats['subset_angle_deg']:g}°.")
+
+
+def _view_stats(all_views: Sequence[Mapping[str, list]], subset_distance_m, subset_angle_deg, n_buildings) -> dict:
+    vs = [v for views in all_views for vlist in views.values() for v in vlist]
+    if not vs:
+        return {"n_views": 0}
+    d = np.array([float(v["distance_m"]) for v in vs])
+    a = np.array([float(v["angle_deg"]) for v in vs])
+    n_sub = sum(len(facades_within(views, subset_distance_m, subset_angle_deg)) for views in all_views)
+    return {"n_views": len(vs), "n_facades": sum(sum(1 for x in views.values() if x) for views in all_views),
+            "n_buildings": n_buildings, "distance_m": [float(d.min()), float(d.max())],
+            "distance_median_m": float(np.median(d)), "angle_deg": [float(a.min()), float(a.max())],
+            "angle_median_deg": float(np.median(a)), "n_facades_subset": int(n_sub),
+            "subset_distance_m": subset_distance_m, "subset_angle_deg": subset_angle_deg}
+
+
+def _detector_available(spec: str) -> str | None:
+    """None when the detector loads, else the reason."""
+    if spec == "oracle":
+        return None
+    from facadex.detect import get_detector
+
+    try:
+        get_detector(spec)
+    except DetectorError as exc:
+        return str(exc)
+    return None
+
+
+def run_accuracy_benchmark(out_dir, bench: BenchmarkSet = FULL_SET, *, workers: int = 1,
+                           progress: Callable[[str], None] | None = None) -> BenchmarkResult:
+    """Render the set, reconstruct every combination, score it; write the results.
+
+    Parameters
+    ----------
+    out_dir : path
+        Inputs go to ``out_dir/inputs/<street>_w<width>/``, runs to ``out_dir/runs/…``;
+        ``out_dir/accuracy.json`` and ``out_dir/accuracy.md`` hold the result.
+    bench : BenchmarkSet
+        :data:`FULL_SET` (about 22 buildings, 15 minutes on two busy cores) or
+        :data:`QUICK_SET` (one short street, 1–2 minutes).
+    workers : int
+        Passed to :func:`~facadex.pipeline.run.reconstruct` (1: in-process; the CPU
+        seconds are then those of the pipeline alone).
+    progress : callable, optional
+        Called with one line of text per step.
+
+    Returns
+    -------
+    BenchmarkResult
+    """
+    from facadex.evaluate.metrics import evaluate_files
+    from facadex.fileio import atomic_write_text
+    from facadex.pipeline.job import ReconstructOptions
+    from facadex.pipeline.run import reconstruct
+
+    say = progress or (lambda _msg: None)
+    t_start = time.perf_counter()
+    out_dir = Path(out_dir)
+    notes: list[str] = []
+    detectors = []
+    for spec in bench.detectors:
+        why = _detector_available(spec)
+        if why is None:
+            detectors.append(spec)
+        else:
+            notes.append(f"detector {spec!r} skipped: {why}")
+    scenes = [(s, s.make_scene()) for s in bench.streets]
+
+    def run_one(street, scene, inputs, width, detector, camera, level):
+        opts = ReconstructOptions(detector=detector, camera_model=camera, px_per_m=bench.px_per_m,
+                                  max_distance_m=bench.max_distance_m, max_angle_deg=bench.max_angle_deg)
+        tag = f"{detector}_{camera}_{'exact' if level.is_exact else 'noisy'}".replace(":", "_").replace("/", "_")
+        out = out_dir / "runs" / f"{street.label}_w{width}" / f"{tag}.city.json"
+        w0, c0 = time.perf_counter(), time.process_time()
+        res = reconstruct(inputs.city_model, inputs.tables[level.name], out, options=opts, workers=workers,
+                          resume=False)
+        wall, cpu = time.perf_counter() - w0, time.process_time() - c0
+        ev = evaluate_files(inputs.truth, res.city_model)
+        openings, views = read_run_results(res.work_dir)
+        failed = sum(1 for b in res.summary["buildings"] if b["status"] == "failed")
+        say(f"  {street.label} {detector}/{camera}/{tag.rsplit('_', 1)[1]}: F1 {ev.overall.f1:.3f}, "
+            f"IoU {_f(ev.overall.mean_iou)}, corner median {_f(ev.overall.corner_error_median_m)} m, {wall:.1f} s")
+        return {"eval": ev, "openings": openings, "views": views, "wall": wall, "cpu": cpu, "failed": failed,
+                "buildings": len(res.summary["buildings"]), "scene": scene}
+
+    runs: dict[tuple, list[dict]] = {}
+    for street, scene in scenes:
+        say(f"{street.label}: {street.n_buildings} buildings, {len(scene.cameras)} panoramas")
+        inputs = write_benchmark_inputs(scene, out_dir / "inputs" / f"{street.label}_w{bench.width}",
+                                        width=bench.width, noise=bench.noise, seed=street.seed,
+                                        render_kwargs=bench.render_kwargs, progress=say)
+        for detector in detectors:
+            for camera in bench.camera_models:
+                for level in bench.noise:
+                    key = (detector, camera, level.name, bench.width)
+                    runs.setdefault(key, []).append(run_one(street, scene, inputs, bench.width, detector, camera, level))
+        if bench.must_hold_width and bench.must_hold_width != bench.width and "oracle" in detectors:
+            inputs_mh = write_benchmark_inputs(scene, out_dir / "inputs" / f"{street.label}_w{bench.must_hold_width}",
+                                               width=bench.must_hold_width, noise=(EXACT,), seed=street.seed,
+                                               render_kwargs=bench.render_kwargs, progress=say)
+            for camera in bench.camera_models:
+                key = ("oracle", camera, EXACT.name, bench.must_hold_width)
+                runs.setdefault(key, []).append(run_one(street, scene, inputs_mh, bench.must_hold_width, "oracle",
+                                                        camera, EXACT))
+
+    rows = []
+    for (detector, camera, noise_name, width), items in runs.items():
+        if width != bench.width:
+            continue
+        frds = [float(v["frds"]) for it in items for vs in it["views"].values() for v in vs
+                if v.get("frds") is not None]
+        n_b = sum(it["buildings"] for it in items)
+        rows.append(RunScores(
+            detector, camera, noise_name, width, n_b, sum(it["failed"] for it in items),
+            sum(1 for it in items for vs in it["views"].values() if vs), pool_scores(it["eval"] for it in items),
+            float(np.mean(frds)) if frds else float("nan"), len(frds),
+            sum(it["wall"] for it in items) / max(n_b, 1), sum(it["cpu"] for it in items) / max(n_b, 1)))
+    must = []
+    exact_name = next(n.name for n in bench.noise if n.is_exact)
+    for (detector, camera, noise_name, width), items in runs.items():
+        if detector != "oracle" or noise_name != exact_name:
+            continue
+        evs, n_f = [], 0
+        for it in items:
+            ev, n = subset_scores(it["scene"], it["openings"], it["views"], bench.subset_distance_m,
+                                  bench.subset_angle_deg)
+            evs.append(ev)
+            n_f += n
+        must.append(SubsetScores(width, camera, n_f, pool_scores(evs)))
+    must.sort(key=lambda s: (s.width, bench.camera_models.index(s.camera_model)))
+    oracle_exact = runs.get(("oracle", "spherical", exact_name, bench.width), [])
+    stats = _view_stats([it["views"] for it in oracle_exact], bench.subset_distance_m, bench.subset_angle_deg,
+                        sum(it["buildings"] for it in oracle_exact))
+    for r in rows:
+        if r.n_buildings_failed:
+            notes.append(f"{r.detector}/{r.camera_model}/{r.noise}: {r.n_buildings_failed} building(s) failed")
+    from facadex import __version__
+
+    config = {**bench.as_dict(), "detectors_run": detectors, "workers": workers, "facadex": __version__}
+    result = BenchmarkResult(tuple(rows), tuple(must), config, stats, tuple(notes), time.perf_counter() - t_start)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    atomic_write_text(out_dir / "accuracy.json", json.dumps(result.as_dict(), indent=1, allow_nan=False))
+    atomic_write_text(out_dir / "accuracy.md", result.markdown() + "\n")
+    return result
