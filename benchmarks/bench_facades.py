@@ -41,12 +41,15 @@ OTHER = [
 
 
 def _best(fn, repeat):
-    best, out = float("inf"), None
+    """Best wall-clock seconds over ``repeat`` runs (and the CPU seconds of that run)."""
+    best, cpu, out = float("inf"), float("inf"), None
     for _ in range(repeat):
-        t = time.perf_counter()
+        t, c = time.perf_counter(), time.process_time()
         out = fn()
-        best = min(best, time.perf_counter() - t)
-    return best, out
+        dt, dc = time.perf_counter() - t, time.process_time() - c
+        if dt < best:
+            best, cpu = dt, dc
+    return best, cpu, out
 
 
 def main() -> None:
@@ -58,33 +61,35 @@ def main() -> None:
     args = parser.parse_args()
     root = args.data or Path(os.environ.get("FACADEX_DATA", Path(__file__).resolve().parents[2] / "shared" / "data"))
     files = BAG + (OTHER if args.all else [])
-    header = f"{'file':44s} {'bldg':>5s} {'façades':>12s} {'load s':>8s} {'façades s':>10s} {'ms/bldg':>8s}"
+    print(f"load average: {' '.join(f'{x:.1f}' for x in os.getloadavg())} on {os.cpu_count()} CPUs")
+    header = f"{'file':44s} {'bldg':>5s} {'façades':>12s} {'load s':>8s} {'façades s':>10s} {'cpu s':>7s} {'ms/bldg':>8s}"
     if args.mesh:
         header += f" {'mesh s':>8s} {'tris':>7s}"
     print(header)
     tot_b = tot_f = 0
-    tot_t = 0.0
+    tot_t = tot_c = 0.0
     for rel in files:
         path = root / rel
         if not path.exists():
             print(f"{rel:44s} missing")
             continue
-        t_load, model = _best(lambda: load_city_model(path), args.repeat)
-        t_fac, facades = _best(lambda: extract_facades(model), args.repeat)
+        t_load, _, model = _best(lambda: load_city_model(path), args.repeat)
+        t_fac, c_fac, facades = _best(lambda: extract_facades(model), args.repeat)
         n_b = len(building_ids(model))
         chained = sum(not f.is_planar for f in facades)
         line = (
             f"{Path(rel).name:44s} {n_b:5d} {len(facades):6d} ({chained:3d}) {t_load:8.3f} {t_fac:10.3f} "
-            f"{1000 * t_fac / max(n_b, 1):8.1f}"
+            f"{c_fac:7.3f} {1000 * t_fac / max(n_b, 1):8.1f}"
         )
         if args.mesh:
-            t_mesh, mesh = _best(lambda: building_triangles(model), args.repeat)
+            t_mesh, _, mesh = _best(lambda: building_triangles(model), args.repeat)
             line += f" {t_mesh:8.3f} {mesh.n_triangles:7d}"
         print(line)
         tot_b += n_b
         tot_f += len(facades)
         tot_t += t_fac
-    print(f"{'total':44s} {tot_b:5d} {tot_f:6d}       {'':8s} {tot_t:10.3f} {1000 * tot_t / max(tot_b, 1):8.1f}")
+        tot_c += c_fac
+    print(f"{'total':44s} {tot_b:5d} {tot_f:6d}       {'':8s} {tot_t:10.3f} {tot_c:7.3f} {1000 * tot_t / max(tot_b, 1):8.1f}")
 
 
 if __name__ == "__main__":
