@@ -418,8 +418,9 @@ def _f(v, digits: int = 3) -> str:
 def markdown_table(rows: Sequence[RunScores]) -> str:
     """The main table (one row per detector, camera, noise).
 
-    >>> print(markdown_table([]).splitlines()[0][:31])
-    | detector | camera | poses | ope
+    >>> head, rule = markdown_table([]).splitlines()
+    >>> head.split(" | ")[:3], rule.count("---")
+    (['| detector', 'camera', 'poses'], 14)
     """
     head = ("| detector | camera | poses | openings (truth / found / matched) | corner error median (m) "
             "| corner error p95 (m) | mean matched IoU | P@0.5 | R@0.5 | F1@0.5 | WWR abs. error | FRDS "
