@@ -261,3 +261,16 @@ def test_bad_images_rejected(flat_pano):
         rectify_facade(FLAT, img.astype(np.float32), cam)
     with pytest.raises(ImageError):
         rectify_labels(FLAT, img, cam)
+
+
+def test_sampling_points_are_facade_to_local():
+    pts = [[-9.0, 10.0], [-3.0, 13.0], [3.0, 13.0], [9.0, 10.0]]
+    for f in (FLAT, chain_facade(pts, -2.0, 10.0)):
+        cam = SphericalCamera.from_pose([0.5, 0.0, 1.0], 10.0, 0.0, 0.0, 4000)
+        s = facade_sampling(f, cam, px_per_m=7.0)
+        np.testing.assert_allclose(s.points, f.to_local(s.grid.pixel_uv()), atol=1e-12)
+        col, row, _ = cam.project(s.points)
+        np.testing.assert_allclose(np.mod(s.col, 4000), col, atol=1e-9)
+        np.testing.assert_allclose(s.row, row, atol=1e-12)
+        n = f.normal_at(s.grid.pixel_uv()[..., 0])
+        np.testing.assert_array_equal(s.front, np.sum((cam.position - s.points) * n, axis=-1) > 0)

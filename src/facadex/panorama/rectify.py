@@ -215,14 +215,23 @@ def facade_sampling(facade, camera: SphericalCamera, *, px_per_m: float = 20.0, 
     px_per_m, max_size_px : see :func:`facade_grid`.
     """
     grid = facade_grid(facade, px_per_m, max_size_px)
-    uv = grid.pixel_uv()
-    X = facade.to_local(uv)
-    k = facade.segment_index(uv[0, :, 0])  # segment per column (u is constant along a column)
-    normals = np.stack([s.normal for s in facade.segments])[k]  # (W, 3)
-    u_axes = np.stack([s.u_axis for s in facade.segments])[k]
-    v_axes = np.stack([s.v_axis for s in facade.segments])[k]
+    h, w = grid.shape
+    u = grid.u_min + (np.arange(w) + 0.5) / grid.px_per_m
+    v = grid.v_max - (np.arange(h) + 0.5) / grid.px_per_m
+    # Facade.to_local, evaluated per column (u and hence the segment are constant along one):
+    # X = o_k + (u - u_start_k) · u_k + v · v_k
+    k = facade.segment_index(u)
+    segs = facade.segments
+    normals = np.stack([s.normal for s in segs])[k]  # (W, 3)
+    u_axes = np.stack([s.u_axis for s in segs])[k]
+    v_axes = np.stack([s.v_axis for s in segs])[k]
+    origins = np.stack([s.origin for s in segs])[k]
+    u0 = np.array([s.u_start for s in segs])[k]
+    col_part = origins + (u - u0)[:, None] * u_axes  # (W, 3)
+    X = col_part[None, :, :] + v[:, None, None] * v_axes[None, :, :]
     C = camera.position
-    front = np.einsum("hwi,wi->hw", C - X, normals) > 0
+    # n · (C - X) = n · (C - col_part) - v (n · v_k)
+    front = (np.einsum("wi,wi->w", C - col_part, normals)[None, :] - v[:, None] * np.einsum("wi,wi->w", normals, v_axes)[None, :]) > 0
     col, row, rng = camera.project(X)
     if np.any(rng == 0):
         raise GeometryError(f"the camera centre lies on façade {facade.facade_id}")
