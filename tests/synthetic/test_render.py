@@ -195,3 +195,30 @@ def test_photo_texture_shows_the_photo_and_keeps_its_boxes():
         c, rr, _ = r.camera.project(f.to_local([u, v]))
         px = r.rgb[int(round(float(rr))), int(round(float(c)))].astype(float)
         assert (px[0] > 2.5 * px[2]) if red else (px[2] > 2.5 * px[0]), (u, v, px)
+
+
+def test_cmp_photo_on_a_facade_renders_the_photo(shared_data):
+    from facadex.synthetic.scene import texture_with_photos
+    from facadex.synthetic.textures import load_cmp_facade
+
+    rgb, boxes, kinds = load_cmp_facade(shared_data / "cmp" / "base" / "cmp_b0002.jpg")
+    assert len(boxes) > 3 and set(kinds) <= {"window", "door"}
+    assert np.all(boxes[:, 2] <= rgb.shape[1]) and np.all(boxes[:, 3] <= rgb.shape[0])
+    scene = make_box_scene((), width_m=12.0, height_m=15.0, distance_m=14.0)
+    fid = [f.facade_id for f in scene.facades if f.segments[0].normal[1] < -0.99][0]
+    scene = texture_with_photos(scene, [(rgb, boxes, kinds)], seed=0, facade_ids=[fid])
+    assert len(scene.openings) == len(boxes)
+    spot = scene.cameras[0]
+    r = render_panorama(scene, spot.position, 0.0, 0.0, 0.0, 2048, seed=0)
+    visible = {int(i) for i in np.unique(r.instance_ids)} - {0}
+    assert len(visible) >= 0.9 * len(boxes)
+    # sample the façade on a (u, v) grid through the camera: the photo comes back
+    f = scene.facade_by_id[fid]
+    uu, vv = np.meshgrid(np.linspace(0.5, 11.5, 60), np.linspace(0.5, 14.5, 70))
+    c, rr, _ = r.camera.project(f.to_local(np.stack([uu.ravel(), vv.ravel()], -1)))
+    got = r.rgb[np.round(rr).astype(int), np.round(c).astype(int)].astype(float).mean(axis=1)
+    h, w = rgb.shape[:2]
+    px = np.clip((uu.ravel() / 12.0 * w).astype(int), 0, w - 1)
+    py = np.clip(((15.0 - vv.ravel()) / 15.0 * h).astype(int), 0, h - 1)
+    want = rgb[py, px].astype(float).mean(axis=1)
+    assert np.corrcoef(got, want)[0, 1] > 0.8

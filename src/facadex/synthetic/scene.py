@@ -197,6 +197,54 @@ class Scene:
         return replace(self, openings=kept, appearances=apps)
 
 
+def texture_with_photos(scene: Scene, photos: Sequence, seed: int, *, fraction: float = 1.0,
+                        facade_ids: Sequence[str] | None = None, candidates: int = 8) -> Scene:
+    """Dress façades in real façade photos whose opening boxes become the truth.
+
+    Parameters
+    ----------
+    scene : Scene
+    photos : sequence of (rgb, boxes_px, kinds)
+        Rectified façade photos with their window/door boxes, e.g. from
+        :func:`facadex.synthetic.textures.load_cmp_facade`.
+    seed : int
+    fraction : float
+        Share of the target façades that get a photo.
+    facade_ids : sequence of str, optional
+        Target façades (default: every façade that has true openings, i.e. the visible ones).
+    candidates : int
+        For each façade, that many random photos are drawn and the one whose aspect ratio is
+        closest to the façade's bounding box is laid over the whole box.
+
+    Openings whose box leaves the façade outline (a gable's corners) are dropped from the
+    truth and painted over by nothing: the photo still shows them (like a real photo of a
+    wall whose model is coarser than the building).
+    """
+    from shapely.geometry import Polygon
+
+    from facadex.synthetic.textures import facade_texture_from_image
+
+    if not photos:
+        raise InputError("no photos given")
+    rng = np.random.default_rng(seed)
+    targets = list(facade_ids) if facade_ids is not None else sorted({o.facade_id for o in scene.openings})
+    out = scene
+    for fid in targets:
+        if rng.random() >= fraction:
+            continue
+        f = scene.facade_by_id[fid]
+        (u0, u1), (v0, v1) = f.u_range, f.v_range
+        aspect = (u1 - u0) / max(v1 - v0, 1e-6)
+        picks = rng.choice(len(photos), size=min(candidates, len(photos)), replace=False)
+        best = min(picks, key=lambda i: abs(np.log((photos[i][0].shape[1] / photos[i][0].shape[0]) / aspect)))
+        rgb, boxes, kinds = photos[int(best)]
+        tex, ops = facade_texture_from_image(rgb, boxes, kinds, facade_id=fid, u_range=(u0, u1), v_range=(v0, v1))
+        outline = Polygon(f.polygon_uv).buffer(1e-6)
+        ops = [o for o in ops if outline.contains(Polygon(o.polygon_uv))]
+        out = out.with_facade_photo(fid, tex, ops)
+    return out
+
+
 # ---------------------------------------------------------------------------------------
 # truth files
 # ---------------------------------------------------------------------------------------

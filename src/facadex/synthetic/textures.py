@@ -436,12 +436,14 @@ def facade_texture_from_image(
     return tex, openings
 
 
-def load_cmp_facade(jpg_path) -> tuple[np.ndarray, np.ndarray, list[str]]:
+def load_cmp_facade(jpg_path, *, crop_to_facade: bool = True) -> tuple[np.ndarray, np.ndarray, list[str]]:
     """Read a CMP Facade Database image and its window/door boxes.
 
     Returns the RGB image ``(H, W, 3)`` uint8, boxes ``(K, 4)`` in pixels
     ``(x0, y0, x1, y1)`` and their kinds ("window", "door"), from the ``.xml`` beside the
-    ``.jpg`` (normalised ``<x>`` and ``<y>`` pairs, label 3 = window, 4 = door).
+    ``.jpg`` (normalised ``<x>`` and ``<y>`` pairs, label 3 = window, 4 = door). With
+    ``crop_to_facade`` the image is cut to the annotated "facade" box (the photos also
+    show sky and neighbours) and the boxes are clipped to it.
     """
     import cv2
 
@@ -456,18 +458,34 @@ def load_cmp_facade(jpg_path) -> tuple[np.ndarray, np.ndarray, list[str]]:
     except (OSError, ET.ParseError) as exc:
         raise InputError(f"cannot read CMP boxes {xml_path}: {exc}") from exc
     h, w = rgb.shape[:2]
-    boxes, kinds = [], []
+    boxes, kinds, facade_box = [], [], None
     for obj in root.iter("object"):
         label = (obj.findtext("labelname") or "").strip()
-        if label not in ("window", "door"):
-            continue
         xs = sorted(float(x.text) for x in obj.iter("x"))
         ys = sorted(float(y.text) for y in obj.iter("y"))
         if len(xs) < 2 or len(ys) < 2:
             continue
-        boxes.append([xs[0] * w, ys[0] * h, xs[-1] * w, ys[-1] * h])
-        kinds.append(label)
-    return rgb, np.asarray(boxes, dtype=np.float64).reshape(-1, 4), kinds
+        b = [xs[0] * w, ys[0] * h, xs[-1] * w, ys[-1] * h]
+        if label == "facade":
+            facade_box = b if facade_box is None else [min(facade_box[0], b[0]), min(facade_box[1], b[1]),
+                                                      max(facade_box[2], b[2]), max(facade_box[3], b[3])]
+        elif label in ("window", "door"):
+            boxes.append(b)
+            kinds.append(label)
+    boxes = np.asarray(boxes, dtype=np.float64).reshape(-1, 4)
+    if crop_to_facade and facade_box is not None:
+        x0, y0 = int(np.floor(facade_box[0])), int(np.floor(facade_box[1]))
+        x1, y1 = int(np.ceil(facade_box[2])), int(np.ceil(facade_box[3]))
+        x0, y0, x1, y1 = max(x0, 0), max(y0, 0), min(x1, w), min(y1, h)
+        if x1 - x0 > 8 and y1 - y0 > 8:
+            rgb = np.ascontiguousarray(rgb[y0:y1, x0:x1])
+            boxes = boxes - [x0, y0, x0, y0]
+            boxes[:, [0, 2]] = np.clip(boxes[:, [0, 2]], 0, x1 - x0)
+            boxes[:, [1, 3]] = np.clip(boxes[:, [1, 3]], 0, y1 - y0)
+            keep = (boxes[:, 2] - boxes[:, 0] > 1) & (boxes[:, 3] - boxes[:, 1] > 1)
+            boxes = boxes[keep]
+            kinds = [k for k, m in zip(kinds, keep) if m]
+    return rgb, boxes, kinds
 
 
 def with_image(app: FacadeAppearance, texture: ImageTexture) -> FacadeAppearance:
