@@ -187,7 +187,6 @@ def _place_openings(facade: Facade, pieces: list[_Piece], openings: list, opts: 
     edges = shapely.union_all([p.polygon.boundary for p in pieces], grid_size=GRID_M)
     order = sorted(range(len(openings)), key=lambda i: -float(openings[i][1].score))
     placed: list[_Placed] = []
-    taken = Polygon()
     dropped = 0
     for i in order:
         fi, op = openings[i]
@@ -206,8 +205,9 @@ def _place_openings(facade: Facade, pieces: list[_Piece], openings: list, opts: 
         if not clipped.is_empty:
             snapped = _areal(shapely.make_valid(shapely.snap(clipped, edges, opts["snap_m"])))
             clipped = _areal(shapely.intersection(snapped, region, grid_size=GRID_M))
-        if not taken.is_empty and not clipped.is_empty:
-            clipped = _areal(shapely.difference(clipped, taken, grid_size=GRID_M))
+        taken = [q.polygon for q in placed if not clipped.is_empty and q.polygon.intersects(clipped)]
+        if taken:
+            clipped = _areal(shapely.difference(clipped, shapely.union_all(taken, grid_size=GRID_M), grid_size=GRID_M))
         parts = [p for p in _polygons(clipped) if p.area > 1e-4]
         area = sum(p.area for p in parts)
         if area < opts["min_opening_area_m2"] or area < opts["min_kept_fraction"] * min(own_area, poly.area):
@@ -215,7 +215,6 @@ def _place_openings(facade: Facade, pieces: list[_Piece], openings: list, opts: 
             continue
         geom = shapely.union_all(parts, grid_size=GRID_M)
         placed.append(_Placed((fi, i), op.kind, geom, area, op))
-        taken = shapely.union(taken, geom, grid_size=GRID_M)
     return placed, dropped
 
 
@@ -319,11 +318,20 @@ class _Vertices:
         self.new: list[np.ndarray] = []
         self.cells: dict[tuple[int, int, int], list[int]] = {}
 
+    def index_many(self, pts_local: np.ndarray) -> list[int]:
+        """:meth:`index` of each point; the original vertices are searched in one query."""
+        pts_local = np.asarray(pts_local, dtype=np.float64).reshape(-1, 3)
+        if self.tree is not None and len(pts_local):
+            d, i = self.tree.query(pts_local, distance_upper_bound=WELD_M)
+        else:
+            d = np.full(len(pts_local), np.inf)
+            i = np.zeros(len(pts_local), np.int64)
+        return [int(ii) if np.isfinite(dd) else self._index_new(p) for p, dd, ii in zip(pts_local, d, i)]
+
     def index(self, p_local: np.ndarray) -> int:
-        if self.tree is not None:
-            d, i = self.tree.query(p_local, distance_upper_bound=WELD_M)
-            if np.isfinite(d):
-                return int(i)
+        return self.index_many(p_local)[0]
+
+    def _index_new(self, p_local: np.ndarray) -> int:
         c = np.floor(p_local / WELD_M).astype(np.int64)
         best, best_d = -1, WELD_M
         for dx in (-1, 0, 1):
@@ -395,8 +403,7 @@ def _ring_ids(piece, facade, ring_uv: np.ndarray, verts: _Vertices) -> list[int]
     out = np.empty(len(ring_uv), np.int64)
     out[is_src] = src_id[j[is_src]]
     if (~is_src).any():
-        lifted = _lift(piece, facade, ring_uv[~is_src])
-        out[~is_src] = [verts.index(p) for p in lifted]
+        out[~is_src] = verts.index_many(_lift(piece, facade, ring_uv[~is_src]))
     return _clean_ring(out.tolist())
 
 

@@ -37,8 +37,8 @@ checks run:
   ``opening_orientation``       a Window/Door facing the other way from its parent (flipped)
   ``opening_outside_parent``    a Window/Door that neither touches nor overlaps its parent
   ``opening_without_hole``      the parent surface still covers the opening (no hole)
-  ``hole_not_filled``           a hole (in a geometry with openings) that no opening or other
-                                surface in the same plane fills
+  ``hole_not_filled``           a hole of a surface with ``children`` (openings) that neither
+                                its openings nor another surface in its plane fill
   ============================  =============================================================
 
 The per-vertex and per-edge work is vectorised over the whole file (numpy, shapely's array
@@ -245,6 +245,8 @@ def _schema_errors_objects(objects: dict) -> list[ValidationError]:
         else:
             out.append(ValidationError(oid, None, None, "schema", f"unknown city object type {t!r}"))
             continue
+        obj, struct_errors = _stub_boundaries(oid, obj)
+        out += struct_errors
         for e in _validator(ref).iter_errors(obj):
             e = _deepest(e)
             path = list(e.absolute_path)
@@ -252,6 +254,96 @@ def _schema_errors_objects(objects: dict) -> list[ValidationError]:
             loc = "/".join(map(str, path)) or "(object)"
             out.append(ValidationError(oid, gi, None, "schema", f"{loc}: {_short(e.message)}"))
     return out
+
+
+def _nested(node, depth: int, leaf) -> bool:
+    """``node`` is ``depth`` levels of lists whose leaves satisfy ``leaf``."""
+    if depth == 0:
+        return leaf(node)
+    return isinstance(node, list) and all(_nested(n, depth - 1, leaf) for n in node)
+
+
+def _is_index(x) -> bool:
+    return isinstance(x, int) and not isinstance(x, bool) and x >= 0
+
+
+def _stub(depth: int):
+    node: Any = [0, 1, 2]
+    for _ in range(depth - 1):
+        node = [node]
+    return node
+
+
+def _stub_boundaries(oid: str, obj: dict) -> tuple[dict, list]:
+    """The object with each geometry's ``boundaries`` and ``semantics.values`` checked here
+    (nesting depth, non-negative integers) and replaced by a minimal stub of the same
+    shape: jsonschema walking millions of indices is what makes schema checks slow."""
+    geoms = obj.get("geometry") if isinstance(obj, dict) else None
+    if not isinstance(geoms, list):
+        return obj, []
+    errors, new_geoms = [], []
+    for gi, g in enumerate(geoms):
+        depth = _SURFACE_DEPTH.get(g.get("type")) if isinstance(g, dict) else None
+        if depth is None or not isinstance(g.get("boundaries"), list):
+            new_geoms.append(g)
+            continue
+        g = dict(g)
+        b = g["boundaries"]
+        if not b:
+            errors.append(ValidationError(oid, gi, None, "schema", "geometry/boundaries: empty"))
+        elif not _nested(b, depth + 2, _is_index):
+            errors.append(ValidationError(oid, gi, None, "schema", f"geometry/boundaries: must be {depth + 2} levels of arrays of vertex indices"))
+        g["boundaries"] = _stub(depth + 2)
+        sem = g.get("semantics")
+        if isinstance(sem, dict) and "values" in sem:
+            if not _nested(sem["values"], depth, lambda x: x is None or _is_index(x)):
+                errors.append(ValidationError(oid, gi, None, "schema", f"geometry/semantics/values: must be {depth} levels of arrays of indices or null"))
+            sem = dict(sem)
+            sem["values"] = _values_stub(depth)
+            if isinstance(sem.get("surfaces"), list) and sem["surfaces"]:
+                errors += _semantic_schema_errors(oid, gi, sem["surfaces"])
+                sem["surfaces"] = [{"type": "RoofSurface"}]
+            g["semantics"] = sem
+        new_geoms.append(g)
+    obj = dict(obj)
+    obj["geometry"] = new_geoms
+    return obj, errors
+
+
+_SEMANTIC_OK: dict[str, list[str]] = {}
+
+
+def _semantic_schema_errors(oid, gi, surfaces: list) -> list:
+    """Each distinct Semantic Object checked once against the schema (objects differing
+    only in ``parent``/``children`` are the same check); those two checked here."""
+    out = []
+    for i, so in enumerate(surfaces):
+        if not isinstance(so, dict):
+            out.append(ValidationError(oid, gi, None, "schema", f"geometry/semantics/surfaces/{i}: not an object"))
+            continue
+        rest = {k: v for k, v in so.items() if k not in ("parent", "children")}
+        try:
+            key = json.dumps(rest, sort_keys=True)
+        except (TypeError, ValueError):
+            key = repr(rest)
+        if key not in _SEMANTIC_OK:
+            _SEMANTIC_OK[key] = [
+                _short(_deepest(e).message) for e in _validator("geomprimitives.schema.json#/Semantics").iter_errors(rest)
+            ]
+        for msg in _SEMANTIC_OK[key]:
+            out.append(ValidationError(oid, gi, None, "schema", f"geometry/semantics/surfaces/{i}: {msg}"))
+        if "parent" in so and not _is_index(so["parent"]):
+            out.append(ValidationError(oid, gi, None, "schema", f"geometry/semantics/surfaces/{i}/parent: must be an index"))
+        if "children" in so and not (isinstance(so["children"], list) and all(_is_index(c) for c in so["children"])):
+            out.append(ValidationError(oid, gi, None, "schema", f"geometry/semantics/surfaces/{i}/children: must be an array of indices"))
+    return out
+
+
+def _values_stub(depth: int):
+    node: Any = [0]
+    for _ in range(depth - 1):
+        node = [node]
+    return node
 
 
 def _deepest(e):
@@ -690,7 +782,14 @@ class _Geo:
         self._by_s = by
 
     def polygon_in(self, s_target, s_src):
-        """Surface ``s_src`` projected into the plane frame of ``s_target``."""
+        """Surface ``s_src`` projected into the plane frame of ``s_target`` (cached)."""
+        key = (int(s_target), int(s_src))
+        cache = self.__dict__.setdefault("_poly_cache", {})
+        if key not in cache:
+            cache[key] = self._polygon_in(s_target, s_src)
+        return cache[key]
+
+    def _polygon_in(self, s_target, s_src):
         import shapely
 
         rings = self.surface_rings(s_src)
@@ -783,28 +882,25 @@ def _opening_errors(f: _Flat, geo: _Geo, tol_m: float, err) -> None:
             err(s, "opening_orientation", f"{so['type']} faces the other way from its parent (flipped)")
         same_plane = [c for c, d in zip(cands, dists) if d <= tol_m]
         O = geo.polygon_in(best, s)
-        walls = [w for w in (geo.polygon_in(best, c) for c in same_plane) if w.is_valid]
-        if not O.is_valid or not walls:
+        if not O.is_valid:
             continue  # invalid rings are reported by the ring/hole rules
-        try:
-            W = shapely.union_all(walls)
-        except shapely.errors.GEOSException:
+        walls = [w for w in (geo.polygon_in(best, c) for c in same_plane) if w.is_valid and not w.is_empty]
+        if not walls:
             continue
-        overlap = O.intersection(W).area
+        # wall pieces do not overlap each other: the overlap is the sum over pieces
+        overlap = sum(O.intersection(w).area for w in walls if O.intersects(w))
         if overlap > max(tol_m * O.length, 1e-6):
             err(s, "opening_without_hole", f"its parent still covers {overlap:.3f} m² of the {so['type']} (a hole is missing or does not match)")
             continue
-        contact = O.boundary.intersection(W.boundary.buffer(tol_m)).length
-        if contact < tol_m:
+        if min(O.distance(w) for w in walls) > tol_m:
             # a piece of an opening split over several wall pieces may touch only the
             # other pieces of openings in the same plane: that is attached too
             others = [
                 o for o in openings_of_geom[g]
                 if o != s and geo.plane_ok[o] and np.abs((geo.surface_points(o) - geo.centre[best]) @ geo.normal[best]).max() <= tol_m
             ]
-            near = [geo.polygon_in(best, o) for o in others]
-            near = [q for q in near if q.is_valid and q.distance(O) <= tol_m]
-            if not near or O.boundary.intersection(shapely.union_all([q.boundary for q in near]).buffer(tol_m)).length < tol_m:
+            near = [q for q in (geo.polygon_in(best, o) for o in others) if q.is_valid and q.distance(O) <= tol_m]
+            if not near:
                 err(s, "opening_outside_parent", f"{so['type']} neither touches nor overlaps its parent surface")
 
     # holes of LOD3 walls/roofs must be filled by openings
@@ -815,8 +911,8 @@ def _opening_errors(f: _Flat, geo: _Geo, tol_m: float, err) -> None:
         if len(rr) < 2:
             continue
         so = f.geoms[g][2]["semantics"]["surfaces"][sem] if sem >= 0 else {}
-        if isinstance(so, dict) and so.get("type") in OPENING_TYPES:
-            continue
+        if not isinstance(so, dict) or so.get("type") in OPENING_TYPES or not so.get("children"):
+            continue  # only surfaces that carry openings: other holes are the shell check's
         # what may fill a hole: the surface's openings, or any other surface in its plane
         # (a wall piece of the source model that fills it)
         same = [
