@@ -27,7 +27,7 @@ def _data_root(data: str | None) -> str:
 @click.command("evaluate-detector")
 @click.option("--detector", "specs", multiple=True, default=("default", "classical"), show_default=True,
               help="Backend spec(s): default, onnx:PATH, classical, oracle. Repeat to compare.")
-@click.option("--split", default="val", show_default=True, type=click.Choice(["val", "train", "toy"]))
+@click.option("--split", default="val", show_default=True, type=click.Choice(["val", "train", "toy", "synthetic"]))
 @click.option("--data", default=None, help="CMP folder or data root (default: $FACADEX_DATA or ../shared/data).")
 @click.option("--limit", type=int, default=None, help="Only the first N images of the split.")
 @click.option("--threads", type=int, default=2, show_default=True, help="onnxruntime intra-op threads.")
@@ -38,7 +38,7 @@ def evaluate_detector(specs, split, data, limit, threads, json_out):
     from facadex.detect.registry import get_detector
     from facadex.fileio import atomic_write_text
 
-    root = None if split == "toy" else _data_root(data)
+    root = None if split in ("toy", "synthetic") else _data_root(data)
     rows = [evaluate(get_detector(s, threads=threads), split, root, limit) for s in specs]
     click.echo(format_table(rows))
     if json_out:

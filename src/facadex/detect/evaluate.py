@@ -6,7 +6,9 @@ Markdown table. Splits:
 
 * ``"val"`` / ``"train"``: the CMP Facade Database split (:mod:`facadex.training.cmp`),
   whole-opening truth, images at their own resolution with the assigned ``m_per_px``;
-* ``"toy"``: a handful of :func:`facadex.detect.toy.grid_facade` façades.
+* ``"toy"``: a handful of :func:`facadex.detect.toy.grid_facade` façades;
+* ``"synthetic"``: rendered street panoramas rectified onto their façades with the
+  renderer's truth (:mod:`facadex.detect.synthetic_split`; a few minutes of rendering).
 
 Backends that expose ``predict_probabilities`` (the ONNX and classical ones) also get the
 raw mask IoU (argmax of the probabilities) next to the IoU of their final openings.
@@ -26,7 +28,7 @@ from facadex.detect.oracle import OracleDetector
 from facadex.detect.postprocess import probabilities_to_detections
 from facadex.errors import InputError
 
-SPLITS = ("val", "train", "toy")
+SPLITS = ("val", "train", "toy", "synthetic")
 
 
 def iter_split(split: str, data_root: str | Path | None = None, limit: int | None = None) -> Iterator:
@@ -39,6 +41,14 @@ def iter_split(split: str, data_root: str | Path | None = None, limit: int | Non
                   dict(rows=5, cols=5, seed=3, m_per_px=0.06, glass_rgb=(90, 110, 120))]
         for p in params[:limit]:
             yield "toy", grid_facade(**p)
+        return
+    if split == "synthetic":
+        from facadex.detect.synthetic_split import synthetic_facades
+
+        for i, item in enumerate(synthetic_facades(seeds=(1, 2, 3), cameras_per_scene=2)):
+            if limit is not None and i >= limit:
+                return
+            yield item
         return
     if split not in SPLITS:
         raise InputError(f"unknown split {split!r}; valid: {', '.join(SPLITS)}")

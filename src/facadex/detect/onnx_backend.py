@@ -79,12 +79,15 @@ class OnnxDetector:
     tile, overlap : int
         Tile side and overlap in pixels at model resolution (multiples of 32).
     postprocess : PostprocessConfig
+    flip_tta : bool
+        Also run the mirrored image and average the logits (test-time augmentation,
+        twice the inference time).
     name : str
     """
 
     def __init__(self, path: str | Path, threads: int = 2, model_m_per_px: float | None = None,
                  tile: int = 1024, overlap: int = 128, postprocess: PostprocessConfig = PostprocessConfig(),
-                 name: str | None = None):
+                 flip_tta: bool = False, name: str | None = None):
         self.path = Path(path)
         if not self.path.is_file():
             raise DetectorError(f"ONNX model not found: {self.path}")
@@ -96,6 +99,7 @@ class OnnxDetector:
             raise DetectorError(f"tile ({tile}) and overlap ({overlap}) must be multiples of 32, overlap < tile")
         self.tile, self.overlap = tile, overlap
         self.postprocess = postprocess
+        self.flip_tta = bool(flip_tta)
         self.input_name = self.session.get_inputs()[0].name
         self.name = name or f"onnx:{self.path}"
 
@@ -149,6 +153,8 @@ class OnnxDetector:
             interp = cv2.INTER_AREA if f < 1 else cv2.INTER_LINEAR
             img = cv2.resize(img, (nw, nh), interpolation=interp)
         logits = self.logits_at_model_scale(img)
+        if self.flip_tta:
+            logits = 0.5 * (logits + self.logits_at_model_scale(np.ascontiguousarray(img[:, ::-1]))[:, :, ::-1])
         e = np.exp(logits - logits.max(axis=0, keepdims=True))
         p = e / e.sum(axis=0, keepdims=True)
         if p.shape[1:] != (h, w):
