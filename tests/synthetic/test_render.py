@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from facadex.reconstruct.opening import rectangle_uv
+from facadex.reconstruct.opening import Opening as Opening_, rectangle_uv
 from facadex.synthetic.layout import arched_uv
 from facadex.synthetic.render import CLASS_DOOR, CLASS_WINDOW, render_panorama
 from facadex.synthetic.street import make_box_scene, make_street
@@ -222,3 +222,56 @@ def test_cmp_photo_on_a_facade_renders_the_photo(shared_data):
     py = np.clip(((15.0 - vv.ravel()) / 15.0 * h).astype(int), 0, h - 1)
     want = rgb[py, px].astype(float).mean(axis=1)
     assert np.corrcoef(got, want)[0, 1] > 0.8
+
+
+def test_chained_facade_renders_on_each_segment():
+    """An unrolled two-segment façade: instances sit on the right plane at the right u."""
+    from dataclasses import replace
+
+    from facadex.citymodel.facade import Facade, FacadeSegment
+
+    base = make_box_scene((), distance_m=12.0)
+    a = np.radians(25.0)
+    n0, u0 = np.array([0.0, -1.0, 0.0]), np.array([1.0, 0.0, 0.0])
+    u1 = np.array([np.cos(a), np.sin(a), 0.0])
+    n1 = np.cross(u1, [0.0, 0.0, 1.0])
+    z = base.ground_z
+    o0 = np.array([0.0, 12.0, z])
+    o1 = o0 + 6.0 * u0
+    segs = (FacadeSegment(o0, u0, np.array([0.0, 0, 1]), n0, 0.0, 6.0),
+            FacadeSegment(o1, u1, np.array([0.0, 0, 1]), n1, 6.0, 12.0))
+    chain = Facade("X/0", "X", ("X",), "2.2", segs, rectangle_uv(0, 0, 12, 8))
+    ops = (Opening_("X/0", "window", rectangle_uv(1.0, 3.0, 2.5, 5.0)),
+           Opening_("X/0", "window", rectangle_uv(5.0, 3.0, 7.0, 5.0)),  # across the bend
+           Opening_("X/0", "door", rectangle_uv(9.0, 0.0, 10.2, 2.4)))
+    scene = replace(base, facades=(chain,), openings=ops, appearances={"X/0": FacadeAppearance(reveal_m=0.0)},
+                    roofs=())
+    r = render_panorama(scene, [6.0, 0.0, z + 2.0], 10.0, 0.0, 0.0, 2048, seed=0)
+    cam = r.camera
+    for k, o in enumerate(ops):
+        rows, cols = np.nonzero(r.instance_ids == k + 1)
+        assert len(rows) > 200
+        d = cam.pixel_to_ray(cols.astype(float), rows.astype(float))
+        hits = cam.position + r.depth[rows, cols].astype(float)[:, None] * d
+        # each hit lies on one of the two planes, and its unrolled u is inside the opening
+        dist0 = np.abs((hits - o0) @ n0)
+        dist1 = np.abs((hits - o1) @ n1)
+        on0 = dist0 < 0.01
+        assert np.all(on0 | (dist1 < 0.01))
+        uu = np.where(on0, (hits - o0) @ u0, 6.0 + (hits - o1) @ u1)
+        vv = hits[:, 2] - z
+        px = 12.0 * 2 * np.pi / 2048 * 2
+        (a0, b0, a1, b1) = o.bounds
+        assert np.all((uu > a0 - px) & (uu < a1 + px) & (vv > b0 - px) & (vv < b1 + px))
+        if k == 1:
+            assert on0.any() and (~on0).any()  # seen on both segments
+
+
+def test_truth_layers_round_trip(tmp_path, box_render):
+    from facadex.synthetic.render import load_render_truth, save_render_truth
+
+    _, r = box_render
+    back = load_render_truth(save_render_truth(r, tmp_path / "t.npz"), rgb=r.rgb)
+    assert np.array_equal(back.instance_ids, r.instance_ids) and np.array_equal(back.classes, r.classes)
+    assert np.array_equal(back.depth, r.depth) and back.image_id == r.image_id
+    assert np.allclose(back.camera.R_local_from_cam, r.camera.R_local_from_cam)

@@ -903,6 +903,32 @@ def render_scene(scene: Scene, width: int = 2048, *, seed: int = 0, **kwargs) ->
     return out
 
 
+def save_render_truth(render: RenderedPanorama, path) -> Path:
+    """Write a render's truth layers and pose to ``.npz`` (atomic, compressed).
+
+    Keys: ``instance_ids``, ``classes``, ``depth``, ``position``, ``pose_deg`` (heading,
+    pitch, roll), ``image_id``.
+    """
+    buf = io.BytesIO()
+    np.savez_compressed(buf, instance_ids=render.instance_ids, classes=render.classes, depth=render.depth,
+                        position=render.position, pose_deg=np.array([render.heading_deg, render.pitch_deg, render.roll_deg]),
+                        image_id=np.array(render.image_id))
+    return atomic_write_bytes(path, buf.getvalue())
+
+
+def load_render_truth(path, rgb=None) -> RenderedPanorama:
+    """Read :func:`save_render_truth` output (``rgb`` may be given, else zeros)."""
+    try:
+        with np.load(Path(path)) as z:
+            ids, cls, depth = z["instance_ids"], z["classes"], z["depth"]
+            pos, pose, image_id = z["position"], z["pose_deg"], str(z["image_id"])
+    except (OSError, KeyError, ValueError) as exc:
+        raise InputError(f"cannot read render truth {path}: {exc}") from exc
+    if rgb is None:
+        rgb = np.zeros((*ids.shape, 3), np.uint8)
+    return RenderedPanorama(np.asarray(rgb), ids, cls, depth, pos, float(pose[0]), float(pose[1]), float(pose[2]), image_id)
+
+
 # ---------------------------------------------------------------------------------------
 # metadata table
 # ---------------------------------------------------------------------------------------
