@@ -563,7 +563,10 @@ def _occluder_hits(o, c, D):
         nrm = (p - o.center) / o.radius
         if o.sparsity > 0:
             q = p
-            leaf = fbm(q[:, 0] * 7.0 + q[:, 2] * 4.1, q[:, 1] * 7.0 - q[:, 2] * 5.3, 977, 2)
+            f = np.float32(5.0)
+            leaf = (value_noise(q[:, 0] * f, q[:, 1] * f, 977) + value_noise(q[:, 1] * f, q[:, 2] * f, 978)
+                    + value_noise(q[:, 2] * f, q[:, 0] * f, 979)) / 3.0
+            leaf = (leaf - 0.5) * 2.2 + 0.5  # the average of three is narrow: stretch it
             t = np.where(leaf < o.sparsity, np.inf, t)
         return t, nrm
     if o.shape == "cylinder":
@@ -596,6 +599,11 @@ def _occluder_hits(o, c, D):
     axis = np.nanargmax(tmin_ax, axis=1)
     tmin = np.nanmax(tmin_ax, axis=1)
     t = np.where((tmax >= tmin) & (tmin > 1e-6), tmin, np.inf)
+    if o.sparsity > 0:  # a railing: vertical bars every 12 cm under a hand rail
+        pb = oc + np.where(np.isfinite(t), t, 0.0)[:, None] * Db
+        bar = np.mod(pb[:, 0] + hs[0], 0.12) < 0.12 * (1.0 - o.sparsity)
+        rail = (pb[:, 2] > hs[2] - 0.06) | (pb[:, 2] < -hs[2] + 0.05)
+        t = np.where(bar | rail, t, np.inf)
     nb = np.zeros_like(Db)
     nb[np.arange(len(t)), axis] = -np.sign(Db[np.arange(len(t)), axis])
     return t, nb @ Rb.T

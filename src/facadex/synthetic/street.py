@@ -266,6 +266,7 @@ def make_street(
 
     openings: list[Opening] = []
     appearances: dict[str, FacadeAppearance] = {}
+    attachments: list[Occluder] = []
     for f in facades:
         b = info.get(f.building_id)
         n = f.segments[0].normal
@@ -279,6 +280,8 @@ def make_street(
             elif (along < -0.9 and b.gap_before) or (along > 0.9 and b.gap_after):
                 if rng.random() < 0.6:
                     ops = layout_facade(rng, f.polygon_uv, style, facade_id=f.facade_id, with_door=False)
+        if ops:
+            attachments += _attachments(rng, f, ops, style)
         sills = sorted({round(o.sill_m, 1) for o in ops if o.kind == "window"})
         appearances[f.facade_id] = random_appearance(rng, style, floor_lines_m=[s - 0.12 for s in sills])
         openings += ops
@@ -336,9 +339,53 @@ def make_street(
                     occluders += objs
             x += float(rng.uniform(4.0, 12.0) / max(occluder_density, 1e-3))
 
+    occluders += [o for o in attachments if all(np.linalg.norm(o.center[:2] - c.position[:2]) > _reach(o) + 1.5 for c in cameras)]
     street = Street(tuple(float(v) for v in (shift[:2])), (float(dir_local[0]), float(dir_local[1])), road_half, water)
     return Scene(model, tuple(facades), tuple(openings), appearances, tuple(occluders), tuple(cameras),
                  tuple(roofs), float(shift[2]), street, int(seed), kind)
+
+
+_BALCONY_RGB = [(0.75, 0.75, 0.73), (0.92, 0.92, 0.9), (0.25, 0.25, 0.27), (0.55, 0.5, 0.45)]
+_AWNING_RGB = [(0.6, 0.1, 0.1), (0.1, 0.3, 0.15), (0.15, 0.2, 0.45), (0.85, 0.85, 0.8), (0.5, 0.4, 0.2)]
+
+
+def _attachments(rng, facade, ops: list[Opening], style: str) -> list[Occluder]:
+    """Balconies (slab + railing) and shop awnings in front of some openings of a façade."""
+    if not facade.is_planar:
+        return []
+    seg = facade.segments[0]
+    n, u = seg.normal, seg.u_axis
+    yaw = float(np.degrees(np.arctan2(u[1], u[0])))
+    out: list[Occluder] = []
+    if rng.random() < {"modern": 0.35, "canal": 0.05, "shop": 0.15}[style]:
+        cols = sorted({round(float(o.polygon_uv[:, 0].mean()), 1) for o in ops if o.kind == "window" and o.sill_m > 2.5})
+        chosen = {c for c in cols if rng.random() < rng.uniform(0.3, 1.0)}
+        depth = float(rng.uniform(1.1, 1.6))
+        rgb = _BALCONY_RGB[int(rng.integers(len(_BALCONY_RGB)))]
+        for o in ops:
+            a0, b0, a1, b1 = o.bounds
+            if o.kind != "window" or b0 < 2.5 or round(float(o.polygon_uv[:, 0].mean()), 1) not in chosen:
+                continue
+            floor_v = b0 - (0.85 if b1 - b0 < 2.2 else 0.15)
+            w = (a1 - a0) + 0.6
+            base = facade.to_local([[0.5 * (a0 + a1), floor_v]])[0]
+            out.append(Occluder("balcony", "box", base + n * (0.02 + depth / 2) + [0, 0, -0.09], rgb,
+                                half_size=(w / 2, depth / 2, 0.09), yaw_deg=yaw))
+            out.append(Occluder("balcony", "box", base + n * (depth - 0.02) + [0, 0, 0.5], rgb,
+                                half_size=(w / 2, 0.02, 0.5), yaw_deg=yaw, sparsity=float(rng.uniform(0.5, 0.8))))
+    if style == "shop" and rng.random() < 0.4:
+        rgb = _AWNING_RGB[int(rng.integers(len(_AWNING_RGB)))]
+        depth = float(rng.uniform(0.9, 1.5))
+        for o in ops:
+            a0, b0, a1, b1 = o.bounds
+            if o.kind != "window" or b0 > 0.8 or b1 - b0 < 2.0:
+                continue
+            base = facade.to_local([[0.5 * (a0 + a1), b1 + 0.25]])[0]
+            w = (a1 - a0) + 0.2
+            out.append(Occluder("awning", "box", base + n * (0.02 + depth / 2), rgb, half_size=(w / 2, depth / 2, 0.04), yaw_deg=yaw))
+            out.append(Occluder("awning", "box", base + n * (depth + 0.01) + [0, 0, -0.15], rgb,
+                                half_size=(w / 2, 0.01, 0.15), yaw_deg=yaw))
+    return out
 
 
 def _reach(o: Occluder) -> float:
