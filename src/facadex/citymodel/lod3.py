@@ -609,13 +609,28 @@ def _stats(facades: Sequence[Facade], placed_by_facade: dict, dropped_by_facade:
 # --------------------------------------------------------------------------- document
 
 
-def _upgrade_lods(objects: dict) -> None:
+def _upgrade_to_v2(doc: dict) -> None:
+    """CityJSON 1.x → 2.0 in place: ``lod`` values as strings, the metadata contact
+    address as an object, ``+GenericCityObject`` of the old Generic Extension as the 2.0
+    ``GenericCityObject`` (the changes cjio's ``upgrade`` makes)."""
     from facadex.citymodel.lod import normalise_lod
 
-    for obj in objects.values():
+    for obj in doc["CityObjects"].values():
         for g in obj.get("geometry", []) or []:
             if isinstance(g, dict) and "lod" in g:
                 g["lod"] = normalise_lod(g["lod"])
+    contact = (doc.get("metadata") or {}).get("pointOfContact")
+    if isinstance(contact, dict) and isinstance(contact.get("address"), str):
+        contact["address"] = {"address": contact["address"]}
+    ext = doc.get("extensions") or {}
+    generic = ext.get("Generic")
+    if isinstance(generic, dict) and "generic.ext.json" in str(generic.get("url", "")):
+        for obj in doc["CityObjects"].values():
+            if obj.get("type") == "+GenericCityObject":
+                obj["type"] = "GenericCityObject"
+        del ext["Generic"]
+        if not ext:
+            del doc["extensions"]
 
 
 def _translate(model: CityModel) -> np.ndarray:
@@ -712,7 +727,7 @@ def build_lod3_document(
     doc["type"] = "CityJSON"
     doc["version"] = "2.0"
     objects = doc["CityObjects"]
-    _upgrade_lods(objects)
+    _upgrade_to_v2(doc)
     # the LOD3 geometries
     for (oid, gi), items in geom_pieces.items():
         source = model.city_objects[oid]["geometry"][gi]

@@ -1,0 +1,494 @@
+"""Tests of facadex.citymodel.lod3: the writer's output always validates, keeps the source,
+and holds the openings where they were asked for (areas, notches, splits, attributes)."""
+
+from __future__ import annotations
+
+import copy
+import json
+
+import numpy as np
+import pytest
+import shapely
+from shapely.geometry import Polygon
+
+from facadex import __version__
+from facadex.citymodel.facade import Facade, FacadeSegment, SurfaceRef
+from facadex.citymodel.lod3 import build_lod3_document, reference_system_url, write_lod3
+from facadex.citymodel.model import CityModel
+from facadex.citymodel.validate import validate
+from facadex.errors import InputError, OutputError
+from facadex.reconstruct.opening import Opening, rectangle_uv
+
+UP = np.array([0.0, 0.0, 1.0])
+ORIGIN = np.array([85000.0, 446000.0, 0.0])
+
+
+# --------------------------------------------------------------------------- builders
+
+
+def _model(vertices_local, objects, *, version="2.0", crs="EPSG:7415", extra=None) -> CityModel:
+    doc = {"type": "CityJSON", "version": version, "CityObjects": objects}
+    doc["metadata"] = {"referenceSystem": "https://www.opengis.net/def/crs/EPSG/0/7415"}
+    doc.update(extra or {})
+    v = np.asarray(vertices_local, dtype=np.float64) + ORIGIN
+    return CityModel(document=doc, vertices=v, origin=ORIGIN.copy(), crs=crs, version=version,
+                     feature_roots=[list(objects)])
+
+
+def _segment(model, refs, normal, u_start=0.0, origin=None) -> FacadeSegment:
+    """A planar segment over some surfaces; origin at (u_start, v = 0)."""
+    n = np.asarray(normal, float) / np.linalg.norm(normal)
+    u = np.cross(UP, n)
+    u /= np.linalg.norm(u)
+    v = np.cross(n, u)
+    pts = np.concatenate([
+        model.vertices_local[np.concatenate([np.asarray(r) for r in _surface(model, r)])] for r in refs
+    ])
+    if origin is None:
+        origin = (pts @ u).min() * u + (pts @ v).min() * v + (pts[0] @ n) * n
+    width = float(np.ptp((pts - origin) @ u))
+    return FacadeSegment(np.asarray(origin, float), u, v, n, u_start, u_start + width, tuple(refs))
+
+
+def _surface(model, ref):
+    node = model.city_objects[ref.object_id]["geometry"][ref.geometry_index]["boundaries"]
+    for i in ref.path:
+        node = node[i]
+    return node
+
+
+def _facade(model, fid, building, segments) -> Facade:
+    polys = []
+    for seg in segments:
+        for ref in seg.surfaces:
+            ring = model.vertices_local[_surface(model, ref)[0]] - seg.origin
+            polys.append(Polygon(np.stack([ring @ seg.u_axis + seg.u_start, ring @ seg.v_axis], axis=1)))
+    outline = shapely.geometry.polygon.orient(shapely.union_all(polys).buffer(0), 1.0)
+    ring = np.asarray(outline.exterior.coords)[:-1]
+    objects = tuple(dict.fromkeys(r.object_id for s in segments for r in s.surfaces))
+    return Facade(fid, building, objects, "2.2", tuple(segments), ring)
+
+
+def box_model():
+    """A 10 x 8 x 6 m box (Building "B" + BuildingPart "B-0" with the Solid, 3DBAG style)."""
+    V = [[0, 0, 0], [10, 0, 0], [10, 8, 0], [0, 8, 0], [0, 0, 6], [10, 0, 6], [10, 8, 6], [0, 8, 6]]
+    solid = {
+        "type": "Solid",
+        "lod": "2.2",
+        "boundaries": [[[[0, 3, 2, 1]], [[4, 5, 6, 7]], [[0, 1, 5, 4]], [[1, 2, 6, 5]], [[2, 3, 7, 6]], [[3, 0, 4, 7]]]],
+        "semantics": {
+            "surfaces": [{"type": "GroundSurface"}, {"type": "RoofSurface"}, {"type": "WallSurface", "on_footprint_edge": True}],
+            "values": [[0, 1, 2, 2, 2, 2]],
+        },
+    }
+    objects = {
+        "B": {"type": "Building", "attributes": {"bouwjaar": 1930}, "children": ["B-0"]},
+        "B-0": {"type": "BuildingPart", "parents": ["B"], "geometry": [solid]},
+    }
+    model = _model(V, objects)
+    normals = {2: (0, -1, 0), 3: (1, 0, 0), 4: (0, 1, 0), 5: (-1, 0, 0)}
+    facades = [
+        _facade(model, f"B/{k}", "B", [_segment(model, [SurfaceRef("B-0", 0, (0, s))], normals[s])])
+        for k, s in enumerate((2, 3, 4, 5))
+    ]
+    return model, facades
+
+
+def split_model():
+    """The box with its east wall cut in two (at y = 4) and its north wall cut at z = 3,
+    the neighbours carrying the cut vertices (watertight, as 3DBAG's cut walls are)."""
+    V = [[0, 0, 0], [10, 0, 0], [10, 8, 0], [0, 8, 0], [0, 0, 6], [10, 0, 6], [10, 8, 6], [0, 8, 6],
+         [10, 4, 0], [10, 4, 6], [10, 8, 3], [0, 8, 3]]
+    solid = {
+        "type": "Solid",
+        "lod": "2.2",
+        "boundaries": [[
+            [[0, 3, 2, 8, 1]],  # ground
+            [[4, 5, 9, 6, 7]],  # roof
+            [[0, 1, 5, 4]],  # south
+            [[1, 8, 9, 5]],  # east, y 0..4
+            [[8, 2, 10, 6, 9]],  # east, y 4..8
+            [[2, 3, 11, 10]],  # north, z 0..3
+            [[10, 11, 7, 6]],  # north, z 3..6
+            [[3, 0, 4, 7, 11]],  # west
+        ]],
+        "semantics": {
+            "surfaces": [{"type": "GroundSurface"}, {"type": "RoofSurface"}, {"type": "WallSurface"}],
+            "values": [[0, 1, 2, 2, 2, 2, 2, 2]],
+        },
+    }
+    objects = {"S": {"type": "Building", "geometry": [solid]}}
+    model = _model(V, objects)
+    east = _facade(model, "S/1", "S", [_segment(model, [SurfaceRef("S", 0, (0, 3)), SurfaceRef("S", 0, (0, 4))], (1, 0, 0))])
+    north = _facade(model, "S/2", "S", [_segment(model, [SurfaceRef("S", 0, (0, 5)), SurfaceRef("S", 0, (0, 6))], (0, 1, 0))])
+    return model, [east, north]
+
+
+def chain_model():
+    """A building whose south side is a chain of four narrow wall segments (a curved
+    façade) turning by 5-10°, with its unrolled façade."""
+    foot = np.array([[0, 0], [2, -0.3], [4, -0.4], [6, -0.3], [8, 0], [8, 6], [0, 6]], float)
+    n = len(foot)
+    H = 6.0
+    V = [[x, y, 0.0] for x, y in foot] + [[x, y, H] for x, y in foot]
+    ground = [[list(range(n))[::-1]]]
+    roof = [[list(range(n, 2 * n))]]
+    walls = [[[i, (i + 1) % n, (i + 1) % n + n, i + n]] for i in range(n)]
+    solid = {
+        "type": "Solid",
+        "lod": "2.2",
+        "boundaries": [ground + roof + walls],
+        "semantics": {
+            "surfaces": [{"type": "GroundSurface"}, {"type": "RoofSurface"}, {"type": "WallSurface"}],
+            "values": [[0, 1] + [2] * n],
+        },
+    }
+    model = _model(V, {"C": {"type": "Building", "geometry": [solid]}})
+    segs, u0 = [], 0.0
+    for k in range(4):
+        a, b = np.r_[foot[k], 0.0], np.r_[foot[k + 1], 0.0]
+        u = (b - a) / np.linalg.norm(b - a)
+        normal = np.cross(u, UP)
+        seg = FacadeSegment(a, u, UP.copy(), normal, u0, u0 + float(np.linalg.norm(b - a)),
+                            (SurfaceRef("C", 0, (0, 2 + k)),))
+        segs.append(seg)
+        u0 = seg.u_end
+    poly = np.array([[0, 0], [u0, 0], [u0, H], [0, H]], float)
+    return model, [Facade("C/0", "C", ("C",), "2.2", tuple(segs), poly)], segs
+
+
+def _lod3(doc, oid):
+    return [g for g in doc["CityObjects"][oid]["geometry"] if g["lod"].startswith("3")]
+
+
+def _decoded(doc):
+    return np.asarray(doc["vertices"], float) * doc["transform"]["scale"] + doc["transform"]["translate"]
+
+
+def _area_vec(P):
+    return 0.5 * np.cross(P, np.roll(P, -1, axis=0)).sum(axis=0)
+
+
+def _surfaces(g):
+    """(rings, semantic object) per surface of a Solid's exterior shell."""
+    sem = g["semantics"]
+    return [(s, sem["surfaces"][v] if v is not None else None) for s, v in zip(g["boundaries"][0], sem["values"][0])]
+
+
+def _shell_volume(doc, g):
+    V = _decoded(doc) - ORIGIN
+    vol = 0.0
+    for rings, _ in _surfaces(g):
+        for r in rings:
+            P = V[r]
+            vol += P[0] @ _area_vec(P) / 3.0
+    return vol
+
+
+def _opening_area(doc, g, kind):
+    V = _decoded(doc)
+    return sum(np.linalg.norm(_area_vec(V[rings[0]] - V[rings[0]][0])) for rings, so in _surfaces(g) if so and so["type"] == kind)
+
+
+# --------------------------------------------------------------------------- box
+
+
+def test_box_window_door_and_edge_openings_validate():
+    model, facades = box_model()
+    south, east = facades[0], facades[1]
+    openings = [
+        Opening(south.facade_id, "window", rectangle_uv(3, 1, 5, 2.5), score=0.9, panorama_id="pano-1", captured_at="2021-05-01"),
+        Opening(south.facade_id, "door", rectangle_uv(6, 0.03, 7, 2.2), score=0.8, panorama_id="pano-2", captured_at="2022-06-02"),
+        Opening(east.facade_id, "window", rectangle_uv(-1, 1, 1, 2.5)),  # crosses the left edge: clipped
+        Opening(east.facade_id, "window", rectangle_uv(2, 5, 3, 7)),  # crosses the roof line: clipped
+        Opening(east.facade_id, "window", rectangle_uv(7.9, 3, 9.9, 4)),  # 0.1 m² of 2 m² left: dropped
+    ]
+    before = json.dumps(model.document, sort_keys=True)
+    doc = build_lod3_document(model, facades, openings, provenance={"run": "test-42"})
+    assert json.dumps(model.document, sort_keys=True) == before  # pure
+    assert validate(doc) == []
+    (g,) = _lod3(doc, "B-0")
+    assert g["lod"] == "3.0" and g["type"] == "Solid"
+    # the solid is still the same 480 m³ box, watertight and outward
+    assert _shell_volume(doc, g) == pytest.approx(480.0, abs=1e-3)
+    # opening areas as written: 3 m² window + 1 m² (clipped) + 1 m² (clipped); door 1 x 2.2
+    assert _opening_area(doc, g, "Window") == pytest.approx(3.0 + 1.5 + 1.0, abs=1e-3)
+    assert _opening_area(doc, g, "Door") == pytest.approx(2.2, abs=1e-3)
+    kinds = [so["type"] for _, so in _surfaces(g) if so]
+    assert kinds.count("Window") == 3 and kinds.count("Door") == 1
+    # the door is a notch: the south wall has exactly one hole (the window), and the
+    # ground ring got the door's two bottom corners
+    walls = [rings for rings, so in _surfaces(g) if so and so["type"] == "WallSurface" and so.get("children")]
+    assert sorted(len(w) for w in walls) == [1, 2]
+    V = _decoded(doc) - ORIGIN
+    ground = [rings for rings, so in _surfaces(g) if so and so["type"] == "GroundSurface"][0][0]
+    gpts = {tuple(np.round(V[i], 3)) for i in ground}
+    assert {(6.0, 0.0, 0.0), (7.0, 0.0, 0.0)} <= gpts
+    # parent/children point at each other
+    sem = g["semantics"]["surfaces"]
+    for i, so in enumerate(sem):
+        if so["type"] in ("Window", "Door"):
+            assert i in sem[so["parent"]]["children"]
+    # the original geometry and attributes are kept
+    assert doc["CityObjects"]["B-0"]["geometry"][0] == model.city_objects["B-0"]["geometry"][0]
+    assert doc["CityObjects"]["B"]["attributes"]["bouwjaar"] == 1930
+    np.testing.assert_allclose(_decoded(doc)[: len(model.vertices)], model.vertices, atol=6e-4)
+
+
+def test_box_attributes_and_provenance():
+    model, facades = box_model()
+    south, east = facades[0], facades[1]
+    openings = [
+        Opening(south.facade_id, "window", rectangle_uv(3, 1, 5, 2.5), panorama_id="pano-1", captured_at="2021-05-01"),
+        Opening(south.facade_id, "window", rectangle_uv(6, 1, 7, 2.5), panorama_id="pano-1", captured_at="2021-05-01"),
+        Opening(south.facade_id, "door", rectangle_uv(8, 0.0, 9, 2.2), panorama_id="pano-2", captured_at="2022-06-02"),
+        Opening(east.facade_id, "window", rectangle_uv(7.9, 3, 9.9, 4)),  # dropped
+    ]
+    doc = build_lod3_document(model, facades, openings, provenance={"run": "test-42"})
+    for oid in ("B", "B-0"):
+        a = doc["CityObjects"][oid]["attributes"]
+        assert a["facadex_wwr_by_facade"] == {"B/0": pytest.approx(4.5 / 60, abs=1e-4), "B/1": 0.0, "B/2": 0.0, "B/3": 0.0}
+        assert a["facadex_wwr"] == pytest.approx(4.5 / 216, abs=1e-4)
+        assert a["facadex_window_count"] == 2 and a["facadex_door_count"] == 1
+        assert a["facadex_window_area_m2"] == pytest.approx(4.5) and a["facadex_door_area_m2"] == pytest.approx(2.2)
+        assert a["facadex_facade_area_m2"] == pytest.approx(216.0)
+        assert a["facadex_openings_dropped"] == 1
+        prov = a["facadex_provenance"]
+        assert prov["panorama_ids"] == ["pano-1", "pano-2"]
+        assert prov["captured_at"] == ["2021-05-01", "2022-06-02"]
+        assert prov["facadex_version"] == __version__ and prov["run"] == "test-42"
+        assert prov["source_lod"] == ["2.2"] and prov["lod3_lod"] == "3.0"
+    assert validate(doc) == []
+
+
+def test_transform_crs_and_integer_vertices():
+    model, facades = box_model()
+    doc = build_lod3_document(model, facades, [Opening("B/0", "window", rectangle_uv(3, 1, 5, 2.5))])
+    assert doc["version"] == "2.0" and doc["type"] == "CityJSON"
+    assert doc["transform"]["scale"] == [0.001, 0.001, 0.001]
+    assert np.abs(np.asarray(doc["transform"]["translate"]) - ORIGIN).max() < 1.0
+    assert all(isinstance(c, int) for v in doc["vertices"] for c in v)
+    assert doc["metadata"]["referenceSystem"] == "https://www.opengis.net/def/crs/EPSG/0/7415"
+    assert reference_system_url("EPSG:2056") == "https://www.opengis.net/def/crs/EPSG/0/2056"
+    assert reference_system_url(None) is None
+
+
+def test_overlapping_openings_and_lod_choice():
+    model, facades = box_model()
+    ops = [
+        Opening("B/0", "window", rectangle_uv(3, 1, 5, 2.5), score=0.9),
+        Opening("B/0", "window", rectangle_uv(4, 1, 6, 2.5), score=0.5),  # loses the overlap
+    ]
+    doc = build_lod3_document(model, facades, ops, lod="3.2")
+    (g,) = _lod3(doc, "B-0")
+    assert g["lod"] == "3.2"
+    assert _opening_area(doc, g, "Window") == pytest.approx(3.0 + 1.5, abs=1e-3)
+    assert validate(doc) == []
+    with pytest.raises(InputError, match="lod"):
+        build_lod3_document(model, facades, ops, lod="2.2")
+    with pytest.raises(InputError, match="not among"):
+        build_lod3_document(model, facades, [Opening("X/9", "window", rectangle_uv(0, 0, 1, 1))])
+
+
+# --------------------------------------------------------------------------- split walls
+
+
+def test_openings_across_split_wall_pieces():
+    model, facades = split_model()
+    east, north = facades
+    assert east.u_range == pytest.approx((0.0, 8.0))
+    ops = [
+        Opening(east.facade_id, "window", rectangle_uv(3, 3, 5, 4.5)),  # over the cut at u = 4
+        Opening(east.facade_id, "door", rectangle_uv(3.5, 0.02, 4.5, 2.2)),  # over the cut, at the ground
+        Opening(north.facade_id, "window", rectangle_uv(2, 2.5, 4, 3.5)),  # over the cut at z = 3
+    ]
+    doc = build_lod3_document(model, facades, ops)
+    assert validate(doc) == []
+    (g,) = _lod3(doc, "S")
+    assert _shell_volume(doc, g) == pytest.approx(480.0, abs=1e-3)
+    kinds = [so["type"] for _, so in _surfaces(g) if so]
+    assert kinds.count("Window") == 4 and kinds.count("Door") == 2  # each split in two
+    assert _opening_area(doc, g, "Window") == pytest.approx(3.0 + 2.0, abs=1e-3)
+    assert _opening_area(doc, g, "Door") == pytest.approx(2.2, abs=1e-3)
+    # the two halves of an opening share the split vertices (the shared edge of the pieces)
+    V = _decoded(doc) - ORIGIN
+    window_parts = [rings[0] for rings, so in _surfaces(g) if so and so["type"] == "Window" and V[rings[0]][:, 0].min() > 9.99]
+    shared = set(window_parts[0]) & set(window_parts[1])
+    assert {tuple(np.round(V[i], 3)) for i in shared} == {(10.0, 4.0, 3.0), (10.0, 4.0, 4.5)}
+    a = doc["CityObjects"]["S"]["attributes"]
+    assert a["facadex_window_count"] == 2 and a["facadex_door_count"] == 1  # counted once each
+
+
+# --------------------------------------------------------------------------- chained façade
+
+
+def test_opening_over_a_chained_curved_facade():
+    model, facades, segs = chain_model()
+    (f,) = facades
+    bounds = [(s.u_start, s.u_end) for s in segs]
+    assert bounds[1][0] < 2.5 < bounds[1][1] and bounds[2][0] < 4.5 < bounds[2][1]
+    ops = [
+        Opening("C/0", "window", rectangle_uv(1.5, 1.0, 4.5, 2.5)),  # over segments 0, 1, 2
+        Opening("C/0", "door", rectangle_uv(5.5, 0.0, 6.6, 2.2)),  # over segments 2 and 3
+    ]
+    doc = build_lod3_document(model, facades, ops)
+    assert validate(doc) == []
+    (g,) = _lod3(doc, "C")
+    parts = [(rings, so) for rings, so in _surfaces(g) if so and so["type"] in ("Window", "Door")]
+    assert sum(so["type"] == "Window" for _, so in parts) == 3
+    assert sum(so["type"] == "Door" for _, so in parts) == 2
+    # unrolled lengths are kept on each segment: 3 m x 1.5 m and 1.1 m x 2.2 m
+    assert _opening_area(doc, g, "Window") == pytest.approx(4.5, abs=2e-3)
+    assert _opening_area(doc, g, "Door") == pytest.approx(1.1 * 2.2, abs=2e-3)
+    # each part lies on its own segment's plane and faces outwards
+    V = _decoded(doc) - ORIGIN
+    for rings, so in parts:
+        P = V[rings[0]]
+        n = _area_vec(P - P[0])
+        n /= np.linalg.norm(n)
+        k = int(np.argmax([n @ s.normal for s in segs]))
+        assert n @ segs[k].normal > 0.999
+        assert np.abs((P - segs[k].origin) @ segs[k].normal).max() < 1e-3
+    # volume unchanged: the prism's footprint area x 6 m
+    foot = Polygon([[0, 0], [2, -0.3], [4, -0.4], [6, -0.3], [8, 0], [8, 6], [0, 6]])
+    assert _shell_volume(doc, g) == pytest.approx(foot.area * 6.0, abs=1e-2)
+
+
+# --------------------------------------------------------------------------- upgrade, files
+
+
+def test_cityjson_11_input_is_upgraded():
+    model, facades = box_model()
+    model.document["version"] = "1.1"
+    model.document["metadata"] = {"referenceSystem": "urn:ogc:def:crs:EPSG::7415",
+                                  "pointOfContact": {"contactName": "x", "emailAddress": "a@b.c", "address": "Street 1"}}
+    model.city_objects["B-0"]["geometry"][0]["lod"] = 2.2
+    model.version = "1.1"
+    doc = build_lod3_document(model, facades, [Opening("B/0", "window", rectangle_uv(3, 1, 5, 2.5))])
+    assert doc["version"] == "2.0"
+    assert doc["CityObjects"]["B-0"]["geometry"][0]["lod"] == "2.2"
+    assert doc["metadata"]["referenceSystem"] == "https://www.opengis.net/def/crs/EPSG/0/7415"
+    assert doc["metadata"]["pointOfContact"]["address"] == {"address": "Street 1"}
+    assert validate(doc) == []
+
+
+def test_write_cityjson_and_cityjsonseq(tmp_path):
+    model, facades = box_model()
+    ops = [Opening("B/0", "window", rectangle_uv(3, 1, 5, 2.5)), Opening("B/1", "door", rectangle_uv(3, 0, 4, 2.2))]
+    p1 = write_lod3(model, facades, ops, tmp_path / "out.city.json")
+    assert validate(p1) == []
+    doc = json.loads(p1.read_text())
+    assert doc == build_lod3_document(model, facades, ops)
+    p2 = write_lod3(model, facades, ops, tmp_path / "out.city.jsonl")
+    lines = p2.read_text().splitlines()
+    assert len(lines) == 2  # header + one feature (Building B with its part)
+    header, feature = map(json.loads, lines)
+    assert header["type"] == "CityJSON" and header["CityObjects"] == {} and header["vertices"] == []
+    assert feature["type"] == "CityJSONFeature" and feature["id"] == "B"
+    assert set(feature["CityObjects"]) == {"B", "B-0"}
+    assert validate(p2) == []
+    with pytest.raises(OutputError, match="format"):
+        write_lod3(model, facades, ops, tmp_path / "out.obj")
+
+
+def test_cjio_round_trip(tmp_path):
+    from cjio import cityjson
+
+    model, facades = split_model()
+    ops = [Opening("S/1", "window", rectangle_uv(3, 3, 5, 4.5)), Opening("S/1", "door", rectangle_uv(3.5, 0.0, 4.5, 2.2))]
+    path = write_lod3(model, facades, ops, tmp_path / "lod3.city.json")
+    with open(path) as fh:
+        cm = cityjson.reader(fh)
+    assert cm.get_version() == "2.0"
+    cm.decompress()
+    cm.compress(3)
+    out = tmp_path / "cjio.city.json"
+    out.write_text(json.dumps(cm.j))
+    assert validate(out) == []
+    again = json.loads(out.read_text())
+    (g,) = _lod3(again, "S")
+    assert _opening_area(again, g, "Window") == pytest.approx(3.0, abs=1e-3)
+
+
+def test_cityjson_lib_round_trip(tmp_path):
+    import cityjson_lib
+
+    model, facades, _ = chain_model()
+    ops = [Opening("C/0", "window", rectangle_uv(1.5, 1.0, 4.5, 2.5)), Opening("C/0", "door", rectangle_uv(5.5, 0.0, 6.6, 2.2))]
+    path = write_lod3(model, facades, ops, tmp_path / "lod3.city.json")
+    cm = cityjson_lib.CityModel.parse_document_bytes(path.read_bytes())
+    assert cm.cityobject_ids() == ["C"]
+    back = json.loads(cm.serialize_document_bytes())
+    assert validate(back) == []
+    (g,) = _lod3(back, "C")
+    assert _opening_area(back, g, "Window") == pytest.approx(4.5, abs=2e-3)
+
+
+# --------------------------------------------------------------------------- real files
+
+
+def _grid_openings(f, rng):
+    (u0, u1), (v0, v1) = f.u_range, f.v_range
+    if u1 - u0 < 1.5 or v1 - v0 < 2.5:
+        return []
+    nx = int((u1 - u0) // 2.5)
+    ops = []
+    for i in range(nx):
+        uc = u0 + (i + 0.5) * (u1 - u0) / nx
+        for vb in np.arange(0.9, v1 - v0 - 1.2, 3.0):
+            ops.append(Opening(f.facade_id, "window", rectangle_uv(uc - 0.6, vb, uc + 0.6, vb + 1.4), score=float(rng.random())))
+    ops.append(Opening(f.facade_id, "door", rectangle_uv(u0 + 0.3, 0.01, u0 + 1.2, 2.1), panorama_id="p", captured_at="2020-01-01"))
+    ops.append(Opening(f.facade_id, "window", rectangle_uv(u1 - 0.5, 1.0, u1 + 0.5, 2.0)))  # crosses the edge
+    return ops
+
+
+@pytest.mark.data
+@pytest.mark.parametrize(
+    "name",
+    [
+        "duckdb_3dbag_delft_v2/delft_subset.city.jsonl",
+        "cjio_tests/multi_lod.json",
+        "citybuf_3dbag_v2/one_feature.city.jsonl",
+        "../amsterdam/kattenburg_0363100012143961.city.json",
+    ],
+)
+def test_real_models_lod3_validates(shared_data, name, tmp_path):
+    from facadex.citymodel.facades import extract_facades
+    from facadex.citymodel.reader import load_city_model
+
+    model = load_city_model(shared_data / "cityjson" / name)
+    facades = extract_facades(model)
+    rng = np.random.default_rng(7)
+    ops = [o for f in facades for o in _grid_openings(f, rng)]
+    assert len(ops) > 5
+    suffix = ".city.jsonl" if name.endswith("jsonl") else ".city.json"
+    path = write_lod3(model, facades, ops, tmp_path / f"out{suffix}", provenance={"test": name})
+    errors = validate(path)
+    assert errors == [], [str(e) for e in errors[:5]]
+    back = load_city_model(path)
+    assert set(back.city_objects) == set(model.city_objects)
+    doc = json.loads(path.read_text()) if suffix == ".city.json" else None
+    if doc is not None:
+        n3 = sum(1 for o in doc["CityObjects"].values() for g in o.get("geometry", []) if g["lod"] == "3.0")
+        assert n3 == len({(r.object_id, r.geometry_index) for f in facades for r in f.surfaces})
+        won = sum(o.get("attributes", {}).get("facadex_window_count", 0) for o in doc["CityObjects"].values() if o["type"] == "Building")
+        assert 0.6 * sum(o.kind == "window" for o in ops) <= won <= sum(o.kind == "window" for o in ops)
+
+
+@pytest.mark.data
+def test_real_11_tile_adds_no_errors(shared_data):
+    """A CityJSON 1.1 3DBAG tile: the LOD3 geometries are valid, and the upgraded source
+    keeps exactly the errors it had (none of them added by the writer)."""
+    from facadex.citymodel.facades import extract_facades
+    from facadex.citymodel.reader import load_city_model
+
+    model = load_city_model(shared_data / "cityjson" / "cjdb_3dbag_v2021" / "5870_ext.jsonl")
+    facades = extract_facades(model)
+    rng = np.random.default_rng(3)
+    ops = [o for f in facades[:150] for o in _grid_openings(f, rng)]
+    doc = build_lod3_document(model, facades[:150], ops)
+    errors = validate(doc, schema=False)
+    assert errors == [], [str(e) for e in errors[:5]]
+    schema_errors = validate(doc, geometry=False)
+    # the source's own "BuildingZ" object (no "+": not CityJSON) is the only schema error
+    assert {e.message for e in schema_errors} == {"unknown city object type 'BuildingZ'"}
