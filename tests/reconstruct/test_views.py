@@ -175,3 +175,19 @@ def test_many_facades_and_panoramas_keep_their_ids():
     assert all(v.facade_id == f for f in ("A/0", "B/0") for v in sel.views(f))
     assert sel.views("A/0")[1].distance_m == pytest.approx(np.hypot(25.0, 10.0))
     assert sorted(sel.by_image()) == ["camA", "camB"]
+
+
+def test_min_elevation_hides_the_bottom_band():
+    facs = box_facades(BOX, "A")[:1]
+    tri, idx = box_triangles([BOX])
+    cams = [pano("c", [5.0, 0.0, 2.5])]
+    full = select_views(facs, cams, RayCaster(tri, idx), max_samples=100).views("A/0")[0]
+    # rows of samples at v = 0.5 and 1.5 m lie 5.1°–11.3° below the camera's horizon (10–11.2 m away)
+    cut = select_views(facs, cams, RayCaster(tri, idx), max_samples=100, min_elevation_deg=-5.0).views("A/0")[0]
+    assert full.visible_fraction == 1.0 and cut.visible_fraction == pytest.approx(0.75)
+    assert cut.angle_deg == full.angle_deg and cut.distance_m == full.distance_m
+    # a camera pitched 10° down sees the same points 10° higher in its own frame
+    pitched = PlacedPanorama(cams[0].record.__class__("c", Path("c.jpg"), 0.0, 0.0, 0.0, pitch_deg=-10.0),
+                             cams[0].position, 0.0, "camera_z_m")
+    down = select_views(facs, [pitched], None, max_samples=100, min_elevation_deg=-5.0).views("A/0")[0]
+    assert down.visible_fraction == 1.0

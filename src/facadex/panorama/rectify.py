@@ -269,12 +269,12 @@ def _smooth_field(fn, shape, step: int = 8) -> np.ndarray:
 def _crop_for(shape_hw, col, row, margin: int = 2):
     """Column indices (modulo width) and row slice of the source region that ``col, row`` touch."""
     H, W = shape_hw
-    c0 = int(np.floor(np.nanmin(col))) - margin
-    c1 = int(np.ceil(np.nanmax(col))) + margin
+    c0 = int(np.floor(np.min(col))) - margin
+    c1 = int(np.ceil(np.max(col))) + margin
     if c1 - c0 + 1 > W + 2 * margin:
         c1 = c0 + W + 2 * margin - 1
-    r0 = max(0, int(np.floor(np.nanmin(row))) - margin)
-    r1 = min(H - 1, int(np.ceil(np.nanmax(row))) + margin)
+    r0 = max(0, int(np.floor(np.min(row))) - margin)
+    r1 = min(H - 1, int(np.ceil(np.max(row))) + margin)
     return c0, c1, r0, r1
 
 

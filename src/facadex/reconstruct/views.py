@@ -227,6 +227,7 @@ def select_views(
     building_ids: Sequence[str] | None = None,
     sample_spacing_m: float = 1.0,
     max_samples: int = 32,
+    min_elevation_deg: float | None = None,
 ) -> ViewSelection:
     """Measure, score and choose the panoramas that see each façade best.
 
@@ -250,6 +251,10 @@ def select_views(
         otherwise every triangle blocks from 5 cm.
     sample_spacing_m, max_samples : float, int
         Visibility sample grid.
+    min_elevation_deg : float, optional
+        Samples seen below this elevation (camera frame) do not count as visible: the
+        panoramas' unusable bottom band (e.g. about -54° for the City of Amsterdam's car
+        mask, see :func:`facadex.panorama.validity.nadir_cutoff_el_rad`).
 
     Returns
     -------
@@ -286,7 +291,9 @@ def select_views(
 
     # per façade: candidates within reach, facing samples, reference sample
     pf, pp, pdist, pref = [], [], [], []
-    fronts: list[np.ndarray] = []  # per façade (Q_f, S_f) bool
+    fronts: list[np.ndarray] = []  # per façade (Q_f, S_f) bool: sample faces the camera
+    seeable: list[np.ndarray] = []  # ... and lies above min_elevation_deg
+    sin_min_el = None if min_elevation_deg is None else np.sin(np.radians(min_elevation_deg))
     first_pair = np.zeros(len(facs) + 1, dtype=np.int64)
     for fi, (f, smp, cand) in enumerate(zip(facs, samples, near)):
         cand = np.asarray(cand, dtype=np.int64)
@@ -296,10 +303,17 @@ def select_views(
             cand, dist = cand[keep], dist[keep]
         if cand.size == 0:
             fronts.append(np.zeros((0, smp.points.shape[0]), bool))
+            seeable.append(fronts[-1])
             first_pair[fi + 1] = first_pair[fi]
             continue
-        front = np.einsum("qsd,sd->qs", P[cand][:, None, :] - smp.points[None], smp.normals) > 0
+        to_pt = smp.points[None] - P[cand][:, None, :]  # (Q, S, 3) camera → sample
+        front = np.einsum("qsd,sd->qs", to_pt, smp.normals) < 0
         fronts.append(front)
+        if sin_min_el is None:
+            seeable.append(front)
+        else:  # elevation in each camera's own frame: z of R_cam_from_local · (X - C)
+            z_cam = np.einsum("qsd,qd->qs", to_pt, R[cand][:, :, 2])  # the camera's up axis in local
+            seeable.append(front & (z_cam >= sin_min_el * np.linalg.norm(to_pt, axis=2)))
         pf.append(np.full(cand.size, fi))
         pp.append(cand)
         pdist.append(dist)
@@ -341,7 +355,7 @@ def select_views(
             break
         done_upto = window
         stats["rounds"] += 1
-        visible[todo] = _visible_fractions(todo, pf, pp, first_pair, fronts, samples, P, raycaster, own_of_facade, stats)
+        visible[todo] = _visible_fractions(todo, pf, pp, first_pair, seeable, samples, P, raycaster, own_of_facade, stats)
         accepted += np.bincount(pf[todo[visible[todo] >= min_visible_fraction]], minlength=len(facs))
 
     score = np.where(np.isnan(visible), np.nan, visible * geom)
