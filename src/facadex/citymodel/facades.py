@@ -398,7 +398,7 @@ def _parity_votes(surf, geo, todo, triangles) -> np.ndarray:
     return votes
 
 
-def outward_signs(surf: BuildingSurfaces, geo: SurfaceGeometry, triangles=None) -> tuple[np.ndarray, np.ndarray]:
+def outward_signs(surf: BuildingSurfaces, geo: SurfaceGeometry, triangles=None, only=None) -> tuple[np.ndarray, np.ndarray]:
     """+1/−1 per surface: the factor that turns the file's ring normal into the outward one.
 
     Parameters
@@ -407,6 +407,9 @@ def outward_signs(surf: BuildingSurfaces, geo: SurfaceGeometry, triangles=None) 
     triangles : (tri, tri_surface), optional
         :func:`~facadex.citymodel.mesh.triangulate_surfaces` of the same surfaces, when
         already computed.
+    only : (S,) bool, optional
+        Surfaces whose sign is needed (the per-surface tests run on these only; the
+        others of untrusted shells keep +1).
 
     Returns
     -------
@@ -439,7 +442,7 @@ def outward_signs(surf: BuildingSurfaces, geo: SurfaceGeometry, triangles=None) 
     shell_sign = np.where(vol < 0, -1.0, 1.0)
     trusted = closed[surf.shell]
     sign[trusted] = shell_sign[surf.shell[trusted]]
-    todo = np.flatnonzero(~trusted & (geo.area > 0))
+    todo = np.flatnonzero(~trusted & (geo.area > 0) & (True if only is None else np.asarray(only, bool)))
     if len(todo):
         votes = _parity_votes(surf, geo, todo, triangles)
         sign[todo[votes < 0]] = -1.0
@@ -907,7 +910,7 @@ def _facades_of_building(model, building_id, geoms, vertices_local, welded, opts
     walls = np.flatnonzero(is_wall)
     if len(walls) == 0:
         return []
-    sign, _ = outward_signs(surf, geo)
+    sign, _ = outward_signs(surf, geo, only=is_wall)
     groups = _coplanar_groups(surf, geo, walls, sign, opts["cos_coplanar"], opts["plane_tol"])
     groups = _stack_merge(groups, surf, geo, sign, opts["cos_stack"], opts["stack_tol"], opts["plane_tol"])
     pieces = [p for p in (_make_piece(surf, geo, g, sign) for g in groups) if p is not None]
