@@ -104,44 +104,64 @@ def by_panorama(rows, pano) -> dict:
     return max(cands, key=lambda r: r["area_m2"])
 
 
-# ----------------------------------------------------------------------------- runs (module scope)
+# ----------------------------------------------------------------------------- runs
 
 
-@pytest.fixture(scope="module")
-def kattenburg(shared_data, tmp_path_factory):
-    d = amsterdam(shared_data)
-    tmp = tmp_path_factory.mktemp("kattenburg")
+def run_kattenburg(d: Path, tmp: Path, detector: str = DETECTOR):
+    """000063 + 000149 on the Kattenburg building, with a report."""
     table = write_table(d / "panoramas.csv", tmp / "panoramas.csv", [P063, P149])
     out = reconstruct(d / "kattenburg_0363100012143961.city.json", table, tmp / "out.city.json", images_dir=d,
-                      options=ReconstructOptions(detector=DETECTOR), report_dir=tmp / "report", workers=1)
+                      options=ReconstructOptions(detector=detector), report_dir=tmp / "report", workers=1)
     model = load_city_model(d / "kattenburg_0363100012143961.city.json")
     facades = {f.facade_id: f for f in extract_facades(model)}
     return out, facade_rows(out, KATTENBURG), facades
 
 
-@pytest.fixture(scope="module")
-def kattenburg_215(shared_data, tmp_path_factory):
-    d = amsterdam(shared_data)
-    tmp = tmp_path_factory.mktemp("kattenburg215")
+def run_kattenburg_215(d: Path, tmp: Path, detector: str = DETECTOR):
+    """000215 alone (68 m away: max_distance_m=80), one view per façade."""
     table = write_table(d / "panoramas.csv", tmp / "p215.csv", [P215], camera_z=True)
     out = reconstruct(d / "kattenburg_0363100012143961.city.json", table, tmp / "out.city.json", images_dir=d,
-                      options=ReconstructOptions(detector=DETECTOR, max_distance_m=80.0, max_views=1), workers=1)
+                      options=ReconstructOptions(detector=detector, max_distance_m=80.0, max_views=1), workers=1)
     return out, facade_rows(out, KATTENBURG)
 
 
-@pytest.fixture(scope="module")
-def dam(shared_data, tmp_path_factory):
-    d = amsterdam(shared_data)
-    tmp = tmp_path_factory.mktemp("dam")
+def run_dam(d: Path, tmp: Path, detector: str = DETECTOR):
+    """001622 against LOD1 blocks of the Royal Palace and Madame Tussauds (max_distance_m=100)."""
     outlines = json.loads((d / "facade_outlines.json").read_text())
     blocks = blocks_from_outlines(outlines, ground_z=1.0, buildings=["paleis", "tussauds"])
     model_path = tmp / "dam_blocks.city.json"
     model_path.write_text(json.dumps(blocks))
     table = write_table(d / "panoramas.csv", tmp / "p1622.csv", [P1622], camera_z=True)
     out = reconstruct(model_path, table, tmp / "out.city.json", images_dir=d,
-                      options=ReconstructOptions(detector=DETECTOR, max_distance_m=100.0), workers=1)
+                      options=ReconstructOptions(detector=detector, max_distance_m=100.0), workers=1)
     facades = {f.facade_id: f for f in extract_facades(load_city_model(model_path))}
     return out, facade_rows(out, "paleis"), facades, model_path, table
+
+
+def west_agreement(kattenburg_run, run_215):
+    """Cross-view agreement on the west façade: 000063 vs 000215, inside the façade outline."""
+    _, rows, facades = kattenburg_run
+    west = by_panorama(rows, P063)
+    far = {r["facade_id"]: r for r in run_215[1]}[west["facade_id"]]
+    a = [opening_from_dict(west["facade_id"], o) for o in west["openings"]]
+    b = [opening_from_dict(west["facade_id"], o) for o in far.get("openings", [])]
+    f = facades[west["facade_id"]]
+    return cross_view_agreement(a, b, region_uv=f.polygon_uv, facade_id=f.facade_id, view_a=P063, view_b=P215)
+
+
+@pytest.fixture(scope="module")
+def kattenburg(shared_data, tmp_path_factory):
+    return run_kattenburg(amsterdam(shared_data), tmp_path_factory.mktemp("kattenburg"))
+
+
+@pytest.fixture(scope="module")
+def kattenburg_215(shared_data, tmp_path_factory):
+    return run_kattenburg_215(amsterdam(shared_data), tmp_path_factory.mktemp("kattenburg215"))
+
+
+@pytest.fixture(scope="module")
+def dam(shared_data, tmp_path_factory):
+    return run_dam(amsterdam(shared_data), tmp_path_factory.mktemp("dam"))
 
 
 # ----------------------------------------------------------------------------- Kattenburg
@@ -250,6 +270,19 @@ def test_far_panoramas_are_rejected_by_view_selection(shared_data, tmp_path):
     assert len(job.rejections) == len(job.facades)
 
 
+def test_shipped_table_as_it_is(shared_data):
+    """Without a geoid grid the far panoramas have no elevation: left out with a note."""
+    d = amsterdam(shared_data)
+    from facadex.panorama.metadata import read_panorama_table
+
+    model = load_city_model(d / "kattenburg_0363100012143961.city.json")
+    job = prepare_job(model, read_panorama_table(d / "panoramas.csv", images_dir=d), ReconstructOptions(detector="classical"))
+    assert set(job.panoramas) == {P063, P149}
+    assert {c.image_id for views in job.views.values() for c in views} == {P063, P149}
+    notes = " ".join(job.notes)
+    assert P215 in notes and P1622 in notes
+
+
 # ----------------------------------------------------------------------------- cross-view agreement
 
 
@@ -261,14 +294,15 @@ def test_cross_view_agreement_on_the_west_facade(kattenburg, kattenburg_215):
     assert far["status"] == "done"
     (v,) = far["views"]
     assert v["panorama_id"] == P215 and 66.0 <= v["distance_m"] <= 70.0 and 50.0 <= v["angle_deg"] <= 66.0
-    a = [opening_from_dict(west["facade_id"], o) for o in west["openings"]]
-    b = [opening_from_dict(west["facade_id"], o) for o in far["openings"]]
-    f = facades[west["facade_id"]]
-    s = cross_view_agreement(a, b, region_uv=f.polygon_uv, facade_id=f.facade_id, view_a=P063, view_b=P215)
-    assert (s.n_a, s.n_b) == (len(a), len(b))
+    s = west_agreement(kattenburg, kattenburg_215)
+    assert (s.n_a, s.n_b) == (len(west["openings"]), len(far["openings"]))
     for x in (s.mask_iou, s.f1, s.precision, s.recall):
         assert 0.0 <= x <= 1.0
     assert s.area_a_m2 == pytest.approx(west["wwr"] * west["area_m2"], rel=0.1, abs=0.5)
+    f = facades[west["facade_id"]]
+    a = [opening_from_dict(f.facade_id, o) for o in west["openings"]]
+    errors = validate(kattenburg_215[0].city_model)
+    assert errors == [], [str(e) for e in errors[:10]]
     # a view agrees with itself
     same = cross_view_agreement(a, a, region_uv=f.polygon_uv)
     assert same.mask_iou == pytest.approx(1.0) and same.f1 == pytest.approx(1.0)
@@ -304,3 +338,69 @@ def test_dam_royal_palace_front_is_seen(dam):
         assert len(r["openings"]) >= 5
     errors = validate(out.city_model)
     assert errors == [], [str(e) for e in errors[:10]]
+
+
+# ----------------------------------------------------------------------------- the figures
+
+
+def _facade_table(rows, facades, only_done: bool = False) -> list[str]:
+    lines = ["| façade | normal | area m² | status | panorama | distance m | angle ° | visible | FRDS | windows | doors | WWR |",
+             "|---|---|---|---|---|---|---|---|---|---|---|---|"]
+    for r in rows:
+        if only_done and r["status"] != "done":
+            continue
+        n = horizontal_normal(facades[r["facade_id"]])
+        az = f"{np.degrees(np.arctan2(n[0], n[1])) % 360:.0f}°"
+        if r["status"] != "done":
+            lines.append(f"| {r['facade_id']} | {az} | {r['area_m2']:.0f} | {r['reason']} | | | | | | | | |")
+            continue
+        for k, v in enumerate(r["views"]):
+            tail = f"{r['n_windows']} | {r['n_doors']} | {r['wwr']:.3f}" if k == 0 else " | | "
+            frds = "–" if v["frds"] is None else f"{v['frds']:.3f}"
+            lines.append(f"| {r['facade_id']} | {az} | {r['area_m2']:.0f} | done | {v['panorama_id'][-6:]} | "
+                         f"{v['distance_m']:.1f} | {v['angle_deg']:.1f} | {v['visible_fraction']:.2f} | {frds} | {tail} |")
+    return lines
+
+
+def _timings(out) -> str:
+    s = out.summary
+    st = ", ".join(f"{k} {v:.2f}" for k, v in s["stage_seconds_total"].items())
+    return f"total {s['seconds']['total']:.1f} s (prepare {s['seconds']['prepare']:.2f} s; stages: {st})"
+
+
+def main(argv=None) -> None:
+    """Print the figures of docs/amsterdam.md: ``python -m tests.pipeline.test_amsterdam_e2e``."""
+    import argparse
+    import os
+    import tempfile
+
+    ap = argparse.ArgumentParser(description=main.__doc__)
+    ap.add_argument("--detector", default=DETECTOR)
+    ap.add_argument("--out", default=None, help="keep the outputs (and the reports) in this folder")
+    args = ap.parse_args(argv)
+    root = Path(os.environ.get("FACADEX_DATA", Path(__file__).resolve().parents[2].parent / "shared" / "data"))
+    d = root / "amsterdam"
+    base = Path(args.out) if args.out else Path(tempfile.mkdtemp(prefix="facadex-amsterdam-"))
+    for sub in ("kattenburg", "kattenburg215", "dam"):
+        (base / sub).mkdir(parents=True, exist_ok=True)
+    print(f"detector: {args.detector}; outputs in {base}\n")
+    k = run_kattenburg(d, base / "kattenburg", args.detector)
+    print("## Kattenburg, panoramas 000063 + 000149\n")
+    print("\n".join(_facade_table(k[1], k[2])))
+    print(f"\nvalidate: {len(validate(k[0].city_model))} errors; {_timings(k[0])}\n")
+    k215 = run_kattenburg_215(d, base / "kattenburg215", args.detector)
+    print("## Kattenburg, panorama 000215 alone (max distance 80 m)\n")
+    print("\n".join(_facade_table(k215[1], k[2], only_done=True)))
+    print(f"\nvalidate: {len(validate(k215[0].city_model))} errors; {_timings(k215[0])}\n")
+    s = west_agreement(k, k215)
+    print(f"agreement on {s.facade_id} ({s.view_a[-6:]} vs {s.view_b[-6:]}): n {s.n_a} vs {s.n_b}, "
+          f"mask IoU {s.mask_iou:.3f}, F1@0.5 {s.f1:.3f} (P {s.precision:.3f}, R {s.recall:.3f}, "
+          f"mean IoU {s.mean_iou:.3f}), opening area {s.area_a_m2:.1f} vs {s.area_b_m2:.1f} m²\n")
+    dm = run_dam(d, base / "dam", args.detector)
+    print("## Dam, panorama 001622 against LOD1 blocks (max distance 100 m)\n")
+    print("\n".join(_facade_table(dm[1], dm[2])))
+    print(f"\nvalidate: {len(validate(dm[0].city_model))} errors; {_timings(dm[0])}")
+
+
+if __name__ == "__main__":
+    main()
