@@ -173,3 +173,15 @@ def test_blocked_own_building_tolerance():
     assert rc.blocked(cams, targets, own_id=0).tolist() == [False, False, True, True, True]
     # without an own id, every triangle blocks from eps (5 cm)
     assert rc.blocked(cams, targets).tolist() == [False, True, True, True, True]
+
+
+def test_threads_and_chunks_do_not_change_results():
+    rng = np.random.default_rng(3)
+    tri, idx = city(rng)
+    n = 3000
+    o = np.column_stack([rng.uniform(-10, 100, n), rng.uniform(-10, 80, n), rng.uniform(0, 5, n)])
+    d = rng.normal(size=(n, 3))
+    ref = RayCaster(tri, idx).first_hit(o, d, 70.0)
+    other = RayCaster(tri, idx, chunk_rays=257, threads=2).first_hit(o, d, 70.0)
+    for a, b in zip(ref, other):
+        np.testing.assert_array_equal(a, b)

@@ -49,6 +49,10 @@ class RayCaster:
         extent of the scene.
     chunk_rays : int
         Rays processed together (bounds the memory of the candidate pairs).
+    threads : int
+        Chunks cast in parallel threads (numpy releases the GIL in much of the array
+        work). Only worth it on idle cores: on a busy 2-core machine 2 threads were slower
+        than 1. Results do not depend on it.
 
     Examples
     --------
@@ -59,7 +63,7 @@ class RayCaster:
     (5.0, 7, 0)
     """
 
-    def __init__(self, triangles, ids, *, cell_size_m: float | None = None, chunk_rays: int = 32768):
+    def __init__(self, triangles, ids, *, cell_size_m: float | None = None, chunk_rays: int = 32768, threads: int = 1):
         tri = np.asarray(triangles, dtype=np.float64)
         if tri.ndim != 3 or tri.shape[1:] != (3, 3):
             raise InputError(f"triangles must have shape (T, 3, 3); got {tri.shape}")
@@ -71,6 +75,7 @@ class RayCaster:
         self.triangles = tri
         self.ids = ids.astype(np.int64)
         self.chunk_rays = int(chunk_rays)
+        self.threads = max(1, int(threads))
         self._v0 = tri[:, 0].copy()
         self._e1 = tri[:, 1] - tri[:, 0]
         self._e2 = tri[:, 2] - tri[:, 0]
@@ -283,12 +288,21 @@ class RayCaster:
         best_tri = np.full(n, -1, dtype=np.int64)
         if self.n_triangles == 0 or n == 0:
             return best_t, best_tri
-        for s in range(0, n, self.chunk_rays):
+
+        def run(s):
             sl = slice(s, min(n, s + self.chunk_rays))
             ig = None if ignore is None else (ignore[0][sl], ignore[1][sl])
-            bt, btr = self._cast_chunk(o[sl], d[sl], tmin[sl], tmax[sl], ig, any_hit)
-            best_t[sl] = bt
-            best_tri[sl] = btr
+            best_t[sl], best_tri[sl] = self._cast_chunk(o[sl], d[sl], tmin[sl], tmax[sl], ig, any_hit)
+
+        starts = range(0, n, self.chunk_rays)
+        if self.threads > 1 and len(starts) > 1:
+            from concurrent.futures import ThreadPoolExecutor
+
+            with ThreadPoolExecutor(self.threads) as pool:  # numpy releases the GIL in the array work
+                list(pool.map(run, starts))
+        else:
+            for s in starts:
+                run(s)
         return best_t, best_tri
 
     def _cast_chunk(self, o, d, tmin, tmax, ignore, any_hit):
