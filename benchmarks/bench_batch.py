@@ -113,11 +113,12 @@ def main() -> None:
 
     base = rows[0]["wall"]
     print(f"{'backend':<52} {'wall s':>7} {'tasks/s':>8} {'speed-up':>8} "
-          f"{'sum task wall s':>15} {'sum task cpu s':>14}")
+          f"{'sum task wall s':>15} {'sum task cpu s':>14} {'cores used':>10}")
     for r in rows:
         print(f"{r['label']:<52} {r['wall']:7.2f} {r['rate']:8.1f} {base / r['wall']:7.2f}x "
-              f"{r['task_wall']:15.2f} {r['task_cpu']:14.2f}")
-    print("sum task wall > sum task cpu means the workers waited for a core (machine busy).")
+              f"{r['task_wall']:15.2f} {r['task_cpu']:14.2f} {r['task_cpu'] / r['wall']:10.2f}")
+    print("sum task wall > sum task cpu: the workers waited for a core (machine busy); "
+          "cores used = task CPU time / wall time (ideal: the number of workers).")
 
 
 if __name__ == "__main__":
