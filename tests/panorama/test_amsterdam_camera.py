@@ -384,6 +384,28 @@ def test_rectified_tower_is_straight_and_framed(scene, edges):
         assert len(m) > 60 and abs(np.median(m)) <= 0.25
 
 
+def test_view_selection_on_the_real_building(scene, shared_data):
+    from facadex.citymodel.mesh import building_triangles
+    from facadex.geometry.raycast import RayCaster
+    from facadex.panorama.metadata import read_panorama_table
+    from facadex.panorama.placement import place_panoramas
+    from facadex.reconstruct.views import select_views
+
+    table = read_panorama_table(shared_data / "amsterdam" / "panoramas.csv")
+    placed = place_panoramas(table.records, crs=scene.model.crs, origin=scene.model.origin, facades=scene.facades,
+                             skip_unplaceable=True)
+    assert {p.image_id[-6:] for p in placed} >= {"000063", "000149"}
+    mesh = building_triangles(scene.model)
+    sel = select_views(scene.facades, placed, RayCaster.from_building_mesh(mesh), building_ids=mesh.building_ids)
+    (v,) = sel.views(tower_facade(scene).facade_id)
+    assert v.image_id == PANO_ID
+    assert 9.0 < v.distance_m < 13.0 and v.visible_fraction >= 0.9
+    # a 30 m wall seen from 3.5 m NAP and 10 m away: the centre is 45° up, so the angle is large
+    assert 35.0 < v.angle_deg < 60.0 and 0.012 < v.m_per_px < 0.03
+    assert len(sel.chosen) + len(sel.rejections) == len(scene.facades)
+    assert all(r == "behind" or r.startswith(("occluded (", "too oblique (")) for r in sel.rejections.values())
+
+
 # ----------------------------------------------------------------------------- report
 
 
