@@ -454,8 +454,14 @@ class _FakeTerminal(io.StringIO):
         return True
 
 
-def test_rich_bar_on_a_terminal(tmp_path):
+def test_rich_bar_on_a_terminal(tmp_path, monkeypatch):
     from facadex.pipeline.progress import RichProgress, make_progress
+
+    # rich reads these: pin a plain colour terminal whatever the test machine has
+    monkeypatch.setenv("TERM", "xterm-256color")
+    monkeypatch.setenv("COLUMNS", "120")
+    for name in ("NO_COLOR", "FORCE_COLOR", "TTY_COMPATIBLE", "TTY_INTERACTIVE"):
+        monkeypatch.delenv(name, raising=False)
 
     out = _FakeTerminal()
     progress = make_progress(len(IDS), stream=out)
