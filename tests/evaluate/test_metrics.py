@@ -150,3 +150,21 @@ def test_evaluate_lod3_files_known_shift(tmp_path):
 def test_evaluate_files_errors(tmp_path):
     with pytest.raises(InputError):
         evaluate_files(tmp_path / "missing.json", tmp_path / "missing.json")
+
+
+def test_evaluate_cityjsonseq_files(tmp_path):
+    pytest.importorskip("facadex.citymodel.lod3")
+    from facadex.citymodel.lod3 import write_lod3
+    from facadex.synthetic.street import make_street
+
+    scene = make_street(12, 3, "modern")
+    truth = write_lod3(scene.model, list(scene.facades), list(scene.openings), tmp_path / "t.city.jsonl")
+    drop_doors = [o for o in scene.openings if o.kind == "window"]
+    pred = write_lod3(scene.model, list(scene.facades), drop_doors, tmp_path / "p.city.jsonl")
+    res = evaluate_files(truth, pred)
+    n_doors = sum(o.kind == "door" for o in scene.openings)
+    assert n_doors > 0
+    assert res.by_kind["door"].recall == 0.0 and res.by_kind["window"].f1 == 1.0
+    assert res.overall.fn == n_doors
+    # doors are not windows: the WWR is unchanged
+    assert res.wwr.max_abs_error < 1e-6
