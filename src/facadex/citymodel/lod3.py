@@ -111,7 +111,9 @@ def _surface(geom: dict, path: tuple[int, ...]):
     return node
 
 
-def _pieces_of(model: CityModel, facade: Facade) -> list[_Piece]:
+def _pieces_of(model: CityModel, facade: Facade, claimed: set) -> list[_Piece]:
+    """The façade's source surfaces in its (u, v) frame. A surface already claimed by an
+    earlier façade (or earlier in this one) is left out: each surface is cut once."""
     import shapely
     from shapely.geometry import Polygon
 
@@ -119,6 +121,10 @@ def _pieces_of(model: CityModel, facade: Facade) -> list[_Piece]:
     V = model.vertices_local
     for k, seg in enumerate(facade.segments):
         for ref in seg.surfaces:
+            key = (ref.object_id, ref.geometry_index, tuple(ref.path))
+            if key in claimed:
+                continue
+            claimed.add(key)
             obj = model.city_objects.get(ref.object_id)
             if obj is None:
                 raise CityModelError(f"façade {facade.facade_id}: object {ref.object_id!r} is not in the model")
@@ -459,7 +465,8 @@ def _container(root, path):
 def _repair_t_junctions(boundaries, depth, verts: _Vertices) -> None:
     """Insert every new vertex of the geometry that lies inside an edge into that edge
     (the ground under a door notch, neighbours of a split edge, a roof over a clipped
-    window), so that each edge is shared whole by its two surfaces."""
+    window), and every original vertex that lies inside an edge the writer made, so that
+    each edge is shared whole by its two surfaces."""
     from scipy.spatial import cKDTree
 
     rings = []
@@ -477,9 +484,9 @@ def _repair_t_junctions(boundaries, depth, verts: _Vertices) -> None:
         return
     lens = np.array([len(r) for r in rings])
     ids = np.concatenate([np.asarray(r, np.int64) for r in rings])
-    cand = np.unique(ids[ids >= verts.n_orig])
-    if len(cand) == 0:
+    if not (ids >= verts.n_orig).any():
         return
+    cand = np.unique(ids)
     C = verts.local(cand)
     tree = cKDTree(C)
     starts = np.concatenate([[0], np.cumsum(lens)[:-1]])
@@ -501,6 +508,9 @@ def _repair_t_junctions(boundaries, depth, verts: _Vertices) -> None:
     Le = L[e_idx]
     hit = (dist < ON_EDGE_M) & (t * Le > ON_EDGE_M) & ((1 - t) * Le > ON_EDGE_M)
     hit &= (cand[c_idx] != ids[e_idx]) & (cand[c_idx] != ids[nxt][e_idx])
+    # new vertices go into any edge; original vertices only into edges the writer made
+    new_edge = (ids >= verts.n_orig) | (ids[nxt] >= verts.n_orig)
+    hit &= (cand[c_idx] >= verts.n_orig) | new_edge[e_idx]
     if not hit.any():
         return
     inserts = defaultdict(list)
@@ -706,8 +716,9 @@ def build_lod3_document(
     placed_by_facade: dict[str, list[_Placed]] = {}
     dropped_by_facade: dict[str, int] = {}
     geom_pieces = defaultdict(list)  # (object_id, geometry_index) -> [(facade, piece)]
+    claimed: set = set()
     for fi, f in enumerate(facades):
-        pieces = _pieces_of(model, f)
+        pieces = _pieces_of(model, f, claimed)
         ops = [(fi, o) for o in grouped.get(f.facade_id, [])]
         try:
             placed, dropped = _place_openings(f, pieces, ops, opts)
