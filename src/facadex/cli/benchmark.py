@@ -18,7 +18,8 @@ def benchmark():
               help="Folder for the rendered inputs, the runs, accuracy.json and accuracy.md.")
 @click.option("--width", type=int, default=None, help="Panorama width (px) of the main table (default 2048).")
 @click.option("--must-hold-width", type=int, default=None,
-              help="Also render at this width for the Must-hold subset (full set: 4096; 0: off).")
+              help="Width of the extra Must-hold renderings (full set: 4096, with and without occluders; "
+                   "0: none).")
 @click.option("--detector", "detectors", multiple=True,
               help="Detectors to run (repeatable; default: oracle and default).")
 @click.option("--workers", type=int, default=1, show_default=True)
@@ -34,7 +35,8 @@ def accuracy(quick, out_dir, width, must_hold_width, detectors, workers):
     if width is not None:
         changes["width"] = width
     if must_hold_width is not None:
-        changes["must_hold_width"] = must_hold_width or None
+        changes["must_hold_passes"] = tuple(replace(p, width=must_hold_width) for p in bench.must_hold_passes
+                                            if must_hold_width > 0)
     if detectors:
         changes["detectors"] = tuple(detectors)
     if changes:

@@ -24,9 +24,12 @@ The **Must-hold subset** (issue 3): façades all of whose chosen views lie withi
 ``views``), and their openings scored with :func:`facadex.evaluate.metrics.evaluate_openings`
 against the scene's truth openings (the scene and the pipeline take their façades from the
 same model with the same extractor, so façade ids agree; :func:`subset_scores` checks it).
-With ``must_hold_width`` set, the streets are also rendered at that width (4096 px: the
-panorama size of the issue) for this subset alone, because a 2048 px panorama samples a
-façade 30 m away at only ``2048 / (2π · 30) ≈ 11`` px/m, coarser than the 20 px/m grid.
+The subset is scored on the main runs and on extra *Must-hold passes*
+(:class:`MustHoldPass`): the same streets rendered at 4096 px (the panorama size of the
+issue), because a 2048 px panorama samples a façade 30 m away at only
+``2048 / (2π · 30) ≈ 11`` px/m, coarser than the 20 px/m grid; and the same at 4096 px
+without occluders, which separates what the geometry costs from what trees and cars hide
+(the oracle reads the rendered truth, so an opening half behind a tree is half an opening).
 """
 
 from __future__ import annotations
@@ -50,6 +53,7 @@ __all__ = [
     "BenchmarkInputs",
     "BenchmarkResult",
     "BenchmarkSet",
+    "MustHoldPass",
     "PoseNoise",
     "RunScores",
     "StreetSpec",
@@ -70,22 +74,24 @@ __all__ = [
 class StreetSpec:
     """One procedural street of the set: ``make_street(seed, n_buildings, kind=kind)``.
 
-    ``max_cameras`` keeps only the first cameras along the street (smaller, faster sets).
+    ``max_cameras`` keeps only the first cameras along the street (smaller, faster sets);
+    ``occluder_density`` scales the trees, cars, poles and people (0: none).
     """
 
     kind: str
     seed: int
     n_buildings: int
     max_cameras: int | None = None
+    occluder_density: float = 1.0
 
     @property
     def label(self) -> str:
-        return f"{self.kind}{self.seed}"
+        return f"{self.kind}{self.seed}" + ("" if self.occluder_density == 1.0 else f"_occ{self.occluder_density:g}")
 
     def make_scene(self):
         from facadex.synthetic.street import make_street
 
-        scene = make_street(self.seed, self.n_buildings, kind=self.kind)
+        scene = make_street(self.seed, self.n_buildings, kind=self.kind, occluder_density=self.occluder_density)
         if self.max_cameras is not None:
             if self.max_cameras < 1:
                 raise InputError(f"max_cameras must be >= 1; got {self.max_cameras}")
@@ -121,6 +127,24 @@ REALISTIC = PoseNoise("GPS 1 m, heading 1°, height 0.5 m", gps_sigma_m=1.0, hea
 
 
 @dataclass(frozen=True)
+class MustHoldPass:
+    """An extra rendering of the streets, scored on the Must-hold subset only.
+
+    ``occluder_density`` replaces each street's own; ``camera_models`` are run with the
+    oracle detector at exact poses.
+    """
+
+    width: int
+    occluder_density: float = 1.0
+    camera_models: tuple[str, ...] = ("spherical", "paper")
+
+    @property
+    def label(self) -> str:
+        return f"{self.width} px" + (", no occluders" if self.occluder_density == 0 else
+                                     ("" if self.occluder_density == 1.0 else f", occluders ×{self.occluder_density:g}"))
+
+
+@dataclass(frozen=True)
 class BenchmarkSet:
     """Everything that fixes the benchmark (all of it goes into the result's ``config``).
 
@@ -138,9 +162,9 @@ class BenchmarkSet:
         by default: the scenes put cameras at ≥ 8 m).
     subset_distance_m, subset_angle_deg : float
         The Must-hold subset.
-    must_hold_width : int or None
-        Also render the streets at this width for the Must-hold subset (oracle, exact
-        poses, every camera model); None: only the main width.
+    must_hold_passes : tuple of MustHoldPass
+        Extra renderings of every street for the Must-hold subset alone (oracle, exact
+        poses).
     render_kwargs : mapping
         For :func:`facadex.synthetic.render.render_panorama` (sensor noise, JPEG).
     """
@@ -155,7 +179,7 @@ class BenchmarkSet:
     max_angle_deg: float = 70.0
     subset_distance_m: float = 30.0
     subset_angle_deg: float = 60.0
-    must_hold_width: int | None = 4096
+    must_hold_passes: tuple[MustHoldPass, ...] = ()
     render_kwargs: Mapping = field(default_factory=lambda: {"jpeg_quality": 90, "noise": 2.0})
 
     def __post_init__(self):
@@ -167,15 +191,15 @@ class BenchmarkSet:
     def as_dict(self) -> dict:
         d = asdict(self)
         d["render_kwargs"] = dict(self.render_kwargs)
+        d["must_hold_passes"] = [{**asdict(m), "label": m.label} for m in self.must_hold_passes]
         return d
 
 
-FULL_SET = BenchmarkSet(streets=(
-    StreetSpec("canal", 101, 8),
-    StreetSpec("modern", 202, 6),
-    StreetSpec("mixed", 303, 8),
-))
-QUICK_SET = BenchmarkSet(streets=(StreetSpec("mixed", 11, 6, max_cameras=3),), must_hold_width=None)
+FULL_SET = BenchmarkSet(
+    streets=(StreetSpec("canal", 101, 8), StreetSpec("modern", 202, 6), StreetSpec("mixed", 303, 8)),
+    must_hold_passes=(MustHoldPass(4096), MustHoldPass(4096, occluder_density=0.0, camera_models=("spherical",))),
+)
+QUICK_SET = BenchmarkSet(streets=(StreetSpec("mixed", 11, 6, max_cameras=3),))
 
 
 # ---------------------------------------------------------------------------------------
@@ -322,6 +346,7 @@ class SubsetScores:
     camera_model: str
     n_facades: int
     scores: PooledScores
+    label: str = ""
     corner_limit_m: float = 0.05
     iou_min: float = 0.95
 
@@ -437,12 +462,12 @@ def markdown_table(rows: Sequence[RunScores]) -> str:
 
 def markdown_must_hold(subsets: Sequence[SubsetScores]) -> str:
     """The Must-hold table: oracle detector, exact poses, façades within the limits."""
-    head = ("| panorama width | camera | façades | openings (truth / found / matched) | corner error median (m) "
+    head = ("| panoramas | camera | façades | openings (truth / found / matched) | corner error median (m) "
             "| corner error p95 (m) | mean matched IoU | recall | median ≤ 0.05 m and IoU ≥ 0.95 |")
     lines = [head, "|" + "---|" * (head.count("|") - 1)]
     for s in subsets:
         p = s.scores
-        lines.append(f"| {s.width} px | {s.camera_model} | {s.n_facades} | {p.n_truth} / {p.n_pred} / {p.tp} "
+        lines.append(f"| {s.label or f'{s.width} px'} | {s.camera_model} | {s.n_facades} | {p.n_truth} / {p.n_pred} / {p.tp} "
                      f"| {_f(p.corner_error_median_m)} | {_f(p.corner_error_p95_m)} | {_f(p.mean_iou, 4)} "
                      f"| {_f(p.recall)} | {'yes' if s.holds else 'no'} |")
     return "\n".join(lines)
@@ -553,43 +578,49 @@ def run_accuracy_benchmark(out_dir, bench: BenchmarkSet = FULL_SET, *, workers: 
         for detector in detectors:
             for camera in bench.camera_models:
                 for level in bench.noise:
-                    key = (detector, camera, level.name, bench.width)
+                    key = (detector, camera, level.name, 0)
                     runs.setdefault(key, []).append(run_one(street, scene, inputs, bench.width, detector, camera, level))
-        if bench.must_hold_width and bench.must_hold_width != bench.width and "oracle" in detectors:
-            inputs_mh = write_benchmark_inputs(scene, out_dir / "inputs" / f"{street.label}_w{bench.must_hold_width}",
-                                               width=bench.must_hold_width, noise=(EXACT,), seed=street.seed,
-                                               render_kwargs=bench.render_kwargs, progress=say)
-            for camera in bench.camera_models:
-                key = ("oracle", camera, EXACT.name, bench.must_hold_width)
-                runs.setdefault(key, []).append(run_one(street, scene, inputs_mh, bench.must_hold_width, "oracle",
-                                                        camera, EXACT))
+        if "oracle" not in detectors:
+            continue
+        for k, mh in enumerate(bench.must_hold_passes, start=1):
+            st = replace(street, occluder_density=mh.occluder_density)
+            sc = st.make_scene() if st != street else scene
+            inputs_mh = write_benchmark_inputs(sc, out_dir / "inputs" / f"{st.label}_w{mh.width}", width=mh.width,
+                                               noise=(EXACT,), seed=street.seed, render_kwargs=bench.render_kwargs,
+                                               progress=say)
+            for camera in mh.camera_models:
+                runs.setdefault(("oracle", camera, EXACT.name, k), []).append(
+                    run_one(st, sc, inputs_mh, mh.width, "oracle", camera, EXACT))
 
     rows = []
-    for (detector, camera, noise_name, width), items in runs.items():
-        if width != bench.width:
+    for (detector, camera, noise_name, pass_no), items in runs.items():
+        if pass_no != 0:
             continue
         frds = [float(v["frds"]) for it in items for vs in it["views"].values() for v in vs
                 if v.get("frds") is not None]
         n_b = sum(it["buildings"] for it in items)
         rows.append(RunScores(
-            detector, camera, noise_name, width, n_b, sum(it["failed"] for it in items),
+            detector, camera, noise_name, bench.width, n_b, sum(it["failed"] for it in items),
             sum(1 for it in items for vs in it["views"].values() if vs), pool_scores(it["eval"] for it in items),
             float(np.mean(frds)) if frds else float("nan"), len(frds),
             sum(it["wall"] for it in items) / max(n_b, 1), sum(it["cpu"] for it in items) / max(n_b, 1)))
     must = []
     exact_name = next(n.name for n in bench.noise if n.is_exact)
-    for (detector, camera, noise_name, width), items in runs.items():
+    for (detector, camera, noise_name, pass_no), items in runs.items():
         if detector != "oracle" or noise_name != exact_name:
             continue
+        mh = bench.must_hold_passes[pass_no - 1] if pass_no else None
+        width = mh.width if mh else bench.width
+        label = mh.label if mh else f"{bench.width} px (main runs)"
         evs, n_f = [], 0
         for it in items:
             ev, n = subset_scores(it["scene"], it["openings"], it["views"], bench.subset_distance_m,
                                   bench.subset_angle_deg)
             evs.append(ev)
             n_f += n
-        must.append(SubsetScores(width, camera, n_f, pool_scores(evs)))
-    must.sort(key=lambda s: (s.width, bench.camera_models.index(s.camera_model)))
-    oracle_exact = runs.get(("oracle", "spherical", exact_name, bench.width), [])
+        must.append((pass_no, SubsetScores(width, camera, n_f, pool_scores(evs), label)))
+    must = [s for _, s in sorted(must, key=lambda ps: (ps[0], ("spherical", "paper").index(ps[1].camera_model)))]
+    oracle_exact = runs.get(("oracle", "spherical", exact_name, 0), [])
     stats = _view_stats([it["views"] for it in oracle_exact], bench.subset_distance_m, bench.subset_angle_deg,
                         sum(it["buildings"] for it in oracle_exact))
     for r in rows:
