@@ -44,3 +44,9 @@ def test_seen_fraction_bounds():
     assert seen_fraction(r, rectangle_uv(1, 1, 3, 3)) == pytest.approx(1.0)
     assert seen_fraction(r, rectangle_uv(6, 1, 8, 3)) == pytest.approx(0.0)
     assert seen_fraction(r, rectangle_uv(4, 1, 6, 3)) == pytest.approx(0.5, abs=0.06)
+
+
+def test_iou_matrix_survives_invalid_polygons():
+    bow = Opening("b/0", "window", np.array([[0, 0], [1, 1], [1, 0], [0, 1]], float))  # self-crossing
+    m = iou_matrix([bow], [win(0, 0, 1, 1, "b")])
+    assert 0.0 < m[0, 0] <= 0.5

@@ -19,7 +19,7 @@ from shapely.geometry import Polygon
 
 from facadex.panorama.rectified import RectifiedFacade
 from facadex.reconstruct.opening import Opening, rectangle_uv
-from facadex.reconstruct.regularise import is_axis_rectangle
+from facadex.reconstruct.regularise import is_axis_rectangle, valid_polygon
 
 
 @dataclass(frozen=True)
@@ -34,14 +34,15 @@ class ViewOpenings:
 
 def iou_matrix(a: list[Opening], b: list[Opening]) -> np.ndarray:
     """Wall-plane IoU of every pair, shape ``(len(a), len(b))``."""
-    pa = [Polygon(o.polygon_uv) for o in a]
-    pb = [Polygon(o.polygon_uv) for o in b]
+    pa = [valid_polygon(o.polygon_uv) for o in a]
+    pb = [valid_polygon(o.polygon_uv) for o in b]
     m = np.zeros((len(pa), len(pb)))
     for i, p in enumerate(pa):
         for j, q in enumerate(pb):
             if p.intersects(q):
                 inter = p.intersection(q).area
-                m[i, j] = inter / (p.area + q.area - inter)
+                union = p.area + q.area - inter
+                m[i, j] = inter / union if union > 0 else 0.0
     return m
 
 

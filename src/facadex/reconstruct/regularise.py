@@ -40,6 +40,12 @@ class RegulariseOptions:
     min_area_m2: float = 0.09
 
 
+def valid_polygon(poly_uv: np.ndarray) -> Polygon:
+    """A valid shapely polygon (self-touching detector outlines are repaired, not fatal)."""
+    p = Polygon(poly_uv)
+    return p if p.is_valid else shapely.make_valid(p).buffer(0)
+
+
 def is_axis_rectangle(poly: np.ndarray, tol: float = 1e-6) -> bool:
     """True for a 4-vertex polygon whose edges are parallel to u and v."""
     if len(poly) != 4:
@@ -58,9 +64,7 @@ def _ccw(poly: np.ndarray) -> np.ndarray:
 
 def clip_to_wall(opening: Opening, wall: Polygon, min_inside_fraction: float) -> Opening | None:
     """The part of ``opening`` that lies on ``wall``; None when too little remains."""
-    poly = Polygon(opening.polygon_uv)
-    if not poly.is_valid:
-        poly = shapely.make_valid(poly).buffer(0)
+    poly = valid_polygon(opening.polygon_uv)
     if poly.area <= 0:
         return None
     inside = poly.intersection(wall)
@@ -152,10 +156,10 @@ def resolve_overlaps(openings: list[Opening], max_iou: float) -> list[Opening]:
     kept: list[Opening] = []
     for i in order:
         cand = openings[i]
-        pc = Polygon(cand.polygon_uv)
+        pc = valid_polygon(cand.polygon_uv)
         drop = False
         for j, k in enumerate(kept):
-            pk = Polygon(k.polygon_uv)
+            pk = valid_polygon(k.polygon_uv)
             inter = pc.intersection(pk).area
             if inter <= 0:
                 continue
@@ -164,7 +168,7 @@ def resolve_overlaps(openings: list[Opening], max_iou: float) -> list[Opening]:
                 break
             if is_axis_rectangle(cand.polygon_uv) and is_axis_rectangle(k.polygon_uv):
                 cand, kept[j] = _split_rectangles(cand, k)
-                pc = Polygon(cand.polygon_uv)
+                pc = valid_polygon(cand.polygon_uv)
         if not drop:
             kept.append(cand)
     return sorted(kept, key=lambda o: (o.bounds[1], o.bounds[0]))
