@@ -15,7 +15,6 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 from scipy.optimize import linear_sum_assignment
-from shapely.geometry import Polygon
 
 from facadex.panorama.rectified import RectifiedFacade
 from facadex.reconstruct.opening import Opening, rectangle_uv
