@@ -11,7 +11,8 @@ panorama (a random RGB image: the cost does not depend on the content), at 20 px
 * ``rectify_labels`` (nearest-neighbour label sampling);
 * the same 15 × 12 m façade seen across the panorama's 360° seam (heading 180°).
 
-Best and median of the runs are printed (the best is the cost on an idle machine).
+Printed: best and median wall time and the median CPU time of this process (close to an idle
+machine's wall time, the work being single-threaded).
 
 With the shared data present, also the Kattenburg tower façade (10.9 m × 30.4 m) from the
 real decoded Amsterdam panorama 000149, with the building's own mesh as occluder.
@@ -39,20 +40,26 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 
 
 class timed:
-    """Best and median wall time (ms) of ``repeat`` runs; the best is what an idle machine gives."""
+    """Best and median wall time and median CPU time (ms) of ``repeat`` runs.
+
+    On a busy machine the wall times inflate; the CPU time of this process is close to
+    what an idle machine's wall time would be (the work is single-threaded).
+    """
 
     def __init__(self, fn, repeat: int):
         fn()  # warm-up
-        out = []
+        wall, cpu = [], []
         for _ in range(repeat):
-            t = time.perf_counter()
+            t, c = time.perf_counter(), time.process_time()
             fn()
-            out.append(time.perf_counter() - t)
-        self.best = 1e3 * min(out)
-        self.median = 1e3 * statistics.median(out)
+            wall.append(time.perf_counter() - t)
+            cpu.append(time.process_time() - c)
+        self.best = 1e3 * min(wall)
+        self.median = 1e3 * statistics.median(wall)
+        self.cpu = 1e3 * statistics.median(cpu)
 
     def __format__(self, spec) -> str:
-        return f"best {self.best:6.1f} ms, median {self.median:6.1f} ms"
+        return f"wall best {self.best:6.1f} ms, median {self.median:6.1f} ms; CPU median {self.cpu:6.1f} ms"
 
 
 def flat_facade(y=15.0, width=15.0, height=12.0) -> Facade:
@@ -74,7 +81,7 @@ def main() -> None:
     f = flat_facade()
     cam = SphericalCamera.from_pose([0.0, 0.0, 0.0], 0.0, 0.0, 0.0, 8000)
     seam = SphericalCamera.from_pose([0.0, 0.0, 0.0], 180.0, 0.0, 0.0, 8000)
-    print(f"load average {os.getloadavg()[0]:.1f} on {os.cpu_count()} cores; best and median of {args.repeat} runs")
+    print(f"load average {os.getloadavg()[0]:.1f} on {os.cpu_count()} cores; {args.repeat} runs each")
     r = rectify_facade(f, image, cam)
     print(f"façade 15 m × 12 m at 20 px/m → {r.image.shape[1]} × {r.image.shape[0]} px, 8000-px panorama")
     print(f"  facade_sampling (mapping only):        {timed(lambda: facade_sampling(f, cam), args.repeat):}")
