@@ -91,6 +91,7 @@ class PreparedJob:
     mesh_building_ids: tuple[str, ...]
     panoramas: dict  # image_id -> PlacedPanorama
     native_widths: dict  # image_id -> int
+    decode_widths: dict  # image_id -> int, the width each panorama is decoded at
     views: dict  # facade_id -> list[ViewCandidate]
     rejections: dict  # facade_id -> reason
     report_dir: str | None = None
@@ -169,6 +170,13 @@ def prepare_job(model, table, options: ReconstructOptions, *, building_ids=None,
                              min_visible_fraction=options.min_visible_fraction,
                              max_views=options.max_views, widths=widths, px_per_m=options.px_per_m,
                              building_ids=mesh.building_ids)
+    # one decode width per panorama, the finest any façade that uses it needs: each worker
+    # then decodes a panorama once, whichever building asks first
+    decode_widths: dict[str, int] = {}
+    for cands in selection.chosen.values():
+        for c in cands:
+            w = decode_width(widths[c.image_id], c.m_per_px, options.px_per_m, options.decode_margin)
+            decode_widths[c.image_id] = max(w, decode_widths.get(c.image_id, 0))
     return PreparedJob(
         options=options,
         facades={f.facade_id: f for f in facades},
@@ -178,6 +186,7 @@ def prepare_job(model, table, options: ReconstructOptions, *, building_ids=None,
         mesh_building_ids=tuple(mesh.building_ids),
         panoramas={p.image_id: p for p in placed},
         native_widths=widths,
+        decode_widths=decode_widths,
         views={k: list(v) for k, v in selection.chosen.items()},
         rejections=dict(selection.rejections),
         report_dir=str(report_dir) if report_dir else None,
@@ -317,9 +326,7 @@ def _view_spherical(job, facade, cand, timer, t0, building_index):
 
     opts = job.options
     pano = job.panoramas[cand.image_id]
-    native = job.native_widths[cand.image_id]
-    width = decode_width(native, cand.m_per_px, opts.px_per_m, opts.decode_margin)
-    image, usable = _decoded(pano.record.image_path, width)
+    image, usable = _decoded(pano.record.image_path, job.decode_widths[cand.image_id])
     t0 = timer.add("decode", t0)
     cam = pano.camera(image.shape[1])
     rect = rectify_facade(facade, image, cam, px_per_m=opts.px_per_m, raycaster=_raycaster(job),
