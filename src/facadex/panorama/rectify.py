@@ -373,8 +373,15 @@ def rectify_facade(
         Usable pixels of the panorama (any resolution), sampled with nearest neighbour.
     min_px_per_m : float, optional
         Mask pixels where the panorama resolves fewer pixels per metre than this.
+    max_size_px : int
+        Longest side of the rectified image (see :func:`facade_grid`).
     panorama_id : str
         Stored in the result.
+    occlusion_step_m : float
+        Spacing of the occlusion rays on the façade (0.25 m: 5 px at 20 px/m).
+    occlusion_eps_m, self_tolerance_m : float
+        Tolerances before the façade point, for other buildings and for the façade's own
+        building (see ``facade_building_id``).
     sampling : FacadeSampling, optional
         Reuse a mapping computed by :func:`facade_sampling` for this camera and width.
 
