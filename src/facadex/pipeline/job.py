@@ -404,6 +404,8 @@ def process_building(building_id: str, job: PreparedJob) -> TaskOutcome:
     for fid in fids:
         facade = job.facades[fid]
         cands = job.views.get(fid) or []
+        if opts.camera_model == "paper":  # the paper's method: one panorama per façade
+            cands = cands[:1]
         if not cands:
             facades_out.append({"facade_id": fid, "status": "skipped",
                                 "reason": job.rejections.get(fid, "no usable view"),
