@@ -84,7 +84,7 @@ def test_matches_brute_force(cell):
     d[50:100, 1:] = 0.0  # along x, possibly on grid lines
     o[50:100, 1] = 20.0 * rng.integers(0, 4, 50)
     dist, ids, tris = rc.first_hit(o, d, 80.0)
-    best, arg = brute_force(tri, o, d, 80.0)
+    best, _ = brute_force(tri, o, d, 80.0)
     hit = np.isfinite(best)
     assert 0.1 < hit.mean() < 0.9  # the test exercises both cases
     np.testing.assert_array_equal(np.isfinite(dist), hit)
@@ -158,7 +158,7 @@ def test_empty_scene_and_bad_input():
 
 def test_blocked_own_building_tolerance():
     # an L-shaped building 0 (two boxes) and a building 1 just in front of part of its wall
-    tri, idx = box_triangles([[0, 10, 0, 10, 20, 10], [10, 4, 0, 14, 20, 10], [-6, 9.9, 0, -4, 9.95, 3]])
+    tri, _ = box_triangles([[0, 10, 0, 10, 20, 10], [10, 4, 0, 14, 20, 10], [-6, 9.9, 0, -4, 9.95, 3]])
     ids = np.array([0] * 24 + [1] * 12)
     rc = RayCaster(tri, ids)
     cam = np.array([5.0, 0.0, 2.0])

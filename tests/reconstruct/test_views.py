@@ -86,7 +86,6 @@ def test_ranking_and_max_views():
 
 def test_rejection_reasons():
     facs = box_facades(BOX, "A")  # 0 south, 1 east, 2 north, 3 west
-    wall = [4.0, 4.0, 0.0, 6.0, 5.0, 20.0]  # a tall narrow building B just south of A's south wall
     tri, idx = box_triangles([BOX, [-30, -30, 0, -29, -29, 40]])
     rc = RayCaster(tri, idx)
     # one camera, due south-west and low: sees the south wall (head-on-ish) and the west wall obliquely

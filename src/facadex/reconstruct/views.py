@@ -326,7 +326,6 @@ def select_views(
     pdist = np.concatenate(pdist)
     pref = np.concatenate(pref)
     n_front = np.concatenate([fr.sum(axis=1) for fr in fronts])
-    n_samp = np.diff(offsets)[pf]
     stats["pairs"] = int(pf.size)
 
     # geometry of every pair at once
