@@ -224,6 +224,22 @@ def _place_openings(facade: Facade, pieces: list[_Piece], openings: list, opts: 
     return placed, dropped
 
 
+def _open_touching_holes(poly) -> list:
+    """A hole that touches the outer ring (after the overlay grid) becomes a notch: the
+    ring is cut open there, so no ring of the output touches another."""
+    import shapely
+    from shapely.geometry import Polygon
+
+    holes = list(poly.interiors)
+    touching = [h for h in holes if h.distance(poly.exterior) < 2 * GRID_M]
+    if not touching:
+        return [poly]
+    keep = [h for h in holes if h not in touching]
+    base = Polygon(poly.exterior, keep)
+    cut = shapely.union_all([Polygon(h) for h in touching], grid_size=GRID_M)
+    return [q for q in _polygons(shapely.difference(base, cut, grid_size=GRID_M)) if q.area > 1e-9]
+
+
 def _thin(poly) -> bool:
     """Narrower than the weld distance (area / perimeter is half the width of a strip)."""
     return poly.area < 0.5 * WELD_M * poly.length
@@ -299,7 +315,7 @@ def _cut_pieces(pieces: list[_Piece], placed: list[_Placed]) -> list[_Placed]:
                 for q in _polygons(shapely.intersection(o.polygon, p.polygon, grid_size=GRID_M)):
                     if q.area > 1e-9:
                         parts.append([o.key, o.kind, q])
-            rest, parts = _absorb_slivers(rest, parts)
+            rest, parts = _absorb_slivers([q for w in rest for q in _open_touching_holes(w)], parts)
             if parts and not rest:
                 killers.update(k for k, _, _ in parts)
             p.walls, p.parts = rest, parts
@@ -321,7 +337,7 @@ class _Vertices:
         self.origin = origin
         self.orig = world
         self.tree = cKDTree(world - origin) if len(world) else None
-        self.new: list[np.ndarray] = []
+        self.new: list[tuple[float, float, float]] = []
         self.cells: dict[tuple[int, int, int], list[int]] = {}
 
     def index_many(self, pts_local: np.ndarray) -> list[int]:
@@ -337,20 +353,31 @@ class _Vertices:
     def index(self, p_local: np.ndarray) -> int:
         return self.index_many(p_local)[0]
 
+    _CELL = 8 * WELD_M
+
     def _index_new(self, p_local: np.ndarray) -> int:
-        c = np.floor(p_local / WELD_M).astype(np.int64)
-        best, best_d = -1, WELD_M
-        for dx in (-1, 0, 1):
-            for dy in (-1, 0, 1):
-                for dz in (-1, 0, 1):
+        x, y, z = (float(t) for t in p_local)
+        q = (x / self._CELL, y / self._CELL, z / self._CELL)
+        c = tuple(int(np.floor(t)) for t in q)
+        # the neighbour cells that the weld ball reaches (usually none)
+        lim = WELD_M / self._CELL
+        offs = []
+        for t, ci in zip(q, c):
+            f = t - ci
+            offs.append((0,) + ((-1,) if f < lim else ()) + ((1,) if f > 1 - lim else ()))
+        best, best_d2 = -1, WELD_M * WELD_M
+        for dx in offs[0]:
+            for dy in offs[1]:
+                for dz in offs[2]:
                     for j in self.cells.get((c[0] + dx, c[1] + dy, c[2] + dz), ()):
-                        dd = float(np.linalg.norm(self.new[j] - p_local))
-                        if dd <= best_d:
-                            best, best_d = j, dd
+                        px, py, pz = self.new[j]
+                        d2 = (px - x) ** 2 + (py - y) ** 2 + (pz - z) ** 2
+                        if d2 <= best_d2:
+                            best, best_d2 = j, d2
         if best >= 0:
             return len(self.orig) + best
-        self.new.append(np.asarray(p_local, dtype=np.float64))
-        self.cells.setdefault((int(c[0]), int(c[1]), int(c[2])), []).append(len(self.new) - 1)
+        self.new.append((x, y, z))
+        self.cells.setdefault(c, []).append(len(self.new) - 1)
         return len(self.orig) + len(self.new) - 1
 
     @property
@@ -462,11 +489,11 @@ def _container(root, path):
     return node
 
 
-def _repair_t_junctions(boundaries, depth, verts: _Vertices) -> None:
-    """Insert every new vertex of the geometry that lies inside an edge into that edge
-    (the ground under a door notch, neighbours of a split edge, a roof over a clipped
-    window), and every original vertex that lies inside an edge the writer made, so that
-    each edge is shared whole by its two surfaces."""
+def _repair_t_junctions(boundaries, depth, verts: _Vertices, source_ids: np.ndarray) -> None:
+    """Insert every vertex new to the geometry (not used by its source) that lies inside
+    an edge into that edge (the ground under a door notch, neighbours of a split edge, a
+    roof over a clipped window), and every other vertex that lies inside an edge the writer
+    made, so that each edge is shared whole by its two surfaces."""
     from scipy.spatial import cKDTree
 
     rings = []
@@ -484,7 +511,8 @@ def _repair_t_junctions(boundaries, depth, verts: _Vertices) -> None:
         return
     lens = np.array([len(r) for r in rings])
     ids = np.concatenate([np.asarray(r, np.int64) for r in rings])
-    if not (ids >= verts.n_orig).any():
+    fresh = ~np.isin(ids, source_ids)  # vertices the source geometry did not use
+    if not fresh.any():
         return
     cand = np.unique(ids)
     C = verts.local(cand)
@@ -509,8 +537,9 @@ def _repair_t_junctions(boundaries, depth, verts: _Vertices) -> None:
     hit = (dist < ON_EDGE_M) & (t * Le > ON_EDGE_M) & ((1 - t) * Le > ON_EDGE_M)
     hit &= (cand[c_idx] != ids[e_idx]) & (cand[c_idx] != ids[nxt][e_idx])
     # new vertices go into any edge; original vertices only into edges the writer made
-    new_edge = (ids >= verts.n_orig) | (ids[nxt] >= verts.n_orig)
-    hit &= (cand[c_idx] >= verts.n_orig) | new_edge[e_idx]
+    cand_fresh = ~np.isin(cand, source_ids)
+    new_edge = fresh | fresh[nxt]
+    hit &= cand_fresh[c_idx] | new_edge[e_idx]
     if not hit.any():
         return
     inserts = defaultdict(list)
@@ -587,7 +616,9 @@ def _lod3_geometry(source: dict, facade_pieces: list, lod: str, verts: _Vertices
     for s_obj in surfaces:
         if "children" in s_obj and not s_obj["children"]:
             del s_obj["children"]
-    _repair_t_junctions(g["boundaries"], depth, verts)
+    src_ids: list[int] = []
+    _collect(source["boundaries"], src_ids)
+    _repair_t_junctions(g["boundaries"], depth, verts, np.unique(np.asarray(src_ids, np.int64)))
     return g
 
 
