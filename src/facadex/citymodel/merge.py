@@ -38,7 +38,7 @@ Examples
 >>> m.city_objects["b"]["geometry"][0]["boundaries"]
 [[[3, 4, 5]]]
 >>> m.origin.tolist(), len(m.vertices)
-[[85200.0, 0.0, 0.0], 6]
+([85200.0, 0.0, 0.0], 6)
 """
 
 from __future__ import annotations
