@@ -548,7 +548,7 @@ class DaskBackend(Backend):
 
     def describe(self) -> str:
         where = "local cluster" if self.address == LOCAL_DASK else self.address
-        return f"dask {where} ({self.workers} threads)"
+        return f"dask {where} ({self.workers} thread{'s' if self.workers != 1 else ''})"
 
     def _connect(self):
         if self._client is not None:
