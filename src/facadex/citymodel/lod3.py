@@ -542,10 +542,16 @@ def _repair_t_junctions(boundaries, depth, verts: _Vertices, source_ids: np.ndar
     hit &= cand_fresh[c_idx] | new_edge[e_idx]
     if not hit.any():
         return
-    inserts = defaultdict(list)
-    for e, c, tt in zip(e_idx[hit], c_idx[hit], t[hit]):
-        inserts[int(e)].append((float(tt), int(cand[c])))
     ring_of = np.repeat(np.arange(len(rings)), lens)
+    # a vertex goes into one edge per ring: the nearest (thin source slivers have two)
+    nearest: dict[tuple[int, int], tuple[float, int, float]] = {}
+    for e, c, tt, dd in zip(e_idx[hit], c_idx[hit], t[hit], dist[hit]):
+        key = (int(ring_of[e]), int(c))
+        if key not in nearest or dd < nearest[key][0]:
+            nearest[key] = (float(dd), int(e), float(tt))
+    inserts = defaultdict(list)
+    for (_, c), (_, e, tt) in nearest.items():
+        inserts[e].append((tt, int(cand[c])))
     for r in sorted({int(ring_of[e]) for e in inserts}):
         new_ring = []
         for k in range(lens[r]):
