@@ -43,14 +43,26 @@ def test_rectangle_exact_pixel_edges():
 
 def test_two_touching_windows_become_two_rectangles():
     m = np.zeros((120, 200), bool)
-    m[20:60, 30:110] = True
-    pr = probs_from(m)
-    pr[1][20:60, 69:71] = 0.5  # a mullion: the mask merges, the probability dips
-    pr[0][20:60, 69:71] = 0.5
-    ds = sorted(probabilities_to_detections(pr, np.ones_like(m), M), key=lambda d: bounds(d)[0])
+    m[20:60, 30:68] = True
+    m[20:60, 72:110] = True
+    m[20:26, 68:72] = True  # a lintel joins them: one component
+    ds = sorted(probabilities_to_detections(probs_from(m), np.ones_like(m), M), key=lambda d: bounds(d)[0])
     assert len(ds) == 2
-    assert bounds(ds[0]) == (29.5, 19.5, 69.5, 59.5)
-    assert bounds(ds[1]) == (69.5, 19.5, 109.5, 59.5)
+    assert bounds(ds[0]) == (29.5, 19.5, 67.5, 59.5)  # the lintel stub is no part of either
+    assert bounds(ds[1]) == (71.5, 19.5, 109.5, 59.5)
+
+
+def test_glazing_bars_inside_a_window_do_not_split_it():
+    m = np.zeros((120, 200), bool)
+    m[20:80, 30:90] = True
+    pr = probs_from(m)
+    for c in (44, 59, 74):  # vertical bars: the probability dips but stays above 0.5
+        pr[1][20:80, c:c + 2], pr[0][20:80, c:c + 2] = 0.55, 0.45
+    pr[1][49:51, 30:90], pr[0][49:51, 30:90] = 0.3, 0.7  # a transom below the threshold: a hole
+    pr[1][49:51, 30:32], pr[0][49:51, 30:32] = 0.9, 0.1  # ... closed by the frame on both sides
+    pr[1][49:51, 88:90], pr[0][49:51, 88:90] = 0.9, 0.1
+    (d,) = probabilities_to_detections(pr, np.ones_like(m), M, cfg=PostprocessConfig(open_m=0))
+    assert bounds(d) == (29.5, 19.5, 89.5, 79.5)
 
 
 def test_stacked_windows_split_vertically_by_a_thin_bridge():

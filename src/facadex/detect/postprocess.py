@@ -10,10 +10,13 @@ rectified façade image, its validity mask and its pixel size. Output:
 2. **Components**, then **invalid areas**: a component whose pixels lie mostly
    (``> max_invalid_fraction``) under the invalid mask is dropped; the rest keep only
    their valid pixels, so no opening extends into what was not seen.
-3. **Touching neighbours split**: a component's column (row) profile of mean opening
-   probability is searched for a valley deeper than ``valley_ratio`` of the peaks on both
-   sides with at least ``min_part_m`` on each side; the component is cut there, and the
-   parts are searched again (a mullion between two windows that the mask merged).
+3. **Touching neighbours split**: holes are filled (panes, mullions and transoms inside an
+   opening stay one opening), then the component's column (row) fill profile is searched
+   for a neck narrower than ``valley_ratio`` of the peaks on both sides with at least
+   ``min_part_m`` on each side; the component is cut there and the parts are searched
+   again (two windows that the mask joined by a lintel, a sill or a thin bridge). Mild dips
+   of the probability above the threshold are *not* cut: on real façades they are the
+   glazing bars inside one window far more often than a gap between two.
 4. **Shape**: the robust rectangle of a part is the span of rows / columns whose fill
    reaches ``extent_fraction`` of the part's fullest row / column (a stray pixel does not
    move an edge). Edges are then refined to the strongest image-gradient line within
@@ -121,7 +124,7 @@ def _valley_cut(profile: np.ndarray, ratio: float, min_part: int) -> int | None:
 
 
 def split_component(support: np.ndarray, min_part: int, ratio: float, depth: int = 0) -> list[tuple[slice, slice]]:
-    """Recursively cut a (h, w) soft support map at profile valleys.
+    """Recursively cut a (h, w) support map (binary or soft) at profile valleys.
 
     Returns the parts as (row slice, column slice) windows of ``support``.
 
@@ -354,8 +357,8 @@ def probabilities_to_detections(probs: np.ndarray, valid: np.ndarray, m_per_px: 
         v = valid[sl]
         if (comp & ~v).sum() > cfg.max_invalid_fraction * comp.sum():
             continue
-        comp &= v
-        support = np.where(comp, p_open[sl], 0.0)
+        comp = ndimage.binary_fill_holes(comp & v)  # panes and mullions inside stay one opening
+        support = comp.astype(np.float32)
         for rs, cs in split_component(support, min_part, cfg.valley_ratio):
             part = comp[rs, cs]
             if part.sum() < 4:
