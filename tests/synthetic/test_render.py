@@ -275,3 +275,34 @@ def test_truth_layers_round_trip(tmp_path, box_render):
     assert np.array_equal(back.instance_ids, r.instance_ids) and np.array_equal(back.classes, r.classes)
     assert np.array_equal(back.depth, r.depth) and back.image_id == r.image_id
     assert np.allclose(back.camera.R_local_from_cam, r.camera.R_local_from_cam)
+
+
+def test_sun_shadows_fall_behind_the_building():
+    from facadex.synthetic.render import _ShadowMap, _compile
+
+    scene = make_box_scene((), width_m=10.0, height_m=8.0, depth_m=8.0, distance_m=10.0)
+    planes = _compile(scene)["planes"]
+    sun = np.array([0.0, -np.cos(np.radians(45)), np.sin(np.radians(45))])  # due south, 45° high
+    sm = _ShadowMap(scene, planes, sun)
+    z = scene.ground_z
+    # the building spans x 0..10, y 10..18: its shadow reaches 8 m north of its back wall
+    shade = sm.lit(np.array([[5.0, 19.0, z], [5.0, 25.0, z], [2.0, 21.0, z]]), sm.bias_for([0, 0, 1]))
+    lit = sm.lit(np.array([[5.0, 9.0, z], [5.0, 27.0, z], [-2.0, 20.0, z], [12.0, 20.0, z]]), sm.bias_for([0, 0, 1]))
+    assert np.all(shade == 0.0) and np.all(lit == 1.0)
+    # the sunny front wall does not shadow itself
+    front = np.array([[5.0, 10.0, z + 4.0], [1.0, 10.0, z + 7.5]])
+    assert np.all(sm.lit(front, sm.bias_for([0, -1.0, 0])) == 1.0)
+
+
+def test_shadows_change_the_look_not_the_truth():
+    from facadex.synthetic.render import _sky_params
+
+    seed = next(k for k in range(100) if _sky_params(np.random.default_rng(k))["direct"] > 0.6)
+    scene = make_street(5, 6, "modern")
+    spot = scene.cameras[0]
+    a = render_panorama(scene, spot.position, spot.heading_deg, width=512, seed=seed)
+    b = render_panorama(scene, spot.position, spot.heading_deg, width=512, seed=seed, shadows=False)
+    assert np.array_equal(a.instance_ids, b.instance_ids) and np.array_equal(a.depth, b.depth)
+    diff = a.rgb.astype(int).sum(axis=2) - b.rgb.astype(int).sum(axis=2)
+    assert np.mean(diff < -30) > 0.02  # a visible share of the image lies in shadow
+    assert np.all(diff <= 3)  # and nothing gets brighter

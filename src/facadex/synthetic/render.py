@@ -365,7 +365,7 @@ def _reflection_rgb(r: np.ndarray, sky: dict, seed: int) -> np.ndarray:
     return out
 
 
-def _shade_openings(scene, comp, fi, app, u, v, d, n, u_axis, v_axis, rgb, inst, cls, light, sky):
+def _shade_openings(scene, comp, fi, app, u, v, d, n, u_axis, v_axis, rgb, inst, cls, light, sky, unlit=None):
     """Colour opening pixels of one façade (in place) and fill the truth layers."""
     grid = comp["grids"].get(fi)
     if grid is None:
@@ -475,6 +475,8 @@ def _shade_openings(scene, comp, fi, app, u, v, d, n, u_axis, v_axis, rgb, inst,
                         inside_rgb = inside_rgb * 0.3 + cur[None] * 0.6
                     R = np.float32(app.reflectivity) * (0.35 + 0.65 * (1 - cosang[gg]) ** 3)[:, None].astype(np.float32)
                     c[glass_idx] = (inside_rgb * np.asarray(app.glass_rgb, np.float32)[None] * 1.6 * light) * (1 - R) + refl * R
+                    if unlit is not None:  # glass shows the interior and the sky: sun shadows do not darken it
+                        unlit[hit[grp[g[glass_idx]]]] = True
                 col[g] = c
             else:  # door
                 dcol = np.asarray(app.door_rgb, np.float32)
@@ -609,6 +611,128 @@ def _occluder_hits(o, c, D):
     return t, nb @ Rb.T
 
 
+class _ShadowMap:
+    """Sun shadows: an orthographic depth map seen from the sun, with 2×2 filtered lookups.
+
+    Sun-view coordinates ``x = p·e1``, ``y = p·e2`` and depth ``d = p·s`` (larger = nearer
+    the sun); every planar surface and occluder of the scene is rasterised keeping the
+    largest depth. A point is lit where nothing lies nearer the sun at its cell (beyond a
+    slope-scaled bias).
+    """
+
+    def __init__(self, scene: Scene, planes, sun: np.ndarray, cell_m: float = 0.05, max_px: int = 6000):
+        import cv2
+
+        s = np.asarray(sun, dtype=np.float64)
+        s = s / np.linalg.norm(s)
+        e1 = np.cross([0.0, 0.0, 1.0], s)
+        e1 = e1 / np.linalg.norm(e1) if np.linalg.norm(e1) > 1e-9 else np.array([1.0, 0.0, 0.0])
+        e2 = np.cross(s, e1)
+        self.s, self.e1, self.e2 = s, e1, e2
+        pts = [pl.corners3d for pl in planes] + [np.array(o.bounds()) for o in scene.occluders]
+        if not pts:
+            self.smap = None
+            return
+        P = np.vstack(pts)
+        x, y = P @ e1, P @ e2
+        self.x0, self.y0 = float(x.min() - 1.0), float(y.min() - 1.0)
+        ext = max(float(x.max() + 1.0 - self.x0), float(y.max() + 1.0 - self.y0))
+        self.cell = max(cell_m, ext / max_px)
+        w = int(np.ceil((x.max() + 1.0 - self.x0) / self.cell)) + 1
+        h = int(np.ceil((y.max() + 1.0 - self.y0) / self.cell)) + 1
+        smap = np.full((h, w), -np.inf, np.float32)
+        shift = 4
+
+        def fill(poly_xy, depth_fn):
+            px = (poly_xy[:, 0] - self.x0) / self.cell - 0.5
+            py = (poly_xy[:, 1] - self.y0) / self.cell - 0.5
+            c0, c1 = max(int(np.floor(px.min())), 0), min(int(np.ceil(px.max())) + 1, w)
+            r0, r1 = max(int(np.floor(py.min())), 0), min(int(np.ceil(py.max())) + 1, h)
+            if c1 <= c0 or r1 <= r0:
+                return
+            m = np.zeros((r1 - r0, c1 - c0), np.uint8)
+            q = np.round(np.stack([px - c0, py - r0], -1) * (1 << shift)).astype(np.int32)
+            cv2.fillPoly(m, [q], 1, lineType=cv2.LINE_8, shift=shift)
+            rr, cc = np.nonzero(m)
+            if len(rr) == 0:
+                return
+            xs = self.x0 + (cc + c0 + 0.5) * self.cell
+            ys = self.y0 + (rr + r0 + 0.5) * self.cell
+            d = depth_fn(xs, ys)
+            sub = smap[r0:r1, c0:c1]
+            sub[rr, cc] = np.maximum(sub[rr, cc], d.astype(np.float32))
+
+        for pl in planes:
+            ns = float(pl.n @ s)
+            if abs(ns) < 0.02:
+                continue
+            k = float(pl.n @ pl.o)
+            a1, a2 = float(pl.n @ e1), float(pl.n @ e2)
+            cxy = np.stack([pl.corners3d @ e1, pl.corners3d @ e2], -1)
+            fill(cxy, lambda xs, ys, k=k, a1=a1, a2=a2, ns=ns: (k - xs * a1 - ys * a2) / ns)
+        for o in scene.occluders:
+            c = o.center
+            if o.shape == "sphere":
+                cx, cy, cd, r = float(c @ e1), float(c @ e2), float(c @ s), o.radius
+                ang = np.linspace(0, 2 * np.pi, 24, endpoint=False)
+                ring = np.stack([cx + r * np.cos(ang), cy + r * np.sin(ang)], -1)
+                fill(ring, lambda xs, ys: cd + np.sqrt(np.maximum(r * r - (xs - cx) ** 2 - (ys - cy) ** 2, 0.0)))
+            elif o.shape == "cylinder":
+                b, t = c, c + [0.0, 0.0, o.height]
+                bxy, txy = np.array([b @ e1, b @ e2]), np.array([t @ e1, t @ e2])
+                ax = txy - bxy
+                L = float(np.linalg.norm(ax))
+                perp = np.array([-ax[1], ax[0]]) / L if L > 1e-9 else np.array([1.0, 0.0])
+                r = o.radius
+                ring = np.array([bxy + r * perp, txy + r * perp, txy - r * perp, bxy - r * perp])
+                db, dt = float(b @ s), float(t @ s)
+
+                def dfn(xs, ys, bxy=bxy, ax=ax, L=L, db=db, dt=dt, r=r):
+                    tt = np.clip(((xs - bxy[0]) * ax[0] + (ys - bxy[1]) * ax[1]) / max(L * L, 1e-12), 0, 1)
+                    return db + tt * (dt - db) + r
+
+                fill(ring, dfn)
+            else:
+                lo, hi = o.bounds()
+                yaw = np.radians(o.yaw_deg)
+                Rb = np.array([[np.cos(yaw), -np.sin(yaw), 0], [np.sin(yaw), np.cos(yaw), 0], [0, 0, 1.0]])
+                hs = np.asarray(o.half_size)
+                corners = np.array([[sx, sy, sz] for sx in (-1, 1) for sy in (-1, 1) for sz in (-1, 1)]) * hs @ Rb.T + c
+                cxy = np.stack([corners @ e1, corners @ e2], -1).astype(np.float32)
+                hull = cv2.convexHull(cxy).reshape(-1, 2).astype(np.float64)
+                dmax = float((corners @ s).max())
+                fill(hull, lambda xs, ys, dmax=dmax: np.full(len(xs), dmax))
+        self.smap = smap
+
+    def lit(self, pts: np.ndarray, bias) -> np.ndarray:
+        """Lit fraction in [0, 1] of each point ``(N, 3)`` (2×2 percentage-closer filter)."""
+        if self.smap is None:
+            return np.ones(len(pts), np.float32)
+        P = np.asarray(pts, np.float32)
+        e1, e2, sv = (np.asarray(a, np.float32) for a in (self.e1, self.e2, self.s))
+        inv = np.float32(1.0 / self.cell)
+        x = (P[:, 0] * e1[0] + P[:, 1] * e1[1] + P[:, 2] * e1[2] - np.float32(self.x0)) * inv - np.float32(0.5)
+        y = (P[:, 0] * e2[0] + P[:, 1] * e2[1] + P[:, 2] * e2[2] - np.float32(self.y0)) * inv - np.float32(0.5)
+        d = P[:, 0] * sv[0] + P[:, 1] * sv[1] + P[:, 2] * sv[2] + np.float32(bias)
+        h, w = self.smap.shape
+        xf = np.floor(x)
+        yf = np.floor(y)
+        fx = x - xf
+        fy = y - yf
+        xi0 = np.clip(xf.astype(np.int32), 0, w - 1)
+        xi1 = np.minimum(xi0 + 1, w - 1)
+        yi0 = np.clip(yf.astype(np.int32), 0, h - 1) * w
+        yi1 = np.minimum(yi0 + w, (h - 1) * w)
+        flat = self.smap.ravel()
+        top = (np.take(flat, yi0 + xi0) <= d) * (1 - fx) + (np.take(flat, yi0 + xi1) <= d) * fx
+        bot = (np.take(flat, yi1 + xi0) <= d) * (1 - fx) + (np.take(flat, yi1 + xi1) <= d) * fx
+        return (top * (1 - fy) + bot * fy).astype(np.float32)
+
+    def bias_for(self, normal) -> float:
+        c = abs(float(np.asarray(normal) @ self.s))
+        return 0.03 + 1.5 * self.cell * np.sqrt(max(1 - c * c, 0.0)) / max(c, 0.05)
+
+
 # ---------------------------------------------------------------------------------------
 # the renderer
 # ---------------------------------------------------------------------------------------
@@ -629,7 +753,10 @@ def _sky_params(rng) -> dict:
         "cloud_rgb": np.float32(rng.uniform(0.8, 0.97)) * np.ones(3, np.float32),
         "sun": sun,
         "sun_strength": np.float32(1.0 if kind == "clear" else 0.3),
-        "direct": float(rng.uniform(0.3, 0.55) if kind == "clear" else rng.uniform(0.05, 0.2)),
+        "direct": float(rng.uniform(0.6, 0.9) if kind == "clear" else rng.uniform(0.25, 0.4) if kind == "hazy"
+                        else rng.uniform(0.02, 0.1)),
+        "ambient": float(rng.uniform(0.45, 0.6) if kind == "clear" else rng.uniform(0.6, 0.7) if kind == "hazy"
+                         else rng.uniform(0.75, 0.85)),
         "seed": int(rng.integers(1 << 30)),
     }
 
@@ -648,6 +775,7 @@ def render_panorama(
     exposure: float = 1.0,
     noise: float = 0.0,
     image_id: str = "pano",
+    shadows: bool = True,
 ) -> RenderedPanorama:
     """Render one equirectangular panorama of ``scene`` and its per-pixel truth.
 
@@ -672,11 +800,15 @@ def render_panorama(
     noise : float
         Standard deviation of Gaussian sensor noise, in 8-bit levels.
     image_id : str
+    shadows : bool
+        Cast sun shadows (buildings, roofs, occluders) on façades, roofs and the ground
+        (only under a clear enough sky; they never change the truth layers).
 
     Returns
     -------
     RenderedPanorama
     """
+    shadows_on = bool(shadows)
     if width <= 0 or width % 2:
         raise InputError(f"width must be a positive even number; got {width}")
     if jpeg_quality is not None and not 1 <= int(jpeg_quality) <= 100:
@@ -784,7 +916,7 @@ def render_panorama(
             rr, cc, t, nrm = rr[m], cc[m], t[m], nrm[m]
             depth[rr, cc] = t
             ids[rr, cc] = len(planes) + 1  # occluder: no opening
-            lam = np.clip(nrm @ sun, 0, 1) * sky["direct"] + 0.65
+            lam = np.clip(nrm @ sun, 0, 1) * sky["direct"] + sky["ambient"]
             p = c + t[:, None] * D[m]
             tex = 0.85 + 0.3 * value_noise(p[:, 0] * 5 + p[:, 2] * 3, p[:, 1] * 5 - p[:, 2] * 2, 31)
             col = np.asarray(o.rgb, np.float32)[None] * (lam * tex)[:, None].astype(np.float32)
@@ -793,6 +925,7 @@ def render_panorama(
                 col = 0.75 * col + 0.25 * _sky_rgb(r, sky)
             rgb[rr, cc] = col
 
+    shadows = _ShadowMap(scene, planes, sun) if (shadows_on and sky["direct"] > 0.15) else None
     inst = np.zeros((H, W), np.int32)
     classes = np.zeros((H, W), np.uint8)
     flat_rgb = rgb.reshape(-1, 3)
@@ -811,10 +944,18 @@ def render_panorama(
             flat = rr * W + cc
             u = U[rr, cc]
             v = V[rr, cc]
-            light = np.float32(0.7 + sky["direct"] * max(0.0, float(pl.n @ sun)) + 0.05 * hash01(np.array([pi]), np.array([0]), scene.seed)[0])
+            ambient = sky["ambient"] + 0.05 * float(hash01(np.array([pi]), np.array([0]), scene.seed)[0])
+            direct = sky["direct"] * max(0.0, float(pl.n @ sun))
+            light = np.float32(ambient + direct)
+            sf = None  # per-pixel sun-shadow factor in [ambient/light, 1]
+            if shadows is not None and direct > 1e-3:
+                hits = c.astype(np.float32) + depth[rr, cc][:, None] * rays.dirs_at(rr, cc)
+                lit = shadows.lit(hits, shadows.bias_for(pl.n))
+                sf = (np.float32(ambient / (ambient + direct)) + np.float32(direct / (ambient + direct)) * lit)[:, None]
             if pl.kind == "roof":
                 roof = scene.roofs[pl.index]
-                flat_rgb[flat] = roof_rgb(roof.rgb, u, v, roof.seed, roof.tiled) * light
+                col = roof_rgb(roof.rgb, u, v, roof.seed, roof.tiled) * light
+                flat_rgb[flat] = col * sf if sf is not None else col
                 continue
             f = scene.facades[pl.index]
             app = scene.appearances.get(f.facade_id, FacadeAppearance())
@@ -850,7 +991,10 @@ def render_panorama(
             c_rgb = col
             c_inst = np.zeros(len(u), np.int32)
             c_cls = np.zeros(len(u), np.uint8)
-            _shade_openings(scene, comp, pl.index, app, u, v, d, pl.n, pl.a, pl.b, c_rgb, c_inst, c_cls, light, sky)
+            unlit = np.zeros(len(u), bool) if sf is not None else None
+            _shade_openings(scene, comp, pl.index, app, u, v, d, pl.n, pl.a, pl.b, c_rgb, c_inst, c_cls, light, sky, unlit)
+            if sf is not None:
+                c_rgb = np.where(unlit[:, None], c_rgb, c_rgb * sf)
             flat_rgb[flat] = c_rgb
             flat_inst[flat] = c_inst
             flat_cls[flat] = c_cls
@@ -863,7 +1007,13 @@ def render_panorama(
         x = np.float32(c[0]) + t * D[:, 0]
         y = np.float32(c[1]) + t * D[:, 1]
         col = _ground_rgb(scene, x, y, D, sky, scene.seed + 1, t, W)
-        col *= np.float32(0.75 + sky["direct"] * max(0.0, float(sun[2])))
+        amb, dirl = sky["ambient"] + 0.05, sky["direct"] * max(0.0, float(sun[2]))
+        if shadows is not None and dirl > 1e-3:
+            z = np.full(len(x), scene.ground_z, np.float32)
+            lit = shadows.lit(np.stack([x, y, z], -1), shadows.bias_for([0.0, 0.0, 1.0]))
+            col *= (np.float32(amb) + np.float32(dirl) * lit)[:, None]
+        else:
+            col *= np.float32(amb + dirl)
         flat_rgb[gr * W + gc] = col
     # sky: smooth, so shaded at a quarter of the resolution and interpolated
     sky_mask = ids == _ID_SKY
@@ -879,10 +1029,17 @@ def render_panorama(
         np.copyto(rgb, full, where=sky_mask[:, :, None])
 
     # camera: exposure, noise, mask, JPEG
-    img = rgb * np.float32(exposure * 255.0)
+    img = rgb
+    np.multiply(img, np.float32(exposure * 255.0), out=img)
     if noise > 0:
-        img += rng.standard_normal(size=img.shape, dtype=np.float32) * np.float32(noise)
-    out = np.clip(img + 0.5, 0, 255).astype(np.uint8)
+        nz = rng.standard_normal(size=img.shape, dtype=np.float32)
+        np.multiply(nz, np.float32(noise), out=nz)
+        np.add(img, nz, out=img)
+        del nz
+    np.add(img, np.float32(0.5), out=img)
+    np.clip(img, 0, 255, out=img)
+    out = img.astype(np.uint8)
+    del img, rgb
     if car_mask:
         az = (np.arange(W) / W - 0.5) * 2 * np.pi
         el_lim = np.radians(-62.0 + 10.0 * np.abs(np.cos(az)))  # longer car to the front and back
