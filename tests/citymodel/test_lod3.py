@@ -492,3 +492,76 @@ def test_real_11_tile_adds_no_errors(shared_data):
     schema_errors = validate(doc, geometry=False)
     # the source's own "BuildingZ" object (no "+": not CityJSON) is the only schema error
     assert {e.message for e in schema_errors} == {"unknown city object type 'BuildingZ'"}
+
+
+# --------------------------------------------------------------------------- more cases
+
+
+def test_door_on_sloping_ground_becomes_a_notch():
+    """The ground rises 0.3 m along the south wall; a door whose sill is 2 cm above the
+    ground *at the door* (but 0.2 m above the façade's lowest point) is a notch."""
+    model, facades = box_model()
+    model.vertices[[1, 2], 2] += 0.3  # (10, 0, 0) and (10, 8, 0) go up 0.3 m
+    south = _facade(model, "B/0", "B", [_segment(model, [SurfaceRef("B-0", 0, (0, 2))], (0, -1, 0))])
+    ops = [Opening("B/0", "door", rectangle_uv(6, 0.2, 7, 2.4)), Opening("B/0", "window", rectangle_uv(2, 0.5, 3, 1.5))]
+    doc = build_lod3_document(model, [south], ops)
+    assert validate(doc) == []
+    (g,) = _lod3(doc, "B-0")
+    V = _decoded(doc) - ORIGIN
+    ground = [rings for rings, so in _surfaces(g) if so and so["type"] == "GroundSurface"][0][0]
+    gz = {tuple(np.round(V[i][:2], 3)): V[i][2] for i in ground}
+    assert gz[(6.0, 0.0)] == pytest.approx(0.18, abs=1e-3) and gz[(7.0, 0.0)] == pytest.approx(0.21, abs=1e-3)
+    # the door reaches down to the ground: 1 m wide, from the sloping ground to 2.4 m
+    assert _opening_area(doc, g, "Door") == pytest.approx(2.4 - 0.195, abs=2e-3)
+    # the window stays a hole (the ground is untouched there)
+    assert (2.0, 0.0) not in gz
+    walls = [rings for rings, so in _surfaces(g) if so and so.get("children")]
+    assert [len(w) for w in walls] == [2]
+    # ground z = 0.03 x under a flat roof at 6 m: 8 m x (60 - 1.5) m²
+    assert _shell_volume(doc, g) == pytest.approx(8 * (60 - 1.5), abs=2e-3)
+
+
+@pytest.mark.parametrize(
+    "breakage, rule",
+    [
+        ("flip", "opening_orientation"),
+        ("no_hole", "opening_without_hole"),
+        ("drop_surface", "missing_opening_surface"),
+        ("off_plane", "opening_not_coplanar"),
+        ("outside", "opening_outside_parent"),
+        ("bad_type", "semantic_type"),
+        ("bad_lod", "lod"),
+    ],
+)
+def test_broken_writer_output_is_caught(breakage, rule):
+    model, facades = split_model()
+    doc = build_lod3_document(model, facades, [Opening("S/2", "window", rectangle_uv(2, 1, 4, 2.0))])
+    assert validate(doc) == []
+    g = _lod3(doc, "S")[0]
+    shell = g["boundaries"][0]
+    values = g["semantics"]["values"][0]
+    sems = g["semantics"]["surfaces"]
+    w = next(i for i, v in enumerate(values) if v is not None and sems[v]["type"] == "Window")
+    wall = next(i for i, rings in enumerate(shell) if len(rings) > 1)
+    if breakage == "flip":
+        shell[w][0].reverse()
+    elif breakage == "no_hole":
+        del shell[wall][1:]
+    elif breakage == "drop_surface":
+        del shell[w]
+        del values[w]
+    elif breakage in ("off_plane", "outside"):
+        shift = np.array([0, 300, 0]) if breakage == "off_plane" else np.array([-30000, 0, 0])
+        ids = []
+        for i in shell[w][0]:
+            doc["vertices"].append((np.asarray(doc["vertices"][i]) + shift).tolist())
+            ids.append(len(doc["vertices"]) - 1)
+        shell[w][0] = ids
+    elif breakage == "bad_type":
+        sems[values[w]]["type"] = "TrafficArea"
+    elif breakage == "bad_lod":
+        g["lod"] = "3.7"
+    errors = validate(doc)
+    named = [e for e in errors if e.rule == rule]
+    assert named, [str(e) for e in errors]
+    assert all(e.object_id == "S" for e in named)
