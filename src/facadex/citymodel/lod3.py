@@ -173,6 +173,32 @@ def _areal(geom):
     return polys[0] if len(polys) == 1 else MultiPolygon(polys)
 
 
+def _snap_vertices(geom, ref, tol: float):
+    """Move each vertex of a polygonal ``geom`` within ``tol`` of the lines ``ref`` onto
+    their nearest point (GEOS's snap only snaps to the reference's vertices; this snaps
+    to its segments, so an opening 1 mm from a wall edge or a neighbour lands on it)."""
+    import shapely
+    from shapely.geometry import MultiPolygon, Polygon
+
+    def ring(coords):
+        pts = shapely.points(np.asarray(coords)[:, :2])
+        d = shapely.distance(pts, ref)
+        close = d < tol
+        xy = np.asarray(coords)[:, :2].copy()
+        if close.any():
+            proj = shapely.line_interpolate_point(ref, shapely.line_locate_point(ref, pts[close]))
+            xy[close] = shapely.get_coordinates(proj)
+        return xy
+
+    out = []
+    for p in _polygons(geom):
+        q = Polygon(ring(p.exterior.coords), [ring(h.coords) for h in p.interiors])
+        out.extend(_polygons(shapely.make_valid(q)))
+    if not out:
+        return Polygon()
+    return out[0] if len(out) == 1 else MultiPolygon(out)
+
+
 @dataclass
 class _Placed:
     key: tuple[int, int]
@@ -209,7 +235,10 @@ def _place_openings(facade: Facade, pieces: list[_Piece], openings: list, opts: 
                 poly = shapely.union(poly, box(u0, ground - 1.0, u1, v0 + 1e-9), grid_size=GRID_M)
         clipped = _areal(shapely.intersection(poly, region, grid_size=GRID_M))
         if not clipped.is_empty:
-            snapped = _areal(shapely.make_valid(shapely.snap(clipped, edges, opts["snap_m"])))
+            near = [q.polygon.boundary for q in placed if q.polygon.distance(clipped) < opts["snap_m"]]
+            ref = shapely.union_all([edges, *near]) if near else edges
+            snapped = _snap_vertices(clipped, ref, opts["snap_m"])
+            snapped = _areal(shapely.make_valid(shapely.snap(snapped, ref, opts["snap_m"])))
             clipped = _areal(shapely.intersection(snapped, region, grid_size=GRID_M))
         taken = [q.polygon for q in placed if not clipped.is_empty and q.polygon.intersects(clipped)]
         if taken:
@@ -231,12 +260,17 @@ def _open_touching_holes(poly) -> list:
     from shapely.geometry import Polygon
 
     holes = list(poly.interiors)
-    touching = [h for h in holes if h.distance(poly.exterior) < 2 * GRID_M]
+    touching = [h for h in holes if h.distance(poly.exterior) < WELD_M]
     if not touching:
         return [poly]
     keep = [h for h in holes if h not in touching]
     base = Polygon(poly.exterior, keep)
-    cut = shapely.union_all([Polygon(h) for h in touching], grid_size=GRID_M)
+    # a hole closer than the weld distance is snapped onto the outer ring first (welding
+    # would make them touch anyway), then cut out
+    cut = shapely.union_all(
+        [_areal(shapely.make_valid(shapely.snap(Polygon(h), poly.exterior, WELD_M))) for h in touching],
+        grid_size=GRID_M,
+    )
     return [q for q in _polygons(shapely.difference(base, cut, grid_size=GRID_M)) if q.area > 1e-9]
 
 
@@ -879,18 +913,14 @@ def to_cityjsonseq_lines(doc: dict, model: CityModel) -> list[str]:
         used: list[int] = []
         for i in ids:
             for g in objects[i].get("geometry", []) or []:
-                if g.get("type") != "GeometryInstance":
-                    _collect(g.get("boundaries", []), used)
+                _collect(g.get("boundaries", []), used)  # a GeometryInstance: its anchor
         uniq = sorted(set(used))
         table = {v: k for k, v in enumerate(uniq)}
         feat_objects = {}
         for i in ids:
             o = dict(objects[i])
             if o.get("geometry"):
-                o["geometry"] = [
-                    {**g, "boundaries": _remap(g["boundaries"], table)} if g.get("type") != "GeometryInstance" else g
-                    for g in o["geometry"]
-                ]
+                o["geometry"] = [{**g, "boundaries": _remap(g["boundaries"], table)} for g in o["geometry"]]
             feat_objects[i] = o
         feature = {"type": "CityJSONFeature", "id": fid, "CityObjects": feat_objects, "vertices": [verts[v] for v in uniq]}
         lines.append(json.dumps(feature, separators=(",", ":")))

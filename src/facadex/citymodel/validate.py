@@ -884,9 +884,10 @@ def _opening_errors(f: _Flat, geo: _Geo, tol_m: float, err) -> None:
         O = geo.polygon_in(best, s)
         if not O.is_valid:
             continue  # invalid rings are reported by the ring/hole rules
-        walls = [w for w in (geo.polygon_in(best, c) for c in same_plane) if w.is_valid and not w.is_empty]
-        if not walls:
-            continue
+        walls = [geo.polygon_in(best, c) for c in same_plane]
+        if not walls or not all(w.is_valid for w in walls):
+            continue  # an invalid parent is reported by the ring/hole rules
+        walls = [w for w in walls if not w.is_empty]
         # wall pieces do not overlap each other: the overlap is the sum over pieces
         overlap = sum(O.intersection(w).area for w in walls if O.intersects(w))
         if overlap > max(tol_m * O.length, 1e-6):
