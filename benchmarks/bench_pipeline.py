@@ -1,0 +1,255 @@
+"""Tile-scale speed of ``reconstruct``: per-building time by stage, 1 vs 2 workers, Dask.
+
+Builds (or reuses) the synthetic tile of :mod:`benchmarks.make_tile` (default 26 streets ×
+8 buildings = 208 buildings, 2048-px panoramas, cached in ``--tile``), then runs the whole
+pipeline on it with the shipped detector (``default`` when
+``src/facadex/detect/models/facade_openings.onnx`` exists, else ``classical``; the
+output says which) in each configuration, every one in a fresh child process and with
+``resume=False``::
+
+    .venv/bin/python benchmarks/bench_pipeline.py [--tile /tmp/facadex-tile]
+        [--configs serial,pool2,dask2] [--detector auto] [--limit N] [--json OUT.json]
+
+Printed per configuration: seconds per building by stage — read (model + table), select
+(= prepare: façades, ray caster, placement, view selection), decode, rectify, detect,
+regularise, fuse, report, batch overhead (batch wall not spent in the stages: job load,
+result store, scheduling), write (LOD3 + tables + summary) — then wall s/building,
+buildings/s, the speed-up over ``serial``, peak RSS of the run's process (VmHWM), of
+its largest waited-for child (``RUSAGE_CHILDREN`` ru_maxrss) and of its workers (sampled
+from /proc: the largest one and the largest sum), and the load
+average (1 min) before and after: the machine is shared, so the figures are only as good
+as the load beside them. Stage seconds are summed over buildings (CPU-side work); with 2
+workers they overlap, so their sum exceeds the wall time.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import resource
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+HERE = Path(__file__).resolve().parent
+ROOT = HERE.parent
+SHIPPED_MODEL = ROOT / "src" / "facadex" / "detect" / "models" / "facade_openings.onnx"
+CONFIGS = {
+    "serial": {"workers": 1, "scheduler": None},
+    "pool2": {"workers": 2, "scheduler": None},
+    "dask2": {"workers": 2, "scheduler": "local-dask"},
+}
+STAGES = ("read", "select", "decode", "rectify", "detect", "regularise", "fuse", "report", "batch_overhead", "write")
+
+
+def pick_detector(spec: str) -> str:
+    """``auto``: the shipped model when present, else the classical fallback."""
+    if spec != "auto":
+        return spec
+    return "default" if SHIPPED_MODEL.is_file() else "classical"
+
+
+def _peak_rss_mb() -> dict:
+    hwm = None
+    with open("/proc/self/status") as fh:
+        for line in fh:
+            if line.startswith("VmHWM:"):
+                hwm = int(line.split()[1]) / 1024.0
+    children = resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss / 1024.0  # KiB on Linux
+    return {"self_mb": round(hwm or 0.0, 1), "children_mb": round(children, 1)}
+
+
+class DescendantRSS:
+    """Samples the resident memory of this process's descendants (pool and Dask workers).
+
+    ``RUSAGE_CHILDREN`` only sees children that were waited for, and a forkserver pool's
+    workers are the forkserver's children, so the workers are also sampled from /proc
+    every ``interval`` seconds: the largest single descendant and the largest sum.
+    """
+
+    def __init__(self, interval: float = 0.5):
+        import threading
+
+        self.interval = interval
+        self.max_one_mb = 0.0
+        self.max_sum_mb = 0.0
+        self._stop = threading.Event()
+        self._thread = threading.Thread(target=self._run, daemon=True)
+
+    @staticmethod
+    def _descendants(root: int) -> list[int]:
+        parent = {}
+        for d in os.listdir("/proc"):
+            if d.isdigit():
+                try:
+                    with open(f"/proc/{d}/stat") as fh:
+                        parent[int(d)] = int(fh.read().rsplit(")", 1)[1].split()[1])
+                except (OSError, ValueError, IndexError):
+                    pass
+        out, todo = [], [root]
+        while todo:
+            p = todo.pop()
+            kids = [c for c, pp in parent.items() if pp == p]
+            out += kids
+            todo += kids
+        return out
+
+    @staticmethod
+    def _rss_mb(pid: int) -> float:
+        try:
+            with open(f"/proc/{pid}/status") as fh:
+                for line in fh:
+                    if line.startswith("VmRSS:"):
+                        return int(line.split()[1]) / 1024.0
+        except OSError:
+            pass
+        return 0.0
+
+    def _run(self):
+        me = os.getpid()
+        while not self._stop.wait(self.interval):
+            rss = [self._rss_mb(p) for p in self._descendants(me)]
+            if rss:
+                self.max_one_mb = max(self.max_one_mb, max(rss))
+                self.max_sum_mb = max(self.max_sum_mb, sum(rss))
+
+    def __enter__(self):
+        self._thread.start()
+        return self
+
+    def __exit__(self, *exc):
+        self._stop.set()
+        self._thread.join()
+
+
+def run_one(tile: Path, config: str, detector: str, limit: int | None, work: Path) -> dict:
+    """One configuration in this process; the figures as a dict."""
+    import logging
+
+    from facadex.citymodel.reader import load_city_model
+    from facadex.panorama.metadata import read_panorama_table
+    from facadex.pipeline.job import ReconstructOptions
+    from facadex.pipeline.run import reconstruct
+
+    logging.getLogger("distributed").setLevel(logging.ERROR)
+    city, table = tile / "tile.city.json", tile / "panoramas.csv"
+    load_before = os.getloadavg()
+    t0 = time.perf_counter()
+    model = load_city_model(city)
+    read_panorama_table(table)
+    t_read = time.perf_counter() - t0
+    ids = None
+    if limit:
+        from facadex.citymodel.lod import building_ids
+
+        ids = list(building_ids(model))[:limit]
+    del model
+    cfg = CONFIGS[config]
+    t0 = time.perf_counter()
+    with DescendantRSS() as sampler:
+        out = reconstruct(city, table, work / "tile_lod3.city.json", options=ReconstructOptions(detector=detector),
+                          building_ids=ids, workers=cfg["workers"], scheduler=cfg["scheduler"], resume=False)
+    wall = time.perf_counter() - t0
+    s = out.summary
+    n = s["counts"]["buildings"]
+    stages = dict(s["stage_seconds_total"])
+    batch_wall = s["batch"]["wall_seconds"]
+    in_stages = sum(stages.values()) / cfg["workers"]
+    row = {
+        "config": config, "backend": s["batch"]["backend"], "detector": detector, "buildings": n,
+        "buildings_done": s["counts"]["buildings_done"], "facades": s["counts"]["facades"],
+        "openings": s["counts"]["openings"], "failed": s["batch"]["counts"]["failed"],
+        "wall_s": round(wall, 2), "batch_wall_s": round(batch_wall, 2),
+        "seconds_total": {"read": t_read, "select": s["seconds"]["prepare"],
+                          **{k: stages.get(k, 0.0) for k in ("decode", "rectify", "detect", "regularise", "fuse", "report")},
+                          "batch_overhead": max(0.0, batch_wall - in_stages) * cfg["workers"],
+                          "write": max(0.0, wall - s["seconds"]["prepare"] - batch_wall - t_read)},
+        "load_before": [round(x, 2) for x in load_before], "load_after": [round(x, 2) for x in os.getloadavg()],
+        "rss": {**_peak_rss_mb(), "worker_max_mb": round(sampler.max_one_mb, 1),
+                "workers_sum_mb": round(sampler.max_sum_mb, 1)},
+    }
+    row["per_building_s"] = {k: round(v / max(n, 1), 4) for k, v in row["seconds_total"].items()}
+    row["s_per_building"] = round(wall / max(n, 1), 4)
+    row["buildings_per_s"] = round(n / wall, 3) if wall > 0 else 0.0
+    return row
+
+
+def _child(args, config: str, detector: str) -> dict:
+    """Run one configuration in a fresh interpreter (own peak RSS, no caches shared)."""
+    with tempfile.TemporaryDirectory(prefix=f"facadex-bench-{config}-") as work:
+        cmd = [sys.executable, str(Path(__file__).resolve()), "--tile", str(args.tile), "--one", config,
+               "--detector", detector, "--work", work] + (["--limit", str(args.limit)] if args.limit else [])
+        proc = subprocess.run(cmd, capture_output=True, text=True, cwd=ROOT)
+        if proc.returncode != 0:
+            raise SystemExit(f"{config} failed:\n{proc.stderr[-3000:]}")
+        return json.loads(proc.stdout.strip().splitlines()[-1])
+
+
+def format_rows(rows: list[dict]) -> str:
+    base = next((r for r in rows if r["config"] == "serial"), None)
+    names = [r["config"] for r in rows]
+    lines = [f"{'s/building by stage':<22}" + "".join(f"{n:>12}" for n in names)]
+    for st in STAGES:
+        lines.append(f"  {st:<20}" + "".join(f"{r['per_building_s'][st]:>12.4f}" for r in rows))
+    lines.append(f"{'wall s/building':<22}" + "".join(f"{r['s_per_building']:>12.4f}" for r in rows))
+    lines.append(f"{'buildings/s':<22}" + "".join(f"{r['buildings_per_s']:>12.2f}" for r in rows))
+    if base:
+        lines.append(f"{'speed-up vs serial':<22}" + "".join(f"{base['wall_s'] / r['wall_s']:>12.2f}" for r in rows))
+    lines.append(f"{'wall s (run)':<22}" + "".join(f"{r['wall_s']:>12.1f}" for r in rows))
+    lines.append(f"{'peak RSS self MB':<22}" + "".join(f"{r['rss']['self_mb']:>12.0f}" for r in rows))
+    lines.append(f"{'peak RSS child MB':<22}" + "".join(f"{r['rss']['children_mb']:>12.0f}" for r in rows))
+    lines.append(f"{'peak RSS worker MB':<22}" + "".join(f"{r['rss']['worker_max_mb']:>12.0f}" for r in rows))
+    lines.append(f"{'peak RSS workers Σ MB':<22}" + "".join(f"{r['rss']['workers_sum_mb']:>12.0f}" for r in rows))
+    lines.append(f"{'load 1-min before':<22}" + "".join(f"{r['load_before'][0]:>12.2f}" for r in rows))
+    lines.append(f"{'load 1-min after':<22}" + "".join(f"{r['load_after'][0]:>12.2f}" for r in rows))
+    lines.append(f"{'done/buildings':<22}" + "".join(f"{str(r['buildings_done']) + '/' + str(r['buildings']):>12}" for r in rows))
+    lines.append(f"{'openings':<22}" + "".join(f"{r['openings']:>12}" for r in rows))
+    return "\n".join(lines)
+
+
+def main(argv=None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--tile", type=Path, default=Path("/tmp/facadex-tile"), help="tile folder (made if missing)")
+    parser.add_argument("--streets", type=int, default=26)
+    parser.add_argument("--buildings", type=int, default=8, help="buildings per street")
+    parser.add_argument("--width", type=int, default=2048)
+    parser.add_argument("--configs", default="serial,pool2,dask2", help=f"comma list of {', '.join(CONFIGS)}")
+    parser.add_argument("--detector", default="auto", help="auto (shipped model, else classical), or a detector spec")
+    parser.add_argument("--limit", type=int, default=None, help="only the first N buildings (quick runs)")
+    parser.add_argument("--json", type=Path, default=None, help="also write the figures here")
+    parser.add_argument("--one", choices=sorted(CONFIGS), help=argparse.SUPPRESS)
+    parser.add_argument("--work", type=Path, help=argparse.SUPPRESS)
+    args = parser.parse_args(argv)
+    detector = pick_detector(args.detector)
+    if args.one:
+        print(json.dumps(run_one(args.tile, args.one, detector, args.limit, args.work)))
+        return 0
+
+    sys.path.insert(0, str(HERE))
+    from make_tile import make_tile
+
+    tile = make_tile(args.tile, streets=args.streets, buildings=args.buildings, width=args.width,
+                     log=lambda m: print(m, file=sys.stderr, flush=True))
+    print(f"tile: {tile.n_buildings} buildings, {tile.n_panoramas} panoramas ({tile.folder}); detector: {detector}"
+          + ("" if detector == "default" else f" (shipped model {'absent' if not SHIPPED_MODEL.is_file() else 'present'})"))
+    print(f"machine: {os.cpu_count()} cores, load average {' '.join(f'{x:.2f}' for x in os.getloadavg())}")
+    rows = []
+    for config in [c.strip() for c in args.configs.split(",") if c.strip()]:
+        if config not in CONFIGS:
+            raise SystemExit(f"unknown config {config!r}; valid: {', '.join(CONFIGS)}")
+        rows.append(_child(args, config, detector))
+        r = rows[-1]
+        print(f"  {config}: {r['wall_s']:.1f} s, {r['backend']}, load {r['load_before'][0]:.2f} → {r['load_after'][0]:.2f}",
+              flush=True)
+    print(format_rows(rows))
+    if args.json:
+        args.json.write_text(json.dumps({"tile": {"buildings": tile.n_buildings, "panoramas": tile.n_panoramas},
+                                         "detector": detector, "rows": rows}, indent=1))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
