@@ -306,15 +306,19 @@ def make_street(
         lane_range = [min(lo, hi), max(lo, hi)]
         lane = rng.uniform(*lane_range)
     reverse = bool(rng.random() < 0.5)
-    x = float(rng.uniform(0.0, camera_spacing_m[0]))
+    x_start, x_end = -4.0, length + 4.0  # a little beyond the row, so short streets get views too
+    lo_sp, hi_sp = camera_spacing_m
+    if (x_end - x_start) / (0.5 * (lo_sp + hi_sp)) < 3.0:
+        lo_sp = hi_sp = (x_end - x_start) / 3.0
+    x = x_start + float(rng.uniform(0.0, lo_sp))
     k = 0
-    while x < length:
+    while x < x_end:
         y = float(np.clip(lane + rng.normal(0.0, 0.4), *lane_range))
         z = float(rng.uniform(2.2, 2.8))
         heading = (bearing_deg + (180.0 if reverse else 0.0) + rng.normal(0.0, 3.0)) % 360.0
         cameras.append(CameraSpot(_to_local([[x, y, z]], bearing_deg)[0] + shift, float(heading), f"cam{k:03d}"))
         k += 1
-        x += float(rng.uniform(*camera_spacing_m))
+        x += float(rng.uniform(lo_sp, hi_sp))
 
     # occluders on the pavements / quays
     occluders: list[Occluder] = []
