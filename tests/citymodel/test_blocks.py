@@ -275,3 +275,21 @@ def test_real_facade_outlines(shared_data):
     assert 3 <= len(east) <= 4  # voorgevel north and south of the stair block, and the block's front
     for f in east:
         assert cam[0] > f.centroid_local[0] + 80  # about 86-88 m in front
+
+
+def test_corner_footprint_matches_the_lod2_model(shared_data):
+    """Two façade quads of the Kattenburg tower, completed to a parallelogram, vs its LoD2 ground."""
+    from shapely.ops import unary_union
+
+    d = shared_data / "amsterdam"
+    src = json.loads((d / "facade_outlines.json").read_text())
+    fp = footprint_from_quads([np.asarray(q, float) for q in src["facades"]["pand_0363100012143961"].values()])
+    model = load_city_model_from_dict(json.loads((d / "kattenburg_0363100012143961.city.json").read_text()))
+    (obj,) = model.document["CityObjects"].values()
+    g = obj["geometry"][0]
+    kinds = [g["semantics"]["surfaces"][v]["type"] for v in g["semantics"]["values"]]
+    ground = unary_union([Polygon(model.vertices[s[0]][:, :2]) for s, k in zip(g["boundaries"], kinds)
+                          if k == "GroundSurface"])
+    assert ground.area == pytest.approx(138.7, abs=1.0)
+    assert fp.intersection(ground).area / fp.union(ground).area >= 0.95
+    assert fp.hausdorff_distance(ground) <= 1.0
