@@ -173,21 +173,45 @@ def _areal(geom):
     return polys[0] if len(polys) == 1 else MultiPolygon(polys)
 
 
+def _segments(lines) -> tuple[np.ndarray, np.ndarray]:
+    """Start and end points (K, 2) of every segment of a (multi)line geometry."""
+    import shapely
+
+    starts, ends = [], []
+    for part in shapely.get_parts(lines):
+        for ring in ([part] if part.geom_type in ("LineString", "LinearRing") else []):
+            c = np.asarray(ring.coords)[:, :2]
+            if len(c) >= 2:
+                starts.append(c[:-1])
+                ends.append(c[1:])
+    if not starts:
+        return np.zeros((0, 2)), np.zeros((0, 2))
+    return np.concatenate(starts), np.concatenate(ends)
+
+
 def _snap_vertices(geom, ref, tol: float):
-    """Move each vertex of a polygonal ``geom`` within ``tol`` of the lines ``ref`` onto
-    their nearest point (GEOS's snap only snaps to the reference's vertices; this snaps
-    to its segments, so an opening 1 mm from a wall edge or a neighbour lands on it)."""
+    """Move each vertex of a polygonal ``geom`` lying within ``tol`` of a segment of the
+    lines ``ref`` onto the nearest such segment (GEOS's snap only snaps to the reference's
+    vertices; this snaps to its segments, so an opening 1 mm from a wall edge or from a
+    neighbouring opening lands on it)."""
     import shapely
     from shapely.geometry import MultiPolygon, Polygon
 
+    A, B = _segments(ref)
+    if not len(A):
+        return geom
+
     def ring(coords):
-        pts = shapely.points(np.asarray(coords)[:, :2])
-        d = shapely.distance(pts, ref)
-        close = d < tol
         xy = np.asarray(coords)[:, :2].copy()
-        if close.any():
-            proj = shapely.line_interpolate_point(ref, shapely.line_locate_point(ref, pts[close]))
-            xy[close] = shapely.get_coordinates(proj)
+        ab = B - A
+        L2 = np.maximum((ab * ab).sum(axis=1), 1e-18)
+        t = np.clip(((xy[:, None, :] - A[None]) * ab[None]).sum(axis=2) / L2[None], 0.0, 1.0)
+        proj = A[None] + t[..., None] * ab[None]
+        d = np.linalg.norm(xy[:, None, :] - proj, axis=2)
+        j = np.argmin(d, axis=1)
+        dj = d[np.arange(len(xy)), j]
+        move = (dj < tol) & (dj > 0)
+        xy[move] = proj[np.arange(len(xy)), j][move]
         return xy
 
     out = []
@@ -236,8 +260,9 @@ def _place_openings(facade: Facade, pieces: list[_Piece], openings: list, opts: 
         clipped = _areal(shapely.intersection(poly, region, grid_size=GRID_M))
         if not clipped.is_empty:
             near = [q.polygon.boundary for q in placed if q.polygon.distance(clipped) < opts["snap_m"]]
-            ref = shapely.union_all([edges, *near]) if near else edges
-            snapped = _snap_vertices(clipped, ref, opts["snap_m"])
+            ref = shapely.union_all([edges, *near], grid_size=GRID_M) if near else edges
+            # collinear leftovers (a door's old bottom corner) would be pulled onto the edge
+            snapped = _snap_vertices(clipped.simplify(0.0), ref, opts["snap_m"])
             snapped = _areal(shapely.make_valid(shapely.snap(snapped, ref, opts["snap_m"])))
             clipped = _areal(shapely.intersection(snapped, region, grid_size=GRID_M))
         taken = [q.polygon for q in placed if not clipped.is_empty and q.polygon.intersects(clipped)]
