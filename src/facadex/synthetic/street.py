@@ -306,11 +306,13 @@ def make_street(
         lane_range = [min(lo, hi), max(lo, hi)]
         lane = rng.uniform(*lane_range)
     reverse = bool(rng.random() < 0.5)
-    x_start, x_end = -4.0, length + 4.0  # a little beyond the row, so short streets get views too
+    x_start, x_end = 0.0, length
     lo_sp, hi_sp = camera_spacing_m
-    if (x_end - x_start) / (0.5 * (lo_sp + hi_sp)) < 3.0:
+    x = float(rng.uniform(0.0, lo_sp))
+    if x >= length or length < 1.5 * lo_sp:  # a short row: three spots spread a little beyond it
+        x_start, x_end = -4.0, length + 4.0
         lo_sp = hi_sp = (x_end - x_start) / 3.0
-    x = x_start + float(rng.uniform(0.0, lo_sp))
+        x = x_start + 0.5 * lo_sp
     k = 0
     while x < x_end:
         y = float(np.clip(lane + rng.normal(0.0, 0.4), *lane_range))
