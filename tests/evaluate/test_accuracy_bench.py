@@ -165,9 +165,15 @@ def tiny(tmp_path_factory):
     return bench, run_accuracy_benchmark(out, bench), out
 
 
+def _subsets(res):
+    floor, exact, paper = res.must_hold
+    assert floor.label.startswith("truth rasterised at 20 px/m") and exact.label == paper.label == "4096 px (main runs)"
+    return floor, exact, paper
+
+
 def test_tiny_run_must_hold_with_the_exact_camera(tiny):
     bench, res, out = tiny
-    exact, paper = res.must_hold
+    floor, exact, paper = _subsets(res)
     assert (exact.camera_model, paper.camera_model) == ("spherical", "paper")
     assert exact.n_facades == paper.n_facades >= 3
     s = exact.scores
@@ -176,12 +182,16 @@ def test_tiny_run_must_hold_with_the_exact_camera(tiny):
     assert 0.005 <= s.corner_error_median_m <= 0.05
     assert 0.95 <= s.mean_iou <= 0.995
     assert exact.holds
-    assert (out / "accuracy.md").read_text().count("| yes |") == 1
+    # a perfect detector on the 20 px/m grid: all found, IoU a little above the pipeline's
+    f = floor.scores
+    assert f.n_truth == s.n_truth and f.recall == 1.0 and f.corner_error_median_m <= 0.025
+    assert s.mean_iou - 0.03 <= f.mean_iou <= 0.995
+    assert (out / "accuracy.md").read_text().count("| yes |") == 2
 
 
 def test_tiny_run_paper_camera_is_worse_by_a_margin(tiny):
     bench, res, out = tiny
-    exact, paper = res.must_hold
+    floor, exact, paper = _subsets(res)
     e, p = exact.scores, paper.scores
     # the paper's affine camera shifts openings by decimetres at 11-15 m and 17-45 degrees
     assert p.corner_error_median_m >= max(0.15, 4 * e.corner_error_median_m)
@@ -202,8 +212,8 @@ def test_tiny_run_table_rows_and_timings(tiny):
     assert math.isnan(by_cam["paper"].frds_mean)
     assert 0 < sph.cpu_seconds_per_building < 30 and 0 < sph.seconds_per_building < 60
     # the file-level evaluation (truth LOD3 vs written LOD3) agrees with the subset's (openings)
-    sub = res.must_hold[0].scores
+    sub = res.must_hold[1].scores
     assert sph.scores.tp == sub.tp and sph.scores.mean_iou == pytest.approx(sub.mean_iou, abs=2e-3)
-    assert res.view_stats["n_facades_subset"] == res.must_hold[0].n_facades
+    assert res.view_stats["n_facades_subset"] == res.must_hold[1].n_facades
     doc = (out / "accuracy.json").read_text()
     assert '"must_hold"' in doc and "NaN" not in doc

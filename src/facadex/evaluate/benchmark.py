@@ -44,6 +44,7 @@ from typing import Callable, Iterable, Mapping, Sequence
 import numpy as np
 
 from facadex.errors import DetectorError, InputError
+from facadex.reconstruct.opening import Opening
 
 __all__ = [
     "EXACT",
@@ -63,6 +64,7 @@ __all__ = [
     "read_run_results",
     "run_accuracy_benchmark",
     "subset_scores",
+    "truth_on_grid",
     "write_benchmark_inputs",
 ]
 
@@ -261,8 +263,8 @@ def write_benchmark_inputs(scene, folder, *, width: int, noise: Sequence[PoseNoi
 # ---------------------------------------------------------------------------------------
 # scoring helpers
 # ---------------------------------------------------------------------------------------
-def read_run_results(work_dir) -> tuple[list, dict[str, list[dict]]]:
-    """Predicted openings and the chosen views of every façade of a finished run.
+def read_run_results(work_dir) -> tuple[list, dict[str, list[dict]], int]:
+    """Predicted openings, the views used and the views lost of every façade of a finished run.
 
     Parameters
     ----------
@@ -274,19 +276,23 @@ def read_run_results(work_dir) -> tuple[list, dict[str, list[dict]]]:
     openings : list of Opening
         In the pipeline's façade frames (``facade_id`` as the pipeline names them).
     views : dict facade_id → list of view dicts
-        ``distance_m``, ``angle_deg``, ``frds`` (exact camera), … as recorded per view;
-        façades skipped by view selection have an empty list.
+        ``distance_m``, ``angle_deg``, ``frds`` (exact camera), … as recorded per view
+        that gave openings; façades skipped by view selection have an empty list.
+    n_view_errors : int
+        Views that raised (recorded with an ``error`` instead of the view's figures).
     """
     from facadex.pipeline.job import opening_from_dict
     from facadex.pipeline.store import ResultStore
 
     store = ResultStore(Path(work_dir) / "results")
-    openings, views = [], {}
+    openings, views, n_errors = [], {}, 0
     for oc in store.iter_outcomes():
         for f in (oc.payload or {}).get("facades", []):
-            views[f["facade_id"]] = list(f.get("views") or [])
+            rows = list(f.get("views") or [])
+            views[f["facade_id"]] = [v for v in rows if "error" not in v]
+            n_errors += len(rows) - len(views[f["facade_id"]])
             openings += [opening_from_dict(f["facade_id"], d) for d in f.get("openings", [])]
-    return openings, views
+    return openings, views, n_errors
 
 
 def facades_within(views: Mapping[str, Sequence[Mapping]], max_distance_m: float, max_angle_deg: float) -> set[str]:
@@ -356,8 +362,12 @@ class SubsetScores:
         return bool(s.corner_error_median_m <= self.corner_limit_m and s.mean_iou >= self.iou_min)
 
 
-def subset_scores(scene, openings, views, max_distance_m: float, max_angle_deg: float):
+def subset_scores(scene, openings, views, max_distance_m: float, max_angle_deg: float, *, keep=None):
     """Score the façades of :func:`facades_within` against the scene's truth openings.
+
+    ``keep`` (a set of façade ids) replaces the selection by ``views``: the benchmark
+    scores the paper camera on the façades the exact camera's run selected, so that both
+    rows count the same façades (the paper's method uses one view per façade, ours two).
 
     Returns ``(EvaluationResult, n_facades)``. Raises :class:`InputError` when a façade of
     the run is unknown to the scene (the two façade extractions disagree: the subset would
@@ -370,11 +380,45 @@ def subset_scores(scene, openings, views, max_distance_m: float, max_angle_deg: 
     if unknown:
         raise InputError(f"{len(unknown)} façade id(s) of the run are not in the scene (e.g. {unknown[0]}); "
                          "the pipeline and the scene extracted different façades")
-    keep = facades_within(views, max_distance_m, max_angle_deg)
+    if keep is None:
+        keep = facades_within(views, max_distance_m, max_angle_deg)
     truth = [o for o in scene.openings if o.facade_id in keep]
     pred = [o for o in openings if o.facade_id in keep]
     areas = {fid: a for fid, a in scene.facade_areas().items() if fid in keep}
     return evaluate_openings(truth, pred, areas), len(keep)
+
+
+def truth_on_grid(scene, facade_ids, px_per_m: float) -> tuple[list, list]:
+    """The truth openings of ``facade_ids`` and the same rasterised on the rectified grid.
+
+    Every vertex moves to the nearest pixel edge of the façade's rectified grid
+    (``u = u_min + k / px_per_m``, ``v = v_max - k / px_per_m``): what a perfect per-pixel
+    detector at ``px_per_m`` returns. Scoring the second list against the first gives the
+    resolution floor of the IoU and corner error.
+
+    >>> from types import SimpleNamespace as NS
+    >>> from facadex.reconstruct.opening import rectangle_uv
+    >>> f = NS(facade_id="f", u_range=(0.0, 10.0), v_range=(0.0, 8.0))
+    >>> sc = NS(facades=[f], openings=[Opening("f", "window", rectangle_uv(1.01, 2.03, 2.26, 3.5))])
+    >>> truth, grid = truth_on_grid(sc, {"f"}, 20.0)
+    >>> np.round(grid[0].bounds, 3).tolist()
+    [1.0, 2.05, 2.25, 3.5]
+    """
+    from dataclasses import replace as _replace
+
+    fac = {f.facade_id: f for f in scene.facades}
+    truth, snapped = [], []
+    for o in scene.openings:
+        if o.facade_id not in facade_ids:
+            continue
+        f = fac[o.facade_id]
+        u_min, v_max = float(f.u_range[0]), float(f.v_range[1])
+        uv = np.asarray(o.polygon_uv, dtype=np.float64)
+        u = u_min + np.round((uv[:, 0] - u_min) * px_per_m) / px_per_m
+        v = v_max - np.round((v_max - uv[:, 1]) * px_per_m) / px_per_m
+        truth.append(o)
+        snapped.append(_replace(o, polygon_uv=np.stack([u, v], axis=-1)))
+    return truth, snapped
 
 
 # ---------------------------------------------------------------------------------------
@@ -396,6 +440,7 @@ class RunScores:
     n_frds_views: int
     seconds_per_building: float
     cpu_seconds_per_building: float
+    n_view_errors: int = 0
 
 
 @dataclass(frozen=True)
@@ -534,7 +579,7 @@ def run_accuracy_benchmark(out_dir, bench: BenchmarkSet = FULL_SET, *, workers: 
     -------
     BenchmarkResult
     """
-    from facadex.evaluate.metrics import evaluate_files
+    from facadex.evaluate.metrics import evaluate_files, evaluate_openings
     from facadex.fileio import atomic_write_text
     from facadex.pipeline.job import ReconstructOptions
     from facadex.pipeline.run import reconstruct
@@ -562,11 +607,12 @@ def run_accuracy_benchmark(out_dir, bench: BenchmarkSet = FULL_SET, *, workers: 
                           resume=False)
         wall, cpu = time.perf_counter() - w0, time.process_time() - c0
         ev = evaluate_files(inputs.truth, res.city_model)
-        openings, views = read_run_results(res.work_dir)
+        openings, views, n_err = read_run_results(res.work_dir)
         failed = sum(1 for b in res.summary["buildings"] if b["status"] == "failed")
         say(f"  {street.label} {detector}/{camera}/{tag.rsplit('_', 1)[1]}: F1 {ev.overall.f1:.3f}, "
             f"IoU {_f(ev.overall.mean_iou)}, corner median {_f(ev.overall.corner_error_median_m)} m, {wall:.1f} s")
-        return {"eval": ev, "openings": openings, "views": views, "wall": wall, "cpu": cpu, "failed": failed,
+        return {"eval": ev, "openings": openings, "views": views, "view_errors": n_err, "wall": wall, "cpu": cpu,
+                "failed": failed,
                 "buildings": len(res.summary["buildings"]), "scene": scene}
 
     runs: dict[tuple, list[dict]] = {}
@@ -603,29 +649,43 @@ def run_accuracy_benchmark(out_dir, bench: BenchmarkSet = FULL_SET, *, workers: 
             detector, camera, noise_name, bench.width, n_b, sum(it["failed"] for it in items),
             sum(1 for it in items for vs in it["views"].values() if vs), pool_scores(it["eval"] for it in items),
             float(np.mean(frds)) if frds else float("nan"), len(frds),
-            sum(it["wall"] for it in items) / max(n_b, 1), sum(it["cpu"] for it in items) / max(n_b, 1)))
+            sum(it["wall"] for it in items) / max(n_b, 1), sum(it["cpu"] for it in items) / max(n_b, 1),
+            sum(it["view_errors"] for it in items)))
     must = []
     exact_name = next(n.name for n in bench.noise if n.is_exact)
+    keeps = {}  # (pass, street index) → façades of the exact camera's subset
+    for (detector, camera, noise_name, pass_no), items in runs.items():
+        if (detector, camera, noise_name) == ("oracle", "spherical", exact_name):
+            for i, it in enumerate(items):
+                keeps[(pass_no, i)] = facades_within(it["views"], bench.subset_distance_m, bench.subset_angle_deg)
     for (detector, camera, noise_name, pass_no), items in runs.items():
         if detector != "oracle" or noise_name != exact_name:
             continue
         mh = bench.must_hold_passes[pass_no - 1] if pass_no else None
         width = mh.width if mh else bench.width
         label = mh.label if mh else f"{bench.width} px (main runs)"
-        evs, n_f = [], 0
-        for it in items:
+        evs, floors, n_f = [], [], 0
+        for i, it in enumerate(items):
+            keep = keeps.get((pass_no, i))
             ev, n = subset_scores(it["scene"], it["openings"], it["views"], bench.subset_distance_m,
-                                  bench.subset_angle_deg)
+                                  bench.subset_angle_deg, keep=keep)
             evs.append(ev)
             n_f += n
+            if pass_no == 0 and camera == "spherical":
+                floors.append(evaluate_openings(*truth_on_grid(it["scene"], keep, bench.px_per_m)))
         must.append((pass_no, SubsetScores(width, camera, n_f, pool_scores(evs), label)))
-    must = [s for _, s in sorted(must, key=lambda ps: (ps[0], ("spherical", "paper").index(ps[1].camera_model)))]
+        if floors:
+            must.append((-1, SubsetScores(0, "–", n_f, pool_scores(floors),
+                                          f"truth rasterised at {bench.px_per_m:g} px/m (a perfect detector)")))
+    order = {"spherical": 0, "paper": 1}
+    must = [s for _, s in sorted(must, key=lambda ps: (ps[0], order.get(ps[1].camera_model, 2)))]
     oracle_exact = runs.get(("oracle", "spherical", exact_name, 0), [])
     stats = _view_stats([it["views"] for it in oracle_exact], bench.subset_distance_m, bench.subset_angle_deg,
                         sum(it["buildings"] for it in oracle_exact))
     for r in rows:
-        if r.n_buildings_failed:
-            notes.append(f"{r.detector}/{r.camera_model}/{r.noise}: {r.n_buildings_failed} building(s) failed")
+        if r.n_buildings_failed or r.n_view_errors:
+            notes.append(f"{r.detector}/{r.camera_model}/{r.noise}: {r.n_buildings_failed} building(s) failed, "
+                         f"{r.n_view_errors} view(s) raised (see the runs' summary.json)")
     from facadex import __version__
 
     config = {**bench.as_dict(), "detectors_run": detectors, "workers": workers, "facadex": __version__}
