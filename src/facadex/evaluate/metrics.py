@@ -553,6 +553,8 @@ def evaluate_files(truth_path, pred_path, *, iou_threshold: float = DEFAULT_IOU,
         return evaluate_openings(load_openings(truth_path), load_openings(pred_path), facade_areas,
                                  iou_threshold=iou_threshold, same_kind=same_kind,
                                  include_doors_in_wwr=include_doors_in_wwr)
+    from shapely.geometry import Polygon
+
     tg, tops, off = read_lod3_openings(truth_path)
     pg, pops, _ = read_lod3_openings(pred_path, offset=off)
     if not tg:
@@ -565,8 +567,6 @@ def evaluate_files(truth_path, pred_path, *, iou_threshold: float = DEFAULT_IOU,
             if t.building_id != g.building_id or float(t.normal @ g.normal) < cos5 or abs(t.offset_m - g.offset_m) > 0.3:
                 continue
             # overlap measured in the truth's frame
-            from shapely.geometry import Polygon
-
             ring = np.asarray(g.outline.envelope.exterior.coords)[:, :2] if not g.outline.is_empty else None
             if ring is None:
                 continue
