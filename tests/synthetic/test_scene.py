@@ -186,3 +186,17 @@ def test_scene_from_real_model(shared_data):
         assert spot.position[2] == pytest.approx(scene.ground_z + 2.5)
     again = scene_from_city_model(model, seed=3, n_cameras=6)
     assert [o.facade_id for o in again.openings] == [o.facade_id for o in scene.openings]
+
+
+def test_photo_facades_lose_their_procedural_balconies():
+    from facadex.synthetic.scene import texture_with_photos
+
+    scene = next(s for s in (make_street(k, 8, "modern") for k in range(10))
+                 if any(o.kind == "balcony" for o in s.occluders))
+    fid = next(o.facade_id for o in scene.occluders if o.kind == "balcony")
+    img = np.full((100, 80, 3), 128, np.uint8)
+    out = texture_with_photos(scene, [(img, np.array([[10.0, 10.0, 30.0, 40.0]]), ["window"])], seed=0, facade_ids=[fid])
+    assert not any(o.facade_id == fid for o in out.occluders)
+    assert sum(o.facade_id != fid for o in out.occluders) == sum(o.facade_id != fid for o in scene.occluders)
+    assert [o.kind for o in out.openings_of(fid)] == ["window"]
+    assert out.appearances[fid].material == "image"

@@ -45,7 +45,9 @@ class Occluder:
         frame), rotated by ``yaw_deg`` about z (counter-clockwise seen from above).
     rgb : (3,) float in [0, 1]
     sparsity : float
-        Fraction of rays that pass through (foliage); 0 for solid objects.
+        Fraction of rays that pass through (foliage, railing bars); 0 for solid objects.
+    facade_id : str or None
+        The façade it is fixed to (balconies, awnings), None for street objects.
     """
 
     kind: str
@@ -57,6 +59,7 @@ class Occluder:
     half_size: tuple[float, float, float] = (0.0, 0.0, 0.0)
     yaw_deg: float = 0.0
     sparsity: float = 0.0
+    facade_id: str | None = None
 
     def __post_init__(self):
         if self.shape not in OCCLUDER_SHAPES:
@@ -178,6 +181,8 @@ class Scene:
     def with_facade_photo(self, facade_id: str, texture: ImageTexture, openings: Sequence[Opening]) -> "Scene":
         """A copy where one façade wears a photo and its truth is the photo's openings.
 
+        Occluders fixed to that façade (balconies, awnings) are removed.
+
         Raises :class:`InputError` when an opening names another façade or leaves the
         façade's (u, v) outline.
         """
@@ -194,7 +199,9 @@ class Scene:
         kept = tuple(o for o in self.openings if o.facade_id != facade_id) + tuple(openings)
         apps = dict(self.appearances)
         apps[facade_id] = with_image(apps.get(facade_id, FacadeAppearance()), texture)
-        return replace(self, openings=kept, appearances=apps)
+        # balconies and awnings belonged to the procedural openings: the photo has its own
+        occluders = tuple(o for o in self.occluders if o.facade_id != facade_id)
+        return replace(self, openings=kept, appearances=apps, occluders=occluders)
 
 
 def texture_with_photos(scene: Scene, photos: Sequence, seed: int, *, fraction: float = 1.0,

@@ -376,9 +376,10 @@ def _attachments(rng, facade, ops: list[Opening], style: str) -> list[Occluder]:
             w = (a1 - a0) + 0.6
             base = facade.to_local([[0.5 * (a0 + a1), floor_v]])[0]
             out.append(Occluder("balcony", "box", base + n * (0.02 + depth / 2) + [0, 0, -0.09], rgb,
-                                half_size=(w / 2, depth / 2, 0.09), yaw_deg=yaw))
+                                half_size=(w / 2, depth / 2, 0.09), yaw_deg=yaw, facade_id=facade.facade_id))
             out.append(Occluder("balcony", "box", base + n * (depth - 0.02) + [0, 0, 0.5], rgb,
-                                half_size=(w / 2, 0.02, 0.5), yaw_deg=yaw, sparsity=float(rng.uniform(0.5, 0.8))))
+                                half_size=(w / 2, 0.02, 0.5), yaw_deg=yaw, sparsity=float(rng.uniform(0.5, 0.8)),
+                                facade_id=facade.facade_id))
     if style == "shop" and rng.random() < 0.4:
         rgb = _AWNING_RGB[int(rng.integers(len(_AWNING_RGB)))]
         depth = float(rng.uniform(0.9, 1.5))
@@ -388,9 +389,10 @@ def _attachments(rng, facade, ops: list[Opening], style: str) -> list[Occluder]:
                 continue
             base = facade.to_local([[0.5 * (a0 + a1), b1 + 0.25]])[0]
             w = (a1 - a0) + 0.2
-            out.append(Occluder("awning", "box", base + n * (0.02 + depth / 2), rgb, half_size=(w / 2, depth / 2, 0.04), yaw_deg=yaw))
+            out.append(Occluder("awning", "box", base + n * (0.02 + depth / 2), rgb, half_size=(w / 2, depth / 2, 0.04),
+                                yaw_deg=yaw, facade_id=facade.facade_id))
             out.append(Occluder("awning", "box", base + n * (depth + 0.01) + [0, 0, -0.15], rgb,
-                                half_size=(w / 2, 0.01, 0.15), yaw_deg=yaw))
+                                half_size=(w / 2, 0.01, 0.15), yaw_deg=yaw, facade_id=facade.facade_id))
     return out
 
 
