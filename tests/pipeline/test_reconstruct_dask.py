@@ -101,10 +101,6 @@ def test_subset_then_full_processes_only_the_rest(street, serial, tmp_path):
     assert rows(full) == rows(serial)
 
 
-@pytest.mark.xfail(strict=True, reason=(
-    "job.py _worker_job caches the PreparedJob by its path only: a second in-process run into the same "
-    "OUT (other building ids or options) reuses the first run's job, so buildings outside the first "
-    "subset are stored as 'skipped: no walls found in the model'"))
 def test_subset_then_full_in_one_process(street, serial, tmp_path):
     _, inputs = street
     order = [b["building_id"] for b in serial.summary["buildings"]]

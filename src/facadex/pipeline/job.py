@@ -204,9 +204,19 @@ def save_job(job: PreparedJob, path: Path) -> Path:
 
 
 def _worker_job(job_path: str) -> PreparedJob:
+    """The job at ``job_path``, loaded once per worker and per version of the file.
+
+    The key holds the file's mtime and size: a later run that rewrites the job at the
+    same path (other buildings or options) is never served the earlier one.
+    """
+    import os
+
+    st = os.stat(job_path)
     state = worker_state()
-    key = ("facadex-job", job_path)
+    key = ("facadex-job", job_path, st.st_mtime_ns, st.st_size)
     if key not in state:
+        for old in [k for k in state if isinstance(k, tuple) and k[:2] == ("facadex-job", job_path)]:
+            del state[old]
         with open(job_path, "rb") as fh:
             state[key] = pickle.load(fh)
     return state[key]
@@ -216,10 +226,11 @@ def _raycaster(job: PreparedJob):
     from facadex.geometry.raycast import RayCaster
 
     state = worker_state()
-    key = ("facadex-raycaster", id(job))
-    if key not in state:
-        state[key] = RayCaster(job.mesh_triangles, job.mesh_ids)
-    return state[key]
+    held = state.get("facadex-raycaster")
+    if held is None or held[0] is not job:  # one caster, for the job this worker runs now
+        held = (job, RayCaster(job.mesh_triangles, job.mesh_ids))
+        state["facadex-raycaster"] = held
+    return held[1]
 
 
 def _detector(spec: str):
