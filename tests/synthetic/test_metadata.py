@@ -95,3 +95,17 @@ def test_the_project_reads_the_table_back_to_the_rendered_pose(tmp_path):
         assert np.allclose(p.position, r.position, atol=2e-3)
         d = (p.heading_grid_deg - r.heading_deg + 180) % 360 - 180
         assert abs(d) < 1e-4
+
+
+def test_elevation_columns(tmp_path):
+    from facadex.errors import InputError
+
+    scene = make_street(1, 4, "canal")
+    renders = _fake(scene, 3)
+    rows = _rows(make_metadata_table(scene, renders, tmp_path / "h.csv", write_images=False, elevation="camera_height_m"))
+    assert "camera_z_m" not in rows[0] and all(
+        float(row["camera_height_m"]) == pytest.approx(r.position[2] - scene.ground_z, abs=1e-4) for r, row in zip(renders, rows))
+    rows = _rows(make_metadata_table(scene, renders, tmp_path / "n.csv", write_images=False, elevation="none"))
+    assert "camera_z_m" not in rows[0] and "camera_height_m" not in rows[0] and rows[0]["source"] == "facadex-synthetic"
+    with pytest.raises(InputError):
+        make_metadata_table(scene, renders, tmp_path / "x.csv", write_images=False, elevation="altitude")

@@ -1155,6 +1155,7 @@ def make_metadata_table(
     image_suffix: str = ".jpg",
     start_time: str = "2024-06-01T10:00:00+00:00",
     source: str = "facadex-synthetic",
+    elevation: str = "camera_z_m",
 ) -> Path:
     """Write the canonical panorama table (CSV) for rendered panoramas, with injected errors.
 
@@ -1163,6 +1164,10 @@ def make_metadata_table(
     compass bearings: ``heading_true = heading_grid - grid_bearing_of_true_north``. Errors
     are drawn from ``np.random.default_rng(seed)``: GPS (σ per horizontal axis, metres),
     heading/pitch/roll (σ, degrees), camera height (σ, metres, on ``camera_z_m``).
+
+    ``elevation`` picks the height column: ``"camera_z_m"`` (camera elevation in the
+    model's vertical datum, the default), ``"camera_height_m"`` (above the scene's flat
+    ground) or ``"none"`` (no height: the reader must fall back to ground + a default).
 
     With ``write_images`` each render is saved beside the table as
     ``<image_id><image_suffix>`` and ``image_path`` is that file name (relative to the
@@ -1178,9 +1183,14 @@ def make_metadata_table(
     tr = pyproj.Transformer.from_crs(horiz, "EPSG:4326", always_xy=True)
     rng = np.random.default_rng(seed)
     t0 = datetime.datetime.fromisoformat(start_time)
+    if elevation not in ("camera_z_m", "camera_height_m", "none"):
+        raise InputError(f"elevation must be camera_z_m, camera_height_m or none; got {elevation!r}")
+    columns = [c for c in METADATA_COLUMNS if c != "camera_z_m" or elevation != "none"]
+    if elevation == "camera_height_m":
+        columns[columns.index("camera_z_m")] = "camera_height_m"
     buf = io.StringIO()
     w = csv.writer(buf, lineterminator="\n")
-    w.writerow(METADATA_COLUMNS)
+    w.writerow(columns)
     origin = np.asarray(scene.model.origin, dtype=np.float64)
     for i, r in enumerate(renders):
         world = origin + r.position
@@ -1195,8 +1205,11 @@ def make_metadata_table(
         name = f"{r.image_id}{image_suffix}"
         if write_images:
             save_panorama(r, path.parent / name)
-        w.writerow([
-            r.image_id, name, f"{lat:.9f}", f"{lon:.9f}", f"{heading_true:.6f}", f"{r.pitch_deg + dp:.6f}",
-            f"{r.roll_deg + dr:.6f}", (t0 + datetime.timedelta(seconds=i)).isoformat(), f"{world[2] + dzh:.4f}", source,
-        ])
+        row = [r.image_id, name, f"{lat:.9f}", f"{lon:.9f}", f"{heading_true:.6f}", f"{r.pitch_deg + dp:.6f}",
+               f"{r.roll_deg + dr:.6f}", (t0 + datetime.timedelta(seconds=i)).isoformat()]
+        if elevation == "camera_z_m":
+            row.append(f"{world[2] + dzh:.4f}")
+        elif elevation == "camera_height_m":
+            row.append(f"{r.position[2] - scene.ground_z + dzh:.4f}")
+        w.writerow(row + [source])
     return atomic_write_text(path, buf.getvalue())
