@@ -168,3 +168,13 @@ def test_evaluate_cityjsonseq_files(tmp_path):
     assert res.overall.fn == n_doors
     # doors are not windows: the WWR is unchanged
     assert res.wwr.max_abs_error < 1e-6
+
+
+def test_scores_by_facade():
+    pred = GRID[:12] + [sq("f3", 0, 0)]  # f1 complete, f2's door missed, f3 is a false positive
+    res = evaluate_openings(GRID, pred)
+    bf = res.by_facade
+    assert set(bf) == {"f1", "f2", "f3"}
+    assert bf["f1"].f1 == 1.0 and bf["f2"].recall == 0.0 and bf["f3"].precision == 0.0 and bf["f3"].recall == 1.0
+    assert sum(s.tp for s in bf.values()) == res.overall.tp == 12
+    assert set(res.as_dict(with_matches=True)["by_facade"]) == {"f1", "f2", "f3"}

@@ -129,6 +129,7 @@ class EvaluationResult:
     matches: tuple[MatchedPair, ...]
     iou_threshold: float = DEFAULT_IOU
     notes: tuple[str, ...] = field(default=())
+    by_facade: Mapping[str, DetectionScores] = field(default_factory=dict)
 
     def as_dict(self, with_matches: bool = False) -> dict:
         out = {
@@ -140,6 +141,7 @@ class EvaluationResult:
         }
         if with_matches:
             out["matches"] = [m.as_dict() for m in self.matches]
+            out["by_facade"] = {k: v.as_dict() for k, v in self.by_facade.items()}
         return out
 
 
@@ -329,7 +331,7 @@ def evaluate_openings(
     -------
     EvaluationResult
         ``overall`` over all openings; ``by_kind`` per kind ("window", "door"), matching
-        within the kind.
+        within the kind; ``by_facade`` per façade id (of the truth or the prediction).
     """
     truth, pred = list(truth), list(pred)
     matches = match_openings(truth, pred, iou_threshold=iou_threshold, same_kind=same_kind)
@@ -339,6 +341,16 @@ def evaluate_openings(
         t = [o for o in truth if o.kind == kind]
         p = [o for o in pred if o.kind == kind]
         by_kind[kind] = detection_scores(len(t), len(p), match_openings(t, p, iou_threshold=iou_threshold))
+    by_facade = {}
+    t_count: dict[str, int] = {}
+    p_count: dict[str, int] = {}
+    for o in truth:
+        t_count[o.facade_id] = t_count.get(o.facade_id, 0) + 1
+    for o in pred:
+        p_count[o.facade_id] = p_count.get(o.facade_id, 0) + 1
+    for fid in sorted(set(t_count) | set(p_count)):
+        by_facade[fid] = detection_scores(t_count.get(fid, 0), p_count.get(fid, 0),
+                                          [m for m in matches if m.facade_id == fid])
     areas = _areas(facade_areas)
     wwr = wwr_scores(truth, pred, areas, include_doors=include_doors_in_wwr) if areas is not None else None
     notes = []
@@ -346,7 +358,7 @@ def evaluate_openings(
         unknown = sorted({o.facade_id for o in truth} - set(areas))
         if unknown:
             notes.append(f"{len(unknown)} truth façade(s) without an area are left out of WWR")
-    return EvaluationResult(overall, by_kind, wwr, tuple(matches), float(iou_threshold), tuple(notes))
+    return EvaluationResult(overall, by_kind, wwr, tuple(matches), float(iou_threshold), tuple(notes), by_facade)
 
 
 # ---------------------------------------------------------------------------------------
@@ -589,4 +601,4 @@ def evaluate_files(truth_path, pred_path, *, iou_threshold: float = DEFAULT_IOU,
                             include_doors_in_wwr=include_doors_in_wwr)
     unpaired = len(pg) - len(pair)
     notes = res.notes + ((f"{unpaired} predicted wall group(s) matched no truth wall",) if unpaired else ())
-    return EvaluationResult(res.overall, res.by_kind, res.wwr, res.matches, res.iou_threshold, notes)
+    return EvaluationResult(res.overall, res.by_kind, res.wwr, res.matches, res.iou_threshold, notes, res.by_facade)
