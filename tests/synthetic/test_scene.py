@@ -56,7 +56,7 @@ def test_street_openings_are_valid(kind, seed):
 
 def test_styles_have_their_proportions():
     def stats(kind):
-        ws, floors = [], []
+        ws = []
         for seed in range(4):
             s = make_street(seed, 10, kind)
             ws += [o.width_m for o in s.openings if o.kind == "window" and o.sill_m > 3.0]

@@ -412,7 +412,6 @@ def _shade_openings(scene, comp, fi, app, u, v, d, n, u_axis, v_axis, rgb, inst,
     ks = owner[hit][order]
     bounds = np.flatnonzero(np.diff(ks)) + 1
     base = np.asarray(app.base_rgb, np.float32)
-    refl_all = None
     for grp in np.split(order, bounds):
         k = int(owner[hit][grp[0]])
         op = openings[k]
