@@ -398,6 +398,7 @@ class _Vertices:
         self.tree = cKDTree(world - origin) if len(world) else None
         self.new: list[tuple[float, float, float]] = []
         self.cells: dict[tuple[int, int, int], list[int]] = {}
+        self._new_arr: np.ndarray | None = None
 
     def index_many(self, pts_local: np.ndarray) -> list[int]:
         """:meth:`index` of each point; the original vertices are searched in one query."""
@@ -450,8 +451,9 @@ class _Vertices:
         old = idx < n
         out[old] = self.orig[idx[old]] - self.origin
         if (~old).any():
-            new = np.asarray(self.new)
-            out[~old] = new[idx[~old] - n]
+            if self._new_arr is None or len(self._new_arr) != len(self.new):
+                self._new_arr = np.asarray(self.new, dtype=np.float64).reshape(-1, 3)
+            out[~old] = self._new_arr[idx[~old] - n]
         return out
 
     def world_all(self) -> np.ndarray:
@@ -523,6 +525,81 @@ def _clean_ring(ring: list[int]) -> list[int]:
                 changed = True
                 break
     return ids
+
+
+def _split_pinched(rings: list[list[int]], verts: _Vertices) -> list[list[list[int]]]:
+    """Surfaces (lists of rings) from rings that welding made touch themselves.
+
+    Where an outer ring passes twice through one vertex it is cut there: a loop turning
+    like the ring is a surface of its own, a loop turning the other way is a hole of it.
+    An inner ring that touches itself becomes two holes.
+    """
+    if all(len(set(r)) == len(r) for r in rings):
+        return [rings]
+
+    def area_vec(ids):
+        P = verts.local(ids)
+        P = P - P[0]
+        return 0.5 * np.cross(P, np.roll(P, -1, axis=0)).sum(axis=0)
+
+    def cut(ids):
+        seen = {}
+        for k, v in enumerate(ids):
+            if v in seen:
+                i = seen[v]
+                return ids[i:k], ids[:i] + ids[k:]
+            seen[v] = k
+        return None
+
+    outer, holes = rings[0], list(rings[1:])
+    ref = area_vec(outer)
+    todo = [outer]
+    outers = []
+    while todo:
+        r = todo.pop()
+        c = cut(r)
+        if c is None:
+            if len(r) >= 3:
+                outers.append(r)
+            continue
+        a, b = c
+        for loop in (a, b):
+            if len(loop) < 3:
+                continue
+            if area_vec(loop) @ ref < 0:
+                holes.append(loop)
+            else:
+                todo.append(loop)
+    flat_holes = []
+    while holes:
+        h = holes.pop()
+        c = cut(h)
+        if c is None:
+            if len(h) >= 3:
+                flat_holes.append(h)
+        else:
+            holes.extend(x for x in c if len(x) >= 3)
+    if len(outers) == 1:
+        return [[outers[0], *flat_holes]]
+    # holes go to the outer ring whose plane polygon holds them
+    from shapely.geometry import Polygon
+
+    n = ref / max(np.linalg.norm(ref), 1e-12)
+    e1 = np.cross(n, [0.0, 0.0, 1.0]) if abs(n[2]) < 0.9 else np.cross(n, [1.0, 0.0, 0.0])
+    e1 /= np.linalg.norm(e1)
+    e2 = np.cross(n, e1)
+
+    def flat(ids):
+        P = verts.local(ids)
+        return np.stack([P @ e1, P @ e2], axis=1)
+
+    polys = [Polygon(flat(o)) for o in outers]
+    surfaces = [[o] for o in outers]
+    for h in flat_holes:
+        c = Polygon(flat(h)).representative_point()
+        k = next((i for i, p in enumerate(polys) if p.buffer(1e-6).contains(c)), 0)
+        surfaces[k].append(h)
+    return surfaces
 
 
 def _oriented_rings(poly, ccw: bool):
@@ -657,7 +734,7 @@ def _lod3_geometry(source: dict, facade_pieces: list, lod: str, verts: _Vertices
         for w in piece.walls:
             rings = [_ring_ids(piece, facade, r, verts) for r in _oriented_rings(w, piece.ccw)]
             if len(rings[0]) >= 3:
-                new_walls.append([r for r in rings if len(r) >= 3])
+                new_walls.extend(_split_pinched([r for r in rings if len(r) >= 3], verts))
         container = _container(g["boundaries"], cont) if cont else g["boundaries"]
         container[s] = new_walls[0] if new_walls else container[s]
         vals[s] = wsem
@@ -666,12 +743,13 @@ def _lod3_geometry(source: dict, facade_pieces: list, lod: str, verts: _Vertices
         for okey, kind, q in piece.parts:
             rings = [_ring_ids(piece, facade, r, verts) for r in _oriented_rings(q, piece.ccw)]
             rings = [r for r in rings if len(r) >= 3]
-            if not rings:
+            if len(rings) == 0 or len(rings[0]) < 3:
                 continue
-            surfaces.append({"type": "Window" if kind == "window" else "Door", "parent": wsem})
-            osem = len(surfaces) - 1
-            surfaces[wsem]["children"].append(osem)
-            appended[cont].append((rings, osem))
+            for part in _split_pinched(rings, verts):
+                surfaces.append({"type": "Window" if kind == "window" else "Door", "parent": wsem})
+                osem = len(surfaces) - 1
+                surfaces[wsem]["children"].append(osem)
+                appended[cont].append((part, osem))
     for cont, items in appended.items():
         container = _container(g["boundaries"], cont) if cont else g["boundaries"]
         vals = _container(values, cont) if cont else values
