@@ -306,3 +306,13 @@ def test_shadows_change_the_look_not_the_truth():
     diff = a.rgb.astype(int).sum(axis=2) - b.rgb.astype(int).sum(axis=2)
     assert np.mean(diff < -30) > 0.02  # a visible share of the image lies in shadow
     assert np.all(diff <= 3)  # and nothing gets brighter
+
+
+def test_row_bands_in_threads_give_the_same_image():
+    scene = make_street(8, 6, "mixed")
+    spot = scene.cameras[1]
+    kw = dict(seed=4, noise=1.0, car_mask=True)
+    one = render_panorama(scene, spot.position, spot.heading_deg, 2.0, 1.0, 768, threads=1, **kw)
+    three = render_panorama(scene, spot.position, spot.heading_deg, 2.0, 1.0, 768, threads=3, **kw)
+    assert one.rgb.tobytes() == three.rgb.tobytes()
+    assert np.array_equal(one.instance_ids, three.instance_ids) and np.array_equal(one.depth, three.depth)

@@ -312,6 +312,9 @@ class _Rays:
         self.se, self.ce = np.sin(el), np.cos(el)
         self.R = R
         self.W, self.H = W, H
+        self._col = [(self.sa * R[j, 0] + self.ca * R[j, 1]).astype(np.float32) for j in range(3)]
+        self._row = [(self.se * R[j, 2]).astype(np.float32) for j in range(3)]
+        self._ce32 = self.ce.astype(np.float32)
 
     def dot(self, vec, r0, r1, c0, c1) -> np.ndarray:
         """``vec · d`` over the pixel box, float32 ``(r1-r0+1, c1-c0+1)``."""
@@ -323,11 +326,6 @@ class _Rays:
 
     def dirs_at(self, rows, cols) -> np.ndarray:
         """Unit local directions at pixel indices, ``(N, 3)`` float32."""
-        if not hasattr(self, "_col"):
-            R = self.R
-            self._col = [(self.sa * R[j, 0] + self.ca * R[j, 1]).astype(np.float32) for j in range(3)]
-            self._row = [(self.se * R[j, 2]).astype(np.float32) for j in range(3)]
-            self._ce32 = self.ce.astype(np.float32)
         ce = self._ce32[rows]
         out = np.empty((len(rows), 3), np.float32)
         for j in range(3):
@@ -760,92 +758,41 @@ def _sky_params(rng) -> dict:
     }
 
 
-def render_panorama(
-    scene: Scene,
-    position_local,
-    heading_deg: float = 0.0,
-    pitch_deg: float = 0.0,
-    roll_deg: float = 0.0,
-    width: int = 4096,
-    *,
-    seed: int,
-    car_mask: bool = False,
-    jpeg_quality: int | None = None,
-    exposure: float = 1.0,
-    noise: float = 0.0,
-    image_id: str = "pano",
-    shadows: bool = True,
-) -> RenderedPanorama:
-    """Render one equirectangular panorama of ``scene`` and its per-pixel truth.
+def _threads(threads) -> int:
+    import os
 
-    Parameters
-    ----------
-    scene : Scene
-    position_local : (3,) array_like
-        Camera centre, local frame (metres).
-    heading_deg, pitch_deg, roll_deg : float
-        Pose as in :func:`facadex.geometry.rotation.R_local_from_cam` (heading relative to
-        grid north).
-    width : int
-        Image width (even); the height is ``width // 2``.
-    seed : int
-        Sky, sun and sensor noise (the scene's own look is fixed by the scene).
-    car_mask : bool
-        Black out the bottom of the panorama like a recording car's mask (truth 0 there).
-    jpeg_quality : int, optional
-        Pass the image through JPEG at this quality (1–100).
-    exposure : float
-        Gain on the linear colours (1 = as designed; e.g. 0.6–1.6 for exposure changes).
-    noise : float
-        Standard deviation of Gaussian sensor noise, in 8-bit levels.
-    image_id : str
-    shadows : bool
-        Cast sun shadows (buildings, roofs, occluders) on façades, roofs and the ground
-        (only under a clear enough sky; they never change the truth layers).
+    if threads is None:
+        return max(1, min(2, os.cpu_count() or 1))
+    return max(1, int(threads))
 
-    Returns
-    -------
-    RenderedPanorama
-    """
-    shadows_on = bool(shadows)
-    if width <= 0 or width % 2:
-        raise InputError(f"width must be a positive even number; got {width}")
-    if jpeg_quality is not None and not 1 <= int(jpeg_quality) <= 100:
-        raise InputError(f"jpeg_quality must be in 1..100; got {jpeg_quality}")
-    rng = np.random.default_rng(seed)
-    sky = _sky_params(rng)
-    c = np.asarray(position_local, dtype=np.float64).reshape(3)
-    R = R_local_from_cam(heading_deg, pitch_deg, roll_deg)
-    cam = SphericalCamera(c, R, width)
-    W, H = width, width // 2
-    rays = _Rays(R, W)
-    comp = _compile(scene)
-    planes = comp["planes"]
 
-    depth = np.full((H, W), np.inf, np.float32)
-    ids = np.full((H, W), _ID_SKY, np.int32)
-    U = np.zeros((H, W), np.float32)
-    V = np.zeros((H, W), np.float32)
+def _row_bands(plane_boxes, H: int, W: int, R, n: int) -> list[tuple[int, int]]:
+    """Split the rows into ``n`` bands of about equal work (plane boxes and ground rows)."""
+    if n <= 1 or H < 16:
+        return [(0, H)]
+    cost = np.full(H, 0.05 * W)
+    for _, _, (r0, r1, intervals) in plane_boxes:
+        cost[r0:r1 + 1] += sum(c1 - c0 + 1 for c0, c1 in intervals)
+    el = (0.5 - np.arange(H) / H) * np.pi
+    cost[el < np.radians(2.0) - np.arcsin(min(1.0, float(np.hypot(R[2, 0], R[2, 1]))))] += 0.6 * W  # ground rows
+    cum = np.cumsum(cost)
+    cuts = [0] + [int(np.searchsorted(cum, cum[-1] * k / n)) for k in range(1, n)] + [H]
+    cuts = sorted(set(min(max(x, 0), H) for x in cuts))
+    return [(a, b) for a, b in zip(cuts[:-1], cuts[1:]) if b > a]
+
+
+def _render_rows(ctx: dict, lo: int, hi: int) -> None:
+    """Geometry and shading of rows ``lo ≤ row < hi`` (bands write disjoint rows)."""
+    scene, comp, planes, rays, c = ctx["scene"], ctx["comp"], ctx["planes"], ctx["rays"], ctx["c"]
+    W, sky, sun, shadows = ctx["W"], ctx["sky"], ctx["sun"], ctx["shadows"]
+    depth, ids, U, V = ctx["depth"], ctx["ids"], ctx["U"], ctx["V"]
+    rgb, inst, classes = ctx["rgb"], ctx["inst"], ctx["classes"]
     boxes = {}
-    up_dir, down_dir = R[:, 2], -R[:, 2]
-    for pi, pl in enumerate(planes):
-        num = float(pl.n @ (pl.o - c))
-        if abs(num) < 1e-6:
-            continue  # camera in the plane: sees it edge-on
-        poles = []
-        for pdir in (up_dir, down_dir):
-            den = float(pl.n @ pdir)
-            hitp = False
-            if abs(den) > 1e-12 and num / den > 0:
-                q = c + num / den * pdir
-                qa = (q - pl.o) @ pl.a + pl.a_off
-                qb = (q - pl.o) @ pl.b
-                hitp = bool(_inside_poly(np.array([qa]), np.array([qb]), pl.poly)[0])
-            poles.append(hitp)
-        box = _pixel_box(cam, pl.corners3d, True, W, H, poles[0], poles[1])
-        if box is None:
+    for pi, num, (r0, r1, intervals) in ctx["plane_boxes"]:
+        r0, r1 = max(r0, lo), min(r1, hi - 1)
+        if r1 < r0:
             continue
-        r0, r1, intervals = box
+        pl = planes[pi]
         ca = float((c - pl.o) @ pl.a + pl.a_off)
         cb = float((c - pl.o) @ pl.b)
         kept = []
@@ -871,32 +818,26 @@ def render_panorama(
             kept.append((c0, c1))
         boxes[pi] = (r0, r1, kept)
 
-    # ground plane (deferred), sky afterwards
-    dz = rays.dot(np.array([0.0, 0.0, 1.0]), 0, H - 1, 0, W - 1)
+    # ground plane (deferred)
+    dz = rays.dot(np.array([0.0, 0.0, 1.0]), lo, hi - 1, 0, W - 1)
     gz = np.float32(scene.ground_z - c[2])
     with np.errstate(divide="ignore", invalid="ignore"):
         tg = gz / dz
-    mg = (dz < -1e-7) & (tg > 0) & (tg < depth)
-    np.copyto(depth, tg, where=mg)
-    np.copyto(ids, np.int32(_ID_GROUND), where=mg)
-    del dz, tg
+    dsub = depth[lo:hi]
+    mg = (dz < -1e-7) & (tg > 0) & (tg < dsub)
+    np.copyto(dsub, tg, where=mg)
+    np.copyto(ids[lo:hi], np.int32(_ID_GROUND), where=mg)
+    del dz, tg, mg
 
-    rgb = np.zeros((H, W, 3), np.float32)
     # occluders: forward shaded
-    sun = sky["sun"]
-    for o in scene.occluders:
-        lo, hi = o.bounds()
-        corners = np.array([[x, y, z] for x in (lo[0], hi[0]) for y in (lo[1], hi[1]) for z in (lo[2], hi[2])])
-        over = lo[0] - 1 <= c[0] <= hi[0] + 1 and lo[1] - 1 <= c[1] <= hi[1] + 1
-        edges = np.vstack([corners[i] + np.linspace(0, 1, 24)[:, None] * (corners[j] - corners[i])
-                           for i in range(8) for j in range(i + 1, 8)])
-        box = _pixel_box(cam, edges, False, W, H, over and hi[2] > c[2], over and lo[2] < c[2])
-        if box is None:
+    for oi, (r0, r1, intervals) in ctx["occ_boxes"]:
+        r0, r1 = max(r0, lo), min(r1, hi - 1)
+        if r1 < r0:
             continue
-        r0, r1, intervals = box
-        ctr = 0.5 * (lo + hi)
-        oc = c - ctr
-        cc0 = np.float32(oc @ oc - 0.25 * float((hi - lo) @ (hi - lo)))
+        o = scene.occluders[oi]
+        lo_b, hi_b = o.bounds()
+        oc = c - 0.5 * (lo_b + hi_b)
+        cc0 = np.float32(oc @ oc - 0.25 * float((hi_b - lo_b) @ (hi_b - lo_b)))
         for c0, c1 in intervals:
             # bounding-sphere pre-test, separable; exact test only on its pixels
             bb = rays.dot(oc, r0, r1, c0, c1)
@@ -924,9 +865,6 @@ def render_panorama(
                 col = 0.75 * col + 0.25 * _sky_rgb(r, sky)
             rgb[rr, cc] = col
 
-    shadows = _ShadowMap(scene, planes, sun) if (shadows_on and sky["direct"] > 0.15) else None
-    inst = np.zeros((H, W), np.int32)
-    classes = np.zeros((H, W), np.uint8)
     flat_rgb = rgb.reshape(-1, 3)
     flat_inst = inst.reshape(-1)
     flat_cls = classes.reshape(-1)
@@ -999,7 +937,8 @@ def render_panorama(
             flat_cls[flat] = c_cls
 
     # ground
-    gr, gc = np.nonzero(ids == _ID_GROUND)
+    gr, gc = np.nonzero(ids[lo:hi] == _ID_GROUND)
+    gr += lo
     if len(gr):
         D = rays.dirs_at(gr, gc)
         t = depth[gr, gc]
@@ -1014,6 +953,127 @@ def render_panorama(
         else:
             col *= np.float32(amb + dirl)
         flat_rgb[gr * W + gc] = col
+
+
+def render_panorama(
+    scene: Scene,
+    position_local,
+    heading_deg: float = 0.0,
+    pitch_deg: float = 0.0,
+    roll_deg: float = 0.0,
+    width: int = 4096,
+    *,
+    seed: int,
+    car_mask: bool = False,
+    jpeg_quality: int | None = None,
+    exposure: float = 1.0,
+    noise: float = 0.0,
+    image_id: str = "pano",
+    shadows: bool = True,
+    threads: int | None = None,
+) -> RenderedPanorama:
+    """Render one equirectangular panorama of ``scene`` and its per-pixel truth.
+
+    Parameters
+    ----------
+    scene : Scene
+    position_local : (3,) array_like
+        Camera centre, local frame (metres).
+    heading_deg, pitch_deg, roll_deg : float
+        Pose as in :func:`facadex.geometry.rotation.R_local_from_cam` (heading relative to
+        grid north).
+    width : int
+        Image width (even); the height is ``width // 2``.
+    seed : int
+        Sky, sun and sensor noise (the scene's own look is fixed by the scene).
+    car_mask : bool
+        Black out the bottom of the panorama like a recording car's mask (truth 0 there).
+    jpeg_quality : int, optional
+        Pass the image through JPEG at this quality (1–100).
+    exposure : float
+        Gain on the linear colours (1 = as designed; e.g. 0.6–1.6 for exposure changes).
+    noise : float
+        Standard deviation of Gaussian sensor noise, in 8-bit levels.
+    image_id : str
+    shadows : bool
+        Cast sun shadows (buildings, roofs, occluders) on façades, roofs and the ground
+        (only under a clear enough sky; they never change the truth layers).
+    threads : int, optional
+        Row bands rendered in parallel threads (default: up to 2, the cores here); the
+        image does not depend on it.
+
+    Returns
+    -------
+    RenderedPanorama
+    """
+    shadows_on = bool(shadows)
+    if width <= 0 or width % 2:
+        raise InputError(f"width must be a positive even number; got {width}")
+    if jpeg_quality is not None and not 1 <= int(jpeg_quality) <= 100:
+        raise InputError(f"jpeg_quality must be in 1..100; got {jpeg_quality}")
+    rng = np.random.default_rng(seed)
+    sky = _sky_params(rng)
+    c = np.asarray(position_local, dtype=np.float64).reshape(3)
+    R = R_local_from_cam(heading_deg, pitch_deg, roll_deg)
+    cam = SphericalCamera(c, R, width)
+    W, H = width, width // 2
+    rays = _Rays(R, W)
+    comp = _compile(scene)
+    planes = comp["planes"]
+
+    sun = sky["sun"]
+    depth = np.full((H, W), np.inf, np.float32)
+    ids = np.full((H, W), _ID_SKY, np.int32)
+    U = np.zeros((H, W), np.float32)
+    V = np.zeros((H, W), np.float32)
+    rgb = np.zeros((H, W, 3), np.float32)
+    inst = np.zeros((H, W), np.int32)
+    classes = np.zeros((H, W), np.uint8)
+
+    # pixel boxes of every plane and occluder (the whole image), then bands of rows
+    plane_boxes = []
+    up_dir, down_dir = R[:, 2], -R[:, 2]
+    for pi, pl in enumerate(planes):
+        num = float(pl.n @ (pl.o - c))
+        if abs(num) < 1e-6:
+            continue  # camera in the plane: sees it edge-on
+        poles = []
+        for pdir in (up_dir, down_dir):
+            den = float(pl.n @ pdir)
+            hitp = False
+            if abs(den) > 1e-12 and num / den > 0:
+                q = c + num / den * pdir
+                qa = (q - pl.o) @ pl.a + pl.a_off
+                qb = (q - pl.o) @ pl.b
+                hitp = bool(_inside_poly(np.array([qa]), np.array([qb]), pl.poly)[0])
+            poles.append(hitp)
+        box = _pixel_box(cam, pl.corners3d, True, W, H, poles[0], poles[1])
+        if box is not None:
+            plane_boxes.append((pi, num, box))
+    occ_boxes = []
+    for oi, o in enumerate(scene.occluders):
+        lo, hi = o.bounds()
+        corners = np.array([[x, y, z] for x in (lo[0], hi[0]) for y in (lo[1], hi[1]) for z in (lo[2], hi[2])])
+        over = lo[0] - 1 <= c[0] <= hi[0] + 1 and lo[1] - 1 <= c[1] <= hi[1] + 1
+        edges = np.vstack([corners[i] + np.linspace(0, 1, 24)[:, None] * (corners[j] - corners[i])
+                           for i in range(8) for j in range(i + 1, 8)])
+        box = _pixel_box(cam, edges, False, W, H, over and hi[2] > c[2], over and lo[2] < c[2])
+        if box is not None:
+            occ_boxes.append((oi, box))
+    shadows = _ShadowMap(scene, planes, sun) if (shadows_on and sky["direct"] > 0.15) else None
+    ctx = dict(scene=scene, comp=comp, planes=planes, rays=rays, c=c, W=W, H=H, sky=sky, sun=sun, shadows=shadows,
+               depth=depth, ids=ids, U=U, V=V, rgb=rgb, inst=inst, classes=classes,
+               plane_boxes=plane_boxes, occ_boxes=occ_boxes, R=R)
+    bands = _row_bands(plane_boxes, H, W, R, _threads(threads))
+    if len(bands) == 1:
+        _render_rows(ctx, *bands[0])
+    else:
+        from concurrent.futures import ThreadPoolExecutor
+
+        with ThreadPoolExecutor(max_workers=len(bands)) as pool:
+            for f in [pool.submit(_render_rows, ctx, lo, hi) for lo, hi in bands]:
+                f.result()
+
     # sky: smooth, so shaded at a quarter of the resolution and interpolated
     sky_mask = ids == _ID_SKY
     if sky_mask.any():
