@@ -565,3 +565,36 @@ def test_broken_writer_output_is_caught(breakage, rule):
     named = [e for e in errors if e.rule == rule]
     assert named, [str(e) for e in errors]
     assert all(e.object_id == "S" for e in named)
+
+
+def test_multisurface_source_and_inside_out_source():
+    # the same box as a MultiSurface (as in the Amsterdam conversion)
+    model, facades = box_model()
+    g = model.city_objects["B-0"]["geometry"][0]
+    g["type"] = "MultiSurface"
+    g["boundaries"] = g["boundaries"][0]
+    g["semantics"]["values"] = g["semantics"]["values"][0]
+    facades = [
+        Facade(f.facade_id, f.building_id, f.object_ids, f.lod,
+               tuple(FacadeSegment(s.origin, s.u_axis, s.v_axis, s.normal, s.u_start, s.u_end,
+                                   tuple(SurfaceRef(r.object_id, r.geometry_index, r.path[1:]) for r in s.surfaces))
+                     for s in f.segments), f.polygon_uv)
+        for f in facades
+    ]
+    ops = [Opening("B/0", "window", rectangle_uv(3, 1, 5, 2.5)), Opening("B/0", "door", rectangle_uv(6, 0.0, 7, 2.2))]
+    doc = build_lod3_document(model, facades, ops)
+    assert validate(doc) == []
+    g3 = _lod3(doc, "B-0")[0]
+    assert g3["type"] == "MultiSurface"
+    kinds = [doc_s["type"] for doc_s in g3["semantics"]["surfaces"]]
+    assert kinds.count("Window") == 1 and kinds.count("Door") == 1
+
+    # an inside-out source (every ring reversed): the LOD3 copy is inside out the same
+    # way, and nothing else is wrong with it
+    model, facades = box_model()
+    for surface in model.city_objects["B-0"]["geometry"][0]["boundaries"][0]:
+        for ring in surface:
+            ring.reverse()
+    doc = build_lod3_document(model, facades, ops)
+    errors = validate(doc)
+    assert {(e.geometry_index, e.rule) for e in errors} == {(0, "shell_wrong_orientation"), (1, "shell_wrong_orientation")}
