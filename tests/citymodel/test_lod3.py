@@ -3,7 +3,6 @@ and holds the openings where they were asked for (areas, notches, splits, attrib
 
 from __future__ import annotations
 
-import copy
 import json
 
 import numpy as np
