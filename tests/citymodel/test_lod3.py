@@ -597,3 +597,17 @@ def test_multisurface_source_and_inside_out_source():
     doc = build_lod3_document(model, facades, ops)
     errors = validate(doc)
     assert {(e.geometry_index, e.rule) for e in errors} == {(0, "shell_wrong_orientation"), (1, "shell_wrong_orientation")}
+
+
+def test_arched_window_polygon():
+    """A non-rectangular opening (a round-arched window, 12 segments on the arch)."""
+    model, facades = box_model()
+    t = np.linspace(0.0, np.pi, 13)
+    arch = np.c_[4.0 + 0.6 * np.cos(t), 2.5 + 0.6 * np.sin(t)]
+    poly = np.vstack([[[3.4, 1.0], [4.6, 1.0]], arch])  # CCW: bottom edge, then the arch
+    doc = build_lod3_document(model, facades, [Opening("B/0", "window", poly)])
+    assert validate(doc) == []
+    (g,) = _lod3(doc, "B-0")
+    expected = Polygon(poly).area
+    assert _opening_area(doc, g, "Window") == pytest.approx(expected, abs=1e-3)
+    assert doc["CityObjects"]["B"]["attributes"]["facadex_wwr_by_facade"]["B/0"] == pytest.approx(expected / 60, abs=1e-4)

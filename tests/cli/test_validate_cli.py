@@ -56,3 +56,17 @@ def test_not_json_exits_2(tmp_path):
     assert "not JSON" in res.output
     res = _run(tmp_path / "missing.city.json")
     assert res.exit_code == 2 and "cannot read" in res.output
+
+
+def test_writer_output_validates_on_the_command_line(tmp_path):
+    from facadex.citymodel.lod3 import write_lod3
+    from facadex.reconstruct.opening import Opening, rectangle_uv
+    from tests.citymodel.test_lod3 import split_model
+
+    model, facades = split_model()
+    ops = [Opening("S/1", "window", rectangle_uv(3, 3, 5, 4.5)), Opening("S/1", "door", rectangle_uv(3.5, 0.0, 4.5, 2.2))]
+    for name in ("lod3.city.json", "lod3.city.jsonl"):
+        path = write_lod3(model, facades, ops, tmp_path / name)
+        res = _run(path, "--json", tmp_path / "r.json")
+        assert res.exit_code == 0, res.output
+        assert json.loads((tmp_path / "r.json").read_text())["valid"] is True
