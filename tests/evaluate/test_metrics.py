@@ -178,3 +178,20 @@ def test_scores_by_facade():
     assert bf["f1"].f1 == 1.0 and bf["f2"].recall == 0.0 and bf["f3"].precision == 0.0 and bf["f3"].recall == 1.0
     assert sum(s.tp for s in bf.values()) == res.overall.tp == 12
     assert set(res.as_dict(with_matches=True)["by_facade"]) == {"f1", "f2", "f3"}
+
+
+def test_truth_file_scores_one_against_itself_on_3dbag(shared_data, tmp_path):
+    """3DBAG walls with steps: parallel planes a few cm apart must pair with themselves."""
+    pytest.importorskip("facadex.citymodel.lod3")
+    from facadex.citymodel.reader import load_city_model
+    from facadex.synthetic.scene import model_facades, scene_from_city_model, write_truth
+
+    model = load_city_model(shared_data / "cityjson" / "cjdb_3dbag_v2021" / "5870_ext.jsonl")
+    keep = {"NL.IMBAG.Pand.0518100000245482", "NL.IMBAG.Pand.0518100000273544", "NL.IMBAG.Pand.0518100000279293"}
+    facades = [f for f in model_facades(model) if f.building_id in keep]
+    assert len({f.building_id for f in facades}) == 3
+    scene = scene_from_city_model(model, 1, facades=facades, n_cameras=1)
+    path = write_truth(scene, tmp_path / "truth.city.json")
+    res = evaluate_files(path, path)
+    assert res.overall.n_truth >= len(scene.openings) > 10
+    assert res.overall.f1 == 1.0 and res.overall.mean_iou == pytest.approx(1.0)

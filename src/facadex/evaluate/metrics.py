@@ -565,27 +565,29 @@ def evaluate_files(truth_path, pred_path, *, iou_threshold: float = DEFAULT_IOU,
         return evaluate_openings(load_openings(truth_path), load_openings(pred_path), facade_areas,
                                  iou_threshold=iou_threshold, same_kind=same_kind,
                                  include_doors_in_wwr=include_doors_in_wwr)
-    from shapely.geometry import Polygon
-
     tg, tops, off = read_lod3_openings(truth_path)
     pg, pops, _ = read_lod3_openings(pred_path, offset=off)
     if not tg:
         raise InputError(f"{truth_path} has no LOD3 wall surfaces")
+    from shapely.affinity import affine_transform
+
     cos5 = math.cos(math.radians(5.0))
     pair: dict[int, int] = {}
     for j, g in enumerate(pg):
-        best, best_ov = None, 0.0
+        if g.outline.is_empty:
+            continue
+        best, best_score = None, 0.0
         for i, t in enumerate(tg):
             if t.building_id != g.building_id or float(t.normal @ g.normal) < cos5 or abs(t.offset_m - g.offset_m) > 0.3:
                 continue
-            # overlap measured in the truth's frame
-            ring = np.asarray(g.outline.envelope.exterior.coords)[:, :2] if not g.outline.is_empty else None
-            if ring is None:
-                continue
-            pts3 = ring[:, :1] * g.u_axis + ring[:, 1:] * g.v_axis + g.offset_m * g.normal
-            ov = Polygon(t.uv(pts3)).intersection(t.outline).area
-            if ov > best_ov:
-                best, best_ov = i, ov
+            # the predicted outline in the truth's (u, v) frame
+            m = [g.u_axis @ t.u_axis, g.v_axis @ t.u_axis, g.u_axis @ t.v_axis, g.v_axis @ t.v_axis,
+                 g.offset_m * (g.normal @ t.u_axis), g.offset_m * (g.normal @ t.v_axis)]
+            ov = affine_transform(g.outline, [float(x) for x in m]).intersection(t.outline).area
+            # the same plane wins over a parallel one close by (steps, recesses)
+            score = ov * math.exp(-abs(t.offset_m - g.offset_m) / 0.05) * float(t.normal @ g.normal) ** 8
+            if score > best_score:
+                best, best_score = i, score
         if best is not None:
             pair[j] = best
     truth_ops = [Opening(tg[gi].group_id, kind, tg[gi].uv(r)) for gi, kind, r in tops]
