@@ -285,6 +285,8 @@ def test_overlapping_openings_and_lod_choice():
     assert validate(doc) == []
     with pytest.raises(InputError, match="lod"):
         build_lod3_document(model, facades, ops, lod="2.2")
+    with pytest.raises(InputError, match="JSON"):
+        build_lod3_document(model, facades, ops, provenance={"when": object()})
     with pytest.raises(InputError, match="not among"):
         build_lod3_document(model, facades, [Opening("X/9", "window", rectangle_uv(0, 0, 1, 1))])
 

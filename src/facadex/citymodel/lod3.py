@@ -875,8 +875,13 @@ def build_lod3_document(
     lod = str(lod)
     if lod not in ("3", "3.0", "3.1", "3.2", "3.3"):
         raise InputError(f"lod must be one of 3, 3.0, 3.1, 3.2, 3.3; got {lod!r}")
-    if provenance is not None and not isinstance(provenance, dict):
-        raise InputError(f"provenance must be a dict; got {type(provenance).__name__}")
+    if provenance is not None:
+        if not isinstance(provenance, dict):
+            raise InputError(f"provenance must be a dict; got {type(provenance).__name__}")
+        try:
+            json.dumps(provenance)
+        except (TypeError, ValueError) as exc:
+            raise InputError(f"provenance must hold JSON values only: {exc}") from exc
     opts = dict(door_ground_tol_m=door_ground_tol_m, snap_m=snap_m, min_opening_area_m2=min_opening_area_m2,
                 min_kept_fraction=min_kept_fraction)
     by_id = {f.facade_id: f for f in facades}
