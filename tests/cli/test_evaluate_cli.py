@@ -53,3 +53,12 @@ def test_evaluate_missing_file_is_one_clear_line(tmp_path):
     res = CliRunner().invoke(cli, ["evaluate", "--truth", str(tmp_path / "nope.json"), "--pred", str(tmp_path / "nope.json")])
     assert res.exit_code == 2
     assert "no such file" in res.output
+
+
+def test_evaluate_per_facade_rows(files):
+    scene, t, p, d = files
+    res = CliRunner().invoke(cli, ["evaluate", "--truth", str(t), "--pred", str(p), "--per-facade"])
+    assert res.exit_code == 0, res.output
+    assert "per façade" in res.output
+    buildings = {f.building_id for f in scene.facades}
+    assert sum(line.count(b) for line in res.output.splitlines() for b in buildings) >= len(buildings)

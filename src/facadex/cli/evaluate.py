@@ -29,7 +29,8 @@ def _fmt(v, digits: int = 3) -> str:
               help="Only match windows with windows and doors with doors.")
 @click.option("--wwr-doors/--wwr-windows", "include_doors", default=False, show_default=True,
               help="Count doors in the window-to-wall ratio.")
-def evaluate(truth_path, pred_path, json_out, iou_threshold, same_kind, include_doors):
+@click.option("--per-facade", is_flag=True, help="Also print one row per façade.")
+def evaluate(truth_path, pred_path, json_out, iou_threshold, same_kind, include_doors, per_facade):
     """Opening IoU in the wall plane, precision/recall/F1, corner error (m) and WWR error."""
     from rich.console import Console
     from rich.table import Table
@@ -55,8 +56,21 @@ def evaluate(truth_path, pred_path, json_out, iou_threshold, same_kind, include_
         table.add_row("WWR abs. error median", _fmt(res.wwr.median_abs_error), "", "")
         table.add_row("WWR abs. error max", _fmt(res.wwr.max_abs_error), "", "")
         table.add_row("façades", str(len(res.wwr.per_facade)), "", "")
-    console = Console(width=100)
+    console = Console(width=120)
     console.print(table)
+    if per_facade:
+        wwr = {r.facade_id: r for r in res.wwr.per_facade} if res.wwr is not None else {}
+        ft = Table(title="per façade")
+        for name in ("façade", "truth", "pred", "tp", "F1", "mean IoU", "WWR truth", "WWR pred"):
+            if name == "façade":
+                ft.add_column(name, overflow="fold")
+            else:
+                ft.add_column(name, justify="right")
+        for fid, sc in res.by_facade.items():
+            w = wwr.get(fid)
+            ft.add_row(fid, str(sc.n_truth), str(sc.n_pred), str(sc.tp), _fmt(sc.f1), _fmt(sc.mean_iou),
+                       _fmt(w.wwr_truth) if w else "–", _fmt(w.wwr_pred) if w else "–")
+        console.print(ft)
     for note in res.notes:
         console.print(f"note: {note}")
     if json_out:
