@@ -200,3 +200,12 @@ def test_photo_facades_lose_their_procedural_balconies():
     assert sum(o.facade_id != fid for o in out.occluders) == sum(o.facade_id != fid for o in scene.occluders)
     assert [o.kind for o in out.openings_of(fid)] == ["window"]
     assert out.appearances[fid].material == "image"
+
+
+def test_attachments_can_be_switched_off_without_changing_the_rest():
+    a = make_street(3, 10, "modern")
+    b = make_street(3, 10, "modern", attachments=False)
+    assert any(o.kind in ("balcony", "awning") for o in a.occluders)
+    assert not any(o.kind in ("balcony", "awning") for o in b.occluders)
+    assert [o.kind for o in a.occluders if o.facade_id is None] == [o.kind for o in b.occluders]
+    assert all(np.array_equal(x.polygon_uv, y.polygon_uv) for x, y in zip(a.openings, b.openings))

@@ -193,6 +193,7 @@ def make_street(
     origin_world=None,
     camera_spacing_m: tuple[float, float] = (7.0, 12.0),
     occluder_density: float = 1.0,
+    attachments: bool = True,
 ) -> Scene:
     """Draw a street of LOD2 buildings with true openings, occluders and cameras.
 
@@ -215,6 +216,9 @@ def make_street(
         Range of the spacing between consecutive camera spots.
     occluder_density : float
         Scales the number of trees, poles, cars and people (0: none).
+    attachments : bool
+        Balconies and shop awnings on the façades (drawn either way, so switching them
+        off leaves the rest of the scene unchanged).
 
     Returns
     -------
@@ -266,7 +270,7 @@ def make_street(
 
     openings: list[Opening] = []
     appearances: dict[str, FacadeAppearance] = {}
-    attachments: list[Occluder] = []
+    fixed: list[Occluder] = []
     for f in facades:
         b = info.get(f.building_id)
         n = f.segments[0].normal
@@ -281,7 +285,7 @@ def make_street(
                 if rng.random() < 0.6:
                     ops = layout_facade(rng, f.polygon_uv, style, facade_id=f.facade_id, with_door=False)
         if ops:
-            attachments += _attachments(rng, f, ops, style)
+            fixed += _attachments(rng, f, ops, style)
         sills = sorted({round(o.sill_m, 1) for o in ops if o.kind == "window"})
         appearances[f.facade_id] = random_appearance(rng, style, floor_lines_m=[s - 0.12 for s in sills])
         openings += ops
@@ -345,7 +349,7 @@ def make_street(
                     occluders += objs
             x += float(rng.uniform(4.0, 12.0) / max(occluder_density, 1e-3))
 
-    occluders += [o for o in attachments if all(np.linalg.norm(o.center[:2] - c.position[:2]) > _reach(o) + 1.5 for c in cameras)]
+    occluders += [o for o in fixed if attachments and all(np.linalg.norm(o.center[:2] - c.position[:2]) > _reach(o) + 1.5 for c in cameras)]
     street = Street(tuple(float(v) for v in (shift[:2])), (float(dir_local[0]), float(dir_local[1])), road_half, water)
     return Scene(model, tuple(facades), tuple(openings), appearances, tuple(occluders), tuple(cameras),
                  tuple(roofs), float(shift[2]), street, int(seed), kind)
