@@ -223,8 +223,11 @@ def test_box_window_door_and_edge_openings_validate():
     ground = [rings for rings, so in _surfaces(g) if so and so["type"] == "GroundSurface"][0][0]
     gpts = {tuple(np.round(V[i], 3)) for i in ground}
     assert {(6.0, 0.0, 0.0), (7.0, 0.0, 0.0)} <= gpts
-    # parent/children point at each other
+    # parent/children point at each other; openings keep their score and panorama
     sem = g["semantics"]["surfaces"]
+    door = next(so for so in sem if so["type"] == "Door")
+    assert door["facadex_panorama_id"] == "pano-2" and door["facadex_score"] == 0.8
+    assert door["facadex_opening_id"] == "B/0#1"
     for i, so in enumerate(sem):
         if so["type"] in ("Window", "Door"):
             assert i in sem[so["parent"]]["children"]
@@ -318,6 +321,9 @@ def test_openings_across_split_wall_pieces():
     assert {tuple(np.round(V[i], 3)) for i in shared} == {(10.0, 4.0, 3.0), (10.0, 4.0, 4.5)}
     a = doc["CityObjects"]["S"]["attributes"]
     assert a["facadex_window_count"] == 2 and a["facadex_door_count"] == 1  # counted once each
+    # the parts of one opening carry its id
+    ids = sorted(so["facadex_opening_id"] for _, so in _surfaces(g) if so and so["type"] in ("Window", "Door"))
+    assert ids == ["S/1#0", "S/1#0", "S/1#1", "S/1#1", "S/2#0", "S/2#0"]
 
 
 # --------------------------------------------------------------------------- chained façade

@@ -699,8 +699,8 @@ def _repair_t_junctions(boundaries, depth, verts: _Vertices, source_ids: np.ndar
         rings[r][:] = new_ring
 
 
-def _lod3_geometry(source: dict, facade_pieces: list, lod: str, verts: _Vertices) -> tuple[dict, dict]:
-    """A copy of ``source`` with the openings of the given pieces; returns (geometry, stats)."""
+def _lod3_geometry(source: dict, facade_pieces: list, lod: str, verts: _Vertices, opening_info: dict) -> dict:
+    """A copy of ``source`` with the openings of the given pieces cut into their walls."""
     gtype = source["type"]
     depth = _DEPTH[gtype]
     g = {k: copy.deepcopy(v) for k, v in source.items() if k not in ("texture", "material")}
@@ -746,7 +746,9 @@ def _lod3_geometry(source: dict, facade_pieces: list, lod: str, verts: _Vertices
             if len(rings) == 0 or len(rings[0]) < 3:
                 continue
             for part in _split_pinched(rings, verts):
-                surfaces.append({"type": "Window" if kind == "window" else "Door", "parent": wsem})
+                so = {"type": "Window" if kind == "window" else "Door", "parent": wsem}
+                so.update(opening_info.get(okey, {}))
+                surfaces.append(so)
                 osem = len(surfaces) - 1
                 surfaces[wsem]["children"].append(osem)
                 appended[cont].append((part, osem))
@@ -896,6 +898,7 @@ def build_lod3_document(
     dropped_by_facade: dict[str, int] = {}
     geom_pieces = defaultdict(list)  # (object_id, geometry_index) -> [(facade, piece)]
     claimed: set = set()
+    opening_info: dict = {}
     for fi, f in enumerate(facades):
         pieces = _pieces_of(model, f, claimed)
         ops = [(fi, o) for o in grouped.get(f.facade_id, [])]
@@ -909,6 +912,11 @@ def build_lod3_document(
             for p in pieces:
                 p.walls, p.parts = [p.polygon], []
         placed_by_facade[f.facade_id] = placed
+        for p in placed:
+            info = {"facadex_opening_id": f"{f.facade_id}#{p.key[1]}", "facadex_score": round(float(p.opening.score), 4)}
+            if p.opening.panorama_id:
+                info["facadex_panorama_id"] = str(p.opening.panorama_id)
+            opening_info[p.key] = info
         dropped_by_facade[f.facade_id] = dropped + before - len(placed)
         for p in pieces:
             geom_pieces[(p.ref.object_id, p.ref.geometry_index)].append((f, p))
@@ -921,7 +929,7 @@ def build_lod3_document(
     # the LOD3 geometries
     for (oid, gi), items in geom_pieces.items():
         source = model.city_objects[oid]["geometry"][gi]
-        g = _lod3_geometry(source, items, lod, verts)
+        g = _lod3_geometry(source, items, lod, verts, opening_info)
         objects[oid].setdefault("geometry", []).append(g)
 
     # attributes on the Building and on every object carrying façades
