@@ -166,8 +166,10 @@ def tiny(tmp_path_factory):
 
 
 def _subsets(res):
-    floor, exact, paper = res.must_hold
-    assert floor.label.startswith("truth rasterised at 20 px/m") and exact.label == paper.label == "4096 px (main runs)"
+    floor, reg, exact, paper = res.must_hold
+    assert floor.label.startswith("truth rasterised at 20 px/m") and reg.label.startswith("truth through the regul")
+    assert exact.label == paper.label == "4096 px (main runs)"
+    assert reg.scores.n_truth == exact.scores.n_truth and reg.scores.mean_iou >= 0.9
     return floor, exact, paper
 
 
@@ -186,7 +188,7 @@ def test_tiny_run_must_hold_with_the_exact_camera(tiny):
     f = floor.scores
     assert f.n_truth == s.n_truth and f.recall == 1.0 and f.corner_error_median_m <= 0.025
     assert s.mean_iou - 0.03 <= f.mean_iou <= 0.995
-    assert (out / "accuracy.md").read_text().count("| yes |") == 2
+    assert (out / "accuracy.md").read_text().count("| yes |") >= 2
 
 
 def test_tiny_run_paper_camera_is_worse_by_a_margin(tiny):
@@ -212,8 +214,8 @@ def test_tiny_run_table_rows_and_timings(tiny):
     assert math.isnan(by_cam["paper"].frds_mean)
     assert 0 < sph.cpu_seconds_per_building < 30 and 0 < sph.seconds_per_building < 60
     # the file-level evaluation (truth LOD3 vs written LOD3) agrees with the subset's (openings)
-    sub = res.must_hold[1].scores
+    sub = res.must_hold[2].scores
     assert sph.scores.tp == sub.tp and sph.scores.mean_iou == pytest.approx(sub.mean_iou, abs=2e-3)
-    assert res.view_stats["n_facades_subset"] == res.must_hold[1].n_facades
+    assert res.view_stats["n_facades_subset"] == res.must_hold[2].n_facades
     doc = (out / "accuracy.json").read_text()
     assert '"must_hold"' in doc and "NaN" not in doc

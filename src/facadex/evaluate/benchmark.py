@@ -65,6 +65,7 @@ __all__ = [
     "run_accuracy_benchmark",
     "subset_scores",
     "truth_on_grid",
+    "truth_regularised",
     "write_benchmark_inputs",
 ]
 
@@ -421,6 +422,25 @@ def truth_on_grid(scene, facade_ids, px_per_m: float) -> tuple[list, list]:
     return truth, snapped
 
 
+def truth_regularised(scene, facade_ids) -> tuple[list, list]:
+    """The truth openings of ``facade_ids`` and the same passed through the pipeline's regulariser.
+
+    :func:`facadex.reconstruct.regularise.regularise` with its default options, per
+    façade: what the regularisation alone (clip, plausible sizes, row/column snapping,
+    overlaps) does to perfect input.
+    """
+    from facadex.reconstruct.regularise import regularise
+
+    fac = {f.facade_id: f for f in scene.facades}
+    truth, out = [], []
+    for fid in sorted(facade_ids):
+        ops = [o for o in scene.openings if o.facade_id == fid]
+        if ops:
+            truth += ops
+            out += regularise(ops, fac[fid])
+    return truth, out
+
+
 # ---------------------------------------------------------------------------------------
 # the run
 # ---------------------------------------------------------------------------------------
@@ -441,6 +461,7 @@ class RunScores:
     seconds_per_building: float
     cpu_seconds_per_building: float
     n_view_errors: int = 0
+    n_lost_in_writer: int = 0
 
 
 @dataclass(frozen=True)
@@ -609,10 +630,11 @@ def run_accuracy_benchmark(out_dir, bench: BenchmarkSet = FULL_SET, *, workers: 
         ev = evaluate_files(inputs.truth, res.city_model)
         openings, views, n_err = read_run_results(res.work_dir)
         failed = sum(1 for b in res.summary["buildings"] if b["status"] == "failed")
+        lost = len(openings) - ev.overall.n_pred  # found by the pipeline, not in the LOD3 file
         say(f"  {street.label} {detector}/{camera}/{tag.rsplit('_', 1)[1]}: F1 {ev.overall.f1:.3f}, "
             f"IoU {_f(ev.overall.mean_iou)}, corner median {_f(ev.overall.corner_error_median_m)} m, {wall:.1f} s")
         return {"eval": ev, "openings": openings, "views": views, "view_errors": n_err, "wall": wall, "cpu": cpu,
-                "failed": failed,
+                "failed": failed, "lost_in_writer": lost,
                 "buildings": len(res.summary["buildings"]), "scene": scene}
 
     runs: dict[tuple, list[dict]] = {}
@@ -650,7 +672,7 @@ def run_accuracy_benchmark(out_dir, bench: BenchmarkSet = FULL_SET, *, workers: 
             sum(1 for it in items for vs in it["views"].values() if vs), pool_scores(it["eval"] for it in items),
             float(np.mean(frds)) if frds else float("nan"), len(frds),
             sum(it["wall"] for it in items) / max(n_b, 1), sum(it["cpu"] for it in items) / max(n_b, 1),
-            sum(it["view_errors"] for it in items)))
+            sum(it["view_errors"] for it in items), sum(it["lost_in_writer"] for it in items)))
     must = []
     exact_name = next(n.name for n in bench.noise if n.is_exact)
     keeps = {}  # (pass, street index) → façades of the exact camera's subset
@@ -664,7 +686,7 @@ def run_accuracy_benchmark(out_dir, bench: BenchmarkSet = FULL_SET, *, workers: 
         mh = bench.must_hold_passes[pass_no - 1] if pass_no else None
         width = mh.width if mh else bench.width
         label = mh.label if mh else f"{bench.width} px (main runs)"
-        evs, floors, n_f = [], [], 0
+        evs, floors, regs, n_f = [], [], [], 0
         for i, it in enumerate(items):
             keep = keeps.get((pass_no, i))
             ev, n = subset_scores(it["scene"], it["openings"], it["views"], bench.subset_distance_m,
@@ -673,10 +695,13 @@ def run_accuracy_benchmark(out_dir, bench: BenchmarkSet = FULL_SET, *, workers: 
             n_f += n
             if pass_no == 0 and camera == "spherical":
                 floors.append(evaluate_openings(*truth_on_grid(it["scene"], keep, bench.px_per_m)))
+                regs.append(evaluate_openings(*truth_regularised(it["scene"], keep)))
         must.append((pass_no, SubsetScores(width, camera, n_f, pool_scores(evs), label)))
         if floors:
             must.append((-1, SubsetScores(0, "–", n_f, pool_scores(floors),
                                           f"truth rasterised at {bench.px_per_m:g} px/m (a perfect detector)")))
+            must.append((-1, SubsetScores(0, "–", n_f, pool_scores(regs),
+                                          "truth through the regulariser alone (no camera, no detector)")))
     order = {"spherical": 0, "paper": 1}
     must = [s for _, s in sorted(must, key=lambda ps: (ps[0], order.get(ps[1].camera_model, 2)))]
     oracle_exact = runs.get(("oracle", "spherical", exact_name, 0), [])
@@ -686,6 +711,9 @@ def run_accuracy_benchmark(out_dir, bench: BenchmarkSet = FULL_SET, *, workers: 
         if r.n_buildings_failed or r.n_view_errors:
             notes.append(f"{r.detector}/{r.camera_model}/{r.noise}: {r.n_buildings_failed} building(s) failed, "
                          f"{r.n_view_errors} view(s) raised (see the runs' summary.json)")
+        if r.n_lost_in_writer:
+            notes.append(f"{r.detector}/{r.camera_model}/{r.noise}: {r.n_lost_in_writer} opening(s) the pipeline "
+                         "found are missing from the LOD3 file (dropped by the writer; the table scores the file)")
     from facadex import __version__
 
     config = {**bench.as_dict(), "detectors_run": detectors, "workers": workers, "facadex": __version__}
