@@ -199,7 +199,7 @@ class BenchmarkSet:
 
 
 FULL_SET = BenchmarkSet(
-    streets=(StreetSpec("canal", 101, 8), StreetSpec("modern", 202, 6), StreetSpec("mixed", 303, 8)),
+    streets=(StreetSpec("canal", 405, 10), StreetSpec("modern", 202, 6), StreetSpec("mixed", 303, 8)),
     must_hold_passes=(MustHoldPass(4096), MustHoldPass(4096, occluder_density=0.0, camera_models=("spherical",))),
 )
 QUICK_SET = BenchmarkSet(streets=(StreetSpec("mixed", 11, 6, max_cameras=3),))
@@ -588,7 +588,7 @@ def run_accuracy_benchmark(out_dir, bench: BenchmarkSet = FULL_SET, *, workers: 
         Inputs go to ``out_dir/inputs/<street>_w<width>/``, runs to ``out_dir/runs/…``;
         ``out_dir/accuracy.json`` and ``out_dir/accuracy.md`` hold the result.
     bench : BenchmarkSet
-        :data:`FULL_SET` (about 22 buildings, 15 minutes on two busy cores) or
+        :data:`FULL_SET` (24 buildings, 10–15 minutes on two busy cores) or
         :data:`QUICK_SET` (one short street, 1–2 minutes).
     workers : int
         Passed to :func:`~facadex.pipeline.run.reconstruct` (1: in-process; the CPU
