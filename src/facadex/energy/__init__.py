@@ -1,1 +1,0 @@
-"""Use of the results: WWR tables and energy-model export."""
