@@ -40,6 +40,7 @@ from facadex.synthetic.scene import Scene, newell_normal
 from facadex.synthetic.textures import FacadeAppearance, _box_joint, cell_value, fbm, hash01, roof_rgb, value_noise, wall_rgb
 
 CLASS_NONE, CLASS_WINDOW, CLASS_DOOR = 0, 1, 2
+_TINTS = [np.array(t, np.float32) for t in ((0.55, 0.7, 0.85), (0.5, 0.75, 0.6), (0.75, 0.62, 0.45), (0.5, 0.52, 0.55))]
 _ID_SKY, _ID_GROUND = -1, -2
 _CELL_M = 0.025  # opening lookup grid on each façade
 
@@ -470,8 +471,16 @@ def _shade_openings(scene, comp, fi, app, u, v, d, n, u_axis, v_axis, rgb, inst,
                         inside_rgb[m2] = cur[None] * 0.9 * slat[m2, None]
                     elif state > 0.92:  # net curtain: bright, translucent
                         inside_rgb = inside_rgb * 0.3 + cur[None] * 0.6
-                    R = np.float32(app.reflectivity) * (0.35 + 0.65 * (1 - cosang[gg]) ** 3)[:, None].astype(np.float32)
-                    c[glass_idx] = (inside_rgb * np.asarray(app.glass_rgb, np.float32)[None] * 1.6 * light) * (1 - R) + refl * R
+                    elif state > 0.86 and sky["direct"] < 0.2:  # a lit room on a dull day
+                        inside_rgb = inside_rgb * 0.5 + np.array([0.75, 0.62, 0.42], np.float32)[None] * 0.5
+                    refl_k, tint = app.reflectivity, np.asarray(app.glass_rgb, np.float32)
+                    g_hash = float(hash01(np.array([app.seed]), np.array([7]), 99)[0])
+                    if app.material in ("panel", "cladding") and g_hash < 0.5:  # tinted, mirror-like glazing
+                        tint = _TINTS[int(g_hash * 2 * len(_TINTS)) % len(_TINTS)]
+                        refl_k = max(refl_k, 0.75)
+                        refl = refl * tint[None] * 1.3
+                    R = np.float32(refl_k) * (0.35 + 0.65 * (1 - cosang[gg]) ** 3)[:, None].astype(np.float32)
+                    c[glass_idx] = (inside_rgb * tint[None] * 1.6 * light) * (1 - R) + refl * R
                     if unlit is not None:  # glass shows the interior and the sky: sun shadows do not darken it
                         unlit[hit[grp[g[glass_idx]]]] = True
                 col[g] = c
