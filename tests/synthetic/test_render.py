@@ -31,6 +31,16 @@ def box_render():
     return scene, r
 
 
+@pytest.fixture(scope="module")
+def tilted_render():
+    """The same wall from a camera turned, pitched and rolled, off to one side."""
+    app = FacadeAppearance(material="plaster", reveal_m=0.0)
+    scene = make_box_scene(OPENINGS, distance_m=10.0, appearance=app)
+    pos = scene.cameras[0].position + [-3.0, 1.5, 0.4]
+    r = render_panorama(scene, pos, 25.0, 6.0, -4.0, W, seed=3)
+    return scene, r
+
+
 def _outline_pixels(scene, r, k, n=400):
     """Projected outline of opening k, densely sampled, with the project's camera."""
     o = scene.openings[k]
@@ -43,24 +53,28 @@ def _outline_pixels(scene, r, k, n=400):
     return col, row
 
 
-def test_frontal_instances_land_where_the_camera_projects_the_corners(box_render):
-    scene, r = box_render
+@pytest.mark.parametrize("which", ["box_render", "tilted_render"])
+def test_frontal_instances_land_where_the_camera_projects_the_corners(which, request):
+    scene, r = request.getfixturevalue(which)
     cam = r.camera
     for k, o in enumerate(scene.openings):
         rows, cols = np.nonzero(r.instance_ids == k + 1)
         assert len(rows) > 100
         col, row = _outline_pixels(scene, r, k)
         # the pixels of the instance are those whose centres fall inside the outline:
-        # extremes within one pixel of the projected outline's extremes
-        assert abs(cols.min() - col.min()) <= 1.0
-        assert abs(cols.max() - col.max()) <= 1.0
-        assert abs(rows.min() - row.min()) <= 1.0
-        assert abs(rows.max() - row.max()) <= 1.0
+        # extremes within one pixel of the projected outline's extremes (frontal: the
+        # extremes are whole edges; tilted: single corners, whose nearest pixel centre
+        # inside may lie a little farther)
+        tol = 1.0 if which == "box_render" else 1.5
+        assert abs(cols.min() - col.min()) <= tol
+        assert abs(cols.max() - col.max()) <= tol
+        assert abs(rows.min() - row.min()) <= tol
+        assert abs(rows.max() - row.max()) <= tol
         # and each true corner projects within one pixel (per axis) of an instance pixel
         f = scene.facade_by_id[o.facade_id]
         cc, rr, _ = cam.project(f.to_local(o.polygon_uv))
         d = np.maximum(np.abs(cols[None, :] - cc[:, None]), np.abs(rows[None, :] - rr[:, None])).min(axis=1)
-        assert np.all(d <= 1.0), d
+        assert np.all(d <= tol), d  # a tilted corner's tip may hold no pixel centre within 1 px
 
 
 def test_frontal_geometry_known_numbers(box_render):
