@@ -209,3 +209,20 @@ def test_attachments_can_be_switched_off_without_changing_the_rest():
     assert not any(o.kind in ("balcony", "awning") for o in b.occluders)
     assert [o.kind for o in a.occluders if o.facade_id is None] == [o.kind for o in b.occluders]
     assert all(np.array_equal(x.polygon_uv, y.polygon_uv) for x, y in zip(a.openings, b.openings))
+
+
+def test_transfer_openings_between_facade_sets_keeps_3d_outlines():
+    from facadex.errors import GeometryError
+    from facadex.synthetic.scene import facades_from_walls, transfer_openings
+
+    scene = make_street(5, 4, "canal")
+    own = {f.facade_id: f for f in facades_from_walls(scene.model)}
+    # express the scene's truth on the per-wall façades, then back on the scene's façades
+    there = transfer_openings(scene.openings, scene.facade_by_id, list(own.values()))
+    back = transfer_openings(there, own, scene.facades)
+    for a, b in zip(scene.openings, back):
+        fa, fb = scene.facade_by_id[a.facade_id], scene.facade_by_id[b.facade_id]
+        assert np.allclose(fa.to_local(a.polygon_uv), fb.to_local(b.polygon_uv), atol=1e-6)
+    stray = Opening(scene.openings[0].facade_id, "window", scene.openings[0].polygon_uv + [500.0, 0.0])
+    with pytest.raises(GeometryError):
+        transfer_openings([stray], scene.facade_by_id, list(own.values()))
