@@ -195,3 +195,20 @@ def test_truth_file_scores_one_against_itself_on_3dbag(shared_data, tmp_path):
     res = evaluate_files(path, path)
     assert res.overall.n_truth >= len(scene.openings) > 10
     assert res.overall.f1 == 1.0 and res.overall.mean_iou == pytest.approx(1.0)
+
+
+def test_evaluate_files_refuses_another_crs(tmp_path):
+    pytest.importorskip("facadex.citymodel.lod3")
+    import json as _json
+
+    from facadex.citymodel.lod3 import write_lod3
+    from facadex.errors import CRSError
+    from facadex.synthetic.street import make_street
+
+    scene = make_street(2, 2, "modern")
+    t = write_lod3(scene.model, list(scene.facades), list(scene.openings), tmp_path / "t.city.json")
+    doc = _json.loads(t.read_text())
+    doc["metadata"]["referenceSystem"] = "https://www.opengis.net/def/crs/EPSG/0/2056"
+    (tmp_path / "p.city.json").write_text(_json.dumps(doc))
+    with pytest.raises(CRSError):
+        evaluate_files(t, tmp_path / "p.city.json")

@@ -33,7 +33,7 @@ from typing import Mapping, Sequence
 
 import numpy as np
 
-from facadex.errors import InputError
+from facadex.errors import CRSError, InputError
 from facadex.reconstruct.opening import Opening
 
 DEFAULT_IOU = 0.5
@@ -395,8 +395,9 @@ def _frame(n: np.ndarray):
 
 
 def read_lod3_openings(path, *, offset=None, lod_prefix: str = "3", plane_tol_m: float = 0.15,
-                       angle_tol_deg: float = 3.0) -> tuple[list[WallGroup], list[tuple[int, str, np.ndarray]], np.ndarray]:
-    """Wall groups and openings of the LOD3 geometries of a CityJSON file.
+                       angle_tol_deg: float = 3.0, crs: str | None = None
+                       ) -> tuple[list[WallGroup], list[tuple[int, str, np.ndarray]], np.ndarray]:
+    """Wall groups and openings of the LOD3 geometries of a CityJSON file (or CityModel).
 
     Reads every geometry whose ``lod`` starts with ``lod_prefix`` ("3"). Wall surfaces
     (``WallSurface``) of a building are grouped by plane (normals within
@@ -406,7 +407,8 @@ def read_lod3_openings(path, *, offset=None, lod_prefix: str = "3", plane_tol_m:
     several wall pieces (the writer does this where walls meet) are merged again (parts
     of the same kind that touch within 2 mm).
 
-    Coordinates are world minus ``offset`` (default: this model's origin).
+    Coordinates are world minus ``offset`` (default: this model's origin). With ``crs``
+    given, a file in another CRS is refused (:class:`~facadex.errors.CRSError`).
 
     Returns
     -------
@@ -420,7 +422,11 @@ def read_lod3_openings(path, *, offset=None, lod_prefix: str = "3", plane_tol_m:
     from facadex.citymodel.reader import load_city_model
     from facadex.synthetic.scene import newell_normal
 
-    model = load_city_model(path)
+    from facadex.citymodel.model import CityModel
+
+    model = path if isinstance(path, CityModel) else load_city_model(path)
+    if crs is not None and model.crs is not None and model.crs != crs:
+        raise CRSError(f"{path} is in {model.crs}, the truth in {crs}: compare models in one CRS")
     off = np.asarray(model.origin if offset is None else offset, dtype=np.float64)
     V = model.vertices - off
     cos_tol = math.cos(math.radians(angle_tol_deg))
@@ -565,8 +571,11 @@ def evaluate_files(truth_path, pred_path, *, iou_threshold: float = DEFAULT_IOU,
         return evaluate_openings(load_openings(truth_path), load_openings(pred_path), facade_areas,
                                  iou_threshold=iou_threshold, same_kind=same_kind,
                                  include_doors_in_wwr=include_doors_in_wwr)
-    tg, tops, off = read_lod3_openings(truth_path)
-    pg, pops, _ = read_lod3_openings(pred_path, offset=off)
+    from facadex.citymodel.reader import load_city_model
+
+    truth_model = load_city_model(truth_path)
+    tg, tops, off = read_lod3_openings(truth_model)
+    pg, pops, _ = read_lod3_openings(pred_path, offset=off, crs=truth_model.crs)
     if not tg:
         raise InputError(f"{truth_path} has no LOD3 wall surfaces")
     from shapely.affinity import affine_transform
