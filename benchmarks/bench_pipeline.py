@@ -8,7 +8,7 @@ output says which) in each configuration, every one in a fresh child process and
 ``resume=False``::
 
     .venv/bin/python benchmarks/bench_pipeline.py [--tile /tmp/facadex-tile]
-        [--configs serial,pool2,dask2] [--detector auto] [--limit N] [--json OUT.json]
+        [--configs serial,pool2,dask2,dask2-tuned] [--detector auto] [--limit N] [--json OUT.json]
 
 Printed per configuration: seconds per building by stage — read (model + table), select
 (= prepare: façades, ray caster, placement, view selection), decode, rectify, detect,
@@ -19,7 +19,9 @@ its largest waited-for child (``RUSAGE_CHILDREN`` ru_maxrss) and of its workers 
 from /proc: the largest one and the largest sum), and the load
 average (1 min) before and after: the machine is shared, so the figures are only as good
 as the load beside them. Stage seconds are summed over buildings (CPU-side work); with 2
-workers they overlap, so their sum exceeds the wall time.
+workers they overlap, so their sum exceeds the wall time. CPU s/building (this process
+plus its workers, sampled from /proc) does not depend on the load the way wall time does:
+on a loaded machine it is the better estimate of what an idle one would do.
 """
 
 from __future__ import annotations
@@ -41,6 +43,10 @@ CONFIGS = {
     "serial": {"workers": 1, "scheduler": None},
     "pool2": {"workers": 2, "scheduler": None},
     "dask2": {"workers": 2, "scheduler": "local-dask"},
+    # the same, with Dask's worker environment and profiler changed (see docs/speed.md)
+    "dask2-tuned": {"workers": 2, "scheduler": "local-dask", "dask_config": {
+        "distributed.nanny.pre-spawn-environ.MALLOC_TRIM_THRESHOLD_": None,
+        "distributed.worker.profile.enabled": False}},
 }
 STAGES = ("read", "select", "decode", "rectify", "detect", "regularise", "fuse", "report", "batch_overhead", "write")
 
@@ -76,6 +82,7 @@ class DescendantRSS:
         self.interval = interval
         self.max_one_mb = 0.0
         self.max_sum_mb = 0.0
+        self.cpu_s: dict[int, float] = {}  # last seen user + system CPU seconds per descendant
         self._stop = threading.Event()
         self._thread = threading.Thread(target=self._run, daemon=True)
 
@@ -98,6 +105,19 @@ class DescendantRSS:
         return out
 
     @staticmethod
+    def _cpu(pid: int) -> float | None:
+        try:
+            with open(f"/proc/{pid}/stat") as fh:
+                f = fh.read().rsplit(")", 1)[1].split()
+            return (int(f[11]) + int(f[12])) / os.sysconf("SC_CLK_TCK")
+        except (OSError, ValueError, IndexError):
+            return None
+
+    @property
+    def workers_cpu_s(self) -> float:
+        return sum(self.cpu_s.values())
+
+    @staticmethod
     def _rss_mb(pid: int) -> float:
         try:
             with open(f"/proc/{pid}/status") as fh:
@@ -111,7 +131,12 @@ class DescendantRSS:
     def _run(self):
         me = os.getpid()
         while not self._stop.wait(self.interval):
-            rss = [self._rss_mb(p) for p in self._descendants(me)]
+            kids = self._descendants(me)
+            rss = [self._rss_mb(p) for p in kids]
+            for p in kids:
+                c = self._cpu(p)
+                if c is not None:
+                    self.cpu_s[p] = c
             if rss:
                 self.max_one_mb = max(self.max_one_mb, max(rss))
                 self.max_sum_mb = max(self.max_sum_mb, sum(rss))
@@ -148,11 +173,18 @@ def run_one(tile: Path, config: str, detector: str, limit: int | None, work: Pat
         ids = list(building_ids(model))[:limit]
     del model
     cfg = CONFIGS[config]
+    if cfg.get("dask_config"):
+        import dask
+
+        dask.config.set(cfg["dask_config"])
     t0 = time.perf_counter()
+    c0 = time.process_time()
     with DescendantRSS() as sampler:
         out = reconstruct(city, table, work / "tile_lod3.city.json", options=ReconstructOptions(detector=detector),
                           building_ids=ids, workers=cfg["workers"], scheduler=cfg["scheduler"], resume=False)
     wall = time.perf_counter() - t0
+    cpu_self = time.process_time() - c0
+    cpu = cpu_self + sampler.workers_cpu_s
     s = out.summary
     n = s["counts"]["buildings"]
     stages = dict(s["stage_seconds_total"])
@@ -173,6 +205,10 @@ def run_one(tile: Path, config: str, detector: str, limit: int | None, work: Pat
     }
     row["per_building_s"] = {k: round(v / max(n, 1), 4) for k, v in row["seconds_total"].items()}
     row["s_per_building"] = round(wall / max(n, 1), 4)
+    row["cpu_s"] = round(cpu, 2)
+    row["cpu_self_s"] = round(cpu_self, 2)
+    row["cpu_workers_s"] = round(sampler.workers_cpu_s, 2)
+    row["cpu_s_per_building"] = round(cpu / max(n, 1), 4)
     row["buildings_per_s"] = round(n / wall, 3) if wall > 0 else 0.0
     return row
 
@@ -195,6 +231,8 @@ def format_rows(rows: list[dict]) -> str:
     for st in STAGES:
         lines.append(f"  {st:<20}" + "".join(f"{r['per_building_s'][st]:>12.4f}" for r in rows))
     lines.append(f"{'wall s/building':<22}" + "".join(f"{r['s_per_building']:>12.4f}" for r in rows))
+    lines.append(f"{'CPU s/building':<22}" + "".join(f"{r['cpu_s_per_building']:>12.4f}" for r in rows))
+    lines.append(f"{'  of which workers':<22}" + "".join(f"{r['cpu_workers_s'] / max(r['buildings'], 1):>12.4f}" for r in rows))
     lines.append(f"{'buildings/s':<22}" + "".join(f"{r['buildings_per_s']:>12.2f}" for r in rows))
     if base:
         lines.append(f"{'speed-up vs serial':<22}" + "".join(f"{base['wall_s'] / r['wall_s']:>12.2f}" for r in rows))
@@ -216,7 +254,7 @@ def main(argv=None) -> int:
     parser.add_argument("--streets", type=int, default=26)
     parser.add_argument("--buildings", type=int, default=8, help="buildings per street")
     parser.add_argument("--width", type=int, default=2048)
-    parser.add_argument("--configs", default="serial,pool2,dask2", help=f"comma list of {', '.join(CONFIGS)}")
+    parser.add_argument("--configs", default="serial,pool2,dask2,dask2-tuned", help=f"comma list of {', '.join(CONFIGS)}")
     parser.add_argument("--detector", default="auto", help="auto (shipped model, else classical), or a detector spec")
     parser.add_argument("--limit", type=int, default=None, help="only the first N buildings (quick runs)")
     parser.add_argument("--json", type=Path, default=None, help="also write the figures here")
