@@ -183,7 +183,9 @@ def test_scene_from_real_model(shared_data):
     prints = unary_union([Polygon(f.to_local(f.polygon_uv)[:, :2]).convex_hull for f in scene.facades if f.is_planar])
     for spot in scene.cameras:
         assert not prints.contains(Point(*spot.position[:2]))
-        assert spot.position[2] == pytest.approx(scene.ground_z + 2.5)
+        bottoms = [f.to_local([[0.5 * sum(f.u_range), 0.0]])[0, 2] for f in scene.facades]
+        assert min(bottoms) - 1e-6 <= spot.position[2] - 2.5 <= max(bottoms) + 1e-6
+        assert spot.position[2] >= scene.ground_z + 2.5 - 1e-9
     again = scene_from_city_model(model, seed=3, n_cameras=6)
     assert [o.facade_id for o in again.openings] == [o.facade_id for o in scene.openings]
 

@@ -545,7 +545,8 @@ def scene_from_city_model(
         Camera spots in front of randomly chosen façades (weighted by area), at
         ``distance_range_m`` along the normal, shifted sideways, outside every footprint.
     camera_height_m : float
-        Above the ground plane (the lowest façade bottom).
+        Above the bottom of the façade the camera looks at (so hilly models work); the
+        scene's one flat ground plane lies at the lowest camera's ground.
     min_facade_width_m, min_facade_height_m : float
         Smaller façades get no openings.
     occluders_per_camera : float
@@ -571,8 +572,6 @@ def scene_from_city_model(
             continue
         openings += layout_facade(rng, f.polygon_uv, style, facade_id=f.facade_id, with_door=bool(rng.random() < 0.6))
     roofs = roofs_from_model(model, rng)
-    bottoms = np.array([f.to_local([[0.5 * sum(f.u_range), 0.0]])[0, 2] for f in facades])
-    ground_z = float(bottoms.min())
 
     # footprints: the horizontal projection of each building's walls (convex hull per building)
     per_building: dict[str, list[np.ndarray]] = {}
@@ -600,7 +599,7 @@ def scene_from_city_model(
         horiz_n /= np.linalg.norm(horiz_n)
         dirn = np.cos(angle) * horiz_n + np.sin(angle) * np.array([seg.u_axis[0], seg.u_axis[1], 0.0])
         p = base + d * dirn
-        p[2] = ground_z + camera_height_m
+        p[2] = base[2] + camera_height_m  # the ground of the façade it looks at (models may be hilly)
         if prints.contains(Point(p[0], p[1])):
             continue
         if any(np.linalg.norm(c.position[:2] - p[:2]) < 3.0 for c in cameras):
@@ -611,12 +610,17 @@ def scene_from_city_model(
         for _ in range(rng.poisson(occluders_per_camera)):
             r = rng.uniform(2.5, 0.8 * d)
             q = p - r * dirn + rng.uniform(-2, 2) * np.array([-dirn[1], dirn[0], 0.0])
-            q[2] = ground_z
+            q[2] = base[2]
             if prints.buffer(1.5).contains(Point(q[0], q[1])):
                 continue
             occluders += _random_street_object(rng, q, str(rng.choice(["tree", "pole", "person"])))
     # keep occluders clear of every camera
     occluders = [o for o in occluders if all(_clear_of(o, c.position, 1.0) for c in cameras)]
+    # one flat ground plane, at the lowest camera's ground: no camera ends up below it
+    if cameras:
+        ground_z = float(min(c.position[2] for c in cameras) - camera_height_m)
+    else:
+        ground_z = float(min(f.to_local([[0.5 * sum(f.u_range), 0.0]])[0, 2] for f in facades))
     return Scene(model, tuple(facades), tuple(openings), appearances, tuple(occluders), tuple(cameras),
                  tuple(roofs), ground_z, None, int(seed), "model")
 
