@@ -890,12 +890,13 @@ def _render_rows(ctx: dict, lo: int, hi: int) -> None:
             flat = rr * W + cc
             u = U[rr, cc]
             v = V[rr, cc]
+            d = rays.dirs_at(rr, cc)
             ambient = sky["ambient"] + 0.05 * float(hash01(np.array([pi]), np.array([0]), scene.seed)[0])
             direct = sky["direct"] * max(0.0, float(pl.n @ sun))
             light = np.float32(ambient + direct)
             sf = None  # per-pixel sun-shadow factor in [ambient/light, 1]
             if shadows is not None and direct > 1e-3:
-                hits = c.astype(np.float32) + depth[rr, cc][:, None] * rays.dirs_at(rr, cc)
+                hits = c.astype(np.float32) + depth[rr, cc][:, None] * d
                 lit = shadows.lit(hits, shadows.bias_for(pl.n))
                 sf = (np.float32(ambient / (ambient + direct)) + np.float32(direct / (ambient + direct)) * lit)[:, None]
             if pl.kind == "roof":
@@ -905,7 +906,7 @@ def _render_rows(ctx: dict, lo: int, hi: int) -> None:
                 continue
             f = scene.facades[pl.index]
             app = scene.appearances.get(f.facade_id, FacadeAppearance())
-            cos_inc = np.abs(rays.dirs_at(rr, cc) @ pl.n.astype(np.float32))
+            cos_inc = np.abs(d @ pl.n.astype(np.float32))
             footprint = depth[rr, cc] * np.float32(2 * np.pi / W) / np.maximum(cos_inc, 0.2)
             col = wall_rgb(app, u, v, footprint)
             dec = comp["decor"].get(pl.index)
@@ -933,7 +934,6 @@ def _render_rows(ctx: dict, lo: int, hi: int) -> None:
                 img, inside = app.image.sample(u, v)
                 col[inside] = img[inside]
             col *= light
-            d = rays.dirs_at(rr, cc)
             c_rgb = col
             c_inst = np.zeros(len(u), np.int32)
             c_cls = np.zeros(len(u), np.uint8)
