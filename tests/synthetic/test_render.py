@@ -330,3 +330,23 @@ def test_row_bands_in_threads_give_the_same_image():
     three = render_panorama(scene, spot.position, spot.heading_deg, 2.0, 1.0, 768, threads=3, **kw)
     assert one.rgb.tobytes() == three.rgb.tobytes()
     assert np.array_equal(one.instance_ids, three.instance_ids) and np.array_equal(one.depth, three.depth)
+
+
+def test_rectified_truth_matches_the_openings(box_render):
+    """The project's rectification of the rendered truth lands on the true openings."""
+    rectify = pytest.importorskip("facadex.panorama.rectify")
+    from facadex.evaluate.agreement import rasterise_openings
+
+    scene, r = box_render
+    o0 = scene.openings[0]
+    f = scene.facade_by_id[o0.facade_id]
+    labels = rectify.rectify_labels(f, r.instance_ids, r.camera, px_per_m=20.0)
+    g = rectify.facade_grid(f, 20.0)
+    assert labels.shape == g.shape
+    h, w = g.shape
+    bounds = (g.u_min, g.v_max - h / g.px_per_m, g.u_min + w / g.px_per_m, g.v_max)
+    for k, o in enumerate(scene.openings):
+        want = rasterise_openings([o], bounds, 1.0 / g.px_per_m)
+        got = labels == k + 1
+        iou = np.count_nonzero(want & got) / np.count_nonzero(want | got)
+        assert iou >= 0.97, (k, iou)  # measured 0.99-1.0 (nearest sampling, 5 cm cells)
