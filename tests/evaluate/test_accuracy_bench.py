@@ -123,6 +123,8 @@ def test_benchmark_set_needs_streets_and_the_exact_level():
     assert REALISTIC.table_kwargs() == {"gps_sigma_m": 1.0, "heading_sigma_deg": 1.0, "height_sigma_m": 0.5,
                                         "pitch_sigma_deg": 0.0, "roll_sigma_deg": 0.0}
     assert MustHoldPass(4096, 0.0).label == "4096 px, no occluders"
+    assert MustHoldPass(4096, 0.0, attachments=False).label == "4096 px, no occluders or balconies/awnings"
+    assert StreetSpec("mixed", 3, 2, occluder_density=0.0, attachments=False).label == "mixed3_occ0_noatt"
 
 
 def test_inputs_share_images_and_differ_only_by_the_injected_pose_errors(tmp_path):
@@ -158,8 +160,9 @@ def test_cli_accuracy_help_names_its_options():
 # ------------------------------------------------------------------------------- tiny run
 @pytest.fixture(scope="module")
 def tiny(tmp_path_factory):
-    """One short street (3 buildings, 1 panorama at 4096 px, no occluders), oracle, exact poses."""
-    bench = BenchmarkSet(streets=(StreetSpec("mixed", 5, 3, max_cameras=1, occluder_density=0.0),), width=4096,
+    """One short street (3 buildings, 1 panorama at 4096 px, no occluders or balconies), oracle, exact poses."""
+    bench = BenchmarkSet(streets=(StreetSpec("mixed", 5, 3, max_cameras=1, occluder_density=0.0, attachments=False),),
+                         width=4096,
                          detectors=("oracle",), noise=(EXACT,))
     out = tmp_path_factory.mktemp("accuracy")
     return bench, run_accuracy_benchmark(out, bench), out

@@ -28,8 +28,9 @@ The subset is scored on the main runs and on extra *Must-hold passes*
 (:class:`MustHoldPass`): the same streets rendered at 4096 px (the panorama size of the
 issue), because a 2048 px panorama samples a façade 30 m away at only
 ``2048 / (2π · 30) ≈ 11`` px/m, coarser than the 20 px/m grid; and the same at 4096 px
-without occluders, which separates what the geometry costs from what trees and cars hide
-(the oracle reads the rendered truth, so an opening half behind a tree is half an opening).
+without occluders, balconies and awnings, which separates what the geometry costs from what
+trees, cars and balconies hide (the oracle reads the rendered truth, so an opening half
+behind a tree is half an opening).
 """
 
 from __future__ import annotations
@@ -78,7 +79,8 @@ class StreetSpec:
     """One procedural street of the set: ``make_street(seed, n_buildings, kind=kind)``.
 
     ``max_cameras`` keeps only the first cameras along the street (smaller, faster sets);
-    ``occluder_density`` scales the trees, cars, poles and people (0: none).
+    ``occluder_density`` scales the trees, cars, poles and people (0: none);
+    ``attachments`` keeps the balconies and shop awnings (False: the same street without).
     """
 
     kind: str
@@ -86,15 +88,18 @@ class StreetSpec:
     n_buildings: int
     max_cameras: int | None = None
     occluder_density: float = 1.0
+    attachments: bool = True
 
     @property
     def label(self) -> str:
-        return f"{self.kind}{self.seed}" + ("" if self.occluder_density == 1.0 else f"_occ{self.occluder_density:g}")
+        return (f"{self.kind}{self.seed}" + ("" if self.occluder_density == 1.0 else f"_occ{self.occluder_density:g}")
+                + ("" if self.attachments else "_noatt"))
 
     def make_scene(self):
         from facadex.synthetic.street import make_street
 
-        scene = make_street(self.seed, self.n_buildings, kind=self.kind, occluder_density=self.occluder_density)
+        kw = {} if self.attachments else {"attachments": False}
+        scene = make_street(self.seed, self.n_buildings, kind=self.kind, occluder_density=self.occluder_density, **kw)
         if self.max_cameras is not None:
             if self.max_cameras < 1:
                 raise InputError(f"max_cameras must be >= 1; got {self.max_cameras}")
@@ -133,18 +138,22 @@ REALISTIC = PoseNoise("GPS 1 m, heading 1°, height 0.5 m", gps_sigma_m=1.0, hea
 class MustHoldPass:
     """An extra rendering of the streets, scored on the Must-hold subset only.
 
-    ``occluder_density`` replaces each street's own; ``camera_models`` are run with the
-    oracle detector at exact poses.
+    ``occluder_density`` and ``attachments`` replace each street's own; ``camera_models``
+    are run with the oracle detector at exact poses.
     """
 
     width: int
     occluder_density: float = 1.0
     camera_models: tuple[str, ...] = ("spherical", "paper")
+    attachments: bool = True
 
     @property
     def label(self) -> str:
-        return f"{self.width} px" + (", no occluders" if self.occluder_density == 0 else
-                                     ("" if self.occluder_density == 1.0 else f", occluders ×{self.occluder_density:g}"))
+        occ = (", no occluders" if self.occluder_density == 0 else
+               ("" if self.occluder_density == 1.0 else f", occluders ×{self.occluder_density:g}"))
+        if not self.attachments:
+            occ = occ.replace("no occluders", "no occluders or balconies/awnings") if occ else ", no balconies/awnings"
+        return f"{self.width} px{occ}"
 
 
 @dataclass(frozen=True)
@@ -200,7 +209,8 @@ class BenchmarkSet:
 
 FULL_SET = BenchmarkSet(
     streets=(StreetSpec("canal", 405, 10), StreetSpec("modern", 202, 6), StreetSpec("mixed", 303, 8)),
-    must_hold_passes=(MustHoldPass(4096), MustHoldPass(4096, occluder_density=0.0, camera_models=("spherical",))),
+    must_hold_passes=(MustHoldPass(4096),
+                      MustHoldPass(4096, occluder_density=0.0, camera_models=("spherical",), attachments=False)),
 )
 QUICK_SET = BenchmarkSet(streets=(StreetSpec("mixed", 11, 6, max_cameras=3),))
 
@@ -651,7 +661,7 @@ def run_accuracy_benchmark(out_dir, bench: BenchmarkSet = FULL_SET, *, workers: 
         if "oracle" not in detectors:
             continue
         for k, mh in enumerate(bench.must_hold_passes, start=1):
-            st = replace(street, occluder_density=mh.occluder_density)
+            st = replace(street, occluder_density=mh.occluder_density, attachments=mh.attachments)
             sc = st.make_scene() if st != street else scene
             inputs_mh = write_benchmark_inputs(sc, out_dir / "inputs" / f"{st.label}_w{mh.width}", width=mh.width,
                                                noise=(EXACT,), seed=street.seed, render_kwargs=bench.render_kwargs,
