@@ -398,8 +398,20 @@ def test_write_cityjson_and_cityjsonseq(tmp_path):
         write_lod3(model, facades, ops, tmp_path / "out.obj")
 
 
-def test_cjio_round_trip(tmp_path):
+@pytest.fixture
+def cjio_cityjson():
+    """cjio's reader; cjio swaps the json module's float encoder on import, so restore it."""
+    import json.encoder as enc
+
+    saved = enc.c_make_encoder, enc.float
     from cjio import cityjson
+
+    yield cityjson
+    enc.c_make_encoder, enc.float = saved
+
+
+def test_cjio_round_trip(tmp_path, cjio_cityjson):
+    cityjson = cjio_cityjson
 
     model, facades = split_model()
     ops = [Opening("S/1", "window", rectangle_uv(3, 3, 5, 4.5)), Opening("S/1", "door", rectangle_uv(3.5, 0.0, 4.5, 2.2))]
