@@ -17,6 +17,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+# a LocalCluster's HTTP server moves off a busy port 8787 with a warning: harmless here
+pytestmark = pytest.mark.filterwarnings("ignore:Port \\d+ is already in use:UserWarning")
+
 from facadex.errors import InputError, OutputError
 from facadex.pipeline.batch import BatchSummary, TaskOutcome, call_work, run_batch
 from facadex.pipeline.progress import PlainProgress

@@ -9,6 +9,9 @@ import threading
 import numpy as np
 import pytest
 
+# a LocalCluster's HTTP server moves off a busy port 8787 with a warning: harmless here
+pytestmark = pytest.mark.filterwarnings("ignore:Port \\d+ is already in use:UserWarning")
+
 from facadex.errors import InputError
 from facadex.pipeline.schedulers import (
     BoundedCache,

@@ -557,14 +557,18 @@ class DaskBackend(Backend):
         try:
             if self.address == LOCAL_DASK:
                 import logging
+                import warnings
 
-                self._cluster = distributed.LocalCluster(
-                    n_workers=self._n_local,
-                    threads_per_worker=1,
-                    processes=self.processes,
-                    dashboard_address=None,
-                    silence_logs=logging.ERROR,
-                )
+                with warnings.catch_warnings():
+                    # the scheduler's HTTP server (unused here) moves off a busy port 8787
+                    warnings.filterwarnings("ignore", message=r"Port \d+ is already in use")
+                    self._cluster = distributed.LocalCluster(
+                        n_workers=self._n_local,
+                        threads_per_worker=1,
+                        processes=self.processes,
+                        dashboard_address=None,
+                        silence_logs=logging.ERROR,
+                    )
                 self._client = distributed.Client(self._cluster, timeout=self.timeout_s)
             else:
                 self._client = distributed.Client(self.address, timeout=self.timeout_s)
