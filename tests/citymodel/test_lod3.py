@@ -403,11 +403,13 @@ def cjio_cityjson():
     """cjio's reader; cjio swaps the json module's float encoder on import, so restore it."""
     import json.encoder as enc
 
-    saved = enc.c_make_encoder, enc.float
+    saved = enc.c_make_encoder
     from cjio import cityjson
 
     yield cityjson
-    enc.c_make_encoder, enc.float = saved
+    enc.c_make_encoder = saved
+    if hasattr(enc, "float"):  # cjio's FloatEncoder; the stdlib module has no such name
+        del enc.float
 
 
 def test_cjio_round_trip(tmp_path, cjio_cityjson):
