@@ -76,7 +76,7 @@ def reconstruct(city_model_path, panoramas_path, out_path, *, images_dir=None, o
     from facadex.citymodel.reader import load_city_model
     from facadex.panorama.metadata import read_panorama_table
     from facadex.pipeline.batch import run_batch
-    from facadex.pipeline.store import ResultStore
+    from facadex.pipeline.store import ResultStore, input_fingerprint
 
     t0 = time.perf_counter()
     out_path = Path(out_path)
@@ -98,8 +98,9 @@ def reconstruct(city_model_path, panoramas_path, out_path, *, images_dir=None, o
     work_dir = stem.with_name(stem.name + ".work")
     job_path = save_job(job, work_dir / "job.pkl")
     store = ResultStore(work_dir / "results")
-    config = {"options": options.as_dict(), "city_model": str(Path(city_model_path).resolve()),
-              "panoramas": str(Path(panoramas_path).resolve()), "facadex": __version__}
+    # what the results depend on: options and the inputs' content (not where they lie)
+    config = {"options": options.as_dict(), "city_model": input_fingerprint(city_model_path),
+              "panoramas": input_fingerprint(panoramas_path), "facadex": __version__}
     order = spatial_order(job.facades, job.facades_by_building)
     summary = run_batch(order, BuildingWorker(job_path), store=store, workers=workers, scheduler=scheduler,
                         resume=resume, progress=progress, config=config)
