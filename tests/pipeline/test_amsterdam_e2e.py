@@ -24,6 +24,7 @@ from __future__ import annotations
 
 import csv
 import json
+import os
 from pathlib import Path
 
 import numpy as np
@@ -45,15 +46,23 @@ P215 = "TMX7316010203-000724_pano_0000_000215"
 P1622 = "TMX7316010203-000716_pano_0000_001622"
 KATTENBURG = "NL.IMBAG.Pand.0363100012143961"
 GEOID_HEIGHT_M = 43.4  # NLGEO2018 in Amsterdam, approximately (NAP = h_ellipsoidal − N)
-SHIPPED = DEFAULT_MODEL.is_file()
-DETECTOR = "default" if SHIPPED else "classical"
+#: The detector of every run: the shipped model when it is in the package, else the classical
+#: fallback; ``FACADEX_AMSTERDAM_DETECTOR=onnx:PATH`` tries a candidate model on this data.
+DETECTOR = os.environ.get("FACADEX_AMSTERDAM_DETECTOR") or ("default" if DEFAULT_MODEL.is_file() else "classical")
+LEARNED = DETECTOR != "classical"
 
-# openings really there, counted by eye on the rectified façades (docs/amsterdam.md)
+# openings really there, counted by eye on the rectified façades (docs/amsterdam.md), as a
+# range where what counts is a matter of definition
 TRUTH = {
-    "west": 24,   # 7 windows (right column) + 2 × 7 loggia openings + shop window + entrance door + 1
-    "south": 62,  # 8 × 7 windows + first-floor bay window + 2 glazed fronts + 3 ground-floor doors/gates
+    # 7 windows (right column) + shop window + entrance (+ 1–2 doors in it) = 10; with the
+    # 2 × 7 loggias (recessed balconies: the wall plane is open, the glazing set back) 24
+    "west": (10, 24),
+    # 8 × 7 windows + first-floor bay window + 2 glazed fronts + 3 ground-floor doors/gates
+    "south": (62, 62),
 }
 BAND = (0.6, 1.3)  # accepted count / truth with the shipped detector
+DAM_TRUTH = 35  # each front part of the palace: 7 window columns × 5 rows (attic, tall, small, tall, ground)
+DAM_BAND = (0.6, 1.6)  # more room above: pedestrians, umbrellas and a van stand in front of it
 
 
 def amsterdam(shared_data) -> Path:
@@ -133,7 +142,8 @@ def run_dam(d: Path, tmp: Path, detector: str = DETECTOR):
     model_path.write_text(json.dumps(blocks))
     table = write_table(d / "panoramas.csv", tmp / "p1622.csv", [P1622], camera_z=True)
     out = reconstruct(model_path, table, tmp / "out.city.json", images_dir=d,
-                      options=ReconstructOptions(detector=detector, max_distance_m=100.0), workers=1)
+                      options=ReconstructOptions(detector=detector, max_distance_m=100.0), report_dir=tmp / "report",
+                      workers=1)
     facades = {f.facade_id: f for f in extract_facades(load_city_model(model_path))}
     return out, facade_rows(out, "paleis"), facades, model_path, table
 
@@ -208,13 +218,14 @@ def test_kattenburg_openings_frds_and_sizes(kattenburg):
     assert c["openings"] == sum(len(r["openings"]) for r in done) == c["windows"] + c["doors"]
 
 
-@pytest.mark.skipif(not SHIPPED, reason="count bands hold for the shipped detector; the classical fallback "
+@pytest.mark.skipif(not LEARNED, reason="count bands hold for the shipped detector; the classical fallback "
                     "finds a fraction of the openings (docs/amsterdam.md)")
 def test_kattenburg_counts_near_what_is_there(kattenburg):
     _, rows, _ = kattenburg
     for name, pano in (("west", P063), ("south", P149)):
         n = len(by_panorama(rows, pano)["openings"])
-        assert BAND[0] * TRUTH[name] <= n <= BAND[1] * TRUTH[name], (name, n, TRUTH[name])
+        lo, hi = TRUTH[name]
+        assert BAND[0] * lo <= n <= BAND[1] * hi, (name, n, TRUTH[name])
 
 
 def test_kattenburg_report_and_rectified_sizes(kattenburg):
@@ -340,6 +351,15 @@ def test_dam_royal_palace_front_is_seen(dam):
     assert errors == [], [str(e) for e in errors[:10]]
 
 
+@pytest.mark.skipif(not LEARNED, reason="count bands hold for the shipped detector")
+def test_dam_counts_near_what_is_there(dam):
+    _, rows, _, _, _ = dam
+    for r in rows:
+        if r["status"] == "done":
+            n = len(r["openings"])
+            assert DAM_BAND[0] * DAM_TRUTH <= n <= DAM_BAND[1] * DAM_TRUTH, (r["facade_id"], n)
+
+
 # ----------------------------------------------------------------------------- the figures
 
 
@@ -371,7 +391,6 @@ def _timings(out) -> str:
 def main(argv=None) -> None:
     """Print the figures of docs/amsterdam.md: ``python -m tests.pipeline.test_amsterdam_e2e``."""
     import argparse
-    import os
     import tempfile
 
     ap = argparse.ArgumentParser(description=main.__doc__)
