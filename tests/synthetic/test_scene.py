@@ -213,18 +213,63 @@ def test_attachments_can_be_switched_off_without_changing_the_rest():
     assert all(np.array_equal(x.polygon_uv, y.polygon_uv) for x, y in zip(a.openings, b.openings))
 
 
+def _halves(facades):
+    """Each planar façade cut at mid-u into two façades with their own frames (u from 0)."""
+    from shapely.geometry import box
+
+    from facadex.citymodel.facade import Facade, FacadeSegment
+
+    out = []
+    for f in facades:
+        if not f.is_planar:
+            continue
+        seg = f.segments[0]
+        (u0, u1), _ = f.u_range, f.v_range
+        mid = 0.5 * (u0 + u1)
+        for k, (a, b) in enumerate([(u0, mid), (mid, u1)]):
+            part = Polygon(f.polygon_uv).intersection(box(a, -1e3, b, 1e3))
+            ring = np.asarray(part.exterior.coords)[:-1] - [a, 0.0]
+            origin = seg.to_local([a, 0.0])
+            s2 = FacadeSegment(origin, seg.u_axis, seg.v_axis, seg.normal, 0.0, b - a, seg.surfaces)
+            out.append(Facade(f"{f.facade_id}#{k}", f.building_id, f.object_ids, f.lod, (s2,), ring))
+    return out
+
+
 def test_transfer_openings_between_facade_sets_keeps_3d_outlines():
     from facadex.errors import GeometryError
-    from facadex.synthetic.scene import facades_from_walls, transfer_openings
+    from facadex.synthetic.scene import transfer_openings
 
     scene = make_street(5, 4, "canal")
-    own = {f.facade_id: f for f in facades_from_walls(scene.model)}
-    # express the scene's truth on the per-wall façades, then back on the scene's façades
-    there = transfer_openings(scene.openings, scene.facade_by_id, list(own.values()))
+    halves = _halves(scene.facades)
+    own = {f.facade_id: f for f in halves}
+    # express the scene's truth on the half façades, then back on the scene's façades
+    there = transfer_openings(scene.openings, scene.facade_by_id, halves)
+    for a, b in zip(scene.openings, there):
+        f = scene.facade_by_id[a.facade_id]
+        side = int(a.polygon_uv[:, 0].mean() > 0.5 * sum(f.u_range))
+        assert b.facade_id == f"{a.facade_id}#{side}"
+        assert np.allclose(b.polygon_uv, a.polygon_uv - [side * 0.5 * sum(f.u_range) + (1 - side) * f.u_range[0], 0.0])
     back = transfer_openings(there, own, scene.facades)
+    assert [o.facade_id for o in back] == [o.facade_id for o in scene.openings]
     for a, b in zip(scene.openings, back):
-        fa, fb = scene.facade_by_id[a.facade_id], scene.facade_by_id[b.facade_id]
-        assert np.allclose(fa.to_local(a.polygon_uv), fb.to_local(b.polygon_uv), atol=1e-6)
+        assert np.allclose(a.polygon_uv, b.polygon_uv, atol=1e-9)
     stray = Opening(scene.openings[0].facade_id, "window", scene.openings[0].polygon_uv + [500.0, 0.0])
     with pytest.raises(GeometryError):
-        transfer_openings([stray], scene.facade_by_id, list(own.values()))
+        transfer_openings([stray], scene.facade_by_id, halves)
+
+
+def test_roofs_from_model_are_the_street_roofs():
+    from facadex.geometry.plane import newell_normal
+    from facadex.synthetic.scene import roofs_from_model
+
+    scene = make_street(6, 5, "mixed")
+    roofs = roofs_from_model(scene.model, np.random.default_rng(0))
+    # the document's roof surfaces, in the street's order and at the same places
+    assert len(roofs) == len(scene.roofs) >= 5
+    for a, b in zip(roofs, scene.roofs):
+        assert np.allclose(a.ring, b.ring, atol=1e-9)
+        assert newell_normal(a.ring)[2] > 0.1
+        assert a.tiled == b.tiled  # pitched roofs tiled, flat ones gravel
+    # non-roof surfaces are left out; same rng, same roofs
+    again = roofs_from_model(scene.model, np.random.default_rng(0))
+    assert [(r.rgb, r.seed) for r in again] == [(r.rgb, r.seed) for r in roofs]

@@ -34,9 +34,11 @@ import numpy as np
 
 from facadex.errors import GeometryError, InputError
 from facadex.fileio import atomic_write_bytes, atomic_write_text
+from facadex.geometry.geodesy import WGS84_2D, get_transformer, grid_bearing_of_true_north_deg, horizontal_crs
+from facadex.geometry.plane import newell_normal
 from facadex.geometry.rotation import R_local_from_cam
 from facadex.geometry.spherical import SphericalCamera
-from facadex.synthetic.scene import Scene, newell_normal
+from facadex.synthetic.scene import Scene
 from facadex.synthetic.textures import FacadeAppearance, _box_joint, cell_value, fbm, hash01, roof_rgb, value_noise, wall_rgb
 
 CLASS_NONE, CLASS_WINDOW, CLASS_DOOR = 0, 1, 2
@@ -1169,32 +1171,6 @@ METADATA_COLUMNS = ("image_id", "image_path", "lat", "lon", "heading_deg", "pitc
                     "captured_at", "camera_z_m", "source")
 
 
-def _horizontal(crs: str):
-    try:
-        from facadex.geometry.geodesy import horizontal_crs
-
-        return horizontal_crs(crs)
-    except ImportError:  # pragma: no cover
-        import pyproj
-
-        c = pyproj.CRS.from_user_input(crs)
-        return c.sub_crs_list[0] if c.is_compound else c
-
-
-def _north_bearing(lon: float, lat: float, crs) -> float:
-    try:
-        from facadex.geometry.geodesy import grid_bearing_of_true_north_deg
-
-        return float(grid_bearing_of_true_north_deg(lon, lat, crs))
-    except ImportError:  # pragma: no cover
-        import pyproj
-
-        tr = pyproj.Transformer.from_crs("EPSG:4326", crs, always_xy=True)
-        x0, y0 = tr.transform(lon, lat)
-        x1, y1 = tr.transform(lon, lat + 1e-4)
-        return float(np.degrees(np.arctan2(x1 - x0, y1 - y0)))
-
-
 def save_panorama(render: RenderedPanorama, path, quality: int = 95) -> Path:
     """Write the RGB image (JPEG for .jpg/.jpeg, else PNG), atomically."""
     import cv2
@@ -1243,12 +1219,10 @@ def make_metadata_table(
     """
     import datetime
 
-    import pyproj
-
     path = Path(path)
     crs = scene.crs or "EPSG:7415"
-    horiz = _horizontal(crs)
-    tr = pyproj.Transformer.from_crs(horiz, "EPSG:4326", always_xy=True)
+    horiz = horizontal_crs(crs)
+    tr = get_transformer(horiz, WGS84_2D)
     rng = np.random.default_rng(seed)
     t0 = datetime.datetime.fromisoformat(start_time)
     if elevation not in ("camera_z_m", "camera_height_m", "none"):
@@ -1268,7 +1242,7 @@ def make_metadata_table(
         dr = rng.normal(0.0, roll_sigma_deg) if roll_sigma_deg > 0 else 0.0
         dzh = rng.normal(0.0, height_sigma_m) if height_sigma_m > 0 else 0.0
         lon, lat = tr.transform(world[0] + ex, world[1] + ey)
-        gamma = _north_bearing(lon, lat, horiz)
+        gamma = float(grid_bearing_of_true_north_deg(lon, lat, horiz))
         heading_true = (r.heading_deg - gamma + dh) % 360.0
         name = f"{r.image_id}{image_suffix}"
         if write_images:

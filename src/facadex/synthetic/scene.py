@@ -20,15 +20,18 @@ from typing import Mapping, Sequence
 
 import numpy as np
 
-from facadex.citymodel.facade import Facade, FacadeSegment, SurfaceRef
+from facadex.citymodel.facade import Facade
+from facadex.citymodel.facades import collect_surfaces, extract_facades
+from facadex.citymodel.lod import building_geometries, building_ids, normalise_lod
+from facadex.citymodel.lod3 import write_lod3
 from facadex.citymodel.model import DEFAULT_LOD_PREFERENCE, CityModel
-from facadex.errors import CityModelError, GeometryError, InputError, OutputError
+from facadex.errors import CityModelError, GeometryError, InputError
 from facadex.fileio import atomic_write_text
+from facadex.geometry.plane import newell_normal, ring_area_vectors  # noqa: F401 newell_normal: re-export
 from facadex.reconstruct.opening import Opening
 from facadex.synthetic.textures import FacadeAppearance, ImageTexture, random_appearance, with_image
 
 OCCLUDER_SHAPES: tuple[str, ...] = ("sphere", "cylinder", "box")
-UP = np.array([0.0, 0.0, 1.0])
 
 
 @dataclass(frozen=True)
@@ -306,181 +309,58 @@ def load_openings(path) -> list[Opening]:
 def write_truth(scene: Scene, path) -> Path:
     """Write the scene's truth as LOD3 CityJSON with the project's writer.
 
-    Uses ``facadex.citymodel.lod3.write_lod3(model, facades, openings, path)``; raises
-    :class:`OutputError` when that writer is not installed (keep the truth with
-    :func:`save_openings` then).
+    :func:`facadex.citymodel.lod3.write_lod3` of the scene's model, façades and openings.
     """
-    try:
-        from facadex.citymodel.lod3 import write_lod3
-    except ImportError as exc:  # pragma: no cover - depends on the writer being present
-        raise OutputError("the LOD3 writer facadex.citymodel.lod3 is not available") from exc
-    out = write_lod3(scene.model, list(scene.facades), list(scene.openings), path)
-    return Path(out) if out is not None else Path(path)
+    return Path(write_lod3(scene.model, list(scene.facades), list(scene.openings), path))
 
 
 # ---------------------------------------------------------------------------------------
-# city model helpers (independent of the reader/façade modules, used as a fallback)
+# city model helpers
 # ---------------------------------------------------------------------------------------
-def _best_geometry(obj: dict, lod_preference: Sequence[str]):
-    geoms = [(i, g) for i, g in enumerate(obj.get("geometry") or []) if g.get("type") != "GeometryInstance"]
-    by_lod = {str(g.get("lod")): (i, g) for i, g in geoms}
-    for lod in lod_preference:
-        if lod in by_lod:
-            return by_lod[lod]
-    usable = [(_lod_value(g.get("lod")), i, g) for i, g in geoms if _lod_value(g.get("lod")) >= 1.0]
-    if not usable:
-        return None
-    _, i, g = max(usable, key=lambda t: t[0])
-    return i, g
-
-
-def _lod_value(lod) -> float:
-    try:
-        return float(str(lod))
-    except ValueError:
-        return 0.0
-
-
-def iter_surfaces(model: CityModel, lod_preference: Sequence[str] = DEFAULT_LOD_PREFERENCE):
-    """Yield ``(object_id, building_id, geometry_index, path, semantic_type, ring_local)``.
-
-    One item per surface of each object's preferred geometry (outer ring only, local
-    frame). ``semantic_type`` is None where the geometry has no semantics.
-    """
-    verts = model.vertices_local
-    for oid, obj in model.city_objects.items():
-        best = _best_geometry(obj, lod_preference)
-        if best is None:
-            continue
-        gi, geom = best
-        bid = (obj.get("parents") or [oid])[0]
-        sem = geom.get("semantics") or {}
-        sem_surfaces = sem.get("surfaces") or []
-        values = sem.get("values")
-        gtype = geom.get("type")
-        b = geom.get("boundaries") or []
-
-        def sem_of(idx_path):
-            v = values
-            try:
-                for k in idx_path:
-                    v = v[k]
-            except (TypeError, IndexError):
-                return None
-            if v is None or not isinstance(v, int) or v >= len(sem_surfaces):
-                return None
-            return sem_surfaces[v].get("type")
-
-        if gtype in ("MultiSurface", "CompositeSurface"):
-            items = [((s,), surf) for s, surf in enumerate(b)]
-        elif gtype == "Solid":
-            items = [((sh, s), surf) for sh, shell in enumerate(b) for s, surf in enumerate(shell)]
-        elif gtype in ("MultiSolid", "CompositeSolid"):
-            items = [((so, sh, s), surf) for so, solid in enumerate(b) for sh, shell in enumerate(solid)
-                     for s, surf in enumerate(shell)]
-        else:
-            continue
-        for path, surf in items:
-            if not surf or len(surf[0]) < 3:
-                continue
-            yield oid, bid, gi, path, sem_of(path), verts[np.asarray(surf[0], dtype=np.int64)]
-
-
-def newell_normal(ring) -> np.ndarray:
-    """Unit normal of a 3D ring by Newell's method (right-hand rule on the ring order)."""
-    p = np.asarray(ring, dtype=np.float64)
-    q = np.roll(p, -1, axis=0)
-    n = np.array([
-        np.sum((p[:, 1] - q[:, 1]) * (p[:, 2] + q[:, 2])),
-        np.sum((p[:, 2] - q[:, 2]) * (p[:, 0] + q[:, 0])),
-        np.sum((p[:, 0] - q[:, 0]) * (p[:, 1] + q[:, 1])),
-    ])
-    norm = np.linalg.norm(n)
-    if norm < 1e-12:
-        raise GeometryError("degenerate ring: no normal")
-    return n / norm
-
-
-def facade_from_ring(ring_local, facade_id: str, building_id: str, object_id: str, lod: str,
-                     surface: SurfaceRef | None = None) -> Facade:
-    """A planar façade from one wall ring whose order gives the outward normal."""
-    ring = np.asarray(ring_local, dtype=np.float64)
-    n = newell_normal(ring)
-    u = np.cross(UP, n)
-    if np.linalg.norm(u) < 1e-9:
-        raise GeometryError(f"wall {facade_id} is horizontal")
-    u /= np.linalg.norm(u)
-    v = np.cross(n, u)
-    v /= np.linalg.norm(v)
-    a = (ring - ring[0]) @ u
-    b = (ring - ring[0]) @ v
-    origin = ring[0] + a.min() * u + b.min() * v
-    poly = np.stack([a - a.min(), b - b.min()], axis=-1)
-    x, y = poly[:, 0], poly[:, 1]
-    if np.dot(x, np.roll(y, -1)) - np.dot(y, np.roll(x, -1)) < 0:
-        poly = poly[::-1].copy()
-    seg = FacadeSegment(origin, u, v, n, 0.0, float(poly[:, 0].max()), (surface,) if surface else ())
-    return Facade(facade_id, building_id, (object_id,), lod, (seg,), poly)
-
-
-def facades_from_walls(model: CityModel, lod_preference: Sequence[str] = DEFAULT_LOD_PREFERENCE,
-                       max_tilt_deg: float = 5.0) -> list[Facade]:
-    """One planar façade per wall surface (WallSurface, or vertical where no semantics).
-
-    The fallback used while ``facadex.citymodel.facades.extract_facades`` is absent (it
-    merges coplanar pieces; this does not). Ids are ``"<building_id>/<k>"``.
-    """
-    out: list[Facade] = []
-    count: dict[str, int] = {}
-    lim = np.sin(np.radians(max_tilt_deg))
-    for oid, bid, gi, path, stype, ring in iter_surfaces(model, lod_preference):
-        try:
-            n = newell_normal(ring)
-        except GeometryError:
-            continue
-        if stype is not None and stype != "WallSurface":
-            continue
-        if stype is None and abs(n[2]) > lim:
-            continue
-        k = count.get(bid, 0)
-        count[bid] = k + 1
-        obj = model.city_objects[oid]
-        lod = str(obj["geometry"][gi].get("lod"))
-        try:
-            out.append(facade_from_ring(ring, f"{bid}/{k}", bid, oid, lod, SurfaceRef(oid, gi, path)))
-        except GeometryError:
-            continue
-    return out
-
-
 def model_facades(model: CityModel) -> list[Facade]:
-    """The project's façades (``extract_facades``) when available, else :func:`facades_from_walls`."""
-    try:
-        from facadex.citymodel.facades import extract_facades
-    except ImportError:
-        return facades_from_walls(model)
+    """The façades of every building of ``model``: :func:`facadex.citymodel.facades.extract_facades`."""
     return list(extract_facades(model))
 
 
 def roofs_from_model(model: CityModel, rng: np.random.Generator, lod_preference=DEFAULT_LOD_PREFERENCE) -> list[Surface3D]:
-    """Upward-facing non-wall surfaces of the model as renderable roof planes."""
+    """Upward-facing non-wall surfaces of the model's buildings as renderable roof planes.
+
+    Each building's geometry at the project's LOD choice
+    (:func:`facadex.citymodel.lod.building_geometries`; LOD 0, a footprint, is skipped), its
+    surfaces read by :func:`facadex.citymodel.facades.collect_surfaces` (outer rings, local
+    frame, file orientation). Kept: ``RoofSurface`` and other non-wall, non-ground
+    semantic surfaces that do not face down, and, without semantics, surfaces that are not
+    vertical (``|n_z| >= 0.1``) and do not face down. Roofs with ``|n_z| < 0.97`` are tiled
+    (red or grey at random), flatter ones gravel.
+    """
+    vertices_local = model.vertices_local
     roofs = []
-    for oid, bid, gi, path, stype, ring in iter_surfaces(model, lod_preference):
-        if stype in ("WallSurface", "GroundSurface"):
+    for bid in building_ids(model):
+        geoms = building_geometries(model, bid, lod_preference=lod_preference)
+        if not geoms or normalise_lod(model.city_objects[geoms[0][0]]["geometry"][geoms[0][1]].get("lod", "")) == "0":
             continue
-        try:
-            n = newell_normal(ring)
-        except GeometryError:
+        surf = collect_surfaces(model, geoms)
+        outer = np.flatnonzero(surf.ring_is_outer)
+        if len(outer) == 0:
             continue
-        if stype is None and abs(n[2]) < 0.1:
-            continue
-        if n[2] < -0.1 and stype != "RoofSurface":
-            continue
-        tiled = abs(n[2]) < 0.97
-        rgb = (0.55, 0.22, 0.15) if rng.random() < 0.5 else (0.22, 0.22, 0.24)
-        if not tiled:
-            rgb = (0.35, 0.35, 0.34)
-        roofs.append(Surface3D(ring, rgb, tiled, int(rng.integers(1 << 30))))
+        pts = vertices_local[surf.vertex_index]
+        ends = np.append(surf.ring_starts[1:], len(pts))
+        area = ring_area_vectors(pts, surf.ring_starts)[outer]
+        norm = np.linalg.norm(area, axis=1)
+        for r, a, length in zip(outer, area, norm):
+            stype = surf.semantic[surf.ring_surface[r]]
+            if stype in ("WallSurface", "GroundSurface") or not length > 1e-12:
+                continue
+            nz = a[2] / length
+            if stype is None and abs(nz) < 0.1:
+                continue
+            if nz < -0.1 and stype != "RoofSurface":
+                continue
+            tiled = abs(nz) < 0.97
+            rgb = (0.55, 0.22, 0.15) if rng.random() < 0.5 else (0.22, 0.22, 0.24)
+            if not tiled:
+                rgb = (0.35, 0.35, 0.34)
+            roofs.append(Surface3D(pts[surf.ring_starts[r]:ends[r]].copy(), rgb, tiled, int(rng.integers(1 << 30))))
     return roofs
 
 

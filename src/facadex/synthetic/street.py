@@ -2,23 +2,23 @@
 
 :func:`make_street` draws a street (or a canal with quays) with terraced buildings on one
 or both sides, writes them as a CityJSON 2.0 document in EPSG:7415 (RD New + NAP) with
-plausible Amsterdam coordinates, reads that document back as a
-:class:`~facadex.citymodel.model.CityModel`, takes the façades of that model (the
-project's ``extract_facades`` when present, else one façade per wall) and lays true
-openings on the street-facing ones (and on exposed side walls). Occluders line the
-pavements; cameras drive along the street at 8–40 m from the façades.
+plausible Amsterdam coordinates, reads that document back with the project's reader
+(:func:`~facadex.citymodel.reader.load_city_model_from_dict`), takes the façades of that
+model (:func:`~facadex.citymodel.facades.extract_facades`) and lays true openings on the
+street-facing ones (and on exposed side walls). Occluders line the pavements; cameras
+drive along the street at 8–40 m from the façades.
 """
 
 from __future__ import annotations
 
-import copy
 from dataclasses import dataclass
 from typing import Sequence
 
 import numpy as np
 
-from facadex.citymodel.model import CityModel
+from facadex.citymodel.reader import load_city_model_from_dict
 from facadex.errors import InputError
+from facadex.geometry.plane import newell_normal
 from facadex.reconstruct.opening import Opening
 from facadex.synthetic.layout import layout_facade
 from facadex.synthetic.scene import (
@@ -29,7 +29,6 @@ from facadex.synthetic.scene import (
     Surface3D,
     _random_street_object,
     model_facades,
-    newell_normal,
 )
 from facadex.synthetic.textures import FacadeAppearance, random_appearance
 
@@ -167,22 +166,6 @@ def street_document(buildings, s_front: dict[int, float], bearing_deg: float, or
     return doc, roof_rings
 
 
-def model_from_document(doc: dict) -> CityModel:
-    """A CityModel from a CityJSON 2.0 dict: the project's reader when present, else directly."""
-    try:
-        from facadex.citymodel.reader import load_city_model_from_dict
-    except ImportError:
-        load_city_model_from_dict = None
-    if load_city_model_from_dict is not None:
-        return load_city_model_from_dict(copy.deepcopy(doc))
-    t = doc["transform"]
-    verts = np.asarray(doc["vertices"], dtype=np.float64) * np.asarray(t["scale"]) + np.asarray(t["translate"])
-    body = {k: v for k, v in doc.items() if k not in ("vertices", "transform")}
-    body = copy.deepcopy(body)
-    return CityModel(body, verts, np.asarray(t["translate"], dtype=np.float64), "EPSG:7415", "2.0",
-                     "cityjson", [list(doc["CityObjects"])], None)
-
-
 def make_street(
     seed: int,
     n_buildings: int = 12,
@@ -261,7 +244,7 @@ def make_street(
     length = max(b.x1 for b in buildings)
 
     doc, roof_rings = street_document(buildings, s_front, bearing_deg, origin_world)
-    model = model_from_document(doc)
+    model = load_city_model_from_dict(doc)
     shift = origin_world - model.origin  # generator-local → model-local
     facades = list(model_facades(model))
     info = {b.bid: b for b in buildings}
@@ -429,7 +412,7 @@ def make_box_scene(
     b = _Building("NL.FACADEX.BOX", 1, 0.0, float(width_m), float(depth_m), float(height_m), float(roof_rise_m),
                   True, "modern", True, True)
     doc, roof_rings = street_document([b], {1: float(distance_m)}, 90.0, origin_world)
-    model = model_from_document(doc)
+    model = load_city_model_from_dict(doc)
     shift = origin_world - model.origin
     facades = list(model_facades(model))
     front = [f for f in facades if f.is_planar and float(f.segments[0].normal @ [0.0, -1.0, 0.0]) > 0.99]
