@@ -30,6 +30,11 @@ MEAN = np.array([0.485, 0.456, 0.406], np.float32)
 STD = np.array([0.229, 0.224, 0.225], np.float32)
 DEFAULT_MODEL = Path(__file__).with_name("models") / "facade_openings.onnx"
 DEFAULT_M_PER_PX = 0.05
+#: Post-processing for the learned models, tuned on the CMP validation split: a part must
+#: have a mean opening probability ≥ 0.75 (precision 0.53 → 0.71 for recall 0.68 → 0.68),
+#: and edge refinement stays off (it moved edges to glass/frame lines inside the
+#: annotated openings: window IoU −0.02).
+ONNX_POSTPROCESS = PostprocessConfig(min_score=0.75, refine_edges=False)
 
 
 @lru_cache(maxsize=8)
@@ -79,6 +84,7 @@ class OnnxDetector:
     tile, overlap : int
         Tile side and overlap in pixels at model resolution (multiples of 32).
     postprocess : PostprocessConfig
+        Default :data:`ONNX_POSTPROCESS`.
     flip_tta : bool
         Also run the mirrored image and average the logits (test-time augmentation,
         twice the inference time).
@@ -86,7 +92,7 @@ class OnnxDetector:
     """
 
     def __init__(self, path: str | Path, threads: int = 2, model_m_per_px: float | None = None,
-                 tile: int = 1024, overlap: int = 128, postprocess: PostprocessConfig = PostprocessConfig(),
+                 tile: int = 1024, overlap: int = 128, postprocess: PostprocessConfig = ONNX_POSTPROCESS,
                  flip_tta: bool = False, name: str | None = None):
         self.path = Path(path)
         if not self.path.is_file():

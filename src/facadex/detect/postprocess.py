@@ -30,7 +30,7 @@ rectified façade image, its validity mask and its pixel size. Output:
    *and* the part touches the bottom of the visible façade (within ``door_bottom_m``) or
    is at least ``door_min_tall_m`` tall; otherwise window.
 6. **Plausible sizes in metres** (:data:`SIZE_LIMITS_M`): windows 0.3–6 m wide and
-   0.3–6 m tall, doors 0.6–4 m wide and 1.5–5 m tall, any opening ≥ 0.1 m²; a "door" out
+   0.3–6 m tall, doors 0.6–4 m wide and 1.5–5 m tall, any opening ≥ 0.2 m²; a "door" out
    of its limits is judged as a window, and what fits neither is dropped.
 
 Polygons are in pixel coordinates ``(x=col, y=row)``, pixel centres at integers, so a
@@ -49,7 +49,7 @@ from facadex.errors import InputError
 
 #: (width min, width max, height min, height max) in metres, per kind.
 SIZE_LIMITS_M = {"window": (0.3, 6.0, 0.3, 6.0), "door": (0.6, 4.0, 1.5, 5.0)}
-MIN_AREA_M2 = 0.1
+MIN_AREA_M2 = 0.2
 
 
 @dataclass(frozen=True)

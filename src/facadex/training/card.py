@@ -32,7 +32,7 @@ def _history_summary(folder: Path) -> str:
 
 
 def write_model_card(folder: Path, onnx_path: Path, data_root, command: str,
-                     extra_rows: list[dict] | None = None) -> Path:
+                     extra_rows: list[dict] | None = None, synthetic: bool = True) -> Path:
     """Evaluate ``onnx_path`` and the classical baseline, write ``folder/MODEL_CARD.md``."""
     from facadex.detect.classical import ClassicalDetector
     from facadex.detect.evaluate import evaluate, format_table
@@ -42,6 +42,13 @@ def write_model_card(folder: Path, onnx_path: Path, data_root, command: str,
     model = OnnxDetector(onnx_path, name="shipped model (onnx)")
     rows = [evaluate(model, "val", data_root), evaluate(ClassicalDetector(), "val", data_root)]
     rows += [evaluate(model, "toy"), evaluate(ClassicalDetector(), "toy")]
+    if synthetic:
+        try:
+            import facadex.synthetic.render  # noqa: F401
+        except ImportError:
+            pass
+        else:
+            rows += [evaluate(model, "synthetic"), evaluate(ClassicalDetector(), "synthetic")]
     rows += extra_rows or []
     (folder / "scores.json").write_text(json.dumps(rows, indent=1))
     size_mb = Path(onnx_path).stat().st_size / 1e6
@@ -107,8 +114,10 @@ Command:
 ## Scores
 CMP validation split (50 images, each at its own resolution with the assigned scale;
 openings are what the detector returns, rasterised; instances matched at mask IoU ≥ 0.5,
-VOC rule) and the drawn toy façades (`facadex.detect.toy`). "mask win IoU" is the raw
-argmax mask before post-processing. The classical backend is the baseline.
+VOC rule), the drawn toy façades (`facadex.detect.toy`) and rendered synthetic street
+façades rectified from panoramas with the renderer's truth (`facadex.detect.synthetic_split`;
+the model never saw synthetic data). "mask win IoU" is the raw argmax mask before
+post-processing. The classical backend is the baseline.
 
 {format_table(rows)}
 
