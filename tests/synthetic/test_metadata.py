@@ -83,8 +83,9 @@ def test_images_are_written_beside_the_table(tmp_path):
 
 def test_the_project_reads_the_table_back_to_the_rendered_pose(tmp_path):
     """Table → read_panorama_table → place_panoramas gives back the exact render camera."""
-    meta = pytest.importorskip("facadex.panorama.metadata")
-    placement = pytest.importorskip("facadex.panorama.placement")
+    from facadex.panorama import metadata as meta
+    from facadex.panorama import placement
+
     scene = make_street(3, 4, "mixed")
     renders = _fake(scene, 6)
     path = make_metadata_table(scene, renders, tmp_path / "p.csv", write_images=False)

@@ -334,7 +334,7 @@ def test_row_bands_in_threads_give_the_same_image():
 
 def test_rectified_truth_matches_the_openings(box_render):
     """The project's rectification of the rendered truth lands on the true openings."""
-    rectify = pytest.importorskip("facadex.panorama.rectify")
+    from facadex.panorama import rectify
     from facadex.evaluate.agreement import rasterise_openings
 
     scene, r = box_render

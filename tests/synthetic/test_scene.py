@@ -156,7 +156,6 @@ def test_openings_json_round_trip(tmp_path):
 
 
 def test_write_truth_round_trip(tmp_path):
-    pytest.importorskip("facadex.citymodel.lod3")
     from facadex.evaluate.metrics import evaluate_files
     from facadex.synthetic.scene import write_truth
 
