@@ -415,8 +415,6 @@ def truth_on_grid(scene, facade_ids, px_per_m: float) -> tuple[list, list]:
     >>> np.round(grid[0].bounds, 3).tolist()
     [1.0, 2.05, 2.25, 3.5]
     """
-    from dataclasses import replace as _replace
-
     fac = {f.facade_id: f for f in scene.facades}
     truth, snapped = [], []
     for o in scene.openings:
@@ -428,7 +426,7 @@ def truth_on_grid(scene, facade_ids, px_per_m: float) -> tuple[list, list]:
         u = u_min + np.round((uv[:, 0] - u_min) * px_per_m) / px_per_m
         v = v_max - np.round((v_max - uv[:, 1]) * px_per_m) / px_per_m
         truth.append(o)
-        snapped.append(_replace(o, polygon_uv=np.stack([u, v], axis=-1)))
+        snapped.append(replace(o, polygon_uv=np.stack([u, v], axis=-1)))
     return truth, snapped
 
 
