@@ -19,14 +19,16 @@ import numpy as np
 
 
 def timeit(fn, repeat):
+    """(median wall ms, p90 wall ms, median CPU ms of this process) over ``repeat`` calls."""
     fn()  # warm-up
-    ts = []
+    ts, cs = [], []
     for _ in range(repeat):
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), time.process_time()
         fn()
         ts.append(time.perf_counter() - t0)
+        cs.append(time.process_time() - c0)
     ts = np.array(ts) * 1000
-    return float(np.median(ts)), float(np.percentile(ts, 90))
+    return float(np.median(ts)), float(np.percentile(ts, 90)), float(np.median(cs) * 1000)
 
 
 def main(argv=None):
@@ -40,7 +42,7 @@ def main(argv=None):
     p.add_argument("--model", default=str(DEFAULT_MODEL))
     a = p.parse_args(argv)
 
-    f = grid_facade(rows=6, cols=10, m_per_px=0.05)
+    f = grid_facade(rows=9, cols=10, m_per_px=0.05)
     img = np.ascontiguousarray(f.image[:512, :512])
     valid = np.ones(img.shape[:2], bool)
     assert img.shape[:2] == (512, 512), img.shape
@@ -51,12 +53,18 @@ def main(argv=None):
     full = timeit(lambda: det.detect(img, valid, 0.05), a.repeat)
     cls = timeit(lambda: ClassicalDetector().detect(img, valid, 0.05), max(3, a.repeat // 4))
     n = len(det.detect(img, valid, 0.05))
-    print(f"machine: {os.cpu_count()} CPUs visible, onnxruntime intra-op threads = {a.threads}")
+    load = os.getloadavg()[0]
+    print(f"machine: {os.cpu_count()} CPUs visible, load average {load:.1f}, onnxruntime intra-op threads = {a.threads}")
+    if load > 0.5 * (os.cpu_count() or 1):
+        print("  (the CPUs are shared with other work now: wall times are inflated; the CPU time "
+              "of this process, divided by the threads, is what an idle machine would show)")
     print(f"model: {a.model} ({os.path.getsize(a.model) / 1e6:.2f} MB)")
-    print(f"onnxruntime inference 1x3x512x512 : median {inf[0]:6.1f} ms   p90 {inf[1]:6.1f} ms")
-    print(f"detect() incl. post-processing    : median {full[0]:6.1f} ms   p90 {full[1]:6.1f} ms   ({n} openings)")
-    print(f"classical detect() for comparison : median {cls[0]:6.1f} ms   p90 {cls[1]:6.1f} ms")
-    print(f"budget 150 ms for inference: {'met' if inf[0] <= 150 else 'NOT met'}")
+    for label, t in (("onnxruntime inference 1x3x512x512", inf), ("detect() incl. post-processing", full),
+                     ("classical detect() for comparison", cls)):
+        print(f"{label:34s}: wall median {t[0]:6.1f} ms  p90 {t[1]:6.1f} ms  | CPU {t[2]:6.1f} ms")
+    print(f"({n} openings found by detect())")
+    print(f"budget 150 ms wall for inference: {'met' if inf[0] <= 150 else 'NOT met'}"
+          f" (CPU time / threads = {inf[2] / a.threads:.1f} ms)")
 
 
 if __name__ == "__main__":
