@@ -420,7 +420,7 @@ def read_lod3_openings(path, *, offset=None, lod_prefix: str = "3", plane_tol_m:
     from shapely.ops import unary_union
 
     from facadex.citymodel.reader import load_city_model
-    from facadex.synthetic.scene import newell_normal
+    from facadex.geometry.plane import newell_normal
 
     from facadex.citymodel.model import CityModel
 

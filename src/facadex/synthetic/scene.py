@@ -27,7 +27,7 @@ from facadex.citymodel.lod3 import write_lod3
 from facadex.citymodel.model import DEFAULT_LOD_PREFERENCE, CityModel
 from facadex.errors import CityModelError, GeometryError, InputError
 from facadex.fileio import atomic_write_text
-from facadex.geometry.plane import newell_normal, ring_area_vectors  # noqa: F401 newell_normal: re-export
+from facadex.geometry.plane import ring_area_vectors
 from facadex.reconstruct.opening import Opening
 from facadex.synthetic.textures import FacadeAppearance, ImageTexture, random_appearance, with_image
 
