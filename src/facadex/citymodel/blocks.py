@@ -257,15 +257,18 @@ def footprint_from_quads(quads: Sequence, *, camera_xy=None, depth_m: float = DE
     >>> fp.bounds, fp.area
     ((0.0, 0.0, 10.0, 8.0), 80.0)
     """
+    return _united([p for p, _ in _footprint_pieces(quads, camera_xy, depth_m, tol_m)])
+
+
+def _united(pieces):
+    """The union of footprint pieces, every exterior counter-clockwise."""
+    from shapely.geometry import MultiPolygon
     from shapely.geometry.polygon import orient
     from shapely.ops import unary_union
 
-    pieces = [p for p, _ in _footprint_pieces(quads, camera_xy, depth_m, tol_m)]
     fp = unary_union(pieces) if len(pieces) > 1 else pieces[0]
     if fp.geom_type == "Polygon":
         return orient(fp, sign=1.0)
-    from shapely.geometry import MultiPolygon
-
     return MultiPolygon([orient(p, sign=1.0) for p in fp.geoms])
 
 
@@ -393,11 +396,12 @@ def blocks_from_outlines(outlines: Mapping, *, crs: str = "EPSG:7415", ground_z:
         names = sorted(named)
         quads = [np.asarray(named[n], dtype=np.float64) for n in names]
         try:
-            fp = footprint_from_quads(quads, camera_xy=cams, depth_m=depth_m)
+            pieces = _footprint_pieces(quads, cams, depth_m, 0.05)
         except (InputError, GeometryError) as exc:
             raise type(exc)(f"building {bid!r}: {exc}") from exc
+        fp = _united([poly for poly, _ in pieces])
         z = np.concatenate([q[:, 2] for q in quads])
-        src = "; ".join(how for _, how in _footprint_pieces(quads, cams, depth_m, 0.05))
+        src = "; ".join(how for _, how in pieces)
         blocks[bid] = (fp, ground_z + float(z.min()), ground_z + float(z.max()),
                        {"facade_names": names, "footprint_source": src, "ground_z": ground_z})
     if wanted is not None and wanted - set(blocks):
