@@ -50,3 +50,13 @@ def test_iou_matrix_survives_invalid_polygons():
     bow = Opening("b/0", "window", np.array([[0, 0], [1, 1], [1, 0], [0, 1]], float))  # self-crossing
     m = iou_matrix([bow], [win(0, 0, 1, 1, "b")])
     assert 0.0 < m[0, 0] <= 0.5
+
+
+def test_fragment_in_the_better_view_gives_way_to_the_whole_opening():
+    a = ViewOpenings("a", 2.0, (win(1.0, 1.0, 2.0, 1.5, "a"),))  # upper part hidden by a tree
+    b = ViewOpenings("b", 1.0, (win(1.0, 1.0, 2.0, 3.0, "b"),))
+    out = fuse_views([a, b])
+    assert len(out) == 1 and out[0].bounds == pytest.approx((1.0, 1.0, 2.0, 3.0))
+    # and a fragment seen by the worse view never replaces a whole one
+    out = fuse_views([ViewOpenings("b", 2.0, b.openings), ViewOpenings("a", 1.0, a.openings)])
+    assert len(out) == 1 and out[0].bounds == pytest.approx((1.0, 1.0, 2.0, 3.0))

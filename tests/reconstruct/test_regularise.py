@@ -82,3 +82,39 @@ def test_polygon_openings_survive_and_gable_clip():
     out = regularise([arch], f)
     assert len(out) == 1 and not is_axis_rectangle(out[0].polygon_uv)
     assert out[0].area_m2 == pytest.approx(arch.area_m2)
+
+
+def test_rectangle_across_a_gable_stays_on_the_wall():
+    f = wall(gable=True)  # roof line from (0, 9) up to (6, 13) and down to (12, 9)
+    out = regularise([win(1.0, 8.0, 3.0, 10.0)], f)
+    from shapely.geometry import Polygon as P
+
+    assert len(out) == 1
+    outside = P(out[0].polygon_uv).difference(P(f.polygon_uv)).area
+    assert outside == pytest.approx(0.0, abs=1e-9)
+    assert 3.0 < out[0].area_m2 < 4.0  # the corner above the roof line is cut off
+
+
+def test_door_is_not_lifted_by_row_snapping():
+    f = wall()
+    ops = [win(1.0, 0.10, 3.0, 2.5), win(4.0, 0.12, 6.0, 2.5), win(7.0, 0.02, 8.1, 2.2, kind="door")]
+    out = regularise(ops, f)
+    door = [o for o in out if o.kind == "door"][0]
+    assert door.bounds[1] == pytest.approx(0.0)
+
+
+def test_self_crossing_contour_is_repaired():
+    bow = Opening("b/0", "window", np.array([[2, 2], [4, 4], [4, 2], [2, 4]], float))
+    out = regularise([bow], wall())
+    from shapely.geometry import Polygon as P
+
+    assert all(P(o.polygon_uv).is_valid for o in out)
+
+
+def test_dropped_candidate_does_not_shrink_a_kept_one():
+    keep = win(1.0, 1.0, 2.0, 3.0, score=0.9)
+    other = win(2.0, 1.0, 3.0, 3.0, score=0.8)
+    dup = win(1.9, 1.0, 2.9, 3.0, score=0.5)  # overlaps `other` heavily and `keep` slightly
+    out = resolve_overlaps([keep, other, dup], 0.3)
+    assert len(out) == 2
+    assert out[0].bounds == pytest.approx((1.0, 1.0, 2.0, 3.0))

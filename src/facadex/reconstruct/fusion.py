@@ -3,9 +3,11 @@
 Views are taken best first (by their view-selection score). Openings of a later view
 that match an opening already kept (IoU in the wall plane ≥ ``match_iou``) refine it: the
 rectangle edges become the weighted mean (weight = view score × detection score), the
-kind and provenance of the heavier side stay. An opening that only a later view has is
-added when the earlier views did not see that part of the wall (less than
-``seen_fraction`` of its area valid in their rectified images): where the better view
+kind and provenance of the heavier side stay. An opening of a later view that contains (intersection over the smaller area ≥
+``contain_threshold``) a kept one that it does not match replaces it when it is larger:
+the better view saw only a fragment, hidden by a tree or a car. Any other opening that only
+a later view has is added when the earlier views did not see that part of the wall (less
+than ``seen_fraction`` of its area valid in their rectified images): where the better view
 looked and found nothing, it is trusted.
 """
 
@@ -68,7 +70,25 @@ def _merge(a: Opening, wa: float, b: Opening, wb: float) -> Opening:
     return replace(heavier, polygon_uv=rectangle_uv(u0, v0, u1, v1), score=max(a.score, b.score))
 
 
-def fuse_views(views: list[ViewOpenings], *, match_iou: float = 0.3, seen_threshold: float = 0.5) -> list[Opening]:
+def _best_containment(fused: list[Opening], o: Opening) -> tuple[int, float]:
+    """The kept opening that overlaps ``o`` most, by intersection over the smaller area."""
+    if not fused:
+        return -1, 0.0
+    po = valid_polygon(o.polygon_uv)
+    best, best_i = 0.0, -1
+    for i, f in enumerate(fused):
+        pf = valid_polygon(f.polygon_uv)
+        if not pf.intersects(po):
+            continue
+        small = min(pf.area, po.area)
+        ios = pf.intersection(po).area / small if small > 0 else 0.0
+        if ios > best:
+            best, best_i = ios, i
+    return best_i, best
+
+
+def fuse_views(views: list[ViewOpenings], *, match_iou: float = 0.3, seen_threshold: float = 0.5,
+               contain_threshold: float = 0.7) -> list[Opening]:
     """Merge the openings of several views of the same façade (module docstring)."""
     views = sorted(views, key=lambda v: -v.weight)
     if not views:
@@ -90,6 +110,14 @@ def fuse_views(views: list[ViewOpenings], *, match_iou: float = 0.3, seen_thresh
                     matched_new.add(j)
         for j, o in enumerate(new):
             if j in matched_new:
+                continue
+            i, ios = _best_containment(fused, o)
+            if ios >= contain_threshold:
+                # one view saw a fragment of what the other saw whole (a tree, a car in
+                # front): the whole one stands
+                if o.area_m2 > fused[i].area_m2:
+                    fused[i] = o
+                    weights[i] = view.weight * max(o.score, 1e-3)
                 continue
             seen = max((seen_fraction(e.rectified, o.polygon_uv) for e in earlier if e.rectified is not None), default=0.0)
             if seen < seen_threshold:

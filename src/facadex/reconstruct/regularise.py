@@ -4,15 +4,21 @@ Detections are noisy by a few centimetres and sometimes wrong; façades are regu
 steps, in order (each documented with its tolerance in :class:`RegulariseOptions`):
 
 1. **clip** each opening to the façade outline; drop it when less than
-   ``min_inside_fraction`` of it lies on the wall;
-2. **plausible sizes**: drop windows and doors outside the size ranges (metres);
-3. **doors at the ground**: a door whose bottom lies within ``door_ground_snap_m`` of the
-   wall's bottom is extended down to it (it becomes a notch of the wall in LOD3);
-4. **rows and columns**: edges of rectangular openings that nearly line up (sills,
+   ``min_inside_fraction`` of it lies on the wall; a rectangle cut by a gable or a sloped
+   edge becomes the clipped polygon (it never keeps a corner off the wall);
+2. **plausible sizes**: drop windows and doors outside the size ranges (metres; a window
+   may be as wide as its façade: ribbon windows);
+3. **rows and columns**: edges of rectangular openings that nearly line up (sills,
    heads, left and right jambs) are snapped to their group's weighted median, but only
-   where at least two openings agree;
-5. **overlaps**: of two openings that overlap by more than ``max_overlap_iou``, the one
-   with the lower score goes; smaller overlaps are split at the middle of the overlap.
+   where at least two openings agree, a group spans at most ``2 × snap_tolerance_m`` and
+   no edge moves by more than ``snap_tolerance_m``;
+4. **overlaps**: of two openings that overlap by more than ``max_overlap_iou``, the one
+   with the lower score goes; smaller overlaps are split at the middle of the overlap;
+5. **doors at the ground**, last, so that no later step lifts them again: a door whose
+   bottom lies within ``door_ground_snap_m`` of the wall's bottom is extended down to it
+   (it becomes a notch of the wall in LOD3).
+
+Polygons that cross themselves (a detector contour) are repaired first.
 """
 
 from __future__ import annotations
@@ -30,7 +36,7 @@ from facadex.reconstruct.opening import Opening, rectangle_uv
 @dataclass(frozen=True)
 class RegulariseOptions:
     min_inside_fraction: float = 0.5
-    window_width_m: tuple[float, float] = (0.3, 8.0)
+    window_width_m: tuple[float, float] = (0.3, float("inf"))
     window_height_m: tuple[float, float] = (0.3, 6.0)
     door_width_m: tuple[float, float] = (0.6, 4.0)
     door_height_m: tuple[float, float] = (1.5, 4.5)
@@ -65,21 +71,23 @@ def _ccw(poly: np.ndarray) -> np.ndarray:
 def clip_to_wall(opening: Opening, wall: Polygon, min_inside_fraction: float) -> Opening | None:
     """The part of ``opening`` that lies on ``wall``; None when too little remains."""
     poly = valid_polygon(opening.polygon_uv)
-    if poly.area <= 0:
+    if poly.geom_type != "Polygon":  # a repaired contour may fall apart: keep the largest part
+        poly = max(getattr(poly, "geoms", [poly]), key=lambda g: g.area)
+    if poly.is_empty or poly.area <= 0:
         return None
     inside = poly.intersection(wall)
     if inside.is_empty or inside.area < min_inside_fraction * poly.area:
         return None
-    if inside.area >= poly.area * (1 - 1e-9):
-        return opening
     if inside.geom_type != "Polygon":  # several pieces: keep the largest
         inside = max(getattr(inside, "geoms", [inside]), key=lambda g: g.area)
         if inside.geom_type != "Polygon" or inside.area < min_inside_fraction * poly.area:
             return None
+    if inside.area >= poly.area * (1 - 1e-9) and Polygon(opening.polygon_uv).is_valid:
+        return opening
     ring = np.asarray(inside.exterior.coords)[:-1]
-    if is_axis_rectangle(opening.polygon_uv):
-        lo, hi = ring.min(axis=0), ring.max(axis=0)
-        ring = rectangle_uv(lo[0], lo[1], hi[0], hi[1])
+    lo, hi = ring.min(axis=0), ring.max(axis=0)
+    if is_axis_rectangle(opening.polygon_uv) and inside.area >= 0.999 * np.prod(hi - lo):
+        ring = rectangle_uv(lo[0], lo[1], hi[0], hi[1])  # cut by a vertical/horizontal edge
     return replace(opening, polygon_uv=_ccw(ring))
 
 
@@ -116,21 +124,34 @@ def snap_door_to_ground(opening: Opening, wall: Polygon, snap_m: float) -> Openi
 
 
 def _cluster_1d(values: np.ndarray, weights: np.ndarray, tol: float) -> np.ndarray:
-    """Snap values that chain within ``tol`` to their group's weighted median.
+    """Snap values that lie within ``tol`` of each other to their group's weighted median.
 
-    Groups of one keep their value.
+    A group grows while the next value is within ``tol`` of the previous one and within
+    ``2 tol`` of the group's first; no value moves by more than ``tol``; groups of one keep
+    their value.
+
+    >>> _cluster_1d(np.array([0.0, 0.14, 0.28, 0.42, 0.56, 0.70]), np.ones(6), 0.15).round(2).tolist()
+    [0.14, 0.14, 0.14, 0.56, 0.56, 0.56]
     """
     order = np.argsort(values)
     out = values.astype(float).copy()
-    sorted_vals = values[order]
-    breaks = np.flatnonzero(np.diff(sorted_vals) > tol) + 1
-    for group in np.split(order, breaks):
+    groups, current = [], [order[0]] if len(order) else []
+    for i in order[1:]:
+        if values[i] - values[current[-1]] <= tol and values[i] - values[current[0]] <= 2 * tol:
+            current.append(i)
+        else:
+            groups.append(current)
+            current = [i]
+    if current:
+        groups.append(current)
+    for group in groups:
         if len(group) < 2:
             continue
         v, w = values[group], weights[group]
         o = np.argsort(v)
         cw = np.cumsum(w[o])
-        out[group] = v[o][np.searchsorted(cw, 0.5 * cw[-1])]
+        median = v[o][np.searchsorted(cw, 0.5 * cw[-1])]
+        out[group] = np.clip(median, v - tol, v + tol)
     return out
 
 
@@ -151,26 +172,42 @@ def snap_rows_and_columns(openings: list[Opening], tol_m: float) -> list[Opening
 
 
 def resolve_overlaps(openings: list[Opening], max_iou: float) -> list[Opening]:
-    """Drop the weaker of strongly overlapping openings; split slight overlaps."""
+    """Drop the weaker of strongly overlapping openings; split slight overlaps.
+
+    Strongest first: a candidate is dropped when it overlaps any kept opening by more than
+    ``max_iou`` (or covers half of the smaller one); only a candidate that stays is split
+    against the kept rectangles it touches. Bounding boxes prefilter the pairs.
+    """
     order = sorted(range(len(openings)), key=lambda i: -openings[i].score)
     kept: list[Opening] = []
+    kept_poly: list[Polygon] = []
+    kept_box = np.empty((0, 4))
     for i in order:
         cand = openings[i]
         pc = valid_polygon(cand.polygon_uv)
+        b = np.asarray(cand.bounds)
+        near = np.flatnonzero((kept_box[:, 0] < b[2]) & (kept_box[:, 2] > b[0])
+                              & (kept_box[:, 1] < b[3]) & (kept_box[:, 3] > b[1]))
+        touching = []
         drop = False
-        for j, k in enumerate(kept):
-            pk = valid_polygon(k.polygon_uv)
-            inter = pc.intersection(pk).area
+        for j in near:
+            inter = pc.intersection(kept_poly[j]).area
             if inter <= 0:
                 continue
-            if inter / pc.union(pk).area > max_iou or inter > 0.5 * min(pc.area, pk.area):
+            if inter / pc.union(kept_poly[j]).area > max_iou or inter > 0.5 * min(pc.area, kept_poly[j].area):
                 drop = True
                 break
-            if is_axis_rectangle(cand.polygon_uv) and is_axis_rectangle(k.polygon_uv):
-                cand, kept[j] = _split_rectangles(cand, k)
-                pc = valid_polygon(cand.polygon_uv)
-        if not drop:
-            kept.append(cand)
+            touching.append(j)
+        if drop:
+            continue
+        for j in touching:
+            if is_axis_rectangle(cand.polygon_uv) and is_axis_rectangle(kept[j].polygon_uv):
+                cand, kept[j] = _split_rectangles(cand, kept[j])
+                kept_poly[j] = valid_polygon(kept[j].polygon_uv)
+                kept_box[j] = kept[j].bounds
+        kept.append(cand)
+        kept_poly.append(valid_polygon(cand.polygon_uv))
+        kept_box = np.vstack([kept_box, np.asarray(cand.bounds)[None]])
     return sorted(kept, key=lambda o: (o.bounds[1], o.bounds[0]))
 
 
@@ -201,15 +238,14 @@ def regularise(openings: list[Opening], facade: Facade, opts: RegulariseOptions 
     wall = Polygon(facade.polygon_uv)
     if not wall.is_valid:
         wall = wall.buffer(0)
-    out = []
-    for o in openings:
-        c = clip_to_wall(o, wall, opts.min_inside_fraction)
-        if c is None:
-            continue
-        c = snap_door_to_ground(c, wall, opts.door_ground_snap_m)
-        if plausible(c, opts):
-            out.append(c)
+
+    def clipped(ops):
+        return [c for o in ops if (c := clip_to_wall(o, wall, opts.min_inside_fraction)) is not None
+                and plausible(c, opts)]
+
+    out = clipped(openings)
     out = snap_rows_and_columns(out, opts.snap_tolerance_m)
     out = resolve_overlaps(out, opts.max_overlap_iou)
+    out = [snap_door_to_ground(o, wall, opts.door_ground_snap_m) for o in out]
     # snapping and splitting may have pushed an edge off the wall: clip once more
-    return [c for o in out if (c := clip_to_wall(o, wall, opts.min_inside_fraction)) is not None]
+    return clipped(out)
