@@ -52,10 +52,17 @@ class TrainConfig:
 
 
 def _cache(names, data_root, m_per_px):
+    """``(image, classes, m_per_px, weight)`` per name, resampled to ``m_per_px``.
+
+    ``weight`` = native pixels per resampled pixel, so that a validation IoU pooled with
+    these weights matches the IoU pooled at the images' own resolutions (the evaluation's),
+    instead of letting one upsampled high-rise dominate.
+    """
     out = []
     for n in names:
-        s = resample(load_sample(n, data_root), m_per_px)
-        out.append((s.image, s.classes, s.m_per_px))
+        orig = load_sample(n, data_root)
+        s = resample(orig, m_per_px)
+        out.append((s.image, s.classes, s.m_per_px, orig.classes.size / s.classes.size))
         load_sample.cache_clear()
     return out
 
@@ -93,20 +100,21 @@ def _pad32(img):
 
 
 def validate(model, val, device) -> dict:
-    """Pixel IoU of window and door over the validation images (at the training scale)."""
+    """Pixel IoU of window and door over the validation images (at the training scale,
+    each image weighted by its native pixel count, see :func:`_cache`)."""
     import torch
 
     model.eval()
     inter = np.zeros(3)
     union = np.zeros(3)
     with torch.no_grad():
-        for img, cls, _ in val:
+        for img, cls, _, weight in val:
             p, h, w = _pad32(img)
             pred = model(_normalise(p).to(device)).argmax(1)[0, :h, :w].cpu().numpy()
             for k in (1, 2):
                 a, b = pred == k, cls == k
-                inter[k] += np.logical_and(a, b).sum()
-                union[k] += np.logical_or(a, b).sum()
+                inter[k] += weight * np.logical_and(a, b).sum()
+                union[k] += weight * np.logical_or(a, b).sum()
     model.train()
     iou = inter / np.maximum(union, 1)
     return {"window_iou": float(iou[1]), "door_iou": float(iou[2])}
@@ -158,7 +166,8 @@ def train(cfg: TrainConfig) -> Path:
             for g in opt.param_groups:
                 g["lr"] = max(lr, cfg.lr * 0.01)
             idx = order[b * cfg.batch:(b + 1) * cfg.batch]
-            pairs = [random_crop(*train_set[i][:2], train_set[i][2], TRAIN_M_PER_PX, rng, aug) for i in idx]
+            pairs = [random_crop(train_set[i][0], train_set[i][1], train_set[i][2], TRAIN_M_PER_PX, rng, aug)
+                     for i in idx]
             x = _normalise(np.stack([p[0] for p in pairs])).to(device)
             y = torch.from_numpy(np.stack([p[1] for p in pairs]).astype(np.int64)).to(device)
             loss, ce = _loss(model(x), y, weights)
