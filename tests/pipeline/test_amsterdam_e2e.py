@@ -209,7 +209,7 @@ def test_kattenburg_openings_frds_and_sizes(kattenburg):
             assert np.all(p[:, 0] >= u0 - 0.01) and np.all(p[:, 0] <= u1 + 0.01)
             assert np.all(p[:, 1] >= v0 - 0.01) and np.all(p[:, 1] <= v1 + 0.01)
             assert 0.05 <= polygon_area(p) <= 40.0  # no opening of a house wall is smaller or larger
-        wwr = sum(polygon_area(o["polygon_uv"]) for o in r["openings"]) / r["area_m2"]
+        wwr = sum(polygon_area(o["polygon_uv"]) for o in r["openings"] if o["kind"] == "window") / r["area_m2"]
         assert r["wwr"] == pytest.approx(wwr, abs=1e-3)
     for r in (by_panorama(rows, P063), by_panorama(rows, P149)):
         assert len(r["openings"]) >= 3

@@ -61,7 +61,8 @@ def test_outputs_are_valid_and_consistent(run):
 
 def test_rerun_resumes(street, run):
     _, inputs = street
-    again = reconstruct(inputs.city_model, inputs.panoramas, run.city_model, options=ORACLE)
+    again = reconstruct(inputs.city_model, inputs.panoramas, run.city_model, options=ORACLE,
+                        report_dir=run.report.parent)
     batch = again.summary["batch"]
     assert batch["processed"] == 0 and len(batch["resumed"]) == run.summary["counts"]["buildings"]
     assert again.summary["counts"]["openings"] == run.summary["counts"]["openings"]

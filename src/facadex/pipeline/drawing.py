@@ -46,7 +46,6 @@ def draw_on_panorama(image: np.ndarray, camera: SphericalCamera, facade: Facade,
     outline = cam.project(facade.to_local(_densify(facade.polygon_uv, 0.25)))
     centre_col = float(np.nanmedian(outline[0]))
     shift = int(round(w / 2 - centre_col))
-    rolled = np.roll(image, shift, axis=1)
 
     def to_px(poly_uv):
         col, row, _ = cam.project(facade.to_local(_densify(poly_uv, 0.1)))
@@ -57,7 +56,8 @@ def draw_on_panorama(image: np.ndarray, camera: SphericalCamera, facade: Facade,
     x1, y1 = np.ceil(out_px.max(axis=0)).astype(int) + margin_px
     x0, y0 = max(x0, 0), max(y0, 0)
     x1, y1 = min(x1, w), min(y1, image.shape[0])
-    crop = np.ascontiguousarray(rolled[y0:y1, x0:x1])
+    cols = (np.arange(x0, x1) - shift) % w  # the rolled panorama's columns, without rolling it all
+    crop = np.ascontiguousarray(image[y0:y1][:, cols])
     scale = min(1.0, max_width / max(crop.shape[1], 1))
     if scale < 1.0:
         crop = cv2.resize(crop, (int(crop.shape[1] * scale), int(crop.shape[0] * scale)), interpolation=cv2.INTER_AREA)
@@ -71,6 +71,22 @@ def draw_on_panorama(image: np.ndarray, camera: SphericalCamera, facade: Facade,
     for o in openings:
         poly(to_px(o.polygon_uv), COLOURS[o.kind], 2)
     return crop
+
+
+def draw_on_crop(crop, facade: Facade, openings: list[Opening], raw_px: list[np.ndarray] = ()) -> np.ndarray:
+    """The paper baseline's perspective crop: raw detections thin, and the openings (found
+    through the paper's estimated camera) re-projected through the crop's TRUE camera, so
+    the picture shows where they really land."""
+    img = crop.image.copy()
+    outside = ~(crop.valid & crop.facade_mask)
+    img[outside] = (img[outside] * 0.35).astype(np.uint8)
+    for poly in raw_px:
+        cv2.polylines(img, [np.round(poly).astype(np.int32)], True, COLOURS["raw"], 1, cv2.LINE_AA)
+    for o in openings:
+        xy, depth = crop.camera.project(facade.to_local(_densify(o.polygon_uv, 0.1)))
+        if np.all(depth > 0):
+            cv2.polylines(img, [np.round(xy).astype(np.int32)], True, COLOURS[o.kind], 2, cv2.LINE_AA)
+    return img
 
 
 def write_image(path, rgb: np.ndarray, quality: int = 85) -> None:

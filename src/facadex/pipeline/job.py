@@ -28,6 +28,7 @@ from facadex.pipeline.batch import TaskOutcome
 from facadex.pipeline.schedulers import worker_cache, worker_state
 from facadex.reconstruct.fusion import ViewOpenings, fuse_views
 from facadex.reconstruct.opening import Opening
+from facadex.panorama.decode import decoded_width
 from facadex.reconstruct.regularise import RegulariseOptions, regularise
 
 CameraModel = Literal["spherical", "paper"]
@@ -91,7 +92,6 @@ class PreparedJob:
     mesh_building_ids: tuple[str, ...]
     panoramas: dict  # image_id -> PlacedPanorama
     native_widths: dict  # image_id -> int
-    decode_widths: dict  # image_id -> int, the width each panorama is decoded at
     views: dict  # facade_id -> list[ViewCandidate]
     rejections: dict  # facade_id -> reason
     report_dir: str | None = None
@@ -129,16 +129,22 @@ def prepare_job(model, table, options: ReconstructOptions, *, building_ids=None,
     from facadex.panorama.placement import place_panoramas
     from facadex.reconstruct.views import select_views
 
+    from facadex.citymodel.lod import available_lods
+    from facadex.citymodel.reader import building_ids as model_building_ids
+
     all_facades = extract_facades(model, lod=options.lod)
-    wanted = set(building_ids) if building_ids else None
-    if wanted is not None:
-        known = {f.building_id for f in all_facades}
-        missing = sorted(wanted - known)
-        if missing:
-            raise InputError(f"buildings not found (or without walls) in the model: {', '.join(missing[:5])}"
-                             + (" …" if len(missing) > 5 else ""))
-    facades = [f for f in all_facades if wanted is None or f.building_id in wanted]
-    by_building: dict[str, list[str]] = defaultdict(list)
+    if not all_facades:
+        lods = sorted({str(lod) for b in model_building_ids(model) for lod in available_lods(model, b)})
+        raise InputError(f"no walls found in the model{f' at LOD {options.lod}' if options.lod else ''}; "
+                         f"the buildings have LODs {', '.join(lods) or 'none'}")
+    every = model_building_ids(model)
+    wanted = list(dict.fromkeys(building_ids)) if building_ids else every
+    missing = sorted(set(wanted) - set(every))
+    if missing:
+        raise InputError(f"buildings not found in the model: {', '.join(missing[:5])}" + (" …" if len(missing) > 5 else ""))
+    wanted_set = set(wanted)
+    facades = [f for f in all_facades if f.building_id in wanted_set]
+    by_building: dict[str, list[str]] = {b: [] for b in wanted}  # buildings without walls stay listed
     for f in facades:
         by_building[f.building_id].append(f.facade_id)
     mesh = building_triangles(model, lod=options.lod)
@@ -170,13 +176,6 @@ def prepare_job(model, table, options: ReconstructOptions, *, building_ids=None,
                              min_visible_fraction=options.min_visible_fraction,
                              max_views=options.max_views, widths=widths, px_per_m=options.px_per_m,
                              building_ids=mesh.building_ids)
-    # one decode width per panorama, the finest any façade that uses it needs: each worker
-    # then decodes a panorama once, whichever building asks first
-    decode_widths: dict[str, int] = {}
-    for cands in selection.chosen.values():
-        for c in cands:
-            w = decode_width(widths[c.image_id], c.m_per_px, options.px_per_m, options.decode_margin)
-            decode_widths[c.image_id] = max(w, decode_widths.get(c.image_id, 0))
     return PreparedJob(
         options=options,
         facades={f.facade_id: f for f in facades},
@@ -186,7 +185,6 @@ def prepare_job(model, table, options: ReconstructOptions, *, building_ids=None,
         mesh_building_ids=tuple(mesh.building_ids),
         panoramas={p.image_id: p for p in placed},
         native_widths=widths,
-        decode_widths=decode_widths,
         views={k: list(v) for k, v in selection.chosen.items()},
         rejections=dict(selection.rejections),
         report_dir=str(report_dir) if report_dir else None,
@@ -321,23 +319,17 @@ def _detections_to_openings(dets, rect, facade_id, pano_id, captured_at) -> list
     return out
 
 
-def _rasterise(openings: list[Opening], rect) -> np.ndarray:
-    import cv2
-
-    mask = np.zeros(rect.valid.shape, np.uint8)
-    for o in openings:
-        px = rect.uv_to_px(o.polygon_uv) + 0.5  # pixel edges → cv2's pixel-centre grid
-        cv2.fillPoly(mask, [np.round(px * 8).astype(np.int32)], 1, shift=3)
-    return mask.astype(bool)
-
-
 def _view_spherical(job, facade, cand, timer, t0, building_index):
     """Rectify, detect and convert one view with the exact camera."""
     from facadex.panorama.rectify import rectify_facade, rectify_labels
 
     opts = job.options
     pano = job.panoramas[cand.image_id]
-    image, usable = _decoded(pano.record.image_path, job.decode_widths[cand.image_id])
+    # the width depends on this view alone (so a building's result never depends on which
+    # other buildings run); JPEG DCT scaling rounds it to a power-of-two reduction, which
+    # is what the per-worker cache is keyed by, so views of one panorama mostly share it
+    want = decode_width(job.native_widths[cand.image_id], cand.m_per_px, opts.px_per_m, opts.decode_margin)
+    image, usable = _decoded(pano.record.image_path, decoded_width(job.native_widths[cand.image_id], want))
     t0 = timer.add("decode", t0)
     cam = pano.camera(image.shape[1])
     rect = rectify_facade(facade, image, cam, px_per_m=opts.px_per_m, raycaster=_raycaster(job),
@@ -346,10 +338,9 @@ def _view_spherical(job, facade, cand, timer, t0, building_index):
     det = _detector(opts.detector)
     if opts.detector == "oracle":
         ids, classes = _labels(pano.record.image_path)
-        lab_cam = pano.camera(ids.shape[1])
-        r_ids = rectify_labels(facade, ids, lab_cam, px_per_m=rect.px_per_m)
-        r_cls = rectify_labels(facade, classes, lab_cam, px_per_m=rect.px_per_m)
-        dets = det.detect_labels(r_ids, r_cls, rect.valid, rect.m_per_px)
+        both = rectify_labels(facade, ids.astype(np.int64) * 4 + classes, pano.camera(ids.shape[1]),
+                              px_per_m=rect.px_per_m)  # one resampling for both layers
+        dets = det.detect_labels(both // 4, both % 4, rect.valid, rect.m_per_px)
     else:
         dets = det.detect(rect.image, rect.valid, rect.m_per_px)
     t0 = timer.add("detect", t0)
@@ -375,8 +366,8 @@ def _view_paper(job, facade, cand, timer, t0):
     valid = crop.valid & crop.facade_mask
     if opts.detector == "oracle":
         ids, classes = _labels(pano.record.image_path)
-        r_ids, r_cls = _crop_labels(ids, pano.camera(ids.shape[1]), crop), _crop_labels(classes, pano.camera(ids.shape[1]), crop)
-        dets = det.detect_labels(r_ids, r_cls, valid, m_per_px)
+        both = _crop_labels(ids.astype(np.int64) * 4 + classes, pano.camera(ids.shape[1]), crop)
+        dets = det.detect_labels(both // 4, both % 4, valid, m_per_px)
     else:
         dets = det.detect(crop.image, valid, m_per_px)
     t0 = timer.add("detect", t0)
@@ -396,6 +387,46 @@ def _crop_labels(labels, camera, crop) -> np.ndarray:
     c = np.mod(np.round(col).astype(int), labels.shape[1])
     r = np.clip(np.round(row).astype(int), 0, labels.shape[0] - 1)
     return labels[r, c]
+
+
+def _process_view(job, facade, cand, timer, building_index, reg):
+    """One (façade, panorama) pair: openings, scores and (optionally) report pictures."""
+    from facadex.evaluate.frds import frds, frds_for_facade, reproject_openings_to_rectified
+    from facadex.reconstruct.paper_camera import as_pinhole, fill_polygons
+
+    opts = job.options
+    t0 = time.perf_counter()
+    if opts.camera_model == "paper":
+        crop, image, cam, dets, raw, t0 = _view_paper(job, facade, cand, timer, t0)
+        rect = None
+    else:
+        rect, image, cam, dets, raw, t0 = _view_spherical(job, facade, cand, timer, t0, building_index)
+    ops = regularise(raw, facade, reg)
+    t0 = timer.add("regularise", t0)
+    row = {"panorama_id": cand.image_id, "distance_m": round(cand.distance_m, 2),
+           "angle_deg": round(cand.angle_deg, 1), "visible_fraction": round(cand.visible_fraction, 3),
+           "score": round(cand.score, 4), "n_detections": len(dets), "frds": None}
+    # FRDS (paper Eq. 5): the final openings re-projected into the view the detector looked
+    # at, against the detector's own instances there (as circular as the paper's score)
+    if dets:
+        if rect is not None:
+            ref = fill_polygons([np.asarray(d.polygon_px, float) for d in dets], rect.shape)
+            row["frds"] = round(frds(reproject_openings_to_rectified(ops, rect), ref, valid=rect.valid), 4)
+        else:
+            from facadex.reconstruct.paper_camera import estimate_paper_camera
+
+            ref = fill_polygons([np.asarray(d.polygon_px, float) for d in dets], crop.shape)
+            paper_cam = as_pinhole(estimate_paper_camera(crop, facade))
+            row["frds"] = round(frds_for_facade(ops, facade, paper_cam, ref, valid=crop.valid & crop.facade_mask), 4)
+    t0 = timer.add("score", t0)
+    if job.report_dir:
+        try:
+            row.update(_report_images(job, facade, rect, crop if rect is None else None, image, cam, ops, dets,
+                                      cand.image_id))
+        except Exception as exc:  # noqa: BLE001 - a picture never costs the result
+            row["report_error"] = f"{type(exc).__name__}: {exc}"
+        timer.add("report", t0)
+    return row, ViewOpenings(cand.image_id, cand.score, tuple(ops), rect)
 
 
 def process_building(building_id: str, job: PreparedJob) -> TaskOutcome:
@@ -424,33 +455,14 @@ def process_building(building_id: str, job: PreparedJob) -> TaskOutcome:
             continue
         views, view_rows, errors = [], [], []
         for cand in cands:
-            t0 = time.perf_counter()
             try:
-                if opts.camera_model == "paper":
-                    seen, image, cam, dets, raw, t0 = _view_paper(job, facade, cand, timer, t0)
-                    rect_for_fusion = None
-                else:
-                    seen, image, cam, dets, raw, t0 = _view_spherical(job, facade, cand, timer, t0, building_index)
-                    rect_for_fusion = seen
-            except FacadexError as exc:  # this view is lost, the others go on
+                row, view = _process_view(job, facade, cand, timer, building_index, reg)
+            except Exception as exc:  # noqa: BLE001 - this view is lost, the others go on
                 errors.append(f"{cand.image_id}: {type(exc).__name__}: {exc}")
                 view_rows.append({"panorama_id": cand.image_id, "error": errors[-1]})
                 continue
-            ops = regularise(raw, facade, reg)
-            t0 = timer.add("regularise", t0)
-            row = {"panorama_id": cand.image_id, "distance_m": round(cand.distance_m, 2),
-                   "angle_deg": round(cand.angle_deg, 1), "visible_fraction": round(cand.visible_fraction, 3),
-                   "score": round(cand.score, 4), "n_detections": len(dets)}
-            if rect_for_fusion is not None:
-                from facadex.evaluate.frds import frds
-
-                ref = _rasterise(raw, seen)
-                row["frds"] = round(frds(_rasterise(ops, seen), ref, valid=seen.valid), 4) if raw else None
-            if job.report_dir and rect_for_fusion is not None:
-                row.update(_report_images(job, facade, seen, image, cam, ops, dets))
-            timer.add("report", t0)
             view_rows.append(row)
-            views.append(ViewOpenings(cand.image_id, cand.score, tuple(ops), rect_for_fusion))
+            views.append(view)
         if not views:
             facades_out.append({"facade_id": fid, "status": "failed", "reason": "; ".join(errors)[:300],
                                 "views": view_rows, "area_m2": round(facade.area_m2, 3)})
@@ -458,11 +470,13 @@ def process_building(building_id: str, job: PreparedJob) -> TaskOutcome:
         t0 = time.perf_counter()
         fused = regularise(fuse_views(views), facade, reg) if len(views) > 1 else list(views[0].openings)
         timer.add("fuse", t0)
-        win_area = sum(o.area_m2 for o in fused)
+        win_area = sum(o.area_m2 for o in fused if o.kind == "window")
         facades_out.append({
             "facade_id": fid, "status": "done", "views": view_rows,
             "area_m2": round(facade.area_m2, 3),
+            # WWR = window area / wall area (doors not counted), as in the LOD3 attributes
             "wwr": round(win_area / facade.area_m2, 4) if facade.area_m2 > 0 else 0.0,
+            "door_area_m2": round(sum(o.area_m2 for o in fused if o.kind == "door"), 3),
             "n_windows": sum(o.kind == "window" for o in fused),
             "n_doors": sum(o.kind == "door" for o in fused),
             "openings": [opening_to_dict(o) for o in fused],
@@ -477,13 +491,16 @@ def process_building(building_id: str, job: PreparedJob) -> TaskOutcome:
     return TaskOutcome.skipped(building_id, reasons, payload, seconds=seconds)
 
 
-def _report_images(job, facade, rect, image, cam, ops, dets) -> dict:
-    from facadex.pipeline.drawing import draw_on_panorama, draw_on_rectified, write_image
+def _report_images(job, facade, rect, crop, image, cam, ops, dets, panorama_id) -> dict:
+    """Pictures for the report: the view the detector saw, and the panorama around the façade."""
+    from facadex.pipeline.drawing import draw_on_crop, draw_on_panorama, draw_on_rectified, write_image
 
     root = Path(job.report_dir)
-    stem = _safe(f"{facade.facade_id}__{rect.panorama_id}")
+    stem = _safe(f"{facade.facade_id}__{panorama_id}")
     r_rel, p_rel = f"img/{stem}_rect.jpg", f"img/{stem}_pano.jpg"
-    write_image(root / r_rel, draw_on_rectified(rect, ops, [np.asarray(d.polygon_px) for d in dets]))
+    raw = [np.asarray(d.polygon_px) for d in dets]
+    view = draw_on_rectified(rect, ops, raw) if rect is not None else draw_on_crop(crop, facade, ops, raw)
+    write_image(root / r_rel, view)
     write_image(root / p_rel, draw_on_panorama(image, cam, facade, ops))
     return {"image_rectified": r_rel, "image_panorama": p_rel}
 

@@ -84,6 +84,7 @@ def reconstruct(city_model_path, panoramas_path, out_path, *, images_dir=None, o
     check_writable(out_path.parent)
     if report_dir is not None:
         check_writable(Path(report_dir))
+    check_detector(options.detector)  # a bad --detector fails here, before any work
     model = load_city_model(city_model_path)
     table = read_panorama_table(panoramas_path, images_dir=images_dir)
     if progress is not None:
@@ -100,13 +101,38 @@ def reconstruct(city_model_path, panoramas_path, out_path, *, images_dir=None, o
     store = ResultStore(work_dir / "results")
     # what the results depend on: options and the inputs' content (not where they lie)
     config = {"options": options.as_dict(), "city_model": input_fingerprint(city_model_path),
-              "panoramas": input_fingerprint(panoramas_path), "facadex": __version__}
+              "panoramas": input_fingerprint(panoramas_path), "facadex": __version__,
+              "detector_model": detector_fingerprint(options.detector),
+              "images": str(Path(images_dir).resolve()) if images_dir else None,
+              "report": str(Path(report_dir).resolve()) if report_dir else None}
     order = spatial_order(job.facades, job.facades_by_building)
     summary = run_batch(order, BuildingWorker(job_path), store=store, workers=workers, scheduler=scheduler,
                         resume=resume, progress=progress, config=config)
     return write_outputs(model, job, store, order, out_path, summary=summary.as_dict(),
                          seconds={"prepare": round(t_prep, 3), "total": round(time.perf_counter() - t0, 3)},
                          report_dir=report_dir, work_dir=work_dir, table_notes=table.describe())
+
+
+def check_detector(spec: str) -> None:
+    """Load the detector once here so that a bad spec or a missing model is one clear error."""
+    if spec == "oracle":
+        return
+    from facadex.detect import get_detector
+
+    get_detector(spec)
+
+
+def detector_fingerprint(spec: str) -> dict | None:
+    """The weights behind a detector spec (so that resuming never mixes two models)."""
+    from facadex.pipeline.store import input_fingerprint
+
+    if spec == "default":
+        from facadex.detect.onnx_backend import DEFAULT_MODEL
+
+        return input_fingerprint(DEFAULT_MODEL)
+    if spec.startswith("onnx:"):
+        return input_fingerprint(spec[len("onnx:"):])
+    return None
 
 
 def collect(job: PreparedJob, store, building_ids) -> tuple[list, list[dict]]:
@@ -135,8 +161,11 @@ def write_outputs(model, job: PreparedJob, store, building_ids, out_path: Path, 
     dates = sorted({o.captured_at for o in openings if o.captured_at})
     provenance = {"camera_model": job.options.camera_model, "detector": job.options.detector,
                   "px_per_m": job.options.px_per_m, "panoramas": panos, "captured": dates}
+    # only façades that were seen get LOD3 openings and a WWR; the others stay as they were
+    seen = {f["facade_id"] for oc in outcomes for f in (oc.get("payload") or {}).get("facades", [])
+            if f.get("status") == "done"}
     facades = list(job.facades.values())
-    city = write_lod3(model, facades, openings, out_path, provenance=provenance)
+    city = write_lod3(model, [f for f in facades if f.facade_id in seen], openings, out_path, provenance=provenance)
     csv_path = write_openings_csv(opening_rows(openings, job.facades, model.origin), stem.with_name(stem.name + ".openings.csv"))
     gj_path = write_openings_geojson(openings, job.facades, model.origin, model.crs, stem.with_name(stem.name + ".openings.geojson"))
     timings: dict[str, float] = {}
