@@ -214,7 +214,10 @@ def test_tiny_run_table_rows_and_timings(tiny):
     # every façade of the street was seen, and FRDS (Eq. 5, exact camera only) is near 1 for the oracle
     assert sph.n_buildings == 3 and sph.n_buildings_failed == 0
     assert 0.95 <= sph.frds_mean <= 1.0 and sph.n_frds_views >= 3
-    assert math.isnan(by_cam["paper"].frds_mean)
+    # the paper path's FRDS (where the pipeline records one) re-projects with the paper's own
+    # camera: it stays high although the openings are decimetres off (docs/paper-baseline.md §4)
+    pap = by_cam["paper"]
+    assert math.isnan(pap.frds_mean) or (pap.frds_mean >= 0.9 and pap.scores.corner_error_median_m >= 0.15)
     assert 0 < sph.cpu_seconds_per_building < 30 and 0 < sph.seconds_per_building < 60
     # the file-level evaluation (truth LOD3 vs written LOD3) agrees with the subset's (openings)
     sub = res.must_hold[2].scores
