@@ -156,8 +156,9 @@ def prepare_job(model, table, options: ReconstructOptions, *, building_ids=None,
     placed_ids = {p.image_id for p in placed}
     far = [r.image_id for r in records if r.image_id not in placed_ids]
     if far:
-        notes.append(f"{len(far)} panoramas left out: no elevation given and no building within reach to "
-                     f"stand on ({', '.join(far[:3])}{' …' if len(far) > 3 else ''})")
+        notes.append(f"{len(far)} panoramas left out: no usable camera elevation (no camera_z_m, and no geoid "
+                     f"for an ellipsoidal height) and no building within reach to take the ground from "
+                     f"({', '.join(far[:3])}{' …' if len(far) > 3 else ''})")
     widths, usable = {}, []
     for p in placed:
         try:  # a bad image costs its own views only, never the run
