@@ -9,6 +9,7 @@ output says which) in each configuration, every one in a fresh child process and
 
     .venv/bin/python benchmarks/bench_pipeline.py [--tile /tmp/facadex-tile]
         [--configs serial,pool2,dask2,dask2-tuned] [--detector auto] [--limit N] [--json OUT.json]
+        [--keep DIR]
 
 Printed per configuration: seconds per building by stage — read (model + table), select
 (= prepare: façades, ray caster, placement, view selection), decode, rectify, detect,
@@ -194,6 +195,7 @@ def run_one(tile: Path, config: str, detector: str, limit: int | None, work: Pat
         "config": config, "backend": s["batch"]["backend"], "detector": detector, "buildings": n,
         "buildings_done": s["counts"]["buildings_done"], "facades": s["counts"]["facades"],
         "openings": s["counts"]["openings"], "failed": s["batch"]["counts"]["failed"],
+        "facades_failed": sum(f["status"] == "failed" for b in s["buildings"] for f in b["facades"]),
         "wall_s": round(wall, 2), "batch_wall_s": round(batch_wall, 2),
         "seconds_total": {"read": t_read, "select": s["seconds"]["prepare"],
                           **{k: stages.get(k, 0.0) for k in ("decode", "rectify", "detect", "regularise", "fuse", "report")},
@@ -215,9 +217,11 @@ def run_one(tile: Path, config: str, detector: str, limit: int | None, work: Pat
 
 def _child(args, config: str, detector: str) -> dict:
     """Run one configuration in a fresh interpreter (own peak RSS, no caches shared)."""
-    with tempfile.TemporaryDirectory(prefix=f"facadex-bench-{config}-") as work:
+    with tempfile.TemporaryDirectory(prefix=f"facadex-bench-{config}-") as tmp:
+        work = args.keep / config if args.keep else Path(tmp)
+        work.mkdir(parents=True, exist_ok=True)
         cmd = [sys.executable, str(Path(__file__).resolve()), "--tile", str(args.tile), "--one", config,
-               "--detector", detector, "--work", work] + (["--limit", str(args.limit)] if args.limit else [])
+               "--detector", detector, "--work", str(work)] + (["--limit", str(args.limit)] if args.limit else [])
         proc = subprocess.run(cmd, capture_output=True, text=True, cwd=ROOT)
         if proc.returncode != 0:
             raise SystemExit(f"{config} failed:\n{proc.stderr[-3000:]}")
@@ -245,19 +249,22 @@ def format_rows(rows: list[dict]) -> str:
     lines.append(f"{'load 1-min after':<22}" + "".join(f"{r['load_after'][0]:>12.2f}" for r in rows))
     lines.append(f"{'done/buildings':<22}" + "".join(f"{str(r['buildings_done']) + '/' + str(r['buildings']):>12}" for r in rows))
     lines.append(f"{'openings':<22}" + "".join(f"{r['openings']:>12}" for r in rows))
+    lines.append(f"{'façades failed':<22}" + "".join(f"{r['facades_failed']:>12}" for r in rows))
     return "\n".join(lines)
 
 
 def main(argv=None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--tile", type=Path, default=Path("/tmp/facadex-tile"), help="tile folder (made if missing)")
-    parser.add_argument("--streets", type=int, default=26)
+    parser.add_argument("--streets", type=int, default=26, help="(for a new tile; an existing one is used as made)")
+    parser.add_argument("--remake", action="store_true", help="make the tile with --streets/--buildings/--width")
     parser.add_argument("--buildings", type=int, default=8, help="buildings per street")
     parser.add_argument("--width", type=int, default=2048)
     parser.add_argument("--configs", default="serial,pool2,dask2,dask2-tuned", help=f"comma list of {', '.join(CONFIGS)}")
     parser.add_argument("--detector", default="auto", help="auto (shipped model, else classical), or a detector spec")
     parser.add_argument("--limit", type=int, default=None, help="only the first N buildings (quick runs)")
     parser.add_argument("--json", type=Path, default=None, help="also write the figures here")
+    parser.add_argument("--keep", type=Path, default=None, help="keep each run's outputs in KEEP/<config>")
     parser.add_argument("--one", choices=sorted(CONFIGS), help=argparse.SUPPRESS)
     parser.add_argument("--work", type=Path, help=argparse.SUPPRESS)
     args = parser.parse_args(argv)
@@ -269,8 +276,15 @@ def main(argv=None) -> int:
     sys.path.insert(0, str(HERE))
     from make_tile import make_tile
 
+    manifest = args.tile / "tile.json"
+    if manifest.is_file() and not args.remake:  # a tile made earlier, with whatever parameters
+        p = json.loads(manifest.read_text())["params"]
+        args.streets, args.buildings, args.width = p["streets"], p["buildings"], p["width"]
+        extra = {"seed": p["seed"], "spacing": p["spacing_m"], "columns": p["columns"]}
+    else:
+        extra = {}
     tile = make_tile(args.tile, streets=args.streets, buildings=args.buildings, width=args.width,
-                     log=lambda m: print(m, file=sys.stderr, flush=True))
+                     log=lambda m: print(m, file=sys.stderr, flush=True), **extra)
     print(f"tile: {tile.n_buildings} buildings, {tile.n_panoramas} panoramas ({tile.folder}); detector: {detector}"
           + ("" if detector == "default" else f" (shipped model {'absent' if not SHIPPED_MODEL.is_file() else 'present'})"))
     print(f"machine: {os.cpu_count()} cores, load average {' '.join(f'{x:.2f}' for x in os.getloadavg())}")
