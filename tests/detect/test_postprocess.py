@@ -186,3 +186,15 @@ def test_rectangle_px_and_errors():
     with pytest.raises(InputError):
         probabilities_to_detections(pr[:2], np.ones((10, 10), bool), M)
     assert probabilities_to_detections(pr, np.ones((10, 10), bool), M) == []
+
+
+def test_soft_split_cuts_a_merged_pier_only_when_asked():
+    m = np.zeros((120, 200), bool)
+    m[20:60, 30:110] = True
+    pr = probs_from(m)
+    pr[1][20:60, 69:71], pr[0][20:60, 69:71] = 0.5, 0.5  # a pier the mask merged over
+    one = probabilities_to_detections(pr, np.ones_like(m), M)
+    assert len(one) == 1 and bounds(one[0]) == (29.5, 19.5, 109.5, 59.5)
+    two = sorted(probabilities_to_detections(pr, np.ones_like(m), M, cfg=PostprocessConfig(soft_split_ratio=0.6)),
+                 key=lambda d: bounds(d)[0])
+    assert [bounds(d) for d in two] == [(29.5, 19.5, 69.5, 59.5), (69.5, 19.5, 109.5, 59.5)]

@@ -14,9 +14,10 @@ rectified façade image, its validity mask and its pixel size. Output:
    opening stay one opening), then the component's column (row) fill profile is searched
    for a neck narrower than ``valley_ratio`` of the peaks on both sides with at least
    ``min_part_m`` on each side; the component is cut there and the parts are searched
-   again (two windows that the mask joined by a lintel, a sill or a thin bridge). Mild dips
-   of the probability above the threshold are *not* cut: on real façades they are the
-   glazing bars inside one window far more often than a gap between two.
+   again (two windows that the mask joined by a lintel, a sill or a thin bridge). With
+   ``soft_split_ratio`` set, the parts are then also cut where the *probability* profile
+   dips below that fraction of its peaks on both sides (two windows the mask merged over a
+   narrow pier); off by default, since glazing bars inside one window dip too.
 4. **Shape**: the robust rectangle of a part is the span of rows / columns whose fill
    reaches ``extent_fraction`` of the part's fullest row / column (a stray pixel does not
    move an edge). Edges are then refined to the strongest image-gradient line within
@@ -67,6 +68,7 @@ class PostprocessConfig:
     door_bottom_m: float = 0.6
     door_min_tall_m: float = 1.8
     min_score: float = 0.3
+    soft_split_ratio: float | None = None
 
 
 def check_inputs(image: np.ndarray | None, valid: np.ndarray, m_per_px: float, shape=None):
@@ -359,7 +361,13 @@ def probabilities_to_detections(probs: np.ndarray, valid: np.ndarray, m_per_px: 
             continue
         comp = ndimage.binary_fill_holes(comp & v)  # panes and mullions inside stay one opening
         support = comp.astype(np.float32)
-        for rs, cs in split_component(support, min_part, cfg.valley_ratio):
+        pieces = split_component(support, min_part, cfg.valley_ratio)
+        if cfg.soft_split_ratio is not None:  # optional second pass on the probability
+            soft = np.where(comp, p_open[sl], 0.0)
+            pieces = [(slice(rs.start + r2.start, rs.start + r2.stop), slice(cs.start + c2.start, cs.start + c2.stop))
+                      for rs, cs in pieces
+                      for r2, c2 in split_component(soft[rs, cs], min_part, cfg.soft_split_ratio)]
+        for rs, cs in pieces:
             part = comp[rs, cs]
             if part.sum() < 4:
                 continue
