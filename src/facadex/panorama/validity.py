@@ -77,8 +77,11 @@ def nadir_invalid_mask(
     ref = _nadir_reference(small[h - bottom_rows :], flat_std)
     if ref is None:
         return out
-    diff = np.abs(small.astype(np.float32) - ref).max(axis=2)
-    gray = small.astype(np.float32).mean(axis=2)
+    # channel-wise reductions by hand: numpy reduces a length-3 last axis ~25x slower
+    d = np.abs(small.astype(np.float32) - ref)
+    diff = np.maximum(np.maximum(d[..., 0], d[..., 1]), d[..., 2])
+    f = small.astype(np.float32)
+    gray = (f[..., 0] + f[..., 1] + f[..., 2]) / 3.0
     mean = cv2.blur(gray, (5, 5), borderType=cv2.BORDER_REFLECT)
     sq = cv2.blur(gray * gray, (5, 5), borderType=cv2.BORDER_REFLECT)
     std = np.sqrt(np.maximum(sq - mean * mean, 0.0))
