@@ -638,7 +638,7 @@ def run_accuracy_benchmark(out_dir, bench: BenchmarkSet = FULL_SET, *, workers: 
         ev = evaluate_files(inputs.truth, res.city_model)
         openings, views, n_err = read_run_results(res.work_dir)
         failed = sum(1 for b in res.summary["buildings"] if b["status"] == "failed")
-        lost = len(openings) - ev.overall.n_pred  # found by the pipeline, not in the LOD3 file
+        lost = len(openings) - ev.overall.n_pred  # found by the pipeline, not in the LOD3 file as read
         say(f"  {street.label} {detector}/{camera}/{tag.rsplit('_', 1)[1]}: F1 {ev.overall.f1:.3f}, "
             f"IoU {_f(ev.overall.mean_iou)}, corner median {_f(ev.overall.corner_error_median_m)} m, {wall:.1f} s")
         return {"eval": ev, "openings": openings, "views": views, "view_errors": n_err, "wall": wall, "cpu": cpu,
@@ -721,7 +721,8 @@ def run_accuracy_benchmark(out_dir, bench: BenchmarkSet = FULL_SET, *, workers: 
                          f"{r.n_view_errors} view(s) raised (see the runs' summary.json)")
         if r.n_lost_in_writer:
             notes.append(f"{r.detector}/{r.camera_model}/{r.noise}: {r.n_lost_in_writer} opening(s) the pipeline "
-                         "found are missing from the LOD3 file (dropped by the writer; the table scores the file)")
+                         "found are missing from the LOD3 file as read back (dropped by the writer, or merged "
+                         "with a touching neighbour by the reader; the table scores the file)")
     from facadex import __version__
 
     config = {**bench.as_dict(), "detectors_run": detectors, "workers": workers, "facadex": __version__}
