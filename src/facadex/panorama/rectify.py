@@ -328,7 +328,24 @@ def _occlusion_mask(sampling: FacadeSampling, camera, raycaster, facade_building
     cols = _coarse_index(w, step)
     pts = sampling.points[np.ix_(rows, cols)]
     C = camera.position
-    occ = raycaster.blocked(C, pts, facade_building_id, eps=eps_m, own_tolerance=self_tol_m)
+
+    def cast(p):
+        return raycaster.blocked(C, p, facade_building_id, eps=eps_m, own_tolerance=self_tol_m)
+
+    # coarse to fine: cast every 4th sample first; only where the coarse answers differ
+    # around a sample (a building's edge passes by) are the fine samples cast
+    ri = np.unique(np.r_[np.arange(0, rows.size, 4), rows.size - 1])
+    ci = np.unique(np.r_[np.arange(0, cols.size, 4), cols.size - 1])
+    occ_c = cast(pts[np.ix_(ri, ci)]).astype(np.float32)
+    fx = np.interp(np.arange(cols.size), ci, np.arange(ci.size)).astype(np.float32)
+    fy = np.interp(np.arange(rows.size), ri, np.arange(ri.size)).astype(np.float32)
+    mx, my = np.meshgrid(fx, fy)
+    guess = cv2.remap(occ_c, mx, my, interpolation=cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
+    mixed = (guess > 1e-6) & (guess < 1 - 1e-6)
+    need = cv2.dilate(mixed.astype(np.uint8), np.ones((3, 3), np.uint8)).astype(bool)
+    occ = guess >= 0.5
+    if need.any():
+        occ[need] = cast(pts[need])
     return _upsample(occ, rows, cols, (h, w)) >= 0.5
 
 
