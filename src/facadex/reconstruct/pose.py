@@ -1,0 +1,434 @@
+"""Panorama pose refinement: fit camera x, y, z and heading to the façades' outline edges.
+
+GPS and heading errors of a street-level panorama (≈ 1 m, ≈ 1°) move every projected
+façade by tens of pixels; rectification and fusion then put the openings decimetres off.
+The city model itself is a strong cue: the outline of each visible façade (its vertical
+wall edges and its roof/top line) shows in the panorama as a strong intensity step, against
+the sky or the neighbouring wall. :func:`refine_pose` fits a 4-parameter correction
+``(dx, dy, dz, dheading)`` that moves the projected outline onto those steps.
+
+Method (a moving-edges / ICP scheme, coarse to fine):
+
+1. **Model edges.** Every façade outline edge except the bottom one (the ground line,
+   hidden by cars and low in contrast) is densified every ``step_m`` in the façade's
+   (u, v) frame, each point with its 3D tangent.
+2. **Visibility** (once, at the given pose). A point is kept when its façade faces the
+   camera, it is not occluded (``raycaster.blocked`` when a
+   :class:`~facadex.geometry.raycast.RayCaster` is given, otherwise a ray test against all
+   the façades' own polygons), it lies within ±80° of the horizon and, when ``usable`` is
+   given, on a usable pixel (not the recording car / nadir band).
+3. **Edge search.** On a gradient image of the panorama (grey, Gaussian blur, Sobel), at
+   widths ``W/4, W/2, W`` with ``W = min(image width, work_width)``: each projected point
+   samples ``|∇I · n|`` along its image normal ``n`` within ``±search_px`` and takes the
+   strongest peak (sub-pixel parabola) above ``min_gradient``, mildly preferring the near
+   ones. Points without such a peak do not take part (no contrast).
+4. **Fit.** ``scipy.optimize.least_squares`` (soft-L1, within the bounds) of the signed
+   normal distances ``n · (found − projected(p))``; the search is repeated from the new pose
+   (a few rounds per level).
+5. **Acceptance.** The cost (mean of the capped normal distance to the nearest strong
+   edge at the finest level, no-edge points counting as the cap) must fall by at least
+   ``min_gain`` (relative) with at least ``min_edges`` supported points and the correction
+   inside the bounds; otherwise the original pose is kept (``accepted=False``, ``reason``).
+
+Heading convention: ``R_local_from_cam = Rz(−heading) · Rx(pitch) · Ry(roll)``
+(docs/conventions.md), so a heading change ``dh`` is ``Rz(−dh) · R``; pitch and roll are kept.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, replace
+from typing import Sequence
+
+import numpy as np
+
+from facadex.errors import ImageError, InputError
+from facadex.geometry.rotation import rot_z
+from facadex.panorama.record import PlacedPanorama
+
+TWO_PI = 2.0 * np.pi
+
+
+@dataclass(frozen=True)
+class PoseRefinement:
+    """The outcome of :func:`refine_pose`.
+
+    Attributes
+    ----------
+    position : (3,) float64
+        Camera centre to use, local frame: the refined one when ``accepted``, else the
+        original.
+    heading_grid_deg : float
+        Grid heading to use (refined when ``accepted``, else the original).
+    delta : (4,) float64
+        The fitted correction ``(dx_m, dy_m, dz_m, dheading_deg)`` (reported also when it
+        was rejected; it is applied only when ``accepted``).
+    cost_before, cost_after : float
+        Mean capped normal distance (pixels of the finest search level) from the projected
+        outline points to the nearest strong image edge, at the original and the fitted pose.
+    n_edges : int
+        Outline points with a contrasting image edge at the fitted pose.
+    accepted : bool
+    reason : str
+        ``"ok"`` when accepted, else why not.
+    work_width : int
+        Width (pixels) of the finest search level; the costs are in its pixels.
+    """
+
+    position: np.ndarray
+    heading_grid_deg: float
+    delta: np.ndarray
+    cost_before: float
+    cost_after: float
+    n_edges: int
+    accepted: bool
+    reason: str
+    work_width: int = 0
+
+    def apply(self, placed: PlacedPanorama) -> PlacedPanorama:
+        """``placed`` with this position and heading (unchanged when not accepted)."""
+        return replace(placed, position=np.array(self.position, dtype=np.float64),
+                       heading_grid_deg=float(self.heading_grid_deg))
+
+
+def corrected_panorama(placed: PlacedPanorama, refinement: PoseRefinement) -> PlacedPanorama:
+    """The corrected :class:`PlacedPanorama` (same as ``refinement.apply(placed)``)."""
+    return refinement.apply(placed)
+
+
+# ----------------------------------------------------------------------------- model edges
+
+
+@dataclass(frozen=True)
+class _EdgePoints:
+    points: np.ndarray  # (N, 3) local
+    tangents: np.ndarray  # (N, 3) unit, along the outline edge
+    normals: np.ndarray  # (N, 3) outward façade normal at the point
+    facade: np.ndarray  # (N,) index into the façade list
+
+
+def _outline_points(facades: Sequence, step_m: float) -> _EdgePoints:
+    pts, tans, nors, idx = [], [], [], []
+    for fi, f in enumerate(facades):
+        poly = np.asarray(f.polygon_uv, dtype=np.float64)
+        if poly.shape[0] < 3:
+            continue
+        v_min = poly[:, 1].min()
+        a, b = poly, np.roll(poly, -1, axis=0)
+        seg_len = np.linalg.norm(b - a, axis=1)
+        bottom = (a[:, 1] < v_min + 0.3) & (b[:, 1] < v_min + 0.3)
+        keep = (~bottom) & (seg_len > 0.3)
+        if not np.any(keep):
+            continue
+        a, b, seg_len = a[keep], b[keep], seg_len[keep]
+        n = np.maximum(np.ceil(seg_len / step_m).astype(int), 1)
+        e = np.repeat(np.arange(a.shape[0]), n)
+        # sample centres of n equal pieces (corners themselves are left out: ambiguous)
+        k = np.arange(n.sum()) - np.repeat(np.cumsum(n) - n, n)
+        s = (k + 0.5) / n[e]
+        uv = a[e] + s[:, None] * (b[e] - a[e])
+        X = f.to_local(uv)
+        eps = 1e-3 * (b[e] - a[e]) / seg_len[e, None]
+        T = f.to_local(uv + eps) - f.to_local(uv - eps)
+        T /= np.maximum(np.linalg.norm(T, axis=1, keepdims=True), 1e-12)
+        segs = f.segments
+        seg_normals = np.stack([sg.normal for sg in segs])
+        N = seg_normals[f.segment_index(uv[:, 0])] if len(segs) > 1 else np.broadcast_to(seg_normals[0], X.shape)
+        pts.append(X)
+        tans.append(T)
+        nors.append(np.asarray(N, dtype=np.float64))
+        idx.append(np.full(X.shape[0], fi))
+    if not pts:
+        z = np.zeros((0, 3))
+        return _EdgePoints(z, z, z, np.zeros(0, int))
+    return _EdgePoints(np.concatenate(pts), np.concatenate(tans), np.concatenate(nors), np.concatenate(idx))
+
+
+def _point_in_polygon(x: np.ndarray, y: np.ndarray, poly: np.ndarray) -> np.ndarray:
+    """Even-odd rule, vectorised over points (polygons are small)."""
+    inside = np.zeros(x.shape, dtype=bool)
+    px, py = poly[:, 0], poly[:, 1]
+    qx, qy = np.roll(px, -1), np.roll(py, -1)
+    for x0, y0, x1, y1 in zip(px, py, qx, qy):
+        cond = (y0 > y) != (y1 > y)
+        with np.errstate(divide="ignore", invalid="ignore"):
+            xc = x0 + (y - y0) * (x1 - x0) / (y1 - y0)
+        inside ^= cond & (x < xc)
+    return inside
+
+
+def _occluded_by_facades(C: np.ndarray, X: np.ndarray, facades: Sequence, margin_m: float = 0.1) -> np.ndarray:
+    """Whether a façade polygon lies between the camera and each point (not within ``margin_m`` of it)."""
+    V = X - C
+    L = np.linalg.norm(V, axis=1)
+    t_max = 1.0 - margin_m / np.maximum(L, 1e-9)
+    out = np.zeros(X.shape[0], dtype=bool)
+    for f in facades:
+        poly = np.asarray(f.polygon_uv, dtype=np.float64)
+        for sg in f.segments:
+            den = V @ sg.normal
+            with np.errstate(divide="ignore", invalid="ignore"):
+                t = ((sg.origin - C) @ sg.normal) / den
+            cand = (~out) & np.isfinite(t) & (t > 1e-6) & (t < t_max)
+            if not np.any(cand):
+                continue
+            ci = np.flatnonzero(cand)
+            H = C + t[ci, None] * V[ci]
+            u = (H - sg.origin) @ sg.u_axis + sg.u_start
+            v = (H - sg.origin) @ sg.v_axis
+            on = (u >= sg.u_start - 1e-6) & (u <= sg.u_end + 1e-6)
+            if not np.any(on):
+                continue
+            ci, u, v = ci[on], u[on], v[on]
+            out[ci[_point_in_polygon(u, v, poly)]] = True
+    return out
+
+
+# ----------------------------------------------------------------------------- image side
+
+
+def _gradient_pyramid(image: np.ndarray, widths: Sequence[int]):
+    import cv2
+
+    gray = cv2.cvtColor(image, cv2.COLOR_RGB2GRAY)
+    levels = []
+    for w in widths:
+        g = gray if w == gray.shape[1] else cv2.resize(gray, (w, w // 2), interpolation=cv2.INTER_AREA)
+        g = cv2.GaussianBlur(g.astype(np.float32), (0, 0), 1.0)
+        gx = cv2.Sobel(g, cv2.CV_32F, 1, 0, ksize=3, scale=0.125)
+        gy = cv2.Sobel(g, cv2.CV_32F, 0, 1, ksize=3, scale=0.125)
+        levels.append((w, gx, gy))
+    return levels
+
+
+def _project(X: np.ndarray, C: np.ndarray, R: np.ndarray, width: int):
+    """(col, row) of local points, columns unwrapped to (−W/2 … 1.5 W) is not guaranteed; in [0, W)."""
+    d = (X - C) @ R  # = R^T (X - C) per row: camera-frame vectors
+    az = np.arctan2(d[:, 0], d[:, 1])
+    el = np.arcsin(np.clip(d[:, 2] / np.maximum(np.linalg.norm(d, axis=1), 1e-12), -1.0, 1.0))
+    col = np.mod(az / TWO_PI + 0.5, 1.0) * width
+    row = (0.5 - el / np.pi) * (width / 2.0)
+    return col, row, el
+
+
+def _wrap(dc: np.ndarray, width: int) -> np.ndarray:
+    return np.mod(dc + width / 2.0, width) - width / 2.0
+
+
+def _pose(C0, R0, p):
+    return C0 + p[:3], rot_z(-np.radians(p[3])) @ R0
+
+
+def _image_normals(E: _EdgePoints, C, R, width, col, row):
+    c2, r2, _ = _project(E.points + 0.05 * E.tangents, C, R, width)
+    tx, ty = _wrap(c2 - col, width), r2 - row
+    nrm = np.hypot(tx, ty)
+    ok = nrm > 1e-6
+    nx, ny = np.where(ok, -ty / np.where(ok, nrm, 1.0), 0.0), np.where(ok, tx / np.where(ok, nrm, 1.0), 0.0)
+    return nx, ny, ok
+
+
+def _search(level, col, row, nx, ny, radius: int, min_gradient: float):
+    """Signed offset (px, along n) of the strongest ``|∇I·n|`` peak within ±radius, NaN if none."""
+    import cv2
+
+    width, gx, gy = level
+    off = np.arange(-radius, radius + 1, dtype=np.float32)
+    mx = (col[:, None] + off[None, :] * nx[:, None]).astype(np.float32)
+    my = (row[:, None] + off[None, :] * ny[:, None]).astype(np.float32)
+    mx = np.mod(mx, np.float32(width))  # the panorama wraps around in azimuth
+    sx = cv2.remap(gx, mx, my, cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT, borderValue=0)
+    sy = cv2.remap(gy, mx, my, cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT, borderValue=0)
+    prof = np.abs(sx * nx[:, None].astype(np.float32) + sy * ny[:, None].astype(np.float32))
+    score = prof * (1.0 - 0.3 * (off / max(radius, 1)) ** 2)[None, :]
+    k = np.argmax(score, axis=1)
+    i = np.arange(prof.shape[0])
+    peak = prof[i, k]
+    kk = np.clip(k, 1, 2 * radius - 1)
+    a, b, c = prof[i, kk - 1], prof[i, kk], prof[i, kk + 1]
+    den = a - 2 * b + c
+    with np.errstate(divide="ignore", invalid="ignore"):
+        sub = np.where((den < 0) & (k == kk), 0.5 * (a - c) / den, 0.0)
+    s = k - radius + np.clip(sub, -0.5, 0.5)
+    interior = (k > 0) & (k < 2 * radius)  # a peak at the window's end is only a slope
+    good = (peak >= min_gradient) & interior
+    return np.where(good, s, np.nan)
+
+
+# ----------------------------------------------------------------------------- main
+
+
+def refine_pose(
+    image: np.ndarray,
+    placed: PlacedPanorama,
+    facades: Sequence,
+    *,
+    raycaster=None,
+    usable: np.ndarray | None = None,
+    max_shift_m: float = 3.0,
+    max_heading_deg: float = 3.0,
+    max_height_m: float = 1.5,
+    work_width: int = 2048,
+    step_m: float = 0.25,
+    max_points: int = 4000,
+    min_gradient: float = 3.0,
+    min_edges: int = 30,
+    min_gain: float = 0.15,
+    search_px: tuple[int, int, int] = (16, 8, 6),
+    rounds: int = 3,
+    max_range_m: float = 80.0,
+) -> PoseRefinement:
+    """Refine a panorama's camera position and heading against the façades' outlines.
+
+    Parameters
+    ----------
+    image : (H, W, 3) uint8
+        The RGB equirectangular panorama (any width; searched at ``≤ work_width``).
+    placed : PlacedPanorama
+        The panorama with its metadata pose (local frame, grid heading).
+    facades : sequence of Facade
+        All façades within reach, local frame (also used as occluders when no raycaster).
+    raycaster : RayCaster, optional
+        Occlusion by the full building mesh (``raycaster.blocked``, own_id None, 0.15 m
+        tolerance); else the façades' own polygons occlude.
+    usable : (h, w) bool, optional
+        Pixels that show the scene (:func:`facadex.panorama.validity.usable_mask`), at any
+        resolution with ``w == 2 h``; points on unusable pixels are left out.
+    max_shift_m, max_heading_deg, max_height_m : float
+        Bounds of the horizontal shift, heading change and height change.
+    work_width : int
+        Width of the finest search level (even).
+    step_m : float
+        Spacing of the outline points along each edge.
+    max_points : int
+        At most this many visible points take part (evenly thinned).
+    min_gradient : float
+        Weakest edge (grey levels per pixel, after a σ = 1 px blur) that counts.
+    min_edges : int
+        Fewest supported points for a fit.
+    min_gain : float
+        Relative fall of the cost required to accept.
+    search_px : (int, int, int)
+        Search half-window along the normal at widths ``W/4, W/2, W``.
+    rounds : int
+        Search-and-fit rounds per level.
+    max_range_m : float
+        Outline points farther than this are left out.
+
+    Returns
+    -------
+    PoseRefinement
+
+    Raises
+    ------
+    ImageError
+        When ``image`` is not an ``(H, 2H, 3)`` uint8 array.
+    InputError
+        When ``usable`` is not 2D with twice as many columns as rows.
+    """
+    from scipy.optimize import least_squares
+
+    img = np.asarray(image)
+    if img.ndim != 3 or img.shape[2] != 3 or img.dtype != np.uint8 or img.shape[1] != 2 * img.shape[0]:
+        raise ImageError(f"panorama must be (H, 2H, 3) uint8 RGB; got {img.shape} {img.dtype}")
+    if usable is not None:
+        usable = np.asarray(usable, dtype=bool)
+        if usable.ndim != 2 or usable.shape[1] != 2 * usable.shape[0]:
+            raise InputError(f"usable mask must be (h, 2h); got {usable.shape}")
+    C0 = np.asarray(placed.position, dtype=np.float64).reshape(3)
+    R0 = placed.R_local_from_cam
+    h0 = float(placed.heading_grid_deg)
+    W = int(min(img.shape[1], work_width)) // 8 * 8
+    widths = [W // 4, W // 2, W]
+    zero = np.zeros(4)
+
+    def rejected(reason, delta=zero, cb=np.nan, ca=np.nan, n=0):
+        return PoseRefinement(C0.copy(), h0, np.asarray(delta, float), float(cb), float(ca), int(n), False, reason, W)
+
+    # -- visible outline points at the given pose
+    E = _outline_points(list(facades), step_m)
+    if E.points.shape[0] == 0:
+        return rejected("no façade outline")
+    V = C0 - E.points
+    rng = np.linalg.norm(V, axis=1)
+    keep = (np.einsum("ij,ij->i", V, E.normals) > 0.05 * rng) & (rng > 1.0) & (rng < max_range_m)
+    col, row, el = _project(E.points, C0, R0, W)
+    keep &= np.abs(el) < np.radians(80.0)
+    if usable is not None and np.any(keep):
+        uh, uw = usable.shape
+        ui = np.clip((row * uh / (W / 2.0)).astype(int), 0, uh - 1)
+        uj = np.clip((col * uw / W).astype(int), 0, uw - 1)
+        keep &= usable[ui, uj]
+    idx = np.flatnonzero(keep)
+    if idx.size:
+        if raycaster is not None:
+            blocked = np.asarray(raycaster.blocked(np.broadcast_to(C0, (idx.size, 3)), E.points[idx], eps=0.15), bool)
+        else:
+            blocked = _occluded_by_facades(C0, E.points[idx], list(facades))
+        idx = idx[~blocked]
+    if idx.size > max_points:
+        idx = idx[np.linspace(0, idx.size - 1, max_points).astype(int)]
+    if idx.size < min_edges:
+        return rejected(f"too few visible outline points ({idx.size})")
+    E = _EdgePoints(E.points[idx], E.tangents[idx], E.normals[idx], E.facade[idx])
+    X = E.points
+
+    levels = _gradient_pyramid(img, widths)
+    lb = np.array([-max_shift_m, -max_shift_m, -max_height_m, -max_heading_deg])
+    ub = -lb
+    # scales: 1 px at the finest level ≈ this much, for the prior and x_scale
+    x_scale = np.array([0.3, 0.3, 0.2, 0.3])
+
+    def measure(level, p, radius):
+        C, R = _pose(C0, R0, p)
+        w = level[0]
+        c, r, _ = _project(X, C, R, w)
+        nx, ny, ok = _image_normals(E, C, R, w, c, r)
+        s = _search(level, c, r, nx, ny, radius, min_gradient)
+        s[~ok] = np.nan
+        return c, r, nx, ny, s
+
+    def cost_at(p):
+        s = measure(levels[-1], p, search_px[-1])[4]
+        cap = float(search_px[-1])
+        d = np.where(np.isfinite(s), np.minimum(np.abs(s), cap), cap)
+        return float(d.mean()), int(np.isfinite(s).sum())
+
+    cost_before, _ = cost_at(zero)
+    p = zero.copy()
+    n_used = 0
+    for level, radius in zip(levels, search_px):
+        w = level[0]
+        f_scale = max(1.0, radius / 4.0)
+        for _ in range(rounds):
+            c, r, nx, ny, s = measure(level, p, radius)
+            m = np.isfinite(s)
+            n_used = int(m.sum())
+            if n_used < min_edges:
+                return rejected(f"too few contrasting edges ({n_used}) at width {w}", p, cost_before)
+            qc, qr = c[m] + s[m] * nx[m], r[m] + s[m] * ny[m]
+            Xm, nxm, nym = X[m], nx[m], ny[m]
+            lam = 1e-3 * np.sqrt(n_used)  # a weak pull to the metadata pose (degenerate views)
+
+            def resid(q, Xm=Xm, qc=qc, qr=qr, nxm=nxm, nym=nym, w=w, lam=lam):
+                C, R = _pose(C0, R0, q)
+                pc, pr, _ = _project(Xm, C, R, w)
+                e = nxm * _wrap(qc - pc, w) + nym * (qr - pr)
+                return np.concatenate([e, lam * q / x_scale])
+
+            sol = least_squares(resid, np.clip(p, lb * 0.999, ub * 0.999), bounds=(lb, ub), loss="soft_l1",
+                                f_scale=f_scale, x_scale=x_scale, method="trf", max_nfev=50)
+            step = sol.x - p
+            p = sol.x
+            if np.all(np.abs(step) < np.array([0.005, 0.005, 0.005, 0.005])):
+                break
+
+    cost_after, n_edges = cost_at(p)
+    horiz = float(np.hypot(p[0], p[1]))
+    if horiz > max_shift_m * 0.98 or abs(p[2]) > max_height_m * 0.98 or abs(p[3]) > max_heading_deg * 0.98:
+        return rejected("correction at the bounds", p, cost_before, cost_after, n_edges)
+    if n_edges < min_edges:
+        return rejected(f"too few contrasting edges ({n_edges})", p, cost_before, cost_after, n_edges)
+    if not cost_after <= (1.0 - min_gain) * cost_before:
+        return rejected(f"cost did not fall clearly ({cost_before:.2f} → {cost_after:.2f} px)", p, cost_before,
+                        cost_after, n_edges)
+    return PoseRefinement(C0 + p[:3], h0 + float(p[3]), p.copy(), cost_before, cost_after, n_edges, True, "ok", W)
