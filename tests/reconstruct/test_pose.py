@@ -1,0 +1,185 @@
+"""Pose refinement on synthetic streets: the renderer gives the exact pose.
+
+Each scene is a procedural street (``make_street``) rendered at 2048 px from one of its
+camera spots; the metadata pose handed to :func:`refine_pose` is the true one perturbed by
+up to ±1 m in x/y, ±0.5 m in z and ±1° in heading (fixed draws, so the test is repeatable).
+
+Run ``.venv/bin/python -m tests.reconstruct.test_pose`` to print the before/after errors
+over 12 perturbed cases and the runtime.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from facadex.errors import ImageError, InputError
+from facadex.panorama.record import PanoramaRecord, PlacedPanorama
+from facadex.reconstruct.pose import PoseRefinement, corrected_panorama, refine_pose
+
+WIDTH = 2048
+SCENES = [(1, "mixed"), (2, "canal"), (3, "modern")]
+
+
+@dataclass(frozen=True)
+class Case:
+    scene: object
+    image: np.ndarray
+    position: np.ndarray
+    heading_deg: float
+
+
+def _render(seed: int, kind: str) -> Case:
+    from facadex.synthetic.render import render_panorama
+    from facadex.synthetic.street import make_street
+
+    sc = make_street(seed, 8, kind)
+    cam = sc.cameras[len(sc.cameras) // 2]
+    r = render_panorama(sc, cam.position, cam.heading_deg, 0.0, 0.0, WIDTH, seed=seed, threads=1)
+    return Case(sc, r.rgb, cam.position.copy(), float(cam.heading_deg))
+
+
+def placed_at(position, heading_deg, image_id="pano") -> PlacedPanorama:
+    rec = PanoramaRecord(image_id, Path(f"{image_id}.jpg"), 52.37, 4.90, heading_deg)
+    return PlacedPanorama(rec, np.asarray(position, float), float(heading_deg), "camera_z_m")
+
+
+def perturbations(n: int, seed: int = 7) -> np.ndarray:
+    """``(n, 4)`` draws of (dx, dy, dz, dheading): ±1 m, ±1 m, ±0.5 m, ±1°."""
+    rng = np.random.default_rng(seed)
+    return rng.uniform(-1.0, 1.0, (n, 4)) * np.array([1.0, 1.0, 0.5, 1.0])
+
+
+def errors(res: PoseRefinement, case: Case) -> tuple[float, float, float]:
+    d = res.position - case.position
+    return float(np.hypot(d[0], d[1])), float(abs(d[2])), float(abs(res.heading_grid_deg - case.heading_deg))
+
+
+@pytest.fixture(scope="module")
+def cases() -> list[Case]:
+    return [_render(s, k) for s, k in SCENES]
+
+
+def test_perturbed_poses_are_corrected(cases):
+    pert = perturbations(2 * len(cases))
+    for i, d in enumerate(pert):
+        case = cases[i % len(cases)]
+        placed = placed_at(case.position + d[:3], case.heading_deg + d[3])
+        res = refine_pose(case.image, placed, case.scene.facades)
+        eh, ez, ea = errors(res, case)
+        assert res.accepted and res.reason == "ok", (i, res.reason)
+        assert eh < 0.25 and ez < 0.15 and ea < 0.2, (i, eh, ez, ea)
+        # the error fell by far more than half, and the cost clearly
+        assert eh < 0.3 * np.hypot(d[0], d[1]) + 0.05
+        assert res.cost_after < 0.6 * res.cost_before and res.n_edges >= 300
+        np.testing.assert_allclose(res.delta[:3], res.position - placed.position, atol=1e-12)
+        assert res.delta[3] == pytest.approx(res.heading_grid_deg - placed.heading_grid_deg, abs=1e-12)
+        fixed = res.apply(placed)
+        assert fixed.record is placed.record and fixed.z_source == placed.z_source
+        np.testing.assert_array_equal(fixed.position, res.position)
+        assert fixed.heading_grid_deg == res.heading_grid_deg
+        other = corrected_panorama(placed, res)
+        np.testing.assert_array_equal(other.position, fixed.position)
+        assert other.heading_grid_deg == fixed.heading_grid_deg
+
+
+def test_exact_pose_stays_put(cases):
+    for case in cases:
+        placed = placed_at(case.position, case.heading_deg)
+        res = refine_pose(case.image, placed, case.scene.facades)
+        # the fitted correction itself is tiny, and nothing clearly better is found
+        assert np.hypot(res.delta[0], res.delta[1]) < 0.06 and abs(res.delta[2]) < 0.03 and abs(res.delta[3]) < 0.1
+        assert 0.3 < res.cost_before < 2.5
+        eh, ez, ea = errors(res, case)
+        assert eh < 0.06 and ez < 0.03 and ea < 0.1
+        if not res.accepted:
+            assert res.reason.startswith("cost did not fall clearly")
+            np.testing.assert_array_equal(res.position, case.position)
+
+
+def test_raycaster_and_usable_mask_path(cases):
+    from facadex.citymodel.mesh import building_triangles
+    from facadex.geometry.raycast import RayCaster
+
+    case = cases[0]
+    rc = RayCaster.from_building_mesh(building_triangles(case.scene.model))
+    usable = np.ones((WIDTH // 4, WIDTH // 2), bool)
+    usable[int(0.8 * usable.shape[0]):] = False  # a car mask band below the horizon
+    d = np.array([0.8, -0.6, 0.3, -0.8])
+    placed = placed_at(case.position + d[:3], case.heading_deg + d[3])
+    res = refine_pose(case.image, placed, case.scene.facades, raycaster=rc, usable=usable)
+    eh, ez, ea = errors(res, case)
+    assert res.accepted and eh < 0.25 and ez < 0.15 and ea < 0.2
+
+
+def test_error_beyond_the_bounds_is_rejected(cases):
+    case = cases[1]
+    placed = placed_at(case.position + np.array([0.9, -0.9, 0.0]), case.heading_deg + 1.0)
+    res = refine_pose(case.image, placed, case.scene.facades, max_shift_m=0.3, max_heading_deg=0.3)
+    assert not res.accepted
+    assert res.reason == "correction at the bounds", res.reason
+    assert np.all(np.abs(res.delta[:2]) <= 0.3 + 1e-9) and abs(res.delta[3]) <= 0.3 + 1e-9
+    np.testing.assert_array_equal(res.position, placed.position)
+    assert res.heading_grid_deg == placed.heading_grid_deg
+    assert res.apply(placed).heading_grid_deg == placed.heading_grid_deg
+
+
+def test_no_contrast_or_no_facades_is_rejected(cases):
+    case = cases[0]
+    placed = placed_at(case.position, case.heading_deg)
+    flat = np.full((WIDTH // 2, WIDTH, 3), 128, np.uint8)
+    res = refine_pose(flat, placed, case.scene.facades)
+    assert not res.accepted and "contrasting" in res.reason
+    np.testing.assert_array_equal(res.position, placed.position)
+    res = refine_pose(case.image, placed, [])
+    assert not res.accepted and res.reason == "no façade outline"
+
+
+def test_bad_inputs_raise(cases):
+    case = cases[0]
+    placed = placed_at(case.position, case.heading_deg)
+    with pytest.raises(ImageError):
+        refine_pose(np.zeros((100, 100, 3), np.uint8), placed, case.scene.facades)
+    with pytest.raises(InputError):
+        refine_pose(case.image, placed, case.scene.facades, usable=np.ones((10, 10), bool))
+
+
+def test_runtime_at_2048(cases):
+    case = cases[2]
+    d = perturbations(1, seed=3)[0]
+    placed = placed_at(case.position + d[:3], case.heading_deg + d[3])
+    refine_pose(case.image, placed, case.scene.facades)  # warm (imports)
+    t = time.perf_counter()
+    refine_pose(case.image, placed, case.scene.facades)
+    assert time.perf_counter() - t < 1.0
+
+
+def main() -> None:  # pragma: no cover - a report, run by hand
+    scenes = [(1, "mixed"), (2, "canal"), (3, "modern"), (4, "mixed"), (5, "canal"), (6, "modern")]
+    cs = [_render(s, k) for s, k in scenes]
+    pert = perturbations(12, seed=11)
+    rows = []
+    for i, d in enumerate(pert):
+        case = cs[i % len(cs)]
+        placed = placed_at(case.position + d[:3], case.heading_deg + d[3])
+        t = time.perf_counter()
+        res = refine_pose(case.image, placed, case.scene.facades)
+        dt = time.perf_counter() - t
+        eh, ez, ea = errors(res, case)
+        rows.append((np.hypot(d[0], d[1]), abs(d[2]), abs(d[3]), eh, ez, ea, dt, res.accepted))
+        print(f"{scenes[i % len(cs)]} before h {rows[-1][0]:.3f} m z {rows[-1][1]:.3f} m hd {rows[-1][2]:.3f}° → "
+              f"after h {eh:.3f} m z {ez:.3f} m hd {ea:.3f}°  {res.reason} n={res.n_edges} "
+              f"cost {res.cost_before:.2f}→{res.cost_after:.2f} px  {dt:.2f} s")
+    a = np.array(rows, float)
+    med = np.median(a, axis=0)
+    print(f"median before: h {med[0]:.3f} m, z {med[1]:.3f} m, heading {med[2]:.3f}°; "
+          f"after: h {med[3]:.3f} m, z {med[4]:.3f} m, heading {med[5]:.3f}°; max after h {a[:, 3].max():.3f} m, "
+          f"heading {a[:, 5].max():.3f}°; runtime median {med[6]:.2f} s, max {a[:, 6].max():.2f} s; accepted {int(a[:, 7].sum())}/{len(a)}")
+
+
+if __name__ == "__main__":  # pragma: no cover
+    main()
