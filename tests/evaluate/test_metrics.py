@@ -212,3 +212,16 @@ def test_evaluate_files_refuses_another_crs(tmp_path):
     (tmp_path / "p.city.json").write_text(_json.dumps(doc))
     with pytest.raises(CRSError):
         evaluate_files(t, tmp_path / "p.city.json")
+
+
+def test_touching_openings_stay_two_when_the_file_names_them(tmp_path):
+    from facadex.citymodel.lod3 import write_lod3
+    from facadex.evaluate.metrics import read_lod3_openings
+    from facadex.reconstruct.opening import Opening, rectangle_uv
+    from tests.citymodel.test_lod3 import split_model
+
+    model, facades = split_model()
+    ops = [Opening("S/1", "window", rectangle_uv(3, 3, 4, 4.5)), Opening("S/1", "window", rectangle_uv(4, 3, 5, 4.5))]
+    path = write_lod3(model, facades, ops, tmp_path / "two.city.json")
+    _, openings, _ = read_lod3_openings(path)
+    assert [kind for _, kind, _ in openings] == ["window", "window"]

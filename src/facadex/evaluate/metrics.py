@@ -405,7 +405,7 @@ def read_lod3_openings(path, *, offset=None, lod_prefix: str = "3", plane_tol_m:
     goes to the group of its ``parent`` wall (semantic ``parent`` → a wall of that
     geometry), else to the group whose plane is nearest. Pieces of one opening split over
     several wall pieces (the writer does this where walls meet) are merged again (parts
-    of the same kind that touch within 2 mm).
+    of the same kind that touch within 2 mm, where the file gives no `facadex_opening_id`).
 
     Coordinates are world minus ``offset`` (default: this model's origin). With ``crs``
     given, a file in another CRS is refused (:class:`~facadex.errors.CRSError`).
@@ -465,7 +465,8 @@ def read_lod3_openings(path, *, offset=None, lod_prefix: str = "3", plane_tol_m:
                 elif stype in ("Window", "Door"):
                     parent = surfs[sv].get("parent")
                     ops_raw.append((bid, "window" if stype == "Window" else "door", ring,
-                                    (oid, gi, parent) if isinstance(parent, int) else None))
+                                    (oid, gi, parent) if isinstance(parent, int) else None,
+                                    surfs[sv].get("facadex_opening_id")))
 
     groups: list[WallGroup] = []
     key_to_group: dict = {}
@@ -497,7 +498,7 @@ def read_lod3_openings(path, *, offset=None, lod_prefix: str = "3", plane_tol_m:
                 key_to_group.setdefault(key, gidx)
 
     parts: dict[tuple[int, str], list] = {}
-    for bid, kind, ring, pkey in ops_raw:
+    for bid, kind, ring, pkey, opening_id in ops_raw:
         gidx = key_to_group.get(pkey) if pkey is not None else None
         if gidx is None:
             cands = planes_by_b.get(bid, [])
@@ -510,13 +511,18 @@ def read_lod3_openings(path, *, offset=None, lod_prefix: str = "3", plane_tol_m:
             c = ring.mean(axis=0)
             best = min(cands, key=lambda i: abs(float(groups[i].normal @ c) - groups[i].offset_m) + (1 - abs(float(groups[i].normal @ n))))
             gidx = best
-        parts.setdefault((gidx, kind), []).append(ring)
+        # pieces of one opening (split over wall pieces) share the writer's opening id;
+        # without ids, pieces that touch are taken to be one opening
+        parts.setdefault((gidx, kind, opening_id), []).append(ring)
     openings = []
-    for (gidx, kind), rings in parts.items():
+    for (gidx, kind, opening_id), rings in parts.items():
         g = groups[gidx]
         polys = [Polygon(g.uv(r)) for r in rings]
-        merged = unary_union([p.buffer(0.002, join_style=2) for p in polys])
-        comps = list(getattr(merged, "geoms", [merged]))
+        if opening_id is not None:
+            comps = [unary_union(polys)]
+        else:
+            merged = unary_union([p.buffer(0.002, join_style=2) for p in polys])
+            comps = list(getattr(merged, "geoms", [merged]))
         for comp in comps:
             member = [p for p in polys if comp.intersects(p)]
             shape = unary_union(member)
