@@ -279,12 +279,12 @@ def test_overlapping_openings_and_lod_choice():
     model, facades = box_model()
     ops = [
         Opening("B/0", "window", rectangle_uv(3, 1, 5, 2.5), score=0.9),
-        Opening("B/0", "window", rectangle_uv(4, 1, 6, 2.5), score=0.5),  # loses the overlap
+        Opening("B/0", "window", rectangle_uv(4, 1, 6, 2.5), score=0.5),  # loses the overlap + 2 cm
     ]
     doc = build_lod3_document(model, facades, ops, lod="3.2")
     (g,) = _lod3(doc, "B-0")
     assert g["lod"] == "3.2"
-    assert _opening_area(doc, g, "Window") == pytest.approx(3.0 + 1.5, abs=1e-3)
+    assert _opening_area(doc, g, "Window") == pytest.approx(3.0 + 0.98 * 1.5, abs=1e-3)
     assert validate(doc) == []
     with pytest.raises(InputError, match="lod"):
         build_lod3_document(model, facades, ops, lod="2.2")
@@ -633,3 +633,55 @@ def test_arched_window_polygon():
     expected = Polygon(poly).area
     assert _opening_area(doc, g, "Window") == pytest.approx(expected, abs=1e-3)
     assert doc["CityObjects"]["B"]["attributes"]["facadex_wwr_by_facade"]["B/0"] == pytest.approx(expected / 60, abs=1e-4)
+
+
+@pytest.mark.parametrize("second, kind", [
+    ((5.0, 1.0, 7.0, 2.5), "window"),  # shares the first one's right edge (a split at a mullion)
+    ((4.99, 1.2, 7.0, 2.3), "window"),  # overlaps it by 1 cm
+    ((5.008, 1.0, 7.0, 2.5), "window"),  # 8 mm from it (would have been snapped onto it)
+    ((5.0, 0.0, 6.0, 2.2), "door"),  # a door at the ground against the window's edge
+])
+def test_touching_openings_stay_separate(second, kind):
+    """Openings that touch or nearly touch each other are both written, a 2 cm wall strip
+    apart, and read back as two openings (the pipeline's valley split makes such pairs;
+    sharing an edge, they read back as one and the benchmark counted one as lost)."""
+    from facadex.evaluate.metrics import read_lod3_openings
+
+    model, facades = box_model()
+    ops = [
+        Opening("B/0", "window", rectangle_uv(3, 1, 5, 2.5), score=0.9),
+        Opening("B/0", kind, rectangle_uv(*second), score=0.5),
+    ]
+    doc = build_lod3_document(model, facades, ops)
+    assert validate(doc) == []
+    (g,) = _lod3(doc, "B-0")
+    assert _shell_volume(doc, g) == pytest.approx(480.0, abs=1e-3)
+    assert doc["CityObjects"]["B"]["attributes"]["facadex_openings_dropped"] == 0
+    u0, v0, u1, v1 = second
+    # the first keeps all of itself; the second loses what is left of u = 5.02
+    want_second = (u1 - 5.02) * (v1 - v0)
+    if kind == "window":
+        assert _opening_area(doc, g, "Window") == pytest.approx(3.0 + want_second, abs=2e-3)
+    else:
+        assert _opening_area(doc, g, "Window") == pytest.approx(3.0, abs=1e-3)
+        # only where it runs along the window (v 0.98..2.2) does the door give up 2 cm
+        assert _opening_area(doc, g, "Door") == pytest.approx(2.2 - 0.02 * (2.2 - 0.98), abs=2e-3)
+    ids = sorted(so["facadex_opening_id"] for _, so in _surfaces(g) if so and so["type"] in ("Window", "Door"))
+    assert ids == ["B/0#0", "B/0#1"]
+    # the gap between them is wall, 2 cm wide
+    V = _decoded(doc) - ORIGIN
+    polys = [Polygon(V[rings[0]][:, [0, 2]]) for rings, so in _surfaces(g) if so and so["type"] in ("Window", "Door")]
+    assert polys[0].distance(polys[1]) == pytest.approx(0.02, abs=1.5e-3)
+    _, back, _ = read_lod3_openings(model_from_doc(doc))
+    assert len(back) == 2
+
+
+def model_from_doc(doc):
+    from facadex.citymodel.reader import load_city_model
+    import tempfile, os
+
+    with tempfile.TemporaryDirectory() as d:
+        path = os.path.join(d, "x.city.json")
+        with open(path, "w") as fh:
+            json.dump(doc, fh)
+        return load_city_model(path)

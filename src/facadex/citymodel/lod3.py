@@ -23,9 +23,11 @@ writes it atomically as CityJSON (``.city.json``/``.json``) or CityJSONSeq
     split vertices are inserted on both neighbours' rings;
   - openings are clipped to the façade (shapely); an opening whose clipped remainder is
     smaller than ``min_opening_area_m2`` or than ``min_kept_fraction`` of its own area is
-    dropped (counted in ``facadex_openings_dropped``); openings overlapping an earlier one
-    (by score) lose the overlap; opening vertices within ``snap_m`` (2 cm) of a wall-piece
-    edge are snapped onto it (no slivers);
+    dropped (counted in ``facadex_openings_dropped``); opening vertices within ``snap_m``
+    (2 cm) of a wall-piece edge are snapped onto it (no slivers); an opening that overlaps,
+    touches or comes within ``snap_m`` of an earlier one (by score) is cut back so that a
+    wall strip ``snap_m`` wide separates them (openings never share an edge, so each reads
+    back as one opening);
   - rings follow the source surface's orientation (CityJSON: outer rings counter-clockwise
     seen from outside, inner rings clockwise); an opening surface is oriented like its wall,
     so over a closed shell every edge is used twice in opposite directions;
@@ -259,15 +261,19 @@ def _place_openings(facade: Facade, pieces: list[_Piece], openings: list, opts: 
                 poly = shapely.union(poly, box(u0, ground - 1.0, u1, v0 + 1e-9), grid_size=GRID_M)
         clipped = _areal(shapely.intersection(poly, region, grid_size=GRID_M))
         if not clipped.is_empty:
-            near = [q.polygon.boundary for q in placed if q.polygon.distance(clipped) < opts["snap_m"]]
-            ref = shapely.union_all([edges, *near], grid_size=GRID_M) if near else edges
             # collinear leftovers (a door's old bottom corner) would be pulled onto the edge
-            snapped = _snap_vertices(clipped.simplify(0.0), ref, opts["snap_m"])
-            snapped = _areal(shapely.make_valid(shapely.snap(snapped, ref, opts["snap_m"])))
+            snapped = _snap_vertices(clipped.simplify(0.0), edges, opts["snap_m"])
+            snapped = _areal(shapely.make_valid(shapely.snap(snapped, edges, opts["snap_m"])))
             clipped = _areal(shapely.intersection(snapped, region, grid_size=GRID_M))
-        taken = [q.polygon for q in placed if not clipped.is_empty and q.polygon.intersects(clipped)]
+        # an earlier opening closer than snap_m (touching and overlapping included) keeps a
+        # wall strip snap_m wide between it and this one: two openings sharing an edge
+        # would read back as one (a reader merges the parts of an opening split over wall
+        # pieces), and a narrower strip would be a sliver
+        gap = opts["snap_m"]
+        taken = [q.polygon for q in placed if not clipped.is_empty and q.polygon.distance(clipped) < gap]
         if taken:
-            clipped = _areal(shapely.difference(clipped, shapely.union_all(taken, grid_size=GRID_M), grid_size=GRID_M))
+            keep_out = shapely.union_all([shapely.buffer(t, gap, join_style="mitre") for t in taken], grid_size=GRID_M)
+            clipped = _areal(shapely.difference(clipped, keep_out, grid_size=GRID_M))
         parts = [p for p in _polygons(clipped) if p.area > 1e-4]
         area = sum(p.area for p in parts)
         if area < opts["min_opening_area_m2"] or area < opts["min_kept_fraction"] * min(own_area, poly.area):
