@@ -106,7 +106,7 @@ class _EdgePoints:
     facade: np.ndarray  # (N,) index into the façade list
 
 
-def _outline_points(facades: Sequence, step_m: float) -> _EdgePoints:
+def _outline_points(facades: Sequence, step_m: float, min_height_m: float = 0.0) -> _EdgePoints:
     pts, tans, nors, idx = [], [], [], []
     for fi, f in enumerate(facades):
         poly = np.asarray(f.polygon_uv, dtype=np.float64)
@@ -126,6 +126,10 @@ def _outline_points(facades: Sequence, step_m: float) -> _EdgePoints:
         k = np.arange(n.sum()) - np.repeat(np.cumsum(n) - n, n)
         s = (k + 0.5) / n[e]
         uv = a[e] + s[:, None] * (b[e] - a[e])
+        hi = uv[:, 1] >= v_min + min_height_m  # the street level is cluttered (cars, trees, people)
+        uv, e = uv[hi], e[hi]
+        if uv.shape[0] == 0:
+            continue
         X = f.to_local(uv)
         eps = 1e-3 * (b[e] - a[e]) / seg_len[e, None]
         T = f.to_local(uv + eps) - f.to_local(uv - eps)
@@ -272,10 +276,12 @@ def refine_pose(
     max_points: int = 4000,
     min_gradient: float = 3.0,
     min_edges: int = 30,
-    min_gain: float = 0.15,
-    search_px: tuple[int, int, int] = (16, 8, 6),
+    min_gain: float = 0.25,
+    search_px: tuple[int, int, int] = (12, 8, 6),
     rounds: int = 3,
     max_range_m: float = 80.0,
+    min_height_m: float = 2.0,
+    n_starts: int = 7,
 ) -> PoseRefinement:
     """Refine a panorama's camera position and heading against the façades' outlines.
 
@@ -313,6 +319,11 @@ def refine_pose(
         Search-and-fit rounds per level.
     max_range_m : float
         Outline points farther than this are left out.
+    min_height_m : float
+        Outline points lower than this above the façade's foot are left out (street clutter).
+    n_starts : int
+        Starts of the coarsest level (1–7: the given pose, heading ±1.5°, x ±1 m, y ±1 m);
+        the one whose result has the lowest finest-level cost goes on.
 
     Returns
     -------
@@ -345,7 +356,7 @@ def refine_pose(
         return PoseRefinement(C0.copy(), h0, np.asarray(delta, float), float(cb), float(ca), int(n), False, reason, W)
 
     # -- visible outline points at the given pose
-    E = _outline_points(list(facades), step_m)
+    E = _outline_points(list(facades), step_m, min_height_m)
     if E.points.shape[0] == 0:
         return rejected("no façade outline")
     V = C0 - E.points
@@ -393,10 +404,8 @@ def refine_pose(
         d = np.where(np.isfinite(s), np.minimum(np.abs(s), cap), cap)
         return float(d.mean()), int(np.isfinite(s).sum())
 
-    cost_before, _ = cost_at(zero)
-    p = zero.copy()
-    n_used = 0
-    for level, radius in zip(levels, search_px):
+    def icp(level, radius, p):
+        """Search-and-fit rounds at one level from ``p``; None when too few edges contrast."""
         w = level[0]
         f_scale = max(1.0, radius / 4.0)
         for _ in range(rounds):
@@ -404,7 +413,7 @@ def refine_pose(
             m = np.isfinite(s)
             n_used = int(m.sum())
             if n_used < min_edges:
-                return rejected(f"too few contrasting edges ({n_used}) at width {w}", p, cost_before)
+                return None
             qc, qr = c[m] + s[m] * nx[m], r[m] + s[m] * ny[m]
             Xm, nxm, nym = X[m], nx[m], ny[m]
             lam = 1e-3 * np.sqrt(n_used)  # a weak pull to the metadata pose (degenerate views)
@@ -419,8 +428,38 @@ def refine_pose(
                                 f_scale=f_scale, x_scale=x_scale, method="trf", max_nfev=50)
             step = sol.x - p
             p = sol.x
-            if np.all(np.abs(step) < np.array([0.005, 0.005, 0.005, 0.005])):
+            if np.all(np.abs(step) < 0.005):
                 break
+        return p
+
+    cost_before, _ = cost_at(zero)
+    # coarse level from a few starts (the ICP has local minima: a neighbour's edge or a
+    # window band can capture the outline); the finest-level cost picks the basin
+    sh, hd = min(1.0, max_shift_m), min(1.5, max_heading_deg)
+    starts = [zero] + [np.array(v, float) for v in
+                       ((0, 0, 0, hd), (0, 0, 0, -hd), (sh, 0, 0, 0), (-sh, 0, 0, 0), (0, sh, 0, 0), (0, -sh, 0, 0))]
+    basins = []
+    for p0 in starts[: max(1, n_starts)]:
+        q = icp(levels[0], search_px[0], p0)
+        if q is not None and not any(np.all(np.abs(q - b) < [0.15, 0.15, 0.15, 0.15]) for b in basins):
+            basins.append(q)
+    if not basins:
+        return rejected("too few contrasting edges at the coarsest level", zero, cost_before)
+    # each distinct coarse result is refined; the finest-level cost picks the winner
+    p, best_cost, failed = None, np.inf, None
+    for q in basins:
+        for level, radius in zip(levels[1:], search_px[1:]):
+            q = icp(level, radius, q)
+            if q is None:
+                failed = level[0]
+                break
+        if q is None:
+            continue
+        cq = cost_at(q)[0]
+        if cq < best_cost:
+            p, best_cost = q, cq
+    if p is None:
+        return rejected(f"too few contrasting edges at width {failed}", zero, cost_before)
 
     cost_after, n_edges = cost_at(p)
     horiz = float(np.hypot(p[0], p[1]))
