@@ -404,8 +404,8 @@ def refine_pose(
         d = np.where(np.isfinite(s), np.minimum(np.abs(s), cap), cap)
         return float(d.mean()), int(np.isfinite(s).sum())
 
-    def icp(level, radius, p):
-        """Search-and-fit rounds at one level from ``p``; None when too few edges contrast."""
+    def icp(level, radius, p, cap):
+        """Search-and-fit rounds at one level from ``p`` (at most ``cap`` points); None when too few contrast."""
         w = level[0]
         f_scale = max(1.0, radius / 4.0)
         for _ in range(rounds):
@@ -414,6 +414,8 @@ def refine_pose(
             n_used = int(m.sum())
             if n_used < min_edges:
                 return None
+            if n_used > cap:  # evenly thinned: the coarse levels need no more
+                m[np.flatnonzero(m)[np.setdiff1d(np.arange(n_used), np.linspace(0, n_used - 1, cap).astype(int))]] = False
             qc, qr = c[m] + s[m] * nx[m], r[m] + s[m] * ny[m]
             Xm, nxm, nym = X[m], nx[m], ny[m]
             lam = 1e-3 * np.sqrt(n_used)  # a weak pull to the metadata pose (degenerate views)
@@ -440,7 +442,7 @@ def refine_pose(
                        ((0, 0, 0, hd), (0, 0, 0, -hd), (sh, 0, 0, 0), (-sh, 0, 0, 0), (0, sh, 0, 0), (0, -sh, 0, 0))]
     basins = []
     for p0 in starts[: max(1, n_starts)]:
-        q = icp(levels[0], search_px[0], p0)
+        q = icp(levels[0], search_px[0], p0, 500)
         if q is not None and not any(np.all(np.abs(q - b) < [0.15, 0.15, 0.15, 0.15]) for b in basins):
             basins.append(q)
     if not basins:
@@ -448,8 +450,8 @@ def refine_pose(
     # each distinct coarse result is refined; the finest-level cost picks the winner
     p, best_cost, failed = None, np.inf, None
     for q in basins:
-        for level, radius in zip(levels[1:], search_px[1:]):
-            q = icp(level, radius, q)
+        for level, radius, cap in zip(levels[1:], search_px[1:], (1000, max_points)):
+            q = icp(level, radius, q, cap)
             if q is None:
                 failed = level[0]
                 break
