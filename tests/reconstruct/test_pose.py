@@ -158,6 +158,27 @@ def test_runtime_at_2048(cases):
     assert time.perf_counter() - t < 1.0
 
 
+def test_real_amsterdam_panorama(shared_data):
+    """Panorama 000149 and the Kattenburg tower (tests/panorama/test_amsterdam_camera.py).
+
+    The hand-made tower-edge fit there finds dy +0.56 m (towards the tower) and leaves the
+    tower's edges 5.0 px (median, 8000-px panorama) off, from 19.4 px; the library fit,
+    using every façade of the model, must agree on the shift and bring the edges as close.
+    """
+    from tests.panorama.test_amsterdam_camera import load_scene, measure_edges, tower_facade
+
+    sc = load_scene(shared_data)
+    res = refine_pose(sc.image, sc.placed, sc.facades, usable=sc.usable)
+    assert res.accepted, res.reason
+    assert 0.35 < res.delta[1] < 0.8 and abs(res.delta[0]) < 0.3 and abs(res.delta[2]) < 0.3 and abs(res.delta[3]) < 0.6
+    tower = tower_facade(sc)
+    before = measure_edges(sc.image, sc.camera, tower)
+    after = measure_edges(sc.image, res.apply(sc.placed).camera(sc.image.shape[1]), tower)
+    b = np.median(np.abs(before.error_px())[before.keep])
+    a = np.median(np.abs(after.error_px())[after.keep])
+    assert 15.0 < b < 25.0 and 2.0 < a < 8.0
+
+
 def main() -> None:  # pragma: no cover - a report, run by hand
     scenes = [(1, "mixed"), (2, "canal"), (3, "modern"), (4, "mixed"), (5, "canal"), (6, "modern")]
     cs = [_render(s, k) for s, k in scenes]

@@ -205,7 +205,7 @@ def _gradient_pyramid(image: np.ndarray, widths: Sequence[int]):
 
 
 def _project(X: np.ndarray, C: np.ndarray, R: np.ndarray, width: int):
-    """(col, row) of local points, columns unwrapped to (−W/2 … 1.5 W) is not guaranteed; in [0, W)."""
+    """(col in [0, W), row, elevation in rad) of local points for camera centre ``C``, ``R_local_from_cam`` ``R``."""
     d = (X - C) @ R  # = R^T (X - C) per row: camera-frame vectors
     az = np.arctan2(d[:, 0], d[:, 1])
     el = np.arcsin(np.clip(d[:, 2] / np.maximum(np.linalg.norm(d, axis=1), 1e-12), -1.0, 1.0))
