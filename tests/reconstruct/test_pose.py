@@ -187,11 +187,11 @@ def main() -> None:  # pragma: no cover - a report, run by hand
     for i, d in enumerate(pert):
         case = cs[i % len(cs)]
         placed = placed_at(case.position + d[:3], case.heading_deg + d[3])
-        t = time.perf_counter()
+        t, tc = time.perf_counter(), time.process_time()
         res = refine_pose(case.image, placed, case.scene.facades)
-        dt = time.perf_counter() - t
+        dt, dtc = time.perf_counter() - t, time.process_time() - tc
         eh, ez, ea = errors(res, case)
-        rows.append((np.hypot(d[0], d[1]), abs(d[2]), abs(d[3]), eh, ez, ea, dt, res.accepted))
+        rows.append((np.hypot(d[0], d[1]), abs(d[2]), abs(d[3]), eh, ez, ea, dt, res.accepted, dtc))
         print(f"{scenes[i % len(cs)]} before h {rows[-1][0]:.3f} m z {rows[-1][1]:.3f} m hd {rows[-1][2]:.3f}° → "
               f"after h {eh:.3f} m z {ez:.3f} m hd {ea:.3f}°  {res.reason} n={res.n_edges} "
               f"cost {res.cost_before:.2f}→{res.cost_after:.2f} px  {dt:.2f} s")
@@ -199,7 +199,7 @@ def main() -> None:  # pragma: no cover - a report, run by hand
     med = np.median(a, axis=0)
     print(f"median before: h {med[0]:.3f} m, z {med[1]:.3f} m, heading {med[2]:.3f}°; "
           f"after: h {med[3]:.3f} m, z {med[4]:.3f} m, heading {med[5]:.3f}°; max after h {a[:, 3].max():.3f} m, "
-          f"heading {a[:, 5].max():.3f}°; runtime median {med[6]:.2f} s, max {a[:, 6].max():.2f} s; accepted {int(a[:, 7].sum())}/{len(a)}")
+          f"heading {a[:, 5].max():.3f}°; wall median {med[6]:.2f} s, max {a[:, 6].max():.2f} s; CPU median {med[8]:.2f} s, max {a[:, 8].max():.2f} s; accepted {int(a[:, 7].sum())}/{len(a)}")
 
 
 if __name__ == "__main__":  # pragma: no cover

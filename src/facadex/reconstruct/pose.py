@@ -18,7 +18,7 @@ Method (a moving-edges / ICP scheme, coarse to fine):
    the façades' own polygons), it lies within ±80° of the horizon and, when ``usable`` is
    given, on a usable pixel (not the recording car / nadir band).
 3. **Edge search.** On a gradient image of the panorama (grey, Gaussian blur, Sobel), at
-   widths ``W/4, W/2, W`` with ``W = min(image width, work_width)``: each projected point
+   widths ``W/8, W/4, W/2, W`` with ``W = min(image width, work_width)``: each projected point
    samples ``|∇I · n|`` along its image normal ``n`` within ``±search_px`` and takes the
    strongest peak (sub-pixel parabola) above ``min_gradient``, mildly preferring the near
    ones. Points without such a peak do not take part (no contrast).
@@ -277,7 +277,7 @@ def refine_pose(
     min_gradient: float = 3.0,
     min_edges: int = 30,
     min_gain: float = 0.25,
-    search_px: tuple[int, int, int] = (12, 8, 6),
+    search_px: tuple[int, ...] = (10, 10, 8, 6),
     rounds: int = 3,
     max_range_m: float = 80.0,
     min_height_m: float = 2.0,
@@ -313,8 +313,9 @@ def refine_pose(
         Fewest supported points for a fit.
     min_gain : float
         Relative fall of the cost required to accept.
-    search_px : (int, int, int)
-        Search half-window along the normal at widths ``W/4, W/2, W``.
+    search_px : tuple of int
+        Search half-window along the normal at each level, coarsest first; level ``i`` of
+        ``n`` is searched at width ``W / 2**(n - 1 - i)``.
     rounds : int
         Search-and-fit rounds per level.
     max_range_m : float
@@ -322,8 +323,9 @@ def refine_pose(
     min_height_m : float
         Outline points lower than this above the façade's foot are left out (street clutter).
     n_starts : int
-        Starts of the coarsest level (1–7: the given pose, heading ±1.5°, x ±1 m, y ±1 m);
-        the one whose result has the lowest finest-level cost goes on.
+        Starts of the coarsest level (1–11: the given pose, heading ±1.5°, x ±1 m, y ±1 m,
+        then four diagonal combinations); each distinct result is refined at the finer
+        levels and the one with the lowest finest-level cost is kept.
 
     Returns
     -------
@@ -348,8 +350,13 @@ def refine_pose(
     C0 = np.asarray(placed.position, dtype=np.float64).reshape(3)
     R0 = placed.R_local_from_cam
     h0 = float(placed.heading_grid_deg)
-    W = int(min(img.shape[1], work_width)) // 8 * 8
-    widths = [W // 4, W // 2, W]
+    W = int(min(img.shape[1], work_width))
+    if len(search_px) < 1 or min(search_px) < 2:
+        raise InputError(f"search_px must hold at least one window of >= 2 px; got {search_px}")
+    nlev = len(search_px)
+    W = W // 2 ** (nlev + 1) * 2 ** (nlev + 1)
+    widths = [W // 2 ** (nlev - 1 - i) for i in range(nlev)]
+    caps = [min(max_points, 500 * 2**i) for i in range(nlev)]
     zero = np.zeros(4)
 
     def rejected(reason, delta=zero, cb=np.nan, ca=np.nan, n=0):
@@ -438,11 +445,12 @@ def refine_pose(
     # coarse level from a few starts (the ICP has local minima: a neighbour's edge or a
     # window band can capture the outline); the finest-level cost picks the basin
     sh, hd = min(1.0, max_shift_m), min(1.5, max_heading_deg)
-    starts = [zero] + [np.array(v, float) for v in
-                       ((0, 0, 0, hd), (0, 0, 0, -hd), (sh, 0, 0, 0), (-sh, 0, 0, 0), (0, sh, 0, 0), (0, -sh, 0, 0))]
+    starts = [np.array(v, float) for v in ((0, 0, 0, 0), (0, 0, 0, hd), (0, 0, 0, -hd), (sh, 0, 0, 0), (-sh, 0, 0, 0),
+                                             (0, sh, 0, 0), (0, -sh, 0, 0), (sh, sh, 0, hd), (-sh, -sh, 0, -hd),
+                                             (sh, -sh, 0, hd), (-sh, sh, 0, -hd))]
     basins = []
     for p0 in starts[: max(1, n_starts)]:
-        q = icp(levels[0], search_px[0], p0, 500)
+        q = icp(levels[0], search_px[0], p0, caps[0])
         if q is not None and not any(np.all(np.abs(q - b) < [0.15, 0.15, 0.15, 0.15]) for b in basins):
             basins.append(q)
     if not basins:
@@ -450,7 +458,7 @@ def refine_pose(
     # each distinct coarse result is refined; the finest-level cost picks the winner
     p, best_cost, failed = None, np.inf, None
     for q in basins:
-        for level, radius, cap in zip(levels[1:], search_px[1:], (1000, max_points)):
+        for level, radius, cap in zip(levels[1:], search_px[1:], caps[1:]):
             q = icp(level, radius, q, cap)
             if q is None:
                 failed = level[0]
