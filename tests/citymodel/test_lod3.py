@@ -685,3 +685,45 @@ def model_from_doc(doc):
         with open(path, "w") as fh:
             json.dump(doc, fh)
         return load_city_model(path)
+
+
+def _pair_case(which):
+    if which == "slanted-bottom":
+        # the first window's bottom corner at u = 8 snaps onto the ground, the one at 7.12 is
+        # exactly 2 cm up and stays: the second one's cut corner lands a hair above the ground
+        model, facades = box_model()
+        ops = [Opening("B/1", "window", rectangle_uv(7.12, 0.02, 8.22, 1.53), score=0.5),
+               Opening("B/1", "window", rectangle_uv(5.83, -0.11, 7.81, 1.85), score=0.1)]
+        # 5.83..7.10 full height, plus 7.10..7.81 above the first one's strip (v > 1.55)
+        want = (7.10 - 5.83) * 1.85 + (7.81 - 7.10) * (1.85 - 1.55)
+    else:
+        # two doors meeting on the seam of two wall pieces (u = 4): the cut must not be
+        # snapped back onto the seam
+        model, facades = split_model()
+        ops = [Opening("S/1", "door", rectangle_uv(3.28, 0.02, 4.0, 0.87), score=0.7),
+               Opening("S/1", "door", rectangle_uv(4.0, -0.1, 5.32, 1.83), score=0.1)]
+        # 4.02..5.32 below the first door's strip (v < 0.89), 4.0..5.32 above it
+        want = (5.32 - 4.02) * 0.89 + (5.32 - 4.0) * (1.83 - 0.89)
+    return model, facades, ops, want
+
+
+@pytest.mark.parametrize("which", ["slanted-bottom", "on-a-seam"])
+def test_gap_between_openings_at_wall_edges_validates(which):
+    """The 2 cm strip between two openings at a wall edge or a seam of wall pieces keeps
+    the output valid (corners of the cut a hair off the edge go onto it; corners 2 cm off
+    stay, so the strip is not snapped away)."""
+    model, facades, ops, want = _pair_case(which)
+    doc = build_lod3_document(model, facades, ops)
+    assert validate(doc) == []
+    oid = "B-0" if which == "slanted-bottom" else "S"
+    (g,) = _lod3(doc, oid)
+    assert _shell_volume(doc, g) == pytest.approx(480.0, abs=1e-3)
+    V = _decoded(doc) - ORIGIN
+    by_id: dict = {}
+    for rings, so in _surfaces(g):
+        if so and so["type"] in ("Window", "Door"):
+            by_id.setdefault(so["facadex_opening_id"], []).append(Polygon(V[rings[0]][:, [1, 2]]))
+    first, second = (shapely.union_all(by_id[k]) for k in sorted(by_id))
+    assert sorted(by_id) == [f"{ops[0].facade_id}#0", f"{ops[0].facade_id}#1"]
+    assert first.distance(second) == pytest.approx(0.02, abs=1.5e-3)
+    assert second.area == pytest.approx(want, abs=3e-3)

@@ -274,6 +274,11 @@ def _place_openings(facade: Facade, pieces: list[_Piece], openings: list, opts: 
         if taken:
             keep_out = shapely.union_all([shapely.buffer(t, gap, join_style="mitre") for t in taken], grid_size=GRID_M)
             clipped = _areal(shapely.difference(clipped, keep_out, grid_size=GRID_M))
+            if not clipped.is_empty:
+                # a corner of the cut a hair off a wall edge (the buffer of a slanted edge)
+                # goes onto it; only within a few weld distances, so that the strip stays
+                clipped = _areal(shapely.intersection(_snap_vertices(clipped, edges, 2 * WELD_M), region,
+                                                      grid_size=GRID_M))
         parts = [p for p in _polygons(clipped) if p.area > 1e-4]
         area = sum(p.area for p in parts)
         if area < opts["min_opening_area_m2"] or area < opts["min_kept_fraction"] * min(own_area, poly.area):
