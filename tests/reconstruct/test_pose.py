@@ -116,6 +116,25 @@ def test_raycaster_and_usable_mask_path(cases):
     assert res.accepted and eh < 0.25 and ez < 0.15 and ea < 0.2
 
 
+def test_noisy_jpeg_car_masked_larger_panorama():
+    """Sensor noise, JPEG, a darker exposure, the recording car's mask, a 3072-px input."""
+    from facadex.panorama.validity import usable_mask
+    from facadex.synthetic.render import render_panorama
+    from facadex.synthetic.street import make_street
+
+    sc = make_street(12, 10, "canal")
+    cam = sc.cameras[1]
+    r = render_panorama(sc, cam.position, cam.heading_deg, 0.0, 0.0, 3072, seed=12, threads=1, noise=4.0,
+                        jpeg_quality=80, exposure=0.8, car_mask=True)
+    case = Case(sc, r.rgb, cam.position.copy(), float(cam.heading_deg))
+    d = np.array([-0.66, 1.39, -0.45, 1.6])
+    placed = placed_at(cam.position + d[:3], cam.heading_deg + d[3])
+    res = refine_pose(r.rgb, placed, sc.facades, usable=usable_mask(r.rgb))
+    eh, ez, ea = errors(res, case)
+    assert res.accepted and res.work_width == 2048
+    assert eh < 0.25 and ez < 0.15 and ea < 0.2, (eh, ez, ea)
+
+
 def test_error_beyond_the_bounds_is_rejected(cases):
     case = cases[1]
     placed = placed_at(case.position + np.array([0.9, -0.9, 0.0]), case.heading_deg + 1.0)
