@@ -355,6 +355,8 @@ def refine_pose(
         raise InputError(f"search_px must hold at least one window of >= 2 px; got {search_px}")
     nlev = len(search_px)
     W = W // 2 ** (nlev + 1) * 2 ** (nlev + 1)
+    if W < 64 * 2 ** (nlev - 1):
+        raise ImageError(f"panorama too small for {nlev} search levels: width {img.shape[1]} (work width {W})")
     widths = [W // 2 ** (nlev - 1 - i) for i in range(nlev)]
     caps = [min(max_points, 500 * 2**i) for i in range(nlev)]
     zero = np.zeros(4)
