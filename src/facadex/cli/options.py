@@ -25,6 +25,8 @@ def pipeline_options(f):
         click.option("--lod", default=None, help="Source LOD (default: 2.2 > 1.3 > 1.2 > best present)."),
         click.option("--camera-height", "camera_height_m", type=float, default=None,
                      help="Camera height above ground (m) when the table gives no elevation."),
+        click.option("--refine-pose/--no-refine-pose", default=_D.refine_pose, show_default=True,
+                     help="Correct panorama positions and headings against the model's edges."),
     ]):
         f = opt(f)
     return f
@@ -33,4 +35,4 @@ def pipeline_options(f):
 def options_from(kw: dict) -> ReconstructOptions:
     return ReconstructOptions(detector=kw["detector"], camera_model=kw["camera_model"], px_per_m=kw["px_per_m"],
                               max_distance_m=kw["max_distance_m"], max_views=kw["max_views"], lod=kw["lod"],
-                              camera_height_m=kw["camera_height_m"])
+                              camera_height_m=kw["camera_height_m"], refine_pose=kw["refine_pose"])

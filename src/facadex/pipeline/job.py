@@ -57,6 +57,9 @@ class ReconstructOptions:
     decode_margin : float
         Decode panoramas so that the source has at least ``decode_margin`` × the rectified
         pixel density on the façade (JPEG DCT scaling picks the power of two).
+    refine_pose : bool
+        Correct each panorama's position and heading against the model's edges before view
+        selection (:func:`refine_poses`).
     """
 
     detector: str = "default"
@@ -69,6 +72,7 @@ class ReconstructOptions:
     lod: str | None = None
     camera_height_m: float | None = None
     decode_margin: float = 1.5
+    refine_pose: bool = True
 
     def __post_init__(self):
         if self.camera_model not in ("spherical", "paper"):
@@ -172,11 +176,17 @@ def prepare_job(model, table, options: ReconstructOptions, *, building_ids=None,
     placed = usable
     if not placed:
         raise InputError("no usable panorama: " + ("; ".join(notes) if notes else "the table is empty"))
-    selection = select_views(facades, placed, caster, max_distance_m=options.max_distance_m,
-                             max_angle_deg=options.max_angle_deg,
-                             min_visible_fraction=options.min_visible_fraction,
-                             max_views=options.max_views, widths=widths, px_per_m=options.px_per_m,
-                             building_ids=mesh.building_ids)
+    def select(panos):
+        return select_views(facades, panos, caster, max_distance_m=options.max_distance_m,
+                            max_angle_deg=options.max_angle_deg,
+                            min_visible_fraction=options.min_visible_fraction,
+                            max_views=options.max_views, widths=widths, px_per_m=options.px_per_m,
+                            building_ids=mesh.building_ids)
+
+    selection = select(placed)
+    if options.refine_pose:
+        placed = refine_poses(placed, selection, all_facades, caster, options, notes)
+        selection = select(placed)
     return PreparedJob(
         options=options,
         facades={f.facade_id: f for f in facades},
@@ -191,6 +201,44 @@ def prepare_job(model, table, options: ReconstructOptions, *, building_ids=None,
         report_dir=str(report_dir) if report_dir else None,
         notes=tuple(notes),
     )
+
+
+def refine_poses(placed, selection, facades, caster, options, notes) -> list:
+    """Correct each used panorama's position and heading against the model's edges.
+
+    Every panorama that some façade chose is decoded once (at about 2048 px) and
+    :func:`facadex.reconstruct.pose.refine_pose` fits (dx, dy, dz, dheading) to the
+    façades around it; a fit that does not clearly improve is not applied. Deterministic
+    per panorama, so results never depend on which buildings run.
+    """
+    from dataclasses import replace
+
+    from facadex.panorama.decode import decode_panorama
+    from facadex.panorama.validity import usable_mask
+    from facadex.reconstruct.pose import refine_pose
+
+    used = {c.image_id for cands in selection.chosen.values() for c in cands}
+    centres = np.array([f.centroid_local for f in facades])
+    out, n_ok = [], 0
+    for p in placed:
+        if p.image_id not in used:
+            out.append(p)
+            continue
+        near = np.flatnonzero(np.linalg.norm(centres[:, :2] - p.position[:2], axis=1) <= options.max_distance_m)
+        try:
+            img = decode_panorama(p.record.image_path, min_width=2048)
+            r = refine_pose(img, p, [facades[i] for i in near], raycaster=caster, usable=usable_mask(img))
+        except FacadexError as exc:
+            notes.append(f"pose of {p.image_id} not refined: {exc}")
+            out.append(p)
+            continue
+        if r.accepted:
+            n_ok += 1
+            out.append(replace(p, position=np.asarray(r.position, float), heading_grid_deg=float(r.heading_grid_deg)))
+        else:
+            out.append(p)
+    notes.append(f"pose refined for {n_ok} of {len(used)} panoramas in use")
+    return out
 
 
 def save_job(job: PreparedJob, path: Path) -> Path:
