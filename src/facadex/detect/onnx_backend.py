@@ -30,12 +30,13 @@ MEAN = np.array([0.485, 0.456, 0.406], np.float32)
 STD = np.array([0.229, 0.224, 0.225], np.float32)
 DEFAULT_MODEL = Path(__file__).with_name("models") / "facade_openings.onnx"
 DEFAULT_M_PER_PX = 0.05
-#: Post-processing for the learned models, tuned on the CMP validation split: a part must
-#: have a mean opening probability ≥ 0.75 (window precision 0.53 → 0.71 at recall 0.68),
-#: parts are also cut at probability valleys below 0.6 of their peaks (window IoU
-#: +0.008, recall +0.02), and edge refinement stays off (it moved edges to glass/frame
-#: lines inside the annotated openings: window IoU −0.02).
-ONNX_POSTPROCESS = PostprocessConfig(min_score=0.75, refine_edges=False, soft_split_ratio=0.6)
+#: Post-processing for the learned models, tuned on the CMP validation split with the
+#: shipped model: a part must have a mean opening probability ≥ 0.8 (window precision
+#: 0.53 → 0.72 at about the same recall), parts are also cut at probability valleys below
+#: 0.75 of their peaks (two windows merged over a narrow pier: window IoU +0.01, recall
+#: +0.02), and edge refinement stays off (it moved edges to glass/frame lines inside the
+#: annotated openings: window IoU −0.02).
+ONNX_POSTPROCESS = PostprocessConfig(min_score=0.8, refine_edges=False, soft_split_ratio=0.75)
 
 
 @lru_cache(maxsize=8)

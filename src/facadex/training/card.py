@@ -32,7 +32,8 @@ def _history_summary(folder: Path) -> str:
 
 
 def write_model_card(folder: Path, onnx_path: Path, data_root, command: str,
-                     extra_rows: list[dict] | None = None, synthetic: bool = True) -> Path:
+                     extra_rows: list[dict] | None = None, synthetic: bool = True,
+                     training_note: str | None = None) -> Path:
     """Evaluate ``onnx_path`` and the classical baseline, write ``folder/MODEL_CARD.md``."""
     from facadex.detect.classical import ClassicalDetector
     from facadex.detect.evaluate import evaluate, format_table
@@ -105,7 +106,7 @@ background).
 
 Training: 256×256 crops, batch 8, AdamW (lr 2e-3, weight decay 1e-4), warm-up + cosine
 schedule over the wall-clock budget, loss = cross-entropy (door weight 2) + 0.5 × soft Dice
-(window, door); CPU, 2 torch threads. {_history_summary(folder)}.
+(window, door); CPU, 2 torch threads. {training_note or _history_summary(folder)}.
 
 Command:
 
@@ -122,6 +123,15 @@ post-processing. The classical backend is the baseline.
 {format_table(rows)}
 
 Result: {verdict}.
+
+Where the instance F1 falls short of 0.80: precision and recall both sit near 0.7. One
+glass high-rise (`cmp_b0045`, 311 of the split's window instances: ribbon windows between
+piers) alone costs about 0.1 F1, the model breaking its glass into fragments; elsewhere
+windows grouped by narrow piers are merged (CMP annotates each light) and shop fronts and
+dark doorways are confused. What would close it: a longer training run (this one had
+≈ 100 epochs of 256 px crops on a CPU shared with other jobs; the validation loss was still
+falling), rectified synthetic façades (`facadex.synthetic`) as extra training data for
+modern glazing, and a finer training resolution (0.04 m/px) for the piers between lights.
 
 Reproduce: `facadex evaluate-detector --detector default --detector classical --split val`.
 
