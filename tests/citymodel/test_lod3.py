@@ -727,3 +727,31 @@ def test_gap_between_openings_at_wall_edges_validates(which):
     assert sorted(by_id) == [f"{ops[0].facade_id}#0", f"{ops[0].facade_id}#1"]
     assert first.distance(second) == pytest.approx(0.02, abs=1.5e-3)
     assert second.area == pytest.approx(want, abs=3e-3)
+
+
+def _arched(u0, v0, u1, v1, n=13):
+    """A rectangle u0..u1 x v0..v1 with a half-circle on top (n points on the arc)."""
+    t = np.linspace(0, np.pi, n)
+    arc = np.stack([(u0 + u1) / 2 + (u1 - u0) / 2 * np.cos(t), v1 + (u1 - u0) / 2 * np.sin(t)], axis=1)
+    return np.vstack([[[u0, v0], [u1, v0]], arc])
+
+
+def test_gap_around_an_arched_door_leaves_no_spike():
+    """An arched window overlapping an arched door is cut back around the door's arch;
+    where the cut grazes the window's own side it would leave a spike under a millimetre
+    wide (folded by welding: the ring touched itself). Both are written, 2 cm apart."""
+    model, facades = box_model()
+    ops = [Opening("B/0", "door", _arched(7.51, 0.02, 8.1, 1.53), score=0.9),
+           Opening("B/0", "window", _arched(6.4, 0.0, 8.11, 1.94), score=0.4)]
+    doc = build_lod3_document(model, facades, ops)
+    assert validate(doc) == []
+    (g,) = _lod3(doc, "B-0")
+    assert _shell_volume(doc, g) == pytest.approx(480.0, abs=1e-3)
+    V = _decoded(doc) - ORIGIN
+    by_kind = {so["type"]: Polygon(V[rings[0]][:, [0, 2]]) for rings, so in _surfaces(g) if so and so["type"] in ("Window", "Door")}
+    door, window = by_kind["Door"], by_kind["Window"]
+    assert door.area == pytest.approx(Polygon(_arched(7.51, 0.0, 8.1, 1.53)).area, abs=2e-3)  # whole, down to the ground
+    assert door.distance(window) == pytest.approx(0.02, abs=1.5e-3)
+    # the window keeps what lies 2 cm or more from the door
+    want = Polygon(_arched(6.4, 0.0, 8.11, 1.94)).difference(door.buffer(0.02, join_style="mitre")).area
+    assert window.area == pytest.approx(want, rel=0.01)

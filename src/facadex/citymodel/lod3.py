@@ -275,6 +275,12 @@ def _place_openings(facade: Facade, pieces: list[_Piece], openings: list, opts: 
             keep_out = shapely.union_all([shapely.buffer(t, gap, join_style="mitre") for t in taken], grid_size=GRID_M)
             clipped = _areal(shapely.difference(clipped, keep_out, grid_size=GRID_M))
             if not clipped.is_empty:
+                # where the cut grazes an edge of the opening it leaves spikes narrower than
+                # the weld distance (they would fold when welded): an opening (erode,
+                # dilate; mitred, so straight edges and right angles stay) removes them
+                clipped = _areal(shapely.buffer(shapely.buffer(clipped, -WELD_M, join_style="mitre"), WELD_M,
+                                                join_style="mitre"))
+            if not clipped.is_empty:
                 # a corner of the cut a hair off a wall edge (the buffer of a slanted edge)
                 # goes onto it; only within a few weld distances, so that the strip stays
                 clipped = _areal(shapely.intersection(_snap_vertices(clipped, edges, 2 * WELD_M), region,
