@@ -48,6 +48,9 @@ def _session(path: str, threads: int):
     opts = ort.SessionOptions()
     opts.intra_op_num_threads = threads
     opts.inter_op_num_threads = 1
+    # no busy-waiting between ops: on a shared or pooled machine spinning threads cost
+    # twice the CPU of the inference itself (docs/speed.md)
+    opts.add_session_config_entry("session.intra_op.allow_spinning", "0")
     opts.graph_optimization_level = ort.GraphOptimizationLevel.ORT_ENABLE_ALL
     try:
         return ort.InferenceSession(path, sess_options=opts, providers=["CPUExecutionProvider"])

@@ -300,7 +300,8 @@ def _decoded(path: Path, min_width: int):
     from facadex.panorama.decode import decode_panorama
     from facadex.panorama.validity import usable_mask
 
-    cache = worker_cache("facadex-panoramas", max_items=64, max_bytes=768 * 2**20,
+    # buildings run in spatial order, so a few recent panoramas serve almost every hit
+    cache = worker_cache("facadex-panoramas", max_items=16, max_bytes=512 * 2**20,
                          sizeof=lambda v: v[0].nbytes + v[1].nbytes)
     key = (str(path), int(min_width))
     hit = cache.get(key)

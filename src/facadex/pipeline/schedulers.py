@@ -559,7 +559,13 @@ class DaskBackend(Backend):
                 import logging
                 import warnings
 
-                with warnings.catch_warnings():
+                import dask
+
+                # The Nanny sets MALLOC_TRIM_THRESHOLD_=65536 in its workers, which sends every
+                # large numpy temporary through mmap: 1.5-2x the CPU of a process pool on
+                # this workload (docs/speed.md). Leave glibc's default alone.
+                with warnings.catch_warnings(), dask.config.set(
+                        {"distributed.nanny.pre-spawn-environ.MALLOC_TRIM_THRESHOLD_": None}):
                     # the scheduler's HTTP server (unused here) moves off a busy port 8787
                     warnings.filterwarnings("ignore", message=r"Port \d+ is already in use")
                     self._cluster = distributed.LocalCluster(
