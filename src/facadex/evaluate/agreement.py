@@ -22,7 +22,7 @@ from typing import Sequence
 import numpy as np
 
 from facadex.errors import InputError
-from facadex.evaluate.metrics import DEFAULT_IOU, _clean, detection_scores, match_openings
+from facadex.evaluate.metrics import DEFAULT_IOU, detection_scores, json_clean, match_openings
 from facadex.reconstruct.opening import Opening
 
 
@@ -44,7 +44,7 @@ class AgreementScores:
     area_b_m2: float
 
     def as_dict(self) -> dict:
-        return _clean(asdict(self))
+        return json_clean(asdict(self))
 
 
 def rasterise_openings(openings: Sequence[Opening], bounds: tuple[float, float, float, float],

@@ -484,16 +484,9 @@ class BenchmarkResult:
     seconds: float
 
     def as_dict(self) -> dict:
-        def clean(v):
-            if isinstance(v, float) and not math.isfinite(v):
-                return None
-            if isinstance(v, dict):
-                return {k: clean(x) for k, x in v.items()}
-            if isinstance(v, (list, tuple)):
-                return [clean(x) for x in v]
-            return v
+        from facadex.evaluate.metrics import json_clean
 
-        return clean({
+        return json_clean({
             "config": self.config,
             "rows": [asdict(r) for r in self.rows],
             "must_hold": [{**asdict(s), "holds": s.holds} for s in self.must_hold],

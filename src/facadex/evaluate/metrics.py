@@ -42,13 +42,18 @@ DEFAULT_IOU = 0.5
 # ---------------------------------------------------------------------------------------
 # records
 # ---------------------------------------------------------------------------------------
-def _clean(v):
+def json_clean(v):
+    """NaN and infinities → None, recursively (strict JSON).
+
+    >>> json_clean({'a': [1.0, float('nan')]})
+    {'a': [1.0, None]}
+    """
     if isinstance(v, float) and not math.isfinite(v):
         return None
     if isinstance(v, dict):
-        return {k: _clean(x) for k, x in v.items()}
+        return {k: json_clean(x) for k, x in v.items()}
     if isinstance(v, (list, tuple)):
-        return [_clean(x) for x in v]
+        return [json_clean(x) for x in v]
     return v
 
 
@@ -65,7 +70,7 @@ class MatchedPair:
     corner_errors_m: tuple[float, float, float, float]
 
     def as_dict(self) -> dict:
-        return _clean(asdict(self))
+        return json_clean(asdict(self))
 
 
 @dataclass(frozen=True)
@@ -87,7 +92,7 @@ class DetectionScores:
 
     def as_dict(self) -> dict:
         """Plain dict for JSON (NaN → None)."""
-        return _clean(asdict(self))
+        return json_clean(asdict(self))
 
 
 @dataclass(frozen=True)
@@ -110,7 +115,7 @@ class WWRScores:
     include_doors: bool = False
 
     def as_dict(self) -> dict:
-        return _clean({
+        return json_clean({
             "mean_abs_error": self.mean_abs_error,
             "median_abs_error": self.median_abs_error,
             "max_abs_error": self.max_abs_error,
