@@ -184,7 +184,7 @@ def write_outputs(model, job: PreparedJob, store, building_ids, out_path: Path, 
                    "openings": len(openings), "windows": sum(o.kind == "window" for o in openings),
                    "doors": sum(o.kind == "door" for o in openings)},
         "buildings": [{"building_id": oc["building_id"], "status": oc["status"], "reason": oc.get("reason"),
-                       "facades": [{k: f.get(k) for k in ("facade_id", "status", "reason", "wwr", "n_windows", "n_doors")}
+                       "facades": [{k: f.get(k) for k in ("facade_id", "status", "reason", "area_m2", "wwr", "n_windows", "n_doors", "views")}
                                    for f in (oc.get("payload") or {}).get("facades", [])]}
                       for oc in outcomes],
     }
