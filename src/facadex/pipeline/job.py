@@ -124,7 +124,8 @@ def spatial_order(facades: dict[str, Facade], by_building: dict[str, tuple[str, 
     return sorted(by_building, key=lambda b: keys[b])
 
 
-def prepare_job(model, table, options: ReconstructOptions, *, building_ids=None, report_dir=None) -> PreparedJob:
+def prepare_job(model, table, options: ReconstructOptions, *, building_ids=None, report_dir=None,
+                workers: int = 1) -> PreparedJob:
     """Façades, ray caster, placed panoramas and chosen views for a whole run."""
     from facadex.citymodel.facades import extract_facades
     from facadex.citymodel.mesh import building_triangles
@@ -185,7 +186,7 @@ def prepare_job(model, table, options: ReconstructOptions, *, building_ids=None,
 
     selection = select(placed)
     if options.refine_pose:
-        placed = refine_poses(placed, selection, all_facades, caster, options, notes)
+        placed = refine_poses(placed, selection, all_facades, caster, options, notes, workers=workers)
         selection = select(placed)
     return PreparedJob(
         options=options,
@@ -203,42 +204,75 @@ def prepare_job(model, table, options: ReconstructOptions, *, building_ids=None,
     )
 
 
-def refine_poses(placed, selection, facades, caster, options, notes) -> list:
+def refine_poses(placed, selection, facades, caster, options, notes, *, workers: int = 1) -> list:
     """Correct each used panorama's position and heading against the model's edges.
 
     Every panorama that some façade chose is decoded once (at about 2048 px) and
     :func:`facadex.reconstruct.pose.refine_pose` fits (dx, dy, dz, dheading) to the
     façades around it; a fit that does not clearly improve is not applied. Deterministic
-    per panorama, so results never depend on which buildings run.
+    per panorama, so results never depend on which buildings run. With ``workers > 1``
+    and enough panoramas the fits run in a process pool (one ray caster per process).
     """
+    used = {c.image_id for cands in selection.chosen.values() for c in cands}
+    centres = np.array([f.centroid_local for f in facades])
+    tasks = []
+    for k, p in enumerate(placed):
+        if p.image_id in used:
+            near = np.flatnonzero(np.linalg.norm(centres[:, :2] - p.position[:2], axis=1) <= options.max_distance_m)
+            tasks.append((k, p, [facades[i] for i in near]))
+    if workers > 1 and len(tasks) >= 4 * workers:
+        import multiprocessing as mp
+        from concurrent.futures import ProcessPoolExecutor
+
+        with ProcessPoolExecutor(max_workers=workers, mp_context=mp.get_context("spawn"),
+                                 initializer=_init_pose_worker,
+                                 initargs=(caster.triangles, caster.ids)) as pool:
+            results = list(pool.map(_refine_in_worker, [(p, near) for _, p, near in tasks], chunksize=4))
+    else:
+        results = [_refine_one(p, near, caster) for _, p, near in tasks]
+    out = list(placed)
+    n_ok = 0
+    for (k, _, _), (new, note) in zip(tasks, results):
+        if note:
+            notes.append(note)
+        if new is not None:
+            out[k] = new
+            n_ok += 1
+    notes.append(f"pose refined for {n_ok} of {len(used)} panoramas in use")
+    return out
+
+
+def _refine_one(p, near, caster):
+    """(corrected panorama or None, note or None) for one panorama."""
     from dataclasses import replace
 
     from facadex.panorama.decode import decode_panorama
     from facadex.panorama.validity import usable_mask
     from facadex.reconstruct.pose import refine_pose
 
-    used = {c.image_id for cands in selection.chosen.values() for c in cands}
-    centres = np.array([f.centroid_local for f in facades])
-    out, n_ok = [], 0
-    for p in placed:
-        if p.image_id not in used:
-            out.append(p)
-            continue
-        near = np.flatnonzero(np.linalg.norm(centres[:, :2] - p.position[:2], axis=1) <= options.max_distance_m)
-        try:
-            img = decode_panorama(p.record.image_path, min_width=2048)
-            r = refine_pose(img, p, [facades[i] for i in near], raycaster=caster, usable=usable_mask(img))
-        except FacadexError as exc:
-            notes.append(f"pose of {p.image_id} not refined: {exc}")
-            out.append(p)
-            continue
-        if r.accepted:
-            n_ok += 1
-            out.append(replace(p, position=np.asarray(r.position, float), heading_grid_deg=float(r.heading_grid_deg)))
-        else:
-            out.append(p)
-    notes.append(f"pose refined for {n_ok} of {len(used)} panoramas in use")
-    return out
+    try:
+        img = decode_panorama(p.record.image_path, min_width=2048)
+        r = refine_pose(img, p, near, raycaster=caster, usable=usable_mask(img))
+    except FacadexError as exc:
+        return None, f"pose of {p.image_id} not refined: {exc}"
+    if not r.accepted:
+        return None, None
+    return replace(p, position=np.asarray(r.position, float), heading_grid_deg=float(r.heading_grid_deg)), None
+
+
+_POSE_CASTER = None
+
+
+def _init_pose_worker(triangles, ids):
+    global _POSE_CASTER
+    from facadex.geometry.raycast import RayCaster
+
+    _POSE_CASTER = RayCaster(triangles, ids)
+
+
+def _refine_in_worker(args):
+    p, near = args
+    return _refine_one(p, near, _POSE_CASTER)
 
 
 def save_job(job: PreparedJob, path: Path) -> Path:

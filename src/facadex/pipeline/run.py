@@ -91,7 +91,8 @@ def reconstruct(city_model_path, panoramas_path, out_path, *, images_dir=None, o
         for line in table.describe().splitlines():
             progress.note(line)
     t_prep = time.perf_counter()
-    job = prepare_job(model, table, options, building_ids=building_ids, report_dir=report_dir)
+    job = prepare_job(model, table, options, building_ids=building_ids, report_dir=report_dir,
+                      workers=workers if scheduler is None else 1)
     t_prep = time.perf_counter() - t_prep
     if progress is not None:
         for line in job.notes:
