@@ -123,3 +123,31 @@ def test_bad_inputs_have_clear_messages(street, tmp_path):
     with pytest.raises(FacadexError, match="must end in"):
         reconstruct(inputs.city_model, inputs.panoramas, tmp_path / "x.obj", options=ORACLE)
     assert not list(tmp_path.glob("x.*"))  # nothing half-written
+
+
+def test_pose_refinement_in_a_pool_equals_serial(street):
+    from facadex.citymodel.facades import extract_facades
+    from facadex.citymodel.mesh import building_triangles
+    from facadex.citymodel.reader import load_city_model
+    from facadex.geometry.raycast import RayCaster
+    from facadex.panorama.metadata import read_panorama_table
+    from facadex.panorama.placement import place_panoramas
+    from facadex.pipeline.job import refine_poses
+    from facadex.reconstruct.views import select_views
+
+    _, inputs = street
+    model = load_city_model(inputs.city_model)
+    facades = extract_facades(model)
+    mesh = building_triangles(model)
+    caster = RayCaster.from_building_mesh(mesh)
+    records = list(read_panorama_table(inputs.panoramas).records)
+    placed = place_panoramas(records, crs=model.crs, origin=model.origin, facades=facades) * 4  # 8 tasks
+    selection = select_views(facades, placed, caster, widths=1536, building_ids=mesh.building_ids)
+    serial = refine_poses(placed, selection, facades, caster, ORACLE, [], workers=1)
+    pooled = refine_poses(placed, selection, facades, caster, ORACLE, [], workers=2)
+    for a, b in zip(serial, pooled):
+        np.testing.assert_allclose(a.position, b.position)
+        assert a.heading_grid_deg == b.heading_grid_deg
+    # exact poses: whatever is accepted stays within centimetres of the truth
+    for a, p in zip(serial, placed):
+        assert np.linalg.norm(a.position - p.position) < 0.1
