@@ -151,3 +151,15 @@ def test_pose_refinement_in_a_pool_equals_serial(street):
     # exact poses: whatever is accepted stays within centimetres of the truth
     for a, p in zip(serial, placed):
         assert np.linalg.norm(a.position - p.position) < 0.1
+
+
+def test_changed_options_are_refused_before_any_work(street, run):
+    from facadex.pipeline.store import ManifestMismatchError
+
+    _, inputs = street
+    job = run.work_dir / "job.pkl"
+    before = job.stat().st_mtime_ns
+    with pytest.raises(ManifestMismatchError, match="px_per_m"):
+        reconstruct(inputs.city_model, inputs.panoramas, run.city_model,
+                    options=ReconstructOptions(detector="oracle", px_per_m=10.0), report_dir=run.report.parent)
+    assert job.stat().st_mtime_ns == before  # the earlier run's job is untouched

@@ -85,6 +85,16 @@ def reconstruct(city_model_path, panoramas_path, out_path, *, images_dir=None, o
     if report_dir is not None:
         check_writable(Path(report_dir))
     check_detector(options.detector)  # a bad --detector fails here, before any work
+    work_dir = stem.with_name(stem.name + ".work")
+    store = ResultStore(work_dir / "results")
+    # what the results depend on: options and the inputs' content (not where they lie)
+    config = {"options": options.as_dict(), "city_model": input_fingerprint(city_model_path),
+              "panoramas": input_fingerprint(panoramas_path), "facadex": __version__,
+              "detector_model": detector_fingerprint(options.detector),
+              "images": str(Path(images_dir).resolve()) if images_dir else None,
+              "report": str(Path(report_dir).resolve()) if report_dir else None}
+    if resume:
+        store.check_manifest(config)  # changed options are refused before the preparation, not after
     model = load_city_model(city_model_path)
     table = read_panorama_table(panoramas_path, images_dir=images_dir)
     if progress is not None:
@@ -97,15 +107,7 @@ def reconstruct(city_model_path, panoramas_path, out_path, *, images_dir=None, o
     if progress is not None:
         for line in job.notes:
             progress.note(line)
-    work_dir = stem.with_name(stem.name + ".work")
     job_path = save_job(job, work_dir / "job.pkl")
-    store = ResultStore(work_dir / "results")
-    # what the results depend on: options and the inputs' content (not where they lie)
-    config = {"options": options.as_dict(), "city_model": input_fingerprint(city_model_path),
-              "panoramas": input_fingerprint(panoramas_path), "facadex": __version__,
-              "detector_model": detector_fingerprint(options.detector),
-              "images": str(Path(images_dir).resolve()) if images_dir else None,
-              "report": str(Path(report_dir).resolve()) if report_dir else None}
     order = spatial_order(job.facades, job.facades_by_building)
     summary = run_batch(order, BuildingWorker(job_path), store=store, workers=workers, scheduler=scheduler,
                         resume=resume, progress=progress, config=config)
