@@ -15,11 +15,11 @@ from facadex.evaluate.frds import (
 )
 from facadex.panorama.rectified import RectifiedFacade
 from facadex.geometry.pinhole import PinholeCamera, intrinsics, look_at_rotation
+from facadex.geometry.polygon import fill_polygons
 from facadex.geometry.spherical import SphericalCamera
 from facadex.reconstruct.opening import Opening, rectangle_uv
 from facadex.reconstruct.paper_camera import (
     estimate_paper_camera,
-    fill_polygons,
     frame_facade,
     oblique_panorama,
     openings_from_crop,

@@ -103,7 +103,7 @@ def test_classes_and_pixel_counts(box_render):
 
 
 def test_pixel_counts_match_solid_angle(box_render):
-    from facadex.evaluate.agreement import points_in_polygon
+    from facadex.geometry.polygon import points_in_polygon
 
     scene, r = box_render
     H = W // 2

@@ -23,6 +23,7 @@ import numpy as np
 
 from facadex.errors import InputError
 from facadex.evaluate.metrics import DEFAULT_IOU, detection_scores, json_clean, match_openings
+from facadex.geometry.polygon import points_in_polygon
 from facadex.reconstruct.opening import Opening
 
 
@@ -82,25 +83,6 @@ def rasterise_openings(openings: Sequence[Opening], bounds: tuple[float, float, 
         U, Vv = np.meshgrid(uc, vc)
         mask[r0:r1, c0:c1] |= points_in_polygon(U, Vv, p)
     return mask
-
-
-def points_in_polygon(x, y, poly) -> np.ndarray:
-    """Crossing-number test (half-open edges, so shared borders count once), vectorised.
-
-    >>> points_in_polygon(np.array([0.5, 1.5]), np.array([0.5, 0.5]), np.array([[0, 0], [1, 0], [1, 1], [0, 1]]))
-    array([ True, False])
-    """
-    x = np.asarray(x, float)
-    y = np.asarray(y, float)
-    inside = np.zeros(np.broadcast(x, y).shape, bool)
-    p = np.asarray(poly, float)
-    for (x1, y1), (x2, y2) in zip(p, np.roll(p, -1, axis=0)):
-        if y1 == y2:
-            continue
-        cond = (y1 > y) != (y2 > y)
-        xint = x1 + (y - y1) * ((x2 - x1) / (y2 - y1))
-        inside ^= cond & (x < xint)
-    return inside
 
 
 def cross_view_agreement(

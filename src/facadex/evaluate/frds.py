@@ -34,7 +34,8 @@ from facadex.errors import GeometryError, InputError
 from facadex.geometry.spherical import SphericalCamera
 from facadex.panorama.rectified import RectifiedFacade
 from facadex.reconstruct.opening import Opening
-from facadex.reconstruct.paper_camera import as_pinhole, fill_polygons, densify_uv
+from facadex.geometry.polygon import fill_polygons
+from facadex.reconstruct.paper_camera import as_pinhole, densify_uv
 
 
 def _mask_values(mask, name: str) -> np.ndarray:

@@ -476,7 +476,8 @@ def _crop_labels(labels, camera, crop) -> np.ndarray:
 def _process_view(job, facade, cand, timer, building_index, reg):
     """One (façade, panorama) pair: openings, scores and (optionally) report pictures."""
     from facadex.evaluate.frds import frds, frds_for_facade, reproject_openings_to_rectified
-    from facadex.reconstruct.paper_camera import as_pinhole, fill_polygons
+    from facadex.geometry.polygon import fill_polygons
+    from facadex.reconstruct.paper_camera import as_pinhole
 
     opts = job.options
     t0 = time.perf_counter()

@@ -41,6 +41,7 @@ from facadex.detect.base import Detection
 from facadex.errors import GeometryError, ImageError, InputError
 from facadex.geometry.checks import as_points
 from facadex.geometry.pinhole import PinholeCamera, intersect_rays_plane, intrinsics, look_at_rotation
+from facadex.geometry.polygon import fill_polygons
 from facadex.geometry.rotation import rot_x, rot_z
 from facadex.geometry.spherical import SphericalCamera, angles_to_pixel
 from facadex.reconstruct.opening import Opening, rectangle_uv
@@ -310,50 +311,6 @@ def perspective_crop(
     xy, _ = pin.project(_outline_local(facade))
     facade_mask = fill_polygons([xy], pin.shape)
     return PerspectiveCrop(image, valid, facade_mask, pin, facade.facade_id, panorama_id)
-
-
-def fill_polygons(polygons_xy: Iterable[np.ndarray], shape: tuple[int, int]) -> np.ndarray:
-    """Rasterise polygons in pixel coordinates (centres at integers) into a bool mask.
-
-    A pixel is set when its centre lies inside a polygon (even-odd rule, per polygon; the
-    union over polygons), with the half-open rule on edges (``x_a <= col < x_b`` between
-    the crossings of the row, ``y_min <= row < y_max`` for an edge), so that two polygons
-    sharing an edge never both claim a pixel. Exact, unlike ``cv2.fillPoly``, which also
-    draws the outline and so grows every polygon by about half a pixel.
-
-    >>> m = fill_polygons([np.array([[10.2, 5.0], [19.8, 5.0], [19.8, 15.0], [10.2, 15.0]])], (30, 30))
-    >>> int(m.sum()), np.nonzero(m.any(0))[0][[0, -1]].tolist()
-    (90, [11, 19])
-    """
-    H, W = int(shape[0]), int(shape[1])
-    mask = np.zeros((H, W), dtype=bool)
-    for poly in polygons_xy:
-        p = np.asarray(poly, dtype=np.float64).reshape(-1, 2)
-        if len(p) < 3 or not np.all(np.isfinite(p)):
-            raise GeometryError(f"cannot rasterise a polygon with {len(p)} vertices or non-finite ones")
-        r0 = max(0, int(np.ceil(p[:, 1].min())))
-        r1 = min(H - 1, int(np.floor(p[:, 1].max())))
-        if r1 < r0 or p[:, 0].max() < -0.5 or p[:, 0].min() > W - 0.5:
-            continue
-        rows = np.arange(r0, r1 + 1, dtype=np.float64)[:, None]
-        x0, y0 = p[:, 0], p[:, 1]
-        x1, y1 = np.roll(x0, -1), np.roll(y0, -1)
-        cross = (y0 <= rows) != (y1 <= rows)
-        with np.errstate(divide="ignore", invalid="ignore"):
-            xs = np.where(cross, x0 + (rows - y0) * (x1 - x0) / (y1 - y0), np.inf)
-        xs.sort(axis=1)
-        a, b = xs[:, 0::2], xs[:, 1::2]
-        k = min(a.shape[1], b.shape[1])
-        a, b = a[:, :k], b[:, :k]
-        ok = np.isfinite(a) & np.isfinite(b)
-        ri = np.broadcast_to(np.arange(len(rows))[:, None], a.shape)[ok]
-        start = np.clip(np.ceil(a[ok]), 0, W).astype(np.int64)
-        stop = np.clip(np.ceil(b[ok]), 0, W).astype(np.int64)
-        diff = np.zeros((len(rows), W + 1), dtype=np.int32)
-        np.add.at(diff, (ri, start), 1)
-        np.add.at(diff, (ri, stop), -1)
-        mask[r0 : r1 + 1] |= np.cumsum(diff[:, :W], axis=1) > 0
-    return mask
 
 
 # --------------------------------------------------------------------------------------

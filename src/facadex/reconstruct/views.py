@@ -47,6 +47,7 @@ import numpy as np
 from scipy.spatial import cKDTree
 
 from facadex.errors import InputError
+from facadex.geometry.polygon import points_in_polygon
 from facadex.panorama.rectify import surface_m_per_px
 
 
@@ -126,7 +127,7 @@ def facade_samples(facade, spacing_m: float = 1.0, max_samples: int = 32) -> _Sa
     uv = np.stack(np.meshgrid(gu, gv), axis=-1).reshape(-1, 2)
     is_box = poly.shape[0] == 4 and np.all((poly == lo) | (poly == hi))
     if not is_box:
-        uv = uv[_inside_polygon(uv, poly)]
+        uv = uv[points_in_polygon(uv[:, 0], uv[:, 1], poly)]
     if uv.shape[0] > max_samples:
         uv = uv[np.linspace(0, uv.shape[0] - 1, max_samples).round().astype(np.int64)]
     if uv.shape[0] == 0:
@@ -149,17 +150,6 @@ def facade_samples(facade, spacing_m: float = 1.0, max_samples: int = 32) -> _Sa
         centre,
         radius,
     )
-
-
-def _inside_polygon(p, poly) -> np.ndarray:
-    """Even–odd test of 2D points ``(P, 2)`` against a polygon ``(E, 2)``."""
-    a = poly
-    b = poly[np.r_[1 : len(poly), 0]]
-    y = p[:, 1:2]
-    crosses = (a[None, :, 1] > y) != (b[None, :, 1] > y)
-    with np.errstate(divide="ignore", invalid="ignore"):
-        xc = a[None, :, 0] + (y - a[None, :, 1]) * (b - a)[None, :, 0] / (b - a)[None, :, 1]
-    return (np.sum(crosses & (p[:, :1] < xc), axis=1) % 2) == 1
 
 
 def facade_distance(facade, points) -> np.ndarray:
@@ -198,7 +188,7 @@ def _point_polygon_distance(p, poly):
     t = np.clip(np.sum(ap * ab, axis=2) / L2, 0.0, 1.0)
     q = ap - t[..., None] * ab[None]
     dist = np.sqrt(np.min(np.sum(q * q, axis=2), axis=1))
-    return dist, _inside_polygon(p, poly)
+    return dist, points_in_polygon(p[:, 0], p[:, 1], poly)
 
 
 def _widths_for(panoramas, widths) -> np.ndarray:

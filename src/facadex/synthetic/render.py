@@ -36,6 +36,7 @@ from facadex.errors import GeometryError, InputError
 from facadex.fileio import atomic_write_bytes, atomic_write_text
 from facadex.geometry.geodesy import WGS84_2D, get_transformer, grid_bearing_of_true_north_deg, horizontal_crs
 from facadex.geometry.plane import newell_normal
+from facadex.geometry.polygon import points_in_polygon
 from facadex.geometry.rotation import R_local_from_cam
 from facadex.geometry.spherical import SphericalCamera
 from facadex.synthetic.scene import Scene
@@ -248,20 +249,6 @@ def _decorations(facade, openings, app: FacadeAppearance):
 # ---------------------------------------------------------------------------------------
 # geometry helpers
 # ---------------------------------------------------------------------------------------
-def _inside_poly(x, y, poly) -> np.ndarray:
-    """Crossing-number point-in-polygon test, vectorised over points."""
-    inside = np.zeros(x.shape, bool)
-    px, py = poly[:, 0], poly[:, 1]
-    qx, qy = np.roll(px, -1), np.roll(py, -1)
-    for x1, y1, x2, y2 in zip(px, py, qx, qy):
-        if y1 == y2:
-            continue
-        cond = (y1 > y) != (y2 > y)
-        xint = x1 + (y - y1) * ((x2 - x1) / (y2 - y1))
-        inside ^= cond & (x < xint)
-    return inside
-
-
 def _pixel_box(cam: SphericalCamera, pts3d: np.ndarray, closed: bool, W: int, H: int, pole_up: bool, pole_down: bool):
     """Row range and column intervals covering the projection of a polygon's outline."""
     P = np.asarray(pts3d)
@@ -393,7 +380,7 @@ def _shade_openings(scene, comp, fi, app, u, v, d, n, u_axis, v_axis, rgb, inst,
             k = int(ks[grp[0]])
             sel = todo[grp]
             poly = openings[k].polygon_uv
-            inside = _inside_poly(u[sel], v[sel], poly)
+            inside = points_in_polygon(u[sel], v[sel], poly)
             owner[sel[inside]] = k
     hit = np.flatnonzero(owner >= 0)
     if len(hit) == 0:
@@ -421,7 +408,7 @@ def _shade_openings(scene, comp, fi, app, u, v, d, n, u_axis, v_axis, rgb, inst,
         s = depth / cosang[grp]
         up = uu[grp] + du[grp] * s
         vp = vv[grp] + dv[grp] * s
-        in_hole = _inside_poly(up, vp, op.polygon_uv) if depth > 0 else np.ones(len(grp), bool)
+        in_hole = points_in_polygon(up, vp, op.polygon_uv) if depth > 0 else np.ones(len(grp), bool)
         col = np.empty((len(grp), 3), np.float32)
         # reveal: soffit darker, sill lighter, jambs between
         rv = ~in_hole
@@ -431,7 +418,7 @@ def _shade_openings(scene, comp, fi, app, u, v, d, n, u_axis, v_axis, rgb, inst,
         g = np.flatnonzero(in_hole)
         if len(g):
             inner = comp["inner"].get(k)
-            in_glass = _inside_poly(up[g], vp[g], inner) if inner is not None else np.zeros(len(g), bool)
+            in_glass = points_in_polygon(up[g], vp[g], inner) if inner is not None else np.zeros(len(g), bool)
             sx = (up[g] - a0) / max(a1 - a0, 1e-6)
             ty = (vp[g] - b0) / max(b1 - b0, 1e-6)
             mw = 0.6 * app.frame_m
@@ -817,7 +804,7 @@ def _render_rows(ctx: dict, lo: int, hi: int) -> None:
                 a0, b0, a1, b1 = pl.rect
                 m = (pa >= a0) & (pa <= a1) & (pb >= b0) & (pb <= b1)
             else:
-                m = _inside_poly(pa, pb, pl.poly)
+                m = points_in_polygon(pa, pb, pl.poly)
             dsub = depth[r0:r1 + 1, c0:c1 + 1]
             m &= (t > 1e-4) & (t < dsub)
             if not m.any():
@@ -1056,7 +1043,7 @@ def render_panorama(
                 q = c + num / den * pdir
                 qa = (q - pl.o) @ pl.a + pl.a_off
                 qb = (q - pl.o) @ pl.b
-                hitp = bool(_inside_poly(np.array([qa]), np.array([qb]), pl.poly)[0])
+                hitp = bool(points_in_polygon(np.array([qa]), np.array([qb]), pl.poly)[0])
             poles.append(hitp)
         box = _pixel_box(cam, pl.corners3d, True, W, H, poles[0], poles[1])
         if box is not None:

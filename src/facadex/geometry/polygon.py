@@ -1,0 +1,77 @@
+"""Planar polygons on grids: the point-in-polygon test and an exact rasteriser.
+
+One even–odd (crossing-number) rule for every stage that asks "is this point inside"
+(view-selection samples, renderer hits, agreement masks) and one rasteriser for masks in
+pixel coordinates (FRDS, the paper baseline, the pipeline's scores).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Iterable
+
+import numpy as np
+
+from facadex.errors import GeometryError
+
+
+def points_in_polygon(x, y, poly) -> np.ndarray:
+    """Crossing-number test (half-open edges, so shared borders count once), vectorised.
+
+    >>> points_in_polygon(np.array([0.5, 1.5]), np.array([0.5, 0.5]), np.array([[0, 0], [1, 0], [1, 1], [0, 1]]))
+    array([ True, False])
+    """
+    x = np.asarray(x, float)
+    y = np.asarray(y, float)
+    inside = np.zeros(np.broadcast(x, y).shape, bool)
+    p = np.asarray(poly, float)
+    for (x1, y1), (x2, y2) in zip(p, np.roll(p, -1, axis=0)):
+        if y1 == y2:
+            continue
+        cond = (y1 > y) != (y2 > y)
+        xint = x1 + (y - y1) * ((x2 - x1) / (y2 - y1))
+        inside ^= cond & (x < xint)
+    return inside
+
+
+def fill_polygons(polygons_xy: Iterable[np.ndarray], shape: tuple[int, int]) -> np.ndarray:
+    """Rasterise polygons in pixel coordinates (centres at integers) into a bool mask.
+
+    A pixel is set when its centre lies inside a polygon (even-odd rule, per polygon; the
+    union over polygons), with the half-open rule on edges (``x_a <= col < x_b`` between
+    the crossings of the row, ``y_min <= row < y_max`` for an edge), so that two polygons
+    sharing an edge never both claim a pixel. Exact, unlike ``cv2.fillPoly``, which also
+    draws the outline and so grows every polygon by about half a pixel.
+
+    >>> m = fill_polygons([np.array([[10.2, 5.0], [19.8, 5.0], [19.8, 15.0], [10.2, 15.0]])], (30, 30))
+    >>> int(m.sum()), np.nonzero(m.any(0))[0][[0, -1]].tolist()
+    (90, [11, 19])
+    """
+    H, W = int(shape[0]), int(shape[1])
+    mask = np.zeros((H, W), dtype=bool)
+    for poly in polygons_xy:
+        p = np.asarray(poly, dtype=np.float64).reshape(-1, 2)
+        if len(p) < 3 or not np.all(np.isfinite(p)):
+            raise GeometryError(f"cannot rasterise a polygon with {len(p)} vertices or non-finite ones")
+        r0 = max(0, int(np.ceil(p[:, 1].min())))
+        r1 = min(H - 1, int(np.floor(p[:, 1].max())))
+        if r1 < r0 or p[:, 0].max() < -0.5 or p[:, 0].min() > W - 0.5:
+            continue
+        rows = np.arange(r0, r1 + 1, dtype=np.float64)[:, None]
+        x0, y0 = p[:, 0], p[:, 1]
+        x1, y1 = np.roll(x0, -1), np.roll(y0, -1)
+        cross = (y0 <= rows) != (y1 <= rows)
+        with np.errstate(divide="ignore", invalid="ignore"):
+            xs = np.where(cross, x0 + (rows - y0) * (x1 - x0) / (y1 - y0), np.inf)
+        xs.sort(axis=1)
+        a, b = xs[:, 0::2], xs[:, 1::2]
+        k = min(a.shape[1], b.shape[1])
+        a, b = a[:, :k], b[:, :k]
+        ok = np.isfinite(a) & np.isfinite(b)
+        ri = np.broadcast_to(np.arange(len(rows))[:, None], a.shape)[ok]
+        start = np.clip(np.ceil(a[ok]), 0, W).astype(np.int64)
+        stop = np.clip(np.ceil(b[ok]), 0, W).astype(np.int64)
+        diff = np.zeros((len(rows), W + 1), dtype=np.int32)
+        np.add.at(diff, (ri, start), 1)
+        np.add.at(diff, (ri, stop), -1)
+        mask[r0 : r1 + 1] |= np.cumsum(diff[:, :W], axis=1) > 0
+    return mask
