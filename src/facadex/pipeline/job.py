@@ -457,7 +457,7 @@ def _view_paper(job, facade, cand, timer, t0):
     t0 = timer.add("detect", t0)
     raw = openings_from_crop(dets, crop, facade, paper_cam, panorama_id=cand.image_id,
                              captured_at=pano.record.captured_at)
-    return crop, image, cam, dets, raw, t0
+    return (crop, paper_cam), image, cam, dets, raw, t0
 
 
 def _crop_labels(labels, camera, crop) -> np.ndarray:
@@ -482,7 +482,7 @@ def _process_view(job, facade, cand, timer, building_index, reg):
     opts = job.options
     t0 = time.perf_counter()
     if opts.camera_model == "paper":
-        crop, image, cam, dets, raw, t0 = _view_paper(job, facade, cand, timer, t0)
+        (crop, paper_cam), image, cam, dets, raw, t0 = _view_paper(job, facade, cand, timer, t0)
         rect = None
     else:
         rect, image, cam, dets, raw, t0 = _view_spherical(job, facade, cand, timer, t0, building_index)
@@ -498,11 +498,9 @@ def _process_view(job, facade, cand, timer, building_index, reg):
             ref = fill_polygons([np.asarray(d.polygon_px, float) for d in dets], rect.shape)
             row["frds"] = round(frds(reproject_openings_to_rectified(ops, rect), ref, valid=rect.valid), 4)
         else:
-            from facadex.reconstruct.paper_camera import estimate_paper_camera
-
             ref = fill_polygons([np.asarray(d.polygon_px, float) for d in dets], crop.shape)
-            paper_cam = as_pinhole(estimate_paper_camera(crop, facade))
-            row["frds"] = round(frds_for_facade(ops, facade, paper_cam, ref, valid=crop.valid & crop.facade_mask), 4)
+            row["frds"] = round(frds_for_facade(ops, facade, as_pinhole(paper_cam), ref,
+                                                valid=crop.valid & crop.facade_mask), 4)
     t0 = timer.add("score", t0)
     if job.report_dir:
         try:
