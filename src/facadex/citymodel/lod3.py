@@ -166,7 +166,6 @@ def _polygons(geom) -> list:
 
 def _areal(geom):
     """Only the polygonal parts of an overlay result (lines and points dropped)."""
-    import shapely
     from shapely.geometry import MultiPolygon, Polygon
 
     polys = _polygons(geom)

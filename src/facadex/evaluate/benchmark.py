@@ -45,7 +45,6 @@ from typing import Callable, Iterable, Mapping, Sequence
 import numpy as np
 
 from facadex.errors import DetectorError, InputError
-from facadex.reconstruct.opening import Opening
 
 __all__ = [
     "EXACT",

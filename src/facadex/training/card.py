@@ -44,12 +44,7 @@ def write_model_card(folder: Path, onnx_path: Path, data_root, command: str,
     rows = [evaluate(model, "val", data_root), evaluate(ClassicalDetector(), "val", data_root)]
     rows += [evaluate(model, "toy"), evaluate(ClassicalDetector(), "toy")]
     if synthetic:
-        try:
-            import facadex.synthetic.render  # noqa: F401
-        except ImportError:
-            pass
-        else:
-            rows += [evaluate(model, "synthetic"), evaluate(ClassicalDetector(), "synthetic")]
+        rows += [evaluate(model, "synthetic"), evaluate(ClassicalDetector(), "synthetic")]
     rows += extra_rows or []
     (folder / "scores.json").write_text(json.dumps(rows, indent=1))
     size_mb = Path(onnx_path).stat().st_size / 1e6

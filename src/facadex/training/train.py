@@ -80,7 +80,6 @@ def _normalise(img_u8):
 
 
 def _loss(logits, target, weights):
-    import torch
     from torch.nn import functional as F
 
     ce = F.cross_entropy(logits, target, weight=weights, ignore_index=IGNORE)
