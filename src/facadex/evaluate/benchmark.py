@@ -45,6 +45,7 @@ from typing import Callable, Iterable, Mapping, Sequence
 import numpy as np
 
 from facadex.errors import DetectorError, InputError
+from facadex.reconstruct.opening import Opening  # noqa: F401 - used by the doctests
 
 __all__ = [
     "EXACT",
