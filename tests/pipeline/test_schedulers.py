@@ -5,6 +5,7 @@ from __future__ import annotations
 import os
 import sys
 import threading
+import time
 
 import numpy as np
 import pytest
@@ -106,6 +107,20 @@ def test_process_pool_isolates_the_item_that_kills_its_worker():
     assert sorted(seen) == list(range(20))
     assert isinstance(seen[13].error, WorkerLostError)
     assert "worker process died" in str(seen[13].error)
+    assert {i: d.value for i, d in seen.items() if i != 13} == {i: i + 1000 for i in range(20) if i != 13}
+
+
+def test_process_pool_survives_a_pool_that_breaks_while_the_consumer_is_busy():
+    # The worker dies while the caller is still handling an earlier result, so the next
+    # submit meets an already-broken pool (the race CI once hit): nothing may be lost.
+    seen = {}
+    with ProcessPoolBackend(2, max_inflight=2) as backend:
+        for done in backend.map_unordered(die_on_13, range(20)):
+            seen[done.item] = done
+            time.sleep(0.05)
+        assert backend.restarts >= 1
+    assert sorted(seen) == list(range(20))
+    assert isinstance(seen[13].error, WorkerLostError)
     assert {i: d.value for i, d in seen.items() if i != 13} == {i: i + 1000 for i in range(20) if i != 13}
 
 

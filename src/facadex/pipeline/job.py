@@ -221,13 +221,16 @@ def refine_poses(placed, selection, facades, caster, options, notes, *, workers:
             near = np.flatnonzero(np.linalg.norm(centres[:, :2] - p.position[:2], axis=1) <= options.max_distance_m)
             tasks.append((k, p, [facades[i] for i in near]))
     if workers > 1 and len(tasks) >= 4 * workers:
-        import multiprocessing as mp
-        from concurrent.futures import ProcessPoolExecutor
+        # The same isolating pool as the batch: a panorama whose fit kills its worker
+        # (out of memory, a native crash) keeps its published pose, the others go on.
+        from facadex.pipeline.schedulers import ProcessPoolBackend
 
-        with ProcessPoolExecutor(max_workers=workers, mp_context=mp.get_context("spawn"),
-                                 initializer=_init_pose_worker,
-                                 initargs=(caster.triangles, caster.ids)) as pool:
-            results = list(pool.map(_refine_in_worker, [(p, near) for _, p, near in tasks], chunksize=4))
+        fit = _PoseFitter(caster.triangles, caster.ids)
+        results = [None] * len(tasks)
+        with ProcessPoolBackend(workers) as pool:
+            for done in pool.map_unordered(fit, [(i, p, near) for i, (_, p, near) in enumerate(tasks)]):
+                i, p, _ = done.item
+                results[i] = (None, f"pose of {p.image_id} not refined: {done.error}") if done.error else done.value
     else:
         results = [_refine_one(p, near, caster) for _, p, near in tasks]
     out = list(placed)
@@ -260,19 +263,23 @@ def _refine_one(p, near, caster):
     return replace(p, position=np.asarray(r.position, float), heading_grid_deg=float(r.heading_grid_deg)), None
 
 
-_POSE_CASTER = None
+class _PoseFitter:
+    """Picklable pose fit for a worker process: ships the triangles, builds its ray caster once."""
 
+    def __init__(self, triangles, ids):
+        self.triangles, self.ids = triangles, ids
+        self._caster = None
 
-def _init_pose_worker(triangles, ids):
-    global _POSE_CASTER
-    from facadex.geometry.raycast import RayCaster
+    def __getstate__(self):
+        return {"triangles": self.triangles, "ids": self.ids, "_caster": None}
 
-    _POSE_CASTER = RayCaster(triangles, ids)
+    def __call__(self, task):
+        from facadex.geometry.raycast import RayCaster
 
-
-def _refine_in_worker(args):
-    p, near = args
-    return _refine_one(p, near, _POSE_CASTER)
+        _, p, near = task
+        if self._caster is None:
+            self._caster = RayCaster(self.triangles, self.ids)
+        return _refine_one(p, near, self._caster)
 
 
 def save_job(job: PreparedJob, path: Path) -> Path:

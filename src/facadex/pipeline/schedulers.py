@@ -422,42 +422,62 @@ class ProcessPoolBackend(Backend):
         source = iter(items)
         exhausted = False
         suspects: deque[T] = deque()  # in flight when a worker died: rerun alone
+        # Refused at submission because the pool had already broken (a worker died between
+        # the last wait and this submit): these never ran, so they go back in the normal way.
+        unsent: deque[T] = deque()
         pending: dict[Future, tuple[T, bool]] = {}  # future -> (item, running alone)
         self._executor = self._new_executor(token, fn)
+
+        def submit(item: T, alone: bool) -> bool:
+            try:
+                future = self._executor.submit(_run_installed, token, item)
+            except BrokenProcessPool:
+                (suspects if alone else unsent).appendleft(item)
+                return False
+            pending[future] = (item, alone)
+            return True
+
         try:
             while True:
+                broken = False
                 if suspects:
                     if not pending:
-                        item = suspects.popleft()
-                        pending[self._executor.submit(_run_installed, token, item)] = (item, True)
+                        broken = not submit(suspects.popleft(), True)
                 else:
-                    while not exhausted and len(pending) < self.max_inflight:
-                        try:
-                            item = next(source)
-                        except StopIteration:
-                            exhausted = True
+                    while len(pending) < self.max_inflight:
+                        if unsent:
+                            item = unsent.popleft()
+                        elif exhausted:
                             break
-                        pending[self._executor.submit(_run_installed, token, item)] = (item, False)
-                if not pending:
-                    break
-                done, _ = wait(list(pending), return_when=FIRST_COMPLETED)
-                broken = False
-                for fut in done:
-                    item, alone = pending.pop(fut)
-                    try:
-                        value = fut.result()
-                    except BrokenProcessPool:
-                        broken = True
-                        if alone:
-                            yield Completed(item, None, WorkerLostError(
-                                "the worker process died while running this task "
-                                "(killed, out of memory, or a crash in native code)"))
                         else:
-                            suspects.append(item)
-                    except Exception as exc:
-                        yield Completed(item, None, exc)
-                    else:
-                        yield Completed(item, value, None)
+                            try:
+                                item = next(source)
+                            except StopIteration:
+                                exhausted = True
+                                break
+                        if not submit(item, False):
+                            broken = True
+                            break
+                if not pending and not broken:
+                    break
+                if not broken:
+                    done, _ = wait(list(pending), return_when=FIRST_COMPLETED)
+                    for fut in done:
+                        item, alone = pending.pop(fut)
+                        try:
+                            value = fut.result()
+                        except BrokenProcessPool:
+                            broken = True
+                            if alone:
+                                yield Completed(item, None, WorkerLostError(
+                                    "the worker process died while running this task "
+                                    "(killed, out of memory, or a crash in native code)"))
+                            else:
+                                suspects.append(item)
+                        except Exception as exc:
+                            yield Completed(item, None, exc)
+                        else:
+                            yield Completed(item, value, None)
                 if broken:
                     for fut, (item, _alone) in list(pending.items()):
                         if fut.done() and not fut.cancelled() and fut.exception() is None:
