@@ -211,6 +211,26 @@ def test_photo_texture_shows_the_photo_and_keeps_its_boxes():
         assert (px[0] > 2.5 * px[2]) if red else (px[2] > 2.5 * px[0]), (u, v, px)
 
 
+def test_cmp_photo_boxes_cover_the_labelled_windows(shared_data):
+    """The xml's <x> tags are row fractions: read the other way round the boxes miss."""
+    from PIL import Image
+
+    from facadex.synthetic.textures import load_cmp_facade
+
+    jpg = shared_data / "cmp" / "base" / "cmp_b0001.jpg"
+    rgb, boxes, kinds = load_cmp_facade(jpg, crop_to_facade=False)
+    labels = np.asarray(Image.open(jpg.with_suffix(".png")))
+    assert rgb.shape[:2] == labels.shape
+    inside = [np.isin(labels[int(y0):int(y1), int(x0):int(x1)], (3, 8)).mean()
+              for (x0, y0, x1, y1), k in zip(boxes, kinds) if k == "window"]
+    assert len(inside) > 20
+    assert 0.7 <= np.median(inside) <= 1.0
+    # cropped to the façade box: the same boxes, shifted with the crop
+    crop, cboxes, ckinds = load_cmp_facade(jpg)
+    assert crop.shape[0] <= rgb.shape[0] and crop.shape[1] <= rgb.shape[1]
+    assert len(cboxes) == len(boxes) and ckinds == kinds
+
+
 def test_cmp_photo_on_a_facade_renders_the_photo(shared_data):
     from facadex.synthetic.scene import texture_with_photos
     from facadex.synthetic.textures import load_cmp_facade

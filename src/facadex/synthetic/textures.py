@@ -17,7 +17,6 @@ every panorama (a requirement for cross-view tests). Colours are float32 RGB in 
 
 from __future__ import annotations
 
-import xml.etree.ElementTree as ET
 from dataclasses import dataclass, field, replace
 from functools import lru_cache
 from pathlib import Path
@@ -441,11 +440,14 @@ def load_cmp_facade(jpg_path, *, crop_to_facade: bool = True) -> tuple[np.ndarra
 
     Returns the RGB image ``(H, W, 3)`` uint8, boxes ``(K, 4)`` in pixels
     ``(x0, y0, x1, y1)`` and their kinds ("window", "door"), from the ``.xml`` beside the
-    ``.jpg`` (normalised ``<x>`` and ``<y>`` pairs, label 3 = window, 4 = door). With
-    ``crop_to_facade`` the image is cut to the annotated "facade" box (the photos also
-    show sky and neighbours) and the boxes are clipped to it.
+    ``.jpg``, read by :func:`facadex.training.cmp.parse_boxes` (whose ``<x>`` tags are
+    **row** fractions; duplicate boxes dropped). With ``crop_to_facade`` the image is cut
+    to the annotated "facade" box (the photos also show sky and neighbours) and the boxes
+    are clipped to it.
     """
     import cv2
+
+    from facadex.training.cmp import CMP_DOOR, CMP_FACADE, CMP_WINDOW, dedupe_boxes, parse_boxes
 
     path = Path(jpg_path)
     bgr = cv2.imread(str(path), cv2.IMREAD_COLOR)
@@ -454,28 +456,18 @@ def load_cmp_facade(jpg_path, *, crop_to_facade: bool = True) -> tuple[np.ndarra
     rgb = cv2.cvtColor(bgr, cv2.COLOR_BGR2RGB)
     xml_path = path.with_suffix(".xml")
     try:
-        root = ET.fromstring("<root>" + xml_path.read_text(encoding="utf-8", errors="replace") + "</root>")
-    except (OSError, ET.ParseError) as exc:
+        xml = xml_path.read_text(encoding="utf-8", errors="replace")
+    except OSError as exc:
         raise InputError(f"cannot read CMP boxes {xml_path}: {exc}") from exc
     h, w = rgb.shape[:2]
-    boxes, kinds, facade_box = [], [], None
-    for obj in root.iter("object"):
-        label = (obj.findtext("labelname") or "").strip()
-        xs = sorted(float(x.text) for x in obj.iter("x"))
-        ys = sorted(float(y.text) for y in obj.iter("y"))
-        if len(xs) < 2 or len(ys) < 2:
-            continue
-        b = [xs[0] * w, ys[0] * h, xs[-1] * w, ys[-1] * h]
-        if label == "facade":
-            facade_box = b if facade_box is None else [min(facade_box[0], b[0]), min(facade_box[1], b[1]),
-                                                      max(facade_box[2], b[2]), max(facade_box[3], b[3])]
-        elif label in ("window", "door"):
-            boxes.append(b)
-            kinds.append(label)
-    boxes = np.asarray(boxes, dtype=np.float64).reshape(-1, 4)
-    if crop_to_facade and facade_box is not None:
-        x0, y0 = int(np.floor(facade_box[0])), int(np.floor(facade_box[1]))
-        x1, y1 = int(np.ceil(facade_box[2])), int(np.ceil(facade_box[3]))
+    parsed = parse_boxes(xml, (h, w))
+    openings = dedupe_boxes([b for b in parsed if b.label in (CMP_WINDOW, CMP_DOOR)])
+    boxes = np.array([[b.c0, b.r0, b.c1, b.r1] for b in openings], dtype=np.float64).reshape(-1, 4)
+    kinds = ["window" if b.label == CMP_WINDOW else "door" for b in openings]
+    facade = [b for b in parsed if b.label == CMP_FACADE]
+    if crop_to_facade and facade:
+        x0, y0 = min(b.c0 for b in facade), min(b.r0 for b in facade)
+        x1, y1 = max(b.c1 for b in facade), max(b.r1 for b in facade)
         x0, y0, x1, y1 = max(x0, 0), max(y0, 0), min(x1, w), min(y1, h)
         if x1 - x0 > 8 and y1 - y0 > 8:
             rgb = np.ascontiguousarray(rgb[y0:y1, x0:x1])

@@ -48,7 +48,7 @@ TRAIN_M_PER_PX = 0.05
 #: Height given to the median CMP window to fix an image's scale.
 ASSUMED_WINDOW_HEIGHT_M = 1.5
 
-CMP_WINDOW, CMP_DOOR, CMP_BLIND = 3, 4, 8
+CMP_FACADE, CMP_WINDOW, CMP_DOOR, CMP_BLIND = 2, 3, 4, 8
 CLASS_NAMES = ("background", "window", "door")
 SPLIT_FILE = Path(__file__).with_name("cmp_val_split.txt")
 
@@ -167,7 +167,7 @@ def parse_boxes(xml_text: str, shape: tuple[int, int]) -> list[CmpBox]:
     return out
 
 
-def _dedupe(boxes: list[CmpBox], iou_max: float = 0.5) -> list[CmpBox]:
+def dedupe_boxes(boxes: list[CmpBox], iou_max: float = 0.5) -> list[CmpBox]:
     """Drop boxes overlapping an earlier box of the same label by IoU > ``iou_max``."""
     keep: list[CmpBox] = []
     for b in boxes:
@@ -203,7 +203,7 @@ def build_target(labels: np.ndarray, boxes: list[CmpBox]):
     opening_px = np.isin(labels, (CMP_WINDOW, CMP_DOOR, CMP_BLIND))
     kinds: list[str] = []
     ordered = [b for b in boxes if b.label == CMP_WINDOW] + [b for b in boxes if b.label == CMP_DOOR]
-    for b in _dedupe(ordered):
+    for b in dedupe_boxes(ordered):
         sub = opening_px[b.r0:b.r1, b.c0:b.c1]
         fill = ndimage.binary_fill_holes(sub)
         if fill.sum() < 0.2 * fill.size:  # the png disagrees with the box: trust the box
