@@ -87,6 +87,24 @@ def test_perturbed_poses_are_corrected(cases):
         assert other.heading_grid_deg == fixed.heading_grid_deg
 
 
+def test_gps_errors_beyond_three_metres_are_corrected_or_left_alone(cases):
+    """2-3 sigma GPS draws (a 3.2 m one came up in the accuracy benchmark) lie inside the
+    bounds: most are corrected, and one that is not keeps its original pose."""
+    shifts = np.array([[3.0, -1.1, 0.2, 0.7], [-2.2, 2.4, -0.2, -0.5], [0.5, 3.4, 0.1, 0.3]])
+    corrected = 0
+    for case in cases:
+        for d in shifts:
+            placed = placed_at(case.position + d[:3], case.heading_deg + d[3])
+            res = refine_pose(case.image, placed, case.scene.facades)
+            eh, ez, ea = errors(res, case)
+            if res.accepted:
+                assert eh < 0.25 and ez < 0.15 and ea < 0.2, (d, eh, ez, ea)
+                corrected += 1
+            else:
+                np.testing.assert_array_equal(res.position, placed.position)
+    assert 7 <= corrected <= 9
+
+
 def test_exact_pose_stays_put(cases):
     for case in cases:
         placed = placed_at(case.position, case.heading_deg)

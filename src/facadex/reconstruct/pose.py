@@ -268,7 +268,7 @@ def refine_pose(
     *,
     raycaster=None,
     usable: np.ndarray | None = None,
-    max_shift_m: float = 3.0,
+    max_shift_m: float = 5.0,
     max_heading_deg: float = 3.0,
     max_height_m: float = 1.5,
     work_width: int = 2048,
@@ -281,7 +281,7 @@ def refine_pose(
     rounds: int = 3,
     max_range_m: float = 80.0,
     min_height_m: float = 2.0,
-    n_starts: int = 7,
+    n_starts: int = 11,
 ) -> PoseRefinement:
     """Refine a panorama's camera position and heading against the façades' outlines.
 
@@ -457,8 +457,15 @@ def refine_pose(
             basins.append(q)
     if not basins:
         return rejected("too few contrasting edges at the coarsest level", zero, cost_before)
-    # each distinct coarse result is refined; the finest-level cost picks the winner
-    p, best_cost, failed = None, np.inf, None
+    def at_bounds(q):
+        return bool(np.hypot(q[0], q[1]) > max_shift_m * 0.98 or abs(q[2]) > max_height_m * 0.98
+                    or abs(q[3]) > max_heading_deg * 0.98)
+
+    # each distinct coarse result is refined; the finest-level cost picks the winner among
+    # those inside the bounds (a basin pinned at a bound is a wrong one that slid there,
+    # e.g. onto a cornice of a photographed façade; it wins only when nothing else is left,
+    # and is then rejected below)
+    p, best_key, failed = None, (True, np.inf), None
     for q in basins:
         for level, radius, cap in zip(levels[1:], search_px[1:], caps[1:]):
             q = icp(level, radius, q, cap)
@@ -467,15 +474,14 @@ def refine_pose(
                 break
         if q is None:
             continue
-        cq = cost_at(q)[0]
-        if cq < best_cost:
-            p, best_cost = q, cq
+        key = (at_bounds(q), cost_at(q)[0])
+        if key < best_key:
+            p, best_key = q, key
     if p is None:
         return rejected(f"too few contrasting edges at width {failed}", zero, cost_before)
 
     cost_after, n_edges = cost_at(p)
-    horiz = float(np.hypot(p[0], p[1]))
-    if horiz > max_shift_m * 0.98 or abs(p[2]) > max_height_m * 0.98 or abs(p[3]) > max_heading_deg * 0.98:
+    if at_bounds(p):
         return rejected("correction at the bounds", p, cost_before, cost_after, n_edges)
     if n_edges < min_edges:
         return rejected(f"too few contrasting edges ({n_edges})", p, cost_before, cost_after, n_edges)
