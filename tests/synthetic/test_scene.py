@@ -272,3 +272,23 @@ def test_roofs_from_model_are_the_street_roofs():
     # non-roof surfaces are left out; same rng, same roofs
     again = roofs_from_model(scene.model, np.random.default_rng(0))
     assert [(r.rgb, r.seed) for r in again] == [(r.rgb, r.seed) for r in roofs]
+
+
+def test_photos_are_chosen_by_metric_size_so_windows_stay_plausible():
+    from facadex.synthetic.scene import texture_with_photos
+
+    scene = make_street(3, 4, "mixed")
+    fid = scene.openings[0].facade_id
+    f = scene.facade_by_id[fid]
+    (u0, u1), (v0, v1) = f.u_range, f.v_range
+    # same aspect as the façade, windows of 1.5 m (fits) or of 0.3 m (a tower squeezed on)
+    h_px = 400
+    w_px = int(round(h_px * (u1 - u0) / (v1 - v0)))
+    img = np.full((h_px, w_px, 3), 100, np.uint8)
+    fits_h = 1.5 / (v1 - v0) * h_px
+    fits = (img, np.array([[5.0, 5.0, 25.0, 5.0 + fits_h]]), ["window"])
+    squeezed = (img.copy(), np.array([[5.0, 5.0, 25.0, 5.0 + fits_h / 5]]), ["window"])
+    for order in ([fits, squeezed], [squeezed, fits]):
+        out = texture_with_photos(scene, order, seed=0, facade_ids=[fid])
+        (o,) = out.openings_of(fid)
+        assert np.ptp(o.polygon_uv[:, 1]) == pytest.approx(1.5, rel=0.02)

@@ -207,6 +207,34 @@ class Scene:
         return replace(self, openings=kept, appearances=apps, occluders=occluders)
 
 
+#: Height given to a photo's median window box when judging the photo's metric size.
+PHOTO_WINDOW_HEIGHT_M = 1.5
+
+
+def photo_size_mismatch(photo, width_m: float, height_m: float) -> float:
+    """How badly a ``(rgb, boxes_px, kinds)`` photo fits a façade box of the given size.
+
+    ``|log(w_photo / width_m)| + |log(h_photo / height_m)|`` with the photo's size in metres
+    from its median window height (:data:`PHOTO_WINDOW_HEIGHT_M`); without windows, the
+    aspect-ratio mismatch ``|log(aspect_photo / aspect_facade)|``.
+
+    >>> img = np.zeros((300, 200, 3), np.uint8)  # windows 30 px tall: 0.05 m/px, 10 m x 15 m
+    >>> round(photo_size_mismatch((img, np.array([[0, 0, 20, 30.0]]), ["window"]), 10.0, 15.0), 6)
+    0.0
+    >>> round(photo_size_mismatch((img, np.array([[0, 0, 20, 30.0]]), ["window"]), 5.0, 7.5), 3)
+    1.386
+    """
+    rgb, boxes, kinds = photo
+    h_px, w_px = rgb.shape[:2]
+    boxes = np.asarray(boxes, dtype=np.float64).reshape(-1, 4)
+    heights = [b[3] - b[1] for b, k in zip(boxes, kinds) if k == "window" and b[3] > b[1]]
+    if not heights:
+        return abs(float(np.log((w_px / h_px) / max(width_m / max(height_m, 1e-6), 1e-6))))
+    m_per_px = PHOTO_WINDOW_HEIGHT_M / float(np.median(heights))
+    return (abs(float(np.log(w_px * m_per_px / max(width_m, 1e-6))))
+            + abs(float(np.log(h_px * m_per_px / max(height_m, 1e-6)))))
+
+
 def texture_with_photos(scene: Scene, photos: Sequence, seed: int, *, fraction: float = 1.0,
                         facade_ids: Sequence[str] | None = None, candidates: int = 8) -> Scene:
     """Dress façades in real façade photos whose opening boxes become the truth.
@@ -223,8 +251,13 @@ def texture_with_photos(scene: Scene, photos: Sequence, seed: int, *, fraction: 
     facade_ids : sequence of str, optional
         Target façades (default: every façade that has true openings, i.e. the visible ones).
     candidates : int
-        For each façade, that many random photos are drawn and the one whose aspect ratio is
-        closest to the façade's bounding box is laid over the whole box.
+        For each façade, that many random photos are drawn and the one whose **metric size**
+        best matches the façade's bounding box is laid over the whole box. A photo's size
+        comes from its own windows: the median window box is taken as
+        :data:`PHOTO_WINDOW_HEIGHT_M` tall (as the CMP training scale does), so a photo of a
+        six-storey block is not squeezed onto a three-storey house with 0.2 m windows. The
+        mismatch is ``|log(photo width / façade width)| + |log(photo height / façade
+        height)|``; a photo without windows is judged by its aspect ratio alone.
 
     Openings whose box leaves the façade outline (a gable's corners) are dropped from the
     truth and painted over by nothing: the photo still shows them (like a real photo of a
@@ -244,9 +277,8 @@ def texture_with_photos(scene: Scene, photos: Sequence, seed: int, *, fraction: 
             continue
         f = scene.facade_by_id[fid]
         (u0, u1), (v0, v1) = f.u_range, f.v_range
-        aspect = (u1 - u0) / max(v1 - v0, 1e-6)
         picks = rng.choice(len(photos), size=min(candidates, len(photos)), replace=False)
-        best = min(picks, key=lambda i: abs(np.log((photos[i][0].shape[1] / photos[i][0].shape[0]) / aspect)))
+        best = min(picks, key=lambda i: photo_size_mismatch(photos[i], u1 - u0, v1 - v0))
         rgb, boxes, kinds = photos[int(best)]
         tex, ops = facade_texture_from_image(rgb, boxes, kinds, facade_id=fid, u_range=(u0, u1), v_range=(v0, v1))
         outline = Polygon(f.polygon_uv).buffer(1e-6)
