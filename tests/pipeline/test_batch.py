@@ -601,7 +601,7 @@ def test_store_write_error_stops_the_batch_and_keeps_the_rest(tmp_path):
         run_batch(ids, never_fails, store=store, progress=PlainProgress(40, stream=out))
     kept = ResultStore(tmp_path).statuses()
     assert 3 <= len(kept) < 40 and ids[3] not in kept
-    assert f"stopped (OutputError: cannot write" in out.getvalue()
+    assert "stopped (OutputError: cannot write" in out.getvalue()
     assert f"{len(kept)} result(s) of this run are stored" in out.getvalue()
     assert_clean(tmp_path)
     summary = run_batch(ids, never_fails, store=ResultStore(tmp_path))

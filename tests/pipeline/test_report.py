@@ -1,7 +1,5 @@
 import re
 
-import numpy as np
-
 from facadex.pipeline.report import write_report, wwr_histogram_svg
 
 

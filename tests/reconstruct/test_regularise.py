@@ -4,7 +4,6 @@ import pytest
 from facadex.citymodel.facade import Facade, FacadeSegment
 from facadex.reconstruct.opening import Opening, rectangle_uv
 from facadex.reconstruct.regularise import (
-    RegulariseOptions,
     is_axis_rectangle,
     regularise,
     resolve_overlaps,
