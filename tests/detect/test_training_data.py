@@ -85,3 +85,14 @@ def test_cmp_boxes_hold_window_pixels_and_split_is_fixed(shared_data):
     lab = np.asarray(Image.open(shared_data / "cmp" / "base" / "cmp_b0050.png"))
     for k in range(1, len(s.instance_kinds) + 1):
         assert np.isin(lab[s.instances == k], (3, 4, 8)).mean() >= 0.9
+
+
+def test_data_root_prefers_the_argument_then_the_environment(monkeypatch, tmp_path, shared_data):
+    from facadex.training.cmp import resolve_data_root
+
+    monkeypatch.setenv("FACADEX_DATA", str(tmp_path / "env"))
+    assert resolve_data_root(tmp_path / "given") == str(tmp_path / "given")
+    assert resolve_data_root(None) == str(tmp_path / "env")
+    monkeypatch.delenv("FACADEX_DATA")
+    found = resolve_data_root(None)  # ../shared/data beside the checkout (it exists here)
+    assert found.endswith("shared/data")

@@ -11,7 +11,6 @@ from __future__ import annotations
 import csv
 import math
 
-import numpy as np
 import pytest
 from click.testing import CliRunner
 
@@ -153,8 +152,30 @@ def test_cli_accuracy_help_names_its_options():
     from facadex.cli.main import cli
 
     out = CliRunner().invoke(cli, ["benchmark", "accuracy", "--help"]).output
-    for opt in ("--quick", "--out", "--width", "--must-hold-width", "--detector"):
+    for opt in ("--quick", "--out", "--width", "--must-hold-width", "--detector", "--photos", "--data"):
         assert opt in out
+    both = CliRunner().invoke(cli, ["benchmark", "accuracy", "--quick", "--photos"])
+    assert both.exit_code == 2 and "choose one" in both.output
+
+
+def test_photo_streets_wear_validation_photos_whose_boxes_are_the_truth(shared_data):
+    from facadex.evaluate.benchmark import FULL_SET, PHOTO_SET
+    from facadex.synthetic.textures import cmp_photos
+
+    street = StreetSpec("mixed", 3, 3, photo_fraction=1.0)
+    assert street.label == "mixed3_photo1"
+    with pytest.raises(InputError, match="photos"):
+        street.make_scene()
+    plain = StreetSpec("mixed", 3, 3).make_scene()
+    photos = cmp_photos(shared_data, "val")
+    dressed = street.make_scene(photos)
+    # same buildings and cameras; the openings are now the photos' boxes
+    assert [f.facade_id for f in dressed.facades] == [f.facade_id for f in plain.facades]
+    assert len(dressed.cameras) == len(plain.cameras)
+    assert {o.facade_id for o in dressed.openings} <= {o.facade_id for o in plain.openings}
+    assert sorted(o.polygon_uv.tobytes() for o in dressed.openings) != sorted(o.polygon_uv.tobytes() for o in plain.openings)
+    assert [s.seed for s in PHOTO_SET.streets] == [s.seed for s in FULL_SET.streets]
+    assert all(s.photo_fraction == 1.0 for s in PHOTO_SET.streets) and PHOTO_SET.camera_models == ("spherical",)
 
 
 # ------------------------------------------------------------------------------- tiny run

@@ -22,16 +22,26 @@ def benchmark():
                    "0: none).")
 @click.option("--detector", "detectors", multiple=True,
               help="Detectors to run (repeatable; default: oracle and default).")
+@click.option("--photos", is_flag=True,
+              help="The full set's streets dressed in CMP validation façade photos (needs --data or "
+                   "$FACADEX_DATA); spherical camera only.")
+@click.option("--data", default=None, help="Data folder holding cmp/ (for --photos).")
 @click.option("--workers", type=int, default=1, show_default=True)
-def accuracy(quick, out_dir, width, must_hold_width, detectors, workers):
+def accuracy(quick, out_dir, width, must_hold_width, detectors, photos, data, workers):
     """Corner error, IoU, P/R/F1, WWR error, FRDS and time per building, by detector,
     camera model and pose noise; prints the markdown table (also in OUT/accuracy.md)."""
     from dataclasses import replace
 
-    from facadex.evaluate.benchmark import FULL_SET, QUICK_SET, run_accuracy_benchmark
+    from facadex.evaluate.benchmark import FULL_SET, PHOTO_SET, QUICK_SET, run_accuracy_benchmark
 
-    bench = QUICK_SET if quick else FULL_SET
+    if quick and photos:
+        raise click.UsageError("--quick and --photos are different sets: choose one")
+    bench = QUICK_SET if quick else (PHOTO_SET if photos else FULL_SET)
     changes = {}
+    if photos:
+        from facadex.training.cmp import resolve_data_root
+
+        changes["photo_root"] = resolve_data_root(data)
     if width is not None:
         changes["width"] = width
     if must_hold_width is not None:

@@ -4,30 +4,18 @@
 from __future__ import annotations
 
 import json
-import os
 from pathlib import Path
 
 import click
 
 from facadex.errors import InputError
-
-
-def _data_root(data: str | None) -> str:
-    if data:
-        return data
-    env = os.environ.get("FACADEX_DATA")
-    if env:
-        return env
-    guess = Path.cwd().parent / "shared" / "data"
-    if guess.is_dir():
-        return str(guess)
-    raise InputError("where is the CMP data? pass --data or set FACADEX_DATA")
+from facadex.training.cmp import resolve_data_root
 
 
 @click.command("evaluate-detector")
 @click.option("--detector", "specs", multiple=True, default=("default", "classical"), show_default=True,
               help="Backend spec(s): default, onnx:PATH, classical, oracle. Repeat to compare.")
-@click.option("--split", default="val", show_default=True, type=click.Choice(["val", "train", "toy", "synthetic"]))
+@click.option("--split", default="val", show_default=True, type=click.Choice(["val", "train", "toy", "synthetic", "photo"]))
 @click.option("--data", default=None, help="CMP folder or data root (default: $FACADEX_DATA or ../shared/data).")
 @click.option("--limit", type=int, default=None, help="Only the first N images of the split.")
 @click.option("--threads", type=int, default=2, show_default=True, help="onnxruntime intra-op threads.")
@@ -38,7 +26,7 @@ def evaluate_detector(specs, split, data, limit, threads, json_out):
     from facadex.detect.registry import get_detector
     from facadex.fileio import atomic_write_text
 
-    root = None if split in ("toy", "synthetic") else _data_root(data)
+    root = None if split in ("toy", "synthetic") else resolve_data_root(data)
     rows = [evaluate(get_detector(s, threads=threads), split, root, limit) for s in specs]
     click.echo(format_table(rows))
     if json_out:
@@ -52,8 +40,11 @@ def evaluate_detector(specs, split, data, limit, threads, json_out):
 @click.option("--minutes", type=float, default=50.0, show_default=True, help="Wall-clock budget.")
 @click.option("--device", type=click.Choice(["cpu", "cuda"]), default="cpu", show_default=True)
 @click.option("--threads", type=int, default=2, show_default=True, help="torch threads.")
-def train_detector(out, data, epochs, minutes, device, threads):
-    """Train the window/door model on CMP, export ONNX and write the model card (needs torch)."""
+@click.option("--synthetic", type=int, default=16, show_default=True, metavar="N",
+              help="Synthetic streets rendered as extra rectified training façades (0: CMP only).")
+def train_detector(out, data, epochs, minutes, device, threads, synthetic):
+    """Train the window/door model on CMP (+ rectified synthetic façades), export ONNX and
+    write the model card (needs torch)."""
     try:
         import torch  # noqa: F401
     except ImportError as exc:
@@ -63,6 +54,6 @@ def train_detector(out, data, epochs, minutes, device, threads):
     from facadex.training.train import run
 
     logging.basicConfig(level=logging.INFO, format="%(asctime)s %(message)s")
-    path = run(out, _data_root(data), epochs, minutes, device, threads)
+    path = run(out, resolve_data_root(data), epochs, minutes, device, threads, synthetic=synthetic)
     click.echo(f"model: {path}")
     click.echo(f"card:  {Path(out) / 'MODEL_CARD.md'}")

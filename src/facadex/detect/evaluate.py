@@ -8,7 +8,10 @@ Markdown table. Splits:
   whole-opening truth, images at their own resolution with the assigned ``m_per_px``;
 * ``"toy"``: a handful of :func:`facadex.detect.toy.grid_facade` façades;
 * ``"synthetic"``: rendered street panoramas rectified onto their façades with the
-  renderer's truth (:mod:`facadex.detect.synthetic_split`; a few minutes of rendering).
+  renderer's truth (:mod:`facadex.detect.synthetic_split`; a few minutes of rendering);
+* ``"photo"``: the same streets with every façade dressed in a CMP **validation** photo
+  (whose boxes become the truth), so real façade photos reach the detector through the
+  panorama and the rectification, as in the pipeline (needs the data folder).
 
 Backends that expose ``predict_probabilities`` (the ONNX and classical ones) also get the
 raw mask IoU (argmax of the probabilities) next to the IoU of their final openings.
@@ -28,7 +31,7 @@ from facadex.detect.oracle import OracleDetector
 from facadex.detect.postprocess import probabilities_to_detections
 from facadex.errors import InputError
 
-SPLITS = ("val", "train", "toy", "synthetic")
+SPLITS = ("val", "train", "toy", "synthetic", "photo")
 
 
 def iter_split(split: str, data_root: str | Path | None = None, limit: int | None = None) -> Iterator:
@@ -42,10 +45,18 @@ def iter_split(split: str, data_root: str | Path | None = None, limit: int | Non
         for p in params[:limit]:
             yield "toy", grid_facade(**p)
         return
-    if split == "synthetic":
+    if split in ("synthetic", "photo"):
         from facadex.detect.synthetic_split import synthetic_facades
 
-        for i, item in enumerate(synthetic_facades(seeds=(1, 2, 3), cameras_per_scene=2)):
+        photos = None
+        if split == "photo":
+            if data_root is None:
+                raise InputError("the photo split needs the data folder (--data or $FACADEX_DATA)")
+            from facadex.synthetic.textures import cmp_photos
+
+            photos = cmp_photos(data_root, "val")
+        for i, item in enumerate(synthetic_facades(seeds=(1, 2, 3), cameras_per_scene=2,
+                                                   photos=photos, photo_fraction=1.0)):
             if limit is not None and i >= limit:
                 return
             yield item

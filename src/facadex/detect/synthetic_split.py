@@ -44,17 +44,30 @@ def _compact(ids: np.ndarray, classes: np.ndarray, valid: np.ndarray):
     return out, tuple(kinds)
 
 
-def synthetic_facades(seeds=(1, 2), n_buildings: int = 6, width: int = 4096, cameras_per_scene: int = 2,
+def synthetic_facades(seeds=(1, 2), n_buildings: int = 6, width=4096, cameras_per_scene: int = 2,
                       px_per_m: float = 20.0, max_angle_deg: float = 50.0, max_distance_m: float = 30.0,
-                      min_valid_fraction: float = 0.3):
-    """Yield ``(name, SyntheticFacade)`` pairs (see the module text)."""
+                      min_valid_fraction: float = 0.3, kind="mixed", photos=None, photo_fraction: float = 0.5):
+    """Yield ``(name, SyntheticFacade)`` pairs (see the module text).
+
+    ``width`` and ``kind`` are one value or a sequence cycled over the seeds (street kinds
+    of :func:`~facadex.synthetic.street.make_street`, panorama widths in pixels). With
+    ``photos`` (``(rgb, boxes, kinds)`` triples, e.g. from
+    :func:`facadex.synthetic.textures.load_cmp_facade`) about ``photo_fraction`` of each
+    street's façades wear a real photo (:func:`facadex.synthetic.scene.texture_with_photos`).
+    """
     from facadex.geometry.spherical import SphericalCamera
     from facadex.panorama.rectify import rectify_facade, rectify_labels
     from facadex.synthetic.render import render_panorama
+    from facadex.synthetic.scene import texture_with_photos
     from facadex.synthetic.street import make_street
 
-    for seed in seeds:
-        scene = make_street(seed, n_buildings=n_buildings, kind="mixed")
+    widths = [width] if np.isscalar(width) else list(width)
+    street_kinds = [kind] if isinstance(kind, str) else list(kind)
+    for k, seed in enumerate(seeds):
+        width = int(widths[k % len(widths)])
+        scene = make_street(seed, n_buildings=n_buildings, kind=street_kinds[k % len(street_kinds)])
+        if photos:
+            scene = texture_with_photos(scene, photos, seed, fraction=photo_fraction)
         spots = scene.cameras
         pick = np.linspace(0, len(spots) - 1, min(cameras_per_scene, len(spots))).round().astype(int)
         for si in sorted(set(pick.tolist())):
@@ -84,5 +97,6 @@ def synthetic_facades(seeds=(1, 2), n_buildings: int = 6, width: int = 4096, cam
                     continue
                 inst, kinds = _compact(ids, cls, valid)
                 cls3 = np.where(inst > 0, cls, 0).astype(np.uint8)
-                yield (f"{f.facade_id}@{si}",
-                       SyntheticFacade(f"{f.facade_id}@{si}", rect.image, valid, cls3, inst, kinds, rect.m_per_px))
+                name = f"{f.facade_id}@{si}" if len(widths) == 1 else f"{f.facade_id}@{si}w{width}"
+                yield (name,
+                       SyntheticFacade(name, rect.image, valid, cls3, inst, kinds, rect.m_per_px))

@@ -51,6 +51,7 @@ __all__ = [
     "EXACT",
     "FULL_SET",
     "QUICK_SET",
+    "PHOTO_SET",
     "REALISTIC",
     "BenchmarkInputs",
     "BenchmarkResult",
@@ -80,7 +81,10 @@ class StreetSpec:
 
     ``max_cameras`` keeps only the first cameras along the street (smaller, faster sets);
     ``occluder_density`` scales the trees, cars, poles and people (0: none);
-    ``attachments`` keeps the balconies and shop awnings (False: the same street without).
+    ``attachments`` keeps the balconies and shop awnings (False: the same street without);
+    ``photo_fraction`` dresses that share of the façades with openings in real façade
+    photos (:func:`facadex.synthetic.scene.texture_with_photos`, the photos' boxes become
+    the truth), which :meth:`make_scene` then needs.
     """
 
     kind: str
@@ -89,17 +93,26 @@ class StreetSpec:
     max_cameras: int | None = None
     occluder_density: float = 1.0
     attachments: bool = True
+    photo_fraction: float = 0.0
 
     @property
     def label(self) -> str:
         return (f"{self.kind}{self.seed}" + ("" if self.occluder_density == 1.0 else f"_occ{self.occluder_density:g}")
-                + ("" if self.attachments else "_noatt"))
+                + ("" if self.attachments else "_noatt")
+                + ("" if self.photo_fraction == 0 else f"_photo{self.photo_fraction:g}"))
 
-    def make_scene(self):
+    def make_scene(self, photos=None):
         from facadex.synthetic.street import make_street
 
         kw = {} if self.attachments else {"attachments": False}
         scene = make_street(self.seed, self.n_buildings, kind=self.kind, occluder_density=self.occluder_density, **kw)
+        if self.photo_fraction > 0:
+            from facadex.synthetic.scene import texture_with_photos
+
+            if not photos:
+                raise InputError(f"street {self.label} is dressed in façade photos: give the photos "
+                                 "(facadex benchmark accuracy --photos --data DATA)")
+            scene = texture_with_photos(scene, photos, self.seed, fraction=self.photo_fraction)
         if self.max_cameras is not None:
             if self.max_cameras < 1:
                 raise InputError(f"max_cameras must be >= 1; got {self.max_cameras}")
@@ -179,6 +192,9 @@ class BenchmarkSet:
         poses).
     render_kwargs : mapping
         For :func:`facadex.synthetic.render.render_panorama` (sensor noise, JPEG).
+    photo_root : str, optional
+        Data folder holding ``cmp/``: streets with a ``photo_fraction`` wear its
+        **validation** photos (never seen by the shipped model in training).
     """
 
     streets: tuple[StreetSpec, ...]
@@ -193,6 +209,7 @@ class BenchmarkSet:
     subset_angle_deg: float = 60.0
     must_hold_passes: tuple[MustHoldPass, ...] = ()
     render_kwargs: Mapping = field(default_factory=lambda: {"jpeg_quality": 90, "noise": 2.0})
+    photo_root: str | None = None
 
     def __post_init__(self):
         if not self.streets:
@@ -213,6 +230,14 @@ FULL_SET = BenchmarkSet(
                       MustHoldPass(4096, occluder_density=0.0, camera_models=("spherical",), attachments=False)),
 )
 QUICK_SET = BenchmarkSet(streets=(StreetSpec("mixed", 11, 6, max_cameras=3),))
+#: The full set's streets with every façade that has openings dressed in a CMP validation
+#: photo: real façades seen through the panorama and the rectification, the closest we
+#: have to the held-out "synthetic streets textured with real façade photos". Give it the
+#: data folder: ``replace(PHOTO_SET, photo_root=DATA)``.
+PHOTO_SET = BenchmarkSet(
+    streets=tuple(replace(s, photo_fraction=1.0) for s in FULL_SET.streets),
+    camera_models=("spherical",),
+)
 
 
 # ---------------------------------------------------------------------------------------
@@ -617,7 +642,15 @@ def run_accuracy_benchmark(out_dir, bench: BenchmarkSet = FULL_SET, *, workers: 
             detectors.append(spec)
         else:
             notes.append(f"detector {spec!r} skipped: {why}")
-    scenes = [(s, s.make_scene()) for s in bench.streets]
+    photos = None
+    if any(s.photo_fraction > 0 for s in bench.streets):
+        if not bench.photo_root:
+            raise InputError("this benchmark set dresses façades in CMP photos: set its photo_root "
+                             "(facadex benchmark accuracy --photos --data DATA)")
+        from facadex.synthetic.textures import cmp_photos
+
+        photos = cmp_photos(bench.photo_root, "val")
+    scenes = [(s, s.make_scene(photos)) for s in bench.streets]
 
     def run_one(street, scene, inputs, width, detector, camera, level):
         opts = ReconstructOptions(detector=detector, camera_model=camera, px_per_m=bench.px_per_m,
@@ -653,7 +686,7 @@ def run_accuracy_benchmark(out_dir, bench: BenchmarkSet = FULL_SET, *, workers: 
             continue
         for k, mh in enumerate(bench.must_hold_passes, start=1):
             st = replace(street, occluder_density=mh.occluder_density, attachments=mh.attachments)
-            sc = st.make_scene() if st != street else scene
+            sc = st.make_scene(photos) if st != street else scene
             inputs_mh = write_benchmark_inputs(sc, out_dir / "inputs" / f"{st.label}_w{mh.width}", width=mh.width,
                                                noise=(EXACT,), seed=street.seed, render_kwargs=bench.render_kwargs,
                                                progress=say)

@@ -12,7 +12,7 @@ every panorama (a requirement for cross-view tests). Colours are float32 RGB in 
   cladding, with plinth, cornice bands, streaks and dirt;
 * :class:`ImageTexture` and :func:`facade_texture_from_image`: texture a façade with a
   real photo (e.g. a CMP rectified façade) whose opening boxes become the truth;
-  :func:`load_cmp_facade` reads a CMP image with its boxes.
+  :func:`load_cmp_facade` reads a CMP image with its boxes, :func:`cmp_photos` a whole split.
 """
 
 from __future__ import annotations
@@ -478,6 +478,15 @@ def load_cmp_facade(jpg_path, *, crop_to_facade: bool = True) -> tuple[np.ndarra
             boxes = boxes[keep]
             kinds = [k for k, m in zip(kinds, keep) if m]
     return rgb, boxes, kinds
+
+
+def cmp_photos(data_root, split: str) -> list[tuple[np.ndarray, np.ndarray, list[str]]]:
+    """:func:`load_cmp_facade` of every image of a CMP split ("train" or "val",
+    :func:`facadex.training.cmp.read_split`), in the split's order."""
+    from facadex.training.cmp import cmp_dir, read_split
+
+    folder = cmp_dir(data_root)
+    return [load_cmp_facade(folder / f"{name}.jpg") for name in read_split(split, data_root)]
 
 
 def with_image(app: FacadeAppearance, texture: ImageTexture) -> FacadeAppearance:

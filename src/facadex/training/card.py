@@ -31,10 +31,24 @@ def _history_summary(folder: Path) -> str:
     return s
 
 
+def _trained_synthetic_streets(folder: Path) -> int:
+    """How many synthetic streets the run in ``folder`` trained on (from ``history.json``'s
+    sibling ``config.json``, which :func:`facadex.training.train.train` writes)."""
+    cfg = folder / "config.json"
+    if not cfg.exists():
+        return 0
+    return int(json.loads(cfg.read_text()).get("synthetic_streets", 0))
+
+
 def write_model_card(folder: Path, onnx_path: Path, data_root, command: str,
                      extra_rows: list[dict] | None = None, synthetic: bool = True,
-                     training_note: str | None = None) -> Path:
-    """Evaluate ``onnx_path`` and the classical baseline, write ``folder/MODEL_CARD.md``."""
+                     training_note: str | None = None, synthetic_streets: int | None = None) -> Path:
+    """Evaluate ``onnx_path`` and the classical baseline, write ``folder/MODEL_CARD.md``.
+
+    ``synthetic`` adds the rendered splits ("synthetic" and "photo", a few minutes);
+    ``synthetic_streets`` is how many synthetic streets the model trained on (default: read
+    from ``folder/config.json``).
+    """
     from facadex.detect.classical import ClassicalDetector
     from facadex.detect.evaluate import evaluate, format_table
     from facadex.detect.onnx_backend import OnnxDetector
@@ -45,6 +59,20 @@ def write_model_card(folder: Path, onnx_path: Path, data_root, command: str,
     rows += [evaluate(model, "toy"), evaluate(ClassicalDetector(), "toy")]
     if synthetic:
         rows += [evaluate(model, "synthetic"), evaluate(ClassicalDetector(), "synthetic")]
+        rows += [evaluate(model, "photo", data_root), evaluate(ClassicalDetector(), "photo", data_root)]
+    n_streets = _trained_synthetic_streets(folder) if synthetic_streets is None else synthetic_streets
+    if n_streets:
+        synthetic_text = (
+            f"Synthetic façades (`facadex.training.synthetic_data`): {n_streets} procedural streets "
+            "(seeds from 1000; the evaluation streets use seeds 1–3), about half of whose façades wear a "
+            "CMP **training** photo, rendered as panoramas at 2048, 4096 or 8192 px from three cameras "
+            "each and rectified at 20 px/m with the pipeline's own rectification; what a panorama "
+            "cannot show (out of view, behind trees, cars, poles) is ignored by the loss. They join "
+            "the CMP images in every epoch.")
+        seen = "the synthetic rows use other streets than training; the photo split uses CMP validation photos"
+    else:
+        synthetic_text = "No synthetic façades in training (`--synthetic 0`)."
+        seen = "the model never saw synthetic data"
     rows += extra_rows or []
     (folder / "scores.json").write_text(json.dumps(rows, indent=1))
     size_mb = Path(onnx_path).stat().st_size / 1e6
@@ -78,6 +106,8 @@ Citation: {CITATION}
 Split: a fixed validation list of 50 images (15 %, seeded choice, `seed=13`) committed as
 `facadex/training/cmp_val_split.txt`; the other 281 images train.
 
+{synthetic_text}
+
 Target — **whole openings**: CMP's label maps paint blinds and shutters (label 8) over the
 window (label 3), which cuts openings into pieces, while an energy modeller needs the
 whole opening. The xml object boxes (whose `<x>` tags hold the *row* fractions and `<y>`
@@ -110,10 +140,10 @@ Command:
 ## Scores
 CMP validation split (50 images, each at its own resolution with the assigned scale;
 openings are what the detector returns, rasterised; instances matched at mask IoU ≥ 0.5,
-VOC rule), the drawn toy façades (`facadex.detect.toy`) and rendered synthetic street
-façades rectified from panoramas with the renderer's truth (`facadex.detect.synthetic_split`;
-the model never saw synthetic data). "mask win IoU" is the raw argmax mask before
-post-processing. The classical backend is the baseline.
+VOC rule), the drawn toy façades (`facadex.detect.toy`), rendered synthetic street
+façades rectified from panoramas with the renderer's truth (`facadex.detect.synthetic_split`)
+and the same streets dressed in CMP validation photos ("photo"; {seen}). "mask win IoU" is
+the raw argmax mask before post-processing. The classical backend is the baseline.
 
 {format_table(rows)}
 
@@ -128,12 +158,13 @@ dark doorways are confused. What would close it: a longer training run (this one
 falling), rectified synthetic façades (`facadex.synthetic`) as extra training data for
 modern glazing, and a finer training resolution (0.04 m/px) for the piers between lights.
 
-Reproduce: `facadex evaluate-detector --detector default --detector classical --split val`.
+Reproduce: `facadex evaluate-detector --detector default --detector classical --split val` (and
+`--split toy`, `--split synthetic`, `--split photo`).
 
 ## Limits
-* Trained on CMP only (mostly European, frontal, rectified photographs, many of them
-  ornate); rectified panorama façades are blurrier, have masked areas and are seen
-  obliquely, which the augmentation only approximates.
+* Its only real photographs are CMP's (mostly European, frontal, many of them ornate);
+  rectified panorama façades are blurrier, have masked areas and are seen obliquely,
+  which the augmentation and the rendered synthetic façades only approximate.
 * The scale is assigned from annotation statistics, so the model expects windows of
   roughly 1–2.5 m height at 0.05 m/px; far smaller or larger openings are out of range.
 * Ground-floor shop fronts are labelled window or door inconsistently in CMP; door scores

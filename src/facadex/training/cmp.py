@@ -99,6 +99,23 @@ class CmpSample:
     m_per_px: float
 
 
+def resolve_data_root(data: str | Path | None = None) -> str:
+    """The data folder that holds ``cmp/``: ``data`` if given, else ``$FACADEX_DATA``, else
+    ``../shared/data`` beside the working directory or beside this source checkout."""
+    import os
+
+    if data:
+        return str(data)
+    env = os.environ.get("FACADEX_DATA")
+    if env:
+        return env
+    for guess in (Path.cwd().parent / "shared" / "data",
+                  Path(__file__).resolve().parents[3].parent / "shared" / "data"):
+        if guess.is_dir():
+            return str(guess)
+    raise InputError("where is the data folder (the one holding cmp/)? pass --data or set FACADEX_DATA")
+
+
 def cmp_dir(data_root: str | Path) -> Path:
     """The folder with ``cmp_b*.jpg`` under a data root (``…/data`` or ``…/cmp/base``)."""
     root = Path(data_root)

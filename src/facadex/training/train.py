@@ -25,7 +25,7 @@ import numpy as np
 
 from facadex.errors import InputError
 from facadex.training.augment import IGNORE, AugmentConfig, random_crop
-from facadex.training.cmp import TRAIN_M_PER_PX, load_sample, read_split, resample
+from facadex.training.cmp import TRAIN_M_PER_PX, load_sample, read_split, resample, resolve_data_root
 
 log = logging.getLogger(__name__)
 
@@ -49,6 +49,9 @@ class TrainConfig:
     device: str = "cpu"
     seed: int = 0
     resume: str | None = None
+    #: Procedural streets rendered and rectified as extra training façades
+    #: (:mod:`facadex.training.synthetic_data`); 0 trains on CMP alone.
+    synthetic_streets: int = 16
 
 
 def _cache(names, data_root, m_per_px):
@@ -140,7 +143,15 @@ def train(cfg: TrainConfig) -> Path:
     train_set = _cache(train_names, cfg.data_root, CACHE_M_PER_PX)
     val_set = _cache(val_names, cfg.data_root, TRAIN_M_PER_PX)
     log.info("cached %d train / %d val images in %.0f s", len(train_set), len(val_set), time.time() - t0)
+    if cfg.synthetic_streets > 0:
+        from facadex.training.synthetic_data import load_or_build
 
+        synthetic = load_or_build(out / "synthetic_train.npz", cfg.synthetic_streets, cfg.data_root)
+        log.info("%d rectified synthetic façades from %d streets join the training set",
+                 len(synthetic), cfg.synthetic_streets)
+        train_set = train_set + synthetic
+
+    (out / "config.json").write_text(json.dumps(asdict(cfg), indent=1))
     model = FacadeNet().to(device)
     if cfg.resume:
         state = torch.load(cfg.resume, map_location="cpu", weights_only=False)
@@ -214,7 +225,8 @@ def export_onnx(checkpoint: str | Path, onnx_path: str | Path, opset: int = 17) 
     proto = onnx.load(str(onnx_path))
     for k, v in (("facadex.m_per_px", str(TRAIN_M_PER_PX)), ("facadex.classes", "background,window,door"),
                  ("facadex.normalise", "rgb/255, mean 0.485,0.456,0.406, std 0.229,0.224,0.225"),
-                 ("facadex.data", "CMP Facade Database base (Tylecek & Sara, GCPR 2013), research use")):
+                 ("facadex.data", "CMP Facade Database base (Tylecek & Sara, GCPR 2013), research use; "
+                                  "facadex synthetic streets")):
         entry = proto.metadata_props.add()
         entry.key, entry.value = k, v
     onnx.save(proto, str(onnx_path))
@@ -233,6 +245,9 @@ def main(argv=None) -> int:
     p.add_argument("--threads", type=int, default=2)
     p.add_argument("--resume", default=None, help="start from this checkpoint's weights (.pt)")
     p.add_argument("--lr", type=float, default=TrainConfig.lr)
+    p.add_argument("--synthetic", type=int, default=TrainConfig.synthetic_streets, metavar="N",
+                   help="render N synthetic streets as extra rectified training façades (0: CMP only; "
+                        "cached in OUT/synthetic_train.npz)")
     p.add_argument("--no-card", action="store_true", help="skip the evaluation + model card")
     p.add_argument("--export-only", default=None, metavar="CKPT",
                    help="only export CKPT to OUT/facade_openings.onnx (and write the card)")
@@ -243,29 +258,22 @@ def main(argv=None) -> int:
         if not a.no_card:
             from facadex.training.card import write_model_card
 
-            write_model_card(Path(a.out), onnx_path, a.data or default_data_root(),
+            write_model_card(Path(a.out), onnx_path, resolve_data_root(a.data),
                              command=f"python -m facadex.training.train --out {a.out} --export-only {a.export_only}")
         return 0
     run(a.out, a.data, a.epochs, a.minutes, a.device, a.threads, card=not a.no_card,
-        resume=a.resume, lr=a.lr)
+        resume=a.resume, lr=a.lr, synthetic=a.synthetic)
     return 0
 
 
-def default_data_root() -> str:
-    import os
-
-    env = os.environ.get("FACADEX_DATA")
-    if env:
-        return env
-    return str(Path(__file__).resolve().parents[3].parent / "shared" / "data")
-
-
 def run(out, data=None, epochs=TrainConfig.epochs, minutes=TrainConfig.time_limit_min,
-        device="cpu", threads=2, card=True, resume=None, lr=TrainConfig.lr) -> Path:
+        device="cpu", threads=2, card=True, resume=None, lr=TrainConfig.lr,
+        synthetic=TrainConfig.synthetic_streets) -> Path:
     """Train, export ``DIR/facade_openings.onnx`` and (optionally) write ``DIR/MODEL_CARD.md``."""
-    data = data or default_data_root()
+    data = resolve_data_root(data)
     cfg = TrainConfig(out=str(out), data_root=str(data), epochs=epochs, time_limit_min=minutes,
-                      device=device, threads=threads, resume=resume, lr=lr)
+                      device=device, threads=threads, resume=resume, lr=lr,
+                      synthetic_streets=synthetic)
     best = train(cfg)
     onnx_path = export_onnx(best, Path(out) / "facade_openings.onnx")
     if card:
@@ -277,10 +285,10 @@ def run(out, data=None, epochs=TrainConfig.epochs, minutes=TrainConfig.time_limi
 
 def _command(cfg: TrainConfig) -> str:
     cmd = (f"facadex train-detector --out {cfg.out} --epochs {cfg.epochs} "
-           f"--minutes {cfg.time_limit_min:g} --device {cfg.device}")
+           f"--minutes {cfg.time_limit_min:g} --device {cfg.device} --synthetic {cfg.synthetic_streets}")
     if cfg.resume:
         cmd = f"python -m facadex.training.train --out {cfg.out} --resume {cfg.resume} --lr {cfg.lr:g} " \
-              f"--epochs {cfg.epochs} --minutes {cfg.time_limit_min:g}"
+              f"--epochs {cfg.epochs} --minutes {cfg.time_limit_min:g} --synthetic {cfg.synthetic_streets}"
     return cmd
 
 

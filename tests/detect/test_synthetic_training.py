@@ -1,0 +1,63 @@
+"""Rectified synthetic façades as training data: labels, ignore areas, photos, cache."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from facadex.training.augment import IGNORE
+
+
+@pytest.fixture(scope="module")
+def one_street(shared_data, tmp_path_factory):
+    from facadex.training.synthetic_data import load_or_build
+
+    cache = tmp_path_factory.mktemp("syn") / "synthetic_train.npz"
+    samples = load_or_build(cache, 1, shared_data, cameras_per_street=1)
+    return cache, samples
+
+
+def test_samples_are_training_tuples_with_truth_and_ignore(one_street):
+    _, samples = one_street
+    assert 2 <= len(samples) <= 20
+    n_window = n_ignore = 0
+    for image, labels, m_per_px, weight in samples:
+        assert image.dtype == np.uint8 and image.shape == labels.shape + (3,)
+        assert set(np.unique(labels).tolist()) <= {0, 1, 2, IGNORE}
+        assert m_per_px == pytest.approx(0.05) and weight == 1.0
+        n_window += int((labels == 1).sum())
+        n_ignore += int((labels == IGNORE).sum())
+        # a window is a plausible share of a façade, not all of it
+        visible = labels != IGNORE
+        assert (labels[visible] == 0).mean() > 0.3
+    assert n_window > 1000 and n_ignore > 0
+
+
+def test_photo_facades_come_from_the_training_split_only(shared_data):
+    from facadex.training.cmp import read_split
+    from facadex.training.synthetic_data import cmp_training_photos
+
+    photos = cmp_training_photos(shared_data)
+    assert len(photos) == len(read_split("train", shared_data)) > len(read_split("val", shared_data))
+    rgb, boxes, kinds = photos[0]
+    assert boxes.shape[1] == 4 and len(kinds) == len(boxes) > 0
+
+
+def test_cache_round_trip(one_street, shared_data):
+    from facadex.training.synthetic_data import load_or_build
+
+    cache, samples = one_street
+    again = load_or_build(cache, 1, shared_data)  # read back, nothing rendered
+    assert len(again) == len(samples)
+    for (a_img, a_lab, a_m, _), (b_img, b_lab, b_m, _) in zip(samples, again):
+        np.testing.assert_array_equal(a_img, b_img)
+        np.testing.assert_array_equal(a_lab, b_lab)
+        assert a_m == b_m
+
+
+def test_zero_streets_is_refused(shared_data):
+    from facadex.errors import InputError
+    from facadex.training.synthetic_data import build_synthetic_training_set
+
+    with pytest.raises(InputError, match="n_streets"):
+        build_synthetic_training_set(0, shared_data)
