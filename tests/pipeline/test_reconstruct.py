@@ -153,6 +153,36 @@ def test_pose_refinement_in_a_pool_equals_serial(street):
         assert np.linalg.norm(a.position - p.position) < 0.1
 
 
+def test_a_pose_fit_that_crashes_keeps_the_published_pose(street, monkeypatch):
+    import facadex.reconstruct.pose as pose
+    from facadex.citymodel.facades import extract_facades
+    from facadex.citymodel.mesh import building_triangles
+    from facadex.citymodel.reader import load_city_model
+    from facadex.geometry.raycast import RayCaster
+    from facadex.panorama.metadata import read_panorama_table
+    from facadex.panorama.placement import place_panoramas
+    from facadex.pipeline.job import refine_poses
+    from facadex.reconstruct.views import select_views
+
+    def broken(*args, **kwargs):
+        raise RuntimeError("boom")
+
+    monkeypatch.setattr(pose, "refine_pose", broken)
+    _, inputs = street
+    model = load_city_model(inputs.city_model)
+    facades = extract_facades(model)
+    mesh = building_triangles(model)
+    caster = RayCaster.from_building_mesh(mesh)
+    placed = place_panoramas(list(read_panorama_table(inputs.panoramas).records), crs=model.crs,
+                             origin=model.origin, facades=facades)
+    selection = select_views(facades, placed, caster, widths=1536, building_ids=mesh.building_ids)
+    notes = []
+    out = refine_poses(placed, selection, facades, caster, ORACLE, notes, workers=1)
+    assert [p.position.tolist() for p in out] == [p.position.tolist() for p in placed]
+    assert any("not refined: RuntimeError: boom" in n for n in notes)
+    assert notes[-1].startswith("pose refined for 0 of")
+
+
 def test_changed_options_are_refused_before_any_work(street, run):
     from facadex.pipeline.store import ManifestMismatchError
 

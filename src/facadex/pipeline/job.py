@@ -232,7 +232,7 @@ def refine_poses(placed, selection, facades, caster, options, notes, *, workers:
                 i, p, _ = done.item
                 results[i] = (None, f"pose of {p.image_id} not refined: {done.error}") if done.error else done.value
     else:
-        results = [_refine_one(p, near, caster) for _, p, near in tasks]
+        results = [_refine_or_note(p, near, caster) for _, p, near in tasks]
     out = list(placed)
     n_ok = 0
     for (k, _, _), (new, note) in zip(tasks, results):
@@ -263,6 +263,15 @@ def _refine_one(p, near, caster):
     return replace(p, position=np.asarray(r.position, float), heading_grid_deg=float(r.heading_grid_deg)), None
 
 
+def _refine_or_note(p, near, caster):
+    """:func:`_refine_one`, with an unexpected error kept as a note (the published pose
+    stays), as the process pool reports it: pose refinement never costs the run."""
+    try:
+        return _refine_one(p, near, caster)
+    except Exception as exc:  # noqa: BLE001 - an optional correction; the note says what failed
+        return None, f"pose of {p.image_id} not refined: {type(exc).__name__}: {exc}"
+
+
 class _PoseFitter:
     """Picklable pose fit for a worker process: ships the triangles, builds its ray caster once."""
 
@@ -279,7 +288,7 @@ class _PoseFitter:
         _, p, near = task
         if self._caster is None:
             self._caster = RayCaster(self.triangles, self.ids)
-        return _refine_one(p, near, self._caster)
+        return _refine_or_note(p, near, self._caster)
 
 
 def save_job(job: PreparedJob, path: Path) -> Path:
