@@ -42,12 +42,14 @@ def _trained_synthetic_streets(folder: Path) -> int:
 
 def write_model_card(folder: Path, onnx_path: Path, data_root, command: str,
                      extra_rows: list[dict] | None = None, synthetic: bool = True,
-                     training_note: str | None = None, synthetic_streets: int | None = None) -> Path:
+                     training_note: str | None = None, synthetic_streets: int | None = None,
+                     findings: str | None = None) -> Path:
     """Evaluate ``onnx_path`` and the classical baseline, write ``folder/MODEL_CARD.md``.
 
     ``synthetic`` adds the rendered splits ("synthetic" and "photo", a few minutes);
     ``synthetic_streets`` is how many synthetic streets the model trained on (default: read
-    from ``folder/config.json``).
+    from ``folder/config.json``); ``findings`` is a paragraph on what the scores show (what
+    fails, what would fix it), printed under the verdict.
     """
     from facadex.detect.classical import ClassicalDetector
     from facadex.detect.evaluate import evaluate, format_table
@@ -149,14 +151,7 @@ the raw argmax mask before post-processing. The classical backend is the baselin
 
 Result: {verdict}.
 
-Where the instance F1 falls short of 0.80: precision and recall both sit near 0.7. One
-glass high-rise (`cmp_b0045`, 311 of the split's window instances: ribbon windows between
-piers) alone costs about 0.1 F1, the model breaking its glass into fragments; elsewhere
-windows grouped by narrow piers are merged (CMP annotates each light) and shop fronts and
-dark doorways are confused. What would close it: a longer training run (this one had
-≈ 100 epochs of 256 px crops on a CPU shared with other jobs; the validation loss was still
-falling), rectified synthetic façades (`facadex.synthetic`) as extra training data for
-modern glazing, and a finer training resolution (0.04 m/px) for the piers between lights.
+{findings or ''}
 
 Reproduce: `facadex evaluate-detector --detector default --detector classical --split val` (and
 `--split toy`, `--split synthetic`, `--split photo`).
