@@ -47,7 +47,7 @@ def test_cache_round_trip(one_street, shared_data):
     from facadex.training.synthetic_data import load_or_build
 
     cache, samples = one_street
-    again = load_or_build(cache, 1, shared_data)  # read back, nothing rendered
+    again = load_or_build(cache, 1, shared_data, cameras_per_street=1)  # read back, nothing rendered
     assert len(again) == len(samples)
     for (a_img, a_lab, a_m, _), (b_img, b_lab, b_m, _) in zip(samples, again):
         np.testing.assert_array_equal(a_img, b_img)
@@ -61,3 +61,26 @@ def test_zero_streets_is_refused(shared_data):
 
     with pytest.raises(InputError, match="n_streets"):
         build_synthetic_training_set(0, shared_data)
+
+
+def test_cache_made_with_other_parameters_is_rendered_again(one_street, shared_data, tmp_path, monkeypatch):
+    import shutil
+
+    import facadex.training.synthetic_data as sd
+
+    cache, samples = one_street
+    copy = tmp_path / "copy.npz"
+    shutil.copy(cache, copy)
+    calls = []
+
+    def fake_build(n, root, **kw):
+        calls.append((n, kw))
+        return samples[:1]
+
+    monkeypatch.setattr(sd, "build_synthetic_training_set", fake_build)
+    assert len(sd.load_or_build(copy, 1, shared_data, cameras_per_street=1)) == len(samples)
+    assert calls == []
+    assert len(sd.load_or_build(copy, 1, shared_data, cameras_per_street=2)) == 1
+    assert calls == [(1, {"cameras_per_street": 2})]
+    assert len(sd.load_or_build(copy, 1, shared_data, cameras_per_street=2)) == 1  # saved, not rebuilt
+    assert len(calls) == 1

@@ -71,19 +71,28 @@ def build_synthetic_training_set(n_streets: int, data_root: str | Path, *, first
 
 
 def load_or_build(cache_path: str | Path, n_streets: int, data_root: str | Path, **kwargs) -> list:
-    """The set cached at ``cache_path`` if it was made for ``n_streets``, else built and saved."""
+    """The set cached at ``cache_path`` if it was made with the same parameters, else built and saved.
+
+    The cache remembers ``n_streets``, the keyword arguments of
+    :func:`build_synthetic_training_set` and the street kinds and widths; any difference
+    renders the set again.
+    """
+    import io
+    import json
+
     from facadex.fileio import atomic_write_bytes
 
     cache_path = Path(cache_path)
+    key = json.dumps({"n_streets": int(n_streets), "kinds": KINDS, "widths": WIDTHS,
+                      **{k: kwargs[k] for k in sorted(kwargs)}}, sort_keys=True)
     if cache_path.exists():
         with np.load(cache_path, allow_pickle=False) as z:
-            if int(z["n_streets"]) == n_streets:
+            if "key" in z.files and str(z["key"]) == key:
                 k = int(z["count"])
                 return [(z[f"image{i}"], z[f"labels{i}"], float(z["m_per_px"][i]), 1.0) for i in range(k)]
+        log.info("synthetic cache %s was made with other parameters: rendering again", cache_path)
     samples = build_synthetic_training_set(n_streets, data_root, **kwargs)
-    import io
-
-    arrays = {"n_streets": np.int64(n_streets), "count": np.int64(len(samples)),
+    arrays = {"key": np.array(key), "count": np.int64(len(samples)),
               "m_per_px": np.array([s[2] for s in samples], np.float64)}
     for i, (img, lab, _, _) in enumerate(samples):
         arrays[f"image{i}"], arrays[f"labels{i}"] = img, lab
