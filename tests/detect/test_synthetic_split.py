@@ -29,3 +29,13 @@ def test_photo_split_needs_the_data_folder():
 
     with pytest.raises(InputError, match="data folder"):
         next(iter_split("photo", None))
+
+
+def test_street_plan_gives_every_kind_every_width():
+    from facadex.detect.synthetic_split import street_plan
+    from facadex.training.synthetic_data import KINDS, WIDTHS
+
+    plan = street_plan(range(1000, 1009), KINDS, WIDTHS)
+    assert [p[0] for p in plan] == list(range(1000, 1009))
+    assert {(k, w) for _, k, w in plan} == {(k, w) for k in KINDS for w in WIDTHS}
+    assert street_plan([5, 6], "mixed", 2048) == [(5, "mixed", 2048), (6, "mixed", 2048)]

@@ -84,3 +84,15 @@ def test_cache_made_with_other_parameters_is_rendered_again(one_street, shared_d
     assert calls == [(1, {"cameras_per_street": 2})]
     assert len(sd.load_or_build(copy, 1, shared_data, cameras_per_street=2)) == 1  # saved, not rebuilt
     assert len(calls) == 1
+
+
+def test_card_reads_the_synthetic_streets_or_says_it_does_not_know(tmp_path):
+    import json
+
+    from facadex.training.card import _trained_synthetic_streets
+
+    assert _trained_synthetic_streets(tmp_path) is None
+    (tmp_path / "config.json").write_text(json.dumps({"synthetic_streets": 16}))
+    assert _trained_synthetic_streets(tmp_path) == 16
+    (tmp_path / "config.json").write_text(json.dumps({"epochs": 3}))
+    assert _trained_synthetic_streets(tmp_path) == 0

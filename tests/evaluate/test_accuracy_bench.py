@@ -156,6 +156,10 @@ def test_cli_accuracy_help_names_its_options():
         assert opt in out
     both = CliRunner().invoke(cli, ["benchmark", "accuracy", "--quick", "--photos"])
     assert both.exit_code == 2 and "choose one" in both.output
+    for args, why in ((["--data", "/tmp"], "goes with --photos"),
+                      (["--photos", "--must-hold-width", "4096"], "no Must-hold renderings")):
+        res = CliRunner().invoke(cli, ["benchmark", "accuracy", *args])
+        assert res.exit_code == 2 and why in res.output, res.output
 
 
 def test_photo_streets_wear_validation_photos_whose_boxes_are_the_truth(shared_data):

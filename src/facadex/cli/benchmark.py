@@ -36,6 +36,10 @@ def accuracy(quick, out_dir, width, must_hold_width, detectors, photos, data, wo
 
     if quick and photos:
         raise click.UsageError("--quick and --photos are different sets: choose one")
+    if data and not photos:
+        raise click.UsageError("--data is the folder of the CMP photos: it goes with --photos")
+    if photos and must_hold_width is not None:
+        raise click.UsageError("the --photos set has no Must-hold renderings: drop --must-hold-width")
     bench = QUICK_SET if quick else (PHOTO_SET if photos else FULL_SET)
     changes = {}
     if photos:

@@ -44,13 +44,28 @@ def _compact(ids: np.ndarray, classes: np.ndarray, valid: np.ndarray):
     return out, tuple(kinds)
 
 
+def street_plan(seeds, kind="mixed", width=4096) -> list[tuple[int, str, int]]:
+    """``(seed, kind, width)`` per street: kinds cycle over the seeds, widths over rounds of
+    kinds, so every kind meets every width.
+
+    >>> street_plan(range(6), ("canal", "modern", "mixed"), (2048, 4096))[:4]
+    [(0, 'canal', 2048), (1, 'modern', 2048), (2, 'mixed', 2048), (3, 'canal', 4096)]
+    """
+    widths = [width] if np.isscalar(width) else list(width)
+    kinds = [kind] if isinstance(kind, str) else list(kind)
+    return [(int(seed), kinds[k % len(kinds)], int(widths[(k // len(kinds)) % len(widths)]))
+            for k, seed in enumerate(seeds)]
+
+
 def synthetic_facades(seeds=(1, 2), n_buildings: int = 6, width=4096, cameras_per_scene: int = 2,
                       px_per_m: float = 20.0, max_angle_deg: float = 50.0, max_distance_m: float = 30.0,
                       min_valid_fraction: float = 0.3, kind="mixed", photos=None, photo_fraction: float = 0.5):
     """Yield ``(name, SyntheticFacade)`` pairs (see the module text).
 
-    ``width`` and ``kind`` are one value or a sequence cycled over the seeds (street kinds
-    of :func:`~facadex.synthetic.street.make_street`, panorama widths in pixels). With
+    ``width`` and ``kind`` are one value or a sequence (panorama widths in pixels, street
+    kinds of :func:`~facadex.synthetic.street.make_street`): the kinds cycle over the seeds
+    and the widths over rounds of kinds, so every kind meets every width (seed ``k`` gets
+    ``kind[k % K]`` and ``width[(k // K) % W]``, :func:`street_plan`). With
     ``photos`` (``(rgb, boxes, kinds)`` triples, e.g. from
     :func:`facadex.synthetic.textures.load_cmp_facade`) about ``photo_fraction`` of each
     street's façades wear a real photo (:func:`facadex.synthetic.scene.texture_with_photos`).
@@ -62,10 +77,8 @@ def synthetic_facades(seeds=(1, 2), n_buildings: int = 6, width=4096, cameras_pe
     from facadex.synthetic.street import make_street
 
     widths = [width] if np.isscalar(width) else list(width)
-    street_kinds = [kind] if isinstance(kind, str) else list(kind)
-    for k, seed in enumerate(seeds):
-        width = int(widths[k % len(widths)])
-        scene = make_street(seed, n_buildings=n_buildings, kind=street_kinds[k % len(street_kinds)])
+    for seed, street_kind, width in street_plan(seeds, kind, width):
+        scene = make_street(seed, n_buildings=n_buildings, kind=street_kind)
         if photos:
             scene = texture_with_photos(scene, photos, seed, fraction=photo_fraction)
         spots = scene.cameras

@@ -230,7 +230,8 @@ def refine_poses(placed, selection, facades, caster, options, notes, *, workers:
         with ProcessPoolBackend(workers) as pool:
             for done in pool.map_unordered(fit, [(i, p, near) for i, (_, p, near) in enumerate(tasks)]):
                 i, p, _ = done.item
-                results[i] = (None, f"pose of {p.image_id} not refined: {done.error}") if done.error else done.value
+                results[i] = ((None, f"pose of {p.image_id} not refined: {type(done.error).__name__}: {done.error}")
+                              if done.error else done.value)
     else:
         results = [_refine_or_note(p, near, caster) for _, p, near in tasks]
     out = list(placed)

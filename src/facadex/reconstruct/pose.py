@@ -300,7 +300,8 @@ def refine_pose(
         Pixels that show the scene (:func:`facadex.panorama.validity.usable_mask`), at any
         resolution with ``w == 2 h``; points on unusable pixels are left out.
     max_shift_m, max_heading_deg, max_height_m : float
-        Bounds of the horizontal shift, heading change and height change.
+        Bounds of the shift along x and along y (each), the heading change and the height
+        change.
     work_width : int
         Width of the finest search level (even).
     step_m : float
@@ -325,7 +326,8 @@ def refine_pose(
     n_starts : int
         Starts of the coarsest level (1–11: the given pose, heading ±1.5°, x ±1 m, y ±1 m,
         then four diagonal combinations); each distinct result is refined at the finer
-        levels and the one with the lowest finest-level cost is kept.
+        levels and the one with the lowest finest-level cost **inside the bounds** is kept
+        (one pinned at a bound wins only when no other is left, and is then rejected).
 
     Returns
     -------
@@ -458,7 +460,8 @@ def refine_pose(
     if not basins:
         return rejected("too few contrasting edges at the coarsest level", zero, cost_before)
     def at_bounds(q):
-        return bool(np.hypot(q[0], q[1]) > max_shift_m * 0.98 or abs(q[2]) > max_height_m * 0.98
+        # the same box as the optimiser's bounds (per axis), not a disc inside it
+        return bool(max(abs(q[0]), abs(q[1])) > max_shift_m * 0.98 or abs(q[2]) > max_height_m * 0.98
                     or abs(q[3]) > max_heading_deg * 0.98)
 
     # each distinct coarse result is refined; the finest-level cost picks the winner among

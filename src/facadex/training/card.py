@@ -31,12 +31,12 @@ def _history_summary(folder: Path) -> str:
     return s
 
 
-def _trained_synthetic_streets(folder: Path) -> int:
-    """How many synthetic streets the run in ``folder`` trained on (from ``history.json``'s
-    sibling ``config.json``, which :func:`facadex.training.train.train` writes)."""
+def _trained_synthetic_streets(folder: Path) -> int | None:
+    """How many synthetic streets the run in ``folder`` trained on (from the ``config.json``
+    that :func:`facadex.training.train.train` writes); None when it is not recorded."""
     cfg = folder / "config.json"
     if not cfg.exists():
-        return 0
+        return None
     return int(json.loads(cfg.read_text()).get("synthetic_streets", 0))
 
 
@@ -72,9 +72,13 @@ def write_model_card(folder: Path, onnx_path: Path, data_root, command: str,
             "cannot show (out of view, behind trees, cars, poles) is ignored by the loss. They join "
             "the CMP images in every epoch.")
         seen = "the synthetic rows use other streets than training; the photo split uses CMP validation photos"
-    else:
+    elif n_streets == 0:
         synthetic_text = "No synthetic façades in training (`--synthetic 0`)."
         seen = "the model never saw synthetic data"
+    else:
+        synthetic_text = ("Whether synthetic façades were in the training data is not recorded "
+                          "(no `config.json` beside the model, and none in its checkpoint).")
+        seen = "the model's training data beyond CMP is not recorded"
     rows += extra_rows or []
     (folder / "scores.json").write_text(json.dumps(rows, indent=1))
     size_mb = Path(onnx_path).stat().st_size / 1e6

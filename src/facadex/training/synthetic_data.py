@@ -22,6 +22,7 @@ Seeds start at :data:`FIRST_TRAIN_SEED`, far from the evaluation streets (seeds 
 
 from __future__ import annotations
 
+import inspect
 import logging
 import time
 from pathlib import Path
@@ -32,6 +33,8 @@ from facadex.errors import InputError
 
 log = logging.getLogger(__name__)
 
+#: Bumped whenever the rendering or the photo choice changes what a cached set holds.
+CACHE_VERSION = 2
 #: First street seed used for training; evaluation streets use small seeds.
 FIRST_TRAIN_SEED = 1000
 #: Street kinds and panorama widths cycled over the seeds (the widths span a demo's
@@ -70,21 +73,30 @@ def build_synthetic_training_set(n_streets: int, data_root: str | Path, *, first
     return out
 
 
+# the cache key is made from the real signature (defaults included), whatever is patched in
+_BUILD_SIGNATURE = inspect.signature(build_synthetic_training_set)
+
+
 def load_or_build(cache_path: str | Path, n_streets: int, data_root: str | Path, **kwargs) -> list:
     """The set cached at ``cache_path`` if it was made with the same parameters, else built and saved.
 
-    The cache remembers ``n_streets``, the keyword arguments of
-    :func:`build_synthetic_training_set` and the street kinds and widths; any difference
-    renders the set again.
+    The cache remembers every argument of :func:`build_synthetic_training_set` (defaults
+    filled in), the street kinds and widths, :data:`CACHE_VERSION` and the CMP training
+    split's names (a photo that has moved to the validation split must not stay in the
+    training data); any difference renders the set again.
     """
     import io
     import json
 
     from facadex.fileio import atomic_write_bytes
+    from facadex.training.cmp import read_split
 
     cache_path = Path(cache_path)
-    key = json.dumps({"n_streets": int(n_streets), "kinds": KINDS, "widths": WIDTHS,
-                      **{k: kwargs[k] for k in sorted(kwargs)}}, sort_keys=True)
+    bound = _BUILD_SIGNATURE.bind(n_streets, data_root, **kwargs)
+    bound.apply_defaults()
+    args = {k: v for k, v in bound.arguments.items() if k != "data_root"}
+    key = json.dumps({"version": CACHE_VERSION, "kinds": KINDS, "widths": WIDTHS, **args,
+                      "train_photos": sorted(read_split("train", data_root))}, sort_keys=True)
     if cache_path.exists():
         with np.load(cache_path, allow_pickle=False) as z:
             if "key" in z.files and str(z["key"]) == key:

@@ -192,7 +192,8 @@ def train(cfg: TrainConfig) -> Path:
             rec.update(validate(model, val_set, device))
             if rec["window_iou"] > best:
                 best = rec["window_iou"]
-                torch.save({"model": model.state_dict(), "epoch": epoch + 1, "val": rec}, out / "best.pt")
+                torch.save({"model": model.state_dict(), "epoch": epoch + 1, "val": rec, "config": asdict(cfg)},
+                           out / "best.pt")
         torch.save({"model": model.state_dict(), "epoch": epoch + 1, "config": asdict(cfg)}, out / "last.pt")
         history.append(rec)
         (out / "history.json").write_text(json.dumps(history, indent=1))
@@ -259,11 +260,25 @@ def main(argv=None) -> int:
             from facadex.training.card import write_model_card
 
             write_model_card(Path(a.out), onnx_path, resolve_data_root(a.data),
-                             command=f"python -m facadex.training.train --out {a.out} --export-only {a.export_only}")
+                             command=f"python -m facadex.training.train --out {a.out} --export-only {a.export_only}",
+                             synthetic_streets=checkpoint_synthetic_streets(a.export_only))
         return 0
     run(a.out, a.data, a.epochs, a.minutes, a.device, a.threads, card=not a.no_card,
         resume=a.resume, lr=a.lr, synthetic=a.synthetic)
     return 0
+
+
+def checkpoint_synthetic_streets(checkpoint: str | Path) -> int | None:
+    """The ``synthetic_streets`` a checkpoint was trained with: from its own ``config``, else
+    from the ``config.json`` of its run folder; None when neither records it."""
+    import torch
+
+    state = torch.load(checkpoint, map_location="cpu", weights_only=False)
+    cfg = state.get("config")
+    if cfg is None:
+        run_cfg = Path(checkpoint).parent / "config.json"
+        cfg = json.loads(run_cfg.read_text()) if run_cfg.exists() else None
+    return None if cfg is None else int(cfg.get("synthetic_streets", 0))
 
 
 def run(out, data=None, epochs=TrainConfig.epochs, minutes=TrainConfig.time_limit_min,
