@@ -177,11 +177,15 @@ def prepare_job(model, table, options: ReconstructOptions, *, building_ids=None,
     placed = usable
     if not placed:
         raise InputError("no usable panorama: " + ("; ".join(notes) if notes else "the table is empty"))
+    # the paper's method uses one panorama per façade: choosing more would only make the
+    # pose refinement fit panoramas no façade uses
+    max_views = 1 if options.camera_model == "paper" else options.max_views
+
     def select(panos):
         return select_views(facades, panos, caster, max_distance_m=options.max_distance_m,
                             max_angle_deg=options.max_angle_deg,
                             min_visible_fraction=options.min_visible_fraction,
-                            max_views=options.max_views, widths=widths, px_per_m=options.px_per_m,
+                            max_views=max_views, widths=widths, px_per_m=options.px_per_m,
                             building_ids=mesh.building_ids)
 
     selection = select(placed)
@@ -248,8 +252,6 @@ def refine_poses(placed, selection, facades, caster, options, notes, *, workers:
 
 def _refine_one(p, near, caster):
     """(corrected panorama or None, note or None) for one panorama."""
-    from dataclasses import replace
-
     from facadex.panorama.decode import decode_panorama
     from facadex.panorama.validity import usable_mask
     from facadex.reconstruct.pose import refine_pose
@@ -261,7 +263,7 @@ def _refine_one(p, near, caster):
         return None, f"pose of {p.image_id} not refined: {exc}"
     if not r.accepted:
         return None, None
-    return replace(p, position=np.asarray(r.position, float), heading_grid_deg=float(r.heading_grid_deg)), None
+    return r.apply(p), None
 
 
 def _refine_or_note(p, near, caster):
@@ -533,7 +535,6 @@ def process_building(building_id: str, job: PreparedJob) -> TaskOutcome:
     """Openings for every façade of one building (see the module docstring)."""
     t_start = time.perf_counter()
     timer = _Timer()
-    opts = job.options
     reg = RegulariseOptions()
     fids = job.facades_by_building.get(building_id)
     if not fids:
@@ -546,8 +547,6 @@ def process_building(building_id: str, job: PreparedJob) -> TaskOutcome:
     for fid in fids:
         facade = job.facades[fid]
         cands = job.views.get(fid) or []
-        if opts.camera_model == "paper":  # the paper's method: one panorama per façade
-            cands = cands[:1]
         if not cands:
             facades_out.append({"facade_id": fid, "status": "skipped",
                                 "reason": job.rejections.get(fid, "no usable view"),

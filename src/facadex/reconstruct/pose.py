@@ -42,10 +42,10 @@ from typing import Sequence
 import numpy as np
 
 from facadex.errors import ImageError, InputError
+from facadex.geometry.polygon import points_in_polygon
 from facadex.geometry.rotation import rot_z
+from facadex.geometry.spherical import angles_to_pixel
 from facadex.panorama.record import PlacedPanorama
-
-TWO_PI = 2.0 * np.pi
 
 
 @dataclass(frozen=True)
@@ -103,12 +103,11 @@ class _EdgePoints:
     points: np.ndarray  # (N, 3) local
     tangents: np.ndarray  # (N, 3) unit, along the outline edge
     normals: np.ndarray  # (N, 3) outward façade normal at the point
-    facade: np.ndarray  # (N,) index into the façade list
 
 
 def _outline_points(facades: Sequence, step_m: float, min_height_m: float = 0.0) -> _EdgePoints:
-    pts, tans, nors, idx = [], [], [], []
-    for fi, f in enumerate(facades):
+    pts, tans, nors = [], [], []
+    for f in facades:
         poly = np.asarray(f.polygon_uv, dtype=np.float64)
         if poly.shape[0] < 3:
             continue
@@ -140,24 +139,10 @@ def _outline_points(facades: Sequence, step_m: float, min_height_m: float = 0.0)
         pts.append(X)
         tans.append(T)
         nors.append(np.asarray(N, dtype=np.float64))
-        idx.append(np.full(X.shape[0], fi))
     if not pts:
         z = np.zeros((0, 3))
-        return _EdgePoints(z, z, z, np.zeros(0, int))
-    return _EdgePoints(np.concatenate(pts), np.concatenate(tans), np.concatenate(nors), np.concatenate(idx))
-
-
-def _point_in_polygon(x: np.ndarray, y: np.ndarray, poly: np.ndarray) -> np.ndarray:
-    """Even-odd rule, vectorised over points (polygons are small)."""
-    inside = np.zeros(x.shape, dtype=bool)
-    px, py = poly[:, 0], poly[:, 1]
-    qx, qy = np.roll(px, -1), np.roll(py, -1)
-    for x0, y0, x1, y1 in zip(px, py, qx, qy):
-        cond = (y0 > y) != (y1 > y)
-        with np.errstate(divide="ignore", invalid="ignore"):
-            xc = x0 + (y - y0) * (x1 - x0) / (y1 - y0)
-        inside ^= cond & (x < xc)
-    return inside
+        return _EdgePoints(z, z, z)
+    return _EdgePoints(np.concatenate(pts), np.concatenate(tans), np.concatenate(nors))
 
 
 def _occluded_by_facades(C: np.ndarray, X: np.ndarray, facades: Sequence, margin_m: float = 0.1) -> np.ndarray:
@@ -183,7 +168,7 @@ def _occluded_by_facades(C: np.ndarray, X: np.ndarray, facades: Sequence, margin
             if not np.any(on):
                 continue
             ci, u, v = ci[on], u[on], v[on]
-            out[ci[_point_in_polygon(u, v, poly)]] = True
+            out[ci[points_in_polygon(u, v, poly)]] = True
     return out
 
 
@@ -209,8 +194,7 @@ def _project(X: np.ndarray, C: np.ndarray, R: np.ndarray, width: int):
     d = (X - C) @ R  # = R^T (X - C) per row: camera-frame vectors
     az = np.arctan2(d[:, 0], d[:, 1])
     el = np.arcsin(np.clip(d[:, 2] / np.maximum(np.linalg.norm(d, axis=1), 1e-12), -1.0, 1.0))
-    col = np.mod(az / TWO_PI + 0.5, 1.0) * width
-    row = (0.5 - el / np.pi) * (width / 2.0)
+    col, row = angles_to_pixel(az, el, width)
     return col, row, el
 
 
@@ -391,7 +375,7 @@ def refine_pose(
         idx = idx[np.linspace(0, idx.size - 1, max_points).astype(int)]
     if idx.size < min_edges:
         return rejected(f"too few visible outline points ({idx.size})")
-    E = _EdgePoints(E.points[idx], E.tangents[idx], E.normals[idx], E.facade[idx])
+    E = _EdgePoints(E.points[idx], E.tangents[idx], E.normals[idx])
     X = E.points
 
     levels = _gradient_pyramid(img, widths)
@@ -477,13 +461,14 @@ def refine_pose(
                 break
         if q is None:
             continue
-        key = (at_bounds(q), cost_at(q)[0])
+        cq, nq = cost_at(q)
+        key = (at_bounds(q), cq)
         if key < best_key:
-            p, best_key = q, key
+            p, best_key, n_edges = q, key, nq
     if p is None:
         return rejected(f"too few contrasting edges at width {failed}", zero, cost_before)
 
-    cost_after, n_edges = cost_at(p)
+    cost_after = best_key[1]
     if at_bounds(p):
         return rejected("correction at the bounds", p, cost_before, cost_after, n_edges)
     if n_edges < min_edges:
