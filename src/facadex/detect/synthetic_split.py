@@ -71,13 +71,14 @@ def synthetic_facades(seeds=(1, 2), n_buildings: int = 6, width=4096, cameras_pe
     street's façades wear a real photo (:func:`facadex.synthetic.scene.texture_with_photos`).
     """
     from facadex.geometry.spherical import SphericalCamera
-    from facadex.panorama.rectify import rectify_facade, rectify_labels
+    from facadex.panorama.rectify import facade_sampling, rectify_facade, rectify_labels
     from facadex.synthetic.render import render_panorama
     from facadex.synthetic.scene import texture_with_photos
     from facadex.synthetic.street import make_street
 
-    widths = [width] if np.isscalar(width) else list(width)
-    for seed, street_kind, width in street_plan(seeds, kind, width):
+    plan = street_plan(seeds, kind, width)
+    several_widths = len({w for _, _, w in plan}) > 1
+    for seed, street_kind, pano_width in plan:
         scene = make_street(seed, n_buildings=n_buildings, kind=street_kind)
         if photos:
             scene = texture_with_photos(scene, photos, seed, fraction=photo_fraction)
@@ -85,8 +86,8 @@ def synthetic_facades(seeds=(1, 2), n_buildings: int = 6, width=4096, cameras_pe
         pick = np.linspace(0, len(spots) - 1, min(cameras_per_scene, len(spots))).round().astype(int)
         for si in sorted(set(pick.tolist())):
             spot = spots[si]
-            pano = render_panorama(scene, spot.position, spot.heading_deg, 0.0, 0.0, width, seed=seed * 100 + si)
-            cam = SphericalCamera.from_pose(spot.position, spot.heading_deg, 0.0, 0.0, width)
+            pano = render_panorama(scene, spot.position, spot.heading_deg, 0.0, 0.0, pano_width, seed=seed * 100 + si)
+            cam = SphericalCamera.from_pose(spot.position, spot.heading_deg, 0.0, 0.0, pano_width)
             for f in scene.facades:
                 c = f.centroid_local
                 d = c - spot.position
@@ -95,21 +96,20 @@ def synthetic_facades(seeds=(1, 2), n_buildings: int = 6, width=4096, cameras_pe
                 cosang = -(d[:2] @ n[:2]) / max(dist * np.linalg.norm(n[:2]), 1e-9)
                 if dist > max_distance_m or cosang < np.cos(np.radians(max_angle_deg)):
                     continue
-                rect = rectify_facade(f, pano.rgb, cam, px_per_m=px_per_m)
+                # one mapping for the image and the three truth layers
+                sampling = facade_sampling(f, cam, px_per_m=px_per_m)
+                rect = rectify_facade(f, pano.rgb, cam, sampling=sampling)
                 if rect.valid.mean() < min_valid_fraction:
                     continue
-                ids = rectify_labels(f, pano.instance_ids, cam, px_per_m=px_per_m)
-                cls = rectify_labels(f, pano.classes, cam, px_per_m=px_per_m)
-                rng_px = rectify_labels(f, pano.depth, cam, px_per_m=px_per_m, fill=np.inf)
-                h, w = rect.valid.shape
-                yy, xx = np.mgrid[0:h, 0:w]
-                uv = rect.px_to_uv(np.stack([xx, yy], axis=-1).astype(np.float64))
-                expect = np.linalg.norm(f.to_local(uv) - spot.position, axis=-1)
+                ids = rectify_labels(f, pano.instance_ids, cam, sampling=sampling)
+                cls = rectify_labels(f, pano.classes, cam, sampling=sampling)
+                rng_px = rectify_labels(f, pano.depth, cam, sampling=sampling, fill=np.inf)
+                expect = np.linalg.norm(sampling.points - spot.position, axis=-1)
                 valid = rect.valid & (np.abs(rng_px - expect) < 0.3)
                 if valid.mean() < min_valid_fraction or not (ids[valid] > 0).any():
                     continue
                 inst, kinds = _compact(ids, cls, valid)
                 cls3 = np.where(inst > 0, cls, 0).astype(np.uint8)
-                name = f"{f.facade_id}@{si}" if len(widths) == 1 else f"{f.facade_id}@{si}w{width}"
+                name = f"{f.facade_id}@{si}w{pano_width}" if several_widths else f"{f.facade_id}@{si}"
                 yield (name,
                        SyntheticFacade(name, rect.image, valid, cls3, inst, kinds, rect.m_per_px))
