@@ -22,12 +22,12 @@ from facadex.training.cmp import resolve_data_root
 @click.option("--json", "json_out", type=click.Path(dir_okay=False), default=None, help="Write the rows as JSON.")
 def evaluate_detector(specs, split, data, limit, threads, json_out):
     """Score detector backends: pixel IoU, instance P/R/F1@0.5 and AP50 per class."""
-    from facadex.detect.evaluate import evaluate, format_table
+    from facadex.detect.evaluate import evaluate_many, format_table
     from facadex.detect.registry import get_detector
     from facadex.fileio import atomic_write_text
 
     root = None if split in ("toy", "synthetic") else resolve_data_root(data)
-    rows = [evaluate(get_detector(s, threads=threads), split, root, limit) for s in specs]
+    rows = evaluate_many([get_detector(s, threads=threads) for s in specs], split, root, limit)
     click.echo(format_table(rows))
     if json_out:
         atomic_write_text(json_out, json.dumps(rows, indent=1))

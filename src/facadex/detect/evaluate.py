@@ -74,35 +74,57 @@ def iter_split(split: str, data_root: str | Path | None = None, limit: int | Non
         load_sample.cache_clear()
 
 
-def evaluate(detector: Detector, split: str = "val", data_root=None, limit: int | None = None) -> dict:
-    """Score one detector on a split; returns its table row (see :mod:`facadex.detect.metrics`)."""
-    acc = ScoreAccumulator(getattr(detector, "name", type(detector).__name__))
-    mask_acc = np.zeros((2, 3))
-    has_probs = hasattr(detector, "predict_probabilities") and hasattr(detector, "postprocess")
+class _DetectorScore:
+    """One detector's running scores over a split (openings, and the raw mask IoU)."""
+
+    def __init__(self, detector: Detector):
+        self.detector = detector
+        self.acc = ScoreAccumulator(getattr(detector, "name", type(detector).__name__))
+        self.mask = np.zeros((2, 3))
+        self.has_probs = hasattr(detector, "predict_probabilities") and hasattr(detector, "postprocess")
+
+    def add(self, s, valid) -> None:
+        det = self.detector
+        t0 = time.perf_counter()
+        if isinstance(det, OracleDetector):
+            dets = det.detect_labels(s.instances, s.classes, valid, s.m_per_px)
+        elif self.has_probs:
+            p = det.predict_probabilities(s.image, valid, s.m_per_px)
+            dets = probabilities_to_detections(p, valid, s.m_per_px, s.image, det.postprocess)
+            am = p.argmax(axis=0)
+            for k in (1, 2):
+                a, b = (am == k) & valid, (s.classes == k) & valid
+                self.mask[0, k] += np.logical_and(a, b).sum()
+                self.mask[1, k] += np.logical_or(a, b).sum()
+        else:
+            dets = det.detect(s.image, valid, s.m_per_px)
+        self.acc.add(dets, s.classes, s.instances, s.instance_kinds, valid, time.perf_counter() - t0)
+
+    def row(self, split: str) -> dict:
+        row = self.acc.result()
+        row["split"] = split
+        if self.has_probs:
+            iou = self.mask[0] / np.maximum(self.mask[1], 1)
+            row["mask_window_iou"], row["mask_door_iou"] = float(iou[1]), float(iou[2])
+        return row
+
+
+def evaluate_many(detectors, split: str = "val", data_root=None, limit: int | None = None) -> list[dict]:
+    """Score several detectors on one pass over a split (each sample is loaded or rendered
+    once); returns one table row per detector, in order."""
+    scores = [_DetectorScore(d) for d in detectors]
     for _, s in iter_split(split, data_root, limit):
         valid = getattr(s, "valid", None)
         if valid is None:
             valid = np.ones(s.classes.shape, bool)
-        t0 = time.perf_counter()
-        if isinstance(detector, OracleDetector):
-            dets = detector.detect_labels(s.instances, s.classes, valid, s.m_per_px)
-        elif has_probs:
-            p = detector.predict_probabilities(s.image, valid, s.m_per_px)
-            dets = probabilities_to_detections(p, valid, s.m_per_px, s.image, detector.postprocess)
-            am = p.argmax(axis=0)
-            for k in (1, 2):
-                a, b = (am == k) & valid, (s.classes == k) & valid
-                mask_acc[0, k] += np.logical_and(a, b).sum()
-                mask_acc[1, k] += np.logical_or(a, b).sum()
-        else:
-            dets = detector.detect(s.image, valid, s.m_per_px)
-        acc.add(dets, s.classes, s.instances, s.instance_kinds, valid, time.perf_counter() - t0)
-    row = acc.result()
-    row["split"] = split
-    if has_probs:
-        iou = mask_acc[0] / np.maximum(mask_acc[1], 1)
-        row["mask_window_iou"], row["mask_door_iou"] = float(iou[1]), float(iou[2])
-    return row
+        for sc in scores:
+            sc.add(s, valid)
+    return [sc.row(split) for sc in scores]
+
+
+def evaluate(detector: Detector, split: str = "val", data_root=None, limit: int | None = None) -> dict:
+    """Score one detector on a split; returns its table row (see :mod:`facadex.detect.metrics`)."""
+    return evaluate_many([detector], split, data_root, limit)[0]
 
 
 COLUMNS = [

@@ -47,27 +47,32 @@ def write_model_card(folder: Path, onnx_path: Path, data_root, command: str,
     """Evaluate ``onnx_path`` and the classical baseline, write ``folder/MODEL_CARD.md``.
 
     ``synthetic`` adds the rendered splits ("synthetic" and "photo", a few minutes);
-    ``synthetic_streets`` is how many synthetic streets the model trained on (default: read
-    from ``folder/config.json``); ``findings`` is a paragraph on what the scores show (what
+    ``synthetic_streets`` is how many synthetic streets the model trained on (None: not
+    recorded, and the card says so; :func:`facadex.training.train.checkpoint_synthetic_streets`
+    reads it from a checkpoint); ``findings`` is a paragraph on what the scores show (what
     fails, what would fix it), printed under the verdict.
     """
     from facadex.detect.classical import ClassicalDetector
-    from facadex.detect.evaluate import evaluate, format_table
+    from facadex.detect.evaluate import evaluate_many, format_table
     from facadex.detect.onnx_backend import OnnxDetector
 
     folder = Path(folder)
     model = OnnxDetector(onnx_path, name="shipped model (onnx)")
-    rows = [evaluate(model, "val", data_root), evaluate(ClassicalDetector(), "val", data_root)]
-    rows += [evaluate(model, "toy"), evaluate(ClassicalDetector(), "toy")]
+    pair = [model, ClassicalDetector()]  # each split read or rendered once for both
+    rows = evaluate_many(pair, "val", data_root) + evaluate_many(pair, "toy")
     if synthetic:
-        rows += [evaluate(model, "synthetic"), evaluate(ClassicalDetector(), "synthetic")]
-        rows += [evaluate(model, "photo", data_root), evaluate(ClassicalDetector(), "photo", data_root)]
-    n_streets = _trained_synthetic_streets(folder) if synthetic_streets is None else synthetic_streets
+        rows += evaluate_many(pair, "synthetic") + evaluate_many(pair, "photo", data_root)
+    n_streets = synthetic_streets
     if n_streets:
+        from facadex.training import synthetic_data as sd
+
+        build = sd._BUILD_SIGNATURE.parameters
+        widths = ", ".join(str(w) for w in sd.WIDTHS)
         synthetic_text = (
             f"Synthetic façades (`facadex.training.synthetic_data`): {n_streets} procedural streets "
-            "(seeds from 1000; the evaluation streets use seeds 1–3), about half of whose façades wear a "
-            "CMP **training** photo, rendered as panoramas at 2048, 4096 or 8192 px from three cameras "
+            f"(seeds from {sd.FIRST_TRAIN_SEED}; the evaluation streets use seeds 1–3), "
+            f"{build['photo_fraction'].default:.0%} of whose façades wear a CMP **training** photo, "
+            f"rendered as panoramas at {widths} px from {build['cameras_per_street'].default} cameras "
             "each and rectified at 20 px/m with the pipeline's own rectification; what a panorama "
             "cannot show (out of view, behind trees, cars, poles) is ignored by the loss. They join "
             "the CMP images in every epoch.")
@@ -77,7 +82,7 @@ def write_model_card(folder: Path, onnx_path: Path, data_root, command: str,
         seen = "the model never saw synthetic data"
     else:
         synthetic_text = ("Whether synthetic façades were in the training data is not recorded "
-                          "(no `config.json` beside the model, and none in its checkpoint).")
+                          "(the checkpoint holds no training configuration).")
         seen = "the model's training data beyond CMP is not recorded"
     rows += extra_rows or []
     (folder / "scores.json").write_text(json.dumps(rows, indent=1))

@@ -273,12 +273,12 @@ def checkpoint_synthetic_streets(checkpoint: str | Path) -> int | None:
     from the ``config.json`` of its run folder; None when neither records it."""
     import torch
 
-    state = torch.load(checkpoint, map_location="cpu", weights_only=False)
-    cfg = state.get("config")
-    if cfg is None:
-        run_cfg = Path(checkpoint).parent / "config.json"
-        cfg = json.loads(run_cfg.read_text()) if run_cfg.exists() else None
-    return None if cfg is None else int(cfg.get("synthetic_streets", 0))
+    from facadex.training.card import _trained_synthetic_streets
+
+    cfg = torch.load(checkpoint, map_location="cpu", weights_only=False).get("config")
+    if cfg is None:  # an older checkpoint: its run folder may say
+        return _trained_synthetic_streets(Path(checkpoint).parent)
+    return int(cfg.get("synthetic_streets", 0))
 
 
 def run(out, data=None, epochs=TrainConfig.epochs, minutes=TrainConfig.time_limit_min,
@@ -294,7 +294,8 @@ def run(out, data=None, epochs=TrainConfig.epochs, minutes=TrainConfig.time_limi
     if card:
         from facadex.training.card import write_model_card
 
-        write_model_card(Path(out), onnx_path, data, command=_command(cfg))
+        write_model_card(Path(out), onnx_path, data, command=_command(cfg),
+                         synthetic_streets=cfg.synthetic_streets)
     return onnx_path
 
 
