@@ -49,38 +49,21 @@ from collections.abc import Sequence
 import numpy as np
 
 from facadex.citymodel.model import CityModel
+# the reader's own index shift and origin rule, so a merged model reads like a loaded one
+from facadex.citymodel.reader import _origin, _shift
 from facadex.errors import CityModelError, CRSError
 
 __all__ = ["merge_models"]
-
-_ORIGIN_STEP_M = 100.0
-
-
-def _offset(boundary, offset: int):
-    """``boundary`` (nested lists of vertex indices) with ``offset`` added to every index."""
-    if not boundary:
-        return boundary
-    if isinstance(boundary[0], int):
-        return [i + offset for i in boundary]
-    return [_offset(b, offset) for b in boundary]
-
 
 def _shift_geometry(geom: dict, v_offset: int, t_offset: int) -> dict:
     if not isinstance(geom, dict):
         return geom
     out = dict(geom)
     if v_offset and "boundaries" in out:
-        out["boundaries"] = _offset(out["boundaries"], v_offset)
+        out["boundaries"] = _shift(out["boundaries"], v_offset)
     if t_offset and out.get("type") == "GeometryInstance" and isinstance(out.get("template"), int):
         out["template"] = out["template"] + t_offset
     return out
-
-
-def _origin(vertices: np.ndarray) -> np.ndarray:
-    centre = 0.5 * (vertices.min(axis=0) + vertices.max(axis=0)) if len(vertices) else np.zeros(3)
-    origin = np.round(centre / _ORIGIN_STEP_M) * _ORIGIN_STEP_M
-    origin[2] = 0.0
-    return origin
 
 
 def _label(model: CityModel, k: int) -> str:
