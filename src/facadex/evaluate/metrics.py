@@ -353,9 +353,11 @@ def evaluate_openings(
         t_count[o.facade_id] = t_count.get(o.facade_id, 0) + 1
     for o in pred:
         p_count[o.facade_id] = p_count.get(o.facade_id, 0) + 1
+    matches_of: dict[str, list] = {}
+    for m in matches:
+        matches_of.setdefault(m.facade_id, []).append(m)
     for fid in sorted(set(t_count) | set(p_count)):
-        by_facade[fid] = detection_scores(t_count.get(fid, 0), p_count.get(fid, 0),
-                                          [m for m in matches if m.facade_id == fid])
+        by_facade[fid] = detection_scores(t_count.get(fid, 0), p_count.get(fid, 0), matches_of.get(fid, []))
     areas = _areas(facade_areas)
     wwr = wwr_scores(truth, pred, areas, include_doors=include_doors_in_wwr) if areas is not None else None
     notes = []
