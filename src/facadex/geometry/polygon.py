@@ -14,6 +14,16 @@ import numpy as np
 from facadex.errors import GeometryError
 
 
+def _crossing_x(xa, ya, xb, yb, y):
+    """Abscissa where the edge (xa, ya)-(xb, yb) crosses the line at height ``y``.
+
+    The one expression both :func:`points_in_polygon` and :func:`fill_polygons` use: the
+    same floating-point operations in the same order, so that a point on an edge is inside
+    for both or for neither (two algebraically equal forms can differ in the last bit).
+    """
+    return xa + (y - ya) * (xb - xa) / (yb - ya)
+
+
 def points_in_polygon(x, y, poly) -> np.ndarray:
     """Crossing-number test (half-open edges, so shared borders count once), vectorised.
 
@@ -28,7 +38,7 @@ def points_in_polygon(x, y, poly) -> np.ndarray:
         if y1 == y2:
             continue
         cond = (y1 > y) != (y2 > y)
-        xint = x1 + (y - y1) * ((x2 - x1) / (y2 - y1))
+        xint = _crossing_x(x1, y1, x2, y2, y)
         inside ^= cond & (x < xint)
     return inside
 
@@ -61,7 +71,7 @@ def fill_polygons(polygons_xy: Iterable[np.ndarray], shape: tuple[int, int]) -> 
         x1, y1 = np.roll(x0, -1), np.roll(y0, -1)
         cross = (y0 <= rows) != (y1 <= rows)
         with np.errstate(divide="ignore", invalid="ignore"):
-            xs = np.where(cross, x0 + (rows - y0) * (x1 - x0) / (y1 - y0), np.inf)
+            xs = np.where(cross, _crossing_x(x0, y0, x1, y1, rows), np.inf)
         xs.sort(axis=1)
         a, b = xs[:, 0::2], xs[:, 1::2]
         k = min(a.shape[1], b.shape[1])
