@@ -263,15 +263,19 @@ def test_schema_error_names_object():
     assert any("transform" in e.message for e in validate(doc) if e.rule == "schema")
 
 
-def test_tile_of_boxes_is_fast():
-    """300 LOD3 boxes in one document validate in well under the seconds budget."""
-    import time
+def test_tile_of_boxes_validates():
+    """300 LOD3 boxes in one document: no error (its time: benchmarks/bench_validate.py)."""
+    doc = tile_of_boxes(300)
+    assert validate(doc) == []
 
+
+def tile_of_boxes(n: int) -> dict:
+    """``n`` copies of the LOD3 box, 20 km apart, each its own Building."""
     doc = box_lod3()
     base = np.asarray(BOX_VERTICES)
     one = doc["CityObjects"]["B1-0"]
     verts, objects = [], {}
-    for i in range(300):
+    for i in range(n):
         off = len(verts)
         verts.extend((base + [i * 20000, 0, 0]).tolist())
         o = copy.deepcopy(one)
@@ -280,8 +284,4 @@ def test_tile_of_boxes_is_fast():
         objects[f"B{i}"] = {"type": "Building", "children": [f"B{i}-0"]}
         objects[f"B{i}-0"] = o
     doc["CityObjects"], doc["vertices"] = objects, verts
-    t = time.perf_counter()
-    errors = validate(doc)
-    dt = time.perf_counter() - t
-    assert errors == []
-    assert dt < 10.0, dt
+    return doc

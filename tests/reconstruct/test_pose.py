@@ -5,7 +5,8 @@ camera spots; the metadata pose handed to :func:`refine_pose` is the true one pe
 up to ±1 m in x/y, ±0.5 m in z and ±1° in heading (fixed draws, so the test is repeatable).
 
 Run ``.venv/bin/python -m tests.reconstruct.test_pose`` to print the before/after errors
-over 12 perturbed cases and the runtime.
+over 12 perturbed cases and the runtime; ``benchmarks/bench_pose.py`` times one refinement
+(no test asserts a time).
 """
 
 from __future__ import annotations
@@ -185,14 +186,17 @@ def test_bad_inputs_raise(cases):
         refine_pose(case.image, placed, case.scene.facades, usable=np.ones((10, 10), bool))
 
 
-def test_runtime_at_2048(cases):
+def test_refinement_at_2048_is_repeatable(cases):
+    """The case benchmarks/bench_pose.py times: corrected, and the same answer twice."""
     case = cases[2]
     d = perturbations(1, seed=3)[0]
     placed = placed_at(case.position + d[:3], case.heading_deg + d[3])
-    refine_pose(case.image, placed, case.scene.facades)  # warm (imports)
-    t = time.perf_counter()
-    refine_pose(case.image, placed, case.scene.facades)
-    assert time.perf_counter() - t < 1.0
+    first = refine_pose(case.image, placed, case.scene.facades)
+    second = refine_pose(case.image, placed, case.scene.facades)
+    eh, ez, ea = errors(first, case)
+    assert first.accepted and eh < 0.25 and ez < 0.15 and ea < 0.2, (eh, ez, ea)
+    np.testing.assert_array_equal(second.position, first.position)
+    assert second.heading_grid_deg == first.heading_grid_deg and second.cost_after == first.cost_after
 
 
 def test_real_amsterdam_panorama(shared_data):
