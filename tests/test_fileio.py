@@ -19,3 +19,23 @@ def test_atomic_write_unwritable(tmp_path):
     blocker.write_text("x")
     with pytest.raises(OutputError, match="cannot write"):
         atomic_write_text(blocker / "sub" / "out.txt", "y")
+
+
+@pytest.mark.parametrize("umask", [0o022, 0o077, 0o002])
+def test_written_files_follow_the_umask(tmp_path, umask):
+    old = os.umask(umask)
+    try:
+        p = atomic_write_text(tmp_path / f"out-{umask:o}.json", "{}")
+        plain = tmp_path / f"plain-{umask:o}.json"
+        plain.write_text("{}")
+    finally:
+        os.umask(old)
+    assert p.stat().st_mode & 0o777 == 0o666 & ~umask == plain.stat().st_mode & 0o777
+
+
+def test_replacing_a_file_keeps_no_temporary_and_reads_back(tmp_path):
+    p = tmp_path / "x.bin"
+    for i in range(5):
+        atomic_write_text(p, str(i) * (i + 1))
+    assert p.read_text() == "44444"
+    assert [q.name for q in tmp_path.iterdir()] == ["x.bin"]
