@@ -7,6 +7,8 @@ from typing import Literal
 
 import numpy as np
 
+from facadex.errors import InputError
+
 OpeningKind = Literal["window", "door"]
 OPENING_KINDS: tuple[str, ...] = ("window", "door")
 
@@ -39,10 +41,17 @@ class Opening:
 
     def __post_init__(self):
         if self.kind not in OPENING_KINDS:
-            raise ValueError(f"opening kind must be one of {OPENING_KINDS}; got {self.kind!r}")
-        poly = np.asarray(self.polygon_uv, dtype=np.float64)
-        if poly.ndim != 2 or poly.shape[1] != 2 or len(poly) < 3:
-            raise ValueError(f"polygon_uv must be (N>=3, 2); got {poly.shape}")
+            raise InputError(f"opening kind must be one of {OPENING_KINDS}; got {self.kind!r}")
+        try:
+            poly = np.asarray(self.polygon_uv, dtype=np.float64)
+        except (TypeError, ValueError) as exc:
+            raise InputError(f"opening {self.kind} on façade {self.facade_id!r}: polygon_uv is not an "
+                             f"array of (u, v) numbers ({exc})") from None
+        if poly.ndim != 2 or poly.shape[1] != 2 or len(poly) < 3 or not np.all(np.isfinite(poly)):
+            raise InputError(
+                f"opening {self.kind} on façade {self.facade_id!r}: polygon_uv must be (N>=3, 2) finite (u, v) "
+                f"metres; got shape {poly.shape}" + ("" if poly.ndim != 2 or not poly.size else ", with NaN or inf")
+            )
         object.__setattr__(self, "polygon_uv", poly)
 
     @property
