@@ -19,6 +19,7 @@ from facadex.errors import CityModelError, UnsupportedGeometryError
 
 __all__ = [
     "SURFACE_GEOMETRY_TYPES",
+    "BOUNDARY_DEPTH",
     "BUILDING_SUBTYPES",
     "normalise_lod",
     "is_building_type",
@@ -32,6 +33,9 @@ __all__ = [
 SURFACE_GEOMETRY_TYPES: frozenset[str] = frozenset(
     {"MultiSurface", "CompositeSurface", "Solid", "MultiSolid", "CompositeSolid"}
 )
+#: Levels of lists above the surfaces in ``boundaries``, per surface geometry type.
+BOUNDARY_DEPTH: dict[str, int] = {"MultiSurface": 1, "CompositeSurface": 1, "Solid": 2, "MultiSolid": 3,
+                                  "CompositeSolid": 3}
 # Types whose name starts with "Building" but that are not buildings themselves.
 BUILDING_SUBTYPES: frozenset[str] = frozenset(
     {

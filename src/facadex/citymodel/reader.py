@@ -19,6 +19,13 @@ The CRS comes from ``metadata.referenceSystem`` (:func:`facadex.geometry.crs.par
 The local origin (:attr:`CityModel.origin`) is the centre of the vertices' bounding box
 rounded to 100 m in x and y, and 0 in z (heights stay in the model's vertical datum).
 
+Every city object is checked for the shape later stages rely on (types, nesting depth of
+``boundaries`` for its geometry type, vertex indices in range, ``semantics`` surfaces and
+values, ``parents``/``children`` lists of ids): a file that breaks one of these is refused
+with a :class:`~facadex.errors.CityModelError` naming the file, the object and what is
+wrong, never a bare ``KeyError`` or ``IndexError`` later. A file that is not text (a JPEG,
+a gzip archive) is named as what it is.
+
 Appearance (textures, materials) of CityJSONSeq features is not merged; geometry
 templates are kept in the document but buildings that use them are refused
 (:class:`~facadex.errors.UnsupportedGeometryError`), since walls cannot be read from them.
@@ -33,6 +40,7 @@ from pathlib import Path
 import numpy as np
 
 from facadex.citymodel.lod import (
+    BOUNDARY_DEPTH,
     BUILDING_SUBTYPES,
     available_lods,
     building_geometries,
@@ -89,6 +97,8 @@ def _version(doc: dict, where: str) -> str:
 def _vertices(raw, transform: dict | None, where: str) -> np.ndarray:
     if raw is None:
         raw = []
+    if not isinstance(raw, list):
+        raise CityModelError(f"{where}: 'vertices' must be a list of [x, y, z]; got {type(raw).__name__}")
     try:
         v = np.asarray(raw, dtype=np.float64)
     except (TypeError, ValueError) as exc:
@@ -97,14 +107,31 @@ def _vertices(raw, transform: dict | None, where: str) -> np.ndarray:
         return np.zeros((0, 3))
     if v.ndim != 2 or v.shape[1] != 3:
         raise CityModelError(f"{where}: 'vertices' must be a list of [x, y, z]; got an array of shape {v.shape}")
+    if not np.all(np.isfinite(v)):
+        raise CityModelError(f"{where}: 'vertices' holds NaN or infinite coordinates")
     if transform is not None:
-        try:
-            scale = np.asarray(transform["scale"], dtype=np.float64).reshape(3)
-            translate = np.asarray(transform["translate"], dtype=np.float64).reshape(3)
-        except (KeyError, TypeError, ValueError) as exc:
-            raise CityModelError(f"{where}: 'transform' needs 'scale' and 'translate' of 3 numbers ({exc})") from None
+        scale, translate = _transform(transform, where)
         v = v * scale + translate
     return v
+
+
+def _transform(transform, where: str) -> tuple[np.ndarray, np.ndarray]:
+    """``scale`` and ``translate`` of a CityJSON ``transform``, checked."""
+    problem = None
+    try:
+        scale = np.asarray(transform["scale"], dtype=np.float64).reshape(3)
+        translate = np.asarray(transform["translate"], dtype=np.float64).reshape(3)
+    except (KeyError, TypeError, ValueError, IndexError) as exc:
+        problem = str(exc) or type(exc).__name__
+    else:
+        if not (np.all(np.isfinite(scale)) and np.all(np.isfinite(translate))):
+            problem = "NaN or infinite values"
+        elif np.any(scale == 0):
+            problem = f"a zero scale {scale.tolist()}"
+    if problem is not None:
+        raise CityModelError(f"{where}: 'transform' needs 'scale' (non-zero) and 'translate' of 3 finite numbers "
+                             f"({problem})")
+    return scale, translate
 
 
 def _shift(boundary, offset: int):
@@ -116,16 +143,101 @@ def _shift(boundary, offset: int):
     return [_shift(b, offset) for b in boundary]
 
 
-def _check_geometries(objects: dict, where: str) -> None:
-    """Refuse templates on buildings and their parts (walls cannot be read from them)."""
+#: Levels of lists above the rings (lists of vertex indices) of each geometry type.
+_RING_LEVELS = {"MultiPoint": 0, "MultiLineString": 1, **{t: d + 1 for t, d in BOUNDARY_DEPTH.items()}}
+#: Levels of lists in ``semantics.values`` (one value per surface; per point or line for those).
+_VALUE_LEVELS = {"MultiPoint": 1, "MultiLineString": 1, **BOUNDARY_DEPTH}
+
+
+def _flatten_rings(boundaries, levels: int, what: str) -> list:
+    """Every vertex index of ``boundaries`` nested ``levels`` lists above its rings."""
+    nodes = [boundaries]
+    for level in range(levels + 1):
+        if any(type(n) is not list for n in nodes):
+            raise CityModelError(f"{what}: 'boundaries' must be vertex indices nested {levels + 1} lists deep")
+        if level < levels:
+            nodes = [child for n in nodes for child in n]
+    flat: list = []
+    for ring in nodes:
+        flat.extend(ring)
+    return flat
+
+
+def _check_indices(flat: list, n_vertices: int, what: str) -> None:
+    if not flat:
+        return
+    if set(map(type, flat)) - {int}:  # bools and floats too: JSON has no other integer
+        odd = next(i for i in flat if type(i) is not int)
+        raise CityModelError(f"{what}: 'boundaries' holds {odd!r} where a vertex index (an integer) belongs")
+    lo, hi = min(flat), max(flat)
+    if lo < 0 or hi >= n_vertices:
+        raise CityModelError(f"{what}: 'boundaries' refers to vertex {lo if lo < 0 else hi}, but there are "
+                             f"{n_vertices} vertices; the file is corrupt or was cut")
+
+
+def _check_semantics(sem, levels: int, what: str) -> None:
+    if sem is None:
+        return
+    if not isinstance(sem, dict):
+        raise CityModelError(f"{what}: 'semantics' must be an object with 'surfaces' and 'values'")
+    surfaces = sem.get("surfaces", [])
+    if not isinstance(surfaces, list) or not all(isinstance(x, dict) and isinstance(x.get("type"), str)
+                                                 for x in surfaces):
+        raise CityModelError(f"{what}: 'semantics.surfaces' must be a list of objects with a 'type'")
+    nodes = [sem.get("values")]
+    for _ in range(levels):
+        nodes = [n for n in nodes if n is not None]
+        if any(type(n) is not list for n in nodes):
+            raise CityModelError(f"{what}: 'semantics.values' is not nested as the boundaries are")
+        nodes = [child for n in nodes for child in n]
+    for value in nodes:
+        if value is not None and (type(value) is not int or not 0 <= value < len(surfaces)):
+            raise CityModelError(f"{what}: 'semantics.values' holds {value!r}, not an index of its "
+                                 f"{len(surfaces)} semantic surface(s) or null")
+
+
+def _check_geometry(geom, n_vertices: int, what: str) -> None:
+    if not isinstance(geom, dict) or not isinstance(geom.get("type"), str):
+        raise CityModelError(f"{what}: a geometry must be an object with a 'type'")
+    gtype = geom["type"]
+    if gtype == "GeometryInstance":
+        ref = geom.get("boundaries")
+        if type(ref) is not list or len(ref) != 1:
+            raise CityModelError(f"{what}: a GeometryInstance's 'boundaries' must be [one vertex index]")
+        _check_indices(ref, n_vertices, what)
+        return
+    levels = _RING_LEVELS.get(gtype)
+    if levels is None:
+        raise CityModelError(f"{what}: unknown geometry type {gtype!r} (known: "
+                             f"{', '.join(sorted(_RING_LEVELS))}, GeometryInstance)")
+    lod = geom.get("lod")
+    if lod is not None and (isinstance(lod, bool) or not isinstance(lod, (str, int, float))):
+        raise CityModelError(f"{what}: 'lod' must be a string such as \"2.2\"; got {lod!r}")
+    _check_indices(_flatten_rings(geom.get("boundaries", []), levels, what), n_vertices, what)
+    _check_semantics(geom.get("semantics"), _VALUE_LEVELS[gtype], what)
+
+
+def _check_objects(objects: dict, n_vertices: int, where: str) -> None:
+    """The shape every later stage relies on; templates refused on buildings and their parts."""
     for oid, obj in objects.items():
-        if not isinstance(obj, dict) or "type" not in obj:
-            raise CityModelError(f"{where}: city object {oid!r} has no 'type'")
+        if not isinstance(obj, dict) or not isinstance(obj.get("type"), str):
+            raise CityModelError(f"{where}: city object {oid!r} has no 'type' (a string)")
         otype = obj["type"]
-        if not (is_building_type(otype) or otype.lstrip("+") in BUILDING_SUBTYPES):
+        for key in ("parents", "children"):
+            ids = obj.get(key)
+            if ids is not None and (type(ids) is not list or not all(isinstance(i, str) for i in ids)):
+                raise CityModelError(f"{where}: city object {oid!r}: {key!r} must be a list of object ids")
+        if obj.get("attributes") is not None and not isinstance(obj["attributes"], dict):
+            raise CityModelError(f"{where}: city object {oid!r}: 'attributes' must be an object")
+        geometries = obj.get("geometry")
+        if geometries is None:
             continue
-        for geom in obj.get("geometry", []) or []:
-            if geom.get("type") == "GeometryInstance":
+        if type(geometries) is not list:
+            raise CityModelError(f"{where}: city object {oid!r}: 'geometry' must be a list")
+        building = is_building_type(otype) or otype.lstrip("+") in BUILDING_SUBTYPES
+        for gi, geom in enumerate(geometries):
+            _check_geometry(geom, n_vertices, f"{where}: city object {oid!r}, geometry {gi}")
+            if building and geom["type"] == "GeometryInstance":
                 raise UnsupportedGeometryError(
                     f"{where}: city object {oid!r} ({otype}) uses a GeometryInstance (geometry "
                     "template); facadex needs explicit surfaces: expand the templates first "
@@ -146,6 +258,8 @@ def _origin(vertices: np.ndarray, fallback=None) -> np.ndarray:
 
 def _crs(doc: dict, where: str) -> str | None:
     metadata = doc.get("metadata") or {}
+    if not isinstance(metadata, dict):
+        raise CityModelError(f"{where}: 'metadata' must be an object")
     try:
         return parse_reference_system(metadata.get("referenceSystem"))
     except CRSError as exc:
@@ -190,9 +304,9 @@ def load_city_model_from_dict(
     doc = _require_cityjson(doc, where)
     version = _version(doc, where)
     vertices = _vertices(doc.get("vertices"), doc.get("transform"), where)
-    _check_geometries(doc["CityObjects"], where)
+    _check_objects(doc["CityObjects"], len(vertices), where)
     document = {k: v for k, v in doc.items() if k not in ("vertices", "transform")}
-    fallback = (doc.get("transform") or {}).get("translate")
+    fallback = _transform(doc["transform"], where)[1] if doc.get("transform") is not None else None
     return CityModel(
         document=document,
         vertices=vertices,
@@ -227,6 +341,7 @@ def load_city_model_from_features(
     roots: list[list[str]] = []
     blocks = [_vertices(header.get("vertices"), transform, where)]
     count = len(blocks[0])
+    _check_objects(objects, count, f"{where} (header, line 1)")
     for line_no, feature in enumerate(features, start=2):
         fwhere = f"{where} line {line_no}"
         if not isinstance(feature, dict) or feature.get("type") != "CityJSONFeature":
@@ -236,7 +351,7 @@ def load_city_model_from_features(
         if not isinstance(fobjects, dict):
             raise CityModelError(f"{fwhere}: the feature has no 'CityObjects'")
         fverts = _vertices(feature.get("vertices"), transform, fwhere)
-        _check_geometries(fobjects, fwhere)
+        _check_objects(fobjects, len(fverts), fwhere)
         ids = []
         for oid, obj in fobjects.items():
             if oid in objects:
@@ -255,7 +370,7 @@ def load_city_model_from_features(
     return CityModel(
         document=document,
         vertices=vertices,
-        origin=_origin(vertices, (transform or {}).get("translate")),
+        origin=_origin(vertices, _transform(transform, where)[1] if transform is not None else None),
         crs=_crs(header, where),
         version=version,
         source_format="cityjsonseq",
@@ -264,16 +379,22 @@ def load_city_model_from_features(
     )
 
 
+def _is_extent(value) -> bool:
+    return (type(value) is list and len(value) == 6
+            and all(isinstance(x, (int, float)) and not isinstance(x, bool) and np.isfinite(x) for x in value))
+
+
 def _lone_feature(feature: dict, lod_preference, path: Path) -> CityModel:
     where = f"{path} (a CityJSONFeature without header)"
     objects = feature.get("CityObjects")
     if not isinstance(objects, dict):
         raise CityModelError(f"{where}: the feature has no 'CityObjects'")
     vertices = _vertices(feature.get("vertices"), None, where)
+    _check_objects(objects, len(vertices), where)
     extents = np.array(
-        [o["geographicalExtent"] for o in objects.values() if len(o.get("geographicalExtent", []) or []) == 6],
+        [o["geographicalExtent"] for o in objects.values() if _is_extent(o.get("geographicalExtent"))],
         dtype=np.float64,
-    )
+    ).reshape(-1, 6)
     if len(vertices) and len(extents):
         lo, hi = extents[:, :3].min(axis=0), extents[:, 3:].max(axis=0)
         margin = 1.0 + 0.01 * (hi - lo)
@@ -285,6 +406,52 @@ def _lone_feature(feature: dict, lod_preference, path: Path) -> CityModel:
     header = {"type": "CityJSON", "version": "2.0", "CityObjects": {}, "vertices": []}
     model = load_city_model_from_features(header, [feature], lod_preference=lod_preference, source_path=path)
     return model
+
+
+#: Leading bytes of files people give by mistake, and what to call them.
+_NOT_TEXT = (
+    (b"\xff\xd8\xff", "a JPEG image"),
+    (b"\x89PNG\r\n\x1a\n", "a PNG image"),
+    (b"GIF8", "a GIF image"),
+    (b"II*\x00", "a TIFF image"),
+    (b"MM\x00*", "a TIFF image"),
+    (b"RIFF", "a RIFF file (a WebP image?)"),
+    (b"%PDF", "a PDF document"),
+    (b"PK\x03\x04", "a ZIP archive (unpack it first)"),
+    (b"\x1f\x8b", "gzip-compressed (decompress it first: gunzip FILE)"),
+    (b"\x28\xb5\x2f\xfd", "zstd-compressed (decompress it first)"),
+)
+
+
+def _read_text(path: Path) -> str:
+    """The file's text, or a :class:`CityModelError` that says what the file is instead."""
+    if not path.exists():
+        raise CityModelError(f"city model file not found: {path}; check the path")
+    if not path.is_file():
+        raise CityModelError(f"{path} is not a file; give a .city.json or .city.jsonl file")
+    try:
+        data = path.read_bytes()
+    except OSError as exc:
+        raise CityModelError(f"cannot read {path}: {exc.strerror or exc}") from None
+    for magic, what in _NOT_TEXT:
+        if data.startswith(magic):
+            raise CityModelError(f"{path} is not CityJSON: it is {what}, not text; give a CityJSON (.city.json) "
+                                 "or CityJSONSeq (.city.jsonl) file")
+    try:
+        return data.decode("utf-8-sig")
+    except UnicodeDecodeError as exc:
+        raise CityModelError(
+            f"{path} is not CityJSON: it is not UTF-8 text (byte 0x{data[exc.start]:02x} at offset {exc.start}); "
+            "give a CityJSON (.city.json) or CityJSONSeq (.city.jsonl) file"
+        ) from None
+
+
+def _parse_json(text: str, where: str):
+    """``json.loads``, with nesting too deep for the parser as a :class:`CityModelError`."""
+    try:
+        return json.loads(text)
+    except RecursionError:
+        raise CityModelError(f"{where}: its JSON is nested too deeply to be CityJSON") from None
 
 
 def load_city_model(path, *, lod_preference: Sequence = DEFAULT_LOD_PREFERENCE) -> CityModel:
@@ -316,22 +483,14 @@ def load_city_model(path, *, lod_preference: Sequence = DEFAULT_LOD_PREFERENCE) 
         A ``referenceSystem`` that cannot be read.
     """
     path = Path(path)
-    if not path.exists():
-        raise CityModelError(f"city model file not found: {path}; check the path")
-    if not path.is_file():
-        raise CityModelError(f"{path} is not a file; give a .city.json or .city.jsonl file")
+    text = _read_text(path)
     try:
-        text = path.read_text(encoding="utf-8-sig")
-    except (OSError, UnicodeDecodeError) as exc:
-        raise CityModelError(f"cannot read {path}: {exc}") from None
-    try:
-        doc = json.loads(text)
+        doc = _parse_json(text, str(path))
     except json.JSONDecodeError as whole_error:
-        doc = None
         lines = [ln for ln in text.splitlines() if ln.strip()]
         try:
-            first = json.loads(lines[0]) if lines else None
-        except json.JSONDecodeError:
+            first = _parse_json(lines[0], f"{path} line 1") if lines else None
+        except (json.JSONDecodeError, CityModelError):
             first = None
         if not (isinstance(first, dict) and first.get("type") == "CityJSON"):
             raise CityModelError(
@@ -342,7 +501,7 @@ def load_city_model(path, *, lod_preference: Sequence = DEFAULT_LOD_PREFERENCE) 
         features = []
         for no, line in enumerate(lines[1:], start=2):
             try:
-                features.append(json.loads(line))
+                features.append(_parse_json(line, f"{path} line {no}"))
             except json.JSONDecodeError as exc:
                 raise CityModelError(
                     f"{path} line {no} is not valid JSON ({exc.msg}); each line of a CityJSONSeq "
