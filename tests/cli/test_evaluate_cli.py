@@ -51,8 +51,8 @@ def test_evaluate_stricter_threshold(files):
 
 def test_evaluate_missing_file_is_one_clear_line(tmp_path):
     res = CliRunner().invoke(cli, ["evaluate", "--truth", str(tmp_path / "nope.json"), "--pred", str(tmp_path / "nope.json")])
-    assert res.exit_code == 2
-    assert "no such file" in res.output
+    assert res.exit_code == 2  # a usage error: the file named on the command line is missing
+    assert "Invalid value for '--truth'" in res.output and "nope.json' does not exist" in res.output
 
 
 def test_evaluate_per_facade_rows(files):

@@ -38,6 +38,6 @@ def test_console_script_and_errors_are_one_line(tmp_path):
     proc = subprocess.run([sys.executable, "-m", "facadex.cli", "reconstruct", "--city-model", str(bad),
                            "--panoramas", str(table), "--out", str(tmp_path / "o.city.json")],
                           capture_output=True, text=True)
-    assert proc.returncode == 2
+    assert proc.returncode == 3  # bad input data (docs/cli.md)
     lines = [ln for ln in proc.stderr.splitlines() if ln.strip()]
     assert lines[-1].startswith("facadex: error:") and "Traceback" not in proc.stderr

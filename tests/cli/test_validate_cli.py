@@ -48,14 +48,14 @@ def test_invalid_file_exits_1_with_a_line_per_error(tmp_path):
     assert res.exit_code == 1 and ": schema: " in res.stdout
 
 
-def test_not_json_exits_2(tmp_path):
+def test_not_json_exits_3_and_a_missing_file_2(tmp_path):
     path = tmp_path / "bad.city.json"
     path.write_text("this is not json")
     res = _run(path)
-    assert res.exit_code == 2
+    assert res.exit_code == 3  # bad input data
     assert "not JSON" in res.output
     res = _run(tmp_path / "missing.city.json")
-    assert res.exit_code == 2 and "cannot read" in res.output
+    assert res.exit_code == 2 and "missing.city.json' does not exist" in res.output  # usage
 
 
 def test_writer_output_validates_on_the_command_line(tmp_path):

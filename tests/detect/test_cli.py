@@ -23,5 +23,5 @@ def test_evaluate_detector_toy_json(tmp_path):
 
 def test_unknown_detector_is_one_clear_line():
     res = CliRunner().invoke(cli, ["evaluate-detector", "--detector", "magic", "--split", "toy"])
-    assert res.exit_code == 2
+    assert res.exit_code == 2  # a usage error, found before any work
     assert "unknown detector 'magic'; valid: default, onnx:PATH, classical, oracle" in res.output

@@ -6,6 +6,8 @@ from pathlib import Path
 
 import click
 
+from facadex.cli.checks import detector_spec, output_in_existing_folder
+
 
 @click.group("benchmark")
 def benchmark():
@@ -15,12 +17,13 @@ def benchmark():
 @benchmark.command("accuracy")
 @click.option("--quick", is_flag=True, help="One short street, oracle (and shipped) detector: 1–2 minutes.")
 @click.option("--out", "out_dir", type=click.Path(file_okay=False), default="facadex-accuracy", show_default=True,
+              callback=output_in_existing_folder,
               help="Folder for the rendered inputs, the runs, accuracy.json and accuracy.md.")
 @click.option("--width", type=int, default=None, help="Panorama width (px) of the main table (default 2048).")
 @click.option("--must-hold-width", type=int, default=None,
               help="Width of the extra Must-hold renderings (full set: 4096, with and without occluders; "
                    "0: none).")
-@click.option("--detector", "detectors", multiple=True,
+@click.option("--detector", "detectors", multiple=True, callback=detector_spec,
               help="Detectors to run (repeatable; default: oracle and default).")
 @click.option("--photos", is_flag=True,
               help="The full set's streets dressed in CMP validation façade photos (needs --data or "

@@ -6,14 +6,17 @@ from pathlib import Path
 
 import click
 
+from facadex.cli.checks import detector_spec, output_in_existing_folder
 
 @click.command()
 @click.option("--out", "out_dir", type=click.Path(file_okay=False), default="facadex-demo", show_default=True,
+              callback=output_in_existing_folder,
               help="Folder for the inputs, the LOD3 result and the report.")
 @click.option("--seed", type=int, default=7, show_default=True, help="Scene seed.")
 @click.option("--buildings", "n_buildings", type=int, default=6, show_default=True, help="Buildings on the street.")
 @click.option("--width", type=int, default=2048, show_default=True, help="Rendered panorama width (px).")
-@click.option("--detector", default="default", show_default=True, help="default, classical, onnx:PATH or oracle.")
+@click.option("--detector", default="default", show_default=True, callback=detector_spec,
+              help="default, classical, onnx:PATH or oracle.")
 @click.option("--workers", type=int, default=1, show_default=True)
 def demo(out_dir, seed, n_buildings, width, detector, workers):
     """Render a synthetic street, reconstruct its LOD3 model and print the accuracy."""

@@ -8,18 +8,21 @@ from pathlib import Path
 
 import click
 
+from facadex.cli.checks import detector_spec, output_in_existing_folder
 from facadex.errors import InputError
 from facadex.training.cmp import resolve_data_root
 
 
 @click.command("evaluate-detector")
 @click.option("--detector", "specs", multiple=True, default=("default", "classical"), show_default=True,
+              callback=detector_spec,
               help="Backend spec(s): default, onnx:PATH, classical, oracle. Repeat to compare.")
 @click.option("--split", default="val", show_default=True, type=click.Choice(["val", "train", "toy", "synthetic", "photo"]))
 @click.option("--data", default=None, help="CMP folder or data root (default: $FACADEX_DATA or ../shared/data).")
 @click.option("--limit", type=int, default=None, help="Only the first N images of the split.")
 @click.option("--threads", type=int, default=2, show_default=True, help="onnxruntime intra-op threads.")
-@click.option("--json", "json_out", type=click.Path(dir_okay=False), default=None, help="Write the rows as JSON.")
+@click.option("--json", "json_out", type=click.Path(dir_okay=False), default=None, callback=output_in_existing_folder,
+              help="Write the rows as JSON.")
 def evaluate_detector(specs, split, data, limit, threads, json_out):
     """Score detector backends: pixel IoU, instance P/R/F1@0.5 and AP50 per class."""
     from facadex.detect.evaluate import evaluate_many, format_table
@@ -34,7 +37,8 @@ def evaluate_detector(specs, split, data, limit, threads, json_out):
 
 
 @click.command("train-detector")
-@click.option("--out", required=True, type=click.Path(file_okay=False), help="Output folder.")
+@click.option("--out", required=True, type=click.Path(file_okay=False), callback=output_in_existing_folder,
+              help="Output folder.")
 @click.option("--data", default=None, help="CMP folder or data root.")
 @click.option("--epochs", type=int, default=140, show_default=True)
 @click.option("--minutes", type=float, default=50.0, show_default=True, help="Wall-clock budget.")

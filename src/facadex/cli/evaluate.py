@@ -7,6 +7,8 @@ import math
 
 import click
 
+from facadex.cli.checks import output_in_existing_folder
+
 
 def _fmt(v, digits: int = 3) -> str:
     if v is None or (isinstance(v, float) and not math.isfinite(v)):
@@ -17,11 +19,11 @@ def _fmt(v, digits: int = 3) -> str:
 
 
 @click.command("evaluate")
-@click.option("--truth", "truth_path", required=True, type=click.Path(dir_okay=False),
+@click.option("--truth", "truth_path", required=True, type=click.Path(exists=True, dir_okay=False),
               help="Truth LOD3 CityJSON (or facadex openings JSON).")
-@click.option("--pred", "pred_path", required=True, type=click.Path(dir_okay=False),
+@click.option("--pred", "pred_path", required=True, type=click.Path(exists=True, dir_okay=False),
               help="Predicted LOD3 CityJSON (or facadex openings JSON).")
-@click.option("--json", "json_out", type=click.Path(dir_okay=False), default=None,
+@click.option("--json", "json_out", type=click.Path(dir_okay=False), default=None, callback=output_in_existing_folder,
               help="Also write every score (and the matches) to this JSON file.")
 @click.option("--iou", "iou_threshold", type=click.FloatRange(0.0, 1.0, min_open=True), default=0.5,
               show_default=True, help="IoU a match needs.")

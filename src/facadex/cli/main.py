@@ -1,17 +1,21 @@
 """The ``facadex`` command: a group whose subcommands live in their own modules.
 
 Subcommands are imported only when used, so ``facadex --help`` stays fast and a heavy
-dependency of one command never slows another.
+dependency of one command never slows another. Errors the library raises on purpose
+(:class:`~facadex.errors.FacadexError`) become one line on stderr and the exit status of
+:mod:`facadex.cli.exits`; anything else is a bug: its traceback, then status 70.
 """
 
 from __future__ import annotations
 
 import importlib
 import sys
+import traceback
 
 import click
 
 from facadex import __version__
+from facadex.cli.exits import INTERNAL_ERROR, exit_code_for
 from facadex.errors import FacadexError
 
 # command name -> "module:attribute"
@@ -42,7 +46,14 @@ class LazyGroup(click.Group):
             return super().invoke(ctx)
         except FacadexError as exc:
             click.echo(f"facadex: error: {exc}", err=True)
-            sys.exit(2)
+            sys.exit(exit_code_for(exc))
+        except (click.ClickException, click.exceptions.Exit, click.Abort):
+            raise  # usage errors and explicit exits: click reports them
+        except Exception as exc:  # noqa: BLE001 - anything else is a bug: say so, with its traceback
+            traceback.print_exc()
+            click.echo(f"facadex: internal error ({type(exc).__name__}): {exc}; this is a bug in facadex, "
+                       "please report it with the traceback above", err=True)
+            sys.exit(INTERNAL_ERROR)
 
 
 @click.group(cls=LazyGroup, context_settings={"help_option_names": ["-h", "--help"]})

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import click
 
+from facadex.cli.checks import detector_spec
 from facadex.pipeline.job import ReconstructOptions
 
 _D = ReconstructOptions()
@@ -12,7 +13,7 @@ _D = ReconstructOptions()
 def pipeline_options(f):
     """Detector, camera model and resolution options, with the library's defaults."""
     for opt in reversed([
-        click.option("--detector", default=_D.detector, show_default=True,
+        click.option("--detector", default=_D.detector, show_default=True, callback=detector_spec,
                      help="default (shipped model), classical, onnx:PATH, or oracle (truth labels; tests)."),
         click.option("--camera-model", type=click.Choice(["spherical", "paper"]), default=_D.camera_model,
                      show_default=True, help="Exact spherical camera, or the paper's estimated pinhole camera (baseline)."),

@@ -6,7 +6,9 @@ import sys
 
 import click
 
+from facadex.cli.exits import NEGATIVE_RESULT
 from facadex.cli.options import options_from, pipeline_options
+from facadex.cli.checks import output_in_existing_folder
 
 
 @click.command()
@@ -16,10 +18,10 @@ from facadex.cli.options import options_from, pipeline_options
               help="Panorama metadata table (CSV/JSON/GeoJSON; see docs/formats.md).")
 @click.option("--images", "images_dir", type=click.Path(exists=True, file_okay=False), default=None,
               help="Folder that relative image paths resolve against (default: the table's folder).")
-@click.option("--out", "out_path", required=True, type=click.Path(dir_okay=False),
-              help="Output LOD3 file: .city.json (CityJSON 2.0) or .city.jsonl (CityJSONSeq).")
+@click.option("--out", "out_path", required=True, type=click.Path(dir_okay=False), callback=output_in_existing_folder,
+              help="Output LOD3 file: .city.json (CityJSON 2.0) or .city.jsonl (CityJSONSeq), in an existing folder.")
 @click.option("--report", "report_dir", type=click.Path(file_okay=False), default=None,
-              help="Write a static HTML report to this folder.")
+              callback=output_in_existing_folder, help="Write a static HTML report to this folder.")
 @pipeline_options
 @click.option("--workers", type=int, default=1, show_default=True, help="Local worker processes.")
 @click.option("--scheduler", default=None, help="Dask scheduler address (tcp://HOST:PORT) or 'local-dask'.")
@@ -27,7 +29,11 @@ from facadex.cli.options import options_from, pipeline_options
 @click.option("--resume/--no-resume", default=True, show_default=True,
               help="Skip buildings a previous run of the same options finished.")
 def reconstruct(city_model, panoramas, images_dir, out_path, report_dir, workers, scheduler, buildings, resume, **kw):
-    """Find the windows and doors of every façade and write an LOD3 model."""
+    """Find the windows and doors of every façade and write an LOD3 model.
+
+    Exit status: 0 done, 1 some buildings failed (every output is still written), 2 usage
+    error, 3 bad input data, 4 an output cannot be written (docs/cli.md).
+    """
     from facadex.pipeline.progress import make_progress
     from facadex.pipeline.run import reconstruct as run
 
@@ -42,4 +48,4 @@ def reconstruct(city_model, panoramas, images_dir, out_path, report_dir, workers
     click.echo(f"wrote {out.city_model}, {out.openings_csv.name}, {out.openings_geojson.name}, {out.summary_json.name}"
                + (f"; report {out.report}" if out.report else ""))
     if b.get("failed", 0):
-        sys.exit(1)
+        sys.exit(NEGATIVE_RESULT)

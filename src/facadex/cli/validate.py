@@ -8,11 +8,14 @@ from pathlib import Path
 
 import click
 
+from facadex.cli.exits import NEGATIVE_RESULT
+from facadex.cli.checks import output_in_existing_folder
+
 
 @click.command("validate")
-@click.argument("file", type=click.Path(dir_okay=False, path_type=Path))
+@click.argument("file", type=click.Path(exists=True, dir_okay=False, path_type=Path))
 @click.option("--json", "json_out", type=click.Path(dir_okay=False, path_type=Path), default=None,
-              help="Write every error as JSON to this file.")
+              callback=output_in_existing_folder, help="Write every error as JSON to this file.")
 @click.option("--no-schema", is_flag=True, help="Skip the CityJSON 2.0 JSON-schema check.")
 @click.option("--no-geometry", is_flag=True, help="Skip the geometric and semantic checks.")
 @click.option("--tol", "tol_m", type=float, default=0.01, show_default=True,
@@ -21,18 +24,13 @@ def validate(file: Path, json_out: Path | None, no_schema: bool, no_geometry: bo
     """Check FILE (CityJSON 2.0 or CityJSONSeq) against the schema and geometry rules.
 
     Prints one line per error (object, surface, rule, message). Exit status: 0 valid,
-    1 invalid, 2 when FILE cannot be read as CityJSON.
+    1 invalid, 2 usage error (FILE missing), 3 when FILE cannot be read as CityJSON.
     """
     from facadex.citymodel.validate import summarize
     from facadex.citymodel.validate import validate as run_validate
-    from facadex.errors import FacadexError
     from facadex.fileio import atomic_write_text
 
-    try:
-        errors = run_validate(file, schema=not no_schema, geometry=not no_geometry, tol_m=tol_m)
-    except FacadexError as exc:
-        click.echo(f"facadex validate: error: {exc}", err=True)
-        sys.exit(2)
+    errors = run_validate(file, schema=not no_schema, geometry=not no_geometry, tol_m=tol_m)
     if json_out is not None:
         payload = {
             "file": str(file),
@@ -46,5 +44,5 @@ def validate(file: Path, json_out: Path | None, no_schema: bool, no_geometry: bo
     if errors:
         counts = ", ".join(f"{k} {v}" for k, v in sorted(summarize(errors).items()))
         click.echo(f"{file}: INVALID, {len(errors)} error(s): {counts}", err=True)
-        sys.exit(1)
+        sys.exit(NEGATIVE_RESULT)
     click.echo(f"{file}: valid", err=True)
