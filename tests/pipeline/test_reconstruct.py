@@ -115,7 +115,7 @@ def test_bad_inputs_have_clear_messages(street, tmp_path):
         for r in rows:
             w.writerow({**r, "lat": 48.85, "lon": 2.35, "image_path": str(inputs.panoramas.parent / r["image_path"])})
     with pytest.raises(CRSError):
-        reconstruct(inputs.city_model, far, tmp_path / "x.city.json", options=ORACLE)
+        reconstruct(inputs.city_model, far, tmp_path / "x.city.json", options=ORACLE, images_dir=inputs.panoramas.parent)
     blocker = tmp_path / "file"
     blocker.write_text("")
     with pytest.raises(OutputError):

@@ -32,6 +32,7 @@ from __future__ import annotations
 import csv
 import json
 import math
+import os
 import re
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
@@ -174,6 +175,8 @@ def _load_rows(path: Path) -> tuple[list[dict[str, Any]], str]:
             doc = json.loads(text)
         except json.JSONDecodeError as exc:
             raise MetadataError(f"{path} is not valid JSON: {exc}") from exc
+        except RecursionError:
+            raise MetadataError(f"{path}: its JSON is nested too deeply to be a panorama table") from None
         return _rows_from_json(doc, path)
     return _rows_from_csv(text, path), "csv"
 
@@ -193,8 +196,21 @@ def _rows_from_csv(text: str, path: Path) -> list[dict[str, Any]]:
     return rows
 
 
-def _feature_row(feat: Mapping) -> dict[str, Any]:
-    row = dict(feat.get("properties") or {})
+def _objects(items: Any, what: str) -> list[Mapping]:
+    """``items`` as a list of JSON objects, or a MetadataError saying which one is not."""
+    if not isinstance(items, list):
+        raise MetadataError(f"{what} must be a list of objects, one per panorama; got {type(items).__name__}")
+    for i, item in enumerate(items):
+        if not isinstance(item, Mapping):
+            raise MetadataError(f"{what}[{i}] must be an object (one panorama); got {type(item).__name__}")
+    return items
+
+
+def _feature_row(feat: Mapping, i: int) -> dict[str, Any]:
+    props = feat.get("properties") or {}
+    if not isinstance(props, Mapping):
+        raise MetadataError(f"feature {i}: 'properties' must be an object; got {type(props).__name__}")
+    row = dict(props)
     if "geometry" not in row and feat.get("geometry") is not None:
         row["geometry"] = feat["geometry"]
     if "id" in feat and not any(k in row for k in ("id", "image_id", "pano_id", "panoid", "pid")):
@@ -207,22 +223,24 @@ def _rows_from_json(doc: Any, path: Path) -> tuple[list[dict[str, Any]], str]:
         if not all(isinstance(r, Mapping) for r in doc):
             raise MetadataError(f"{path}: a JSON list must hold one object per panorama")
         if doc and all(r.get("type") == "Feature" for r in doc):
-            return [_feature_row(r) for r in doc], "GeoJSON features"
+            return [_feature_row(r, i) for i, r in enumerate(doc)], "GeoJSON features"
         return [dict(r) for r in doc], "JSON list"
     if not isinstance(doc, Mapping):
         raise MetadataError(f"{path}: expected a JSON list, an object with 'data', or a GeoJSON FeatureCollection")
     if doc.get("type") == "FeatureCollection":
-        return [_feature_row(f) for f in doc.get("features", [])], "GeoJSON FeatureCollection"
+        features = _objects(doc.get("features", []), "'features'")
+        return [_feature_row(f, i) for i, f in enumerate(features)], "GeoJSON FeatureCollection"
     if doc.get("type") == "Feature":
-        return [_feature_row(doc)], "GeoJSON Feature"
+        return [_feature_row(doc, 0)], "GeoJSON Feature"
     if isinstance(doc.get("data"), list):  # Mapillary Graph API collection
-        return [dict(r) for r in doc["data"]], "JSON 'data' list"
+        return [dict(r) for r in _objects(doc["data"], "'data'")], "JSON 'data' list"
     result = doc.get("result")
     if isinstance(result, Mapping) and isinstance(result.get("data"), list):  # KartaView 2.0
-        return [dict(r) for r in result["data"]], "KartaView 'result.data' list"
+        return [dict(r) for r in _objects(result["data"], "'result.data'")], "KartaView 'result.data' list"
     embedded = doc.get("_embedded")
     if isinstance(embedded, Mapping) and isinstance(embedded.get("panoramas"), list):  # Amsterdam list
-        return [dict(r) for r in embedded["panoramas"]], "Amsterdam '_embedded.panoramas' list"
+        return ([dict(r) for r in _objects(embedded["panoramas"], "'_embedded.panoramas'")],
+                "Amsterdam '_embedded.panoramas' list")
     return [dict(doc)], "single JSON record"
 
 
@@ -293,7 +311,7 @@ def _values_agree(a: list[Any], b: list[Any], canon: str) -> tuple[bool, int | N
         if canon in _NUMERIC_FIELDS:
             try:
                 fx, fy = float(x), float(y)
-            except (TypeError, ValueError):
+            except (TypeError, ValueError, OverflowError):
                 if str(x) != str(y):
                     return False, i
                 continue
@@ -362,35 +380,52 @@ def _to_float(v: Any, col: str, row: int) -> float:
         raise MetadataError(f"column {col!r}, row {row}: {v!r} is not a number")
     try:
         f = float(v)
-    except (TypeError, ValueError) as exc:
-        raise MetadataError(f"column {col!r}, row {row}: {v!r} is not a number") from exc
+    except (TypeError, ValueError, OverflowError) as exc:
+        raise MetadataError(f"column {col!r}, row {row}: {_short(v)} is not a number") from exc
     if not math.isfinite(f):
-        raise MetadataError(f"column {col!r}, row {row}: {v!r} is not a finite number")
+        raise MetadataError(f"column {col!r}, row {row}: {_short(v)} is not a finite number")
     return f
 
 
-def _point_of(v: Any) -> tuple[float, float, float | None] | None:
-    """GeoJSON Point dict, a JSON string of one, or WKT ``POINT (lon lat [h])``."""
+def _short(v: Any, limit: int = 40) -> str:
+    """``repr(v)``, cut to ``limit`` characters (a cell may hold a whole file)."""
+    text = repr(v)
+    return text if len(text) <= limit else text[: limit - 1] + "…"
+
+
+def _point_of(v: Any, key: str, row: int) -> tuple[float, float, float | None] | None:
+    """GeoJSON Point dict, a JSON string of one, or WKT ``POINT (lon lat [h])``; None otherwise."""
     if _is_missing(v):
         return None
     if isinstance(v, str):
         m = _WKT_POINT.match(v)
         if m:
-            return float(m.group(1)), float(m.group(2)), (float(m.group(3)) if m.group(3) else None)
-        try:
-            v = json.loads(v)
-        except json.JSONDecodeError:
-            return None
+            v = {"type": "Point", "coordinates": [m.group(1), m.group(2)] + ([m.group(3)] if m.group(3) else [])}
+        else:
+            try:
+                v = json.loads(v)
+            except (json.JSONDecodeError, RecursionError):
+                return None
     if isinstance(v, Mapping) and str(v.get("type", "")).lower() == "point":
         c = v.get("coordinates")
-        if isinstance(c, Sequence) and len(c) >= 2:
-            return float(c[0]), float(c[1]), (float(c[2]) if len(c) > 2 and c[2] is not None else None)
+        if not (isinstance(c, Sequence) and not isinstance(c, str) and len(c) >= 2):
+            raise MetadataError(f"{key!r}, row {row}: a Point needs coordinates [lon, lat] or [lon, lat, h]; "
+                                f"got {_short(c)}")
+        lon = _to_float(c[0], f"{key}.coordinates[0]", row)
+        lat = _to_float(c[1], f"{key}.coordinates[1]", row)
+        h = _to_float(c[2], f"{key}.coordinates[2]", row) if len(c) > 2 and c[2] is not None else None
+        return lon, lat, h
     return None
 
 
 def _iso_time(v: Any, col: str, row: int, unit: str | None) -> str:
+    if isinstance(v, bool) or not isinstance(v, (str, int, float)):
+        raise MetadataError(f"column {col!r}, row {row}: {_short(v)} is not a time; give an ISO 8601 time or Unix seconds")
     if isinstance(v, (int, float)) and not isinstance(v, bool) or (isinstance(v, str) and re.fullmatch(r"\d+(\.\d+)?", v)):
-        x = float(v)
+        try:
+            x = float(v)
+        except OverflowError:
+            x = math.inf  # refused below as beyond any date
         if unit == "ms" or (unit is None and x >= 1e11):
             x /= 1000.0
         elif unit is None and x < 1e8:
@@ -398,7 +433,13 @@ def _iso_time(v: Any, col: str, row: int, unit: str | None) -> str:
                 f"column {col!r}, row {row}: {v!r} is a number but neither Unix seconds nor milliseconds; "
                 "give an ISO 8601 time"
             )
-        return datetime.fromtimestamp(x, tz=timezone.utc).isoformat().replace("+00:00", "Z")
+        try:
+            return datetime.fromtimestamp(x, tz=timezone.utc).isoformat().replace("+00:00", "Z")
+        except (OverflowError, ValueError, OSError):
+            raise MetadataError(
+                f"column {col!r}, row {row}: {_short(v)} is beyond the dates a Unix time can give; "
+                "give an ISO 8601 time"
+            ) from None
     return str(v).strip()
 
 
@@ -450,7 +491,8 @@ def read_panorama_table(
         single record (one City of Amsterdam API JSON).
     images_dir : path-like, optional
         Folder that relative image paths resolve against (default: the table's folder) and
-        where images are looked up by id when the table names none.
+        where images are looked up by id when the table names none. Every image path must
+        lie inside it (absolute paths elsewhere and ``..`` that climbs out are refused).
     source : str, optional
         ``"gsv"``, ``"mapillary"``, ``"kartaview"``, ``"amsterdam"``, ``"streetlevel"`` or
         any label; detected from the columns when omitted. Sets ``PanoramaRecord.source``
@@ -473,9 +515,29 @@ def read_panorama_table(
     ------
     MetadataError
         For a missing position or heading, an ambiguous unit, disagreeing candidate columns,
-        duplicate ids, values out of range or unreadable cells; the message says how to fix it.
+        duplicate ids, values out of range, unreadable cells or an image path outside the
+        images folder; the message names the table and says how to fix it.
     """
     path = Path(path)
+    try:
+        return _read_table(path, images_dir=images_dir, source=source, angle_unit=angle_unit, columns=columns,
+                           defaults=defaults)
+    except MetadataError as exc:
+        if str(path) in str(exc):
+            raise
+        raise MetadataError(f"{path}: {exc}") from exc
+
+
+def _read_table(
+    path: Path,
+    *,
+    images_dir=None,
+    source: str | None = None,
+    angle_unit: str | None = None,
+    columns: Mapping[str, str] | None = None,
+    defaults: Mapping[str, Any] | None = None,
+) -> PanoramaTable:
+    """:func:`read_panorama_table` without the file name in its errors."""
     rows, kind = _load_rows(path)
     if not rows:
         raise MetadataError(f"{path} holds no panorama records")
@@ -520,7 +582,7 @@ def read_panorama_table(
     points: list[tuple[float, float, float | None] | None] = [None] * n
     geom_used = None
     for gk in geom_keys:
-        pts = [_point_of(r.get(gk)) for r in rows]
+        pts = [_point_of(r.get(gk), gk, i) for i, r in enumerate(rows, start=1)]
         if any(p is not None for p in pts):
             geom_used = gk
             points = pts
@@ -561,7 +623,8 @@ def read_panorama_table(
             used_cols.setdefault("lat", f"{geom_used}.coordinates[1]")
             used_cols.setdefault("lon", f"{geom_used}.coordinates[0]")
         elif pt is not None and not (_is_missing(lat) or _is_missing(lon)):
-            if abs(float(lat) - pt[1]) > 1e-6 or abs(float(lon) - pt[0]) > 1e-6:
+            if (abs(_to_float(lat, used_cols.get("lat", "lat"), i) - pt[1]) > 1e-6
+                    or abs(_to_float(lon, used_cols.get("lon", "lon"), i) - pt[0]) > 1e-6):
                 raise MetadataError(
                     f"row {i}: lat/lon ({lat}, {lon}) and {geom_used!r} ({pt[1]}, {pt[0]}) disagree; "
                     f"drop one of them or pass columns={{'lat': ..., 'lon': ...}}"
@@ -618,10 +681,7 @@ def read_panorama_table(
             captured_s = _year_month(row, headers)
         # image path and id
         img = vals["image_path"]
-        img_path: Path | None = None
-        if not _is_missing(img):
-            p = Path(str(img)).expanduser()
-            img_path = p if p.is_absolute() else base / p
+        img_path = None if _is_missing(img) else _image_path(img, base, images_dir is None, i)
         if _is_missing(ident):
             if img_path is None:
                 raise MetadataError(
@@ -629,10 +689,12 @@ def read_panorama_table(
                 )
             ident = img_path.stem
             used_cols.setdefault("image_id", f"stem of {used_cols.get('image_path', 'image_path')}")
+        if isinstance(ident, (bool, list, dict)):
+            raise MetadataError(f"row {i}: image id {_short(ident)} is not a name; ids are text or whole numbers")
         ident = str(ident).strip()
         if isinstance(row.get(chosen["image_id"].key if chosen["image_id"] else ""), float) and ident.endswith(".0"):
             ident = ident[:-2]
-        if img_path is None or not img_path.exists():
+        if img_path is None or not _exists(img_path):
             found = lookup(ident)
             if found is not None:
                 img_path = found
@@ -654,7 +716,7 @@ def read_panorama_table(
                 image_path=img_path,
                 lat=lat_f,
                 lon=lon_f,
-                heading_deg=heading % 360.0,
+                heading_deg=_compass(heading),
                 pitch_deg=angles["pitch_deg"],
                 roll_deg=angles["roll_deg"],
                 captured_at=captured_s,
@@ -689,6 +751,44 @@ def read_panorama_table(
     return PanoramaTable(records=tuple(records), columns=ordered, notes=tuple(notes), path=path)
 
 
+def _image_path(value: Any, base: Path, base_is_table_folder: bool, row: int) -> Path:
+    """The image file a table cell names, refused when it lies outside ``base``.
+
+    Relative paths resolve against ``base``; an absolute path, or one whose ``..`` climb
+    out, must still land inside it (a table must not make facadex read arbitrary files).
+    """
+    if not isinstance(value, str) or "\x00" in value:
+        raise MetadataError(f"row {row}: image path {_short(value)} is not a file path")
+    p = Path(value)
+    try:
+        p = p.expanduser()
+    except RuntimeError:  # "~name" of a user this system does not know: a plain name
+        pass
+    path = p if p.is_absolute() else base / p
+    root = os.path.abspath(base)
+    if os.path.commonpath([root, os.path.abspath(path)]) != root:
+        where = "the table's folder" if base_is_table_folder else "the images folder"
+        raise MetadataError(
+            f"row {row}: image path {value!r} lies outside {where} {root}; put the images under it, or "
+            "pass --images (images_dir=) the folder that holds them"
+        )
+    return path
+
+
+def _compass(heading_deg: float) -> float:
+    """A heading in [0, 360): ``-1e-311 % 360`` is 360.0 in floating point, which is 0."""
+    h = heading_deg % 360.0
+    return 0.0 if h >= 360.0 else h
+
+
+def _exists(path: Path) -> bool:
+    """``path.exists()``, False for a name the system cannot even look up (too long)."""
+    try:
+        return path.exists()
+    except (OSError, ValueError):
+        return False
+
+
 def _year_month(row: Mapping, headers: Sequence[str]) -> str | None:
     keys = {_split_unit(h)[0]: h for h in headers}
     y = row.get(keys.get("year", ""))
@@ -698,7 +798,7 @@ def _year_month(row: Mapping, headers: Sequence[str]) -> str | None:
     try:
         ys = f"{int(float(y)):04d}"
         return ys if _is_missing(m) else f"{ys}-{int(float(m)):02d}"
-    except (TypeError, ValueError):
+    except (TypeError, ValueError, OverflowError):
         return None
 
 
@@ -740,7 +840,7 @@ def _angle_units(rows, chosen, src_key, angle_unit, notes) -> dict[str, str]:
             if not _is_missing(v):
                 try:
                     vals.append(float(v))
-                except (TypeError, ValueError):
+                except (TypeError, ValueError, OverflowError):
                     pass
         arr = np.abs(np.asarray(vals, dtype=np.float64))
         if arr.size and np.any(arr > 0) and arr.max() <= 2 * math.pi + 1e-9:
