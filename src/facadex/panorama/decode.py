@@ -26,6 +26,7 @@ from pathlib import Path
 import numpy as np
 
 from facadex.errors import ImageError
+from facadex.panorama.image_limits import check_image_size
 
 #: Reductions JPEG DCT scaling offers (libjpeg also has 3/8 etc.; PIL's draft uses these).
 REDUCTIONS: tuple[int, ...] = (1, 2, 4, 8)
@@ -52,11 +53,12 @@ def read_panorama_size(path) -> tuple[int, int]:
     Raises
     ------
     ImageError
-        When the file is missing or not an image.
+        When the file is missing, not an image, or larger than any panorama (image_limits).
     """
     path = Path(path)
     im = _open(path)
     try:
+        check_image_size(*im.size, path)
         return int(im.size[0]), int(im.size[1])
     finally:
         im.close()
@@ -144,6 +146,7 @@ def decode_panorama(path, *, min_width: int | None = None) -> np.ndarray:
     im = _open(path)
     try:
         width, height = im.size
+        check_image_size(width, height, path)
         check_equirectangular_size(width, height, path)
         factor = reduction_for(width, min_width)
         target = (math.ceil(width / factor), math.ceil(height / factor))
