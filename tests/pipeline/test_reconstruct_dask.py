@@ -4,17 +4,12 @@ A small rendered street (4 buildings, 1024-px panoramas, oracle detector) is rec
 serially, in a 2-process pool and on a 2-worker Dask LocalCluster (loopback): the openings
 tables must be identical row for row. Then the resume rules of the real pipeline: a rerun
 processes nothing, and a run of some buildings followed by the full list processes only
-the rest and ends with the same table as the full run; a run killed (SIGKILL) after its
-first building loses nothing it stored, leaves no output file, and a rerun finishes only
-the rest.
+the rest and ends with the same table as the full run. A run killed with SIGKILL and
+resumed: tests/cli/test_reconstruct_cli.py.
 """
 
 import csv
 import json
-import signal
-import subprocess
-import sys
-import time
 
 import pytest
 
@@ -115,34 +110,3 @@ def test_subset_then_full_in_one_process(street, serial, tmp_path):
     full = reconstruct(inputs.city_model, inputs.panoramas, out, options=ORACLE)
     assert full.summary["batch"]["processed"] == len(order) - 2
     assert rows(full) == rows(serial)
-
-
-def test_killed_run_loses_nothing_finished(street, serial, tmp_path):
-    _, inputs = street
-    out = tmp_path / "lod3.city.json"
-    code = ("from facadex.pipeline.run import reconstruct\n"
-            "from facadex.pipeline.job import ReconstructOptions\n"
-            f"reconstruct({str(inputs.city_model)!r}, {str(inputs.panoramas)!r}, {str(out)!r}, "
-            "options=ReconstructOptions(detector='oracle'), resume=False)\n")
-    results = tmp_path / "lod3.work" / "results" / "buildings"
-    proc = subprocess.Popen([sys.executable, "-c", code], stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
-    deadline = time.monotonic() + 120
-    try:
-        while proc.poll() is None and time.monotonic() < deadline:
-            if results.is_dir() and any(results.glob("*.json")):
-                proc.send_signal(signal.SIGKILL)
-                break
-            time.sleep(0.01)
-    finally:
-        if proc.poll() is None:
-            proc.kill()
-        _, err = proc.communicate()
-    assert proc.returncode == -signal.SIGKILL, err.decode()[-2000:]
-    stored = sorted(p.name for p in results.glob("*.json"))
-    assert 1 <= len(stored) < 4
-    assert not out.exists() and not list(tmp_path.glob("lod3.openings.*"))  # nothing half-written
-    again = reconstruct(inputs.city_model, inputs.panoramas, out, options=ORACLE)
-    batch = again.summary["batch"]
-    assert len(batch["resumed"]) == len(stored)
-    assert batch["processed"] == 4 - len(stored)
-    assert rows(again) == rows(serial)
