@@ -95,6 +95,15 @@ def test_an_unwritable_output_is_an_output_error(inputs, monkeypatch):
     assert sorted(p.name for p in tmp.iterdir()) == ["box.city.json", "panos.csv", "photo.jpg"]  # no temporary left
 
 
+def test_a_file_where_the_work_folder_goes_is_an_output_error(inputs):
+    tmp, jpeg, table = inputs
+    (tmp / "o.work").write_text("not a folder")
+    res = _reconstruct(jpeg, table, tmp / "o.city.json")
+    assert res.exit_code == exits.OUTPUT_FAILED, res.output
+    assert res.output.strip() == (f"facadex: error: cannot use {tmp / 'o.work' / 'results'} as the result store: a file "
+                                  "stands where its folder should be; move the file or choose another output")
+
+
 def test_a_bug_is_an_internal_error_with_its_traceback(inputs, monkeypatch):
     tmp, jpeg, table = inputs
     def broken(*args, **kwargs):

@@ -316,6 +316,9 @@ class ResultStore:
             data = json.loads(self.manifest_path.read_text(encoding="utf-8"))
         except FileNotFoundError:
             return None
+        except NotADirectoryError:
+            raise OutputError(f"cannot use {self.root} as the result store: a file stands where its folder "
+                              "should be; move the file or choose another output") from None
         except (OSError, ValueError) as exc:
             raise InputError(f"cannot read the store manifest {self.manifest_path}: {exc}") from exc
         if not isinstance(data, dict) or not isinstance(data.get("config"), dict):
