@@ -66,6 +66,7 @@ __all__ = [
     "available_lods",
     "choose_lod",
     "normalise_lod",
+    "read_model_text",
 ]
 
 SUPPORTED_VERSIONS: tuple[str, ...] = ("1.0", "1.1", "2.0")
@@ -423,8 +424,13 @@ _NOT_TEXT = (
 )
 
 
-def _read_text(path: Path) -> str:
-    """The file's text, or a :class:`CityModelError` that says what the file is instead."""
+def read_model_text(path) -> str:
+    """The text of a city model file, or a :class:`CityModelError` that says what it is instead.
+
+    Missing files, folders, binary files (a JPEG, a gzip archive: named as such) and text
+    that is not UTF-8 are refused with a message naming the file. A UTF-8 BOM is dropped.
+    """
+    path = Path(path)
     if not path.exists():
         raise CityModelError(f"city model file not found: {path}; check the path")
     if not path.is_file():
@@ -483,7 +489,7 @@ def load_city_model(path, *, lod_preference: Sequence = DEFAULT_LOD_PREFERENCE) 
         A ``referenceSystem`` that cannot be read.
     """
     path = Path(path)
-    text = _read_text(path)
+    text = read_model_text(path)
     try:
         doc = _parse_json(text, str(path))
     except json.JSONDecodeError as whole_error:
