@@ -22,6 +22,7 @@ from facadex.citymodel.mesh import building_triangles
 from facadex.citymodel.reader import building_ids, load_city_model
 from facadex.errors import CityModelError, FacadexError
 from tests.citymodel.test_reader import _to_seq, bag_like_document
+from tests.jsonfuzz import json_paths, with_value_at
 
 FUZZ = settings(max_examples=60, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
 
@@ -33,30 +34,8 @@ ANY_VALUE = st.one_of(
 )
 
 
-def _paths(node, prefix=()):
-    yield prefix
-    if isinstance(node, dict):
-        for k, v in node.items():
-            yield from _paths(v, (*prefix, k))
-    elif isinstance(node, list):
-        for i, v in enumerate(node):
-            yield from _paths(v, (*prefix, i))
-
-
 DOC = bag_like_document()
-DOC_PATHS = [p for p in _paths(DOC) if p]
-
-
-def _mutated(doc, path, value, delete: bool):
-    doc = json.loads(json.dumps(doc))
-    node = doc
-    for key in path[:-1]:
-        node = node[key]
-    if delete:
-        del node[path[-1]]
-    else:
-        node[path[-1]] = value
-    return doc
+DOC_PATHS = [p for p in json_paths(DOC) if p]
 
 
 def check_reads_or_fails_clearly(path: Path) -> None:
@@ -134,14 +113,13 @@ def test_garbled_document(target, at, junk):
 @example(path=("vertices", 3, 1), value=math.nan, delete=False)
 @example(path=("CityObjects", "NL.IMBAG.Pand.1-0", "geometry", 0, "type"), value="Polygon", delete=False)
 def test_one_value_replaced_or_deleted(target, path, value, delete):
-    doc = _mutated(DOC, path, value, delete if not isinstance(path[-1], int) else False)
-    target.write_text(json.dumps(doc))
+    target.write_text(json.dumps(with_value_at(DOC, path, value, delete)))
     check_reads_or_fails_clearly(target)
 
 
 SEQ_LINES = _to_seq(DOC).splitlines()
 SEQ_DOCS = [json.loads(line) for line in SEQ_LINES]
-SEQ_PATHS = [(i, p) for i, d in enumerate(SEQ_DOCS) for p in _paths(d) if p]
+SEQ_PATHS = [(i, p) for i, d in enumerate(SEQ_DOCS) for p in json_paths(d) if p]
 
 
 @FUZZ
@@ -152,7 +130,7 @@ SEQ_PATHS = [(i, p) for i, d in enumerate(SEQ_DOCS) for p in _paths(d) if p]
 def test_cityjsonseq_one_value_replaced_or_deleted(tmp_path, where, value, delete):
     line, path = where
     docs = list(SEQ_DOCS)
-    docs[line] = _mutated(docs[line], path, value, delete if not isinstance(path[-1], int) else False)
+    docs[line] = with_value_at(docs[line], path, value, delete)
     target = tmp_path / "model.city.jsonl"
     target.write_text("\n".join(json.dumps(d) for d in docs) + "\n")
     check_reads_or_fails_clearly(target)

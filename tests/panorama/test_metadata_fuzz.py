@@ -18,6 +18,7 @@ from hypothesis import HealthCheck, example, given, settings, strategies as st
 
 from facadex.errors import FacadexError, MetadataError
 from facadex.panorama.metadata import read_panorama_table
+from tests.jsonfuzz import json_paths, with_value_at
 
 FUZZ = settings(max_examples=80, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
 
@@ -94,18 +95,8 @@ def _features():
          "properties": {k: v for k, v in r.items() if k not in ("lat", "lon")}} for r in _records()]}
 
 
-def _paths(node, prefix=()):
-    yield prefix
-    if isinstance(node, dict):
-        for k, v in node.items():
-            yield from _paths(v, (*prefix, k))
-    elif isinstance(node, list):
-        for i, v in enumerate(node):
-            yield from _paths(v, (*prefix, i))
-
-
 DOCS = {"records": _records(), "features": _features(), "mapillary": {"data": _records()}}
-WHERE = [(name, p) for name, doc in DOCS.items() for p in _paths(doc) if p]
+WHERE = [(name, p) for name, doc in DOCS.items() for p in json_paths(doc) if p]
 
 
 @FUZZ
@@ -122,14 +113,6 @@ WHERE = [(name, p) for name, doc in DOCS.items() for p in _paths(doc) if p]
 @example(where=("records", (1, "captured_at")), value=2**1100, delete=False)
 def test_json_one_value_replaced_or_deleted(folder, where, value, delete):
     name, path_in_doc = where
-    doc = json.loads(json.dumps(DOCS[name]))
-    node = doc
-    for key in path_in_doc[:-1]:
-        node = node[key]
-    if delete and not isinstance(path_in_doc[-1], int):
-        del node[path_in_doc[-1]]
-    else:
-        node[path_in_doc[-1]] = value
     path = folder / "t.json"
-    path.write_text(json.dumps(doc))
+    path.write_text(json.dumps(with_value_at(DOCS[name], path_in_doc, value, delete)))
     check_reads_or_fails_clearly(path)

@@ -30,6 +30,7 @@ Source facts the rules below rely on (checked against the sources' own code and 
 from __future__ import annotations
 
 import csv
+import functools
 import json
 import math
 import os
@@ -472,8 +473,25 @@ def _image_index(folder: Path) -> dict[str, Path]:
 # The reader
 
 
+def _errors_name_the_table(read):
+    """Decorator: a :class:`MetadataError` from ``read(path, ...)`` starts with the table's path."""
+
+    @functools.wraps(read)
+    def wrapper(path, **kwargs):
+        path = Path(path)
+        try:
+            return read(path, **kwargs)
+        except MetadataError as exc:
+            if str(path) in str(exc):
+                raise
+            raise MetadataError(f"{path}: {exc}") from exc
+
+    return wrapper
+
+
+@_errors_name_the_table
 def read_panorama_table(
-    path,
+    path: Path,
     *,
     images_dir=None,
     source: str | None = None,
@@ -518,26 +536,6 @@ def read_panorama_table(
         duplicate ids, values out of range, unreadable cells or an image path outside the
         images folder; the message names the table and says how to fix it.
     """
-    path = Path(path)
-    try:
-        return _read_table(path, images_dir=images_dir, source=source, angle_unit=angle_unit, columns=columns,
-                           defaults=defaults)
-    except MetadataError as exc:
-        if str(path) in str(exc):
-            raise
-        raise MetadataError(f"{path}: {exc}") from exc
-
-
-def _read_table(
-    path: Path,
-    *,
-    images_dir=None,
-    source: str | None = None,
-    angle_unit: str | None = None,
-    columns: Mapping[str, str] | None = None,
-    defaults: Mapping[str, Any] | None = None,
-) -> PanoramaTable:
-    """:func:`read_panorama_table` without the file name in its errors."""
     rows, kind = _load_rows(path)
     if not rows:
         raise MetadataError(f"{path} holds no panorama records")
