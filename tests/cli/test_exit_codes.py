@@ -37,8 +37,9 @@ def _reconstruct(city, table, out, *more):
 
 
 def test_the_codes_are_distinct_and_documented():
-    codes = [exits.OK, exits.NEGATIVE_RESULT, exits.USAGE, exits.BAD_INPUT, exits.OUTPUT_FAILED, exits.INTERNAL_ERROR]
-    assert codes == [0, 1, 2, 3, 4, 70]
+    codes = [exits.OK, exits.NEGATIVE_RESULT, exits.USAGE, exits.BAD_INPUT, exits.OUTPUT_FAILED, exits.INTERNAL_ERROR,
+             exits.INTERRUPTED]
+    assert codes == [0, 1, 2, 3, 4, 70, 130]
     doc = (Path(__file__).resolve().parents[2] / "docs" / "cli.md").read_text()
     for code in codes:
         assert f"| {code} |" in doc
@@ -115,3 +116,16 @@ def test_a_bug_is_an_internal_error_with_its_traceback(inputs, monkeypatch):
     assert "Traceback" in res.output and "ZeroDivisionError: a bug" in res.output
     assert res.output.strip().splitlines()[-1] == ("facadex: internal error (ZeroDivisionError): a bug; this is a bug "
                                                    "in facadex, please report it with the traceback above")
+
+
+def test_ctrl_c_is_130_and_says_how_to_resume(inputs, monkeypatch):
+    tmp, jpeg, table = inputs
+
+    def interrupted(*args, **kwargs):
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(validate_module, "validate", interrupted)
+    res = CliRunner().invoke(cli, ["validate", str(jpeg)])
+    assert res.exit_code == exits.INTERRUPTED
+    assert res.output.strip().splitlines()[-1] == ("facadex: interrupted; what was finished is kept (reconstruct: run "
+                                                   "the same command again to resume)")

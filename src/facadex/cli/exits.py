@@ -13,6 +13,7 @@ code   meaning
        absurdly large image, a detector model that does not load)
 4      an output cannot be written (permissions, a full disk)
 70     internal error: a bug in facadex (the traceback is printed; please report it)
+130    interrupted (Ctrl-C): what was finished is kept; the same command resumes
 =====  ==========================================================================
 """
 
@@ -26,6 +27,7 @@ USAGE = 2  # click's own status for usage errors
 BAD_INPUT = 3
 OUTPUT_FAILED = 4
 INTERNAL_ERROR = 70  # EX_SOFTWARE of sysexits.h
+INTERRUPTED = 130  # 128 + SIGINT, as shells report it
 
 
 def exit_code_for(error: FacadexError) -> int:

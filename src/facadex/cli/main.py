@@ -3,7 +3,7 @@
 Subcommands are imported only when used, so ``facadex --help`` stays fast and a heavy
 dependency of one command never slows another. Errors the library raises on purpose
 (:class:`~facadex.errors.FacadexError`) become one line on stderr and the exit status of
-:mod:`facadex.cli.exits`; anything else is a bug: its traceback, then status 70.
+:mod:`facadex.cli.exits`; anything else is a bug: its traceback, then status 70. Ctrl-C is 130.
 """
 
 from __future__ import annotations
@@ -15,7 +15,7 @@ import traceback
 import click
 
 from facadex import __version__
-from facadex.cli.exits import INTERNAL_ERROR, exit_code_for
+from facadex.cli.exits import INTERNAL_ERROR, INTERRUPTED, exit_code_for
 from facadex.errors import FacadexError
 
 # command name -> "module:attribute"
@@ -49,6 +49,10 @@ class LazyGroup(click.Group):
             sys.exit(exit_code_for(exc))
         except (click.ClickException, click.exceptions.Exit, click.Abort):
             raise  # usage errors and explicit exits: click reports them
+        except KeyboardInterrupt:
+            click.echo("\nfacadex: interrupted; what was finished is kept (reconstruct: run the same command "
+                       "again to resume)", err=True)
+            sys.exit(INTERRUPTED)
         except Exception as exc:  # noqa: BLE001 - anything else is a bug: say so, with its traceback
             traceback.print_exc()
             click.echo(f"facadex: internal error ({type(exc).__name__}): {exc}; this is a bug in facadex, "
