@@ -6,11 +6,21 @@ import cv2
 import numpy as np
 
 from facadex.citymodel.facade import Facade
+from facadex.fileio import atomic_write_bytes
 from facadex.geometry.spherical import SphericalCamera
 from facadex.panorama.rectified import RectifiedFacade
 from facadex.reconstruct.opening import Opening
 
-COLOURS = {"window": (0, 200, 255), "door": (255, 80, 0), "raw": (255, 255, 0)}
+COLOURS = {"window": (0, 200, 255), "door": (255, 80, 0), "raw": (255, 255, 0), "outline": (255, 255, 255)}
+DIMMED = (90, 90, 90)
+# what each colour of the pictures means (RGB, text): the report shows this one legend
+LEGEND = (
+    (COLOURS["window"], "window (after regularisation and fusion)"),
+    (COLOURS["door"], "door"),
+    (COLOURS["raw"], "raw detection (thin, before regularisation)"),
+    (COLOURS["outline"], "façade outline (panorama view)"),
+    (DIMMED, "dimmed: hidden by another building, the car or outside the panorama"),
+)
 
 
 def draw_on_rectified(rect: RectifiedFacade, openings: list[Opening], raw_px: list[np.ndarray] = ()) -> np.ndarray:
@@ -67,7 +77,7 @@ def draw_on_panorama(image: np.ndarray, camera: SphericalCamera, facade: Facade,
         pts = np.round((p - off) * scale).astype(np.int32)
         cv2.polylines(crop, [pts], True, colour, thick, cv2.LINE_AA)
 
-    poly(out_px, (255, 255, 255), 1)
+    poly(out_px, COLOURS["outline"], 1)
     for o in openings:
         poly(to_px(o.polygon_uv), COLOURS[o.kind], 2)
     return crop
@@ -91,8 +101,6 @@ def draw_on_crop(crop, facade: Facade, openings: list[Opening], raw_px: list[np.
 
 def write_image(path, rgb: np.ndarray, quality: int = 85) -> None:
     """JPEG/PNG by extension, written atomically."""
-    from facadex.fileio import atomic_write_bytes
-
     ext = str(path).rsplit(".", 1)[-1].lower()
     params = [cv2.IMWRITE_JPEG_QUALITY, quality] if ext in ("jpg", "jpeg") else []
     ok, buf = cv2.imencode("." + ext, cv2.cvtColor(rgb, cv2.COLOR_RGB2BGR), params)

@@ -155,7 +155,7 @@ def collect(job: PreparedJob, store, building_ids) -> tuple[list, list[dict]]:
 def write_outputs(model, job: PreparedJob, store, building_ids, out_path: Path, *, summary: dict, seconds: dict,
                   report_dir=None, work_dir=None, table_notes: str = "") -> RunOutputs:
     from facadex.citymodel.lod3 import write_lod3
-    from facadex.pipeline.report import write_report
+    from facadex.pipeline.report import tile_map_of, write_report
     from facadex.pipeline.tables import opening_rows, write_openings_csv, write_openings_geojson
 
     stem = output_stem(out_path)
@@ -194,6 +194,8 @@ def write_outputs(model, job: PreparedJob, store, building_ids, out_path: Path, 
     summary_path = atomic_write_text(stem.with_name(stem.name + ".summary.json"), json.dumps(full, indent=1))
     report = None
     if report_dir is not None:
-        report = write_report(report_dir, {"camera model": job.options.camera_model, "detector": job.options.detector,
-                                           "openings file": city.name}, outcomes)
+        report = write_report(report_dir, {"camera model": job.options.camera_model, "detector": job.options.detector},
+                              outcomes, files={"LOD3 model": city.name, "openings table": f"{csv_path.name}, {gj_path.name}",
+                                               "summary": summary_path.name},
+                              tile_map=tile_map_of(model, job.facades, job.panoramas), model_path=city)
     return RunOutputs(city, csv_path, gj_path, summary_path, Path(work_dir) if work_dir else stem, report, full)
