@@ -22,16 +22,42 @@ def demo(out_dir, seed, n_buildings, width, detector, workers):
 
     res = run_demo(Path(out_dir), seed=seed, n_buildings=n_buildings, width=width, detector=detector,
                    workers=workers, progress=make_progress(0))
-    s = res.scores
-    click.echo(f"inputs: {res.inputs.city_model.parent} ({res.inputs.n_panoramas} panoramas)")
-    click.echo(f"LOD3:   {res.outputs.city_model}")
-    click.echo(f"report: {res.outputs.report}")
-    click.echo("accuracy against the truth:")
-    o = s["overall"]
-    click.echo(f"  openings: {o['n_truth']} true, {o['n_pred']} found, {o['tp']} matched at IoU >= {s['iou_threshold']}")
-    for key in ("precision", "recall", "f1", "mean_iou", "corner_error_median_m", "corner_error_p95_m"):
-        if o.get(key) is not None:
-            click.echo(f"  {key:24s} {o[key]:.3f}")
-    if s.get("wwr") and s["wwr"].get("mean_abs_error") is not None:
-        click.echo(f"  {'wwr_abs_error_mean':24s} {s['wwr']['mean_abs_error']:.3f}")
-    click.echo(f"done in {res.seconds:.1f} s")
+    for line in demo_lines(res, n_buildings, width, detector):
+        click.echo(line)
+
+
+def _scores_line(o: dict) -> list[str]:
+    lines = [f"    openings: {o['n_truth']} true, {o['n_pred']} found, {o['tp']} matched at IoU >= 0.5"]
+    if o.get("f1") is not None:
+        lines.append(f"    precision {o['precision']:.3f}  recall {o['recall']:.3f}  F1 {o['f1']:.3f}")
+    if o.get("corner_error_median_m") is not None:
+        lines.append(f"    corner error median {o['corner_error_median_m']:.3f} m (p95 {o['corner_error_p95_m']:.3f} m), "
+                     f"mean matched IoU {o['mean_iou']:.3f}")
+    return lines
+
+
+def demo_lines(res, n_buildings: int, width: int, detector: str) -> list[str]:
+    """What the demo prints: where the results are, the scores, what was not seen, how to look."""
+    s, cov = res.scores, res.scores.coverage
+    share = cov["truth_openings_seen"] / cov["truth_openings"] if cov["truth_openings"] else 0.0
+    out = [f"facadex demo: a synthetic street of {n_buildings} buildings, {res.inputs.n_panoramas} panoramas "
+           f"of {width} px, detector {detector}",
+           f"  inputs: {res.inputs.city_model.parent}",
+           f"  LOD3:   {res.outputs.city_model}",
+           f"  report: {res.outputs.report}",
+           f"Where a panorama sees the façade ({cov['facades_seen']} of {cov['facades']} façades, "
+           f"{cov['truth_openings_seen']} of {cov['truth_openings']} true openings = {share:.0%} coverage):"]
+    out += _scores_line(s.seen["overall"])
+    wwr = (s.seen.get("wwr") or {}).get("mean_abs_error")
+    if wwr is not None:
+        out.append(f"    WWR error (mean abs.) {wwr:.3f}")
+    out.append("Over all the truth (openings on façades no panorama sees count as missed):")
+    out += _scores_line(s.all_truth["overall"])
+    if s.unseen:
+        n = sum(s.unseen.values())
+        out.append(f"What it cannot see: {n} façade{'' if n == 1 else 's'} without openings written")
+        out += [f"    {k} x {reason}" for reason, k in list(s.unseen.items())[:5]]
+    out.append("See it in 3D:")
+    out.append(f"    facadex view {res.outputs.city_model} --report {res.outputs.report.parent}")
+    out.append(f"done in {res.seconds:.1f} s")
+    return out

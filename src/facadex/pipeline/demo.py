@@ -9,7 +9,9 @@ scores the result against the truth.
 
 from __future__ import annotations
 
+import re
 import time
+from collections import Counter
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -73,17 +75,52 @@ def write_scene_inputs(scene, folder, *, width: int = 2048, seed: int = 0, label
 
 
 @dataclass(frozen=True)
+class DemoScores:
+    """The demo's accuracy: over all truth, and over the façades a panorama saw.
+
+    ``all_truth`` and ``seen`` are :class:`~facadex.evaluate.metrics.EvaluationResult` dicts
+    (the pipeline's openings against the scene's truth, in the same façade frames);
+    ``coverage`` counts façades and truth openings, all and seen; ``unseen`` counts the
+    façades left out per reason.
+    """
+
+    all_truth: dict
+    seen: dict
+    coverage: dict
+    unseen: dict
+
+
+@dataclass(frozen=True)
 class DemoResult:
     inputs: SceneInputs
     outputs: object  # RunOutputs
-    scores: dict
+    scores: DemoScores
     seconds: float
+
+
+def score_demo(scene, work_dir, summary: dict) -> DemoScores:
+    """Score a finished run of ``scene`` over all truth and over the façades seen."""
+    from facadex.evaluate.benchmark import facades_within, read_run_results
+    from facadex.evaluate.metrics import evaluate_openings
+
+    openings, views, _ = read_run_results(work_dir)
+    seen = facades_within(views, float("inf"), float("inf"))
+    areas = scene.facade_areas()
+    all_ev = evaluate_openings(scene.openings, openings, areas)
+    seen_ev = evaluate_openings([o for o in scene.openings if o.facade_id in seen],
+                                [o for o in openings if o.facade_id in seen],
+                                {k: a for k, a in areas.items() if k in seen})
+    # reasons grouped without their figures ("too oblique (81°)" → "too oblique")
+    unseen = Counter(re.sub(r"\s*\(.*?\)", "", str(f.get("reason") or f.get("status"))).strip()
+                     for b in summary.get("buildings", []) for f in b.get("facades", []) if f.get("status") != "done")
+    coverage = {"facades": len(scene.facades), "facades_seen": len(seen), "truth_openings": len(scene.openings),
+                "truth_openings_seen": sum(o.facade_id in seen for o in scene.openings)}
+    return DemoScores(all_ev.as_dict(), seen_ev.as_dict(), coverage, dict(unseen.most_common()))
 
 
 def run_demo(out_dir, *, seed: int = 7, n_buildings: int = 6, width: int = 2048, detector: str = "default",
              workers: int = 1, progress=None) -> DemoResult:
-    """Render a small street, reconstruct it, and score it against the truth."""
-    from facadex.evaluate.metrics import evaluate_files
+    """Render a small street, reconstruct it (LOD3, tables, report with its 3D view), score it."""
     from facadex.pipeline.run import reconstruct
     from facadex.synthetic.street import make_street
 
@@ -95,5 +132,5 @@ def run_demo(out_dir, *, seed: int = 7, n_buildings: int = 6, width: int = 2048,
     outputs = reconstruct(inputs.city_model, inputs.panoramas, out_dir / "street_lod3.city.json",
                           options=ReconstructOptions(detector=detector), workers=workers, resume=False,
                           report_dir=out_dir / "report", progress=progress)
-    scores = evaluate_files(inputs.truth, outputs.city_model)
-    return DemoResult(inputs, outputs, scores.as_dict(), time.perf_counter() - t0)
+    scores = score_demo(scene, outputs.work_dir, outputs.summary)
+    return DemoResult(inputs, outputs, scores, time.perf_counter() - t0)
