@@ -21,7 +21,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from facadex.citymodel.reader import load_city_model
-from facadex.errors import OutputError
+from facadex.errors import CityModelError, OutputError
 from facadex.fileio import atomic_write_bytes
 from facadex.viewer.assets import PAGE_FILES, classic_three_script, page_file, three_licence
 from facadex.viewer.reportdata import read_report_index
@@ -77,7 +77,13 @@ def make_page(model_path, report_dir=None, *, report_base: str = REPORT_PREFIX) 
     InputError
         The report folder is missing, not a facadex report, or of another model.
     """
-    model = load_city_model(Path(model_path))
+    try:
+        model = load_city_model(Path(model_path))
+    except CityModelError as exc:
+        if "CityJSON" in str(exc):
+            raise
+        raise CityModelError(f"{exc}; facadex view shows CityJSON 1.1/2.0 (.city.json) and CityJSONSeq "
+                             "(.city.jsonl) models") from exc
     scene = build_scene(model, name=Path(model_path).name)
     pictures: list[str] = []
     if report_dir is not None:
