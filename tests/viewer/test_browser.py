@@ -1,6 +1,7 @@
 """The viewer in a real browser (headless Chromium): loads, draws, picks, toggles LOD."""
 
 import io
+import json
 
 import numpy as np
 import pytest
@@ -136,3 +137,16 @@ def test_a_model_without_openings_is_drawn(plain_model, tmp_path, open_viewer):
     assert drawn["wall"] > 0 and drawn["roof"] > 0 and "window" not in drawn
     page.click("#lod2")
     assert page.evaluate("facadexViewer.drawn()") == drawn  # LOD2 is all there is
+
+
+def test_report_link_opens_the_building_in_the_reports_own_view(report_dir, open_viewer):
+    doc = json.loads((report_dir / "report.json").read_text())
+    bid = next(b["building_id"] for b in doc["buildings"] if b["status"] == "done")
+    page, messages = open_viewer((report_dir / "viewer" / "index.html").as_uri() + f"#building={bid}")
+    assert ("building " + bid) in page.locator("#info").inner_text()
+    item = page.evaluate("""FACADEX_SCENE.items.findIndex((it) => it.t === 'wall' && it.f &&
+        (FACADEX_SCENE.report.buildings[FACADEX_SCENE.buildings[it.b].id].facades[it.f] || {}).status === 'done')""")
+    page.evaluate(f"facadexViewer.select({item})")
+    page.wait_for_function("[...document.querySelectorAll('#info img')].length === 2 && "
+                           "[...document.querySelectorAll('#info img')].every((i) => i.complete && i.naturalWidth === 90)")
+    assert _errors(messages) == []

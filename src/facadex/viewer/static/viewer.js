@@ -244,6 +244,16 @@
       return out;
     },
     lod: () => lod,
+    // ms per frame of n frames orbiting the model, and ms per pick at the canvas centre
+    timeFrames(n) {
+      const t0 = performance.now();
+      for (let i = 0; i < n; i++) { camera.position.sub(controls.target).applyAxisAngle(camera.up, 0.02).add(controls.target); controls.update(); render(); }
+      renderer.getContext().finish();
+      const frameMs = (performance.now() - t0) / n;
+      const r = canvas.getBoundingClientRect(), t1 = performance.now();
+      for (let i = 0; i < 5; i++) pick(r.left + r.width / 2, r.top + r.height / 2);
+      return {frame_ms: frameMs, pick_ms: (performance.now() - t1) / 5};
+    },
     setLod, find, select,
     selected: () => selected,
     lookAt(itemIndex) {
