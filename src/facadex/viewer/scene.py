@@ -135,28 +135,40 @@ def decode_buffer(buffer: dict) -> tuple[np.ndarray, np.ndarray]:
     return pos, ids
 
 
-def _triangulate(rings: list, vertices: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray] | None:
-    """Triangles ``(K, 3, 3)``, unit normal and centroid of one surface, None if degenerate."""
-    rings = [r for r in rings if isinstance(r, list) and len(r) >= 3]
-    if not rings:
-        return None
-    idx = np.concatenate([np.asarray(r, np.int64) for r in rings])
-    pts = vertices[idx]
-    area = ring_area_vectors(pts[: len(rings[0])], np.array([0]))[0]
-    norm = float(np.linalg.norm(area))
-    if not norm > 1e-9:
-        return None
-    normal = area / norm
-    e1, e2 = plane_basis(normal)
-    centroid = pts[: len(rings[0])].mean(axis=0)
-    p2 = (pts - centroid) @ np.stack([e1, e2], axis=1)
-    try:
-        tri = triangulate_polygon(p2, np.cumsum([len(r) for r in rings]))
-    except (ValueError, GeometryError):
-        return None
-    if len(tri) == 0:
-        return None
-    return pts[tri], normal, centroid
+def _triangulate_all(surfaces: list, vertices: np.ndarray) -> list:
+    """Per surface ``(triangles (K, 3, 3), unit normal, centroid)``, or None where degenerate.
+
+    ``surfaces`` are ring lists (vertex indices); the outer rings' area vectors are computed
+    in one call for all of them.
+    """
+    rings_of = [[r for r in rings if isinstance(r, list) and len(r) >= 3] for rings in surfaces]
+    outer = [np.asarray(r[0], np.int64) for r in rings_of if r]
+    if not outer:
+        return [None] * len(surfaces)
+    starts = np.cumsum([0] + [len(o) for o in outer[:-1]])
+    area = ring_area_vectors(vertices[np.concatenate(outer)], starts)
+    out, k = [], 0
+    for rings in rings_of:
+        if not rings:
+            out.append(None)
+            continue
+        a = area[k]
+        k += 1
+        norm = float(np.linalg.norm(a))
+        if not norm > 1e-9:
+            out.append(None)
+            continue
+        normal = a / norm
+        idx = np.concatenate([np.asarray(r, np.int64) for r in rings]) if len(rings) > 1 else np.asarray(rings[0], np.int64)
+        pts = vertices[idx]
+        centroid = pts[: len(rings[0])].mean(axis=0)
+        e1, e2 = plane_basis(normal)
+        try:
+            tri = triangulate_polygon((pts - centroid) @ np.stack([e1, e2], axis=1), np.cumsum([len(r) for r in rings]))
+        except (ValueError, GeometryError):
+            tri = np.zeros((0, 3), np.int64)
+        out.append((pts[tri], normal, centroid) if len(tri) else None)
+    return out
 
 
 @dataclass(frozen=True)
@@ -262,8 +274,9 @@ def build_scene(model_or_path, *, name: str | None = None) -> dict:
                     continue
                 geom = geoms[gi]
                 sem_surfaces = (geom.get("semantics") or {}).get("surfaces") or []
-                for path, rings, si in _surfaces(geom):
-                    t = _triangulate(rings, vertices)
+                listed = list(_surfaces(geom))
+                meshed = _triangulate_all([rings for _, rings, _ in listed], vertices)
+                for (path, _, si), t in zip(listed, meshed):
                     if t is None:
                         continue
                     tris, normal, centroid = t
