@@ -244,11 +244,16 @@
       return out;
     },
     lod: () => lod,
-    // ms per frame of n frames orbiting the model, and ms per pick at the canvas centre
+    // ms per frame of n frames orbiting the model (each read back, so each is really drawn),
+    // and ms per pick at the canvas centre
     timeFrames(n) {
-      const t0 = performance.now();
-      for (let i = 0; i < n; i++) { camera.position.sub(controls.target).applyAxisAngle(camera.up, 0.02).add(controls.target); controls.update(); render(); }
-      renderer.getContext().finish();
+      const gl = renderer.getContext(), px = new Uint8Array(4), t0 = performance.now();
+      for (let i = 0; i < n; i++) {
+        camera.position.sub(controls.target).applyAxisAngle(camera.up, 0.02).add(controls.target);
+        controls.update();
+        render();
+        gl.readPixels(0, 0, 1, 1, gl.RGBA, gl.UNSIGNED_BYTE, px);
+      }
       const frameMs = (performance.now() - t0) / n;
       const r = canvas.getBoundingClientRect(), t1 = performance.now();
       for (let i = 0; i < 5; i++) pick(r.left + r.width / 2, r.top + r.height / 2);
