@@ -8,6 +8,7 @@ import pytest
 from PIL import Image
 
 from facadex.viewer.site import export_viewer
+from tests.viewer.conftest import save_screenshot
 
 pytestmark = pytest.mark.slow
 
@@ -39,8 +40,6 @@ def _window_item(page) -> int:
 
 def test_served_page_draws_the_model(served, open_viewer):
     page, messages = open_viewer(served.url)
-    from tests.viewer.conftest import save_screenshot
-
     png = save_screenshot(page, "viewer-lod3.png")
     assert _errors(messages) == []
     img = _canvas_pixels(page, png)
@@ -74,8 +73,6 @@ def test_click_on_a_known_window_shows_its_attributes(served, open_viewer):
     text = info.inner_text()
     assert expected["a"]["facadex_opening_id"] in text and "confidence" in text
     assert "façade " + expected["f"] in text
-    from tests.viewer.conftest import save_screenshot
-
     save_screenshot(page, "viewer-window.png")
     assert _errors(messages) == []
 
@@ -106,8 +103,6 @@ def test_lod_toggle_changes_what_is_drawn(served, open_viewer):
     img3 = _canvas_pixels(page, page.screenshot())
     page.click("#lod2")
     lod2 = page.evaluate("facadexViewer.drawn()")
-    from tests.viewer.conftest import save_screenshot
-
     img2 = _canvas_pixels(page, save_screenshot(page, "viewer-lod2.png"))
     assert page.evaluate("facadexViewer.lod()") == "lod2"
     assert "window" not in lod2 and lod3["window"] > 0

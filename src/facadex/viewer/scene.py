@@ -12,8 +12,9 @@ reads) and returns one JSON-ready dict, small enough to embed in a script:
   - ``only``: buildings without LOD3 geometry; drawn in both modes, so that a model with
     no openings still shows every building.
 
-  A buffer is ``{"positions": base64 float32 (T·9, x y z per corner), "items": base64
-  uint32 (T,)}``; positions are local (world − ``origin``), metres, z up. Each triangle's
+  A buffer is ``{"count": T, "positions": base64 float32 (V·3), "index": base64 uint32
+  (T·3), "items": base64 uint32 (T,)}``, vertices shared within a surface only (so normals
+  stay flat); positions are local (world − ``origin``), metres, z up. Each triangle's
   item indexes ``items``: the semantic surface it belongs to (building, type, façade,
   the surface's attributes), which a click shows.
 * ``buildings``: id, attributes, the façade ids and per-façade values (every
@@ -106,21 +107,26 @@ def _surfaces(geom: dict):
 
 @dataclass
 class _Buffers:
-    """Triangles collected per (group, type) before merging."""
+    """Surfaces collected per (group, type) before merging: vertices, triangles, items."""
 
-    tris: dict = field(default_factory=lambda: defaultdict(list))
+    points: dict = field(default_factory=lambda: defaultdict(list))
+    triangles: dict = field(default_factory=lambda: defaultdict(list))
     items: dict = field(default_factory=lambda: defaultdict(list))
+    n_points: dict = field(default_factory=lambda: defaultdict(int))
 
-    def add(self, group: str, kind: str, triangles: np.ndarray, item: int) -> None:
-        self.tris[(group, kind)].append(triangles.astype(np.float32).reshape(-1, 9))
-        self.items[(group, kind)].append(np.full(len(triangles), item, np.uint32))
+    def add(self, group: str, kind: str, points: np.ndarray, triangles: np.ndarray, item: int) -> None:
+        key = (group, kind)
+        self.points[key].append(points.astype(np.float32))
+        self.triangles[key].append((triangles + self.n_points[key]).astype(np.uint32))
+        self.items[key].append(np.full(len(triangles), item, np.uint32))
+        self.n_points[key] += len(points)
 
     def encoded(self) -> dict:
         out = {g: {} for g in GROUPS}
-        for (group, kind), parts in self.tris.items():
-            pos = np.ascontiguousarray(np.concatenate(parts))
-            ids = np.ascontiguousarray(np.concatenate(self.items[(group, kind)]))
-            out[group][kind] = {"count": int(len(ids)), "positions": _b64(pos), "items": _b64(ids)}
+        for (group, kind), parts in self.points.items():
+            ids = np.concatenate(self.items[(group, kind)])
+            out[group][kind] = {"count": int(len(ids)), "positions": _b64(np.concatenate(parts)),
+                                "index": _b64(np.concatenate(self.triangles[(group, kind)])), "items": _b64(ids)}
         return out
 
 
@@ -130,13 +136,15 @@ def _b64(a: np.ndarray) -> str:
 
 def decode_buffer(buffer: dict) -> tuple[np.ndarray, np.ndarray]:
     """``(triangles (T, 3, 3) float32, items (T,) uint32)`` of one encoded buffer (for tests and tools)."""
-    pos = np.frombuffer(base64.b64decode(buffer["positions"]), dtype="<f4").reshape(-1, 3, 3)
+    pos = np.frombuffer(base64.b64decode(buffer["positions"]), dtype="<f4").reshape(-1, 3)
+    index = np.frombuffer(base64.b64decode(buffer["index"]), dtype="<u4").reshape(-1, 3)
     ids = np.frombuffer(base64.b64decode(buffer["items"]), dtype="<u4")
-    return pos, ids
+    return pos[index], ids
 
 
 def _triangulate_all(surfaces: list, vertices: np.ndarray) -> list:
-    """Per surface ``(triangles (K, 3, 3), unit normal, centroid)``, or None where degenerate.
+    """Per surface ``(points (P, 3), triangles (K, 3) into them, unit normal, centroid)``, or None
+    where degenerate.
 
     ``surfaces`` are ring lists (vertex indices); the outer rings' area vectors are computed
     in one call for all of them.
@@ -167,7 +175,7 @@ def _triangulate_all(surfaces: list, vertices: np.ndarray) -> list:
             tri = triangulate_polygon((pts - centroid) @ np.stack([e1, e2], axis=1), np.cumsum([len(r) for r in rings]))
         except (ValueError, GeometryError):
             tri = np.zeros((0, 3), np.int64)
-        out.append((pts[tri], normal, centroid) if len(tri) else None)
+        out.append((pts, tri, normal, centroid) if len(tri) else None)
     return out
 
 
@@ -279,7 +287,7 @@ def build_scene(model_or_path, *, name: str | None = None) -> dict:
                 for (path, _, si), t in zip(listed, meshed):
                     if t is None:
                         continue
-                    tris, normal, centroid = t
+                    pts, tri, normal, centroid = t
                     sem = sem_surfaces[si] if si is not None and si < len(sem_surfaces) else None
                     kind = surface_type(sem)
                     fid = None
@@ -294,9 +302,8 @@ def build_scene(model_or_path, *, name: str | None = None) -> dict:
                     if extra:
                         item["a"] = extra
                     items.append(item)
-                    buffers.add(group, kind, tris, len(items) - 1)
-                    flat = tris.reshape(-1, 3)
-                    lo, hi = np.minimum(lo, flat.min(axis=0)), np.maximum(hi, flat.max(axis=0))
+                    buffers.add(group, kind, pts, tri, len(items) - 1)
+                    lo, hi = np.minimum(lo, pts.min(axis=0)), np.maximum(hi, pts.max(axis=0))
         buildings.append({"id": bid, "type": objects[bid].get("type"), "lod3": bool(has_lod3),
                           "attributes": {k: _json_value(v) for k, v in attrs.items() if not k.endswith("_by_facade")},
                           "facade_values": _per_facade(attrs), "facades": sorted(facade_ids)})

@@ -19,8 +19,23 @@
     return new Type(bytes.buffer);
   }
 
+  // a software rasteriser (SwiftShader, llvmpipe: no GPU) draws without multisampling, which
+  // costs it about 40 % of a frame
+  function softwareGL() {
+    try {
+      const gl = document.createElement('canvas').getContext('webgl2');
+      const info = gl && gl.getExtension('WEBGL_debug_renderer_info');
+      const name = info ? String(gl.getParameter(info.UNMASKED_RENDERER_WEBGL)) : '';
+      const lose = gl && gl.getExtension('WEBGL_lose_context');
+      if (lose) lose.loseContext();
+      return /SwiftShader|llvmpipe|software/i.test(name);
+    } catch (e) {
+      return false;
+    }
+  }
   const canvas = $('view');
-  const renderer = new THREE.WebGLRenderer({canvas, antialias: true, preserveDrawingBuffer: true});
+  const software = softwareGL();
+  const renderer = new THREE.WebGLRenderer({canvas, antialias: !software, preserveDrawingBuffer: true});
   renderer.setPixelRatio(Math.min(window.devicePixelRatio || 1, 2));
   const scene = new THREE.Scene();
   scene.background = new THREE.Color(0xe9eef2);
@@ -41,7 +56,8 @@
       const buf = types[type];
       const g = new THREE.BufferGeometry();
       g.setAttribute('position', new THREE.BufferAttribute(decode(buf.positions, Float32Array), 3));
-      g.computeVertexNormals();
+      g.setIndex(new THREE.BufferAttribute(decode(buf.index, Uint32Array), 1));
+      g.computeVertexNormals();  // vertices are shared within a surface only: flat normals
       g.computeBoundingSphere();
       const opening = type === 'window' || type === 'door';
       const m = new THREE.MeshLambertMaterial({color: COLOURS[type] || COLOURS.other, side: THREE.DoubleSide,
@@ -96,12 +112,13 @@
     const out = [];
     for (const m of meshes) {
       if (!m.visible) continue;
-      const pos = m.geometry.attributes.position.array, items = m.userData.items;
-      for (let t = 0; t < items.length; t++) if (test(items[t])) out.push(pos.subarray(t * 9, t * 9 + 9));
+      const pos = m.geometry.attributes.position.array, index = m.geometry.index.array, items = m.userData.items;
+      for (let t = 0; t < items.length; t++) {
+        if (!test(items[t])) continue;
+        for (let c = 0; c < 3; c++) { const v = index[t * 3 + c] * 3; out.push(pos[v], pos[v + 1], pos[v + 2]); }
+      }
     }
-    const flat = new Float32Array(out.length * 9);
-    out.forEach((a, i) => flat.set(a, i * 9));
-    return flat;
+    return new Float32Array(out);
   }
   function boundsOf(flat) {
     const lo = [Infinity, Infinity, Infinity], hi = [-Infinity, -Infinity, -Infinity];
@@ -203,11 +220,12 @@
     const bi = byId.get(id.trim());
     if (bi === undefined) { $('msg').textContent = 'no building ' + id; return false; }
     $('msg').textContent = '';
-    const first = S.items.findIndex((it) => it.b === bi);
     const flat = trianglesOf((k) => S.items[k].b === bi);
     if (flat.length) { const bb = boundsOf(flat); frame(bb.center, bb.radius); }
-    if (first >= 0) select(S.items.findIndex((it) => it.b === bi && it.t === 'wall') >= 0
-      ? S.items.findIndex((it) => it.b === bi && it.t === 'wall') : first);
+    // select one of its walls (the building's attributes show with it), else any surface
+    const wall = S.items.findIndex((it) => it.b === bi && it.t === 'wall');
+    const any = wall >= 0 ? wall : S.items.findIndex((it) => it.b === bi);
+    if (any >= 0) select(any);
     return true;
   }
   $('find').addEventListener('submit', (e) => { e.preventDefault(); find($('search').value); });
@@ -225,7 +243,7 @@
     for (const m of meshes) {
       if (m.userData.type !== 'window' && m.userData.type !== 'door') continue;
       const nor = m.geometry.attributes.normal.array;
-      for (let i = 0; i < nor.length; i += 9) n.add(v.set(nor[i], nor[i + 1], 0));
+      for (let i = 0; i < nor.length; i += 3) n.add(v.set(nor[i], nor[i + 1], 0));
     }
     return n.length() > 0 ? n.normalize().multiplyScalar(1.0).add(new THREE.Vector3(0, 0, 0.9)).normalize() : null;
   }
@@ -244,6 +262,7 @@
       return out;
     },
     lod: () => lod,
+    software,
     // ms per frame of n frames orbiting the model (each read back, so each is really drawn),
     // and ms per pick at the canvas centre
     timeFrames(n) {
