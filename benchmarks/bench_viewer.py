@@ -30,14 +30,14 @@ from pathlib import Path
 REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO))
 
-from benchmarks.make_tile import street_origin  # noqa: E402
-from facadex.citymodel.lod3 import write_lod3  # noqa: E402
-from facadex.citymodel.merge import merge_models  # noqa: E402
-from facadex.citymodel.reader import load_city_model  # noqa: E402
-from facadex.synthetic.scene import write_truth  # noqa: E402
-from facadex.synthetic.street import make_street  # noqa: E402
-from facadex.viewer.server import make_server  # noqa: E402
-from facadex.viewer.site import export_viewer, make_page  # noqa: E402
+from benchmarks.make_tile import street_origin
+from facadex.citymodel.lod3 import write_lod3
+from facadex.citymodel.merge import merge_models
+from facadex.citymodel.reader import load_city_model
+from facadex.synthetic.scene import write_truth
+from facadex.synthetic.street import make_street
+from facadex.viewer.server import make_server
+from facadex.viewer.site import export_viewer, make_page
 
 CHROMIUM_ARGS = ["--headless", "--no-sandbox", "--disable-gpu", "--disable-quic", "--no-first-run",
                  "--disable-background-networking", "--disable-component-update", "--disable-sync",

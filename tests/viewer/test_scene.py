@@ -119,6 +119,6 @@ def test_classic_three_script_defines_three_and_orbit_controls(tmp_path):
     probe = ("global.window = {}; require(process.argv[1]);"
              "const T = window.THREE; console.log(T.REVISION, typeof T.WebGLRenderer, typeof T.BufferGeometry,"
              " typeof window.THREE_ADDONS.OrbitControls)")
-    out = subprocess.run(["node", "-e", probe, str(script)], capture_output=True, text=True, timeout=60)
+    out = subprocess.run(["node", "-e", probe, str(script)], check=False, capture_output=True, text=True, timeout=60)
     assert out.returncode == 0, out.stderr
     assert out.stdout.split() == ["170", "function", "function", "function"]

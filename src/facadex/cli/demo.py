@@ -40,13 +40,13 @@ def demo_lines(res, n_buildings: int, width: int, detector: str) -> list[str]:
     """What the demo prints: where the results are, the scores, what was not seen, how to look."""
     s, cov = res.scores, res.scores.coverage
     share = cov["truth_openings_seen"] / cov["truth_openings"] if cov["truth_openings"] else 0.0
-    out = [f"facadex demo: a synthetic street of {n_buildings} buildings, {res.inputs.n_panoramas} panoramas "
-           f"of {width} px, detector {detector}",
+    out = [(f"facadex demo: a synthetic street of {n_buildings} buildings, {res.inputs.n_panoramas} panoramas "
+           f"of {width} px, detector {detector}"),
            f"  inputs: {res.inputs.city_model.parent}",
            f"  LOD3:   {res.outputs.city_model}",
            f"  report: {res.outputs.report}",
-           f"Where a panorama sees the façade ({cov['facades_seen']} of {cov['facades']} façades, "
-           f"{cov['truth_openings_seen']} of {cov['truth_openings']} true openings = {share:.0%} coverage):"]
+           (f"Where a panorama sees the façade ({cov['facades_seen']} of {cov['facades']} façades, "
+           f"{cov['truth_openings_seen']} of {cov['truth_openings']} true openings = {share:.0%} coverage):")]
     out += _scores_line(s.seen["overall"])
     wwr = (s.seen.get("wwr") or {}).get("mean_abs_error")
     if wwr is not None:

@@ -87,8 +87,8 @@ def wwr_histogram_svg(values: Iterable[float], bins: int = 10, width: int = 460,
     left, bottom = 46, 36
     plot_w, plot_h = width - left - 10, height - 10
     bw = plot_w / bins
-    parts = [f'<svg xmlns="http://www.w3.org/2000/svg" width="{width}" height="{height + bottom}" role="img" '
-             f'aria-label="WWR distribution">']
+    parts = [(f'<svg xmlns="http://www.w3.org/2000/svg" width="{width}" height="{height + bottom}" role="img" '
+             f'aria-label="WWR distribution">')]
     for i, c in enumerate(counts):
         h = plot_h * c / top
         x = left + i * bw
@@ -189,8 +189,8 @@ def tile_map_svg(tile: TileMap, outcomes: Iterable[Mapping], *, width: int = 760
         return left + (p[..., 0] - lo[0]) * scale, top_pad + (hi[1] - p[..., 1]) * scale
 
     e = html.escape
-    parts = [f'<svg xmlns="http://www.w3.org/2000/svg" width="{width}" height="{height + bottom}" role="img" '
-             f'aria-label="map of the tile">']
+    parts = [(f'<svg xmlns="http://www.w3.org/2000/svg" width="{width}" height="{height + bottom}" role="img" '
+             f'aria-label="map of the tile">')]
     for bid, rings in tile.footprints.items():
         st = status.get(bid, "skipped")
         fill = wwr_colour(wwr[bid]) if bid in wwr else STATUS_FILL.get(st, STATUS_FILL["skipped"])

@@ -18,15 +18,15 @@ from importlib import resources
 
 from facadex.errors import FacadexError
 
-__all__ = ["THREE_VERSION", "PAGE_FILES", "page_file", "classic_three_script", "three_licence"]
+__all__ = ["PAGE_FILES", "THREE_VERSION", "classic_three_script", "page_file", "three_licence"]
 
 THREE_VERSION = "0.170.0"
 # the page's own files, as served and exported (name → package resource under static/)
 PAGE_FILES: tuple[str, ...] = ("index.html", "viewer.js", "viewer.css")
 _VENDOR = ("vendor", "three")
 _EXPORT_CLAUSE = re.compile(r"export\s*\{([^}]*)\}\s*;?\s*$")
-_IMPORT_THREE = re.compile(r"^import\s*\{([^}]*)\}\s*from\s*['\"]three['\"];?", re.M)
-_EXPORT_CONTROLS = re.compile(r"^export\s*\{\s*OrbitControls\s*\};?", re.M)
+_IMPORT_THREE = re.compile(r"^import\s*\{([^}]*)\}\s*from\s*['\"]three['\"];?", re.MULTILINE)
+_EXPORT_CONTROLS = re.compile(r"^export\s*\{\s*OrbitControls\s*\};?", re.MULTILINE)
 
 
 class AssetError(FacadexError, RuntimeError):
@@ -79,7 +79,7 @@ def classic_three_script() -> str:
     except OSError as exc:
         raise AssetError(f"three.js is missing from the installed package ({exc}); reinstall facadex") from exc
     m = _EXPORT_CLAUSE.search(core)
-    if m is None or re.search(r"^\s*import[\s{]", core, re.M):
+    if m is None or re.search(r"^\s*import[\s{]", core, re.MULTILINE):
         raise AssetError("three.module.min.js does not end in one export clause (not three " + THREE_VERSION + ")")
     core_js = core[: m.start()] + f"\nwindow.THREE=Object.freeze({_exports_as_object(m.group(1))});"
     mi, me = _IMPORT_THREE.search(controls), _EXPORT_CONTROLS.search(controls)

@@ -65,7 +65,7 @@ def read_report_index(report_dir, building_ids, *, model_name: str | None = None
     what = model_name or "the model"
     described = f"the report of {doc.get('model')}" if doc.get("model") else "the report"
     if ids and not ids & known:
-        raise InputError(f"{folder} does not match {what}: none of its {len(ids)} buildings (e.g. {sorted(ids)[0]}) "
+        raise InputError(f"{folder} does not match {what}: none of its {len(ids)} buildings (e.g. {min(ids)}) "
                          f"is in the model ({described}); pass the report written with this model")
     missing = sorted(ids - known)
     if missing:

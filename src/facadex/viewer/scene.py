@@ -46,7 +46,7 @@ from facadex.citymodel.reader import load_city_model
 from facadex.errors import FacadexError, GeometryError
 from facadex.geometry.plane import plane_basis, ring_area_vectors
 
-__all__ = ["SURFACE_TYPES", "GROUPS", "build_scene", "decode_buffer", "surface_type"]
+__all__ = ["GROUPS", "SURFACE_TYPES", "build_scene", "decode_buffer", "surface_type"]
 
 SCENE_FORMAT = "facadex-viewer-scene"
 SCENE_VERSION = 1
@@ -125,7 +125,7 @@ class _Buffers:
         out = {g: {} for g in GROUPS}
         for (group, kind), parts in self.points.items():
             ids = np.concatenate(self.items[(group, kind)])
-            out[group][kind] = {"count": int(len(ids)), "positions": _b64(np.concatenate(parts)),
+            out[group][kind] = {"count": len(ids), "positions": _b64(np.concatenate(parts)),
                                 "index": _b64(np.concatenate(self.triangles[(group, kind)])), "items": _b64(ids)}
         return out
 

@@ -101,13 +101,13 @@ class _Handler(BaseHTTPRequestHandler):
         if with_body:
             self.wfile.write(data)
 
-    def do_GET(self):  # noqa: N802 - http.server's naming
+    def do_GET(self):
         self._answer(True)
 
-    def do_HEAD(self):  # noqa: N802
+    def do_HEAD(self):
         self._answer(False)
 
-    def log_message(self, format, *args):  # noqa: A002 - library code does not print
+    def log_message(self, format, *args):
         pass
 
 

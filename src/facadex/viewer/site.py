@@ -23,11 +23,16 @@ from pathlib import Path
 from facadex.citymodel.reader import load_city_model
 from facadex.errors import CityModelError, OutputError
 from facadex.fileio import atomic_write_bytes
-from facadex.viewer.assets import PAGE_FILES, classic_three_script, page_file, three_licence
+from facadex.viewer.assets import (
+    PAGE_FILES,
+    classic_three_script,
+    page_file,
+    three_licence,
+)
 from facadex.viewer.reportdata import read_report_index
 from facadex.viewer.scene import build_scene
 
-__all__ = ["ViewerPage", "make_page", "export_viewer", "REPORT_PREFIX"]
+__all__ = ["REPORT_PREFIX", "ViewerPage", "export_viewer", "make_page"]
 
 REPORT_PREFIX = "report/"
 
