@@ -26,6 +26,11 @@ def demo(out_dir, seed, n_buildings, width, detector, workers):
         click.echo(line)
 
 
+# what view selection's short reasons mean, for the demo's reader
+_WHY = {"behind": " (faces away from every panorama)", "occluded": " (other buildings hide it)",
+        "too oblique": " (seen only at a grazing angle)", "too far": " (no panorama near enough)"}
+
+
 def _scores_line(o: dict) -> list[str]:
     lines = [f"    openings: {o['n_truth']} true, {o['n_pred']} found, {o['tp']} matched at IoU >= 0.5"]
     if o.get("f1") is not None:
@@ -56,7 +61,7 @@ def demo_lines(res, n_buildings: int, width: int, detector: str) -> list[str]:
     if s.unseen:
         n = sum(s.unseen.values())
         out.append(f"What it cannot see: {n} façade{'' if n == 1 else 's'} without openings written")
-        out += [f"    {k} x {reason}" for reason, k in list(s.unseen.items())[:5]]
+        out += [f"    {k} x {reason}{_WHY.get(reason, '')}" for reason, k in list(s.unseen.items())[:5]]
     out.append("See it in 3D:")
     out.append(f"    facadex view {res.outputs.city_model} --report {res.outputs.report.parent}")
     out.append(f"done in {res.seconds:.1f} s")
