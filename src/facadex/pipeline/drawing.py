@@ -1,4 +1,10 @@
-"""Pictures for the report: openings drawn on rectified façades and on panorama views."""
+"""Pictures for the report: openings drawn on rectified façades and on panorama views.
+
+Every picture carries axes with units in a white margin: the rectified façade in wall
+metres (u along the wall, v up), the panorama crop in the image's own azimuth and
+elevation (degrees; azimuth 0 = the image's centre column), the paper's perspective crop in
+pixels.
+"""
 
 from __future__ import annotations
 
@@ -7,7 +13,7 @@ import numpy as np
 
 from facadex.citymodel.facade import Facade
 from facadex.fileio import atomic_write_bytes
-from facadex.geometry.spherical import SphericalCamera
+from facadex.geometry.spherical import SphericalCamera, angles_to_pixel
 from facadex.panorama.rectified import RectifiedFacade
 from facadex.reconstruct.opening import Opening
 
@@ -23,8 +29,72 @@ LEGEND = (
 )
 
 
+_FONT = cv2.FONT_HERSHEY_SIMPLEX
+_MARGIN_LEFT, _MARGIN_BOTTOM, _MARGIN_TOP = 40, 34, 16
+
+
+def nice_step(span: float, max_ticks: int = 8) -> float:
+    """The smallest of 1, 2, 5 × 10^k that puts at most ``max_ticks`` ticks over ``span``.
+
+    >>> nice_step(7.3), nice_step(38.0), nice_step(700.0)
+    (1.0, 5.0, 100.0)
+    """
+    raw = max(span, 1e-9) / max_ticks
+    base = 10.0 ** np.floor(np.log10(raw))
+    return float(next(m * base for m in (1, 2, 5, 10) if m * base >= raw))
+
+
+def with_axes(img: np.ndarray, x_ticks, y_ticks, x_title: str, y_title: str) -> np.ndarray:
+    """``img`` in a white margin with tick marks, tick labels and axis titles.
+
+    ``x_ticks`` / ``y_ticks``: ``(pixel position in img, label)`` pairs; titles in ASCII
+    (OpenCV's fonts), units in them.
+    """
+    h, w = img.shape[:2]
+    top, left = _MARGIN_TOP, _MARGIN_LEFT
+    out = np.full((top + h + _MARGIN_BOTTOM, left + w, 3), 255, np.uint8)
+    out[top:top + h, left:] = img
+    ink = (40, 40, 40)
+    bottom = top + h
+    cv2.line(out, (left - 1, top), (left - 1, bottom), ink, 1)
+    cv2.line(out, (left - 1, bottom), (left + w, bottom), ink, 1)
+    for x, label in x_ticks:
+        if 0 <= x < w:
+            xi = int(round(x)) + left
+            cv2.line(out, (xi, bottom), (xi, bottom + 4), ink, 1)
+            size = cv2.getTextSize(label, _FONT, 0.35, 1)[0][0]
+            cv2.putText(out, label, (xi - size // 2, bottom + 15), _FONT, 0.35, ink, 1, cv2.LINE_AA)
+    for y, label in y_ticks:
+        if 0 <= y < h:
+            yi = int(round(y)) + top
+            cv2.line(out, (left - 5, yi), (left - 1, yi), ink, 1)
+            size = cv2.getTextSize(label, _FONT, 0.35, 1)[0][0]
+            cv2.putText(out, label, (left - 7 - size, yi + 4), _FONT, 0.35, ink, 1, cv2.LINE_AA)
+    size = cv2.getTextSize(x_title, _FONT, 0.4, 1)[0][0]
+    cv2.putText(out, x_title, (left + max((w - size) // 2, -left + 2), bottom + 30), _FONT, 0.4, ink, 1, cv2.LINE_AA)
+    cv2.putText(out, y_title, (2, 12), _FONT, 0.4, ink, 1, cv2.LINE_AA)
+    return out
+
+
+def _ticks(lo: float, hi: float, to_px, fmt="{:g}"):
+    step = nice_step(hi - lo)
+    values = np.arange(np.ceil(lo / step) * step, hi + 1e-9, step)
+    return [(float(to_px(v)), fmt.format(round(float(v), 6) + 0.0)) for v in values]  # + 0.0: no "-0"
+
+
+def rectified_axes(img: np.ndarray, rect: RectifiedFacade) -> np.ndarray:
+    """Wall metres on a rectified picture: u along the bottom, v up the left."""
+    h, w = img.shape[:2]
+    u0, v1 = rect.u_min, rect.v_max
+    u1, v0 = u0 + w / rect.px_per_m, v1 - h / rect.px_per_m
+    xt = _ticks(u0, u1, lambda u: (u - u0) * rect.px_per_m - 0.5)
+    yt = _ticks(v0, v1, lambda v: (v1 - v) * rect.px_per_m - 0.5)
+    return with_axes(img, xt, yt, "u along the wall (m)", "v (m)")
+
+
 def draw_on_rectified(rect: RectifiedFacade, openings: list[Opening], raw_px: list[np.ndarray] = ()) -> np.ndarray:
-    """The rectified image, invalid pixels dimmed, raw detections thin, openings thick."""
+    """The rectified image, invalid pixels dimmed, raw detections thin, openings thick,
+    wall metres on the axes."""
     img = rect.image.copy()
     img[~rect.valid] = (img[~rect.valid] * 0.35).astype(np.uint8)
     for poly in raw_px:
@@ -32,7 +102,7 @@ def draw_on_rectified(rect: RectifiedFacade, openings: list[Opening], raw_px: li
     for o in openings:
         px = rect.uv_to_px(o.polygon_uv)
         cv2.polylines(img, [np.round(px).astype(np.int32)], True, COLOURS[o.kind], 2, cv2.LINE_AA)
-    return img
+    return rectified_axes(img, rect)
 
 
 def _densify(poly: np.ndarray, step: float) -> np.ndarray:
@@ -80,7 +150,21 @@ def draw_on_panorama(image: np.ndarray, camera: SphericalCamera, facade: Facade,
     poly(out_px, COLOURS["outline"], 1)
     for o in openings:
         poly(to_px(o.polygon_uv), COLOURS[o.kind], 2)
-    return crop
+    # the image's own angles: column → azimuth from the centre column, row → elevation
+    h = image.shape[0]
+    az_lo = ((x0 - shift) / w - 0.5) * 360.0
+    az_hi = az_lo + (x1 - x0) / w * 360.0
+    el_hi, el_lo = (0.5 - y0 / h) * 180.0, (0.5 - y1 / h) * 180.0
+
+    def az_px(a):
+        col = float(angles_to_pixel(np.radians(a), 0.0, w)[0])
+        return (((col + shift) % w) - x0) * scale
+
+    def el_px(e):
+        return (float(angles_to_pixel(0.0, np.radians(e), w)[1]) - y0) * scale
+
+    return with_axes(crop, _ticks(az_lo, az_hi, az_px, "{:g}"), _ticks(el_lo, el_hi, el_px, "{:g}"),
+                     "azimuth (deg)", "elevation (deg)")
 
 
 def draw_on_crop(crop, facade: Facade, openings: list[Opening], raw_px: list[np.ndarray] = ()) -> np.ndarray:
@@ -96,7 +180,8 @@ def draw_on_crop(crop, facade: Facade, openings: list[Opening], raw_px: list[np.
         xy, depth = crop.camera.project(facade.to_local(_densify(o.polygon_uv, 0.1)))
         if np.all(depth > 0):
             cv2.polylines(img, [np.round(xy).astype(np.int32)], True, COLOURS[o.kind], 2, cv2.LINE_AA)
-    return img
+    h, w = img.shape[:2]
+    return with_axes(img, _ticks(0, w, lambda x: x), _ticks(0, h, lambda y: y), "x (px)", "y (px)")
 
 
 def write_image(path, rgb: np.ndarray, quality: int = 85) -> None:
