@@ -1,14 +1,20 @@
 import numpy as np
 
 from facadex.panorama.rectified import RectifiedFacade
-from facadex.pipeline.drawing import _MARGIN_BOTTOM, _MARGIN_LEFT, _MARGIN_TOP, _ticks, rectified_axes
+from facadex.pipeline.drawing import (
+    _MARGIN_BOTTOM,
+    _MARGIN_LEFT,
+    _MARGIN_TOP,
+    _ticks,
+    rectified_axes,
+)
 
 
 def test_ticks_land_on_round_values_in_pixels():
     ticks = _ticks(0.3, 6.2, lambda u: (u - 0.3) * 20 - 0.5)
     assert [t[1] for t in ticks] == ["1", "2", "3", "4", "5", "6"]
     assert ticks[0][0] == 13.5 and ticks[-1][0] == 113.5
-    assert [t[1] for t in _ticks(-0.01, 2.0, lambda v: v)][0] == "0"  # not "-0"
+    assert next(t[1] for t in _ticks(-0.01, 2.0, lambda v: v)) == "0"  # not "-0"
 
 
 def test_rectified_picture_gets_metre_axes():

@@ -8,6 +8,8 @@ pixels.
 
 from __future__ import annotations
 
+import itertools
+
 import cv2
 import numpy as np
 
@@ -60,13 +62,13 @@ def with_axes(img: np.ndarray, x_ticks, y_ticks, x_title: str, y_title: str) -> 
     cv2.line(out, (left - 1, bottom), (left + w, bottom), ink, 1)
     for x, label in x_ticks:
         if 0 <= x < w:
-            xi = int(round(x)) + left
+            xi = round(x) + left
             cv2.line(out, (xi, bottom), (xi, bottom + 4), ink, 1)
             size = cv2.getTextSize(label, _FONT, 0.35, 1)[0][0]
             cv2.putText(out, label, (xi - size // 2, bottom + 15), _FONT, 0.35, ink, 1, cv2.LINE_AA)
     for y, label in y_ticks:
         if 0 <= y < h:
-            yi = int(round(y)) + top
+            yi = round(y) + top
             cv2.line(out, (left - 5, yi), (left - 1, yi), ink, 1)
             size = cv2.getTextSize(label, _FONT, 0.35, 1)[0][0]
             cv2.putText(out, label, (left - 7 - size, yi + 4), _FONT, 0.35, ink, 1, cv2.LINE_AA)
@@ -108,7 +110,7 @@ def draw_on_rectified(rect: RectifiedFacade, openings: list[Opening], raw_px: li
 def _densify(poly: np.ndarray, step: float) -> np.ndarray:
     closed = np.vstack([poly, poly[:1]])
     pts = []
-    for a, b in zip(closed[:-1], closed[1:]):
+    for a, b in itertools.pairwise(closed):
         n = max(2, int(np.ceil(np.linalg.norm(b - a) / step)) + 1)
         pts.append(a + (b - a) * np.linspace(0, 1, n, endpoint=False)[:, None])
     return np.vstack(pts)
@@ -125,7 +127,7 @@ def draw_on_panorama(image: np.ndarray, camera: SphericalCamera, facade: Facade,
     w = image.shape[1]
     outline = cam.project(facade.to_local(_densify(facade.polygon_uv, 0.25)))
     centre_col = float(np.nanmedian(outline[0]))
-    shift = int(round(w / 2 - centre_col))
+    shift = round(w / 2 - centre_col)
 
     def to_px(poly_uv):
         col, row, _ = cam.project(facade.to_local(_densify(poly_uv, 0.1)))
