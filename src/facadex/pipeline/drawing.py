@@ -1,9 +1,9 @@
 """Pictures for the report: openings drawn on rectified façades and on panorama views.
 
-Every picture carries axes with units in a white margin: the rectified façade in wall
-metres (u along the wall, v up), the panorama crop in the image's own azimuth and
-elevation (degrees; azimuth 0 = the image's centre column), the paper's perspective crop in
-pixels.
+Every picture carries axes with units: the rectified façade in wall metres (u along the
+wall, v up), drawn inside the picture so that it keeps its 20 px per metre; the panorama
+crop in the image's own azimuth and elevation (degrees; azimuth 0 = the image's centre
+column) and the paper's perspective crop in pixels, in a white margin.
 """
 
 from __future__ import annotations
@@ -78,6 +78,36 @@ def with_axes(img: np.ndarray, x_ticks, y_ticks, x_title: str, y_title: str) -> 
     return out
 
 
+def _halo_text(img, text, org, scale=0.3):
+    """Dark text on a white halo: readable on any picture without covering it."""
+    cv2.putText(img, text, org, _FONT, scale, (255, 255, 255), 3, cv2.LINE_AA)
+    cv2.putText(img, text, org, _FONT, scale, (20, 20, 20), 1, cv2.LINE_AA)
+
+
+def ruler_inside(img: np.ndarray, x_ticks, y_ticks, x_title: str, y_title: str) -> np.ndarray:
+    """Axes drawn inside the picture (ticks on its bottom and left edges, haloed labels), so
+    that its size (and scale: the rectified façade's 20 px per metre) stays as it is."""
+    out = img.copy()
+    h, w = out.shape[:2]
+    title_w = cv2.getTextSize(x_title, _FONT, 0.3, 1)[0][0]
+    for x, label in x_ticks:
+        if 0 <= x < w - title_w - 8:
+            xi = round(x)
+            cv2.line(out, (xi, h - 1), (xi, h - 6), (255, 255, 255), 3)
+            cv2.line(out, (xi, h - 1), (xi, h - 6), (20, 20, 20), 1)
+            size = cv2.getTextSize(label, _FONT, 0.3, 1)[0][0]
+            _halo_text(out, label, (xi - size // 2, h - 9))
+    for y, label in y_ticks:
+        if 12 <= y < h - 12:
+            yi = round(y)
+            cv2.line(out, (0, yi), (5, yi), (255, 255, 255), 3)
+            cv2.line(out, (0, yi), (5, yi), (20, 20, 20), 1)
+            _halo_text(out, label, (8, yi + 3))
+    _halo_text(out, x_title, (max(w - title_w - 3, 0), h - 4))
+    _halo_text(out, y_title, (2, 9))
+    return out
+
+
 def _ticks(lo: float, hi: float, to_px, fmt="{:g}"):
     step = nice_step(hi - lo)
     values = np.arange(np.ceil(lo / step) * step, hi + 1e-9, step)
@@ -85,13 +115,13 @@ def _ticks(lo: float, hi: float, to_px, fmt="{:g}"):
 
 
 def rectified_axes(img: np.ndarray, rect: RectifiedFacade) -> np.ndarray:
-    """Wall metres on a rectified picture: u along the bottom, v up the left."""
+    """Wall metres on a rectified picture (drawn inside it): u along the bottom, v up the left."""
     h, w = img.shape[:2]
     u0, v1 = rect.u_min, rect.v_max
     u1, v0 = u0 + w / rect.px_per_m, v1 - h / rect.px_per_m
     xt = _ticks(u0, u1, lambda u: (u - u0) * rect.px_per_m - 0.5)
     yt = _ticks(v0, v1, lambda v: (v1 - v) * rect.px_per_m - 0.5)
-    return with_axes(img, xt, yt, "u along the wall (m)", "v (m)")
+    return ruler_inside(img, xt, yt, "u (m)", "v (m)")
 
 
 def draw_on_rectified(rect: RectifiedFacade, openings: list[Opening], raw_px: list[np.ndarray] = ()) -> np.ndarray:
