@@ -9,7 +9,7 @@
   const LABELS = {wall: 'wall', roof: 'roof', ground: 'ground', window: 'window', door: 'door', other: 'other surface'};
   const $ = (id) => document.getElementById(id);
   const esc = (s) => String(s).replace(/[&<>"']/g, (c) => ({'&': '&amp;', '<': '&lt;', '>': '&gt;', '"': '&quot;', "'": '&#39;'}[c]));
-  const fmt = (v) => typeof v === 'number' ? (Number.isInteger(v) ? String(v) : v.toFixed(3)) :
+  const fmt = (v) => typeof v === 'number' ? String(parseFloat(v.toFixed(3))) :
     (v === null || v === undefined ? '–' : (typeof v === 'object' ? JSON.stringify(v) : String(v)));
   const plural = (n, one, many) => n + ' ' + (n === 1 ? one : many);
 
@@ -289,7 +289,7 @@
       const home = boundsOf(trianglesOf((k) => S.items[k].b === S.items[itemIndex].b)).center;
       const out = new THREE.Vector3(bb.center[0] - home[0], bb.center[1] - home[1], 0);
       if (n.dot(out) < 0) n.negate();
-      frame(bb.center, Math.max(bb.radius * 3, 4), n);
+      frame(bb.center, Math.max(bb.radius * 3, 4), n);  // close: nearer than the street is wide
       return true;
     },
   };
