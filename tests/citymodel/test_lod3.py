@@ -311,19 +311,22 @@ def test_openings_across_split_wall_pieces():
     (g,) = _lod3(doc, "S")
     assert _shell_volume(doc, g) == pytest.approx(480.0, abs=1e-3)
     kinds = [so["type"] for _, so in _surfaces(g) if so]
-    assert kinds.count("Window") == 4 and kinds.count("Door") == 2  # each split in two
+    # the coplanar pieces under each opening are merged into one wall: each opening is one
+    # polygon (it was split in two, one part per piece, before the pieces were merged)
+    assert kinds.count("Window") == 2 and kinds.count("Door") == 1
+    assert kinds.count("WallSurface") == 6 - 2  # the east and the north pair merged
     assert _opening_area(doc, g, "Window") == pytest.approx(3.0 + 2.0, abs=1e-3)
     assert _opening_area(doc, g, "Door") == pytest.approx(2.2, abs=1e-3)
-    # the two halves of an opening share the split vertices (the shared edge of the pieces)
+    # the merged walls (and the door notched into the east one) keep the cut vertices that
+    # the ground, the roof and the west wall use
     V = _decoded(doc) - ORIGIN
-    window_parts = [rings[0] for rings, so in _surfaces(g) if so and so["type"] == "Window" and V[rings[0]][:, 0].min() > 9.99]
-    shared = set(window_parts[0]) & set(window_parts[1])
-    assert {tuple(np.round(V[i], 3)) for i in shared} == {(10.0, 4.0, 3.0), (10.0, 4.0, 4.5)}
+    written = [{tuple(np.round(V[i], 3)) for r in rings for i in r} for rings, so in _surfaces(g)
+               if so and (so.get("children") or so["type"] == "Door")]
+    assert {(10.0, 4.0, 0.0), (10.0, 4.0, 6.0), (10.0, 8.0, 3.0), (0.0, 8.0, 3.0)} <= set().union(*written)
     a = doc["CityObjects"]["S"]["attributes"]
     assert a["facadex_window_count"] == 2 and a["facadex_door_count"] == 1  # counted once each
-    # the parts of one opening carry its id
     ids = sorted(so["facadex_opening_id"] for _, so in _surfaces(g) if so and so["type"] in ("Window", "Door"))
-    assert ids == ["S/1#0", "S/1#0", "S/1#1", "S/1#1", "S/2#0", "S/2#0"]
+    assert ids == ["S/1#0", "S/1#1", "S/2#0"]
 
 
 # --------------------------------------------------------------------------- chained façade

@@ -15,61 +15,97 @@ writes it atomically as CityJSON (``.city.json``/``.json``) or CityJSONSeq
     window polygon fills the hole as a surface with semantics ``Window``/``Door``;
   - a door whose sill is within ``door_ground_tol_m`` (5 cm) of the bottom of the façade
     is extended down to the wall's lower edge: it becomes a notch of the wall's outer ring;
-    the ground surface (and every other surface sharing a split edge) gets the new
-    vertices inserted on that edge, so the shell stays watertight;
-  - an opening over several wall pieces (coplanar pieces merged into one façade, or the
-    segments of a chained/curved façade) is split at the pieces' shared edges and written
-    on each piece it covers; where the part touches the piece's edge it is a notch; the
-    split vertices are inserted on both neighbours' rings;
-  - openings are clipped to the façade (shapely); an opening whose clipped remainder is
-    smaller than ``min_opening_area_m2`` or than ``min_kept_fraction`` of its own area is
-    dropped (counted in ``facadex_openings_dropped``); opening vertices within ``snap_m``
-    (2 cm) of a wall-piece edge are snapped onto it (no slivers); an opening that overlaps,
-    touches or comes within ``snap_m`` of an earlier one (by score) is cut back so that a
-    wall strip ``snap_m`` wide separates them (openings never share an edge, so each reads
-    back as one opening);
+  - the wall pieces an opening covers are merged into one surface where they are one wall
+    (same shell, same semantic object, every vertex within ``MERGE_PLANE_TOL_M`` of one
+    plane), so that the opening is one polygon; where they are not (the segments of a
+    chained or curved façade, pieces of a twisted wall), the opening is split at their
+    shared edges into one polygon per piece, all of them pointing at the opening's one
+    semantic object;
+  - openings are clipped to the façade; an opening whose clipped remainder is smaller than
+    ``min_opening_area_m2`` or than ``min_kept_fraction`` of its own area is dropped
+    (counted in ``facadex_openings_dropped``); opening vertices within ``snap_m`` (2 cm)
+    of a wall edge are snapped onto it (no slivers); an opening that overlaps, touches or
+    comes within ``snap_m`` of an earlier one (by score) is cut back so that a wall strip
+    ``snap_m`` wide separates them (openings never share an edge, so each reads back as
+    one opening);
   - rings follow the source surface's orientation (CityJSON: outer rings counter-clockwise
     seen from outside, inner rings clockwise); an opening surface is oriented like its wall,
     so over a closed shell every edge is used twice in opposite directions;
-  - each wall piece that carries openings gets its own copy of its semantic object with
-    ``children`` → its openings; each opening's semantic object has ``parent`` → that wall.
-    Textures and materials are not carried over to the LOD3 copy.
+  - each façade's walls that carry openings get their own copy of their semantic object
+    with ``children`` → the openings; each opening has one semantic object (``Window`` or
+    ``Door``, with ``parent`` → that wall, ``facadex_opening_id``, ``facadex_score``) that
+    all its polygons share. Textures and materials are not carried over to the LOD3 copy.
 
 * attributes on the top-level Building and on every object that carries façades
-  (``facadex_wwr``, ``facadex_wwr_by_facade``, counts, areas, ``facadex_provenance``).
+  (``facadex_wwr``, ``facadex_wwr_by_facade``, counts, areas, ``facadex_provenance``;
+  ``facadex_openings_not_cut`` names a façade whose openings GEOS could not overlay).
+
+How the cutting works
+---------------------
+Each façade is one planar arrangement in its (u, v) frame: its wall pieces and openings
+are overlaid with shapely's set operations on one precision grid, :data:`GRID_M` (2 mm),
+so every piece of wall and every part of an opening comes out of the same noded linework
+and neighbours share their edges vertex for vertex. A vertex of the arrangement is a source
+vertex where it is the grid point of one; otherwise it is new: lifted onto the source edge
+it lies on (interpolated between the edge's 3D ends) or onto the wall's plane. New vertices
+on a source edge are inserted into every other ring of the geometry that uses that edge
+(the ground under a door, the neighbour of a split wall, the roof over a clipped window),
+so the shell stays closed. Vertices are welded on the output grid itself (1 mm cells of
+the ``transform``): two vertices are one exactly when the file would hold one integer
+triple for both. Two grid points of the arrangement are at least 2 mm apart, so they never
+fall into one 1 mm cell.
 """
 
 from __future__ import annotations
 
 import copy
+import itertools
 import json
 from collections import defaultdict
-from dataclasses import dataclass, field
+from collections.abc import Iterable, Sequence
+from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, Iterable, Sequence
+from typing import Any
 
 import numpy as np
+import shapely
+import shapely.errors
+from shapely.geometry import MultiPolygon, Polygon, box
+from shapely.geometry.polygon import orient
 
+from facadex import __version__
+from facadex.citymodel.boundaries import (
+    SURFACE_DEPTH,
+    GridVertices,
+    collect_indices,
+    iter_surfaces,
+    remap_indices,
+    surface_at,
+    value_skeleton,
+)
 from facadex.citymodel.facade import Facade, SurfaceRef
+from facadex.citymodel.lod import normalise_lod
 from facadex.citymodel.model import CityModel
 from facadex.errors import CityModelError, InputError, OutputError
+from facadex.fileio import atomic_write_text
 
 __all__ = [
     "DEFAULT_LOD3",
     "build_lod3_document",
-    "write_lod3",
     "reference_system_url",
+    "write_lod3",
 ]
 
 DEFAULT_LOD3 = "3.0"
+#: Output vertex grid (m): the ``transform`` scale.
 SCALE = 0.001
-#: New vertices closer than this (m) to an existing one are that vertex.
-WELD_M = 0.002
-#: A vertex closer than this (m) to an edge is inserted into it (T-junction repair).
-ON_EDGE_M = 0.0015
-#: Precision grid (m) of the overlay operations in the façade plane (robust clipping).
-GRID_M = 1e-4
-_DEPTH = {"MultiSurface": 1, "CompositeSurface": 1, "Solid": 2, "MultiSolid": 3, "CompositeSolid": 3}
+#: Precision grid (m) of every set operation of a façade's arrangement (the weld grid).
+GRID_M = 0.002
+#: Wall pieces under one opening merge into one surface when every vertex of the merged
+#: surface lies within this distance (m) of one plane.
+MERGE_PLANE_TOL_M = 0.002
+#: Parts of an opening or a wall smaller than this (m²) are dropped as overlay dust.
+_DUST_M2 = 1e-4
 
 
 def reference_system_url(crs: str | None) -> str | None:
@@ -86,39 +122,38 @@ def reference_system_url(crs: str | None) -> str | None:
     return f"https://www.opengis.net/def/crs/{auth.upper()}/0/{code}"
 
 
-# --------------------------------------------------------------------------- façade work
+# --------------------------------------------------------------------------- wall pieces
 
 
-@dataclass
+@dataclass(frozen=True)
 class _Piece:
     """One source wall surface of a façade, in the façade's (u, v) frame."""
 
     ref: SurfaceRef
     seg: int
-    rings: list  # vertex indices per ring (outer first)
-    uv: list  # (n, 2) per ring
-    xyz: list  # (n, 3) local per ring
-    polygon: Any  # shapely Polygon in façade (u, v)
+    rings: list[np.ndarray]  # vertex indices per ring (outer first)
+    uv: list[np.ndarray]  # (n, 2) per ring
+    xyz: list[np.ndarray]  # (n, 3) local per ring
+    polygon: Polygon  # on the grid, in façade (u, v)
     ccw: bool  # outer ring counter-clockwise in (u, v)
-    normal: np.ndarray  # of the surface's own plane (Newell of the outer ring)
-    centre: np.ndarray
-    walls: list = field(default_factory=list)  # shapely Polygons left of the wall
-    parts: list = field(default_factory=list)  # (opening key, kind, shapely Polygon)
+    semantic: int | None  # the surface's semantics value in the source
+    semantic_object: dict | None
+
+    @property
+    def container(self) -> tuple:
+        """The shell (or MultiSurface) that holds the surface."""
+        return (self.ref.object_id, self.ref.geometry_index, tuple(self.ref.path[:-1]))
 
 
-def _surface(geom: dict, path: tuple[int, ...]):
-    node = geom["boundaries"]
-    for i in path:
-        node = node[i]
-    return node
+def _grid_points(uv: np.ndarray) -> np.ndarray:
+    """(n, 2) points as GEOS puts them on the grid (integers: multiples of GRID_M)."""
+    snapped = shapely.get_coordinates(shapely.set_precision(shapely.points(uv), GRID_M))
+    return np.rint(snapped / GRID_M).astype(np.int64)
 
 
 def _pieces_of(model: CityModel, facade: Facade, claimed: set) -> list[_Piece]:
     """The façade's source surfaces in its (u, v) frame. A surface already claimed by an
     earlier façade (or earlier in this one) is left out: each surface is cut once."""
-    import shapely
-    from shapely.geometry import Polygon
-
     out = []
     V = model.vertices_local
     for k, seg in enumerate(facade.segments):
@@ -132,29 +167,31 @@ def _pieces_of(model: CityModel, facade: Facade, claimed: set) -> list[_Piece]:
                 raise CityModelError(f"façade {facade.facade_id}: object {ref.object_id!r} is not in the model")
             try:
                 geom = obj["geometry"][ref.geometry_index]
-                rings = [np.asarray(r, dtype=np.int64) for r in _surface(geom, ref.path)]
+                rings = [np.asarray(r, dtype=np.int64) for r in surface_at(geom["boundaries"], ref.path)]
             except (KeyError, IndexError, TypeError) as exc:
                 raise CityModelError(f"façade {facade.facade_id}: surface {ref} is not in the model") from exc
+            sem = geom.get("semantics") or {}
+            try:
+                value = surface_at(sem.get("values"), ref.path) if sem.get("values") is not None else None
+            except (IndexError, TypeError):
+                value = None
+            value = value if isinstance(value, int) and 0 <= value < len(sem.get("surfaces", [])) else None
             xyz = [V[r] for r in rings]
-            uv = []
-            for p in xyz:
-                d = p - seg.origin
-                uv.append(np.stack([d @ seg.u_axis + seg.u_start, d @ seg.v_axis], axis=1))
+            uv = [np.stack([(p - seg.origin) @ seg.u_axis + seg.u_start, (p - seg.origin) @ seg.v_axis], axis=1) for p in xyz]
             poly = shapely.make_valid(shapely.set_precision(Polygon(uv[0], uv[1:]), GRID_M))
             if poly.geom_type != "Polygon" or poly.area <= 1e-6:
                 continue
             x, y = uv[0][:, 0], uv[0][:, 1]
             ccw = float(np.dot(x, np.roll(y, -1)) - np.dot(y, np.roll(x, -1))) > 0
-            q = xyz[0] - xyz[0][0]
-            nvec = np.cross(q, np.roll(q, -1, axis=0)).sum(axis=0)
-            nrm = np.linalg.norm(nvec)
-            if not nrm > 0:
-                continue
-            out.append(_Piece(ref, k, rings, uv, xyz, poly, ccw, nvec / nrm, xyz[0].mean(axis=0)))
+            out.append(_Piece(ref, k, rings, uv, xyz, poly, ccw, value,
+                              sem["surfaces"][value] if value is not None else None))
     return out
 
 
-def _polygons(geom) -> list:
+# --------------------------------------------------------------------------- openings
+
+
+def _polygons(geom) -> list[Polygon]:
     if geom.is_empty:
         return []
     if geom.geom_type == "Polygon":
@@ -166,8 +203,6 @@ def _polygons(geom) -> list:
 
 def _areal(geom):
     """Only the polygonal parts of an overlay result (lines and points dropped)."""
-    from shapely.geometry import MultiPolygon, Polygon
-
     polys = _polygons(geom)
     if not polys:
         return Polygon()
@@ -176,12 +211,10 @@ def _areal(geom):
 
 def _segments(lines) -> tuple[np.ndarray, np.ndarray]:
     """Start and end points (K, 2) of every segment of a (multi)line geometry."""
-    import shapely
-
     starts, ends = [], []
     for part in shapely.get_parts(lines):
-        for ring in ([part] if part.geom_type in ("LineString", "LinearRing") else []):
-            c = np.asarray(ring.coords)[:, :2]
+        if part.geom_type in ("LineString", "LinearRing"):
+            c = np.asarray(part.coords)[:, :2]
             if len(c) >= 2:
                 starts.append(c[:-1])
                 ends.append(c[1:])
@@ -190,22 +223,18 @@ def _segments(lines) -> tuple[np.ndarray, np.ndarray]:
     return np.concatenate(starts), np.concatenate(ends)
 
 
-def _snap_vertices(geom, ref, tol: float):
-    """Move each vertex of a polygonal ``geom`` lying within ``tol`` of a segment of the
-    lines ``ref`` onto the nearest such segment (GEOS's snap only snaps to the reference's
-    vertices; this snaps to its segments, so an opening 1 mm from a wall edge or from a
-    neighbouring opening lands on it)."""
-    import shapely
-    from shapely.geometry import MultiPolygon, Polygon
-
-    A, B = _segments(ref)
+def _snap_to_edges(geom, edges, tol: float):
+    """Each vertex of a polygonal ``geom`` within ``tol`` of a wall edge moved onto the
+    nearest edge (GEOS's snap only snaps to vertices; this snaps to segments, so an opening
+    1 cm from a wall edge lands on it), then onto the edges' vertices within ``tol``."""
+    A, B = _segments(edges)
     if not len(A):
         return geom
+    ab = B - A
+    L2 = np.maximum((ab * ab).sum(axis=1), 1e-18)
 
     def ring(coords):
         xy = np.asarray(coords)[:, :2].copy()
-        ab = B - A
-        L2 = np.maximum((ab * ab).sum(axis=1), 1e-18)
         t = np.clip(((xy[:, None, :] - A[None]) * ab[None]).sum(axis=2) / L2[None], 0.0, 1.0)
         proj = A[None] + t[..., None] * ab[None]
         d = np.linalg.norm(xy[:, None, :] - proj, axis=2)
@@ -217,31 +246,27 @@ def _snap_vertices(geom, ref, tol: float):
 
     out = []
     for p in _polygons(geom):
-        q = Polygon(ring(p.exterior.coords), [ring(h.coords) for h in p.interiors])
-        out.extend(_polygons(shapely.make_valid(q)))
-    if not out:
-        return Polygon()
-    return out[0] if len(out) == 1 else MultiPolygon(out)
+        q = shapely.make_valid(Polygon(ring(p.exterior.coords), [ring(h.coords) for h in p.interiors]))
+        out.extend(_polygons(shapely.make_valid(shapely.snap(_areal(q), edges, tol))))
+    return _areal(MultiPolygon(out)) if out else Polygon()
 
 
-@dataclass
+@dataclass(frozen=True)
 class _Placed:
-    key: tuple[int, int]
+    key: tuple[int, int]  # (façade index, opening index within the façade)
     kind: str
-    polygon: Any  # clipped polygon(s) in façade (u, v)
+    polygon: Any  # clipped polygon(s) in façade (u, v), on the grid
     area: float
     opening: Any
 
 
-def _place_openings(facade: Facade, pieces: list[_Piece], openings: list, opts: dict) -> tuple[list[_Placed], int]:
+def _place_openings(pieces: list[_Piece], openings: list, opts: dict) -> tuple[list[_Placed], int]:
     """Clip, snap and de-overlap a façade's openings; return the kept ones and the dropped count."""
-    import shapely
-    from shapely.geometry import Polygon, box
-
     if not pieces:
         return [], len(openings)
     region = shapely.union_all([p.polygon for p in pieces], grid_size=GRID_M)
     edges = shapely.union_all([p.polygon.boundary for p in pieces], grid_size=GRID_M)
+    snap, gap = opts["snap_m"], opts["snap_m"]
     order = sorted(range(len(openings)), key=lambda i: -float(openings[i][1].score))
     placed: list[_Placed] = []
     dropped = 0
@@ -261,525 +286,313 @@ def _place_openings(facade: Facade, pieces: list[_Piece], openings: list, opts: 
         clipped = _areal(shapely.intersection(poly, region, grid_size=GRID_M))
         if not clipped.is_empty:
             # collinear leftovers (a door's old bottom corner) would be pulled onto the edge
-            snapped = _snap_vertices(clipped.simplify(0.0), edges, opts["snap_m"])
-            snapped = _areal(shapely.make_valid(shapely.snap(snapped, edges, opts["snap_m"])))
-            clipped = _areal(shapely.intersection(snapped, region, grid_size=GRID_M))
+            clipped = _areal(shapely.intersection(_snap_to_edges(clipped.simplify(0.0), edges, snap), region,
+                                                  grid_size=GRID_M))
         # an earlier opening closer than snap_m (touching and overlapping included) keeps a
         # wall strip snap_m wide between it and this one: two openings sharing an edge
-        # would read back as one (a reader merges the parts of an opening split over wall
-        # pieces), and a narrower strip would be a sliver
-        gap = opts["snap_m"]
+        # would read back as one, and a narrower strip would be a sliver
         taken = [q.polygon for q in placed if not clipped.is_empty and q.polygon.distance(clipped) < gap]
         if taken:
             keep_out = shapely.union_all([shapely.buffer(t, gap, join_style="mitre") for t in taken], grid_size=GRID_M)
             clipped = _areal(shapely.difference(clipped, keep_out, grid_size=GRID_M))
-            if not clipped.is_empty:
-                # where the cut grazes an edge of the opening it leaves spikes narrower than
-                # the weld distance (they would fold when welded): an opening (erode,
-                # dilate; mitred, so straight edges and right angles stay) removes them
-                clipped = _areal(shapely.buffer(shapely.buffer(clipped, -WELD_M, join_style="mitre"), WELD_M,
-                                                join_style="mitre"))
-            if not clipped.is_empty:
-                # a corner of the cut a hair off a wall edge (the buffer of a slanted edge)
-                # goes onto it; only within a few weld distances, so that the strip stays
-                clipped = _areal(shapely.intersection(_snap_vertices(clipped, edges, 2 * WELD_M), region,
-                                                      grid_size=GRID_M))
-        parts = [p for p in _polygons(clipped) if p.area > 1e-4]
+        parts = [p for p in _polygons(clipped) if p.area > _DUST_M2]
         area = sum(p.area for p in parts)
         if area < opts["min_opening_area_m2"] or area < opts["min_kept_fraction"] * min(own_area, poly.area):
             dropped += 1
             continue
-        geom = shapely.union_all(parts, grid_size=GRID_M)
-        placed.append(_Placed((fi, i), op.kind, geom, area, op))
+        placed.append(_Placed((fi, i), op.kind, shapely.union_all(parts, grid_size=GRID_M), area, op))
     return placed, dropped
 
 
-def _open_touching_holes(poly) -> list:
-    """A hole that touches the outer ring (after the overlay grid) becomes a notch: the
-    ring is cut open there, so no ring of the output touches another."""
-    import shapely
-    from shapely.geometry import Polygon
-
-    holes = list(poly.interiors)
-    touching = [h for h in holes if h.distance(poly.exterior) < WELD_M]
-    if not touching:
-        return [poly]
-    keep = [h for h in holes if h not in touching]
-    base = Polygon(poly.exterior, keep)
-    # a hole closer than the weld distance is snapped onto the outer ring first (welding
-    # would make them touch anyway), then cut out
-    cut = shapely.union_all(
-        [_areal(shapely.make_valid(shapely.snap(Polygon(h), poly.exterior, WELD_M))) for h in touching],
-        grid_size=GRID_M,
-    )
-    return [q for q in _polygons(shapely.difference(base, cut, grid_size=GRID_M)) if q.area > 1e-9]
+# --------------------------------------------------------------------------- the arrangement
 
 
-def _thin(poly) -> bool:
-    """Narrower than the weld distance (area / perimeter is half the width of a strip)."""
-    return poly.area < 0.5 * WELD_M * poly.length
+@dataclass
+class _Group:
+    """Wall pieces written as one surface: one piece, or coplanar pieces merged under an opening."""
+
+    pieces: list[_Piece]
+    polygon: Polygon  # on the grid, in façade (u, v)
+    normal: np.ndarray  # (3,) unit normal of the (merged) plane, oriented like the first piece
+    centre: np.ndarray  # (3,) a point of the plane
 
 
-def _absorb_slivers(rest: list, parts: list) -> tuple[list, list]:
-    """Give each sliver (narrower than the weld distance, which would collapse when its
-    vertices are welded) to the neighbour it shares most boundary with, wall or opening."""
-    import shapely
-    import shapely.errors
+def _plane(pieces: Sequence[_Piece]) -> tuple[np.ndarray, np.ndarray, float]:
+    """Least-squares plane of the pieces' vertices: normal (oriented like the first piece's
+    Newell normal), centre and the largest distance of a vertex from it."""
+    P = np.concatenate([x for p in pieces for x in p.xyz])
+    centre = P.mean(axis=0)
+    normal = np.linalg.svd(P - centre, full_matrices=False)[2][2]
+    q = pieces[0].xyz[0] - pieces[0].xyz[0][0]
+    if normal @ np.cross(q, np.roll(q, -1, axis=0)).sum(axis=0) < 0:
+        normal = -normal
+    return normal, centre, float(np.abs((P - centre) @ normal).max())
 
-    def merge_into(sliver, targets) -> bool:
-        best, best_len = None, 0.0
-        for i, t in enumerate(targets):
-            try:
-                shared = shapely.intersection(sliver.boundary, t.boundary.buffer(WELD_M)).length
-            except shapely.errors.GEOSException:
+
+def _group(pieces: list[_Piece]) -> _Group | None:
+    """The pieces as one surface, or None where they are not one wall."""
+    first = pieces[0]
+    if any(p.container != first.container or p.seg != first.seg or p.ccw != first.ccw
+           or p.semantic_object != first.semantic_object for p in pieces[1:]):
+        return None
+    normal, centre, off = _plane(pieces)
+    if off > MERGE_PLANE_TOL_M:
+        return None
+    poly = shapely.union_all([p.polygon for p in pieces], grid_size=GRID_M) if len(pieces) > 1 else first.polygon
+    if poly.geom_type != "Polygon":
+        return None
+    return _Group(list(pieces), poly, normal, centre)
+
+
+def _group_pieces(pieces: list[_Piece], placed: list[_Placed]) -> list[_Group]:
+    """One group per piece, merged where an opening covers several pieces of one wall."""
+    groups: dict[int, _Group] = {}
+    of_piece = list(range(len(pieces)))
+    for i, p in enumerate(pieces):
+        g = _group([p])
+        if g is not None:
+            groups[i] = g
+    polys = np.array([p.polygon for p in pieces], dtype=object)
+    for o in placed:
+        under = [int(i) for i in np.flatnonzero(shapely.intersects(polys, o.polygon))
+                 if shapely.intersection(polys[i], o.polygon, grid_size=GRID_M).area > _DUST_M2]
+        for a, b in itertools.pairwise(under):
+            ga, gb = of_piece[a], of_piece[b]
+            if ga == gb or ga not in groups or gb not in groups:
                 continue
-            if shared > best_len:
-                best, best_len = i, shared
-        if best is None:
-            return False
-        try:
-            merged = _areal(shapely.union(targets[best], sliver, grid_size=GRID_M))
-        except shapely.errors.GEOSException:
-            return False
-        if merged.geom_type != "Polygon":
-            return False
-        targets[best] = merged
-        return True
-
-    walls = [w for w in rest if not _thin(w)]
-    for w in [w for w in rest if _thin(w)]:
-        polys = [q for _, _, q in parts]
-        if merge_into(w, polys):
-            for item, q in zip(parts, polys):
-                item[2] = q
-        elif not merge_into(w, walls) and w.area > 1e-6:
-            walls.append(w)
-    kept = [item for item in parts if not _thin(item[2])]
-    for item in [item for item in parts if _thin(item[2])]:
-        polys = [q for _, _, q in kept]
-        if merge_into(item[2], walls):
-            continue
-        if merge_into(item[2], polys):
-            for it, q in zip(kept, polys):
-                it[2] = q
-        elif item[2].area > 1e-6:
-            kept.append(item)
-    return walls, [tuple(item) for item in kept]
+            merged = _group(groups[ga].pieces + groups[gb].pieces)
+            if merged is None:
+                continue
+            groups[ga] = merged
+            del groups[gb]
+            of_piece = [ga if k == gb else k for k in of_piece]
+    return list(groups.values())
 
 
-def _cut_pieces(pieces: list[_Piece], placed: list[_Placed]) -> list[_Placed]:
-    """Split the openings over the pieces; drop openings that would leave a wall empty."""
-    import shapely
-
+def _cut(groups: list[_Group], placed: list[_Placed]) -> tuple[list[_Placed], dict[int, tuple[list, list]]]:
+    """Walls and opening parts of every group that openings reach; an opening that would
+    leave a group without wall is dropped (its parts would have no wall to hang on)."""
     while True:
-        for p in pieces:
-            p.walls, p.parts = [], []
+        out: dict[int, tuple[list, list]] = {}
         if not placed:
-            return placed
+            return placed, out
         union = shapely.union_all([o.polygon for o in placed], grid_size=GRID_M)
         killers = set()
-        for p in pieces:
-            if not p.polygon.intersects(union):
-                p.walls = [p.polygon]
+        for k, g in enumerate(groups):
+            if not g.polygon.intersects(union):
                 continue
-            rest = [w for w in _polygons(shapely.difference(p.polygon, union, grid_size=GRID_M)) if w.area > 1e-9]
-            parts = []
-            for o in placed:
-                if not o.polygon.intersects(p.polygon):
-                    continue
-                for q in _polygons(shapely.intersection(o.polygon, p.polygon, grid_size=GRID_M)):
-                    if q.area > 1e-9:
-                        parts.append([o.key, o.kind, q])
-            rest, parts = _absorb_slivers([q for w in rest for q in _open_touching_holes(w)], parts)
-            if parts and not rest:
-                killers.update(k for k, _, _ in parts)
-            p.walls, p.parts = rest, parts
+            parts = [(o, q) for o in placed if o.polygon.intersects(g.polygon)
+                     for q in _polygons(shapely.intersection(o.polygon, g.polygon, grid_size=GRID_M))]
+            if not parts:
+                continue
+            walls = _polygons(shapely.difference(g.polygon, union, grid_size=GRID_M))
+            if not walls:
+                killers.update(o.key for o, _ in parts)
+            out[k] = (walls, parts)
         if not killers:
-            return placed
+            return placed, out
         placed = [o for o in placed if o.key not in killers]
 
 
 # --------------------------------------------------------------------------- vertices
 
 
-class _Vertices:
-    """Original vertices plus the new ones; a new vertex within ``WELD_M`` of an existing
-    one (original or new) is that vertex."""
+class _Lifter:
+    """(u, v) of a group's arrangement → vertex ids.
 
-    def __init__(self, world: np.ndarray, origin: np.ndarray):
-        from scipy.spatial import cKDTree
+    A grid point of a source vertex is that vertex (every source vertex on it, in ring
+    order, where the grid merged some); a point on an outline edge of the group is
+    interpolated between the edge's 3D ends and noted on that edge (``on_edges``); any
+    other point goes onto the group's plane.
+    """
 
-        self.origin = origin
-        self.orig = world
-        self.tree = cKDTree(world - origin) if len(world) else None
-        self.new: list[tuple[float, float, float]] = []
-        self.cells: dict[tuple[int, int, int], list[int]] = {}
-        self._new_arr: np.ndarray | None = None
+    def __init__(self, group: _Group, facade: Facade, verts: GridVertices):
+        self.verts = verts
+        self.seg = facade.segments[group.pieces[0].seg]
+        self.group = group
+        self.source: dict[tuple[int, int], list[int]] = {}
+        edge_uses: dict[tuple[int, int], int] = defaultdict(int)
+        edges = []
+        for p in group.pieces:
+            for ids, uv, xyz in zip(p.rings, p.uv, p.xyz):
+                keys = _grid_points(uv)
+                canon = verts.canonical(ids)
+                for key, i, c in zip(map(tuple, keys.tolist()), ids.tolist(), canon.tolist()):
+                    here = self.source.setdefault(key, [])
+                    if all(verts.canonical(np.array([j]))[0] != c for j in here):
+                        here.append(i)
+                nxt = np.roll(np.arange(len(ids)), -1)
+                for a, b in zip(range(len(ids)), nxt.tolist()):
+                    if canon[a] == canon[b]:
+                        continue
+                    edge_uses[(min(canon[a], canon[b]), max(canon[a], canon[b]))] += 1
+                    edges.append((keys[a] * GRID_M, keys[b] * GRID_M, xyz[a], xyz[b], int(canon[a]), int(canon[b])))
+        outline = [e for e in edges if edge_uses[(min(e[4], e[5]), max(e[4], e[5]))] == 1]
+        self.A = np.array([e[0] for e in outline]).reshape(-1, 2)
+        self.B = np.array([e[1] for e in outline]).reshape(-1, 2)
+        self.XA = np.array([e[2] for e in outline]).reshape(-1, 3)
+        self.XB = np.array([e[3] for e in outline]).reshape(-1, 3)
+        self.ends = [(e[4], e[5]) for e in outline]
+        #: new vertices on source edges: (a, b) canonical with a < b → {vertex id: t from a}
+        self.on_edges: dict[tuple[int, int], dict[int, float]] = defaultdict(dict)
 
-    def index_many(self, pts_local: np.ndarray) -> list[int]:
-        """:meth:`index` of each point; the original vertices are searched in one query."""
-        pts_local = np.asarray(pts_local, dtype=np.float64).reshape(-1, 3)
-        if self.tree is not None and len(pts_local):
-            d, i = self.tree.query(pts_local, distance_upper_bound=WELD_M)
-        else:
-            d = np.full(len(pts_local), np.inf)
-            i = np.zeros(len(pts_local), np.int64)
-        return [int(ii) if np.isfinite(dd) else self._index_new(p) for p, dd, ii in zip(pts_local, d, i)]
+    def _lift(self, uv: np.ndarray) -> tuple[np.ndarray, list[tuple[int, float] | None]]:
+        seg, g = self.seg, self.group
+        X = seg.origin + (uv[:, :1] - seg.u_start) * seg.u_axis + uv[:, 1:2] * seg.v_axis
+        X = X - (((X - g.centre) @ g.normal) / float(seg.normal @ g.normal))[:, None] * seg.normal
+        where: list[tuple[int, float] | None] = [None] * len(uv)
+        if len(self.A):
+            ab = self.B - self.A
+            L2 = np.maximum((ab * ab).sum(axis=1), 1e-18)
+            t = np.clip(((uv[:, None, :] - self.A[None]) * ab[None]).sum(axis=2) / L2[None], 0.0, 1.0)
+            d = np.linalg.norm(uv[:, None, :] - (self.A[None] + t[..., None] * ab[None]), axis=2)
+            j = np.argmin(d, axis=1)
+            for k in np.flatnonzero(d[np.arange(len(uv)), j] <= GRID_M):
+                jk, tk = int(j[k]), float(t[k, j[k]])
+                X[k] = self.XA[jk] + tk * (self.XB[jk] - self.XA[jk])
+                where[k] = (jk, tk)
+        return X, where
 
-    def index(self, p_local: np.ndarray) -> int:
-        return self.index_many(p_local)[0]
-
-    _CELL = 8 * WELD_M
-
-    def _index_new(self, p_local: np.ndarray) -> int:
-        x, y, z = (float(t) for t in p_local)
-        q = (x / self._CELL, y / self._CELL, z / self._CELL)
-        c = tuple(int(np.floor(t)) for t in q)
-        # the neighbour cells that the weld ball reaches (usually none)
-        lim = WELD_M / self._CELL
-        offs = []
-        for t, ci in zip(q, c):
-            f = t - ci
-            offs.append((0,) + ((-1,) if f < lim else ()) + ((1,) if f > 1 - lim else ()))
-        best, best_d2 = -1, WELD_M * WELD_M
-        for dx in offs[0]:
-            for dy in offs[1]:
-                for dz in offs[2]:
-                    for j in self.cells.get((c[0] + dx, c[1] + dy, c[2] + dz), ()):
-                        px, py, pz = self.new[j]
-                        d2 = (px - x) ** 2 + (py - y) ** 2 + (pz - z) ** 2
-                        if d2 <= best_d2:
-                            best, best_d2 = j, d2
-        if best >= 0:
-            return len(self.orig) + best
-        self.new.append((x, y, z))
-        self.cells.setdefault(c, []).append(len(self.new) - 1)
-        return len(self.orig) + len(self.new) - 1
-
-    @property
-    def n_orig(self) -> int:
-        return len(self.orig)
-
-    def local(self, idx) -> np.ndarray:
-        idx = np.asarray(idx, dtype=np.int64)
-        n = len(self.orig)
-        out = np.empty((len(idx), 3))
-        old = idx < n
-        out[old] = self.orig[idx[old]] - self.origin
-        if (~old).any():
-            if self._new_arr is None or len(self._new_arr) != len(self.new):
-                self._new_arr = np.asarray(self.new, dtype=np.float64).reshape(-1, 3)
-            out[~old] = self._new_arr[idx[~old] - n]
+    def ring(self, coords: np.ndarray) -> list[int]:
+        """Vertex ids of one ring of the arrangement (not closed), repeats dropped."""
+        keys = list(map(tuple, np.rint(coords / GRID_M).astype(np.int64).tolist()))
+        slots: list[list[int]] = [self.source.get(k, []) for k in keys]
+        fresh = [k for k, s in enumerate(slots) if not s]
+        if fresh:
+            X, where = self._lift(np.asarray([keys[k] for k in fresh], dtype=np.float64) * GRID_M)
+            ids = self.verts.index_many(X)
+            for k, vid, w in zip(fresh, ids, where):
+                slots[k] = [vid]
+                if w is not None:
+                    a, b = self.ends[w[0]]
+                    if self.verts.canonical(np.array([vid]))[0] not in (a, b):
+                        self.on_edges[(min(a, b), max(a, b))][vid] = w[1] if a < b else 1.0 - w[1]
+        out = [i for s in slots for i in s]
+        out = [v for k, v in enumerate(out) if v != out[k - 1]] if len(out) > 1 else out
         return out
 
-    def world_all(self) -> np.ndarray:
-        if not self.new:
-            return self.orig
-        return np.vstack([self.orig, np.asarray(self.new) + self.origin])
 
-
-def _lift(piece: _Piece, facade: Facade, uv: np.ndarray) -> np.ndarray:
-    """(u, v) of this piece → local 3D: on a source edge by interpolating the edge's
-    endpoints (so neighbours see the same point), else on the piece's own plane."""
-    seg = facade.segments[piece.seg]
-    X = seg.origin + (uv[:, :1] - seg.u_start) * seg.u_axis + uv[:, 1:2] * seg.v_axis
-    denom = float(seg.normal @ piece.normal)
-    if abs(denom) > 1e-6:
-        X = X - (((X - piece.centre) @ piece.normal) / denom)[:, None] * seg.normal
-    for ruv, rxyz in zip(piece.uv, piece.xyz):
-        a, b = ruv, np.roll(ruv, -1, axis=0)
-        A, B = rxyz, np.roll(rxyz, -1, axis=0)
-        ab = b - a
-        L2 = np.maximum((ab * ab).sum(axis=1), 1e-18)
-        t = np.clip(((uv[:, None, :] - a[None]) * ab[None]).sum(axis=2) / L2[None], 0.0, 1.0)
-        proj = a[None] + t[..., None] * ab[None]
-        dist = np.linalg.norm(uv[:, None, :] - proj, axis=2)
-        j = np.argmin(dist, axis=1)
-        on = dist[np.arange(len(uv)), j] < 2 * GRID_M
-        if on.any():
-            tj = t[np.arange(len(uv)), j][on]
-            X[on] = A[j[on]] + tj[:, None] * (B[j[on]] - A[j[on]])
-    return X
-
-
-def _ring_ids(piece, facade, ring_uv: np.ndarray, verts: _Vertices) -> list[int]:
-    """Vertex ids of a ring in (u, v): the piece's own vertices where the point is one of
-    them (within the overlay grid), new (welded) vertices elsewhere."""
-    src_uv = np.concatenate(piece.uv)
-    src_id = np.concatenate(piece.rings)
-    d = np.linalg.norm(ring_uv[:, None, :] - src_uv[None], axis=2)
-    j = np.argmin(d, axis=1)
-    is_src = d[np.arange(len(ring_uv)), j] < 2 * GRID_M
-    out = np.empty(len(ring_uv), np.int64)
-    out[is_src] = src_id[j[is_src]]
-    if (~is_src).any():
-        out[~is_src] = verts.index_many(_lift(piece, facade, ring_uv[~is_src]))
-    return _clean_ring(out.tolist())
-
-
-def _clean_ring(ring: list[int]) -> list[int]:
-    """Drop repeated vertices and the needles (``a b a``) that welding leaves behind.
-
-    >>> _clean_ring([1, 2, 2, 3, 4, 3, 5, 1])
-    [1, 2, 3, 5]
-    """
-    ids: list[int] = []
-    for v in ring:
-        if not ids or ids[-1] != v:
-            ids.append(v)
-    while len(ids) > 1 and ids[0] == ids[-1]:
-        ids.pop()
-    changed = True
-    while changed and len(ids) >= 3:
-        changed = False
-        n = len(ids)
-        for i in range(n):
-            if ids[(i - 1) % n] == ids[(i + 1) % n]:
-                # remove the tip and one copy of its base
-                drop = {i, (i + 1) % n}
-                ids = [v for k, v in enumerate(ids) if k not in drop]
-                changed = True
-                break
-    return ids
-
-
-def _split_pinched(rings: list[list[int]], verts: _Vertices) -> list[list[list[int]]]:
-    """Surfaces (lists of rings) from rings that welding made touch themselves.
-
-    Where an outer ring passes twice through one vertex it is cut there: a loop turning
-    like the ring is a surface of its own, a loop turning the other way is a hole of it.
-    An inner ring that touches itself becomes two holes.
-    """
-    if all(len(set(r)) == len(r) for r in rings):
-        return [rings]
-
-    def area_vec(ids):
-        P = verts.local(ids)
-        P = P - P[0]
-        return 0.5 * np.cross(P, np.roll(P, -1, axis=0)).sum(axis=0)
-
-    def cut(ids):
-        seen = {}
-        for k, v in enumerate(ids):
-            if v in seen:
-                i = seen[v]
-                return ids[i:k], ids[:i] + ids[k:]
-            seen[v] = k
-        return None
-
-    outer, holes = rings[0], list(rings[1:])
-    ref = area_vec(outer)
-    todo = [outer]
-    outers = []
-    while todo:
-        r = todo.pop()
-        c = cut(r)
-        if c is None:
-            if len(r) >= 3:
-                outers.append(r)
-            continue
-        a, b = c
-        for loop in (a, b):
-            if len(loop) < 3:
-                continue
-            if area_vec(loop) @ ref < 0:
-                holes.append(loop)
-            else:
-                todo.append(loop)
-    flat_holes = []
-    while holes:
-        h = holes.pop()
-        c = cut(h)
-        if c is None:
-            if len(h) >= 3:
-                flat_holes.append(h)
-        else:
-            holes.extend(x for x in c if len(x) >= 3)
-    if len(outers) == 1:
-        return [[outers[0], *flat_holes]]
-    # holes go to the outer ring whose plane polygon holds them
-    from shapely.geometry import Polygon
-
-    n = ref / max(np.linalg.norm(ref), 1e-12)
-    e1 = np.cross(n, [0.0, 0.0, 1.0]) if abs(n[2]) < 0.9 else np.cross(n, [1.0, 0.0, 0.0])
-    e1 /= np.linalg.norm(e1)
-    e2 = np.cross(n, e1)
-
-    def flat(ids):
-        P = verts.local(ids)
-        return np.stack([P @ e1, P @ e2], axis=1)
-
-    polys = [Polygon(flat(o)) for o in outers]
-    surfaces = [[o] for o in outers]
-    for h in flat_holes:
-        c = Polygon(flat(h)).representative_point()
-        k = next((i for i, p in enumerate(polys) if p.buffer(1e-6).contains(c)), 0)
-        surfaces[k].append(h)
-    return surfaces
-
-
-def _oriented_rings(poly, ccw: bool):
-    from shapely.geometry.polygon import orient
-
+def _oriented_rings(poly: Polygon, ccw: bool) -> list[np.ndarray]:
     p = orient(poly, 1.0 if ccw else -1.0)
     return [np.asarray(p.exterior.coords)[:-1]] + [np.asarray(r.coords)[:-1] for r in p.interiors]
+
+
+def _surface_rings(lifter: _Lifter, poly: Polygon, ccw: bool) -> list[list[int]]:
+    return [r for r in (lifter.ring(c) for c in _oriented_rings(poly, ccw)) if len(r) >= 3]
+
+
+class _EdgeVertices:
+    """The new vertices on each source edge, in order, for inserting into the rings that
+    still use the whole edge (or a part of it)."""
+
+    def __init__(self, on_edges: dict[tuple[int, int], dict[int, float]], verts: GridVertices):
+        self.verts = verts
+        self.chains: dict[tuple[int, int], list[int]] = {}
+        self.at: dict[tuple[int, int], dict[int, int]] = {}
+        self.of_vertex: dict[int, list[tuple[int, int]]] = defaultdict(list)
+        for (a, b), ts in on_edges.items():
+            inner = sorted(ts, key=lambda v: ts[v])
+            inner = [v for k, v in enumerate(inner) if k == 0 or v != inner[k - 1]]
+            chain = [a, *inner, b]
+            canon = verts.canonical(np.asarray(chain)).tolist()
+            self.chains[(a, b)] = chain
+            self.at[(a, b)] = {c: k for k, c in enumerate(canon)}
+            for c in canon[1:-1]:
+                self.of_vertex[c].append((a, b))
+
+    def between(self, x: int, y: int) -> list[int]:
+        """The new vertices strictly between canonical vertices x and y on a source edge."""
+        keys = self.of_vertex.get(x) or self.of_vertex.get(y) or [(min(x, y), max(x, y))]
+        for key in keys:
+            at = self.at.get(key)
+            if at is None or x not in at or y not in at:
+                continue
+            p, q = at[x], at[y]
+            chain = self.chains[key]
+            return chain[p + 1:q] if p < q else chain[q + 1:p][::-1]
+        return []
+
+    def insert_into(self, boundaries: list, depth: int) -> None:
+        if not self.chains:
+            return
+        for _, surface, _ in iter_surfaces(boundaries, depth):
+            for ring in surface:
+                canon = self.verts.canonical(np.asarray(ring, dtype=np.int64)).tolist()
+                n = len(ring)
+                out: list[int] = []
+                for k in range(n):
+                    out.append(ring[k])
+                    out.extend(self.between(canon[k], canon[(k + 1) % n]))
+                ring[:] = out
 
 
 # --------------------------------------------------------------------------- geometry
 
 
-def _value_skeleton(boundaries, depth):
-    if depth == 1:
-        return [None] * len(boundaries)
-    return [_value_skeleton(b, depth - 1) for b in boundaries]
+@dataclass(frozen=True)
+class _Written:
+    """A group's surfaces as vertex-id rings: its walls and its openings' parts."""
+
+    facade: Facade
+    group: _Group
+    walls: list[list[list[int]]]
+    parts: list[tuple[_Placed, list[list[int]]]]
 
 
-def _container(root, path):
-    node = root
-    for i in path:
-        node = node[i]
-    return node
-
-
-def _repair_t_junctions(boundaries, depth, verts: _Vertices, source_ids: np.ndarray) -> None:
-    """Insert every vertex new to the geometry (not used by its source) that lies inside
-    an edge into that edge (the ground under a door notch, neighbours of a split edge, a
-    roof over a clipped window), and every other vertex that lies inside an edge the writer
-    made, so that each edge is shared whole by its two surfaces."""
-    from scipy.spatial import cKDTree
-
-    rings = []
-
-    def walk(node, d):
-        if d == 0:
-            rings.extend(node)
-            return
-        for child in node:
-            walk(child, d - 1)
-
-    walk(boundaries, depth)
-    rings = [r for r in rings if len(r) >= 2]
-    if not rings:
-        return
-    lens = np.array([len(r) for r in rings])
-    ids = np.concatenate([np.asarray(r, np.int64) for r in rings])
-    fresh = ~np.isin(ids, source_ids)  # vertices the source geometry did not use
-    if not fresh.any():
-        return
-    cand = np.unique(ids)
-    C = verts.local(cand)
-    tree = cKDTree(C)
-    starts = np.concatenate([[0], np.cumsum(lens)[:-1]])
-    nxt = np.arange(len(ids)) + 1
-    nxt[starts + lens - 1] = starts
-    A = verts.local(ids)
-    B = A[nxt]
-    mid = 0.5 * (A + B)
-    L = np.linalg.norm(B - A, axis=1)
-    near = tree.query_ball_point(mid, r=0.5 * L + ON_EDGE_M)
-    counts = np.array([len(n) for n in near])
-    if counts.sum() == 0:
-        return
-    e_idx = np.repeat(np.arange(len(ids)), counts)
-    c_idx = np.concatenate([np.asarray(n, np.int64) for n in near if len(n)])
-    ab = (B - A)[e_idx]
-    t = ((C[c_idx] - A[e_idx]) * ab).sum(axis=1) / np.maximum((ab * ab).sum(axis=1), 1e-18)
-    dist = np.linalg.norm(C[c_idx] - (A[e_idx] + t[:, None] * ab), axis=1)
-    Le = L[e_idx]
-    hit = (dist < ON_EDGE_M) & (t * Le > ON_EDGE_M) & ((1 - t) * Le > ON_EDGE_M)
-    hit &= (cand[c_idx] != ids[e_idx]) & (cand[c_idx] != ids[nxt][e_idx])
-    # new vertices go into any edge; original vertices only into edges the writer made
-    cand_fresh = ~np.isin(cand, source_ids)
-    new_edge = fresh | fresh[nxt]
-    hit &= cand_fresh[c_idx] | new_edge[e_idx]
-    if not hit.any():
-        return
-    ring_of = np.repeat(np.arange(len(rings)), lens)
-    # a vertex goes into one edge per ring: the nearest (thin source slivers have two)
-    nearest: dict[tuple[int, int], tuple[float, int, float]] = {}
-    for e, c, tt, dd in zip(e_idx[hit], c_idx[hit], t[hit], dist[hit]):
-        key = (int(ring_of[e]), int(c))
-        if key not in nearest or dd < nearest[key][0]:
-            nearest[key] = (float(dd), int(e), float(tt))
-    inserts = defaultdict(list)
-    for (_, c), (_, e, tt) in nearest.items():
-        inserts[e].append((tt, int(cand[c])))
-    for r in sorted({int(ring_of[e]) for e in inserts}):
-        new_ring = []
-        for k in range(lens[r]):
-            e = starts[r] + k
-            new_ring.append(int(ids[e]))
-            for _, vid in sorted(inserts.get(int(e), [])):
-                if vid != new_ring[-1]:
-                    new_ring.append(vid)
-        rings[r][:] = new_ring
-
-
-def _lod3_geometry(source: dict, facade_pieces: list, lod: str, verts: _Vertices, opening_info: dict) -> dict:
-    """A copy of ``source`` with the openings of the given pieces cut into their walls."""
-    gtype = source["type"]
-    depth = _DEPTH[gtype]
+def _lod3_geometry(source: dict, written: list[_Written], lod: str, opening_info: dict) -> dict:
+    """A copy of ``source`` with the written groups in place of their pieces."""
+    depth = SURFACE_DEPTH[source["type"]]
     g = {k: copy.deepcopy(v) for k, v in source.items() if k not in ("texture", "material")}
     g["lod"] = lod
     sem = g.get("semantics")
     if sem is None:
-        sem = {"surfaces": [], "values": _value_skeleton(g["boundaries"], depth)}
+        sem = {"surfaces": [], "values": value_skeleton(g["boundaries"], depth)}
     sem.setdefault("surfaces", [])
     g["semantics"] = sem
     surfaces = sem["surfaces"]
-    values = sem["values"]
-    wall_sem: dict[tuple[int, int], int] = {}
-    appended = defaultdict(list)  # container path -> [(rings, sem)]
-    for facade, piece in facade_pieces:
-        if not piece.parts:
-            continue
-        path = piece.ref.path
-        cont = path[:-1]
-        s = path[-1]
-        vals = _container(values, cont) if cont else values
-        orig_sem = vals[s]
-        key = (id(facade), piece.seg, -1 if orig_sem is None else int(orig_sem))
+    wall_sem: dict[tuple[str, int], int] = {}
+    opening_sem: dict[tuple[tuple[int, int], int], int] = {}
+    replaced: dict[tuple, dict[int, tuple[list, int]]] = defaultdict(dict)
+    deleted: dict[tuple, set[int]] = defaultdict(set)
+    appended: dict[tuple, list[tuple[list, int]]] = defaultdict(list)
+    for w in written:
+        pieces = sorted(w.group.pieces, key=lambda p: p.ref.path[-1])
+        first = pieces[0]
+        cont = tuple(first.ref.path[:-1])
+        key = (w.facade.facade_id, -1 if first.semantic is None else first.semantic)
         if key not in wall_sem:
-            base = copy.deepcopy(surfaces[orig_sem]) if orig_sem is not None else {"type": "WallSurface"}
+            base = copy.deepcopy(first.semantic_object) if first.semantic_object is not None else {"type": "WallSurface"}
             base.pop("parent", None)
             base["children"] = []
             surfaces.append(base)
             wall_sem[key] = len(surfaces) - 1
         wsem = wall_sem[key]
-        new_walls = []
-        for w in piece.walls:
-            rings = [_ring_ids(piece, facade, r, verts) for r in _oriented_rings(w, piece.ccw)]
-            if len(rings[0]) >= 3:
-                new_walls.extend(_split_pinched([r for r in rings if len(r) >= 3], verts))
-        container = _container(g["boundaries"], cont) if cont else g["boundaries"]
-        container[s] = new_walls[0] if new_walls else container[s]
-        vals[s] = wsem
-        for extra in new_walls[1:]:
-            appended[cont].append((extra, wsem))
-        for okey, kind, q in piece.parts:
-            rings = [_ring_ids(piece, facade, r, verts) for r in _oriented_rings(q, piece.ccw)]
-            rings = [r for r in rings if len(r) >= 3]
-            if len(rings) == 0 or len(rings[0]) < 3:
-                continue
-            for part in _split_pinched(rings, verts):
-                so = {"type": "Window" if kind == "window" else "Door", "parent": wsem}
-                so.update(opening_info.get(okey, {}))
+        replaced[cont][first.ref.path[-1]] = (w.walls[0], wsem)
+        deleted[cont].update(p.ref.path[-1] for p in pieces[1:])
+        appended[cont].extend((rings, wsem) for rings in w.walls[1:])
+        for placed, rings in w.parts:
+            if (placed.key, wsem) not in opening_sem:
+                so = {"type": "Window" if placed.kind == "window" else "Door", "parent": wsem}
+                so.update(opening_info[placed.key])
                 surfaces.append(so)
-                osem = len(surfaces) - 1
-                surfaces[wsem]["children"].append(osem)
-                appended[cont].append((part, osem))
-    for cont, items in appended.items():
-        container = _container(g["boundaries"], cont) if cont else g["boundaries"]
-        vals = _container(values, cont) if cont else values
-        for rings, sidx in items:
+                opening_sem[(placed.key, wsem)] = len(surfaces) - 1
+                surfaces[wsem]["children"].append(len(surfaces) - 1)
+            appended[cont].append((rings, opening_sem[(placed.key, wsem)]))
+    for cont in set(replaced) | set(deleted) | set(appended):
+        container = surface_at(g["boundaries"], cont)
+        vals = surface_at(sem["values"], cont)
+        for s, (rings, sidx) in replaced[cont].items():
+            container[s] = rings
+            vals[s] = sidx
+        for s in sorted(deleted[cont], reverse=True):
+            del container[s]
+            del vals[s]
+        for rings, sidx in appended[cont]:
             container.append(rings)
             vals.append(sidx)
     for s_obj in surfaces:
         if "children" in s_obj and not s_obj["children"]:
             del s_obj["children"]
-    src_ids: list[int] = []
-    _collect(source["boundaries"], src_ids)
-    _repair_t_junctions(g["boundaries"], depth, verts, np.unique(np.asarray(src_ids, np.int64)))
     return g
 
 
@@ -815,8 +628,6 @@ def _upgrade_to_v2(doc: dict) -> None:
     """CityJSON 1.x → 2.0 in place: ``lod`` values as strings, the metadata contact
     address as an object, ``+GenericCityObject`` of the old Generic Extension as the 2.0
     ``GenericCityObject`` (the changes cjio's ``upgrade`` makes)."""
-    from facadex.citymodel.lod import normalise_lod
-
     for obj in doc["CityObjects"].values():
         for g in obj.get("geometry", []) or []:
             if isinstance(g, dict) and "lod" in g:
@@ -842,6 +653,31 @@ def _translate(model: CityModel) -> np.ndarray:
         return np.round(o / SCALE) * SCALE
     v0 = model.vertices[0]
     return v0 - np.round((v0 - o) / SCALE) * SCALE
+
+
+def _write_facade(model: CityModel, facade: Facade, ops: list, opts: dict, claimed: set, verts: GridVertices
+                  ) -> tuple[list[_Piece], list[_Placed], list[_Written], dict, int]:
+    """One façade's arrangement as vertex-id rings.
+
+    Returns its pieces, the openings kept, the groups written, the new vertices on source
+    edges and the number of openings dropped.
+    """
+    pieces = _pieces_of(model, facade, claimed)
+    placed, dropped = _place_openings(pieces, ops, opts)
+    groups = _group_pieces(pieces, placed)
+    kept, cut = _cut(groups, placed)
+    written = []
+    on_edges: dict[tuple[int, int], dict[int, float]] = defaultdict(dict)
+    for k, (walls, parts) in cut.items():
+        g = groups[k]
+        lifter = _Lifter(g, facade, verts)
+        ccw = g.pieces[0].ccw
+        wall_rings = [r for r in (_surface_rings(lifter, q, ccw) for q in walls) if r]
+        part_rings = [(o, r) for o, r in ((o, _surface_rings(lifter, q, ccw)) for o, q in parts) if r]
+        written.append(_Written(facade, g, wall_rings, part_rings))
+        for e, ts in lifter.on_edges.items():
+            on_edges[e].update(ts)
+    return pieces, kept, written, on_edges, dropped + len(placed) - len(kept)
 
 
 def build_lod3_document(
@@ -877,7 +713,10 @@ def build_lod3_document(
     Returns
     -------
     dict
-        A CityJSON 2.0 document with integer vertices and a ``transform``.
+        A CityJSON 2.0 document with integer vertices and a ``transform``. A façade whose
+        openings GEOS cannot overlay keeps its walls without openings; its openings count
+        as dropped and the attribute ``facadex_openings_not_cut`` (façade id → reason) of
+        its objects says so.
 
     Raises
     ------
@@ -886,10 +725,6 @@ def build_lod3_document(
     CityModelError
         A façade whose source surfaces are not in the model.
     """
-    import shapely.errors
-
-    from facadex import __version__
-
     lod = str(lod)
     if lod not in ("3", "3.0", "3.1", "3.2", "3.3"):
         raise InputError(f"lod must be one of 3, 3.0, 3.1, 3.2, 3.3; got {lod!r}")
@@ -900,8 +735,8 @@ def build_lod3_document(
             json.dumps(provenance)
         except (TypeError, ValueError) as exc:
             raise InputError(f"provenance must hold JSON values only: {exc}") from exc
-    opts = dict(door_ground_tol_m=door_ground_tol_m, snap_m=snap_m, min_opening_area_m2=min_opening_area_m2,
-                min_kept_fraction=min_kept_fraction)
+    opts = {"door_ground_tol_m": door_ground_tol_m, "snap_m": snap_m, "min_opening_area_m2": min_opening_area_m2,
+            "min_kept_fraction": min_kept_fraction}
     by_id = {f.facade_id: f for f in facades}
     grouped = defaultdict(list)
     for op in openings:
@@ -909,43 +744,51 @@ def build_lod3_document(
             raise InputError(f"opening on façade {op.facade_id!r}, which is not among the façades given")
         grouped[op.facade_id].append(op)
 
-    verts = _Vertices(np.asarray(model.vertices, dtype=np.float64), np.asarray(model.origin, dtype=np.float64))
+    translate = _translate(model)
+    origin = np.asarray(model.origin, dtype=np.float64)
+    verts = GridVertices(model.vertices_local, cell_m=SCALE, origin=translate - origin)
     placed_by_facade: dict[str, list[_Placed]] = {}
     dropped_by_facade: dict[str, int] = {}
-    geom_pieces = defaultdict(list)  # (object_id, geometry_index) -> [(facade, piece)]
+    not_cut: dict[str, str] = {}
+    geometries: dict[tuple[str, int], list[_Written]] = defaultdict(list)
     claimed: set = set()
     opening_info: dict = {}
+    on_edges: dict[tuple[int, int], dict[int, float]] = defaultdict(dict)
     for fi, f in enumerate(facades):
-        pieces = _pieces_of(model, f, claimed)
         ops = [(fi, o) for o in grouped.get(f.facade_id, [])]
+        before = set(claimed)
         try:
-            placed, dropped = _place_openings(f, pieces, ops, opts)
-            before = len(placed)
-            placed = _cut_pieces(pieces, placed)
-        except shapely.errors.GEOSException:
-            # a façade whose polygons GEOS cannot overlay keeps its wall, without openings
-            placed, dropped, before = [], len(ops), 0
-            for p in pieces:
-                p.walls, p.parts = [p.polygon], []
+            pieces, placed, written, edges_here, dropped = _write_facade(model, f, ops, opts, claimed, verts)
+        except shapely.errors.GEOSException as exc:
+            # the façade keeps its walls as they are; the caller reads why in the attributes
+            claimed |= {(r.object_id, r.geometry_index, tuple(r.path)) for r in f.surfaces} - before
+            pieces = [p for p in _pieces_of(model, f, before)]
+            placed, written, edges_here, dropped = [], [], {}, len(ops)
+            not_cut[f.facade_id] = f"GEOS could not overlay its openings ({exc}); {len(ops)} openings not cut"
         placed_by_facade[f.facade_id] = placed
+        dropped_by_facade[f.facade_id] = dropped
         for p in placed:
             info = {"facadex_opening_id": f"{f.facade_id}#{p.key[1]}", "facadex_score": round(float(p.opening.score), 4)}
             if p.opening.panorama_id:
                 info["facadex_panorama_id"] = str(p.opening.panorama_id)
             opening_info[p.key] = info
-        dropped_by_facade[f.facade_id] = dropped + before - len(placed)
+        for e, ts in edges_here.items():
+            on_edges[e].update(ts)
+        for w in written:
+            geometries[(w.group.pieces[0].ref.object_id, w.group.pieces[0].ref.geometry_index)].append(w)
         for p in pieces:
-            geom_pieces[(p.ref.object_id, p.ref.geometry_index)].append((f, p))
+            geometries.setdefault((p.ref.object_id, p.ref.geometry_index), [])
 
     doc = {k: copy.deepcopy(v) for k, v in model.document.items() if k not in ("vertices", "transform")}
     doc["type"] = "CityJSON"
     doc["version"] = "2.0"
     objects = doc["CityObjects"]
     _upgrade_to_v2(doc)
-    # the LOD3 geometries
-    for (oid, gi), items in geom_pieces.items():
+    edge_vertices = _EdgeVertices(on_edges, verts)
+    for (oid, gi), written in geometries.items():
         source = model.city_objects[oid]["geometry"][gi]
-        g = _lod3_geometry(source, items, lod, verts, opening_info)
+        g = _lod3_geometry(source, written, lod, opening_info)
+        edge_vertices.insert_into(g["boundaries"], SURFACE_DEPTH[g["type"]])
         objects[oid].setdefault("geometry", []).append(g)
 
     # attributes on the Building and on every object carrying façades
@@ -972,14 +815,14 @@ def build_lod3_document(
         if provenance:
             prov.update(copy.deepcopy(provenance))
         st["facadex_provenance"] = prov
+        failed = {f.facade_id: not_cut[f.facade_id] for f in fs if f.facade_id in not_cut}
+        if failed:
+            st["facadex_openings_not_cut"] = failed
         objects[oid].setdefault("attributes", {}).update(st)
 
     # vertices, transform, reference system
-    translate = _translate(model)
-    world = verts.world_all()
-    q = np.rint((world - translate) / SCALE).astype(np.int64)
     doc["transform"] = {"scale": [SCALE, SCALE, SCALE], "translate": [float(t) for t in translate]}
-    doc["vertices"] = q.tolist()
+    doc["vertices"] = verts.integer_coordinates().tolist()
     meta = doc.setdefault("metadata", {})
     url = reference_system_url(model.crs)
     if url:
@@ -992,22 +835,6 @@ def build_lod3_document(
 
 
 # --------------------------------------------------------------------------- CityJSONSeq
-
-
-def _remap(node, table):
-    if isinstance(node, list):
-        return [_remap(n, table) for n in node]
-    if isinstance(node, int) and not isinstance(node, bool):
-        return int(table[node])
-    return node
-
-
-def _collect(node, out: list) -> None:
-    if isinstance(node, list):
-        for n in node:
-            _collect(n, out)
-    elif isinstance(node, int) and not isinstance(node, bool):
-        out.append(node)
 
 
 def _features(doc: dict, model: CityModel) -> list[tuple[str, list[str]]]:
@@ -1045,14 +872,14 @@ def to_cityjsonseq_lines(doc: dict, model: CityModel) -> list[str]:
         used: list[int] = []
         for i in ids:
             for g in objects[i].get("geometry", []) or []:
-                _collect(g.get("boundaries", []), used)  # a GeometryInstance: its anchor
+                collect_indices(g.get("boundaries", []), used)  # a GeometryInstance: its anchor
         uniq = sorted(set(used))
         table = {v: k for k, v in enumerate(uniq)}
         feat_objects = {}
         for i in ids:
             o = dict(objects[i])
             if o.get("geometry"):
-                o["geometry"] = [{**g, "boundaries": _remap(g["boundaries"], table)} for g in o["geometry"]]
+                o["geometry"] = [{**g, "boundaries": remap_indices(g["boundaries"], table)} for g in o["geometry"]]
             feat_objects[i] = o
         feature = {"type": "CityJSONFeature", "id": fid, "CityObjects": feat_objects, "vertices": [verts[v] for v in uniq]}
         lines.append(json.dumps(feature, separators=(",", ":")))
@@ -1072,8 +899,6 @@ def write_lod3(model: CityModel, facades: Sequence[Facade], openings: Iterable, 
     OutputError
         Unknown suffix, or the file cannot be written.
     """
-    from facadex.fileio import atomic_write_text
-
     path = Path(path)
     name = path.name.lower()
     doc = build_lod3_document(model, facades, openings, **kw)
