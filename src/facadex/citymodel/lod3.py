@@ -59,11 +59,11 @@ fall into one 1 mm cell.
 from __future__ import annotations
 
 import copy
+import dataclasses
 import itertools
 import json
 from collections import defaultdict
 from collections.abc import Iterable, Sequence
-from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -125,7 +125,7 @@ def reference_system_url(crs: str | None) -> str | None:
 # --------------------------------------------------------------------------- wall pieces
 
 
-@dataclass(frozen=True)
+@dataclasses.dataclass(frozen=True)
 class _Piece:
     """One source wall surface of a façade, in the façade's (u, v) frame."""
 
@@ -251,17 +251,22 @@ def _snap_to_edges(geom, edges, tol: float):
     return _areal(MultiPolygon(out)) if out else Polygon()
 
 
-@dataclass(frozen=True)
+@dataclasses.dataclass(frozen=True)
 class _Placed:
     key: tuple[int, int]  # (façade index, opening index within the façade)
     kind: str
-    polygon: Any  # clipped polygon(s) in façade (u, v), on the grid
+    polygon: Any  # clipped polygon(s) in façade (u, v), off the grid
     area: float
     opening: Any
 
 
 def _place_openings(pieces: list[_Piece], openings: list, opts: dict) -> tuple[list[_Placed], int]:
-    """Clip, snap and de-overlap a façade's openings; return the kept ones and the dropped count."""
+    """Clip, snap and de-overlap a façade's openings; return the kept ones and the dropped count.
+
+    This works in floating point, off the grid: an opening vertex snapped onto a wall edge
+    stays exactly on it, so the arrangement (on the grid) makes it a node of that edge
+    instead of a free vertex a grid cell away from it (a sliver).
+    """
     if not pieces:
         return [], len(openings)
     region = shapely.union_all([p.polygon for p in pieces], grid_size=GRID_M)
@@ -279,35 +284,34 @@ def _place_openings(pieces: list[_Piece], openings: list, opts: dict) -> tuple[l
             continue
         if op.kind == "door":
             u0, v0, u1, _ = poly.bounds
-            strip = shapely.intersection(region, box(u0, -1e6, u1, 1e6), grid_size=GRID_M)
+            strip = shapely.intersection(region, box(u0, -1e6, u1, 1e6))
             ground = strip.bounds[1] if not strip.is_empty else 0.0
             if v0 - ground < opts["door_ground_tol_m"]:
-                poly = shapely.union(poly, box(u0, ground - 1.0, u1, v0 + 1e-9), grid_size=GRID_M)
-        clipped = _areal(shapely.intersection(poly, region, grid_size=GRID_M))
+                poly = shapely.union(poly, box(u0, ground - 1.0, u1, v0 + 1e-9))
+        clipped = _areal(shapely.intersection(poly, region))
         if not clipped.is_empty:
             # collinear leftovers (a door's old bottom corner) would be pulled onto the edge
-            clipped = _areal(shapely.intersection(_snap_to_edges(clipped.simplify(0.0), edges, snap), region,
-                                                  grid_size=GRID_M))
+            clipped = _areal(shapely.intersection(_snap_to_edges(clipped.simplify(0.0), edges, snap), region))
         # an earlier opening closer than snap_m (touching and overlapping included) keeps a
         # wall strip snap_m wide between it and this one: two openings sharing an edge
         # would read back as one, and a narrower strip would be a sliver
         taken = [q.polygon for q in placed if not clipped.is_empty and q.polygon.distance(clipped) < gap]
         if taken:
-            keep_out = shapely.union_all([shapely.buffer(t, gap, join_style="mitre") for t in taken], grid_size=GRID_M)
-            clipped = _areal(shapely.difference(clipped, keep_out, grid_size=GRID_M))
+            keep_out = shapely.union_all([shapely.buffer(t, gap, join_style="mitre") for t in taken])
+            clipped = _areal(shapely.difference(clipped, keep_out))
         parts = [p for p in _polygons(clipped) if p.area > _DUST_M2]
         area = sum(p.area for p in parts)
         if area < opts["min_opening_area_m2"] or area < opts["min_kept_fraction"] * min(own_area, poly.area):
             dropped += 1
             continue
-        placed.append(_Placed((fi, i), op.kind, shapely.union_all(parts, grid_size=GRID_M), area, op))
+        placed.append(_Placed((fi, i), op.kind, shapely.union_all(parts), area, op))
     return placed, dropped
 
 
 # --------------------------------------------------------------------------- the arrangement
 
 
-@dataclass
+@dataclasses.dataclass
 class _Group:
     """Wall pieces written as one surface: one piece, or coplanar pieces merged under an opening."""
 
@@ -344,8 +348,10 @@ def _group(pieces: list[_Piece]) -> _Group | None:
     return _Group(list(pieces), poly, normal, centre)
 
 
-def _group_pieces(pieces: list[_Piece], placed: list[_Placed]) -> list[_Group]:
-    """One group per piece, merged where an opening covers several pieces of one wall."""
+def _group_pieces(pieces: list[_Piece], placed: list[_Placed], near_m: float) -> list[_Group]:
+    """One group per piece, merged where an opening covers or comes within ``near_m`` of
+    several pieces of one wall (so that the strip of wall between two openings on either
+    side of a seam stays one with its wall)."""
     groups: dict[int, _Group] = {}
     of_piece = list(range(len(pieces)))
     for i, p in enumerate(pieces):
@@ -354,8 +360,7 @@ def _group_pieces(pieces: list[_Piece], placed: list[_Placed]) -> list[_Group]:
             groups[i] = g
     polys = np.array([p.polygon for p in pieces], dtype=object)
     for o in placed:
-        under = [int(i) for i in np.flatnonzero(shapely.intersects(polys, o.polygon))
-                 if shapely.intersection(polys[i], o.polygon, grid_size=GRID_M).area > _DUST_M2]
+        under = [int(i) for i in np.flatnonzero(shapely.dwithin(polys, o.polygon, near_m))]
         for a, b in itertools.pairwise(under):
             ga, gb = of_piece[a], of_piece[b]
             if ga == gb or ga not in groups or gb not in groups:
@@ -369,14 +374,46 @@ def _group_pieces(pieces: list[_Piece], placed: list[_Placed]) -> list[_Group]:
     return list(groups.values())
 
 
-def _cut(groups: list[_Group], placed: list[_Placed]) -> tuple[list[_Placed], dict[int, tuple[list, list]]]:
+def _hand_over_strips(walls: list[Polygon], parts: list[tuple[_Placed, Polygon]], width: float
+                      ) -> tuple[list[Polygon], list[tuple[_Placed, Polygon]]]:
+    """A strip of wall narrower than ``width`` that openings cut off from the rest of its
+    wall (between two openings and the wall's edge) goes to the opening that was cut back
+    around it (the lower score). Alone, such a strip is a surface a few centimetres wide
+    whose plane the 1 mm output grid tilts by degrees, and the opening it holds would hang
+    on nothing in its plane."""
+    if len(walls) < 2:
+        return walls, parts
+    main = max(walls, key=lambda w: w.area)
+    kept = [main]
+    parts = list(parts)
+    for w in walls:
+        if w is main:
+            continue
+        if not shapely.buffer(w, -0.5 * width, join_style="mitre").is_empty:
+            kept.append(w)
+            continue
+        touching = [(o.opening.score, -shapely.intersection(w.boundary, q.boundary).length, i)
+                    for i, (o, q) in enumerate(parts) if shapely.intersection(w.boundary, q.boundary).length > 0]
+        merged = shapely.union(parts[min(touching)[2]][1], w, grid_size=GRID_M) if touching else None
+        if merged is None or merged.geom_type != "Polygon":
+            kept.append(w)
+            continue
+        i = min(touching)[2]
+        parts[i] = (parts[i][0], merged)
+    return kept, parts
+
+
+def _cut(groups: list[_Group], placed: list[_Placed], strip_m: float) -> tuple[list[_Placed], dict[int, tuple[list, list]]]:
     """Walls and opening parts of every group that openings reach; an opening that would
-    leave a group without wall is dropped (its parts would have no wall to hang on)."""
+    leave a group without wall is dropped (its parts would have no wall to hang on). The
+    areas of the openings kept are those of their parts."""
     while True:
         out: dict[int, tuple[list, list]] = {}
         if not placed:
             return placed, out
-        union = shapely.union_all([o.polygon for o in placed], grid_size=GRID_M)
+        # off the grid: each opening vertex is rounded once, in the operation that cuts it,
+        # so the wall's hole and the opening's part get the same nodes
+        union = shapely.union_all([o.polygon for o in placed])
         killers = set()
         for k, g in enumerate(groups):
             if not g.polygon.intersects(union):
@@ -385,12 +422,17 @@ def _cut(groups: list[_Group], placed: list[_Placed]) -> tuple[list[_Placed], di
                      for q in _polygons(shapely.intersection(o.polygon, g.polygon, grid_size=GRID_M))]
             if not parts:
                 continue
-            walls = _polygons(shapely.difference(g.polygon, union, grid_size=GRID_M))
+            walls, parts = _hand_over_strips(_polygons(shapely.difference(g.polygon, union, grid_size=GRID_M)), parts,
+                                             1.5 * strip_m)
             if not walls:
                 killers.update(o.key for o, _ in parts)
             out[k] = (walls, parts)
         if not killers:
-            return placed, out
+            area: dict[tuple[int, int], float] = defaultdict(float)
+            for _, parts in out.values():
+                for o, q in parts:
+                    area[o.key] += q.area
+            return [dataclasses.replace(o, area=area[o.key]) for o in placed], out
         placed = [o for o in placed if o.key not in killers]
 
 
@@ -460,6 +502,9 @@ class _Lifter:
         fresh = [k for k, s in enumerate(slots) if not s]
         if fresh:
             X, where = self._lift(np.asarray([keys[k] for k in fresh], dtype=np.float64) * GRID_M)
+            inside = np.array([w is None for w in where])
+            if inside.any():
+                X[inside] = _round_to_plane(X[inside], self.group.normal, self.verts)
             ids = self.verts.index_many(X)
             for k, vid, w in zip(fresh, ids, where):
                 slots[k] = [vid]
@@ -470,6 +515,25 @@ class _Lifter:
         out = [i for s in slots for i in s]
         out = [v for k, v in enumerate(out) if v != out[k - 1]] if len(out) > 1 else out
         return out
+
+
+def _round_to_plane(X: np.ndarray, normal: np.ndarray, verts: GridVertices) -> np.ndarray:
+    """Points of a plane moved to the output grid point beside them that is nearest the plane.
+
+    Rounding to the nearest grid point moves a point up to 0.87 mm off its plane; a thin
+    surface (a 2 cm strip of wall between openings) would tilt by degrees. Among the eight
+    corners of a point's grid cell, those within 0.99 mm of it along the plane (so that
+    points 2 mm apart stay apart) are candidates, and the one nearest the plane wins.
+    """
+    cell = verts.cell_m
+    Y = (X - verts.origin) / cell
+    corners = np.floor(Y)[:, None, :] + np.array(list(np.ndindex(2, 2, 2)), dtype=np.float64)[None]
+    D = corners - Y[:, None, :]
+    off = D @ normal
+    along = np.linalg.norm(D - off[..., None] * normal, axis=2)
+    cost = np.where(along <= 0.99, np.abs(off), np.inf)
+    best = corners[np.arange(len(Y)), np.argmin(cost, axis=1)]
+    return best * cell + verts.origin
 
 
 def _oriented_rings(poly: Polygon, ccw: bool) -> list[np.ndarray]:
@@ -529,7 +593,7 @@ class _EdgeVertices:
 # --------------------------------------------------------------------------- geometry
 
 
-@dataclass(frozen=True)
+@dataclasses.dataclass(frozen=True)
 class _Written:
     """A group's surfaces as vertex-id rings: its walls and its openings' parts."""
 
@@ -664,8 +728,8 @@ def _write_facade(model: CityModel, facade: Facade, ops: list, opts: dict, claim
     """
     pieces = _pieces_of(model, facade, claimed)
     placed, dropped = _place_openings(pieces, ops, opts)
-    groups = _group_pieces(pieces, placed)
-    kept, cut = _cut(groups, placed)
+    groups = _group_pieces(pieces, placed, opts["snap_m"])
+    kept, cut = _cut(groups, placed, opts["snap_m"])
     written = []
     on_edges: dict[tuple[int, int], dict[int, float]] = defaultdict(dict)
     for k, (walls, parts) in cut.items():
