@@ -66,6 +66,7 @@ from scipy.sparse.csgraph import connected_components
 from shapely.geometry import Polygon
 from shapely.geometry.polygon import orient
 
+from facadex.citymodel.boundaries import SURFACE_DEPTH, weld_ids
 from facadex.citymodel.facade import Facade, FacadeSegment, SurfaceRef
 from facadex.citymodel.lod import building_geometries, normalise_lod
 from facadex.citymodel.lod import building_ids as _all_building_ids
@@ -80,7 +81,6 @@ __all__ = [
     "WELD_TOL_M",
     "BuildingSurfaces",
     "collect_surfaces",
-    "weld_vertices",
     "outward_signs",
     "SurfaceGeometry",
     "surface_geometry",
@@ -97,8 +97,6 @@ MIN_SHARED_M = 0.2
 WELD_TOL_M = 1e-3
 #: Distance (m) in front of / behind a wall used by the footprint orientation test.
 PROBE_M = 0.2
-
-_DEPTH = {"MultiSurface": 1, "CompositeSurface": 1, "Solid": 2, "MultiSolid": 3, "CompositeSolid": 3}
 
 
 # --------------------------------------------------------------------------- surfaces
@@ -178,7 +176,7 @@ def collect_surfaces(model: CityModel, geometries: Iterable[tuple[str, int]]) ->
     for oid, gi in geometries:
         geom = objects[oid]["geometry"][gi]
         gtype = geom.get("type")
-        depth = _DEPTH.get(gtype)
+        depth = SURFACE_DEPTH.get(gtype)
         if depth is None:
             continue
         lods.add(normalise_lod(geom.get("lod", "")))
@@ -233,19 +231,6 @@ def collect_surfaces(model: CityModel, geometries: Iterable[tuple[str, int]]) ->
     return out
 
 
-def weld_vertices(vertices: np.ndarray, tol_m: float = WELD_TOL_M) -> np.ndarray:
-    """An id per vertex such that vertices within ``tol_m`` (on a grid) share an id.
-
-    >>> weld_vertices(np.array([[0, 0, 0], [1, 0, 0], [0, 0, 0.0001]])).tolist()
-    [0, 1, 0]
-    """
-    if len(vertices) == 0:
-        return np.zeros(0, np.int64)
-    key = np.round(np.asarray(vertices, np.float64) / tol_m).astype(np.int64)
-    _, inverse = np.unique(key, axis=0, return_inverse=True)
-    return inverse.reshape(-1).astype(np.int64)
-
-
 @dataclass
 class SurfaceGeometry:
     """Per-surface geometry of a BuildingSurfaces (local frame)."""
@@ -263,7 +248,8 @@ class SurfaceGeometry:
 def surface_geometry(surf: BuildingSurfaces, vertices_local: np.ndarray, welded_all: np.ndarray) -> SurfaceGeometry:
     """Points, Newell normals, areas and centres of the surfaces (vectorised over rings).
 
-    ``welded_all`` is :func:`weld_vertices` of the model's vertices.
+    ``welded_all`` is :func:`~facadex.citymodel.boundaries.weld_ids` of the model's vertices
+    (``WELD_TOL_M`` cells).
     """
     pts = vertices_local[surf.vertex_index]
     starts = surf.ring_starts
@@ -1022,7 +1008,7 @@ def extract_facades(
         "drop_interior": bool(drop_interior_walls),
     }
     vertices_local = model.vertices_local
-    welded = weld_vertices(model.vertices)
+    welded = weld_ids(model.vertices, WELD_TOL_M)
     out: list[Facade] = []
     for bid in ids:
         try:

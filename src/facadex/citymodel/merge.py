@@ -49,8 +49,9 @@ from collections.abc import Sequence
 import numpy as np
 
 from facadex.citymodel.model import CityModel
-# the reader's own index shift and origin rule, so a merged model reads like a loaded one
-from facadex.citymodel.reader import _origin, _shift
+from facadex.citymodel.boundaries import shift_indices
+# the reader's own origin rule, so a merged model reads like a loaded one
+from facadex.citymodel.reader import _origin
 from facadex.errors import CityModelError, CRSError
 
 __all__ = ["merge_models"]
@@ -60,7 +61,7 @@ def _shift_geometry(geom: dict, v_offset: int, t_offset: int) -> dict:
         return geom
     out = dict(geom)
     if v_offset and "boundaries" in out:
-        out["boundaries"] = _shift(out["boundaries"], v_offset)
+        out["boundaries"] = shift_indices(out["boundaries"], v_offset)
     if t_offset and out.get("type") == "GeometryInstance" and isinstance(out.get("template"), int):
         out["template"] = out["template"] + t_offset
     return out

@@ -17,6 +17,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from facadex.citymodel.boundaries import weld_ids
 from facadex.citymodel.lod import building_geometries
 from facadex.citymodel.lod import building_ids as _all_building_ids
 from facadex.citymodel.model import DEFAULT_LOD_PREFERENCE, CityModel
@@ -173,14 +174,14 @@ def building_triangles(
         Local-frame triangles, oriented outward; buildings without surface geometry
         contribute no triangles but keep their place in ``building_ids``.
     """
-    from facadex.citymodel.facades import collect_surfaces, outward_signs, surface_geometry, weld_vertices
+    from facadex.citymodel.facades import WELD_TOL_M, collect_surfaces, outward_signs, surface_geometry
 
     ids = list(_all_building_ids(model)) if building_ids is None else list(building_ids)
     for bid in ids:
         if bid not in model.city_objects:
             raise CityModelError(f"no city object with id {bid!r} in the model")
     vertices_local = model.vertices_local
-    welded = weld_vertices(model.vertices)
+    welded = weld_ids(model.vertices, WELD_TOL_M)
     tris, owners = [], []
     for k, bid in enumerate(ids):
         try:

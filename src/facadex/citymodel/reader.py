@@ -32,6 +32,7 @@ from pathlib import Path
 
 import numpy as np
 
+from facadex.citymodel.boundaries import shift_indices
 from facadex.citymodel.lod import (
     BUILDING_SUBTYPES,
     available_lods,
@@ -105,15 +106,6 @@ def _vertices(raw, transform: dict | None, where: str) -> np.ndarray:
             raise CityModelError(f"{where}: 'transform' needs 'scale' and 'translate' of 3 numbers ({exc})") from None
         v = v * scale + translate
     return v
-
-
-def _shift(boundary, offset: int):
-    """Add ``offset`` to every vertex index of a nested boundary list (one comprehension per ring)."""
-    if not boundary:
-        return boundary
-    if isinstance(boundary[0], int):
-        return [i + offset for i in boundary]
-    return [_shift(b, offset) for b in boundary]
 
 
 def _check_geometries(objects: dict, where: str) -> None:
@@ -243,7 +235,7 @@ def load_city_model_from_features(
                 raise CityModelError(f"{fwhere}: city object id {oid!r} appears twice in the stream")
             if count and obj.get("geometry"):
                 obj = dict(obj)
-                obj["geometry"] = [dict(g, boundaries=_shift(g.get("boundaries", []), count)) for g in obj["geometry"]]
+                obj["geometry"] = [dict(g, boundaries=shift_indices(g.get("boundaries", []), count)) for g in obj["geometry"]]
             objects[oid] = obj
             ids.append(oid)
         roots.append(ids)

@@ -56,6 +56,7 @@ from typing import Any, Iterable
 
 import numpy as np
 
+from facadex.citymodel.boundaries import SURFACE_DEPTH, weld_ids
 from facadex.errors import CityModelError
 
 SCHEMA_VERSION = "2.0.2"
@@ -98,7 +99,6 @@ ALLOWED_SEMANTICS: dict[str, frozenset[str]] = {
 }
 
 WELD_TOL_M = 0.001
-_SURFACE_DEPTH = {"MultiSurface": 1, "CompositeSurface": 1, "Solid": 2, "MultiSolid": 3, "CompositeSolid": 3}
 
 
 @dataclass(frozen=True)
@@ -283,7 +283,7 @@ def _stub_boundaries(oid: str, obj: dict) -> tuple[dict, list]:
         return obj, []
     errors, new_geoms = [], []
     for gi, g in enumerate(geoms):
-        depth = _SURFACE_DEPTH.get(g.get("type")) if isinstance(g, dict) else None
+        depth = SURFACE_DEPTH.get(g.get("type")) if isinstance(g, dict) else None
         if depth is None or not isinstance(g.get("boundaries"), list):
             new_geoms.append(g)
             continue
@@ -398,7 +398,7 @@ def _flatten(chunks: Iterable[tuple[dict, int, int]], errors: list) -> _Flat:
                 if not isinstance(g, dict):
                     continue
                 gtype = g.get("type")
-                depth = _SURFACE_DEPTH.get(gtype)
+                depth = SURFACE_DEPTH.get(gtype)
                 if depth is None:
                     continue
                 _check_lod(oid, gi, g, errors)
@@ -523,12 +523,7 @@ def _geometry_errors(chunks, V: np.ndarray, tol_m: float) -> list[ValidationErro
         return errors
 
     # weld vertices at 1 mm
-    if len(V):
-        key = np.round((V - V.min(axis=0)) / WELD_TOL_M).astype(np.int64)
-        _, canon = np.unique(key, axis=0, return_inverse=True)
-        canon = canon.reshape(-1)
-    else:
-        canon = np.zeros(0, np.int64)
+    canon = weld_ids(V, WELD_TOL_M)
 
     ring_len0 = np.array([len(r) for r in f.ring_vidx])
     ring_surface = np.asarray(f.ring_surface)

@@ -33,6 +33,7 @@ from typing import Mapping, Sequence
 
 import numpy as np
 
+from facadex.citymodel.boundaries import SURFACE_DEPTH, iter_surfaces
 from facadex.errors import CRSError, InputError
 from facadex.reconstruct.opening import Opening
 
@@ -440,25 +441,14 @@ def read_lod3_openings(path, *, offset=None, lod_prefix: str = "3", plane_tol_m:
 
     walls_by_b: dict[str, list] = {}  # building → [(normal, ring, area_vec, key)]
     ops_raw: list = []  # (building, kind, ring, parent key or None)
-    depth_of = {"MultiSurface": 1, "CompositeSurface": 1, "Solid": 2, "MultiSolid": 3, "CompositeSolid": 3}
     for oid, obj in model.city_objects.items():
         bid = (obj.get("parents") or [oid])[0]
         for gi, g in enumerate(obj.get("geometry") or []):
-            if not str(g.get("lod", "")).startswith(lod_prefix) or g.get("type") not in depth_of:
+            if not str(g.get("lod", "")).startswith(lod_prefix) or g.get("type") not in SURFACE_DEPTH:
                 continue
             sem = g.get("semantics") or {}
             surfs = sem.get("surfaces") or []
-            depth = depth_of[g["type"]]
-
-            def walk(node, vals, d):
-                if d == 0:
-                    yield node, vals
-                    return
-                for k, child in enumerate(node):
-                    cv = vals[k] if isinstance(vals, list) and k < len(vals) else None
-                    yield from walk(child, cv, d - 1)
-
-            for surface, sv in walk(g["boundaries"], sem.get("values"), depth):
+            for _, surface, sv in iter_surfaces(g["boundaries"], SURFACE_DEPTH[g["type"]], sem.get("values")):
                 if not surface or len(surface[0]) < 3:
                     continue
                 stype = surfs[sv].get("type") if isinstance(sv, int) and sv < len(surfs) else None
