@@ -171,8 +171,9 @@ def _pieces_of(model: CityModel, facade: Facade, claimed: set) -> list[_Piece]:
             except (KeyError, IndexError, TypeError) as exc:
                 raise CityModelError(f"façade {facade.facade_id}: surface {ref} is not in the model") from exc
             sem = geom.get("semantics") or {}
+            values = sem.get("values")
             try:
-                value = surface_at(sem.get("values"), ref.path) if sem.get("values") is not None else None
+                value = surface_at(values, ref.path) if values is not None else None
             except (IndexError, TypeError):
                 value = None
             value = value if isinstance(value, int) and 0 <= value < len(sem.get("surfaces", [])) else None
@@ -414,7 +415,7 @@ def _cut(groups: list[_Group], placed: list[_Placed], strip_m: float) -> tuple[l
         # off the grid: each opening vertex is rounded once, in the operation that cuts it,
         # so the wall's hole and the opening's part get the same nodes
         union = shapely.union_all([o.polygon for o in placed])
-        killers = set()
+        killers: set[tuple[int, int]] = set()
         for k, g in enumerate(groups):
             if not g.polygon.intersects(union):
                 continue
@@ -826,7 +827,7 @@ def build_lod3_document(
         except shapely.errors.GEOSException as exc:
             # the façade keeps its walls as they are; the caller reads why in the attributes
             claimed |= {(r.object_id, r.geometry_index, tuple(r.path)) for r in f.surfaces} - before
-            pieces = [p for p in _pieces_of(model, f, before)]
+            pieces = _pieces_of(model, f, before)
             placed, written, edges_here, dropped = [], [], {}, len(ops)
             not_cut[f.facade_id] = f"GEOS could not overlay its openings ({exc}); {len(ops)} openings not cut"
         placed_by_facade[f.facade_id] = placed
@@ -840,8 +841,8 @@ def build_lod3_document(
             on_edges[e].update(ts)
         for w in written:
             geometries[(w.group.pieces[0].ref.object_id, w.group.pieces[0].ref.geometry_index)].append(w)
-        for p in pieces:
-            geometries.setdefault((p.ref.object_id, p.ref.geometry_index), [])
+        for piece in pieces:
+            geometries.setdefault((piece.ref.object_id, piece.ref.geometry_index), [])
 
     doc = {k: copy.deepcopy(v) for k, v in model.document.items() if k not in ("vertices", "transform")}
     doc["type"] = "CityJSON"

@@ -283,7 +283,7 @@ def _stub_boundaries(oid: str, obj: dict) -> tuple[dict, list]:
         return obj, []
     errors, new_geoms = [], []
     for gi, g in enumerate(geoms):
-        depth = SURFACE_DEPTH.get(g.get("type")) if isinstance(g, dict) else None
+        depth = SURFACE_DEPTH.get(str(g.get("type"))) if isinstance(g, dict) else None
         if depth is None or not isinstance(g.get("boundaries"), list):
             new_geoms.append(g)
             continue
@@ -398,7 +398,7 @@ def _flatten(chunks: Iterable[tuple[dict, int, int]], errors: list) -> _Flat:
                 if not isinstance(g, dict):
                     continue
                 gtype = g.get("type")
-                depth = SURFACE_DEPTH.get(gtype)
+                depth = SURFACE_DEPTH.get(str(gtype))
                 if depth is None:
                     continue
                 _check_lod(oid, gi, g, errors)
