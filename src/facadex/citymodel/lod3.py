@@ -375,11 +375,11 @@ def _group_pieces(pieces: list[_Piece], placed: list[_Placed], near_m: float) ->
     return list(groups.values())
 
 
-def _hand_over_strips(walls: list[Polygon], parts: list[tuple[_Placed, Polygon]], width: float
+def _hand_over_strips(walls: list[Polygon], parts: list[tuple[_Placed, Polygon]], width: float, given: dict
                       ) -> tuple[list[Polygon], list[tuple[_Placed, Polygon]]]:
     """A strip of wall narrower than ``width`` that openings cut off from the rest of its
     wall (between two openings and the wall's edge) goes to the opening that was cut back
-    around it (the lower score). Alone, such a strip is a surface a few centimetres wide
+    around it (the lower score; ``given`` adds up the area each opening gets). Alone, such a strip is a surface a few centimetres wide
     whose plane the 1 mm output grid tilts by degrees, and the opening it holds would hang
     on nothing in its plane."""
     if len(walls) < 2:
@@ -401,13 +401,14 @@ def _hand_over_strips(walls: list[Polygon], parts: list[tuple[_Placed, Polygon]]
             continue
         i = min(touching)[2]
         parts[i] = (parts[i][0], merged)
+        given[parts[i][0].key] += w.area
     return kept, parts
 
 
 def _cut(groups: list[_Group], placed: list[_Placed], strip_m: float) -> tuple[list[_Placed], dict[int, tuple[list, list]]]:
     """Walls and opening parts of every group that openings reach; an opening that would
-    leave a group without wall is dropped (its parts would have no wall to hang on). The
-    areas of the openings kept are those of their parts."""
+    leave a group without wall is dropped (its parts would have no wall to hang on). An
+    opening's area is its clipped polygon's (off the grid) plus the wall strips it got."""
     while True:
         out: dict[int, tuple[list, list]] = {}
         if not placed:
@@ -416,6 +417,7 @@ def _cut(groups: list[_Group], placed: list[_Placed], strip_m: float) -> tuple[l
         # so the wall's hole and the opening's part get the same nodes
         union = shapely.union_all([o.polygon for o in placed])
         killers: set[tuple[int, int]] = set()
+        given: dict[tuple[int, int], float] = defaultdict(float)
         for k, g in enumerate(groups):
             if not g.polygon.intersects(union):
                 continue
@@ -424,16 +426,12 @@ def _cut(groups: list[_Group], placed: list[_Placed], strip_m: float) -> tuple[l
             if not parts:
                 continue
             walls, parts = _hand_over_strips(_polygons(shapely.difference(g.polygon, union, grid_size=GRID_M)), parts,
-                                             1.5 * strip_m)
+                                             1.5 * strip_m, given)
             if not walls:
                 killers.update(o.key for o, _ in parts)
             out[k] = (walls, parts)
         if not killers:
-            area: dict[tuple[int, int], float] = defaultdict(float)
-            for _, parts in out.values():
-                for o, q in parts:
-                    area[o.key] += q.area
-            return [dataclasses.replace(o, area=area[o.key]) for o in placed], out
+            return [dataclasses.replace(o, area=o.area + given[o.key]) if o.key in given else o for o in placed], out
         placed = [o for o in placed if o.key not in killers]
 
 
