@@ -181,10 +181,11 @@ def _perimeters(doc, geom, kinds) -> float:
 def check_document(doc, oid: str) -> tuple[dict, dict]:
     """Every property that holds whatever the openings; returns the LOD2 and LOD3 areas by type.
 
-    Tolerances come from the output grid alone: a new vertex moves by up to ``Q_M``, so an
-    area by up to ``Q_M`` times the length of the rings it is on (``Q_M / 2`` for the
-    walls' outline, the ground and the roof: only the triangle at a moved vertex changes), the volume by up to
-    ``Q_M`` times the wall area.
+    Tolerances come from the grids alone: the output's 1 mm grid moves a new vertex by up to
+    ``Q_M``, so an area changes by up to ``Q_M`` times the length of the rings it is on
+    (half that for the walls' outline, the ground and the roof: only the triangle at a
+    moved vertex changes) and the volume by up to ``Q_M`` times the wall area; the areas
+    reported are measured before the 2 mm grid, which moves an edge by up to 1 mm.
     """
     errors = validate(doc)
     assert errors == [], [str(e) for e in errors[:5]]
@@ -201,9 +202,9 @@ def check_document(doc, oid: str) -> tuple[dict, dict]:
     for kind in ("GroundSurface", "RoofSurface"):  # new vertices on their edges only
         assert a3[kind] == pytest.approx(a2[kind], abs=0.5 * Q_M * _perimeters(doc, lod2, {kind}) + 1e-6)
     attrs = doc["CityObjects"][oid]["attributes"]
-    for kind in ("Window", "Door"):
-        tol = Q_M * _perimeters(doc, lod3, {kind}) + 1e-6
-        assert a3.get(kind, 0.0) == pytest.approx(attrs[f"facadex_{kind.lower()}_area_m2"], abs=tol + 5e-4)
+    for kind in ("Window", "Door"):  # reported before the 2 mm grid (an edge moves by 1 mm on it)
+        tol = (0.001 + Q_M) * _perimeters(doc, lod3, {kind}) + 5e-4
+        assert a3.get(kind, 0.0) == pytest.approx(attrs[f"facadex_{kind.lower()}_area_m2"], abs=tol)
     # one semantic object per opening (its polygons all point at it)
     sems = [s for s in lod3["semantics"]["surfaces"] if s["type"] in ("Window", "Door")]
     ids = [s["facadex_opening_id"] for s in sems]

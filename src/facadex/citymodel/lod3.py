@@ -377,29 +377,30 @@ def _group_pieces(pieces: list[_Piece], placed: list[_Placed], near_m: float) ->
 
 def _hand_over_strips(walls: list[Polygon], parts: list[tuple[_Placed, Polygon]], width: float, given: dict
                       ) -> tuple[list[Polygon], list[tuple[_Placed, Polygon]]]:
-    """A strip of wall narrower than ``width`` that openings cut off from the rest of its
-    wall (between two openings and the wall's edge) goes to the opening that was cut back
-    around it (the lower score; ``given`` adds up the area each opening gets). Alone, such a strip is a surface a few centimetres wide
-    whose plane the 1 mm output grid tilts by degrees, and the opening it holds would hang
-    on nothing in its plane."""
+    """Where an opening's part touches no wall of its piece but strips narrower than
+    ``width`` (cut off between two openings and the piece's edge), the strip goes to the
+    opening cut back around it (the lower score; ``given`` adds up the area each opening
+    gets), so that the part hangs on an opening of its plane. Alone, the strip is a surface
+    a few centimetres wide whose plane the 1 mm output grid tilts by degrees, and the part
+    it holds would hang on nothing in its plane."""
     if len(walls) < 2:
         return walls, parts
-    main = max(walls, key=lambda w: w.area)
-    kept = [main]
+    thin = [bool(shapely.buffer(w, -0.5 * width, join_style="mitre").is_empty) for w in walls]
+    thin[int(np.argmax([w.area for w in walls]))] = False
+    solid = [w for w, t in zip(walls, thin) if not t]
     parts = list(parts)
-    for w in walls:
-        if w is main:
-            continue
-        if not shapely.buffer(w, -0.5 * width, join_style="mitre").is_empty:
+    kept = list(solid)
+    for w in (w for w, t in zip(walls, thin) if t):
+        touching = [i for i, (_, q) in enumerate(parts) if shapely.intersection(w.boundary, q.boundary).length > 0]
+        stranded = [i for i in touching if not any(shapely.dwithin(parts[i][1], x, 1e-9) for x in solid)]
+        if not stranded:
             kept.append(w)
             continue
-        touching = [(o.opening.score, -shapely.intersection(w.boundary, q.boundary).length, i)
-                    for i, (o, q) in enumerate(parts) if shapely.intersection(w.boundary, q.boundary).length > 0]
-        merged = shapely.union(parts[min(touching)[2]][1], w, grid_size=GRID_M) if touching else None
-        if merged is None or merged.geom_type != "Polygon":
+        i = min(touching, key=lambda k: (parts[k][0].opening.score, -shapely.intersection(w.boundary, parts[k][1].boundary).length))
+        merged = shapely.union(parts[i][1], w, grid_size=GRID_M)
+        if merged.geom_type != "Polygon":
             kept.append(w)
             continue
-        i = min(touching)[2]
         parts[i] = (parts[i][0], merged)
         given[parts[i][0].key] += w.area
     return kept, parts
