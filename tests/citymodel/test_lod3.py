@@ -8,9 +8,11 @@ import json
 import numpy as np
 import pytest
 import shapely
+import shapely.errors
 from shapely.geometry import Polygon
 
 from facadex import __version__
+from facadex.citymodel import lod3
 from facadex.citymodel.facade import Facade, FacadeSegment, SurfaceRef
 from facadex.citymodel.lod3 import build_lod3_document, reference_system_url, write_lod3
 from facadex.citymodel.model import CityModel
@@ -220,7 +222,7 @@ def test_box_window_door_and_edge_openings_validate():
     walls = [rings for rings, so in _surfaces(g) if so and so["type"] == "WallSurface" and so.get("children")]
     assert sorted(len(w) for w in walls) == [1, 2]
     V = _decoded(doc) - ORIGIN
-    ground = [rings for rings, so in _surfaces(g) if so and so["type"] == "GroundSurface"][0][0]
+    ground = next(rings for rings, so in _surfaces(g) if so and so["type"] == "GroundSurface")[0]
     gpts = {tuple(np.round(V[i], 3)) for i in ground}
     assert {(6.0, 0.0, 0.0), (7.0, 0.0, 0.0)} <= gpts
     # parent/children point at each other; openings keep their score and panorama
@@ -334,7 +336,7 @@ def test_openings_across_split_wall_pieces():
 
 def test_opening_over_a_chained_curved_facade():
     model, facades, segs = chain_model()
-    (f,) = facades
+    (_f,) = facades
     bounds = [(s.u_start, s.u_end) for s in segs]
     assert bounds[1][0] < 2.5 < bounds[1][1] and bounds[2][0] < 4.5 < bounds[2][1]
     ops = [
@@ -524,7 +526,7 @@ def test_real_11_tile_adds_no_errors(shared_data):
 def test_door_on_sloping_ground_becomes_a_notch():
     """The ground rises 0.3 m along the south wall; a door whose sill is 2 cm above the
     ground *at the door* (but 0.2 m above the façade's lowest point) is a notch."""
-    model, facades = box_model()
+    model, _facades = box_model()
     model.vertices[[1, 2], 2] += 0.3  # (10, 0, 0) and (10, 8, 0) go up 0.3 m
     south = _facade(model, "B/0", "B", [_segment(model, [SurfaceRef("B-0", 0, (0, 2))], (0, -1, 0))])
     ops = [Opening("B/0", "door", rectangle_uv(6, 0.2, 7, 2.4)), Opening("B/0", "window", rectangle_uv(2, 0.5, 3, 1.5))]
@@ -532,7 +534,7 @@ def test_door_on_sloping_ground_becomes_a_notch():
     assert validate(doc) == []
     (g,) = _lod3(doc, "B-0")
     V = _decoded(doc) - ORIGIN
-    ground = [rings for rings, so in _surfaces(g) if so and so["type"] == "GroundSurface"][0][0]
+    ground = next(rings for rings, so in _surfaces(g) if so and so["type"] == "GroundSurface")[0]
     gz = {tuple(np.round(V[i][:2], 3)): V[i][2] for i in ground}
     assert gz[(6.0, 0.0)] == pytest.approx(0.18, abs=1e-3) and gz[(7.0, 0.0)] == pytest.approx(0.21, abs=1e-3)
     # the door reaches down to the ground: 1 m wide, from the sloping ground to 2.4 m
@@ -660,7 +662,7 @@ def test_touching_openings_stay_separate(second, kind):
     (g,) = _lod3(doc, "B-0")
     assert _shell_volume(doc, g) == pytest.approx(480.0, abs=1e-3)
     assert doc["CityObjects"]["B"]["attributes"]["facadex_openings_dropped"] == 0
-    u0, v0, u1, v1 = second
+    _u0, v0, u1, v1 = second
     # the first keeps all of itself; the second loses what is left of u = 5.02
     want_second = (u1 - 5.02) * (v1 - v0)
     if kind == "window":
@@ -680,8 +682,10 @@ def test_touching_openings_stay_separate(second, kind):
 
 
 def model_from_doc(doc):
+    import os
+    import tempfile
+
     from facadex.citymodel.reader import load_city_model
-    import tempfile, os
 
     with tempfile.TemporaryDirectory() as d:
         path = os.path.join(d, "x.city.json")
@@ -758,3 +762,32 @@ def test_gap_around_an_arched_door_leaves_no_spike():
     # the window keeps what lies 2 cm or more from the door
     want = Polygon(_arched(6.4, 0.0, 8.11, 1.94)).difference(door.buffer(0.02, join_style="mitre")).area
     assert window.area == pytest.approx(want, rel=0.01)
+
+
+def test_a_facade_geos_cannot_overlay_is_reported_not_dropped_silently(monkeypatch):
+    """GEOS failing on one façade: that façade keeps its wall uncut, its openings count as
+    dropped and ``facadex_openings_not_cut`` names it; the other façades are cut as usual."""
+    real = lod3._place_openings
+
+    def failing(pieces, openings, opts):
+        if any(p.ref.path == (0, 2) for p in pieces):  # the south wall, façade B/0
+            raise shapely.errors.GEOSException("TopologyException: side location conflict")
+        return real(pieces, openings, opts)
+
+    monkeypatch.setattr(lod3, "_place_openings", failing)
+    model, facades = box_model()
+    ops = [Opening("B/0", "window", rectangle_uv(3, 1, 5, 2.5)), Opening("B/0", "door", rectangle_uv(6, 0, 7, 2.2)),
+           Opening("B/1", "window", rectangle_uv(3, 1, 5, 2.5))]
+    doc = build_lod3_document(model, facades, ops)
+    assert validate(doc) == []
+    for oid in ("B", "B-0"):
+        a = doc["CityObjects"][oid]["attributes"]
+        assert set(a["facadex_openings_not_cut"]) == {"B/0"}
+        assert "GEOS" in a["facadex_openings_not_cut"]["B/0"] and "2 openings not cut" in a["facadex_openings_not_cut"]["B/0"]
+        assert a["facadex_openings_dropped"] == 2
+        assert a["facadex_window_count"] == 1 and a["facadex_door_count"] == 0
+    (g,) = _lod3(doc, "B-0")
+    assert _opening_area(doc, g, "Window") == pytest.approx(3.0, abs=1e-3)  # B/1's window only
+    south = g["boundaries"][0][2]
+    assert south == model.city_objects["B-0"]["geometry"][0]["boundaries"][0][2]  # uncut
+    assert _shell_volume(doc, g) == pytest.approx(480.0, abs=1e-3)
