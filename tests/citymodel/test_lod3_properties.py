@@ -308,3 +308,22 @@ def test_window_over_split_pieces_is_one_polygon(u, v):
     _, lod3 = _geometries(doc, "S")
     kinds = [lod3["semantics"]["surfaces"][x]["type"] for x in lod3["semantics"]["values"][0] if x is not None]
     assert kinds.count("Window") == doc["CityObjects"]["S"]["attributes"]["facadex_window_count"] <= 1
+
+
+FOUND = {
+    # cases hypothesis found (each broke an earlier version of the writer), kept as examples
+    "corner-over-sloping-ground": ("sloped", [("G/0", (0, 0, 1, 1), 0.0), ("G/0", (0, 0, 1.5, 1), 0.0)]),
+    "strip-cut-off-at-a-seam": ("curved", [("T/0", (1, 0, 2, 2), 0.0), ("T/0", (0, 0, 1.91015625, 1), 1.0)]),
+    "across-the-gable-edge": ("sloped", [("G/0", (0, 0, 1, 1), 0.0), ("G/1", (0, 0, 1, 1), 0.0),
+                                         ("G/1", (1, 5.875, 2, 6.875), 0.0)]),
+    "hair-under-the-keep-out": ("split", [("S/1", (1, 0, 2, 1), 0.0), ("S/1", (0, 0.02148438, 1, 1.02148438), 1.0)]),
+    "clipped-at-the-unrolled-end": ("curved", [("T/0", (30.375, 1, 31.375, 4), 0.0)]),
+}
+
+
+@pytest.mark.parametrize("case", sorted(FOUND))
+def test_found_cases(case):
+    shape, rects = FOUND[case]
+    model, facades = MODELS[shape]()
+    ops = [Opening(fid, "window", rectangle_uv(*r), score=s) for fid, r, s in rects]
+    check_document(build_lod3_document(model, facades, ops), _oid(model))

@@ -300,6 +300,14 @@ def _place_openings(pieces: list[_Piece], openings: list, opts: dict) -> tuple[l
         if taken:
             keep_out = shapely.union_all([shapely.buffer(t, gap, join_style="mitre") for t in taken])
             clipped = _areal(shapely.difference(clipped, keep_out))
+            # the cut can leave a hair of the opening between the keep-out and a wall edge,
+            # or a spike where it grazes the opening's own edge; narrower than two grid
+            # cells, either would fold on the output's 1 mm grid. An opening (erode, dilate;
+            # mitred, so that straight edges and right angles stay) removes them, and a
+            # corner of the cut that ends a hair off a wall edge goes onto it
+            w = 2 * GRID_M
+            clipped = _areal(shapely.buffer(shapely.buffer(clipped, -w, join_style="mitre"), w, join_style="mitre"))
+            clipped = _areal(shapely.intersection(_snap_to_edges(clipped, edges, w), region))
         parts = [p for p in _polygons(clipped) if p.area > _DUST_M2]
         area = sum(p.area for p in parts)
         if area < opts["min_opening_area_m2"] or area < opts["min_kept_fraction"] * min(own_area, poly.area):
@@ -453,6 +461,7 @@ class _Lifter:
         self.seg = facade.segments[group.pieces[0].seg]
         self.group = group
         self.source: dict[tuple[int, int], list[int]] = {}
+        seen: dict[tuple[int, int], set[int]] = defaultdict(set)  # canonical ids per grid point
         edge_uses: dict[tuple[int, int], int] = defaultdict(int)
         edges = []
         for p in group.pieces:
@@ -460,9 +469,9 @@ class _Lifter:
                 keys = _grid_points(uv)
                 canon = verts.canonical(ids)
                 for key, i, c in zip(map(tuple, keys.tolist()), ids.tolist(), canon.tolist()):
-                    here = self.source.setdefault(key, [])
-                    if all(verts.canonical(np.array([j]))[0] != c for j in here):
-                        here.append(i)
+                    if c not in seen[key]:
+                        seen[key].add(c)
+                        self.source.setdefault(key, []).append(i)
                 nxt = np.roll(np.arange(len(ids)), -1)
                 for a, b in zip(range(len(ids)), nxt.tolist()):
                     if canon[a] == canon[b]:
