@@ -42,10 +42,8 @@ __all__ = [
     "SURFACE_DEPTH",
     "FlatBoundaries",
     "GridVertices",
-    "collect_indices",
     "flatten",
     "iter_surfaces",
-    "remap_indices",
     "shift_indices",
     "surface_at",
     "unflatten",
@@ -131,35 +129,6 @@ def shift_indices(boundary: Any, offset: int) -> Any:
     if _is_index(boundary[0]):
         return [i + offset for i in boundary]
     return [shift_indices(b, offset) for b in boundary]
-
-
-def remap_indices(boundary: Any, table: Any) -> Any:
-    """Replace every vertex index ``i`` of a nested boundary list by ``table[i]`` (an int).
-
-    >>> remap_indices([[[5, 7, 9]]], {5: 0, 7: 1, 9: 2})
-    [[[0, 1, 2]]]
-    """
-    if not isinstance(boundary, list) or not boundary:
-        return boundary
-    if _is_index(boundary[0]):
-        return [int(table[i]) for i in boundary]
-    return [remap_indices(b, table) for b in boundary]
-
-
-def collect_indices(boundary: Any, out: list[int] | None = None) -> list[int]:
-    """Every vertex index of a nested boundary list, in order (with repeats).
-
-    >>> collect_indices([[[0, 1, 2]], [[2, 1, 3]]])
-    [0, 1, 2, 2, 1, 3]
-    """
-    out = [] if out is None else out
-    if isinstance(boundary, list) and boundary:
-        if _is_index(boundary[0]):
-            out.extend(int(i) for i in boundary)
-        else:
-            for b in boundary:
-                collect_indices(b, out)
-    return out
 
 
 @dataclass(frozen=True)

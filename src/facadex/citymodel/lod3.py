@@ -75,12 +75,13 @@ from shapely.geometry.polygon import orient
 
 from facadex import __version__
 from facadex.citymodel.boundaries import (
+    INDEX_DEPTH,
     SURFACE_DEPTH,
     GridVertices,
-    collect_indices,
+    flatten,
     iter_surfaces,
-    remap_indices,
     surface_at,
+    unflatten,
     value_skeleton,
 )
 from facadex.citymodel.facade import Facade, SurfaceRef
@@ -942,19 +943,20 @@ def to_cityjsonseq_lines(doc: dict, model: CityModel) -> list[str]:
     verts = doc["vertices"]
     objects = doc["CityObjects"]
     for fid, ids in _features(doc, model):
-        used: list[int] = []
-        for i in ids:
-            for g in objects[i].get("geometry", []) or []:
-                collect_indices(g.get("boundaries", []), used)  # a GeometryInstance: its anchor
-        uniq = sorted(set(used))
-        table = {v: k for k, v in enumerate(uniq)}
+        flat = {(i, k): flatten(g["boundaries"], INDEX_DEPTH[g["type"]])
+                for i in ids for k, g in enumerate(objects[i].get("geometry", []) or [])
+                if g.get("type") in INDEX_DEPTH and g.get("boundaries")}
+        used = [f.indices for f in flat.values()]  # a GeometryInstance: its anchor
+        uniq = np.unique(np.concatenate(used)) if used else np.zeros(0, np.int64)
         feat_objects = {}
         for i in ids:
             o = dict(objects[i])
             if o.get("geometry"):
-                o["geometry"] = [{**g, "boundaries": remap_indices(g["boundaries"], table)} for g in o["geometry"]]
+                o["geometry"] = [{**g, "boundaries": unflatten(flat[(i, k)], np.searchsorted(uniq, flat[(i, k)].indices))}
+                                 if (i, k) in flat else g for k, g in enumerate(o["geometry"])]
             feat_objects[i] = o
-        feature = {"type": "CityJSONFeature", "id": fid, "CityObjects": feat_objects, "vertices": [verts[v] for v in uniq]}
+        feature = {"type": "CityJSONFeature", "id": fid, "CityObjects": feat_objects,
+                   "vertices": [verts[v] for v in uniq.tolist()]}
         lines.append(json.dumps(feature, separators=(",", ":")))
     return lines
 
