@@ -394,7 +394,9 @@ def _hand_over_strips(walls: list[Polygon], parts: list[tuple[_Placed, Polygon]]
     it holds would hang on nothing in its plane."""
     if len(walls) < 2:
         return walls, parts
-    thin = [bool(shapely.buffer(w, -0.5 * width, join_style="mitre").is_empty) for w in walls]
+    # the radius of the largest circle inside (a negative buffer of exactly half the width
+    # can drop a whole polygon in GEOS)
+    thin = [bool(shapely.maximum_inscribed_circle(w, 0.25 * GRID_M).length < 0.5 * width) for w in walls]
     thin[int(np.argmax([w.area for w in walls]))] = False
     solid = [w for w, t in zip(walls, thin) if not t]
     parts = list(parts)
