@@ -258,13 +258,18 @@ def _oid(model):
     return oid
 
 
+def _written(shape, strategy, data):
+    """The model of ``shape``, openings drawn with ``strategy`` and the LOD3 document."""
+    model, facades = MODELS[shape]()
+    ops = data.draw(strategy(facades))
+    return model, ops, build_lod3_document(model, facades, ops)
+
+
 @pytest.mark.parametrize("shape", sorted(MODELS))
 @SETTINGS
 @given(data=st.data())
 def test_wild_openings_keep_the_shell(shape, data):
-    model, facades = MODELS[shape]()
-    ops = data.draw(wild_openings(facades))
-    doc = build_lod3_document(model, facades, ops)
+    model, _, doc = _written(shape, wild_openings, data)
     check_document(doc, _oid(model))
 
 
@@ -272,9 +277,8 @@ def test_wild_openings_keep_the_shell(shape, data):
 @SETTINGS
 @given(data=st.data())
 def test_clean_windows_are_written_whole(shape, data):
-    model, facades = MODELS[shape]()
-    ops = data.draw(clean_windows(facades))
-    doc = build_lod3_document(model, facades, ops)
+    model, ops, doc = _written(shape, clean_windows, data)
+    facades = MODELS[shape]()[1]
     oid = _oid(model)
     _, a3 = check_document(doc, oid)
     attrs = doc["CityObjects"][oid]["attributes"]
