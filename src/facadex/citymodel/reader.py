@@ -39,8 +39,8 @@ from pathlib import Path
 
 import numpy as np
 
+from facadex.citymodel.boundaries import INDEX_DEPTH, SURFACE_DEPTH, shift_indices
 from facadex.citymodel.lod import (
-    BOUNDARY_DEPTH,
     BUILDING_SUBTYPES,
     available_lods,
     building_geometries,
@@ -135,19 +135,10 @@ def _transform(transform, where: str) -> tuple[np.ndarray, np.ndarray]:
     return scale, translate
 
 
-def _shift(boundary, offset: int):
-    """Add ``offset`` to every vertex index of a nested boundary list (one comprehension per ring)."""
-    if not boundary:
-        return boundary
-    if isinstance(boundary[0], int):
-        return [i + offset for i in boundary]
-    return [_shift(b, offset) for b in boundary]
-
-
 #: Levels of lists above the rings (lists of vertex indices) of each geometry type.
-_RING_LEVELS = {"MultiPoint": 0, "MultiLineString": 1, **{t: d + 1 for t, d in BOUNDARY_DEPTH.items()}}
+_RING_LEVELS = {t: d - 1 for t, d in INDEX_DEPTH.items() if t != "GeometryInstance"}
 #: Levels of lists in ``semantics.values`` (one value per surface; per point or line for those).
-_VALUE_LEVELS = {"MultiPoint": 1, "MultiLineString": 1, **BOUNDARY_DEPTH}
+_VALUE_LEVELS = {"MultiPoint": 1, "MultiLineString": 1, **SURFACE_DEPTH}
 
 
 def _flatten_rings(boundaries, levels: int, what: str) -> list:
@@ -359,7 +350,7 @@ def load_city_model_from_features(
                 raise CityModelError(f"{fwhere}: city object id {oid!r} appears twice in the stream")
             if count and obj.get("geometry"):
                 obj = dict(obj)
-                obj["geometry"] = [dict(g, boundaries=_shift(g.get("boundaries", []), count)) for g in obj["geometry"]]
+                obj["geometry"] = [dict(g, boundaries=shift_indices(g.get("boundaries", []), count)) for g in obj["geometry"]]
             objects[oid] = obj
             ids.append(oid)
         roots.append(ids)
