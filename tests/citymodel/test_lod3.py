@@ -16,7 +16,7 @@ from facadex.citymodel.lod3 import build_lod3_document, reference_system_url, wr
 from facadex.citymodel.model import CityModel
 from facadex.citymodel.validate import validate
 from facadex.errors import InputError, OutputError
-from facadex.reconstruct.opening import Opening, rectangle_uv
+from facadex.citymodel.opening import Opening, rectangle_uv
 
 UP = np.array([0.0, 0.0, 1.0])
 ORIGIN = np.array([85000.0, 446000.0, 0.0])

@@ -8,7 +8,7 @@ import pytest
 from click.testing import CliRunner
 
 from facadex.cli.main import cli
-from facadex.reconstruct.opening import Opening
+from facadex.citymodel.opening import Opening
 
 
 @pytest.fixture(scope="module")

@@ -60,7 +60,7 @@ def test_not_json_exits_2(tmp_path):
 
 def test_writer_output_validates_on_the_command_line(tmp_path):
     from facadex.citymodel.lod3 import write_lod3
-    from facadex.reconstruct.opening import Opening, rectangle_uv
+    from facadex.citymodel.opening import Opening, rectangle_uv
     from tests.citymodel.test_lod3 import split_model
 
     model, facades = split_model()

@@ -31,7 +31,7 @@ from facadex.evaluate.benchmark import (
     write_benchmark_inputs,
 )
 from facadex.evaluate.metrics import evaluate_openings
-from facadex.reconstruct.opening import Opening, rectangle_uv
+from facadex.citymodel.opening import Opening, rectangle_uv
 
 
 def _op(fid, u0, v0, u1, v1, kind="window"):
@@ -127,7 +127,7 @@ def test_benchmark_set_needs_streets_and_the_exact_level():
 
 
 def test_inputs_share_images_and_differ_only_by_the_injected_pose_errors(tmp_path):
-    from facadex.reconstruct.opening import rectangle_uv as r
+    from facadex.citymodel.opening import rectangle_uv as r
     from facadex.synthetic.street import make_box_scene
 
     scene = make_box_scene([("window", r(2, 3, 3.2, 4.5))], distance_m=10.0)

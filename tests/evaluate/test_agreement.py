@@ -7,7 +7,7 @@ import pytest
 
 from facadex.errors import InputError
 from facadex.evaluate.agreement import cross_view_agreement, pairwise_agreement, rasterise_openings
-from facadex.reconstruct.opening import Opening, rectangle_uv
+from facadex.citymodel.opening import Opening, rectangle_uv
 
 
 def w(u, v, s=1.0, pano=None, fid="f"):

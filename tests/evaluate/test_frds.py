@@ -17,7 +17,7 @@ from facadex.panorama.rectified import RectifiedFacade
 from facadex.geometry.pinhole import PinholeCamera, intrinsics, look_at_rotation
 from facadex.geometry.polygon import fill_polygons
 from facadex.geometry.spherical import SphericalCamera
-from facadex.reconstruct.opening import Opening, rectangle_uv
+from facadex.citymodel.opening import Opening, rectangle_uv
 from facadex.reconstruct.paper_camera import (
     estimate_paper_camera,
     frame_facade,

@@ -16,7 +16,7 @@ from facadex.evaluate.metrics import (
     match_openings,
     polygon_iou,
 )
-from facadex.reconstruct.opening import Opening, rectangle_uv
+from facadex.citymodel.opening import Opening, rectangle_uv
 
 
 def sq(fid, u, v, s=1.0, kind="window"):
@@ -217,7 +217,7 @@ def test_evaluate_files_refuses_another_crs(tmp_path):
 def test_touching_openings_stay_two_when_the_file_names_them(tmp_path):
     from facadex.citymodel.lod3 import write_lod3
     from facadex.evaluate.metrics import read_lod3_openings
-    from facadex.reconstruct.opening import Opening, rectangle_uv
+    from facadex.citymodel.opening import Opening, rectangle_uv
     from tests.citymodel.test_lod3 import split_model
 
     model, facades = split_model()

@@ -6,7 +6,7 @@ import pytest
 
 from facadex.citymodel.facade import Facade, FacadeSegment
 from facadex.pipeline.tables import opening_rows, write_openings_csv, write_openings_geojson
-from facadex.reconstruct.opening import Opening, rectangle_uv
+from facadex.citymodel.opening import Opening, rectangle_uv
 
 
 def facade():

@@ -3,7 +3,7 @@ import pytest
 
 from facadex.panorama.rectified import RectifiedFacade
 from facadex.reconstruct.fusion import ViewOpenings, fuse_views, iou_matrix, seen_fraction
-from facadex.reconstruct.opening import Opening, rectangle_uv
+from facadex.citymodel.opening import Opening, rectangle_uv
 
 
 def win(u0, v0, u1, v1, pano, score=1.0):

@@ -11,7 +11,7 @@ from facadex.detect.base import Detection
 from facadex.errors import GeometryError, ImageError, InputError
 from facadex.geometry.pinhole import PinholeCamera, intersect_rays_plane, intrinsics, look_at_rotation
 from facadex.geometry.spherical import SphericalCamera
-from facadex.reconstruct.opening import rectangle_uv
+from facadex.citymodel.opening import rectangle_uv
 from facadex.reconstruct.paper_camera import (
     F_INIT_PAPER,
     PerspectiveCrop,

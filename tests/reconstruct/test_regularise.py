@@ -2,7 +2,7 @@ import numpy as np
 import pytest
 
 from facadex.citymodel.facade import Facade, FacadeSegment
-from facadex.reconstruct.opening import Opening, rectangle_uv
+from facadex.citymodel.opening import Opening, rectangle_uv
 from facadex.reconstruct.regularise import (
     is_axis_rectangle,
     regularise,

@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from facadex.reconstruct.opening import Opening as Opening_, rectangle_uv
+from facadex.citymodel.opening import Opening as Opening_, rectangle_uv
 from facadex.synthetic.layout import arched_uv
 from facadex.synthetic.render import CLASS_DOOR, CLASS_WINDOW, render_panorama
 from facadex.synthetic.street import make_box_scene, make_street

@@ -24,7 +24,7 @@ import numpy as np
 from facadex.errors import InputError
 from facadex.evaluate.metrics import DEFAULT_IOU, detection_scores, json_clean, match_openings
 from facadex.geometry.polygon import points_in_polygon
-from facadex.reconstruct.opening import Opening
+from facadex.citymodel.opening import Opening
 
 
 @dataclass(frozen=True)
@@ -56,7 +56,7 @@ def rasterise_openings(openings: Sequence[Opening], bounds: tuple[float, float, 
     ``v = v_max − (row + 0.5)·res`` (the rectified-image convention); it is True when that
     centre lies inside an opening.
 
-    >>> from facadex.reconstruct.opening import rectangle_uv
+    >>> from facadex.citymodel.opening import rectangle_uv
     >>> m = rasterise_openings([Opening("f", "window", rectangle_uv(0, 0, 1, 1))], (0, 0, 2, 1), 0.1)
     >>> m.shape, int(m.sum())
     ((10, 20), 100)

@@ -45,7 +45,7 @@ from typing import Callable, Iterable, Mapping, Sequence
 import numpy as np
 
 from facadex.errors import DetectorError, InputError
-from facadex.reconstruct.opening import Opening  # noqa: F401 - used by the doctests
+from facadex.citymodel.opening import Opening  # noqa: F401 - used by the doctests
 
 __all__ = [
     "EXACT",
@@ -433,7 +433,7 @@ def truth_on_grid(scene, facade_ids, px_per_m: float) -> tuple[list, list]:
     resolution floor of the IoU and corner error.
 
     >>> from types import SimpleNamespace as NS
-    >>> from facadex.reconstruct.opening import rectangle_uv
+    >>> from facadex.citymodel.opening import rectangle_uv
     >>> f = NS(facade_id="f", u_range=(0.0, 10.0), v_range=(0.0, 8.0))
     >>> sc = NS(facades=[f], openings=[Opening("f", "window", rectangle_uv(1.01, 2.03, 2.26, 3.5))])
     >>> truth, grid = truth_on_grid(sc, {"f"}, 20.0)

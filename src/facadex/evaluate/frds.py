@@ -33,7 +33,7 @@ from facadex.citymodel.facade import Facade
 from facadex.errors import GeometryError, InputError
 from facadex.geometry.spherical import SphericalCamera
 from facadex.panorama.rectified import RectifiedFacade
-from facadex.reconstruct.opening import Opening
+from facadex.citymodel.opening import Opening
 from facadex.geometry.polygon import fill_polygons
 from facadex.reconstruct.paper_camera import as_pinhole, densify_uv
 

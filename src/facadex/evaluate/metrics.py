@@ -20,7 +20,7 @@ Everything is measured in the wall plane, in metres, per façade:
   façade's area; the absolute error per façade, with its mean, median and maximum over
   the façades of the truth (a façade with no truth opening counts, with WWR 0).
 
-:func:`evaluate_openings` works on :class:`~facadex.reconstruct.opening.Opening` lists;
+:func:`evaluate_openings` works on :class:`~facadex.citymodel.opening.Opening` lists;
 :func:`evaluate_files` reads two LOD3 CityJSON files (or facadex openings JSON files).
 """
 
@@ -34,7 +34,7 @@ from typing import Mapping, Sequence
 import numpy as np
 
 from facadex.errors import CRSError, InputError
-from facadex.reconstruct.opening import Opening
+from facadex.citymodel.opening import Opening
 
 DEFAULT_IOU = 0.5
 
@@ -165,7 +165,7 @@ def _shape(poly):
 def polygon_iou(a, b) -> float:
     """IoU of two polygons given as ``(N, 2)`` vertex arrays.
 
-    >>> from facadex.reconstruct.opening import rectangle_uv
+    >>> from facadex.citymodel.opening import rectangle_uv
     >>> round(polygon_iou(rectangle_uv(0, 0, 1, 1), rectangle_uv(0.5, 0, 1.5, 1)), 6)
     0.333333
     """
@@ -199,7 +199,7 @@ def corner_errors(truth_poly, pred_poly) -> tuple[float, float, float, float]:
 
     Order: bottom-left, bottom-right, top-right, top-left.
 
-    >>> from facadex.reconstruct.opening import rectangle_uv
+    >>> from facadex.citymodel.opening import rectangle_uv
     >>> corner_errors(rectangle_uv(0, 0, 1, 1), rectangle_uv(0.3, 0.4, 1.3, 1.4))
     (0.5, 0.5, 0.5, 0.5)
     """

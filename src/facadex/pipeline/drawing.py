@@ -8,7 +8,7 @@ import numpy as np
 from facadex.citymodel.facade import Facade
 from facadex.geometry.spherical import SphericalCamera
 from facadex.panorama.rectified import RectifiedFacade
-from facadex.reconstruct.opening import Opening
+from facadex.citymodel.opening import Opening
 
 COLOURS = {"window": (0, 200, 255), "door": (255, 80, 0), "raw": (255, 255, 0)}
 

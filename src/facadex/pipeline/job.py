@@ -27,7 +27,7 @@ from facadex.errors import FacadexError, ImageError, InputError
 from facadex.pipeline.batch import TaskOutcome
 from facadex.pipeline.schedulers import worker_cache, worker_state
 from facadex.reconstruct.fusion import ViewOpenings, fuse_views
-from facadex.reconstruct.opening import Opening
+from facadex.citymodel.opening import Opening
 from facadex.panorama.decode import decoded_width
 from facadex.reconstruct.regularise import RegulariseOptions, regularise
 

@@ -12,7 +12,7 @@ import numpy as np
 
 from facadex.citymodel.facade import Facade
 from facadex.fileio import atomic_write_text
-from facadex.reconstruct.opening import Opening
+from facadex.citymodel.opening import Opening
 
 COLUMNS = (
     "building_id", "facade_id", "type", "width_m", "height_m", "sill_height_m", "area_m2",

@@ -19,7 +19,7 @@ import numpy as np
 from scipy.optimize import linear_sum_assignment
 
 from facadex.panorama.rectified import RectifiedFacade
-from facadex.reconstruct.opening import Opening, rectangle_uv
+from facadex.citymodel.opening import Opening, rectangle_uv
 from facadex.reconstruct.regularise import is_axis_rectangle, valid_polygon
 
 

@@ -44,7 +44,7 @@ from facadex.geometry.pinhole import PinholeCamera, intersect_rays_plane, intrin
 from facadex.geometry.polygon import fill_polygons
 from facadex.geometry.rotation import rot_x, rot_z
 from facadex.geometry.spherical import SphericalCamera, angles_to_pixel
-from facadex.reconstruct.opening import Opening, rectangle_uv
+from facadex.citymodel.opening import Opening, rectangle_uv
 
 Rotation = Literal["normal", "view"]
 F_INIT_PAPER = 100.0  # "Initial values of f_x and f_y in intrinsic matrix K in Eq. (3) is 100"

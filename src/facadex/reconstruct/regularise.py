@@ -30,7 +30,7 @@ import shapely
 from shapely.geometry import Polygon
 
 from facadex.citymodel.facade import Facade
-from facadex.reconstruct.opening import Opening, rectangle_uv
+from facadex.citymodel.opening import Opening, rectangle_uv
 
 
 @dataclass(frozen=True)

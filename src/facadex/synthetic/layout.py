@@ -2,7 +2,7 @@
 
 A layout is drawn on a façade's (u, v) outline (metres, ``v = 0`` at the façade's lowest
 point, ``u = 0`` at its left end seen from outside) and returns true
-:class:`~facadex.reconstruct.opening.Opening` records. Sizes and spacings follow common
+:class:`~facadex.citymodel.opening.Opening` records. Sizes and spacings follow common
 Dutch and European street architecture:
 
 * ``"canal"``: narrow houses, 3–5 floors, tall narrow windows (0.8–1.3 m × 1.4–2.3 m), a
@@ -24,7 +24,7 @@ from shapely.geometry import Polygon, box
 from shapely.prepared import prep
 
 from facadex.errors import InputError
-from facadex.reconstruct.opening import Opening, rectangle_uv
+from facadex.citymodel.opening import Opening, rectangle_uv
 
 STYLES: tuple[str, ...] = ("canal", "modern", "shop")
 MARGIN_M = 0.25  # openings stay this far inside the façade outline

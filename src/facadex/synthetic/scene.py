@@ -28,7 +28,7 @@ from facadex.citymodel.model import DEFAULT_LOD_PREFERENCE, CityModel
 from facadex.errors import CityModelError, GeometryError, InputError
 from facadex.fileio import atomic_write_text
 from facadex.geometry.plane import ring_area_vectors
-from facadex.reconstruct.opening import Opening
+from facadex.citymodel.opening import Opening
 from facadex.synthetic.textures import FacadeAppearance, ImageTexture, random_appearance, with_image
 
 OCCLUDER_SHAPES: tuple[str, ...] = ("sphere", "cylinder", "box")

@@ -19,7 +19,7 @@ import numpy as np
 from facadex.citymodel.reader import load_city_model_from_dict
 from facadex.errors import InputError
 from facadex.geometry.plane import newell_normal
-from facadex.reconstruct.opening import Opening
+from facadex.citymodel.opening import Opening
 from facadex.synthetic.layout import layout_facade
 from facadex.synthetic.scene import (
     CameraSpot,

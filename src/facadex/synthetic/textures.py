@@ -24,7 +24,7 @@ from pathlib import Path
 import numpy as np
 
 from facadex.errors import ImageError, InputError
-from facadex.reconstruct.opening import Opening, rectangle_uv
+from facadex.citymodel.opening import Opening, rectangle_uv
 
 MATERIALS: tuple[str, ...] = ("brick", "plaster", "stone", "panel", "cladding", "image")
 
