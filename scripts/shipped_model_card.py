@@ -10,7 +10,7 @@ import argparse
 import shutil
 from pathlib import Path
 
-from facadex.training.cmp import resolve_data_root
+from facadex.datasets.cmp import resolve_data_root
 from facadex.training.card import write_model_card
 
 MODELS = Path(__file__).resolve().parents[1] / "src" / "facadex" / "detect" / "models"

@@ -105,7 +105,7 @@ def test_default_detector_does_not_import_torch():
 def test_shipped_model_window_iou_on_cmp_val(shared_data):
     """Five fixed validation façades: the shipped model's openings overlap the truth."""
     from facadex.detect.metrics import ScoreAccumulator
-    from facadex.training.cmp import load_sample, read_split
+    from facadex.datasets.cmp import load_sample, read_split
 
     names = ["cmp_b0001", "cmp_b0092", "cmp_b0231", "cmp_b0267", "cmp_b0279"]
     assert set(names) <= set(read_split("val", shared_data))

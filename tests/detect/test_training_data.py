@@ -4,8 +4,9 @@ import numpy as np
 import pytest
 
 from facadex.detect.toy import grid_facade
-from facadex.training.augment import IGNORE, AugmentConfig, random_crop
-from facadex.training.cmp import (
+from facadex.datasets.labels import IGNORE
+from facadex.training.augment import AugmentConfig, random_crop
+from facadex.datasets.cmp import (
     CmpBox,
     build_target,
     estimate_m_per_px,
@@ -88,7 +89,7 @@ def test_cmp_boxes_hold_window_pixels_and_split_is_fixed(shared_data):
 
 
 def test_data_root_prefers_the_argument_then_the_environment(monkeypatch, tmp_path, shared_data):
-    from facadex.training.cmp import resolve_data_root
+    from facadex.datasets.cmp import resolve_data_root
 
     monkeypatch.setenv("FACADEX_DATA", str(tmp_path / "env"))
     assert resolve_data_root(tmp_path / "given") == str(tmp_path / "given")

@@ -164,7 +164,7 @@ def test_cli_accuracy_help_names_its_options():
 
 def test_photo_streets_wear_validation_photos_whose_boxes_are_the_truth(shared_data):
     from facadex.evaluate.benchmark import FULL_SET, PHOTO_SET
-    from facadex.synthetic.textures import cmp_photos
+    from facadex.datasets.cmp_photos import cmp_photos
 
     street = StreetSpec("mixed", 3, 3, photo_fraction=1.0)
     assert street.label == "mixed3_photo1"

@@ -215,7 +215,7 @@ def test_cmp_photo_boxes_cover_the_labelled_windows(shared_data):
     """The xml's <x> tags are row fractions: read the other way round the boxes miss."""
     from PIL import Image
 
-    from facadex.synthetic.textures import load_cmp_facade
+    from facadex.datasets.cmp_photos import load_cmp_facade
 
     jpg = shared_data / "cmp" / "base" / "cmp_b0001.jpg"
     rgb, boxes, kinds = load_cmp_facade(jpg, crop_to_facade=False)
@@ -233,7 +233,7 @@ def test_cmp_photo_boxes_cover_the_labelled_windows(shared_data):
 
 def test_cmp_photo_on_a_facade_renders_the_photo(shared_data):
     from facadex.synthetic.scene import texture_with_photos
-    from facadex.synthetic.textures import load_cmp_facade
+    from facadex.datasets.cmp_photos import load_cmp_facade
 
     rgb, boxes, kinds = load_cmp_facade(shared_data / "cmp" / "base" / "cmp_b0002.jpg")
     assert len(boxes) > 3 and set(kinds) <= {"window", "door"}

@@ -43,7 +43,7 @@ def accuracy(quick, out_dir, width, must_hold_width, detectors, photos, data, wo
     bench = QUICK_SET if quick else (PHOTO_SET if photos else FULL_SET)
     changes = {}
     if photos:
-        from facadex.training.cmp import resolve_data_root
+        from facadex.datasets.cmp import resolve_data_root
 
         changes["photo_root"] = resolve_data_root(data)
     if width is not None:

@@ -9,7 +9,7 @@ from pathlib import Path
 import click
 
 from facadex.errors import InputError
-from facadex.training.cmp import resolve_data_root
+from facadex.datasets.cmp import resolve_data_root
 
 
 @click.command("evaluate-detector")

@@ -4,11 +4,11 @@
 (:class:`facadex.detect.metrics.ScoreAccumulator`); :func:`format_table` prints rows as a
 Markdown table. Splits:
 
-* ``"val"`` / ``"train"``: the CMP Facade Database split (:mod:`facadex.training.cmp`),
+* ``"val"`` / ``"train"``: the CMP Facade Database split (:mod:`facadex.datasets.cmp`),
   whole-opening truth, images at their own resolution with the assigned ``m_per_px``;
 * ``"toy"``: a handful of :func:`facadex.detect.toy.grid_facade` façades;
 * ``"synthetic"``: rendered street panoramas rectified onto their façades with the
-  renderer's truth (:mod:`facadex.detect.synthetic_split`; a few minutes of rendering);
+  renderer's truth (:mod:`facadex.datasets.synthetic_split`; a few minutes of rendering);
 * ``"photo"``: the same streets with every façade dressed in a CMP **validation** photo
   (whose boxes become the truth), so real façade photos reach the detector through the
   panorama and the rectification, as in the pipeline (needs the data folder).
@@ -46,13 +46,13 @@ def iter_split(split: str, data_root: str | Path | None = None, limit: int | Non
             yield "toy", grid_facade(**p)
         return
     if split in ("synthetic", "photo"):
-        from facadex.detect.synthetic_split import synthetic_facades
+        from facadex.datasets.synthetic_split import synthetic_facades
 
         photos = None
         if split == "photo":
             if data_root is None:
                 raise InputError("the photo split needs the data folder (--data or $FACADEX_DATA)")
-            from facadex.synthetic.textures import cmp_photos
+            from facadex.datasets.cmp_photos import cmp_photos
 
             photos = cmp_photos(data_root, "val")
         for i, item in enumerate(synthetic_facades(seeds=(1, 2, 3), cameras_per_scene=2,
@@ -65,7 +65,7 @@ def iter_split(split: str, data_root: str | Path | None = None, limit: int | Non
         raise InputError(f"unknown split {split!r}; valid: {', '.join(SPLITS)}")
     if data_root is None:
         raise InputError("the CMP splits need the data folder (--data or $FACADEX_DATA)")
-    from facadex.training.cmp import load_sample, read_split
+    from facadex.datasets.cmp import load_sample, read_split
 
     names = read_split(split, data_root)[:limit]
     for n in names:

@@ -647,7 +647,7 @@ def run_accuracy_benchmark(out_dir, bench: BenchmarkSet = FULL_SET, *, workers: 
         if not bench.photo_root:
             raise InputError("this benchmark set dresses façades in CMP photos: set its photo_root "
                              "(facadex benchmark accuracy --photos --data DATA)")
-        from facadex.synthetic.textures import cmp_photos
+        from facadex.datasets.cmp_photos import cmp_photos
 
         photos = cmp_photos(bench.photo_root, "val")
     scenes = [(s, s.make_scene(photos)) for s in bench.streets]

@@ -244,7 +244,7 @@ def texture_with_photos(scene: Scene, photos: Sequence, seed: int, *, fraction: 
     scene : Scene
     photos : sequence of (rgb, boxes_px, kinds)
         Rectified façade photos with their window/door boxes, e.g. from
-        :func:`facadex.synthetic.textures.load_cmp_facade`.
+        :func:`facadex.datasets.cmp_photos.load_cmp_facade`.
     seed : int
     fraction : float
         Share of the target façades that get a photo.

@@ -3,7 +3,7 @@
 One call of :func:`random_crop` makes a ``size × size`` training pair from a cached sample
 with a single perspective warp that combines
 
-* **scale**: the target resolution is ``TRAIN_M_PER_PX · s`` with ``log s`` uniform in
+* **scale**: the target resolution is ``target_m_per_px · s`` with ``log s`` uniform in
   ``log(scale_range)`` (the CMP scale is itself an estimate, and rectified façades have
   some scale error);
 * **perspective residue**: the four corners of the crop moved by N(0, ``corner_sigma_px``),
@@ -22,7 +22,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-IGNORE = 255
+from facadex.datasets.labels import IGNORE
 
 
 @dataclass(frozen=True)

@@ -64,12 +64,12 @@ def write_model_card(folder: Path, onnx_path: Path, data_root, command: str,
         rows += evaluate_many(pair, "synthetic") + evaluate_many(pair, "photo", data_root)
     n_streets = synthetic_streets
     if n_streets:
-        from facadex.training import synthetic_data as sd
+        from facadex.datasets import synthetic_training as sd
 
         build = sd._BUILD_SIGNATURE.parameters
         widths = ", ".join(str(w) for w in sd.WIDTHS)
         synthetic_text = (
-            f"Synthetic façades (`facadex.training.synthetic_data`): {n_streets} procedural streets "
+            f"Synthetic façades (`facadex.datasets.synthetic_training`): {n_streets} procedural streets "
             f"(seeds from {sd.FIRST_TRAIN_SEED}; the evaluation streets use seeds 1–3), "
             f"{build['photo_fraction'].default:.0%} of whose façades wear a CMP **training** photo, "
             f"rendered as panoramas at {widths} px from {build['cameras_per_street'].default} cameras "
@@ -130,7 +130,7 @@ class. Doors win where a door box and a window box overlap. CMP labels French/ba
 doors on upper floors as doors; we keep that.
 
 Scale: CMP has no metric scale; each image gets `m_per_px` from its median window-box
-height taken as 1.5 m (`facadex.training.cmp.estimate_m_per_px`), is resampled to 0.04 m/px
+height taken as 1.5 m (`facadex.datasets.cmp.estimate_m_per_px`), is resampled to 0.04 m/px
 for the cache and cropped at 0.05 m/px × a random scale factor in [0.7, 1.4]. The same
 assigned scale is given to the detectors in the CMP evaluation (scale only, never positions).
 
@@ -152,7 +152,7 @@ Command:
 CMP validation split (50 images, each at its own resolution with the assigned scale;
 openings are what the detector returns, rasterised; instances matched at mask IoU ≥ 0.5,
 VOC rule), the drawn toy façades (`facadex.detect.toy`), rendered synthetic street
-façades rectified from panoramas with the renderer's truth (`facadex.detect.synthetic_split`)
+façades rectified from panoramas with the renderer's truth (`facadex.datasets.synthetic_split`)
 and the same streets dressed in CMP validation photos ("photo"; {seen}). "mask win IoU" is
 the raw argmax mask before post-processing. The classical backend is the baseline.
 

@@ -23,11 +23,15 @@ from pathlib import Path
 
 import numpy as np
 
+from facadex.datasets.cmp import load_sample, read_split, resample, resolve_data_root
+from facadex.datasets.labels import IGNORE
 from facadex.errors import InputError
-from facadex.training.augment import IGNORE, AugmentConfig, random_crop
-from facadex.training.cmp import TRAIN_M_PER_PX, load_sample, read_split, resample, resolve_data_root
+from facadex.training.augment import AugmentConfig, random_crop
 
 log = logging.getLogger(__name__)
+
+#: Resolution the shipped model is trained at: 20 px/m, the rectification default.
+TRAIN_M_PER_PX = 0.05
 
 #: Resolution of the cached training images (finer than TRAIN_M_PER_PX, for scale jitter).
 CACHE_M_PER_PX = 0.04
@@ -50,7 +54,7 @@ class TrainConfig:
     seed: int = 0
     resume: str | None = None
     #: Procedural streets rendered and rectified as extra training façades
-    #: (:mod:`facadex.training.synthetic_data`); 0 trains on CMP alone.
+    #: (:mod:`facadex.datasets.synthetic_training`); 0 trains on CMP alone.
     synthetic_streets: int = 16
 
 
@@ -144,7 +148,7 @@ def train(cfg: TrainConfig) -> Path:
     val_set = _cache(val_names, cfg.data_root, TRAIN_M_PER_PX)
     log.info("cached %d train / %d val images in %.0f s", len(train_set), len(val_set), time.time() - t0)
     if cfg.synthetic_streets > 0:
-        from facadex.training.synthetic_data import load_or_build
+        from facadex.datasets.synthetic_training import load_or_build
 
         synthetic = load_or_build(out / "synthetic_train.npz", cfg.synthetic_streets, cfg.data_root)
         log.info("%d rectified synthetic façades from %d streets join the training set",

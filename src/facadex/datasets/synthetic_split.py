@@ -18,6 +18,12 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from facadex.geometry.spherical import SphericalCamera
+from facadex.panorama.rectify import facade_sampling, rectify_facade, rectify_labels
+from facadex.synthetic.render import render_panorama
+from facadex.synthetic.scene import texture_with_photos
+from facadex.synthetic.street import make_street
+
 
 @dataclass(frozen=True)
 class SyntheticFacade:
@@ -67,15 +73,9 @@ def synthetic_facades(seeds=(1, 2), n_buildings: int = 6, width=4096, cameras_pe
     and the widths over rounds of kinds, so every kind meets every width (seed ``k`` gets
     ``kind[k % K]`` and ``width[(k // K) % W]``, :func:`street_plan`). With
     ``photos`` (``(rgb, boxes, kinds)`` triples, e.g. from
-    :func:`facadex.synthetic.textures.load_cmp_facade`) about ``photo_fraction`` of each
+    :func:`facadex.datasets.cmp_photos.load_cmp_facade`) about ``photo_fraction`` of each
     street's façades wear a real photo (:func:`facadex.synthetic.scene.texture_with_photos`).
     """
-    from facadex.geometry.spherical import SphericalCamera
-    from facadex.panorama.rectify import facade_sampling, rectify_facade, rectify_labels
-    from facadex.synthetic.render import render_panorama
-    from facadex.synthetic.scene import texture_with_photos
-    from facadex.synthetic.street import make_street
-
     plan = street_plan(seeds, kind, width)
     several_widths = len({w for _, _, w in plan}) > 1
     for seed, street_kind, pano_width in plan:

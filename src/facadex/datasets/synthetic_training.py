@@ -7,11 +7,11 @@ renders procedural streets (:mod:`facadex.synthetic`), about half of whose faça
 **CMP training photo** (never a validation one, so the CMP scores stay clean), and
 rectifies every façade a camera sees with the pipeline's own
 :func:`facadex.panorama.rectify.rectify_facade`
-(:func:`facadex.detect.synthetic_split.synthetic_facades`).
+(:func:`facadex.datasets.synthetic_split.synthetic_facades`).
 
 Each sample is a training-set tuple ``(image, labels, m_per_px, weight)`` like the CMP
 cache of :mod:`facadex.training.train`: labels 0/1/2 from the renderer's truth, and
-:data:`~facadex.training.augment.IGNORE` wherever the truth is not visible (outside the
+:data:`~facadex.datasets.labels.IGNORE` wherever the truth is not visible (outside the
 panorama's view, or behind an occluder: the renderer's depth disagrees with the wall), so
 the loss neither rewards nor punishes guesses behind a tree.
 
@@ -23,13 +23,20 @@ Seeds start at :data:`FIRST_TRAIN_SEED`, far from the evaluation streets (seeds 
 from __future__ import annotations
 
 import inspect
+import io
+import json
 import logging
 import time
 from pathlib import Path
 
 import numpy as np
 
+from facadex.datasets.cmp import read_split
+from facadex.datasets.cmp_photos import cmp_photos
+from facadex.datasets.labels import IGNORE
+from facadex.datasets.synthetic_split import synthetic_facades
 from facadex.errors import InputError
+from facadex.fileio import atomic_write_bytes
 
 log = logging.getLogger(__name__)
 
@@ -45,17 +52,12 @@ WIDTHS = (2048, 4096, 8192)
 
 def cmp_training_photos(data_root: str | Path) -> list:
     """``(rgb, boxes, kinds)`` of every CMP image of the **training** split."""
-    from facadex.synthetic.textures import cmp_photos
-
     return cmp_photos(data_root, "train")
 
 
 def build_synthetic_training_set(n_streets: int, data_root: str | Path, *, first_seed: int = FIRST_TRAIN_SEED,
                                  cameras_per_street: int = 3, photo_fraction: float = 0.5) -> list:
     """Render ``n_streets`` streets and return their rectified façades as training tuples."""
-    from facadex.detect.synthetic_split import synthetic_facades
-    from facadex.training.augment import IGNORE
-
     if n_streets < 1:
         raise InputError(f"n_streets must be >= 1, got {n_streets}")
     photos = cmp_training_photos(data_root)
@@ -85,12 +87,6 @@ def load_or_build(cache_path: str | Path, n_streets: int, data_root: str | Path,
     split's names (a photo that has moved to the validation split must not stay in the
     training data); any difference renders the set again.
     """
-    import io
-    import json
-
-    from facadex.fileio import atomic_write_bytes
-    from facadex.training.cmp import read_split
-
     cache_path = Path(cache_path)
     bound = _BUILD_SIGNATURE.bind(n_streets, data_root, **kwargs)
     bound.apply_defaults()

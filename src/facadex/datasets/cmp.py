@@ -1,7 +1,7 @@
 """The CMP Facade Database (base) as window/door training and evaluation data.
 
 No torch here: the evaluation of a detector reads CMP through this module from a plain
-install. Torch lives in :mod:`facadex.training.dataset` and below.
+install. Torch lives in :mod:`facadex.training`.
 
 What we read
 ------------
@@ -27,29 +27,31 @@ Scale
 CMP images have no metric scale. We assign one per image from its annotation: the median
 window-box height is taken as :data:`ASSUMED_WINDOW_HEIGHT_M` (1.5 m), which makes
 ``m_per_px``. This is the scale the model is trained at (resampled to
-:data:`TRAIN_M_PER_PX`) and the scale handed to detectors in the CMP evaluation. It uses
-the annotation for scale only (never for positions); in the real pipeline the rectified
-façade's scale is known exactly.
+:data:`facadex.training.train.TRAIN_M_PER_PX`) and the scale handed to detectors in the CMP
+evaluation. It uses the annotation for scale only (never for positions); in the real
+pipeline the rectified façade's scale is known exactly.
 """
 
 from __future__ import annotations
 
+import os
 import re
 from dataclasses import dataclass, field
 from functools import lru_cache
 from pathlib import Path
 
+import cv2
 import numpy as np
+from PIL import Image
+from scipy import ndimage
 
+from facadex.datasets.labels import CLASS_NAMES
 from facadex.errors import InputError
 
-#: Resolution the shipped model is trained at: 20 px/m, the rectification default.
-TRAIN_M_PER_PX = 0.05
 #: Height given to the median CMP window to fix an image's scale.
 ASSUMED_WINDOW_HEIGHT_M = 1.5
 
 CMP_FACADE, CMP_WINDOW, CMP_DOOR, CMP_BLIND = 2, 3, 4, 8
-CLASS_NAMES = ("background", "window", "door")
 SPLIT_FILE = Path(__file__).with_name("cmp_val_split.txt")
 
 _OBJ = re.compile(
@@ -102,8 +104,6 @@ class CmpSample:
 def resolve_data_root(data: str | Path | None = None) -> str:
     """The data folder that holds ``cmp/``: ``data`` if given, else ``$FACADEX_DATA``, else
     ``../shared/data`` beside the working directory or beside this source checkout."""
-    import os
-
     if data:
         return str(data)
     env = os.environ.get("FACADEX_DATA")
@@ -212,8 +212,6 @@ def build_target(labels: np.ndarray, boxes: list[CmpBox]):
     Returns ``(classes, instances, kinds)`` as described in :class:`CmpSample`. Doors are
     painted after windows, so a door box wins where the two overlap.
     """
-    from scipy import ndimage
-
     h, w = labels.shape
     classes = np.zeros((h, w), np.uint8)
     instances = np.zeros((h, w), np.int32)
@@ -249,8 +247,6 @@ def estimate_m_per_px(boxes: list[CmpBox]) -> float:
 @lru_cache(maxsize=64)
 def load_sample(name: str, data_root: str) -> CmpSample:
     """Read one CMP sample (cached per process)."""
-    from PIL import Image
-
     d = cmp_dir(data_root)
     try:
         image = np.asarray(Image.open(d / f"{name}.jpg").convert("RGB"))
@@ -265,10 +261,8 @@ def load_sample(name: str, data_root: str) -> CmpSample:
     return CmpSample(name, image, classes, instances, kinds, estimate_m_per_px(boxes))
 
 
-def resample(sample: CmpSample, m_per_px: float = TRAIN_M_PER_PX) -> CmpSample:
+def resample(sample: CmpSample, m_per_px: float) -> CmpSample:
     """The sample resampled to ``m_per_px`` (area for the image, nearest for labels)."""
-    import cv2
-
     f = sample.m_per_px / m_per_px
     h, w = sample.classes.shape
     nh, nw = max(8, int(round(h * f))), max(8, int(round(w * f)))

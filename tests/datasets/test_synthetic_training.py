@@ -5,12 +5,12 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from facadex.training.augment import IGNORE
+from facadex.datasets.labels import IGNORE
 
 
 @pytest.fixture(scope="module")
 def one_street(shared_data, tmp_path_factory):
-    from facadex.training.synthetic_data import load_or_build
+    from facadex.datasets.synthetic_training import load_or_build
 
     cache = tmp_path_factory.mktemp("syn") / "synthetic_train.npz"
     samples = load_or_build(cache, 1, shared_data, cameras_per_street=1)
@@ -34,8 +34,8 @@ def test_samples_are_training_tuples_with_truth_and_ignore(one_street):
 
 
 def test_photo_facades_come_from_the_training_split_only(shared_data):
-    from facadex.training.cmp import read_split
-    from facadex.training.synthetic_data import cmp_training_photos
+    from facadex.datasets.cmp import read_split
+    from facadex.datasets.synthetic_training import cmp_training_photos
 
     photos = cmp_training_photos(shared_data)
     assert len(photos) == len(read_split("train", shared_data)) > len(read_split("val", shared_data))
@@ -44,7 +44,7 @@ def test_photo_facades_come_from_the_training_split_only(shared_data):
 
 
 def test_cache_round_trip(one_street, shared_data):
-    from facadex.training.synthetic_data import load_or_build
+    from facadex.datasets.synthetic_training import load_or_build
 
     cache, samples = one_street
     again = load_or_build(cache, 1, shared_data, cameras_per_street=1)  # read back, nothing rendered
@@ -57,7 +57,7 @@ def test_cache_round_trip(one_street, shared_data):
 
 def test_zero_streets_is_refused(shared_data):
     from facadex.errors import InputError
-    from facadex.training.synthetic_data import build_synthetic_training_set
+    from facadex.datasets.synthetic_training import build_synthetic_training_set
 
     with pytest.raises(InputError, match="n_streets"):
         build_synthetic_training_set(0, shared_data)
@@ -66,7 +66,7 @@ def test_zero_streets_is_refused(shared_data):
 def test_cache_made_with_other_parameters_is_rendered_again(one_street, shared_data, tmp_path, monkeypatch):
     import shutil
 
-    import facadex.training.synthetic_data as sd
+    import facadex.datasets.synthetic_training as sd
 
     cache, samples = one_street
     copy = tmp_path / "copy.npz"

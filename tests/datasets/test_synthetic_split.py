@@ -32,8 +32,8 @@ def test_photo_split_needs_the_data_folder():
 
 
 def test_street_plan_gives_every_kind_every_width():
-    from facadex.detect.synthetic_split import street_plan
-    from facadex.training.synthetic_data import KINDS, WIDTHS
+    from facadex.datasets.synthetic_split import street_plan
+    from facadex.datasets.synthetic_training import KINDS, WIDTHS
 
     plan = street_plan(range(1000, 1009), KINDS, WIDTHS)
     assert [p[0] for p in plan] == list(range(1000, 1009))
