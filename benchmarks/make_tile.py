@@ -69,7 +69,7 @@ def _params(args) -> dict:
 
 def _street(i: int, params: dict, folder: Path) -> dict:
     """Render street ``i`` into ``folder`` unless it is there already; its record."""
-    from facadex.pipeline.demo import write_scene_inputs
+    from facadex.apps.demo import write_scene_inputs
     from facadex.synthetic.street import make_street
 
     seed = params["seed"] + i

@@ -18,7 +18,7 @@ import time
 
 import pytest
 
-from facadex.pipeline.demo import write_scene_inputs
+from facadex.apps.demo import write_scene_inputs
 from facadex.pipeline.job import ReconstructOptions
 from facadex.pipeline.run import reconstruct
 from facadex.synthetic.street import make_street

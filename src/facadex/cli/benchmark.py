@@ -2,9 +2,13 @@
 
 from __future__ import annotations
 
+from dataclasses import replace
 from pathlib import Path
 
 import click
+
+from facadex.apps.accuracy import FULL_SET, PHOTO_SET, QUICK_SET, run_accuracy_benchmark
+from facadex.datasets.cmp import resolve_data_root
 
 
 @click.group("benchmark")
@@ -30,10 +34,6 @@ def benchmark():
 def accuracy(quick, out_dir, width, must_hold_width, detectors, photos, data, workers):
     """Corner error, IoU, P/R/F1, WWR error, FRDS and time per building, by detector,
     camera model and pose noise; prints the markdown table (also in OUT/accuracy.md)."""
-    from dataclasses import replace
-
-    from facadex.evaluate.benchmark import FULL_SET, PHOTO_SET, QUICK_SET, run_accuracy_benchmark
-
     if quick and photos:
         raise click.UsageError("--quick and --photos are different sets: choose one")
     if data and not photos:
@@ -43,8 +43,6 @@ def accuracy(quick, out_dir, width, must_hold_width, detectors, photos, data, wo
     bench = QUICK_SET if quick else (PHOTO_SET if photos else FULL_SET)
     changes = {}
     if photos:
-        from facadex.datasets.cmp import resolve_data_root
-
         changes["photo_root"] = resolve_data_root(data)
     if width is not None:
         changes["width"] = width

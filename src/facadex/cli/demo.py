@@ -6,6 +6,9 @@ from pathlib import Path
 
 import click
 
+from facadex.apps.demo import run_demo
+from facadex.pipeline.progress import make_progress
+
 
 @click.command()
 @click.option("--out", "out_dir", type=click.Path(file_okay=False), default="facadex-demo", show_default=True,
@@ -17,9 +20,6 @@ import click
 @click.option("--workers", type=int, default=1, show_default=True)
 def demo(out_dir, seed, n_buildings, width, detector, workers):
     """Render a synthetic street, reconstruct its LOD3 model and print the accuracy."""
-    from facadex.pipeline.demo import run_demo
-    from facadex.pipeline.progress import make_progress
-
     res = run_demo(Path(out_dir), seed=seed, n_buildings=n_buildings, width=width, detector=detector,
                    workers=workers, progress=make_progress(0))
     s = res.scores

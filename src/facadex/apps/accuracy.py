@@ -38,14 +38,26 @@ from __future__ import annotations
 import json
 import math
 import time
+from collections.abc import Callable, Iterable, Mapping, Sequence
 from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
-from typing import Callable, Iterable, Mapping, Sequence
 
 import numpy as np
 
-from facadex.errors import DetectorError, InputError
+from facadex import __version__
+from facadex.apps.demo import SceneInputs, write_scene_inputs
 from facadex.citymodel.opening import Opening  # noqa: F401 - used by the doctests
+from facadex.datasets.cmp_photos import cmp_photos
+from facadex.detect import get_detector
+from facadex.errors import DetectorError, InputError
+from facadex.evaluate.metrics import detection_scores, evaluate_files, evaluate_openings, json_clean
+from facadex.fileio import atomic_write_text
+from facadex.pipeline.job import ReconstructOptions, opening_from_dict
+from facadex.pipeline.run import reconstruct
+from facadex.pipeline.store import ResultStore
+from facadex.reconstruct.regularise import regularise
+from facadex.synthetic.scene import texture_with_photos
+from facadex.synthetic.street import make_street
 
 __all__ = [
     "EXACT",
@@ -53,7 +65,6 @@ __all__ = [
     "QUICK_SET",
     "PHOTO_SET",
     "REALISTIC",
-    "BenchmarkInputs",
     "BenchmarkResult",
     "BenchmarkSet",
     "MustHoldPass",
@@ -102,13 +113,9 @@ class StreetSpec:
                 + ("" if self.photo_fraction == 0 else f"_photo{self.photo_fraction:g}"))
 
     def make_scene(self, photos=None):
-        from facadex.synthetic.street import make_street
-
         kw = {} if self.attachments else {"attachments": False}
         scene = make_street(self.seed, self.n_buildings, kind=self.kind, occluder_density=self.occluder_density, **kw)
         if self.photo_fraction > 0:
-            from facadex.synthetic.scene import texture_with_photos
-
             if not photos:
                 raise InputError(f"street {self.label} is dressed in façade photos: give the photos "
                                  "(facadex benchmark accuracy --photos --data DATA)")
@@ -243,57 +250,22 @@ PHOTO_SET = BenchmarkSet(
 # ---------------------------------------------------------------------------------------
 # inputs
 # ---------------------------------------------------------------------------------------
-@dataclass(frozen=True)
-class BenchmarkInputs:
-    """Files of one rendered street: model, truth and one panorama table per noise level."""
-
-    city_model: Path
-    truth: Path
-    tables: Mapping[str, Path]
-    n_panoramas: int
-    render_seconds: float
-
-
 def write_benchmark_inputs(scene, folder, *, width: int, noise: Sequence[PoseNoise] = (EXACT,), seed: int = 0,
                            render_kwargs: Mapping | None = None, progress: Callable[[str], None] | None = None
-                           ) -> BenchmarkInputs:
+                           ) -> SceneInputs:
     """Render every camera of ``scene`` once and write the inputs of all noise levels.
 
-    Like :func:`facadex.pipeline.demo.write_scene_inputs`, but one rendering serves every
-    noise level: the images and labels are shared, each level gets its own table
-    (``panoramas_<k>.csv``, errors drawn from ``default_rng(seed)``). Renders are written
-    and dropped one at a time, so memory stays at one panorama.
+    :func:`facadex.apps.demo.write_scene_inputs` with one table per noise level
+    (``panoramas_<k>.csv``, errors drawn from ``default_rng(seed)``) sharing the images and
+    labels; the returned ``tables`` are keyed by the level's name.
     """
-    from facadex.citymodel.lod3 import write_lod3
-    from facadex.pipeline.demo import save_labels
-    from facadex.synthetic.render import make_metadata_table, render_panorama, save_panorama
-    from facadex.synthetic.scene import write_truth
-
     if not noise:
         raise InputError("write_benchmark_inputs needs at least one noise level")
-    folder = Path(folder)
-    folder.mkdir(parents=True, exist_ok=True)
-    city = write_lod3(scene.model, [], [], folder / "street.city.json")
-    truth = write_truth(scene, folder / "truth.city.json")
-    poses = []
-    t0 = time.perf_counter()
-    for i, spot in enumerate(scene.cameras):
-        r = render_panorama(scene, spot.position, spot.heading_deg, 0.0, 0.0, width, seed=seed + i,
-                            image_id=f"{scene.kind}{scene.seed}_{spot.label or i}", **dict(render_kwargs or {}))
-        image = folder / f"{r.image_id}.jpg"
-        save_panorama(r, image)
-        save_labels(r, image)
-        tiny = np.zeros((1, 2), np.int32)
-        poses.append(replace(r, rgb=np.zeros((1, 2, 3), np.uint8), instance_ids=tiny, classes=tiny.astype(np.uint8),
-                             depth=tiny.astype(np.float32)))
-        if progress is not None:
-            progress(f"  rendered {i + 1}/{len(scene.cameras)} ({width} px)")
-    seconds = time.perf_counter() - t0
-    tables = {}
-    for k, level in enumerate(noise):
-        tables[level.name] = Path(make_metadata_table(scene, poses, folder / f"panoramas_{k}.csv", seed=seed,
-                                                      write_images=False, **level.table_kwargs()))
-    return BenchmarkInputs(Path(city), Path(truth), tables, len(poses), seconds)
+    stems = [f"panoramas_{k}" for k in range(len(noise))]
+    inputs = write_scene_inputs(scene, folder, width=width, seed=seed, render_kwargs=render_kwargs,
+                                tables={stem: level.table_kwargs() for stem, level in zip(stems, noise)},
+                                progress=None if progress is None else (lambda msg: progress("  " + msg)))
+    return replace(inputs, tables={level.name: inputs.tables[stem] for stem, level in zip(stems, noise)})
 
 
 # ---------------------------------------------------------------------------------------
@@ -317,9 +289,6 @@ def read_run_results(work_dir) -> tuple[list, dict[str, list[dict]], int]:
     n_view_errors : int
         Views that raised (recorded with an ``error`` instead of the view's figures).
     """
-    from facadex.pipeline.job import opening_from_dict
-    from facadex.pipeline.store import ResultStore
-
     store = ResultStore(Path(work_dir) / "results")
     openings, views, n_errors = [], {}, 0
     for oc in store.iter_outcomes():
@@ -368,8 +337,6 @@ def pool_scores(results: Iterable) -> PooledScores:
     the median of all corners, not a median of medians); the WWR error is the mean over
     all façades of all results.
     """
-    from facadex.evaluate.metrics import detection_scores
-
     results = list(results)
     n_truth = sum(r.overall.n_truth for r in results)
     n_pred = sum(r.overall.n_pred for r in results)
@@ -409,8 +376,6 @@ def subset_scores(scene, openings, views, max_distance_m: float, max_angle_deg: 
     the run is unknown to the scene (the two façade extractions disagree: the subset would
     be meaningless).
     """
-    from facadex.evaluate.metrics import evaluate_openings
-
     known = {f.facade_id for f in scene.facades}
     unknown = sorted(set(views) - known)
     if unknown:
@@ -462,8 +427,6 @@ def truth_regularised(scene, facade_ids) -> tuple[list, list]:
     façade: what the regularisation alone (clip, plausible sizes, row/column snapping,
     overlaps) does to perfect input.
     """
-    from facadex.reconstruct.regularise import regularise
-
     fac = {f.facade_id: f for f in scene.facades}
     truth, out = [], []
     for fid in sorted(facade_ids):
@@ -509,8 +472,6 @@ class BenchmarkResult:
     seconds: float
 
     def as_dict(self) -> dict:
-        from facadex.evaluate.metrics import json_clean
-
         return json_clean({
             "config": self.config,
             "rows": [asdict(r) for r in self.rows],
@@ -595,7 +556,6 @@ def _detector_available(spec: str) -> str | None:
     """None when the detector loads, else the reason."""
     if spec == "oracle":
         return None
-    from facadex.detect import get_detector
 
     try:
         get_detector(spec)
@@ -626,11 +586,6 @@ def run_accuracy_benchmark(out_dir, bench: BenchmarkSet = FULL_SET, *, workers: 
     -------
     BenchmarkResult
     """
-    from facadex.evaluate.metrics import evaluate_files, evaluate_openings
-    from facadex.fileio import atomic_write_text
-    from facadex.pipeline.job import ReconstructOptions
-    from facadex.pipeline.run import reconstruct
-
     say = progress or (lambda _msg: None)
     t_start = time.perf_counter()
     out_dir = Path(out_dir)
@@ -647,7 +602,6 @@ def run_accuracy_benchmark(out_dir, bench: BenchmarkSet = FULL_SET, *, workers: 
         if not bench.photo_root:
             raise InputError("this benchmark set dresses façades in CMP photos: set its photo_root "
                              "(facadex benchmark accuracy --photos --data DATA)")
-        from facadex.datasets.cmp_photos import cmp_photos
 
         photos = cmp_photos(bench.photo_root, "val")
     scenes = [(s, s.make_scene(photos)) for s in bench.streets]
@@ -749,7 +703,6 @@ def run_accuracy_benchmark(out_dir, bench: BenchmarkSet = FULL_SET, *, workers: 
             notes.append(f"{r.detector}/{r.camera_model}/{r.noise}: {r.n_lost_in_writer} opening(s) the pipeline "
                          "found are missing from the LOD3 file as read back (dropped by the writer, or merged "
                          "with a touching neighbour by the reader; the table scores the file)")
-    from facadex import __version__
 
     config = {**bench.as_dict(), "detectors_run": detectors, "workers": workers, "facadex": __version__}
     result = BenchmarkResult(tuple(rows), tuple(must), config, stats, tuple(notes), time.perf_counter() - t_start)

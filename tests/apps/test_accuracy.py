@@ -15,7 +15,7 @@ import pytest
 from click.testing import CliRunner
 
 from facadex.errors import InputError
-from facadex.evaluate.benchmark import (
+from facadex.apps.accuracy import (
     EXACT,
     REALISTIC,
     BenchmarkSet,
@@ -104,7 +104,7 @@ def test_subset_scores_keeps_only_facades_within_the_limits():
 
 def test_markdown_prints_missing_values_as_dashes():
     r = evaluate_openings([_op("A", 0, 0, 1, 1)], [], {"A": 5.0})
-    from facadex.evaluate.benchmark import RunScores, SubsetScores
+    from facadex.apps.accuracy import RunScores, SubsetScores
 
     row = RunScores("oracle", "paper", "exact", 2048, 1, 0, 1, pool_scores([r]), float("nan"), 0, 1.5, 0.5)
     line = markdown_table([row]).splitlines()[2]
@@ -163,7 +163,7 @@ def test_cli_accuracy_help_names_its_options():
 
 
 def test_photo_streets_wear_validation_photos_whose_boxes_are_the_truth(shared_data):
-    from facadex.evaluate.benchmark import FULL_SET, PHOTO_SET
+    from facadex.apps.accuracy import FULL_SET, PHOTO_SET
     from facadex.datasets.cmp_photos import cmp_photos
 
     street = StreetSpec("mixed", 3, 3, photo_fraction=1.0)
