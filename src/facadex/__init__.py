@@ -5,7 +5,8 @@ The package is laid out by stage of the data flow (see docs/conventions.md):
 openings) → ``detect`` → ``evaluate`` → ``pipeline`` → ``cli``.
 """
 
-from importlib.metadata import PackageNotFoundError, version as _version
+from importlib.metadata import PackageNotFoundError
+from importlib.metadata import version as _version
 
 try:
     __version__ = _version("facadex")

@@ -2,7 +2,8 @@ import numpy as np
 import pytest
 
 from facadex.citymodel.lod import building_ids
-from facadex.citymodel.mesh import BuildingMesh, _shapely_triangles, building_triangles, triangulate_polygon
+from facadex.citymodel.mesh import BuildingMesh, building_triangles
+from facadex.citymodel.triangulate import _shapely_triangles, triangulate_polygon
 from facadex.citymodel.reader import load_city_model, load_city_model_from_dict
 from facadex.errors import CityModelError
 from tests.citymodel.test_facades import SEM, X0, Y0, box_model, box_parts, make_doc, tower_model

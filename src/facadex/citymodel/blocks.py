@@ -37,6 +37,9 @@ from __future__ import annotations
 from collections.abc import Iterable, Mapping, Sequence
 
 import numpy as np
+from shapely.geometry import MultiPolygon, Polygon
+from shapely.geometry.polygon import orient
+from shapely.ops import unary_union
 
 from facadex.errors import GeometryError, InputError
 
@@ -97,8 +100,6 @@ def solid_from_footprint(footprint, base_z: float, top_z: float) -> tuple[np.nda
     >>> shell[0][2]          # the wall on the edge (0, 0) → (4, 0): its normal is −y, outward
     [[0, 1, 5, 4]]
     """
-    from shapely.geometry import Polygon
-
     poly = footprint if hasattr(footprint, "exterior") else Polygon(np.asarray(footprint, dtype=np.float64))
     if poly.is_empty or not poly.is_valid or poly.area <= 1e-6:
         raise GeometryError(f"footprint must be a valid polygon with area; got {poly.wkt[:120]}")
@@ -191,8 +192,6 @@ def _single_segment_box(a, b, away_from: np.ndarray | None, depth_m: float) -> n
 
 def _footprint_pieces(quads, camera_xy, depth_m, tol_m) -> list[tuple[object, str]]:
     """One (polygon, how) per chain of quads (see the module docstring)."""
-    from shapely.geometry import Polygon
-
     if not depth_m > 0:
         raise InputError(f"depth_m must be positive; got {depth_m}")
     segs = [_bottom_segment(q)[:2] for q in quads]
@@ -262,10 +261,6 @@ def footprint_from_quads(quads: Sequence, *, camera_xy=None, depth_m: float = DE
 
 def _united(pieces):
     """The union of footprint pieces, every exterior counter-clockwise."""
-    from shapely.geometry import MultiPolygon
-    from shapely.geometry.polygon import orient
-    from shapely.ops import unary_union
-
     fp = unary_union(pieces) if len(pieces) > 1 else pieces[0]
     if fp.geom_type == "Polygon":
         return orient(fp, sign=1.0)

@@ -70,6 +70,7 @@ from facadex.citymodel.facade import Facade, FacadeSegment, SurfaceRef
 from facadex.citymodel.lod import building_geometries, normalise_lod
 from facadex.citymodel.lod import building_ids as _all_building_ids
 from facadex.citymodel.model import DEFAULT_LOD_PREFERENCE, CityModel
+from facadex.citymodel.triangulate import triangulate_surfaces
 from facadex.errors import CityModelError, GeometryError, InputError, UnsupportedGeometryError
 from facadex.geometry.plane import ring_area_vectors, wall_frame
 
@@ -363,8 +364,6 @@ def _parity_votes(surf, geo, todo, triangles) -> np.ndarray:
     side only says that side is inside. The vote is the sign of the sum over the rays.
     """
     if triangles is None:
-        from facadex.citymodel.mesh import triangulate_surfaces
-
         triangles = triangulate_surfaces(surf, geo)
     tri, tri_surface = triangles
     if len(tri) == 0:
@@ -405,7 +404,7 @@ def outward_signs(surf: BuildingSurfaces, geo: SurfaceGeometry, triangles=None, 
     ----------
     surf, geo : the building's surfaces and their geometry
     triangles : (tri, tri_surface), optional
-        :func:`~facadex.citymodel.mesh.triangulate_surfaces` of the same surfaces, when
+        :func:`~facadex.citymodel.triangulate.triangulate_surfaces` of the same surfaces, when
         already computed.
     only : (S,) bool, optional
         Surfaces whose sign is needed (the per-surface tests run on these only; the

@@ -49,6 +49,7 @@ from collections.abc import Sequence
 import numpy as np
 
 from facadex.citymodel.model import CityModel
+
 # the reader's own index shift and origin rule, so a merged model reads like a loaded one
 from facadex.citymodel.reader import _origin, _shift
 from facadex.errors import CityModelError, CRSError

@@ -4,12 +4,17 @@
 from __future__ import annotations
 
 import json
+import logging
 from pathlib import Path
 
 import click
 
-from facadex.errors import InputError
 from facadex.datasets.cmp import resolve_data_root
+from facadex.detect.evaluate import evaluate_many, format_table
+from facadex.detect.registry import get_detector
+from facadex.errors import InputError
+from facadex.fileio import atomic_write_text
+from facadex.training.train import run
 
 
 @click.command("evaluate-detector")
@@ -22,10 +27,6 @@ from facadex.datasets.cmp import resolve_data_root
 @click.option("--json", "json_out", type=click.Path(dir_okay=False), default=None, help="Write the rows as JSON.")
 def evaluate_detector(specs, split, data, limit, threads, json_out):
     """Score detector backends: pixel IoU, instance P/R/F1@0.5 and AP50 per class."""
-    from facadex.detect.evaluate import evaluate_many, format_table
-    from facadex.detect.registry import get_detector
-    from facadex.fileio import atomic_write_text
-
     root = None if split in ("toy", "synthetic") else resolve_data_root(data)
     rows = evaluate_many([get_detector(s, threads=threads) for s in specs], split, root, limit)
     click.echo(format_table(rows))
@@ -49,9 +50,6 @@ def train_detector(out, data, epochs, minutes, device, threads, synthetic):
         import torch  # noqa: F401
     except ImportError as exc:
         raise InputError("training needs torch: pip install 'facadex[train]' (torch==2.13.0)") from exc
-    import logging
-
-    from facadex.training.train import run
 
     logging.basicConfig(level=logging.INFO, format="%(asctime)s %(message)s")
     path = run(out, resolve_data_root(data), epochs, minutes, device, threads, synthetic=synthetic)

@@ -6,6 +6,11 @@ import json
 import math
 
 import click
+from rich.console import Console
+from rich.table import Table
+
+from facadex.evaluate.metrics import evaluate_files
+from facadex.fileio import atomic_write_text
 
 
 def _fmt(v, digits: int = 3) -> str:
@@ -32,12 +37,6 @@ def _fmt(v, digits: int = 3) -> str:
 @click.option("--per-facade", is_flag=True, help="Also print one row per façade.")
 def evaluate(truth_path, pred_path, json_out, iou_threshold, same_kind, include_doors, per_facade):
     """Opening IoU in the wall plane, precision/recall/F1, corner error (m) and WWR error."""
-    from rich.console import Console
-    from rich.table import Table
-
-    from facadex.evaluate.metrics import evaluate_files
-    from facadex.fileio import atomic_write_text
-
     res = evaluate_files(truth_path, pred_path, iou_threshold=iou_threshold, same_kind=same_kind,
                          include_doors_in_wwr=include_doors)
     table = Table(title=f"facadex evaluate (IoU ≥ {iou_threshold:g})")

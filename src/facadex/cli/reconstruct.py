@@ -7,6 +7,8 @@ import sys
 import click
 
 from facadex.cli.options import options_from, pipeline_options
+from facadex.pipeline.progress import make_progress
+from facadex.pipeline.run import reconstruct as run
 
 
 @click.command()
@@ -28,9 +30,6 @@ from facadex.cli.options import options_from, pipeline_options
               help="Skip buildings a previous run of the same options finished.")
 def reconstruct(city_model, panoramas, images_dir, out_path, report_dir, workers, scheduler, buildings, resume, **kw):
     """Find the windows and doors of every façade and write an LOD3 model."""
-    from facadex.pipeline.progress import make_progress
-    from facadex.pipeline.run import reconstruct as run
-
     progress = make_progress(0)
     ids = [b.strip() for b in buildings.split(",") if b.strip()] if buildings else None
     out = run(city_model, panoramas, out_path, images_dir=images_dir, options=options_from(kw), building_ids=ids,

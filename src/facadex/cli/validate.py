@@ -8,6 +8,11 @@ from pathlib import Path
 
 import click
 
+from facadex.citymodel.validate import summarize
+from facadex.citymodel.validate import validate as run_validate
+from facadex.errors import FacadexError
+from facadex.fileio import atomic_write_text
+
 
 @click.command("validate")
 @click.argument("file", type=click.Path(dir_okay=False, path_type=Path))
@@ -23,11 +28,6 @@ def validate(file: Path, json_out: Path | None, no_schema: bool, no_geometry: bo
     Prints one line per error (object, surface, rule, message). Exit status: 0 valid,
     1 invalid, 2 when FILE cannot be read as CityJSON.
     """
-    from facadex.citymodel.validate import summarize
-    from facadex.citymodel.validate import validate as run_validate
-    from facadex.errors import FacadexError
-    from facadex.fileio import atomic_write_text
-
     try:
         errors = run_validate(file, schema=not no_schema, geometry=not no_geometry, tol_m=tol_m)
     except FacadexError as exc:

@@ -23,7 +23,9 @@ The probability map goes through the same post-processing as the learned models
 
 from __future__ import annotations
 
+import cv2
 import numpy as np
+from scipy import ndimage
 
 from facadex.detect.base import Detection
 from facadex.detect.postprocess import (
@@ -63,8 +65,6 @@ class ClassicalDetector:
 
     def opening_evidence(self, image: np.ndarray, valid: np.ndarray, m_per_px: float) -> np.ndarray:
         """Binary opening map ``(H, W)`` bool from colour and darkness (steps 1–2)."""
-        import cv2
-
         lab = cv2.cvtColor(np.ascontiguousarray(image), cv2.COLOR_RGB2LAB).astype(np.float32)
         v = np.asarray(valid, bool)
         if v.sum() < 16:
@@ -99,8 +99,6 @@ class ClassicalDetector:
 
     def predict_probabilities(self, image: np.ndarray, valid: np.ndarray, m_per_px: float) -> np.ndarray:
         """Class probabilities ``(3, H, W)`` from the evidence and the grid prior (steps 3–4)."""
-        from scipy import ndimage
-
         check_inputs(image, valid, m_per_px)
         v = np.asarray(valid, bool)
         b = self.opening_evidence(image, v, m_per_px)

@@ -25,10 +25,14 @@ from pathlib import Path
 
 import numpy as np
 
+from facadex.datasets.cmp import load_sample, read_split
+from facadex.datasets.cmp_photos import cmp_photos
+from facadex.datasets.synthetic_split import synthetic_facades
 from facadex.detect.base import Detector
 from facadex.detect.metrics import ScoreAccumulator
 from facadex.detect.oracle import OracleDetector
 from facadex.detect.postprocess import probabilities_to_detections
+from facadex.detect.toy import grid_facade
 from facadex.errors import InputError
 
 SPLITS = ("val", "train", "toy", "synthetic", "photo")
@@ -37,8 +41,6 @@ SPLITS = ("val", "train", "toy", "synthetic", "photo")
 def iter_split(split: str, data_root: str | Path | None = None, limit: int | None = None) -> Iterator:
     """Samples with ``image, valid, m_per_px, classes, instances, instance_kinds``."""
     if split == "toy":
-        from facadex.detect.toy import grid_facade
-
         params = [dict(rows=3, cols=4, seed=0), dict(rows=4, cols=6, seed=1, m_per_px=0.04),
                   dict(rows=2, cols=3, seed=2, door=False, window_w_m=0.9),
                   dict(rows=5, cols=5, seed=3, m_per_px=0.06, glass_rgb=(90, 110, 120))]
@@ -46,13 +48,10 @@ def iter_split(split: str, data_root: str | Path | None = None, limit: int | Non
             yield "toy", grid_facade(**p)
         return
     if split in ("synthetic", "photo"):
-        from facadex.datasets.synthetic_split import synthetic_facades
-
         photos = None
         if split == "photo":
             if data_root is None:
                 raise InputError("the photo split needs the data folder (--data or $FACADEX_DATA)")
-            from facadex.datasets.cmp_photos import cmp_photos
 
             photos = cmp_photos(data_root, "val")
         for i, item in enumerate(synthetic_facades(seeds=(1, 2, 3), cameras_per_scene=2,
@@ -65,7 +64,6 @@ def iter_split(split: str, data_root: str | Path | None = None, limit: int | Non
         raise InputError(f"unknown split {split!r}; valid: {', '.join(SPLITS)}")
     if data_root is None:
         raise InputError("the CMP splits need the data folder (--data or $FACADEX_DATA)")
-    from facadex.datasets.cmp import load_sample, read_split
 
     names = read_split(split, data_root)[:limit]
     for n in names:

@@ -21,6 +21,7 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 
 import numpy as np
+from scipy import ndimage
 
 from facadex.detect.base import Detection
 
@@ -80,8 +81,6 @@ class _Masks:
 
 
 def _true_instances(instances, kinds, valid, max_invalid=0.5) -> _Masks:
-    from scipy import ndimage
-
     out = _Masks([], [], [])
     for k, sl in enumerate(ndimage.find_objects(np.asarray(instances)), start=1):
         if sl is None or k > len(kinds):

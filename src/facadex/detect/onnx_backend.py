@@ -20,6 +20,7 @@ from __future__ import annotations
 from functools import lru_cache
 from pathlib import Path
 
+import cv2
 import numpy as np
 
 from facadex.detect.base import Detection
@@ -153,8 +154,6 @@ class OnnxDetector:
 
     def predict_probabilities(self, image: np.ndarray, valid: np.ndarray, m_per_px: float) -> np.ndarray:
         """Class probabilities ``(3, H, W)`` float32 at the input image's resolution."""
-        import cv2
-
         check_inputs(image, valid, m_per_px)
         h, w = valid.shape
         img = np.where(np.asarray(valid, bool)[..., None], image, 0).astype(np.uint8)

@@ -14,6 +14,7 @@ pixels. No size plausibility is applied (that is the detector's guess, not truth
 from __future__ import annotations
 
 import numpy as np
+from scipy import ndimage
 
 from facadex.detect.base import Detection
 from facadex.detect.postprocess import check_inputs, contour_polygon, is_rectangular, rectangle_px
@@ -70,8 +71,6 @@ class OracleDetector:
         -------
         list of Detection, ordered by instance id, score 1.
         """
-        from scipy import ndimage
-
         instance_ids = np.asarray(instance_ids)
         classes = np.asarray(classes)
         if instance_ids.ndim != 2 or not np.issubdtype(instance_ids.dtype, np.integer):

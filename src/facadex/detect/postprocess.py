@@ -43,7 +43,9 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+import cv2
 import numpy as np
+from scipy import ndimage
 
 from facadex.detect.base import Detection
 from facadex.errors import InputError
@@ -270,8 +272,6 @@ def is_rectangular(inside: np.ndarray, fill_min: float = 0.8, corner_max: float 
 
 def contour_polygon(mask: np.ndarray, tol_px: float, offset=(0, 0)) -> np.ndarray | None:
     """Simplified outer contour of a binary mask as a polygon, area-matched to the pixels."""
-    import cv2
-
     m = np.ascontiguousarray(mask.astype(np.uint8))
     contours, _ = cv2.findContours(m, cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_NONE)
     if not contours:
@@ -327,9 +327,6 @@ def probabilities_to_detections(probs: np.ndarray, valid: np.ndarray, m_per_px: 
     See the module text for the steps. ``image`` (RGB uint8) is used only to refine
     rectangle edges on its gradients; without it the edges stay where the mask puts them.
     """
-    import cv2
-    from scipy import ndimage
-
     probs = np.asarray(probs, dtype=np.float32)
     if probs.ndim != 3 or probs.shape[0] != 3:
         raise InputError(f"probs must be (3, H, W); got {probs.shape}")

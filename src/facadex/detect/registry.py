@@ -3,6 +3,9 @@
 from __future__ import annotations
 
 from facadex.detect.base import Detector
+from facadex.detect.classical import ClassicalDetector
+from facadex.detect.onnx_backend import DEFAULT_MODEL, OnnxDetector
+from facadex.detect.oracle import OracleDetector
 from facadex.errors import DetectorError
 
 VALID_SPECS = ("default", "onnx:PATH", "classical", "oracle")
@@ -33,24 +36,16 @@ def get_detector(spec: str = "default", threads: int = 2) -> Detector:
         raise DetectorError(f"detector spec must be a string; got {spec!r}")
     s = spec.strip()
     if s == "default":
-        from facadex.detect.onnx_backend import DEFAULT_MODEL, OnnxDetector
-
         if not DEFAULT_MODEL.is_file():
             raise DetectorError(f"the shipped model is missing from the package: {DEFAULT_MODEL}")
         return OnnxDetector(DEFAULT_MODEL, threads=threads, name="default")
     if s.startswith("onnx:"):
-        from facadex.detect.onnx_backend import OnnxDetector
-
         path = s[len("onnx:"):]
         if not path:
             raise DetectorError("detector spec 'onnx:' needs a path, e.g. onnx:my_model.onnx")
         return OnnxDetector(path, threads=threads)
     if s == "classical":
-        from facadex.detect.classical import ClassicalDetector
-
         return ClassicalDetector()
     if s == "oracle":
-        from facadex.detect.oracle import OracleDetector
-
         return OracleDetector()
     raise DetectorError(f"unknown detector {spec!r}; valid: {', '.join(VALID_SPECS)}")

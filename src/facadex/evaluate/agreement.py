@@ -21,10 +21,10 @@ from typing import Sequence
 
 import numpy as np
 
+from facadex.citymodel.opening import Opening
 from facadex.errors import InputError
 from facadex.evaluate.metrics import DEFAULT_IOU, detection_scores, json_clean, match_openings
 from facadex.geometry.polygon import points_in_polygon
-from facadex.citymodel.opening import Opening
 
 
 @dataclass(frozen=True)

@@ -30,11 +30,11 @@ from typing import Sequence
 import numpy as np
 
 from facadex.citymodel.facade import Facade
+from facadex.citymodel.opening import Opening
 from facadex.errors import GeometryError, InputError
+from facadex.geometry.polygon import fill_polygons
 from facadex.geometry.spherical import SphericalCamera
 from facadex.panorama.rectified import RectifiedFacade
-from facadex.citymodel.opening import Opening
-from facadex.geometry.polygon import fill_polygons
 from facadex.reconstruct.paper_camera import as_pinhole, densify_uv
 
 

@@ -32,9 +32,17 @@ from pathlib import Path
 from typing import Mapping, Sequence
 
 import numpy as np
+from scipy.optimize import linear_sum_assignment
+from shapely.affinity import affine_transform
+from shapely.geometry import Polygon
+from shapely.ops import unary_union
 
-from facadex.errors import CRSError, InputError
+from facadex.citymodel.model import CityModel
 from facadex.citymodel.opening import Opening
+from facadex.citymodel.reader import load_city_model
+from facadex.errors import CRSError, InputError
+from facadex.geometry.plane import newell_normal
+from facadex.synthetic.scene import load_openings
 
 DEFAULT_IOU = 0.5
 
@@ -154,8 +162,6 @@ class EvaluationResult:
 # geometry
 # ---------------------------------------------------------------------------------------
 def _shape(poly):
-    from shapely.geometry import Polygon
-
     p = Polygon(np.asarray(poly, dtype=np.float64))
     if not p.is_valid:
         p = p.buffer(0)
@@ -218,8 +224,6 @@ def corner_errors(truth_poly, pred_poly) -> tuple[float, float, float, float]:
 def match_openings(truth: Sequence[Opening], pred: Sequence[Opening], *, iou_threshold: float = DEFAULT_IOU,
                    same_kind: bool = False) -> list[MatchedPair]:
     """One-to-one matches per façade with IoU ≥ ``iou_threshold`` (Hungarian, max IoU)."""
-    from scipy.optimize import linear_sum_assignment
-
     if not 0.0 < iou_threshold <= 1.0:
         raise InputError(f"iou_threshold must be in (0, 1]; got {iou_threshold}")
     t_by: dict[str, list[int]] = {}
@@ -272,8 +276,6 @@ def detection_scores(n_truth: int, n_pred: int, matches: Sequence[MatchedPair]) 
 
 def opening_area_by_facade(openings: Sequence[Opening], include_doors: bool = False) -> dict[str, float]:
     """Area (m²) of the union of each façade's windows (and doors), overlaps counted once."""
-    from shapely.ops import unary_union
-
     groups: dict[str, list] = {}
     for o in openings:
         if o.kind == "window" or include_doors:
@@ -423,14 +425,6 @@ def read_lod3_openings(path, *, offset=None, lod_prefix: str = "3", plane_tol_m:
     openings : list of (group index, kind, (N, 3) ring)
     offset : (3,) the offset used
     """
-    from shapely.geometry import Polygon
-    from shapely.ops import unary_union
-
-    from facadex.citymodel.reader import load_city_model
-    from facadex.geometry.plane import newell_normal
-
-    from facadex.citymodel.model import CityModel
-
     model = path if isinstance(path, CityModel) else load_city_model(path)
     if crs is not None and model.crs is not None and model.crs != crs:
         raise CRSError(f"{path} is in {model.crs}, the truth in {crs}: compare models in one CRS")
@@ -579,19 +573,16 @@ def evaluate_files(truth_path, pred_path, *, iou_threshold: float = DEFAULT_IOU,
     if t_json or p_json:
         if not (t_json and p_json):
             raise InputError("compare an openings JSON file with another openings JSON file, or LOD3 with LOD3")
-        from facadex.synthetic.scene import load_openings
 
         return evaluate_openings(load_openings(truth_path), load_openings(pred_path), facade_areas,
                                  iou_threshold=iou_threshold, same_kind=same_kind,
                                  include_doors_in_wwr=include_doors_in_wwr)
-    from facadex.citymodel.reader import load_city_model
 
     truth_model = load_city_model(truth_path)
     tg, tops, off = read_lod3_openings(truth_model)
     pg, pops, _ = read_lod3_openings(pred_path, offset=off, crs=truth_model.crs)
     if not tg:
         raise InputError(f"{truth_path} has no LOD3 wall surfaces")
-    from shapely.affinity import affine_transform
 
     cos5 = math.cos(math.radians(5.0))
     pair: dict[int, int] = {}

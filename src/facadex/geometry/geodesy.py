@@ -24,6 +24,9 @@ from dataclasses import dataclass
 from functools import lru_cache
 
 import numpy as np
+import pyproj
+from pyproj import Transformer
+from pyproj.transformer import TransformerGroup
 
 from facadex.errors import CRSError
 
@@ -34,8 +37,6 @@ WGS84_3D = "EPSG:4979"
 
 def _crs_key(crs) -> str:
     """A hashable, canonical key for a CRS given as string, int or ``pyproj.CRS``."""
-    import pyproj
-
     if crs is None:
         raise CRSError("no CRS given: the city model has no metadata.referenceSystem; pass crs= explicitly")
     if isinstance(crs, pyproj.CRS):
@@ -47,8 +48,6 @@ def _crs_key(crs) -> str:
 
 @lru_cache(maxsize=64)
 def _parse_crs(key: str):
-    import pyproj
-
     try:
         return pyproj.CRS.from_user_input(key)
     except pyproj.exceptions.CRSError as exc:
@@ -79,8 +78,6 @@ def horizontal_crs(crs):
 
 @lru_cache(maxsize=128)
 def _transformer(src_key: str, dst_key: str):
-    from pyproj import Transformer
-
     return Transformer.from_crs(_parse_crs(src_key), _parse_crs(dst_key), always_xy=True)
 
 
@@ -170,9 +167,6 @@ class GeoidStatus:
 
 @lru_cache(maxsize=32)
 def _geoid(key: str):
-    import pyproj
-    from pyproj.transformer import TransformerGroup
-
     crs = _parse_crs(key)
     name = key if len(key) <= 40 else crs.name
     has_vertical = crs.is_compound and any(s.is_vertical for s in crs.sub_crs_list)

@@ -23,6 +23,8 @@ error.
 
 from __future__ import annotations
 
+from concurrent.futures import ThreadPoolExecutor
+
 import numpy as np
 
 from facadex.errors import GeometryError, InputError
@@ -296,8 +298,6 @@ class RayCaster:
 
         starts = range(0, n, self.chunk_rays)
         if self.threads > 1 and len(starts) > 1:
-            from concurrent.futures import ThreadPoolExecutor
-
             with ThreadPoolExecutor(self.threads) as pool:  # numpy releases the GIL in the array work
                 list(pool.map(run, starts))
         else:

@@ -24,6 +24,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
+from PIL import Image, UnidentifiedImageError
 
 from facadex.errors import ImageError
 
@@ -32,8 +33,6 @@ REDUCTIONS: tuple[int, ...] = (1, 2, 4, 8)
 
 
 def _open(path: Path):
-    from PIL import Image, UnidentifiedImageError
-
     try:
         return Image.open(path)
     except FileNotFoundError as exc:
@@ -138,8 +137,6 @@ def decode_panorama(path, *, min_width: int | None = None) -> np.ndarray:
         Missing, unreadable, truncated or corrupt files; images that are not 2:1 (the
         message names the file and its size).
     """
-    from PIL import Image
-
     path = Path(path)
     im = _open(path)
     try:

@@ -24,6 +24,7 @@ from __future__ import annotations
 from collections.abc import Mapping, Sequence
 
 import numpy as np
+from scipy.spatial import cKDTree
 
 from facadex.errors import CRSError, MetadataError
 from facadex.geometry.geodesy import (
@@ -114,8 +115,6 @@ def local_ground_z(points_xy, facades, *, radius_m: float = GROUND_RADIUS_M) -> 
     nearest_m : (N,) float64
         Horizontal distance to the nearest façade outline (inf without façades).
     """
-    from scipy.spatial import cKDTree
-
     q = np.asarray(points_xy, dtype=np.float64).reshape(-1, 2)
     out = np.full(len(q), np.nan)
     pts, owner, base_z = _facade_outlines(facades)

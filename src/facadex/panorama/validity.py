@@ -17,7 +17,9 @@ full resolution, so an 8000 × 4000 image costs tens of milliseconds.
 
 from __future__ import annotations
 
+import cv2
 import numpy as np
+from scipy.ndimage import binary_fill_holes
 
 from facadex.errors import ImageError
 
@@ -62,9 +64,6 @@ def nadir_invalid_mask(
     grow_px : int
         Full-resolution pixels added around the blob (JPEG ringing at its edge).
     """
-    import cv2
-    from scipy.ndimage import binary_fill_holes
-
     img = _check_image(image)
     H, W = img.shape[:2]
     out = np.zeros((H, W), dtype=bool)

@@ -44,8 +44,11 @@ import traceback
 import uuid
 from collections import deque
 from collections.abc import Callable, Iterable, Iterator, Mapping, Sequence
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
 from typing import TYPE_CHECKING, Any, Literal, NamedTuple, get_args
+
+import numpy as np
 
 from facadex.errors import InputError
 from facadex.pipeline.schedulers import (
@@ -82,8 +85,6 @@ _TRACEBACK_LINES = 30
 
 def _json_default(value: Any) -> Any:
     """Let numpy scalars and arrays into payloads (as plain numbers and lists)."""
-    import numpy as np
-
     if isinstance(value, np.generic):
         return value.item()
     if isinstance(value, np.ndarray):
@@ -376,8 +377,6 @@ class _StoreWriter:
     """
 
     def __init__(self, store: ResultStore, threads: int = 4, max_pending: int = 16) -> None:
-        from concurrent.futures import ThreadPoolExecutor
-
         self.store = store
         self.max_pending = max_pending
         self._pool = ThreadPoolExecutor(threads, thread_name_prefix="facadex-store")

@@ -6,9 +6,10 @@ import cv2
 import numpy as np
 
 from facadex.citymodel.facade import Facade
+from facadex.citymodel.opening import Opening
+from facadex.fileio import atomic_write_bytes
 from facadex.geometry.spherical import SphericalCamera
 from facadex.panorama.rectified import RectifiedFacade
-from facadex.citymodel.opening import Opening
 
 COLOURS = {"window": (0, 200, 255), "door": (255, 80, 0), "raw": (255, 255, 0)}
 
@@ -91,8 +92,6 @@ def draw_on_crop(crop, facade: Facade, openings: list[Opening], raw_px: list[np.
 
 def write_image(path, rgb: np.ndarray, quality: int = 85) -> None:
     """JPEG/PNG by extension, written atomically."""
-    from facadex.fileio import atomic_write_bytes
-
     ext = str(path).rsplit(".", 1)[-1].lower()
     params = [cv2.IMWRITE_JPEG_QUALITY, quality] if ext in ("jpg", "jpeg") else []
     ok, buf = cv2.imencode("." + ext, cv2.cvtColor(rgb, cv2.COLOR_RGB2BGR), params)

@@ -12,6 +12,7 @@ be rerun at will.
 
 from __future__ import annotations
 
+import os
 import pickle
 import re
 import time
@@ -23,13 +24,31 @@ from typing import Literal
 import numpy as np
 
 from facadex.citymodel.facade import Facade
-from facadex.errors import FacadexError, ImageError, InputError
-from facadex.pipeline.batch import TaskOutcome
-from facadex.pipeline.schedulers import worker_cache, worker_state
-from facadex.reconstruct.fusion import ViewOpenings, fuse_views
+from facadex.citymodel.facades import extract_facades
+from facadex.citymodel.lod import available_lods
+from facadex.citymodel.mesh import building_triangles
 from facadex.citymodel.opening import Opening
-from facadex.panorama.decode import decoded_width
+from facadex.citymodel.reader import building_ids as model_building_ids
+from facadex.detect import get_detector
+from facadex.detect.oracle import OracleDetector
+from facadex.errors import FacadexError, ImageError, InputError
+from facadex.evaluate.frds import frds, frds_for_facade, reproject_openings_to_rectified
+from facadex.fileio import atomic_write_bytes
+from facadex.geometry.polygon import fill_polygons
+from facadex.geometry.raycast import RayCaster
+from facadex.geometry.spherical import vector_to_pixel
+from facadex.panorama.decode import check_equirectangular_size, decode_panorama, decoded_width, read_panorama_size
+from facadex.panorama.placement import place_panoramas
+from facadex.panorama.rectify import rectify_facade, rectify_labels
+from facadex.panorama.validity import usable_mask
+from facadex.pipeline.batch import TaskOutcome
+from facadex.pipeline.drawing import draw_on_crop, draw_on_panorama, draw_on_rectified, write_image
+from facadex.pipeline.schedulers import ProcessPoolBackend, worker_cache, worker_state
+from facadex.reconstruct.fusion import ViewOpenings, fuse_views
+from facadex.reconstruct.paper_camera import as_pinhole, estimate_paper_camera, openings_from_crop, perspective_crop
+from facadex.reconstruct.pose import refine_pose
 from facadex.reconstruct.regularise import RegulariseOptions, regularise
+from facadex.reconstruct.views import select_views
 
 CameraModel = Literal["spherical", "paper"]
 LABELS_SUFFIX = ".labels.npz"
@@ -127,16 +146,6 @@ def spatial_order(facades: dict[str, Facade], by_building: dict[str, tuple[str, 
 def prepare_job(model, table, options: ReconstructOptions, *, building_ids=None, report_dir=None,
                 workers: int = 1) -> PreparedJob:
     """Façades, ray caster, placed panoramas and chosen views for a whole run."""
-    from facadex.citymodel.facades import extract_facades
-    from facadex.citymodel.mesh import building_triangles
-    from facadex.geometry.raycast import RayCaster
-    from facadex.panorama.decode import check_equirectangular_size, read_panorama_size
-    from facadex.panorama.placement import place_panoramas
-    from facadex.reconstruct.views import select_views
-
-    from facadex.citymodel.lod import available_lods
-    from facadex.citymodel.reader import building_ids as model_building_ids
-
     all_facades = extract_facades(model, lod=options.lod)
     if not all_facades:
         lods = sorted({str(lod) for b in model_building_ids(model) for lod in available_lods(model, b)})
@@ -227,8 +236,6 @@ def refine_poses(placed, selection, facades, caster, options, notes, *, workers:
     if workers > 1 and len(tasks) >= 4 * workers:
         # The same isolating pool as the batch: a panorama whose fit kills its worker
         # (out of memory, a native crash) keeps its published pose, the others go on.
-        from facadex.pipeline.schedulers import ProcessPoolBackend
-
         fit = _PoseFitter(caster.triangles, caster.ids)
         results = [None] * len(tasks)
         with ProcessPoolBackend(workers) as pool:
@@ -252,10 +259,6 @@ def refine_poses(placed, selection, facades, caster, options, notes, *, workers:
 
 def _refine_one(p, near, caster):
     """(corrected panorama or None, note or None) for one panorama."""
-    from facadex.panorama.decode import decode_panorama
-    from facadex.panorama.validity import usable_mask
-    from facadex.reconstruct.pose import refine_pose
-
     try:
         img = decode_panorama(p.record.image_path, min_width=2048)
         r = refine_pose(img, p, near, raycaster=caster, usable=usable_mask(img))
@@ -286,8 +289,6 @@ class _PoseFitter:
         return {"triangles": self.triangles, "ids": self.ids, "_caster": None}
 
     def __call__(self, task):
-        from facadex.geometry.raycast import RayCaster
-
         _, p, near = task
         if self._caster is None:
             self._caster = RayCaster(self.triangles, self.ids)
@@ -295,8 +296,6 @@ class _PoseFitter:
 
 
 def save_job(job: PreparedJob, path: Path) -> Path:
-    from facadex.fileio import atomic_write_bytes
-
     return atomic_write_bytes(path, pickle.dumps(job, protocol=pickle.HIGHEST_PROTOCOL))
 
 
@@ -309,8 +308,6 @@ def _worker_job(job_path: str) -> PreparedJob:
     The key holds the file's mtime and size: a later run that rewrites the job at the
     same path (other buildings or options) is never served the earlier one.
     """
-    import os
-
     st = os.stat(job_path)
     state = worker_state()
     key = ("facadex-job", job_path, st.st_mtime_ns, st.st_size)
@@ -323,8 +320,6 @@ def _worker_job(job_path: str) -> PreparedJob:
 
 
 def _raycaster(job: PreparedJob):
-    from facadex.geometry.raycast import RayCaster
-
     state = worker_state()
     held = state.get("facadex-raycaster")
     if held is None or held[0] is not job:  # one caster, for the job this worker runs now
@@ -338,21 +333,14 @@ def _detector(spec: str):
     key = ("facadex-detector", spec)
     if key not in state:
         if spec == "oracle":
-            from facadex.detect.oracle import OracleDetector
-
             state[key] = OracleDetector()
         else:
-            from facadex.detect import get_detector
-
             state[key] = get_detector(spec)
     return state[key]
 
 
 def _decoded(path: Path, min_width: int):
     """Decoded panorama + its usable mask, cached per worker (bounded by bytes)."""
-    from facadex.panorama.decode import decode_panorama
-    from facadex.panorama.validity import usable_mask
-
     # buildings run in spatial order, so a few recent panoramas serve almost every hit
     cache = worker_cache("facadex-panoramas", max_items=16, max_bytes=512 * 2**20,
                          sizeof=lambda v: v[0].nbytes + v[1].nbytes)
@@ -424,8 +412,6 @@ def _detections_to_openings(dets, rect, facade_id, pano_id, captured_at) -> list
 
 def _view_spherical(job, facade, cand, timer, t0, building_index):
     """Rectify, detect and convert one view with the exact camera."""
-    from facadex.panorama.rectify import rectify_facade, rectify_labels
-
     opts = job.options
     pano = job.panoramas[cand.image_id]
     # the width depends on this view alone (so a building's result never depends on which
@@ -453,8 +439,6 @@ def _view_spherical(job, facade, cand, timer, t0, building_index):
 
 def _view_paper(job, facade, cand, timer, t0):
     """The paper's baseline: perspective crop, estimated camera, back-projection."""
-    from facadex.reconstruct.paper_camera import estimate_paper_camera, openings_from_crop, perspective_crop
-
     opts = job.options
     pano = job.panoramas[cand.image_id]
     image, usable = _decoded(pano.record.image_path, job.native_widths[cand.image_id])
@@ -481,8 +465,6 @@ def _view_paper(job, facade, cand, timer, t0):
 
 def _crop_labels(labels, camera, crop) -> np.ndarray:
     """A label panorama seen through a crop's (true) perspective camera, nearest neighbour."""
-    from facadex.geometry.spherical import vector_to_pixel
-
     pin = crop.camera
     xs, ys = np.meshgrid(np.arange(pin.width, dtype=float), np.arange(pin.height, dtype=float))
     rays = pin.pixel_to_ray(np.stack([xs, ys], axis=-1))
@@ -494,10 +476,6 @@ def _crop_labels(labels, camera, crop) -> np.ndarray:
 
 def _process_view(job, facade, cand, timer, building_index, reg):
     """One (façade, panorama) pair: openings, scores and (optionally) report pictures."""
-    from facadex.evaluate.frds import frds, frds_for_facade, reproject_openings_to_rectified
-    from facadex.geometry.polygon import fill_polygons
-    from facadex.reconstruct.paper_camera import as_pinhole
-
     opts = job.options
     t0 = time.perf_counter()
     if opts.camera_model == "paper":
@@ -592,8 +570,6 @@ def process_building(building_id: str, job: PreparedJob) -> TaskOutcome:
 
 def _report_images(job, facade, rect, crop, image, cam, ops, dets, panorama_id) -> dict:
     """Pictures for the report: the view the detector saw, and the panorama around the façade."""
-    from facadex.pipeline.drawing import draw_on_crop, draw_on_panorama, draw_on_rectified, write_image
-
     root = Path(job.report_dir)
     stem = _safe(f"{facade.facade_id}__{panorama_id}")
     r_rel, p_rel = f"img/{stem}_rect.jpg", f"img/{stem}_pano.jpg"

@@ -20,6 +20,15 @@ import time
 from collections.abc import Callable
 from typing import IO, Protocol, runtime_checkable
 
+from rich.console import Console
+from rich.progress import (
+    BarColumn,
+    MofNCompleteColumn,
+    Progress,
+    TaskProgressColumn,
+    TextColumn,
+)
+
 from facadex.errors import InputError
 
 __all__ = ["PlainProgress", "ProgressReporter", "RichProgress", "format_duration", "make_progress"]
@@ -234,8 +243,6 @@ class RichProgress:
         clock: Callable[[], float] = time.monotonic,
         **console_kwargs,
     ) -> None:
-        from rich.console import Console
-
         self.stream = stream if stream is not None else sys.stderr
         self.console = Console(file=self.stream, **console_kwargs)
         self._c = _Counts(total, clock)
@@ -253,14 +260,6 @@ class RichProgress:
         }
 
     def start(self, total: int, completed: int = 0) -> None:
-        from rich.progress import (
-            BarColumn,
-            MofNCompleteColumn,
-            Progress,
-            TaskProgressColumn,
-            TextColumn,
-        )
-
         self._c.begin(total, completed)
         if self._progress is not None:
             self._progress.stop()

@@ -22,8 +22,14 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from facadex import __version__
+from facadex.citymodel.lod3 import write_lod3
+from facadex.citymodel.reader import load_city_model
+from facadex.detect import get_detector
+from facadex.detect.onnx_backend import DEFAULT_MODEL
 from facadex.errors import InputError, OutputError
 from facadex.fileio import atomic_write_text
+from facadex.panorama.metadata import read_panorama_table
+from facadex.pipeline.batch import run_batch
 from facadex.pipeline.job import (
     BuildingWorker,
     PreparedJob,
@@ -33,6 +39,9 @@ from facadex.pipeline.job import (
     save_job,
     spatial_order,
 )
+from facadex.pipeline.report import write_report
+from facadex.pipeline.store import ResultStore, input_fingerprint
+from facadex.pipeline.tables import opening_rows, write_openings_csv, write_openings_geojson
 
 CITYJSON_SUFFIXES = (".city.json", ".json")
 CITYJSONSEQ_SUFFIXES = (".city.jsonl", ".jsonl")
@@ -73,11 +82,6 @@ def reconstruct(city_model_path, panoramas_path, out_path, *, images_dir=None, o
                 building_ids=None, workers: int = 1, scheduler: str | None = None, resume: bool = True,
                 report_dir=None, progress=None) -> RunOutputs:
     """Run the whole pipeline (see the module docstring)."""
-    from facadex.citymodel.reader import load_city_model
-    from facadex.panorama.metadata import read_panorama_table
-    from facadex.pipeline.batch import run_batch
-    from facadex.pipeline.store import ResultStore, input_fingerprint
-
     t0 = time.perf_counter()
     out_path = Path(out_path)
     stem = output_stem(out_path)
@@ -120,18 +124,13 @@ def check_detector(spec: str) -> None:
     """Load the detector once here so that a bad spec or a missing model is one clear error."""
     if spec == "oracle":
         return
-    from facadex.detect import get_detector
 
     get_detector(spec)
 
 
 def detector_fingerprint(spec: str) -> dict | None:
     """The weights behind a detector spec (so that resuming never mixes two models)."""
-    from facadex.pipeline.store import input_fingerprint
-
     if spec == "default":
-        from facadex.detect.onnx_backend import DEFAULT_MODEL
-
         return input_fingerprint(DEFAULT_MODEL)
     if spec.startswith("onnx:"):
         return input_fingerprint(spec[len("onnx:"):])
@@ -154,10 +153,6 @@ def collect(job: PreparedJob, store, building_ids) -> tuple[list, list[dict]]:
 
 def write_outputs(model, job: PreparedJob, store, building_ids, out_path: Path, *, summary: dict, seconds: dict,
                   report_dir=None, work_dir=None, table_notes: str = "") -> RunOutputs:
-    from facadex.citymodel.lod3 import write_lod3
-    from facadex.pipeline.report import write_report
-    from facadex.pipeline.tables import opening_rows, write_openings_csv, write_openings_geojson
-
     stem = output_stem(out_path)
     openings, outcomes = collect(job, store, building_ids)
     panos = sorted({o.panorama_id for o in openings if o.panorama_id})

@@ -17,12 +17,14 @@ Dask is imported only inside :class:`DaskBackend`; without it the error names
 
 from __future__ import annotations
 
+import logging
 import multiprocessing
 import pickle
 import signal
 import sys
 import threading
 import uuid
+import warnings
 from abc import ABC, abstractmethod
 from collections import OrderedDict, deque
 from collections.abc import Callable, Hashable, Iterable, Iterator
@@ -576,9 +578,6 @@ class DaskBackend(Backend):
         distributed = _import_distributed()
         try:
             if self.address == LOCAL_DASK:
-                import logging
-                import warnings
-
                 import dask
 
                 # The Nanny sets MALLOC_TRIM_THRESHOLD_=65536 in its workers, which sends every

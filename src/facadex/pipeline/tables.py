@@ -11,8 +11,8 @@ from pathlib import Path
 import numpy as np
 
 from facadex.citymodel.facade import Facade
-from facadex.fileio import atomic_write_text
 from facadex.citymodel.opening import Opening
+from facadex.fileio import atomic_write_text
 
 COLUMNS = (
     "building_id", "facade_id", "type", "width_m", "height_m", "sill_height_m", "area_m2",

@@ -18,8 +18,8 @@ from dataclasses import dataclass, replace
 import numpy as np
 from scipy.optimize import linear_sum_assignment
 
-from facadex.panorama.rectified import RectifiedFacade
 from facadex.citymodel.opening import Opening, rectangle_uv
+from facadex.panorama.rectified import RectifiedFacade
 from facadex.reconstruct.regularise import is_axis_rectangle, valid_polygon
 
 

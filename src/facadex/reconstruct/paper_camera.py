@@ -34,9 +34,11 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import Literal, Sequence
 
+import cv2
 import numpy as np
 
 from facadex.citymodel.facade import Facade, FacadeSegment
+from facadex.citymodel.opening import Opening, rectangle_uv
 from facadex.detect.base import Detection
 from facadex.errors import GeometryError, ImageError, InputError
 from facadex.geometry.checks import as_points
@@ -44,7 +46,6 @@ from facadex.geometry.pinhole import PinholeCamera, intersect_rays_plane, intrin
 from facadex.geometry.polygon import fill_polygons
 from facadex.geometry.rotation import rot_x, rot_z
 from facadex.geometry.spherical import SphericalCamera, angles_to_pixel
-from facadex.citymodel.opening import Opening, rectangle_uv
 
 Rotation = Literal["normal", "view"]
 F_INIT_PAPER = 100.0  # "Initial values of f_x and f_y in intrinsic matrix K in Eq. (3) is 100"
@@ -279,8 +280,6 @@ def perspective_crop(
     -------
     PerspectiveCrop
     """
-    import cv2
-
     _check_panorama(panorama_image)
     Hp, Wp = panorama_image.shape[:2]
     cam = camera if camera.width == Wp else camera.with_width(Wp)

@@ -39,7 +39,9 @@ from __future__ import annotations
 from dataclasses import dataclass, replace
 from typing import Sequence
 
+import cv2
 import numpy as np
+from scipy.optimize import least_squares
 
 from facadex.errors import ImageError, InputError
 from facadex.geometry.polygon import points_in_polygon
@@ -176,8 +178,6 @@ def _occluded_by_facades(C: np.ndarray, X: np.ndarray, facades: Sequence, margin
 
 
 def _gradient_pyramid(image: np.ndarray, widths: Sequence[int]):
-    import cv2
-
     gray = cv2.cvtColor(image, cv2.COLOR_RGB2GRAY)
     levels = []
     for w in widths:
@@ -217,8 +217,6 @@ def _image_normals(E: _EdgePoints, C, R, width, col, row):
 
 def _search(level, col, row, nx, ny, radius: int, min_gradient: float):
     """Signed offset (px, along n) of the strongest ``|∇I·n|`` peak within ±radius, NaN if none."""
-    import cv2
-
     width, gx, gy = level
     off = np.arange(-radius, radius + 1, dtype=np.float32)
     mx = (col[:, None] + off[None, :] * nx[:, None]).astype(np.float32)
@@ -324,8 +322,6 @@ def refine_pose(
     InputError
         When ``usable`` is not 2D with twice as many columns as rows.
     """
-    from scipy.optimize import least_squares
-
     img = np.asarray(image)
     if img.ndim != 3 or img.shape[2] != 3 or img.dtype != np.uint8 or img.shape[1] != 2 * img.shape[0]:
         raise ImageError(f"panorama must be (H, 2H, 3) uint8 RGB; got {img.shape} {img.dtype}")

@@ -20,11 +20,11 @@ of at least ``MIN_GAP_M``), and doors touch the ground (``v_min == 0``).
 from __future__ import annotations
 
 import numpy as np
-from shapely.geometry import Polygon, box
+from shapely.geometry import LineString, Polygon, box
 from shapely.prepared import prep
 
-from facadex.errors import InputError
 from facadex.citymodel.opening import Opening, rectangle_uv
+from facadex.errors import InputError
 
 STYLES: tuple[str, ...] = ("canal", "modern", "shop")
 MARGIN_M = 0.25  # openings stay this far inside the façade outline
@@ -265,8 +265,6 @@ def layout_facade(
 
 def _span(allowed, umin, umax, v) -> float:
     """Length of the horizontal line at ``v`` inside ``allowed``."""
-    from shapely.geometry import LineString
-
     return allowed.intersection(LineString([(umin - 1, v), (umax + 1, v)])).length
 
 

@@ -25,12 +25,18 @@ layers are 0 (nothing is seen there); ``depth`` keeps the geometric range.
 from __future__ import annotations
 
 import csv
+import datetime
 import io
+import os
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Sequence
 
+import cv2
 import numpy as np
+from shapely.geometry import Polygon, box
+from shapely.ops import unary_union
 
 from facadex.errors import GeometryError, InputError
 from facadex.fileio import atomic_write_bytes, atomic_write_text
@@ -40,7 +46,16 @@ from facadex.geometry.polygon import points_in_polygon
 from facadex.geometry.rotation import R_local_from_cam
 from facadex.geometry.spherical import SphericalCamera
 from facadex.synthetic.scene import Scene
-from facadex.synthetic.textures import FacadeAppearance, _box_joint, cell_value, fbm, hash01, roof_rgb, value_noise, wall_rgb
+from facadex.synthetic.textures import (
+    FacadeAppearance,
+    _box_joint,
+    cell_value,
+    fbm,
+    hash01,
+    roof_rgb,
+    value_noise,
+    wall_rgb,
+)
 
 CLASS_NONE, CLASS_WINDOW, CLASS_DOOR = 0, 1, 2
 _TINTS = [np.array(t, np.float32) for t in ((0.55, 0.7, 0.85), (0.5, 0.75, 0.6), (0.75, 0.62, 0.45), (0.5, 0.52, 0.55))]
@@ -119,7 +134,6 @@ def _compile(scene: Scene) -> dict:
     cached = scene._cache.get("compiled")
     if cached is not None:
         return cached
-    from shapely.geometry import Polygon, box
 
     planes: list[_Plane] = []
     for fi, f in enumerate(scene.facades):
@@ -150,8 +164,6 @@ def _compile(scene: Scene) -> dict:
         planes.append(_Plane(ring[0], a, b, n, 0.0, poly, _as_rect(poly), "roof", ri))
 
     # opening lookup grids per façade
-    import cv2
-
     grids = {}
     by_facade: dict[str, list[int]] = {}
     for k, o in enumerate(scene.openings):
@@ -207,9 +219,6 @@ def _decorations(facade, openings, app: FacadeAppearance):
     They are distractors, not openings: each rectangle keeps clear of every opening and
     stays on the façade. Returns (rects, colours, styles) with style 1 = lettering.
     """
-    from shapely.geometry import Polygon, box
-    from shapely.ops import unary_union
-
     if app.material == "image" or not openings:
         return [], [], []
     rng = np.random.default_rng(app.seed + 77)
@@ -616,8 +625,6 @@ class _ShadowMap:
     """
 
     def __init__(self, scene: Scene, planes, sun: np.ndarray, cell_m: float = 0.05, max_px: int = 6000):
-        import cv2
-
         s = np.asarray(sun, dtype=np.float64)
         s = s / np.linalg.norm(s)
         e1 = np.cross([0.0, 0.0, 1.0], s)
@@ -757,8 +764,6 @@ def _sky_params(rng) -> dict:
 
 
 def _threads(threads) -> int:
-    import os
-
     if threads is None:
         return max(1, min(2, os.cpu_count() or 1))
     return max(1, int(threads))
@@ -1066,8 +1071,6 @@ def render_panorama(
     if len(bands) == 1:
         _render_rows(ctx, *bands[0])
     else:
-        from concurrent.futures import ThreadPoolExecutor
-
         with ThreadPoolExecutor(max_workers=len(bands)) as pool:
             for f in [pool.submit(_render_rows, ctx, lo, hi) for lo, hi in bands]:
                 f.result()
@@ -1075,8 +1078,6 @@ def render_panorama(
     # sky: smooth, so shaded at a quarter of the resolution and interpolated
     sky_mask = ids == _ID_SKY
     if sky_mask.any():
-        import cv2
-
         step = 4 if W >= 256 else 1
         rs = np.arange(0, H, step)
         cs = np.arange(0, W, step)
@@ -1107,8 +1108,6 @@ def render_panorama(
         inst[m] = 0
         classes[m] = 0
     if jpeg_quality is not None:
-        import cv2
-
         ok, buf = cv2.imencode(".jpg", out[:, :, ::-1], [cv2.IMWRITE_JPEG_QUALITY, int(jpeg_quality)])
         if not ok:  # pragma: no cover
             raise InputError("JPEG encoding failed")
@@ -1160,8 +1159,6 @@ METADATA_COLUMNS = ("image_id", "image_path", "lat", "lon", "heading_deg", "pitc
 
 def save_panorama(render: RenderedPanorama, path, quality: int = 95) -> Path:
     """Write the RGB image (JPEG for .jpg/.jpeg, else PNG), atomically."""
-    import cv2
-
     path = Path(path)
     ext = ".jpg" if path.suffix.lower() in (".jpg", ".jpeg") else ".png"
     params = [cv2.IMWRITE_JPEG_QUALITY, int(quality)] if ext == ".jpg" else []
@@ -1204,8 +1201,6 @@ def make_metadata_table(
     ``<image_id><image_suffix>`` and ``image_path`` is that file name (relative to the
     table's folder). ``captured_at`` counts seconds from ``start_time``.
     """
-    import datetime
-
     path = Path(path)
     crs = scene.crs or "EPSG:7415"
     horiz = horizontal_crs(crs)

@@ -19,17 +19,26 @@ from pathlib import Path
 from typing import Mapping, Sequence
 
 import numpy as np
+from shapely.geometry import Point, Polygon
+from shapely.ops import unary_union
 
 from facadex.citymodel.facade import Facade
 from facadex.citymodel.facades import collect_surfaces, extract_facades
 from facadex.citymodel.lod import building_geometries, building_ids, normalise_lod
 from facadex.citymodel.lod3 import write_lod3
 from facadex.citymodel.model import DEFAULT_LOD_PREFERENCE, CityModel
+from facadex.citymodel.opening import Opening
 from facadex.errors import CityModelError, GeometryError, InputError
 from facadex.fileio import atomic_write_text
 from facadex.geometry.plane import ring_area_vectors
-from facadex.citymodel.opening import Opening
-from facadex.synthetic.textures import FacadeAppearance, ImageTexture, random_appearance, with_image
+from facadex.synthetic.layout import layout_facade
+from facadex.synthetic.textures import (
+    FacadeAppearance,
+    ImageTexture,
+    facade_texture_from_image,
+    random_appearance,
+    with_image,
+)
 
 OCCLUDER_SHAPES: tuple[str, ...] = ("sphere", "cylinder", "box")
 
@@ -191,7 +200,6 @@ class Scene:
         """
         if facade_id not in self.facade_by_id:
             raise InputError(f"no façade {facade_id!r} in this scene")
-        from shapely.geometry import Polygon
 
         outline = Polygon(self.facade_by_id[facade_id].polygon_uv).buffer(1e-6)
         for o in openings:
@@ -263,10 +271,6 @@ def texture_with_photos(scene: Scene, photos: Sequence, seed: int, *, fraction: 
     truth and painted over by nothing: the photo still shows them (like a real photo of a
     wall whose model is coarser than the building).
     """
-    from shapely.geometry import Polygon
-
-    from facadex.synthetic.textures import facade_texture_from_image
-
     if not photos:
         raise InputError("no photos given")
     rng = np.random.default_rng(seed)
@@ -404,8 +408,6 @@ def transfer_openings(openings: Sequence[Opening], source: Mapping[str, Facade],
     ``tol_m``, normals within ~2.5°) and whose outline contains it. Raises
     :class:`GeometryError` for an opening no target holds.
     """
-    from shapely.geometry import Point, Polygon
-
     planar = [t for t in targets if t.is_planar]
     outlines = {t.facade_id: Polygon(t.polygon_uv).buffer(tol_m) for t in planar}
     out = []
@@ -464,11 +466,6 @@ def scene_from_city_model(
     occluders_per_camera : float
         Mean number of trees/poles/people placed near each camera.
     """
-    from shapely.geometry import Point, Polygon
-    from shapely.ops import unary_union
-
-    from facadex.synthetic.layout import layout_facade
-
     rng = np.random.default_rng(seed)
     facades = list(model_facades(model) if facades is None else facades)
     if not facades:

@@ -16,10 +16,10 @@ from typing import Sequence
 
 import numpy as np
 
+from facadex.citymodel.opening import Opening
 from facadex.citymodel.reader import load_city_model_from_dict
 from facadex.errors import InputError
 from facadex.geometry.plane import newell_normal
-from facadex.citymodel.opening import Opening
 from facadex.synthetic.layout import layout_facade
 from facadex.synthetic.scene import (
     CameraSpot,

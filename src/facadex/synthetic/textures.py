@@ -19,12 +19,12 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field, replace
 from functools import lru_cache
-from pathlib import Path
 
+import cv2
 import numpy as np
 
-from facadex.errors import ImageError, InputError
 from facadex.citymodel.opening import Opening, rectangle_uv
+from facadex.errors import ImageError, InputError
 
 MATERIALS: tuple[str, ...] = ("brick", "plaster", "stone", "panel", "cladding", "image")
 
@@ -72,8 +72,6 @@ def _noise_table(seed: int) -> tuple[np.ndarray, float, float]:
 
 def _lookup(table: np.ndarray, x, y, nearest: bool) -> np.ndarray:
     """Sample a periodic table at real coordinates with OpenCV (bilinear or nearest)."""
-    import cv2
-
     x = np.asarray(x, dtype=np.float32)
     y = np.asarray(y, dtype=np.float32)
     shape = np.broadcast(x, y).shape

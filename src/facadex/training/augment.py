@@ -20,6 +20,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+import cv2
 import numpy as np
 
 from facadex.datasets.labels import IGNORE
@@ -51,8 +52,6 @@ def _colour(img: np.ndarray, rng: np.random.Generator) -> np.ndarray:
 
 
 def _occluders(img, lab, rng):
-    import cv2
-
     h, w = lab.shape
     for _ in range(rng.integers(1, 4)):
         mask = np.zeros((h, w), np.uint8)
@@ -86,8 +85,6 @@ def random_crop(image: np.ndarray, classes: np.ndarray, m_per_px: float, target_
 
     ``labels`` holds 0/1/2 and :data:`IGNORE` under occluders.
     """
-    import cv2
-
     s = cfg.size
     scale = np.exp(rng.uniform(*np.log(cfg.scale_range)))
     f = m_per_px / (target_m_per_px * scale)  # source px → output px

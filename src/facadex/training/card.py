@@ -11,6 +11,11 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
+from facadex.datasets import synthetic_training as sd
+from facadex.detect.classical import ClassicalDetector
+from facadex.detect.evaluate import evaluate_many, format_table
+from facadex.detect.onnx_backend import OnnxDetector
+
 CITATION = (
     "R. Tyleček and R. Šára, \"Spatial Pattern Templates for Recognition of Objects with "
     "Regular Structure\", Proc. GCPR 2013, Saarbrücken, Germany."
@@ -52,10 +57,6 @@ def write_model_card(folder: Path, onnx_path: Path, data_root, command: str,
     reads it from a checkpoint); ``findings`` is a paragraph on what the scores show (what
     fails, what would fix it), printed under the verdict.
     """
-    from facadex.detect.classical import ClassicalDetector
-    from facadex.detect.evaluate import evaluate_many, format_table
-    from facadex.detect.onnx_backend import OnnxDetector
-
     folder = Path(folder)
     model = OnnxDetector(onnx_path, name="shipped model (onnx)")
     pair = [model, ClassicalDetector()]  # each split read or rendered once for both
@@ -64,8 +65,6 @@ def write_model_card(folder: Path, onnx_path: Path, data_root, command: str,
         rows += evaluate_many(pair, "synthetic") + evaluate_many(pair, "photo", data_root)
     n_streets = synthetic_streets
     if n_streets:
-        from facadex.datasets import synthetic_training as sd
-
         build = sd._BUILD_SIGNATURE.parameters
         widths = ", ".join(str(w) for w in sd.WIDTHS)
         synthetic_text = (

@@ -14,6 +14,7 @@ time_limit)``, so a wall-clock budget anneals the learning rate as well as endin
 
 from __future__ import annotations
 
+import argparse
 import json
 import logging
 import math
@@ -25,8 +26,10 @@ import numpy as np
 
 from facadex.datasets.cmp import load_sample, read_split, resample, resolve_data_root
 from facadex.datasets.labels import IGNORE
+from facadex.datasets.synthetic_training import load_or_build
 from facadex.errors import InputError
 from facadex.training.augment import AugmentConfig, random_crop
+from facadex.training.card import _trained_synthetic_streets, write_model_card
 
 log = logging.getLogger(__name__)
 
@@ -148,8 +151,6 @@ def train(cfg: TrainConfig) -> Path:
     val_set = _cache(val_names, cfg.data_root, TRAIN_M_PER_PX)
     log.info("cached %d train / %d val images in %.0f s", len(train_set), len(val_set), time.time() - t0)
     if cfg.synthetic_streets > 0:
-        from facadex.datasets.synthetic_training import load_or_build
-
         synthetic = load_or_build(out / "synthetic_train.npz", cfg.synthetic_streets, cfg.data_root)
         log.info("%d rectified synthetic façades from %d streets join the training set",
                  len(synthetic), cfg.synthetic_streets)
@@ -239,8 +240,6 @@ def export_onnx(checkpoint: str | Path, onnx_path: str | Path, opset: int = 17) 
 
 
 def main(argv=None) -> int:
-    import argparse
-
     p = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     p.add_argument("--out", required=True)
     p.add_argument("--data", default=None, help="CMP folder or data root (default: ../shared/data or $FACADEX_DATA)")
@@ -261,8 +260,6 @@ def main(argv=None) -> int:
     if a.export_only:
         onnx_path = export_onnx(a.export_only, Path(a.out) / "facade_openings.onnx")
         if not a.no_card:
-            from facadex.training.card import write_model_card
-
             write_model_card(Path(a.out), onnx_path, resolve_data_root(a.data),
                              command=f"python -m facadex.training.train --out {a.out} --export-only {a.export_only}",
                              synthetic_streets=checkpoint_synthetic_streets(a.export_only))
@@ -276,8 +273,6 @@ def checkpoint_synthetic_streets(checkpoint: str | Path) -> int | None:
     """The ``synthetic_streets`` a checkpoint was trained with: from its own ``config``, else
     from the ``config.json`` of its run folder; None when neither records it."""
     import torch
-
-    from facadex.training.card import _trained_synthetic_streets
 
     cfg = torch.load(checkpoint, map_location="cpu", weights_only=False).get("config")
     if cfg is None:  # an older checkpoint: its run folder may say
@@ -296,8 +291,6 @@ def run(out, data=None, epochs=TrainConfig.epochs, minutes=TrainConfig.time_limi
     best = train(cfg)
     onnx_path = export_onnx(best, Path(out) / "facade_openings.onnx")
     if card:
-        from facadex.training.card import write_model_card
-
         write_model_card(Path(out), onnx_path, data, command=_command(cfg),
                          synthetic_streets=cfg.synthetic_streets)
     return onnx_path
