@@ -14,8 +14,8 @@ from facadex.evaluate.metrics import (
     evaluate_files,
     evaluate_openings,
     match_openings,
-    polygon_iou,
 )
+from facadex.geometry.polygon import polygon_iou
 from facadex.citymodel.opening import Opening, rectangle_uv
 
 

@@ -2,7 +2,8 @@ import numpy as np
 import pytest
 
 from facadex.panorama.rectified import RectifiedFacade
-from facadex.reconstruct.fusion import ViewOpenings, fuse_views, iou_matrix, seen_fraction
+from facadex.geometry.polygon import iou_matrix
+from facadex.reconstruct.fusion import ViewOpenings, fuse_views, seen_fraction
 from facadex.citymodel.opening import Opening, rectangle_uv
 
 
@@ -16,7 +17,8 @@ def rect(valid):
 
 
 def test_iou_matrix_known():
-    m = iou_matrix([win(0, 0, 1, 1, "a")], [win(0.5, 0, 1.5, 1, "b"), win(5, 5, 6, 6, "b")])
+    m = iou_matrix([win(0, 0, 1, 1, "a").polygon_uv],
+                   [win(0.5, 0, 1.5, 1, "b").polygon_uv, win(5, 5, 6, 6, "b").polygon_uv])
     assert m[0, 0] == pytest.approx(1 / 3) and m[0, 1] == 0.0
 
 
@@ -48,7 +50,7 @@ def test_seen_fraction_bounds():
 
 def test_iou_matrix_survives_invalid_polygons():
     bow = Opening("b/0", "window", np.array([[0, 0], [1, 1], [1, 0], [0, 1]], float))  # self-crossing
-    m = iou_matrix([bow], [win(0, 0, 1, 1, "b")])
+    m = iou_matrix([bow.polygon_uv], [win(0, 0, 1, 1, "b").polygon_uv])
     assert 0.0 < m[0, 0] <= 0.5
 
 

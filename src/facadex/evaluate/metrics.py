@@ -27,9 +27,9 @@ Everything is measured in the wall plane, in metres, per façade:
 from __future__ import annotations
 
 import math
+from collections.abc import Mapping, Sequence
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
-from typing import Mapping, Sequence
 
 import numpy as np
 from scipy.optimize import linear_sum_assignment
@@ -42,6 +42,7 @@ from facadex.citymodel.opening import Opening
 from facadex.citymodel.reader import load_city_model
 from facadex.errors import CRSError, InputError
 from facadex.geometry.plane import newell_normal
+from facadex.geometry.polygon import iou_matrix, valid_polygon
 from facadex.synthetic.scene import load_openings
 
 DEFAULT_IOU = 0.5
@@ -161,45 +162,6 @@ class EvaluationResult:
 # ---------------------------------------------------------------------------------------
 # geometry
 # ---------------------------------------------------------------------------------------
-def _shape(poly):
-    p = Polygon(np.asarray(poly, dtype=np.float64))
-    if not p.is_valid:
-        p = p.buffer(0)
-    return p
-
-
-def polygon_iou(a, b) -> float:
-    """IoU of two polygons given as ``(N, 2)`` vertex arrays.
-
-    >>> from facadex.citymodel.opening import rectangle_uv
-    >>> round(polygon_iou(rectangle_uv(0, 0, 1, 1), rectangle_uv(0.5, 0, 1.5, 1)), 6)
-    0.333333
-    """
-    pa, pb = _shape(a), _shape(b)
-    inter = pa.intersection(pb).area
-    union = pa.area + pb.area - inter
-    return float(inter / union) if union > 0 else 0.0
-
-
-def iou_matrix(truth_polys: Sequence, pred_polys: Sequence) -> np.ndarray:
-    """Pairwise IoU, ``(len(truth), len(pred))``; bounding boxes prune disjoint pairs."""
-    T, P = len(truth_polys), len(pred_polys)
-    M = np.zeros((T, P))
-    if T == 0 or P == 0:
-        return M
-    tb = np.array([[*np.min(p, axis=0), *np.max(p, axis=0)] for p in truth_polys])
-    pb = np.array([[*np.min(p, axis=0), *np.max(p, axis=0)] for p in pred_polys])
-    overlap = ((tb[:, None, 0] < pb[None, :, 2]) & (pb[None, :, 0] < tb[:, None, 2])
-               & (tb[:, None, 1] < pb[None, :, 3]) & (pb[None, :, 1] < tb[:, None, 3]))
-    ts = [_shape(p) for p in truth_polys]
-    ps = [_shape(p) for p in pred_polys]
-    for i, j in zip(*np.nonzero(overlap)):
-        inter = ts[i].intersection(ps[j]).area
-        union = ts[i].area + ps[j].area - inter
-        M[i, j] = inter / union if union > 0 else 0.0
-    return M
-
-
 def corner_errors(truth_poly, pred_poly) -> tuple[float, float, float, float]:
     """Distances (m) between corresponding corners of the two bounding rectangles.
 
@@ -279,7 +241,7 @@ def opening_area_by_facade(openings: Sequence[Opening], include_doors: bool = Fa
     groups: dict[str, list] = {}
     for o in openings:
         if o.kind == "window" or include_doors:
-            groups.setdefault(o.facade_id, []).append(_shape(o.polygon_uv))
+            groups.setdefault(o.facade_id, []).append(valid_polygon(o.polygon_uv))
     return {fid: float(unary_union(ps).area) for fid, ps in groups.items()}
 
 

@@ -1,15 +1,18 @@
-"""Planar polygons on grids: the point-in-polygon test and an exact rasteriser.
+"""Planar polygons: the point-in-polygon test, an exact rasteriser, repair and IoU.
 
 One even–odd (crossing-number) rule for every stage that asks "is this point inside"
-(view-selection samples, renderer hits, agreement masks) and one rasteriser for masks in
-pixel coordinates (FRDS, the paper baseline, the pipeline's scores).
+(view-selection samples, renderer hits, agreement masks), one rasteriser for masks in
+pixel coordinates (FRDS, the paper baseline, the pipeline's scores), and one repair of
+self-touching outlines with the IoU built on it (fusion of views, the ground-truth metrics).
 """
 
 from __future__ import annotations
 
-from collections.abc import Iterable
+from collections.abc import Iterable, Sequence
 
 import numpy as np
+import shapely
+from shapely.geometry import Polygon
 
 from facadex.errors import GeometryError
 
@@ -75,3 +78,46 @@ def fill_polygons(polygons_xy: Iterable[np.ndarray], shape: tuple[int, int]) -> 
         np.add.at(diff, (ri, stop), -1)
         mask[r0 : r1 + 1] |= np.cumsum(diff[:, :W], axis=1) > 0
     return mask
+
+
+def valid_polygon(vertices) -> Polygon:
+    """A valid shapely polygon of ``(N, 2)`` vertices: a self-touching or self-crossing outline
+    (a detector's contour) is repaired with ``make_valid``, keeping every lobe, not dropped.
+
+    >>> round(valid_polygon(np.array([[0, 0], [1, 1], [1, 0], [0, 1.]])).area, 6)  # a bow tie
+    0.5
+    """
+    p = Polygon(np.asarray(vertices, dtype=np.float64))
+    return p if p.is_valid else shapely.make_valid(p).buffer(0)
+
+
+def polygon_iou(a, b) -> float:
+    """IoU of two polygons given as ``(N, 2)`` vertex arrays (repaired by :func:`valid_polygon`).
+
+    >>> round(polygon_iou(np.array([[0, 0], [1, 0], [1, 1], [0, 1.]]), np.array([[0.5, 0], [1.5, 0], [1.5, 1], [0.5, 1.]])), 6)
+    0.333333
+    """
+    return float(iou_matrix([a], [b])[0, 0])
+
+
+def iou_matrix(polys_a: Sequence, polys_b: Sequence) -> np.ndarray:
+    """Pairwise IoU of two lists of ``(N, 2)`` vertex arrays, ``(len(a), len(b))``.
+
+    Polygons are repaired by :func:`valid_polygon`; pairs whose bounding boxes do not
+    overlap are 0 without a polygon intersection.
+    """
+    A, B = len(polys_a), len(polys_b)
+    m = np.zeros((A, B))
+    if A == 0 or B == 0:
+        return m
+    ba = np.array([[*np.min(p, axis=0), *np.max(p, axis=0)] for p in polys_a])
+    bb = np.array([[*np.min(p, axis=0), *np.max(p, axis=0)] for p in polys_b])
+    overlap = ((ba[:, None, 0] < bb[None, :, 2]) & (bb[None, :, 0] < ba[:, None, 2])
+               & (ba[:, None, 1] < bb[None, :, 3]) & (bb[None, :, 1] < ba[:, None, 3]))
+    pa = [valid_polygon(p) for p in polys_a]
+    pb = [valid_polygon(p) for p in polys_b]
+    for i, j in zip(*np.nonzero(overlap)):
+        inter = pa[i].intersection(pb[j]).area
+        union = pa[i].area + pb[j].area - inter
+        m[i, j] = inter / union if union > 0 else 0.0
+    return m

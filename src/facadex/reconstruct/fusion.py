@@ -19,8 +19,9 @@ import numpy as np
 from scipy.optimize import linear_sum_assignment
 
 from facadex.citymodel.opening import Opening, rectangle_uv
+from facadex.geometry.polygon import iou_matrix, valid_polygon
 from facadex.panorama.rectified import RectifiedFacade
-from facadex.reconstruct.regularise import is_axis_rectangle, valid_polygon
+from facadex.reconstruct.regularise import is_axis_rectangle
 
 
 @dataclass(frozen=True)
@@ -31,20 +32,6 @@ class ViewOpenings:
     weight: float
     openings: tuple[Opening, ...]
     rectified: RectifiedFacade | None = None
-
-
-def iou_matrix(a: list[Opening], b: list[Opening]) -> np.ndarray:
-    """Wall-plane IoU of every pair, shape ``(len(a), len(b))``."""
-    pa = [valid_polygon(o.polygon_uv) for o in a]
-    pb = [valid_polygon(o.polygon_uv) for o in b]
-    m = np.zeros((len(pa), len(pb)))
-    for i, p in enumerate(pa):
-        for j, q in enumerate(pb):
-            if p.intersects(q):
-                inter = p.intersection(q).area
-                union = p.area + q.area - inter
-                m[i, j] = inter / union if union > 0 else 0.0
-    return m
 
 
 def seen_fraction(rectified: RectifiedFacade, polygon_uv: np.ndarray) -> float:
@@ -100,7 +87,7 @@ def fuse_views(views: list[ViewOpenings], *, match_iou: float = 0.3, seen_thresh
         new = list(view.openings)
         matched_new = set()
         if fused and new:
-            m = iou_matrix(fused, new)
+            m = iou_matrix([o.polygon_uv for o in fused], [o.polygon_uv for o in new])
             rows, cols = linear_sum_assignment(-m)
             for i, j in zip(rows, cols):
                 if m[i, j] >= match_iou:

@@ -31,6 +31,7 @@ from shapely.geometry import Polygon
 
 from facadex.citymodel.facade import Facade
 from facadex.citymodel.opening import Opening, rectangle_uv
+from facadex.geometry.polygon import valid_polygon
 
 
 @dataclass(frozen=True)
@@ -44,12 +45,6 @@ class RegulariseOptions:
     snap_tolerance_m: float = 0.15
     max_overlap_iou: float = 0.3
     min_area_m2: float = 0.09
-
-
-def valid_polygon(poly_uv: np.ndarray) -> Polygon:
-    """A valid shapely polygon (self-touching detector outlines are repaired, not fatal)."""
-    p = Polygon(poly_uv)
-    return p if p.is_valid else shapely.make_valid(p).buffer(0)
 
 
 def is_axis_rectangle(poly: np.ndarray, tol: float = 1e-6) -> bool:
