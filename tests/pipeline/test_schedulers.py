@@ -13,9 +13,9 @@ import pytest
 # a LocalCluster's HTTP server moves off a busy port 8787 with a warning: harmless here
 pytestmark = pytest.mark.filterwarnings("ignore:Port \\d+ is already in use:UserWarning")
 
+from facadex.cache import BoundedCache
 from facadex.errors import InputError
 from facadex.pipeline.schedulers import (
-    BoundedCache,
     DaskBackend,
     MissingDependencyError,
     ProcessPoolBackend,

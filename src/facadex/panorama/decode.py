@@ -19,13 +19,13 @@ from __future__ import annotations
 
 import math
 import threading
-from collections import OrderedDict
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 from PIL import Image, UnidentifiedImageError
 
+from facadex.cache import BoundedCache
 from facadex.errors import ImageError
 
 #: Reductions JPEG DCT scaling offers (libjpeg also has 3/8 etc.; PIL's draft uses these).
@@ -187,7 +187,8 @@ class PanoramaCache:
 
     Keyed by ``(resolved path, decoded width)``. :meth:`decode` returns a cached image or
     decodes it (once, even when several threads ask for the same key at the same time).
-    An image larger than ``max_bytes`` is returned but not kept.
+    An image larger than ``max_bytes`` is returned but not kept. The images live in a
+    :class:`facadex.cache.BoundedCache`.
 
     Examples
     --------
@@ -200,68 +201,47 @@ class PanoramaCache:
         if max_bytes < 0:
             raise ValueError(f"max_bytes must be >= 0, got {max_bytes}")
         self.max_bytes = int(max_bytes)
-        self._items: OrderedDict[tuple[str, int], np.ndarray] = OrderedDict()
+        self._images: BoundedCache[np.ndarray] = BoundedCache(None, max_bytes=self.max_bytes)
         self._sizes: dict[str, tuple[int, int]] = {}
-        self._inflight: dict[tuple[str, int], threading.Event] = {}
         self._lock = threading.Lock()
-        self._bytes = 0
-        self.hits = 0
-        self.misses = 0
-        self.evictions = 0
 
     @staticmethod
     def _key_path(path) -> str:
         return str(Path(path).resolve())
 
     def __len__(self) -> int:
-        with self._lock:
-            return len(self._items)
+        return len(self._images)
+
+    @property
+    def hits(self) -> int:
+        return self._images.hits
+
+    @property
+    def misses(self) -> int:
+        return self._images.misses
+
+    @property
+    def evictions(self) -> int:
+        return self._images.evictions
 
     @property
     def current_bytes(self) -> int:
-        with self._lock:
-            return self._bytes
+        return self._images.nbytes
 
     def stats(self) -> CacheStats:
-        with self._lock:
-            return CacheStats(self.hits, self.misses, len(self._items), self._bytes, self.max_bytes, self.evictions)
+        c = self._images
+        return CacheStats(c.hits, c.misses, len(c), c.nbytes, self.max_bytes, c.evictions)
 
     def clear(self) -> None:
-        with self._lock:
-            self._items.clear()
-            self._bytes = 0
+        self._images.clear()
 
     def get(self, path, width: int) -> np.ndarray | None:
         """The cached image of ``path`` decoded at ``width``, or None (counts a hit or miss)."""
-        key = (self._key_path(path), int(width))
-        with self._lock:
-            img = self._items.get(key)
-            if img is None:
-                self.misses += 1
-                return None
-            self._items.move_to_end(key)
-            self.hits += 1
-            return img
+        return self._images.get((self._key_path(path), int(width)))
 
     def put(self, path, image: np.ndarray) -> None:
         """Store ``image`` (decoded from ``path``) under its width; evict least recently used."""
-        key = (self._key_path(path), int(image.shape[1]))
-        with self._lock:
-            self._store(key, image)
-
-    def _store(self, key, image: np.ndarray) -> None:
-        nbytes = int(image.nbytes)
-        if nbytes > self.max_bytes:
-            return
-        old = self._items.pop(key, None)
-        if old is not None:
-            self._bytes -= int(old.nbytes)
-        self._items[key] = image
-        self._bytes += nbytes
-        while self._bytes > self.max_bytes and self._items:
-            _, ev = self._items.popitem(last=False)
-            self._bytes -= int(ev.nbytes)
-            self.evictions += 1
+        self._images.put((self._key_path(path), int(image.shape[1])), image)
 
     def _size_of(self, kp: str) -> tuple[int, int]:
         with self._lock:
@@ -276,33 +256,4 @@ class PanoramaCache:
         """Cached :func:`decode_panorama`: the same arguments give the same array object."""
         kp = self._key_path(path)
         width = decoded_width(self._size_of(kp)[0], min_width)
-        key = (kp, width)
-        while True:
-            with self._lock:
-                img = self._items.get(key)
-                if img is not None:
-                    self._items.move_to_end(key)
-                    self.hits += 1
-                    return img
-                ev = self._inflight.get(key)
-                if ev is None:
-                    self.misses += 1
-                    ev = threading.Event()
-                    self._inflight[key] = ev
-                    break
-            ev.wait()
-            with self._lock:  # the decoder may have failed or not kept it: decode ourselves
-                if key not in self._items and key not in self._inflight:
-                    self.misses += 1
-                    ev = threading.Event()
-                    self._inflight[key] = ev
-                    break
-        try:
-            img = decode_panorama(kp, min_width=min_width)
-            with self._lock:
-                self._store(key, img)
-            return img
-        finally:
-            with self._lock:
-                self._inflight.pop(key, None)
-            ev.set()
+        return self._images.get_or_create((kp, width), lambda: decode_panorama(kp, min_width=min_width))

@@ -52,7 +52,6 @@ import numpy as np
 
 from facadex.errors import InputError
 from facadex.pipeline.schedulers import (
-    BoundedCache,
     WorkerInitError,
     ensure_worker_initialised,
     make_backend,
@@ -67,7 +66,6 @@ if TYPE_CHECKING:
 
 __all__ = [
     "BatchSummary",
-    "BoundedCache",
     "BuildingStatus",
     "STATUSES",
     "TaskOutcome",

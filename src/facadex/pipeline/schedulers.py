@@ -8,7 +8,7 @@ decides what a failure means; it hands the error back and the batch runner recor
 
 Per-worker state lives here too: :func:`worker_state` is a plain dict private to the
 process (or, for threaded Dask workers, shared by the threads of one process), and
-:class:`BoundedCache` / :func:`worker_cache` give an LRU cache in it, e.g. for decoded
+:func:`worker_cache` gives a :class:`~facadex.cache.BoundedCache` in it, e.g. for decoded
 panoramas, so each worker decodes an image once and memory stays bounded.
 
 Dask is imported only inside :class:`DaskBackend`; without it the error names
@@ -26,20 +26,19 @@ import threading
 import uuid
 import warnings
 from abc import ABC, abstractmethod
-from collections import OrderedDict, deque
-from collections.abc import Callable, Hashable, Iterable, Iterator
+from collections import deque
+from collections.abc import Callable, Iterable, Iterator
 from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
 from concurrent.futures.process import BrokenProcessPool
 from typing import Any, Generic, NamedTuple, TypeVar
 
+from facadex.cache import BoundedCache
 from facadex.errors import FacadexError, InputError
 
 T = TypeVar("T")
-V = TypeVar("V")
 
 __all__ = [
     "Backend",
-    "BoundedCache",
     "Completed",
     "DaskBackend",
     "MissingDependencyError",
@@ -124,123 +123,6 @@ def ensure_worker_initialised(key: str, init: Callable[[], None] | None) -> None
             _INIT_DONE[key] = message
             raise WorkerInitError(message) from exc
         _INIT_DONE[key] = None
-
-
-def _default_sizeof(value: object) -> int:
-    nbytes = getattr(value, "nbytes", None)
-    return int(nbytes) if isinstance(nbytes, int) else 0
-
-
-class BoundedCache(Generic[V]):
-    """A thread-safe least-recently-used cache bounded by item count and, optionally, bytes.
-
-    Parameters
-    ----------
-    max_items
-        Most entries kept (≥ 1).
-    max_bytes
-        Most total size kept, measured by ``sizeof``; ``None`` for no byte bound. An
-        entry larger than ``max_bytes`` on its own is returned but not kept.
-    sizeof
-        Size of one value in bytes; by default ``value.nbytes`` when it has one (numpy
-        arrays), else 0.
-
-    Examples
-    --------
-    >>> cache = BoundedCache(max_items=2)
-    >>> cache.get_or_create("a", lambda: 1), cache.get_or_create("b", lambda: 2)
-    (1, 2)
-    >>> cache.get_or_create("a", lambda: -1)  # hit: the factory is not called
-    1
-    >>> _ = cache.get_or_create("c", lambda: 3)  # evicts "b", the least recently used
-    >>> sorted(cache.keys()), cache.hits, cache.misses, cache.evictions
-    (['a', 'c'], 1, 3, 1)
-    """
-
-    def __init__(
-        self,
-        max_items: int,
-        *,
-        max_bytes: int | None = None,
-        sizeof: Callable[[V], int] | None = None,
-    ) -> None:
-        if int(max_items) < 1:
-            raise InputError(f"BoundedCache max_items must be >= 1, got {max_items}")
-        if max_bytes is not None and int(max_bytes) < 0:
-            raise InputError(f"BoundedCache max_bytes must be >= 0, got {max_bytes}")
-        self.max_items = int(max_items)
-        self.max_bytes = None if max_bytes is None else int(max_bytes)
-        self._sizeof = sizeof or _default_sizeof
-        self._data: OrderedDict[Hashable, tuple[V, int]] = OrderedDict()
-        self._lock = threading.Lock()
-        self.nbytes = 0
-        self.hits = 0
-        self.misses = 0
-        self.evictions = 0
-
-    def __len__(self) -> int:
-        return len(self._data)
-
-    def __contains__(self, key: Hashable) -> bool:
-        return key in self._data
-
-    def keys(self) -> list[Hashable]:
-        """The keys, least recently used first."""
-        with self._lock:
-            return list(self._data)
-
-    def get(self, key: Hashable, default: V | None = None) -> V | None:
-        """The cached value (marking it recently used), or ``default``."""
-        with self._lock:
-            entry = self._data.get(key)
-            if entry is None:
-                self.misses += 1
-                return default
-            self._data.move_to_end(key)
-            self.hits += 1
-            return entry[0]
-
-    def put(self, key: Hashable, value: V) -> None:
-        """Store ``value``, evicting least recently used entries to respect the bounds."""
-        size = int(self._sizeof(value))
-        with self._lock:
-            old = self._data.pop(key, None)
-            if old is not None:
-                self.nbytes -= old[1]
-            if self.max_bytes is not None and size > self.max_bytes:
-                return
-            self._data[key] = (value, size)
-            self.nbytes += size
-            while len(self._data) > self.max_items or (
-                self.max_bytes is not None and self.nbytes > self.max_bytes
-            ):
-                _, (_, evicted_size) = self._data.popitem(last=False)
-                self.nbytes -= evicted_size
-                self.evictions += 1
-
-    def get_or_create(self, key: Hashable, factory: Callable[[], V]) -> V:
-        """The cached value, or ``factory()`` stored and returned.
-
-        The factory runs outside the lock, so two threads missing the same key at once may
-        both build it (the second result replaces the first); that costs time, never
-        correctness.
-        """
-        with self._lock:
-            entry = self._data.get(key)
-            if entry is not None:
-                self._data.move_to_end(key)
-                self.hits += 1
-                return entry[0]
-            self.misses += 1
-        value = factory()
-        self.put(key, value)
-        return value
-
-    def clear(self) -> None:
-        """Drop every entry (the counters stay)."""
-        with self._lock:
-            self._data.clear()
-            self.nbytes = 0
 
 
 def worker_cache(
