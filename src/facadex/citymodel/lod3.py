@@ -49,10 +49,18 @@ from pathlib import Path
 from typing import Any, Iterable, Sequence
 
 import numpy as np
+import shapely
+import shapely.errors
+from scipy.spatial import cKDTree
+from shapely.geometry import MultiPolygon, Polygon, box
+from shapely.geometry.polygon import orient
 
+from facadex import __version__
 from facadex.citymodel.facade import Facade, SurfaceRef
+from facadex.citymodel.lod import normalise_lod
 from facadex.citymodel.model import CityModel
 from facadex.errors import CityModelError, InputError, OutputError
+from facadex.fileio import atomic_write_text
 
 __all__ = [
     "DEFAULT_LOD3",
@@ -116,9 +124,6 @@ def _surface(geom: dict, path: tuple[int, ...]):
 def _pieces_of(model: CityModel, facade: Facade, claimed: set) -> list[_Piece]:
     """The façade's source surfaces in its (u, v) frame. A surface already claimed by an
     earlier façade (or earlier in this one) is left out: each surface is cut once."""
-    import shapely
-    from shapely.geometry import Polygon
-
     out = []
     V = model.vertices_local
     for k, seg in enumerate(facade.segments):
@@ -166,8 +171,6 @@ def _polygons(geom) -> list:
 
 def _areal(geom):
     """Only the polygonal parts of an overlay result (lines and points dropped)."""
-    from shapely.geometry import MultiPolygon, Polygon
-
     polys = _polygons(geom)
     if not polys:
         return Polygon()
@@ -176,8 +179,6 @@ def _areal(geom):
 
 def _segments(lines) -> tuple[np.ndarray, np.ndarray]:
     """Start and end points (K, 2) of every segment of a (multi)line geometry."""
-    import shapely
-
     starts, ends = [], []
     for part in shapely.get_parts(lines):
         for ring in ([part] if part.geom_type in ("LineString", "LinearRing") else []):
@@ -195,9 +196,6 @@ def _snap_vertices(geom, ref, tol: float):
     lines ``ref`` onto the nearest such segment (GEOS's snap only snaps to the reference's
     vertices; this snaps to its segments, so an opening 1 mm from a wall edge or from a
     neighbouring opening lands on it)."""
-    import shapely
-    from shapely.geometry import MultiPolygon, Polygon
-
     A, B = _segments(ref)
     if not len(A):
         return geom
@@ -235,9 +233,6 @@ class _Placed:
 
 def _place_openings(facade: Facade, pieces: list[_Piece], openings: list, opts: dict) -> tuple[list[_Placed], int]:
     """Clip, snap and de-overlap a façade's openings; return the kept ones and the dropped count."""
-    import shapely
-    from shapely.geometry import Polygon, box
-
     if not pieces:
         return [], len(openings)
     region = shapely.union_all([p.polygon for p in pieces], grid_size=GRID_M)
@@ -297,9 +292,6 @@ def _place_openings(facade: Facade, pieces: list[_Piece], openings: list, opts: 
 def _open_touching_holes(poly) -> list:
     """A hole that touches the outer ring (after the overlay grid) becomes a notch: the
     ring is cut open there, so no ring of the output touches another."""
-    import shapely
-    from shapely.geometry import Polygon
-
     holes = list(poly.interiors)
     touching = [h for h in holes if h.distance(poly.exterior) < WELD_M]
     if not touching:
@@ -323,9 +315,6 @@ def _thin(poly) -> bool:
 def _absorb_slivers(rest: list, parts: list) -> tuple[list, list]:
     """Give each sliver (narrower than the weld distance, which would collapse when its
     vertices are welded) to the neighbour it shares most boundary with, wall or opening."""
-    import shapely
-    import shapely.errors
-
     def merge_into(sliver, targets) -> bool:
         best, best_len = None, 0.0
         for i, t in enumerate(targets):
@@ -369,8 +358,6 @@ def _absorb_slivers(rest: list, parts: list) -> tuple[list, list]:
 
 def _cut_pieces(pieces: list[_Piece], placed: list[_Placed]) -> list[_Placed]:
     """Split the openings over the pieces; drop openings that would leave a wall empty."""
-    import shapely
-
     while True:
         for p in pieces:
             p.walls, p.parts = [], []
@@ -407,8 +394,6 @@ class _Vertices:
     one (original or new) is that vertex."""
 
     def __init__(self, world: np.ndarray, origin: np.ndarray):
-        from scipy.spatial import cKDTree
-
         self.origin = origin
         self.orig = world
         self.tree = cKDTree(world - origin) if len(world) else None
@@ -598,7 +583,6 @@ def _split_pinched(rings: list[list[int]], verts: _Vertices) -> list[list[list[i
     if len(outers) == 1:
         return [[outers[0], *flat_holes]]
     # holes go to the outer ring whose plane polygon holds them
-    from shapely.geometry import Polygon
 
     n = ref / max(np.linalg.norm(ref), 1e-12)
     e1 = np.cross(n, [0.0, 0.0, 1.0]) if abs(n[2]) < 0.9 else np.cross(n, [1.0, 0.0, 0.0])
@@ -619,8 +603,6 @@ def _split_pinched(rings: list[list[int]], verts: _Vertices) -> list[list[list[i
 
 
 def _oriented_rings(poly, ccw: bool):
-    from shapely.geometry.polygon import orient
-
     p = orient(poly, 1.0 if ccw else -1.0)
     return [np.asarray(p.exterior.coords)[:-1]] + [np.asarray(r.coords)[:-1] for r in p.interiors]
 
@@ -646,8 +628,6 @@ def _repair_t_junctions(boundaries, depth, verts: _Vertices, source_ids: np.ndar
     an edge into that edge (the ground under a door notch, neighbours of a split edge, a
     roof over a clipped window), and every other vertex that lies inside an edge the writer
     made, so that each edge is shared whole by its two surfaces."""
-    from scipy.spatial import cKDTree
-
     rings = []
 
     def walk(node, d):
@@ -815,8 +795,6 @@ def _upgrade_to_v2(doc: dict) -> None:
     """CityJSON 1.x → 2.0 in place: ``lod`` values as strings, the metadata contact
     address as an object, ``+GenericCityObject`` of the old Generic Extension as the 2.0
     ``GenericCityObject`` (the changes cjio's ``upgrade`` makes)."""
-    from facadex.citymodel.lod import normalise_lod
-
     for obj in doc["CityObjects"].values():
         for g in obj.get("geometry", []) or []:
             if isinstance(g, dict) and "lod" in g:
@@ -886,10 +864,6 @@ def build_lod3_document(
     CityModelError
         A façade whose source surfaces are not in the model.
     """
-    import shapely.errors
-
-    from facadex import __version__
-
     lod = str(lod)
     if lod not in ("3", "3.0", "3.1", "3.2", "3.3"):
         raise InputError(f"lod must be one of 3, 3.0, 3.1, 3.2, 3.3; got {lod!r}")
@@ -1072,8 +1046,6 @@ def write_lod3(model: CityModel, facades: Sequence[Facade], openings: Iterable, 
     OutputError
         Unknown suffix, or the file cannot be written.
     """
-    from facadex.fileio import atomic_write_text
-
     path = Path(path)
     name = path.name.lower()
     doc = build_lod3_document(model, facades, openings, **kw)

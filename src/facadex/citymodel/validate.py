@@ -54,7 +54,12 @@ from functools import lru_cache
 from pathlib import Path
 from typing import Any, Iterable
 
+import jsonschema
 import numpy as np
+import shapely
+import shapely.errors
+from jsonschema.exceptions import best_match
+from referencing import Registry, Resource
 
 from facadex.errors import CityModelError
 
@@ -181,8 +186,6 @@ def load_cityjson_any(path: str | Path) -> list[dict]:
 
 @lru_cache(maxsize=1)
 def _registry():
-    from referencing import Registry, Resource
-
     resources = []
     for f in sorted(SCHEMA_DIR.glob("*.schema.json")):
         contents = json.loads(f.read_text(encoding="utf-8"))
@@ -192,8 +195,6 @@ def _registry():
 
 @lru_cache(maxsize=None)
 def _validator(ref: str):
-    import jsonschema
-
     return jsonschema.Draft7Validator({"$ref": _SCHEMA_BASE + ref}, registry=_registry())
 
 
@@ -348,8 +349,6 @@ def _values_stub(depth: int):
 
 def _deepest(e):
     """For ``oneOf``/``anyOf`` failures, the most relevant sub-error (jsonschema's best_match)."""
-    from jsonschema.exceptions import best_match
-
     while e.context:
         branches = defaultdict(list)
         for sub in e.context:
@@ -506,8 +505,6 @@ def _seg_reduce(func, values, starts):
 
 
 def _geometry_errors(chunks, V: np.ndarray, tol_m: float) -> list[ValidationError]:
-    import shapely
-
     errors: list[ValidationError] = []
     f = _flatten(chunks, errors)
 
@@ -790,8 +787,6 @@ class _Geo:
         return cache[key]
 
     def _polygon_in(self, s_target, s_src):
-        import shapely
-
         rings = self.surface_rings(s_src)
         c, a, b = self.centre[s_target], self.e1[s_target], self.e2[s_target]
         xy = [np.stack([(r - c) @ a, (r - c) @ b], axis=1) for r in rings]
@@ -837,9 +832,6 @@ def _semantic_errors(f: _Flat, errors: list) -> None:
 
 
 def _opening_errors(f: _Flat, geo: _Geo, tol_m: float, err) -> None:
-    import shapely
-    import shapely.errors
-
     geo.index()
     by_geom_sem = defaultdict(list)
     for s, (g, sem) in enumerate(zip(f.surf_geom, f.surf_sem)):
