@@ -73,8 +73,8 @@ def main() -> None:
         if not path.exists():
             print(f"{rel:44s} missing")
             continue
-        t_load, _, model = _best(lambda: load_city_model(path), args.repeat)
-        t_fac, c_fac, facades = _best(lambda: extract_facades(model), args.repeat)
+        t_load, _, model = _best(lambda path=path: load_city_model(path), args.repeat)
+        t_fac, c_fac, facades = _best(lambda model=model: extract_facades(model), args.repeat)
         n_b = len(building_ids(model))
         chained = sum(not f.is_planar for f in facades)
         line = (
@@ -82,7 +82,7 @@ def main() -> None:
             f"{c_fac:7.3f} {1000 * t_fac / max(n_b, 1):8.1f}"
         )
         if args.mesh:
-            t_mesh, _, mesh = _best(lambda: building_triangles(model), args.repeat)
+            t_mesh, _, mesh = _best(lambda model=model: building_triangles(model), args.repeat)
             line += f" {t_mesh:8.3f} {mesh.n_triangles:7d}"
         print(line)
         tot_b += n_b

@@ -102,8 +102,9 @@ def main() -> None:
     data = Path(os.environ.get("FACADEX_DATA", Path(__file__).resolve().parents[1].parent / "shared" / "data"))
     if (data / "amsterdam").is_dir():
         sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
-        from facadex.citymodel.mesh import building_triangles
         from tests.panorama.test_amsterdam_camera import load_scene, tower_facade
+
+        from facadex.citymodel.mesh import building_triangles
 
         sc = load_scene(data)
         t = tower_facade(sc)

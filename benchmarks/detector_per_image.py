@@ -14,10 +14,10 @@ import argparse
 
 import numpy as np
 
+from facadex.datasets.cmp import resolve_data_root
 from facadex.detect.evaluate import iter_split
 from facadex.detect.metrics import ScoreAccumulator
 from facadex.detect.registry import get_detector
-from facadex.datasets.cmp import resolve_data_root
 
 KEYS = ("window_iou", "window_precision", "window_recall", "window_f1", "window_n_true", "window_n_pred")
 

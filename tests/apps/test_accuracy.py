@@ -14,7 +14,6 @@ import math
 import pytest
 from click.testing import CliRunner
 
-from facadex.errors import InputError
 from facadex.apps.accuracy import (
     EXACT,
     REALISTIC,
@@ -30,8 +29,9 @@ from facadex.apps.accuracy import (
     subset_scores,
     write_benchmark_inputs,
 )
-from facadex.evaluate.metrics import evaluate_openings
 from facadex.citymodel.opening import Opening, rectangle_uv
+from facadex.errors import InputError
+from facadex.evaluate.metrics import evaluate_openings
 
 
 def _op(fid, u0, v0, u1, v1, kind="window"):

@@ -431,7 +431,9 @@ def _two_parts_doc():
     vb, sb, _ = box_parts(w=6.0, d=6.0, h=8.0)
     vb = (np.asarray(vb) + [10.0, 0, 0]).tolist()
     sb = [[[i + 8 for i in r] for r in s] for s in sb]
-    g = lambda sh: [{"type": "Solid", "lod": "2.2", "boundaries": [sh], "semantics": dict(SEM, values=[values])}]
+    def g(sh):
+        return [{"type": "Solid", "lod": "2.2", "boundaries": [sh], "semantics": dict(SEM, values=[values])}]
+
     objects = {
         "B": {"type": "Building", "children": ["B-a", "B-b"]},
         "B-a": {"type": "BuildingPart", "parents": ["B"], "geometry": g(sa)},

@@ -14,9 +14,9 @@ from facadex import __version__
 from facadex.citymodel.facade import Facade, FacadeSegment, SurfaceRef
 from facadex.citymodel.lod3 import build_lod3_document, reference_system_url, write_lod3
 from facadex.citymodel.model import CityModel
+from facadex.citymodel.opening import Opening, rectangle_uv
 from facadex.citymodel.validate import validate
 from facadex.errors import InputError, OutputError
-from facadex.citymodel.opening import Opening, rectangle_uv
 
 UP = np.array([0.0, 0.0, 1.0])
 ORIGIN = np.array([85000.0, 446000.0, 0.0])
@@ -349,7 +349,7 @@ def test_opening_over_a_chained_curved_facade():
     assert _opening_area(doc, g, "Door") == pytest.approx(1.1 * 2.2, abs=2e-3)
     # each part lies on its own segment's plane and faces outwards
     V = _decoded(doc) - ORIGIN
-    for rings, so in parts:
+    for rings, _so in parts:
         P = V[rings[0]]
         n = _area_vec(P - P[0])
         n /= np.linalg.norm(n)
@@ -677,8 +677,10 @@ def test_touching_openings_stay_separate(second, kind):
 
 
 def model_from_doc(doc):
+    import os
+    import tempfile
+
     from facadex.citymodel.reader import load_city_model
-    import tempfile, os
 
     with tempfile.TemporaryDirectory() as d:
         path = os.path.join(d, "x.city.json")

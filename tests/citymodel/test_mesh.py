@@ -3,8 +3,8 @@ import pytest
 
 from facadex.citymodel.lod import building_ids
 from facadex.citymodel.mesh import BuildingMesh, building_triangles
-from facadex.citymodel.triangulate import _shapely_triangles, triangulate_polygon
 from facadex.citymodel.reader import load_city_model, load_city_model_from_dict
+from facadex.citymodel.triangulate import _shapely_triangles, triangulate_polygon
 from facadex.errors import CityModelError
 from tests.citymodel.test_facades import SEM, X0, Y0, box_model, box_parts, make_doc, tower_model
 
@@ -36,7 +36,9 @@ def test_several_buildings_and_selection():
     v2, s2, _ = box_parts(w=4.0, d=4.0, h=3.0)
     v2 = (np.asarray(v2) + [30, 0, 0]).tolist()
     s2 = [[[i + 8 for i in r] for r in s] for s in s2]
-    g = lambda sh: {"type": "Solid", "lod": "2.2", "boundaries": [sh], "semantics": dict(SEM, values=[val])}
+    def g(sh):
+        return {"type": "Solid", "lod": "2.2", "boundaries": [sh], "semantics": dict(SEM, values=[val])}
+
     doc = make_doc({"a": {"type": "Building", "geometry": [g(s1)]}, "b": {"type": "Building", "geometry": [g(s2)]}}, v1 + v2)
     model = load_city_model_from_dict(doc)
     mesh = building_triangles(model)

@@ -7,8 +7,8 @@ import json
 import pytest
 from click.testing import CliRunner
 
-from facadex.cli.main import cli
 from facadex.citymodel.opening import Opening
+from facadex.cli.main import cli
 
 
 @pytest.fixture(scope="module")

@@ -56,8 +56,8 @@ def test_cache_round_trip(one_street, shared_data):
 
 
 def test_zero_streets_is_refused(shared_data):
-    from facadex.errors import InputError
     from facadex.datasets.synthetic_training import build_synthetic_training_set
+    from facadex.errors import InputError
 
     with pytest.raises(InputError, match="n_streets"):
         build_synthetic_training_set(0, shared_data)

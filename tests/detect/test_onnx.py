@@ -104,8 +104,8 @@ def test_default_detector_does_not_import_torch():
 @pytest.mark.data
 def test_shipped_model_window_iou_on_cmp_val(shared_data):
     """Five fixed validation façades: the shipped model's openings overlap the truth."""
-    from facadex.detect.metrics import ScoreAccumulator
     from facadex.datasets.cmp import load_sample, read_split
+    from facadex.detect.metrics import ScoreAccumulator
 
     names = ["cmp_b0001", "cmp_b0092", "cmp_b0231", "cmp_b0267", "cmp_b0279"]
     assert set(names) <= set(read_split("val", shared_data))

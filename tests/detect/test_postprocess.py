@@ -4,8 +4,8 @@ import numpy as np
 import pytest
 
 from facadex.detect.postprocess import (
-    PostprocessConfig,
     SIZE_LIMITS_M,
+    PostprocessConfig,
     judge_kind,
     polygon_area,
     probabilities_to_detections,

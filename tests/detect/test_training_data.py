@@ -3,9 +3,6 @@
 import numpy as np
 import pytest
 
-from facadex.detect.toy import grid_facade
-from facadex.datasets.labels import IGNORE
-from facadex.training.augment import AugmentConfig, random_crop
 from facadex.datasets.cmp import (
     CmpBox,
     build_target,
@@ -15,6 +12,9 @@ from facadex.datasets.cmp import (
     parse_boxes,
     read_split,
 )
+from facadex.datasets.labels import IGNORE
+from facadex.detect.toy import grid_facade
+from facadex.training.augment import AugmentConfig, random_crop
 
 
 def test_whole_opening_target_unites_window_and_blind_inside_box():

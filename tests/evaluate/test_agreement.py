@@ -5,9 +5,9 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from facadex.citymodel.opening import Opening, rectangle_uv
 from facadex.errors import InputError
 from facadex.evaluate.agreement import cross_view_agreement, pairwise_agreement, rasterise_openings
-from facadex.citymodel.opening import Opening, rectangle_uv
 
 
 def w(u, v, s=1.0, pano=None, fid="f"):

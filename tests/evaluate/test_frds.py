@@ -4,6 +4,7 @@ import numpy as np
 import pytest
 
 from facadex.citymodel.facade import Facade, FacadeSegment
+from facadex.citymodel.opening import Opening, rectangle_uv
 from facadex.detect.base import Detection
 from facadex.errors import GeometryError, InputError
 from facadex.evaluate.frds import (
@@ -13,11 +14,10 @@ from facadex.evaluate.frds import (
     reproject_openings_to_panorama,
     reproject_openings_to_rectified,
 )
-from facadex.panorama.rectified import RectifiedFacade
 from facadex.geometry.pinhole import PinholeCamera, intrinsics, look_at_rotation
 from facadex.geometry.polygon import fill_polygons
 from facadex.geometry.spherical import SphericalCamera
-from facadex.citymodel.opening import Opening, rectangle_uv
+from facadex.panorama.rectified import RectifiedFacade
 from facadex.reconstruct.paper_camera import (
     estimate_paper_camera,
     frame_facade,

@@ -7,6 +7,7 @@ import math
 import numpy as np
 import pytest
 
+from facadex.citymodel.opening import Opening, rectangle_uv
 from facadex.errors import InputError
 from facadex.evaluate.metrics import (
     corner_errors,
@@ -16,7 +17,6 @@ from facadex.evaluate.metrics import (
     match_openings,
 )
 from facadex.geometry.polygon import polygon_iou
-from facadex.citymodel.opening import Opening, rectangle_uv
 
 
 def sq(fid, u, v, s=1.0, kind="window"):
@@ -216,8 +216,8 @@ def test_evaluate_files_refuses_another_crs(tmp_path):
 
 def test_touching_openings_stay_two_when_the_file_names_them(tmp_path):
     from facadex.citymodel.lod3 import write_lod3
-    from facadex.evaluate.metrics import read_lod3_openings
     from facadex.citymodel.opening import Opening, rectangle_uv
+    from facadex.evaluate.metrics import read_lod3_openings
     from tests.citymodel.test_lod3 import split_model
 
     model, facades = split_model()

@@ -4,7 +4,14 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from facadex.errors import GeometryError
-from facadex.geometry.plane import fit_plane, newell_normal, plane_basis, project_to_plane, ring_area_vectors, wall_frame
+from facadex.geometry.plane import (
+    fit_plane,
+    newell_normal,
+    plane_basis,
+    project_to_plane,
+    ring_area_vectors,
+    wall_frame,
+)
 
 
 def test_ring_area_vectors_known_answers():

@@ -17,14 +17,14 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-# a LocalCluster's HTTP server moves off a busy port 8787 with a warning: harmless here
-pytestmark = pytest.mark.filterwarnings("ignore:Port \\d+ is already in use:UserWarning")
-
 from facadex.errors import InputError, OutputError
 from facadex.pipeline.batch import BatchSummary, TaskOutcome, call_work, run_batch
 from facadex.pipeline.progress import PlainProgress
 from facadex.pipeline.schedulers import SerialBackend, WorkerInitError, worker_state
 from facadex.pipeline.store import ManifestMismatchError, ResultStore
+
+# a LocalCluster's HTTP server moves off a busy port 8787 with a warning: harmless here
+pytestmark = pytest.mark.filterwarnings("ignore:Port \\d+ is already in use:UserWarning")
 
 REPO = Path(__file__).resolve().parents[2]
 IDS = [f"NL.IMBAG.Pand.05031000000{i:05d}" for i in range(12)] + ["tile/7:b", "tile/7:c"]

@@ -7,10 +7,10 @@ import shutil
 import numpy as np
 import pytest
 
+from facadex.apps.demo import write_scene_inputs
 from facadex.citymodel.validate import validate
 from facadex.errors import CityModelError, CRSError, FacadexError, MetadataError, OutputError
 from facadex.evaluate.metrics import evaluate_files
-from facadex.apps.demo import write_scene_inputs
 from facadex.pipeline.job import ReconstructOptions
 from facadex.pipeline.run import reconstruct
 from facadex.synthetic.street import make_street

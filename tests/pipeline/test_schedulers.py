@@ -10,9 +10,6 @@ import time
 import numpy as np
 import pytest
 
-# a LocalCluster's HTTP server moves off a busy port 8787 with a warning: harmless here
-pytestmark = pytest.mark.filterwarnings("ignore:Port \\d+ is already in use:UserWarning")
-
 from facadex.cache import BoundedCache
 from facadex.errors import InputError
 from facadex.pipeline.schedulers import (
@@ -28,6 +25,9 @@ from facadex.pipeline.schedulers import (
     worker_cache,
     worker_state,
 )
+
+# a LocalCluster's HTTP server moves off a busy port 8787 with a warning: harmless here
+pytestmark = pytest.mark.filterwarnings("ignore:Port \\d+ is already in use:UserWarning")
 
 # ------------------------------------------------------------- picklable toy functions
 

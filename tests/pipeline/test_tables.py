@@ -5,8 +5,8 @@ import numpy as np
 import pytest
 
 from facadex.citymodel.facade import Facade, FacadeSegment
-from facadex.pipeline.tables import opening_rows, write_openings_csv, write_openings_geojson
 from facadex.citymodel.opening import Opening, rectangle_uv
+from facadex.pipeline.tables import opening_rows, write_openings_csv, write_openings_geojson
 
 
 def facade():

@@ -1,10 +1,10 @@
 import numpy as np
 import pytest
 
-from facadex.panorama.rectified import RectifiedFacade
-from facadex.geometry.polygon import iou_matrix
-from facadex.reconstruct.fusion import ViewOpenings, fuse_views, seen_fraction
 from facadex.citymodel.opening import Opening, rectangle_uv
+from facadex.geometry.polygon import iou_matrix
+from facadex.panorama.rectified import RectifiedFacade
+from facadex.reconstruct.fusion import ViewOpenings, fuse_views, seen_fraction
 
 
 def win(u0, v0, u1, v1, pano, score=1.0):

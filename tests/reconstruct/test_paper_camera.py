@@ -4,14 +4,15 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from hypothesis import given, settings, strategies as st
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from facadex.citymodel.facade import Facade, FacadeSegment
+from facadex.citymodel.opening import rectangle_uv
 from facadex.detect.base import Detection
 from facadex.errors import GeometryError, ImageError, InputError
 from facadex.geometry.pinhole import PinholeCamera, intersect_rays_plane, intrinsics, look_at_rotation
 from facadex.geometry.spherical import SphericalCamera
-from facadex.citymodel.opening import rectangle_uv
 from facadex.reconstruct.paper_camera import (
     F_INIT_PAPER,
     PerspectiveCrop,

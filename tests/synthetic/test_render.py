@@ -5,7 +5,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from facadex.citymodel.opening import Opening as Opening_, rectangle_uv
+from facadex.citymodel.opening import Opening as Opening_
+from facadex.citymodel.opening import rectangle_uv
 from facadex.synthetic.layout import arched_uv
 from facadex.synthetic.render import CLASS_DOOR, CLASS_WINDOW, render_panorama
 from facadex.synthetic.street import make_box_scene, make_street
@@ -232,8 +233,8 @@ def test_cmp_photo_boxes_cover_the_labelled_windows(shared_data):
 
 
 def test_cmp_photo_on_a_facade_renders_the_photo(shared_data):
-    from facadex.synthetic.scene import texture_with_photos
     from facadex.datasets.cmp_photos import load_cmp_facade
+    from facadex.synthetic.scene import texture_with_photos
 
     rgb, boxes, kinds = load_cmp_facade(shared_data / "cmp" / "base" / "cmp_b0002.jpg")
     assert len(boxes) > 3 and set(kinds) <= {"window", "door"}
@@ -312,7 +313,7 @@ def test_truth_layers_round_trip(tmp_path, box_render):
 
 
 def test_sun_shadows_fall_behind_the_building():
-    from facadex.synthetic.render import _ShadowMap, _compile
+    from facadex.synthetic.render import _compile, _ShadowMap
 
     scene = make_box_scene((), width_m=10.0, height_m=8.0, depth_m=8.0, distance_m=10.0)
     planes = _compile(scene)["planes"]
@@ -354,8 +355,8 @@ def test_row_bands_in_threads_give_the_same_image():
 
 def test_rectified_truth_matches_the_openings(box_render):
     """The project's rectification of the rendered truth lands on the true openings."""
-    from facadex.panorama import rectify
     from facadex.evaluate.agreement import rasterise_openings
+    from facadex.panorama import rectify
 
     scene, r = box_render
     o0 = scene.openings[0]

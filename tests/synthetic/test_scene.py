@@ -8,9 +8,16 @@ import numpy as np
 import pytest
 from shapely.geometry import Point, Polygon
 
-from facadex.errors import InputError
 from facadex.citymodel.opening import Opening, rectangle_uv
-from facadex.synthetic.layout import DOOR_SIZE_RANGE_M, MARGIN_M, MIN_GAP_M, WINDOW_SIZE_RANGE_M, arched_uv, layout_facade
+from facadex.errors import InputError
+from facadex.synthetic.layout import (
+    DOOR_SIZE_RANGE_M,
+    MARGIN_M,
+    MIN_GAP_M,
+    WINDOW_SIZE_RANGE_M,
+    arched_uv,
+    layout_facade,
+)
 from facadex.synthetic.scene import load_openings, save_openings, scene_from_city_model
 from facadex.synthetic.street import make_street
 

@@ -376,6 +376,7 @@ def blocks_from_outlines(outlines: Mapping, *, crs: str = "EPSG:7415", ground_z:
     facades = outlines.get("facades", outlines) if isinstance(outlines, Mapping) else None
     if not isinstance(facades, Mapping):
         raise InputError("outlines must be a mapping of building → {façade: quad}")
+    cams: np.ndarray | None
     if camera_rd is not None:
         cams = np.asarray(camera_rd, dtype=np.float64)
         cams = cams.reshape(-1, cams.shape[-1])[:, :2]

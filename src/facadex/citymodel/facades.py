@@ -185,6 +185,7 @@ def collect_surfaces(model: CityModel, geometries: Iterable[tuple[str, int]]) ->
         lods.add(normalise_lod(geom.get("lod", "")))
         lookup = _semantic_lookup(geom, depth)
         boundaries = geom.get("boundaries") or []
+        shell_items: list[tuple[tuple[int, ...], list]]
         if depth == 1:
             shell_items = [((), boundaries)]
         elif depth == 2:
@@ -474,7 +475,7 @@ class _Piece:
     origin: np.ndarray  # local point at (u=0, v=0) of this piece
     width: float
     height: float
-    polygon: object  # shapely polygon in the piece's own (u, v)
+    polygon: Polygon  # in the piece's own (u, v)
     order: int  # smallest surface index
 
 
@@ -613,7 +614,7 @@ def _coplanar_groups(surf, geo, walls, sign, cos_tol, plane_tol) -> list[np.ndar
         adjacent = np.concatenate([adjacent, rest[touching]])
     graph = coo_matrix((np.ones(len(adjacent), np.int8), (adjacent[:, 0], adjacent[:, 1])), shape=(W, W))
     n_comp, labels = connected_components(graph, directed=False)
-    groups = []
+    groups: list[np.ndarray] = []
     for k in range(n_comp):
         members = walls[labels == k]
         if len(members) > 1 and not _planar(surf, geo, members, plane_tol):
@@ -703,11 +704,11 @@ def _stack_merge(groups, surf, geo, sign, cos_stack, stack_tol_m, plane_tol) -> 
     pairs = {(int(min(i, j)), int(max(i, j))) for i, j in zip(g[:-1][same], g[1:][same])}
     if not pairs:
         return groups
-    normals = []
+    unit = []
     for grp in groups:
         n = (geo.normal[grp] * (sign[grp] * geo.area[grp])[:, None]).sum(axis=0)
-        normals.append(n / max(np.linalg.norm(n), 1e-300))
-    normals = np.asarray(normals)
+        unit.append(n / max(np.linalg.norm(n), 1e-300))
+    normals = np.asarray(unit)
     parent = list(range(len(groups)))
 
     def root(i):
@@ -755,7 +756,7 @@ def _chains(pieces: list[_Piece], surf, geo, cos_chain: float, join_tol: float) 
     order = np.lexsort((pk, key))
     key, pk, a_v = key[order], pk[order], a_v[order]
     same = (key[1:] == key[:-1]) & (pk[1:] != pk[:-1])
-    pairs = {}
+    pairs: dict[tuple[int, int], np.ndarray] = {}
     for i, j, w in zip(pk[:-1][same], pk[1:][same], a_v[:-1][same]):
         pairs.setdefault((min(i, j), max(i, j)), wpos[w, :2])
     succ: dict[int, tuple[float, int]] = {}

@@ -17,14 +17,16 @@ from facadex.geometry.plane import plane_basis
 
 try:
     import mapbox_earcut
+
+    _HAVE_EARCUT = True
 except ImportError:  # pragma: no cover - a declared dependency; shapely stands in without it
-    mapbox_earcut = None
+    _HAVE_EARCUT = False
 
 __all__ = ["triangulate_polygon", "triangulate_surfaces"]
 
 
 def _earcut(points2d: np.ndarray, ring_ends: np.ndarray) -> np.ndarray:
-    if mapbox_earcut is None:  # pragma: no cover - depends on the environment
+    if not _HAVE_EARCUT:  # pragma: no cover - depends on the environment
         return _shapely_triangles(points2d, ring_ends)
     idx = mapbox_earcut.triangulate_float64(np.ascontiguousarray(points2d, dtype=np.float64), ring_ends.astype(np.uint32))
     return np.asarray(idx, dtype=np.int64).reshape(-1, 3)

@@ -64,7 +64,7 @@ def build_synthetic_training_set(n_streets: int, data_root: str | Path, *, first
     t0 = time.time()
     out = []
     seeds = range(first_seed, first_seed + n_streets)
-    for name, f in synthetic_facades(seeds=seeds, n_buildings=6, width=WIDTHS, kind=KINDS,
+    for _name, f in synthetic_facades(seeds=seeds, n_buildings=6, width=WIDTHS, kind=KINDS,
                                      cameras_per_scene=cameras_per_street, photos=photos,
                                      photo_fraction=photo_fraction, max_angle_deg=65.0,
                                      max_distance_m=35.0, min_valid_fraction=0.25):

@@ -15,9 +15,9 @@ can still be compared with each other. Two figures, both in the wall plane (metr
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import asdict, dataclass
 from itertools import combinations
-from typing import Sequence
 
 import numpy as np
 

@@ -25,7 +25,7 @@ evaluation of DESIGN.md), whatever the metric error on the wall.
 
 from __future__ import annotations
 
-from typing import Sequence
+from collections.abc import Sequence
 
 import numpy as np
 

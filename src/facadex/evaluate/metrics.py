@@ -495,7 +495,7 @@ def read_lod3_openings(path, *, offset=None, lod_prefix: str = "3", plane_tol_m:
             openings.append((gidx, kind, ring3))
     # a façade's area counts its openings too (doors at the ground are notches of the wall)
     extra: dict[int, list] = {}
-    for gidx, kind, ring3 in openings:
+    for gidx, _kind, ring3 in openings:
         extra.setdefault(gidx, []).append(Polygon(groups[gidx].uv(ring3)))
     for gidx, polys in extra.items():
         g = groups[gidx]

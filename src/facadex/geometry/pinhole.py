@@ -177,7 +177,7 @@ class PinholeCamera:
         object.__setattr__(self, "_K_inv", np.linalg.inv(K))
 
     @classmethod
-    def from_center(cls, K, R_cam_from_local, center, width: int, height: int) -> "PinholeCamera":
+    def from_center(cls, K, R_cam_from_local, center, width: int, height: int) -> PinholeCamera:
         """Build from the camera centre ``C`` instead of ``t`` (``t = -R · C``)."""
         R = np.asarray(R_cam_from_local, dtype=np.float64)
         C = as_points(center, 3, "center").reshape(3)

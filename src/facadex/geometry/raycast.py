@@ -90,7 +90,7 @@ class RayCaster:
         return int(self.triangles.shape[0])
 
     @classmethod
-    def from_building_mesh(cls, mesh, **kwargs) -> "RayCaster":
+    def from_building_mesh(cls, mesh, **kwargs) -> RayCaster:
         """Build from a ``BuildingMesh`` (``triangles``, ``building_index``)."""
         return cls(mesh.triangles, mesh.building_index, **kwargs)
 

@@ -130,7 +130,7 @@ class SphericalCamera:
     def height(self) -> int:
         return self.width // 2
 
-    def with_width(self, width: int) -> "SphericalCamera":
+    def with_width(self, width: int) -> SphericalCamera:
         """The same camera for an image decoded at another resolution."""
         return SphericalCamera(self.position, self.R_local_from_cam, width)
 

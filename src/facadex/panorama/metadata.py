@@ -35,7 +35,7 @@ import math
 import re
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
-from datetime import datetime, timezone
+from datetime import UTC, datetime
 from pathlib import Path
 from typing import Any
 
@@ -398,7 +398,7 @@ def _iso_time(v: Any, col: str, row: int, unit: str | None) -> str:
                 f"column {col!r}, row {row}: {v!r} is a number but neither Unix seconds nor milliseconds; "
                 "give an ISO 8601 time"
             )
-        return datetime.fromtimestamp(x, tz=timezone.utc).isoformat().replace("+00:00", "Z")
+        return datetime.fromtimestamp(x, tz=UTC).isoformat().replace("+00:00", "Z")
     return str(v).strip()
 
 

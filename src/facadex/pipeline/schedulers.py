@@ -185,7 +185,7 @@ class Backend(ABC):
         stops the run. ``items`` is consumed lazily.
         """
 
-    def close(self) -> None:
+    def close(self) -> None:  # noqa: B027 - a backend without resources has nothing to release
         """Release resources (idempotent)."""
 
     def __enter__(self) -> Backend:

@@ -36,8 +36,8 @@ Heading convention: ``R_local_from_cam = Rz(−heading) · Rx(pitch) · Ry(roll)
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass, replace
-from typing import Sequence
 
 import cv2
 import numpy as np

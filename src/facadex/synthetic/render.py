@@ -28,10 +28,10 @@ import csv
 import datetime
 import io
 import os
+from collections.abc import Sequence
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Sequence
 
 import cv2
 import numpy as np
@@ -678,7 +678,8 @@ class _ShadowMap:
                 cx, cy, cd, r = float(c @ e1), float(c @ e2), float(c @ s), o.radius
                 ang = np.linspace(0, 2 * np.pi, 24, endpoint=False)
                 ring = np.stack([cx + r * np.cos(ang), cy + r * np.sin(ang)], -1)
-                fill(ring, lambda xs, ys: cd + np.sqrt(np.maximum(r * r - (xs - cx) ** 2 - (ys - cy) ** 2, 0.0)))
+                fill(ring, lambda xs, ys, cx=cx, cy=cy, cd=cd, r=r:
+                     cd + np.sqrt(np.maximum(r * r - (xs - cx) ** 2 - (ys - cy) ** 2, 0.0)))
             elif o.shape == "cylinder":
                 b, t = c, c + [0.0, 0.0, o.height]
                 bxy, txy = np.array([b @ e1, b @ e2]), np.array([t @ e1, t @ e2])

@@ -13,10 +13,10 @@ writer (``facadex.citymodel.lod3.write_lod3``), and :func:`save_openings` /
 from __future__ import annotations
 
 import json
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field, replace
 from functools import cached_property
 from pathlib import Path
-from typing import Mapping, Sequence
 
 import numpy as np
 from shapely.geometry import Point, Polygon
@@ -190,7 +190,7 @@ class Scene:
     def crs(self) -> str | None:
         return self.model.crs
 
-    def with_facade_photo(self, facade_id: str, texture: ImageTexture, openings: Sequence[Opening]) -> "Scene":
+    def with_facade_photo(self, facade_id: str, texture: ImageTexture, openings: Sequence[Opening]) -> Scene:
         """A copy where one façade wears a photo and its truth is the photo's openings.
 
         Occluders fixed to that façade (balconies, awnings) are removed.

@@ -11,8 +11,8 @@ drive along the street at 8–40 m from the façades.
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass
-from typing import Sequence
 
 import numpy as np
 
