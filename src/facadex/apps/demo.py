@@ -23,7 +23,7 @@ from facadex.evaluate.metrics import evaluate_files
 from facadex.fileio import atomic_write_bytes
 from facadex.pipeline.job import ReconstructOptions, labels_path
 from facadex.pipeline.run import RunOutputs, reconstruct
-from facadex.synthetic.render import make_metadata_table, render_panorama, save_panorama
+from facadex.synthetic.render import make_metadata_table, render_scene, save_panorama
 from facadex.synthetic.scene import write_truth
 from facadex.synthetic.street import make_street
 
@@ -95,9 +95,7 @@ def write_scene_inputs(scene, folder, *, width: int = 2048, seed: int = 0, label
     truth = write_truth(scene, folder / "truth.city.json")
     poses = []
     t0 = time.perf_counter()
-    for i, spot in enumerate(scene.cameras):
-        r = render_panorama(scene, spot.position, spot.heading_deg, 0.0, 0.0, width, seed=seed + i,
-                            image_id=f"{scene.kind}{scene.seed}_{spot.label or i}", **dict(render_kwargs or {}))
+    for i, r in enumerate(render_scene(scene, width, seed=seed, **dict(render_kwargs or {}))):
         image = save_panorama(r, folder / f"{r.image_id}.jpg")
         if labels:
             save_labels(r, image)

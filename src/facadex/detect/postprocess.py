@@ -409,9 +409,3 @@ def _part_to_detection(part, r_off, c_off, probs, valid, grey, bottom, m_per_px,
     if kind is None:
         return None
     return Detection(kind=kind, polygon_px=poly, score=score)
-
-
-def labels_to_probabilities(classes: np.ndarray) -> np.ndarray:
-    """One-hot ``(3, H, W)`` float32 from a class image (0 bg, 1 window, 2 door)."""
-    classes = np.asarray(classes)
-    return np.stack([(classes == k) for k in range(3)]).astype(np.float32)

@@ -28,7 +28,7 @@ import csv
 import datetime
 import io
 import os
-from collections.abc import Sequence
+from collections.abc import Iterator, Sequence
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -1116,13 +1116,13 @@ def render_panorama(
     return RenderedPanorama(out, inst, classes, depth, c, float(heading_deg), float(pitch_deg), float(roll_deg), image_id)
 
 
-def render_scene(scene: Scene, width: int = 2048, *, seed: int = 0, **kwargs) -> list[RenderedPanorama]:
-    """Render every camera spot of a scene (ids ``"<kind><seed>_<label>"``)."""
-    out = []
+def render_scene(scene: Scene, width: int = 2048, *, seed: int = 0, **kwargs) -> Iterator[RenderedPanorama]:
+    """Render every camera spot of a scene in turn (ids ``"<kind><seed>_<label>"``, spot ``i``
+    with ``seed + i``); one panorama is held at a time. ``kwargs`` go to
+    :func:`render_panorama`."""
     for i, spot in enumerate(scene.cameras):
-        out.append(render_panorama(scene, spot.position, spot.heading_deg, 0.0, 0.0, width, seed=seed + i,
-                                   image_id=f"{scene.kind}{scene.seed}_{spot.label or i}", **kwargs))
-    return out
+        yield render_panorama(scene, spot.position, spot.heading_deg, 0.0, 0.0, width, seed=seed + i,
+                              image_id=f"{scene.kind}{scene.seed}_{spot.label or i}", **kwargs)
 
 
 def save_render_truth(render: RenderedPanorama, path) -> Path:
