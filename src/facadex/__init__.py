@@ -1,8 +1,9 @@
 """facadex: LOD3 building models with metric openings from street-level panoramas.
 
-The package is laid out by stage of the data flow (see docs/conventions.md):
-``geometry`` → ``citymodel`` / ``panorama`` → ``reconstruct`` (views, rectification,
-openings) → ``detect`` → ``evaluate`` → ``pipeline`` → ``cli``.
+The package is laid out in layers, each importing only from those below it (see
+docs/architecture.md, checked by ``lint-imports``): ``errors``, ``fileio`` / ``cache`` →
+``geometry`` → ``citymodel`` → ``synthetic`` / ``panorama`` → ``datasets`` → ``detect`` →
+``reconstruct`` → ``evaluate`` → ``pipeline`` → ``apps`` / ``training`` → ``cli``.
 """
 
 from importlib.metadata import PackageNotFoundError

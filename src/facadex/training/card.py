@@ -114,7 +114,7 @@ derived from it and carry the same research-use terms.
 Citation: {CITATION}
 
 Split: a fixed validation list of 50 images (15 %, seeded choice, `seed=13`) committed as
-`facadex/training/cmp_val_split.txt`; the other 281 images train.
+`facadex/datasets/cmp_val_split.txt`; the other 281 images train.
 
 {synthetic_text}
 
