@@ -44,9 +44,9 @@ from facadex.panorama.validity import usable_mask
 from facadex.pipeline.batch import TaskOutcome
 from facadex.pipeline.drawing import draw_on_crop, draw_on_panorama, draw_on_rectified, write_image
 from facadex.pipeline.schedulers import ProcessPoolBackend, worker_cache, worker_state
+from facadex.reconstruct import pose
 from facadex.reconstruct.fusion import ViewOpenings, fuse_views
 from facadex.reconstruct.paper_camera import as_pinhole, estimate_paper_camera, openings_from_crop, perspective_crop
-from facadex.reconstruct.pose import refine_pose
 from facadex.reconstruct.regularise import RegulariseOptions, regularise
 from facadex.reconstruct.views import select_views
 
@@ -261,7 +261,7 @@ def _refine_one(p, near, caster):
     """(corrected panorama or None, note or None) for one panorama."""
     try:
         img = decode_panorama(p.record.image_path, min_width=2048)
-        r = refine_pose(img, p, near, raycaster=caster, usable=usable_mask(img))
+        r = pose.refine_pose(img, p, near, raycaster=caster, usable=usable_mask(img))
     except FacadexError as exc:
         return None, f"pose of {p.image_id} not refined: {exc}"
     if not r.accepted:
