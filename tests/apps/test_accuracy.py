@@ -21,7 +21,6 @@ from facadex.apps.accuracy import (
     MustHoldPass,
     PoseNoise,
     StreetSpec,
-    facades_within,
     markdown_must_hold,
     markdown_table,
     pool_scores,
@@ -32,6 +31,7 @@ from facadex.apps.accuracy import (
 from facadex.citymodel.opening import Opening, rectangle_uv
 from facadex.errors import InputError
 from facadex.evaluate.metrics import evaluate_openings
+from facadex.pipeline.results import facades_within
 
 
 def _op(fid, u0, v0, u1, v1, kind="window"):

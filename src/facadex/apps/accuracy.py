@@ -52,9 +52,9 @@ from facadex.detect import get_detector
 from facadex.errors import DetectorError, InputError
 from facadex.evaluate.metrics import detection_scores, evaluate_files, evaluate_openings, json_clean
 from facadex.fileio import atomic_write_text
-from facadex.pipeline.job import ReconstructOptions, opening_from_dict
+from facadex.pipeline.job import ReconstructOptions
+from facadex.pipeline.results import facades_within, read_run_results
 from facadex.pipeline.run import reconstruct
-from facadex.pipeline.store import ResultStore
 from facadex.reconstruct.regularise import regularise
 from facadex.synthetic.scene import texture_with_photos
 from facadex.synthetic.street import make_street
@@ -72,9 +72,7 @@ __all__ = [
     "RunScores",
     "StreetSpec",
     "SubsetScores",
-    "facades_within",
     "pool_scores",
-    "read_run_results",
     "run_accuracy_benchmark",
     "subset_scores",
     "truth_on_grid",
@@ -271,48 +269,6 @@ def write_benchmark_inputs(scene, folder, *, width: int, noise: Sequence[PoseNoi
 # ---------------------------------------------------------------------------------------
 # scoring helpers
 # ---------------------------------------------------------------------------------------
-def read_run_results(work_dir) -> tuple[list, dict[str, list[dict]], int]:
-    """Predicted openings, the views used and the views lost of every façade of a finished run.
-
-    Parameters
-    ----------
-    work_dir : path
-        ``RunOutputs.work_dir`` (its ``results`` store).
-
-    Returns
-    -------
-    openings : list of Opening
-        In the pipeline's façade frames (``facade_id`` as the pipeline names them).
-    views : dict facade_id → list of view dicts
-        ``distance_m``, ``angle_deg``, ``frds`` (exact camera), … as recorded per view
-        that gave openings; façades skipped by view selection have an empty list.
-    n_view_errors : int
-        Views that raised (recorded with an ``error`` instead of the view's figures).
-    """
-    store = ResultStore(Path(work_dir) / "results")
-    openings, views, n_errors = [], {}, 0
-    for oc in store.iter_outcomes():
-        for f in (oc.payload or {}).get("facades", []):
-            rows = list(f.get("views") or [])
-            views[f["facade_id"]] = [v for v in rows if "error" not in v]
-            n_errors += len(rows) - len(views[f["facade_id"]])
-            openings += [opening_from_dict(f["facade_id"], d) for d in f.get("openings", [])]
-    return openings, views, n_errors
-
-
-def facades_within(views: Mapping[str, Sequence[Mapping]], max_distance_m: float, max_angle_deg: float) -> set[str]:
-    """Façades with at least one view, every one of them within both limits.
-
-    >>> sorted(facades_within({"a": [{"distance_m": 12, "angle_deg": 10}],
-    ...                        "b": [{"distance_m": 12, "angle_deg": 10}, {"distance_m": 35, "angle_deg": 5}],
-    ...                        "c": []}, 30, 60))
-    ['a']
-    """
-    return {fid for fid, vs in views.items()
-            if vs and all(float(v["distance_m"]) <= max_distance_m and float(v["angle_deg"]) <= max_angle_deg
-                          for v in vs)}
-
-
 @dataclass(frozen=True)
 class PooledScores:
     """Detection and geometry scores pooled over several evaluations."""
