@@ -15,8 +15,9 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # the tests package: the box document
 
-from facadex.citymodel.validate import validate  # noqa: E402
 from tests.citymodel.test_validate import tile_of_boxes  # noqa: E402
+
+from facadex.citymodel.validate import validate  # noqa: E402
 
 
 def main(argv: list[str]) -> int:

@@ -29,8 +29,8 @@ from shapely.geometry import Polygon
 
 from facadex.citymodel.facades import extract_facades
 from facadex.citymodel.lod3 import build_lod3_document
+from facadex.citymodel.opening import Opening, rectangle_uv
 from facadex.citymodel.validate import validate
-from facadex.reconstruct.opening import Opening, rectangle_uv
 from tests.citymodel.test_lod3 import _model, chain_model, split_model
 
 SETTINGS = settings(max_examples=15, deadline=None, suppress_health_check=[HealthCheck.too_slow])

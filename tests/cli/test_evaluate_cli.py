@@ -7,8 +7,8 @@ import json
 import pytest
 from click.testing import CliRunner
 
+from facadex.citymodel.opening import Opening
 from facadex.cli.main import cli
-from facadex.reconstruct.opening import Opening
 
 
 @pytest.fixture(scope="module")

@@ -14,9 +14,9 @@ import pytest
 from click.testing import CliRunner
 from PIL import Image
 
+import facadex.citymodel.validate as validate_module
 from facadex import fileio
 from facadex.cli import exits
-import facadex.citymodel.validate as validate_module
 from facadex.cli.main import cli
 from tests.citymodel.test_validate import box_lod3
 

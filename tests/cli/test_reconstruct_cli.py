@@ -18,8 +18,8 @@ from dataclasses import replace
 
 import pytest
 
+from facadex.apps.demo import write_scene_inputs
 from facadex.cli import exits
-from facadex.pipeline.demo import write_scene_inputs
 from facadex.pipeline.job import LABELS_SUFFIX
 from facadex.synthetic.street import make_street
 
@@ -108,7 +108,8 @@ def test_some_buildings_failed_exits_1_with_every_output(street, tmp_path):
     labels = sorted(inputs_dir.rglob(f"*{LABELS_SUFFIX}"))
     for path in labels[1:]:  # the oracle sees only through the first panorama now
         path.unlink()
-    inputs = replace(street, city_model=inputs_dir / street.city_model.name, panoramas=inputs_dir / street.panoramas.name)
+    inputs = replace(street, city_model=inputs_dir / street.city_model.name,
+                     tables={"panoramas": inputs_dir / street.panoramas.name})
     out = tmp_path / "lod3.city.json"
     proc = subprocess.run(command(inputs, out, "--no-refine-pose"), capture_output=True, text=True)
     assert proc.returncode == exits.NEGATIVE_RESULT, proc.stderr[-2000:]

@@ -14,7 +14,8 @@ import json
 import math
 
 import pytest
-from hypothesis import HealthCheck, example, given, settings, strategies as st
+from hypothesis import HealthCheck, example, given, settings
+from hypothesis import strategies as st
 
 from facadex.errors import FacadexError, MetadataError
 from facadex.panorama.metadata import read_panorama_table

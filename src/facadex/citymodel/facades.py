@@ -71,6 +71,7 @@ from facadex.citymodel.facade import Facade, FacadeSegment, SurfaceRef
 from facadex.citymodel.lod import building_geometries, normalise_lod
 from facadex.citymodel.lod import building_ids as _all_building_ids
 from facadex.citymodel.model import DEFAULT_LOD_PREFERENCE, CityModel
+from facadex.citymodel.triangulate import triangulate_surfaces
 from facadex.errors import CityModelError, GeometryError, InputError, UnsupportedGeometryError
 from facadex.geometry.plane import ring_area_vectors, wall_frame
 
@@ -182,6 +183,7 @@ def collect_surfaces(model: CityModel, geometries: Iterable[tuple[str, int]]) ->
         lods.add(normalise_lod(geom.get("lod", "")))
         lookup = _semantic_lookup(geom, depth)
         boundaries = geom.get("boundaries") or []
+        shell_items: list[tuple[tuple[int, ...], list]]
         if depth == 1:
             shell_items = [((), boundaries)]
         elif depth == 2:
@@ -349,8 +351,6 @@ def _parity_votes(surf, geo, todo, triangles) -> np.ndarray:
     side only says that side is inside. The vote is the sign of the sum over the rays.
     """
     if triangles is None:
-        from facadex.citymodel.mesh import triangulate_surfaces
-
         triangles = triangulate_surfaces(surf, geo)
     tri, tri_surface = triangles
     if len(tri) == 0:
@@ -391,7 +391,7 @@ def outward_signs(surf: BuildingSurfaces, geo: SurfaceGeometry, triangles=None, 
     ----------
     surf, geo : the building's surfaces and their geometry
     triangles : (tri, tri_surface), optional
-        :func:`~facadex.citymodel.mesh.triangulate_surfaces` of the same surfaces, when
+        :func:`~facadex.citymodel.triangulate.triangulate_surfaces` of the same surfaces, when
         already computed.
     only : (S,) bool, optional
         Surfaces whose sign is needed (the per-surface tests run on these only; the
@@ -461,7 +461,7 @@ class _Piece:
     origin: np.ndarray  # local point at (u=0, v=0) of this piece
     width: float
     height: float
-    polygon: object  # shapely polygon in the piece's own (u, v)
+    polygon: Polygon  # in the piece's own (u, v)
     order: int  # smallest surface index
 
 
@@ -600,7 +600,7 @@ def _coplanar_groups(surf, geo, walls, sign, cos_tol, plane_tol) -> list[np.ndar
         adjacent = np.concatenate([adjacent, rest[touching]])
     graph = coo_matrix((np.ones(len(adjacent), np.int8), (adjacent[:, 0], adjacent[:, 1])), shape=(W, W))
     n_comp, labels = connected_components(graph, directed=False)
-    groups = []
+    groups: list[np.ndarray] = []
     for k in range(n_comp):
         members = walls[labels == k]
         if len(members) > 1 and not _planar(surf, geo, members, plane_tol):
@@ -690,11 +690,11 @@ def _stack_merge(groups, surf, geo, sign, cos_stack, stack_tol_m, plane_tol) -> 
     pairs = {(int(min(i, j)), int(max(i, j))) for i, j in zip(g[:-1][same], g[1:][same])}
     if not pairs:
         return groups
-    normals = []
+    unit = []
     for grp in groups:
         n = (geo.normal[grp] * (sign[grp] * geo.area[grp])[:, None]).sum(axis=0)
-        normals.append(n / max(np.linalg.norm(n), 1e-300))
-    normals = np.asarray(normals)
+        unit.append(n / max(np.linalg.norm(n), 1e-300))
+    normals = np.asarray(unit)
     parent = list(range(len(groups)))
 
     def root(i):
@@ -742,7 +742,7 @@ def _chains(pieces: list[_Piece], surf, geo, cos_chain: float, join_tol: float) 
     order = np.lexsort((pk, key))
     key, pk, a_v = key[order], pk[order], a_v[order]
     same = (key[1:] == key[:-1]) & (pk[1:] != pk[:-1])
-    pairs = {}
+    pairs: dict[tuple[int, int], np.ndarray] = {}
     for i, j, w in zip(pk[:-1][same], pk[1:][same], a_v[:-1][same]):
         pairs.setdefault((min(i, j), max(i, j)), wpos[w, :2])
     succ: dict[int, tuple[float, int]] = {}

@@ -48,8 +48,9 @@ from collections.abc import Sequence
 
 import numpy as np
 
-from facadex.citymodel.model import CityModel
 from facadex.citymodel.boundaries import shift_indices
+from facadex.citymodel.model import CityModel
+
 # the reader's own origin rule, so a merged model reads like a loaded one
 from facadex.citymodel.reader import _origin
 from facadex.errors import CityModelError, CRSError

@@ -176,7 +176,7 @@ def _check_semantics(sem, levels: int, what: str) -> None:
     if not isinstance(surfaces, list) or not all(isinstance(x, dict) and isinstance(x.get("type"), str)
                                                  for x in surfaces):
         raise CityModelError(f"{what}: 'semantics.surfaces' must be a list of objects with a 'type'")
-    nodes = [sem.get("values")]
+    nodes: list = [sem.get("values")]
     for _ in range(levels):
         nodes = [n for n in nodes if n is not None]
         if any(type(n) is not list for n in nodes):

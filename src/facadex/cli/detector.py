@@ -4,13 +4,18 @@
 from __future__ import annotations
 
 import json
+import logging
 from pathlib import Path
 
 import click
 
 from facadex.cli.checks import detector_spec, output_in_existing_folder
+from facadex.datasets.cmp import resolve_data_root
+from facadex.detect.evaluate import evaluate_many, format_table
+from facadex.detect.registry import get_detector
 from facadex.errors import InputError
-from facadex.training.cmp import resolve_data_root
+from facadex.fileio import atomic_write_text
+from facadex.training.train import run
 
 
 @click.command("evaluate-detector")
@@ -25,10 +30,6 @@ from facadex.training.cmp import resolve_data_root
               help="Write the rows as JSON.")
 def evaluate_detector(specs, split, data, limit, threads, json_out):
     """Score detector backends: pixel IoU, instance P/R/F1@0.5 and AP50 per class."""
-    from facadex.detect.evaluate import evaluate_many, format_table
-    from facadex.detect.registry import get_detector
-    from facadex.fileio import atomic_write_text
-
     root = None if split in ("toy", "synthetic") else resolve_data_root(data)
     rows = evaluate_many([get_detector(s, threads=threads) for s in specs], split, root, limit)
     click.echo(format_table(rows))
@@ -53,9 +54,6 @@ def train_detector(out, data, epochs, minutes, device, threads, synthetic):
         import torch  # noqa: F401
     except ImportError as exc:
         raise InputError("training needs torch: pip install 'facadex[train]' (torch==2.13.0)") from exc
-    import logging
-
-    from facadex.training.train import run
 
     logging.basicConfig(level=logging.INFO, format="%(asctime)s %(message)s")
     path = run(out, resolve_data_root(data), epochs, minutes, device, threads, synthetic=synthetic)

@@ -6,9 +6,11 @@ import sys
 
 import click
 
+from facadex.cli.checks import output_in_existing_folder
 from facadex.cli.exits import NEGATIVE_RESULT
 from facadex.cli.options import options_from, pipeline_options
-from facadex.cli.checks import output_in_existing_folder
+from facadex.pipeline.progress import make_progress
+from facadex.pipeline.run import reconstruct as run
 
 
 @click.command()
@@ -34,9 +36,6 @@ def reconstruct(city_model, panoramas, images_dir, out_path, report_dir, workers
     Exit status: 0 done, 1 some buildings failed (every output is still written), 2 usage
     error, 3 bad input data, 4 an output cannot be written (docs/cli.md).
     """
-    from facadex.pipeline.progress import make_progress
-    from facadex.pipeline.run import reconstruct as run
-
     progress = make_progress(0)
     ids = [b.strip() for b in buildings.split(",") if b.strip()] if buildings else None
     out = run(city_model, panoramas, out_path, images_dir=images_dir, options=options_from(kw), building_ids=ids,

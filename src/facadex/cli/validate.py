@@ -8,8 +8,10 @@ from pathlib import Path
 
 import click
 
-from facadex.cli.exits import NEGATIVE_RESULT
+from facadex.citymodel import validate as validation
 from facadex.cli.checks import output_in_existing_folder
+from facadex.cli.exits import NEGATIVE_RESULT
+from facadex.fileio import atomic_write_text
 
 
 @click.command("validate")
@@ -26,23 +28,19 @@ def validate(file: Path, json_out: Path | None, no_schema: bool, no_geometry: bo
     Prints one line per error (object, surface, rule, message). Exit status: 0 valid,
     1 invalid, 2 usage error (FILE missing), 3 when FILE cannot be read as CityJSON.
     """
-    from facadex.citymodel.validate import summarize
-    from facadex.citymodel.validate import validate as run_validate
-    from facadex.fileio import atomic_write_text
-
-    errors = run_validate(file, schema=not no_schema, geometry=not no_geometry, tol_m=tol_m)
+    errors = validation.validate(file, schema=not no_schema, geometry=not no_geometry, tol_m=tol_m)
     if json_out is not None:
         payload = {
             "file": str(file),
             "valid": not errors,
-            "counts": summarize(errors),
+            "counts": validation.summarize(errors),
             "errors": [e.to_dict() for e in errors],
         }
         atomic_write_text(json_out, json.dumps(payload, indent=1) + "\n")
     for e in errors:
         click.echo(str(e))
     if errors:
-        counts = ", ".join(f"{k} {v}" for k, v in sorted(summarize(errors).items()))
+        counts = ", ".join(f"{k} {v}" for k, v in sorted(validation.summarize(errors).items()))
         click.echo(f"{file}: INVALID, {len(errors)} error(s): {counts}", err=True)
         sys.exit(NEGATIVE_RESULT)
     click.echo(f"{file}: valid", err=True)

@@ -8,6 +8,9 @@ from pathlib import Path
 
 import click
 
+from facadex.viewer.server import make_server
+from facadex.viewer.site import export_viewer, make_page
+
 
 def _stop(signum, frame):
     raise KeyboardInterrupt
@@ -27,9 +30,6 @@ def view(model: Path, report_dir: Path | None, port: int, export_dir: Path | Non
     Serves on 127.0.0.1 only, until Ctrl-C (exit status 0). With --export, writes the page
     and exits.
     """
-    from facadex.viewer.server import make_server
-    from facadex.viewer.site import export_viewer, make_page
-
     if not model.is_file():
         raise click.BadParameter(f"no such file: {model}", param_hint="MODEL")
     if export_dir is not None:

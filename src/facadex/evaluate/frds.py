@@ -25,16 +25,16 @@ evaluation of DESIGN.md), whatever the metric error on the wall.
 
 from __future__ import annotations
 
-from typing import Sequence
+from collections.abc import Sequence
 
 import numpy as np
 
 from facadex.citymodel.facade import Facade
+from facadex.citymodel.opening import Opening
 from facadex.errors import GeometryError, InputError
+from facadex.geometry.polygon import fill_polygons
 from facadex.geometry.spherical import SphericalCamera
 from facadex.panorama.rectified import RectifiedFacade
-from facadex.reconstruct.opening import Opening
-from facadex.geometry.polygon import fill_polygons
 from facadex.reconstruct.paper_camera import as_pinhole, densify_uv
 
 

@@ -20,22 +20,31 @@ Everything is measured in the wall plane, in metres, per façade:
   façade's area; the absolute error per façade, with its mean, median and maximum over
   the façades of the truth (a façade with no truth opening counts, with WWR 0).
 
-:func:`evaluate_openings` works on :class:`~facadex.reconstruct.opening.Opening` lists;
+:func:`evaluate_openings` works on :class:`~facadex.citymodel.opening.Opening` lists;
 :func:`evaluate_files` reads two LOD3 CityJSON files (or facadex openings JSON files).
 """
 
 from __future__ import annotations
 
 import math
+from collections.abc import Mapping, Sequence
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
-from typing import Mapping, Sequence
 
 import numpy as np
+from scipy.optimize import linear_sum_assignment
+from shapely.affinity import affine_transform
+from shapely.geometry import Polygon
+from shapely.ops import unary_union
 
 from facadex.citymodel.boundaries import SURFACE_DEPTH, iter_surfaces
+from facadex.citymodel.model import CityModel
+from facadex.citymodel.opening import Opening
+from facadex.citymodel.reader import load_city_model
 from facadex.errors import CRSError, InputError
-from facadex.reconstruct.opening import Opening
+from facadex.geometry.plane import newell_normal
+from facadex.geometry.polygon import iou_matrix, valid_polygon
+from facadex.synthetic.scene import load_openings
 
 DEFAULT_IOU = 0.5
 
@@ -154,53 +163,12 @@ class EvaluationResult:
 # ---------------------------------------------------------------------------------------
 # geometry
 # ---------------------------------------------------------------------------------------
-def _shape(poly):
-    from shapely.geometry import Polygon
-
-    p = Polygon(np.asarray(poly, dtype=np.float64))
-    if not p.is_valid:
-        p = p.buffer(0)
-    return p
-
-
-def polygon_iou(a, b) -> float:
-    """IoU of two polygons given as ``(N, 2)`` vertex arrays.
-
-    >>> from facadex.reconstruct.opening import rectangle_uv
-    >>> round(polygon_iou(rectangle_uv(0, 0, 1, 1), rectangle_uv(0.5, 0, 1.5, 1)), 6)
-    0.333333
-    """
-    pa, pb = _shape(a), _shape(b)
-    inter = pa.intersection(pb).area
-    union = pa.area + pb.area - inter
-    return float(inter / union) if union > 0 else 0.0
-
-
-def iou_matrix(truth_polys: Sequence, pred_polys: Sequence) -> np.ndarray:
-    """Pairwise IoU, ``(len(truth), len(pred))``; bounding boxes prune disjoint pairs."""
-    T, P = len(truth_polys), len(pred_polys)
-    M = np.zeros((T, P))
-    if T == 0 or P == 0:
-        return M
-    tb = np.array([[*np.min(p, axis=0), *np.max(p, axis=0)] for p in truth_polys])
-    pb = np.array([[*np.min(p, axis=0), *np.max(p, axis=0)] for p in pred_polys])
-    overlap = ((tb[:, None, 0] < pb[None, :, 2]) & (pb[None, :, 0] < tb[:, None, 2])
-               & (tb[:, None, 1] < pb[None, :, 3]) & (pb[None, :, 1] < tb[:, None, 3]))
-    ts = [_shape(p) for p in truth_polys]
-    ps = [_shape(p) for p in pred_polys]
-    for i, j in zip(*np.nonzero(overlap)):
-        inter = ts[i].intersection(ps[j]).area
-        union = ts[i].area + ps[j].area - inter
-        M[i, j] = inter / union if union > 0 else 0.0
-    return M
-
-
 def corner_errors(truth_poly, pred_poly) -> tuple[float, float, float, float]:
     """Distances (m) between corresponding corners of the two bounding rectangles.
 
     Order: bottom-left, bottom-right, top-right, top-left.
 
-    >>> from facadex.reconstruct.opening import rectangle_uv
+    >>> from facadex.citymodel.opening import rectangle_uv
     >>> corner_errors(rectangle_uv(0, 0, 1, 1), rectangle_uv(0.3, 0.4, 1.3, 1.4))
     (0.5, 0.5, 0.5, 0.5)
     """
@@ -219,8 +187,6 @@ def corner_errors(truth_poly, pred_poly) -> tuple[float, float, float, float]:
 def match_openings(truth: Sequence[Opening], pred: Sequence[Opening], *, iou_threshold: float = DEFAULT_IOU,
                    same_kind: bool = False) -> list[MatchedPair]:
     """One-to-one matches per façade with IoU ≥ ``iou_threshold`` (Hungarian, max IoU)."""
-    from scipy.optimize import linear_sum_assignment
-
     if not 0.0 < iou_threshold <= 1.0:
         raise InputError(f"iou_threshold must be in (0, 1]; got {iou_threshold}")
     t_by: dict[str, list[int]] = {}
@@ -273,12 +239,10 @@ def detection_scores(n_truth: int, n_pred: int, matches: Sequence[MatchedPair]) 
 
 def opening_area_by_facade(openings: Sequence[Opening], include_doors: bool = False) -> dict[str, float]:
     """Area (m²) of the union of each façade's windows (and doors), overlaps counted once."""
-    from shapely.ops import unary_union
-
     groups: dict[str, list] = {}
     for o in openings:
         if o.kind == "window" or include_doors:
-            groups.setdefault(o.facade_id, []).append(_shape(o.polygon_uv))
+            groups.setdefault(o.facade_id, []).append(valid_polygon(o.polygon_uv))
     return {fid: float(unary_union(ps).area) for fid, ps in groups.items()}
 
 
@@ -424,14 +388,6 @@ def read_lod3_openings(path, *, offset=None, lod_prefix: str = "3", plane_tol_m:
     openings : list of (group index, kind, (N, 3) ring)
     offset : (3,) the offset used
     """
-    from shapely.geometry import Polygon
-    from shapely.ops import unary_union
-
-    from facadex.citymodel.reader import load_city_model
-    from facadex.geometry.plane import newell_normal
-
-    from facadex.citymodel.model import CityModel
-
     model = path if isinstance(path, CityModel) else load_city_model(path)
     if crs is not None and model.crs is not None and model.crs != crs:
         raise CRSError(f"{path} is in {model.crs}, the truth in {crs}: compare models in one CRS")
@@ -529,7 +485,7 @@ def read_lod3_openings(path, *, offset=None, lod_prefix: str = "3", plane_tol_m:
             openings.append((gidx, kind, ring3))
     # a façade's area counts its openings too (doors at the ground are notches of the wall)
     extra: dict[int, list] = {}
-    for gidx, kind, ring3 in openings:
+    for gidx, _kind, ring3 in openings:
         extra.setdefault(gidx, []).append(Polygon(groups[gidx].uv(ring3)))
     for gidx, polys in extra.items():
         g = groups[gidx]
@@ -569,19 +525,16 @@ def evaluate_files(truth_path, pred_path, *, iou_threshold: float = DEFAULT_IOU,
     if t_json or p_json:
         if not (t_json and p_json):
             raise InputError("compare an openings JSON file with another openings JSON file, or LOD3 with LOD3")
-        from facadex.synthetic.scene import load_openings
 
         return evaluate_openings(load_openings(truth_path), load_openings(pred_path), facade_areas,
                                  iou_threshold=iou_threshold, same_kind=same_kind,
                                  include_doors_in_wwr=include_doors_in_wwr)
-    from facadex.citymodel.reader import load_city_model
 
     truth_model = load_city_model(truth_path)
     tg, tops, off = read_lod3_openings(truth_model)
     pg, pops, _ = read_lod3_openings(pred_path, offset=off, crs=truth_model.crs)
     if not tg:
         raise InputError(f"{truth_path} has no LOD3 wall surfaces")
-    from shapely.affinity import affine_transform
 
     cos5 = math.cos(math.radians(5.0))
     pair: dict[int, int] = {}

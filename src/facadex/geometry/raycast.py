@@ -23,6 +23,8 @@ error.
 
 from __future__ import annotations
 
+from concurrent.futures import ThreadPoolExecutor
+
 import numpy as np
 
 from facadex.errors import GeometryError, InputError
@@ -88,7 +90,7 @@ class RayCaster:
         return int(self.triangles.shape[0])
 
     @classmethod
-    def from_building_mesh(cls, mesh, **kwargs) -> "RayCaster":
+    def from_building_mesh(cls, mesh, **kwargs) -> RayCaster:
         """Build from a ``BuildingMesh`` (``triangles``, ``building_index``)."""
         return cls(mesh.triangles, mesh.building_index, **kwargs)
 
@@ -296,8 +298,6 @@ class RayCaster:
 
         starts = range(0, n, self.chunk_rays)
         if self.threads > 1 and len(starts) > 1:
-            from concurrent.futures import ThreadPoolExecutor
-
             with ThreadPoolExecutor(self.threads) as pool:  # numpy releases the GIL in the array work
                 list(pool.map(run, starts))
         else:

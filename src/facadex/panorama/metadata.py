@@ -37,7 +37,7 @@ import os
 import re
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
-from datetime import datetime, timezone
+from datetime import UTC, datetime
 from pathlib import Path
 from typing import Any
 
@@ -435,7 +435,7 @@ def _iso_time(v: Any, col: str, row: int, unit: str | None) -> str:
                 "give an ISO 8601 time"
             )
         try:
-            return datetime.fromtimestamp(x, tz=timezone.utc).isoformat().replace("+00:00", "Z")
+            return datetime.fromtimestamp(x, tz=UTC).isoformat().replace("+00:00", "Z")
         except (OverflowError, ValueError, OSError):
             raise MetadataError(
                 f"column {col!r}, row {row}: {_short(v)} is beyond the dates a Unix time can give; "

@@ -14,10 +14,10 @@ import cv2
 import numpy as np
 
 from facadex.citymodel.facade import Facade
+from facadex.citymodel.opening import Opening
 from facadex.fileio import atomic_write_bytes
 from facadex.geometry.spherical import SphericalCamera, angles_to_pixel
 from facadex.panorama.rectified import RectifiedFacade
-from facadex.reconstruct.opening import Opening
 
 COLOURS = {"window": (0, 200, 255), "door": (255, 80, 0), "raw": (255, 255, 0), "outline": (255, 255, 255)}
 DIMMED = (90, 90, 90)

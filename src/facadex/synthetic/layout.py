@@ -2,7 +2,7 @@
 
 A layout is drawn on a façade's (u, v) outline (metres, ``v = 0`` at the façade's lowest
 point, ``u = 0`` at its left end seen from outside) and returns true
-:class:`~facadex.reconstruct.opening.Opening` records. Sizes and spacings follow common
+:class:`~facadex.citymodel.opening.Opening` records. Sizes and spacings follow common
 Dutch and European street architecture:
 
 * ``"canal"``: narrow houses, 3–5 floors, tall narrow windows (0.8–1.3 m × 1.4–2.3 m), a
@@ -20,11 +20,11 @@ of at least ``MIN_GAP_M``), and doors touch the ground (``v_min == 0``).
 from __future__ import annotations
 
 import numpy as np
-from shapely.geometry import Polygon, box
+from shapely.geometry import LineString, Polygon, box
 from shapely.prepared import prep
 
+from facadex.citymodel.opening import Opening, rectangle_uv
 from facadex.errors import InputError
-from facadex.reconstruct.opening import Opening, rectangle_uv
 
 STYLES: tuple[str, ...] = ("canal", "modern", "shop")
 MARGIN_M = 0.25  # openings stay this far inside the façade outline
@@ -265,8 +265,6 @@ def layout_facade(
 
 def _span(allowed, umin, umax, v) -> float:
     """Length of the horizontal line at ``v`` inside ``allowed``."""
-    from shapely.geometry import LineString
-
     return allowed.intersection(LineString([(umin - 1, v), (umax + 1, v)])).length
 
 

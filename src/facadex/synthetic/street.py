@@ -11,15 +11,15 @@ drive along the street at 8–40 m from the façades.
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass
-from typing import Sequence
 
 import numpy as np
 
+from facadex.citymodel.opening import Opening
 from facadex.citymodel.reader import load_city_model_from_dict
 from facadex.errors import InputError
 from facadex.geometry.plane import newell_normal
-from facadex.reconstruct.opening import Opening
 from facadex.synthetic.layout import layout_facade
 from facadex.synthetic.scene import (
     CameraSpot,

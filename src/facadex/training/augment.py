@@ -3,7 +3,7 @@
 One call of :func:`random_crop` makes a ``size × size`` training pair from a cached sample
 with a single perspective warp that combines
 
-* **scale**: the target resolution is ``TRAIN_M_PER_PX · s`` with ``log s`` uniform in
+* **scale**: the target resolution is ``target_m_per_px · s`` with ``log s`` uniform in
   ``log(scale_range)`` (the CMP scale is itself an estimate, and rectified façades have
   some scale error);
 * **perspective residue**: the four corners of the crop moved by N(0, ``corner_sigma_px``),
@@ -20,9 +20,10 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+import cv2
 import numpy as np
 
-IGNORE = 255
+from facadex.datasets.labels import IGNORE
 
 
 @dataclass(frozen=True)
@@ -51,8 +52,6 @@ def _colour(img: np.ndarray, rng: np.random.Generator) -> np.ndarray:
 
 
 def _occluders(img, lab, rng):
-    import cv2
-
     h, w = lab.shape
     for _ in range(rng.integers(1, 4)):
         mask = np.zeros((h, w), np.uint8)
@@ -86,8 +85,6 @@ def random_crop(image: np.ndarray, classes: np.ndarray, m_per_px: float, target_
 
     ``labels`` holds 0/1/2 and :data:`IGNORE` under occluders.
     """
-    import cv2
-
     s = cfg.size
     scale = np.exp(rng.uniform(*np.log(cfg.scale_range)))
     f = m_per_px / (target_m_per_px * scale)  # source px → output px

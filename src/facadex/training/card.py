@@ -11,6 +11,11 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
+from facadex.datasets import synthetic_training as sd
+from facadex.detect.classical import ClassicalDetector
+from facadex.detect.evaluate import evaluate_many, format_table
+from facadex.detect.onnx_backend import OnnxDetector
+
 CITATION = (
     "R. Tyleček and R. Šára, \"Spatial Pattern Templates for Recognition of Objects with "
     "Regular Structure\", Proc. GCPR 2013, Saarbrücken, Germany."
@@ -52,10 +57,6 @@ def write_model_card(folder: Path, onnx_path: Path, data_root, command: str,
     reads it from a checkpoint); ``findings`` is a paragraph on what the scores show (what
     fails, what would fix it), printed under the verdict.
     """
-    from facadex.detect.classical import ClassicalDetector
-    from facadex.detect.evaluate import evaluate_many, format_table
-    from facadex.detect.onnx_backend import OnnxDetector
-
     folder = Path(folder)
     model = OnnxDetector(onnx_path, name="shipped model (onnx)")
     pair = [model, ClassicalDetector()]  # each split read or rendered once for both
@@ -64,12 +65,10 @@ def write_model_card(folder: Path, onnx_path: Path, data_root, command: str,
         rows += evaluate_many(pair, "synthetic") + evaluate_many(pair, "photo", data_root)
     n_streets = synthetic_streets
     if n_streets:
-        from facadex.training import synthetic_data as sd
-
         build = sd._BUILD_SIGNATURE.parameters
         widths = ", ".join(str(w) for w in sd.WIDTHS)
         synthetic_text = (
-            f"Synthetic façades (`facadex.training.synthetic_data`): {n_streets} procedural streets "
+            f"Synthetic façades (`facadex.datasets.synthetic_training`): {n_streets} procedural streets "
             f"(seeds from {sd.FIRST_TRAIN_SEED}; the evaluation streets use seeds 1–3), "
             f"{build['photo_fraction'].default:.0%} of whose façades wear a CMP **training** photo, "
             f"rendered as panoramas at {widths} px from {build['cameras_per_street'].default} cameras "
@@ -115,7 +114,7 @@ derived from it and carry the same research-use terms.
 Citation: {CITATION}
 
 Split: a fixed validation list of 50 images (15 %, seeded choice, `seed=13`) committed as
-`facadex/training/cmp_val_split.txt`; the other 281 images train.
+`facadex/datasets/cmp_val_split.txt`; the other 281 images train.
 
 {synthetic_text}
 
@@ -130,7 +129,7 @@ class. Doors win where a door box and a window box overlap. CMP labels French/ba
 doors on upper floors as doors; we keep that.
 
 Scale: CMP has no metric scale; each image gets `m_per_px` from its median window-box
-height taken as 1.5 m (`facadex.training.cmp.estimate_m_per_px`), is resampled to 0.04 m/px
+height taken as 1.5 m (`facadex.datasets.cmp.estimate_m_per_px`), is resampled to 0.04 m/px
 for the cache and cropped at 0.05 m/px × a random scale factor in [0.7, 1.4]. The same
 assigned scale is given to the detectors in the CMP evaluation (scale only, never positions).
 
@@ -152,7 +151,7 @@ Command:
 CMP validation split (50 images, each at its own resolution with the assigned scale;
 openings are what the detector returns, rasterised; instances matched at mask IoU ≥ 0.5,
 VOC rule), the drawn toy façades (`facadex.detect.toy`), rendered synthetic street
-façades rectified from panoramas with the renderer's truth (`facadex.detect.synthetic_split`)
+façades rectified from panoramas with the renderer's truth (`facadex.datasets.synthetic_split`)
 and the same streets dressed in CMP validation photos ("photo"; {seen}). "mask win IoU" is
 the raw argmax mask before post-processing. The classical backend is the baseline.
 

@@ -20,7 +20,7 @@ reads) and returns one JSON-ready dict, small enough to embed in a script:
 * ``buildings``: id, attributes, the façade ids and per-façade values (every
   ``*_by_facade`` attribute), the report's entry for the building when one is attached.
 
-Surfaces are triangulated with the project's earcut (:func:`~facadex.citymodel.mesh.triangulate_polygon`),
+Surfaces are triangulated with the project's earcut (:func:`~facadex.citymodel.triangulate.triangulate_polygon`),
 in each surface's plane. A wall is given a façade id where one can be found: the façade
 extraction of the source geometry (:func:`~facadex.citymodel.facades.extract_facades`, the
 ids the pipeline and the report use), or, for LOD3 surfaces, the plane of the façade
@@ -40,9 +40,9 @@ import numpy as np
 
 from facadex.citymodel.facades import extract_facades
 from facadex.citymodel.lod import building_ids, building_parts, normalise_lod
-from facadex.citymodel.mesh import triangulate_polygon
 from facadex.citymodel.model import DEFAULT_LOD_PREFERENCE, CityModel
 from facadex.citymodel.reader import load_city_model
+from facadex.citymodel.triangulate import triangulate_polygon
 from facadex.errors import FacadexError, GeometryError
 from facadex.geometry.plane import plane_basis, ring_area_vectors
 

@@ -14,15 +14,13 @@ import math
 import pytest
 from click.testing import CliRunner
 
-from facadex.errors import InputError
-from facadex.evaluate.benchmark import (
+from facadex.apps.accuracy import (
     EXACT,
     REALISTIC,
     BenchmarkSet,
     MustHoldPass,
     PoseNoise,
     StreetSpec,
-    facades_within,
     markdown_must_hold,
     markdown_table,
     pool_scores,
@@ -30,8 +28,10 @@ from facadex.evaluate.benchmark import (
     subset_scores,
     write_benchmark_inputs,
 )
+from facadex.citymodel.opening import Opening, rectangle_uv
+from facadex.errors import InputError
 from facadex.evaluate.metrics import evaluate_openings
-from facadex.reconstruct.opening import Opening, rectangle_uv
+from facadex.pipeline.results import facades_within
 
 
 def _op(fid, u0, v0, u1, v1, kind="window"):
@@ -104,7 +104,7 @@ def test_subset_scores_keeps_only_facades_within_the_limits():
 
 def test_markdown_prints_missing_values_as_dashes():
     r = evaluate_openings([_op("A", 0, 0, 1, 1)], [], {"A": 5.0})
-    from facadex.evaluate.benchmark import RunScores, SubsetScores
+    from facadex.apps.accuracy import RunScores, SubsetScores
 
     row = RunScores("oracle", "paper", "exact", 2048, 1, 0, 1, pool_scores([r]), float("nan"), 0, 1.5, 0.5)
     line = markdown_table([row]).splitlines()[2]
@@ -127,7 +127,7 @@ def test_benchmark_set_needs_streets_and_the_exact_level():
 
 
 def test_inputs_share_images_and_differ_only_by_the_injected_pose_errors(tmp_path):
-    from facadex.reconstruct.opening import rectangle_uv as r
+    from facadex.citymodel.opening import rectangle_uv as r
     from facadex.synthetic.street import make_box_scene
 
     scene = make_box_scene([("window", r(2, 3, 3.2, 4.5))], distance_m=10.0)
@@ -163,8 +163,8 @@ def test_cli_accuracy_help_names_its_options():
 
 
 def test_photo_streets_wear_validation_photos_whose_boxes_are_the_truth(shared_data):
-    from facadex.evaluate.benchmark import FULL_SET, PHOTO_SET
-    from facadex.synthetic.textures import cmp_photos
+    from facadex.apps.accuracy import FULL_SET, PHOTO_SET
+    from facadex.datasets.cmp_photos import cmp_photos
 
     street = StreetSpec("mixed", 3, 3, photo_fraction=1.0)
     assert street.label == "mixed3_photo1"

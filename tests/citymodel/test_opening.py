@@ -3,8 +3,8 @@
 import numpy as np
 import pytest
 
+from facadex.citymodel.opening import Opening, rectangle_uv
 from facadex.errors import FacadexError, InputError
-from facadex.reconstruct.opening import Opening, rectangle_uv
 
 
 def test_a_rectangle_reads_back():

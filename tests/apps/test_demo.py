@@ -2,8 +2,8 @@
 
 import pytest
 
+from facadex.apps.demo import run_demo
 from facadex.cli.demo import demo_lines
-from facadex.pipeline.demo import run_demo
 from facadex.synthetic.street import make_street
 
 pytestmark = pytest.mark.slow
