@@ -67,7 +67,7 @@ def test_not_cityjson_is_refused_clearly(tmp_path):
         build_scene(bad)
     png = tmp_path / "y.city.json"
     png.write_bytes(b"\x89PNG\r\n")
-    with pytest.raises(CityModelError, match="cannot read .*facadex view shows CityJSON"):
+    with pytest.raises(CityModelError, match="is not CityJSON"):
         make_page(png)
 
 

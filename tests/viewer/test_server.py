@@ -149,10 +149,10 @@ def test_cli_messages(lod3_model, report_dir, tmp_path):
     bad = tmp_path / "not.city.json"
     bad.write_text('{"type": "FeatureCollection"}')
     res = runner.invoke(cli, ["view", str(bad), "--export", str(tmp_path / "o")])
-    assert res.exit_code == 2 and "is not a CityJSON document" in res.output
+    assert res.exit_code == 3 and "is not a CityJSON document" in res.output
     other = write_lod3(make_street(11, 1, kind="modern").model, [], [], tmp_path / "other.city.json")
     res = runner.invoke(cli, ["view", str(other), "--report", str(report_dir), "--export", str(tmp_path / "o")])
-    assert res.exit_code == 2 and "does not match other.city.json: none of its 2 buildings" in res.output
+    assert res.exit_code == 3 and "does not match other.city.json: none of its 2 buildings" in res.output
     res = runner.invoke(cli, ["view", str(lod3_model), "--report", str(report_dir), "--export", str(tmp_path / "ok")])
     assert res.exit_code == 0, res.output
     assert (tmp_path / "ok" / "index.html").is_file() and "viewer written" in res.output
