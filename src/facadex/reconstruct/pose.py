@@ -72,6 +72,9 @@ class PoseRefinement:
         ``"ok"`` when accepted, else why not.
     work_width : int
         Width (pixels) of the finest search level; the costs are in its pixels.
+    starts : int
+        Coarse-level starts fitted: 1 when the given pose was recognised as good after the
+        first fit, else ``n_starts``.
     """
 
     position: np.ndarray
@@ -83,6 +86,7 @@ class PoseRefinement:
     accepted: bool
     reason: str
     work_width: int = 0
+    starts: int = 0
 
     def apply(self, placed: PlacedPanorama) -> PlacedPanorama:
         """``placed`` with this position and heading (unchanged when not accepted)."""
@@ -198,6 +202,35 @@ def _project(X: np.ndarray, C: np.ndarray, R: np.ndarray, width: int):
     return col, row, el
 
 
+def _project_jacobian(X: np.ndarray, C: np.ndarray, R: np.ndarray, width: int):
+    """(col, row, ∂col/∂p, ∂row/∂p) of local points; ``p = (dx, dy, dz, dheading_deg)``.
+
+    The derivatives are analytic (four finite-difference projections per Jacobian cost
+    four times as much): with ``d = Rᵀ (X − C)``, ``az = atan2(d₀, d₁)``,
+    ``el = atan2(d₂, ρ)``, ``ρ = |(d₀, d₁)|``, a shift ``t`` gives ``∂d/∂t = −R`` (rows) and
+    a heading change ``θ`` (``R → Rz(−θ) R``) gives ``∂d/∂θ = −((X − C) K) R`` with ``K``
+    the cross-product matrix of the z axis.
+    """
+    V = X - C
+    d = V @ R
+    rho2 = d[:, 0] ** 2 + d[:, 1] ** 2
+    rho = np.sqrt(np.maximum(rho2, 1e-24))
+    r2 = rho2 + d[:, 2] ** 2
+    az = np.arctan2(d[:, 0], d[:, 1])
+    el = np.arctan2(d[:, 2], rho)
+    col, row = angles_to_pixel(az, el, width)
+    # ∂d/∂p, (N, 3 components, 4 parameters)
+    Jd = np.empty((X.shape[0], 3, 4))
+    Jd[:, :, :3] = -R.T[None]
+    VK = np.stack([V[:, 1], -V[:, 0], np.zeros_like(V[:, 0])], axis=1)
+    Jd[:, :, 3] = -(VK @ R) * (np.pi / 180.0)
+    daz = (d[:, 1, None] * Jd[:, 0] - d[:, 0, None] * Jd[:, 1]) / np.maximum(rho2, 1e-24)[:, None]
+    k = -d[:, 2] / (rho * np.maximum(r2, 1e-24))
+    del_ = (k * d[:, 0])[:, None] * Jd[:, 0] + (k * d[:, 1])[:, None] * Jd[:, 1] + (rho / np.maximum(r2, 1e-24))[:, None] * Jd[:, 2]
+    s = width / (2.0 * np.pi)
+    return col, row, s * daz, -s * del_
+
+
 def _wrap(dc: np.ndarray, width: int) -> np.ndarray:
     return np.mod(dc + width / 2.0, width) - width / 2.0
 
@@ -266,6 +299,7 @@ def refine_pose(
     max_range_m: float = 80.0,
     min_height_m: float = 2.0,
     n_starts: int = 11,
+    good_cost_px: float = 2.0,
 ) -> PoseRefinement:
     """Refine a panorama's camera position and heading against the façades' outlines.
 
@@ -312,6 +346,10 @@ def refine_pose(
         then four diagonal combinations); each distinct result is refined at the finer
         levels and the one with the lowest finest-level cost **inside the bounds** is kept
         (one pinned at a bound wins only when no other is left, and is then rejected).
+    good_cost_px : float
+        When the fit from the given pose (the first start, all levels) ends within 0.15 m
+        and 0.15° of it with a finest-level cost at most this, the pose is taken as good and
+        the other starts are skipped (``PoseRefinement.starts == 1``).
 
     Returns
     -------
@@ -347,8 +385,11 @@ def refine_pose(
     caps = [min(max_points, 500 * 2**i) for i in range(nlev)]
     zero = np.zeros(4)
 
+    n_tried = 0
+
     def rejected(reason, delta=zero, cb=np.nan, ca=np.nan, n=0):
-        return PoseRefinement(C0.copy(), h0, np.asarray(delta, float), float(cb), float(ca), int(n), False, reason, W)
+        return PoseRefinement(C0.copy(), h0, np.asarray(delta, float), float(cb), float(ca), int(n), False, reason, W,
+                              n_tried)
 
     # -- visible outline points at the given pose
     E = _outline_points(list(facades), step_m, min_height_m)
@@ -421,8 +462,13 @@ def refine_pose(
                 e = nxm * _wrap(qc - pc, w) + nym * (qr - pr)
                 return np.concatenate([e, lam * q / x_scale])
 
-            sol = least_squares(resid, np.clip(p, lb * 0.999, ub * 0.999), bounds=(lb, ub), loss="soft_l1",
-                                f_scale=f_scale, x_scale=x_scale, method="trf", max_nfev=50)
+            def jac(q, Xm=Xm, nxm=nxm, nym=nym, w=w, lam=lam):
+                C, R = _pose(C0, R0, q)
+                _, _, jc, jr = _project_jacobian(Xm, C, R, w)
+                return np.vstack([-(nxm[:, None] * jc + nym[:, None] * jr), np.diag(lam / x_scale)])
+
+            sol = least_squares(resid, np.clip(p, lb * 0.999, ub * 0.999), jac=jac, bounds=(lb, ub),
+                                loss="soft_l1", f_scale=f_scale, x_scale=x_scale, method="trf", max_nfev=50)
             step = sol.x - p
             p = sol.x
             if np.all(np.abs(step) < 0.005):
@@ -430,37 +476,58 @@ def refine_pose(
         return p
 
     cost_before, _ = cost_at(zero)
-    # coarse level from a few starts (the ICP has local minima: a neighbour's edge or a
-    # window band can capture the outline); the finest-level cost picks the basin
     sh, hd = min(1.0, max_shift_m), min(1.5, max_heading_deg)
     starts = [np.array(v, float) for v in ((0, 0, 0, 0), (0, 0, 0, hd), (0, 0, 0, -hd), (sh, 0, 0, 0), (-sh, 0, 0, 0),
                                              (0, sh, 0, 0), (0, -sh, 0, 0), (sh, sh, 0, hd), (-sh, -sh, 0, -hd),
-                                             (sh, -sh, 0, hd), (-sh, sh, 0, -hd))]
-    basins = []
-    for p0 in starts[: max(1, n_starts)]:
-        q = icp(levels[0], search_px[0], p0, caps[0])
-        if q is not None and not any(np.all(np.abs(q - b) < [0.15, 0.15, 0.15, 0.15]) for b in basins):
-            basins.append(q)
-    if not basins:
-        return rejected("too few contrasting edges at the coarsest level", zero, cost_before)
+                                             (sh, -sh, 0, hd), (-sh, sh, 0, -hd))][: max(1, n_starts)]
+    same = np.full(4, 0.15)  # two fits closer than this (m, m, m, °) are one basin
+
+    def finer(q):
+        """``q`` refined through the finer levels; (q, None) or (None, width that failed)."""
+        for level, radius, cap in zip(levels[1:], search_px[1:], caps[1:]):
+            q = icp(level, radius, q, cap)
+            if q is None:
+                return None, level[0]
+        return q, None
+
     def at_bounds(q):
         # the same box as the optimiser's bounds (per axis), not a disc inside it
         return bool(max(abs(q[0]), abs(q[1])) > max_shift_m * 0.98 or abs(q[2]) > max_height_m * 0.98
                     or abs(q[3]) > max_heading_deg * 0.98)
 
-    # each distinct coarse result is refined; the finest-level cost picks the winner among
-    # those inside the bounds (a basin pinned at a bound is a wrong one that slid there,
-    # e.g. onto a cornice of a photographed façade; it wins only when nothing else is left,
-    # and is then rejected below)
-    p, best_key, failed = None, (True, np.inf), None
-    for q in basins:
-        for level, radius, cap in zip(levels[1:], search_px[1:], caps[1:]):
-            q = icp(level, radius, q, cap)
+    # A good pose is recognised after the first fit: when the coarse-to-fine fit from the
+    # given pose ends within one basin of it, with a low cost, the pose already sits in the
+    # basin the image supports and the other starts (which exist to escape a wrong basin
+    # 0.5-1.5 m away, where the cost stays high) are not run: about a third of the work.
+    first = icp(levels[0], search_px[0], starts[0], caps[0])
+    refined, failed = [], None
+    if first is not None:
+        q, failed = finer(first)
+        if q is not None and np.all(np.abs(q) < same) and cost_at(q)[0] <= good_cost_px:
+            refined, n_tried = [q], 1
+    if not refined:
+        # coarse level from a few starts (the ICP has local minima: a neighbour's edge or a
+        # window band can capture the outline); the finest-level cost picks the basin
+        basins = [] if first is None else [first]
+        for p0 in starts[1:]:
+            q = icp(levels[0], search_px[0], p0, caps[0])
+            if q is not None and not any(np.all(np.abs(q - b) < same) for b in basins):
+                basins.append(q)
+        n_tried = len(starts)
+        if not basins:
+            return rejected("too few contrasting edges at the coarsest level", zero, cost_before)
+        for q in basins:
+            q, f = finer(q)
             if q is None:
-                failed = level[0]
-                break
-        if q is None:
-            continue
+                failed = f
+            else:
+                refined.append(q)
+
+    # the finest-level cost picks the winner among those inside the bounds (a basin pinned
+    # at a bound is a wrong one that slid there, e.g. onto a cornice of a photographed
+    # façade; it wins only when nothing else is left, and is then rejected below)
+    p, best_key = None, (True, np.inf)
+    for q in refined:
         cq, nq = cost_at(q)
         key = (at_bounds(q), cq)
         if key < best_key:
@@ -476,4 +543,5 @@ def refine_pose(
     if not cost_after <= (1.0 - min_gain) * cost_before:
         return rejected(f"cost did not fall clearly ({cost_before:.2f} → {cost_after:.2f} px)", p, cost_before,
                         cost_after, n_edges)
-    return PoseRefinement(C0 + p[:3], h0 + float(p[3]), p.copy(), cost_before, cost_after, n_edges, True, "ok", W)
+    return PoseRefinement(C0 + p[:3], h0 + float(p[3]), p.copy(), cost_before, cost_after, n_edges, True, "ok", W,
+                          n_tried)
