@@ -43,6 +43,8 @@ SHIPPED_MODEL = ROOT / "src" / "facadex" / "detect" / "models" / "facade_opening
 CONFIGS = {
     "serial": {"workers": 1, "scheduler": None},
     "pool2": {"workers": 2, "scheduler": None},
+    "default": {"workers": None, "scheduler": None},  # the CLI's default: one process per core
+    "dask1": {"workers": 1, "scheduler": "local-dask"},
     "dask2": {"workers": 2, "scheduler": "local-dask"},
     # the same, with Dask's worker environment and profiler changed (see docs/speed.md)
     "dask2-tuned": {"workers": 2, "scheduler": "local-dask", "dask_config": {
@@ -50,6 +52,26 @@ CONFIGS = {
         "distributed.worker.profile.enabled": False}},
 }
 STAGES = ("read", "select", "decode", "rectify", "detect", "regularise", "fuse", "report", "batch_overhead", "write")
+#: the preparation's parts (``select`` above is their sum), from the summary's ``prepare_stages``
+PREPARE_STAGES = ("facades", "placement", "select", "pose")
+#: per-building stages with a CPU figure in the summary (``stage_cpu_seconds_total``)
+CPU_STAGES = ("decode", "rectify", "detect", "regularise", "score", "fuse", "report")
+
+
+def decode_floor(table_path: Path) -> dict:
+    """Wall and CPU seconds to decode every panorama of the table once, in full (the floor).
+
+    Measured in the same process just before the run, so that it sees the same load.
+    """
+    from facadex.panorama.decode import decode_panorama
+    from facadex.panorama.metadata import read_panorama_table
+
+    paths = [r.image_path for r in read_panorama_table(table_path).records]
+    t, c = time.perf_counter(), time.process_time()
+    for p in paths:
+        decode_panorama(p)
+    return {"panoramas": len(paths), "wall_s": round(time.perf_counter() - t, 3),
+            "cpu_s": round(time.process_time() - c, 3)}
 
 
 def pick_detector(spec: str) -> str:
@@ -151,7 +173,7 @@ class DescendantRSS:
         self._thread.join()
 
 
-def run_one(tile: Path, config: str, detector: str, limit: int | None, work: Path) -> dict:
+def run_one(tile: Path, config: str, detector: str, limit: int | None, work: Path, floor: bool = True) -> dict:
     """One configuration in this process; the figures as a dict."""
     import logging
 
@@ -178,6 +200,7 @@ def run_one(tile: Path, config: str, detector: str, limit: int | None, work: Pat
         import dask
 
         dask.config.set(cfg["dask_config"])
+    floor = decode_floor(table) if floor else {"panoramas": 0, "wall_s": 0.0, "cpu_s": 0.0}
     t0 = time.perf_counter()
     c0 = time.process_time()
     with DescendantRSS() as sampler:
@@ -190,7 +213,10 @@ def run_one(tile: Path, config: str, detector: str, limit: int | None, work: Pat
     n = s["counts"]["buildings"]
     stages = dict(s["stage_seconds_total"])
     batch_wall = s["batch"]["wall_seconds"]
-    in_stages = sum(stages.values()) / cfg["workers"]
+    from facadex.pipeline.schedulers import default_workers
+
+    n_workers = cfg["workers"] or default_workers()
+    in_stages = sum(stages.values()) / n_workers
     row = {
         "config": config, "backend": s["batch"]["backend"], "detector": detector, "buildings": n,
         "buildings_done": s["counts"]["buildings_done"], "facades": s["counts"]["facades"],
@@ -199,12 +225,19 @@ def run_one(tile: Path, config: str, detector: str, limit: int | None, work: Pat
         "wall_s": round(wall, 2), "batch_wall_s": round(batch_wall, 2),
         "seconds_total": {"read": t_read, "select": s["seconds"]["prepare"],
                           **{k: stages.get(k, 0.0) for k in ("decode", "rectify", "detect", "regularise", "fuse", "report")},
-                          "batch_overhead": max(0.0, batch_wall - in_stages) * cfg["workers"],
+                          "batch_overhead": max(0.0, batch_wall - in_stages) * n_workers,
                           "write": max(0.0, wall - s["seconds"]["prepare"] - batch_wall - t_read)},
         "load_before": [round(x, 2) for x in load_before], "load_after": [round(x, 2) for x in os.getloadavg()],
         "rss": {**_peak_rss_mb(), "worker_max_mb": round(sampler.max_one_mb, 1),
                 "workers_sum_mb": round(sampler.max_sum_mb, 1)},
     }
+    prep = s["seconds"].get("prepare_stages", {})
+    row["prepare_s"] = {k: prep.get(k, {"wall": 0.0, "cpu": 0.0}) for k in PREPARE_STAGES}
+    cpu_stages = s.get("stage_cpu_seconds_total", {})
+    row["cpu_seconds_total"] = {**{f"prepare:{k}": v["cpu"] for k, v in row["prepare_s"].items()},
+                                **{k: cpu_stages.get(k, 0.0) for k in CPU_STAGES}}
+    row["per_building_cpu_s"] = {k: round(v / max(n, 1), 4) for k, v in row["cpu_seconds_total"].items()}
+    row["decode_floor"] = floor
     row["per_building_s"] = {k: round(v / max(n, 1), 4) for k, v in row["seconds_total"].items()}
     row["s_per_building"] = round(wall / max(n, 1), 4)
     row["cpu_s"] = round(cpu, 2)
@@ -221,7 +254,8 @@ def _child(args, config: str, detector: str) -> dict:
         work = args.keep / config if args.keep else Path(tmp)
         work.mkdir(parents=True, exist_ok=True)
         cmd = [sys.executable, str(Path(__file__).resolve()), "--tile", str(args.tile), "--one", config,
-               "--detector", detector, "--work", str(work)] + (["--limit", str(args.limit)] if args.limit else [])
+               "--detector", detector, "--work", str(work)] + (["--limit", str(args.limit)] if args.limit else []) \
+            + ([] if getattr(args, "floor", True) else ["--no-floor"])
         proc = subprocess.run(cmd, capture_output=True, text=True, cwd=ROOT)
         if proc.returncode != 0:
             raise SystemExit(f"{config} failed:\n{proc.stderr[-3000:]}")
@@ -234,6 +268,17 @@ def format_rows(rows: list[dict]) -> str:
     lines = [f"{'s/building by stage':<22}" + "".join(f"{n:>12}" for n in names)]
     for st in STAGES:
         lines.append(f"  {st:<20}" + "".join(f"{r['per_building_s'][st]:>12.4f}" for r in rows))
+        if st == "select" and "prepare_s" in rows[0]:
+            for k in PREPARE_STAGES:
+                lines.append(f"    {k:<18}" + "".join(f"{r['prepare_s'][k]['wall'] / max(r['buildings'], 1):>12.4f}"
+                                                 for r in rows))
+    lines.append(f"{'CPU s/building by stage':<22}")
+    for st in rows[0].get("cpu_seconds_total", {}):
+        lines.append(f"  {st:<20}" + "".join(f"{r['per_building_cpu_s'].get(st, 0.0):>12.4f}" for r in rows))
+    lines.append(f"{'decode floor wall s':<22}" + "".join(f"{r['decode_floor']['wall_s']:>12.2f}" for r in rows))
+    lines.append(f"{'decode floor CPU s':<22}" + "".join(f"{r['decode_floor']['cpu_s']:>12.2f}" for r in rows))
+    lines.append(f"{'run wall / floor wall':<22}" + "".join(f"{r['wall_s'] / max(r['decode_floor']['wall_s'], 1e-9):>12.1f}" for r in rows))
+    lines.append(f"{'run CPU / floor CPU':<22}" + "".join(f"{r['cpu_s'] / max(r['decode_floor']['cpu_s'], 1e-9):>12.1f}" for r in rows))
     lines.append(f"{'wall s/building':<22}" + "".join(f"{r['s_per_building']:>12.4f}" for r in rows))
     lines.append(f"{'CPU s/building':<22}" + "".join(f"{r['cpu_s_per_building']:>12.4f}" for r in rows))
     lines.append(f"{'  of which workers':<22}" + "".join(f"{r['cpu_workers_s'] / max(r['buildings'], 1):>12.4f}" for r in rows))
@@ -265,12 +310,14 @@ def main(argv=None) -> int:
     parser.add_argument("--limit", type=int, default=None, help="only the first N buildings (quick runs)")
     parser.add_argument("--json", type=Path, default=None, help="also write the figures here")
     parser.add_argument("--keep", type=Path, default=None, help="keep each run's outputs in KEEP/<config>")
+    parser.add_argument("--no-floor", dest="floor", action="store_false",
+                        help="skip the decode floor (decoding every panorama once before each run)")
     parser.add_argument("--one", choices=sorted(CONFIGS), help=argparse.SUPPRESS)
     parser.add_argument("--work", type=Path, help=argparse.SUPPRESS)
     args = parser.parse_args(argv)
     detector = pick_detector(args.detector)
     if args.one:
-        print(json.dumps(run_one(args.tile, args.one, detector, args.limit, args.work)))
+        print(json.dumps(run_one(args.tile, args.one, detector, args.limit, args.work, args.floor)))
         return 0
 
     sys.path.insert(0, str(HERE))

@@ -143,14 +143,49 @@ def test_pose_refinement_in_a_pool_equals_serial(street):
     records = list(read_panorama_table(inputs.panoramas).records)
     placed = place_panoramas(records, crs=model.crs, origin=model.origin, facades=facades) * 4  # 8 tasks
     selection = select_views(facades, placed, caster, widths=1536, building_ids=mesh.building_ids)
-    serial = refine_poses(placed, selection, facades, caster, ORACLE, [], workers=1)
-    pooled = refine_poses(placed, selection, facades, caster, ORACLE, [], workers=2)
+    serial, cpu_here = refine_poses(placed, selection, facades, caster, ORACLE, [], workers=1)
+    pooled, cpu_there = refine_poses(placed, selection, facades, caster, ORACLE, [], workers=2)
+    assert cpu_here == 0.0 and cpu_there > 0.0  # the pool's CPU is reported, this process's is not
     for a, b in zip(serial, pooled):
         np.testing.assert_allclose(a.position, b.position)
         assert a.heading_grid_deg == b.heading_grid_deg
     # exact poses: whatever is accepted stays within centimetres of the truth
     for a, p in zip(serial, placed):
         assert np.linalg.norm(a.position - p.position) < 0.1
+
+
+def test_pose_refinement_on_dask_equals_serial(street, tmp_path):
+    """The pose fits run on a Dask cluster too (its workers read the mesh from a file)."""
+    pytest.importorskip("distributed")
+    from facadex.citymodel.facades import extract_facades
+    from facadex.citymodel.mesh import building_triangles
+    from facadex.citymodel.reader import load_city_model
+    from facadex.geometry.raycast import RayCaster
+    from facadex.panorama.metadata import read_panorama_table
+    from facadex.panorama.placement import place_panoramas
+    from facadex.pipeline.job import refine_poses
+    from facadex.pipeline.schedulers import DaskBackend
+    from facadex.reconstruct.views import select_views
+
+    _, inputs = street
+    model = load_city_model(inputs.city_model)
+    facades = extract_facades(model)
+    mesh = building_triangles(model)
+    caster = RayCaster.from_building_mesh(mesh)
+    records = list(read_panorama_table(inputs.panoramas).records)
+    placed = place_panoramas(records, crs=model.crs, origin=model.origin, facades=facades) * 3
+    selection = select_views(facades, placed, caster, widths=1536, building_ids=mesh.building_ids)
+    serial, _ = refine_poses(placed, selection, facades, caster, ORACLE, [], workers=1)
+    notes = []
+    with DaskBackend("local-dask", workers=2) as backend:
+        remote, cpu = refine_poses(placed, selection, facades, caster, ORACLE, notes, backend=backend,
+                                   mesh_path=tmp_path / "mesh.npz")
+    assert cpu > 0.0  # the fits ran in the cluster's worker processes
+    assert (tmp_path / "mesh.npz").is_file()
+    for a, b in zip(serial, remote):
+        np.testing.assert_allclose(a.position, b.position)
+        assert a.heading_grid_deg == b.heading_grid_deg
+    assert notes[-1].startswith("pose refined for")
 
 
 def test_a_pose_fit_that_crashes_keeps_the_published_pose(street, monkeypatch):
@@ -177,7 +212,7 @@ def test_a_pose_fit_that_crashes_keeps_the_published_pose(street, monkeypatch):
                              origin=model.origin, facades=facades)
     selection = select_views(facades, placed, caster, widths=1536, building_ids=mesh.building_ids)
     notes = []
-    out = refine_poses(placed, selection, facades, caster, ORACLE, notes, workers=1)
+    out, _ = refine_poses(placed, selection, facades, caster, ORACLE, notes, workers=1)
     assert [p.position.tolist() for p in out] == [p.position.tolist() for p in placed]
     assert any("not refined: RuntimeError: boom" in n for n in notes)
     assert notes[-1].startswith("pose refined for 0 of")

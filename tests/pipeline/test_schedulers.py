@@ -23,6 +23,8 @@ from facadex.pipeline.schedulers import (
     SerialBackend,
     WorkerInitError,
     WorkerLostError,
+    SHIP_WITH_ITEM_BYTES,
+    default_workers,
     ensure_worker_initialised,
     make_backend,
     worker_cache,
@@ -42,6 +44,21 @@ def die_on_13(x: int) -> int:
     if x == 13:
         os._exit(3)  # a worker killed mid-task (OOM killer, segfault)
     return x + 1000
+
+
+def pid_of_worker(_x: int) -> int:
+    time.sleep(0.02)  # long enough that both workers take items
+    return os.getpid()
+
+
+class BigFunction:
+    """A function whose pickle is larger than what travels with every item."""
+
+    def __init__(self) -> None:
+        self.table = np.arange(10_000, dtype=np.float64)  # 80 kB
+
+    def __call__(self, x: int):
+        return os.getpid(), float(self.table[x])
 
 
 class CountingSource:
@@ -264,3 +281,25 @@ def test_worker_init_runs_once_and_failure_is_remembered():
             ensure_worker_initialised("test-key-bad", bad)
     assert calls == [1, "bad"]
     ensure_worker_initialised("any", None)  # no initialiser: nothing to do
+
+
+def test_a_pool_serves_several_calls_on_the_same_processes():
+    """Small functions travel with each item: the preparation's pose fits and then the
+    buildings run on the same worker processes (their caches kept); a large function gets
+    a pool of its own, and the results are right either way."""
+    with ProcessPoolBackend(2) as pool:
+        first = {c.value for c in pool.map_unordered(pid_of_worker, range(8))}
+        second = {c.value for c in pool.map_unordered(pid_of_worker, range(8))}
+        assert first == second and len(first) == 2 and os.getpid() not in first
+        big = BigFunction()
+        assert len(__import__("pickle").dumps(big)) > SHIP_WITH_ITEM_BYTES
+        out = sorted((c.item, c.value[1]) for c in pool.map_unordered(big, range(5)))
+        assert out == [(i, float(i)) for i in range(5)]
+        assert {c.value[0] for c in pool.map_unordered(big, range(4))}.isdisjoint(first)
+        # and a small one after the large one gets a shared pool again
+        assert len({c.value for c in pool.map_unordered(pid_of_worker, range(8))}) == 2
+
+
+def test_default_workers_is_the_affinity():
+    expected = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count()
+    assert default_workers() == expected >= 1

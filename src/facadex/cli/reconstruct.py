@@ -21,7 +21,8 @@ from facadex.cli.options import options_from, pipeline_options
 @click.option("--report", "report_dir", type=click.Path(file_okay=False), default=None,
               help="Write a static HTML report to this folder.")
 @pipeline_options
-@click.option("--workers", type=int, default=1, show_default=True, help="Local worker processes.")
+@click.option("--workers", type=int, default=None,
+              help="Local worker processes (default: the cores this process may use).")
 @click.option("--scheduler", default=None, help="Dask scheduler address (tcp://HOST:PORT) or 'local-dask'.")
 @click.option("--buildings", default=None, help="Comma-separated building ids (default: all).")
 @click.option("--resume/--no-resume", default=True, show_default=True,

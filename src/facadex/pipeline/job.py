@@ -12,8 +12,12 @@ be rerun at will.
 
 from __future__ import annotations
 
+import contextlib
+import io
+import os
 import pickle
 import re
+import tempfile
 import time
 from collections import defaultdict
 from dataclasses import asdict, dataclass, field
@@ -96,10 +100,14 @@ class PreparedJob:
     mesh_building_ids: tuple[str, ...]
     panoramas: dict  # image_id -> PlacedPanorama
     native_widths: dict  # image_id -> int
+    decode_widths: dict  # image_id -> the one width it is decoded at (the largest its views need)
     views: dict  # facade_id -> list[ViewCandidate]
     rejections: dict  # facade_id -> reason
     report_dir: str | None = None
     notes: tuple[str, ...] = field(default=())
+    #: stage -> {"wall": s, "cpu": s} of the preparation (façades, placement, select, pose);
+    #: pose CPU includes the pool's workers
+    prepare_seconds: dict = field(default_factory=dict)
 
 
 def labels_path(image_path: Path) -> Path:
@@ -125,8 +133,12 @@ def spatial_order(facades: dict[str, Facade], by_building: dict[str, tuple[str, 
 
 
 def prepare_job(model, table, options: ReconstructOptions, *, building_ids=None, report_dir=None,
-                workers: int = 1) -> PreparedJob:
-    """Façades, ray caster, placed panoramas and chosen views for a whole run."""
+                workers: int = 1, backend=None, mesh_path=None) -> PreparedJob:
+    """Façades, ray caster, placed panoramas and chosen views for a whole run.
+
+    ``workers``, or ``backend`` (the batch's process pool or Dask cluster), run the pose
+    fits; the mesh is written to ``mesh_path`` for their workers (see :func:`refine_poses`).
+    """
     from facadex.citymodel.facades import extract_facades
     from facadex.citymodel.mesh import building_triangles
     from facadex.geometry.raycast import RayCaster
@@ -137,6 +149,7 @@ def prepare_job(model, table, options: ReconstructOptions, *, building_ids=None,
     from facadex.citymodel.lod import available_lods
     from facadex.citymodel.reader import building_ids as model_building_ids
 
+    clock = _Clock()
     all_facades = extract_facades(model, lod=options.lod)
     if not all_facades:
         lods = sorted({str(lod) for b in model_building_ids(model) for lod in available_lods(model, b)})
@@ -154,6 +167,7 @@ def prepare_job(model, table, options: ReconstructOptions, *, building_ids=None,
         by_building[f.building_id].append(f.facade_id)
     mesh = building_triangles(model, lod=options.lod)
     caster = RayCaster.from_building_mesh(mesh)
+    clock.lap("facades")
     records = list(table.records)
     notes: list[str] = []
     placed = place_panoramas(records, crs=model.crs, origin=model.origin, facades=all_facades,
@@ -175,23 +189,32 @@ def prepare_job(model, table, options: ReconstructOptions, *, building_ids=None,
         widths[p.image_id] = w
         usable.append(p)
     placed = usable
+    clock.lap("placement")
     if not placed:
         raise InputError("no usable panorama: " + ("; ".join(notes) if notes else "the table is empty"))
     # the paper's method uses one panorama per façade: choosing more would only make the
     # pose refinement fit panoramas no façade uses
     max_views = 1 if options.camera_model == "paper" else options.max_views
 
-    def select(panos):
-        return select_views(facades, panos, caster, max_distance_m=options.max_distance_m,
+    def select(panos, of=facades):
+        return select_views(of, panos, caster, max_distance_m=options.max_distance_m,
                             max_angle_deg=options.max_angle_deg,
                             min_visible_fraction=options.min_visible_fraction,
                             max_views=max_views, widths=widths, px_per_m=options.px_per_m,
                             building_ids=mesh.building_ids)
 
     selection = select(placed)
+    clock.lap("select")
     if options.refine_pose:
-        placed = refine_poses(placed, selection, all_facades, caster, options, notes, workers=workers)
+        placed, worker_cpu = refine_poses(placed, selection, all_facades, caster, options, notes, workers=workers,
+                                          backend=backend, native_widths=widths, mesh_path=mesh_path)
+        clock.lap("pose", extra_cpu=worker_cpu)
         selection = select(placed)
+    # decode widths from the views of every façade, so that they do not depend on which
+    # buildings this run does
+    everyone = selection if len(facades) == len(all_facades) else select(placed, all_facades)
+    decode_widths = panorama_decode_widths(everyone, widths, options)
+    clock.lap("select")
     return PreparedJob(
         options=options,
         facades={f.facade_id: f for f in facades},
@@ -201,22 +224,82 @@ def prepare_job(model, table, options: ReconstructOptions, *, building_ids=None,
         mesh_building_ids=tuple(mesh.building_ids),
         panoramas={p.image_id: p for p in placed},
         native_widths=widths,
+        decode_widths=decode_widths,
         views={k: list(v) for k, v in selection.chosen.items()},
         rejections=dict(selection.rejections),
         report_dir=str(report_dir) if report_dir else None,
         notes=tuple(notes),
+        prepare_seconds=clock.laps,
     )
 
 
-def refine_poses(placed, selection, facades, caster, options, notes, *, workers: int = 1) -> list:
+class _Clock:
+    """Wall and CPU seconds of the preparation's steps (summed per name)."""
+
+    def __init__(self):
+        self.laps: dict[str, dict[str, float]] = {}
+        self._t = _now()
+
+    def lap(self, name: str, extra_cpu: float = 0.0) -> None:
+        t = _now()
+        lap = self.laps.setdefault(name, {"wall": 0.0, "cpu": 0.0})
+        lap["wall"] = round(lap["wall"] + t[0] - self._t[0], 4)
+        lap["cpu"] = round(lap["cpu"] + t[1] - self._t[1] + extra_cpu, 4)
+        self._t = t
+
+
+#: Width of the pose fit's finest search level (:func:`facadex.reconstruct.pose.refine_pose`).
+POSE_WORK_WIDTH = 2048
+#: The usable (nadir) mask is found on a copy at most this wide, whatever the input: its
+#: cost at full resolution grows with the image (0.15 s CPU at 4096 px, 0.02 s at 2048
+#: here) and rectification and the pose fit sample it at their own scale.
+USABLE_MASK_WIDTH = 2048
+
+
+def panorama_decode_widths(selection, native_widths: dict, options: ReconstructOptions) -> dict:
+    """``{image_id: width}``: one decode width per panorama, the largest its chosen views need.
+
+    Each panorama is then decoded once per worker (one cache entry) instead of once per
+    distinct view scale. The width depends only on the selection, which the caller makes
+    over every façade of the model, so a building's result never depends on which other
+    buildings run.
+    """
+    out: dict = {}
+    for cands in selection.chosen.values():
+        for c in cands:
+            native = native_widths[c.image_id]
+            want = decode_width(native, c.m_per_px, options.px_per_m, options.decode_margin)
+            out[c.image_id] = max(out.get(c.image_id, 0), decoded_width(native, want))
+    return out
+
+
+def refine_poses(placed, selection, facades, caster, options, notes, *, workers: int = 1, backend=None,
+                 native_widths=None, mesh_path=None) -> tuple[list, float]:
     """Correct each used panorama's position and heading against the model's edges.
 
-    Every panorama that some façade chose is decoded once (at about 2048 px) and
+    Every panorama that some façade chose is decoded (at the pose fit's working width,
+    :data:`POSE_WORK_WIDTH`, by JPEG DCT scaling) and
     :func:`facadex.reconstruct.pose.refine_pose` fits (dx, dy, dz, dheading) to the
     façades around it; a fit that does not clearly improve is not applied. Deterministic
-    per panorama, so results never depend on which buildings run. With ``workers > 1``
-    and enough panoramas the fits run in a process pool (one ray caster per process).
+    per panorama, so results never depend on which buildings run.
+
+    The fits run on ``backend`` (any :class:`~facadex.pipeline.schedulers.Backend`: the
+    batch's process pool or Dask cluster; by default a pool of ``workers`` processes when
+    there are enough panoramas): each worker builds one ray caster from the mesh, written
+    to ``mesh_path`` (``.npz``; a temporary folder when not given; on a cluster it must
+    lie where the workers see it). The panorama goes through the worker's panorama
+    cache, keyed by its decoded width (``native_widths`` gives it): where the worker lives
+    on after the fits (this process, a Dask worker) a building whose views need the same
+    width finds it decoded.
+
+    Returns
+    -------
+    (list of PlacedPanorama, float)
+        The panoramas (corrected where a fit was accepted) and the CPU seconds the fits
+        took in other processes (0 when they ran here).
     """
+    from facadex.pipeline.schedulers import ProcessPoolBackend, SerialBackend
+
     used = {c.image_id for cands in selection.chosen.values() for c in cands}
     centres = np.array([f.centroid_local for f in facades])
     tasks = []
@@ -224,20 +307,36 @@ def refine_poses(placed, selection, facades, caster, options, notes, *, workers:
         if p.image_id in used:
             near = np.flatnonzero(np.linalg.norm(centres[:, :2] - p.position[:2], axis=1) <= options.max_distance_m)
             tasks.append((k, p, [facades[i] for i in near]))
-    if workers > 1 and len(tasks) >= 4 * workers:
-        # The same isolating pool as the batch: a panorama whose fit kills its worker
-        # (out of memory, a native crash) keeps its published pose, the others go on.
-        from facadex.pipeline.schedulers import ProcessPoolBackend
-
-        fit = _PoseFitter(caster.triangles, caster.ids)
-        results = [None] * len(tasks)
-        with ProcessPoolBackend(workers) as pool:
-            for done in pool.map_unordered(fit, [(i, p, near) for i, (_, p, near) in enumerate(tasks)]):
-                i, p, _ = done.item
-                results[i] = ((None, f"pose of {p.image_id} not refined: {type(done.error).__name__}: {done.error}")
-                              if done.error else done.value)
-    else:
-        results = [_refine_or_note(p, near, caster) for _, p, near in tasks]
+    own = backend is None  # a pool started here is closed here; the caller's stays up
+    if own:
+        backend = ProcessPoolBackend(workers) if workers > 1 else SerialBackend()
+    if backend.workers > 1 and len(tasks) < 2 * backend.workers:
+        if own:
+            backend.close()
+        own, backend = True, SerialBackend()  # starting workers costs more than a few fits
+    # always the same image for a panorama (so every backend fits the same pose), under
+    # the cache key the per-building stage uses for that width
+    native = native_widths or {}
+    items = [(i, p, near, decoded_width(native[p.image_id], POSE_WORK_WIDTH) if p.image_id in native
+              else POSE_WORK_WIDTH) for i, (_, p, near) in enumerate(tasks)]
+    results = [None] * len(tasks)
+    remote_cpu = 0.0
+    with tempfile.TemporaryDirectory(prefix="facadex-pose-") as tmp, _closing(backend if own else None):
+        if isinstance(backend, SerialBackend):
+            fit = _PoseFitter(None, caster)
+        else:
+            mesh_path = save_mesh(caster.triangles, caster.ids, Path(mesh_path or Path(tmp) / "mesh.npz"))
+            fit = _PoseFitter(str(mesh_path))
+        # The batch's isolating backends: a panorama whose fit kills its worker (out of
+        # memory, a native crash) keeps its published pose, the others go on.
+        for done in backend.map_unordered(fit, items):
+            i, p = done.item[:2]
+            if done.error:
+                results[i] = (None, f"pose of {p.image_id} not refined: {type(done.error).__name__}: {done.error}")
+            else:
+                new, note, cpu = done.value
+                results[i] = (new, note)
+                remote_cpu += 0.0 if isinstance(backend, SerialBackend) else cpu
     out = list(placed)
     n_ok = 0
     for (k, _, _), (new, note) in zip(tasks, results):
@@ -247,18 +346,25 @@ def refine_poses(placed, selection, facades, caster, options, notes, *, workers:
             out[k] = new
             n_ok += 1
     notes.append(f"pose refined for {n_ok} of {len(used)} panoramas in use")
-    return out
+    return out, remote_cpu
 
 
-def _refine_one(p, near, caster):
-    """(corrected panorama or None, note or None) for one panorama."""
-    from facadex.panorama.decode import decode_panorama
-    from facadex.panorama.validity import usable_mask
+@contextlib.contextmanager
+def _closing(backend):
+    try:
+        yield backend
+    finally:
+        if backend is not None:
+            backend.close()
+
+
+def _refine_one(p, near, caster, width: int):
+    """(corrected panorama or None, note or None) for one panorama, decoded at ``width``."""
     from facadex.reconstruct.pose import refine_pose
 
     try:
-        img = decode_panorama(p.record.image_path, min_width=2048)
-        r = refine_pose(img, p, near, raycaster=caster, usable=usable_mask(img))
+        img, usable = _decoded(p.record.image_path, width)
+        r = refine_pose(img, p, near, raycaster=caster, usable=usable, work_width=POSE_WORK_WIDTH)
     except FacadexError as exc:
         return None, f"pose of {p.image_id} not refined: {exc}"
     if not r.accepted:
@@ -266,32 +372,58 @@ def _refine_one(p, near, caster):
     return r.apply(p), None
 
 
-def _refine_or_note(p, near, caster):
+def _refine_or_note(p, near, caster, width: int = POSE_WORK_WIDTH):
     """:func:`_refine_one`, with an unexpected error kept as a note (the published pose
     stays), as the process pool reports it: pose refinement never costs the run."""
     try:
-        return _refine_one(p, near, caster)
+        return _refine_one(p, near, caster, width)
     except Exception as exc:  # noqa: BLE001 - an optional correction; the note says what failed
         return None, f"pose of {p.image_id} not refined: {type(exc).__name__}: {exc}"
 
 
 class _PoseFitter:
-    """Picklable pose fit for a worker process: ships the triangles, builds its ray caster once."""
+    """Picklable pose fit: ``(i, panorama, façades, width) -> (new or None, note, CPU s)``.
 
-    def __init__(self, triangles, ids):
-        self.triangles, self.ids = triangles, ids
-        self._caster = None
+    It carries the path of the mesh (``.npz``), not the mesh: a Dask task ships its
+    function every time. Each worker process builds its ray caster once per mesh file
+    (in :func:`worker_state`). In this process a caster can be handed over directly.
+    """
+
+    def __init__(self, mesh_path: str | None, caster=None):
+        self.mesh_path, self._caster = mesh_path, caster
 
     def __getstate__(self):
-        return {"triangles": self.triangles, "ids": self.ids, "_caster": None}
+        return {"mesh_path": self.mesh_path, "_caster": None}
 
-    def __call__(self, task):
+    def _get_caster(self):
+        if self._caster is not None:
+            return self._caster
         from facadex.geometry.raycast import RayCaster
 
-        _, p, near = task
-        if self._caster is None:
-            self._caster = RayCaster(self.triangles, self.ids)
-        return _refine_or_note(p, near, self._caster)
+        st = os.stat(self.mesh_path)
+        key = ("facadex-pose-caster", self.mesh_path, st.st_mtime_ns, st.st_size)
+        state = worker_state()
+        held = state.get("facadex-pose-caster")
+        if held is None or held[0] != key:  # one caster, for the mesh this worker fits against now
+            with np.load(self.mesh_path) as z:
+                held = (key, RayCaster(z["triangles"], z["ids"]))
+            state["facadex-pose-caster"] = held
+        return held[1]
+
+    def __call__(self, task):
+        _, p, near, width = task
+        c0 = time.process_time()
+        new, note = _refine_or_note(p, near, self._get_caster(), width)
+        return new, note, time.process_time() - c0
+
+
+def save_mesh(triangles: np.ndarray, ids: np.ndarray, path: Path) -> Path:
+    """A building mesh as ``.npz`` (``triangles``, ``ids``), for the pose fits' workers."""
+    from facadex.fileio import atomic_write_bytes
+
+    buf = io.BytesIO()
+    np.savez(buf, triangles=triangles, ids=ids)
+    return atomic_write_bytes(path, buf.getvalue())
 
 
 def save_job(job: PreparedJob, path: Path) -> Path:
@@ -349,7 +481,7 @@ def _detector(spec: str):
 
 
 def _decoded(path: Path, min_width: int):
-    """Decoded panorama + its usable mask, cached per worker (bounded by bytes)."""
+    """Decoded panorama + its usable mask (found at ≤ :data:`USABLE_MASK_WIDTH`), cached per worker."""
     from facadex.panorama.decode import decode_panorama
     from facadex.panorama.validity import usable_mask
 
@@ -360,9 +492,20 @@ def _decoded(path: Path, min_width: int):
     hit = cache.get(key)
     if hit is None:
         img = decode_panorama(path, min_width=min_width)
-        hit = (img, usable_mask(img))
+        hit = (img, usable_mask(_reduced(img, USABLE_MASK_WIDTH)))
         cache.put(key, hit)
     return hit
+
+
+def _reduced(image: np.ndarray, max_width: int) -> np.ndarray:
+    """``image`` reduced by a whole factor to at most ``max_width`` columns (area average)."""
+    import cv2
+
+    f = -(-image.shape[1] // max_width)
+    if f <= 1:
+        return image
+    h = image.shape[0] // f
+    return cv2.resize(image, (2 * h, h), interpolation=cv2.INTER_AREA)  # stays exactly 2:1
 
 
 def _labels(path: Path):
@@ -401,13 +544,20 @@ class BuildingWorker:
 # ----------------------------------------------------------------------------- the step
 
 
+def _now() -> tuple[float, float]:
+    """(wall, CPU) seconds: the CPU figure of a stage holds on a loaded machine, the wall one does not."""
+    return time.perf_counter(), time.process_time()
+
+
 @dataclass
 class _Timer:
     seconds: dict = field(default_factory=lambda: defaultdict(float))
+    cpu_seconds: dict = field(default_factory=lambda: defaultdict(float))
 
-    def add(self, stage: str, t0: float) -> float:
-        t = time.perf_counter()
-        self.seconds[stage] += t - t0
+    def add(self, stage: str, t0: tuple[float, float]) -> tuple[float, float]:
+        t = _now()
+        self.seconds[stage] += t[0] - t0[0]
+        self.cpu_seconds[stage] += t[1] - t0[1]
         return t
 
 
@@ -428,11 +578,9 @@ def _view_spherical(job, facade, cand, timer, t0, building_index):
 
     opts = job.options
     pano = job.panoramas[cand.image_id]
-    # the width depends on this view alone (so a building's result never depends on which
-    # other buildings run); JPEG DCT scaling rounds it to a power-of-two reduction, which
-    # is what the per-worker cache is keyed by, so views of one panorama mostly share it
-    want = decode_width(job.native_widths[cand.image_id], cand.m_per_px, opts.px_per_m, opts.decode_margin)
-    image, usable = _decoded(pano.record.image_path, decoded_width(job.native_widths[cand.image_id], want))
+    # one width per panorama (the largest its views need, chosen over every façade, so a
+    # building's result never depends on which other buildings run): one decode per worker
+    image, usable = _decoded(pano.record.image_path, job.decode_widths[cand.image_id])
     t0 = timer.add("decode", t0)
     cam = pano.camera(image.shape[1])
     rect = rectify_facade(facade, image, cam, px_per_m=opts.px_per_m, raycaster=_raycaster(job),
@@ -499,7 +647,7 @@ def _process_view(job, facade, cand, timer, building_index, reg):
     from facadex.reconstruct.paper_camera import as_pinhole
 
     opts = job.options
-    t0 = time.perf_counter()
+    t0 = _now()
     if opts.camera_model == "paper":
         (crop, paper_cam), image, cam, dets, raw, t0 = _view_paper(job, facade, cand, timer, t0)
         rect = None
@@ -566,7 +714,7 @@ def process_building(building_id: str, job: PreparedJob) -> TaskOutcome:
             facades_out.append({"facade_id": fid, "status": "failed", "reason": "; ".join(errors)[:300],
                                 "views": view_rows, "area_m2": round(facade.area_m2, 3)})
             continue
-        t0 = time.perf_counter()
+        t0 = _now()
         fused = regularise(fuse_views(views), facade, reg) if len(views) > 1 else list(views[0].openings)
         timer.add("fuse", t0)
         win_area = sum(o.area_m2 for o in fused if o.kind == "window")
@@ -580,7 +728,8 @@ def process_building(building_id: str, job: PreparedJob) -> TaskOutcome:
             "n_doors": sum(o.kind == "door" for o in fused),
             "openings": [opening_to_dict(o) for o in fused],
         })
-    payload = {"facades": facades_out, "timings": {k: round(v, 4) for k, v in timer.seconds.items()}}
+    payload = {"facades": facades_out, "timings": {k: round(v, 4) for k, v in timer.seconds.items()},
+               "cpu_timings": {k: round(v, 4) for k, v in timer.cpu_seconds.items()}}
     seconds = time.perf_counter() - t_start
     if any(f["status"] == "done" for f in facades_out):
         return TaskOutcome.done(building_id, payload, seconds=seconds)

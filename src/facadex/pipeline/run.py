@@ -33,9 +33,12 @@ from facadex.pipeline.job import (
     save_job,
     spatial_order,
 )
+from facadex.pipeline.schedulers import default_workers, make_backend
 
 CITYJSON_SUFFIXES = (".city.json", ".json")
 CITYJSONSEQ_SUFFIXES = (".city.jsonl", ".jsonl")
+#: Most buildings sent to a worker as one task (neighbours, sharing their panoramas).
+MAX_CHUNK = 8
 
 
 @dataclass(frozen=True)
@@ -70,9 +73,15 @@ def check_writable(folder: Path) -> None:
 
 
 def reconstruct(city_model_path, panoramas_path, out_path, *, images_dir=None, options=ReconstructOptions(),
-                building_ids=None, workers: int = 1, scheduler: str | None = None, resume: bool = True,
+                building_ids=None, workers: int | None = 1, scheduler: str | None = None, resume: bool = True,
                 report_dir=None, progress=None) -> RunOutputs:
-    """Run the whole pipeline (see the module docstring)."""
+    """Run the whole pipeline (see the module docstring).
+
+    ``workers`` local processes (``None``: the cores this process may use,
+    :func:`~facadex.pipeline.schedulers.default_workers`, the CLI's default), or the Dask
+    ``scheduler``, run both the pose fits of the preparation and the buildings, on one
+    backend (one Dask cluster: its workers keep what they decoded for the pose fits).
+    """
     from facadex.citymodel.reader import load_city_model
     from facadex.panorama.metadata import read_panorama_table
     from facadex.pipeline.batch import run_batch
@@ -100,19 +109,29 @@ def reconstruct(city_model_path, panoramas_path, out_path, *, images_dir=None, o
     if progress is not None:
         for line in table.describe().splitlines():
             progress.note(line)
-    t_prep = time.perf_counter()
-    job = prepare_job(model, table, options, building_ids=building_ids, report_dir=report_dir,
-                      workers=workers if scheduler is None else 1)
-    t_prep = time.perf_counter() - t_prep
-    if progress is not None:
-        for line in job.notes:
-            progress.note(line)
-    job_path = save_job(job, work_dir / "job.pkl")
-    order = spatial_order(job.facades, job.facades_by_building)
-    summary = run_batch(order, BuildingWorker(job_path), store=store, workers=workers, scheduler=scheduler,
-                        resume=resume, progress=progress, config=config)
+    workers = default_workers() if workers is None else int(workers)
+    backend = make_backend(workers, scheduler)
+    try:
+        t_prep = time.perf_counter()
+        job = prepare_job(model, table, options, building_ids=building_ids, report_dir=report_dir,
+                          backend=backend, mesh_path=work_dir / "mesh.npz")
+        t_prep = time.perf_counter() - t_prep
+        if progress is not None:
+            for line in job.notes:
+                progress.note(line)
+        job_path = save_job(job, work_dir / "job.pkl")
+        order = spatial_order(job.facades, job.facades_by_building)
+        # consecutive buildings (neighbours in spatial order, sharing panoramas) go to one
+        # worker, so two workers rarely decode the same panorama; small enough to balance
+        # the workers and to lose little when a run is killed (a chunk is stored whole)
+        chunk = 1 if backend.workers == 1 else max(1, min(MAX_CHUNK, len(order) // (4 * backend.workers)))
+        summary = run_batch(order, BuildingWorker(job_path), store=store, backend=backend, chunk=chunk,
+                            resume=resume, progress=progress, config=config)
+    finally:
+        backend.close()
     return write_outputs(model, job, store, order, out_path, summary=summary.as_dict(),
-                         seconds={"prepare": round(t_prep, 3), "total": round(time.perf_counter() - t0, 3)},
+                         seconds={"prepare": round(t_prep, 3), "total": round(time.perf_counter() - t0, 3),
+                                  "prepare_stages": job.prepare_seconds},
                          report_dir=report_dir, work_dir=work_dir, table_notes=table.describe())
 
 
@@ -172,9 +191,12 @@ def write_outputs(model, job: PreparedJob, store, building_ids, out_path: Path, 
     csv_path = write_openings_csv(opening_rows(openings, job.facades, model.origin), stem.with_name(stem.name + ".openings.csv"))
     gj_path = write_openings_geojson(openings, job.facades, model.origin, model.crs, stem.with_name(stem.name + ".openings.geojson"))
     timings: dict[str, float] = {}
+    cpu: dict[str, float] = {}
     for oc in outcomes:
         for k, v in (oc.get("payload") or {}).get("timings", {}).items():
             timings[k] = timings.get(k, 0.0) + v
+        for k, v in (oc.get("payload") or {}).get("cpu_timings", {}).items():
+            cpu[k] = cpu.get(k, 0.0) + v
     n_done = sum(1 for oc in outcomes if oc["status"] == "done")
     full = {
         "facadex": __version__,
@@ -183,6 +205,7 @@ def write_outputs(model, job: PreparedJob, store, building_ids, out_path: Path, 
         "batch": summary,
         "seconds": seconds,
         "stage_seconds_total": {k: round(v, 3) for k, v in sorted(timings.items())},
+        "stage_cpu_seconds_total": {k: round(v, 3) for k, v in sorted(cpu.items())},
         "counts": {"buildings": len(outcomes), "buildings_done": n_done, "facades": len(facades),
                    "openings": len(openings), "windows": sum(o.kind == "window" for o in openings),
                    "doors": sum(o.kind == "door" for o in openings)},

@@ -18,6 +18,7 @@ Dask is imported only inside :class:`DaskBackend`; without it the error names
 from __future__ import annotations
 
 import multiprocessing
+import os
 import pickle
 import signal
 import sys
@@ -45,6 +46,7 @@ __all__ = [
     "SchedulerError",
     "SerialBackend",
     "WorkerInitError",
+    "default_workers",
     "WorkerLostError",
     "ensure_worker_initialised",
     "make_backend",
@@ -334,21 +336,38 @@ class SerialBackend(Backend):
                 yield Completed(item, value, None)
 
 
-# The process pool ships the function once per worker (through the initialiser) rather
-# than once per item: a functools.partial carrying options is pickled `workers` times,
-# not `len(items)` times.
+# The process pool ships a large function once per worker (through the initialiser)
+# rather than once per item: a functools.partial carrying options is pickled `workers`
+# times, not `len(items)` times. A small one (the batch's: a path and a token) travels
+# with each item as bytes pickled once, so the same worker processes - with their
+# caches, ray casters and loaded models - serve one call after another (the pose fits of
+# the preparation, then the buildings) instead of a new pool starting for each.
 _INSTALLED: dict[str, Callable[[Any], Any]] = {}
+#: Largest pickled function sent with every item (bytes).
+SHIP_WITH_ITEM_BYTES = 16 * 1024
 
 
-def _install(token: str, fn: Callable[[Any], Any]) -> None:
+def _ignore_sigint() -> None:
     # Ctrl-C reaches the whole process group: let the parent alone handle it (it stops the
     # pool), instead of every worker printing its own KeyboardInterrupt traceback.
     signal.signal(signal.SIGINT, signal.SIG_IGN)
+
+
+def _install(token: str, fn: Callable[[Any], Any]) -> None:
+    _ignore_sigint()
     _INSTALLED[token] = fn
 
 
 def _run_installed(token: str, item: Any) -> Any:
     return _INSTALLED[token](item)
+
+
+def _run_shipped(token: str, payload: bytes, item: Any) -> Any:
+    fn = _INSTALLED.get(token)
+    if fn is None:
+        _INSTALLED.clear()  # the previous call's function is done with
+        fn = _INSTALLED[token] = pickle.loads(payload)
+    return fn(item)
 
 
 def _default_start_method() -> str:
@@ -375,6 +394,11 @@ class ProcessPoolBackend(Backend):
     The backend then restarts the pool and reruns those items **one at a time**: an item
     that kills its worker again is reported as :class:`WorkerLostError`, the innocent ones
     complete normally.
+
+    A function that pickles small (≤ :data:`SHIP_WITH_ITEM_BYTES`) travels with each item
+    and the worker processes stay up between calls until :meth:`close`: one backend can
+    run the preparation's pose fits and then the buildings on the same processes. A
+    larger one is installed once per worker of a pool started for that call.
     """
 
     name = "process pool"
@@ -391,27 +415,29 @@ class ProcessPoolBackend(Backend):
         self.start_method = start_method or _default_start_method()
         self.restarts = 0
         self._executor: ProcessPoolExecutor | None = None
+        self._shared = False  # the executor serves any small function (kept between calls)
 
     @property
     def workers(self) -> int:
         return self._workers
 
-    def _new_executor(self, token: str, fn: Callable[[Any], Any]) -> ProcessPoolExecutor:
-        return ProcessPoolExecutor(
-            max_workers=self._workers,
-            mp_context=multiprocessing.get_context(self.start_method),
-            initializer=_install,
-            initargs=(token, fn),
-        )
+    def _new_executor(self, token: str | None, fn: Callable[[Any], Any] | None) -> ProcessPoolExecutor:
+        """An executor with ``fn`` installed in each worker, or (``fn`` None) a shared one."""
+        context = multiprocessing.get_context(self.start_method)
+        if fn is None:
+            return ProcessPoolExecutor(max_workers=self._workers, mp_context=context, initializer=_ignore_sigint)
+        return ProcessPoolExecutor(max_workers=self._workers, mp_context=context, initializer=_install,
+                                   initargs=(token, fn))
 
     def _shutdown(self, *, wait_: bool) -> None:
         if self._executor is not None:
             self._executor.shutdown(wait=wait_, cancel_futures=True)
             self._executor = None
+        self._shared = False
 
     def map_unordered(self, fn: Callable[[T], Any], items: Iterable[T]) -> Iterator[Completed[T]]:
         try:
-            pickle.dumps(fn)
+            payload = pickle.dumps(fn, protocol=pickle.HIGHEST_PROTOCOL)
         except Exception as exc:
             raise InputError(
                 f"the work function must be picklable to run in a process pool (a module-level "
@@ -426,11 +452,18 @@ class ProcessPoolBackend(Backend):
         # the last wait and this submit): these never ran, so they go back in the normal way.
         unsent: deque[T] = deque()
         pending: dict[Future, tuple[T, bool]] = {}  # future -> (item, running alone)
-        self._executor = self._new_executor(token, fn)
+        shipped = len(payload) <= SHIP_WITH_ITEM_BYTES
+        if not (shipped and self._shared):  # a shared pool from an earlier call is kept
+            self._shutdown(wait_=True)
+            self._executor = self._new_executor(None, None) if shipped else self._new_executor(token, fn)
+            self._shared = shipped
 
         def submit(item: T, alone: bool) -> bool:
             try:
-                future = self._executor.submit(_run_installed, token, item)
+                if shipped:
+                    future = self._executor.submit(_run_shipped, token, payload, item)
+                else:
+                    future = self._executor.submit(_run_installed, token, item)
             except BrokenProcessPool:
                 (suspects if alone else unsent).appendleft(item)
                 return False
@@ -486,12 +519,14 @@ class ProcessPoolBackend(Backend):
                             suspects.append(item)
                     pending.clear()
                     self._shutdown(wait_=True)
-                    self._executor = self._new_executor(token, fn)
+                    self._executor = self._new_executor(None, None) if shipped else self._new_executor(token, fn)
+                    self._shared = shipped
                     self.restarts += 1
         except BaseException:
             self._shutdown(wait_=False)
             raise
-        self._shutdown(wait_=True)
+        if not shipped:
+            self._shutdown(wait_=True)
 
     def close(self) -> None:
         self._shutdown(wait_=False)
@@ -660,6 +695,19 @@ class DaskBackend(Backend):
                 cluster.close()
             except Exception:
                 pass
+
+
+def default_workers() -> int:
+    """The cores this process may run on (its CPU affinity, else ``os.cpu_count()``), ≥ 1.
+
+    What ``--workers`` defaults to: in a container or under ``taskset`` the affinity is
+    what counts, not the machine's core count.
+    """
+    try:
+        n = len(os.sched_getaffinity(0))
+    except (AttributeError, OSError):  # not on Linux
+        n = os.cpu_count() or 1
+    return max(1, int(n))
 
 
 def make_backend(

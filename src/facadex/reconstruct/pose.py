@@ -22,9 +22,13 @@ Method (a moving-edges / ICP scheme, coarse to fine):
    samples ``|∇I · n|`` along its image normal ``n`` within ``±search_px`` and takes the
    strongest peak (sub-pixel parabola) above ``min_gradient``, mildly preferring the near
    ones. Points without such a peak do not take part (no contrast).
-4. **Fit.** ``scipy.optimize.least_squares`` (soft-L1, within the bounds) of the signed
-   normal distances ``n · (found − projected(p))``; the search is repeated from the new pose
-   (a few rounds per level).
+4. **Fit.** ``scipy.optimize.least_squares`` (soft-L1, within the bounds, analytic
+   Jacobian) of the signed normal distances ``n · (found − projected(p))``; the search is
+   repeated from the new pose (a few rounds per level). The coarsest level starts from the
+   given pose; when that fit, carried through every level, ends within 0.15 m / 0.15° of
+   the given pose at a low cost (``good_cost_px``), the pose is good and nothing else is
+   tried (``starts == 1``: exact or nearly exact poses cost a fraction); otherwise ten
+   more starts around it (heading ±1.5°, x/y ±1 m, diagonals) escape a wrong basin.
 5. **Acceptance.** The cost (mean of the capped normal distance to the nearest strong
    edge at the finest level, no-edge points counting as the cap) must fall by at least
    ``min_gain`` (relative) with at least ``min_edges`` supported points and the correction
