@@ -25,10 +25,11 @@ Method (a moving-edges / ICP scheme, coarse to fine):
 4. **Fit.** ``scipy.optimize.least_squares`` (soft-L1, within the bounds, analytic
    Jacobian) of the signed normal distances ``n · (found − projected(p))``; the search is
    repeated from the new pose (a few rounds per level). The coarsest level starts from the
-   given pose; when that fit, carried through every level, ends within 0.15 m / 0.15° of
-   the given pose at a low cost (``good_cost_px``), the pose is good and nothing else is
-   tried (``starts == 1``: exact or nearly exact poses cost a fraction); otherwise ten
-   more starts around it (heading ±1.5°, x/y ±1 m, diagonals) escape a wrong basin.
+   given pose; when the given pose already fits (cost ≤ ``good_cost_px``) or that fit,
+   carried through every level, ends within 0.15 m / 0.15° of it at such a cost, the pose
+   is good and nothing else is tried (``starts == 1``: exact or nearly exact poses cost a
+   fifth); otherwise ten more starts around it (heading ±1.5°, x/y ±1 m, diagonals)
+   escape a wrong basin.
 5. **Acceptance.** The cost (mean of the capped normal distance to the nearest strong
    edge at the finest level, no-edge points counting as the cap) must fall by at least
    ``min_gain`` (relative) with at least ``min_edges`` supported points and the correction
@@ -351,9 +352,10 @@ def refine_pose(
         levels and the one with the lowest finest-level cost **inside the bounds** is kept
         (one pinned at a bound wins only when no other is left, and is then rejected).
     good_cost_px : float
-        When the fit from the given pose (the first start, all levels) ends within 0.15 m
-        and 0.15° of it with a finest-level cost at most this, the pose is taken as good and
-        the other starts are skipped (``PoseRefinement.starts == 1``).
+        When the finest-level cost at the given pose is at most this, or the fit from it
+        (the first start, all levels) ends within 0.15 m and 0.15° of it with a cost at most
+        this, the pose is taken as good and the other starts are skipped
+        (``PoseRefinement.starts == 1``); the first fit is then accepted or not as usual.
 
     Returns
     -------
@@ -499,15 +501,17 @@ def refine_pose(
         return bool(max(abs(q[0]), abs(q[1])) > max_shift_m * 0.98 or abs(q[2]) > max_height_m * 0.98
                     or abs(q[3]) > max_heading_deg * 0.98)
 
-    # A good pose is recognised after the first fit: when the coarse-to-fine fit from the
-    # given pose ends within one basin of it, with a low cost, the pose already sits in the
-    # basin the image supports and the other starts (which exist to escape a wrong basin
-    # 0.5-1.5 m away, where the cost stays high) are not run: about a third of the work.
+    # A good pose is recognised after the first fit: when the given pose already fits the
+    # edges (a low cost), or the coarse-to-fine fit from it ends within one basin of it at a
+    # low cost, the pose sits in the basin the image supports and the other starts (which
+    # exist to escape a wrong basin 0.5-1.5 m away, where the cost stays high) are not run:
+    # a fifth of the work. The acceptance below still judges the first fit.
     first = icp(levels[0], search_px[0], starts[0], caps[0])
     refined, failed = [], None
     if first is not None:
         q, failed = finer(first)
-        if q is not None and np.all(np.abs(q) < same) and cost_at(q)[0] <= good_cost_px:
+        if q is not None and (cost_before <= good_cost_px
+                              or (np.all(np.abs(q) < same) and cost_at(q)[0] <= good_cost_px)):
             refined, n_tried = [q], 1
     if not refined:
         # coarse level from a few starts (the ICP has local minima: a neighbour's edge or a
