@@ -1,7 +1,9 @@
 """Decode one 8000×4000 Amsterdam JPEG at full, 1/2, 1/4 and 1/8 scale (median of 5 runs).
 
 Usage: ``python benchmarks/bench_decode.py [IMAGE]`` (default: panorama 000149 in
-../shared/data/amsterdam or $FACADEX_DATA/amsterdam). Prints milliseconds per decode, and for the usable-pixel mask of each decode.
+../shared/data/amsterdam or $FACADEX_DATA/amsterdam). Prints wall and CPU milliseconds per
+decode through JPEG DCT scaling (Pillow's draft mode), against a full decode reduced with
+``cv2.resize`` (INTER_AREA) to the same size, and for the usable-pixel mask of each decode.
 """
 
 from __future__ import annotations
@@ -11,6 +13,8 @@ import statistics
 import sys
 import time
 from pathlib import Path
+
+import cv2
 
 from facadex.panorama.decode import decode_panorama, read_panorama_size
 from facadex.panorama.validity import usable_mask
@@ -37,11 +41,21 @@ def main(argv: list[str]) -> int:
     for factor in (1, 2, 4, 8):
         min_width = width // factor
         runs = []
+        cpu = []
         for _ in range(5):
-            t0 = time.perf_counter()
+            t0, c0 = time.perf_counter(), time.process_time()
             img = decode_panorama(path, min_width=min_width)
             runs.append(time.perf_counter() - t0)
-        print(f"1/{factor} → {img.shape[1]:>4}×{img.shape[0]:<4}   {1000 * statistics.median(runs):8.1f} ms (median of 5)")
+            cpu.append(time.process_time() - c0)
+        print(f"1/{factor} → {img.shape[1]:>4}×{img.shape[0]:<4}   {1000 * statistics.median(runs):8.1f} ms wall "
+              f"{1000 * statistics.median(cpu):8.1f} ms CPU (DCT scaling, median of 5)")
+        if factor > 1:
+            full_cpu = []
+            for _ in range(3):
+                c0 = time.process_time()
+                cv2.resize(decode_panorama(path), (img.shape[1], img.shape[0]), interpolation=cv2.INTER_AREA)
+                full_cpu.append(time.process_time() - c0)
+            print(f"    full decode + resize   {1000 * statistics.median(full_cpu):8.1f} ms CPU (median of 3)")
         mask_runs = []
         for _ in range(3):
             t0 = time.perf_counter()

@@ -228,3 +228,28 @@ def test_changed_options_are_refused_before_any_work(street, run):
         reconstruct(inputs.city_model, inputs.panoramas, run.city_model,
                     options=ReconstructOptions(detector="oracle", px_per_m=10.0), report_dir=run.report.parent)
     assert job.stat().st_mtime_ns == before  # the earlier run's job is untouched
+
+
+def test_cli_workers_default_to_the_cores(street, tmp_path, monkeypatch):
+    """``facadex reconstruct`` without ``--workers`` asks for one process per usable core."""
+    from click.testing import CliRunner
+
+    import facadex.pipeline.run as run_mod
+    from facadex.cli.reconstruct import reconstruct as command
+    from facadex.pipeline.schedulers import default_workers
+
+    seen = {}
+
+    def fake(*args, workers, **kwargs):
+        seen["workers"] = workers
+        raise SystemExit(0)
+
+    monkeypatch.setattr(run_mod, "reconstruct", fake)
+    _, inputs = street
+    args = ["--city-model", str(inputs.city_model), "--panoramas", str(inputs.panoramas),
+            "--out", str(tmp_path / "o.city.json")]
+    CliRunner().invoke(command, args)
+    assert seen["workers"] is None  # resolved by run.reconstruct to default_workers()
+    CliRunner().invoke(command, args + ["--workers", "3"])
+    assert seen["workers"] == 3
+    assert default_workers() >= 1

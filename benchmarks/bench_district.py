@@ -1,0 +1,109 @@
+"""District-scale speed and memory: 1k, 2k, 5k buildings from one rendered tile.
+
+A district of N buildings is the benchmark tile (``benchmarks/make_tile.py``) repeated on
+a grid, its panoramas reused with shifted positions (``benchmarks/district.py``: no
+rendering beyond the tile's). Each size runs ``reconstruct`` in a fresh child process
+(``bench_pipeline.py --one``, ``resume=False``, no decode floor) and prints wall time,
+CPU time (this process and its workers, from /proc) and peak memory — of the main process
+and of the largest worker — per size, so that time can be checked for linearity and memory
+for flatness; then the same district on a Dask ``LocalCluster`` with 1 and 2 workers::
+
+    .venv/bin/python benchmarks/bench_district.py [--tile /tmp/facadex-tile]
+        [--sizes 1000,2000,5000] [--config pool2] [--dask-size 1000] [--detector auto]
+        [--out /tmp/facadex-district] [--json OUT.json]
+
+``--sizes`` and ``--dask-size`` (0: no Dask comparison) are parameters because a 5k run
+takes a long time on a small machine. Districts are cached in ``--out/<copies>``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import os
+import sys
+from pathlib import Path
+
+HERE = Path(__file__).resolve().parent
+sys.path.insert(0, str(HERE))
+
+from bench_pipeline import _child, pick_detector  # noqa: E402
+from district import make_district  # noqa: E402
+
+
+def _run(tile_folder: Path, config: str, detector: str) -> dict:
+    args = argparse.Namespace(tile=tile_folder, keep=None, limit=None, floor=False)
+    return _child(args, config, detector)
+
+
+def _row(size: int, district, r: dict) -> dict:
+    n = r["buildings"]
+    return {"size": size, "copies": district.copies, "buildings": n, "panoramas": district.n_panoramas,
+            "config": r["config"], "backend": r["backend"], "wall_s": r["wall_s"], "cpu_s": r["cpu_s"],
+            "wall_s_per_building": round(r["wall_s"] / max(n, 1), 4),
+            "cpu_s_per_building": round(r["cpu_s"] / max(n, 1), 4),
+            "peak_rss_main_mb": r["rss"]["self_mb"], "peak_rss_worker_mb": r["rss"]["worker_max_mb"],
+            "done": r["buildings_done"], "openings": r["openings"], "load": [r["load_before"][0], r["load_after"][0]]}
+
+
+def format_table(rows: list[dict]) -> str:
+    head = (f"{'buildings':>9} {'config':>8} {'wall s':>8} {'CPU s':>8} {'wall/b':>7} {'CPU/b':>7} "
+            f"{'RSS main MB':>11} {'RSS worker MB':>13} {'openings':>8} {'load':>11}")
+    lines = [head]
+    for r in rows:
+        lines.append(f"{r['buildings']:>9} {r['config']:>8} {r['wall_s']:>8.1f} {r['cpu_s']:>8.1f} "
+                     f"{r['wall_s_per_building']:>7.3f} {r['cpu_s_per_building']:>7.3f} "
+                     f"{r['peak_rss_main_mb']:>11.0f} {r['peak_rss_worker_mb']:>13.0f} {r['openings']:>8} "
+                     f"{r['load'][0]:>5.1f}→{r['load'][1]:<5.1f}")
+    return "\n".join(lines)
+
+
+def main(argv=None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--tile", type=Path, default=Path("/tmp/facadex-tile"), help="a make_tile.py folder")
+    parser.add_argument("--sizes", default="1000,2000,5000", help="comma list of district sizes (buildings)")
+    parser.add_argument("--config", default="pool2", help="bench_pipeline configuration for the sizes")
+    parser.add_argument("--dask-size", type=int, default=1000, help="size for dask1 vs dask2 (0: skip)")
+    parser.add_argument("--detector", default="auto")
+    parser.add_argument("--out", type=Path, default=Path("/tmp/facadex-district"))
+    parser.add_argument("--json", type=Path, default=None)
+    a = parser.parse_args(argv)
+    tile = json.loads((a.tile / "tile.json").read_text())
+    per_copy = tile["buildings"]
+    detector = pick_detector(a.detector)
+    print(f"tile: {per_copy} buildings, {tile['panoramas']} panoramas, {tile['params']['width']} px; "
+          f"detector {detector}; {os.cpu_count()} cores, load {os.getloadavg()[0]:.2f}", flush=True)
+    plan = [(int(s), a.config) for s in a.sizes.split(",") if s.strip()]
+    if a.dask_size:
+        plan += [(a.dask_size, "dask1"), (a.dask_size, "dask2")]
+    rows = []
+    for size, config in plan:
+        copies = max(1, math.ceil(size / per_copy))
+        d = make_district(a.tile / "tile.city.json", a.tile / "panoramas.csv", a.out / str(copies), copies=copies)
+        rows.append(_row(size, d, _run(d.folder, config, detector)))
+        r = rows[-1]
+        print(f"  {r['buildings']} buildings, {config}: {r['wall_s']:.1f} s wall, {r['cpu_s']:.1f} s CPU, "
+              f"peak RSS main {r['peak_rss_main_mb']:.0f} MB, worker {r['peak_rss_worker_mb']:.0f} MB, "
+              f"load {r['load'][0]:.1f}→{r['load'][1]:.1f}", flush=True)
+        if a.json:  # kept after every size: a long run stopped midway still leaves its figures
+            a.json.write_text(json.dumps({"tile": tile, "detector": detector, "rows": rows}, indent=1))
+    print(format_table(rows))
+    main_rows = [r for r in rows if r["config"] == a.config]
+    if len(main_rows) >= 2:
+        lo, hi = main_rows[0], main_rows[-1]
+        print(f"{lo['buildings']} → {hi['buildings']} buildings ({hi['buildings'] / lo['buildings']:.1f}×): "
+              f"CPU {hi['cpu_s'] / lo['cpu_s']:.2f}×, wall {hi['wall_s'] / lo['wall_s']:.2f}×, peak worker RSS "
+              f"{lo['peak_rss_worker_mb']:.0f} → {hi['peak_rss_worker_mb']:.0f} MB, main "
+              f"{lo['peak_rss_main_mb']:.0f} → {hi['peak_rss_main_mb']:.0f} MB")
+    dask = {r["config"]: r for r in rows if r["config"].startswith("dask")}
+    if {"dask1", "dask2"} <= set(dask):
+        print(f"Dask LocalCluster at {dask['dask1']['buildings']} buildings: 1 → 2 workers "
+              f"{dask['dask1']['wall_s'] / dask['dask2']['wall_s']:.2f}× (wall; the machine's load is beside each row)")
+    if a.json:
+        a.json.write_text(json.dumps({"tile": tile, "detector": detector, "rows": rows}, indent=1))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
