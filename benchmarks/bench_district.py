@@ -28,8 +28,8 @@ from pathlib import Path
 HERE = Path(__file__).resolve().parent
 sys.path.insert(0, str(HERE))
 
-from bench_pipeline import _child, pick_detector  # noqa: E402
-from district import make_district  # noqa: E402
+from bench_pipeline import _child, pick_detector
+from district import make_district
 
 
 def _run(tile_folder: Path, config: str, detector: str) -> dict:

@@ -39,7 +39,12 @@ from facadex.citymodel.merge import merge_models
 from facadex.citymodel.model import CityModel
 from facadex.citymodel.reader import load_city_model
 from facadex.fileio import atomic_write_text
-from facadex.geometry.geodesy import get_transformer, grid_bearing_of_true_north_deg, horizontal_crs, lonlat_to_crs
+from facadex.geometry.geodesy import (
+    get_transformer,
+    grid_bearing_of_true_north_deg,
+    horizontal_crs,
+    lonlat_to_crs,
+)
 from facadex.pipeline.job import labels_path
 
 WGS84 = "EPSG:4326"

@@ -57,7 +57,7 @@ def test_district_copies_are_shifted_exactly(district):
     from facadex.panorama.metadata import read_panorama_table
     from facadex.panorama.placement import place_panoramas
 
-    mod, d = district
+    _, d = district
     model = load_city_model(d.city_model)
     assert d.n_buildings == 4 * COPIES and len(model.city_objects) >= d.n_buildings
     placed = place_panoramas(list(read_panorama_table(d.panoramas).records), crs=model.crs, origin=model.origin)
