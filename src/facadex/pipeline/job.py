@@ -508,6 +508,13 @@ def _reduced(image: np.ndarray, max_width: int) -> np.ndarray:
     return cv2.resize(image, (2 * h, h), interpolation=cv2.INTER_AREA)  # stays exactly 2:1
 
 
+def _enlarged(mask: np.ndarray, shape: tuple[int, int]) -> np.ndarray:
+    """A boolean mask resampled (nearest) to ``shape``."""
+    import cv2
+
+    return cv2.resize(mask.astype(np.uint8), (shape[1], shape[0]), interpolation=cv2.INTER_NEAREST).astype(bool)
+
+
 def _labels(path: Path):
     lp = labels_path(path)
     if not lp.exists():
@@ -606,6 +613,8 @@ def _view_paper(job, facade, cand, timer, t0):
     opts = job.options
     pano = job.panoramas[cand.image_id]
     image, usable = _decoded(pano.record.image_path, job.native_widths[cand.image_id])
+    if usable.shape != image.shape[:2]:  # the crop wants the mask at the image's size
+        usable = _enlarged(usable, image.shape[:2])
     t0 = timer.add("decode", t0)
     cam = pano.camera(image.shape[1])
     crop = perspective_crop(image, cam, facade, panorama_valid=usable, panorama_id=cand.image_id)
