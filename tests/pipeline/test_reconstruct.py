@@ -125,14 +125,14 @@ def test_bad_inputs_have_clear_messages(street, tmp_path):
     assert not list(tmp_path.glob("x.*"))  # nothing half-written
 
 
-def test_pose_refinement_in_a_pool_equals_serial(street):
+def _pose_inputs(street, repeat: int):
+    """(façades, ray caster, placed panoramas × ``repeat``, view selection) of the street."""
     from facadex.citymodel.facades import extract_facades
     from facadex.citymodel.mesh import building_triangles
     from facadex.citymodel.reader import load_city_model
     from facadex.geometry.raycast import RayCaster
     from facadex.panorama.metadata import read_panorama_table
     from facadex.panorama.placement import place_panoramas
-    from facadex.pipeline.job import refine_poses
     from facadex.reconstruct.views import select_views
 
     _, inputs = street
@@ -141,8 +141,15 @@ def test_pose_refinement_in_a_pool_equals_serial(street):
     mesh = building_triangles(model)
     caster = RayCaster.from_building_mesh(mesh)
     records = list(read_panorama_table(inputs.panoramas).records)
-    placed = place_panoramas(records, crs=model.crs, origin=model.origin, facades=facades) * 4  # 8 tasks
+    placed = place_panoramas(records, crs=model.crs, origin=model.origin, facades=facades) * repeat
     selection = select_views(facades, placed, caster, widths=1536, building_ids=mesh.building_ids)
+    return facades, caster, placed, selection
+
+
+def test_pose_refinement_in_a_pool_equals_serial(street):
+    from facadex.pipeline.job import refine_poses
+
+    facades, caster, placed, selection = _pose_inputs(street, 4)  # 8 tasks
     serial, cpu_here = refine_poses(placed, selection, facades, caster, ORACLE, [], workers=1)
     pooled, cpu_there = refine_poses(placed, selection, facades, caster, ORACLE, [], workers=2)
     assert cpu_here == 0.0 and cpu_there > 0.0  # the pool's CPU is reported, this process's is not
@@ -157,24 +164,10 @@ def test_pose_refinement_in_a_pool_equals_serial(street):
 def test_pose_refinement_on_dask_equals_serial(street, tmp_path):
     """The pose fits run on a Dask cluster too (its workers read the mesh from a file)."""
     pytest.importorskip("distributed")
-    from facadex.citymodel.facades import extract_facades
-    from facadex.citymodel.mesh import building_triangles
-    from facadex.citymodel.reader import load_city_model
-    from facadex.geometry.raycast import RayCaster
-    from facadex.panorama.metadata import read_panorama_table
-    from facadex.panorama.placement import place_panoramas
     from facadex.pipeline.job import refine_poses
     from facadex.pipeline.schedulers import DaskBackend
-    from facadex.reconstruct.views import select_views
 
-    _, inputs = street
-    model = load_city_model(inputs.city_model)
-    facades = extract_facades(model)
-    mesh = building_triangles(model)
-    caster = RayCaster.from_building_mesh(mesh)
-    records = list(read_panorama_table(inputs.panoramas).records)
-    placed = place_panoramas(records, crs=model.crs, origin=model.origin, facades=facades) * 3
-    selection = select_views(facades, placed, caster, widths=1536, building_ids=mesh.building_ids)
+    facades, caster, placed, selection = _pose_inputs(street, 3)
     serial, _ = refine_poses(placed, selection, facades, caster, ORACLE, [], workers=1)
     notes = []
     with DaskBackend("local-dask", workers=2) as backend:
