@@ -125,14 +125,14 @@ def test_bad_inputs_have_clear_messages(street, tmp_path):
     assert not list(tmp_path.glob("x.*"))  # nothing half-written
 
 
-def test_pose_refinement_in_a_pool_equals_serial(street):
+def _pose_inputs(street, repeat: int):
+    """(façades, ray caster, placed panoramas × ``repeat``, view selection) of the street."""
     from facadex.citymodel.facades import extract_facades
     from facadex.citymodel.mesh import building_triangles
     from facadex.citymodel.reader import load_city_model
     from facadex.geometry.raycast import RayCaster
     from facadex.panorama.metadata import read_panorama_table
     from facadex.panorama.placement import place_panoramas
-    from facadex.pipeline.job import refine_poses
     from facadex.reconstruct.views import select_views
 
     _, inputs = street
@@ -141,16 +141,44 @@ def test_pose_refinement_in_a_pool_equals_serial(street):
     mesh = building_triangles(model)
     caster = RayCaster.from_building_mesh(mesh)
     records = list(read_panorama_table(inputs.panoramas).records)
-    placed = place_panoramas(records, crs=model.crs, origin=model.origin, facades=facades) * 4  # 8 tasks
+    placed = place_panoramas(records, crs=model.crs, origin=model.origin, facades=facades) * repeat
     selection = select_views(facades, placed, caster, widths=1536, building_ids=mesh.building_ids)
-    serial = refine_poses(placed, selection, facades, caster, ORACLE, [], workers=1)
-    pooled = refine_poses(placed, selection, facades, caster, ORACLE, [], workers=2)
+    return facades, caster, placed, selection
+
+
+def test_pose_refinement_in_a_pool_equals_serial(street):
+    from facadex.pipeline.job import refine_poses
+
+    facades, caster, placed, selection = _pose_inputs(street, 4)  # 8 tasks
+    serial, cpu_here = refine_poses(placed, selection, facades, caster, ORACLE, [], workers=1)
+    pooled, cpu_there = refine_poses(placed, selection, facades, caster, ORACLE, [], workers=2)
+    assert cpu_here == 0.0 and cpu_there > 0.0  # the pool's CPU is reported, this process's is not
     for a, b in zip(serial, pooled):
         np.testing.assert_allclose(a.position, b.position)
         assert a.heading_grid_deg == b.heading_grid_deg
     # exact poses: whatever is accepted stays within centimetres of the truth
     for a, p in zip(serial, placed):
         assert np.linalg.norm(a.position - p.position) < 0.1
+
+
+def test_pose_refinement_on_dask_equals_serial(street, tmp_path):
+    """The pose fits run on a Dask cluster too (its workers read the mesh from a file)."""
+    pytest.importorskip("distributed")
+    from facadex.pipeline.job import refine_poses
+    from facadex.pipeline.schedulers import DaskBackend
+
+    facades, caster, placed, selection = _pose_inputs(street, 3)
+    serial, _ = refine_poses(placed, selection, facades, caster, ORACLE, [], workers=1)
+    notes = []
+    with DaskBackend("local-dask", workers=2) as backend:
+        remote, cpu = refine_poses(placed, selection, facades, caster, ORACLE, notes, backend=backend,
+                                   mesh_path=tmp_path / "mesh.npz")
+    assert cpu > 0.0  # the fits ran in the cluster's worker processes
+    assert (tmp_path / "mesh.npz").is_file()
+    for a, b in zip(serial, remote):
+        np.testing.assert_allclose(a.position, b.position)
+        assert a.heading_grid_deg == b.heading_grid_deg
+    assert notes[-1].startswith("pose refined for")
 
 
 def test_a_pose_fit_that_crashes_keeps_the_published_pose(street, monkeypatch):
@@ -177,7 +205,7 @@ def test_a_pose_fit_that_crashes_keeps_the_published_pose(street, monkeypatch):
                              origin=model.origin, facades=facades)
     selection = select_views(facades, placed, caster, widths=1536, building_ids=mesh.building_ids)
     notes = []
-    out = refine_poses(placed, selection, facades, caster, ORACLE, notes, workers=1)
+    out, _ = refine_poses(placed, selection, facades, caster, ORACLE, notes, workers=1)
     assert [p.position.tolist() for p in out] == [p.position.tolist() for p in placed]
     assert any("not refined: RuntimeError: boom" in n for n in notes)
     assert notes[-1].startswith("pose refined for 0 of")
@@ -193,3 +221,28 @@ def test_changed_options_are_refused_before_any_work(street, run):
         reconstruct(inputs.city_model, inputs.panoramas, run.city_model,
                     options=ReconstructOptions(detector="oracle", px_per_m=10.0), report_dir=run.report.parent)
     assert job.stat().st_mtime_ns == before  # the earlier run's job is untouched
+
+
+def test_cli_workers_default_to_the_cores(street, tmp_path, monkeypatch):
+    """``facadex reconstruct`` without ``--workers`` asks for one process per usable core."""
+    from click.testing import CliRunner
+
+    import facadex.cli.reconstruct as cli_mod
+    from facadex.cli.reconstruct import reconstruct as command
+    from facadex.pipeline.schedulers import default_workers
+
+    seen = {}
+
+    def fake(*args, workers, **kwargs):
+        seen["workers"] = workers
+        raise SystemExit(0)
+
+    monkeypatch.setattr(cli_mod, "run", fake)  # the command calls run.reconstruct as `run`
+    _, inputs = street
+    args = ["--city-model", str(inputs.city_model), "--panoramas", str(inputs.panoramas),
+            "--out", str(tmp_path / "o.city.json")]
+    CliRunner().invoke(command, args)
+    assert seen["workers"] is None  # resolved by run.reconstruct to default_workers()
+    CliRunner().invoke(command, args + ["--workers", "3"])
+    assert seen["workers"] == 3
+    assert default_workers() >= 1
