@@ -58,3 +58,21 @@ def accuracy(quick, out_dir, width, must_hold_width, detectors, photos, data, wo
     res = run_accuracy_benchmark(Path(out_dir), bench, workers=workers, progress=lambda m: click.echo(m, err=True))
     click.echo(res.markdown())
     click.echo(f"\n{res.seconds:.0f} s; results in {Path(out_dir) / 'accuracy.json'}", err=True)
+
+
+@benchmark.command("real")
+@click.option("--data", default=None, help="Data folder holding amsterdam/ (default: $FACADEX_DATA or ../shared/data).")
+@click.option("--truth", default=None, type=click.Path(dir_okay=False),
+              help="Truth set (default: benchmarks/data/real_truth/amsterdam_openings.json of this checkout).")
+@click.option("--out", "out_dir", type=click.Path(file_okay=False), default="facadex-real", show_default=True,
+              help="Folder for the runs, real.json and real.md.")
+@click.option("--detector", default="default", show_default=True, help="As `facadex reconstruct --detector`.")
+def real(data, truth, out_dir, detector):
+    """F1@0.5, centre F1, mean IoU, corner error and WWR error of the pipeline on real panoramas
+    against a hand-checked truth set, per view, per façade and pooled (also in OUT/real.md)."""
+    from facadex.apps.real_benchmark import DEFAULT_TRUTH, run_real_benchmark
+    from facadex.training.cmp import resolve_data_root
+
+    res = run_real_benchmark(Path(resolve_data_root(data)), Path(out_dir), truth=truth or DEFAULT_TRUTH,
+                             detector=detector, progress=lambda m: click.echo(m, err=True))
+    click.echo(res.markdown())

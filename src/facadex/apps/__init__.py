@@ -1,0 +1,1 @@
+"""Applications built on the library: benchmarks and demos that run the whole pipeline."""

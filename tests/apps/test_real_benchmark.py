@@ -1,0 +1,115 @@
+"""``facadex benchmark real``: the scores on known answers, the shipped truth set, and one run on real data."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+from click.testing import CliRunner
+
+from facadex.apps.real_benchmark import (
+    DEFAULT_TRUTH,
+    TruthFacade,
+    centre_matches,
+    drop_ignored,
+    load_truth,
+    pooled,
+    score_view,
+)
+from facadex.cli.main import cli
+from facadex.errors import InputError
+from facadex.reconstruct.opening import Opening, rectangle_uv
+
+
+def win(u0, v0, u1, v1, kind="window"):
+    return Opening("f", kind, rectangle_uv(u0, v0, u1, v1))
+
+
+def facade(openings, ignore=()):
+    return TruthFacade("k", "f", "b", "m", tuple(openings), tuple(np.asarray(g, float) for g in ignore), "p", 0.1)
+
+
+def test_centre_matches_are_one_to_one():
+    truth = [win(0, 0, 1, 2), win(2, 0, 3, 2)]
+    # two predictions centred in the first window, one in neither, one in the second
+    pred = [win(0.2, 0.5, 0.8, 1.5), win(0.3, 0.2, 0.7, 1.0), win(1.2, 0, 1.8, 1), win(2.4, 1.0, 3.4, 1.8)]
+    assert centre_matches(truth, pred) == 2
+    assert centre_matches(truth, []) == 0 and centre_matches([], pred) == 0
+
+
+def test_drop_ignored_keeps_what_is_mostly_outside():
+    ignore = [np.array([[0, 0], [4, 0], [4, 4], [0, 4]], float)]
+    pred = [win(1, 1, 2, 2), win(3.5, 1, 4.5, 2), win(3.8, 1, 4.8, 2), win(6, 1, 7, 2)]
+    kept = drop_ignored(pred, ignore)
+    # inside (dropped), half inside (dropped: ≥ 50 %), 20 % inside (kept), outside (kept)
+    assert [o.bounds[0] for o in kept] == [3.8, 6.0]
+
+
+def test_score_view_known_answer():
+    truth = facade([win(1, 1, 2, 3), win(3, 1, 4, 3), win(5, 1, 6, 3)], ignore=[[[0, 0], [10, 0], [10, 0.5], [0, 0.5]]])
+    pred = [win(1, 1, 2, 3),            # exact
+            win(3.0, 1.0, 4.0, 2.0),    # the glass only: centre inside, IoU 0.5 exactly
+            win(5.0, 2.2, 6.0, 3.0),    # a fragment: centre inside, IoU 0.4
+            win(8, 1, 9, 2),            # a false one
+            win(1, 0, 2, 0.4)]          # inside the ignore region: not scored
+    wall = rectangle_uv(0, 0, 10, 4)
+    s = score_view("v", truth, pred, wall)
+    assert (s.n_truth, s.n_pred, s.tp_iou, s.tp_centre) == (3, 4, 2, 3)
+    assert s.precision == pytest.approx(0.5) and s.recall == pytest.approx(2 / 3)
+    assert s.f1 == pytest.approx(4 / 7)
+    assert s.centre_f1 == pytest.approx(2 * 0.75 * 1.0 / 1.75)
+    assert s.mean_iou == pytest.approx(0.75)
+    # corner errors of the two IoU matches: 0 ×4, then 0, 0, 1, 1 → median 0
+    assert s.corner_median_m == pytest.approx(0.0)
+    # WWR outside the ignore strip (wall 10 × 3.5): truth 6 m², found 2 + 1 + 0.8 + 1 m²
+    assert s.wwr_truth == pytest.approx(6 / 35) and s.wwr_pred == pytest.approx(4.8 / 35)
+    assert s.wwr_abs_error == pytest.approx(1.2 / 35)
+    p = pooled([s, s])
+    assert (p.n_truth, p.tp_iou, p.tp_centre) == (6, 4, 6)
+    assert p.f1 == pytest.approx(s.f1) and p.wwr_abs_error == pytest.approx(s.wwr_abs_error)
+
+
+def test_the_shipped_truth_set():
+    ts = load_truth(DEFAULT_TRUTH)
+    counts = {k: len(f.openings) for k, f in ts.facades.items()}
+    assert counts == {"kattenburg-south": 59, "kattenburg-west": 8, "palace-stair-block": 35}
+    assert len(ts.views) == 4
+    for f in ts.facades.values():
+        for o in f.openings:
+            w, h = o.width_m, o.height_m
+            assert 0.5 <= w <= 4.0 and 1.0 <= h <= 4.5, (f.key, o.bounds)  # façade windows, doors, shop fronts
+            assert o.bounds[0] >= 0.0 and o.bounds[1] >= 0.0
+        # no two true openings overlap
+        b = np.array([o.bounds for o in f.openings])
+        for i in range(len(b)):
+            ov = (np.minimum(b[i, 2], b[:, 2]) - np.maximum(b[i, 0], b[:, 0]) > 1e-9) & \
+                 (np.minimum(b[i, 3], b[:, 3]) - np.maximum(b[i, 1], b[:, 1]) > 1e-9)
+            assert ov.sum() == 1, (f.key, b[i])
+
+
+def test_a_bad_truth_file_is_refused(tmp_path):
+    with pytest.raises(InputError, match="no truth set"):
+        load_truth(tmp_path / "nope.json")
+    (tmp_path / "t.json").write_text(json.dumps({"facades": []}))
+    with pytest.raises(InputError, match="not a truth set"):
+        load_truth(tmp_path / "t.json")
+
+
+def test_benchmark_real_on_the_shared_panoramas(shared_data, tmp_path):
+    if not (shared_data / "amsterdam" / "kattenburg_0363100012143961.city.json").is_file():
+        pytest.skip("no Amsterdam data")
+    r = CliRunner().invoke(cli, ["benchmark", "real", "--data", str(shared_data), "--out", str(tmp_path),
+                                 "--detector", "default"])
+    assert r.exit_code == 0, r.output
+    res = json.loads((tmp_path / "real.json").read_text())
+    views = {v["label"]: v for v in res["views"]}
+    assert len(views) == 4 and all(v["status"] == "done" for v in views.values())
+    south = views["kattenburg-south from 000149"]
+    # the street front's windows are found in place; bands around the figures of docs/accuracy.md
+    assert 0.80 <= south["centre_f1"] <= 1.0
+    assert 0.30 <= south["f1"] <= 1.0
+    assert 0.85 <= views["kattenburg-west from 000063"]["centre_f1"] <= 1.0
+    assert 0.75 <= views["palace-stair-block from 001622"]["centre_f1"] <= 1.0
+    assert 0.0 <= res["pooled"]["wwr_abs_error"] <= 0.3
+    assert "| pooled |" in (tmp_path / "real.md").read_text()
