@@ -198,3 +198,73 @@ def test_soft_split_cuts_a_merged_pier_only_when_asked():
     two = sorted(probabilities_to_detections(pr, np.ones_like(m), M, cfg=PostprocessConfig(soft_split_ratio=0.6)),
                  key=lambda d: bounds(d)[0])
     assert [bounds(d) for d in two] == [(29.5, 19.5, 69.5, 59.5), (69.5, 19.5, 109.5, 59.5)]
+
+
+# ---------------------------------------------------------------------------- outer outline
+def brick_wall(h=200, w=200, seed=0):
+    """A brick-red wall with mortar-like noise (RGB uint8)."""
+    rng = np.random.default_rng(seed)
+    img = np.empty((h, w, 3), np.float32)
+    img[:] = (150, 80, 60)
+    img += rng.normal(0, 6, (h, w, 1))
+    img[::6] += 25  # mortar courses: finer than the smoothing, so still wall
+    return np.clip(img, 0, 255).astype(np.uint8)
+
+
+def framed_window(img, c0=60, c1=100, top=40, glass_bottom=90, bottom=112, frame=3):
+    """A white frame holding dark glass above a grey panel; returns the glass rows/cols."""
+    img[top:bottom, c0:c1] = (235, 235, 235)
+    img[top + frame:glass_bottom, c0 + frame:c1 - frame] = (60, 70, 80)
+    img[glass_bottom + frame:bottom - frame, c0 + frame:c1 - frame] = (125, 125, 130)
+    return (slice(top + frame, glass_bottom), slice(c0 + frame, c1 - frame))
+
+
+def test_glass_pane_grows_to_its_frame():
+    img = brick_wall()
+    rs, cs = framed_window(img)
+    m = np.zeros(img.shape[:2], bool)
+    m[rs, cs] = True  # the detector saw the glass only
+    (d,) = probabilities_to_detections(probs_from(m, shape=m.shape), np.ones_like(m), M, image=img)
+    # the hole in the wall: columns 60..99, rows 40..111, to a pixel (the wall's mortar
+    # and noise let an edge step one pixel beyond the frame)
+    assert bounds(d) == pytest.approx((59.5, 39.5, 99.5, 111.5), abs=1.0)
+    x0, y0, x1, y1 = bounds(d)
+    glass = (rs.stop - rs.start) * (cs.stop - cs.start)
+    assert d.glazing_fraction == pytest.approx(glass / ((x1 - x0) * (y1 - y0)), abs=1e-6)
+    off = PostprocessConfig(grow_to_frame=False)
+    (d0,) = probabilities_to_detections(probs_from(m, shape=m.shape), np.ones_like(m), M, image=img, cfg=off)
+    assert bounds(d0) == (62.5, 42.5, 96.5, 89.5) and d0.glazing_fraction is None
+
+
+def test_a_band_running_on_stops_the_growth():
+    img = brick_wall()
+    rs, cs = framed_window(img, bottom=92)  # no panel: the frame ends under the glass
+    img[92:104, :] = (230, 225, 200)  # a stone string course across the whole wall
+    m = np.zeros(img.shape[:2], bool)
+    m[rs, cs] = True
+    (d,) = probabilities_to_detections(probs_from(m, shape=m.shape), np.ones_like(m), M, image=img)
+    assert bounds(d)[3] <= 92.5  # not down the course
+    assert bounds(d) == pytest.approx((59.5, 39.5, 99.5, 91.5), abs=1.0)
+
+
+def test_glass_and_panel_found_apart_become_one_opening():
+    img = brick_wall()
+    framed_window(img)
+    m = np.zeros(img.shape[:2], bool)
+    m[43:90, 63:97] = True   # glass
+    m[96:109, 63:97] = True  # panel, found as a second piece
+    dets = probabilities_to_detections(probs_from(m, shape=m.shape), np.ones_like(m), M, image=img)
+    assert len(dets) == 1
+    assert bounds(dets[0]) == pytest.approx((59.5, 39.5, 99.5, 111.5), abs=1.0)
+    x0, y0, x1, y1 = bounds(dets[0])
+    assert dets[0].glazing_fraction == pytest.approx((47 + 13) * 34 / ((x1 - x0) * (y1 - y0)), abs=1e-6)
+
+
+def test_flat_wall_and_sharp_edges_do_not_grow():
+    img = np.full((120, 160, 3), 210, np.uint8)
+    img[30:70, 40:90] = 40
+    m = np.zeros((120, 160), bool)
+    m[30:70, 40:90] = True
+    (d,) = probabilities_to_detections(probs_from(m, shape=(120, 160)), np.ones((120, 160), bool), M, image=img)
+    assert bounds(d) == (39.5, 29.5, 89.5, 69.5)
+    assert d.glazing_fraction == pytest.approx(1.0)

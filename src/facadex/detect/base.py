@@ -27,6 +27,8 @@ class Detection:
     kind: str  # "window" or "door"
     polygon_px: np.ndarray  # (N, 2) float64, (x=col, y=row)
     score: float
+    #: share of the outline the mask saw as glass (None: not measured)
+    glazing_fraction: float | None = None
 
 
 @runtime_checkable

@@ -30,7 +30,20 @@ rectified façade image, its validity mask and its pixel size. Output:
 5. **Kind**: door when the door probability outweighs the window probability in the part
    *and* the part touches the bottom of the visible façade (within ``door_bottom_m``) or
    is at least ``door_min_tall_m`` tall; otherwise window.
-6. **Plausible sizes in metres** (:data:`SIZE_LIMITS_M`): windows 0.3–6 m wide and
+6. **The outer outline** (``grow_to_frame``; docs/conventions.md: an opening is the hole
+   in the wall, whatever fills it). A mask often covers the glass only: the pane of a
+   window whose frame also holds an opaque panel, or the pane inside a wide frame. The wall
+   is told by its colour: the façade's pixels away from every opening mask, smoothed over
+   ``frame_smooth_m`` (brick and mortar become one colour), give a median colour; a pixel
+   whose smoothed colour and 3 × 3 median colour are both farther from it than ``frame_wall_factor`` × the median wall pixel's distance is not wall. Each rectangle edge then moves
+   outwards, a pixel line at a time, while that line (across the middle of the opening) is
+   mostly (``frame_line_fraction``) not wall *and* the wall resumes just beside the
+   opening at that line (a frame ends sideways; a string course or a band of a different
+   colour runs on, and stops the growth), never into invalid pixels or another opening, at
+   most ``frame_grow_m`` (up, down, sideways). Pieces of one frame that grew into each
+   other (glass above a panel found as two) become one opening. The share of the outline
+   that the mask covered is the opening's ``glazing_fraction``.
+7. **Plausible sizes in metres** (:data:`SIZE_LIMITS_M`): windows 0.3–6 m wide and
    0.3–6 m tall, doors 0.6–4 m wide and 1.5–5 m tall, any opening ≥ 0.2 m²; a "door" out
    of its limits is judged as a window, and what fits neither is dropped.
 
@@ -41,7 +54,7 @@ counter-clockwise in the façade's (u, v) frame, i.e. clockwise on screen (y dow
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 
@@ -51,6 +64,7 @@ from facadex.errors import InputError
 #: (width min, width max, height min, height max) in metres, per kind.
 SIZE_LIMITS_M = {"window": (0.3, 6.0, 0.3, 6.0), "door": (0.6, 4.0, 1.5, 5.0)}
 MIN_AREA_M2 = 0.2
+MIN_WALL_DISTANCE = 8.0  # CIE Lab units: below this, colours count as one (a flat synthetic wall)
 
 
 @dataclass(frozen=True)
@@ -69,6 +83,11 @@ class PostprocessConfig:
     door_min_tall_m: float = 1.8
     min_score: float = 0.3
     soft_split_ratio: float | None = None
+    grow_to_frame: bool = True
+    frame_smooth_m: float = 0.15
+    frame_wall_factor: float = 2.5
+    frame_line_fraction: float = 0.5
+    frame_grow_m: tuple[float, float, float] = (0.4, 1.2, 0.25)  # up, down, each side
 
 
 def check_inputs(image: np.ndarray | None, valid: np.ndarray, m_per_px: float, shape=None):
@@ -376,7 +395,155 @@ def probabilities_to_detections(probs: np.ndarray, valid: np.ndarray, m_per_px: 
                                      m_per_px, reach, tol, cfg)
             if det is not None:
                 out.append(det)
+    if cfg.grow_to_frame and image is not None and out:
+        out = grow_to_frames(out, image, valid, mask, m_per_px, cfg)
     return out
+
+
+# ---------------------------------------------------------------------------- outer outline
+def wall_colour_distance(image: np.ndarray, valid: np.ndarray, openings_mask: np.ndarray, m_per_px: float,
+                         smooth_m: float, factor: float) -> tuple[np.ndarray, float] | None:
+    """Per pixel, the colour distance (smoothed CIE Lab) from the façade's wall colour, and the
+    distance beyond which a pixel is not wall (``factor`` × the median wall pixel's: robust
+    to the frames and panels that the opening masks miss and the wall sample then holds);
+    None without enough wall."""
+    import cv2
+
+    k = max(1, int(round(smooth_m / m_per_px))) | 1
+    image = np.ascontiguousarray(image)
+    lab = cv2.cvtColor(cv2.blur(image, (k, k)), cv2.COLOR_RGB2LAB).astype(np.float32)
+    raw = cv2.cvtColor(cv2.medianBlur(image, 3), cv2.COLOR_RGB2LAB).astype(np.float32)  # edges kept
+    d = max(1, int(round(0.2 / m_per_px))) | 1
+    near = cv2.dilate(openings_mask.astype(np.uint8), cv2.getStructuringElement(cv2.MORPH_RECT, (d, d))).astype(bool)
+    wall = valid & ~near
+    if wall.sum() < max(100, 0.05 * valid.sum()):
+        return None
+    median = np.median(lab[wall], axis=0)
+    dist = np.linalg.norm(lab - median, axis=2)
+    # a pixel is as far as the nearer of its smoothed and its median-filtered colour: mortar
+    # is not a frame, and the smoothing does not carry a frame's colour onto the wall beside it
+    dist = np.minimum(dist, np.linalg.norm(raw - median, axis=2))
+    return dist, max(factor * float(np.median(dist[wall])), MIN_WALL_DISTANCE)
+
+
+def _box_of(poly: np.ndarray) -> tuple[float, float, float, float]:
+    return float(poly[:, 0].min()), float(poly[:, 1].min()), float(poly[:, 0].max()), float(poly[:, 1].max())
+
+
+def _grow_box(box, nonwall, valid, taken, limits_px, fraction):
+    """Push each edge of ``box`` (pixel-edge coordinates) outwards over non-wall lines."""
+    x0, y0, x1, y1 = (int(round(b)) for b in box)  # pixel edges: columns x0..x1-1, rows y0..y1-1
+    h, w = nonwall.shape
+    up, down, side = limits_px
+    side_m = max(2, (x1 - x0) // 8)  # beside the opening: the wall must resume there
+
+    def line_ok(r=None, c=None, ra=None, rb=None, ca=None, cb=None, bounded=True):
+        if r is not None:
+            if not 0 <= r < h:
+                return False
+            a, b = ca + (cb - ca) // 10, cb - (cb - ca) // 10
+            seg, ok, tk = nonwall[r, a:b], valid[r, ca:cb], taken[r, ca:cb]
+            beside = np.r_[nonwall[r, max(ca - side_m, 0):ca], nonwall[r, cb:cb + side_m]]
+        else:
+            if not 0 <= c < w:
+                return False
+            a, b = ra + (rb - ra) // 10, rb - (rb - ra) // 10
+            seg, ok, tk = nonwall[a:b, c], valid[ra:rb, c], taken[ra:rb, c]
+            beside = np.zeros(0)
+        if seg.size == 0 or not ok.all() or tk.any():
+            return False
+        return seg.mean() >= fraction and (not bounded or beside.size == 0 or beside.mean() < 0.5)
+
+    # sideways first (the frame around a pane), then up and down, where the wall must
+    # resume right beside the grown sides at each line
+    n = 0
+    while n < side and line_ok(c=x0 - 1, ra=y0, rb=y1):
+        x0, n = x0 - 1, n + 1
+    n = 0
+    while n < side and line_ok(c=x1, ra=y0, rb=y1):
+        x1, n = x1 + 1, n + 1
+    n = 0
+    while n < down and line_ok(r=y1, ca=x0, cb=x1):
+        y1, n = y1 + 1, n + 1
+    n = 0
+    while n < up and line_ok(r=y0 - 1, ca=x0, cb=x1):
+        y0, n = y0 - 1, n + 1
+    return x0, y0, x1, y1
+
+
+def grow_to_frames(dets: list[Detection], image: np.ndarray, valid: np.ndarray, mask: np.ndarray, m_per_px: float,
+                   cfg: PostprocessConfig) -> list[Detection]:
+    """Rectangular detections grown to the outer edge of their frame (step 6 of the module text)."""
+    measured = wall_colour_distance(image, valid, mask, m_per_px, cfg.frame_smooth_m, cfg.frame_wall_factor)
+    if measured is None:
+        return dets
+    dist, limit = measured
+    nonwall = dist > limit
+    limits = tuple(max(0, int(round(g / m_per_px))) for g in cfg.frame_grow_m)
+    h, w = valid.shape
+    boxes, keep = [], []
+    for d in dets:
+        poly = np.asarray(d.polygon_px, float)
+        rect = len(poly) == 4 and len(np.unique(np.round(poly[:, 0], 6))) == 2 and len(np.unique(np.round(poly[:, 1], 6))) == 2
+        boxes.append(_box_of(poly))
+        keep.append(rect)
+    # pixel-edge boxes snapped to whole pixels (x = col - 0.5 is an edge → integer index col)
+    ibox = [(int(round(b[0] + 0.5)), int(round(b[1] + 0.5)), int(round(b[2] + 0.5)), int(round(b[3] + 0.5))) for b in boxes]
+    occupied = np.zeros((h, w), np.int32)
+    for i, (x0, y0, x1, y1) in enumerate(ibox):
+        occupied[max(y0, 0):y1, max(x0, 0):x1] = i + 1
+    grown = list(ibox)
+    for i, d in enumerate(dets):
+        if not keep[i]:
+            continue
+        taken = (occupied != 0) & (occupied != i + 1)
+        grown[i] = _grow_box(ibox[i], nonwall, valid, taken, limits, cfg.frame_line_fraction)
+    glass = [float((mask[max(y0, 0):y1, max(x0, 0):x1]).sum()) for x0, y0, x1, y1 in ibox]
+    # pieces of one frame (glass above a panel) whose grown boxes meet become one opening
+    merged = _merge_stacked(grown, keep)
+    out = []
+    for members in merged:
+        x0 = min(grown[i][0] for i in members)
+        y0 = min(grown[i][1] for i in members)
+        x1 = max(grown[i][2] for i in members)
+        y1 = max(grown[i][3] for i in members)
+        best = max(members, key=lambda i: dets[i].score)
+        area = max((x1 - x0) * (y1 - y0), 1)
+        gf = min(1.0, sum(glass[i] for i in members) / area)
+        if len(members) == 1 and grown[best] == ibox[best]:
+            out.append(replace(dets[best], glazing_fraction=min(1.0, glass[best] / area)))
+            continue
+        poly = np.array([[x0 - 0.5, y1 - 0.5], [x1 - 0.5, y1 - 0.5], [x1 - 0.5, y0 - 0.5], [x0 - 0.5, y0 - 0.5]], float)
+        kinds = {dets[i].kind for i in members}
+        out.append(Detection(kind="door" if "door" in kinds else "window", polygon_px=poly,
+                             score=max(dets[i].score for i in members), glazing_fraction=gf))
+    return out
+
+
+def _merge_stacked(boxes, rect, overlap: float = 0.7) -> list[list[int]]:
+    """Groups of rectangular boxes that touch vertically and share ≥ ``overlap`` of the narrower width."""
+    parent = list(range(len(boxes)))
+
+    def find(i):
+        while parent[i] != i:
+            parent[i] = parent[parent[i]]
+            i = parent[i]
+        return i
+
+    for i, a in enumerate(boxes):
+        for j in range(i + 1, len(boxes)):
+            b = boxes[j]
+            if not (rect[i] and rect[j]):
+                continue
+            share = min(a[2], b[2]) - max(a[0], b[0])
+            narrow = min(a[2] - a[0], b[2] - b[0])
+            gap = max(a[1], b[1]) - min(a[3], b[3])
+            if narrow > 0 and share >= overlap * narrow and gap <= 1:
+                parent[find(i)] = find(j)
+    groups: dict[int, list[int]] = {}
+    for i in range(len(boxes)):
+        groups.setdefault(find(i), []).append(i)
+    return list(groups.values())
 
 
 def _part_to_detection(part, r_off, c_off, probs, valid, grey, bottom, m_per_px, reach, tol, cfg):
