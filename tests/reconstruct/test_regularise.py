@@ -4,6 +4,7 @@ import pytest
 from facadex.citymodel.facade import Facade, FacadeSegment
 from facadex.reconstruct.opening import Opening, rectangle_uv
 from facadex.reconstruct.regularise import (
+    fit_lattice,
     is_axis_rectangle,
     regularise,
     resolve_overlaps,
@@ -117,3 +118,47 @@ def test_dropped_candidate_does_not_shrink_a_kept_one():
     out = resolve_overlaps([keep, other, dup], 0.3)
     assert len(out) == 2
     assert out[0].bounds == pytest.approx((1.0, 1.0, 2.0, 3.0))
+
+
+def grid_openings(skip=(), shrink=None):
+    """A 4 × 3 lattice: columns at u = 1, 3, 5, 7 (1 m wide), rows at v = 1, 4, 7 (2 m tall)."""
+    out = []
+    for r, v0 in enumerate((1.0, 4.0, 7.0)):
+        for c, u0 in enumerate((1.0, 3.0, 5.0, 7.0)):
+            if (r, c) in skip:
+                continue
+            b = (u0, v0, u0 + 1.0, v0 + 2.0)
+            if shrink and (r, c) in shrink:
+                b = shrink[(r, c)]
+            out.append(win(*b))
+    return out
+
+
+def test_lattice_pulls_fragments_to_their_cell():
+    # the glass of two windows found without its panel, one a little off; one cell empty
+    shrink = {(0, 1): (3.05, 1.8, 3.95, 3.0), (2, 2): (5.1, 7.7, 5.9, 9.05)}
+    ops = grid_openings(skip={(1, 3)}, shrink=shrink)
+    out = fit_lattice(ops)
+    assert len(out) == 11  # the empty cell stays empty
+    boxes = sorted(tuple(np.round(o.bounds, 6)) for o in out)
+    assert boxes == sorted(tuple(np.round(o.bounds, 6)) for o in grid_openings(skip={(1, 3)}))
+
+
+def test_lattice_leaves_what_fits_no_cell():
+    ops = grid_openings()
+    small = win(5.3, 4.3, 5.7, 4.9)          # a small window replaces one cell's: too small for it
+    wide = win(9.0, 4.0, 11.5, 6.0)          # a loggia beside the row: not of the row's width
+    ops = [o for o in ops if o.bounds[:2] != (5.0, 4.0)] + [small, wide]
+    out = fit_lattice(ops)
+    assert any(np.allclose(o.bounds, small.bounds) for o in out)
+    assert any(np.allclose(o.bounds, wide.bounds) for o in out)
+    # and two short rows do not form a lattice at all
+    two = [win(1, 1, 2, 3), win(3, 1.2, 4, 2.9)]
+    assert [o.bounds for o in fit_lattice(two)] == [o.bounds for o in two]
+
+
+def test_regularise_uses_the_lattice():
+    shrink = {(1, 1): (3.05, 4.8, 3.95, 6.0)}
+    out = regularise(grid_openings(shrink=shrink), wall())
+    assert len(out) == 12
+    assert any(np.allclose(o.bounds, (3.0, 4.0, 4.0, 6.0)) for o in out)

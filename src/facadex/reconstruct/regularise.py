@@ -8,13 +8,25 @@ steps, in order (each documented with its tolerance in :class:`RegulariseOptions
    edge becomes the clipped polygon (it never keeps a corner off the wall);
 2. **plausible sizes**: drop windows and doors outside the size ranges (metres; a window
    may be as wide as its façade: ribbon windows);
-3. **rows and columns**: edges of rectangular openings that nearly line up (sills,
+3. **the lattice** (``lattice``): where at least ``lattice_min_members`` openings of one
+   kind and of about one width (within ``lattice_size_range[1]`` of each other, one after
+   the next) share a row (their centres within half the median height of each other, one
+   after the next) and as many share a column, the row's top and bottom and the
+   column's left and right are their score-weighted medians, and every opening that sits in
+   a row *and* a column of the lattice is pulled to that cell: the rectangle of its
+   column's sides and its row's top and bottom. Only openings already there are moved
+   (an empty cell stays empty), and only when they fit the cell: its centre inside the
+   cell, its size within ``lattice_size_range`` of the cell's (a glass pane found without
+   its panel grows to the frame the other floors show; a small window in a row of tall
+   ones stays as it is). A detector outline that is not a rectangle is pulled only where
+   most of its row are rectangles (an arched row stays arched);
+4. **rows and columns**: edges of rectangular openings that nearly line up (sills,
    heads, left and right jambs) are snapped to their group's weighted median, but only
    where at least two openings agree, a group spans at most ``2 × snap_tolerance_m`` and
    no edge moves by more than ``snap_tolerance_m``;
-4. **overlaps**: of two openings that overlap by more than ``max_overlap_iou``, the one
+5. **overlaps**: of two openings that overlap by more than ``max_overlap_iou``, the one
    with the lower score goes; smaller overlaps are split at the middle of the overlap;
-5. **doors at the ground**, last, so that no later step lifts them again: a door whose
+6. **doors at the ground**, last, so that no later step lifts them again: a door whose
    bottom lies within ``door_ground_snap_m`` of the wall's bottom is extended down to it
    (it becomes a notch of the wall in LOD3).
 
@@ -44,6 +56,9 @@ class RegulariseOptions:
     snap_tolerance_m: float = 0.15
     max_overlap_iou: float = 0.3
     min_area_m2: float = 0.09
+    lattice: bool = True
+    lattice_min_members: int = 3
+    lattice_size_range: tuple[float, float] = (0.55, 1.3)
 
 
 def valid_polygon(poly_uv: np.ndarray) -> Polygon:
@@ -155,6 +170,60 @@ def _cluster_1d(values: np.ndarray, weights: np.ndarray, tol: float) -> np.ndarr
     return out
 
 
+def _groups_1d(values: np.ndarray, tol: float) -> list[np.ndarray]:
+    """Indices of ``values`` in groups whose consecutive sorted members lie within ``tol``."""
+    order = np.argsort(values)
+    cuts = np.flatnonzero(np.diff(values[order]) > tol) + 1
+    return np.split(order, cuts)
+
+
+def _weighted_median(v: np.ndarray, w: np.ndarray) -> float:
+    o = np.argsort(v)
+    cw = np.cumsum(w[o])
+    return float(v[o][np.searchsorted(cw, 0.5 * cw[-1])])
+
+
+def fit_lattice(openings: list[Opening], min_members: int = 3,
+                size_range: tuple[float, float] = (0.55, 1.3)) -> list[Opening]:
+    """Pull the openings that form rows and columns to their cell's consensus (step 3)."""
+    out = list(openings)
+    for kind in ("window", "door"):
+        idx = np.array([i for i, o in enumerate(openings) if o.kind == kind])
+        if len(idx) < 2 * min_members - 1:
+            continue
+        b = np.array([openings[i].bounds for i in idx])  # u0 v0 u1 v1
+        w = np.array([max(openings[i].score, 1e-3) for i in idx])
+        rect = np.array([is_axis_rectangle(openings[i].polygon_uv) for i in idx])
+        cu, cv = 0.5 * (b[:, 0] + b[:, 2]), 0.5 * (b[:, 1] + b[:, 3])
+        width, height = b[:, 2] - b[:, 0], b[:, 3] - b[:, 1]
+        # a row (column) holds openings of one size: centres in line *and* widths alike
+        # (a loggia beside a window, a shop window below a column of windows are not one)
+        alike = np.log(size_range[1])
+        rows = [g[s] for g in _groups_1d(cv, 0.5 * float(np.median(height)))
+                for s in _groups_1d(np.log(width[g]), alike) if len(s) >= min_members]
+        cols = [g[s] for g in _groups_1d(cu, 0.5 * float(np.median(width)))
+                for s in _groups_1d(np.log(width[g]), alike) if len(s) >= min_members]
+        if not rows or not cols:
+            continue
+        col_of = {int(k): c for c, g in enumerate(cols) for k in g}
+        col_sides = [(_weighted_median(b[g, 0], w[g]), _weighted_median(b[g, 2], w[g])) for g in cols]
+        for g in rows:
+            top, bottom = _weighted_median(b[g, 3], w[g]), _weighted_median(b[g, 1], w[g])
+            mostly_rect = rect[g].mean() > 0.5
+            for k in g:
+                c = col_of.get(int(k))
+                if c is None or not (rect[k] or mostly_rect):
+                    continue
+                u0, u1 = col_sides[c]
+                if not (u0 < cu[k] < u1 and bottom < cv[k] < top):
+                    continue
+                rw, rh = width[k] / (u1 - u0), height[k] / (top - bottom)
+                if size_range[0] <= rw <= size_range[1] and size_range[0] <= rh <= size_range[1]:
+                    i = int(idx[k])
+                    out[i] = replace(openings[i], polygon_uv=rectangle_uv(u0, bottom, u1, top))
+    return out
+
+
 def snap_rows_and_columns(openings: list[Opening], tol_m: float) -> list[Opening]:
     """Align the edges of rectangular openings that nearly line up."""
     rect_idx = [i for i, o in enumerate(openings) if is_axis_rectangle(o.polygon_uv)]
@@ -244,6 +313,8 @@ def regularise(openings: list[Opening], facade: Facade, opts: RegulariseOptions 
                 and plausible(c, opts)]
 
     out = clipped(openings)
+    if opts.lattice:
+        out = fit_lattice(out, opts.lattice_min_members, opts.lattice_size_range)
     out = snap_rows_and_columns(out, opts.snap_tolerance_m)
     out = resolve_overlaps(out, opts.max_overlap_iou)
     out = [snap_door_to_ground(o, wall, opts.door_ground_snap_m) for o in out]
