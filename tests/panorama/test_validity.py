@@ -2,7 +2,13 @@ import numpy as np
 import pytest
 
 from facadex.errors import ImageError
-from facadex.panorama.validity import nadir_cutoff_el_rad, nadir_invalid_mask, usable_mask
+from facadex.panorama.validity import (
+    close_notches,
+    drop_small_self_occlusion,
+    nadir_cutoff_el_rad,
+    nadir_invalid_mask,
+    usable_mask,
+)
 
 
 def scene(h=400, seed=0):
@@ -107,3 +113,40 @@ def test_amsterdam_black_band(shared_data, name):
     assert not (black & m)[int(0.82 * H):].any()
     el = np.degrees(nadir_cutoff_el_rad(mask=m))
     assert -53.0 < el < -45.0
+
+
+# ---------------------------------------------------------------------------- model defects
+def _area(p):
+    p = np.asarray(p, float)
+    return 0.5 * abs(np.dot(p[:, 0], np.roll(p[:, 1], -1)) - np.dot(p[:, 1], np.roll(p[:, 0], -1)))
+
+
+def test_a_sliver_zigzag_from_the_top_is_closed():
+    # the shape of a real 3D Amsterdam outline: a W-shaped slot 2 m wide cut from the top
+    # down to 4.2 m by sliver triangles of the mesh
+    outline = [[5.85, 4.19], [4.85, 22.41], [3.85, 9.71], [4.84, 30.1], [0.0, 30.43], [0.02, 0.0],
+               [10.85, 0.01], [10.83, 30.37], [5.84, 30.11]]
+    closed = close_notches(outline)
+    assert _area(closed) == pytest.approx(10.85 * 30.3, rel=0.01)
+    assert _area(closed) > _area(outline) + 20.0
+
+
+def test_wide_recesses_and_gables_stay():
+    # a 4 m recess of a stepped building and a gable: real shapes of a wall, kept
+    recess = [[0, 0], [12, 0], [12, 9], [8, 9], [8, 5], [4, 5], [4, 9], [0, 9]]
+    assert _area(close_notches(recess)) == pytest.approx(_area(recess))
+    gable = [[0, 0], [8, 0], [8, 6], [4, 10], [0, 6]]
+    assert _area(close_notches(gable)) == pytest.approx(_area(gable))
+
+
+def test_thin_self_occlusion_is_dropped_a_wide_one_kept():
+    occ = np.zeros((40, 40), bool)
+    occ[:, 20:22] = True    # 0.5 m strip hidden by the façade's own mesh (0.25 m grid)
+    occ[10:30, 0:8] = True  # 2 m wing of the same building in front
+    occ[0:4, 30:32] = True  # a thin bit hidden by another building: stays
+    others = np.zeros_like(occ)
+    others[0:4, 30:32] = True
+    out = drop_small_self_occlusion(occ, others, 0.25)
+    assert not out[:, 20:22].any()
+    assert out[10:30, 0:8].all() and out[0:4, 30:32].all()
+    assert out.sum() == 20 * 8 + 8

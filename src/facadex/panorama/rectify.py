@@ -42,6 +42,7 @@ import numpy as np
 from facadex.errors import GeometryError, ImageError, InputError
 from facadex.geometry.spherical import SphericalCamera
 from facadex.panorama.rectified import RectifiedFacade
+from facadex.panorama.validity import close_notches, drop_small_self_occlusion
 
 TWO_PI = 2.0 * np.pi
 
@@ -127,7 +128,8 @@ class FacadeSampling:
 
 
 def polygon_mask(facade, grid: FacadeGrid) -> np.ndarray:
-    """Pixels of ``grid`` whose centre lies inside ``facade.polygon_uv`` (exact even–odd scanline test).
+    """Pixels of ``grid`` whose centre lies inside ``facade.polygon_uv``, its sliver notches
+    closed (:func:`facadex.panorama.validity.close_notches`), by an exact even–odd scanline test.
 
     >>> from facadex.citymodel.facade import Facade, FacadeSegment
     >>> seg = FacadeSegment(np.zeros(3), np.array([1.0, 0, 0]), np.array([0, 0, 1.0]), np.array([0, -1.0, 0]), 0.0, 2.0)
@@ -136,7 +138,7 @@ def polygon_mask(facade, grid: FacadeGrid) -> np.ndarray:
     [[0, 0, 0, 0], [1, 0, 0, 0], [1, 1, 0, 0], [1, 1, 1, 0]]
     """
     h, w = grid.shape
-    poly = np.asarray(facade.polygon_uv, dtype=np.float64)
+    poly = close_notches(facade.polygon_uv)  # a sliver notch of the model is no hole in the wall
     x = (poly[:, 0] - grid.u_min) * grid.px_per_m - 0.5
     y = (grid.v_max - poly[:, 1]) * grid.px_per_m - 0.5
     x0, y0, x1, y1 = x, y, np.roll(x, -1), np.roll(y, -1)
@@ -346,6 +348,11 @@ def _occlusion_mask(sampling: FacadeSampling, camera, raycaster, facade_building
     occ = guess >= 0.5
     if need.any():
         occ[need] = cast(pts[need])
+    if facade_building_id is not None and occ.any():
+        # what only the façade's own building hides: thin strips of it are mesh defects
+        others = np.zeros_like(occ)
+        others[occ] = raycaster.blocked(C, pts[occ], facade_building_id, eps=eps_m, own_tolerance=np.inf)
+        occ = drop_small_self_occlusion(occ, others, step / sampling.grid.px_per_m)
     return _upsample(occ, rows, cols, (h, w)) >= 0.5
 
 

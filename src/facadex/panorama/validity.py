@@ -13,13 +13,29 @@ is no blob, and every pixel is usable.
 
 The search runs on a copy reduced to ``work_width`` columns and the edge is refined at
 full resolution, so an 8000 × 4000 image costs tens of milliseconds.
+
+**Model defects.** City models are approximate, and their flaws must not mask a wall that
+the panorama shows. :func:`close_notches` fills the narrow notches that sliver triangles
+of a source mesh cut into a façade's outline (a real wall does not have a 1–2 m slot down
+its height); :func:`drop_small_self_occlusion` keeps a façade's own mesh from hiding thin
+strips of it (sliver pieces a little in front of the fitted wall plane, a leaning wall),
+while a real part of the building in front of it (a wing, a bay of several metres) still
+hides it.
 """
 
 from __future__ import annotations
 
+import cv2
 import numpy as np
+import shapely
+from shapely.geometry import Polygon, box
 
 from facadex.errors import ImageError
+
+#: Notches of a façade outline narrower than this are model defects (sliver triangles).
+MAX_NOTCH_M = 2.5
+#: Self-occlusion (the façade's own building) thinner than this is a mesh defect.
+MIN_SELF_OCCLUSION_M = 1.0
 
 
 def _check_image(image) -> np.ndarray:
@@ -169,3 +185,50 @@ def nadir_cutoff_el_rad(image=None, *, mask=None, per_column: bool = False, **kw
     first = np.where(any_bad, np.argmax(bad, axis=0), H)  # topmost unusable row per column
     el = np.where(any_bad, (0.5 - (first - 0.5) / H) * np.pi, -np.pi / 2)
     return el if per_column else float(el.max())
+
+
+# ---------------------------------------------------------------------------- model defects
+def close_notches(polygon_uv, max_width_m: float = MAX_NOTCH_M) -> np.ndarray:
+    """A façade outline with its notches narrower than ``max_width_m`` filled.
+
+    A morphological closing (grow by half the width, shrink back, mitred corners), kept
+    inside the outline's bounding box: convex outlines and wide recesses come back as they
+    were, a slot cut by sliver triangles is filled. Returns the exterior ring, counter-
+    clockwise, not closed; the outline itself where the closing does not give one polygon.
+
+    >>> slot = [[0, 0], [10, 0], [10, 8], [6, 8], [5.5, 2], [5, 8], [0, 8]]
+    >>> sorted(close_notches(slot).round(6).tolist())
+    [[0.0, 0.0], [0.0, 8.0], [10.0, 0.0], [10.0, 8.0]]
+    """
+    poly = np.asarray(polygon_uv, dtype=np.float64)
+    p = Polygon(poly)
+    if not p.is_valid:
+        p = shapely.make_valid(p).buffer(0)
+    r = 0.5 * float(max_width_m)
+    if p.is_empty or r <= 0:
+        return poly
+    closed = p.buffer(r, join_style="mitre", mitre_limit=10.0).buffer(-r, join_style="mitre", mitre_limit=10.0)
+    closed = closed.intersection(box(*p.bounds)).union(p)
+    if closed.geom_type != "Polygon" or closed.area < p.area - 1e-9:
+        return poly
+    closed = shapely.geometry.polygon.orient(closed.simplify(1e-6), 1.0)
+    return np.asarray(closed.exterior.coords, dtype=np.float64)[:-1]
+
+
+def drop_small_self_occlusion(occluded: np.ndarray, by_others: np.ndarray, step_m: float,
+                              min_width_m: float = MIN_SELF_OCCLUSION_M) -> np.ndarray:
+    """Occlusion mask without the parts only the façade's own building hides that are thinner
+    than ``min_width_m`` (a morphological opening of those parts on a grid of ``step_m``).
+
+    >>> occ = np.zeros((12, 12), bool); occ[:, 9] = True; occ[2:10, 0:6] = True  # a strip, a wing
+    >>> drop_small_self_occlusion(occ, np.zeros_like(occ), 0.25).sum(axis=0).tolist()
+    [8, 8, 8, 8, 8, 8, 0, 0, 0, 0, 0, 0]
+    >>> drop_small_self_occlusion(occ, occ, 0.25).sum(axis=0).tolist()  # other buildings: all stays
+    [8, 8, 8, 8, 8, 8, 0, 0, 0, 12, 0, 0]
+    """
+    own = np.asarray(occluded, bool) & ~np.asarray(by_others, bool)
+    k = int(round(min_width_m / step_m)) | 1  # odd: an even kernel shifts the mask
+    if k < 3 or not own.any():
+        return np.asarray(occluded, bool)
+    kept = cv2.morphologyEx(own.astype(np.uint8), cv2.MORPH_OPEN, np.ones((k, k), np.uint8)).astype(bool)
+    return np.asarray(by_others, bool) | kept

@@ -3,7 +3,8 @@
 Detections are noisy by a few centimetres and sometimes wrong; façades are regular. The
 steps, in order (each documented with its tolerance in :class:`RegulariseOptions`):
 
-1. **clip** each opening to the façade outline; drop it when less than
+1. **clip** each opening to the façade outline (its sliver notches closed:
+   :func:`facadex.panorama.validity.close_notches`); drop it when less than
    ``min_inside_fraction`` of it lies on the wall; a rectangle cut by a gable or a sloped
    edge becomes the clipped polygon (it never keeps a corner off the wall);
 2. **plausible sizes**: drop windows and doors outside the size ranges (metres; a window
@@ -42,6 +43,7 @@ import shapely
 from shapely.geometry import Polygon
 
 from facadex.citymodel.facade import Facade
+from facadex.panorama.validity import close_notches
 from facadex.reconstruct.opening import Opening, rectangle_uv
 
 
@@ -304,7 +306,7 @@ def _split_rectangles(a: Opening, b: Opening) -> tuple[Opening, Opening]:
 
 def regularise(openings: list[Opening], facade: Facade, opts: RegulariseOptions = RegulariseOptions()) -> list[Opening]:
     """All steps of the module docstring, for the openings of one façade."""
-    wall = Polygon(facade.polygon_uv)
+    wall = Polygon(close_notches(facade.polygon_uv))  # a sliver notch of the model is wall
     if not wall.is_valid:
         wall = wall.buffer(0)
 
