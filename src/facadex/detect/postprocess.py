@@ -39,8 +39,9 @@ rectified façade image, its validity mask and its pixel size. Output:
    outwards, a pixel line at a time, while that line (across the middle of the opening) is
    mostly (``frame_line_fraction``) not wall *and* the wall resumes just beside the
    opening at that line (a frame ends sideways; a string course or a band of a different
-   colour runs on, and stops the growth), never into invalid pixels or another opening, at
-   most ``frame_grow_m`` (up, down, sideways). Pieces of one frame that grew into each
+   colour runs on, and stops the growth), never into invalid pixels or another opening. An
+   edge moves only where the wall resumes within ``frame_grow_m`` (up, down, sideways): a
+   frame edge was found; a shutter or a dark doorway wider than that leaves it. Pieces of one frame that grew into each
    other (glass above a panel found as two) become one opening. The share of the outline
    that the mask covered is the opening's ``glazing_fraction``.
 7. **Plausible sizes in metres** (:data:`SIZE_LIMITS_M`): windows 0.3–6 m wide and
@@ -454,20 +455,20 @@ def _grow_box(box, nonwall, valid, taken, limits_px, fraction):
             return False
         return seg.mean() >= fraction and (not bounded or beside.size == 0 or beside.mean() < 0.5)
 
+    def reach(step, limit, **line):
+        """Lines crossed outwards from an edge, or 0 when the wall does not resume within
+        ``limit`` (no frame edge found: a shutter, a band, a dark doorway beside it)."""
+        n = 0
+        while n < limit and line_ok(**step(n)):
+            n += 1
+        return 0 if n == limit and line_ok(**step(n)) else n
+
     # sideways first (the frame around a pane), then up and down, where the wall must
     # resume right beside the grown sides at each line
-    n = 0
-    while n < side and line_ok(c=x0 - 1, ra=y0, rb=y1):
-        x0, n = x0 - 1, n + 1
-    n = 0
-    while n < side and line_ok(c=x1, ra=y0, rb=y1):
-        x1, n = x1 + 1, n + 1
-    n = 0
-    while n < down and line_ok(r=y1, ca=x0, cb=x1):
-        y1, n = y1 + 1, n + 1
-    n = 0
-    while n < up and line_ok(r=y0 - 1, ca=x0, cb=x1):
-        y0, n = y0 - 1, n + 1
+    x0 -= reach(lambda n: dict(c=x0 - 1 - n, ra=y0, rb=y1), side)
+    x1 += reach(lambda n: dict(c=x1 + n, ra=y0, rb=y1), side)
+    y1 += reach(lambda n: dict(r=y1 + n, ca=x0, cb=x1), down)
+    y0 -= reach(lambda n: dict(r=y0 - 1 - n, ca=x0, cb=x1), up)
     return x0, y0, x1, y1
 
 
