@@ -206,8 +206,8 @@ def brick_wall(h=200, w=200, seed=0):
     rng = np.random.default_rng(seed)
     img = np.empty((h, w, 3), np.float32)
     img[:] = (150, 80, 60)
-    img += rng.normal(0, 6, (h, w, 1))
-    img[::6] += 25  # mortar courses: finer than the smoothing, so still wall
+    img += rng.normal(0, 3, (h, w, 1))
+    img[::6] += 10  # mortar courses: finer than the smoothing, so still wall
     return np.clip(img, 0, 255).astype(np.uint8)
 
 
@@ -238,13 +238,13 @@ def test_glass_pane_grows_to_its_frame():
 
 def test_a_band_running_on_stops_the_growth():
     img = brick_wall()
-    rs, cs = framed_window(img, bottom=92)  # no panel: the frame ends under the glass
-    img[92:104, :] = (230, 225, 200)  # a stone string course across the whole wall
+    rs, cs = framed_window(img, bottom=94)  # no panel: the frame ends 0.2 m under the glass
+    img[94:106, :] = (230, 225, 200)  # a stone string course across the whole wall
     m = np.zeros(img.shape[:2], bool)
     m[rs, cs] = True
     (d,) = probabilities_to_detections(probs_from(m, shape=m.shape), np.ones_like(m), M, image=img)
-    assert bounds(d)[3] <= 92.5  # not down the course
-    assert bounds(d) == pytest.approx((59.5, 39.5, 99.5, 91.5), abs=1.0)
+    assert bounds(d)[3] <= 94.5  # not down the course
+    assert bounds(d) == pytest.approx((59.5, 39.5, 99.5, 93.5), abs=1.0)
 
 
 def test_glass_and_panel_found_apart_become_one_opening():

@@ -41,7 +41,9 @@ rectified façade image, its validity mask and its pixel size. Output:
    opening at that line (a frame ends sideways; a string course or a band of a different
    colour runs on, and stops the growth), never into invalid pixels or another opening. An
    edge moves only where the wall resumes within ``frame_grow_m`` (up, down, sideways): a
-   frame edge was found; a shutter or a dark doorway wider than that leaves it. Pieces of one frame that grew into each
+   frame edge was found; a shutter or a dark doorway wider than that leaves it. A single
+   line is not a frame: a resampled edge is soft over about a pixel, so a mask's edge
+   often has one mixed line beyond it. Pieces of one frame that grew into each
    other (glass above a panel found as two) become one opening. The share of the outline
    that the mask covered is the opening's ``glazing_fraction``.
 7. **Plausible sizes in metres** (:data:`SIZE_LIMITS_M`): windows 0.3–6 m wide and
@@ -461,7 +463,9 @@ def _grow_box(box, nonwall, valid, taken, limits_px, fraction):
         n = 0
         while n < limit and line_ok(**step(n)):
             n += 1
-        return 0 if n == limit and line_ok(**step(n)) else n
+        if n == limit and line_ok(**step(n)):
+            return 0
+        return n if n >= 2 else 0  # one line out is the edge's own blur, not a frame
 
     # sideways first (the frame around a pane), then up and down, where the wall must
     # resume right beside the grown sides at each line
