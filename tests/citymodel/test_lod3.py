@@ -227,6 +227,7 @@ def test_box_window_door_and_edge_openings_validate():
     sem = g["semantics"]["surfaces"]
     door = next(so for so in sem if so["type"] == "Door")
     assert door["facadex_panorama_id"] == "pano-2" and door["facadex_score"] == 0.8
+    assert door["facadex_glazing_fraction"] == 0.2  # not measured: the stated default for a door
     assert door["facadex_opening_id"] == "B/0#1"
     for i, so in enumerate(sem):
         if so["type"] in ("Window", "Door"):

@@ -30,3 +30,21 @@ def test_rows_csv_geojson(tmp_path):
     ring = gj["features"][0]["geometry"]["coordinates"][0]
     assert ring[0] == ring[-1] and ring[0] == [1002.0, 2000.0, 4.0]
     assert gj["crs"]["properties"]["name"].endswith("7415")
+
+
+def test_glazing_fraction_measured_or_the_stated_default(tmp_path):
+    from facadex.pipeline.job import opening_from_dict, opening_to_dict
+    from facadex.reconstruct.opening import DEFAULT_GLAZING_FRACTION
+
+    f = facade()
+    measured = Opening("b/0", "window", rectangle_uv(2, 3, 3, 5), glazing_fraction=0.55)
+    window, door = Opening("b/0", "window", rectangle_uv(5, 3, 6, 5)), Opening("b/0", "door", rectangle_uv(7, 0, 8, 2.2))
+    rows = opening_rows([measured, window, door], {"b/0": f}, [0.0, 0.0, 0.0])
+    assert [r["facadex_glazing_fraction"] for r in rows] == [0.55, 0.7, 0.2]
+    assert DEFAULT_GLAZING_FRACTION == {"window": 0.7, "door": 0.2}
+    write_openings_csv(rows, tmp_path / "o.csv")
+    back = list(csv.DictReader(open(tmp_path / "o.csv")))
+    assert [float(r["facadex_glazing_fraction"]) for r in back] == [0.55, 0.7, 0.2]
+    # the stored result keeps the measurement, and its absence
+    assert opening_from_dict("b/0", opening_to_dict(measured)).glazing_fraction == 0.55
+    assert opening_from_dict("b/0", opening_to_dict(window)).glazing_fraction is None

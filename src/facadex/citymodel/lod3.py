@@ -929,7 +929,8 @@ def build_lod3_document(
                 p.walls, p.parts = [p.polygon], []
         placed_by_facade[f.facade_id] = placed
         for p in placed:
-            info = {"facadex_opening_id": f"{f.facade_id}#{p.key[1]}", "facadex_score": round(float(p.opening.score), 4)}
+            info = {"facadex_opening_id": f"{f.facade_id}#{p.key[1]}", "facadex_score": round(float(p.opening.score), 4),
+                    "facadex_glazing_fraction": round(p.opening.glazing, 3)}
             if p.opening.panorama_id:
                 info["facadex_panorama_id"] = str(p.opening.panorama_id)
             opening_info[p.key] = info

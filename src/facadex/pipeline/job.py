@@ -418,7 +418,7 @@ def _detections_to_openings(dets, rect, facade_id, pano_id, captured_at) -> list
         x, y = uv[:, 0], uv[:, 1]
         if np.dot(x, np.roll(y, -1)) - np.dot(y, np.roll(x, -1)) < 0:  # image y points down
             uv = uv[::-1].copy()
-        out.append(Opening(facade_id, d.kind, uv, float(d.score), pano_id, captured_at))
+        out.append(Opening(facade_id, d.kind, uv, float(d.score), pano_id, captured_at, d.glazing_fraction))
     return out
 
 
@@ -606,9 +606,10 @@ def _report_images(job, facade, rect, crop, image, cam, ops, dets, panorama_id) 
 
 def opening_to_dict(o: Opening) -> dict:
     return {"kind": o.kind, "polygon_uv": np.round(o.polygon_uv, 4).tolist(), "score": round(float(o.score), 4),
-            "panorama_id": o.panorama_id, "captured_at": o.captured_at}
+            "panorama_id": o.panorama_id, "captured_at": o.captured_at,
+            "glazing_fraction": None if o.glazing_fraction is None else round(float(o.glazing_fraction), 3)}
 
 
 def opening_from_dict(facade_id: str, d: dict) -> Opening:
     return Opening(facade_id, d["kind"], np.asarray(d["polygon_uv"], float), d.get("score", 1.0),
-                   d.get("panorama_id"), d.get("captured_at"))
+                   d.get("panorama_id"), d.get("captured_at"), d.get("glazing_fraction"))

@@ -16,7 +16,7 @@ from facadex.reconstruct.opening import Opening
 
 COLUMNS = (
     "building_id", "facade_id", "type", "width_m", "height_m", "sill_height_m", "area_m2",
-    "panorama_id", "captured_at", "score", "centre_x", "centre_y", "centre_z",
+    "panorama_id", "captured_at", "score", "facadex_glazing_fraction", "centre_x", "centre_y", "centre_z",
 )
 
 
@@ -39,6 +39,7 @@ def opening_rows(openings: Iterable[Opening], facades: Mapping[str, Facade], ori
             "panorama_id": o.panorama_id or "",
             "captured_at": o.captured_at or "",
             "score": round(float(o.score), 4),
+            "facadex_glazing_fraction": round(o.glazing, 3),
             "centre_x": round(float(centre[0]), 3),
             "centre_y": round(float(centre[1]), 3),
             "centre_z": round(float(centre[2]), 3),

@@ -9,6 +9,9 @@ import numpy as np
 
 OpeningKind = Literal["window", "door"]
 OPENING_KINDS: tuple[str, ...] = ("window", "door")
+#: Glazed share of an opening where no image measured it (docs/conventions.md): a window's
+#: frame takes about 30 % of the hole; a door is mostly opaque.
+DEFAULT_GLAZING_FRACTION = {"window": 0.7, "door": 0.2}
 
 
 @dataclass(frozen=True)
@@ -28,6 +31,9 @@ class Opening:
         The panorama it was seen in (None for truth).
     captured_at : str or None
         That panorama's capture time (ISO 8601).
+    glazing_fraction : float or None
+        The glazed share of the outline, as measured (None: not measured; see
+        :attr:`glazing`).
     """
 
     facade_id: str
@@ -36,6 +42,7 @@ class Opening:
     score: float = 1.0
     panorama_id: str | None = None
     captured_at: str | None = None
+    glazing_fraction: float | None = None
 
     def __post_init__(self):
         if self.kind not in OPENING_KINDS:
@@ -57,6 +64,11 @@ class Opening:
     @property
     def height_m(self) -> float:
         return float(np.ptp(self.polygon_uv[:, 1]))
+
+    @property
+    def glazing(self) -> float:
+        """The glazed share: measured where there is a measurement, else the stated default."""
+        return DEFAULT_GLAZING_FRACTION[self.kind] if self.glazing_fraction is None else float(self.glazing_fraction)
 
     @property
     def sill_m(self) -> float:
