@@ -13,6 +13,7 @@ from facadex.evaluate.metrics import evaluate_files
 from facadex.pipeline.demo import write_scene_inputs
 from facadex.pipeline.job import ReconstructOptions
 from facadex.pipeline.run import reconstruct
+from facadex.pipeline.store import ResultStore
 from facadex.synthetic.street import make_street
 
 ORACLE = ReconstructOptions(detector="oracle")
@@ -193,3 +194,14 @@ def test_changed_options_are_refused_before_any_work(street, run):
         reconstruct(inputs.city_model, inputs.panoramas, run.city_model,
                     options=ReconstructOptions(detector="oracle", px_per_m=10.0), report_dir=run.report.parent)
     assert job.stat().st_mtime_ns == before  # the earlier run's job is untouched
+
+
+def test_facades_seen_twice_carry_their_views_agreement(run):
+    store = ResultStore(run.work_dir / "results")
+    done = [f for oc in store.iter_outcomes() for f in (oc.payload or {}).get("facades", []) if f["status"] == "done"]
+    twice = [f for f in done if len(f["views"]) > 1]
+    once = [f for f in done if len(f["views"]) == 1]
+    assert twice
+    assert all(f["agreement"] is None for f in once)  # one view: nothing to agree with
+    # the oracle's openings from two good views of one wall agree closely
+    assert all(0.5 <= f["agreement"] <= 1.0 for f in twice), [f["agreement"] for f in twice]

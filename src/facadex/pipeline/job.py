@@ -26,7 +26,7 @@ from facadex.citymodel.facade import Facade
 from facadex.errors import FacadexError, ImageError, InputError
 from facadex.pipeline.batch import TaskOutcome
 from facadex.pipeline.schedulers import worker_cache, worker_state
-from facadex.reconstruct.fusion import ViewOpenings, fuse_views
+from facadex.reconstruct.fusion import ViewOpenings, fuse_views, pair_weights
 from facadex.reconstruct.opening import Opening
 from facadex.panorama.decode import decoded_width
 from facadex.reconstruct.regularise import RegulariseOptions, regularise
@@ -568,6 +568,7 @@ def process_building(building_id: str, job: PreparedJob) -> TaskOutcome:
             continue
         t0 = time.perf_counter()
         fused = regularise(fuse_views(views), facade, reg) if len(views) > 1 else list(views[0].openings)
+        agreement = view_agreement(views, facade)
         timer.add("fuse", t0)
         win_area = sum(o.area_m2 for o in fused if o.kind == "window")
         facades_out.append({
@@ -578,6 +579,8 @@ def process_building(building_id: str, job: PreparedJob) -> TaskOutcome:
             "door_area_m2": round(sum(o.area_m2 for o in fused if o.kind == "door"), 3),
             "n_windows": sum(o.kind == "window" for o in fused),
             "n_doors": sum(o.kind == "door" for o in fused),
+            # how far the views agree (mask IoU in the wall, None with one view)
+            "agreement": agreement,
             "openings": [opening_to_dict(o) for o in fused],
         })
     payload = {"facades": facades_out, "timings": {k: round(v, 4) for k, v in timer.seconds.items()}}
@@ -588,6 +591,19 @@ def process_building(building_id: str, job: PreparedJob) -> TaskOutcome:
     if any(f["status"] == "failed" for f in facades_out):
         return TaskOutcome.failed(building_id, reasons, payload, seconds=seconds)
     return TaskOutcome.skipped(building_id, reasons, payload, seconds=seconds)
+
+
+def view_agreement(views: list[ViewOpenings], facade: Facade) -> float | None:
+    """Weighted mean mask IoU, in the wall, of every pair of a façade's views (None with one)."""
+    from facadex.evaluate.agreement import cross_view_agreement
+
+    pairs = pair_weights(views)
+    if not pairs:
+        return None
+    ious = [cross_view_agreement(views[i].openings, views[j].openings, region_uv=facade.polygon_uv).mask_iou
+            for i, j, _ in pairs]
+    w = np.array([max(p[2], 1e-9) for p in pairs])
+    return round(float(np.dot(w, ious) / w.sum()), 4)
 
 
 def _report_images(job, facade, rect, crop, image, cam, ops, dets, panorama_id) -> dict:

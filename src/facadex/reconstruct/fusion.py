@@ -9,6 +9,12 @@ the better view saw only a fragment, hidden by a tree or a car. Any other openin
 a later view has is added when the earlier views did not see that part of the wall (less
 than ``seen_fraction`` of its area valid in their rectified images): where the better view
 looked and found nothing, it is trusted.
+
+The view weight is the view-selection score (distance, angle to the normal, visible fraction,
+resolution: :mod:`facadex.reconstruct.views`). How far the views of a façade agree is
+reported beside the fused openings (:func:`pair_weights` weighs each pair; the pipeline
+measures each pair's mask IoU in the wall and records their weighted mean as the façade's
+``agreement``).
 """
 
 from __future__ import annotations
@@ -85,6 +91,13 @@ def _best_containment(fused: list[Opening], o: Opening) -> tuple[int, float]:
         if ios > best:
             best, best_i = ios, i
     return best_i, best
+
+
+def pair_weights(views: list[ViewOpenings]) -> list[tuple[int, int, float]]:
+    """Every pair of views with its weight (the product of the views' quality weights), for
+    a per-façade agreement that trusts pairs of good views most."""
+    return [(i, j, float(views[i].weight * views[j].weight))
+            for i in range(len(views)) for j in range(i + 1, len(views))]
 
 
 def fuse_views(views: list[ViewOpenings], *, match_iou: float = 0.3, seen_threshold: float = 0.5,
