@@ -59,7 +59,10 @@ from __future__ import annotations
 
 from dataclasses import dataclass, replace
 
+import cv2
 import numpy as np
+from scipy.sparse import coo_matrix
+from scipy.sparse.csgraph import connected_components
 
 from facadex.detect.base import Detection
 from facadex.errors import InputError
@@ -410,8 +413,6 @@ def wall_colour_distance(image: np.ndarray, valid: np.ndarray, openings_mask: np
     distance beyond which a pixel is not wall (``factor`` × the median wall pixel's: robust
     to the frames and panels that the opening masks miss and the wall sample then holds);
     None without enough wall."""
-    import cv2
-
     k = max(1, int(round(smooth_m / m_per_px))) | 1
     image = np.ascontiguousarray(image)
     lab = cv2.cvtColor(cv2.blur(image, (k, k)), cv2.COLOR_RGB2LAB).astype(np.float32)
@@ -527,28 +528,15 @@ def grow_to_frames(dets: list[Detection], image: np.ndarray, valid: np.ndarray, 
 
 def _merge_stacked(boxes, rect, overlap: float = 0.7) -> list[list[int]]:
     """Groups of rectangular boxes that touch vertically and share ≥ ``overlap`` of the narrower width."""
-    parent = list(range(len(boxes)))
-
-    def find(i):
-        while parent[i] != i:
-            parent[i] = parent[parent[i]]
-            i = parent[i]
-        return i
-
-    for i, a in enumerate(boxes):
-        for j in range(i + 1, len(boxes)):
-            b = boxes[j]
-            if not (rect[i] and rect[j]):
-                continue
-            share = min(a[2], b[2]) - max(a[0], b[0])
-            narrow = min(a[2] - a[0], b[2] - b[0])
-            gap = max(a[1], b[1]) - min(a[3], b[3])
-            if narrow > 0 and share >= overlap * narrow and gap <= 1:
-                parent[find(i)] = find(j)
-    groups: dict[int, list[int]] = {}
-    for i in range(len(boxes)):
-        groups.setdefault(find(i), []).append(i)
-    return list(groups.values())
+    b = np.asarray(boxes, float).reshape(-1, 4)
+    share = np.minimum(b[:, None, 2], b[None, :, 2]) - np.maximum(b[:, None, 0], b[None, :, 0])
+    narrow = np.minimum((b[:, 2] - b[:, 0])[:, None], (b[:, 2] - b[:, 0])[None, :])
+    gap = np.maximum(b[:, None, 1], b[None, :, 1]) - np.minimum(b[:, None, 3], b[None, :, 3])
+    both = np.asarray(rect, bool)[:, None] & np.asarray(rect, bool)[None, :]
+    touch = both & (narrow > 0) & (share >= overlap * narrow) & (gap <= 1)
+    i, j = np.nonzero(touch)
+    _, label = connected_components(coo_matrix((np.ones(len(i)), (i, j)), shape=(len(b), len(b))), directed=False)
+    return [np.flatnonzero(label == k).tolist() for k in np.unique(label)]
 
 
 def _part_to_detection(part, r_off, c_off, probs, valid, grey, bottom, m_per_px, reach, tol, cfg):
