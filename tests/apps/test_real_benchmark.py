@@ -106,9 +106,11 @@ def test_benchmark_real_on_the_shared_panoramas(shared_data, tmp_path):
     views = {v["label"]: v for v in res["views"]}
     assert len(views) == 4 and all(v["status"] == "done" for v in views.values())
     south = views["kattenburg-south from 000149"]
-    # the street front's windows are found in place; bands around the figures of docs/accuracy.md
-    assert 0.80 <= south["centre_f1"] <= 1.0
-    assert 0.30 <= south["f1"] <= 1.0
+    # the street front's windows found in place and at their outline: the goals
+    # (centre F1 ≥ 0.90, F1@0.5 ≥ 0.70; docs/accuracy.md has 0.96 / 0.96)
+    assert 0.90 <= south["centre_f1"] <= 1.0
+    assert 0.70 <= south["f1"] <= 1.0
+    assert 0.0 <= south["wwr_abs_error"] <= 0.2
     assert 0.85 <= views["kattenburg-west from 000063"]["centre_f1"] <= 1.0
     assert 0.75 <= views["palace-stair-block from 001622"]["centre_f1"] <= 1.0
     assert 0.0 <= res["pooled"]["wwr_abs_error"] <= 0.3

@@ -162,3 +162,9 @@ def test_regularise_uses_the_lattice():
     out = regularise(grid_openings(shrink=shrink), wall())
     assert len(out) == 12
     assert any(np.allclose(o.bounds, (3.0, 4.0, 4.0, 6.0)) for o in out)
+
+
+def test_lattice_leaves_openings_of_about_the_cells_size():
+    # rows that differ on purpose by a few centimetres: the lattice moves none of them
+    ops = grid_openings(shrink={(1, 2): (5.05, 4.1, 5.95, 5.95), (0, 0): (1.0, 1.0, 1.1 + 1.0, 3.0)})
+    assert [o.bounds for o in fit_lattice(ops)] == [o.bounds for o in ops]

@@ -14,12 +14,14 @@ steps, in order (each documented with its tolerance in :class:`RegulariseOptions
    the next) share a row (their centres within half the median height of each other, one
    after the next) and as many share a column, the row's top and bottom and the
    column's left and right are their score-weighted medians, and every opening that sits in
-   a row *and* a column of the lattice is pulled to that cell: the rectangle of its
-   column's sides and its row's top and bottom. Only openings already there are moved
-   (an empty cell stays empty), and only when they fit the cell: its centre inside the
-   cell, its size within ``lattice_size_range`` of the cell's (a glass pane found without
-   its panel grows to the frame the other floors show; a small window in a row of tall
-   ones stays as it is). A detector outline that is not a rectangle is pulled only where
+   a row *and* a column of the lattice and is a *fragment* of its cell is pulled to that
+   cell: the rectangle of its column's sides and its row's top and bottom. A fragment lies
+   inside the cell (within twice ``snap_tolerance_m``), covers at most ``lattice_fragment_max``
+   of its area and is within ``lattice_size_range`` of its size in each direction (a glass
+   pane found without its panel grows to the frame the other floors show; a small window
+   in a row of tall ones, and any opening of about the cell's size, stay as they are: rows
+   that differ on purpose by a few centimetres are the snapping's business). Only openings
+   already there are moved: an empty cell stays empty. A detector outline that is not a rectangle is pulled only where
    most of its row are rectangles (an arched row stays arched);
 4. **rows and columns**: edges of rectangular openings that nearly line up (sills,
    heads, left and right jambs) are snapped to their group's weighted median, but only
@@ -61,6 +63,7 @@ class RegulariseOptions:
     lattice: bool = True
     lattice_min_members: int = 3
     lattice_size_range: tuple[float, float] = (0.55, 1.3)
+    lattice_fragment_max: float = 0.9
 
 
 def valid_polygon(poly_uv: np.ndarray) -> Polygon:
@@ -185,8 +188,8 @@ def _weighted_median(v: np.ndarray, w: np.ndarray) -> float:
     return float(v[o][np.searchsorted(cw, 0.5 * cw[-1])])
 
 
-def fit_lattice(openings: list[Opening], min_members: int = 3,
-                size_range: tuple[float, float] = (0.55, 1.3)) -> list[Opening]:
+def fit_lattice(openings: list[Opening], min_members: int = 3, size_range: tuple[float, float] = (0.55, 1.3),
+                fragment_max: float = 0.85, tol: float = 0.15) -> list[Opening]:
     """Pull the openings that form rows and columns to their cell's consensus (step 3)."""
     out = list(openings)
     for kind in ("window", "door"):
@@ -220,7 +223,13 @@ def fit_lattice(openings: list[Opening], min_members: int = 3,
                 if not (u0 < cu[k] < u1 and bottom < cv[k] < top):
                     continue
                 rw, rh = width[k] / (u1 - u0), height[k] / (top - bottom)
-                if size_range[0] <= rw <= size_range[1] and size_range[0] <= rh <= size_range[1]:
+                # only a fragment of the cell is pulled: inside it (within the snap
+                # tolerance) and clearly smaller; an opening of about the cell's size is
+                # left to the row/column snapping (rows differ on purpose by a few cm)
+                inside = (b[k, 0] >= u0 - tol and b[k, 2] <= u1 + tol and b[k, 1] >= bottom - tol
+                          and b[k, 3] <= top + tol)
+                if (inside and rw * rh <= fragment_max and size_range[0] <= rw <= size_range[1]
+                        and size_range[0] <= rh <= size_range[1]):
                     i = int(idx[k])
                     out[i] = replace(openings[i], polygon_uv=rectangle_uv(u0, bottom, u1, top))
     return out
@@ -316,7 +325,8 @@ def regularise(openings: list[Opening], facade: Facade, opts: RegulariseOptions 
 
     out = clipped(openings)
     if opts.lattice:
-        out = fit_lattice(out, opts.lattice_min_members, opts.lattice_size_range)
+        out = fit_lattice(out, opts.lattice_min_members, opts.lattice_size_range, opts.lattice_fragment_max,
+                          2 * opts.snap_tolerance_m)
     out = snap_rows_and_columns(out, opts.snap_tolerance_m)
     out = resolve_overlaps(out, opts.max_overlap_iou)
     out = [snap_door_to_ground(o, wall, opts.door_ground_snap_m) for o in out]
