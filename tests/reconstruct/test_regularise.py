@@ -166,5 +166,5 @@ def test_regularise_uses_the_lattice():
 
 def test_lattice_leaves_openings_of_about_the_cells_size():
     # rows that differ on purpose by a few centimetres: the lattice moves none of them
-    ops = grid_openings(shrink={(1, 2): (5.05, 4.1, 5.95, 5.95), (0, 0): (1.0, 1.0, 1.1 + 1.0, 3.0)})
+    ops = grid_openings(shrink={(1, 2): (5.02, 4.05, 5.98, 5.97), (0, 0): (1.0, 1.0, 2.1, 3.0)})
     assert [o.bounds for o in fit_lattice(ops)] == [o.bounds for o in ops]
