@@ -24,6 +24,7 @@ import numpy as np
 
 from facadex.citymodel.facade import Facade
 from facadex.errors import FacadexError, ImageError, InputError
+from facadex.evaluate.agreement import cross_view_agreement
 from facadex.pipeline.batch import TaskOutcome
 from facadex.pipeline.schedulers import worker_cache, worker_state
 from facadex.reconstruct.fusion import ViewOpenings, fuse_views, pair_weights
@@ -595,8 +596,6 @@ def process_building(building_id: str, job: PreparedJob) -> TaskOutcome:
 
 def view_agreement(views: list[ViewOpenings], facade: Facade) -> float | None:
     """Weighted mean mask IoU, in the wall, of every pair of a façade's views (None with one)."""
-    from facadex.evaluate.agreement import cross_view_agreement
-
     pairs = pair_weights(views)
     if not pairs:
         return None
