@@ -13,6 +13,7 @@ from facadex.errors import CityModelError, CRSError, FacadexError, MetadataError
 from facadex.evaluate.metrics import evaluate_files
 from facadex.pipeline.job import ReconstructOptions
 from facadex.pipeline.run import reconstruct
+from facadex.pipeline.store import ResultStore
 from facadex.synthetic.street import make_street
 
 ORACLE = ReconstructOptions(detector="oracle")
@@ -246,3 +247,14 @@ def test_cli_workers_default_to_the_cores(street, tmp_path, monkeypatch):
     CliRunner().invoke(command, args + ["--workers", "3"])
     assert seen["workers"] == 3
     assert default_workers() >= 1
+
+
+def test_facades_seen_twice_carry_their_views_agreement(run):
+    store = ResultStore(run.work_dir / "results")
+    done = [f for oc in store.iter_outcomes() for f in (oc.payload or {}).get("facades", []) if f["status"] == "done"]
+    twice = [f for f in done if len(f["views"]) > 1]
+    once = [f for f in done if len(f["views"]) == 1]
+    assert twice
+    assert all(f["agreement"] is None for f in once)  # one view: nothing to agree with
+    # the oracle's openings from two good views of one wall agree closely
+    assert all(0.5 <= f["agreement"] <= 1.0 for f in twice), [f["agreement"] for f in twice]

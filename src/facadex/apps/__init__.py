@@ -1,2 +1,2 @@
-"""Applications built on the library: the demo and the accuracy benchmark (render a synthetic
-street, reconstruct it with the pipeline, score it against the truth)."""
+"""Applications built on the library: the demo, the accuracy benchmark and the real-façade
+benchmark (run the whole pipeline, score it against the truth)."""

@@ -36,6 +36,7 @@ from facadex.citymodel.reader import building_ids as model_building_ids
 from facadex.detect import get_detector
 from facadex.detect.oracle import OracleDetector
 from facadex.errors import FacadexError, ImageError, InputError
+from facadex.evaluate.agreement import cross_view_agreement
 from facadex.evaluate.frds import frds, frds_for_facade, reproject_openings_to_rectified
 from facadex.fileio import atomic_write_bytes
 from facadex.geometry.polygon import fill_polygons
@@ -49,7 +50,7 @@ from facadex.pipeline.batch import TaskOutcome
 from facadex.pipeline.drawing import draw_on_crop, draw_on_panorama, draw_on_rectified, write_image
 from facadex.pipeline.schedulers import ProcessPoolBackend, SerialBackend, worker_cache, worker_state
 from facadex.reconstruct import pose
-from facadex.reconstruct.fusion import ViewOpenings, fuse_views
+from facadex.reconstruct.fusion import ViewOpenings, fuse_views, pair_weights
 from facadex.reconstruct.paper_camera import as_pinhole, estimate_paper_camera, openings_from_crop, perspective_crop
 from facadex.reconstruct.regularise import RegulariseOptions, regularise
 from facadex.reconstruct.views import select_views
@@ -568,7 +569,7 @@ def _detections_to_openings(dets, rect, facade_id, pano_id, captured_at) -> list
         x, y = uv[:, 0], uv[:, 1]
         if np.dot(x, np.roll(y, -1)) - np.dot(y, np.roll(x, -1)) < 0:  # image y points down
             uv = uv[::-1].copy()
-        out.append(Opening(facade_id, d.kind, uv, float(d.score), pano_id, captured_at))
+        out.append(Opening(facade_id, d.kind, uv, float(d.score), pano_id, captured_at, d.glazing_fraction))
     return out
 
 
@@ -708,6 +709,7 @@ def process_building(building_id: str, job: PreparedJob) -> TaskOutcome:
             continue
         t0 = _now()
         fused = regularise(fuse_views(views), facade, reg) if len(views) > 1 else list(views[0].openings)
+        agreement = view_agreement(views, facade)
         timer.add("fuse", t0)
         win_area = sum(o.area_m2 for o in fused if o.kind == "window")
         facades_out.append({
@@ -718,6 +720,8 @@ def process_building(building_id: str, job: PreparedJob) -> TaskOutcome:
             "door_area_m2": round(sum(o.area_m2 for o in fused if o.kind == "door"), 3),
             "n_windows": sum(o.kind == "window" for o in fused),
             "n_doors": sum(o.kind == "door" for o in fused),
+            # how far the views agree (mask IoU in the wall, None with one view)
+            "agreement": agreement,
             "openings": [opening_to_dict(o) for o in fused],
         })
     payload = {"facades": facades_out, "timings": {k: round(v, 4) for k, v in timer.seconds.items()},
@@ -729,6 +733,17 @@ def process_building(building_id: str, job: PreparedJob) -> TaskOutcome:
     if any(f["status"] == "failed" for f in facades_out):
         return TaskOutcome.failed(building_id, reasons, payload, seconds=seconds)
     return TaskOutcome.skipped(building_id, reasons, payload, seconds=seconds)
+
+
+def view_agreement(views: list[ViewOpenings], facade: Facade) -> float | None:
+    """Weighted mean mask IoU, in the wall, of every pair of a façade's views (None with one)."""
+    pairs = pair_weights(views)
+    if not pairs:
+        return None
+    ious = [cross_view_agreement(views[i].openings, views[j].openings, region_uv=facade.polygon_uv).mask_iou
+            for i, j, _ in pairs]
+    w = np.array([max(p[2], 1e-9) for p in pairs])
+    return round(float(np.dot(w, ious) / w.sum()), 4)
 
 
 def _report_images(job, facade, rect, crop, image, cam, ops, dets, panorama_id) -> dict:
@@ -745,9 +760,10 @@ def _report_images(job, facade, rect, crop, image, cam, ops, dets, panorama_id) 
 
 def opening_to_dict(o: Opening) -> dict:
     return {"kind": o.kind, "polygon_uv": np.round(o.polygon_uv, 4).tolist(), "score": round(float(o.score), 4),
-            "panorama_id": o.panorama_id, "captured_at": o.captured_at}
+            "panorama_id": o.panorama_id, "captured_at": o.captured_at,
+            "glazing_fraction": None if o.glazing_fraction is None else round(float(o.glazing_fraction), 3)}
 
 
 def opening_from_dict(facade_id: str, d: dict) -> Opening:
     return Opening(facade_id, d["kind"], np.asarray(d["polygon_uv"], float), d.get("score", 1.0),
-                   d.get("panorama_id"), d.get("captured_at"))
+                   d.get("panorama_id"), d.get("captured_at"), d.get("glazing_fraction"))
