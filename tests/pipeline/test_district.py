@@ -25,7 +25,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from facadex.pipeline.demo import write_scene_inputs
+from facadex.apps.demo import write_scene_inputs
 from facadex.pipeline.job import ReconstructOptions
 from facadex.pipeline.run import reconstruct
 from facadex.synthetic.street import make_street
