@@ -23,6 +23,8 @@ COMMANDS = {
     "evaluate-detector": "facadex.cli.detector:evaluate_detector",
     "train-detector": "facadex.cli.detector:train_detector",
     "benchmark": "facadex.cli.benchmark:benchmark",
+    "energy": "facadex.cli.energy:energy",
+    "export": "facadex.cli.export:export",
 }
 
 
