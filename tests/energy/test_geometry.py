@@ -1,0 +1,101 @@
+"""Shell reading, storey cutting and party walls: no EnergyPlus run."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from facadex.citymodel.lod import building_ids
+from facadex.citymodel.reader import load_city_model, load_city_model_from_dict
+from facadex.energy.shell import MIN_SURFACE_AREA_M2, ShellError, read_shell
+from facadex.energy.zoning import DEFAULT_STOREY_HEIGHT_M, party_wall_regions, split_storeys, storey_levels
+
+
+@pytest.fixture(scope="module")
+def shells(lod3_street):
+    model = load_city_model(lod3_street)
+    return model, {b: read_shell(model, b) for b in building_ids(model)}
+
+
+def _box_doc(h=9.0, drop=None, tiny=False, attrs=None):
+    """A 10 x 8 m box building as CityJSON (optionally without one wall, or with a sliver)."""
+    v = [[0, 0, 0], [10, 0, 0], [10, 8, 0], [0, 8, 0], [0, 0, h], [10, 0, h], [10, 8, h], [0, 8, h]]
+    shell = [[[0, 3, 2, 1]], [[4, 5, 6, 7]], [[0, 1, 5, 4]], [[1, 2, 6, 5]], [[2, 3, 7, 6]], [[3, 0, 4, 7]]]
+    values = [0, 1, 2, 2, 2, 2]
+    if tiny:
+        v += [[0, 0, h + 0.001], [0.05, 0, h + 0.001], [0.05, 0.001, h + 0.001]]
+        shell.append([[8, 9, 10]])
+        values.append(1)
+    if drop is not None:
+        del shell[drop], values[drop]
+    geom = {"type": "Solid", "lod": "2.2", "boundaries": [shell],
+            "semantics": {"surfaces": [{"type": "GroundSurface"}, {"type": "RoofSurface"}, {"type": "WallSurface"}],
+                          "values": [values]}}
+    return {"type": "CityJSON", "version": "2.0", "transform": {"scale": [0.001] * 3, "translate": [0, 0, 0]},
+            "CityObjects": {"b": {"type": "Building", "attributes": attrs or {}, "geometry": [geom]}},
+            "vertices": [[int(round(c * 1000)) for c in p] for p in v]}
+
+
+def test_storeys_from_default_and_3dbag_count():
+    model = load_city_model_from_dict(_box_doc(9.0))
+    shell = read_shell(model, "b")
+    levels = storey_levels(shell)
+    assert (levels.n_storeys, levels.source, levels.storey_height_m) == (3, "default", DEFAULT_STOREY_HEIGHT_M)
+    np.testing.assert_allclose(levels.cuts, [3.0, 6.0])
+    shell4 = read_shell(load_city_model_from_dict(_box_doc(9.0, attrs={"b3_bouwlagen": 4})), "b")
+    levels4 = storey_levels(shell4)
+    assert (levels4.n_storeys, levels4.source) == (4, "b3_bouwlagen")
+    assert levels4.storey_height_m == pytest.approx(2.25)
+
+
+def test_storeys_are_closed_and_conserve_areas():
+    shell = read_shell(load_city_model_from_dict(_box_doc(9.0)), "b")
+    zones, notes = split_storeys(shell, storey_levels(shell))
+    assert notes == []
+    assert [round(z.floor_area_m2, 6) for z in zones] == [80.0] * 3
+    walls = sum(np.linalg.norm(np.cross(f.points[1] - f.points[0], f.points[2] - f.points[0]))
+                for z in zones for f in z.faces if f.kind == "wall")
+    assert walls == pytest.approx(shell.area_of("wall"), rel=1e-9)  # 4 rectangles per storey
+    assert shell.area_of("wall") == pytest.approx(2 * (10 + 8) * 9.0)
+    kinds = [sorted(f.kind for f in z.faces) for z in zones]
+    assert kinds[0] == ["ceiling", "ground"] + ["wall"] * 4
+    assert kinds[1] == ["ceiling", "floor"] + ["wall"] * 4
+    assert kinds[2] == ["floor", "roof"] + ["wall"] * 4
+
+
+def test_open_shell_is_refused_with_the_reason():
+    with pytest.raises(ShellError, match="not closed"):
+        read_shell(load_city_model_from_dict(_box_doc(drop=3)), "b")
+
+
+def test_sliver_surface_dropped_with_a_note():
+    # a 0.05 x 0.001 m triangle on the roof: dropped, and the building is still closed... as a separate
+    # dangling face it would open the shell, so the check runs on what is kept
+    shell = read_shell(load_city_model_from_dict(_box_doc(tiny=True)), "b")
+    assert any("too small" in n for n in shell.notes)
+    assert all(s.area_m2 >= MIN_SURFACE_AREA_M2 for s in shell.surfaces)
+    assert len(shell.surfaces) == 6
+
+
+def test_openings_and_glazing_default(shells):
+    model, by_id = shells
+    for shell in by_id.values():
+        assert shell.openings, shell.building_id
+        assert {o.glazing_fraction for o in shell.openings} == {0.75}
+        assert not any(o.glazing_from_attribute for o in shell.openings)
+
+
+def test_party_walls_found_between_neighbours(shells):
+    _, by_id = shells
+    ids = list(by_id)
+    found = {}
+    for b in ids:
+        party = party_wall_regions(by_id[b], [by_id[o] for o in ids if o != b])
+        found[b] = sum(p.area for p in party.values())
+    # L00 and L01 stand side by side on one side of the street, R00 alone across it: the shared
+    # wall has the same area seen from either side
+    assert found["NL.FACADEX.3.L00"] > 10.0
+    assert found["NL.FACADEX.3.L00"] == pytest.approx(found["NL.FACADEX.3.L01"], rel=1e-6)
+    assert found["NL.FACADEX.3.R00"] == 0
+    lone = party_wall_regions(by_id[ids[0]], [])
+    assert lone == {}

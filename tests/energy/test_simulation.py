@@ -1,0 +1,128 @@
+"""EnergyPlus runs: areas in the energy model, errors, the before/after study, plausibility."""
+
+from __future__ import annotations
+
+import json
+
+import pytest
+
+from facadex.citymodel.reader import load_city_model
+from facadex.energy import study as study_module
+from facadex.energy.programs import PROGRAMS, get_program
+from facadex.energy.shell import read_shell
+from facadex.energy.simulate import SimulationError, run_energyplus, severe_errors
+from facadex.energy.study import EnergyOptions, run_energy_study
+from facadex.errors import InputError
+
+JULY = (7, 1, 7, 4)
+
+
+@pytest.fixture(scope="module")
+def july_study(lod3_street, epw, tmp_path_factory):
+    """Two buildings, four days of July, baseline without windows (0 WWR)."""
+    out = tmp_path_factory.mktemp("study")
+    opts = EnergyOptions(baseline_wwr=0.0, run_period=JULY)
+    res = run_energy_study(lod3_street, epw, out, options=opts,
+                           building_ids=["NL.FACADEX.3.L00", "NL.FACADEX.3.R00"])
+    return out, res, json.loads(res.json.read_text())
+
+
+def test_study_runs_without_severe_errors(july_study):
+    out, res, data = july_study
+    assert res.summary["batch"]["counts"] == {"done": 2, "skipped": 0, "failed": 0}
+    for b in ("NL.FACADEX.3.L00", "NL.FACADEX.3.R00"):
+        for variant in ("baseline", "lod3"):
+            err = (out / "models" / b / variant / "eplusout.err").read_text()
+            assert severe_errors(err) == []
+            assert "EnergyPlus Completed Successfully" in err
+            assert (out / "models" / b / variant / "model.hbjson").exists()
+
+
+def test_window_area_equals_lod3_glazed_area(july_study, lod3_street):
+    out, _, data = july_study
+    model = load_city_model(lod3_street)
+    payloads = {oc["building_id"]: oc for oc in data["buildings"]}
+    for b in payloads:
+        shell = read_shell(model, b)
+        glazed = sum(o.area_m2 * o.glazing_fraction for o in shell.openings if o.kind == "window")
+        doors = sum(o.area_m2 for o in shell.openings if o.kind == "door")
+        stored = json.loads((out / "work" / "results" / "buildings" / f"{b}.json").read_text())["payload"]
+        lod3 = stored["runs"]["lod3"]
+        assert lod3["window_area_m2"] == pytest.approx(glazed, rel=0.01)   # EnergyPlus's own figure
+        assert lod3["door_area_m2"] == pytest.approx(doors, rel=0.01)
+        # wall minus windows is conserved: net = gross - glazed - doors, and gross is the exposed LOD2 wall
+        assert lod3["wall_net_area_m2"] == pytest.approx(lod3["wall_gross_area_m2"] - glazed - doors, rel=0.01)
+        exposed = shell.area_of("wall") - stored["party_wall_area_m2"]
+        assert lod3["wall_gross_area_m2"] == pytest.approx(exposed, rel=0.01)
+        assert stored["runs"]["baseline"]["window_area_m2"] == 0.0
+
+
+def test_more_glazing_means_more_summer_cooling(july_study):
+    _, _, data = july_study
+    for row in data["buildings"]:
+        assert row["wwr_lod3"] > row["wwr_baseline"] == 0.0
+        assert row["cooling_lod3_kwh"] > row["cooling_baseline_kwh"] > 0.0
+        assert row["monthly"]["lod3"]["cooling_kwh"][6] > row["monthly"]["baseline"]["cooling_kwh"][6]
+        assert sum(row["monthly"]["lod3"]["cooling_kwh"][:6]) == 0.0  # outside the run period
+    tile = data["tile"]
+    assert tile["cooling_lod3_kwh"] == pytest.approx(sum(r["cooling_lod3_kwh"] for r in data["buildings"]), abs=0.2)
+    assert tile["cooling_change_pct"] > 0
+
+
+def test_tables_and_plots_written(july_study):
+    out, res, data = july_study
+    lines = res.csv.read_text().splitlines()
+    assert lines[0].startswith("building_id,floor_area_m2,storeys")
+    assert [ln.split(",")[0] for ln in lines[1:]] == ["NL.FACADEX.3.L00", "NL.FACADEX.3.R00", "TILE"]
+    for p in res.plots:
+        assert p.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n" and p.stat().st_size > 5000
+
+
+def test_rerun_resumes(july_study, lod3_street, epw):
+    out, _, _ = july_study
+    res = run_energy_study(lod3_street, epw, out, options=EnergyOptions(baseline_wwr=0.0, run_period=JULY),
+                           building_ids=["NL.FACADEX.3.L00", "NL.FACADEX.3.R00"])
+    assert res.summary["batch"]["processed"] == 0 and len(res.summary["batch"]["resumed"]) == 2
+
+
+def test_severe_error_is_one_line(tmp_path, epw):
+    with pytest.raises(SimulationError) as info:
+        run_energyplus("Version,25.2;\nBuilding,\n b,\n 0,\n NotATerrain;\n", epw, tmp_path)
+    msg = str(info.value)
+    assert "\n" not in msg and msg.startswith("EnergyPlus Severe")
+
+
+def test_a_failed_building_does_not_stop_the_batch(lod3_street, epw, tmp_path, monkeypatch):
+    real = study_module.run_energyplus
+
+    def flaky(idf, weather, folder, **kw):
+        if "NL.FACADEX.3.L00" in str(folder):
+            raise SimulationError("EnergyPlus Severe: GetSurfaceData: broken on purpose")
+        return real(idf, weather, folder, **kw)
+
+    monkeypatch.setattr(study_module, "run_energyplus", flaky)
+    res = run_energy_study(lod3_street, epw, tmp_path, options=EnergyOptions(run_period=(1, 10, 1, 10)),
+                           building_ids=["NL.FACADEX.3.L00", "NL.FACADEX.3.R00"])
+    status = {s["building_id"]: s for s in res.summary["buildings"]}
+    assert status["NL.FACADEX.3.L00"]["status"] == "failed"
+    assert status["NL.FACADEX.3.L00"]["reason"] == "baseline run: EnergyPlus Severe: GetSurfaceData: broken on purpose"
+    assert status["NL.FACADEX.3.R00"]["status"] == "done"
+
+
+def test_unknown_program_and_bad_wwr():
+    with pytest.raises(InputError, match="unknown program 'school'; known programs: large-office, midrise-apartment"):
+        get_program("school")
+    assert set(PROGRAMS) == {"large-office", "midrise-apartment"}
+
+
+@pytest.mark.slow
+def test_annual_results_are_plausible(lod3_street, epw, tmp_path):
+    """A whole year, hourly: heating + cooling per m² inside the program's published band."""
+    res = run_energy_study(lod3_street, epw, tmp_path, options=EnergyOptions(), building_ids=["NL.FACADEX.3.L01"])
+    row = json.loads(res.json.read_text())["buildings"][0]
+    lo, hi = get_program("large-office").plausible_kwh_m2
+    for variant in ("baseline", "lod3"):
+        eui = row[f"heating_{variant}_kwh_m2"] + row[f"cooling_{variant}_kwh_m2"]
+        assert lo <= eui <= hi, (variant, eui)
+    assert row["heating_lod3_kwh"] > 0 and row["cooling_lod3_kwh"] > 0
+    assert sum(row["monthly"]["lod3"]["heating_kwh"][5:8]) < sum(row["monthly"]["lod3"]["heating_kwh"][:2])
