@@ -109,6 +109,16 @@ def test_a_failed_building_does_not_stop_the_batch(lod3_street, epw, tmp_path, m
     assert status["NL.FACADEX.3.R00"]["status"] == "done"
 
 
+def test_residential_program_runs(lod3_street, epw, tmp_path):
+    res = run_energy_study(lod3_street, epw, tmp_path, options=EnergyOptions(program="midrise-apartment", run_period=(1, 15, 1, 16)),
+                           building_ids=["NL.FACADEX.3.R00"])
+    row = json.loads(res.json.read_text())["buildings"][0]
+    assert row["wwr_baseline"] == 0.2
+    assert row["heating_lod3_kwh"] > 0 and row["heating_baseline_kwh"] > 0
+    err = (tmp_path / "models" / "NL.FACADEX.3.R00" / "lod3" / "eplusout.err").read_text()
+    assert severe_errors(err) == [] and "MIDRISEAPARTMENT" in (tmp_path / "models" / "NL.FACADEX.3.R00" / "lod3" / "in.idf").read_text().upper()
+
+
 def test_unknown_program_and_bad_wwr():
     with pytest.raises(InputError, match="unknown program 'school'; known programs: large-office, midrise-apartment"):
         get_program("school")

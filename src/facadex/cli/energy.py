@@ -34,7 +34,8 @@ def _period(text: str | None):
               help="Storey height (m); default: the model's attributes, else 3 m.")
 @click.option("--glazing-fraction", type=float, default=None,
               help="Glazed share of an opening without facadex_glazing_fraction (default 0.75).")
-@click.option("--timesteps", "timesteps_per_hour", type=int, default=4, show_default=True, help="Timesteps per hour.")
+@click.option("--timesteps", "timesteps_per_hour", type=int, default=2, show_default=True,
+              help="Zone timesteps per hour (2: ≤ 3 s per annual run, within 1 % of 4; see docs/energy.md).")
 @click.option("--run-period", default=None, help="MM-DD:MM-DD (default: the whole year).")
 @click.option("--workers", type=int, default=1, show_default=True, help="Local worker processes.")
 @click.option("--scheduler", default=None, help="Dask scheduler address (tcp://HOST:PORT) or 'local-dask'.")

@@ -57,10 +57,16 @@ class Program:
     description: str
 
     def honeybee_program(self):
-        """The honeybee ProgramType of the prototype's space mix (loads and schedules)."""
+        """The honeybee ProgramType of the prototype's space mix (loads and schedules).
+
+        Service hot water is left out: it is no part of space heating or cooling, and
+        without a plant EnergyPlus would only report it apart.
+        """
         from honeybee_energy.lib.programtypes import building_program_type_by_identifier
 
-        return building_program_type_by_identifier(self.building_type)
+        program = building_program_type_by_identifier(self.building_type).duplicate()
+        program.service_hot_water = None
+        return program
 
     def construction_set(self, climate_zone: str):
         """The ASHRAE 90.1-2019 construction set for a climate zone such as ``"5A"``."""
@@ -82,7 +88,9 @@ PROGRAMS: dict[str, Program] = {
         "large-office", "LargeOffice", "Mass", 0.40, _OFFICE_BAND,
         "DOE prototype large office (ASHRAE 90.1-2019 space mix, loads and schedules), as the paper"),
     "midrise-apartment": Program(
-        "midrise-apartment", "MidriseApartment", "SteelFramed", 0.20, (10.0, 300.0),
+        # no published heating + cooling benchmark of this prototype was at hand: a sanity band
+        # only (from a passive house's 15 kWh/m² heating down to a third, up to 300 kWh/m²)
+        "midrise-apartment", "MidriseApartment", "SteelFramed", 0.20, (5.0, 300.0),
         "DOE prototype mid-rise apartment (ASHRAE 90.1-2019), a residential program"),
 }
 

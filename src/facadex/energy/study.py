@@ -71,7 +71,7 @@ class EnergyOptions:
     baseline_wwr: float | None = None
     storey_height_m: float | None = None
     glazing_fraction: float = DEFAULT_GLAZING_FRACTION
-    timesteps_per_hour: int = 4
+    timesteps_per_hour: int = 2
     run_period: tuple[int, int, int, int] | None = None
     shade_radius_m: float = 50.0
 
@@ -93,7 +93,7 @@ def percent_change(before: float, after: float) -> float | None:
 
 @functools.lru_cache(maxsize=2)
 def _city(model_path: str, glazing_fraction: float):
-    """The city model and a shell cache, once per worker process."""
+    """The city model and its shell cache (shells depend on the glazing fraction), once per process."""
     return load_city_model(model_path), {}
 
 
