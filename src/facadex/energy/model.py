@@ -20,14 +20,15 @@ from dataclasses import dataclass
 
 import numpy as np
 from shapely import affinity
-from shapely.geometry import Polygon
+from shapely.geometry import Polygon, box
 from shapely.geometry.polygon import orient
 
 from facadex.energy.shell import BuildingShell, Opening
 from facadex.energy.zoning import StoreyZone, ZoneFace, surface_frame
 from facadex.errors import InputError
 
-__all__ = ["VARIANT_BASELINE", "VARIANT_LOD3", "EnergyModel", "build_energy_model", "host_wall", "require_honeybee"]
+__all__ = ["VARIANT_BASELINE", "VARIANT_LOD3", "EnergyModel", "build_energy_model", "host_wall", "require_honeybee",
+           "simple_outline"]
 
 VARIANT_BASELINE = "baseline"
 VARIANT_LOD3 = "lod3"
@@ -191,6 +192,29 @@ def build_energy_model(shell: BuildingShell, zones: Sequence[StoreyZone], progra
     return EnergyModel(model, window_area, door_area, wall_area, floor, tuple(notes))
 
 
+def simple_outline(part: Polygon, within: Polygon) -> Polygon:
+    """An opening piece EnergyPlus takes whole: at most 4 vertices, same area.
+
+    EnergyPlus windows have 3 or 4 vertices; honeybee would split an arched or polygonal
+    window into triangles (an arch into 9), which doubles the run time. Such a piece
+    becomes the rectangle of equal area spanning its bounding box's width, centred in the
+    box, unless that rectangle would leave ``within`` (the wall piece) by more than 0.1 %
+    of its area; then the piece is kept as it is.
+
+    >>> arch = Polygon([(0, 0), (2, 0), (2, 2), (1.5, 2.6), (1, 2.8), (0.5, 2.6), (0, 2)])
+    >>> r = simple_outline(arch, box(-1, -1, 3, 4))
+    >>> len(r.exterior.coords) - 1, round(r.area, 6) == round(arch.area, 6)
+    (4, True)
+    """
+    if len(part.exterior.coords) <= 5 or part.interiors:
+        return part
+    x0, y0, x1, y1 = part.bounds
+    h = part.area / (x1 - x0)
+    cy = 0.5 * (y0 + y1)
+    rect = box(x0, cy - h / 2, x1, cy + h / 2)
+    return rect if rect.difference(within).area <= 1e-3 * rect.area else part
+
+
 def _add_openings(face, zf: ZoneFace, frame, outlines, n_ap: int, Aperture, Door, face3d) -> int:
     """Clip each opening outline to this wall piece and add the pieces as sub-faces."""
     piece = Polygon(frame.to_2d(zf.points), [frame.to_2d(h) for h in zf.holes]).buffer(0)
@@ -199,7 +223,7 @@ def _add_openings(face, zf: ZoneFace, frame, outlines, n_ap: int, Aperture, Door
         for p in getattr(part, "geoms", [part]):
             if not isinstance(p, Polygon) or p.is_empty or p.area < 1e-4:
                 continue
-            p = orient(p, 1.0)
+            p = orient(simple_outline(p, piece), 1.0)
             pts = frame.to_3d(np.asarray(p.exterior.coords)[:-1])
             n_ap += 1
             if kind == "window":
