@@ -99,3 +99,37 @@ def test_party_walls_found_between_neighbours(shells):
     assert found["NL.FACADEX.3.R00"] == 0
     lone = party_wall_regions(by_id[ids[0]], [])
     assert lone == {}
+
+
+def test_non_planar_roof_split_into_triangles_with_area_kept():
+    doc = _box_doc(9.0)
+    doc["vertices"][5][2] += 200  # lift one roof corner by 20 cm: the roof is no longer planar
+    shell = read_shell(load_city_model_from_dict(doc), "b")
+    assert any("non-planar surface split into 2 triangles" in n for n in shell.notes)
+    roofs = [s for s in shell.surfaces if s.kind == "roof"]
+    assert len(roofs) == 2 and len([s for s in shell.surfaces if s.kind == "wall"]) == 4
+    for s in shell.surfaces:
+        assert np.abs((s.points - s.points.mean(axis=0)) @ s.normal).max() < 0.01
+    assert all(s.normal[2] > 0.99 for s in roofs)  # still facing up
+    # the plan view of the roof is still the 10 x 8 m footprint
+    assert sum(s.area_m2 * s.normal[2] for s in roofs) == pytest.approx(80.0, rel=1e-9)
+    zones, _ = split_storeys(shell, storey_levels(shell))
+    assert zones[-1].floor_area_m2 == pytest.approx(80.0, abs=1e-3)  # the slab: the union of the triangles
+
+
+def test_glazing_fraction_read_from_the_opening(lod3_street, tmp_path):
+    import json
+
+    doc = json.loads(lod3_street.read_text())
+    obj = doc["CityObjects"]["NL.FACADEX.3.R00"]
+    surfaces = [g for g in obj["geometry"] if str(g["lod"]).startswith("3")][0]["semantics"]["surfaces"]
+    windows = [s for s in surfaces if s["type"] == "Window"]
+    windows[0]["facadex_glazing_fraction"] = 0.6
+    windows[1]["facadex_glazing_fraction"] = 1.7  # out of range: the default is used, with a note
+    path = tmp_path / "glazing.city.json"
+    path.write_text(json.dumps(doc))
+    shell = read_shell(load_city_model(path), "NL.FACADEX.3.R00", default_glazing_fraction=0.8)
+    fractions = sorted(o.glazing_fraction for o in shell.openings if o.kind == "window")
+    assert fractions.count(0.6) == 1 and fractions.count(0.8) == len(fractions) - 1
+    assert sum(o.glazing_from_attribute for o in shell.openings) == 1
+    assert any("not in [0, 1]" in n for n in shell.notes)

@@ -136,3 +136,29 @@ def test_annual_results_are_plausible(lod3_street, epw, tmp_path):
         assert lo <= eui <= hi, (variant, eui)
     assert row["heating_lod3_kwh"] > 0 and row["cooling_lod3_kwh"] > 0
     assert sum(row["monthly"]["lod3"]["heating_kwh"][5:8]) < sum(row["monthly"]["lod3"]["heating_kwh"][:2])
+
+
+def test_open_building_is_skipped_with_the_reason(tmp_path, epw):
+    """A shell with a missing wall (its 4 edges open): skipped, no EnergyPlus run, the tables still written."""
+    from tests.energy.test_geometry import _box_doc
+
+    doc = _box_doc(drop=3)
+    # one window surface somewhere so that the file counts as LOD3
+    doc["CityObjects"]["b"]["geometry"].append({"type": "MultiSurface", "lod": "3.0", "boundaries": [[[0, 1, 5]]],
+                                                "semantics": {"surfaces": [{"type": "Window"}], "values": [0]}})
+    path = tmp_path / "open.city.json"
+    path.write_text(json.dumps(doc))
+    res = run_energy_study(path, epw, tmp_path / "out", options=EnergyOptions(run_period=JULY))
+    (status,) = res.summary["buildings"]
+    assert status["status"] == "skipped" and "not closed (4 open edge(s))" in status["reason"]
+    assert json.loads(res.json.read_text())["buildings"] == []
+    assert not (tmp_path / "out" / "models").exists()
+
+
+def test_two_workers_give_the_same_results(lod3_street, epw, tmp_path, july_study):
+    _, _, serial = july_study
+    res = run_energy_study(lod3_street, epw, tmp_path, options=EnergyOptions(baseline_wwr=0.0, run_period=JULY),
+                           building_ids=["NL.FACADEX.3.L00", "NL.FACADEX.3.R00"], workers=2)
+    assert res.summary["batch"]["backend"].startswith("process pool")
+    parallel = json.loads(res.json.read_text())
+    assert parallel["buildings"] == serial["buildings"]
