@@ -10,6 +10,10 @@ from click.testing import CliRunner
 
 from facadex.cli.main import cli
 
+from tests.energy.extra import require_energy_extra
+
+require_energy_extra()
+
 
 def _run(*args):
     return CliRunner().invoke(cli, [str(a) for a in args])

@@ -10,6 +10,10 @@ from facadex.citymodel.reader import load_city_model, load_city_model_from_dict
 from facadex.energy.shell import MIN_SURFACE_AREA_M2, ShellError, read_shell
 from facadex.energy.zoning import DEFAULT_STOREY_HEIGHT_M, party_wall_regions, split_storeys, storey_levels
 
+from tests.energy.extra import require_energy_extra
+
+require_energy_extra()
+
 
 @pytest.fixture(scope="module")
 def shells(lod3_street):

@@ -14,6 +14,10 @@ from facadex.energy.simulate import SimulationError, run_energyplus, severe_erro
 from facadex.energy.study import EnergyOptions, run_energy_study
 from facadex.errors import InputError
 
+from tests.energy.extra import require_energy_extra
+
+require_energy_extra()
+
 JULY = (7, 1, 7, 4)
 
 
