@@ -9,7 +9,6 @@ import pytest
 from click.testing import CliRunner
 
 from facadex.cli.main import cli
-
 from tests.energy.extra import require_energy_extra
 
 require_energy_extra()
@@ -72,3 +71,19 @@ def test_export_energy_models(lod3_street, epw, tmp_path):
     # 16 openings (windows and doors) on R00; one crossing a storey slab becomes two pieces
     assert 16 <= idf.count("FenestrationSurface:Detailed,") <= 24
     assert json.loads((folder / "model.hbjson").read_text())["type"] == "Model"
+
+
+def test_energy_command_writes_tables_and_plots(lod3_street, epw, tmp_path):
+    out = tmp_path / "energy"
+    r = _run("energy", "--city-model", lod3_street, "--weather", epw, "--out", out, "--buildings", "NL.FACADEX.3.R00",
+             "--run-period", "01-10:01-11", "--baseline-wwr", "0.3")
+    assert r.exit_code == 0, r.output
+    assert "1 buildings done, 0 skipped, 0 failed" in r.output
+    rows = list(csv.DictReader((out / "energy.csv").open()))
+    assert [row["building_id"] for row in rows] == ["NL.FACADEX.3.R00", "TILE"]
+    assert float(rows[0]["wwr_baseline"]) == 0.3
+    assert float(rows[0]["heating_lod3_kwh"]) > 0 and float(rows[0]["baseline_heating_kwh_m01"]) > 0
+    assert float(rows[0]["baseline_heating_kwh_m07"]) == 0.0  # outside the run period
+    assert {p.name for p in out.iterdir()} >= {"energy.csv", "energy.json", "monthly.png", "wwr_change.png", "summary.json"}
+    bad = _run("energy", "--city-model", lod3_street, "--weather", epw, "--out", out, "--run-period", "July")
+    assert bad.exit_code == 2 and "--run-period must look like MM-DD:MM-DD" in bad.output

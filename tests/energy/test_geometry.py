@@ -8,8 +8,12 @@ import pytest
 from facadex.citymodel.lod import building_ids
 from facadex.citymodel.reader import load_city_model, load_city_model_from_dict
 from facadex.energy.shell import MIN_SURFACE_AREA_M2, ShellError, read_shell
-from facadex.energy.zoning import DEFAULT_STOREY_HEIGHT_M, party_wall_regions, split_storeys, storey_levels
-
+from facadex.energy.zoning import (
+    DEFAULT_STOREY_HEIGHT_M,
+    party_wall_regions,
+    split_storeys,
+    storey_levels,
+)
 from tests.energy.extra import require_energy_extra
 
 require_energy_extra()
@@ -37,7 +41,7 @@ def _box_doc(h=9.0, drop=None, tiny=False, attrs=None):
                           "values": [values]}}
     return {"type": "CityJSON", "version": "2.0", "transform": {"scale": [0.001] * 3, "translate": [0, 0, 0]},
             "CityObjects": {"b": {"type": "Building", "attributes": attrs or {}, "geometry": [geom]}},
-            "vertices": [[int(round(c * 1000)) for c in p] for p in v]}
+            "vertices": [[round(c * 1000) for c in p] for p in v]}
 
 
 def test_storeys_from_default_and_3dbag_count():
@@ -82,7 +86,7 @@ def test_sliver_surface_dropped_with_a_note():
 
 
 def test_openings_and_glazing_default(shells):
-    model, by_id = shells
+    _, by_id = shells
     for shell in by_id.values():
         assert shell.openings, shell.building_id
         assert {o.glazing_fraction for o in shell.openings} == {0.75}
@@ -126,7 +130,7 @@ def test_glazing_fraction_read_from_the_opening(lod3_street, tmp_path):
 
     doc = json.loads(lod3_street.read_text())
     obj = doc["CityObjects"]["NL.FACADEX.3.R00"]
-    surfaces = [g for g in obj["geometry"] if str(g["lod"]).startswith("3")][0]["semantics"]["surfaces"]
+    surfaces = next(g for g in obj["geometry"] if str(g["lod"]).startswith("3"))["semantics"]["surfaces"]
     windows = [s for s in surfaces if s["type"] == "Window"]
     windows[0]["facadex_glazing_fraction"] = 0.6
     windows[1]["facadex_glazing_fraction"] = 1.7  # out of range: the default is used, with a note

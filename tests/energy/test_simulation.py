@@ -13,7 +13,6 @@ from facadex.energy.shell import read_shell
 from facadex.energy.simulate import SimulationError, run_energyplus, severe_errors
 from facadex.energy.study import EnergyOptions, run_energy_study
 from facadex.errors import InputError
-
 from tests.energy.extra import require_energy_extra
 
 require_energy_extra()
@@ -32,7 +31,7 @@ def july_study(lod3_street, epw, tmp_path_factory):
 
 
 def test_study_runs_without_severe_errors(july_study):
-    out, res, data = july_study
+    out, res, _ = july_study
     assert res.summary["batch"]["counts"] == {"done": 2, "skipped": 0, "failed": 0}
     for b in ("NL.FACADEX.3.L00", "NL.FACADEX.3.R00"):
         for variant in ("baseline", "lod3"):
@@ -74,7 +73,7 @@ def test_more_glazing_means_more_summer_cooling(july_study):
 
 
 def test_tables_and_plots_written(july_study):
-    out, res, data = july_study
+    _, res, _ = july_study
     lines = res.csv.read_text().splitlines()
     assert lines[0].startswith("building_id,floor_area_m2,storeys")
     assert [ln.split(",")[0] for ln in lines[1:]] == ["NL.FACADEX.3.L00", "NL.FACADEX.3.R00", "TILE"]

@@ -69,7 +69,6 @@ class EnergyModel:
 
 def host_wall(shell: BuildingShell, opening: Opening) -> int | None:
     """Index of the shell wall an opening lies on (plane within 5 cm, centre inside)."""
-    centre = opening.points.mean(axis=0)
     best, best_d = None, _HOST_TOL_M
     for i, s in enumerate(shell.surfaces):
         if s.kind != "wall":

@@ -30,7 +30,12 @@ from facadex.citymodel.lod import available_lods, building_geometries, normalise
 from facadex.citymodel.mesh import triangulate_polygon
 from facadex.citymodel.model import CityModel
 from facadex.errors import CityModelError, GeometryError
-from facadex.geometry.plane import newell_normal, plane_basis, project_to_plane, ring_area_vectors
+from facadex.geometry.plane import (
+    newell_normal,
+    plane_basis,
+    project_to_plane,
+    ring_area_vectors,
+)
 
 __all__ = [
     "DEFAULT_GLAZING_FRACTION",

@@ -157,7 +157,8 @@ def run_energyplus(idf_text: str, epw_path, folder, *, timeout_s: float = 600.0)
     cmd = [str(energyplus_binary()), "-x", "-w", str(Path(epw_path).resolve()), str(idf.resolve())]
     env = {**os.environ, "OMP_NUM_THREADS": "1"}
     try:
-        proc = subprocess.run(cmd, cwd=folder, capture_output=True, text=True, timeout=timeout_s, env=env)
+        proc = subprocess.run(cmd, cwd=folder, capture_output=True, text=True, timeout=timeout_s, env=env,
+                              check=False)  # the .err file says more than the exit status
     except subprocess.TimeoutExpired:
         raise SimulationError(f"EnergyPlus did not finish within {timeout_s:.0f} s") from None
     err = folder / "eplusout.err"

@@ -30,10 +30,26 @@ import numpy as np
 from facadex import __version__
 from facadex.citymodel.lod import building_ids as all_building_ids
 from facadex.citymodel.reader import load_city_model
-from facadex.energy.model import VARIANT_BASELINE, VARIANT_LOD3, build_energy_model, require_honeybee
+from facadex.energy.model import (
+    VARIANT_BASELINE,
+    VARIANT_LOD3,
+    build_energy_model,
+    require_honeybee,
+)
 from facadex.energy.programs import get_program
-from facadex.energy.shell import DEFAULT_GLAZING_FRACTION, BuildingShell, ShellError, read_shell
-from facadex.energy.simulate import SimulationError, SimulationResult, SimulationSetup, read_results, run_energyplus
+from facadex.energy.shell import (
+    DEFAULT_GLAZING_FRACTION,
+    BuildingShell,
+    ShellError,
+    read_shell,
+)
+from facadex.energy.simulate import (
+    SimulationError,
+    SimulationResult,
+    SimulationSetup,
+    read_results,
+    run_energyplus,
+)
 from facadex.energy.weather import read_weather
 from facadex.energy.zoning import party_wall_regions, split_storeys, storey_levels
 from facadex.errors import InputError, OutputError
@@ -41,7 +57,7 @@ from facadex.fileio import atomic_write_text
 from facadex.pipeline.batch import TaskOutcome, run_batch
 from facadex.pipeline.store import ResultStore, building_file_name, input_fingerprint
 
-__all__ = ["EnergyOptions", "BuildingEnergyWorker", "StudyOutputs", "percent_change", "run_energy_study"]
+__all__ = ["BuildingEnergyWorker", "EnergyOptions", "StudyOutputs", "percent_change", "run_energy_study", "tile_totals"]
 
 VARIANTS = (VARIANT_BASELINE, VARIANT_LOD3)
 
@@ -211,7 +227,7 @@ def _check_inputs(model, building_ids) -> list[str]:
     if not ids:
         raise InputError("the city model holds no building")
     n_open = 0
-    for oid, obj in model.city_objects.items():
+    for obj in model.city_objects.values():
         for g in obj.get("geometry") or []:
             n_open += sum(1 for s in (g.get("semantics") or {}).get("surfaces") or [] if s.get("type") in ("Window", "Door"))
     if n_open == 0:

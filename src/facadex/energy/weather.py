@@ -54,9 +54,9 @@ def read_weather(path) -> Weather:
         raise InputError(f"{path} is not an EPW weather file (its first line does not start with LOCATION,)")
     try:
         epw = EPW(str(path))
-        epw.dry_bulb_temperature  # forces the hourly data to be parsed and checked
+        _ = epw.dry_bulb_temperature  # forces the hourly data to be parsed and checked
         zone = str(epw.ashrae_climate_zone)
-    except Exception as exc:  # ladybug raises plain exceptions of several types on bad files
+    except Exception as exc:  # noqa: BLE001 - ladybug raises plain exceptions of many types on bad files
         raise InputError(f"{path} is not a readable EPW weather file: {exc}") from None
     loc = epw.location
     return Weather(path, str(loc.city), float(loc.latitude), float(loc.longitude), zone, epw)

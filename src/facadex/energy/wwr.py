@@ -39,7 +39,7 @@ from facadex.energy.zoning import party_wall_regions, split_storeys, storey_leve
 from facadex.errors import InputError
 from facadex.fileio import atomic_write_text
 
-__all__ = ["ORIENTATIONS", "facade_rows", "orientation", "building_rows", "write_wwr_tables"]
+__all__ = ["ORIENTATIONS", "building_rows", "facade_rows", "orientation", "write_wwr_tables"]
 
 ORIENTATIONS = ("north", "east", "south", "west")
 

@@ -145,7 +145,7 @@ def storey_levels(shell: BuildingShell, storey_height_m: float | None = None) ->
         for key in ("storeysAboveGround", "b3_bouwlagen"):
             count = _number(attrs.get(key))
             if count is not None and count >= 1:
-                n = int(round(count))
+                n = round(count)
                 n = max(1, min(n, int(eaves // MIN_STOREY_HEIGHT_M) or 1))
                 height, source = eaves / n, key
                 break
