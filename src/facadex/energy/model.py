@@ -24,7 +24,7 @@ from shapely.geometry import Polygon, box
 from shapely.geometry.polygon import orient
 
 from facadex.energy.shell import BuildingShell, Opening
-from facadex.energy.zoning import StoreyZone, ZoneFace, surface_frame
+from facadex.energy.zoning import StoreyZone, ZoneFace, surface_frame, walls_with_frames
 from facadex.errors import InputError
 
 __all__ = ["VARIANT_BASELINE", "VARIANT_LOD3", "EnergyModel", "build_energy_model", "host_wall", "require_honeybee",
@@ -70,12 +70,7 @@ class EnergyModel:
 def host_wall(shell: BuildingShell, opening: Opening) -> int | None:
     """Index of the shell wall an opening lies on (plane within 5 cm, centre inside)."""
     best, best_d = None, _HOST_TOL_M
-    for i, s in enumerate(shell.surfaces):
-        if s.kind != "wall":
-            continue
-        frame = surface_frame(s)
-        if frame is None:
-            continue
+    for i, s, frame in walls_with_frames(shell):
         d = float(np.abs((opening.points - frame.origin) @ frame.normal).max())
         if d > best_d:
             continue

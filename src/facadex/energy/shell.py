@@ -26,7 +26,12 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from facadex.citymodel.lod import available_lods, building_geometries, normalise_lod
+from facadex.citymodel.lod import (
+    available_lods,
+    building_geometries,
+    building_ids,
+    normalise_lod,
+)
 from facadex.citymodel.mesh import triangulate_polygon
 from facadex.citymodel.model import CityModel
 from facadex.errors import CityModelError, GeometryError
@@ -45,6 +50,7 @@ __all__ = [
     "ShellError",
     "ShellSurface",
     "read_shell",
+    "read_shells",
     "surface_kind",
 ]
 
@@ -365,3 +371,19 @@ def read_shell(model: CityModel, building_id: str, *,
             openings.append(Opening(kind, ring, float(frac) if from_attr else default_glazing_fraction, bool(from_attr)))
     return BuildingShell(building_id, tuple(surfaces), tuple(openings), dict(objects[building_id].get("attributes") or {}),
                          lod, tuple(notes))
+
+
+def read_shells(model: CityModel, *, default_glazing_fraction: float = DEFAULT_GLAZING_FRACTION
+                ) -> tuple[dict[str, BuildingShell], dict[str, str]]:
+    """The shells of every building of the model, and why the others have none.
+
+    Returns ``(shells by building id, reason by building id)``; a building is in one of them.
+    """
+    shells: dict[str, BuildingShell] = {}
+    reasons: dict[str, str] = {}
+    for b in building_ids(model):
+        try:
+            shells[b] = read_shell(model, b, default_glazing_fraction=default_glazing_fraction)
+        except ShellError as exc:
+            reasons[b] = str(exc)
+    return shells, reasons

@@ -25,8 +25,6 @@ import time
 from dataclasses import asdict, dataclass
 from pathlib import Path
 
-import numpy as np
-
 from facadex import __version__
 from facadex.citymodel.lod import building_ids as all_building_ids
 from facadex.citymodel.reader import load_city_model
@@ -37,12 +35,7 @@ from facadex.energy.model import (
     require_honeybee,
 )
 from facadex.energy.programs import get_program
-from facadex.energy.shell import (
-    DEFAULT_GLAZING_FRACTION,
-    BuildingShell,
-    ShellError,
-    read_shell,
-)
+from facadex.energy.shell import DEFAULT_GLAZING_FRACTION, BuildingShell, read_shells
 from facadex.energy.simulate import (
     SimulationError,
     SimulationResult,
@@ -51,7 +44,12 @@ from facadex.energy.simulate import (
     run_energyplus,
 )
 from facadex.energy.weather import read_weather
-from facadex.energy.zoning import party_wall_regions, split_storeys, storey_levels
+from facadex.energy.zoning import (
+    neighbours_within,
+    party_wall_regions,
+    split_storeys,
+    storey_levels,
+)
 from facadex.errors import InputError, OutputError
 from facadex.fileio import atomic_write_text
 from facadex.pipeline.batch import TaskOutcome, run_batch
@@ -108,39 +106,12 @@ def percent_change(before: float, after: float) -> float | None:
 
 
 @functools.lru_cache(maxsize=2)
-def _city(model_path: str, glazing_fraction: float):
-    """The city model and its shell cache (shells depend on the glazing fraction), once per process."""
-    return load_city_model(model_path), {}
+def _tile(model_path: str, glazing_fraction: float) -> tuple[dict, dict]:
+    """Shells of every building of the model and the reasons of those without, once per process.
 
-
-def _shell(model, cache: dict, building_id: str, glazing_fraction: float) -> BuildingShell | ShellError:
-    if building_id not in cache:
-        try:
-            cache[building_id] = read_shell(model, building_id, default_glazing_fraction=glazing_fraction)
-        except ShellError as exc:
-            cache[building_id] = exc
-    return cache[building_id]
-
-
-def _plan_box(shell: BuildingShell) -> np.ndarray:
-    pts = np.vstack([s.points for s in shell.surfaces])
-    return np.concatenate([pts[:, :2].min(axis=0), pts[:, :2].max(axis=0)])
-
-
-def _neighbours(model, cache, building_id, shell, radius_m, glazing_fraction) -> list[BuildingShell]:
-    box = _plan_box(shell)
-    out = []
-    for other in all_building_ids(model):
-        if other == building_id:
-            continue
-        nb = _shell(model, cache, other, glazing_fraction)
-        if isinstance(nb, ShellError):
-            continue
-        ob = _plan_box(nb)
-        gap = np.maximum(0.0, np.maximum(ob[:2] - box[2:], box[:2] - ob[2:]))
-        if float(np.hypot(*gap)) <= radius_m:
-            out.append(nb)
-    return out
+    Every building needs its neighbours' shells (party walls, shades), so all are read once.
+    """
+    return read_shells(load_city_model(model_path), default_glazing_fraction=glazing_fraction)
 
 
 def _wwr(shell: BuildingShell, party: dict) -> tuple[float, float]:
@@ -165,11 +136,11 @@ class BuildingEnergyWorker:
         from honeybee_energy.writer import model_to_idf
 
         opts = self.options
-        model, cache = _city(self.model_path, opts.glazing_fraction)
-        shell = _shell(model, cache, building_id, opts.glazing_fraction)
-        if isinstance(shell, ShellError):
-            return TaskOutcome.skipped(building_id, str(shell))
-        neighbours = _neighbours(model, cache, building_id, shell, opts.shade_radius_m, opts.glazing_fraction)
+        shells, reasons = _tile(self.model_path, opts.glazing_fraction)
+        if building_id in reasons:
+            return TaskOutcome.skipped(building_id, reasons[building_id])
+        shell = shells[building_id]
+        neighbours = neighbours_within(shells, building_id, opts.shade_radius_m)
         party = party_wall_regions(shell, neighbours)
         levels = storey_levels(shell, opts.storey_height_m)
         zones, notes = split_storeys(shell, levels, party)

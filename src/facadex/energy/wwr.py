@@ -34,7 +34,7 @@ from shapely.ops import unary_union
 from facadex.citymodel.lod import building_ids as all_building_ids
 from facadex.citymodel.model import CityModel
 from facadex.energy.model import host_wall
-from facadex.energy.shell import ShellError, read_shell
+from facadex.energy.shell import read_shells
 from facadex.energy.zoning import party_wall_regions, split_storeys, storey_levels
 from facadex.errors import InputError
 from facadex.fileio import atomic_write_text
@@ -56,13 +56,8 @@ def orientation(azimuth_deg: float) -> str:
 def facade_rows(model: CityModel, ids=None, *, glazing_fraction: float = 0.75) -> tuple[list[dict], dict, list[str]]:
     """(façade rows, shells by building, notes) for the given buildings (default: all)."""
     ids = list(ids) if ids else all_building_ids(model)
-    shells, notes = {}, []
-    for b in all_building_ids(model):
-        try:
-            shells[b] = read_shell(model, b, default_glazing_fraction=glazing_fraction)
-        except ShellError as exc:
-            if b in ids:
-                notes.append(str(exc))
+    shells, reasons = read_shells(model, default_glazing_fraction=glazing_fraction)
+    notes = [reasons[b] for b in ids if b in reasons]
     rows = []
     for b in ids:
         shell = shells.get(b)

@@ -13,7 +13,7 @@ their shared part is adiabatic and gets no window (:func:`party_wall_regions`).
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Iterator, Mapping, Sequence
 from dataclasses import dataclass
 
 import numpy as np
@@ -31,10 +31,12 @@ __all__ = [
     "StoreyZone",
     "SurfaceFrame",
     "ZoneFace",
+    "neighbours_within",
     "party_wall_regions",
     "split_storeys",
     "storey_levels",
     "surface_frame",
+    "walls_with_frames",
 ]
 
 #: Storey height when the model gives neither heights nor a storey count.
@@ -211,6 +213,35 @@ def _polygons(geom) -> list[Polygon]:
     return [g for g in getattr(geom, "geoms", []) if isinstance(g, Polygon) and not g.is_empty]
 
 
+def walls_with_frames(shell: BuildingShell) -> Iterator[tuple[int, ShellSurface, SurfaceFrame]]:
+    """``(index, surface, frame)`` of every wall of the shell that is not horizontal."""
+    for i, s in enumerate(shell.surfaces):
+        if s.kind != "wall":
+            continue
+        frame = surface_frame(s)
+        if frame is not None:
+            yield i, s, frame
+
+
+def _plan_box(shell: BuildingShell) -> np.ndarray:
+    pts = np.vstack([s.points for s in shell.surfaces])
+    return np.concatenate([pts[:, :2].min(axis=0), pts[:, :2].max(axis=0)])
+
+
+def neighbours_within(shells: Mapping[str, BuildingShell], building_id: str, radius_m: float) -> list[BuildingShell]:
+    """The other buildings whose plan bounding box lies within ``radius_m`` of this one's."""
+    box_ = _plan_box(shells[building_id])
+    out = []
+    for other, nb in shells.items():
+        if other == building_id:
+            continue
+        ob = _plan_box(nb)
+        gap = np.maximum(0.0, np.maximum(ob[:2] - box_[2:], box_[:2] - ob[2:]))
+        if float(np.hypot(*gap)) <= radius_m:
+            out.append(nb)
+    return out
+
+
 def party_wall_regions(shell: BuildingShell, neighbours: Sequence[BuildingShell]) -> dict[int, Polygon]:
     """Parts of the shell's walls shared with a neighbour, in each wall's (s, t) frame.
 
@@ -224,12 +255,7 @@ def party_wall_regions(shell: BuildingShell, neighbours: Sequence[BuildingShell]
     their_normals = np.array([s.normal for s in theirs])
     their_lo = np.array([s.points.min(axis=0) for s in theirs])
     their_hi = np.array([s.points.max(axis=0) for s in theirs])
-    for i, s in enumerate(shell.surfaces):
-        if s.kind != "wall":
-            continue
-        frame = surface_frame(s)
-        if frame is None:
-            continue
+    for i, s, frame in walls_with_frames(shell):
         lo, hi = s.points.min(axis=0) - _PARTY_TOL_M, s.points.max(axis=0) + _PARTY_TOL_M
         near = np.all((their_hi >= lo) & (their_lo <= hi), axis=1) & (their_normals @ frame.normal < -0.996)
         if not near.any():
