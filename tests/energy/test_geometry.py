@@ -30,9 +30,10 @@ def _box_doc(h=9.0, drop=None, tiny=False, attrs=None):
     v = [[0, 0, 0], [10, 0, 0], [10, 8, 0], [0, 8, 0], [0, 0, h], [10, 0, h], [10, 8, h], [0, 8, h]]
     shell = [[[0, 3, 2, 1]], [[4, 5, 6, 7]], [[0, 1, 5, 4]], [[1, 2, 6, 5]], [[2, 3, 7, 6]], [[3, 0, 4, 7]]]
     values = [0, 1, 2, 2, 2, 2]
-    if tiny:
-        v += [[0, 0, h + 0.001], [0.05, 0, h + 0.001], [0.05, 0.001, h + 0.001]]
-        shell.append([[8, 9, 10]])
+    if tiny:  # the roof cut into a big piece and a 0.005 m² sliver along the south edge
+        v.append([10, 0.001, h])
+        shell[1] = [[4, 8, 6, 7]]
+        shell.append([[4, 5, 8]])
         values.append(1)
     if drop is not None:
         del shell[drop], values[drop]
@@ -77,12 +78,12 @@ def test_open_shell_is_refused_with_the_reason():
 
 
 def test_sliver_surface_dropped_with_a_note():
-    # a 0.05 x 0.001 m triangle on the roof: dropped, and the building is still closed... as a separate
-    # dangling face it would open the shell, so the check runs on what is kept
+    # the closed shell (a T-junction where the roof's cut meets the east wall) loses its sliver
     shell = read_shell(load_city_model_from_dict(_box_doc(tiny=True)), "b")
-    assert any("too small" in n for n in shell.notes)
+    assert shell.notes == ("1 surface(s) under 0.01 m² dropped (too small for EnergyPlus; 50 cm² in all)",)
     assert all(s.area_m2 >= MIN_SURFACE_AREA_M2 for s in shell.surfaces)
     assert len(shell.surfaces) == 6
+    assert shell.area_of("roof") == pytest.approx(80.0 - 0.005)
 
 
 def test_openings_and_glazing_default(shells):
@@ -141,3 +142,29 @@ def test_glazing_fraction_read_from_the_opening(lod3_street, tmp_path):
     assert fractions.count(0.6) == 1 and fractions.count(0.8) == len(fractions) - 1
     assert sum(o.glazing_from_attribute for o in shell.openings) == 1
     assert any("not in [0, 1]" in n for n in shell.notes)
+
+
+def test_real_3dbag_shells_are_closed_and_storeys_follow_bouwlagen(shared_data):
+    """3DBAG LOD2.2 (Delft): every shell closed, storeys from b3_bouwlagen, walls conserved."""
+    from facadex.energy.shell import read_shells
+
+    model = load_city_model(shared_data / "cityjson" / "duckdb_3dbag_delft_v2" / "delft_subset.city.jsonl")
+    shells, reasons = read_shells(model)
+    assert reasons == {} and len(shells) == 10
+    with_count = 0
+    for shell in shells.values():
+        levels = storey_levels(shell)
+        zones, notes = split_storeys(shell, levels)
+        assert notes == []
+        count = shell.attributes.get("b3_bouwlagen")
+        if count:
+            with_count += 1
+            assert levels.source == "b3_bouwlagen"
+            # the count, unless storeys would be lower than 2.2 m
+            assert levels.n_storeys == count or levels.storey_height_m * (levels.n_storeys + 1) > 2.2 * count
+        wall_pieces = sum(np.linalg.norm(np.cross(f.points[1:-1] - f.points[0], f.points[2:] - f.points[0]).sum(axis=0)) / 2
+                          for z in zones for f in z.faces if f.kind == "wall")
+        assert wall_pieces == pytest.approx(shell.area_of("wall"), rel=1e-4)
+        assert zones[0].floor_area_m2 == pytest.approx(shell.area_of("ground"), rel=1e-6)
+        assert all(z.floor_area_m2 <= zones[0].floor_area_m2 * (1 + 1e-4) for z in zones)  # 0.1 mm grid of the cuts
+    assert with_count == 6

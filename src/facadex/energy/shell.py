@@ -13,10 +13,11 @@ writes it: the original LOD2 geometry kept beside an LOD3 geometry with ``Window
   (:data:`DEFAULT_GLAZING_FRACTION`).
 
 What EnergyPlus cannot use is mended or left out here, each with a note: repeated and
-collinear vertices are removed, surfaces under :data:`MIN_SURFACE_AREA_M2` are dropped,
-non-planar surfaces are split into planar triangles. A shell that is not closed (an edge
-used by one surface only) raises :class:`ShellError`, so that the batch records the
-building as skipped with the reason.
+collinear vertices are removed, non-planar surfaces are split into planar triangles,
+surfaces under :data:`MIN_SURFACE_AREA_M2` are dropped (after the closedness check: they
+are part of the closed shell, and what they leave open is under a square centimetre wide).
+A shell that is not closed (an edge used by one surface only, T-junctions allowed) raises
+:class:`ShellError`, so that the batch records the building as skipped with the reason.
 """
 
 from __future__ import annotations
@@ -30,7 +31,6 @@ from facadex.citymodel.lod import (
     available_lods,
     building_geometries,
     building_ids,
-    normalise_lod,
 )
 from facadex.citymodel.mesh import triangulate_polygon
 from facadex.citymodel.model import CityModel
@@ -267,23 +267,20 @@ def _check_closed(surfaces: list[ShellSurface]) -> int:
     # T-junctions: an open edge whose length is covered by other open edges along it is closed
     uniq = np.zeros((ids.max() + 1, 3))
     uniq[ids] = pts
+    a = uniq[np.array([e[0] for e in open_edges])]
+    b = uniq[np.array([e[1] for e in open_edges])]
+    tol = 5 * _WELD_M
     remaining = 0
-    open_set = set(open_edges)
-    for a, b in open_edges:
-        pa, pb = uniq[a], uniq[b]
-        d = pb - pa
+    for i in range(len(open_edges)):
+        d = b[i] - a[i]
         length = float(np.linalg.norm(d))
-        covered = 0.0
-        for c, e in open_set:
-            if (c, e) == (a, b):
-                continue
-            pc, pe = uniq[c], uniq[e]
-            t = np.array([np.dot(pc - pa, d), np.dot(pe - pa, d)]) / (length * length)
-            off = max(np.linalg.norm(np.cross(pc - pa, d)), np.linalg.norm(np.cross(pe - pa, d))) / length
-            if off < 5 * _WELD_M:
-                lo, hi = np.clip(np.sort(t), 0, 1)
-                covered += (hi - lo) * length
-        if covered < length - 5 * _WELD_M:
+        off_a = np.linalg.norm(np.cross(a - a[i], d), axis=1) / length
+        off_b = np.linalg.norm(np.cross(b - a[i], d), axis=1) / length
+        along = (off_a < tol) & (off_b < tol)
+        along[i] = False
+        t = np.sort(np.stack([(a[along] - a[i]) @ d, (b[along] - a[i]) @ d], axis=1) / (length * length), axis=1)
+        covered = float(np.sum(np.clip(t[:, 1], 0, 1) - np.clip(t[:, 0], 0, 1))) * length
+        if covered < length - tol:
             remaining += 1
     return remaining
 
@@ -296,15 +293,13 @@ def _lod3_geometries(model: CityModel, building_id: str) -> list[tuple[str, int]
 
 
 def _lod2_geometries(model: CityModel, building_id: str) -> tuple[list[tuple[str, int]], str]:
-    lods = [lod for lod in available_lods(model, building_id) if not lod.startswith("3")]
+    lods = [lod for lod in available_lods(model, building_id) if lod[:1] in ("1", "2")]
     if not lods:
         raise ShellError(f"building {building_id!r} has no LOD1/LOD2 geometry to build the energy model's shell from")
-    geoms = building_geometries(model, building_id)  # 2.2 > 1.3 > 1.2 > the highest present
-    chosen = normalise_lod(model.city_objects[geoms[0][0]]["geometry"][geoms[0][1]]["lod"]) if geoms else ""
-    if chosen.startswith("3"):
-        geoms = building_geometries(model, building_id, lod=lods[-1])
-        chosen = lods[-1]
-    return geoms, chosen
+    for preferred in ("2.2", "1.3", "1.2"):
+        if preferred in lods:
+            return building_geometries(model, building_id, lod=preferred), preferred
+    return building_geometries(model, building_id, lod=lods[-1]), lods[-1]  # the highest LOD1/LOD2
 
 
 def read_shell(model: CityModel, building_id: str, *,
@@ -342,15 +337,18 @@ def read_shell(model: CityModel, building_id: str, *,
             pieces, why = _planar_pieces(outer, holes)
             if why:
                 notes.append(f"{oid}: {why}")
-            for p in pieces:
-                s = ShellSurface(kind, p)
-                if s.area_m2 < MIN_SURFACE_AREA_M2:
-                    notes.append(f"{oid}: a {kind} surface of {s.area_m2 * 1e4:.0f} cm² dropped (too small for EnergyPlus)")
-                    continue
-                surfaces.append(s)
+            surfaces.extend(ShellSurface(kind, p) for p in pieces)
     if not surfaces:
         raise ShellError(f"building {building_id!r} has no wall, roof or ground surface")
-    n_open = _check_closed(surfaces)
+    n_open = _check_closed(surfaces)  # before slivers are dropped: they are part of the closed shell
+    kept = [s for s in surfaces if s.area_m2 >= MIN_SURFACE_AREA_M2]
+    if len(kept) < len(surfaces):
+        small = [s for s in surfaces if s.area_m2 < MIN_SURFACE_AREA_M2]
+        notes.append(f"{len(small)} surface(s) under {MIN_SURFACE_AREA_M2} m² dropped (too small for EnergyPlus; "
+                     f"{sum(s.area_m2 for s in small) * 1e4:.0f} cm² in all)")
+    surfaces = kept
+    if not surfaces:
+        raise ShellError(f"building {building_id!r} has only surfaces under {MIN_SURFACE_AREA_M2} m²")
     if n_open:
         raise ShellError(f"building {building_id!r}: the LOD{lod} shell is not closed ({n_open} open edge(s)); "
                          "an energy zone needs a closed volume (repair it, e.g. with val3dity's report)")

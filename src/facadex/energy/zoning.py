@@ -123,19 +123,20 @@ def storey_levels(shell: BuildingShell, storey_height_m: float | None = None) ->
 
     Read in this order: ``storey_height_m``; the attribute ``storeyHeightsAboveGround``
     (CityGML; its first value); a storey count ``storeysAboveGround`` (CityGML) or
-    ``b3_bouwlagen`` (3DBAG), spread over the eaves height; else
-    :data:`DEFAULT_STOREY_HEIGHT_M`. The eaves height is the roof-area-weighted mean of the
-    lowest point of each roof surface above the ground. The top storey reaches up to the
-    roof (an attic is part of it).
+    ``b3_bouwlagen`` (3DBAG), spread over the roof's mean height; else
+    :data:`DEFAULT_STOREY_HEIGHT_M`. The roof's mean height is the area-weighted mean
+    height (of their vertices) of the roof surfaces above the ground: the roof for a flat roof, half-way
+    up a pitched one, so that an attic counts as a storey as it does in the BAG's count.
+    The top storey reaches up to the roof.
     """
     z0 = shell.z_ground
     roofs = [s for s in shell.surfaces if s.kind == "roof"]
     if roofs:
         w = np.array([s.area_m2 for s in roofs])
-        eaves = float(np.average([s.points[:, 2].min() for s in roofs], weights=w)) - z0
+        spread = float(np.average([s.points[:, 2].mean() for s in roofs], weights=w)) - z0
     else:
-        eaves = shell.z_top - z0
-    eaves = max(eaves, MIN_STOREY_HEIGHT_M)
+        spread = shell.z_top - z0
+    spread = max(spread, MIN_STOREY_HEIGHT_M)
     attrs = shell.attributes
     source = "default"
     height = None
@@ -148,12 +149,12 @@ def storey_levels(shell: BuildingShell, storey_height_m: float | None = None) ->
             count = _number(attrs.get(key))
             if count is not None and count >= 1:
                 n = round(count)
-                n = max(1, min(n, int(eaves // MIN_STOREY_HEIGHT_M) or 1))
-                height, source = eaves / n, key
+                n = max(1, min(n, int(spread // MIN_STOREY_HEIGHT_M) or 1))
+                height, source = spread / n, key
                 break
     if height is None:
         height = DEFAULT_STOREY_HEIGHT_M
-    n = max(1, int(np.floor(eaves / height + 0.5)))
+    n = max(1, int(np.floor(spread / height + 0.5)))
     cuts = z0 + height * np.arange(1, n)
     return StoreyLevels(z0, cuts, float(height), source)
 
