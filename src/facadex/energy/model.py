@@ -33,6 +33,7 @@ __all__ = ["VARIANT_BASELINE", "VARIANT_LOD3", "EnergyModel", "build_energy_mode
 VARIANT_BASELINE = "baseline"
 VARIANT_LOD3 = "lod3"
 TOLERANCE_M = 0.01
+_EPLUS_MERGE_M = 0.015  # EnergyPlus merges vertices under 1 cm apart; keep a margin for rounding
 _HOST_TOL_M = 0.05  # an opening lies on the wall whose plane is this close
 
 
@@ -85,6 +86,61 @@ def _face3d(points: np.ndarray, holes: Sequence[np.ndarray] = ()):
     pts = [Point3D(*map(float, p)) for p in points]
     hs = [[Point3D(*map(float, p)) for p in h] for h in holes] or None
     return Face3D(pts, holes=hs)
+
+
+def merge_close_vertices(points: np.ndarray, tol_m: float = _EPLUS_MERGE_M) -> np.ndarray:
+    """Drop vertices closer than ``tol_m`` to the next one or to the line through their neighbours.
+
+    >>> merge_close_vertices(np.array([[0, 0, 0], [1, 0, 0], [1, 0.005, 0], [1, 1, 0], [0, 1, 0.]])).shape
+    (4, 3)
+    """
+    pts = np.asarray(points, dtype=np.float64)
+    while len(pts) >= 3:
+        nxt, prv = np.roll(pts, -1, axis=0), np.roll(pts, 1, axis=0)
+        gap = np.linalg.norm(nxt - pts, axis=1)
+        chord = nxt - prv
+        off = np.linalg.norm(np.cross(pts - prv, chord), axis=1) / np.maximum(np.linalg.norm(chord, axis=1), 1e-12)
+        bad = (gap < tol_m) | (off < tol_m)
+        if not bad.any():
+            break
+        pts = np.delete(pts, int(np.argmax(bad)), axis=0)
+    return pts
+
+
+def _clean_face3d(points: np.ndarray, holes: Sequence[np.ndarray] = ()):
+    """The face with EnergyPlus's own vertex cleaning done first, or None when nothing is left.
+
+    EnergyPlus deletes vertices within a centimetre of each other or of the line through
+    their neighbours, and a surface left with fewer than 3 is a severe error.
+    """
+    outer = merge_close_vertices(points)
+    inner = [h for h in (merge_close_vertices(h) for h in holes) if len(h) >= 3]
+    if len(outer) < 3:
+        return None
+    try:
+        face = _face3d(outer, inner)
+    except (AssertionError, ValueError, ZeroDivisionError):
+        return None
+    return face if face.area >= 1e-3 else None
+
+
+def _sound(face3d) -> bool:
+    """Nothing EnergyPlus would merge away (see :func:`merge_close_vertices`)."""
+    pts = np.array([(p.x, p.y, p.z) for p in face3d.vertices])
+    return len(pts) >= 3 and len(merge_close_vertices(pts)) == len(pts)
+
+
+def _convex_shades(points: np.ndarray) -> list:
+    """A context surface as convex pieces (EnergyPlus flags non-convex shadow casters)."""
+    face = _clean_face3d(points)
+    if face is None:
+        return []
+    if face.is_convex:
+        return [face]
+    from ladybug_geometry.geometry3d import Face3D
+
+    mesh = face.triangulated_mesh3d
+    return [Face3D(f) for f in mesh.face_vertices]
 
 
 def _glazed_outline(frame, opening: Opening) -> Polygon:
@@ -148,12 +204,16 @@ def build_energy_model(shell: BuildingShell, zones: Sequence[StoreyZone], progra
             frame = frames.setdefault(host, surface_frame(shell.surfaces[host]))
             per_wall.setdefault(host, []).append((o.kind, _glazed_outline(frame, o)))
 
-    rooms, n_ap = [], 0
+    rooms, n_ap, n_degenerate, n_unsound = [], 0, 0, 0
     window_area = door_area = wall_area = 0.0
     for zone in zones:
         faces = []
         for fi, zf in enumerate(zone.faces):
-            face = Face(f"{identifier}_s{zone.index}_f{fi}", _face3d(zf.points, zf.holes), kinds[zf.kind])
+            geometry = _clean_face3d(zf.points, zf.holes)
+            if geometry is None:
+                n_degenerate += 1
+                continue
+            face = Face(f"{identifier}_s{zone.index}_f{fi}", geometry, kinds[zf.kind])
             if zf.boundary == "ground":
                 face.boundary_condition = boundary_conditions.ground
             elif zf.boundary == "adiabatic":
@@ -164,6 +224,9 @@ def build_energy_model(shell: BuildingShell, zones: Sequence[StoreyZone], progra
                 wall_area += face.area
                 if variant == VARIANT_BASELINE and wwr > 0:
                     face.apertures_by_ratio(wwr, TOLERANCE_M)
+                    if not all(_sound(a.geometry) for a in face.apertures):
+                        face.remove_apertures()  # a sliver of a wall: its window would be degenerate
+                        n_unsound += 1
                     window_area += face.aperture_area
                 elif zf.source in per_wall:
                     n_ap = _add_openings(face, zf, frames[zf.source], per_wall[zf.source], n_ap, Aperture, Door, _face3d)
@@ -180,7 +243,12 @@ def build_energy_model(shell: BuildingShell, zones: Sequence[StoreyZone], progra
         rooms.append(room)
     if len(rooms) > 1:
         Room.solve_adjacency(rooms, TOLERANCE_M)
-    hb_shades = [Shade(f"{identifier}_ctx{i}", _face3d(p), is_detached=True) for i, p in enumerate(shades)]
+    if n_degenerate:
+        notes.append(f"{n_degenerate} face(s) degenerate at EnergyPlus's 1 cm tolerance left out")
+    if n_unsound:
+        notes.append(f"{n_unsound} wall piece(s) too thin for a baseline window left without")
+    pieces = [f for p in shades for f in _convex_shades(p)]
+    hb_shades = [Shade(f"{identifier}_ctx{i}", f, is_detached=True) for i, f in enumerate(pieces)]
     model = Model(identifier, rooms, orphaned_shades=hb_shades, tolerance=TOLERANCE_M, angle_tolerance=1.0)
     floor = float(sum(r.floor_area for r in rooms))
     return EnergyModel(model, window_area, door_area, wall_area, floor, tuple(notes))
@@ -219,6 +287,8 @@ def _add_openings(face, zf: ZoneFace, frame, outlines, n_ap: int, Aperture, Door
                 continue
             p = orient(simple_outline(p, piece), 1.0)
             pts = frame.to_3d(np.asarray(p.exterior.coords)[:-1])
+            if not _sound(face3d(pts)):
+                continue  # a sliver cut off at a storey line or a wall's edge: under 1 cm wide
             n_ap += 1
             if kind == "window":
                 face.add_aperture(Aperture(f"{face.identifier}_w{n_ap}", face3d(pts)))

@@ -21,6 +21,7 @@ import shapely
 from shapely.geometry import MultiPolygon, Polygon, box
 from shapely.ops import unary_union
 
+from facadex.citymodel.mesh import triangulate_polygon
 from facadex.energy.shell import MIN_SURFACE_AREA_M2, BuildingShell, ShellSurface
 from facadex.geometry.plane import project_to_plane
 
@@ -31,6 +32,7 @@ __all__ = [
     "StoreyZone",
     "SurfaceFrame",
     "ZoneFace",
+    "convex_pieces",
     "neighbours_within",
     "party_wall_regions",
     "split_storeys",
@@ -45,6 +47,7 @@ DEFAULT_STOREY_HEIGHT_M = 3.0
 MIN_STOREY_HEIGHT_M = 2.2
 _GRID_M = 1e-4  # precision of the planar cuts (shapely set_precision grid)
 _PARTY_TOL_M = 0.05  # plane distance under which two facing walls touch
+_GAP_M = 0.005  # gaps between roof parts narrower than twice this are closed in a slab
 
 
 @dataclass(frozen=True)
@@ -296,6 +299,36 @@ def _flat(poly: Polygon, z: float, up: bool) -> tuple[np.ndarray, tuple]:
     return ring(poly.exterior.coords), tuple(ring(r.coords) for r in poly.interiors)
 
 
+def _plan_section(plans: list[Polygon]) -> Polygon:
+    """The union of plan views, with the hairline gaps between roof parts closed.
+
+    Roof pieces of a real model meet within millimetres, not exactly; their plain union
+    keeps the gaps as slivers and pin-holes, which EnergyPlus cannot take in a floor.
+    """
+    if not plans:
+        return Polygon()
+    merged = unary_union([p.buffer(_GAP_M, join_style="mitre") for p in plans]).buffer(-_GAP_M, join_style="mitre")
+    out = []
+    for p in _polygons(shapely.set_precision(merged, _GRID_M)):
+        holes = [r for r in p.interiors if Polygon(r).area >= MIN_SURFACE_AREA_M2]
+        out.append(Polygon(p.exterior, holes))
+    return unary_union(out) if out else Polygon()
+
+
+def convex_pieces(poly: Polygon) -> list[Polygon]:
+    """The polygon itself when convex, else triangles (EnergyPlus shades with convex casters only).
+
+    >>> len(convex_pieces(box(0, 0, 2, 1))), len(convex_pieces(Polygon([(0, 0), (2, 0), (2, 2), (1, 2), (1, 1), (0, 1)])))
+    (1, 4)
+    """
+    if not poly.interiors and poly.convex_hull.area - poly.area <= 1e-6 * max(poly.area, 1e-12):
+        return [poly]
+    rings = [np.asarray(poly.exterior.coords)[:-1]] + [np.asarray(r.coords)[:-1] for r in poly.interiors]
+    pts = np.vstack(rings)
+    tris = triangulate_polygon(pts, np.cumsum([len(r) for r in rings]))
+    return [t for t in (Polygon(pts[tri]) for tri in tris) if t.area > 1e-9]
+
+
 def split_storeys(shell: BuildingShell, levels: StoreyLevels,
                   party: dict[int, Polygon] | None = None) -> tuple[list[StoreyZone], list[str]]:
     """Cut the shell into one zone per storey (see the module docstring).
@@ -314,9 +347,12 @@ def split_storeys(shell: BuildingShell, levels: StoreyLevels,
         if frame is None:  # horizontal: the whole surface goes to the storey it bounds
             z = float(s.points[:, 2].mean())
             k = 0 if s.kind == "ground" else levels.band_of(z)
-            faces[k].append(ZoneFace(s.kind, s.points, (), "ground" if s.kind == "ground" else "outdoors", i))
+            plan = Polygon(s.points[:, :2]).buffer(0)
+            for q in convex_pieces(plan):
+                outer, holes = _flat(q, z, up=s.kind == "roof")
+                faces[k].append(ZoneFace(s.kind, outer, holes, "ground" if s.kind == "ground" else "outdoors", i))
             if s.kind == "roof":
-                roof_plans[k].append(Polygon(s.points[:, :2]).buffer(0))
+                roof_plans[k].append(plan)
             continue
         poly = Polygon(frame.to_2d(s.points)).buffer(0)
         extent = float(np.abs(frame.to_2d(s.points)).max()) + 1.0
@@ -334,21 +370,23 @@ def split_storeys(shell: BuildingShell, levels: StoreyLevels,
                     if p.area < MIN_SURFACE_AREA_M2:
                         dropped += 1
                         continue
-                    outer, holes = _lifted(frame, p)
-                    faces[k].append(ZoneFace(s.kind, outer, holes, boundary, i))
                     if s.kind == "roof":
-                        roof_plans[k].append(Polygon(outer[:, :2]).buffer(0))
+                        roof_plans[k].append(Polygon(_lifted(frame, p)[0][:, :2]).buffer(0))
+                    for q in convex_pieces(p):
+                        outer, holes = _lifted(frame, q)
+                        faces[k].append(ZoneFace(s.kind, outer, holes, boundary, i))
     for j, z in enumerate(levels.cuts, start=1):  # slab j lies between storeys j-1 and j
         above = [p for k in range(j, n) for p in roof_plans[k]]
-        section = shapely.set_precision(unary_union(above), _GRID_M) if above else Polygon()
+        section = _plan_section(above)
         for p in _polygons(section):
             if p.area < MIN_SURFACE_AREA_M2:
                 dropped += 1
                 continue
-            outer, holes = _flat(p, float(z), up=True)
-            faces[j - 1].append(ZoneFace("ceiling", outer, holes, "surface"))
-            outer, holes = _flat(p, float(z), up=False)
-            faces[j].append(ZoneFace("floor", outer, holes, "surface"))
+            for q in convex_pieces(p):  # both sides of the slab from the same pieces: they pair up
+                outer, holes = _flat(q, float(z), up=True)
+                faces[j - 1].append(ZoneFace("ceiling", outer, holes, "surface"))
+                outer, holes = _flat(q, float(z), up=False)
+                faces[j].append(ZoneFace("floor", outer, holes, "surface"))
     if dropped:
         notes.append(f"{dropped} piece(s) under {MIN_SURFACE_AREA_M2} m² left out when cutting storeys")
     zones = []
