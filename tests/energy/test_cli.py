@@ -81,7 +81,8 @@ def test_energy_command_writes_tables_and_plots(lod3_street, epw, tmp_path):
     assert "1 buildings done, 0 skipped, 0 failed" in r.output
     rows = list(csv.DictReader((out / "energy.csv").open()))
     assert [row["building_id"] for row in rows] == ["NL.FACADEX.3.R00", "TILE"]
-    assert float(rows[0]["wwr_baseline"]) == 0.3
+    assert float(rows[0]["wwr_baseline_nominal"]) == 0.3
+    assert float(rows[0]["wwr_baseline"]) == pytest.approx(0.3, abs=0.005)  # as EnergyPlus has it
     assert float(rows[0]["heating_lod3_kwh"]) > 0 and float(rows[0]["baseline_heating_kwh_m01"]) > 0
     assert float(rows[0]["baseline_heating_kwh_m07"]) == 0.0  # outside the run period
     assert {p.name for p in out.iterdir()} >= {"energy.csv", "energy.json", "monthly.png", "wwr_change.png", "summary.json"}

@@ -8,10 +8,24 @@ import pytest
 
 from facadex.citymodel.reader import load_city_model
 from facadex.energy import study as study_module
+from facadex.energy.model import build_energy_model
 from facadex.energy.programs import PROGRAMS, get_program
-from facadex.energy.shell import read_shell
-from facadex.energy.simulate import SimulationError, run_energyplus, severe_errors
+from facadex.energy.shell import read_shell, read_shells
+from facadex.energy.simulate import (
+    SimulationError,
+    SimulationSetup,
+    read_results,
+    run_energyplus,
+    severe_errors,
+)
 from facadex.energy.study import EnergyOptions, run_energy_study
+from facadex.energy.weather import read_weather
+from facadex.energy.zoning import (
+    neighbours_within,
+    party_wall_regions,
+    split_storeys,
+    storey_levels,
+)
 from facadex.errors import InputError
 from tests.energy.extra import require_energy_extra
 
@@ -116,7 +130,8 @@ def test_residential_program_runs(lod3_street, epw, tmp_path):
     res = run_energy_study(lod3_street, epw, tmp_path, options=EnergyOptions(program="midrise-apartment", run_period=(1, 15, 1, 16)),
                            building_ids=["NL.FACADEX.3.R00"])
     row = json.loads(res.json.read_text())["buildings"][0]
-    assert row["wwr_baseline"] == 0.2
+    assert row["wwr_baseline_nominal"] == 0.2
+    assert row["wwr_baseline"] == pytest.approx(0.2, abs=0.005)
     assert row["heating_lod3_kwh"] > 0 and row["heating_baseline_kwh"] > 0
     err = (tmp_path / "models" / "NL.FACADEX.3.R00" / "lod3" / "eplusout.err").read_text()
     assert severe_errors(err) == [] and "MIDRISEAPARTMENT" in (tmp_path / "models" / "NL.FACADEX.3.R00" / "lod3" / "in.idf").read_text().upper()
@@ -165,3 +180,31 @@ def test_two_workers_give_the_same_results(lod3_street, epw, tmp_path, july_stud
     assert res.summary["batch"]["backend"].startswith("process pool")
     parallel = json.loads(res.json.read_text())
     assert parallel["buildings"] == serial["buildings"]
+
+
+def test_real_3dbag_buildings_run_without_severe_errors(shared_data, epw, tmp_path):
+    """Two real 3DBAG LOD2.2 buildings (L-shaped, pitched roofs, T-junctions, slivers), baseline
+    windows: EnergyPlus runs clean and its window and floor areas are the model's."""
+    from honeybee_energy.writer import (
+        model_to_idf,  # the energy extra: imported once it is known present
+    )
+
+    weather = read_weather(epw)
+    model = load_city_model(shared_data / "cityjson" / "cjdb_3dbag_v2021" / "tile_901_trimmed.jsonl")
+    shells, _ = read_shells(model)
+    for b in ("NL.IMBAG.Pand.0503100000033962", "NL.IMBAG.Pand.0503100000000334"):
+        shell = shells[b]
+        nb = neighbours_within(shells, b, 50.0)
+        zones, _ = split_storeys(shell, storey_levels(shell), party_wall_regions(shell, nb))
+        em = build_energy_model(shell, zones, get_program("large-office"), weather.climate_zone, variant="baseline",
+                                shades=[s.points for n in nb for s in n.surfaces if s.kind in ("wall", "roof")])
+        sql = run_energyplus(SimulationSetup(run_period=(1, 10, 1, 10)).to_idf(weather.epw) + model_to_idf(em.model),
+                             weather.path, tmp_path / b)
+        assert severe_errors((tmp_path / b / "eplusout.err").read_text()) == []
+        res = read_results(sql)
+        assert res.window_area_m2 == pytest.approx(em.window_area_m2, rel=0.01)
+        # the prototype's 0.40 on every exterior wall piece, less on real walls: pieces too thin
+        # for a window (slivers, triangles of stepped gables) get none
+        assert 0.2 * res.wall_gross_area_m2 < res.window_area_m2 <= 0.4 * res.wall_gross_area_m2 * 1.01
+        assert res.floor_area_m2 == pytest.approx(em.floor_area_m2, rel=0.01)
+        assert res.heating_kwh[0] > 0

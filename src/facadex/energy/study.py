@@ -211,7 +211,9 @@ def _row(bid: str, payload: dict) -> dict:
     runs = {v: SimulationResult.from_dict(payload["runs"][v]) for v in VARIANTS}
     floor = runs[VARIANT_LOD3].floor_area_m2 or 1.0
     row = {"building_id": bid, "floor_area_m2": round(floor, 2), "storeys": payload["storeys"],
-           "wwr_baseline": round(payload["wwr_baseline"], 4), "wwr_lod3": round(payload["wwr_lod3"], 4),
+           # the baseline WWR as EnergyPlus has it (wall pieces too thin for a window get none)
+           "wwr_baseline": round(runs[VARIANT_BASELINE].window_area_m2 / max(runs[VARIANT_BASELINE].wall_gross_area_m2, 1e-9), 4),
+           "wwr_baseline_nominal": round(payload["wwr_baseline"], 4), "wwr_lod3": round(payload["wwr_lod3"], 4),
            "wwr_lod3_glazed": round(payload["wwr_lod3_glazed"], 4)}
     for what in ("heating", "cooling"):
         b = getattr(runs[VARIANT_BASELINE], f"annual_{what}_kwh")
@@ -242,7 +244,8 @@ def tile_totals(rows: list[dict]) -> dict:
     return out
 
 
-_CSV_COLUMNS = ["building_id", "floor_area_m2", "storeys", "wwr_baseline", "wwr_lod3", "wwr_lod3_glazed",
+_CSV_COLUMNS = ["building_id", "floor_area_m2", "storeys", "wwr_baseline_nominal", "wwr_baseline", "wwr_lod3",
+                "wwr_lod3_glazed",
                 "heating_baseline_kwh", "heating_lod3_kwh", "heating_baseline_kwh_m2", "heating_lod3_kwh_m2",
                 "heating_change_pct", "cooling_baseline_kwh", "cooling_lod3_kwh", "cooling_baseline_kwh_m2",
                 "cooling_lod3_kwh_m2", "cooling_change_pct"]
@@ -256,7 +259,8 @@ def _csv(rows: list[dict], tile: dict) -> str:
     w = csv.writer(buf, lineterminator="\n")
     w.writerow(_CSV_COLUMNS + [f"{v}_{what}_kwh_m{m + 1:02d}" for v in VARIANTS for what in ("heating", "cooling")
                                for m in range(12)])
-    for r in rows + [{**tile, "building_id": "TILE", "storeys": "", "wwr_baseline": "", "wwr_lod3": "", "wwr_lod3_glazed": ""}]:
+    for r in rows + [{**tile, "building_id": "TILE", "storeys": "", "wwr_baseline_nominal": "", "wwr_baseline": "",
+                      "wwr_lod3": "", "wwr_lod3_glazed": ""}]:
         monthly = [r["monthly"][v][f"{what}_kwh"][m] for v in VARIANTS for what in ("heating", "cooling") for m in range(12)]
         w.writerow([("" if r.get(c) is None else r.get(c)) for c in _CSV_COLUMNS] + monthly)
     return buf.getvalue()
