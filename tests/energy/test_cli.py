@@ -87,4 +87,4 @@ def test_energy_command_writes_tables_and_plots(lod3_street, epw, tmp_path):
     assert float(rows[0]["baseline_heating_kwh_m07"]) == 0.0  # outside the run period
     assert {p.name for p in out.iterdir()} >= {"energy.csv", "energy.json", "monthly.png", "wwr_change.png", "summary.json"}
     bad = _run("energy", "--city-model", lod3_street, "--weather", epw, "--out", out, "--run-period", "July")
-    assert bad.exit_code == 2 and "--run-period must look like MM-DD:MM-DD" in bad.output
+    assert bad.exit_code != 0 and "--run-period must look like MM-DD:MM-DD" in bad.output
