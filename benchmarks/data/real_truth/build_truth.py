@@ -1,6 +1,9 @@
 """Builds the truth JSON from the edges read by eye (kept with the README)."""
-import json, sys
+import json
+import sys
 from pathlib import Path
+
+
 def rect(u0, v0, u1, v1, kind="window", **kw):
     return {"kind": kind, "polygon_uv": [[u0, v0], [u1, v0], [u1, v1], [u0, v1]], **kw}
 def grid(cols, rows, kind="window", skip=()):

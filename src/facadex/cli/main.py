@@ -28,6 +28,8 @@ COMMANDS = {
     "train-detector": "facadex.cli.detector:train_detector",
     "benchmark": "facadex.cli.benchmark:benchmark",
     "view": "facadex.cli.view:view",
+    "energy": "facadex.cli.energy:energy",
+    "export": "facadex.cli.export:export",
 }
 
 
