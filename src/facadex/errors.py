@@ -44,3 +44,15 @@ class DetectorError(FacadexError, RuntimeError):
 
 class OutputError(FacadexError, OSError):
     """An output that cannot be written."""
+
+
+class FetchError(FacadexError, OSError):
+    """A remote source that cannot be reached, refuses a request or answers unusably."""
+
+
+class AuthError(FetchError):
+    """An access token that is missing, invalid or expired."""
+
+
+class EmptyAreaError(FetchError):
+    """A bounding box (or tile) where the source has no data."""

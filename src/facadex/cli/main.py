@@ -23,6 +23,7 @@ COMMANDS = {
     "evaluate-detector": "facadex.cli.detector:evaluate_detector",
     "train-detector": "facadex.cli.detector:train_detector",
     "benchmark": "facadex.cli.benchmark:benchmark",
+    "fetch": "facadex.cli.fetch:fetch",
 }
 
 
