@@ -114,3 +114,126 @@ class TileIndex:
         feats = [self._feature(t) for t in chosen]
         return Reply.json({"type": "FeatureCollection", "features": feats, "numberMatched": len(feats),
                            "numberReturned": len(feats)})
+
+
+AMS_RECORD = "amsterdam/TMX7316010203-000716_pano_0000_001622.json"
+
+
+@pytest.fixture(scope="session")
+def street(tmp_path_factory):
+    """A small synthetic street: its model, truth, and panoramas rendered north-centred.
+
+    The panoramas stand where the street's cameras stand, 2.5 m above the ground, rendered
+    with true north at the centre column (as the City of Amsterdam publishes them).
+    Returns a dict: ``scene``, ``model`` (CityJSON path), ``truth`` (path) and
+    ``panos`` (list of dicts: ``image_id, jpeg, lon, lat``).
+    """
+    from facadex.citymodel.lod3 import write_lod3
+    from facadex.geometry.geodesy import get_transformer, grid_bearing_of_true_north_deg, horizontal_crs
+    from facadex.synthetic.render import render_panorama, save_panorama
+    from facadex.synthetic.scene import write_truth
+    from facadex.synthetic.street import make_street
+
+    folder = tmp_path_factory.mktemp("street")
+    scene = make_street(5, 3, kind="mixed")
+    model = write_lod3(scene.model, [], [], folder / "street.city.json")
+    truth = write_truth(scene, folder / "truth.city.json")
+    to_wgs = get_transformer(horizontal_crs(scene.crs), "EPSG:4326")
+    panos = []
+    for i, spot in enumerate(scene.cameras):
+        pos = np.array([spot.position[0], spot.position[1], scene.ground_z + 2.5])
+        world = scene.model.origin + pos
+        lon, lat = to_wgs.transform(world[0], world[1])
+        gamma = float(grid_bearing_of_true_north_deg(lon, lat, scene.crs))
+        image_id = f"TMX0000000000-00000{i % 10}_pano_0000_{i:06d}"
+        r = render_panorama(scene, pos, gamma, 0.0, 0.0, 1536, seed=11 + i, image_id=image_id)
+        jpg = save_panorama(r, folder / f"{image_id}.jpg")
+        panos.append({"image_id": image_id, "jpeg": jpg.read_bytes(), "lon": float(lon), "lat": float(lat)})
+    return {"scene": scene, "model": model, "truth": truth, "panos": panos}
+
+
+class AmsterdamAPI:
+    """A fake City of Amsterdam panorama list endpoint (HAL pages) and its images.
+
+    Records follow the shared real API record (``AMS_RECORD``): its fields, with the id,
+    position, timestamp and image links replaced.
+    """
+
+    def __init__(self, server: FakeServer, template: dict, panos: list[dict], *, page_size: int = 2,
+                 path: str = "/panorama/panoramas/"):
+        self.server, self.path, self.page_size = server, path, page_size
+        self.records = []
+        for k, p in enumerate(panos):
+            rec = json.loads(json.dumps(template))
+            rec["pano_id"] = p["image_id"]
+            rec["geometry"]["coordinates"] = [p["lon"], p["lat"]] + ([p["h"]] if "h" in p else [])
+            rec["timestamp"] = p.get("timestamp", f"2024-06-01T10:00:{k:02d}.000000Z")
+            links = rec["_links"]
+            for size in ("full", "medium", "small"):
+                img = f"/panorama/{p['image_id']}/equirectangular/{size}.jpg"
+                links[f"equirectangular_{size}"] = {"href": server.url(img)}
+                server.routes[img] = Reply(200, p["jpeg"], {"Content-Type": "image/jpeg"})
+            links["self"] = {"href": server.url(f"{path}{p['image_id']}/")}
+            self.records.append(rec)
+        server.routes[path] = self._answer
+
+    @property
+    def url(self) -> str:
+        return self.server.url(self.path)
+
+    def _answer(self, query, headers):
+        x0, y0, x1, y1 = (float(v) for v in query["bbox"].split(","))
+        inside = [r for r in self.records
+                  if x0 <= r["geometry"]["coordinates"][0] <= x1 and y0 <= r["geometry"]["coordinates"][1] <= y1]
+        page = int(query.get("page", 1))
+        chunk = inside[(page - 1) * self.page_size: page * self.page_size]
+        more = page * self.page_size < len(inside)
+        nxt = {"href": self.server.url(f"{self.path}?bbox={query['bbox']}&srid=4326&page={page + 1}")} if more else None
+        return Reply.json({"_links": {"self": {"href": self.url}, "next": nxt, "previous": {"href": None}},
+                           "count": len(inside), "_embedded": {"panoramas": chunk}})
+
+
+class MapillaryAPI:
+    """A fake Mapillary Graph API ``/images`` endpoint (data + paging.next) and its image CDN.
+
+    Answers 401 with Mapillary's OAuthException body (code 190) unless the request carries
+    ``Authorization: OAuth <token>``.
+    """
+
+    def __init__(self, server: FakeServer, token: str, images: list[dict], *, page_size: int = 2):
+        self.server, self.token, self.page_size = server, token, page_size
+        self.images = images
+        for im in images:
+            if "jpeg" in im:
+                server.routes[f"/cdn/{im['id']}.jpg"] = Reply(200, im["jpeg"], {"Content-Type": "image/jpeg"})
+        server.routes["/images"] = self._answer
+
+    @property
+    def base_url(self) -> str:
+        return self.server.url("")
+
+    def record(self, im: dict) -> dict:
+        rec = {"id": im["id"], "captured_at": im.get("captured_at", 1717236000000),
+               "computed_compass_angle": im["heading"], "compass_angle": (im["heading"] + 7.0) % 360,
+               "computed_geometry": {"type": "Point", "coordinates": [im["lon"], im["lat"]]},
+               "geometry": {"type": "Point", "coordinates": [im["lon"] + 1e-4, im["lat"]]},
+               "camera_type": im.get("camera_type", "spherical"), "sequence": "seqA",
+               "thumb_2048_url": self.server.url(f"/cdn/{im['id']}.jpg?sig=abc"),
+               "thumb_original_url": self.server.url(f"/cdn/{im['id']}.jpg?sig=orig")}
+        return rec
+
+    def _answer(self, query, headers):
+        if headers.get("authorization") != f"OAuth {self.token}":
+            return Reply.json({"error": {"message": "Error validating access token: Session has expired on "
+                                         "Tuesday, 01-Jan-24 00:00:00 PST.", "type": "OAuthException",
+                                         "code": 190, "error_subcode": 463, "fbtrace_id": "Ab12"}}, status=401)
+        x0, y0, x1, y1 = (float(v) for v in query["bbox"].split(","))
+        inside = [self.record(im) for im in self.images if x0 <= im["lon"] < x1 and y0 <= im["lat"] < y1]
+        after = int(query.get("after", 0))
+        chunk = inside[after: after + self.page_size]
+        doc = {"data": chunk}
+        if after + self.page_size < len(inside):
+            doc["paging"] = {"cursors": {"after": str(after + self.page_size)},
+                             "next": self.server.url(f"/images?bbox={query['bbox']}&fields={query['fields']}"
+                                                     f"&limit={query['limit']}&after={after + self.page_size}")}
+        return Reply.json(doc)
