@@ -163,3 +163,18 @@ def test_cli_fetch_3dbag(server, docs, tmp_path, monkeypatch):
     out = CliRunner().invoke(cli, ["fetch", "3dbag", "--out", str(tmp_path / "e")])
     assert out.exit_code == 2 and "exactly one of --bbox and --tile" in out.output
     assert parse_bbox("1,2,3,4", "4326").crs == "EPSG:4326"
+
+
+def test_tiles_without_a_building_in_the_box_say_so(server, sleeps, docs, tmp_path):
+    from facadex.fetch.features import StreamTransform, document_features, feature_extent
+
+    index = TileIndex(server, {A: docs[A]})
+    tr = StreamTransform(tuple(docs[A]["transform"]["scale"]), tuple(docs[A]["transform"]["translate"]))
+    extents = [feature_extent(f, tr) for f in document_features(docs[A], tr, "A")]
+    x0, y0, x1, y1 = index.tiles[A]["extent"]
+    free = next(BBox(x, y, x + 2, y + 2, "EPSG:28992") for x in np.linspace(x0, x1 - 2, 40)
+                for y in np.linspace(y0, y1 - 2, 40)
+                if not any(BBox(x, y, x + 2, y + 2, "EPSG:28992").intersects(*e) for e in extents))
+    with pytest.raises(EmptyAreaError, match="hold no building inside it; widen the bbox or pass --whole-tiles"):
+        fetch_3dbag(tmp_path / "m", bbox=free, client=_client(sleeps), index_url=index.url)
+    assert not (tmp_path / "m" / "3dbag.city.jsonl").exists()

@@ -48,8 +48,11 @@ class BBox:
 
         >>> BBox(4.9, 52.37, 4.91, 52.38, "EPSG:4326").text()
         '4.9,52.37,4.91,52.38'
+        >>> BBox(120000, 487000, 121500, 487400, "EPSG:28992").text(0)
+        '120000,487000,121500,487400'
         """
-        return ",".join(f"{v:.{digits}f}".rstrip("0").rstrip(".") for v in self.as_tuple())
+        texts = (f"{v:.{digits}f}" for v in self.as_tuple())
+        return ",".join(t.rstrip("0").rstrip(".") if "." in t else t for t in texts)
 
     def to_crs(self, crs: str) -> BBox:
         """The smallest box in ``crs`` that holds this one (edges sampled, not just corners)."""

@@ -256,12 +256,12 @@ def fetch_3dbag(out_dir, *, bbox: BBox | None = None, tile_id: str | None = None
         if progress is not None:
             progress(k + 1, len(tiles), tile.tile_id)
     clip_box = bbox.to_crs(INDEX_CRS) if (bbox is not None and clip) else None
-    model, kept, notes = _merge(paths, tiles, clip_box, out / MODEL_FILE)
-    if sum(kept.values()) == 0:
-        raise EmptyAreaError(
-            f"the {len(tiles)} 3DBAG tile(s) meeting bbox {clip_box.text(1) if clip_box else ''} (EPSG:28992) "
-            "hold no building inside it; widen the bbox or pass --whole-tiles"
-        )
+    header, lines, kept, notes = _merge(paths, tiles, clip_box)
+    if not lines:
+        where = f"bbox {clip_box.text(1)} (EPSG:28992)" if clip_box else "them"
+        raise EmptyAreaError(f"the {len(tiles)} 3DBAG tile(s) meeting {where} hold no building inside it; "
+                             "widen the bbox or pass --whole-tiles")
+    model = atomic_write_text(out / MODEL_FILE, "\n".join([json.dumps(header, separators=(",", ":"))] + lines) + "\n")
     manifest = {
         "source": "3DBAG tile index",
         "index_url": index_url,
@@ -278,8 +278,8 @@ def fetch_3dbag(out_dir, *, bbox: BBox | None = None, tile_id: str | None = None
                            tuple(notes))
 
 
-def _merge(paths: list[Path], tiles: list[TileEntry], clip_box: BBox | None, dest: Path):
-    """Write the tiles' buildings as one CityJSONSeq; returns (path, buildings per tile, notes)."""
+def _merge(paths: list[Path], tiles: list[TileEntry], clip_box: BBox | None):
+    """The tiles' buildings as one CityJSONSeq: (header, feature lines, buildings per tile, notes)."""
     notes: list[str] = []
     metas = []
     for path in paths:
@@ -307,6 +307,4 @@ def _merge(paths: list[Path], tiles: list[TileEntry], clip_box: BBox | None, des
                 lines.append(json.dumps(feature, separators=(",", ":")))
     metadata = {k: v for k, v in (first.get("metadata") or {}).items() if k != "geographicalExtent"}
     metadata["referenceSystem"] = "https://www.opengis.net/def/crs/EPSG/0/7415"
-    header = stream_header(str(first.get("version")), transform, metadata)
-    text = "\n".join([json.dumps(header, separators=(",", ":"))] + lines) + "\n"
-    return atomic_write_text(dest, text), kept, notes
+    return stream_header(str(first.get("version")), transform, metadata), lines, kept, notes
