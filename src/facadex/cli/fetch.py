@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import os
 import sys
+from datetime import date
 
 import click
 
@@ -41,6 +42,15 @@ class _Bar:
     def close(self) -> None:
         if self._rich is not None and self._task is not None:
             self._rich.stop()
+
+
+def _date(text: str | None) -> str | None:
+    if text is None:
+        return None
+    try:
+        return date.fromisoformat(text).isoformat()
+    except ValueError:
+        raise InputError(f"--since {text!r}: give a date as YYYY-MM-DD") from None
 
 
 def _base_url(option: str | None, key: str) -> str | None:
@@ -93,10 +103,11 @@ def fetch_3dbag_command(bbox, crs, tile_id, out_dir, whole_tiles, tile_index_url
               help="Amsterdam image size (8000, 4000, 2000 px wide).")
 @click.option("--resolution", type=click.Choice(["2048", "original"]), default="2048", show_default=True,
               help="Mapillary image size.")
+@click.option("--since", default=None, help="YYYY-MM-DD: only panoramas taken after this date.")
 @click.option("--max", "max_panoramas", type=click.IntRange(min=1), default=None, help="At most this many panoramas.")
 @click.option("--base-url", default=None,
               help="API base URL (default the public one; env FACADEX_AMSTERDAM_URL / FACADEX_MAPILLARY_URL).")
-def fetch_panoramas_command(source, bbox, crs, out_dir, size, resolution, max_panoramas, base_url):
+def fetch_panoramas_command(source, bbox, crs, out_dir, size, resolution, since, max_panoramas, base_url):
     """Panoramas in a bbox: images in OUT/images and the table OUT/panoramas.csv.
 
     Mapillary needs a client access token in $MAPILLARY_ACCESS_TOKEN (never written or logged).
@@ -108,7 +119,8 @@ def fetch_panoramas_command(source, bbox, crs, out_dir, size, resolution, max_pa
     bar = _Bar("panoramas")
     try:
         out = fetch_panoramas(source, box, out_dir, base_url=_base_url(base_url, source), size=size,
-                              resolution=resolution, max_panoramas=max_panoramas, notify=bar.note, progress=bar)
+                              resolution=resolution, since=_date(since), max_panoramas=max_panoramas,
+                              notify=bar.note, progress=bar)
     finally:
         bar.close()
     r = out.result

@@ -1,7 +1,8 @@
 """The City of Amsterdam panorama API: the panoramas in a WGS84 bounding box.
 
 Endpoint (open, no key): ``GET https://api.data.amsterdam.nl/panorama/panoramas/`` with
-``bbox=minlon,minlat,maxlon,maxlat``, ``srid=4326`` and ``page_size``; the answer is HAL
+``bbox=minlon,minlat,maxlon,maxlat``, ``srid=4326``, ``page_size`` and optionally
+``timestamp_after`` (ISO date: only panoramas taken after it); the answer is HAL
 JSON: records under ``_embedded.panoramas``, the next page at ``_links.next.href`` (null on
 the last page). A record (as in ../shared/data/amsterdam/*.json) has ``pano_id``,
 ``timestamp`` (ISO 8601), ``geometry.coordinates = [lon, lat, h]`` (WGS84, ``h``
@@ -65,9 +66,12 @@ def _item(record: dict, size: str) -> PanoramaItem | None:
 
 
 def amsterdam_panoramas(client: HttpClient, bbox: BBox, *, base_url: str = DEFAULT_AMSTERDAM_URL,
-                        size: str = "medium", page_size: int = 100,
+                        size: str = "medium", page_size: int = 100, since: str | None = None,
                         max_panoramas: int | None = None) -> list[PanoramaItem]:
     """The panoramas whose position lies in ``bbox`` (any CRS; queried in WGS84).
+
+    ``since`` (``YYYY-MM-DD``) keeps only panoramas taken after that date: the city has
+    driven most streets every year or two, so a box holds several missions at one spot.
 
     Raises
     ------
@@ -79,7 +83,7 @@ def amsterdam_panoramas(client: HttpClient, bbox: BBox, *, base_url: str = DEFAU
     if size not in SIZES:
         raise FetchError(f"size must be one of {', '.join(SIZES)}; got {size!r}")
     box = bbox.to_crs("EPSG:4326")
-    params = {"bbox": box.text(7), "srid": 4326, "page_size": int(page_size)}
+    params = {"bbox": box.text(7), "srid": 4326, "page_size": int(page_size), "timestamp_after": since}
     items, skipped = [], 0
     for records in _pages(client, base_url, params):
         for record in records:

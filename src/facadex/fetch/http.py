@@ -191,7 +191,7 @@ class HttpClient:
             except (UnicodeDecodeError, json.JSONDecodeError) as exc:
                 raise _Retry(f"the answer is not valid JSON ({exc})") from None
 
-        return self._with_retries(full, parse)
+        return self._with_retries(full, parse, accept="application/json")
 
     def download(self, url: str, dest, *, sha256: str | None = None) -> Path:
         """Stream ``url`` into ``dest``: complete (and matching ``sha256``) or absent.
@@ -234,13 +234,14 @@ class HttpClient:
     # ----------------------------------------------------------------------------------
     # internals
 
-    def _with_retries(self, url: str, consume: Callable):
+    def _with_retries(self, url: str, consume: Callable, accept: str | None = None):
         policy = self.policy
+        headers = {**self._headers, "Accept": accept} if accept else self._headers
         shown = redact_url(url)
         last = "no attempt made"
         for attempt in range(max(int(policy.attempts), 1)):
             try:
-                request = urllib.request.Request(url, headers=self._headers, method="GET")
+                request = urllib.request.Request(url, headers=headers, method="GET")
                 with urllib.request.urlopen(request, timeout=policy.timeout_s) as resp:
                     return consume(resp)
             except urllib.error.HTTPError as exc:

@@ -126,8 +126,11 @@ def _pages(client: HttpClient, url: str, params: dict) -> Iterator[list]:
 
 
 def mapillary_panoramas(client: HttpClient, bbox: BBox, *, base_url: str = DEFAULT_MAPILLARY_URL,
-                        resolution: str = "2048", max_panoramas: int | None = None) -> MapillaryListing:
+                        resolution: str = "2048", since: str | None = None,
+                        max_panoramas: int | None = None) -> MapillaryListing:
     """The 360° images whose position lies in ``bbox`` (any CRS; queried in WGS84).
+
+    ``since`` (``YYYY-MM-DD``) is sent as ``start_captured_at`` (images captured after it).
 
     Raises
     ------
@@ -143,7 +146,8 @@ def mapillary_panoramas(client: HttpClient, bbox: BBox, *, base_url: str = DEFAU
     items: dict[str, PanoramaItem] = {}
     skipped: dict[str, int] = {}
     for cell in box.split(MAX_CELL_DEG):
-        params = {"bbox": cell.text(7), "fields": ",".join(FIELDS), "limit": PAGE_LIMIT}
+        params = {"bbox": cell.text(7), "fields": ",".join(FIELDS), "limit": PAGE_LIMIT,
+                  "start_captured_at": f"{since}T00:00:00Z" if since else None}
         for records in _pages(client, url, params):
             for rec in records:
                 kind = str(rec.get("camera_type") or "unknown").lower() if isinstance(rec, dict) else "unknown"

@@ -34,7 +34,8 @@ class PanoramaFetch:
 
 
 def fetch_panoramas(source: str, bbox: BBox, out_dir, *, base_url: str | None = None, token: str | None = None,
-                    size: str = "medium", resolution: str = "2048", max_panoramas: int | None = None,
+                    size: str = "medium", resolution: str = "2048", since: str | None = None,
+                    max_panoramas: int | None = None,
                     policy: RetryPolicy = RetryPolicy(), sleep: Callable[[float], None] | None = None,
                     notify: Callable[[str], None] | None = None,
                     progress: Callable[[int, int, str], None] | None = None) -> PanoramaFetch:
@@ -53,6 +54,9 @@ def fetch_panoramas(source: str, bbox: BBox, out_dir, *, base_url: str | None = 
         Amsterdam image size (8000, 4000 or 2000 px wide).
     resolution : {"2048", "original"}
         Mapillary image size.
+    since : str, optional
+        ``YYYY-MM-DD``: only panoramas taken after it (Amsterdam: the API's
+        ``timestamp_after``; Mapillary: its ``start_captured_at``).
     max_panoramas : int, optional
         Stop listing after this many.
     policy, sleep, notify
@@ -66,12 +70,13 @@ def fetch_panoramas(source: str, bbox: BBox, out_dir, *, base_url: str | None = 
     plain = HttpClient(policy=policy, notify=notify, **extra)
     url = base_url or DEFAULT_BASE_URLS[source]
     if source == "amsterdam":
-        items = amsterdam_panoramas(plain, bbox, base_url=url, size=size, max_panoramas=max_panoramas)
+        items = amsterdam_panoramas(plain, bbox, base_url=url, size=size, since=since, max_panoramas=max_panoramas)
         skipped: dict = {}
     else:
         api = mapillary_client(token if token is not None else token_from_env(), policy=policy, sleep=sleep,
                                notify=notify)
-        listing = mapillary_panoramas(api, bbox, base_url=url, resolution=resolution, max_panoramas=max_panoramas)
+        listing = mapillary_panoramas(api, bbox, base_url=url, resolution=resolution, since=since,
+                                      max_panoramas=max_panoramas)
         items, skipped = list(listing.items), dict(listing.skipped)
     result = download_panoramas(items, out_dir, plain, progress=progress)
     return PanoramaFetch(result, len(items), skipped)
