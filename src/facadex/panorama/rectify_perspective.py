@@ -19,15 +19,17 @@ the rectified grid.
 
 from __future__ import annotations
 
+from dataclasses import dataclass, field
+
 import cv2
 import numpy as np
 
 from facadex.errors import GeometryError, ImageError
 from facadex.geometry.perspective import PerspectiveCamera
 from facadex.panorama.rectified import RectifiedFacade
-from facadex.panorama.rectify import facade_grid, polygon_mask
+from facadex.panorama.rectify import FacadeGrid, facade_grid, polygon_mask
 
-__all__ = ["rectify_perspective"]
+__all__ = ["PerspectiveSampling", "perspective_sampling", "rectify_perspective", "rectify_perspective_labels"]
 
 
 def _points_and_front(facade, grid, camera_position):
@@ -63,6 +65,40 @@ def _occluded(points, ok, camera_position, raycaster, own_id, step_px: int, eps_
     fy = np.interp(np.arange(h), rows, np.arange(rows.size)).astype(np.float32)
     mx, my = np.meshgrid(fx, fy)
     return cv2.remap(coarse, mx, my, interpolation=cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE) >= 0.5
+
+
+@dataclass(frozen=True)
+class PerspectiveSampling:
+    """Where each rectified pixel comes from in one photo, and the geometric masks.
+
+    ``col, row`` are photo pixel coordinates (NaN behind the camera or past the distortion
+    limit); ``valid`` = inside the polygon, front side and inside the photo.
+    """
+
+    grid: FacadeGrid
+    col: np.ndarray = field(repr=False)
+    row: np.ndarray = field(repr=False)
+    points: np.ndarray = field(repr=False)
+    valid: np.ndarray = field(repr=False)
+    m_per_px_source: np.ndarray = field(repr=False)
+
+
+def perspective_sampling(facade, camera: PerspectiveCamera, *, px_per_m: float = 20.0,
+                         max_size_px: int = 4096) -> PerspectiveSampling:
+    """The mapping of :func:`rectify_perspective` (shared by image and label sampling)."""
+    grid = facade_grid(facade, px_per_m, max_size_px)
+    C = camera.position
+    X, front = _points_and_front(facade, grid, C)
+    if np.any(np.linalg.norm(X - C, axis=-1) == 0):
+        raise GeometryError(f"the camera centre lies on façade {facade.facade_id}")
+    col, row, _ = camera.project(X)
+    valid = polygon_mask(facade, grid) & front & camera.in_image(col, row)
+    return PerspectiveSampling(grid, col, row, X, valid, _m_per_px(col, row, grid.px_per_m))
+
+
+def _fit(camera: PerspectiveCamera, shape) -> PerspectiveCamera:
+    h, w = shape[:2]
+    return camera if (camera.width, camera.height) == (w, h) else camera.with_size(w, h)
 
 
 def rectify_perspective(
@@ -107,24 +143,32 @@ def rectify_perspective(
     img = np.asarray(image)
     if img.ndim != 3 or img.shape[2] != 3 or img.dtype != np.uint8:
         raise ImageError(f"image must be RGB uint8 (H, W, 3); got {img.dtype} {img.shape}")
-    if (camera.width, camera.height) != (img.shape[1], img.shape[0]):
-        camera = camera.with_size(img.shape[1], img.shape[0])
-    grid = facade_grid(facade, px_per_m, max_size_px)
-    C = camera.position
-    X, front = _points_and_front(facade, grid, C)
-    col, row, _ = camera.project(X)
-    if np.any(np.linalg.norm(X - C, axis=-1) == 0):
-        raise GeometryError(f"the camera centre lies on façade {facade.facade_id}")
-    valid = polygon_mask(facade, grid) & front & camera.in_image(col, row)
-    mpp = _m_per_px(col, row, grid.px_per_m)
+    camera = _fit(camera, img.shape)
+    smp = perspective_sampling(facade, camera, px_per_m=px_per_m, max_size_px=max_size_px)
+    grid, valid = smp.grid, smp.valid.copy()
     if min_px_per_m is not None:
-        valid &= mpp <= 1.0 / float(min_px_per_m)
+        valid &= smp.m_per_px_source <= 1.0 / float(min_px_per_m)
     if raycaster is not None and valid.any():
         step = max(1, int(round(occlusion_step_m * grid.px_per_m)))
-        valid &= ~_occluded(X, valid, C, raycaster, facade_building_id, step, occlusion_eps_m, self_tolerance_m)
-    mx = np.where(np.isfinite(col), col, -1e6).astype(np.float32)
-    my = np.where(np.isfinite(row), row, -1e6).astype(np.float32)
+        valid &= ~_occluded(smp.points, valid, camera.position, raycaster, facade_building_id, step,
+                            occlusion_eps_m, self_tolerance_m)
+    mx = np.where(np.isfinite(smp.col), smp.col, -1e6).astype(np.float32)
+    my = np.where(np.isfinite(smp.row), smp.row, -1e6).astype(np.float32)
     out = cv2.remap(img, mx, my, interpolation=cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT, borderValue=0)
     return RectifiedFacade(facade_id=facade.facade_id, panorama_id=panorama_id, image=np.ascontiguousarray(out),
                            valid=valid, px_per_m=grid.px_per_m, u_min=grid.u_min, v_max=grid.v_max,
-                           m_per_px_source=mpp)
+                           m_per_px_source=smp.m_per_px_source)
+
+
+def rectify_perspective_labels(facade, labels, camera: PerspectiveCamera, *, px_per_m: float = 20.0,
+                               max_size_px: int = 4096) -> np.ndarray:
+    """A label image (any integer dtype) of a photo on the façade grid, nearest neighbour; 0 where not valid."""
+    lab = np.asarray(labels)
+    if lab.ndim != 2:
+        raise ImageError(f"labels must be a 2-D array; got shape {lab.shape}")
+    camera = _fit(camera, lab.shape)
+    smp = perspective_sampling(facade, camera, px_per_m=px_per_m, max_size_px=max_size_px)
+    h, w = lab.shape
+    c = np.clip(np.floor(np.nan_to_num(smp.col, nan=0.0) + 0.5).astype(np.int64), 0, w - 1)
+    r = np.clip(np.floor(np.nan_to_num(smp.row, nan=0.0) + 0.5).astype(np.int64), 0, h - 1)
+    return np.where(smp.valid, lab[r, c], 0).astype(lab.dtype)
