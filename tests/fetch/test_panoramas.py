@@ -149,7 +149,7 @@ def test_cli_fetch_panoramas(server, street, template, tmp_path, monkeypatch):
     assert np.isfinite(box.min_x)
 
 
-def test_since_is_sent_as_each_api_names_it(server, sleeps, street, template, tmp_path):
+def test_since_is_sent_as_each_api_names_it(server, sleeps, street, template, tmp_path, monkeypatch):
     api = AmsterdamAPI(server, template, street["panos"])
     fetch_panoramas("amsterdam", _around(street["panos"]), tmp_path / "a", base_url=api.url, since="2020-01-31",
                     policy=FAST, sleep=sleeps.append)
@@ -159,6 +159,7 @@ def test_since_is_sent_as_each_api_names_it(server, sleeps, street, template, tm
     fetch_panoramas("mapillary", _around(street["panos"]), tmp_path / "m", base_url=mly.base_url, token=TOKEN,
                     since="2021-05-01", policy=FAST, sleep=sleeps.append)
     assert server.hits("/images")[0].query["start_captured_at"] == "2021-05-01T00:00:00Z"
+    monkeypatch.setenv("FACADEX_AMSTERDAM_URL", api.url)  # never the public API, even if the check failed
     out = CliRunner().invoke(cli, ["fetch", "panoramas", "--source", "amsterdam", "--bbox", "4.9,52.3,4.91,52.31",
                                    "--since", "last year", "--out", str(tmp_path / "x")])
     assert out.exit_code == 2 and "give a date as YYYY-MM-DD" in out.output

@@ -46,7 +46,7 @@ from facadex.errors import FacadexError, FetchError
 
 __all__ = ["HttpClient", "RetryPolicy", "redact_url", "with_params"]
 
-USER_AGENT = f"facadex/{__version__} (+https://github.com/facadex)"
+USER_AGENT = f"facadex/{__version__} (python-urllib)"
 RETRY_STATUS = frozenset({429, 500, 502, 503, 504})
 _SECRET_PARAMS = frozenset({"access_token", "token", "api_key", "apikey", "key"})
 _CHUNK = 1 << 20
@@ -178,14 +178,14 @@ class HttpClient:
     def get_bytes(self, url: str, params: Mapping[str, Any] | None = None) -> bytes:
         """The whole body of a GET (retried as the module text says)."""
         full = with_params(url, params)
-        return self._with_retries(full, lambda resp: self._read_all(resp, full))
+        return self._with_retries(full, self._read_all)
 
     def get_json(self, url: str, params: Mapping[str, Any] | None = None) -> Any:
         """A GET's body parsed as JSON; a body that does not parse is retried, then refused."""
         full = with_params(url, params)
 
         def parse(resp):
-            body = self._read_all(resp, full)
+            body = self._read_all(resp)
             try:
                 return json.loads(body.decode("utf-8-sig"))
             except (UnicodeDecodeError, json.JSONDecodeError) as exc:
@@ -216,7 +216,7 @@ class HttpClient:
             try:
                 digest = hashlib.sha256()
                 with os.fdopen(fd, "wb") as fh:
-                    got = self._copy(resp, fh, digest, url)
+                    got = self._copy(resp, fh, digest)
                 if want is not None and digest.hexdigest() != want:
                     raise _Retry(f"SHA-256 {digest.hexdigest()[:12]}… of the {got} bytes received differs "
                                  f"from the published {want[:12]}…")
@@ -288,12 +288,12 @@ class HttpClient:
         except ValueError:
             return None
 
-    def _read_all(self, resp, url: str) -> bytes:
+    def _read_all(self, resp) -> bytes:
         chunks: list[bytes] = []
-        self._copy(resp, None, None, url, sink=chunks)
+        self._copy(resp, None, None, sink=chunks)
         return b"".join(chunks)
 
-    def _copy(self, resp, fh, digest, url: str, sink: list | None = None) -> int:
+    def _copy(self, resp, fh, digest, sink: list | None = None) -> int:
         expected = self._expected_length(resp)
         got = 0
         try:
