@@ -60,3 +60,16 @@ def test_mapillary_parameters_and_resizing():
         RadialIntrinsics.from_mapillary([0.9, 0.1, 0.2, 0.3], 10, 10)
     with pytest.raises(InputError):
         RadialIntrinsics(-1.0, 10, 10)
+
+
+def test_fisheye_pixel_ray_round_trip_and_known_radius():
+    k = RadialIntrinsics(0.4, 1200, 900, k1=0.05, k2=-0.01, projection="fisheye")
+    cam = PerspectiveCamera.from_pose(np.zeros(3), 0.0, 0.0, 0.0, k)
+    # a point 40° right of the axis (north) lands at radius s·f·θ·d(θ)
+    th = np.radians(40.0)
+    col, row, _ = cam.project(np.array([[np.sin(th), np.cos(th), 0.0]]))
+    assert col[0] - 599.5 == pytest.approx(1200 * 0.4 * th * (1 + 0.05 * th**2 - 0.01 * th**4), abs=1e-9)
+    assert row[0] == pytest.approx(449.5)
+    cols, rows = np.meshgrid(np.linspace(0, 1199, 13), np.linspace(0, 899, 9))
+    c2, r2, _ = cam.project(cam.pixel_to_ray(cols, rows))
+    assert np.nanmax(np.abs(c2 - cols)) < 1e-6 and np.nanmax(np.abs(r2 - rows)) < 1e-6

@@ -8,7 +8,10 @@ camera-frame point (OpenCV axes: x right, y down, z forward along the optical ax
     d   = 1 + k1 · r² + k2 · r⁴
     col = s · focal · d · x_n + (W − 1) / 2,   row = s · focal · d · y_n + (H − 1) / 2,   s = max(W, H)
 
-pixel centres at integers (the image spans ``[-0.5, W − 0.5] × [-0.5, H − 0.5]``). Beyond the
+pixel centres at integers (the image spans ``[-0.5, W − 0.5] × [-0.5, H − 0.5]``). The
+``fisheye`` model (OpenSfM's, Mapillary ``camera_type`` "fisheye") distorts the angle from the
+axis instead: ``θ = atan2(√(X² + Y²), Z)``, ``d = 1 + k1 θ² + k2 θ⁴`` and the point lands at
+radius ``s · focal · θ · d`` along ``(X, Y)``. Beyond the
 radius where ``r · d(r)`` stops growing the model folds back on itself; points there are
 treated as outside the image (NaN), never mapped onto a wrong pixel. The inverse (pixel → ray)
 solves ``r · d(r) = r_d`` by Newton's method from ``r = r_d``.
@@ -30,7 +33,10 @@ from facadex.errors import InputError
 from facadex.geometry.checks import as_points
 from facadex.geometry.rotation import R_local_from_cam
 
-__all__ = ["PerspectiveCamera", "RadialIntrinsics", "distortion_limit", "undistort_radius"]
+#: Projections of :class:`RadialIntrinsics` (OpenSfM's names).
+PROJECTIONS = ("perspective", "fisheye")
+
+__all__ = ["PROJECTIONS", "PerspectiveCamera", "RadialIntrinsics", "distortion_limit", "undistort_radius"]
 
 #: optical (x right, y down, z forward) ← panorama cam frame (x right, y forward, z up)
 _OPT_FROM_CAM = np.array([[1.0, 0.0, 0.0], [0.0, 0.0, -1.0], [0.0, 1.0, 0.0]])
@@ -75,8 +81,11 @@ class RadialIntrinsics:
     height: int
     k1: float = 0.0
     k2: float = 0.0
+    projection: str = "perspective"
 
     def __post_init__(self):
+        if self.projection not in PROJECTIONS:
+            raise InputError(f"projection must be one of {', '.join(PROJECTIONS)}; got {self.projection!r}")
         if not (np.isfinite(self.focal) and self.focal > 0):
             raise InputError(f"focal must be a positive number (normalised by the larger image side); got {self.focal}")
         if int(self.width) <= 0 or int(self.height) <= 0:
@@ -87,7 +96,8 @@ class RadialIntrinsics:
         object.__setattr__(self, "height", int(self.height))
 
     @classmethod
-    def from_mapillary(cls, camera_parameters: Sequence[float], width: int, height: int) -> "RadialIntrinsics":
+    def from_mapillary(cls, camera_parameters: Sequence[float], width: int, height: int,
+                       projection: str = "perspective") -> "RadialIntrinsics":
         """From Mapillary's ``camera_parameters`` ``[focal, k1, k2]`` (``[focal]`` alone: no distortion).
 
         >>> RadialIntrinsics.from_mapillary([0.8, -0.1, 0.02], 4000, 3000)
@@ -97,7 +107,7 @@ class RadialIntrinsics:
         if not 1 <= len(p) <= 3:
             raise InputError(f"camera_parameters must be [focal, k1, k2]; got {list(camera_parameters)}")
         p += [0.0] * (3 - len(p))
-        return cls(p[0], int(width), int(height), p[1], p[2])
+        return cls(p[0], int(width), int(height), p[1], p[2], projection)
 
     @property
     def scale(self) -> int:
@@ -105,7 +115,7 @@ class RadialIntrinsics:
 
     def with_size(self, width: int, height: int) -> "RadialIntrinsics":
         """The same optics for the image decoded at another size (the normalised focal holds)."""
-        return RadialIntrinsics(self.focal, width, height, self.k1, self.k2)
+        return RadialIntrinsics(self.focal, width, height, self.k1, self.k2, self.projection)
 
 
 @dataclass(frozen=True)
@@ -168,8 +178,15 @@ class PerspectiveCamera:
         safe = np.where(ok, z, 1.0)
         xn, yn = pc[..., 0] / safe, pc[..., 1] / safe
         r2 = xn * xn + yn * yn
-        ok &= r2 < self._r_max**2
-        d = 1.0 + k.k1 * r2 + k.k2 * r2 * r2
+        if k.projection == "fisheye":  # distort θ, then put the point at radius θ·d along (x, y)
+            r = np.sqrt(r2)
+            theta = np.arctan(r)
+            t2 = theta * theta
+            ok &= theta < self._r_max
+            d = (1.0 + k.k1 * t2 + k.k2 * t2 * t2) * np.where(r > 0, theta / np.where(r > 0, r, 1.0), 1.0)
+        else:
+            ok &= r2 < self._r_max**2
+            d = 1.0 + k.k1 * r2 + k.k2 * r2 * r2
         f = k.scale * k.focal * d
         col = np.where(ok, f * xn + (k.width - 1) / 2.0, np.nan)
         row = np.where(ok, f * yn + (k.height - 1) / 2.0, np.nan)
@@ -189,6 +206,8 @@ class PerspectiveCamera:
         yd = (np.asarray(row, float) - (k.height - 1) / 2.0) / f
         rd = np.hypot(xd, yd)
         r = undistort_radius(rd, k.k1, k.k2)
+        if k.projection == "fisheye":  # r is the angle θ from the axis: tan θ on the z = 1 plane
+            r = np.tan(np.minimum(r, 0.5 * np.pi - 1e-9))
         ratio = np.where(rd > 0, r / np.where(rd > 0, rd, 1.0), 1.0)
         d_opt = np.stack([xd * ratio, yd * ratio, np.ones_like(xd)], axis=-1)
         d = d_opt @ self._R_opt_from_local  # optical → local (the rotation's transpose on the last axis)

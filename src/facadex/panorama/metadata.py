@@ -42,6 +42,7 @@ from typing import Any
 import numpy as np
 
 from facadex.errors import MetadataError
+from facadex.panorama.camera_columns import camera_columns, row_intrinsics
 from facadex.panorama.record import PanoramaRecord
 
 CANONICAL_COLUMNS: tuple[str, ...] = (
@@ -540,6 +541,7 @@ def read_panorama_table(
             index = _image_index(base)
         return index.get(image_id)
 
+    cam_cols = camera_columns(headers)  # Mapillary's camera_type / camera_parameters / width / height
     records: list[PanoramaRecord] = []
     seen: dict[str, int] = {}
     missing_files: list[str] = []
@@ -648,6 +650,7 @@ def read_panorama_table(
             raise MetadataError(f"image_id {ident!r} appears in rows {seen[ident]} and {i}; ids must be unique")
         seen[ident] = i
         rec_source = vals["source"] if not _is_missing(vals["source"]) else src
+        intrinsics = row_intrinsics(row, cam_cols, img_path, f"row {i} (id {ident})")
         records.append(
             PanoramaRecord(
                 image_id=ident,
@@ -662,9 +665,14 @@ def read_panorama_table(
                 altitude_ellipsoidal_m=lengths["altitude_ellipsoidal_m"],
                 camera_height_m=lengths["camera_height_m"],
                 source=None if rec_source is None else str(rec_source),
+                intrinsics=intrinsics,
             )
         )
 
+    n_photos = sum(r.intrinsics is not None for r in records)
+    if n_photos:
+        notes.append(f"camera: {n_photos} perspective/fisheye photo(s), {len(records) - n_photos} panorama(s); "
+                     + ", ".join(f"{k} read from {v!r}" for k, v in cam_cols.used().items()))
     if h_from_geom:
         used_cols.setdefault("altitude_ellipsoidal_m", f"{geom_used}.coordinates[2]")
         notes.append(

@@ -1,4 +1,9 @@
-"""Panorama records: one row of a metadata table, and the same panorama placed in the model."""
+"""Panorama records: one row of a metadata table, and the same panorama placed in the model.
+
+A record is an equirectangular panorama unless it carries ``intrinsics``: then it is a
+perspective (or fisheye) photo, Mapillary's ``camera_type``/``camera_parameters`` read by
+:mod:`facadex.panorama.camera_columns`, and its heading is the optical axis' bearing.
+"""
 
 from __future__ import annotations
 
@@ -7,6 +12,8 @@ from pathlib import Path
 
 import numpy as np
 
+from facadex.errors import ImageError
+from facadex.geometry.perspective import PerspectiveCamera, RadialIntrinsics
 from facadex.geometry.rotation import R_local_from_cam
 from facadex.geometry.spherical import SphericalCamera
 
@@ -16,7 +23,9 @@ class PanoramaRecord:
     """A panorama as described by its metadata table (canonical columns, see docs/formats.md).
 
     ``heading_deg`` is the compass bearing (true north, clockwise) of the image's centre
-    column; pitch and roll as in :mod:`facadex.geometry.rotation`.
+    column (for a photo: of its optical axis); pitch and roll as in
+    :mod:`facadex.geometry.rotation`. ``intrinsics`` is ``None`` for a panorama (the default)
+    and the photo's camera for a perspective or fisheye photo.
     """
 
     image_id: str
@@ -31,6 +40,12 @@ class PanoramaRecord:
     altitude_ellipsoidal_m: float | None = None
     camera_height_m: float | None = None
     source: str | None = None
+    intrinsics: RadialIntrinsics | None = None
+
+    @property
+    def camera_type(self) -> str:
+        """``"spherical"`` for a panorama, else the photo's projection (``"perspective"``, ``"fisheye"``)."""
+        return "spherical" if self.intrinsics is None else self.intrinsics.projection
 
 
 @dataclass(frozen=True)
@@ -62,6 +77,20 @@ class PlacedPanorama:
     def R_local_from_cam(self) -> np.ndarray:
         return R_local_from_cam(self.heading_grid_deg, self.record.pitch_deg, self.record.roll_deg)
 
+    @property
+    def is_perspective(self) -> bool:
+        """A perspective or fisheye photo (not an equirectangular panorama)."""
+        return self.record.intrinsics is not None
+
     def camera(self, width: int) -> SphericalCamera:
         """The exact spherical camera for this panorama decoded at ``width`` pixels."""
         return SphericalCamera(self.position, self.R_local_from_cam, width)
+
+    def photo_camera(self, width: int | None = None, height: int | None = None) -> PerspectiveCamera:
+        """The photo's camera, for the image decoded at ``width × height`` (default: the table's size)."""
+        k = self.record.intrinsics
+        if k is None:
+            raise ImageError(f"{self.image_id} is a panorama, not a perspective photo")
+        if width is not None and (width, height) != (k.width, k.height):
+            k = k.with_size(int(width), int(height))
+        return PerspectiveCamera(self.position, self.R_local_from_cam, k)

@@ -1,0 +1,95 @@
+"""Mapillary's camera fields in a panorama table: perspective and fisheye photos beside panoramas."""
+
+import json
+
+import numpy as np
+import pytest
+from PIL import Image
+
+from facadex.errors import MetadataError
+from facadex.panorama.metadata import read_panorama_table
+from facadex.panorama.record import PlacedPanorama
+
+HEAD = "id,image_path,lat,lon,computed_compass_angle,camera_type,camera_parameters,width,height,camera_z_m\n"
+
+
+def _write(tmp_path, body, name="t.csv"):
+    p = tmp_path / name
+    p.write_text(body)
+    return p
+
+
+def _jpeg(path, size=(640, 480), focal_35mm=None):
+    exif = Image.Exif()
+    if focal_35mm is not None:
+        exif.get_ifd(0x8769)[0xA405] = focal_35mm
+    Image.new("RGB", size, (90, 90, 90)).save(path, exif=exif)
+    return path
+
+
+def test_mapillary_fields_in_csv_read_as_they_are(tmp_path):
+    t = read_panorama_table(_write(tmp_path, HEAD
+                                   + '1,1.jpg,52.0,4.3,91.5,perspective,"[0.8, -0.12, 0.03]",4000,3000,3.0\n'
+                                   + '2,2.jpg,52.0,4.3,10.0,fisheye,"[0.5,0.1]",2000,1500,3.0\n'
+                                   + '3,3.jpg,52.0,4.3,0.0,spherical,,,,3.0\n'))
+    a, b, c = t.records
+    assert a.camera_type == "perspective" and a.heading_deg == pytest.approx(91.5)
+    k = a.intrinsics
+    assert (k.focal, k.k1, k.k2, k.width, k.height) == (0.8, -0.12, 0.03, 4000, 3000)
+    assert b.camera_type == "fisheye" and (b.intrinsics.k1, b.intrinsics.k2) == (0.1, 0.0)
+    assert c.camera_type == "spherical" and c.intrinsics is None
+    assert any("2 perspective/fisheye photo(s), 1 panorama(s)" in n for n in t.notes)
+
+
+def test_mapillary_json_with_a_list_and_geometry(tmp_path):
+    doc = {"data": [{"id": "77", "image_path": "77.jpg", "computed_geometry": {"type": "Point", "coordinates": [4.3, 52.0]},
+                     "computed_compass_angle": 200.0, "camera_type": "perspective",
+                     "camera_parameters": [0.62, 0.0, 0.0], "width": 2048, "height": 1536, "camera_z_m": 2.5}]}
+    t = read_panorama_table(_write(tmp_path, json.dumps(doc), "m.json"))
+    (r,) = t.records
+    assert r.intrinsics.focal == 0.62 and (r.intrinsics.width, r.intrinsics.height) == (2048, 1536)
+    assert r.lon == 4.3 and r.heading_deg == 200.0
+
+
+def test_no_camera_type_column_means_panoramas(tmp_path):
+    t = read_panorama_table(_write(tmp_path, "id,image_path,lat,lon,heading\n1,1.jpg,52,4.3,0\n"))
+    assert t.records[0].intrinsics is None and t.records[0].camera_type == "spherical"
+
+
+@pytest.mark.parametrize("params, words", [
+    ('"[0.8, -0.1, 0.0, 0.2]"', "[focal, k1, k2]"),
+    ('"[abc]"', "not a list of numbers"),
+    ('"[-0.8]"', "positive"),
+    ('"[1200, 0, 0]"', "not normalised"),
+])
+def test_unreadable_camera_parameters_are_refused(tmp_path, params, words):
+    with pytest.raises(MetadataError, match=r"row 1 \(id 1\)") as e:
+        read_panorama_table(_write(tmp_path, HEAD + f"1,1.jpg,52,4.3,0,perspective,{params},4000,3000,3\n"))
+    assert words in str(e.value)
+
+
+def test_unknown_camera_type_is_refused(tmp_path):
+    with pytest.raises(MetadataError, match="camera_type 'brown' is not read"):
+        read_panorama_table(_write(tmp_path, HEAD + '1,1.jpg,52,4.3,0,brown,"[0.8]",4000,3000,3\n'))
+
+
+def test_phone_photo_focal_from_exif_and_size_from_header(tmp_path):
+    _jpeg(tmp_path / "p1.jpg", (640, 480), focal_35mm=27)
+    t = read_panorama_table(_write(tmp_path, "image_path,lat,lon,heading,camera_type,camera_z_m\np1.jpg,52,4.3,45,perspective,1.6\n"))
+    k = t.records[0].intrinsics
+    assert k.focal == pytest.approx(27 / 36) and (k.width, k.height, k.k1, k.k2) == (640, 480, 0.0, 0.0)
+
+
+def test_phone_photo_without_any_focal_is_refused(tmp_path):
+    _jpeg(tmp_path / "p1.jpg")
+    with pytest.raises(MetadataError, match="FocalLengthIn35mmFilm"):
+        read_panorama_table(_write(tmp_path, "image_path,lat,lon,heading,camera_type\np1.jpg,52,4.3,45,perspective\n"))
+
+
+def test_placed_photo_camera_rescales_with_the_decoded_size(tmp_path):
+    t = read_panorama_table(_write(tmp_path, HEAD + '1,1.jpg,52,4.3,90,perspective,"[0.8]",4000,3000,3\n'))
+    p = PlacedPanorama(t.records[0], np.zeros(3), 90.0, "camera_z_m")
+    cam = p.photo_camera(1000, 750)
+    col, row, z = cam.project(np.array([[10.0, 0.0, 0.0]]))  # straight along the optical axis (east)
+    assert (cam.width, cam.height) == (1000, 750)
+    assert col[0] == pytest.approx(499.5) and row[0] == pytest.approx(374.5) and z[0] == pytest.approx(10.0)
