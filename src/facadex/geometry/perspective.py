@@ -101,7 +101,7 @@ class RadialIntrinsics:
         """From Mapillary's ``camera_parameters`` ``[focal, k1, k2]`` (``[focal]`` alone: no distortion).
 
         >>> RadialIntrinsics.from_mapillary([0.8, -0.1, 0.02], 4000, 3000)
-        RadialIntrinsics(focal=0.8, width=4000, height=3000, k1=-0.1, k2=0.02)
+        RadialIntrinsics(focal=0.8, width=4000, height=3000, k1=-0.1, k2=0.02, projection='perspective')
         """
         p = [float(x) for x in camera_parameters]
         if not 1 <= len(p) <= 3:

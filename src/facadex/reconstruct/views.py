@@ -36,6 +36,12 @@ façade has ``max_views`` accepted views or no candidate left. A façade without
 accepted view records the reason of its best-rejected candidate: the occluded one with
 the best score if any was ray cast, else the least oblique one, else ``"behind"``; or
 ``"no panorama within 60 m"`` when no camera is that close to any point of it.
+
+Perspective photos (placed records with ``is_perspective``) take part as panoramas do, but
+see only their frustum (:mod:`facadex.reconstruct.frustum`): a sample counts as visible
+only where it projects inside the photo, ``m_per_px`` is the pinhole projection's (the
+median over the samples the photo sees), and a façade that faces a photo but lies outside
+every photo's view is rejected as ``"outside the photos' field of view"``.
 """
 
 from __future__ import annotations
@@ -49,6 +55,7 @@ from scipy.spatial import cKDTree
 from facadex.errors import InputError
 from facadex.geometry.polygon import points_in_polygon
 from facadex.panorama.rectify import surface_m_per_px
+from facadex.reconstruct.frustum import frustum_masks, photo_cameras, photo_m_per_px
 
 
 @dataclass(frozen=True)
@@ -264,6 +271,8 @@ def select_views(
         return ViewSelection({}, {f.facade_id: no_reach for f in facs}, stats)
 
     P = np.stack([np.asarray(p.position, float) for p in pans])
+    photos = photo_cameras(pans)  # None for panoramas
+    photo_mpp: dict[int, float] = {}  # pair index → the photo's m_per_px there
     R = np.stack([np.asarray(p.R_local_from_cam, float) for p in pans])
     own_of_facade = np.full(len(facs), -1, dtype=np.int64)
     if building_ids is not None:
@@ -282,6 +291,7 @@ def select_views(
     # per façade: candidates within reach, facing samples, reference sample
     pf, pp, pdist, pref = [], [], [], []
     fronts: list[np.ndarray] = []  # per façade (Q_f, S_f) bool: sample faces the camera
+    in_views: list[np.ndarray] = []  # ... and lies in the camera's frustum (photos)
     seeable: list[np.ndarray] = []  # ... and lies above min_elevation_deg
     sin_min_el = None if min_elevation_deg is None else np.sin(np.radians(min_elevation_deg))
     first_pair = np.zeros(len(facs) + 1, dtype=np.int64)
@@ -293,17 +303,23 @@ def select_views(
             cand, dist = cand[keep], dist[keep]
         if cand.size == 0:
             fronts.append(np.zeros((0, smp.points.shape[0]), bool))
+            in_views.append(fronts[-1])
             seeable.append(fronts[-1])
             first_pair[fi + 1] = first_pair[fi]
             continue
         to_pt = smp.points[None] - P[cand][:, None, :]  # (Q, S, 3) camera → sample
         front = np.einsum("qsd,sd->qs", to_pt, smp.normals) < 0
         fronts.append(front)
+        in_view = front & frustum_masks(photos, cand, smp.points)
+        in_views.append(in_view)
         if sin_min_el is None:
-            seeable.append(front)
+            seeable.append(in_view)
         else:  # elevation in each camera's own frame: z of R_cam_from_local · (X - C)
             z_cam = np.einsum("qsd,qd->qs", to_pt, R[cand][:, :, 2])  # the camera's up axis in local
-            seeable.append(front & (z_cam >= sin_min_el * np.linalg.norm(to_pt, axis=2)))
+            seeable.append(in_view & (z_cam >= sin_min_el * np.linalg.norm(to_pt, axis=2)))
+        for q in np.flatnonzero([photos[i] is not None for i in cand]):
+            m = photo_m_per_px(photos[cand[q]], smp.points[in_view[q]], smp.u_axes[in_view[q]], smp.v_axes[in_view[q]])
+            photo_mpp[int(first_pair[fi]) + int(q)] = float(np.median(m)) if m.size else np.inf
         pf.append(np.full(cand.size, fi))
         pp.append(cand)
         pdist.append(dist)
@@ -316,6 +332,7 @@ def select_views(
     pdist = np.concatenate(pdist)
     pref = np.concatenate(pref)
     n_front = np.concatenate([fr.sum(axis=1) for fr in fronts])
+    n_in_view = np.concatenate([iv.sum(axis=1) for iv in in_views])
     stats["pairs"] = int(pf.size)
 
     # geometry of every pair at once
@@ -324,8 +341,10 @@ def select_views(
     cosang = np.einsum("qd,qd->q", vec, nrm[pref]) / np.maximum(np.linalg.norm(vec, axis=1), 1e-12)
     angle = np.degrees(np.arccos(np.clip(cosang, -1.0, 1.0)))
     mpp = surface_m_per_px(X, C, R[pp], W[pp], uax[pref], vax[pref])
+    if photo_mpp:
+        mpp[np.fromiter(photo_mpp, np.int64)] = np.fromiter(photo_mpp.values(), np.float64)
     geom = np.clip(cosang, 0.0, 1.0) * m_ref / (m_ref + mpp)
-    geo_ok = (n_front > 0) & (cosang >= np.cos(np.radians(max_angle_deg))) & (cosang > 0)
+    geo_ok = (n_in_view > 0) & (cosang >= np.cos(np.radians(max_angle_deg))) & (cosang > 0)
 
     # rank of each geometrically acceptable pair within its façade, best provisional score first
     order = np.lexsort((-geom, ~geo_ok, pf))
@@ -372,9 +391,12 @@ def select_views(
             q = tested[np.lexsort((-geom[tested], -score[tested]))[0]]
             rejections[f.facade_id] = f"occluded (visible {100 * visible[q]:.0f}%)"
             continue
-        oblique = rows[(n_front[rows] > 0) & (cosang[rows] > 0)]
+        facing = rows[(n_front[rows] > 0) & (cosang[rows] > 0)]
+        oblique = facing[n_in_view[facing] > 0]
         if oblique.size:
             rejections[f.facade_id] = f"too oblique ({angle[oblique].min():.0f}°)"
+        elif facing.size:
+            rejections[f.facade_id] = "outside the photos' field of view"
         else:
             rejections[f.facade_id] = "behind"
     return ViewSelection(chosen, rejections, stats)
