@@ -117,8 +117,10 @@ def _check_complete(path: Path, fmt: str | None) -> None:
         raise ImageError(f"{path} is truncated: the PNG IEND chunk is missing ({size} bytes)")
 
 
-def decode_panorama(path, *, min_width: int | None = None) -> np.ndarray:
+def decode_panorama(path, *, min_width: int | None = None, equirectangular: bool = True) -> np.ndarray:
     """Decode an equirectangular panorama as RGB ``uint8``, as small as ``min_width`` allows.
+
+    ``equirectangular=False`` decodes any image the same way (a perspective photo).
 
     Parameters
     ----------
@@ -144,7 +146,8 @@ def decode_panorama(path, *, min_width: int | None = None) -> np.ndarray:
     im = _open(path)
     try:
         width, height = im.size
-        check_equirectangular_size(width, height, path)
+        if equirectangular:
+            check_equirectangular_size(width, height, path)
         factor = reduction_for(width, min_width)
         target = (math.ceil(width / factor), math.ceil(height / factor))
         fmt = im.format

@@ -7,7 +7,7 @@ perspective (or fisheye) photo, Mapillary's ``camera_type``/``camera_parameters`
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 
 import numpy as np
@@ -85,6 +85,22 @@ class PlacedPanorama:
     def camera(self, width: int) -> SphericalCamera:
         """The exact spherical camera for this panorama decoded at ``width`` pixels."""
         return SphericalCamera(self.position, self.R_local_from_cam, width)
+
+    def with_image_size(self, width: int, height: int) -> "PlacedPanorama":
+        """This photo with its camera made for the image file's size (the normalised focal holds).
+
+        Raises
+        ------
+        ImageError
+            The file's aspect ratio is not the one the camera parameters were made for.
+        """
+        k = self.record.intrinsics
+        if k is None or (k.width, k.height) == (width, height):
+            return self
+        if abs(width * k.height - height * k.width) > max(k.width, k.height):  # more than a pixel apart
+            raise ImageError(f"{self.record.image_path}: {width}×{height} does not have the aspect ratio of the "
+                             f"{k.width}×{k.height} its camera_parameters were made for")
+        return replace(self, record=replace(self.record, intrinsics=k.with_size(width, height)))
 
     def photo_camera(self, width: int | None = None, height: int | None = None) -> PerspectiveCamera:
         """The photo's camera, for the image decoded at ``width × height`` (default: the table's size)."""

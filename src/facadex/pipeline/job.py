@@ -168,7 +168,10 @@ def prepare_job(model, table, options: ReconstructOptions, *, building_ids=None,
     for p in placed:
         try:  # a bad image costs its own views only, never the run
             w, h = read_panorama_size(p.record.image_path)
-            check_equirectangular_size(w, h, p.record.image_path)
+            if p.is_perspective:  # a photo: its camera fitted to the file's size
+                p = p.with_image_size(w, h)
+            else:
+                check_equirectangular_size(w, h, p.record.image_path)
         except ImageError as exc:
             notes.append(f"panorama {p.image_id} left out: {exc}")
             continue
@@ -221,7 +224,7 @@ def refine_poses(placed, selection, facades, caster, options, notes, *, workers:
     centres = np.array([f.centroid_local for f in facades])
     tasks = []
     for k, p in enumerate(placed):
-        if p.image_id in used:
+        if p.image_id in used and not p.is_perspective:  # photos keep their published pose
             near = np.flatnonzero(np.linalg.norm(centres[:, :2] - p.position[:2], axis=1) <= options.max_distance_m)
             tasks.append((k, p, [facades[i] for i in near]))
     if workers > 1 and len(tasks) >= 4 * workers:
@@ -246,7 +249,11 @@ def refine_poses(placed, selection, facades, caster, options, notes, *, workers:
         if new is not None:
             out[k] = new
             n_ok += 1
-    notes.append(f"pose refined for {n_ok} of {len(used)} panoramas in use")
+    n_photos = sum(p.is_perspective and p.image_id in used for p in placed)
+    notes.append(f"pose refined for {n_ok} of {len(used) - n_photos} panoramas in use")
+    if n_photos:
+        notes.append(f"pose kept as published for {n_photos} perspective photo(s) in use "
+                     "(pose refinement covers panoramas only)")
     return out
 
 
@@ -479,6 +486,39 @@ def _view_paper(job, facade, cand, timer, t0):
     return (crop, paper_cam), image, cam, dets, raw, t0
 
 
+def _view_photo(job, facade, cand, timer, t0, building_index):
+    """Rectify (one remap), detect and convert one view of a perspective photo."""
+    from facadex.panorama.decode import decode_panorama
+    from facadex.panorama.rectify_perspective import rectify_perspective, rectify_perspective_labels
+
+    opts = job.options
+    photo = job.panoramas[cand.image_id]
+    path = photo.record.image_path
+    want = decode_width(job.native_widths[cand.image_id], cand.m_per_px, opts.px_per_m, opts.decode_margin)
+    cache = worker_cache("facadex-photos", max_items=16, max_bytes=256 * 2**20, sizeof=lambda v: v.nbytes)
+    key = (str(path), decoded_width(job.native_widths[cand.image_id], want))
+    image = cache.get(key)
+    if image is None:
+        image = decode_panorama(path, min_width=key[1], equirectangular=False)
+        cache.put(key, image)
+    t0 = timer.add("decode", t0)
+    cam = photo.photo_camera(image.shape[1], image.shape[0])
+    rect = rectify_perspective(facade, image, cam, px_per_m=opts.px_per_m, raycaster=_raycaster(job),
+                               facade_building_id=building_index, panorama_id=cand.image_id)
+    t0 = timer.add("rectify", t0)
+    det = _detector(opts.detector)
+    if opts.detector == "oracle":
+        ids, classes = _labels(path)
+        both = rectify_perspective_labels(facade, ids.astype(np.int64) * 4 + classes,
+                                          photo.photo_camera(ids.shape[1], ids.shape[0]), px_per_m=rect.px_per_m)
+        dets = det.detect_labels(both // 4, both % 4, rect.valid, rect.m_per_px)
+    else:
+        dets = det.detect(rect.image, rect.valid, rect.m_per_px)
+    t0 = timer.add("detect", t0)
+    raw = _detections_to_openings(dets, rect, facade.facade_id, cand.image_id, photo.record.captured_at)
+    return rect, image, cam, dets, raw, t0
+
+
 def _crop_labels(labels, camera, crop) -> np.ndarray:
     """A label panorama seen through a crop's (true) perspective camera, nearest neighbour."""
     from facadex.geometry.spherical import vector_to_pixel
@@ -504,7 +544,8 @@ def _process_view(job, facade, cand, timer, building_index, reg):
         (crop, paper_cam), image, cam, dets, raw, t0 = _view_paper(job, facade, cand, timer, t0)
         rect = None
     else:
-        rect, image, cam, dets, raw, t0 = _view_spherical(job, facade, cand, timer, t0, building_index)
+        view = _view_photo if job.panoramas[cand.image_id].is_perspective else _view_spherical
+        rect, image, cam, dets, raw, t0 = view(job, facade, cand, timer, t0, building_index)
     ops = regularise(raw, facade, reg)
     t0 = timer.add("regularise", t0)
     row = {"panorama_id": cand.image_id, "distance_m": round(cand.distance_m, 2),

@@ -7,21 +7,41 @@ the local frame) and samples it along every photo pixel's ray: the image bilinea
 layers (instance ids, classes) by nearest neighbour. The panorama is rendered at
 ``oversample`` times the photo's angular resolution (``2π · focal · max(W, H)`` pixels around),
 so the photo's own resolution, not the panorama's, limits what it shows.
+:func:`resample_photo` does the same from a panorama already rendered at the camera centre
+(so a street's panoramas and its photos come from one rendering per position).
+
+:func:`aim_photos` points one photo at each façade with openings that a position sees
+square enough and near enough, and :func:`write_photo_table` writes the photos' table in
+Mapillary's own field names (``computed_compass_angle`` = the optical axis' bearing,
+``camera_type``, ``camera_parameters`` ``[focal, k1, k2]``, ``width``, ``height``).
 """
 
 from __future__ import annotations
 
+import csv
+import datetime
+import io
+import json
+from collections.abc import Sequence
 from dataclasses import dataclass
+from pathlib import Path
 
 import cv2
 import numpy as np
 
-from facadex.geometry.perspective import PerspectiveCamera
+from facadex.errors import InputError
+from facadex.fileio import atomic_write_text
+from facadex.geometry.geodesy import WGS84_2D, get_transformer, grid_bearing_of_true_north_deg, horizontal_crs
+from facadex.geometry.perspective import PerspectiveCamera, RadialIntrinsics
 from facadex.geometry.spherical import vector_to_pixel
-from facadex.synthetic.render import render_panorama
+from facadex.synthetic.render import RenderedPanorama, render_panorama, save_panorama
 from facadex.synthetic.scene import Scene
 
-__all__ = ["RenderedPhoto", "render_photo"]
+__all__ = ["PHOTO_COLUMNS", "RenderedPhoto", "aim_photos", "render_photo", "resample_photo", "write_photo_table"]
+
+#: The photo table's columns: Mapillary's Graph API field names, plus the camera elevation.
+PHOTO_COLUMNS = ("id", "image_path", "lat", "lon", "computed_compass_angle", "pitch_deg", "camera_type",
+                 "camera_parameters", "width", "height", "captured_at", "camera_z_m", "source")
 
 MAX_PANORAMA_WIDTH = 16384
 
@@ -58,6 +78,16 @@ def render_photo(scene: Scene, camera: PerspectiveCamera, *, seed: int, oversamp
     width = min(max(width, 64), MAX_PANORAMA_WIDTH)
     pano = render_panorama(scene, camera.position, 0.0, 0.0, 0.0, width, seed=seed, image_id=image_id,
                            **render_kwargs)
+    return resample_photo(pano, camera, image_id=image_id)
+
+
+def resample_photo(pano: RenderedPanorama, camera: PerspectiveCamera, *, image_id: str = "photo") -> RenderedPhoto:
+    """The photo ``camera`` takes, resampled from a panorama rendered at its centre with heading,
+    pitch and roll 0 (its frame is the local one): image bilinearly, truth by nearest neighbour."""
+    if not np.allclose(pano.position, camera.position, atol=1e-6) or (pano.heading_deg, pano.pitch_deg,
+                                                                       pano.roll_deg) != (0.0, 0.0, 0.0):
+        raise InputError("resample_photo needs a panorama rendered at the photo's centre, heading/pitch/roll 0")
+    width = pano.rgb.shape[1]
     cols, rows = np.meshgrid(np.arange(camera.width, dtype=float), np.arange(camera.height, dtype=float))
     col, row = vector_to_pixel(camera.pixel_to_ray(cols, rows), width)  # the panorama's frame is the local one
     mx = np.mod(col, width).astype(np.float32)
@@ -67,3 +97,65 @@ def render_photo(scene: Scene, camera: PerspectiveCamera, *, seed: int, oversamp
     r = np.clip(np.floor(row + 0.5).astype(np.int64), 0, pano.rgb.shape[0] - 1)
     return RenderedPhoto(rgb=rgb, instance_ids=pano.instance_ids[r, c].astype(np.int32),
                          classes=pano.classes[r, c].astype(np.uint8), camera=camera, image_id=image_id)
+
+
+def aim_photos(scene: Scene, position, intrinsics: RadialIntrinsics, *, max_distance_m: float = 30.0,
+               max_angle_deg: float = 55.0, max_pitch_deg: float = 20.0) -> list[PerspectiveCamera]:
+    """One photo from ``position`` per façade with openings that it sees near and square enough.
+
+    Each photo's optical axis points at its façade's centroid (heading from the position's
+    grid bearing to it; pitch up towards it, at most ``max_pitch_deg``, never down); a
+    façade is aimed at when the centroid lies within ``max_distance_m`` (horizontally) and
+    the angle between its outward normal and the direction to the camera is at most
+    ``max_angle_deg``. Façades come in the scene's order, so the photos of a position are
+    deterministic.
+    """
+    pos = np.asarray(position, float).reshape(3)
+    with_openings = {o.facade_id for o in scene.openings}
+    cams = []
+    for f in scene.facades:
+        if f.facade_id not in with_openings:
+            continue
+        d = f.centroid_local - pos
+        dist = float(np.hypot(d[0], d[1]))
+        normal = np.mean([s.normal for s in f.segments], axis=0)  # a chain's mean direction
+        cos = -float(normal[:2] @ d[:2]) / max(dist, 1e-9)
+        if dist > max_distance_m or cos < np.cos(np.radians(max_angle_deg)):
+            continue
+        heading = float(np.degrees(np.arctan2(d[0], d[1]))) % 360.0
+        pitch = float(np.clip(np.degrees(np.arctan2(d[2], dist)), 0.0, max_pitch_deg))
+        cams.append(PerspectiveCamera.from_pose(pos, heading, pitch, 0.0, intrinsics))
+    return cams
+
+
+def write_photo_table(scene: Scene, photos: Sequence[RenderedPhoto], path, *, quality: int = 92,
+                      start_time: str = "2024-06-01T10:00:00+00:00", source: str = "facadex-synthetic") -> Path:
+    """Save each photo as ``<image_id>.jpg`` beside ``path`` and write their table (:data:`PHOTO_COLUMNS`).
+
+    Positions go from the local frame to WGS84 as in
+    :func:`facadex.synthetic.render.make_metadata_table`; ``computed_compass_angle`` is the
+    optical axis' true bearing (grid heading − grid bearing of true north); ``camera_z_m``
+    is the camera elevation in the model's vertical datum.
+    """
+    path = Path(path)
+    horiz = horizontal_crs(scene.crs or "EPSG:7415")
+    tr = get_transformer(horiz, WGS84_2D)
+    origin = np.asarray(scene.model.origin, float)
+    t0 = datetime.datetime.fromisoformat(start_time)
+    buf = io.StringIO()
+    w = csv.writer(buf, lineterminator="\n")
+    w.writerow(PHOTO_COLUMNS)
+    for i, ph in enumerate(photos):
+        cam, k = ph.camera, ph.camera.intrinsics
+        world = origin + cam.position
+        lon, lat = tr.transform(world[0], world[1])
+        axis = cam.R_local_from_cam[:, 1]  # the camera frame's forward axis, in the local frame
+        heading_grid = float(np.degrees(np.arctan2(axis[0], axis[1])))
+        pitch = float(np.degrees(np.arcsin(np.clip(axis[2], -1.0, 1.0))))
+        heading_true = (heading_grid - float(grid_bearing_of_true_north_deg(lon, lat, horiz))) % 360.0
+        name = f"{ph.image_id}.jpg"
+        save_panorama(ph, path.parent / name, quality=quality)
+        w.writerow([ph.image_id, name, f"{lat:.9f}", f"{lon:.9f}", f"{heading_true:.6f}", f"{pitch:.6f}",
+                    k.projection, json.dumps([k.focal, k.k1, k.k2]), k.width, k.height,
+                    (t0 + datetime.timedelta(seconds=i)).isoformat(), f"{world[2]:.4f}", source])
+    return atomic_write_text(path, buf.getvalue())

@@ -1,0 +1,82 @@
+"""Perspective photos through reconstruct: a street seen in photos scores like the same street in panoramas.
+
+One rendering per camera position serves both inputs (:func:`write_street_views`): the
+panorama table (canonical columns) and a photo table in Mapillary's field names, several
+photos per position, each aimed at a façade, with barrel distortion. The two runs differ
+only in the camera.
+"""
+
+import csv
+import json
+
+import numpy as np
+import pytest
+
+from facadex.citymodel.reader import load_city_model
+from facadex.evaluate.metrics import evaluate_files
+from facadex.geometry.perspective import RadialIntrinsics
+from facadex.panorama.metadata import read_panorama_table
+from facadex.pipeline.job import ReconstructOptions, prepare_job
+from facadex.pipeline.photo_inputs import write_street_views
+from facadex.pipeline.run import reconstruct
+from facadex.synthetic.street import make_street
+
+# 0.5 × 704 px = 352 px per radian at the photo's centre; a 2048 px panorama has 326
+PHOTO = RadialIntrinsics(0.5, 704, 528, k1=-0.05, k2=0.005)
+
+
+@pytest.fixture(scope="module")
+def views(tmp_path_factory):
+    return write_street_views(make_street(5, 3, kind="mixed"), tmp_path_factory.mktemp("views"), width=2048,
+                              intrinsics=PHOTO, seed=3)
+
+
+def _scores(views, table, out, detector):
+    run = reconstruct(views.city_model, table, out, options=ReconstructOptions(detector=detector), resume=False)
+    return evaluate_files(views.truth, run.city_model).overall.as_dict(), run
+
+
+def test_the_photo_table_reads_as_photos_and_selects_photo_views(views):
+    table = read_panorama_table(views.photos)
+    assert len(table) == views.n_photos >= 2 * views.n_panoramas  # several photos per position
+    assert all(r.camera_type == "perspective" and r.intrinsics == PHOTO for r in table)
+    job = prepare_job(load_city_model(views.city_model), table, ReconstructOptions(detector="oracle"))
+    assert not any("left out" in n for n in job.notes)  # 704 × 528 images are not refused as "not 2:1"
+    assert any("pose kept as published" in n for n in job.notes)
+    chosen = [c for cands in job.views.values() for c in cands]
+    assert chosen and all(job.panoramas[c.image_id].is_perspective for c in chosen)
+    # the pinhole resolution: 10-30 m away at 352 px/rad is 0.03-0.12 m per pixel
+    assert all(0.02 <= c.m_per_px <= 0.15 for c in chosen)
+
+
+def test_a_photo_of_another_shape_than_its_parameters_is_left_out(views, tmp_path):
+    rows = list(csv.DictReader(views.photos.open()))
+    rows[0]["width"], rows[0]["height"] = "800", "800"
+    for r in rows:
+        r["image_path"] = str(views.photos.parent / r["image_path"])
+    path = tmp_path / "photos.json"
+    path.write_text(json.dumps(rows))
+    job = prepare_job(load_city_model(views.city_model), read_panorama_table(path), ReconstructOptions())
+    bad = [n for n in job.notes if "left out" in n]
+    assert len(bad) == 1 and rows[0]["id"] in bad[0] and "aspect ratio" in bad[0]
+
+
+def test_photos_and_panoramas_of_one_facade_fuse(views, tmp_path):
+    rows = []
+    for table in (views.panoramas, views.photos):
+        for r in csv.DictReader(table.open()):
+            rows.append({"image_id": r.get("image_id") or r["id"], "image_path": str(table.parent / r["image_path"]),
+                         "lat": r["lat"], "lon": r["lon"],
+                         "heading_deg": r.get("heading_deg") or r["computed_compass_angle"],
+                         "pitch_deg": r.get("pitch_deg") or 0.0, "camera_z_m": r["camera_z_m"],
+                         "camera_type": r.get("camera_type") or "equirectangular",
+                         "camera_parameters": json.loads(r["camera_parameters"]) if r.get("camera_parameters") else None,
+                         "width": r.get("width"), "height": r.get("height")})
+    path = tmp_path / "both.json"
+    path.write_text(json.dumps(rows))
+    scores, run = _scores(views, path, tmp_path / "both.city.json", "oracle")
+    assert 0.75 <= scores["f1"] <= 1.0
+    mixed = [f for b in run.summary["buildings"] for f in b["facades"]
+             if len({"_photo" in v["panorama_id"] for v in f.get("views") or []}) == 2]
+    assert mixed and all(f["status"] == "done" for f in mixed)
+    assert np.isfinite(scores["corner_error_median_m"]) and scores["corner_error_median_m"] <= 0.08
