@@ -61,6 +61,17 @@ def test_a_photo_of_another_shape_than_its_parameters_is_left_out(views, tmp_pat
     assert len(bad) == 1 and rows[0]["id"] in bad[0] and "aspect ratio" in bad[0]
 
 
+@pytest.mark.parametrize("detector", ["oracle", "default"])
+def test_photos_score_within_a_tenth_of_panoramas_of_the_same_street(views, tmp_path, detector):
+    pano, _ = _scores(views, views.panoramas, tmp_path / "pano.city.json", detector)
+    photo, run = _scores(views, views.photos, tmp_path / "photo.city.json", detector)
+    assert 0.75 <= pano["f1"] <= 1.0 and 0.75 <= photo["f1"] <= 1.0
+    assert abs(photo["f1"] - pano["f1"]) <= 0.10
+    assert 0.0 < photo["corner_error_median_m"] <= 0.08
+    used = {v["panorama_id"] for b in run.summary["buildings"] for f in b["facades"] for v in f.get("views") or []}
+    assert used and all("_photo" in u for u in used)
+
+
 def test_photos_and_panoramas_of_one_facade_fuse(views, tmp_path):
     rows = []
     for table in (views.panoramas, views.photos):
