@@ -93,3 +93,37 @@ def test_placed_photo_camera_rescales_with_the_decoded_size(tmp_path):
     col, row, z = cam.project(np.array([[10.0, 0.0, 0.0]]))  # straight along the optical axis (east)
     assert (cam.width, cam.height) == (1000, 750)
     assert col[0] == pytest.approx(499.5) and row[0] == pytest.approx(374.5) and z[0] == pytest.approx(10.0)
+
+
+def _phone_jpeg(path, lat, lon, bearing, ref="T"):
+    exif = Image.Exif()
+    exif.get_ifd(0x8769)[0xA405] = 26
+    exif.get_ifd(0x8769)[0x9003] = "2024:05:17 14:03:21"
+    gps = exif.get_ifd(0x8825)
+    def dms(x):
+        d = int(x)
+        m = int((x - d) * 60)
+        return (d, m, round(((x - d) * 60 - m) * 60, 4))
+    gps.update({1: "N" if lat >= 0 else "S", 2: dms(abs(lat)), 3: "E" if lon >= 0 else "W", 4: dms(abs(lon)),
+                16: ref, 17: bearing})
+    Image.new("RGB", (400, 300), (80, 80, 80)).save(path, exif=exif)
+    return path
+
+
+def test_phone_photos_take_position_compass_and_time_from_exif(tmp_path):
+    _phone_jpeg(tmp_path / "a.jpg", 52.0116, 4.3571, 123.5)
+    _phone_jpeg(tmp_path / "b.jpg", 52.0117, -4.3572, 10.0, ref="M")
+    t = read_panorama_table(_write(tmp_path, "image_path,lat,lon,heading,camera_type,camera_z_m\n"
+                                             "a.jpg,,,,perspective,1.6\nb.jpg,52.5,,,perspective,1.6\n"))
+    a, b = t.records
+    assert a.lat == pytest.approx(52.0116, abs=1e-6) and a.lon == pytest.approx(4.3571, abs=1e-6)
+    assert a.heading_deg == pytest.approx(123.5) and a.captured_at.startswith("2024-05-17T14:03:21")
+    assert a.intrinsics.focal == pytest.approx(26 / 36) and (a.intrinsics.width, a.intrinsics.height) == (400, 300)
+    assert b.lat == 52.5 and b.lon == pytest.approx(-4.3572, abs=1e-6)  # the table's value wins where it has one
+    assert any("magnetic" in n for n in t.notes) and any("lat: 1 photo(s) from EXIF" in n for n in t.notes)
+
+
+def test_panorama_rows_never_read_exif(tmp_path):
+    _phone_jpeg(tmp_path / "a.jpg", 52.0, 4.3, 10.0)
+    with pytest.raises(MetadataError, match="no position"):
+        read_panorama_table(_write(tmp_path, "image_path,lat,lon,heading,camera_type\na.jpg,,,0,spherical\n"))

@@ -43,6 +43,7 @@ import numpy as np
 
 from facadex.errors import MetadataError
 from facadex.panorama.camera_columns import camera_columns, row_intrinsics
+from facadex.panorama.exif import fill_from_exif
 from facadex.panorama.record import PanoramaRecord
 
 CANONICAL_COLUMNS: tuple[str, ...] = (
@@ -480,6 +481,8 @@ def read_panorama_table(
     rows, kind = _load_rows(path)
     if not rows:
         raise MetadataError(f"{path} holds no panorama records")
+    # phone photos: position, compass and time from EXIF where the table leaves them empty
+    rows, exif_notes = fill_from_exif(rows, Path(images_dir) if images_dir is not None else path.parent, ALIASES)
     columns = dict(columns or {})
     defaults = dict(defaults or {})
     for k in list(columns) + list(defaults):
@@ -492,7 +495,7 @@ def read_panorama_table(
         for k in r:
             if k not in headers and str(k).strip():
                 headers.append(k)
-    notes: list[str] = [f"format: {kind}"]
+    notes: list[str] = [f"format: {kind}", *exif_notes]
     src = (source or _detect_source(rows, headers) or None)
     src_key = src.lower() if src else None
     if src and not source:
