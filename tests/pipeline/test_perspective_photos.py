@@ -45,8 +45,12 @@ def test_the_photo_table_reads_as_photos_and_selects_photo_views(views):
     assert any("pose kept as published" in n for n in job.notes)
     chosen = [c for cands in job.views.values() for c in cands]
     assert chosen and all(job.panoramas[c.image_id].is_perspective for c in chosen)
-    # the pinhole resolution: 10-30 m away at 352 px/rad is 0.03-0.12 m per pixel
-    assert all(0.02 <= c.m_per_px <= 0.15 for c in chosen)
+    # the pinhole resolution: 10-30 m away at 352 px/rad is 0.03-0.09 m per pixel head-on,
+    # up to 1 / cos 70° = 2.9 times coarser across at the most oblique views chosen
+    assert all(0.02 <= c.m_per_px <= 0.25 for c in chosen)
+    # several photos of a position count as one viewpoint: at most max_views (2) per façade
+    for cands in job.views.values():
+        assert len({job.panoramas[c.image_id].position.round(2).tobytes() for c in cands}) <= 2
 
 
 def test_a_photo_of_another_shape_than_its_parameters_is_left_out(views, tmp_path):

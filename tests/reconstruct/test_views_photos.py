@@ -61,3 +61,16 @@ def test_photo_m_per_px_known_answer_at_an_angle():
     u = np.array([[np.cos(np.radians(60)), np.sin(np.radians(60)), 0.0]])
     m = photo_m_per_px(cam, [[0, 10, 0]], u, [[0, 0, 1]], step_m=1e-3)
     assert m[0] == pytest.approx(10 / 500 / np.cos(np.radians(60)), rel=1e-3)
+
+
+def test_photos_from_one_position_are_one_viewpoint(scene):
+    facs, rc = scene
+    # three positions; two narrow photos (±22.6° × ±17.4°) at each, turned ±12°, side by side across the wall
+    shots = [photo(f"p{i}{s}", [x, 0, 4], 0.0 + d, focal=1.2) for i, x in enumerate((3.0, 5.0, 7.0))
+             for s, d in (("a", -12.0), ("b", 12.0))]
+    sel = select_views(facs[:1], shots, rc, building_ids=["A"], widths={p.image_id: 1000 for p in shots},
+                       max_views=2, min_visible_fraction=0.1)
+    views = sel.views("A/0")
+    spots = {v.image_id[:2] for v in views}
+    assert len(spots) == 2 and len(views) == 4  # both photos of each of two positions
+    assert all(0.3 <= v.visible_fraction <= 0.8 for v in views)

@@ -31,7 +31,7 @@ A candidate is rejected, in this order, when the camera is behind the façade (n
 faces it: ``"behind"``), the angle exceeds ``max_angle_deg`` (``"too oblique (81°)"``),
 or the visible fraction is below ``min_visible_fraction`` (``"occluded (visible 12%)"``).
 Rays are cast only for candidates that pass the geometric tests, best provisional score
-(visible fraction taken as 1) first, in rounds over all façades at once, until each
+(visible fraction taken as 1; for a photo, as the share of samples in its frustum) first, in rounds over all façades at once, until each
 façade has ``max_views`` accepted views or no candidate left. A façade without an
 accepted view records the reason of its best-rejected candidate: the occluded one with
 the best score if any was ray cast, else the least oblique one, else ``"behind"``; or
@@ -41,7 +41,10 @@ Perspective photos (placed records with ``is_perspective``) take part as panoram
 see only their frustum (:mod:`facadex.reconstruct.frustum`): a sample counts as visible
 only where it projects inside the photo, ``m_per_px`` is the pinhole projection's (the
 median over the samples the photo sees), and a façade that faces a photo but lies outside
-every photo's view is rejected as ``"outside the photos' field of view"``.
+every photo's view is rejected as ``"outside the photos' field of view"``. Photos taken
+from one position (to the centimetre) are one *viewpoint*: ``max_views`` counts
+viewpoints, and every accepted photo of a chosen viewpoint is kept (together they see what
+a panorama there would), so a façade is seen from ``max_views`` places either way.
 """
 
 from __future__ import annotations
@@ -347,11 +350,17 @@ def select_views(
     geo_ok = (n_in_view > 0) & (cosang >= np.cos(np.radians(max_angle_deg))) & (cosang > 0)
 
     # rank of each geometrically acceptable pair within its façade, best provisional score first
-    order = np.lexsort((-geom, ~geo_ok, pf))
+    # a photo's share of the façade in its frustum is known before any ray is cast: it
+    # discounts the provisional score (a panorama's stays 1)
+    n_samples = np.array([samples[fi].points.shape[0] for fi in pf], dtype=np.float64)
+    is_photo = np.array([photos[i] is not None for i in pp], dtype=bool)
+    provisional = geom * np.where(is_photo, n_in_view / n_samples, 1.0)
+    order = np.lexsort((-provisional, ~geo_ok, pf))
     rank = np.empty(pf.size, dtype=np.int64)
     grp_start = first_pair[pf[order]]
     rank[order] = np.arange(pf.size) - grp_start
     visible = np.full(pf.size, np.nan)
+    spot = _viewpoints(P, photos)[pp]  # photos from one position are one viewpoint
     n_ok = np.bincount(pf[geo_ok], minlength=len(facs))
     accepted = np.zeros(len(facs), dtype=np.int64)
     done_upto = np.zeros(len(facs), dtype=np.int64)  # ranks [0, done_upto) have been tested
@@ -364,7 +373,20 @@ def select_views(
         done_upto = window
         stats["rounds"] += 1
         visible[todo] = _visible_fractions(todo, pf, pp, first_pair, seeable, samples, P, raycaster, own_of_facade, stats)
-        accepted += np.bincount(pf[todo[visible[todo] >= min_visible_fraction]], minlength=len(facs))
+        accepted = _viewpoints_accepted(pf, spot, visible >= min_visible_fraction, len(facs))
+    # the other photos of each chosen viewpoint: one more round, so that all its photos count
+    rest = np.flatnonzero(geo_ok & np.isnan(visible) & is_photo)
+    if rest.size:
+        passed = np.flatnonzero(visible >= min_visible_fraction)
+        passed = passed[np.lexsort((-(visible[passed] * geom[passed]), pf[passed]))]
+        groups, starts = np.unique(pf[passed], return_index=True)
+        chosen_spots = {(int(fi), int(s)) for fi, rows in zip(groups, np.split(passed, starts[1:]))
+                        for s in spot[rows[_first_viewpoints(spot[rows], max_views)]]}
+        todo = rest[[(int(pf[q]), int(spot[q])) in chosen_spots for q in rest]]
+        if todo.size:
+            stats["rounds"] += 1
+            visible[todo] = _visible_fractions(todo, pf, pp, first_pair, seeable, samples, P, raycaster,
+                                               own_of_facade, stats)
 
     score = np.where(np.isnan(visible), np.nan, visible * geom)
     chosen: dict[str, tuple[ViewCandidate, ...]] = {}
@@ -377,7 +399,7 @@ def select_views(
         chosen[f.facade_id] = tuple(
             ViewCandidate(f.facade_id, pans[pp[q]].image_id, float(pdist[q]), float(angle[q]), float(visible[q]),
                           float(mpp[q]), float(score[q]))
-            for q in rows[:max_views]
+            for q in rows[_first_viewpoints(spot[rows], max_views)]
         )
     for fi, f in enumerate(facs):
         if f.facade_id in chosen:
@@ -400,6 +422,35 @@ def select_views(
         else:
             rejections[f.facade_id] = "behind"
     return ViewSelection(chosen, rejections, stats)
+
+
+def _viewpoints(P: np.ndarray, photos: Sequence) -> np.ndarray:
+    """A viewpoint id per camera: photos taken from one position (to the cm) share one, a panorama has its own."""
+    key = [("photo",) + tuple(np.round(P[i], 2)) if cam is not None else ("panorama", i) for i, cam in enumerate(photos)]
+    ids: dict = {}
+    return np.array([ids.setdefault(k, len(ids)) for k in key], dtype=np.int64)
+
+
+def _viewpoints_accepted(pf: np.ndarray, spot: np.ndarray, passed: np.ndarray, n_facades: int) -> np.ndarray:
+    """Per façade, how many distinct viewpoints have an accepted view."""
+    ok = np.flatnonzero(passed)
+    if ok.size == 0:
+        return np.zeros(n_facades, dtype=np.int64)
+    pairs = np.unique(np.stack([pf[ok], spot[ok]]), axis=1)
+    return np.bincount(pairs[0], minlength=n_facades)
+
+
+def _first_viewpoints(spots: np.ndarray, max_views: int) -> np.ndarray:
+    """Indices (in order) of the views whose viewpoint is among the first ``max_views`` distinct ones.
+
+    >>> _first_viewpoints(np.array([4, 4, 7, 4, 9, 7]), 2).tolist()
+    [0, 1, 2, 3, 5]
+    """
+    kept: list[int] = []
+    for s in spots:
+        if s not in kept and len(kept) < max_views:
+            kept.append(int(s))
+    return np.flatnonzero(np.isin(spots, kept))
 
 
 def _reference_sample(smp: _Samples, front: np.ndarray) -> np.ndarray:

@@ -99,32 +99,58 @@ def resample_photo(pano: RenderedPanorama, camera: PerspectiveCamera, *, image_i
                          classes=pano.classes[r, c].astype(np.uint8), camera=camera, image_id=image_id)
 
 
-def aim_photos(scene: Scene, position, intrinsics: RadialIntrinsics, *, max_distance_m: float = 30.0,
-               max_angle_deg: float = 55.0, max_pitch_deg: float = 20.0) -> list[PerspectiveCamera]:
-    """One photo from ``position`` per façade with openings that it sees near and square enough.
+def _facade_grid(facade, step_m: float):
+    """Points on a façade's (u, v) box every ``step_m``, in the local frame, with their normals."""
+    poly = np.asarray(facade.polygon_uv, float)
+    (u0, v0), (u1, v1) = poly.min(axis=0), poly.max(axis=0)
+    u = np.linspace(u0, u1, max(2, int(np.ceil((u1 - u0) / step_m)) + 1))
+    v = np.linspace(v0, v1, max(2, int(np.ceil((v1 - v0) / step_m)) + 1))
+    uv = np.stack(np.meshgrid(u, v), axis=-1).reshape(-1, 2)
+    normals = np.stack([s.normal for s in facade.segments])[facade.segment_index(uv[:, 0])]
+    return facade.to_local(uv), normals
 
-    Each photo's optical axis points at its façade's centroid (heading from the position's
-    grid bearing to it; pitch up towards it, at most ``max_pitch_deg``, never down); a
-    façade is aimed at when the centroid lies within ``max_distance_m`` (horizontally) and
-    the angle between its outward normal and the direction to the camera is at most
-    ``max_angle_deg``. Façades come in the scene's order, so the photos of a position are
-    deterministic.
+
+def aim_photos(scene: Scene, position, intrinsics: RadialIntrinsics, *, max_distance_m: float = 30.0,
+               max_angle_deg: float = 75.0, max_pitch_deg: float = 20.0, overlap: float = 0.2,
+               step_m: float = 1.0) -> list[PerspectiveCamera]:
+    """Photos from ``position`` that cover what it sees of each façade with openings.
+
+    The part of a façade worth a photo: its points (a grid every ``step_m``) within
+    ``max_distance_m`` horizontally whose outward normal is at most ``max_angle_deg`` (view
+    selection's default limit) from the direction to the camera. Their bearings from the
+    position give the part's horizontal extent; the photos' headings spread evenly across
+    it, as many as the photo's horizontal field of view (less ``overlap``) needs. Pitch: up
+    towards the part's mean point, at most ``max_pitch_deg``, never down. Façades come in
+    the scene's order, so the photos of a position are deterministic.
     """
     pos = np.asarray(position, float).reshape(3)
     with_openings = {o.facade_id for o in scene.openings}
+    k = intrinsics
+    half_fov = float(np.degrees(np.arctan((k.width / 2.0) / (k.focal * k.scale))))
     cams = []
     for f in scene.facades:
         if f.facade_id not in with_openings:
             continue
-        d = f.centroid_local - pos
-        dist = float(np.hypot(d[0], d[1]))
-        normal = np.mean([s.normal for s in f.segments], axis=0)  # a chain's mean direction
-        cos = -float(normal[:2] @ d[:2]) / max(dist, 1e-9)
-        if dist > max_distance_m or cos < np.cos(np.radians(max_angle_deg)):
+        X, normals = _facade_grid(f, step_m)
+        d = X - pos
+        dist = np.hypot(d[:, 0], d[:, 1])
+        cos = -np.einsum("sd,sd->s", normals[:, :2], d[:, :2]) / np.maximum(dist, 1e-9)
+        part = (dist <= max_distance_m) & (cos >= np.cos(np.radians(max_angle_deg)))
+        if not part.any():
             continue
-        heading = float(np.degrees(np.arctan2(d[0], d[1]))) % 360.0
-        pitch = float(np.clip(np.degrees(np.arctan2(d[2], dist)), 0.0, max_pitch_deg))
-        cams.append(PerspectiveCamera.from_pose(pos, heading, pitch, 0.0, intrinsics))
+        d = d[part]
+        mean = d.mean(axis=0)
+        centre = float(np.degrees(np.arctan2(mean[0], mean[1])))
+        rel = (np.degrees(np.arctan2(d[:, 0], d[:, 1])) - centre + 180.0) % 360.0 - 180.0
+        lo, hi = float(rel.min()), float(rel.max())
+        if hi - lo <= 2.0 * half_fov:
+            offsets = [0.5 * (lo + hi)]
+        else:
+            n = int(np.ceil((hi - lo) / (2.0 * half_fov * (1.0 - overlap))))
+            offsets = list(np.linspace(lo + half_fov, hi - half_fov, max(n, 2)))
+        pitch = float(np.clip(np.degrees(np.arctan2(mean[2], np.hypot(mean[0], mean[1]))), 0.0, max_pitch_deg))
+        for off in offsets:
+            cams.append(PerspectiveCamera.from_pose(pos, (centre + float(off)) % 360.0, pitch, 0.0, intrinsics))
     return cams
 
 
