@@ -8,6 +8,7 @@ only in the camera.
 
 import csv
 import json
+import re
 
 import numpy as np
 import pytest
@@ -42,8 +43,11 @@ def test_the_photo_table_reads_as_photos_and_selects_photo_views(views):
     assert all(r.camera_type == "perspective" and r.intrinsics == PHOTO for r in table)
     job = prepare_job(load_city_model(views.city_model), table, ReconstructOptions(detector="oracle"))
     assert not any("left out" in n for n in job.notes)  # 704 × 528 images are not refused as "not 2:1"
-    assert any("pose kept as published" in n for n in job.notes)
     chosen = [c for cands in job.views.values() for c in cands]
+    # the pose step fits every photo in use (exact poses here: few or no corrections accepted)
+    (pose,) = [n for n in job.notes if n.startswith("pose refined for")]
+    k, n = (int(x) for x in re.match(r"pose refined for (\d+) of (\d+) ", pose).groups())
+    assert 0 <= k <= n and n >= len({c.image_id for c in chosen}) // 2 and not any("not refined" in x for x in job.notes)
     assert chosen and all(job.panoramas[c.image_id].is_perspective for c in chosen)
     # the pinhole resolution: 10-30 m away at 352 px/rad is 0.03-0.09 m per pixel head-on,
     # up to 1 / cos 70° = 2.9 times coarser across at the most oblique views chosen

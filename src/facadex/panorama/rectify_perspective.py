@@ -169,6 +169,9 @@ def rectify_perspective_labels(facade, labels, camera: PerspectiveCamera, *, px_
     camera = _fit(camera, lab.shape)
     smp = perspective_sampling(facade, camera, px_per_m=px_per_m, max_size_px=max_size_px)
     h, w = lab.shape
-    c = np.clip(np.floor(np.nan_to_num(smp.col, nan=0.0) + 0.5).astype(np.int64), 0, w - 1)
-    r = np.clip(np.floor(np.nan_to_num(smp.row, nan=0.0) + 0.5).astype(np.int64), 0, h - 1)
+    # clipped before the cast: far off-frame points project to huge (even infinite) pixels
+    c = np.floor(np.clip(np.nan_to_num(smp.col, nan=0.0, posinf=w, neginf=-1.0), -1.0, w) + 0.5)
+    r = np.floor(np.clip(np.nan_to_num(smp.row, nan=0.0, posinf=h, neginf=-1.0), -1.0, h) + 0.5)
+    c = np.clip(c.astype(np.int64), 0, w - 1)
+    r = np.clip(r.astype(np.int64), 0, h - 1)
     return np.where(smp.valid, lab[r, c], 0).astype(lab.dtype)

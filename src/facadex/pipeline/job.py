@@ -224,7 +224,7 @@ def refine_poses(placed, selection, facades, caster, options, notes, *, workers:
     centres = np.array([f.centroid_local for f in facades])
     tasks = []
     for k, p in enumerate(placed):
-        if p.image_id in used and not p.is_perspective:  # photos keep their published pose
+        if p.image_id in used:
             near = np.flatnonzero(np.linalg.norm(centres[:, :2] - p.position[:2], axis=1) <= options.max_distance_m)
             tasks.append((k, p, [facades[i] for i in near]))
     if workers > 1 and len(tasks) >= 4 * workers:
@@ -249,16 +249,16 @@ def refine_poses(placed, selection, facades, caster, options, notes, *, workers:
         if new is not None:
             out[k] = new
             n_ok += 1
-    n_photos = sum(p.is_perspective and p.image_id in used for p in placed)
-    notes.append(f"pose refined for {n_ok} of {len(used) - n_photos} panoramas in use")
-    if n_photos:
-        notes.append(f"pose kept as published for {n_photos} perspective photo(s) in use "
-                     "(pose refinement covers panoramas only)")
+    notes.append(f"pose refined for {n_ok} of {len(used)} panoramas in use")
     return out
 
 
 def _refine_one(p, near, caster):
     """(corrected panorama or None, note or None) for one panorama."""
+    if p.is_perspective:
+        from facadex.reconstruct.photo_pose import refine_photo_or_note
+
+        return refine_photo_or_note(p, near, caster)
     from facadex.panorama.decode import decode_panorama
     from facadex.panorama.validity import usable_mask
     from facadex.reconstruct.pose import refine_pose
