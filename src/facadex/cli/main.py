@@ -30,6 +30,7 @@ COMMANDS = {
     "view": "facadex.cli.view:view",
     "energy": "facadex.cli.energy:energy",
     "export": "facadex.cli.export:export",
+    "fetch": "facadex.cli.fetch:fetch",
 }
 
 

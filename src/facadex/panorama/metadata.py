@@ -44,6 +44,8 @@ from typing import Any
 import numpy as np
 
 from facadex.errors import MetadataError
+from facadex.panorama.camera_columns import camera_columns, row_intrinsics
+from facadex.panorama.exif import fill_from_exif
 from facadex.panorama.record import PanoramaRecord
 
 CANONICAL_COLUMNS: tuple[str, ...] = (
@@ -539,6 +541,8 @@ def read_panorama_table(
     rows, kind = _load_rows(path)
     if not rows:
         raise MetadataError(f"{path} holds no panorama records")
+    # phone photos: position, compass and time from EXIF where the table leaves them empty
+    rows, exif_notes = fill_from_exif(rows, Path(images_dir) if images_dir is not None else path.parent, ALIASES)
     columns = dict(columns or {})
     defaults = dict(defaults or {})
     for k in list(columns) + list(defaults):
@@ -551,7 +555,7 @@ def read_panorama_table(
         for k in r:
             if k not in headers and str(k).strip():
                 headers.append(k)
-    notes: list[str] = [f"format: {kind}"]
+    notes: list[str] = [f"format: {kind}", *exif_notes]
     src = (source or _detect_source(rows, headers) or None)
     src_key = src.lower() if src else None
     if src and not source:
@@ -600,6 +604,7 @@ def read_panorama_table(
             index = _image_index(base)
         return index.get(image_id)
 
+    cam_cols = camera_columns(headers)  # Mapillary's camera_type / camera_parameters / width / height
     records: list[PanoramaRecord] = []
     seen: dict[str, int] = {}
     missing_files: list[str] = []
@@ -708,6 +713,7 @@ def read_panorama_table(
             raise MetadataError(f"image_id {ident!r} appears in rows {seen[ident]} and {i}; ids must be unique")
         seen[ident] = i
         rec_source = vals["source"] if not _is_missing(vals["source"]) else src
+        intrinsics = row_intrinsics(row, cam_cols, img_path, f"row {i} (id {ident})")
         records.append(
             PanoramaRecord(
                 image_id=ident,
@@ -722,9 +728,14 @@ def read_panorama_table(
                 altitude_ellipsoidal_m=lengths["altitude_ellipsoidal_m"],
                 camera_height_m=lengths["camera_height_m"],
                 source=None if rec_source is None else str(rec_source),
+                intrinsics=intrinsics,
             )
         )
 
+    n_photos = sum(r.intrinsics is not None for r in records)
+    if n_photos:
+        notes.append(f"camera: {n_photos} perspective/fisheye photo(s), {len(records) - n_photos} panorama(s); "
+                     + ", ".join(f"{k} read from {v!r}" for k, v in cam_cols.used().items()))
     if h_from_geom:
         used_cols.setdefault("altitude_ellipsoidal_m", f"{geom_used}.coordinates[2]")
         notes.append(

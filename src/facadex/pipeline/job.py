@@ -45,6 +45,7 @@ from facadex.geometry.spherical import vector_to_pixel
 from facadex.panorama.decode import check_equirectangular_size, decode_panorama, decoded_width, read_panorama_size
 from facadex.panorama.placement import place_panoramas
 from facadex.panorama.rectify import rectify_facade, rectify_labels
+from facadex.panorama.rectify_perspective import rectify_perspective, rectify_perspective_labels
 from facadex.panorama.validity import usable_mask
 from facadex.pipeline.batch import TaskOutcome
 from facadex.pipeline.drawing import draw_on_crop, draw_on_panorama, draw_on_rectified, write_image
@@ -52,6 +53,7 @@ from facadex.pipeline.schedulers import ProcessPoolBackend, SerialBackend, worke
 from facadex.reconstruct import pose
 from facadex.reconstruct.fusion import ViewOpenings, fuse_views, pair_weights
 from facadex.reconstruct.paper_camera import as_pinhole, estimate_paper_camera, openings_from_crop, perspective_crop
+from facadex.reconstruct.photo_pose import refine_photo_or_note
 from facadex.reconstruct.regularise import RegulariseOptions, regularise
 from facadex.reconstruct.views import select_views
 
@@ -194,7 +196,10 @@ def prepare_job(model, table, options: ReconstructOptions, *, building_ids=None,
     for p in placed:
         try:  # a bad image costs its own views only, never the run
             w, h = read_panorama_size(p.record.image_path)
-            check_equirectangular_size(w, h, p.record.image_path)
+            if p.is_perspective:  # a photo: its camera fitted to the file's size
+                p = p.with_image_size(w, h)
+            else:
+                check_equirectangular_size(w, h, p.record.image_path)
         except ImageError as exc:
             notes.append(f"panorama {p.image_id} left out: {exc}")
             continue
@@ -371,7 +376,8 @@ def _closing(backend):
 
 def _refine_one(p, near, caster, width: int):
     """(corrected panorama or None, note or None) for one panorama, decoded at ``width``."""
-
+    if p.is_perspective:
+        return refine_photo_or_note(p, near, caster)
     try:
         img, usable = _decoded(p.record.image_path, width)
         r = pose.refine_pose(img, p, near, raycaster=caster, usable=usable, work_width=POSE_WORK_WIDTH)
@@ -480,7 +486,6 @@ def _detector(spec: str):
 
 def _decoded(path: Path, min_width: int):
     """Decoded panorama + its usable mask (found at ≤ :data:`USABLE_MASK_WIDTH`), cached per worker."""
-
     # buildings run in spatial order, so a few recent panoramas serve almost every hit
     cache = worker_cache("facadex-panoramas", max_items=16, max_bytes=512 * 2**20,
                          sizeof=lambda v: v[0].nbytes + v[1].nbytes)
@@ -495,7 +500,6 @@ def _decoded(path: Path, min_width: int):
 
 def _reduced(image: np.ndarray, max_width: int) -> np.ndarray:
     """``image`` reduced by a whole factor to at most ``max_width`` columns (area average)."""
-
     f = -(-image.shape[1] // max_width)
     if f <= 1:
         return image
@@ -626,6 +630,36 @@ def _view_paper(job, facade, cand, timer, t0):
     return (crop, paper_cam), image, cam, dets, raw, t0
 
 
+def _view_photo(job, facade, cand, timer, t0, building_index):
+    """Rectify (one remap), detect and convert one view of a perspective photo."""
+    opts = job.options
+    photo = job.panoramas[cand.image_id]
+    path = photo.record.image_path
+    want = decode_width(job.native_widths[cand.image_id], cand.m_per_px, opts.px_per_m, opts.decode_margin)
+    cache = worker_cache("facadex-photos", max_items=16, max_bytes=256 * 2**20, sizeof=lambda v: v.nbytes)
+    key = (str(path), decoded_width(job.native_widths[cand.image_id], want))
+    image = cache.get(key)
+    if image is None:
+        image = decode_panorama(path, min_width=key[1], equirectangular=False)
+        cache.put(key, image)
+    t0 = timer.add("decode", t0)
+    cam = photo.photo_camera(image.shape[1], image.shape[0])
+    rect = rectify_perspective(facade, image, cam, px_per_m=opts.px_per_m, raycaster=_raycaster(job),
+                               facade_building_id=building_index, panorama_id=cand.image_id)
+    t0 = timer.add("rectify", t0)
+    det = _detector(opts.detector)
+    if opts.detector == "oracle":
+        ids, classes = _labels(path)
+        both = rectify_perspective_labels(facade, ids.astype(np.int64) * 4 + classes,
+                                          photo.photo_camera(ids.shape[1], ids.shape[0]), px_per_m=rect.px_per_m)
+        dets = det.detect_labels(both // 4, both % 4, rect.valid, rect.m_per_px)
+    else:
+        dets = det.detect(rect.image, rect.valid, rect.m_per_px)
+    t0 = timer.add("detect", t0)
+    raw = _detections_to_openings(dets, rect, facade.facade_id, cand.image_id, photo.record.captured_at)
+    return rect, image, cam, dets, raw, t0
+
+
 def _crop_labels(labels, camera, crop) -> np.ndarray:
     """A label panorama seen through a crop's (true) perspective camera, nearest neighbour."""
     pin = crop.camera
@@ -645,7 +679,8 @@ def _process_view(job, facade, cand, timer, building_index, reg):
         (crop, paper_cam), image, cam, dets, raw, t0 = _view_paper(job, facade, cand, timer, t0)
         rect = None
     else:
-        rect, image, cam, dets, raw, t0 = _view_spherical(job, facade, cand, timer, t0, building_index)
+        view = _view_photo if job.panoramas[cand.image_id].is_perspective else _view_spherical
+        rect, image, cam, dets, raw, t0 = view(job, facade, cand, timer, t0, building_index)
     ops = regularise(raw, facade, reg)
     t0 = timer.add("regularise", t0)
     row = {"panorama_id": cand.image_id, "distance_m": round(cand.distance_m, 2),

@@ -31,11 +31,20 @@ A candidate is rejected, in this order, when the camera is behind the façade (n
 faces it: ``"behind"``), the angle exceeds ``max_angle_deg`` (``"too oblique (81°)"``),
 or the visible fraction is below ``min_visible_fraction`` (``"occluded (visible 12%)"``).
 Rays are cast only for candidates that pass the geometric tests, best provisional score
-(visible fraction taken as 1) first, in rounds over all façades at once, until each
+(visible fraction taken as 1; for a photo, as the share of samples in its frustum) first, in rounds over all façades at once, until each
 façade has ``max_views`` accepted views or no candidate left. A façade without an
 accepted view records the reason of its best-rejected candidate: the occluded one with
 the best score if any was ray cast, else the least oblique one, else ``"behind"``; or
 ``"no panorama within 60 m"`` when no camera is that close to any point of it.
+
+Perspective photos (placed records with ``is_perspective``) take part as panoramas do, but
+see only their frustum (:mod:`facadex.reconstruct.frustum`): a sample counts as visible
+only where it projects inside the photo, ``m_per_px`` is the pinhole projection's (the
+median over the samples the photo sees), and a façade that faces a photo but lies outside
+every photo's view is rejected as ``"outside the photos' field of view"``. Photos taken
+from one position (to the centimetre) are one *viewpoint*: ``max_views`` counts
+viewpoints, and every accepted photo of a chosen viewpoint is kept (together they see what
+a panorama there would), so a façade is seen from ``max_views`` places either way.
 """
 
 from __future__ import annotations
@@ -49,6 +58,7 @@ from scipy.spatial import cKDTree
 from facadex.errors import InputError
 from facadex.geometry.polygon import points_in_polygon
 from facadex.panorama.rectify import surface_m_per_px
+from facadex.reconstruct.frustum import frustum_masks, photo_cameras, photo_m_per_px
 
 
 @dataclass(frozen=True)
@@ -264,6 +274,8 @@ def select_views(
         return ViewSelection({}, {f.facade_id: no_reach for f in facs}, stats)
 
     P = np.stack([np.asarray(p.position, float) for p in pans])
+    photos = photo_cameras(pans)  # None for panoramas
+    photo_mpp: dict[int, float] = {}  # pair index → the photo's m_per_px there
     R = np.stack([np.asarray(p.R_local_from_cam, float) for p in pans])
     own_of_facade = np.full(len(facs), -1, dtype=np.int64)
     if building_ids is not None:
@@ -282,6 +294,7 @@ def select_views(
     # per façade: candidates within reach, facing samples, reference sample
     pf, pp, pdist, pref = [], [], [], []
     fronts: list[np.ndarray] = []  # per façade (Q_f, S_f) bool: sample faces the camera
+    in_views: list[np.ndarray] = []  # ... and lies in the camera's frustum (photos)
     seeable: list[np.ndarray] = []  # ... and lies above min_elevation_deg
     sin_min_el = None if min_elevation_deg is None else np.sin(np.radians(min_elevation_deg))
     first_pair = np.zeros(len(facs) + 1, dtype=np.int64)
@@ -293,17 +306,23 @@ def select_views(
             cand, dist = cand[keep], dist[keep]
         if cand.size == 0:
             fronts.append(np.zeros((0, smp.points.shape[0]), bool))
+            in_views.append(fronts[-1])
             seeable.append(fronts[-1])
             first_pair[fi + 1] = first_pair[fi]
             continue
         to_pt = smp.points[None] - P[cand][:, None, :]  # (Q, S, 3) camera → sample
         front = np.einsum("qsd,sd->qs", to_pt, smp.normals) < 0
         fronts.append(front)
+        in_view = front & frustum_masks(photos, cand, smp.points)
+        in_views.append(in_view)
         if sin_min_el is None:
-            seeable.append(front)
+            seeable.append(in_view)
         else:  # elevation in each camera's own frame: z of R_cam_from_local · (X - C)
             z_cam = np.einsum("qsd,qd->qs", to_pt, R[cand][:, :, 2])  # the camera's up axis in local
-            seeable.append(front & (z_cam >= sin_min_el * np.linalg.norm(to_pt, axis=2)))
+            seeable.append(in_view & (z_cam >= sin_min_el * np.linalg.norm(to_pt, axis=2)))
+        for q in np.flatnonzero([photos[i] is not None for i in cand]):
+            m = photo_m_per_px(photos[cand[q]], smp.points[in_view[q]], smp.u_axes[in_view[q]], smp.v_axes[in_view[q]])
+            photo_mpp[int(first_pair[fi]) + int(q)] = float(np.median(m)) if m.size else np.inf
         pf.append(np.full(cand.size, fi))
         pp.append(cand)
         pdist.append(dist)
@@ -316,6 +335,7 @@ def select_views(
     pdist = np.concatenate(pdist)
     pref = np.concatenate(pref)
     n_front = np.concatenate([fr.sum(axis=1) for fr in fronts])
+    n_in_view = np.concatenate([iv.sum(axis=1) for iv in in_views])
     stats["pairs"] = int(pf.size)
 
     # geometry of every pair at once
@@ -324,15 +344,23 @@ def select_views(
     cosang = np.einsum("qd,qd->q", vec, nrm[pref]) / np.maximum(np.linalg.norm(vec, axis=1), 1e-12)
     angle = np.degrees(np.arccos(np.clip(cosang, -1.0, 1.0)))
     mpp = surface_m_per_px(X, C, R[pp], W[pp], uax[pref], vax[pref])
+    if photo_mpp:
+        mpp[np.fromiter(photo_mpp, np.int64)] = np.fromiter(photo_mpp.values(), np.float64)
     geom = np.clip(cosang, 0.0, 1.0) * m_ref / (m_ref + mpp)
-    geo_ok = (n_front > 0) & (cosang >= np.cos(np.radians(max_angle_deg))) & (cosang > 0)
+    geo_ok = (n_in_view > 0) & (cosang >= np.cos(np.radians(max_angle_deg))) & (cosang > 0)
 
     # rank of each geometrically acceptable pair within its façade, best provisional score first
-    order = np.lexsort((-geom, ~geo_ok, pf))
+    # a photo's share of the façade in its frustum is known before any ray is cast: it
+    # discounts the provisional score (a panorama's stays 1)
+    n_samples = np.array([samples[fi].points.shape[0] for fi in pf], dtype=np.float64)
+    is_photo = np.array([photos[i] is not None for i in pp], dtype=bool)
+    provisional = geom * np.where(is_photo, n_in_view / n_samples, 1.0)
+    order = np.lexsort((-provisional, ~geo_ok, pf))
     rank = np.empty(pf.size, dtype=np.int64)
     grp_start = first_pair[pf[order]]
     rank[order] = np.arange(pf.size) - grp_start
     visible = np.full(pf.size, np.nan)
+    spot = _viewpoints(P, photos)[pp]  # photos from one position are one viewpoint
     n_ok = np.bincount(pf[geo_ok], minlength=len(facs))
     accepted = np.zeros(len(facs), dtype=np.int64)
     done_upto = np.zeros(len(facs), dtype=np.int64)  # ranks [0, done_upto) have been tested
@@ -345,7 +373,20 @@ def select_views(
         done_upto = window
         stats["rounds"] += 1
         visible[todo] = _visible_fractions(todo, pf, pp, first_pair, seeable, samples, P, raycaster, own_of_facade, stats)
-        accepted += np.bincount(pf[todo[visible[todo] >= min_visible_fraction]], minlength=len(facs))
+        accepted = _viewpoints_accepted(pf, spot, visible >= min_visible_fraction, len(facs))
+    # the other photos of each chosen viewpoint: one more round, so that all its photos count
+    rest = np.flatnonzero(geo_ok & np.isnan(visible) & is_photo)
+    if rest.size:
+        passed = np.flatnonzero(visible >= min_visible_fraction)
+        passed = passed[np.lexsort((-(visible[passed] * geom[passed]), pf[passed]))]
+        groups, starts = np.unique(pf[passed], return_index=True)
+        chosen_spots = {(int(fi), int(s)) for fi, rows in zip(groups, np.split(passed, starts[1:]))
+                        for s in spot[rows[_first_viewpoints(spot[rows], max_views)]]}
+        todo = rest[[(int(pf[q]), int(spot[q])) in chosen_spots for q in rest]]
+        if todo.size:
+            stats["rounds"] += 1
+            visible[todo] = _visible_fractions(todo, pf, pp, first_pair, seeable, samples, P, raycaster,
+                                               own_of_facade, stats)
 
     score = np.where(np.isnan(visible), np.nan, visible * geom)
     chosen: dict[str, tuple[ViewCandidate, ...]] = {}
@@ -358,7 +399,7 @@ def select_views(
         chosen[f.facade_id] = tuple(
             ViewCandidate(f.facade_id, pans[pp[q]].image_id, float(pdist[q]), float(angle[q]), float(visible[q]),
                           float(mpp[q]), float(score[q]))
-            for q in rows[:max_views]
+            for q in rows[_first_viewpoints(spot[rows], max_views)]
         )
     for fi, f in enumerate(facs):
         if f.facade_id in chosen:
@@ -372,12 +413,44 @@ def select_views(
             q = tested[np.lexsort((-geom[tested], -score[tested]))[0]]
             rejections[f.facade_id] = f"occluded (visible {100 * visible[q]:.0f}%)"
             continue
-        oblique = rows[(n_front[rows] > 0) & (cosang[rows] > 0)]
+        facing = rows[(n_front[rows] > 0) & (cosang[rows] > 0)]
+        oblique = facing[n_in_view[facing] > 0]
         if oblique.size:
             rejections[f.facade_id] = f"too oblique ({angle[oblique].min():.0f}°)"
+        elif facing.size:
+            rejections[f.facade_id] = "outside the photos' field of view"
         else:
             rejections[f.facade_id] = "behind"
     return ViewSelection(chosen, rejections, stats)
+
+
+def _viewpoints(P: np.ndarray, photos: Sequence) -> np.ndarray:
+    """A viewpoint id per camera: photos taken from one position (to the cm) share one, a panorama has its own."""
+    key = [("photo",) + tuple(np.round(P[i], 2)) if cam is not None else ("panorama", i) for i, cam in enumerate(photos)]
+    ids: dict = {}
+    return np.array([ids.setdefault(k, len(ids)) for k in key], dtype=np.int64)
+
+
+def _viewpoints_accepted(pf: np.ndarray, spot: np.ndarray, passed: np.ndarray, n_facades: int) -> np.ndarray:
+    """Per façade, how many distinct viewpoints have an accepted view."""
+    ok = np.flatnonzero(passed)
+    if ok.size == 0:
+        return np.zeros(n_facades, dtype=np.int64)
+    pairs = np.unique(np.stack([pf[ok], spot[ok]]), axis=1)
+    return np.bincount(pairs[0], minlength=n_facades)
+
+
+def _first_viewpoints(spots: np.ndarray, max_views: int) -> np.ndarray:
+    """Indices (in order) of the views whose viewpoint is among the first ``max_views`` distinct ones.
+
+    >>> _first_viewpoints(np.array([4, 4, 7, 4, 9, 7]), 2).tolist()
+    [0, 1, 2, 3, 5]
+    """
+    kept: list[int] = []
+    for s in spots:
+        if s not in kept and len(kept) < max_views:
+            kept.append(int(s))
+    return np.flatnonzero(np.isin(spots, kept))
 
 
 def _reference_sample(smp: _Samples, front: np.ndarray) -> np.ndarray:
