@@ -26,7 +26,7 @@ from facadex.synthetic.street import make_street
 N_BUILDINGS = 6
 OUTPUTS = ("lod3.city.json", "lod3.openings.csv", "lod3.openings.geojson")
 # what differs between two runs of the same work: clocks, and how much of it was resumed
-VOLATILE_SUMMARY = ("seconds", "stage_seconds_total")
+VOLATILE_SUMMARY = ("seconds", "stage_seconds_total", "stage_cpu_seconds_total")
 VOLATILE_BATCH = ("resumed", "processed", "wall_seconds", "rate")
 
 
@@ -82,7 +82,7 @@ def test_killed_run_resumes_without_recomputing_and_ends_identical(street, unint
     finally:
         if proc.poll() is None:
             proc.kill()
-        _, err = proc.communicate()
+        _, err = proc.communicate(timeout=120)  # a worker left alive would hold stderr open
     assert proc.returncode == -signal.SIGKILL, err.decode()[-2000:]
     kept = {p.name: (p.stat().st_mtime_ns, p.read_bytes()) for p in stored_dir.glob("*.json")}
     assert 2 <= len(kept) < N_BUILDINGS

@@ -118,7 +118,7 @@ def test_killed_district_run_resumes_without_losing_or_redoing(district, tmp_pat
     finally:
         if proc.poll() is None:
             os.killpg(proc.pid, signal.SIGKILL)
-        _, err = proc.communicate()
+        _, err = proc.communicate(timeout=120)
     assert proc.returncode == -signal.SIGKILL, err.decode()[-2000:]
     stored = {p.name: (p.stat().st_mtime_ns, p.read_bytes()) for p in results.glob("*.json")}
     assert d.n_buildings // 3 <= len(stored) < d.n_buildings

@@ -24,6 +24,7 @@ import pickle
 import signal
 import sys
 import threading
+import time
 import uuid
 import warnings
 from abc import ABC, abstractmethod
@@ -35,6 +36,9 @@ from typing import Any, Generic, NamedTuple, TypeVar
 
 from facadex.cache import BoundedCache
 from facadex.errors import FacadexError, InputError
+
+#: How often a pool worker checks that its run is still there (s).
+ORPHAN_CHECK_S = 0.5
 
 T = TypeVar("T")
 
@@ -231,14 +235,42 @@ _INSTALLED: dict[str, Callable[[Any], Any]] = {}
 SHIP_WITH_ITEM_BYTES = 16 * 1024
 
 
-def _ignore_sigint() -> None:
+def _worker_init(run_pid: int) -> None:
+    """Set up a pool worker: deaf to Ctrl-C, and gone when its run (process ``run_pid``) is."""
     # Ctrl-C reaches the whole process group: let the parent alone handle it (it stops the
     # pool), instead of every worker printing its own KeyboardInterrupt traceback.
     signal.signal(signal.SIGINT, signal.SIG_IGN)
+    # A worker waits on a queue whose pipe it holds both ends of, and (forkserver) holds the
+    # forkserver's liveness pipe too, so neither it nor the forkserver notices when the run
+    # is killed (SIGKILL, the OOM killer): they would live on as orphans holding the run's
+    # stdout/stderr open. The worker watches the run and exits when it is gone.
+    def exit_with_the_run() -> None:
+        while _process_alive(run_pid):
+            time.sleep(ORPHAN_CHECK_S)
+        os._exit(1)
+
+    threading.Thread(target=exit_with_the_run, name="facadex-run-watch", daemon=True).start()
 
 
-def _install(token: str, fn: Callable[[Any], Any]) -> None:
-    _ignore_sigint()
+def _process_alive(pid: int) -> bool:
+    """Whether process ``pid`` runs (a zombie, killed but not yet reaped, does not)."""
+    try:
+        with open(f"/proc/{pid}/stat") as f:
+            return f.read().rsplit(")", 1)[1].split()[0] not in ("Z", "X")
+    except FileNotFoundError:
+        return False
+    except OSError:  # no /proc (macOS): a signal 0 says whether the pid exists
+        try:
+            os.kill(pid, 0)
+        except ProcessLookupError:
+            return False
+        except PermissionError:
+            return True
+        return True
+
+
+def _install(run_pid: int, token: str, fn: Callable[[Any], Any]) -> None:
+    _worker_init(run_pid)
     _INSTALLED[token] = fn
 
 
@@ -309,9 +341,10 @@ class ProcessPoolBackend(Backend):
         """An executor with ``fn`` installed in each worker, or (``fn`` None) a shared one."""
         context = multiprocessing.get_context(self.start_method)
         if fn is None:
-            return ProcessPoolExecutor(max_workers=self._workers, mp_context=context, initializer=_ignore_sigint)
+            return ProcessPoolExecutor(max_workers=self._workers, mp_context=context, initializer=_worker_init,
+                                       initargs=(os.getpid(),))
         return ProcessPoolExecutor(max_workers=self._workers, mp_context=context, initializer=_install,
-                                   initargs=(token, fn))
+                                   initargs=(os.getpid(), token, fn))
 
     def _shutdown(self, *, wait_: bool) -> None:
         if self._executor is not None:
