@@ -47,7 +47,8 @@ def test_the_codes_are_distinct_and_documented():
 
 def test_unknown_option_is_a_usage_error():
     res = CliRunner().invoke(cli, ["reconstruct", "--no-such-option"])
-    assert res.exit_code == exits.USAGE and "No such option '--no-such-option'" in res.output
+    # click 8.3 writes "No such option: --x", 8.4 "No such option '--x'"
+    assert res.exit_code == exits.USAGE and "No such option" in res.output and "--no-such-option" in res.output
 
 
 def test_out_into_a_missing_folder_is_refused_and_not_created(inputs):
