@@ -220,6 +220,7 @@ class MapillaryAPI:
                "camera_type": im.get("camera_type", "spherical"), "sequence": "seqA",
                "thumb_2048_url": self.server.url(f"/cdn/{im['id']}.jpg?sig=abc"),
                "thumb_original_url": self.server.url(f"/cdn/{im['id']}.jpg?sig=orig")}
+        rec.update({k: im[k] for k in ("camera_parameters", "width", "height") if k in im})
         return rec
 
     def _answer(self, query, headers):

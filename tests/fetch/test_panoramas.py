@@ -1,11 +1,13 @@
 """Panorama fetchers against local fakes of the Amsterdam and Mapillary APIs."""
 
 import csv
+import io
 import json
 
 import numpy as np
 import pytest
 from click.testing import CliRunner
+from PIL import Image
 
 from facadex.cli.main import cli
 from facadex.errors import AuthError, EmptyAreaError
@@ -86,7 +88,7 @@ def test_mapillary_token_in_header_only_and_fields_read(server, sleeps, street, 
     ims = _mly_images(street)
     api = MapillaryAPI(server, TOKEN, ims)
     got = fetch_panoramas("mapillary", _around(street["panos"]), tmp_path, base_url=api.base_url, token=TOKEN,
-                          policy=FAST, sleep=sleeps.append)
+                          cameras="spherical", policy=FAST, sleep=sleeps.append)
     assert got.skipped == {"perspective": 1} and got.result.images == len(street["panos"])
     table = read_panorama_table(got.result.table)
     by_id = {r.image_id: r for r in table}
@@ -100,6 +102,43 @@ def test_mapillary_token_in_header_only_and_fields_read(server, sleeps, street, 
     assert all("authorization" not in h.headers for h in server.requests if h.path.startswith("/cdn/"))
     assert all(TOKEN not in p.read_text(errors="ignore") for p in tmp_path.rglob("*") if p.is_file())
     assert api_hits[0].query["fields"].split(",")[:3] == ["id", "captured_at", "computed_compass_angle"]
+
+
+def test_mapillary_photos_are_kept_with_their_camera(server, sleeps, street, tmp_path):
+    """A perspective and a fisheye photo come back as records with their intrinsics."""
+    jpeg = street["panos"][0]["jpeg"]
+    with Image.open(io.BytesIO(jpeg)) as im:  # a photo of the aspect its width/height announce
+        buf = io.BytesIO()
+        im.resize((400, 300)).save(buf, format="JPEG")
+    lon, lat = street["panos"][0]["lon"], street["panos"][0]["lat"]
+    ims = _mly_images(street)[:-1] + [
+        {"id": "3000", "jpeg": buf.getvalue(), "lon": lon, "lat": lat, "heading": 75.0, "camera_type": "perspective",
+         "camera_parameters": [0.62, -0.08, 0.011], "width": 4000, "height": 3000},
+        {"id": "3001", "jpeg": buf.getvalue(), "lon": lon, "lat": lat, "heading": 200.0, "camera_type": "fisheye",
+         "camera_parameters": [0.31, 0.02, -0.004], "width": 4000, "height": 3000},
+        {"id": "3002", "jpeg": buf.getvalue(), "lon": lon, "lat": lat, "heading": 5.0, "camera_type": "perspective"}]
+    api = MapillaryAPI(server, TOKEN, ims)
+    got = fetch_panoramas("mapillary", _around(street["panos"]), tmp_path, base_url=api.base_url, token=TOKEN,
+                          policy=FAST, sleep=sleeps.append)
+    assert got.skipped == {"perspective without position/heading/image/camera_parameters": 1}  # no parameters
+    assert got.result.images == len(street["panos"]) + 2
+    fields = server.hits("/images")[0].query["fields"].split(",")
+    assert {"camera_type", "camera_parameters", "width", "height"} <= set(fields)
+    by_id = {r.image_id: r for r in read_panorama_table(got.result.table)}
+    persp, fish = by_id["3000"], by_id["3001"]
+    assert persp.intrinsics.projection == "perspective" and fish.intrinsics.projection == "fisheye"
+    assert (persp.intrinsics.focal, persp.intrinsics.k1, persp.intrinsics.k2) == (0.62, -0.08, 0.011)
+    assert (fish.intrinsics.focal, fish.intrinsics.k1, fish.intrinsics.k2) == (0.31, 0.02, -0.004)
+    assert (persp.intrinsics.width, persp.intrinsics.height) == (4000, 3000)
+    assert persp.heading_deg == pytest.approx(75.0) and fish.heading_deg == pytest.approx(200.0)
+    assert all(by_id[im["id"]].intrinsics is None for im in ims[:len(street["panos"])])  # the panoramas stay 360°
+    row = next(r for r in csv.DictReader(open(got.result.table)) if r["image_id"] == "3000")
+    assert json.loads(row["camera_parameters"]) == [0.62, -0.08, 0.011]
+    with pytest.raises(EmptyAreaError, match="no 360° image in bbox .*found only 2 fisheye, 3 perspective"):
+        only = MapillaryAPI(server, TOKEN, [dict(im, camera_type="fisheye" if k % 2 else "perspective")
+                                            for k, im in enumerate(ims[-5:])])
+        fetch_panoramas("mapillary", _around(street["panos"]), tmp_path / "s", base_url=only.base_url, token=TOKEN,
+                        cameras="spherical", policy=FAST, sleep=sleeps.append)
 
 
 def test_mapillary_expired_token_missing_token_and_empty_area(server, sleeps, street, tmp_path, monkeypatch):

@@ -101,11 +101,13 @@ def fetch_3dbag_command(bbox, crs, tile_id, out_dir, whole_tiles, tile_index_url
               help="Amsterdam image size (8000, 4000, 2000 px wide).")
 @click.option("--resolution", type=click.Choice(["2048", "original"]), default="2048", show_default=True,
               help="Mapillary image size.")
+@click.option("--cameras", type=click.Choice(["all", "spherical"]), default="all", show_default=True,
+              help="Mapillary: keep perspective/fisheye photos too (all) or 360° images only.")
 @click.option("--since", default=None, help="YYYY-MM-DD: only panoramas taken after this date.")
 @click.option("--max", "max_panoramas", type=click.IntRange(min=1), default=None, help="At most this many panoramas.")
 @click.option("--base-url", default=None,
               help="API base URL (default the public one; env FACADEX_AMSTERDAM_URL / FACADEX_MAPILLARY_URL).")
-def fetch_panoramas_command(source, bbox, crs, out_dir, size, resolution, since, max_panoramas, base_url):
+def fetch_panoramas_command(source, bbox, crs, out_dir, size, resolution, cameras, since, max_panoramas, base_url):
     """Panoramas in a bbox: images in OUT/images and the table OUT/panoramas.csv.
 
     Mapillary needs a client access token in $MAPILLARY_ACCESS_TOKEN (never written or logged).
@@ -114,7 +116,7 @@ def fetch_panoramas_command(source, bbox, crs, out_dir, size, resolution, since,
     bar = _Bar("panoramas")
     try:
         out = fetch_panoramas(source, box, out_dir, base_url=_base_url(base_url, source), size=size,
-                              resolution=resolution, since=_date(since), max_panoramas=max_panoramas,
+                              resolution=resolution, cameras=cameras, since=_date(since), max_panoramas=max_panoramas,
                               notify=bar.note, progress=bar)
     finally:
         bar.close()

@@ -35,7 +35,7 @@ class PanoramaFetch:
 
 def fetch_panoramas(source: str, bbox: BBox, out_dir, *, base_url: str | None = None, token: str | None = None,
                     size: str = "medium", resolution: str = "2048", since: str | None = None,
-                    max_panoramas: int | None = None,
+                    max_panoramas: int | None = None, cameras: str = "all",
                     policy: RetryPolicy = RetryPolicy(), sleep: Callable[[float], None] | None = None,
                     notify: Callable[[str], None] | None = None,
                     progress: Callable[[int, int, str], None] | None = None) -> PanoramaFetch:
@@ -59,6 +59,9 @@ def fetch_panoramas(source: str, bbox: BBox, out_dir, *, base_url: str | None = 
         ``timestamp_after``; Mapillary: its ``start_captured_at``).
     max_panoramas : int, optional
         Stop listing after this many.
+    cameras : {"all", "spherical"}
+        Mapillary: keep its perspective and fisheye photos too (with their camera
+        columns), or its 360° images only. Amsterdam publishes panoramas only.
     policy, sleep, notify
         Retry policy, sleeper and retry messages of the HTTP clients.
     progress : callable, optional
@@ -76,7 +79,7 @@ def fetch_panoramas(source: str, bbox: BBox, out_dir, *, base_url: str | None = 
         api = mapillary_client(token if token is not None else token_from_env(), policy=policy, sleep=sleep,
                                notify=notify)
         listing = mapillary_panoramas(api, bbox, base_url=url, resolution=resolution, since=since,
-                                      max_panoramas=max_panoramas)
+                                      max_panoramas=max_panoramas, cameras=cameras)
         items, skipped = list(listing.items), dict(listing.skipped)
     result = download_panoramas(items, out_dir, plain, progress=progress)
     return PanoramaFetch(result, len(items), skipped)
