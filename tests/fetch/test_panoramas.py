@@ -105,7 +105,7 @@ def test_mapillary_token_in_header_only_and_fields_read(server, sleeps, street, 
 
 
 def test_mapillary_photos_are_kept_with_their_camera(server, sleeps, street, tmp_path):
-    """A perspective and a fisheye photo come back as records with their intrinsics."""
+    """Perspective, fisheye and Brown photos come back as records with their intrinsics."""
     jpeg = street["panos"][0]["jpeg"]
     with Image.open(io.BytesIO(jpeg)) as im:  # a photo of the aspect its width/height announce
         buf = io.BytesIO()
@@ -116,12 +116,15 @@ def test_mapillary_photos_are_kept_with_their_camera(server, sleeps, street, tmp
          "camera_parameters": [0.62, -0.08, 0.011], "width": 4000, "height": 3000},
         {"id": "3001", "jpeg": buf.getvalue(), "lon": lon, "lat": lat, "heading": 200.0, "camera_type": "fisheye",
          "camera_parameters": [0.31, 0.02, -0.004], "width": 4000, "height": 3000},
-        {"id": "3002", "jpeg": buf.getvalue(), "lon": lon, "lat": lat, "heading": 5.0, "camera_type": "perspective"}]
+        {"id": "3002", "jpeg": buf.getvalue(), "lon": lon, "lat": lat, "heading": 5.0, "camera_type": "perspective"},
+        {"id": "3003", "jpeg": buf.getvalue(), "lon": lon, "lat": lat, "heading": 120.0, "camera_type": "brown",
+         "camera_parameters": [0.6, 0.61, 0.01, -0.02, -0.1, 0.02, 0.001, -0.002, 0.003], "width": 4000,
+         "height": 3000}]
     api = MapillaryAPI(server, TOKEN, ims)
     got = fetch_panoramas("mapillary", _around(street["panos"]), tmp_path, base_url=api.base_url, token=TOKEN,
                           policy=FAST, sleep=sleeps.append)
     assert got.skipped == {"perspective without position/heading/image/camera_parameters": 1}  # no parameters
-    assert got.result.images == len(street["panos"]) + 2
+    assert got.result.images == len(street["panos"]) + 3
     fields = server.hits("/images")[0].query["fields"].split(",")
     assert {"camera_type", "camera_parameters", "width", "height"} <= set(fields)
     by_id = {r.image_id: r for r in read_panorama_table(got.result.table)}
@@ -130,6 +133,9 @@ def test_mapillary_photos_are_kept_with_their_camera(server, sleeps, street, tmp
     assert (persp.intrinsics.focal, persp.intrinsics.k1, persp.intrinsics.k2) == (0.62, -0.08, 0.011)
     assert (fish.intrinsics.focal, fish.intrinsics.k1, fish.intrinsics.k2) == (0.31, 0.02, -0.004)
     assert (persp.intrinsics.width, persp.intrinsics.height) == (4000, 3000)
+    brown = by_id["3003"].intrinsics
+    assert brown.projection == "brown" and (brown.fx, brown.fy, brown.cx, brown.p2, brown.k3) == (0.6, 0.61, 0.01,
+                                                                                                 -0.002, 0.003)
     assert persp.heading_deg == pytest.approx(75.0) and fish.heading_deg == pytest.approx(200.0)
     assert all(by_id[im["id"]].intrinsics is None for im in ims[:len(street["panos"])])  # the panoramas stay 360°
     row = next(r for r in csv.DictReader(open(got.result.table)) if r["image_id"] == "3000")

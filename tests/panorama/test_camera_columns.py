@@ -7,6 +7,7 @@ import pytest
 from PIL import Image
 
 from facadex.errors import MetadataError
+from facadex.geometry.perspective import BrownIntrinsics
 from facadex.panorama.metadata import read_panorama_table
 from facadex.panorama.record import PlacedPanorama
 
@@ -69,8 +70,29 @@ def test_unreadable_camera_parameters_are_refused(tmp_path, params, words):
 
 
 def test_unknown_camera_type_is_refused(tmp_path):
-    with pytest.raises(MetadataError, match="camera_type 'brown' is not read"):
-        read_panorama_table(_write(tmp_path, HEAD + '1,1.jpg,52,4.3,0,brown,"[0.8]",4000,3000,3\n'))
+    with pytest.raises(MetadataError, match="camera_type 'dual' is not read"):
+        read_panorama_table(_write(tmp_path, HEAD + '1,1.jpg,52,4.3,0,dual,"[0.8]",4000,3000,3\n'))
+
+
+def test_brown_photo_reads_its_nine_parameters(tmp_path):
+    params = "[0.81, 0.8, 0.012, -0.004, -0.12, 0.03, 0.0005, -0.0007, 0.002]"
+    t = read_panorama_table(_write(tmp_path, HEAD + f'7,7.jpg,52,4.3,40,brown,"{params}",4000,3000,3\n'))
+    (rec,) = t.records
+    k = rec.intrinsics
+    assert isinstance(k, BrownIntrinsics) and rec.camera_type == "brown"
+    assert (k.fx, k.fy, k.cx, k.cy, k.k1, k.k2, k.p1, k.p2, k.k3) == tuple(json.loads(params))
+    assert (k.width, k.height) == (4000, 3000)
+
+
+@pytest.mark.parametrize("params, words", [
+    ('"[0.8, -0.1, 0.02]"', "[fx, fy, cx, cy, k1, k2, p1, p2, k3]"),
+    ('"[0.8, -0.8, 0, 0, 0, 0, 0, 0, 0]"', "positive"),
+    ("", "needs camera_parameters"),
+])
+def test_unreadable_brown_parameters_are_refused(tmp_path, params, words):
+    with pytest.raises(MetadataError, match=r"row 1 \(id 1\)") as e:
+        read_panorama_table(_write(tmp_path, HEAD + f"1,1.jpg,52,4.3,0,brown,{params},4000,3000,3\n"))
+    assert words in str(e.value)
 
 
 def test_phone_photo_focal_from_exif_and_size_from_header(tmp_path):

@@ -102,7 +102,7 @@ def fetch_3dbag_command(bbox, crs, tile_id, out_dir, whole_tiles, tile_index_url
 @click.option("--resolution", type=click.Choice(["2048", "original"]), default="2048", show_default=True,
               help="Mapillary image size.")
 @click.option("--cameras", type=click.Choice(["all", "spherical"]), default="all", show_default=True,
-              help="Mapillary: keep perspective/fisheye photos too (all) or 360° images only.")
+              help="Mapillary: keep perspective/fisheye/Brown photos too (all) or 360° images only.")
 @click.option("--since", default=None, help="YYYY-MM-DD: only panoramas taken after this date.")
 @click.option("--max", "max_panoramas", type=click.IntRange(min=1), default=None, help="At most this many panoramas.")
 @click.option("--base-url", default=None,

@@ -6,9 +6,9 @@ answers ``{"data": [...], "paging": {"next": URL}}``. Fields read: ``id``,
 ``compass_angle``; degrees), ``captured_at`` (Unix milliseconds), ``camera_type``
 (``spherical``/``equirectangular`` for panoramas; ``perspective``, ``fisheye``, ``brown``
 for photos), ``camera_parameters`` (a photo's ``[focal, k1, k2]``, focal normalised by the
-larger image side), ``width``, ``height`` (the size those were made for), ``sequence``,
+larger image side; a Brown camera's ``[fx, fy, cx, cy, k1, k2, p1, p2, k3]``), ``width``, ``height`` (the size those were made for), ``sequence``,
 ``thumb_original_url`` / ``thumb_2048_url`` (image links). ``cameras="all"`` keeps the
-photos too (``perspective``, ``fisheye``: the types ``reconstruct`` reads);
+photos too (``perspective``, ``fisheye``, ``brown``: the types ``reconstruct`` reads);
 ``"spherical"`` only the 360° images.
 The box is asked in cells of at most :data:`MAX_CELL_DEG` degrees a side, since the API
 refuses large boxes.
@@ -58,7 +58,7 @@ FIELDS = ("id", "captured_at", "computed_compass_angle", "compass_angle", "compu
 PANORAMA_CAMERA_TYPES = frozenset({"spherical", "equirectangular"})
 #: Photo camera types kept by ``cameras="all"`` and how many ``camera_parameters`` each takes
 #: (docs/formats.md, "Perspective and fisheye photos").
-PHOTO_CAMERA_PARAMETERS = {"perspective": (1, 2, 3), "fisheye": (1, 2, 3)}
+PHOTO_CAMERA_PARAMETERS = {"perspective": (1, 2, 3), "fisheye": (1, 2, 3), "brown": (9,)}
 CAMERAS = ("all", "spherical")
 RESOLUTIONS = {"original": "thumb_original_url", "2048": "thumb_2048_url"}
 MAX_CELL_DEG = 0.01

@@ -60,7 +60,7 @@ def fetch_panoramas(source: str, bbox: BBox, out_dir, *, base_url: str | None = 
     max_panoramas : int, optional
         Stop listing after this many.
     cameras : {"all", "spherical"}
-        Mapillary: keep its perspective and fisheye photos too (with their camera
+        Mapillary: keep its perspective, fisheye and Brown photos too (with their camera
         columns), or its 360° images only. Amsterdam publishes panoramas only.
     policy, sleep, notify
         Retry policy, sleeper and retry messages of the HTTP clients.

@@ -3,17 +3,19 @@
 Mapillary's own field names are read as they are (Graph API v4 image fields):
 
 * ``camera_type`` — ``"spherical"`` or ``"equirectangular"`` (a 360° panorama, the default
-  when the column is absent or empty), ``"perspective"`` or ``"fisheye"`` (a photo);
+  when the column is absent or empty), ``"perspective"``, ``"fisheye"`` or ``"brown"`` (a photo);
 * ``camera_parameters`` — ``[focal, k1, k2]``, the focal length normalised by the larger
   image side (OpenSfM's convention), as a list (JSON) or a JSON list string (CSV); ``[focal]``
-  alone means no distortion;
+  alone means no distortion; for ``"brown"`` ``[fx, fy, cx, cy, k1, k2, p1, p2, k3]``
+  (focal lengths and principal point normalised likewise, the principal point relative to
+  the image centre);
 * ``width``, ``height`` — the image size the parameters were made for (the focal is
   normalised, so a smaller download of the same image needs no other value).
 
 For a photo whose row lacks ``camera_parameters`` (a phone photo), the focal length comes from
 the image's EXIF ``FocalLengthIn35mmFilm`` (``focal = f₃₅ / 36 mm``, the 35 mm frame's
 larger side) with no distortion; a photo lacking ``width``/``height`` takes them from its
-image header. Anything else is refused with a :class:`MetadataError` that names the row.
+image header. A Brown photo needs its ``camera_parameters``. Anything else is refused with a :class:`MetadataError` that names the row.
 """
 
 from __future__ import annotations
@@ -28,13 +30,13 @@ from typing import Any
 from PIL import Image, UnidentifiedImageError
 
 from facadex.errors import FacadexError, MetadataError
-from facadex.geometry.perspective import RadialIntrinsics
+from facadex.geometry.perspective import BROWN, BrownIntrinsics, Intrinsics, RadialIntrinsics
 
 __all__ = ["CameraColumns", "PANORAMA_TYPES", "PHOTO_TYPES", "camera_columns", "row_intrinsics"]
 
 #: ``camera_type`` values of 360° panoramas and of photos (Mapillary's spellings).
 PANORAMA_TYPES = ("spherical", "equirectangular")
-PHOTO_TYPES = ("perspective", "fisheye")
+PHOTO_TYPES = ("perspective", "fisheye", BROWN)
 
 _ALIASES = {
     "camera_type": ("camera_type", "projection_type"),
@@ -74,30 +76,39 @@ def _missing(v: Any) -> bool:
     return v is None or (isinstance(v, str) and not v.strip()) or (isinstance(v, float) and math.isnan(v))
 
 
-def _parameters(value: Any, where: str) -> list[float]:
-    """``[focal, k1, k2]`` from a list or a JSON list string (``"0.8 -0.1 0.02"`` also read)."""
+_RADIAL_HELP = "[focal, k1, k2] (focal normalised by the larger image side)"
+_BROWN_HELP = ("[fx, fy, cx, cy, k1, k2, p1, p2, k3] (focal lengths and principal point normalised by the "
+               "larger image side, the principal point relative to the image centre)")
+
+
+def _parameters(value: Any, where: str, kind: str) -> list[float]:
+    """The camera's numbers from a list or a JSON list string (``"0.8 -0.1 0.02"`` also read).
+
+    ``[focal, k1, k2]`` (1-3 values) for the radial models, nine for ``brown``.
+    """
+    help_ = _BROWN_HELP if kind == BROWN else _RADIAL_HELP
     v = value
     if isinstance(v, str):
         text = v.strip()
         try:
             v = json.loads(text) if text.startswith("[") else [float(x) for x in text.replace(",", " ").split()]
         except (ValueError, json.JSONDecodeError) as exc:
-            raise MetadataError(f"{where}: camera_parameters {value!r} is not a list of numbers "
-                                "[focal, k1, k2] (focal normalised by the larger image side)") from exc
+            raise MetadataError(f"{where}: camera_parameters {value!r} is not a list of numbers {help_}") from exc
     if isinstance(v, (int, float)):
         v = [v]
-    if not isinstance(v, (list, tuple)) or not 1 <= len(v) <= 3:
-        raise MetadataError(f"{where}: camera_parameters {value!r} must be [focal, k1, k2] "
-                            "(focal normalised by the larger image side); Brown and other models are not read")
+    lengths = (9,) if kind == BROWN else (1, 2, 3)
+    if not isinstance(v, (list, tuple)) or len(v) not in lengths:
+        raise MetadataError(f"{where}: camera_parameters {value!r} must be {help_} for camera_type {kind!r}")
     try:
         out = [float(x) for x in v]
     except (TypeError, ValueError) as exc:
         raise MetadataError(f"{where}: camera_parameters {value!r} holds a value that is not a number") from exc
-    if not all(math.isfinite(x) for x in out) or out[0] <= 0:
+    focals = out[:2] if kind == BROWN else out[:1]
+    if not all(math.isfinite(x) for x in out) or min(focals) <= 0:
         raise MetadataError(f"{where}: camera_parameters {value!r}: the focal must be a positive number and "
-                            "k1, k2 finite")
-    if out[0] > 20:
-        raise MetadataError(f"{where}: camera_parameters focal {out[0]} is not normalised by the larger image "
+                            "the distortion finite")
+    if max(focals) > 20:
+        raise MetadataError(f"{where}: camera_parameters focal {max(focals)} is not normalised by the larger image "
                             "side (expected about 0.3-3); divide a focal in pixels by max(width, height)")
     return out
 
@@ -142,7 +153,7 @@ def _image_size(path: Path | None, where: str) -> tuple[int, int]:
 
 
 def row_intrinsics(row: Mapping[str, Any], cols: CameraColumns, image_path: Path | None,
-                   where: str) -> RadialIntrinsics | None:
+                   where: str) -> Intrinsics | None:
     """The camera of one row: ``None`` for a panorama, else the photo's intrinsics.
 
     Parameters
@@ -171,12 +182,16 @@ def row_intrinsics(row: Mapping[str, Any], cols: CameraColumns, image_path: Path
         raise MetadataError(f"{where}: camera_type {kind_raw!r} is not read; facadex reads "
                             f"{', '.join(PHOTO_TYPES + PANORAMA_TYPES)} (Mapillary's names)")
     raw = row.get(cols.camera_parameters) if cols.camera_parameters else None
-    params = _parameters(raw, where) if not _missing(raw) else [_exif_focal(image_path, where)]
+    if _missing(raw) and kind == BROWN:
+        raise MetadataError(f"{where}: a brown photo needs camera_parameters {_BROWN_HELP}")
+    params = _parameters(raw, where, kind) if not _missing(raw) else [_exif_focal(image_path, where)]
     w = _size(row.get(cols.width) if cols.width else None, "width", where)
     h = _size(row.get(cols.height) if cols.height else None, "height", where)
     if w is None or h is None:
         w, h = _image_size(image_path, where)
     try:
+        if kind == BROWN:
+            return BrownIntrinsics.from_mapillary(params, w, h)
         return RadialIntrinsics.from_mapillary(params, w, h, projection=kind)
     except FacadexError as exc:
         raise MetadataError(f"{where}: {exc}") from exc

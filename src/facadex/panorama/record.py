@@ -13,7 +13,7 @@ from pathlib import Path
 import numpy as np
 
 from facadex.errors import ImageError
-from facadex.geometry.perspective import PerspectiveCamera, RadialIntrinsics
+from facadex.geometry.perspective import Intrinsics, PerspectiveCamera
 from facadex.geometry.rotation import R_local_from_cam
 from facadex.geometry.spherical import SphericalCamera
 
@@ -40,7 +40,7 @@ class PanoramaRecord:
     altitude_ellipsoidal_m: float | None = None
     camera_height_m: float | None = None
     source: str | None = None
-    intrinsics: RadialIntrinsics | None = None
+    intrinsics: Intrinsics | None = None
 
     @property
     def camera_type(self) -> str:
