@@ -11,6 +11,16 @@ def _cam(heading=0.0, pitch=0.0, k1=0.0, k2=0.0, focal=0.5, w=400, h=300):
     return PerspectiveCamera.from_pose([0.0, 0.0, 0.0], heading, pitch, 0.0, RadialIntrinsics(focal, w, h, k1, k2))
 
 
+def _assert_round_trip(cam, seed, n=300):
+    """Random pixels → unit rays → points at random depths → the same pixels within 1e-6 px."""
+    rng = np.random.default_rng(seed)
+    cols, rows = rng.uniform(-0.5, cam.width - 0.5, n), rng.uniform(-0.5, cam.height - 0.5, n)
+    rays = cam.pixel_to_ray(cols, rows)
+    assert np.allclose(np.linalg.norm(rays, axis=-1), 1.0)
+    back_c, back_r, _ = cam.project(rays * rng.uniform(2.0, 50.0, (n, 1)))
+    assert np.abs(back_c - cols).max() < 1e-6 and np.abs(back_r - rows).max() < 1e-6
+
+
 def test_known_pixels_without_distortion():
     cam = _cam()
     col, row, z = cam.project([[0.0, 10.0, 0.0], [5.0, 10.0, 0.0], [0.0, 10.0, -5.0], [0.0, -10.0, 0.0]])
@@ -33,12 +43,7 @@ def test_distortion_moves_pixels_radially_and_round_trips():
     xn, yn = 0.3, 0.2
     d = 1 - 0.2 * (xn**2 + yn**2) + 0.05 * (xn**2 + yn**2) ** 2
     assert np.allclose([c1[0] - 199.5, r1[0] - 149.5], d * np.array([c0[0] - 199.5, r0[0] - 149.5]))
-    rng = np.random.default_rng(3)
-    cols, rows = rng.uniform(-0.5, 399.5, 200), rng.uniform(-0.5, 299.5, 200)
-    rays = bent.pixel_to_ray(cols, rows)
-    assert np.allclose(np.linalg.norm(rays, axis=-1), 1.0)
-    back_c, back_r, _ = bent.project(rays * rng.uniform(2.0, 50.0, (200, 1)))
-    assert np.abs(back_c - cols).max() < 1e-6 and np.abs(back_r - rows).max() < 1e-6
+    _assert_round_trip(bent, seed=3)
 
 
 def test_points_beyond_the_distortion_limit_are_not_folded_back():
@@ -98,12 +103,7 @@ def test_brown_pinned_pixel_and_round_trip():
     col, row, z = cam.project([[3.0, 10.0, -2.0]])
     assert col[0] == pytest.approx(261.8920182, abs=1e-6) and row[0] == pytest.approx(182.0482260, abs=1e-6)
     assert z[0] == pytest.approx(10.0)
-    rng = np.random.default_rng(5)
-    cols, rows = rng.uniform(-0.5, 399.5, 300), rng.uniform(-0.5, 299.5, 300)
-    rays = cam.pixel_to_ray(cols, rows)
-    assert np.allclose(np.linalg.norm(rays, axis=-1), 1.0)
-    back_c, back_r, _ = cam.project(rays * rng.uniform(2.0, 50.0, (300, 1)))
-    assert np.abs(back_c - cols).max() < 1e-6 and np.abs(back_r - rows).max() < 1e-6
+    _assert_round_trip(cam, seed=5)
     # the principal point moves the image: the optical axis lands at s·(cx, cy) from the centre
     c0, r0, _ = cam.project([[0.0, 10.0, 0.0]])
     assert (c0[0], r0[0]) == pytest.approx((199.5 + 4.0, 149.5 - 8.0))

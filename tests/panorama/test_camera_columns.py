@@ -57,15 +57,18 @@ def test_no_camera_type_column_means_panoramas(tmp_path):
     assert t.records[0].intrinsics is None and t.records[0].camera_type == "spherical"
 
 
-@pytest.mark.parametrize("params, words", [
-    ('"[0.8, -0.1, 0.0, 0.2]"', "[focal, k1, k2]"),
-    ('"[abc]"', "not a list of numbers"),
-    ('"[-0.8]"', "positive"),
-    ('"[1200, 0, 0]"', "not normalised"),
+@pytest.mark.parametrize("kind, params, words", [
+    ("perspective", '"[0.8, -0.1, 0.0, 0.2]"', "[focal, k1, k2]"),
+    ("perspective", '"[abc]"', "not a list of numbers"),
+    ("perspective", '"[-0.8]"', "positive"),
+    ("perspective", '"[1200, 0, 0]"', "not normalised"),
+    ("brown", '"[0.8, -0.1, 0.02]"', "[fx, fy, cx, cy, k1, k2, p1, p2, k3]"),
+    ("brown", '"[0.8, -0.8, 0, 0, 0, 0, 0, 0, 0]"', "positive"),
+    ("brown", "", "needs camera_parameters"),
 ])
-def test_unreadable_camera_parameters_are_refused(tmp_path, params, words):
+def test_unreadable_camera_parameters_are_refused(tmp_path, kind, params, words):
     with pytest.raises(MetadataError, match=r"row 1 \(id 1\)") as e:
-        read_panorama_table(_write(tmp_path, HEAD + f"1,1.jpg,52,4.3,0,perspective,{params},4000,3000,3\n"))
+        read_panorama_table(_write(tmp_path, HEAD + f"1,1.jpg,52,4.3,0,{kind},{params},4000,3000,3\n"))
     assert words in str(e.value)
 
 
@@ -82,17 +85,6 @@ def test_brown_photo_reads_its_nine_parameters(tmp_path):
     assert isinstance(k, BrownIntrinsics) and rec.camera_type == "brown"
     assert (k.fx, k.fy, k.cx, k.cy, k.k1, k.k2, k.p1, k.p2, k.k3) == tuple(json.loads(params))
     assert (k.width, k.height) == (4000, 3000)
-
-
-@pytest.mark.parametrize("params, words", [
-    ('"[0.8, -0.1, 0.02]"', "[fx, fy, cx, cy, k1, k2, p1, p2, k3]"),
-    ('"[0.8, -0.8, 0, 0, 0, 0, 0, 0, 0]"', "positive"),
-    ("", "needs camera_parameters"),
-])
-def test_unreadable_brown_parameters_are_refused(tmp_path, params, words):
-    with pytest.raises(MetadataError, match=r"row 1 \(id 1\)") as e:
-        read_panorama_table(_write(tmp_path, HEAD + f"1,1.jpg,52,4.3,0,brown,{params},4000,3000,3\n"))
-    assert words in str(e.value)
 
 
 def test_phone_photo_focal_from_exif_and_size_from_header(tmp_path):

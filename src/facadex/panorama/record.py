@@ -25,7 +25,7 @@ class PanoramaRecord:
     ``heading_deg`` is the compass bearing (true north, clockwise) of the image's centre
     column (for a photo: of its optical axis); pitch and roll as in
     :mod:`facadex.geometry.rotation`. ``intrinsics`` is ``None`` for a panorama (the default)
-    and the photo's camera for a perspective or fisheye photo.
+    and the photo's camera for a perspective, fisheye or Brown photo.
     """
 
     image_id: str
@@ -44,7 +44,7 @@ class PanoramaRecord:
 
     @property
     def camera_type(self) -> str:
-        """``"spherical"`` for a panorama, else the photo's projection (``"perspective"``, ``"fisheye"``)."""
+        """``"spherical"`` for a panorama, else the photo's projection (``"perspective"``, ``"fisheye"``, ``"brown"``)."""
         return "spherical" if self.intrinsics is None else self.intrinsics.projection
 
 
