@@ -1,9 +1,10 @@
 """Perspective rectification: a photo rendered from a textured façade plane is rectified back."""
 
 import numpy as np
+import pytest
 
 from facadex.citymodel.facade import Facade, FacadeSegment
-from facadex.geometry.perspective import PerspectiveCamera, RadialIntrinsics
+from facadex.geometry.perspective import BrownIntrinsics, PerspectiveCamera, RadialIntrinsics
 from facadex.panorama.rectify_perspective import rectify_perspective
 
 WIDTH_M, HEIGHT_M = 12.0, 9.0
@@ -33,8 +34,11 @@ def _photo(cam: PerspectiveCamera):
     return np.clip(np.rint(img), 0, 255).astype(np.uint8)
 
 
-def test_oblique_distorted_photo_rectifies_to_the_wall_texture():
-    k = RadialIntrinsics(0.9, 800, 600, k1=-0.15, k2=0.03)
+@pytest.mark.parametrize("k", [
+    RadialIntrinsics(0.9, 800, 600, k1=-0.15, k2=0.03),
+    BrownIntrinsics(0.9, 0.88, 800, 600, cx=0.01, cy=-0.015, k1=-0.15, k2=0.03, p1=0.002, p2=-0.001, k3=0.01),
+], ids=["radial", "brown"])
+def test_oblique_distorted_photo_rectifies_to_the_wall_texture(k):
     cam = PerspectiveCamera.from_pose([2.0, -7.0, 1.6], 25.0, 8.0, 0.0, k)  # oblique, tilted up
     rect = rectify_perspective(_facade(), _photo(cam), cam, px_per_m=20.0)
     assert rect.image.shape == (180, 240, 3)
