@@ -13,7 +13,7 @@ from pathlib import Path
 import numpy as np
 
 from facadex.errors import ImageError
-from facadex.geometry.perspective import PerspectiveCamera, RadialIntrinsics
+from facadex.geometry.perspective import Intrinsics, PerspectiveCamera
 from facadex.geometry.rotation import R_local_from_cam
 from facadex.geometry.spherical import SphericalCamera
 
@@ -25,7 +25,7 @@ class PanoramaRecord:
     ``heading_deg`` is the compass bearing (true north, clockwise) of the image's centre
     column (for a photo: of its optical axis); pitch and roll as in
     :mod:`facadex.geometry.rotation`. ``intrinsics`` is ``None`` for a panorama (the default)
-    and the photo's camera for a perspective or fisheye photo.
+    and the photo's camera for a perspective, fisheye or Brown photo.
     """
 
     image_id: str
@@ -40,11 +40,11 @@ class PanoramaRecord:
     altitude_ellipsoidal_m: float | None = None
     camera_height_m: float | None = None
     source: str | None = None
-    intrinsics: RadialIntrinsics | None = None
+    intrinsics: Intrinsics | None = None
 
     @property
     def camera_type(self) -> str:
-        """``"spherical"`` for a panorama, else the photo's projection (``"perspective"``, ``"fisheye"``)."""
+        """``"spherical"`` for a panorama, else the photo's projection (``"perspective"``, ``"fisheye"``, ``"brown"``)."""
         return "spherical" if self.intrinsics is None else self.intrinsics.projection
 
 
