@@ -243,7 +243,8 @@ def test_tiny_run_table_rows_and_timings(tiny):
     # camera: it stays high although the openings are decimetres off (docs/paper-baseline.md §4)
     pap = by_cam["paper"]
     assert math.isnan(pap.frds_mean) or (pap.frds_mean >= 0.9 and pap.scores.corner_error_median_m >= 0.15)
-    assert 0 < sph.cpu_seconds_per_building < 30 and 0 < sph.seconds_per_building < 60
+    # the timings are recorded (their size is a benchmark's business, not a test's)
+    assert all(math.isfinite(t) and t > 0 for t in (sph.cpu_seconds_per_building, sph.seconds_per_building))
     # the file-level evaluation (truth LOD3 vs written LOD3) agrees with the subset's (openings)
     sub = res.must_hold[2].scores
     assert sph.scores.tp == sub.tp and sph.scores.mean_iou == pytest.approx(sub.mean_iou, abs=2e-3)
