@@ -577,6 +577,18 @@ def _detections_to_openings(dets, rect, facade_id, pano_id, captured_at) -> list
     return out
 
 
+def _detect(detector_spec: str, image, valid, m_per_px, image_path: Path, resample_labels):
+    """Detections in one view's image (rectified façade or crop): the detector's, or, for the
+    oracle, the truth labels of ``image_path`` resampled into the view by ``resample_labels``
+    (given instance * 4 + class in one array, so that one resampling serves both layers)."""
+    det = _detector(detector_spec)
+    if detector_spec != "oracle":
+        return det.detect(image, valid, m_per_px)
+    ids, classes = _labels(image_path)
+    both = resample_labels(ids.astype(np.int64) * 4 + classes)
+    return det.detect_labels(both // 4, both % 4, valid, m_per_px)
+
+
 def _view_spherical(job, facade, cand, timer, t0, building_index):
     """Rectify, detect and convert one view with the exact camera."""
     opts = job.options
@@ -589,14 +601,8 @@ def _view_spherical(job, facade, cand, timer, t0, building_index):
     rect = rectify_facade(facade, image, cam, px_per_m=opts.px_per_m, raycaster=_raycaster(job),
                           facade_building_id=building_index, usable=usable, panorama_id=cand.image_id)
     t0 = timer.add("rectify", t0)
-    det = _detector(opts.detector)
-    if opts.detector == "oracle":
-        ids, classes = _labels(pano.record.image_path)
-        both = rectify_labels(facade, ids.astype(np.int64) * 4 + classes, pano.camera(ids.shape[1]),
-                              px_per_m=rect.px_per_m)  # one resampling for both layers
-        dets = det.detect_labels(both // 4, both % 4, rect.valid, rect.m_per_px)
-    else:
-        dets = det.detect(rect.image, rect.valid, rect.m_per_px)
+    dets = _detect(opts.detector, rect.image, rect.valid, rect.m_per_px, pano.record.image_path,
+                   lambda L: rectify_labels(facade, L, pano.camera(L.shape[1]), px_per_m=rect.px_per_m))
     t0 = timer.add("detect", t0)
     raw = _detections_to_openings(dets, rect, facade.facade_id, cand.image_id, pano.record.captured_at)
     return rect, image, cam, dets, raw, t0
@@ -614,16 +620,10 @@ def _view_paper(job, facade, cand, timer, t0):
     crop = perspective_crop(image, cam, facade, panorama_valid=usable, panorama_id=cand.image_id)
     paper_cam = estimate_paper_camera(crop, facade)
     t0 = timer.add("rectify", t0)
-    det = _detector(opts.detector)
     # the paper knows no metric scale in the crop: judge sizes at the façade's mean density
     m_per_px = facade.area_m2 ** 0.5 / max(float(crop.facade_mask.sum()) ** 0.5, 1.0)
-    valid = crop.valid & crop.facade_mask
-    if opts.detector == "oracle":
-        ids, classes = _labels(pano.record.image_path)
-        both = _crop_labels(ids.astype(np.int64) * 4 + classes, pano.camera(ids.shape[1]), crop)
-        dets = det.detect_labels(both // 4, both % 4, valid, m_per_px)
-    else:
-        dets = det.detect(crop.image, valid, m_per_px)
+    dets = _detect(opts.detector, crop.image, crop.valid & crop.facade_mask, m_per_px, pano.record.image_path,
+                   lambda L: _crop_labels(L, pano.camera(L.shape[1]), crop))
     t0 = timer.add("detect", t0)
     raw = openings_from_crop(dets, crop, facade, paper_cam, panorama_id=cand.image_id,
                              captured_at=pano.record.captured_at)
@@ -647,14 +647,9 @@ def _view_photo(job, facade, cand, timer, t0, building_index):
     rect = rectify_perspective(facade, image, cam, px_per_m=opts.px_per_m, raycaster=_raycaster(job),
                                facade_building_id=building_index, panorama_id=cand.image_id)
     t0 = timer.add("rectify", t0)
-    det = _detector(opts.detector)
-    if opts.detector == "oracle":
-        ids, classes = _labels(path)
-        both = rectify_perspective_labels(facade, ids.astype(np.int64) * 4 + classes,
-                                          photo.photo_camera(ids.shape[1], ids.shape[0]), px_per_m=rect.px_per_m)
-        dets = det.detect_labels(both // 4, both % 4, rect.valid, rect.m_per_px)
-    else:
-        dets = det.detect(rect.image, rect.valid, rect.m_per_px)
+    dets = _detect(opts.detector, rect.image, rect.valid, rect.m_per_px, path,
+                   lambda L: rectify_perspective_labels(facade, L, photo.photo_camera(L.shape[1], L.shape[0]),
+                                                        px_per_m=rect.px_per_m))
     t0 = timer.add("detect", t0)
     raw = _detections_to_openings(dets, rect, facade.facade_id, cand.image_id, photo.record.captured_at)
     return rect, image, cam, dets, raw, t0
