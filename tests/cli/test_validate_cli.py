@@ -58,6 +58,19 @@ def test_not_json_exits_3_and_a_missing_file_2(tmp_path):
     assert res.exit_code == 2 and "missing.city.json' does not exist" in res.output  # usage
 
 
+def test_a_photo_is_named_as_a_photo_not_a_decoding_error(tmp_path):
+    photo = tmp_path / "photo.jpg"
+    photo.write_bytes(b"\xff\xd8\xff\xe0\x00\x10JFIF\x00" + bytes(64))
+    res = _run(photo)
+    assert res.exit_code == 3
+    assert "photo.jpg is not CityJSON: it is a JPEG image" in res.output
+    assert "codec" not in res.output
+    latin1 = tmp_path / "latin1.city.json"
+    latin1.write_bytes('{"type": "CityJSON", "metadata": {"title": "Stra\xdfe"}}'.encode("latin-1"))
+    res = _run(latin1)
+    assert res.exit_code == 3 and "not UTF-8 text (byte 0xdf at offset 48)" in res.output
+
+
 def test_writer_output_validates_on_the_command_line(tmp_path):
     from facadex.citymodel.lod3 import write_lod3
     from facadex.citymodel.opening import Opening, rectangle_uv

@@ -63,6 +63,7 @@ from jsonschema.exceptions import best_match
 from referencing import Registry, Resource
 
 from facadex.citymodel.boundaries import SURFACE_DEPTH, weld_ids
+from facadex.citymodel.reader import read_model_text
 from facadex.errors import CityModelError
 
 SCHEMA_VERSION = "2.0.2"
@@ -158,10 +159,7 @@ def load_cityjson_any(path: str | Path) -> list[dict]:
     followed by more). Raises :class:`CityModelError` when the file is not JSON.
     """
     path = Path(path)
-    try:
-        text = path.read_text(encoding="utf-8")
-    except (OSError, UnicodeDecodeError) as exc:
-        raise CityModelError(f"cannot read {path}: {exc}") from exc
+    text = read_model_text(path)  # missing, binary (a JPEG, a gzip) and non-UTF-8 files named as such
     if path.name.endswith(".jsonl"):
         docs = []
         for lineno, line in enumerate(text.splitlines(), 1):
