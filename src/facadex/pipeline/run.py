@@ -90,6 +90,11 @@ def reconstruct(city_model_path, panoramas_path, out_path, *, images_dir=None, o
     :func:`~facadex.pipeline.schedulers.default_workers`, the CLI's default), or the Dask
     ``scheduler``, run both the pose fits of the preparation and the buildings, on one
     backend (one Dask cluster: its workers keep what they decoded for the pose fits).
+
+    Missing folders above ``out_path`` and ``report_dir`` are created (scripts build run
+    trees this way); the ``facadex reconstruct`` command refuses them instead, so that a
+    mistyped ``--out`` is not silently made. An existing path that cannot be written is an
+    :class:`~facadex.errors.OutputError` before any work.
     """
 
     t0 = time.perf_counter()
