@@ -267,6 +267,10 @@ class _Clock:
 
 #: Width of the pose fit's finest search level (:func:`facadex.reconstruct.pose.refine_pose`).
 POSE_WORK_WIDTH = 2048
+#: The pose fit's panorama is decoded at the smallest JPEG reduction at least this wide
+#: (8000 px → 2000, 4096 → 2048, 2048 → 2048): a fixed working resolution, so the fit
+#: costs the same whatever the input's size.
+POSE_DECODE_WIDTH = 1900
 #: The usable (nadir) mask is found on a copy at most this wide, whatever the input: its
 #: cost at full resolution grows with the image (0.15 s CPU at 4096 px, 0.02 s at 2048
 #: here) and rectification and the pose fit sample it at their own scale.
@@ -294,10 +298,12 @@ def refine_poses(placed, selection, facades, caster, options, notes, *, workers:
                  native_widths=None, mesh_path=None) -> tuple[list, float]:
     """Correct each used panorama's position and heading against the model's edges.
 
-    Every panorama that some façade chose is decoded (at the pose fit's working width,
-    :data:`POSE_WORK_WIDTH`, by JPEG DCT scaling) and
+    Every panorama that some façade chose is decoded (at about the pose fit's working
+    width, :data:`POSE_DECODE_WIDTH`, by JPEG DCT scaling) and
     :func:`facadex.reconstruct.pose.refine_pose` fits (dx, dy, dz, dheading) to the
-    façades around it; a fit that does not clearly improve is not applied. Deterministic
+    façades around it (the height too, where it is an assumption:
+    :func:`unknown_height_range`); a fit its judge refuses is not applied, and each
+    panorama's note says which and why. Deterministic
     per panorama, so results never depend on which buildings run.
 
     The fits run on ``backend`` (any :class:`~facadex.pipeline.schedulers.Backend`: the
@@ -333,8 +339,8 @@ def refine_poses(placed, selection, facades, caster, options, notes, *, workers:
     # always the same image for a panorama (so every backend fits the same pose), under
     # the cache key the per-building stage uses for that width
     native = native_widths or {}
-    items = [(i, p, near, decoded_width(native[p.image_id], POSE_WORK_WIDTH) if p.image_id in native
-              else POSE_WORK_WIDTH) for i, (_, p, near) in enumerate(tasks)]
+    items = [(i, p, near, decoded_width(native[p.image_id], POSE_DECODE_WIDTH) if p.image_id in native
+              else POSE_DECODE_WIDTH) for i, (_, p, near) in enumerate(tasks)]
     results = [None] * len(tasks)
     remote_cpu = 0.0
     with tempfile.TemporaryDirectory(prefix="facadex-pose-") as tmp, _closing(backend if own else None):
@@ -361,7 +367,7 @@ def refine_poses(placed, selection, facades, caster, options, notes, *, workers:
         if new is not None:
             out[k] = new
             n_ok += 1
-    notes.append(f"pose refined for {n_ok} of {len(used)} panoramas in use")
+    notes.append(f"pose refined for {n_ok} of {len(used)} panoramas in use (accepted fits; see each panorama's note)")
     return out, remote_cpu
 
 
@@ -375,20 +381,39 @@ def _closing(backend):
 
 
 def _refine_one(p, near, caster, width: int):
-    """(corrected panorama or None, note or None) for one panorama, decoded at ``width``."""
+    """(corrected panorama or None, note) for one panorama, decoded at ``width``.
+
+    The note says whether the fit was accepted or refused and why (the judge's evidence,
+    :meth:`facadex.reconstruct.pose.PoseRefinement.note`). A camera whose elevation is
+    local ground + an assumed height (no ``camera_z_m``, geoid or ``camera_height_m``)
+    has its height searched within :data:`facadex.reconstruct.pose.UNKNOWN_HEIGHT_RANGE_M`.
+    """
     if p.is_perspective:
         return refine_photo_or_note(p, near, caster)
     try:
         img, usable = _decoded(p.record.image_path, width)
-        r = pose.refine_pose(img, p, near, raycaster=caster, usable=usable, work_width=POSE_WORK_WIDTH)
+        r = pose.refine_pose(img, p, near, raycaster=caster, usable=usable, work_width=POSE_WORK_WIDTH,
+                             z_range=unknown_height_range(p, near))
     except FacadexError as exc:
         return None, f"pose of {p.image_id} not refined: {exc}"
-    if not r.accepted:
-        return None, None
-    return r.apply(p), None
+    return (r.apply(p) if r.accepted else None), r.note(p.image_id)
 
 
-def _refine_or_note(p, near, caster, width: int = POSE_WORK_WIDTH):
+def unknown_height_range(p, near) -> tuple[float, float] | None:
+    """Camera elevations to search for ``p`` when its height is an assumption, else None.
+
+    Only ``"ground+height"`` placements without the record's own ``camera_height_m`` are
+    unknown; the range is local ground (the lowest wall vertex of ``near``) +
+    :data:`~facadex.reconstruct.pose.UNKNOWN_HEIGHT_RANGE_M`.
+    """
+    if p.z_source != "ground+height" or p.record.camera_height_m is not None or not near:
+        return None
+    ground = min(float(np.min(f.to_local(np.asarray(f.polygon_uv, float))[:, 2])) for f in near)
+    lo, hi = pose.UNKNOWN_HEIGHT_RANGE_M
+    return ground + lo, ground + hi
+
+
+def _refine_or_note(p, near, caster, width: int = POSE_DECODE_WIDTH):
     """:func:`_refine_one`, with an unexpected error kept as a note (the published pose
     stays), as the process pool reports it: pose refinement never costs the run."""
     try:

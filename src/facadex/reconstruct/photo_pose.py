@@ -60,10 +60,10 @@ def refine_photo_pose(image: np.ndarray, placed: PlacedPanorama, facades, *, ray
 
 
 def refine_photo_or_note(placed: PlacedPanorama, facades, raycaster) -> tuple[PlacedPanorama | None, str | None]:
-    """(corrected photo or None, note or None), as the batch's pose step wants it for one photo."""
+    """(corrected photo or None, note), as the batch's pose step wants it for one photo."""
     try:
         image = decode_panorama(placed.record.image_path, equirectangular=False)
         r = refine_photo_pose(image, placed, facades, raycaster=raycaster)
     except FacadexError as exc:
         return None, f"pose of {placed.image_id} not refined: {exc}"
-    return (r.apply(placed), None) if r.accepted else (None, None)
+    return (r.apply(placed) if r.accepted else None), r.note(placed.image_id)

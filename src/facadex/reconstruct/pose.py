@@ -53,6 +53,7 @@ from facadex.geometry.polygon import points_in_polygon
 from facadex.geometry.rotation import rot_z
 from facadex.geometry.spherical import angles_to_pixel
 from facadex.panorama.record import PlacedPanorama
+from facadex.reconstruct.sky import sky_mask
 
 
 @dataclass(frozen=True)
@@ -71,7 +72,8 @@ class PoseRefinement:
         was rejected; it is applied only when ``accepted``).
     cost_before, cost_after : float
         Mean capped normal distance (pixels of the finest search level) from the projected
-        outline points to the nearest strong image edge, at the original and the fitted pose.
+        outline points the fit used to the nearest strong image edge, at the original and
+        the fitted pose.
     n_edges : int
         Outline points with a contrasting image edge at the fitted pose.
     accepted : bool
@@ -81,7 +83,14 @@ class PoseRefinement:
         Width (pixels) of the finest search level; the costs are in its pixels.
     starts : int
         Coarse-level starts fitted: 1 when the given pose was recognised as good after the
-        first fit, else ``n_starts``.
+        first fit, else ``n_starts`` (one more with a second height basin).
+    held_out_before, held_out_after : float
+        The same cost on the held-out outline points (the fit never saw them): the judge.
+    sky_inside_before, sky_inside_after : float
+        Share of the roofline points whose pixel just inside the façade is sky (a model
+        drawn over the sky): the judge's second test; NaN without sky or roofline.
+    height_searched : bool
+        Whether the camera height was unknown and scanned (``z_range``).
     """
 
     position: np.ndarray
@@ -94,6 +103,24 @@ class PoseRefinement:
     reason: str
     work_width: int = 0
     starts: int = 0
+    held_out_before: float = float("nan")
+    held_out_after: float = float("nan")
+    sky_inside_before: float = float("nan")
+    sky_inside_after: float = float("nan")
+    height_searched: bool = False
+
+    def note(self, image_id: str) -> str:
+        """One line for the run summary: accepted or refused, why, and the judge's evidence."""
+        dx, dy, dz, dh = self.delta
+        verdict = "accepted" if self.accepted else f"refused ({self.reason})"
+        parts = [f"pose of {image_id} {verdict}: fit dx {dx:+.2f} m, dy {dy:+.2f} m, dz {dz:+.2f} m"
+                 f"{' (height searched)' if self.height_searched else ''}, heading {dh:+.2f}°"]
+        if np.isfinite(self.held_out_before) and np.isfinite(self.held_out_after):
+            parts.append(f"held-out edges {self.held_out_before:.2f} → {self.held_out_after:.2f} px")
+        if np.isfinite(self.sky_inside_before) and np.isfinite(self.sky_inside_after):
+            parts.append(f"roofline over sky {self.sky_inside_before:.0%} → {self.sky_inside_after:.0%}")
+        parts.append(f"at {self.work_width} px")
+        return "; ".join(parts)
 
     def apply(self, placed: PlacedPanorama) -> PlacedPanorama:
         """``placed`` with this position and heading (unchanged when not accepted)."""
@@ -116,7 +143,9 @@ class _EdgePoints:
     normals: np.ndarray  # (N, 3) outward façade normal at the point
 
 
-def _outline_points(facades: Sequence, step_m: float, min_height_m: float = 0.0) -> _EdgePoints:
+def _outline_points(facades: Sequence, step_m: float, min_height_m: float = 0.0, ground: bool = False) -> _EdgePoints:
+    """Points every ``step_m`` along the façades' outline edges except the bottom one, or
+    (``ground=True``) along the bottom one only: the ground line."""
     pts, tans, nors = [], [], []
     for f in facades:
         poly = np.asarray(f.polygon_uv, dtype=np.float64)
@@ -126,7 +155,7 @@ def _outline_points(facades: Sequence, step_m: float, min_height_m: float = 0.0)
         a, b = poly, np.roll(poly, -1, axis=0)
         seg_len = np.linalg.norm(b - a, axis=1)
         bottom = (a[:, 1] < v_min + 0.3) & (b[:, 1] < v_min + 0.3)
-        keep = (~bottom) & (seg_len > 0.3)
+        keep = (bottom if ground else ~bottom) & (seg_len > 0.3)
         if not np.any(keep):
             continue
         a, b, seg_len = a[keep], b[keep], seg_len[keep]
@@ -136,7 +165,8 @@ def _outline_points(facades: Sequence, step_m: float, min_height_m: float = 0.0)
         k = np.arange(n.sum()) - np.repeat(np.cumsum(n) - n, n)
         s = (k + 0.5) / n[e]
         uv = a[e] + s[:, None] * (b[e] - a[e])
-        hi = uv[:, 1] >= v_min + min_height_m  # the street level is cluttered (cars, trees, people)
+        # the street level is cluttered (cars, trees, people): only the ground line itself
+        hi = np.ones(uv.shape[0], bool) if ground else uv[:, 1] >= v_min + min_height_m
         uv, e = uv[hi], e[hi]
         if uv.shape[0] == 0:
             continue
@@ -194,6 +224,46 @@ def _gradient_pyramid(image: np.ndarray, widths: Sequence[int]):
         g = cv2.GaussianBlur(g.astype(np.float32), (0, 0), 1.0)
         gx = cv2.Sobel(g, cv2.CV_32F, 1, 0, ksize=3, scale=0.125)
         gy = cv2.Sobel(g, cv2.CV_32F, 0, 1, ksize=3, scale=0.125)
+        levels.append((w, gx, gy))
+    return levels
+
+
+#: Standard deviations of the metadata pose's prior: x, y, z (m), heading (°).
+PRIOR_SIGMA = np.array([1.5, 1.5, 0.7, 1.0])
+#: The prior weighs as much as this many edge points one pixel off (edge residuals share
+#: model errors, so they are far fewer independent measurements than points).
+PRIOR_POINTS = 50.0
+
+#: Cost (pixels of the finest level) a basin pays per σ² of prior distance when basins are compared.
+BASIN_PRIOR_PX = 0.1
+
+#: Width at which the sky is found (it is a coarse region; its edge is refined per level).
+SKY_WIDTH = 1024
+#: Weakest step of the blurred sky mask (0 → 1) that counts as the sky's edge.
+SKY_MIN_STEP = 0.05
+
+
+def _reduced_to(image: np.ndarray, width: int) -> np.ndarray:
+    if image.shape[1] == width:
+        return image
+    return cv2.resize(image, (width, width // 2), interpolation=cv2.INTER_AREA)
+
+
+def _mask_pyramid(mask: np.ndarray, widths: Sequence[int], valid: np.ndarray | None = None):
+    """Gradient levels (as :func:`_gradient_pyramid`) of a boolean mask, resampled to each
+    width; zero where ``valid`` (same shape as ``mask``) is False."""
+    m = mask.astype(np.float32)
+    levels = []
+    for w in widths:
+        inter = cv2.INTER_AREA if w < m.shape[1] else cv2.INTER_LINEAR
+        g = m if w == m.shape[1] else cv2.resize(m, (w, w // 2), interpolation=inter)
+        g = cv2.GaussianBlur(g, (0, 0), 1.0)
+        gx = cv2.Sobel(g, cv2.CV_32F, 1, 0, ksize=3, scale=0.125)
+        gy = cv2.Sobel(g, cv2.CV_32F, 0, 1, ksize=3, scale=0.125)
+        if valid is not None:
+            ok = cv2.resize(valid.astype(np.uint8), (w, w // 2), interpolation=cv2.INTER_NEAREST).astype(bool)
+            gx[~ok] = 0.0
+            gy[~ok] = 0.0
         levels.append((w, gx, gy))
     return levels
 
@@ -281,6 +351,11 @@ def _search(level, col, row, nx, ny, radius: int, min_gradient: float):
 # ----------------------------------------------------------------------------- main
 
 
+#: Camera heights above the local ground searched when the table gives no elevation
+#: (a car mast, a tripod, a bicycle, a camera on a bridge or a balcony), metres.
+UNKNOWN_HEIGHT_RANGE_M = (0.5, 15.0)
+
+
 def refine_pose(
     image: np.ndarray,
     placed: PlacedPanorama,
@@ -291,6 +366,8 @@ def refine_pose(
     max_shift_m: float = 5.0,
     max_heading_deg: float = 3.0,
     max_height_m: float = 1.5,
+    z_range: tuple[float, float] | None = None,
+    z_step_m: float = 0.5,
     work_width: int = 2048,
     step_m: float = 0.25,
     max_points: int = 4000,
@@ -303,6 +380,10 @@ def refine_pose(
     min_height_m: float = 2.0,
     n_starts: int = 11,
     good_cost_px: float = 2.0,
+    use_ground_line: bool = False,
+    holdout_every: int = 4,
+    sky_weight: float = 1.0,
+    max_sky_gain: float = 0.05,
 ) -> PoseRefinement:
     """Refine a panorama's camera position and heading against the façades' outlines.
 
@@ -322,7 +403,15 @@ def refine_pose(
         resolution with ``w == 2 h``; points on unusable pixels are left out.
     max_shift_m, max_heading_deg, max_height_m : float
         Bounds of the shift along x and along y (each), the heading change and the height
-        change.
+        change (the latter when ``z_range`` is not given).
+    z_range : (float, float), optional
+        Camera elevations (local frame) to search when the table gives none: the height is
+        then unknown, a coarse 1-D scan over ``z_range`` every ``z_step_m`` (scored by the
+        outline edges and the roofline against the sky at the coarsest level) picks the
+        start, and the fit's z is bounded by ``z_range`` instead of ``± max_height_m``.
+        See :data:`UNKNOWN_HEIGHT_RANGE_M`.
+    z_step_m : float
+        Step of that scan.
     work_width : int
         Width of the finest search level (even).
     step_m : float
@@ -334,7 +423,7 @@ def refine_pose(
     min_edges : int
         Fewest supported points for a fit.
     min_gain : float
-        Relative fall of the cost required to accept.
+        Relative fall of the held-out cost that accepts a fit that does not already end good.
     search_px : tuple of int
         Search half-window along the normal at each level, coarsest first; level ``i`` of
         ``n`` is searched at width ``W / 2**(n - 1 - i)``.
@@ -353,7 +442,17 @@ def refine_pose(
         When the finest-level cost at the given pose is at most this, or the fit from it
         (the first start, all levels) ends within 0.15 m and 0.15° of it with a cost at most
         this, the pose is taken as good and the other starts are skipped
-        (``PoseRefinement.starts == 1``); the first fit is then accepted or not as usual.
+        (``PoseRefinement.starts == 1``). A fit whose held-out cost ends at most this is
+        good enough to accept without a further fall.
+    use_ground_line : bool
+        Whether the façades' bottom edges (the ground line, where visible and usable) take
+        part beside the other outline edges: with the roofline they pin the height.
+    holdout_every : int
+        Every ``holdout_every``-th outline point is held out of the fit and judges it.
+    sky_weight : float
+        Weight of the roofline-against-sky residuals beside the edge residuals (0: edges only).
+    max_sky_gain : float
+        Largest rise of the share of the roofline that lies over sky (the judge's second test).
 
     Returns
     -------
@@ -364,7 +463,8 @@ def refine_pose(
     ImageError
         When ``image`` is not an ``(H, 2H, 3)`` uint8 array.
     InputError
-        When ``usable`` is not 2D with twice as many columns as rows.
+        When ``usable`` is not 2D with twice as many columns as rows, or ``z_range`` is
+        empty.
     """
     img = np.asarray(image)
     if img.ndim != 3 or img.shape[2] != 3 or img.dtype != np.uint8 or img.shape[1] != 2 * img.shape[0]:
@@ -376,6 +476,8 @@ def refine_pose(
     C0 = np.asarray(placed.position, dtype=np.float64).reshape(3)
     R0 = placed.R_local_from_cam
     h0 = float(placed.heading_grid_deg)
+    if z_range is not None and not (z_range[0] < z_range[1]):
+        raise InputError(f"z_range must be (low, high) with low < high; got {z_range}")
     W = int(min(img.shape[1], work_width))
     if len(search_px) < 1 or min(search_px) < 2:
         raise InputError(f"search_px must hold at least one window of >= 2 px; got {search_px}")
@@ -386,15 +488,24 @@ def refine_pose(
     widths = [W // 2 ** (nlev - 1 - i) for i in range(nlev)]
     caps = [min(max_points, 500 * 2**i) for i in range(nlev)]
     zero = np.zeros(4)
+    searched = z_range is not None
 
     n_tried = 0
+    judged: dict = {}
 
     def rejected(reason, delta=zero, cb=np.nan, ca=np.nan, n=0):
         return PoseRefinement(C0.copy(), h0, np.asarray(delta, float), float(cb), float(ca), int(n), False, reason, W,
-                              n_tried)
+                              n_tried, height_searched=searched, **judged)
 
-    # -- visible outline points at the given pose
+    # -- visible outline points at the given pose (at a height inside the scanned range,
+    # the visibility hardly changes: the façades face the street either way)
     E = _outline_points(list(facades), step_m, min_height_m)
+    is_ground = np.zeros(E.points.shape[0], bool)
+    if use_ground_line:
+        G = _outline_points(list(facades), step_m, ground=True)
+        E = _EdgePoints(*(np.concatenate([a, b]) for a, b in ((E.points, G.points), (E.tangents, G.tangents),
+                                                                (E.normals, G.normals))))
+        is_ground = np.concatenate([is_ground, np.ones(G.points.shape[0], bool)])
     if E.points.shape[0] == 0:
         return rejected("no façade outline")
     V = C0 - E.points
@@ -418,103 +529,190 @@ def refine_pose(
         idx = idx[np.linspace(0, idx.size - 1, max_points).astype(int)]
     if idx.size < min_edges:
         return rejected(f"too few visible outline points ({idx.size})")
-    E = _EdgePoints(E.points[idx], E.tangents[idx], E.normals[idx])
-    X = E.points
+    # every k-th point (along the outline) is held out: the fit never sees it, the judge does
+    held = (np.arange(idx.size) % max(holdout_every, 2)) == max(holdout_every, 2) - 1
+    roof = (np.abs(E.tangents[idx, 2]) < 0.8) & ~is_ground[idx]  # not vertical: an eave, a ridge, a gable
+    fit_pts = _EdgePoints(E.points[idx[~held]], E.tangents[idx[~held]], E.normals[idx[~held]])
+    held_pts = _EdgePoints(E.points[idx[held]], E.tangents[idx[held]], E.normals[idx[held]])
+    roof_pts = _EdgePoints(*(a[idx[roof]] for a in (E.points, E.tangents, E.normals)))
+    sky_fit = _EdgePoints(*(a[idx[roof & ~held]] for a in (E.points, E.tangents, E.normals)))
 
     levels = _gradient_pyramid(img, widths)
+    sky = sky_mask(_reduced_to(img, min(W, SKY_WIDTH)))
+    sky_valid = None
+    if usable is not None:  # no sky edge where the image does not show the scene (a photo's frame)
+        hs, ws = sky.shape
+        sky_valid = cv2.erode(cv2.resize(usable.astype(np.uint8), (ws, hs), interpolation=cv2.INTER_NEAREST),
+                              np.ones((7, 7), np.uint8)).astype(bool)
+        sky &= sky_valid
+    sky_levels = _mask_pyramid(sky, widths, sky_valid)
+    use_sky = sky_weight > 0 and sky_fit.points.shape[0] > 0 and bool(sky.any())
+    z0 = float(C0[2])
     lb = np.array([-max_shift_m, -max_shift_m, -max_height_m, -max_heading_deg])
-    ub = -lb
+    ub = -lb.copy()
+    if searched:
+        lb[2], ub[2] = float(z_range[0]) - z0, float(z_range[1]) - z0
     # scales: 1 px at the finest level ≈ this much, for the prior and x_scale
     x_scale = np.array([0.3, 0.3, 0.2, 0.3])
+    prior = np.ones(4)
+    if searched:
+        prior[2] = 0.0  # no pull towards a height nobody measured
 
-    def measure(level, p, radius):
+    def measure(pts, level, p, radius, threshold):
         C, R = _pose(C0, R0, p)
         w = level[0]
-        c, r, _ = _project(X, C, R, w)
-        nx, ny, ok = _image_normals(E, C, R, w, c, r)
-        s = _search(level, c, r, nx, ny, radius, min_gradient)
+        c, r, _ = _project(pts.points, C, R, w)
+        nx, ny, ok = _image_normals(pts, C, R, w, c, r)
+        s = _search(level, c, r, nx, ny, radius, threshold)
         s[~ok] = np.nan
         return c, r, nx, ny, s
 
-    def cost_at(p):
-        s = measure(levels[-1], p, search_px[-1])[4]
-        cap = float(search_px[-1])
-        d = np.where(np.isfinite(s), np.minimum(np.abs(s), cap), cap)
-        return float(d.mean()), int(np.isfinite(s).sum())
+    def capped(s, cap):
+        return np.where(np.isfinite(s), np.minimum(np.abs(s), cap), cap)
 
-    def icp(level, radius, p, cap):
-        """Search-and-fit rounds at one level from ``p`` (at most ``cap`` points); None when too few contrast."""
+    def cost_at(p, pts=fit_pts, k=-1):
+        """(mean capped edge distance, supported points) at level ``k``; NaN without points."""
+        if pts.points.shape[0] == 0:
+            return float("nan"), 0
+        s = measure(pts, levels[k], p, search_px[k], min_gradient)[4]
+        return float(capped(s, float(search_px[k])).mean()), int(np.isfinite(s).sum())
+
+    def sky_cost(p, k=-1):
+        if not use_sky:
+            return 0.0
+        s = measure(sky_fit, sky_levels[k], p, search_px[k], SKY_MIN_STEP)[4]
+        return float(capped(s, float(search_px[k])).mean())
+
+    def total_cost(p, k=-1):
+        c, _ = cost_at(p, k=k)
+        return c + sky_weight * sky_cost(p, k) if use_sky else c
+
+    def sky_inside(p):
+        """Share of the roofline points whose pixel just inside the façade (below) is sky."""
+        if roof_pts.points.shape[0] == 0 or not sky.any():
+            return np.nan
+        C, R = _pose(C0, R0, p)
+        hs, ws = sky.shape
+        c, r, _ = _project(roof_pts.points, C, R, ws)
+        r = r + 3.0 * ws / 2048.0  # 3 px of the 2048-px level below the edge
+        i = np.clip(np.round(r).astype(int), 0, hs - 1)
+        j = np.mod(np.round(c).astype(int), ws)
+        seen = np.ones(i.shape, bool) if sky_valid is None else sky_valid[i, j]
+        return float(sky[i, j][seen].mean()) if np.any(seen) else np.nan
+
+    def icp(k, p, cap):
+        """Search-and-fit rounds at level ``k`` from ``p`` (at most ``cap`` points); None when too few contrast."""
+        level, radius = levels[k], search_px[k]
         w = level[0]
         f_scale = max(1.0, radius / 4.0)
         for _ in range(rounds):
-            c, r, nx, ny, s = measure(level, p, radius)
+            groups = []
+            c, r, nx, ny, s = measure(fit_pts, level, p, radius, min_gradient)
             m = np.isfinite(s)
             n_used = int(m.sum())
             if n_used < min_edges:
                 return None
             if n_used > cap:  # evenly thinned: the coarse levels need no more
                 m[np.flatnonzero(m)[np.setdiff1d(np.arange(n_used), np.linspace(0, n_used - 1, cap).astype(int))]] = False
-            qc, qr = c[m] + s[m] * nx[m], r[m] + s[m] * ny[m]
-            Xm, nxm, nym = X[m], nx[m], ny[m]
-            lam = 1e-3 * np.sqrt(n_used)  # a weak pull to the metadata pose (degenerate views)
+            groups.append((fit_pts.points[m], c[m] + s[m] * nx[m], r[m] + s[m] * ny[m], nx[m], ny[m], 1.0))
+            if use_sky:
+                c, r, nx, ny, s = measure(sky_fit, sky_levels[k], p, radius, SKY_MIN_STEP)
+                m = np.isfinite(s)
+                if np.any(m):
+                    groups.append((sky_fit.points[m], c[m] + s[m] * nx[m], r[m] + s[m] * ny[m], nx[m], ny[m],
+                                   sky_weight))
+            Xm = np.concatenate([g[0] for g in groups])
+            qc, qr = np.concatenate([g[1] for g in groups]), np.concatenate([g[2] for g in groups])
+            nxm, nym = np.concatenate([g[3] for g in groups]), np.concatenate([g[4] for g in groups])
+            wt = np.concatenate([np.full(g[0].shape[0], g[5]) for g in groups])
+            # the metadata pose as a Gaussian prior, worth PRIOR_POINTS edge points of 1 px:
+            # it holds the directions the outline leaves free (a far façade seen head-on
+            # trades heading against a sideways shift) and gives way where edges are many
+            lam = np.sqrt(n_used / PRIOR_POINTS) * prior / PRIOR_SIGMA
 
-            def resid(q, Xm=Xm, qc=qc, qr=qr, nxm=nxm, nym=nym, w=w, lam=lam):
+            def resid(q, wr, Xm=Xm, qc=qc, qr=qr, nxm=nxm, nym=nym, w=w, lam=lam, wt=wt):
                 C, R = _pose(C0, R0, q)
                 pc, pr, _ = _project(Xm, C, R, w)
-                e = nxm * _wrap(qc - pc, w) + nym * (qr - pr)
-                return np.concatenate([e, lam * q / x_scale])
+                e = wr * wt * (nxm * _wrap(qc - pc, w) + nym * (qr - pr))
+                return np.concatenate([e, lam * q])
 
-            def jac(q, Xm=Xm, nxm=nxm, nym=nym, w=w, lam=lam):
+            def jac(q, wr, Xm=Xm, nxm=nxm, nym=nym, w=w, lam=lam, wt=wt):
                 C, R = _pose(C0, R0, q)
                 _, _, jc, jr = _project_jacobian(Xm, C, R, w)
-                return np.vstack([-(nxm[:, None] * jc + nym[:, None] * jr), np.diag(lam / x_scale)])
+                return np.vstack([-(wr * wt)[:, None] * (nxm[:, None] * jc + nym[:, None] * jr), np.diag(lam)])
 
-            sol = least_squares(resid, np.clip(p, lb * 0.999, ub * 0.999), jac=jac, bounds=(lb, ub),
-                                loss="soft_l1", f_scale=f_scale, x_scale=x_scale, method="trf", max_nfev=50)
-            step = sol.x - p
-            p = sol.x
+            # iteratively reweighted (Cauchy): a residual of a few f_scale (an edge of a car,
+            # a tree, a neighbour the model lacks) weighs almost nothing, while the prior
+            # rows stay quadratic (a robust loss on them would let degenerate fits drift)
+            q = np.clip(p, lb * 0.999, ub * 0.999)
+            ones = np.ones(Xm.shape[0])
+            for _ in range(2):
+                e = resid(q, ones)[: Xm.shape[0]] / np.maximum(wt, 1e-12)
+                wr = 1.0 / np.sqrt(1.0 + (e / f_scale) ** 2)
+                sol = least_squares(resid, q, jac=jac, bounds=(lb, ub), x_scale=x_scale, method="trf", max_nfev=30,
+                                    args=(wr,))
+                q = sol.x
+            step = q - p
+            p = q
             if np.all(np.abs(step) < 0.005):
                 break
         return p
 
+    # -- the height: scanned at the coarsest level when the table gives none
+    base = zero.copy()
+    z_starts = [0.0]
+    if searched:
+        zs = np.arange(lb[2], ub[2] + 1e-9, max(z_step_m, 0.05))
+        scores = np.array([total_cost(np.array([0.0, 0.0, dz, 0.0]), k=0) for dz in zs])
+        order = np.argsort(scores, kind="stable")
+        z_starts = [float(zs[order[0]])]
+        for j in order[1:]:  # the runner-up basin, at least 1.5 m away
+            if abs(zs[j] - z_starts[0]) >= 1.5:
+                z_starts.append(float(zs[j]))
+                break
+        base[2] = z_starts[0]
+
     cost_before, _ = cost_at(zero)
+    judged.update(held_out_before=cost_at(zero, held_pts)[0], sky_inside_before=sky_inside(zero))
     sh, hd = min(1.0, max_shift_m), min(1.5, max_heading_deg)
-    starts = [np.array(v, float) for v in ((0, 0, 0, 0), (0, 0, 0, hd), (0, 0, 0, -hd), (sh, 0, 0, 0), (-sh, 0, 0, 0),
-                                             (0, sh, 0, 0), (0, -sh, 0, 0), (sh, sh, 0, hd), (-sh, -sh, 0, -hd),
-                                             (sh, -sh, 0, hd), (-sh, sh, 0, -hd))][: max(1, n_starts)]
+    offsets = [np.array(v, float) for v in ((0, 0, 0, 0), (0, 0, 0, hd), (0, 0, 0, -hd), (sh, 0, 0, 0), (-sh, 0, 0, 0),
+                                              (0, sh, 0, 0), (0, -sh, 0, 0), (sh, sh, 0, hd), (-sh, -sh, 0, -hd),
+                                              (sh, -sh, 0, hd), (-sh, sh, 0, -hd))][: max(1, n_starts)]
+    starts = [base + o for o in offsets]
+    starts[1:1] = [np.array([0.0, 0.0, z, 0.0]) for z in z_starts[1:]]
     same = np.full(4, 0.15)  # two fits closer than this (m, m, m, °) are one basin
 
     def finer(q):
         """``q`` refined through the finer levels; (q, None) or (None, width that failed)."""
-        for level, radius, cap in zip(levels[1:], search_px[1:], caps[1:]):
-            q = icp(level, radius, q, cap)
+        for k in range(1, nlev):
+            q = icp(k, q, caps[k])
             if q is None:
-                return None, level[0]
+                return None, levels[k][0]
         return q, None
 
     def at_bounds(q):
         # the same box as the optimiser's bounds (per axis), not a disc inside it
-        return bool(max(abs(q[0]), abs(q[1])) > max_shift_m * 0.98 or abs(q[2]) > max_height_m * 0.98
-                    or abs(q[3]) > max_heading_deg * 0.98)
+        span = 0.02 * (ub - lb) / 2.0
+        return bool(np.any(q <= lb + span) or np.any(q >= ub - span))
 
     # A good pose is recognised after the first fit: when the given pose already fits the
     # edges (a low cost), or the coarse-to-fine fit from it ends within one basin of it at a
     # low cost, the pose sits in the basin the image supports and the other starts (which
     # exist to escape a wrong basin 0.5-1.5 m away, where the cost stays high) are not run:
-    # a fifth of the work. The acceptance below still judges the first fit.
-    first = icp(levels[0], search_px[0], starts[0], caps[0])
+    # a fifth of the work. The judge below still decides on the first fit.
+    first = icp(0, starts[0], caps[0])
     refined, failed = [], None
     if first is not None:
         q, failed = finer(first)
         if q is not None and (cost_before <= good_cost_px
-                              or (np.all(np.abs(q) < same) and cost_at(q)[0] <= good_cost_px)):
+                              or (np.all(np.abs(q - base) < same) and cost_at(q)[0] <= good_cost_px)):
             refined, n_tried = [q], 1
     if not refined:
         # coarse level from a few starts (the ICP has local minima: a neighbour's edge or a
         # window band can capture the outline); the finest-level cost picks the basin
         basins = [] if first is None else [first]
         for p0 in starts[1:]:
-            q = icp(levels[0], search_px[0], p0, caps[0])
+            q = icp(0, p0, caps[0])
             if q is not None and not any(np.all(np.abs(q - b) < same) for b in basins):
                 basins.append(q)
         n_tried = len(starts)
@@ -527,25 +725,35 @@ def refine_pose(
             else:
                 refined.append(q)
 
-    # the finest-level cost picks the winner among those inside the bounds (a basin pinned
-    # at a bound is a wrong one that slid there, e.g. onto a cornice of a photographed
-    # façade; it wins only when nothing else is left, and is then rejected below)
+    # the finest-level cost (edges and sky) picks the winner among those inside the bounds
+    # (a basin pinned at a bound is a wrong one that slid there, e.g. onto a cornice of a
+    # photographed façade; it wins only when nothing else is left, and is then rejected)
+    # plus the prior's pull (in the cost's pixels): of two basins that fit alike, the one
+    # nearer the metadata wins (a far façade's edges barely tell them apart)
     p, best_key = None, (True, np.inf)
     for q in refined:
-        cq, nq = cost_at(q)
-        key = (at_bounds(q), cq)
+        key = (at_bounds(q), total_cost(q) + BASIN_PRIOR_PX * float(np.sum((prior * q / PRIOR_SIGMA) ** 2)))
         if key < best_key:
-            p, best_key, n_edges = q, key, nq
+            p, best_key = q, key
     if p is None:
         return rejected(f"too few contrasting edges at width {failed}", zero, cost_before)
+    cost_after, n_edges = cost_at(p)
+    hb, ha = judged["held_out_before"], cost_at(p, held_pts)[0]
+    sb, sa = judged["sky_inside_before"], sky_inside(p)
+    judged.update(held_out_after=ha, sky_inside_after=sa)
 
-    cost_after = best_key[1]
+    # -- the judge: evidence the fit did not minimise (held-out outline points, the sky)
     if at_bounds(p):
         return rejected("correction at the bounds", p, cost_before, cost_after, n_edges)
     if n_edges < min_edges:
         return rejected(f"too few contrasting edges ({n_edges})", p, cost_before, cost_after, n_edges)
-    if not cost_after <= (1.0 - min_gain) * cost_before:
-        return rejected(f"cost did not fall clearly ({cost_before:.2f} → {cost_after:.2f} px)", p, cost_before,
+    if ha > hb + 0.25:
+        return rejected(f"held-out edges disagree ({hb:.2f} → {ha:.2f} px)", p, cost_before, cost_after, n_edges)
+    if not (ha <= good_cost_px or ha <= (1.0 - min_gain) * hb):
+        return rejected(f"held-out edges did not confirm it ({hb:.2f} → {ha:.2f} px)", p, cost_before, cost_after,
+                        n_edges)
+    if np.isfinite(sb) and np.isfinite(sa) and sa > sb + max_sky_gain:
+        return rejected(f"the roofline moved onto the sky ({sb:.0%} → {sa:.0%} of it over sky)", p, cost_before,
                         cost_after, n_edges)
     return PoseRefinement(C0 + p[:3], h0 + float(p[3]), p.copy(), cost_before, cost_after, n_edges, True, "ok", W,
-                          n_tried)
+                          n_tried, height_searched=searched, **judged)
