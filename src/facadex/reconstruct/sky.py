@@ -24,7 +24,7 @@ __all__ = ["sky_mask"]
 
 
 def sky_mask(image: np.ndarray, *, min_brightness: float = 0.6, max_gradient: float = 4.0,
-             top_fraction: float = 0.06) -> np.ndarray:
+             top_fraction: float = 0.06, min_zenith_grey: float = 80.0) -> np.ndarray:
     """Boolean ``(H, W)`` mask of the sky in an equirectangular panorama.
 
     Parameters
@@ -38,12 +38,15 @@ def sky_mask(image: np.ndarray, *, min_brightness: float = 0.6, max_gradient: fl
         Largest blurred gradient magnitude (grey levels per pixel) of a sky pixel.
     top_fraction : float
         Height of the zenith band, as a fraction of the image height (0.06: 10.8° of elevation).
+    min_zenith_grey : float
+        Darkest zenith band (median grey level) still taken as sky (below: a ceiling, a
+        covered lens, the night).
 
     Returns
     -------
     (H, W) bool
-        All False when the zenith band holds no bright smooth pixel (an image with no sky
-        in view, or a covered camera).
+        All False when the zenith band holds too few smooth pixels or is darker than
+        ``min_zenith_grey`` (no sky in view).
 
     Raises
     ------
@@ -62,7 +65,7 @@ def sky_mask(image: np.ndarray, *, min_brightness: float = 0.6, max_gradient: fl
     h = gray.shape[0]
     band = max(1, int(round(top_fraction * h)))
     top = g[:band][smooth[:band]]
-    if top.size < 0.2 * band * gray.shape[1]:  # the zenith is not sky: no reference brightness
+    if top.size < 0.2 * band * gray.shape[1] or np.median(top) < min_zenith_grey:  # the zenith is not sky
         return np.zeros(gray.shape, dtype=bool)
     candidate = smooth & (g >= min_brightness * float(np.median(top)))
     n, labels = cv2.connectedComponents(candidate.astype(np.uint8), connectivity=4)
