@@ -1,11 +1,15 @@
-"""Time one pose refinement of a 2048-px panorama (the case tests/reconstruct/test_pose.py checks).
+"""Time one pose refinement per panorama at 2048, 4096 and 8000 px (decode included).
 
-Usage: ``python benchmarks/bench_pose.py [--runs N]``. Renders the synthetic street of seed
-3 ("modern", 8 buildings) at 2048 px from its middle camera, perturbs the pose by the
-fixed draw of seed 3 (±1 m, ±0.5 m, ±1°) and prints the wall and CPU seconds of
-:func:`facadex.reconstruct.pose.refine_pose` (median and max of N runs after one warm-up)
-beside the position error before and after. The test suite asserts the values, never the
-time; the budget the figures are read against is 1 s per panorama.
+Usage: ``python benchmarks/bench_pose.py [--runs N] [--widths 2048,4096,8000]``. Renders the
+synthetic street of seed 3 ("modern", 8 buildings) from its middle camera at each width,
+writes it as a JPEG (quality 90), perturbs the pose by the fixed draw of seed 3 (±1 m,
+±0.5 m, ±1°) and prints, per width, the wall and CPU seconds (median and max of N runs
+after one warm-up) of what the batch does per panorama: decode at the pose fit's width
+(``facadex.pipeline.job.POSE_DECODE_WIDTH``, JPEG DCT scaling) and
+:func:`facadex.reconstruct.pose.refine_pose` at ``POSE_WORK_WIDTH``, beside the position
+error before and after and the fit's verdict. The fit works at a fixed resolution, so the
+figures should not grow with the input's width. The test suite asserts the values, never
+the time; the budget the figures are read against is 1 s per panorama.
 """
 
 from __future__ import annotations
@@ -13,43 +17,56 @@ from __future__ import annotations
 import argparse
 import statistics
 import sys
+import tempfile
 import time
 from pathlib import Path
 
 import numpy as np
+from PIL import Image
 
+from facadex.panorama.decode import decode_panorama
 from facadex.panorama.record import PanoramaRecord, PlacedPanorama
+from facadex.pipeline import job
 from facadex.reconstruct.pose import refine_pose
 from facadex.synthetic.render import render_panorama
 from facadex.synthetic.street import make_street
 
-WIDTH = 2048
-
 
 def main(argv: list[str]) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--runs", type=int, default=5)
+    parser.add_argument("--runs", type=int, default=3)
+    parser.add_argument("--widths", default="2048,4096,8000")
     args = parser.parse_args(argv[1:])
     scene = make_street(3, 8, "modern")
     cam = scene.cameras[len(scene.cameras) // 2]
-    image = render_panorama(scene, cam.position, cam.heading_deg, 0.0, 0.0, WIDTH, seed=3, threads=1).rgb
     d = np.random.default_rng(3).uniform(-1.0, 1.0, 4) * np.array([1.0, 1.0, 0.5, 1.0])
     heading = float(cam.heading_deg) + d[3]
-    record = PanoramaRecord("pano", Path("pano.jpg"), 52.37, 4.90, heading)
-    placed = PlacedPanorama(record, cam.position + d[:3], heading, "camera_z_m")
-    res = refine_pose(image, placed, scene.facades)  # warm-up (imports, caches)
-    wall, cpu = [], []
-    for _ in range(args.runs):
-        t, tc = time.perf_counter(), time.process_time()
-        res = refine_pose(image, placed, scene.facades)
-        wall.append(time.perf_counter() - t)
-        cpu.append(time.process_time() - tc)
-    before = float(np.hypot(d[0], d[1]))
-    after = float(np.hypot(*(res.position - cam.position)[:2]))
-    print(f"refine_pose, {WIDTH}-px panorama, {res.n_edges} edge samples, {res.reason}: "
-          f"horizontal error {before:.3f} m -> {after:.3f} m")
-    print(f"wall {statistics.median(wall):.3f} s median, {max(wall):.3f} s max; "
-          f"CPU {statistics.median(cpu):.3f} s median, {max(cpu):.3f} s max ({args.runs} runs)")
+    decode_width = getattr(job, "POSE_DECODE_WIDTH", job.POSE_WORK_WIDTH)
+    with tempfile.TemporaryDirectory(prefix="facadex-bench-pose-") as tmp:
+        for width in (int(w) for w in args.widths.split(",")):
+            rgb = render_panorama(scene, cam.position, cam.heading_deg, 0.0, 0.0, width, seed=3, threads=1).rgb
+            path = Path(tmp) / f"pano{width}.jpg"
+            Image.fromarray(rgb).save(path, quality=90)
+            record = PanoramaRecord("pano", path, 52.37, 4.90, heading)
+            placed = PlacedPanorama(record, cam.position + d[:3], heading, "camera_z_m")
+
+            def once():
+                img = decode_panorama(path, min_width=decode_width)
+                return img, refine_pose(img, placed, scene.facades, work_width=job.POSE_WORK_WIDTH)
+
+            img, res = once()  # warm-up (imports, caches)
+            wall, cpu = [], []
+            for _ in range(args.runs):
+                t, tc = time.perf_counter(), time.process_time()
+                img, res = once()
+                wall.append(time.perf_counter() - t)
+                cpu.append(time.process_time() - tc)
+            before = float(np.hypot(d[0], d[1]))
+            after = float(np.hypot(*(res.position - cam.position)[:2]))
+            print(f"{width} px (decoded {img.shape[1]}, fit at {res.work_width}): {res.n_edges} edge samples, "
+                  f"{'accepted' if res.accepted else 'refused: ' + res.reason}, horizontal error {before:.3f} m -> "
+                  f"{after:.3f} m; wall {statistics.median(wall):.3f} s median, {max(wall):.3f} s max; "
+                  f"CPU {statistics.median(cpu):.3f} s median, {max(cpu):.3f} s max ({args.runs} runs)")
     return 0
 
 

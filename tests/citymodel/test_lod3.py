@@ -266,6 +266,24 @@ def test_box_attributes_and_provenance():
     assert validate(doc) == []
 
 
+def test_facade_attributes_on_the_wall_surface():
+    """The pipeline's per-façade agreement and confidence land on that façade's WallSurface only."""
+    model, facades = box_model()
+    south = facades[0]
+    openings = [Opening(south.facade_id, "window", rectangle_uv(3, 1, 5, 2.5))]
+    attrs = {south.facade_id: {"facadex_agreement": 0.71, "facadex_confidence": 0.64}}
+    doc = build_lod3_document(model, facades, openings, facade_attributes=attrs)
+    walls = [s for oid in ("B", "B-0") for g in doc["CityObjects"][oid].get("geometry", []) if g["lod"] == "3.0"
+             for s in g["semantics"]["surfaces"] if s["type"] == "WallSurface"]
+    tagged = [s for s in walls if "facadex_confidence" in s]
+    assert len(tagged) == 1 and tagged[0]["facadex_agreement"] == 0.71 and tagged[0]["facadex_confidence"] == 0.64
+    assert tagged[0]["children"]  # the wall of the window
+    assert len(walls) > len(tagged)  # the other façades' walls carry none
+    assert validate(doc) == []
+    with pytest.raises(InputError):
+        build_lod3_document(model, facades, openings, facade_attributes={south.facade_id: {"x": object()}})
+
+
 def test_transform_crs_and_integer_vertices():
     model, facades = box_model()
     doc = build_lod3_document(model, facades, [Opening("B/0", "window", rectangle_uv(3, 1, 5, 2.5))])

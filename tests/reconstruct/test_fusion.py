@@ -62,3 +62,28 @@ def test_fragment_in_the_better_view_gives_way_to_the_whole_opening():
     # and a fragment seen by the worse view never replaces a whole one
     out = fuse_views([ViewOpenings("b", 2.0, b.openings), ViewOpenings("a", 1.0, a.openings)])
     assert len(out) == 1 and out[0].bounds == pytest.approx((1.0, 1.0, 2.0, 3.0))
+
+
+def test_pose_weight_and_confidence_known_values():
+    from facadex.reconstruct.fusion import POSE_RESIDUAL_HALF_PX, facade_confidence, pose_weight
+
+    assert pose_weight(0.0) == 1.0 and pose_weight(float("nan")) == 1.0 and pose_weight(None) == 1.0
+    assert pose_weight(POSE_RESIDUAL_HALF_PX) == pytest.approx(0.5)
+    assert pose_weight(2 * POSE_RESIDUAL_HALF_PX) == pytest.approx(0.2)
+    assert 0.0 < pose_weight(100.0) < 0.001
+    assert facade_confidence([0.5, 0.8], 0.75) == pytest.approx(0.6)
+    assert facade_confidence([0.9], None) == pytest.approx(0.9) and facade_confidence([], None) == 0.0
+
+
+def test_a_view_with_a_poorly_confirmed_pose_moves_the_fused_opening_less():
+    """Two views of equal selection score, 0.4 m apart: the well-posed one (residual 1 px)
+    pulls the edge nearer itself than the poorly posed one (6 px)."""
+    from facadex.reconstruct.fusion import pose_weight
+
+    good, poor = pose_weight(1.0), pose_weight(6.0)
+    a = ViewOpenings("a", 1.0 * good, (win(1.0, 1.0, 2.0, 2.0, "a"),))
+    b = ViewOpenings("b", 1.0 * poor, (win(1.4, 1.0, 2.4, 2.0, "b"),))
+    (out,) = fuse_views([a, b])
+    expected = (good * 1.0 + poor * 1.4) / (good + poor)
+    assert out.bounds[0] == pytest.approx(expected) and 1.05 < out.bounds[0] < 1.15
+    assert out.panorama_id == "a"

@@ -615,8 +615,10 @@ class _Written:
     parts: list[tuple[_Placed, list[list[int]]]]
 
 
-def _lod3_geometry(source: dict, written: list[_Written], lod: str, opening_info: dict) -> dict:
-    """A copy of ``source`` with the written groups in place of their pieces."""
+def _lod3_geometry(source: dict, written: list[_Written], lod: str, opening_info: dict,
+                   facade_attributes: dict | None = None) -> dict:
+    """A copy of ``source`` with the written groups in place of their pieces; each written
+    façade's WallSurface gets its entries of ``facade_attributes`` (façade id → dict)."""
     depth = SURFACE_DEPTH[source["type"]]
     g = {k: copy.deepcopy(v) for k, v in source.items() if k not in ("texture", "material")}
     g["lod"] = lod
@@ -639,6 +641,7 @@ def _lod3_geometry(source: dict, written: list[_Written], lod: str, opening_info
         if key not in wall_sem:
             base = copy.deepcopy(first.semantic_object) if first.semantic_object is not None else {"type": "WallSurface"}
             base.pop("parent", None)
+            base.update((facade_attributes or {}).get(w.facade.facade_id, {}))
             base["children"] = []
             surfaces.append(base)
             wall_sem[key] = len(surfaces) - 1
@@ -763,6 +766,7 @@ def build_lod3_document(
     *,
     lod: str = DEFAULT_LOD3,
     provenance: dict | None = None,
+    facade_attributes: dict | None = None,
     door_ground_tol_m: float = 0.05,
     snap_m: float = 0.02,
     min_opening_area_m2: float = 0.05,
@@ -783,6 +787,10 @@ def build_lod3_document(
         The ``lod`` of the added geometries, one of "3", "3.0" … "3.3" (default "3.0").
     provenance : dict, optional
         Extra entries for each object's ``facadex_provenance`` attribute (JSON values).
+    facade_attributes : dict, optional
+        Façade id → attributes (JSON values) for the semantic WallSurface(s) of that
+        façade in the LOD3 geometry (the pipeline's ``facadex_agreement`` and
+        ``facadex_confidence``).
     door_ground_tol_m, snap_m, min_opening_area_m2, min_kept_fraction : float
         See the module docstring.
 
@@ -811,6 +819,11 @@ def build_lod3_document(
             json.dumps(provenance)
         except (TypeError, ValueError) as exc:
             raise InputError(f"provenance must hold JSON values only: {exc}") from exc
+    if facade_attributes is not None:
+        try:
+            json.dumps(facade_attributes)
+        except (TypeError, ValueError) as exc:
+            raise InputError(f"facade_attributes must hold JSON values only: {exc}") from exc
     opts = {"door_ground_tol_m": door_ground_tol_m, "snap_m": snap_m, "min_opening_area_m2": min_opening_area_m2,
             "min_kept_fraction": min_kept_fraction}
     by_id = {f.facade_id: f for f in facades}
@@ -864,7 +877,7 @@ def build_lod3_document(
     edge_vertices = _EdgeVertices(on_edges, verts)
     for (oid, gi), written in geometries.items():
         source = model.city_objects[oid]["geometry"][gi]
-        g = _lod3_geometry(source, written, lod, opening_info)
+        g = _lod3_geometry(source, written, lod, opening_info, facade_attributes)
         edge_vertices.insert_into(g["boundaries"], SURFACE_DEPTH[g["type"]])
         objects[oid].setdefault("geometry", []).append(g)
 

@@ -51,7 +51,7 @@ from facadex.pipeline.batch import TaskOutcome
 from facadex.pipeline.drawing import draw_on_crop, draw_on_panorama, draw_on_rectified, write_image
 from facadex.pipeline.schedulers import ProcessPoolBackend, SerialBackend, worker_cache, worker_state
 from facadex.reconstruct import pose
-from facadex.reconstruct.fusion import ViewOpenings, fuse_views, pair_weights
+from facadex.reconstruct.fusion import ViewOpenings, facade_confidence, fuse_views, pair_weights, pose_weight
 from facadex.reconstruct.paper_camera import as_pinhole, estimate_paper_camera, openings_from_crop, perspective_crop
 from facadex.reconstruct.photo_pose import refine_photo_or_note
 from facadex.reconstruct.regularise import RegulariseOptions, regularise
@@ -130,6 +130,9 @@ class PreparedJob:
     #: stage -> {"wall": s, "cpu": s} of the preparation (façades, placement, select, pose);
     #: pose CPU includes the pool's workers
     prepare_seconds: dict = field(default_factory=dict)
+    #: image_id -> held-out edge residual (px at the pose fit's width) of the pose in use,
+    #: for the fusion's view weights (:func:`facadex.reconstruct.fusion.pose_weight`)
+    pose_residual_px: dict = field(default_factory=dict)
 
 
 def labels_path(image_path: Path) -> Path:
@@ -222,9 +225,11 @@ def prepare_job(model, table, options: ReconstructOptions, *, building_ids=None,
 
     selection = select(placed)
     clock.lap("select")
+    residuals: dict = {}
     if options.refine_pose:
         placed, worker_cpu = refine_poses(placed, selection, all_facades, caster, options, notes, workers=workers,
-                                          backend=backend, native_widths=widths, mesh_path=mesh_path)
+                                          backend=backend, native_widths=widths, mesh_path=mesh_path,
+                                          residuals=residuals)
         clock.lap("pose", extra_cpu=worker_cpu)
         selection = select(placed)
     # decode widths from the views of every façade, so that they do not depend on which
@@ -247,6 +252,7 @@ def prepare_job(model, table, options: ReconstructOptions, *, building_ids=None,
         report_dir=str(report_dir) if report_dir else None,
         notes=tuple(notes),
         prepare_seconds=clock.laps,
+        pose_residual_px=residuals,
     )
 
 
@@ -295,7 +301,7 @@ def panorama_decode_widths(selection, native_widths: dict, options: ReconstructO
 
 
 def refine_poses(placed, selection, facades, caster, options, notes, *, workers: int = 1, backend=None,
-                 native_widths=None, mesh_path=None) -> tuple[list, float]:
+                 native_widths=None, mesh_path=None, residuals: dict | None = None) -> tuple[list, float]:
     """Correct each used panorama's position and heading against the model's edges.
 
     Every panorama that some façade chose is decoded (at about the pose fit's working
@@ -313,7 +319,8 @@ def refine_poses(placed, selection, facades, caster, options, notes, *, workers:
     lie where the workers see it). The panorama goes through the worker's panorama
     cache, keyed by its decoded width (``native_widths`` gives it): where the worker lives
     on after the fits (this process, a Dask worker) a building whose views need the same
-    width finds it decoded.
+    width finds it decoded. ``residuals``, when given, receives ``{image_id: held-out edge
+    residual px}`` of the pose each panorama keeps (where a fit ran).
 
     Returns
     -------
@@ -354,16 +361,19 @@ def refine_poses(placed, selection, facades, caster, options, notes, *, workers:
         for done in backend.map_unordered(fit, items):
             i, p = done.item[:2]
             if done.error:
-                results[i] = (None, f"pose of {p.image_id} not refined: {type(done.error).__name__}: {done.error}")
+                results[i] = (None, f"pose of {p.image_id} not refined: {type(done.error).__name__}: {done.error}",
+                              float("nan"))
             else:
-                new, note, cpu = done.value
-                results[i] = (new, note)
+                new, note, residual, cpu = done.value
+                results[i] = (new, note, residual)
                 remote_cpu += 0.0 if isinstance(backend, SerialBackend) else cpu
     out = list(placed)
     n_ok = 0
-    for (k, _, _), (new, note) in zip(tasks, results):
+    for (k, p, _), (new, note, residual) in zip(tasks, results):
         if note:
             notes.append(note)
+        if residuals is not None and np.isfinite(residual):
+            residuals[p.image_id] = round(float(residual), 3)
         if new is not None:
             out[k] = new
             n_ok += 1
@@ -381,7 +391,7 @@ def _closing(backend):
 
 
 def _refine_one(p, near, caster, width: int):
-    """(corrected panorama or None, note) for one panorama, decoded at ``width``.
+    """(corrected panorama or None, note, held-out residual px) for one panorama, decoded at ``width``.
 
     The note says whether the fit was accepted or refused and why (the judge's evidence,
     :meth:`facadex.reconstruct.pose.PoseRefinement.note`). A camera whose elevation is
@@ -395,8 +405,8 @@ def _refine_one(p, near, caster, width: int):
         r = pose.refine_pose(img, p, near, raycaster=caster, usable=usable, work_width=POSE_WORK_WIDTH,
                              z_range=unknown_height_range(p, near))
     except FacadexError as exc:
-        return None, f"pose of {p.image_id} not refined: {exc}"
-    return (r.apply(p) if r.accepted else None), r.note(p.image_id)
+        return None, f"pose of {p.image_id} not refined: {exc}", float("nan")
+    return (r.apply(p) if r.accepted else None), r.note(p.image_id), r.residual_px
 
 
 def unknown_height_range(p, near) -> tuple[float, float] | None:
@@ -419,11 +429,11 @@ def _refine_or_note(p, near, caster, width: int = POSE_DECODE_WIDTH):
     try:
         return _refine_one(p, near, caster, width)
     except Exception as exc:  # noqa: BLE001 - an optional correction; the note says what failed
-        return None, f"pose of {p.image_id} not refined: {type(exc).__name__}: {exc}"
+        return None, f"pose of {p.image_id} not refined: {type(exc).__name__}: {exc}", float("nan")
 
 
 class _PoseFitter:
-    """Picklable pose fit: ``(i, panorama, façades, width) -> (new or None, note, CPU s)``.
+    """Picklable pose fit: ``(i, panorama, façades, width) -> (new or None, note, residual px, CPU s)``.
 
     It carries the path of the mesh (``.npz``), not the mesh: a Dask task ships its
     function every time. Each worker process builds its ray caster once per mesh file
@@ -453,8 +463,8 @@ class _PoseFitter:
     def __call__(self, task):
         _, p, near, width = task
         c0 = time.process_time()
-        new, note = _refine_or_note(p, near, self._get_caster(), width)
-        return new, note, time.process_time() - c0
+        new, note, residual = _refine_or_note(p, near, self._get_caster(), width)
+        return new, note, residual, time.process_time() - c0
 
 
 def save_mesh(triangles: np.ndarray, ids: np.ndarray, path: Path) -> Path:
@@ -703,9 +713,11 @@ def _process_view(job, facade, cand, timer, building_index, reg):
         rect, image, cam, dets, raw, t0 = view(job, facade, cand, timer, t0, building_index)
     ops = regularise(raw, facade, reg)
     t0 = timer.add("regularise", t0)
+    residual = job.pose_residual_px.get(cand.image_id)
     row = {"panorama_id": cand.image_id, "distance_m": round(cand.distance_m, 2),
            "angle_deg": round(cand.angle_deg, 1), "visible_fraction": round(cand.visible_fraction, 3),
-           "score": round(cand.score, 4), "n_detections": len(dets), "frds": None}
+           "score": round(cand.score, 4), "pose_residual_px": residual, "pose_weight": round(pose_weight(residual), 4),
+           "n_detections": len(dets), "frds": None}
     # FRDS (paper Eq. 5): the final openings re-projected into the view the detector looked
     # at, against the detector's own instances there (as circular as the paper's score)
     if dets:
@@ -724,7 +736,7 @@ def _process_view(job, facade, cand, timer, building_index, reg):
         except Exception as exc:  # noqa: BLE001 - a picture never costs the result
             row["report_error"] = f"{type(exc).__name__}: {exc}"
         timer.add("report", t0)
-    return row, ViewOpenings(cand.image_id, cand.score, tuple(ops), rect)
+    return row, ViewOpenings(cand.image_id, cand.score * pose_weight(residual), tuple(ops), rect)
 
 
 def process_building(building_id: str, job: PreparedJob) -> TaskOutcome:
@@ -775,8 +787,10 @@ def process_building(building_id: str, job: PreparedJob) -> TaskOutcome:
             "door_area_m2": round(sum(o.area_m2 for o in fused if o.kind == "door"), 3),
             "n_windows": sum(o.kind == "window" for o in fused),
             "n_doors": sum(o.kind == "door" for o in fused),
-            # how far the views agree (mask IoU in the wall, None with one view)
+            # how far the views agree (mask IoU in the wall, None with one view), and the
+            # façade's confidence (best pose weight × agreement)
             "agreement": agreement,
+            "confidence": facade_confidence([r["pose_weight"] for r in view_rows if "pose_weight" in r], agreement),
             "openings": [opening_to_dict(o) for o in fused],
         })
     payload = {"facades": facades_out, "timings": {k: round(v, 4) for k, v in timer.seconds.items()},

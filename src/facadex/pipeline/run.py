@@ -183,7 +183,12 @@ def write_outputs(model, job: PreparedJob, store, building_ids, out_path: Path, 
     seen = {f["facade_id"] for oc in outcomes for f in (oc.get("payload") or {}).get("facades", [])
             if f.get("status") == "done"}
     facades = list(job.facades.values())
-    city = write_lod3(model, [f for f in facades if f.facade_id in seen], openings, out_path, provenance=provenance)
+    # the per-façade agreement of its views and confidence, on its LOD3 wall surface
+    quality = {f["facade_id"]: {k: v for k, v in (("facadex_agreement", f.get("agreement")),
+                                                   ("facadex_confidence", f.get("confidence"))) if v is not None}
+               for oc in outcomes for f in (oc.get("payload") or {}).get("facades", []) if f.get("status") == "done"}
+    city = write_lod3(model, [f for f in facades if f.facade_id in seen], openings, out_path, provenance=provenance,
+                      facade_attributes=quality)
     csv_path = write_openings_csv(opening_rows(openings, job.facades, model.origin), stem.with_name(stem.name + ".openings.csv"))
     gj_path = write_openings_geojson(openings, job.facades, model.origin, model.crs, stem.with_name(stem.name + ".openings.geojson"))
     timings: dict[str, float] = {}
@@ -206,7 +211,7 @@ def write_outputs(model, job: PreparedJob, store, building_ids, out_path: Path, 
                    "openings": len(openings), "windows": sum(o.kind == "window" for o in openings),
                    "doors": sum(o.kind == "door" for o in openings)},
         "buildings": [{"building_id": oc["building_id"], "status": oc["status"], "reason": oc.get("reason"),
-                       "facades": [{k: f.get(k) for k in ("facade_id", "status", "reason", "area_m2", "wwr", "n_windows", "n_doors", "views")}
+                       "facades": [{k: f.get(k) for k in ("facade_id", "status", "reason", "area_m2", "wwr", "n_windows", "n_doors", "agreement", "confidence", "views")}
                                    for f in (oc.get("payload") or {}).get("facades", [])]}
                       for oc in outcomes],
     }

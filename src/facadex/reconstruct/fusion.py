@@ -11,14 +11,17 @@ than ``seen_fraction`` of its area valid in their rectified images): where the b
 looked and found nothing, it is trusted.
 
 The view weight is the view-selection score (distance, angle to the normal, visible fraction,
-resolution: :mod:`facadex.reconstruct.views`). How far the views of a façade agree is
-reported beside the fused openings (:func:`pair_weights` weighs each pair; the pipeline
-measures each pair's mask IoU in the wall and records their weighted mean as the façade's
-``agreement``).
+resolution: :mod:`facadex.reconstruct.views`) times :func:`pose_weight` of the pose fit's
+held-out edge residual (a view whose pose the image does not confirm moves the fused
+openings less). How far the views of a façade agree is reported beside the fused openings
+(:func:`pair_weights` weighs each pair; the pipeline measures each pair's mask IoU in the
+wall and records their weighted mean as the façade's ``agreement``), and
+:func:`facade_confidence` sums both up in one figure.
 """
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, replace
 
 import numpy as np
@@ -78,6 +81,35 @@ def _best_containment(fused: list[Opening], o: Opening) -> tuple[int, float]:
         if ios > best:
             best, best_i = ios, i
     return best_i, best
+
+
+#: Held-out edge residual (px at the pose fit's ~2048-px width) at which a view weighs half.
+POSE_RESIDUAL_HALF_PX = 3.0
+
+
+def pose_weight(residual_px: float | None, half_px: float = POSE_RESIDUAL_HALF_PX) -> float:
+    """Weight in (0, 1] of a view from its pose fit's held-out residual: ``1 / (1 + (r / half)²)``.
+
+    ``None`` or NaN (no fit ran: refinement off, too few edges) gives 1: nothing is known
+    against the pose, as before pose fits weighed in.
+
+    >>> pose_weight(0.0), pose_weight(3.0), round(pose_weight(6.0), 2), pose_weight(None)
+    (1.0, 0.5, 0.2, 1.0)
+    """
+    if residual_px is None or not math.isfinite(residual_px):
+        return 1.0
+    return 1.0 / (1.0 + (max(float(residual_px), 0.0) / half_px) ** 2)
+
+
+def facade_confidence(pose_weights: list[float], agreement: float | None) -> float:
+    """A façade's confidence in [0, 1]: the best view's :func:`pose_weight`, times the
+    views' agreement (mask IoU in the wall) where several views could be compared.
+
+    >>> facade_confidence([0.5, 0.8], 0.75), facade_confidence([0.9], None)
+    (0.6, 0.9)
+    """
+    best = max(pose_weights, default=0.0)
+    return round(best * (1.0 if agreement is None else float(agreement)), 4)
 
 
 def pair_weights(views: list[ViewOpenings]) -> list[tuple[int, int, float]]:

@@ -59,11 +59,12 @@ def refine_photo_pose(image: np.ndarray, placed: PlacedPanorama, facades, *, ray
     return refine_pose(pano, placed, facades, raycaster=raycaster, usable=usable, work_width=work_width, **kwargs)
 
 
-def refine_photo_or_note(placed: PlacedPanorama, facades, raycaster) -> tuple[PlacedPanorama | None, str | None]:
-    """(corrected photo or None, note), as the batch's pose step wants it for one photo."""
+def refine_photo_or_note(placed: PlacedPanorama, facades, raycaster) -> tuple[PlacedPanorama | None, str, float]:
+    """(corrected photo or None, note, held-out residual px), as the batch's pose step wants
+    it for one photo (the residual is NaN when the fit could not run)."""
     try:
         image = decode_panorama(placed.record.image_path, equirectangular=False)
         r = refine_photo_pose(image, placed, facades, raycaster=raycaster)
     except FacadexError as exc:
-        return None, f"pose of {placed.image_id} not refined: {exc}"
-    return (r.apply(placed) if r.accepted else None), r.note(placed.image_id)
+        return None, f"pose of {placed.image_id} not refined: {exc}", float("nan")
+    return (r.apply(placed) if r.accepted else None), r.note(placed.image_id), r.residual_px

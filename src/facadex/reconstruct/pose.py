@@ -10,30 +10,47 @@ the sky or the neighbouring wall. :func:`refine_pose` fits a 4-parameter correct
 Method (a moving-edges / ICP scheme, coarse to fine):
 
 1. **Model edges.** Every façade outline edge except the bottom one (the ground line,
-   hidden by cars and low in contrast) is densified every ``step_m`` in the façade's
-   (u, v) frame, each point with its 3D tangent.
+   hidden by cars and low in contrast; ``use_ground_line`` adds it) is densified every
+   ``step_m`` in the façade's (u, v) frame, each point with its 3D tangent. Every
+   ``holdout_every``-th point is **held out**: the fit never sees it, the judge does.
+   The non-vertical edges above the foot (eaves, ridges, gables) are the **roofline**.
 2. **Visibility** (once, at the given pose). A point is kept when its façade faces the
    camera, it is not occluded (``raycaster.blocked`` when a
    :class:`~facadex.geometry.raycast.RayCaster` is given, otherwise a ray test against all
    the façades' own polygons), it lies within ±80° of the horizon and, when ``usable`` is
    given, on a usable pixel (not the recording car / nadir band).
-3. **Edge search.** On a gradient image of the panorama (grey, Gaussian blur, Sobel), at
-   widths ``W/8, W/4, W/2, W`` with ``W = min(image width, work_width)``: each projected point
-   samples ``|∇I · n|`` along its image normal ``n`` within ``±search_px`` and takes the
-   strongest peak (sub-pixel parabola) above ``min_gradient``, mildly preferring the near
-   ones. Points without such a peak do not take part (no contrast).
-4. **Fit.** ``scipy.optimize.least_squares`` (soft-L1, within the bounds, analytic
-   Jacobian) of the signed normal distances ``n · (found − projected(p))``; the search is
-   repeated from the new pose (a few rounds per level). The coarsest level starts from the
-   given pose; when the given pose already fits (cost ≤ ``good_cost_px``) or that fit,
-   carried through every level, ends within 0.15 m / 0.15° of it at such a cost, the pose
-   is good and nothing else is tried (``starts == 1``: exact or nearly exact poses cost a
-   fifth); otherwise ten more starts around it (heading ±1.5°, x/y ±1 m, diagonals)
-   escape a wrong basin.
-5. **Acceptance.** The cost (mean of the capped normal distance to the nearest strong
-   edge at the finest level, no-edge points counting as the cap) must fall by at least
-   ``min_gain`` (relative) with at least ``min_edges`` supported points and the correction
-   inside the bounds; otherwise the original pose is kept (``accepted=False``, ``reason``).
+3. **Image evidence.** A gradient image of the panorama (grey, Gaussian blur, Sobel) at
+   widths ``W/8, W/4, W/2, W`` with ``W = min(image width, work_width)`` — a fixed working
+   resolution, whatever the input's size — and the **sky** (:func:`facadex.reconstruct.sky.sky_mask`:
+   bright, smooth, connected to the zenith; found at 1024 px) as a second gradient image
+   per level. Each projected outline point samples ``|∇I · n|`` along its image normal
+   ``n`` within ``±search_px`` and takes the strongest peak (sub-pixel parabola) above
+   ``min_gradient``, mildly preferring the near ones; each roofline point does the same on
+   the sky's edge. Points without such a peak do not take part (no contrast, or no sky).
+4. **Fit.** ``scipy.optimize.least_squares`` (within the bounds, analytic Jacobian) of the
+   signed normal distances ``n · (found − projected(p))`` of the edge points and, weighted
+   by ``sky_weight``, of the roofline points to the sky's edge; **iteratively reweighted**
+   (Cauchy weights: the edge of a car, a tree or a neighbour the model lacks weighs almost
+   nothing) with the metadata pose as a **Gaussian prior** (:data:`PRIOR_SIGMA`, worth
+   :data:`PRIOR_POINTS` points; none on z when the height is unknown), which holds the
+   directions the outline leaves free. The search is repeated from the new pose (a few
+   rounds per level). **Unknown height** (``z_range``: the table gives no elevation, e.g.
+   a camera on a bridge): a 1-D scan over z every ``z_step_m`` at the coarsest level,
+   scored by the edge and sky costs, gives the start (and the runner-up basin one more).
+   The coarsest level starts from there; when the given pose already fits (cost ≤
+   ``good_cost_px``) or that fit, carried through every level, ends within 0.15 m / 0.15°
+   of it at such a cost, the pose is good and nothing else is tried (``starts == 1``:
+   exact or nearly exact poses cost a fifth); otherwise ten more starts around it (heading
+   ±1.5°, x/y ±1 m, diagonals) escape a wrong basin, and the finest-level cost plus the
+   prior's pull (:data:`BASIN_PRIOR_PX` per σ²) picks the basin.
+5. **The judge** (evidence the fit did not minimise). The fit is *accepted* when it lies
+   inside the bounds with at least ``min_edges`` supported points, its cost on the
+   **held-out points** (mean capped normal distance to the nearest strong edge at the
+   finest level, no-edge points counting as the cap) ends at most ``good_cost_px`` or
+   falls by ``min_gain`` (relative) and never rises by more than 0.25 px, and the share of
+   the roofline drawn **over the sky** (its pixel just inside the façade is sky) does not
+   rise by more than ``max_sky_gain``; otherwise it is *refused* and the original pose is
+   kept (``accepted=False``; ``reason`` and :meth:`PoseRefinement.note` say why).
 
 Heading convention: ``R_local_from_cam = Rz(−heading) · Rx(pitch) · Ry(roll)``
 (docs/conventions.md), so a heading change ``dh`` is ``Rz(−dh) · R``; pitch and roll are kept.
@@ -108,6 +125,12 @@ class PoseRefinement:
     sky_inside_before: float = float("nan")
     sky_inside_after: float = float("nan")
     height_searched: bool = False
+
+    @property
+    def residual_px(self) -> float:
+        """Held-out edge cost of the pose in use (the fitted one when accepted, else the
+        given one): what fusion weighs a view's pose by; NaN when nothing was measured."""
+        return float(self.held_out_after if self.accepted else self.held_out_before)
 
     def note(self, image_id: str) -> str:
         """One line for the run summary: accepted or refused, why, and the judge's evidence."""
