@@ -294,6 +294,27 @@ def test_shipped_table_as_it_is(shared_data):
     assert P215 in notes and P1622 in notes
 
 
+def test_a_far_camera_without_elevation_is_placed_and_its_height_searched(shared_data):
+    """With the reach widened to 80 m, 000215 (68 m from the west façade, no camera_z_m, no
+    geoid) stands on that building's ground at the assumed height, and the pose fit searches
+    its height; every panorama in use has a note saying whether its fit was accepted and why."""
+    d = amsterdam(shared_data)
+    from facadex.panorama.metadata import read_panorama_table
+
+    model = load_city_model(d / "kattenburg_0363100012143961.city.json")
+    job = prepare_job(model, read_panorama_table(d / "panoramas.csv", images_dir=d),
+                      ReconstructOptions(detector="classical", max_distance_m=80.0))
+    assert P215 in job.panoramas and job.panoramas[P215].z_source == "ground+height"
+    assert 3.0 < job.panoramas[P215].position[2] + model.origin[2] < 4.0  # 1.0 m NAP ground + 2.5 m, as given
+    used = {c.image_id for views in job.views.values() for c in views}
+    assert P215 in used
+    for pid in used:
+        (note,) = [n for n in job.notes if n.startswith(f"pose of {pid} ")]
+        assert "height searched" in note and ("accepted:" in note or "refused (" in note), note
+        assert "held-out edges" in note
+    assert set(job.pose_residual_px) == used and all(0.0 < r < 10.0 for r in job.pose_residual_px.values())
+
+
 # ----------------------------------------------------------------------------- cross-view agreement
 
 

@@ -43,7 +43,7 @@ from facadex.geometry.polygon import fill_polygons
 from facadex.geometry.raycast import RayCaster
 from facadex.geometry.spherical import vector_to_pixel
 from facadex.panorama.decode import check_equirectangular_size, decode_panorama, decoded_width, read_panorama_size
-from facadex.panorama.placement import place_panoramas
+from facadex.panorama.placement import GROUND_RADIUS_M, place_panoramas
 from facadex.panorama.rectify import rectify_facade, rectify_labels
 from facadex.panorama.rectify_perspective import rectify_perspective, rectify_perspective_labels
 from facadex.panorama.validity import usable_mask
@@ -187,8 +187,11 @@ def prepare_job(model, table, options: ReconstructOptions, *, building_ids=None,
     clock.lap("facades")
     records = list(table.records)
     notes: list[str] = []
+    # a camera without an elevation stands on the ground of the façades it can see (within
+    # reach of the view selection), at an assumed height the pose fit then searches
     placed = place_panoramas(records, crs=model.crs, origin=model.origin, facades=all_facades,
-                             default_camera_height_m=options.camera_height_m, skip_unplaceable=True)
+                             default_camera_height_m=options.camera_height_m, skip_unplaceable=True,
+                             ground_radius_m=max(GROUND_RADIUS_M, options.max_distance_m))
     placed_ids = {p.image_id for p in placed}
     far = [r.image_id for r in records if r.image_id not in placed_ids]
     if far:

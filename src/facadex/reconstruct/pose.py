@@ -664,17 +664,15 @@ def refine_pose(
                 _, _, jc, jr = _project_jacobian(Xm, C, R, w)
                 return np.vstack([-(wr * wt)[:, None] * (nxm[:, None] * jc + nym[:, None] * jr), np.diag(lam)])
 
-            # iteratively reweighted (Cauchy): a residual of a few f_scale (an edge of a car,
-            # a tree, a neighbour the model lacks) weighs almost nothing, while the prior
-            # rows stay quadratic (a robust loss on them would let degenerate fits drift)
+            # iteratively reweighted (Cauchy; the weights from the residuals at the round's
+            # start, the rounds re-measure): a residual of a few f_scale (an edge of a car, a
+            # tree, a neighbour the model lacks) weighs almost nothing, while the prior rows
+            # stay quadratic (a robust loss on them would let degenerate fits drift)
             q = np.clip(p, lb * 0.999, ub * 0.999)
-            ones = np.ones(Xm.shape[0])
-            for _ in range(2):
-                e = resid(q, ones)[: Xm.shape[0]] / np.maximum(wt, 1e-12)
-                wr = 1.0 / np.sqrt(1.0 + (e / f_scale) ** 2)
-                sol = least_squares(resid, q, jac=jac, bounds=(lb, ub), x_scale=x_scale, method="trf", max_nfev=30,
-                                    args=(wr,))
-                q = sol.x
+            e = resid(q, np.ones(Xm.shape[0]))[: Xm.shape[0]] / np.maximum(wt, 1e-12)
+            wr = 1.0 / np.sqrt(1.0 + (e / f_scale) ** 2)
+            q = least_squares(resid, q, jac=jac, bounds=(lb, ub), x_scale=x_scale, method="trf", max_nfev=30,
+                              args=(wr,)).x
             step = q - p
             p = q
             if np.all(np.abs(step) < 0.005):
