@@ -20,7 +20,7 @@ import pytest
 
 from facadex.errors import ImageError, InputError
 from facadex.panorama.record import PanoramaRecord, PlacedPanorama
-from facadex.reconstruct.pose import PoseRefinement, corrected_panorama, refine_pose
+from facadex.reconstruct.pose import CONFIRMED, PoseRefinement, corrected_panorama, refine_pose
 
 WIDTH = 2048
 SCENES = [(1, "mixed"), (2, "canal"), (3, "modern")]
@@ -117,9 +117,12 @@ def test_exact_pose_stays_put(cases):
         assert res.starts == 1  # recognised as good after the first fit: no other start was run
         eh, ez, ea = errors(res, case)
         assert eh < 0.06 and ez < 0.03 and ea < 0.1
-        if not res.accepted:
-            assert res.reason.startswith("cost did not fall clearly")
-            np.testing.assert_array_equal(res.position, case.position)
+        # the judge confirms the given pose: the held-out points end good, and a fit that is
+        # not clearly better is not applied
+        assert res.accepted and res.reason == CONFIRMED, res.reason
+        np.testing.assert_array_equal(res.position, case.position)
+        assert res.heading_grid_deg == case.heading_deg
+        assert 0.0 < res.held_out_after <= 2.0 and res.residual_px == res.held_out_before
 
 
 def test_raycaster_and_usable_mask_path(cases):

@@ -380,7 +380,8 @@ def refine_poses(placed, selection, facades, caster, options, notes, *, workers:
         if new is not None:
             out[k] = new
             n_ok += 1
-    notes.append(f"pose refined for {n_ok} of {len(used)} panoramas in use (accepted fits; see each panorama's note)")
+    notes.append(f"pose refined for {n_ok} of {len(used)} panoramas in use (fits accepted, a pose the fit did not "
+                 f"clearly improve kept as confirmed; see each panorama's note)")
     return out, remote_cpu
 
 

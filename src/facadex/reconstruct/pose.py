@@ -50,7 +50,9 @@ Method (a moving-edges / ICP scheme, coarse to fine):
    falls by ``min_gain`` (relative) and never rises by more than 0.25 px, and the share of
    the roofline drawn **over the sky** (its pixel just inside the façade is sky) does not
    rise by more than ``max_sky_gain``; otherwise it is *refused* and the original pose is
-   kept (``accepted=False``; ``reason`` and :meth:`PoseRefinement.note` say why).
+   kept (``accepted=False``; ``reason`` and :meth:`PoseRefinement.note` say why). An
+   accepted fit that is good but not ``min_gain`` better on the held-out points confirms
+   the given pose, which is kept (:data:`CONFIRMED`).
 
 Heading convention: ``R_local_from_cam = Rz(−heading) · Rx(pitch) · Ry(roll)``
 (docs/conventions.md), so a heading change ``dh`` is ``Rz(−dh) · R``; pitch and roll are kept.
@@ -94,8 +96,11 @@ class PoseRefinement:
     n_edges : int
         Outline points with a contrasting image edge at the fitted pose.
     accepted : bool
+        Whether the judge accepted the fit: the pose to use is then the fitted one
+        (``reason == "ok"``) or, where the fit ended good but not clearly better on the
+        held-out points, the given one, confirmed (``reason ==`` :data:`CONFIRMED`).
     reason : str
-        ``"ok"`` when accepted, else why not.
+        ``"ok"`` or :data:`CONFIRMED` when accepted, else why not.
     work_width : int
         Width (pixels) of the finest search level; the costs are in its pixels.
     starts : int
@@ -130,12 +135,13 @@ class PoseRefinement:
     def residual_px(self) -> float:
         """Held-out edge cost of the pose in use (the fitted one when accepted, else the
         given one): what fusion weighs a view's pose by; NaN when nothing was measured."""
-        return float(self.held_out_after if self.accepted else self.held_out_before)
+        return float(self.held_out_after if self.accepted and self.reason != CONFIRMED else self.held_out_before)
 
     def note(self, image_id: str) -> str:
         """One line for the run summary: accepted or refused, why, and the judge's evidence."""
         dx, dy, dz, dh = self.delta
-        verdict = "accepted" if self.accepted else f"refused ({self.reason})"
+        verdict = ("accepted" + (" (given pose confirmed)" if self.reason == CONFIRMED else "") if self.accepted
+                   else f"refused ({self.reason})")
         parts = [f"pose of {image_id} {verdict}: fit dx {dx:+.2f} m, dy {dy:+.2f} m, dz {dz:+.2f} m"
                  f"{' (height searched)' if self.height_searched else ''}, heading {dh:+.2f}°"]
         if np.isfinite(self.held_out_before) and np.isfinite(self.held_out_after):
@@ -250,6 +256,9 @@ def _gradient_pyramid(image: np.ndarray, widths: Sequence[int]):
         levels.append((w, gx, gy))
     return levels
 
+
+#: ``PoseRefinement.reason`` of an accepted fit that keeps the given pose (good, not clearly better).
+CONFIRMED = "ok (given pose confirmed)"
 
 #: Standard deviations of the metadata pose's prior: x, y, z (m), heading (°).
 PRIOR_SIGMA = np.array([1.5, 1.5, 0.7, 1.0])
@@ -776,5 +785,10 @@ def refine_pose(
     if np.isfinite(sb) and np.isfinite(sa) and sa > sb + max_sky_gain:
         return rejected(f"the roofline moved onto the sky ({sb:.0%} → {sa:.0%} of it over sky)", p, cost_before,
                         cost_after, n_edges)
+    if not ha <= (1.0 - min_gain) * hb:
+        # good, but not clearly better than the given pose on the held-out points: the image
+        # confirms the given pose, and a change it does not call for is not applied
+        return PoseRefinement(C0.copy(), h0, p.copy(), cost_before, cost_after, n_edges, True, CONFIRMED, W, n_tried,
+                              height_searched=searched, **judged)
     return PoseRefinement(C0 + p[:3], h0 + float(p[3]), p.copy(), cost_before, cost_after, n_edges, True, "ok", W,
                           n_tried, height_searched=searched, **judged)
