@@ -115,3 +115,29 @@ def test_benchmark_real_on_the_shared_panoramas(shared_data, tmp_path):
     assert 0.75 <= views["palace-stair-block from 001622"]["centre_f1"] <= 1.0
     assert 0.0 <= res["pooled"]["wwr_abs_error"] <= 0.3
     assert "| pooled |" in (tmp_path / "real.md").read_text()
+
+
+def test_benchmark_real_without_camera_heights(shared_data, tmp_path):
+    """``--no-camera-z``: the far west view (000215, 68 m) runs from a table without
+    ``camera_z_m``; it stands on the tower's ground at the assumed height and its pose
+    fit searches the height and says so."""
+    if not (shared_data / "amsterdam" / "kattenburg_0363100012143961.city.json").is_file():
+        pytest.skip("no Amsterdam data")
+    from facadex.apps.real_benchmark import DEFAULT_TRUTH
+
+    doc = json.loads(DEFAULT_TRUTH.read_text())
+    doc["views"] = [v for v in doc["views"] if v["panorama_id"].endswith("000215")]
+    assert len(doc["views"]) == 1 and doc["views"][0]["camera_z_from_ellipsoidal"]
+    doc["facades"] = [f for f in doc["facades"] if f["key"] == doc["views"][0]["facade"]]
+    truth = tmp_path / "truth.json"
+    truth.write_text(json.dumps(doc))
+    r = CliRunner().invoke(cli, ["benchmark", "real", "--data", str(shared_data), "--out", str(tmp_path / "out"),
+                                 "--truth", str(truth), "--no-camera-z"])
+    assert r.exit_code == 0, r.output
+    (run,) = (tmp_path / "out").glob("view0_*")
+    assert "camera_z_m" not in (run / "panoramas.csv").read_text().splitlines()[0]
+    notes = json.loads((run / "out.summary.json").read_text())["inputs"]["notes"]
+    (pose,) = [n for n in notes if n.startswith("pose of ")]
+    assert "height searched" in pose
+    (view,) = json.loads((tmp_path / "out" / "real.json").read_text())["views"]
+    assert view["status"] == "done" and 0.5 <= view["centre_f1"] <= 1.0

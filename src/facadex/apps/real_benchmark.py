@@ -308,7 +308,7 @@ def _facade_row(out, building_id: str, facade_id: str) -> dict | None:
 
 def run_real_benchmark(data_root: str | Path, out_dir: str | Path, *, truth: str | Path = DEFAULT_TRUTH,
                        detector: str = "default", options: ReconstructOptions | None = None,
-                       progress: Callable[[str], None] | None = None) -> RealBenchmarkResult:
+                       camera_z: bool = True, progress: Callable[[str], None] | None = None) -> RealBenchmarkResult:
     """Run every view of the truth set through ``facadex reconstruct`` and score it.
 
     Parameters
@@ -323,6 +323,10 @@ def run_real_benchmark(data_root: str | Path, out_dir: str | Path, *, truth: str
         As ``facadex reconstruct --detector``.
     options : ReconstructOptions, optional
         Base options; the detector, ``max_distance_m`` and ``max_views=1`` are set per view.
+    camera_z : bool
+        Give ``camera_z_m`` where a view asks for it (``camera_z_from_ellipsoidal``);
+        False gives it to none: every camera stands on the ground of the façades within
+        the view's reach at an assumed height, which the pose fit searches.
     """
     ts = load_truth(truth)
     data_root, out_dir = Path(data_root), Path(out_dir)
@@ -340,7 +344,7 @@ def run_real_benchmark(data_root: str | Path, out_dir: str | Path, *, truth: str
         run_dir = out_dir / f"view{k}_{view.panorama_id.rsplit('_', 1)[-1]}"
         run_dir.mkdir(exist_ok=True)
         table = panorama_table(data_root / "amsterdam" / "panoramas.csv", run_dir / "panoramas.csv", view.panorama_id,
-                               camera_z_from_ellipsoidal=view.camera_z_from_ellipsoidal,
+                               camera_z_from_ellipsoidal=camera_z and view.camera_z_from_ellipsoidal,
                                geoid_height_m=ts.geoid_height_m)
         opts = ReconstructOptions(**{**base.as_dict(), "detector": detector, "max_distance_m": view.max_distance_m,
                                      "max_views": 1})

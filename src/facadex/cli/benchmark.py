@@ -68,9 +68,11 @@ def accuracy(quick, out_dir, width, must_hold_width, detectors, photos, data, wo
 @click.option("--out", "out_dir", type=click.Path(file_okay=False), default="facadex-real", show_default=True,
               help="Folder for the runs, real.json and real.md.")
 @click.option("--detector", default="default", show_default=True, help="As `facadex reconstruct --detector`.")
-def real(data, truth, out_dir, detector):
+@click.option("--no-camera-z", is_flag=True,
+              help="Give no camera_z_m to any view: every camera height is then assumed and searched by the pose fit.")
+def real(data, truth, out_dir, detector, no_camera_z):
     """F1@0.5, centre F1, mean IoU, corner error and WWR error of the pipeline on real panoramas
     against a hand-checked truth set, per view, per façade and pooled (also in OUT/real.md)."""
     res = run_real_benchmark(Path(resolve_data_root(data)), Path(out_dir), truth=truth or DEFAULT_TRUTH,
-                             detector=detector, progress=lambda m: click.echo(m, err=True))
+                             detector=detector, camera_z=not no_camera_z, progress=lambda m: click.echo(m, err=True))
     click.echo(res.markdown())
