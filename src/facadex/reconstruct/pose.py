@@ -271,8 +271,6 @@ BASIN_PRIOR_PX = 0.1
 
 #: Width at which the sky is found (it is a coarse region; its edge is refined per level).
 SKY_WIDTH = 1024
-#: Most roofline points fitted to the sky's edge, as a share of the edge points fitted.
-SKY_POINTS_SHARE = 0.25
 #: Weakest step of the blurred sky mask (0 → 1) that counts as the sky's edge.
 SKY_MIN_STEP = 0.05
 
@@ -569,13 +567,7 @@ def refine_pose(
     fit_pts = _EdgePoints(E.points[idx[~held]], E.tangents[idx[~held]], E.normals[idx[~held]])
     held_pts = _EdgePoints(E.points[idx[held]], E.tangents[idx[held]], E.normals[idx[held]])
     roof_pts = _EdgePoints(*(a[idx[roof]] for a in (E.points, E.tangents, E.normals)))
-    # the roofline's sky residuals: a quarter as many points as the edges at most (the
-    # sky's edge is one smooth curve; more points cost time and say nothing new)
-    sky_idx = idx[roof & ~held]
-    n_sky = max(min_edges, int(SKY_POINTS_SHARE * int((~held).sum())))
-    if sky_idx.size > n_sky:
-        sky_idx = sky_idx[np.linspace(0, sky_idx.size - 1, n_sky).astype(int)]
-    sky_fit = _EdgePoints(*(a[sky_idx] for a in (E.points, E.tangents, E.normals)))
+    sky_fit = _EdgePoints(*(a[idx[roof & ~held]] for a in (E.points, E.tangents, E.normals)))
 
     levels = _gradient_pyramid(img, widths)
     sky = sky_mask(_reduced_to(img, min(W, SKY_WIDTH)))
@@ -592,7 +584,7 @@ def refine_pose(
     ub = -lb.copy()
     if searched:
         lb[2], ub[2] = float(z_range[0]) - z0, float(z_range[1]) - z0
-    # the solver's scales: 1 px at the finest level ≈ this much
+    # scales: 1 px at the finest level ≈ this much, for the prior and x_scale
     x_scale = np.array([0.3, 0.3, 0.2, 0.3])
     prior = np.ones(4)
     if searched:
