@@ -647,7 +647,7 @@ def refine_pose(
             if n_used > cap:  # evenly thinned: the coarse levels need no more
                 m[np.flatnonzero(m)[np.setdiff1d(np.arange(n_used), np.linspace(0, n_used - 1, cap).astype(int))]] = False
             groups.append((fit_pts.points[m], c[m] + s[m] * nx[m], r[m] + s[m] * ny[m], nx[m], ny[m], 1.0))
-            if use_sky:
+            if use_sky and k < nlev - 1:  # the sky steers the coarse levels; the finest is the edges'
                 c, r, nx, ny, s = measure(sky_fit, sky_levels[k], p, radius, SKY_MIN_STEP)
                 m = np.isfinite(s)
                 if np.any(m):
