@@ -29,7 +29,9 @@ Method (a moving-edges / ICP scheme, coarse to fine):
    the sky's edge. Points without such a peak do not take part (no contrast, or no sky).
 4. **Fit.** ``scipy.optimize.least_squares`` (within the bounds, analytic Jacobian) of the
    signed normal distances ``n · (found − projected(p))`` of the edge points and, weighted
-   by ``sky_weight``, of the roofline points to the sky's edge; **iteratively reweighted**
+   by ``sky_weight``, of the roofline points to the sky's edge (at the coarser levels, where
+   it steers the fit clear of window bands and cornices; the finest level fits the edges
+   alone: as precise, and cheaper); **iteratively reweighted**
    (Cauchy weights: the edge of a car, a tree or a neighbour the model lacks weighs almost
    nothing) with the metadata pose as a **Gaussian prior** (:data:`PRIOR_SIGMA`, worth
    :data:`PRIOR_POINTS` points; none on z when the height is unknown), which holds the
@@ -482,7 +484,8 @@ def refine_pose(
     holdout_every : int
         Every ``holdout_every``-th outline point is held out of the fit and judges it.
     sky_weight : float
-        Weight of the roofline-against-sky residuals beside the edge residuals (0: edges only).
+        Weight of the roofline-against-sky residuals beside the edge residuals at the coarser
+        levels (0: edges only).
     max_sky_gain : float
         Largest rise of the share of the roofline that lies over sky (the judge's second test).
 
