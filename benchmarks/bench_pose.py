@@ -50,7 +50,7 @@ def main(argv: list[str]) -> int:
             record = PanoramaRecord("pano", path, 52.37, 4.90, heading)
             placed = PlacedPanorama(record, cam.position + d[:3], heading, "camera_z_m")
 
-            def once():
+            def once(path=path, placed=placed):
                 img = decode_panorama(path, min_width=decode_width)
                 return img, refine_pose(img, placed, scene.facades, work_width=job.POSE_WORK_WIDTH)
 
