@@ -229,11 +229,15 @@ class GridVertices:
         self.cell_m = float(cell_m)
         self.origin = np.asarray(origin, dtype=np.float64).reshape(3)
         pts = np.asarray(points, dtype=np.float64).reshape(-1, 3)
-        self._points: list[np.ndarray] = [pts]
-        self._keys: list[np.ndarray] = [_grid_keys(pts, self.cell_m, self.origin)]
+        keys = _grid_keys(pts, self.cell_m, self.origin)
+        # growing buffers (capacity doubles): ``canonical`` reads them after every few
+        # additions, and rebuilding one array from the pieces each time made writing a
+        # district quadratic in its vertex count
+        self._points = pts.copy()
+        self._keys = np.array(keys, dtype=np.int64).reshape(-1, 3)
         self._count = len(pts)
         self._id: dict[tuple[int, int, int], int] = {}
-        for i, k in enumerate(map(tuple, self._keys[0].tolist())):
+        for i, k in enumerate(map(tuple, self._keys.tolist())):
             self._id.setdefault(k, i)
 
     def __len__(self) -> int:
@@ -253,20 +257,28 @@ class GridVertices:
             key = (k[0], k[1], k[2])
             i = self._id.get(key)
             if i is None:
-                i = self._id[key] = self._count
-                self._count += 1
+                i = self._id[key] = self._count + len(fresh_pts)
                 fresh_pts.append(p)
                 fresh_keys.append(k)
             out.append(i)
         if fresh_pts:
-            self._points.append(np.asarray(fresh_pts))
-            self._keys.append(np.asarray(fresh_keys, dtype=np.int64))
+            self._append(np.asarray(fresh_pts, dtype=np.float64), np.asarray(fresh_keys, dtype=np.int64))
         return out
+
+    def _append(self, pts: np.ndarray, keys: np.ndarray) -> None:
+        n, end = self._count, self._count + len(pts)
+        if end > len(self._keys):
+            cap = max(end, 2 * len(self._keys), 64)
+            self._points = np.concatenate([self._points[:n], np.empty((cap - n, 3), np.float64)])
+            self._keys = np.concatenate([self._keys[:n], np.empty((cap - n, 3), np.int64)])
+        self._points[n:end] = pts
+        self._keys[n:end] = keys
+        self._count = end
 
     def points(self) -> np.ndarray:
         """(n, 3) every vertex as given (the first point of its cell)."""
-        return np.concatenate(self._points) if len(self._points) > 1 else self._points[0]
+        return self._points[: self._count]
 
     def integer_coordinates(self) -> np.ndarray:
         """(n, 3) int64 cell of every vertex: ``rint((point - origin) / cell_m)``."""
-        return np.concatenate(self._keys) if len(self._keys) > 1 else self._keys[0]
+        return self._keys[: self._count]
