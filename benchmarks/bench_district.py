@@ -32,8 +32,8 @@ from bench_pipeline import _child, pick_detector  # noqa: E402 (after the path)
 from district import make_district  # noqa: E402
 
 
-def _run(tile_folder: Path, config: str, detector: str) -> dict:
-    args = argparse.Namespace(tile=tile_folder, keep=None, limit=None, floor=False)
+def _run(tile_folder: Path, config: str, detector: str, exact_poses: bool) -> dict:
+    args = argparse.Namespace(tile=tile_folder, keep=None, limit=None, floor=False, exact_poses=exact_poses)
     return _child(args, config, detector)
 
 
@@ -66,6 +66,7 @@ def main(argv=None) -> int:
     parser.add_argument("--config", default="pool2", help="bench_pipeline configuration for the sizes")
     parser.add_argument("--dask-size", type=int, default=1000, help="size for dask1 vs dask2 (0: skip)")
     parser.add_argument("--detector", default="auto")
+    parser.add_argument("--exact-poses", action="store_true", help="no pose refinement (the tile's poses are exact)")
     parser.add_argument("--out", type=Path, default=Path("/tmp/facadex-district"))
     parser.add_argument("--json", type=Path, default=None)
     a = parser.parse_args(argv)
@@ -81,7 +82,7 @@ def main(argv=None) -> int:
     for size, config in plan:
         copies = max(1, math.ceil(size / per_copy))
         d = make_district(a.tile / "tile.city.json", a.tile / "panoramas.csv", a.out / str(copies), copies=copies)
-        rows.append(_row(size, d, _run(d.folder, config, detector)))
+        rows.append(_row(size, d, _run(d.folder, config, detector, a.exact_poses)))
         r = rows[-1]
         print(f"  {r['buildings']} buildings, {config}: {r['wall_s']:.1f} s wall, {r['cpu_s']:.1f} s CPU, "
               f"peak RSS main {r['peak_rss_main_mb']:.0f} MB, worker {r['peak_rss_worker_mb']:.0f} MB, "

@@ -9,7 +9,7 @@ output says which) in each configuration, every one in a fresh child process and
 
     .venv/bin/python benchmarks/bench_pipeline.py [--tile /tmp/facadex-tile]
         [--configs serial,pool2,dask2,dask2-tuned] [--detector auto] [--limit N] [--json OUT.json]
-        [--keep DIR]
+        [--keep DIR] [--no-floor] [--exact-poses]
 
 Printed per configuration: seconds per building by stage — read (model + table), select
 (= prepare: façades, ray caster, placement, view selection), decode, rectify, detect,
@@ -173,8 +173,10 @@ class DescendantRSS:
         self._thread.join()
 
 
-def run_one(tile: Path, config: str, detector: str, limit: int | None, work: Path, floor: bool = True) -> dict:
-    """One configuration in this process; the figures as a dict."""
+def run_one(tile: Path, config: str, detector: str, limit: int | None, work: Path, floor: bool = True,
+            refine_pose: bool = True) -> dict:
+    """One configuration in this process; the figures as a dict (``refine_pose=False``: the
+    table's poses taken as exact, as ``--exact-poses`` asks)."""
     import logging
 
     from facadex.citymodel.reader import load_city_model
@@ -204,7 +206,7 @@ def run_one(tile: Path, config: str, detector: str, limit: int | None, work: Pat
     t0 = time.perf_counter()
     c0 = time.process_time()
     with DescendantRSS() as sampler:
-        out = reconstruct(city, table, work / "tile_lod3.city.json", options=ReconstructOptions(detector=detector),
+        out = reconstruct(city, table, work / "tile_lod3.city.json", options=ReconstructOptions(detector=detector, refine_pose=refine_pose),
                           building_ids=ids, workers=cfg["workers"], scheduler=cfg["scheduler"], resume=False)
     wall = time.perf_counter() - t0
     cpu_self = time.process_time() - c0
@@ -218,7 +220,8 @@ def run_one(tile: Path, config: str, detector: str, limit: int | None, work: Pat
     n_workers = cfg["workers"] or default_workers()
     in_stages = sum(stages.values()) / n_workers
     row = {
-        "config": config, "backend": s["batch"]["backend"], "detector": detector, "buildings": n,
+        "config": config, "backend": s["batch"]["backend"], "detector": detector, "refine_pose": refine_pose,
+        "buildings": n,
         "buildings_done": s["counts"]["buildings_done"], "facades": s["counts"]["facades"],
         "openings": s["counts"]["openings"], "failed": s["batch"]["counts"]["failed"],
         "facades_failed": sum(f["status"] == "failed" for b in s["buildings"] for f in b["facades"]),
@@ -255,7 +258,8 @@ def _child(args, config: str, detector: str) -> dict:
         work.mkdir(parents=True, exist_ok=True)
         cmd = [sys.executable, str(Path(__file__).resolve()), "--tile", str(args.tile), "--one", config,
                "--detector", detector, "--work", str(work)] + (["--limit", str(args.limit)] if args.limit else []) \
-            + ([] if getattr(args, "floor", True) else ["--no-floor"])
+            + ([] if getattr(args, "floor", True) else ["--no-floor"]) \
+            + (["--exact-poses"] if getattr(args, "exact_poses", False) else [])
         proc = subprocess.run(cmd, capture_output=True, text=True, cwd=ROOT)
         if proc.returncode != 0:
             raise SystemExit(f"{config} failed:\n{proc.stderr[-3000:]}")
@@ -312,12 +316,15 @@ def main(argv=None) -> int:
     parser.add_argument("--keep", type=Path, default=None, help="keep each run's outputs in KEEP/<config>")
     parser.add_argument("--no-floor", dest="floor", action="store_false",
                         help="skip the decode floor (decoding every panorama once before each run)")
+    parser.add_argument("--exact-poses", action="store_true",
+                        help="take the table's poses as exact (no pose refinement; the synthetic tile's are)")
     parser.add_argument("--one", choices=sorted(CONFIGS), help=argparse.SUPPRESS)
     parser.add_argument("--work", type=Path, help=argparse.SUPPRESS)
     args = parser.parse_args(argv)
     detector = pick_detector(args.detector)
     if args.one:
-        print(json.dumps(run_one(args.tile, args.one, detector, args.limit, args.work, args.floor)))
+        print(json.dumps(run_one(args.tile, args.one, detector, args.limit, args.work, args.floor,
+                                    refine_pose=not args.exact_poses)))
         return 0
 
     sys.path.insert(0, str(HERE))
