@@ -31,6 +31,66 @@ def jpeg(tmp_path):
     return p
 
 
+def _pil_decode(path, factor: int) -> np.ndarray:
+    """PIL's DCT-scaled decode (sizes that divide by ``factor``), as decode_panorama did it
+    before OpenCV took JPEGs over."""
+    with Image.open(path) as im:
+        if factor > 1:
+            im.draft("RGB", (im.size[0] // factor, im.size[1] // factor))
+        return np.asarray(im.convert("RGB"))
+
+
+def _noisy(w: int, h: int, seed: int) -> np.ndarray:
+    """Ramps plus noise: real JPEG work for the decoder (every block has AC coefficients)."""
+    noise = np.random.default_rng(seed).integers(0, 60, (h, w, 3))
+    return np.clip(pattern(w, h).astype(int) + noise, 0, 255).astype(np.uint8)
+
+
+@pytest.mark.parametrize("subsampling", [0, 2])  # 4:4:4 and 4:2:0
+@pytest.mark.parametrize("progressive", [False, True])
+def test_jpeg_decode_gives_pils_pixels_at_every_reduction(tmp_path, subsampling, progressive):
+    p = tmp_path / "pano.jpg"
+    Image.fromarray(_noisy(1024, 512, 1)).save(p, quality=90, subsampling=subsampling, progressive=progressive)
+    for factor in (1, 2, 4, 8):
+        got = decode_panorama(p, min_width=1024 // factor)
+        want = _pil_decode(p, factor)
+        assert got.shape == want.shape == (512 // factor, 1024 // factor, 3)
+        assert np.array_equal(got, want), factor
+        assert not got.flags.writeable
+
+
+def test_jpeg_of_odd_size_reduces_to_the_rounded_up_size(tmp_path):
+    p = tmp_path / "pano.jpg"
+    img = pattern(1030, 515)
+    Image.fromarray(img).save(p, quality=95)
+    for factor in (2, 4, 8):
+        got = decode_panorama(p, min_width=-(-1030 // factor))
+        assert got.shape == (-(-515 // factor), -(-1030 // factor), 3)
+        # smooth ramps: the DCT-scaled image is the block mean of the full one, within JPEG's error
+        full = decode_panorama(p).astype(float)
+        h, w = 515 // factor, 1030 // factor
+        box = full[: h * factor, : w * factor].reshape(h, factor, w, factor, 3).mean(axis=(1, 3))
+        err = np.abs(got[:h, :w].astype(float) - box)
+        assert err.mean() < 2.0 and err.max() < 40
+
+
+def test_grey_cmyk_and_rotated_jpegs_decode_as_pil_does(tmp_path):
+    grey, cmyk, rotated = tmp_path / "grey.jpg", tmp_path / "cmyk.jpg", tmp_path / "rot.jpg"
+    img = _noisy(600, 300, 2)
+    Image.fromarray(img[..., 0]).save(grey, quality=90)
+    Image.fromarray(img).convert("CMYK").save(cmyk, quality=90)
+    exif = Image.Exif()
+    exif[0x0112] = 6  # "rotate 90°": PIL's load leaves the pixels as stored, so must we
+    Image.fromarray(img).save(rotated, quality=90, exif=exif)
+    for path in (grey, cmyk, rotated):
+        for factor in (1, 2):
+            got = decode_panorama(path, min_width=600 // factor)
+            assert got.shape == (300 // factor, 600 // factor, 3), path.name
+            assert np.array_equal(got, _pil_decode(path, factor)), (path.name, factor)
+    g = decode_panorama(grey)
+    assert np.array_equal(g[..., 0], g[..., 2])
+
+
 def test_size_from_header(jpeg):
     assert read_panorama_size(jpeg) == (800, 400)
 
