@@ -130,7 +130,8 @@ def reconstruct(city_model_path, panoramas_path, out_path, *, images_dir=None, o
         # worker, so two workers rarely decode the same panorama; small enough to balance
         # the workers and to lose little when a run is killed (a chunk is stored whole)
         chunk = 1 if backend.workers == 1 else max(1, min(MAX_CHUNK, len(order) // (4 * backend.workers)))
-        summary = run_batch(order, BuildingWorker(job_path), store=store, backend=backend, chunk=chunk,
+        summary = run_batch(dispatch_order(order, chunk, backend.workers), BuildingWorker(job_path), store=store,
+                            backend=backend, chunk=chunk,
                             resume=resume, progress=progress, config=config)
     finally:
         backend.close()
@@ -138,6 +139,37 @@ def reconstruct(city_model_path, panoramas_path, out_path, *, images_dir=None, o
                          seconds={"prepare": round(t_prep, 3), "total": round(time.perf_counter() - t0, 3),
                                   "prepare_stages": job.prepare_seconds},
                          report_dir=report_dir, work_dir=work_dir, table_notes=table.describe())
+
+
+def dispatch_order(order: list[str], chunk: int, workers: int) -> list[str]:
+    """``order`` with its chunks interleaved from ``workers`` contiguous stretches.
+
+    Chunks of consecutive buildings go to whichever worker is free; sent in spatial order,
+    neighbouring chunks (sharing panoramas) land on alternate workers and each decodes
+    the same panoramas. Sent one chunk from each of ``workers`` stretches in turn, a
+    worker tends to get the chunk that follows its last one (on the 40-building street,
+    2 workers: 37 decodes of its 30 panoramas instead of 53, in a simulation with random
+    task times). The chunks themselves are unchanged; a short last chunk stays last.
+
+    >>> dispatch_order(list("abcdefgh"), 2, 2)
+    ['a', 'b', 'e', 'f', 'c', 'd', 'g', 'h']
+    >>> dispatch_order(list("abcdefg"), 2, 2)
+    ['a', 'b', 'e', 'f', 'c', 'd', 'g']
+    """
+    if workers <= 1 or chunk < 1:
+        return list(order)
+    chunks = [order[i:i + chunk] for i in range(0, len(order), chunk)]
+    tail = [chunks.pop()] if chunks and len(chunks[-1]) < chunk else []
+    per = -(-len(chunks) // workers)
+    stretches = [chunks[i * per:(i + 1) * per] for i in range(workers)]
+    out: list[str] = []
+    for i in range(per):
+        for stretch in stretches:
+            if i < len(stretch):
+                out += stretch[i]
+    for c in tail:
+        out += c
+    return out
 
 
 def check_detector(spec: str) -> None:
