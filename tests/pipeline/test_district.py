@@ -8,7 +8,10 @@ rather than the issue's 1,000 so that the suite stays within minutes on a small 
 A run in a 2-process pool (buildings in chunks) is killed, process group and all, once
 about a third of the results are stored; the rerun must take every stored result as it
 is (files untouched) and process exactly the others; in the end every copy of the street
-has the same openings as the first copy (so nothing was lost or written twice).
+has the same openings as the first copy (so nothing was lost or written twice). The same
+on a Dask LocalCluster, whose scheduler dies with the killed client: a 40-building
+district, resumed on a new cluster, ends with exactly the openings of an uninterrupted run.
+``benchmarks/bench_resume.py`` does it at 1,000 buildings.
 """
 
 from __future__ import annotations
@@ -26,6 +29,7 @@ import numpy as np
 import pytest
 
 from facadex.apps.demo import write_scene_inputs
+from facadex.pipeline.store import ResultStore
 from facadex.pipeline.job import ReconstructOptions
 from facadex.pipeline.run import reconstruct
 from facadex.synthetic.street import make_street
@@ -44,12 +48,16 @@ def _district_module():
 
 
 @pytest.fixture(scope="module")
-def district(tmp_path_factory):
-    folder = tmp_path_factory.mktemp("district")
-    scene = make_street(11, 4, kind="mixed")
-    inputs = write_scene_inputs(scene, folder / "street", width=512, seed=3)
+def street(tmp_path_factory):
+    folder = tmp_path_factory.mktemp("street")
+    return write_scene_inputs(make_street(11, 4, kind="mixed"), folder, width=512, seed=3)
+
+
+@pytest.fixture(scope="module")
+def district(street, tmp_path_factory):
     mod = _district_module()
-    return mod, mod.make_district(inputs.city_model, inputs.panoramas, folder / "district", copies=COPIES)
+    return mod, mod.make_district(street.city_model, street.panoramas, tmp_path_factory.mktemp("district"),
+                                  copies=COPIES)
 
 
 def test_district_copies_are_shifted_exactly(district):
@@ -96,22 +104,21 @@ def _per_copy(rows: list[dict]) -> dict[int, dict]:
     return out
 
 
-@pytest.mark.slow
-def test_killed_district_run_resumes_without_losing_or_redoing(district, tmp_path):
-    _, d = district
-    out = tmp_path / "district_lod3.city.json"
-    results = tmp_path / "district_lod3.work" / "results" / "buildings"
+def _run_and_kill(d, out: Path, results: Path, backend: str, at_least: int) -> dict:
+    """Run ``reconstruct`` on the district in a child process (``backend``: its keyword
+    arguments as code), SIGKILL it, process group and all, once ``at_least`` results are
+    stored; ``{file name: (mtime, content)}`` of what was stored."""
     code = ("from facadex.pipeline.run import reconstruct\n"
             "from facadex.pipeline.job import ReconstructOptions\n"
             f"reconstruct({str(d.city_model)!r}, {str(d.panoramas)!r}, {str(out)!r}, "
-            "options=ReconstructOptions(detector='oracle', refine_pose=False), workers=2, resume=False)\n")
-    # a session of its own: the kill takes the pool's workers with it, as a lost machine would
+            f"options=ReconstructOptions(detector='oracle', refine_pose=False), {backend}, resume=False)\n")
+    # a session of its own: the kill takes the pool's or cluster's workers with it, as a lost machine would
     proc = subprocess.Popen([sys.executable, "-c", code], stdout=subprocess.DEVNULL, stderr=subprocess.PIPE,
                             start_new_session=True)
     deadline = time.monotonic() + 900
     try:
         while proc.poll() is None and time.monotonic() < deadline:
-            if results.is_dir() and sum(1 for _ in results.glob("*.json")) >= d.n_buildings // 3:
+            if results.is_dir() and sum(1 for _ in results.glob("*.json")) >= at_least:
                 os.killpg(proc.pid, signal.SIGKILL)
                 break
             time.sleep(0.05)
@@ -121,8 +128,17 @@ def test_killed_district_run_resumes_without_losing_or_redoing(district, tmp_pat
         _, err = proc.communicate(timeout=120)
     assert proc.returncode == -signal.SIGKILL, err.decode()[-2000:]
     stored = {p.name: (p.stat().st_mtime_ns, p.read_bytes()) for p in results.glob("*.json")}
-    assert d.n_buildings // 3 <= len(stored) < d.n_buildings
+    assert at_least <= len(stored) < d.n_buildings
     assert not out.exists()  # nothing half-written
+    return stored
+
+
+@pytest.mark.slow
+def test_killed_district_run_resumes_without_losing_or_redoing(district, tmp_path):
+    _, d = district
+    out = tmp_path / "district_lod3.city.json"
+    results = tmp_path / "district_lod3.work" / "results" / "buildings"
+    stored = _run_and_kill(d, out, results, "workers=2", d.n_buildings // 3)
 
     again = reconstruct(d.city_model, d.panoramas, out, options=OPTIONS, workers=2)
     batch = again.summary["batch"]
@@ -144,3 +160,35 @@ def test_killed_district_run_resumes_without_losing_or_redoing(district, tmp_pat
             # sizes within 2 cm per opening: the copies' local coordinates differ by
             # kilometres, and a snap in the regulariser may fall a few cm the other way
             np.testing.assert_allclose(copies[k][key][1:], sums, atol=0.02 * n)
+
+
+DASK_COPIES = 10
+
+
+@pytest.mark.slow
+def test_killed_dask_run_resumes_without_losing_or_redoing(street, tmp_path):
+    """The same on a Dask LocalCluster (its scheduler lives in the killed client): a
+    40-building district, killed once a third is stored and resumed on a new cluster, ends
+    with exactly the openings of an uninterrupted (serial) run."""
+    pytest.importorskip("distributed")
+    d = _district_module().make_district(street.city_model, street.panoramas, tmp_path / "district",
+                                         copies=DASK_COPIES)
+    reference = reconstruct(d.city_model, d.panoramas, tmp_path / "serial" / "lod3.city.json", options=OPTIONS,
+                            resume=False)
+    out = tmp_path / "dask" / "lod3.city.json"
+    results = tmp_path / "dask" / "lod3.work" / "results" / "buildings"
+    stored = _run_and_kill(d, out, results, "workers=2, scheduler='local-dask'", d.n_buildings // 3)
+
+    again = reconstruct(d.city_model, d.panoramas, out, options=OPTIONS, workers=2, scheduler="local-dask")
+    batch = again.summary["batch"]
+    assert "dask" in batch["backend"]
+    assert len(batch["resumed"]) == len(stored)
+    assert batch["processed"] == d.n_buildings - len(stored)
+    for name, (mtime, content) in stored.items():
+        p = results / name
+        assert p.stat().st_mtime_ns == mtime and p.read_bytes() == content
+    assert sorted(ResultStore(results.parent).done_ids()) == sorted(
+        ResultStore(reference.work_dir / "results").done_ids())
+    assert batch["counts"]["failed"] == 0
+    assert _rows(again.openings_csv) == _rows(reference.openings_csv)
+    assert len(_rows(reference.openings_csv)) >= 10 * DASK_COPIES
