@@ -44,7 +44,11 @@ def _row(size: int, district, r: dict) -> dict:
             "wall_s_per_building": round(r["wall_s"] / max(n, 1), 4),
             "cpu_s_per_building": round(r["cpu_s"] / max(n, 1), 4),
             "peak_rss_main_mb": r["rss"]["self_mb"], "peak_rss_worker_mb": r["rss"]["worker_max_mb"],
-            "done": r["buildings_done"], "openings": r["openings"], "load": [r["load_before"][0], r["load_after"][0]]}
+            "done": r["buildings_done"], "openings": r["openings"], "load": [r["load_before"][0], r["load_after"][0]],
+            # the client's own CPU (preparation, scheduler, writing) and its workers'
+            "cpu_client_s": r["cpu_self_s"], "cpu_workers_s": r["cpu_workers_s"],
+            "prepare_wall_s": round(r["seconds_total"]["select"], 2), "write_wall_s": round(r["seconds_total"]["write"], 2),
+            "prepare_cpu_s": round(sum(v["cpu"] for v in r["prepare_s"].values()), 2)}
 
 
 def format_table(rows: list[dict]) -> str:
@@ -99,8 +103,18 @@ def main(argv=None) -> int:
               f"{lo['peak_rss_main_mb']:.0f} → {hi['peak_rss_main_mb']:.0f} MB")
     dask = {r["config"]: r for r in rows if r["config"].startswith("dask")}
     if {"dask1", "dask2"} <= set(dask):
-        print(f"Dask LocalCluster at {dask['dask1']['buildings']} buildings: 1 → 2 workers "
-              f"{dask['dask1']['wall_s'] / dask['dask2']['wall_s']:.2f}× (wall; the machine's load is beside each row)")
+        d1, d2 = dask["dask1"], dask["dask2"]
+        print(f"Dask LocalCluster at {d1['buildings']} buildings: 1 → 2 workers "
+              f"{d1['wall_s'] / d2['wall_s']:.2f}× (wall; the machine's load is beside each row)")
+        # Amdahl on CPU seconds, which the load disturbs far less than wall time: the
+        # client's part (preparation, scheduler, writing the outputs) runs once, the
+        # workers' part splits over the workers
+        c, w = d1["cpu_client_s"], d1["cpu_workers_s"]
+        print(f"  CPU s: client {d1['cpu_client_s']:.1f} / {d2['cpu_client_s']:.1f} (of which preparation "
+              f"{d1['prepare_cpu_s']:.1f} / {d2['prepare_cpu_s']:.1f}), workers {d1['cpu_workers_s']:.1f} / "
+              f"{d2['cpu_workers_s']:.1f}; wall s writing the outputs {d1['write_wall_s']:.1f} / {d2['write_wall_s']:.1f}")
+        print(f"  bound on 2 idle cores with the client's CPU serial: (client + workers) / (client + workers / 2) "
+              f"= {(c + w) / (c + w / 2):.2f}×")
     if a.json:
         a.json.write_text(json.dumps({"tile": tile, "detector": detector, "rows": rows}, indent=1))
     return 0
