@@ -40,7 +40,7 @@ from facadex.pipeline.job import (
     spatial_order,
 )
 from facadex.pipeline.report import tile_map_of, write_report
-from facadex.pipeline.schedulers import default_workers, make_backend
+from facadex.pipeline.schedulers import SerialBackend, default_workers, make_backend
 from facadex.pipeline.store import ResultStore, input_fingerprint
 from facadex.pipeline.tables import opening_rows, write_openings_csv, write_openings_geojson
 
@@ -128,8 +128,9 @@ def reconstruct(city_model_path, panoramas_path, out_path, *, images_dir=None, o
         order = spatial_order(job.facades, job.facades_by_building)
         # consecutive buildings (neighbours in spatial order, sharing panoramas) go to one
         # worker, so two workers rarely decode the same panorama; small enough to balance
-        # the workers and to lose little when a run is killed (a chunk is stored whole)
-        chunk = 1 if backend.workers == 1 else max(1, min(MAX_CHUNK, len(order) // (4 * backend.workers)))
+        # the workers and to lose little when a run is killed (a chunk is stored whole);
+        # one by one only in this process (a one-thread Dask cluster pays per task too)
+        chunk = 1 if isinstance(backend, SerialBackend) else max(1, min(MAX_CHUNK, len(order) // (4 * backend.workers)))
         summary = run_batch(dispatch_order(order, chunk, backend.workers), BuildingWorker(job_path), store=store,
                             backend=backend, chunk=chunk,
                             resume=resume, progress=progress, config=config)
