@@ -41,7 +41,7 @@ ROOT = HERE.parent
 sys.path.insert(0, str(HERE))
 
 from bench_pipeline import CONFIGS, DescendantRSS, pick_detector  # noqa: E402 (after the path)
-from district import make_district  # noqa: E402
+from district import kill_when_stored, make_district  # noqa: E402
 
 RUN = """
 import json, sys
@@ -89,21 +89,6 @@ def _stored(results: Path) -> dict[str, tuple[int, str]]:
             for p in results.glob("*.json")}
 
 
-def _kill_when_stored(proc: subprocess.Popen, results: Path, at_least: int) -> int:
-    """SIGKILL the run's process group once ``at_least`` results are stored; its return code."""
-    try:
-        while proc.poll() is None:
-            if results.is_dir() and sum(1 for _ in results.glob("*.json")) >= at_least:
-                os.killpg(proc.pid, signal.SIGKILL)
-                break
-            time.sleep(0.05)
-    finally:
-        if proc.poll() is None:
-            os.killpg(proc.pid, signal.SIGKILL)
-        proc.communicate()
-    return proc.returncode
-
-
 def main(argv=None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--tile", type=Path, default=Path("/tmp/facadex-tile"), help="a make_tile.py folder")
@@ -139,7 +124,7 @@ def main(argv=None) -> int:
     def killed():
         nonlocal proc
         proc = _start(_args(district, out, a.config, options, False))
-        return _kill_when_stored(proc, results, at_least)
+        return kill_when_stored(proc, results, at_least)[0]
 
     rc, kill_wall, kill_cpu, _ = _timed(killed)
     before = _stored(results)

@@ -18,7 +18,8 @@ Layout (``out``)::
     images/<k>/         copy k's links to the tile's images and labels
     district.json       the parameters and counts (a rerun with the same ones reuses all)
 
-Importable (``tests/pipeline/test_district.py`` uses it): :func:`make_district`.
+Importable (``tests/pipeline/test_district.py`` uses it): :func:`make_district`, and
+:func:`kill_when_stored` for the kill-and-resume checks (that test, ``bench_resume.py``).
 """
 
 from __future__ import annotations
@@ -29,6 +30,9 @@ import io
 import json
 import math
 import os
+import signal
+import subprocess
+import time
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -171,3 +175,26 @@ def make_district(city_model, panoramas, out, *, copies: int, gap_m: float = 300
     atomic_write_text(manifest, json.dumps({"params": params, "buildings": n_b, "panoramas": copies * len(rows)},
                                            indent=1))
     return District(out, *files, copies, n_b, copies * len(rows))
+
+
+def kill_when_stored(proc: subprocess.Popen, results: Path, at_least: int, timeout_s: float = 3600.0) -> tuple[int, str]:
+    """SIGKILL ``proc``'s process group once ``results`` holds ``at_least`` result files.
+
+    ``proc`` must lead a session of its own (``start_new_session=True``), so that the kill
+    takes its pool's or cluster's workers too, as a lost machine would. Returns its return
+    code (``-SIGKILL`` when it was killed) and the end of its stderr.
+    """
+    deadline = time.monotonic() + timeout_s
+    try:
+        while proc.poll() is None and time.monotonic() < deadline:
+            if results.is_dir() and sum(1 for _ in results.glob("*.json")) >= at_least:
+                os.killpg(proc.pid, signal.SIGKILL)
+                break
+            time.sleep(0.05)
+    finally:
+        if proc.poll() is None:
+            os.killpg(proc.pid, signal.SIGKILL)
+        _, err = proc.communicate(timeout=120)
+    if isinstance(err, bytes):
+        err = err.decode(errors="replace")
+    return proc.returncode, (err or "")[-2000:]

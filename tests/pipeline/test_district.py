@@ -18,20 +18,18 @@ from __future__ import annotations
 
 import csv
 import importlib.util
-import os
 import signal
 import subprocess
 import sys
-import time
 from pathlib import Path
 
 import numpy as np
 import pytest
 
 from facadex.apps.demo import write_scene_inputs
-from facadex.pipeline.store import ResultStore
 from facadex.pipeline.job import ReconstructOptions
 from facadex.pipeline.run import reconstruct
+from facadex.pipeline.store import ResultStore
 from facadex.synthetic.street import make_street
 
 ROOT = Path(__file__).resolve().parents[2]
@@ -115,18 +113,8 @@ def _run_and_kill(d, out: Path, results: Path, backend: str, at_least: int) -> d
     # a session of its own: the kill takes the pool's or cluster's workers with it, as a lost machine would
     proc = subprocess.Popen([sys.executable, "-c", code], stdout=subprocess.DEVNULL, stderr=subprocess.PIPE,
                             start_new_session=True)
-    deadline = time.monotonic() + 900
-    try:
-        while proc.poll() is None and time.monotonic() < deadline:
-            if results.is_dir() and sum(1 for _ in results.glob("*.json")) >= at_least:
-                os.killpg(proc.pid, signal.SIGKILL)
-                break
-            time.sleep(0.05)
-    finally:
-        if proc.poll() is None:
-            os.killpg(proc.pid, signal.SIGKILL)
-        _, err = proc.communicate(timeout=120)
-    assert proc.returncode == -signal.SIGKILL, err.decode()[-2000:]
+    rc, err = _district_module().kill_when_stored(proc, results, at_least, timeout_s=900)
+    assert rc == -signal.SIGKILL, err
     stored = {p.name: (p.stat().st_mtime_ns, p.read_bytes()) for p in results.glob("*.json")}
     assert at_least <= len(stored) < d.n_buildings
     assert not out.exists()  # nothing half-written
