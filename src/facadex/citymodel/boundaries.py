@@ -237,8 +237,8 @@ class GridVertices:
         self._keys = np.array(keys, dtype=np.int64).reshape(-1, 3)
         self._count = len(pts)
         self._id: dict[tuple[int, int, int], int] = {}
-        for i, k in enumerate(map(tuple, self._keys.tolist())):
-            self._id.setdefault(k, i)
+        for i, (a, b, c) in enumerate(self._keys.tolist()):
+            self._id.setdefault((a, b, c), i)
 
     def __len__(self) -> int:
         return self._count
@@ -252,7 +252,8 @@ class GridVertices:
         """The id of each point: the vertex in its cell, or a new vertex."""
         pts = np.asarray(points, dtype=np.float64).reshape(-1, 3)
         out = []
-        fresh_pts, fresh_keys = [], []
+        fresh_pts: list[np.ndarray] = []
+        fresh_keys: list[list[int]] = []
         for p, k in zip(pts, _grid_keys(pts, self.cell_m, self.origin).tolist()):
             key = (k[0], k[1], k[2])
             i = self._id.get(key)
