@@ -97,3 +97,65 @@ def test_data_root_prefers_the_argument_then_the_environment(monkeypatch, tmp_pa
     monkeypatch.delenv("FACADEX_DATA")
     found = resolve_data_root(None)  # ../shared/data beside the checkout (it exists here)
     assert found.endswith("shared/data")
+
+
+def test_low_resolution_round_trip_blurs_edges_keeps_size_and_level():
+    from facadex.training.augment import _low_resolution
+
+    img = np.zeros((64, 64, 3), np.uint8)
+    img[:, 32:] = 200  # one sharp vertical edge
+    out = _low_resolution(img, 0.5, np.random.default_rng(0))
+    assert out.shape == img.shape and out.dtype == np.uint8
+    assert abs(float(out.mean()) - float(img.mean())) < 3.0
+    row = out[32, :, 0].astype(int)
+    assert row[:28].max() <= 5 and row[36:].min() >= 195  # far from the edge: unchanged
+    assert 20 <= row[31] <= 180 or 20 <= row[32] <= 180  # at the edge: blurred across a pixel
+
+
+def test_vignette_only_darkens():
+    from facadex.training.augment import _vignette
+
+    img = np.full((50, 80, 3), 200, np.uint8)
+    for seed in range(5):
+        out = _vignette(img, np.random.default_rng(seed))
+        assert out.max() <= 200 and out.min() >= 0.35 * 200 - 1
+        assert out.mean() < 200
+
+
+def test_gap_pixels_mark_narrow_piers_only():
+    torch = pytest.importorskip("torch")
+    from facadex.training.train import gap_pixels
+
+    t = torch.zeros(1, 20, 40, dtype=torch.int64)
+    t[0, 5:15, 1:11] = 1  # one column from the left border
+    t[0, 5:15, 14:20] = 2  # 3 px pier after the first: a gap
+    t[0, 5:15, 27:35] = 1  # 7 px pier: wider than the 7 px closing can bridge
+    g = gap_pixels(t, 7)[0]
+    assert g.sum().item() == 30
+    assert g[5:15, 11:14].all() and not g[:, 20:27].any()
+    assert not g[:, 0].any()  # the border is not a gap
+
+
+def test_shipped_onnx_loads_back_into_facadenet():
+    torch = pytest.importorskip("torch")
+    pytest.importorskip("onnx")
+    import onnxruntime as ort
+
+    from facadex.detect.onnx_backend import DEFAULT_MODEL
+    from facadex.training.network import FacadeNet, load_folded_onnx
+
+    rng = np.random.default_rng(0)
+    calib = torch.from_numpy(rng.normal(size=(4, 3, 64, 64)).astype(np.float32))
+    net = load_folded_onnx(FacadeNet(), DEFAULT_MODEL, calib).eval()
+    x = rng.normal(size=(1, 3, 64, 96)).astype(np.float32)
+    with torch.no_grad():
+        ours = net(torch.from_numpy(x)).numpy()
+    theirs = ort.InferenceSession(str(DEFAULT_MODEL), providers=["CPUExecutionProvider"]).run(None, {"image": x})[0]
+    assert np.abs(ours - theirs).max() < 1e-3 * max(1.0, np.abs(theirs).max())
+    # in training mode the calibrated batch norms see their own statistics: same output
+    net.train()
+    with torch.no_grad():
+        again = net(calib).numpy()
+        net.eval()
+        ref = net(calib).numpy()
+    assert np.abs(again - ref).max() < 1e-2 * max(1.0, np.abs(ref).max())

@@ -45,8 +45,10 @@ CACHE_VERSION = 2
 #: First street seed used for training; evaluation streets use small seeds.
 FIRST_TRAIN_SEED = 1000
 #: Street kinds and panorama widths cycled over the seeds (the widths span a demo's
-#: 2048 px to a survey camera's 8192 px, i.e. blurry to sharp at 20 px/m).
-KINDS = ("canal", "modern", "mixed")
+#: 2048 px to a survey camera's 8192 px, i.e. blurry to sharp at 20 px/m). "modern" comes
+#: twice: its ribbon windows and curtain walls (glass bays between thin piers) are what
+#: the detector misses most.
+KINDS = ("canal", "modern", "mixed", "modern")
 WIDTHS = (2048, 4096, 8192)
 
 

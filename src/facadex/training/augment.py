@@ -10,10 +10,14 @@ with a single perspective warp that combines
   the residue a slightly wrong camera pose leaves after rectification;
 * a horizontal flip;
 
-followed by colour jitter (brightness, contrast, saturation, gamma), Gaussian blur, sensor
-noise, JPEG re-encoding, occluders (random blobs whose pixels get the ignore label) and
-partial invalid masks (black half-planes and boxes labelled background, as the
-rectification leaves where the façade is not seen).
+followed by colour jitter (brightness, contrast, saturation, gamma), vignetting (the
+darker corners of a panorama's lens, carried onto the façade), a **low-resolution
+round trip** (the crop shrunk to ``lowres_px_per_m`` and resampled back up: a façade
+30–40 m from the camera is sampled at 10–15 px/m and the rectification blows it up to
+20 px/m, bilinear blur and all), Gaussian blur, sensor noise, JPEG re-encoding,
+occluders (random blobs whose pixels get the ignore label) and partial invalid masks
+(black half-planes and boxes labelled background, as the rectification leaves where the
+façade is not seen).
 """
 
 from __future__ import annotations
@@ -37,6 +41,11 @@ class AugmentConfig:
     p_jpeg: float = 0.3
     p_occluder: float = 0.3
     p_invalid: float = 0.3
+    p_vignette: float = 0.3
+    p_lowres: float = 0.3
+    #: The resolution the low-resolution round trip passes through (px/m; the crop is at
+    #: 20 px/m ÷ the scale factor).
+    lowres_px_per_m: tuple[float, float] = (9.0, 15.0)
 
 
 def _colour(img: np.ndarray, rng: np.random.Generator) -> np.ndarray:
@@ -49,6 +58,25 @@ def _colour(img: np.ndarray, rng: np.random.Generator) -> np.ndarray:
     x = x * rng.uniform(0.92, 1.08, size=3).astype(np.float32)  # white balance
     x = np.clip(x, 0, 1) ** rng.uniform(0.75, 1.35)  # gamma
     return (x * 255).astype(np.uint8)
+
+
+def _vignette(img: np.ndarray, rng: np.random.Generator) -> np.ndarray:
+    """Radial fall-off ``1 − a·r²`` around a random centre (``r`` = 1 at the crop's half-diagonal)."""
+    h, w = img.shape[:2]
+    cy, cx = rng.uniform(-0.5, 1.5) * h, rng.uniform(-0.5, 1.5) * w
+    yy, xx = np.mgrid[0:h, 0:w].astype(np.float32)
+    r2 = ((yy - cy) ** 2 + (xx - cx) ** 2) / (0.25 * (h * h + w * w))
+    gain = np.clip(1.0 - rng.uniform(0.1, 0.35) * r2, 0.35, 1.0)
+    return np.clip(img * gain[..., None], 0, 255).astype(np.uint8)
+
+
+def _low_resolution(img: np.ndarray, factor: float, rng: np.random.Generator) -> np.ndarray:
+    """Shrink by ``factor`` (< 1) and resample back up, as a distant façade's rectification does."""
+    h, w = img.shape[:2]
+    small = cv2.resize(img, (max(4, int(round(w * factor))), max(4, int(round(h * factor)))),
+                       interpolation=cv2.INTER_AREA)
+    up = cv2.INTER_LINEAR if rng.random() < 0.7 else cv2.INTER_CUBIC
+    return cv2.resize(small, (w, h), interpolation=up)
 
 
 def _occluders(img, lab, rng):
@@ -103,6 +131,11 @@ def random_crop(image: np.ndarray, classes: np.ndarray, m_per_px: float, target_
     lab = cv2.warpPerspective(classes, M, (s, s), flags=cv2.INTER_NEAREST,
                               borderMode=cv2.BORDER_CONSTANT, borderValue=0)
     img = _colour(img, rng)
+    if rng.random() < cfg.p_vignette:
+        img = _vignette(img, rng)
+    if rng.random() < cfg.p_lowres:
+        px_per_m = 1.0 / (target_m_per_px * scale)
+        img = _low_resolution(img, min(1.0, rng.uniform(*cfg.lowres_px_per_m) / px_per_m), rng)
     if rng.random() < cfg.p_blur:
         img = cv2.GaussianBlur(img, (0, 0), rng.uniform(0.5, 1.5))
     if rng.random() < cfg.p_noise:

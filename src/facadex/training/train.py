@@ -51,6 +51,12 @@ class TrainConfig:
     lr: float = 2e-3
     weight_decay: float = 1e-4
     door_weight: float = 2.0
+    #: Loss weight of the background pixels in narrow gaps between openings (piers,
+    #: mullion walls): where a closing of ``gap_px`` pixels would join two openings. The
+    #: post-processing separates instances along these gaps, so missing one costs more
+    #: than a pixel elsewhere.
+    gap_weight: float = 4.0
+    gap_px: int = 7
     val_every: int = 5
     threads: int = 2
     device: str = "cpu"
@@ -89,10 +95,29 @@ def _normalise(img_u8):
     return (x - mean) / std
 
 
-def _loss(logits, target, weights):
+def gap_pixels(target, size: int):
+    """``(N, H, W)`` bool: background pixels that a closing of ``size`` px fills between
+    openings (classes 1, 2) of ``target`` ``(N, H, W)`` int64."""
     from torch.nn import functional as F
 
-    ce = F.cross_entropy(logits, target, weight=weights, ignore_index=IGNORE)
+    pad = size // 2
+    # a margin of background, so that the closing neither grows nor keeps anything at the border
+    opening = F.pad(((target == 1) | (target == 2)).float().unsqueeze(1), (pad, pad, pad, pad))
+    grown = F.max_pool2d(opening, size, 1, pad)
+    closed = 1 - F.max_pool2d(1 - grown, size, 1, pad)  # erosion of the dilation
+    return (closed[:, 0, pad:-pad, pad:-pad] > 0.5) & (target == 0)
+
+
+def _loss(logits, target, weights, gap_weight: float = 1.0, gap_px: int = 7):
+    from torch.nn import functional as F
+
+    pixel = F.cross_entropy(logits, target, weight=weights, ignore_index=IGNORE, reduction="none")
+    # the mean of weighted CE, as cross_entropy's own weighted mean, with gaps weighted more
+    w = weights[target.clamp(max=2)] * (target != IGNORE)
+    if gap_weight != 1.0:
+        g = 1 + (gap_weight - 1) * gap_pixels(target, gap_px).float()
+        w, pixel = w * g, pixel * g
+    ce = pixel.sum() / w.sum().clamp(min=1e-6)
     valid = (target != IGNORE).unsqueeze(1).float()
     prob = logits.softmax(1) * valid
     onehot = F.one_hot(target.clamp(max=2), 3).permute(0, 3, 1, 2).float() * valid
@@ -133,7 +158,7 @@ def train(cfg: TrainConfig) -> Path:
     """Run the training; returns the path of the best checkpoint."""
     import torch
 
-    from facadex.training.network import FacadeNet, count_parameters
+    from facadex.training.network import FacadeNet, count_parameters, load_folded_onnx
 
     out = Path(cfg.out)
     out.mkdir(parents=True, exist_ok=True)
@@ -157,15 +182,26 @@ def train(cfg: TrainConfig) -> Path:
         train_set = train_set + synthetic
 
     (out / "config.json").write_text(json.dumps(asdict(cfg), indent=1))
-    model = FacadeNet().to(device)
-    if cfg.resume:
+    model = FacadeNet()
+    aug = AugmentConfig(size=cfg.crop)
+    if cfg.resume and str(cfg.resume).endswith(".onnx"):
+        # an exported model (the shipped one): its folded batch norms are measured again on
+        # 32 plain training crops (a generator of its own, so the run's draws stay the same)
+        calib_rng = np.random.default_rng(cfg.seed + 1)
+        plain = AugmentConfig(size=cfg.crop, p_flip=0, p_blur=0, p_noise=0, p_jpeg=0, p_occluder=0,
+                              p_invalid=0, p_vignette=0, p_lowres=0)
+        picks = calib_rng.choice(len(train_set), size=min(32, len(train_set)), replace=False)
+        crops = [random_crop(*train_set[i][:3], TRAIN_M_PER_PX, calib_rng, plain)[0] for i in picks]
+        load_folded_onnx(model, cfg.resume, _normalise(np.stack(crops)))
+        log.info("started from the exported model %s (batch norms calibrated on %d crops)", cfg.resume, len(crops))
+    elif cfg.resume:
         state = torch.load(cfg.resume, map_location="cpu", weights_only=False)
         model.load_state_dict(state["model"])
         log.info("resumed weights from %s (epoch %s)", cfg.resume, state.get("epoch"))
+    model = model.to(device)
     log.info("FacadeNet: %d parameters", count_parameters(model))
     opt = torch.optim.AdamW(model.parameters(), lr=cfg.lr, weight_decay=cfg.weight_decay)
     weights = torch.tensor([1.0, 1.0, cfg.door_weight], device=device)
-    aug = AugmentConfig(size=cfg.crop)
     steps_per_epoch = math.ceil(len(train_set) / cfg.batch)
     history = []
     best = -1.0
@@ -185,7 +221,7 @@ def train(cfg: TrainConfig) -> Path:
                      for i in idx]
             x = _normalise(np.stack([p[0] for p in pairs])).to(device)
             y = torch.from_numpy(np.stack([p[1] for p in pairs]).astype(np.int64)).to(device)
-            loss, ce = _loss(model(x), y, weights)
+            loss, ce = _loss(model(x), y, weights, cfg.gap_weight, cfg.gap_px)
             opt.zero_grad(set_to_none=True)
             loss.backward()
             opt.step()
@@ -247,7 +283,9 @@ def main(argv=None) -> int:
     p.add_argument("--minutes", type=float, default=TrainConfig.time_limit_min)
     p.add_argument("--device", default="cpu", choices=["cpu", "cuda"])
     p.add_argument("--threads", type=int, default=2)
-    p.add_argument("--resume", default=None, help="start from this checkpoint's weights (.pt)")
+    p.add_argument("--resume", default=None,
+                   help="start from this checkpoint's weights (.pt) or from an exported model (.onnx, e.g. the shipped one)")
+    p.add_argument("--seed", type=int, default=TrainConfig.seed)
     p.add_argument("--lr", type=float, default=TrainConfig.lr)
     p.add_argument("--synthetic", type=int, default=TrainConfig.synthetic_streets, metavar="N",
                    help="render N synthetic streets as extra rectified training façades (0: CMP only; "
@@ -265,7 +303,7 @@ def main(argv=None) -> int:
                              synthetic_streets=checkpoint_synthetic_streets(a.export_only))
         return 0
     run(a.out, a.data, a.epochs, a.minutes, a.device, a.threads, card=not a.no_card,
-        resume=a.resume, lr=a.lr, synthetic=a.synthetic)
+        resume=a.resume, lr=a.lr, synthetic=a.synthetic, seed=a.seed)
     return 0
 
 
@@ -282,12 +320,12 @@ def checkpoint_synthetic_streets(checkpoint: str | Path) -> int | None:
 
 def run(out, data=None, epochs=TrainConfig.epochs, minutes=TrainConfig.time_limit_min,
         device="cpu", threads=2, card=True, resume=None, lr=TrainConfig.lr,
-        synthetic=TrainConfig.synthetic_streets) -> Path:
+        synthetic=TrainConfig.synthetic_streets, seed=TrainConfig.seed) -> Path:
     """Train, export ``DIR/facade_openings.onnx`` and (optionally) write ``DIR/MODEL_CARD.md``."""
     data = resolve_data_root(data)
     cfg = TrainConfig(out=str(out), data_root=str(data), epochs=epochs, time_limit_min=minutes,
                       device=device, threads=threads, resume=resume, lr=lr,
-                      synthetic_streets=synthetic)
+                      synthetic_streets=synthetic, seed=seed)
     best = train(cfg)
     onnx_path = export_onnx(best, Path(out) / "facade_openings.onnx")
     if card:
@@ -302,6 +340,10 @@ def _command(cfg: TrainConfig) -> str:
     if cfg.resume:
         cmd = f"python -m facadex.training.train --out {cfg.out} --resume {cfg.resume} --lr {cfg.lr:g} " \
               f"--epochs {cfg.epochs} --minutes {cfg.time_limit_min:g} --synthetic {cfg.synthetic_streets}"
+    if cfg.threads != 2:
+        cmd += f" --threads {cfg.threads}"
+    if cfg.seed != TrainConfig.seed:
+        cmd += f" --seed {cfg.seed}"
     return cmd
 
 
