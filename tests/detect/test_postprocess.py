@@ -1,5 +1,7 @@
 """Masks to openings on hand-made probability maps with known answers."""
 
+from dataclasses import replace
+
 import numpy as np
 import pytest
 
@@ -268,3 +270,55 @@ def test_flat_wall_and_sharp_edges_do_not_grow():
     (d,) = probabilities_to_detections(probs_from(m, shape=(120, 160)), np.ones((120, 160), bool), M, image=img)
     assert bounds(d) == (39.5, 29.5, 89.5, 69.5)
     assert d.glazing_fraction == pytest.approx(1.0)
+
+
+def two_pane_window(img, bar_rgb, c0=50, c1=130, top=40, bottom=100, bar=2):
+    """Two glass panes side by side, split by a vertical bar of ``bar_rgb`` ``bar`` px wide
+    in the middle, inside a white frame; returns the two panes' (rows, cols) slices."""
+    img[top:bottom, c0:c1] = (235, 235, 235)
+    mid = (c0 + c1) // 2
+    left = (slice(top + 3, bottom - 3), slice(c0 + 3, mid - bar // 2))
+    right = (slice(top + 3, bottom - 3), slice(mid + bar - bar // 2, c1 - 3))
+    for rs, cs in (left, right):
+        img[rs, cs] = (60, 70, 80)
+    img[top + 3:bottom - 3, mid - bar // 2:mid + bar - bar // 2] = bar_rgb
+    return left, right
+
+
+def test_panes_cut_apart_at_a_glazing_bar_become_one_opening():
+    img = brick_wall()
+    left, right = two_pane_window(img, bar_rgb=(235, 235, 235))  # a white bar of the frame
+    m = np.zeros(img.shape[:2], bool)
+    m[left] = m[right] = True  # the mask found the two panes, not the bar
+    valid = np.ones_like(m)
+    dets = probabilities_to_detections(probs_from(m, shape=m.shape), valid, M, image=img)
+    assert len(dets) == 1
+    assert bounds(dets[0]) == pytest.approx((49.5, 39.5, 129.5, 99.5), abs=1.0)  # the frame's outline
+    off = PostprocessConfig(frame_merge_gap_m=0.0)
+    assert len(probabilities_to_detections(probs_from(m, shape=m.shape), valid, M, image=img, cfg=off)) == 2
+
+
+def test_windows_apart_by_a_pier_of_wall_stay_two():
+    img = brick_wall()
+    left, right = two_pane_window(img, bar_rgb=(150, 80, 60), bar=4)  # the bar is brick: a pier
+    img[40:43, 88:92] = img[97:100, 88:92] = (150, 80, 60)  # and the frame is broken at the pier
+    m = np.zeros(img.shape[:2], bool)
+    m[left] = m[right] = True
+    dets = sorted(probabilities_to_detections(probs_from(m, shape=m.shape), np.ones_like(m), M, image=img),
+                  key=lambda d: bounds(d)[0])
+    assert len(dets) == 2
+    assert bounds(dets[0])[2] <= 88.5 and bounds(dets[1])[0] >= 91.5  # neither crosses the pier
+
+
+def test_panes_cut_by_the_soft_split_are_joined_where_the_bar_is_frame():
+    img = brick_wall()
+    left, right = two_pane_window(img, bar_rgb=(235, 235, 235))
+    m = np.zeros(img.shape[:2], bool)
+    m[43:97, 53:127] = True  # one mask over both panes and the bar
+    pr = probs_from(m, shape=m.shape)
+    pr[1][43:97, 89:91], pr[0][43:97, 89:91] = 0.55, 0.45  # the bar dips in probability
+    cfg = PostprocessConfig(soft_split_ratio=0.75)
+    dets = probabilities_to_detections(pr, np.ones_like(m), M, image=img, cfg=cfg)
+    assert len(dets) == 1 and bounds(dets[0]) == pytest.approx((49.5, 39.5, 129.5, 99.5), abs=1.0)
+    cut = probabilities_to_detections(pr, np.ones_like(m), M, image=img, cfg=replace(cfg, frame_merge_gap_m=0.0))
+    assert len(cut) == 2

@@ -44,7 +44,12 @@ rectified façade image, its validity mask and its pixel size. Output:
    frame edge was found; a shutter or a dark doorway wider than that leaves it. A single
    line is not a frame: a resampled edge is soft over about a pixel, so a mask's edge
    often has one mixed line beyond it. Pieces of one frame that grew into each
-   other (glass above a panel found as two) become one opening. The share of the outline
+   other (glass above a panel found as two) become one opening. Before the growth,
+   **pieces of one opening cut apart at a glazing bar** join again: two boxes side by
+   side (or stacked) that overlap by half the smaller one across a gap of at most
+   ``frame_merge_gap_m``, where at least ``frame_merge_fraction`` of the gap is not wall
+   (a bar of the frame, not a pier, which has the wall's colour; the glass high-rise of
+   the CMP validation split loses its panes' halves this way). The share of the outline
    that the mask covered is the opening's ``glazing_fraction``.
 7. **Plausible sizes in metres** (:data:`SIZE_LIMITS_M`): windows 0.3–6 m wide and
    0.3–6 m tall, doors 0.6–4 m wide and 1.5–5 m tall, any opening ≥ 0.2 m²; a "door" out
@@ -95,6 +100,8 @@ class PostprocessConfig:
     frame_wall_factor: float = 2.5
     frame_line_fraction: float = 0.5
     frame_grow_m: tuple[float, float, float] = (0.4, 1.2, 0.25)  # up, down, each side
+    frame_merge_gap_m: float = 0.2
+    frame_merge_fraction: float = 0.8
 
 
 def check_inputs(image: np.ndarray | None, valid: np.ndarray, m_per_px: float, shape=None):
@@ -494,6 +501,12 @@ def grow_to_frames(dets: list[Detection], image: np.ndarray, valid: np.ndarray, 
     occupied = np.zeros((h, w), np.int32)
     for i, (x0, y0, x1, y1) in enumerate(ibox):
         occupied[max(y0, 0):y1, max(x0, 0):x1] = i + 1
+    if cfg.frame_merge_gap_m > 0:
+        dets, ibox, keep = _merge_framed(dets, ibox, keep, nonwall, max(1, int(round(cfg.frame_merge_gap_m / m_per_px))),
+                                         cfg.frame_merge_fraction)
+        occupied = np.zeros((h, w), np.int32)
+        for i, (x0, y0, x1, y1) in enumerate(ibox):
+            occupied[max(y0, 0):y1, max(x0, 0):x1] = i + 1
     grown = list(ibox)
     for i in range(len(dets)):
         if not keep[i]:
@@ -520,6 +533,58 @@ def grow_to_frames(dets: list[Detection], image: np.ndarray, valid: np.ndarray, 
         out.append(Detection(kind="door" if "door" in kinds else "window", polygon_px=poly,
                              score=max(dets[i].score for i in members), glazing_fraction=gf))
     return out
+
+
+def _merge_framed(dets, ibox, rect, nonwall, max_gap: int, fraction: float):
+    """Pieces of one opening that the mask cut at glazing bars, joined again.
+
+    Two boxes (pixel-index ``(x0, y0, x1, y1)``, end exclusive) are pieces of one opening
+    when they overlap by at least half the smaller one's extent across the gap, the gap
+    is at most ``max_gap`` px and at least ``fraction`` of it is not wall: a bar of the
+    frame, not a pier of the façade (a pier has the wall's colour). Returns the
+    detections, boxes and rectangle flags with each group replaced by one rectangle.
+    """
+    b = np.asarray(ibox, np.int64).reshape(-1, 4)
+    n = len(b)
+    pairs = []
+    for ax in (0, 1):  # 0: side by side (gap along x), 1: stacked (gap along y)
+        lo, hi, olo, ohi = (0, 2, 1, 3) if ax == 0 else (1, 3, 0, 2)
+        gap_a = np.maximum(b[:, None, lo], b[None, :, lo])  # start of the later box
+        gap_b = np.minimum(b[:, None, hi], b[None, :, hi])  # end of the earlier box
+        o0 = np.maximum(b[:, None, olo], b[None, :, olo])
+        o1 = np.minimum(b[:, None, ohi], b[None, :, ohi])
+        extent = b[:, ohi] - b[:, olo]
+        small = np.minimum(extent[:, None], extent[None, :])
+        cand = (gap_a - gap_b >= 0) & (gap_a - gap_b <= max_gap) & (small > 0) & (o1 - o0 >= 0.5 * small)
+        for i, j in zip(*np.nonzero(np.triu(cand, 1))):
+            ga, gb, a0, a1 = gap_a[i, j], gap_b[i, j], o0[i, j], o1[i, j]
+            if ga == gb:  # touching (cut inside one mask component): the lines either side of the cut
+                ga, gb = gb + 1, max(gb - 1, 0)
+            strip = nonwall[a0:a1, gb:ga] if ax == 0 else nonwall[gb:ga, a0:a1]
+            if strip.size and strip.mean() >= fraction:
+                pairs.append((i, j))
+    if not pairs:
+        return dets, ibox, rect
+    i, j = np.array(pairs).T
+    _, label = connected_components(coo_matrix((np.ones(len(i)), (i, j)), shape=(n, n)), directed=False)
+    out_d, out_b, out_r = [], [], []
+    for k in np.unique(label):
+        members = np.flatnonzero(label == k)
+        if len(members) == 1:
+            m = members[0]
+            out_d.append(dets[m])
+            out_b.append(ibox[m])
+            out_r.append(rect[m])
+            continue
+        x0, y0 = b[members, 0].min(), b[members, 1].min()
+        x1, y1 = b[members, 2].max(), b[members, 3].max()
+        poly = np.array([[x0 - 0.5, y1 - 0.5], [x1 - 0.5, y1 - 0.5], [x1 - 0.5, y0 - 0.5], [x0 - 0.5, y0 - 0.5]], float)
+        kinds = {dets[m].kind for m in members}
+        out_d.append(Detection(kind="door" if "door" in kinds else "window", polygon_px=poly,
+                               score=max(dets[m].score for m in members)))
+        out_b.append((int(x0), int(y0), int(x1), int(y1)))
+        out_r.append(True)
+    return out_d, out_b, out_r
 
 
 def _merge_stacked(boxes, rect, overlap: float = 0.7) -> list[list[int]]:
