@@ -106,12 +106,14 @@ def test_component_under_invalid_mask_is_dropped_and_partial_one_clipped():
     assert bounds(d) == (119.5, 19.5, 149.5, 59.5)  # not extended into the invalid part
 
 
-@pytest.mark.parametrize("width_px, kept", [(5, False), (8, True), (110, True), (130, False)])
-def test_window_widths_in_metres(width_px, kept):
-    # 5 px = 0.25 m (< 0.3 m), 8 px = 0.4 m, 110 px = 5.5 m, 130 px = 6.5 m (> 6 m)
-    m = np.zeros((120, 200), bool)
-    m[20:60, 10:10 + width_px] = True
-    ds = probabilities_to_detections(probs_from(m), np.ones_like(m), M, cfg=PostprocessConfig(open_m=0))
+@pytest.mark.parametrize("width_px, height_px, kept", [(5, 40, False), (8, 40, True), (110, 40, True),
+                                                     (180, 30, True), (40, 125, False)])
+def test_window_sizes_in_metres(width_px, height_px, kept):
+    # 5 px = 0.25 m (< 0.3 m), 8 px = 0.4 m, 110 px = 5.5 m, 180 px = 9 m (a ribbon window:
+    # no widest size), 125 px = 6.25 m tall (> 6 m)
+    m = np.zeros((130, 200), bool)
+    m[2:2 + height_px, 10:10 + width_px] = True
+    ds = probabilities_to_detections(probs_from(m, shape=m.shape), np.ones_like(m), M, cfg=PostprocessConfig(open_m=0))
     assert (len(ds) == 1) == kept
 
 

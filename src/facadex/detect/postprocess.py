@@ -51,8 +51,8 @@ rectified façade image, its validity mask and its pixel size. Output:
    (a bar of the frame, not a pier, which has the wall's colour; the glass high-rise of
    the CMP validation split loses its panes' halves this way). The share of the outline
    that the mask covered is the opening's ``glazing_fraction``.
-7. **Plausible sizes in metres** (:data:`SIZE_LIMITS_M`): windows 0.3–6 m wide and
-   0.3–6 m tall, doors 0.6–4 m wide and 1.5–5 m tall, any opening ≥ 0.2 m²; a "door" out
+7. **Plausible sizes in metres** (:data:`SIZE_LIMITS_M`): windows ≥ 0.3 m wide (ribbon
+   windows run along whole floors) and 0.3–6 m tall, doors 0.6–4 m wide and 1.5–5 m tall, any opening ≥ 0.2 m²; a "door" out
    of its limits is judged as a window, and what fits neither is dropped.
 
 Polygons are in pixel coordinates ``(x=col, y=row)``, pixel centres at integers, so a
@@ -73,8 +73,10 @@ from scipy.sparse.csgraph import connected_components
 from facadex.detect.base import Detection
 from facadex.errors import InputError
 
-#: (width min, width max, height min, height max) in metres, per kind.
-SIZE_LIMITS_M = {"window": (0.3, 6.0, 0.3, 6.0), "door": (0.6, 4.0, 1.5, 5.0)}
+#: (width min, width max, height min, height max) in metres, per kind. A window has no
+#: widest size: ribbon windows run along whole floors (as
+#: :class:`facadex.reconstruct.regularise.RegulariseOptions` allows).
+SIZE_LIMITS_M = {"window": (0.3, float("inf"), 0.3, 6.0), "door": (0.6, 4.0, 1.5, 5.0)}
 MIN_AREA_M2 = 0.2
 MIN_WALL_DISTANCE = 8.0  # CIE Lab units: below this, colours count as one (a flat synthetic wall)
 
