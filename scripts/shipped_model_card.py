@@ -1,57 +1,107 @@
-"""Write MODEL_CARD.md and scores.json of the shipped model (src/facadex/detect/models/).
+"""Write MODEL_CARD.md, scores.json and the card's pictures for the shipped model.
 
     python scripts/shipped_model_card.py [--run /tmp/fx/run5] [--data DATA]
 
 RUN is the training folder of the shipped model (its facade_openings.onnx is scored; the
-card and scores are written there and copied next to the shipped model). The training
-story, the commands and the findings below are this model's; a new model gets its own.
+card and scores are written there and copied next to the shipped model, the pictures go to
+docs/img/). The training story, the commands and the findings below are this model's; a
+new model gets its own. Besides the score table the card gets the scores per rendered
+street kind and panorama width, the CMP validation images that lose the most windows
+(truth | detections) and the training curve (`facadex.training.evidence`).
 """
 import argparse
+import json
 import shutil
 from pathlib import Path
 
 from facadex.datasets.cmp import resolve_data_root
+from facadex.detect.onnx_backend import OnnxDetector
 from facadex.training.card import write_model_card
+from facadex.training.evidence import (
+    scores_by_street_kind,
+    training_curve,
+    worst_images,
+    worst_images_grid,
+    write_png,
+)
 
-MODELS = Path(__file__).resolve().parents[1] / "src" / "facadex" / "detect" / "models"
+ROOT = Path(__file__).resolve().parents[1]
+MODELS = ROOT / "src" / "facadex" / "detect" / "models"
+IMAGES = ROOT / "docs" / "img"
+WORST_PNG = "detector-worst-val.png"
+CURVE_PNG = "detector-training-curve.png"
 COMMAND = """facadex train-detector --out /tmp/fx/run1 --epochs 150 --minutes 50 --synthetic 0   # stopped after 8 epochs
     python -m facadex.training.train --out /tmp/fx/run2 --resume /tmp/fx/run1/last.pt --epochs 150 --minutes 55 --synthetic 0
     python -m facadex.training.train --out /tmp/fx/run3 --resume /tmp/fx/run2/best.pt --lr 1e-3 --epochs 100 --minutes 38 --synthetic 0
     python -m facadex.training.train --out /tmp/fx/run5 --resume /tmp/fx/run3/best.pt --lr 1e-3 --epochs 300 --minutes 75 --synthetic 16
-    # shipped: /tmp/fx/run5/facade_openings.onnx (run 5's best checkpoint, exported by the run)"""
+    # shipped: /tmp/fx/run5/facade_openings.onnx (run 5's best checkpoint, exported by the run); seed 0 in every run"""
 NOTE = ("Four runs on a CPU shared with other jobs, about 4 h of wall time in all (per-epoch history in "
         "`history.json` next to the model; `run`, `epoch_total`): runs 1–3 on CMP alone (8, 45 and 25 "
         "epochs; their training-scale IoU was logged unweighted and is not comparable with run 5's), then "
         "run 5 from run 3's best checkpoint with the 16 synthetic streets (206 rectified façades) joining "
-        "the 281 CMP images: lr 1e-3, cosine over 75 min, 141 epochs. Its best checkpoint by the "
-        "training-scale validation IoU (epoch 105, 0.753) is shipped; on the full-resolution evaluation "
-        "it also beat run 5's last checkpoint (window IoU 0.746 vs 0.736, F1 0.744 vs 0.721). In run 5 "
-        "each street kind came at one panorama width only (canal 2048, modern 4096, mixed 8192 px): "
-        "kinds and widths were cycled together then; `street_plan` now gives every kind every width")
-FINDINGS = """Where the window F1 falls short of 0.80: one glass high-rise, `cmp_b0045`, holds 311 of the
-split's 1557 window instances (ribbon windows between thin piers, 20 % of the split); the model
-breaks its glass into 457 pieces there (F1 0.46). Without that image the same model scores
-window P 0.825, R 0.839, **F1 0.832**, pixel IoU 0.759 (`python benchmarks/detector_per_image.py --exclude cmp_b0045`;
-the split is fixed and is not changed to flatter it). Against the previous,
-CMP-only model of commit 55338a4: CMP val window IoU 0.710 → 0.746, F1 0.700 → 0.744, AP50
-0.654 → 0.710; photo split window F1 0.756 → 0.795; synthetic split window IoU 0.729 → 0.839,
-door F1 0.455 → 0.929; CMP door F1 0.481 → 0.413 (34 doors). What would close the rest: an
-instance signal for thin piers (a boundary class or a separation loss) rather than the
-mask's connected components, more modern glazing in the training data, and a longer run
-(this one was still improving at a learning rate of 1e-3)."""
+        "the 281 CMP images: lr 1e-3, cosine over 75 min, 141 epochs, 2 torch threads. Its best checkpoint "
+        "by the training-scale validation IoU (epoch 105, 0.753) is shipped; on the full-resolution "
+        "evaluation it also beat run 5's last checkpoint (window IoU 0.746 vs 0.736, F1 0.744 vs 0.721). "
+        "These runs predate the vignetting, the low-resolution round trip, the pier weight of the loss "
+        "and the doubled modern streets described above (a fine-tuning run with them, from this model, "
+        "did not beat it: see the findings). In run 5 each street kind came at one panorama width only "
+        "(canal 2048, modern 4096, mixed 8192 px); `street_plan` now gives every kind every width")
+FINDINGS = """Where the window F1 falls short: one glass high-rise, `cmp_b0045`, holds 311 of the split's
+1557 window instances (ribbon windows between piers, 20 % of the split). The model's probability
+dips at the mullion in the middle of each pane, so the probability split cut most panes in halves
+there; the post-processing now joins pieces whose gap is frame, not wall (`frame_merge_gap_m`),
+which lifts that image from F1 0.45 to 0.58 and the split from 0.744 to 0.782; lifting the 6 m cap on
+window width (ribbon windows) brings it to the figure above. The rest of that image is windows the
+model does not see (mean probability under the 0.8 floor), and `cmp_b0103`, whose glazing bars are
+as wide as 0.6 m at its assigned scale and whose many-coloured wall hides the frame: its windows
+still come out in pieces (first rows of the picture below). Without `cmp_b0045` the same model
+scores higher (`python benchmarks/detector_per_image.py --exclude cmp_b0045`; the split is fixed
+and is not changed to flatter it). Doors rest on 34 instances. What would close the rest: an
+instance signal learnt by the network (a boundary or centre head) rather than profiles of the
+mask, and more modern glazing in real photographs."""
+
+
+def curve_history(history: list[dict]) -> list[dict]:
+    """The run whose training-scale IoU is comparable (the last one of a multi-run history)."""
+    runs = [r.get("run") for r in history]
+    last = runs[-1]
+    return [r for r in history if r.get("run") == last] if last is not None else history
 
 
 def main(argv=None) -> int:
     p = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     p.add_argument("--run", default="/tmp/fx/run5")
     p.add_argument("--data", default=None)
+    p.add_argument("--threads", type=int, default=2, help="onnxruntime threads")
     a = p.parse_args(argv)
     run = Path(a.run)
-    write_model_card(run, run / "facade_openings.onnx", resolve_data_root(a.data), command=COMMAND,
-                     training_note=NOTE, findings=FINDINGS, synthetic_streets=16)
+    data = resolve_data_root(a.data)
+    onnx_path = run / "facade_openings.onnx"
+    model = OnnxDetector(onnx_path, threads=a.threads, name="shipped model (onnx)")
+    kinds = scores_by_street_kind(model)
+    write_png(IMAGES / WORST_PNG, worst_images_grid(worst_images(model, data, n=4), height=240), levels=16)
+    history = run / "history.json"
+    if not history.exists():
+        history = MODELS / "history.json"
+    write_png(IMAGES / CURVE_PNG, training_curve(curve_history(json.loads(history.read_text()))))
+    figures = f"""Scores per rendered street kind and panorama width (one street each, seed 1, two cameras;
+rows `<kind> <width> px` of the table above, model only): a 2048 px panorama gives the blurry
+façades of the demo, 4096 px sharper ones.
+
+The four CMP validation images that lose the most window instances (missed + spurious): truth
+outlines (green) | detections (red windows, blue doors):
+
+![worst CMP validation images](../../../../docs/img/{WORST_PNG})
+
+Training curve of the last run (training loss, validation window IoU at the training scale):
+
+![training curve](../../../../docs/img/{CURVE_PNG})"""
+    write_model_card(run, onnx_path, data, command=COMMAND, training_note=NOTE, findings=FINDINGS,
+                     synthetic_streets=16, extra_rows=kinds, figures=figures)
     for name in ("MODEL_CARD.md", "scores.json"):
-        shutil.copy(run / name, MODELS / name)
-    print(f"written {MODELS / 'MODEL_CARD.md'}")
+        if run.resolve() != MODELS.resolve():
+            shutil.copy(run / name, MODELS / name)
+    print(f"written {MODELS / 'MODEL_CARD.md'}, {IMAGES / WORST_PNG}, {IMAGES / CURVE_PNG}")
     return 0
 
 

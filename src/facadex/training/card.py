@@ -48,14 +48,15 @@ def _trained_synthetic_streets(folder: Path) -> int | None:
 def write_model_card(folder: Path, onnx_path: Path, data_root, command: str,
                      extra_rows: list[dict] | None = None, synthetic: bool = True,
                      training_note: str | None = None, synthetic_streets: int | None = None,
-                     findings: str | None = None) -> Path:
+                     findings: str | None = None, figures: str | None = None) -> Path:
     """Evaluate ``onnx_path`` and the classical baseline, write ``folder/MODEL_CARD.md``.
 
     ``synthetic`` adds the rendered splits ("synthetic" and "photo", a few minutes);
     ``synthetic_streets`` is how many synthetic streets the model trained on (None: not
     recorded, and the card says so; :func:`facadex.training.train.checkpoint_synthetic_streets`
     reads it from a checkpoint); ``findings`` is a paragraph on what the scores show (what
-    fails, what would fix it), printed under the verdict.
+    fails, what would fix it), printed under the verdict; ``figures`` is Markdown (pictures
+    and their captions) printed after it.
     """
     folder = Path(folder)
     model = OnnxDetector(onnx_path, name="shipped model (onnx)")
@@ -135,13 +136,17 @@ assigned scale is given to the detectors in the CMP evaluation (scale only, neve
 
 Augmentation (`facadex.training.augment`): random scale, perspective residue (crop corners
 moved by N(0, 3 px)), horizontal flip, colour (saturation, brightness, contrast, white
-balance, gamma), Gaussian blur, noise, JPEG re-encoding, occluders (textured ellipses,
-ignored by the loss) and partial invalid masks (black half-planes and boxes labelled
-background).
+balance, gamma), vignetting, a low-resolution round trip (shrunk to 9–15 px/m and resampled
+back: a façade 30–40 m from the camera), Gaussian blur, noise, JPEG re-encoding, occluders
+(textured ellipses, ignored by the loss) and partial invalid masks (black half-planes and
+boxes labelled background).
 
-Training: 256×256 crops, batch 8, AdamW (lr 2e-3, weight decay 1e-4), warm-up + cosine
-schedule over the wall-clock budget, loss = cross-entropy (door weight 2) + 0.5 × soft Dice
-(window, door); CPU, 2 torch threads. {training_note or _history_summary(folder)}.
+Training: 256×256 crops, batch 8, AdamW (weight decay 1e-4), warm-up + cosine schedule over
+the wall-clock budget, loss = cross-entropy (door weight 2; background pixels in gaps
+narrower than 7 px between openings, i.e. piers, weight 4) + 0.5 × soft Dice (window,
+door); CPU. `--resume` takes a checkpoint or an exported model (the shipped ONNX: its
+folded batch norms are calibrated back on training crops,
+`facadex.training.network.load_folded_onnx`). {training_note or _history_summary(folder)}.
 
 Command:
 
@@ -160,6 +165,8 @@ the raw argmax mask before post-processing. The classical backend is the baselin
 Result: {verdict}.
 
 {findings or ''}
+
+{figures or ''}
 
 Reproduce: `facadex evaluate-detector --detector default --detector classical --split val` (and
 `--split toy`, `--split synthetic`, `--split photo`).
