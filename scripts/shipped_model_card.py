@@ -54,7 +54,7 @@ which lifts that image from F1 0.45 to 0.58 and the split from 0.744 to 0.782; l
 window width (ribbon windows) brings it to the figure above. The rest of that image is windows the
 model does not see (mean probability under the 0.8 floor), and `cmp_b0103`, whose glazing bars are
 as wide as 0.6 m at its assigned scale and whose many-coloured wall hides the frame: its windows
-still come out in pieces (first rows of the picture below). Without `cmp_b0045` the same model
+still come out in pieces (second row of the picture below). Without `cmp_b0045` the same model
 scores higher (`python benchmarks/detector_per_image.py --exclude cmp_b0045`; the split is fixed
 and is not changed to flatter it). Doors rest on 34 instances. What would close the rest: an
 instance signal learnt by the network (a boundary or centre head) rather than profiles of the
@@ -86,7 +86,10 @@ def main(argv=None) -> int:
     write_png(IMAGES / CURVE_PNG, training_curve(curve_history(json.loads(history.read_text()))))
     figures = f"""Scores per rendered street kind and panorama width (one street each, seed 1, two cameras;
 rows `<kind> <width> px` of the table above, model only): a 2048 px panorama gives the blurry
-façades of the demo, 4096 px sharper ones.
+façades of the demo, 4096 px sharper ones. The modern streets (ribbon windows, curtain walls,
+dark glass) score lowest. "ms/img" is wall time on the machine the card was made on, shared
+with other jobs (load average about 9 when this card was written): compare CPU figures from
+`benchmarks/bench_detector.py`, not these.
 
 The four CMP validation images that lose the most window instances (missed + spurious): truth
 outlines (green) | detections (red windows, blue doors):

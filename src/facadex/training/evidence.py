@@ -10,6 +10,7 @@
 
 from __future__ import annotations
 
+import time
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -42,8 +43,9 @@ def scores_by_street_kind(detector: Detector, kinds=STREET_KINDS, widths=KIND_WI
         for width in widths:
             acc = ScoreAccumulator(getattr(detector, "name", type(detector).__name__))
             for _, f in synthetic_facades(seeds=(seed,), width=width, kind=kind, cameras_per_scene=cameras):
-                acc.add(detector.detect(f.image, f.valid, f.m_per_px), f.classes, f.instances,
-                        f.instance_kinds, f.valid)
+                t0 = time.perf_counter()
+                dets = detector.detect(f.image, f.valid, f.m_per_px)
+                acc.add(dets, f.classes, f.instances, f.instance_kinds, f.valid, time.perf_counter() - t0)
             row = acc.result()
             row["split"] = f"{kind} {width} px"
             rows.append(row)
