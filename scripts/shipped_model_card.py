@@ -1,6 +1,6 @@
 """Write MODEL_CARD.md, scores.json and the card's pictures for the shipped model.
 
-    python scripts/shipped_model_card.py [--run /tmp/fx/run5] [--data DATA]
+    python scripts/shipped_model_card.py [--run /tmp/det_run/v2] [--data DATA]
 
 RUN is the training folder of the shipped model (its facade_openings.onnx is scored; the
 card and scores are written there and copied next to the shipped model, the pictures go to
@@ -34,31 +34,37 @@ COMMAND = """facadex train-detector --out /tmp/fx/run1 --epochs 150 --minutes 50
     python -m facadex.training.train --out /tmp/fx/run2 --resume /tmp/fx/run1/last.pt --epochs 150 --minutes 55 --synthetic 0
     python -m facadex.training.train --out /tmp/fx/run3 --resume /tmp/fx/run2/best.pt --lr 1e-3 --epochs 100 --minutes 38 --synthetic 0
     python -m facadex.training.train --out /tmp/fx/run5 --resume /tmp/fx/run3/best.pt --lr 1e-3 --epochs 300 --minutes 75 --synthetic 16
-    # shipped: /tmp/fx/run5/facade_openings.onnx (run 5's best checkpoint, exported by the run); seed 0 in every run"""
-NOTE = ("Four runs on a CPU shared with other jobs, about 4 h of wall time in all (per-epoch history in "
-        "`history.json` next to the model; `run`, `epoch_total`): runs 1–3 on CMP alone (8, 45 and 25 "
-        "epochs; their training-scale IoU was logged unweighted and is not comparable with run 5's), then "
-        "run 5 from run 3's best checkpoint with the 16 synthetic streets (206 rectified façades) joining "
-        "the 281 CMP images: lr 1e-3, cosine over 75 min, 141 epochs, 2 torch threads. Its best checkpoint "
-        "by the training-scale validation IoU (epoch 105, 0.753) is shipped; on the full-resolution "
-        "evaluation it also beat run 5's last checkpoint (window IoU 0.746 vs 0.736, F1 0.744 vs 0.721). "
-        "These runs predate the vignetting, the low-resolution round trip, the pier weight of the loss "
-        "and the doubled modern streets described above (a fine-tuning run with them, from this model, "
-        "did not beat it: see the findings). In run 5 each street kind came at one panorama width only "
-        "(canal 2048, modern 4096, mixed 8192 px); `street_plan` now gives every kind every width")
+    # run 6, from run 5's exported model (the previous shipped facade_openings.onnx, git 579f86e):
+    python -m facadex.training.train --out /tmp/det_run/v2 --resume src/facadex/detect/models/facade_openings.onnx --lr 7e-4 --epochs 300 --minutes 80 --synthetic 24 --threads 1 --seed 0 --no-card
+    # shipped: /tmp/det_run/v2/facade_openings.onnx (run 6's best checkpoint = its last, epoch 27); seed 0 in every run"""
+NOTE = ("Five runs on a CPU shared with other jobs (per-epoch history in `history.json` next to the "
+        "model; `run`, `epoch_total`): runs 1–3 on CMP alone (8, 45 and 25 epochs; their training-scale "
+        "IoU was logged unweighted and is not comparable with the later runs'), run 5 from run 3's best "
+        "checkpoint with 16 synthetic streets (206 rectified façades; lr 1e-3, 141 epochs in 75 min, "
+        "2 threads), whose best checkpoint shipped before this one, then run 6: fine-tuned from run 5's "
+        "exported ONNX with the vignetting, the low-resolution round trip, the pier weight of the loss "
+        "and 24 synthetic streets with modern streets twice (321 rectified façades) joining the 281 CMP "
+        "images; lr 7e-4, cosine over 80 min, 1 torch thread on a machine at load average 5–9, so only "
+        "27 epochs. Its training-scale validation window IoU dipped to 0.700 at epoch 5 and came back to "
+        "0.747 at the end (run 5's best: 0.753); its last checkpoint is the best and is shipped, since "
+        "with the post-processing it beats run 5 on the CMP validation window F1, the synthetic and photo "
+        "window F1 and the demo (run 5, same post-processing: val F1 0.794, IoU 0.752; synthetic F1 "
+        "0.917; photo F1 0.794; demo seen-façade recall 0.929)")
 FINDINGS = """Where the window F1 falls short: one glass high-rise, `cmp_b0045`, holds 311 of the split's
 1557 window instances (ribbon windows between piers, 20 % of the split). The model's probability
 dips at the mullion in the middle of each pane, so the probability split cut most panes in halves
-there; the post-processing now joins pieces whose gap is frame, not wall (`frame_merge_gap_m`),
-which lifts that image from F1 0.45 to 0.58 and the split from 0.744 to 0.782; lifting the 6 m cap on
-window width (ribbon windows) brings it to the figure above. The rest of that image is windows the
-model does not see (mean probability under the 0.8 floor), and `cmp_b0103`, whose glazing bars are
-as wide as 0.6 m at its assigned scale and whose many-coloured wall hides the frame: its windows
-still come out in pieces (second row of the picture below). Without `cmp_b0045` the same model
-scores higher (`python benchmarks/detector_per_image.py --exclude cmp_b0045`; the split is fixed
-and is not changed to flatter it). Doors rest on 34 instances. What would close the rest: an
-instance signal learnt by the network (a boundary or centre head) rather than profiles of the
-mask, and more modern glazing in real photographs."""
+there; the post-processing now joins pieces whose gap is frame, not wall (`frame_merge_gap_m`;
+with run 5's model: that image F1 0.45 → 0.58, the split 0.744 → 0.782), and windows have no widest
+size any more (ribbon windows; 0.782 → 0.794 with run 5's model). The rest of that image is windows
+the model does not see (mean probability under the 0.8 floor), and `cmp_b0103`, whose glazing bars
+are as wide as 0.6 m at its assigned scale and whose many-coloured wall hides the frame: its
+windows still come out in pieces (second row of the picture below). Doors: 15 of the 34 validation
+doors get no door probability at all (dark doorways, shop entrances); the post-processing cannot
+find them. Against run 5 (same post-processing) run 6 loses a little where doors are few: synthetic
+door F1 0.929 → 0.897 (one spurious door of 15), photo door F1 0.333 → 0.267 (8 doors) and photo
+window IoU 0.669 → 0.651. What would close the rest: an instance signal learnt by the network (a
+boundary or centre head) rather than profiles of the mask, more modern glazing and doors in real
+photographs, and a longer run than 27 epochs."""
 
 
 def curve_history(history: list[dict]) -> list[dict]:
@@ -70,7 +76,7 @@ def curve_history(history: list[dict]) -> list[dict]:
 
 def main(argv=None) -> int:
     p = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    p.add_argument("--run", default="/tmp/fx/run5")
+    p.add_argument("--run", default="/tmp/det_run/v2")
     p.add_argument("--data", default=None)
     p.add_argument("--threads", type=int, default=2, help="onnxruntime threads")
     a = p.parse_args(argv)
@@ -100,7 +106,7 @@ Training curve of the last run (training loss, validation window IoU at the trai
 
 ![training curve](../../../../docs/img/{CURVE_PNG})"""
     write_model_card(run, onnx_path, data, command=COMMAND, training_note=NOTE, findings=FINDINGS,
-                     synthetic_streets=16, extra_rows=kinds, figures=figures)
+                     synthetic_streets=24, extra_rows=kinds, figures=figures)
     for name in ("MODEL_CARD.md", "scores.json"):
         if run.resolve() != MODELS.resolve():
             shutil.copy(run / name, MODELS / name)
