@@ -35,7 +35,8 @@ def test_street_plan_gives_every_kind_every_width():
     from facadex.datasets.synthetic_split import street_plan
     from facadex.datasets.synthetic_training import KINDS, WIDTHS
 
-    plan = street_plan(range(1000, 1009), KINDS, WIDTHS)
-    assert [p[0] for p in plan] == list(range(1000, 1009))
+    n = len(KINDS) * len(WIDTHS)  # one full round of kinds per width
+    plan = street_plan(range(1000, 1000 + n), KINDS, WIDTHS)
+    assert [p[0] for p in plan] == list(range(1000, 1000 + n))
     assert {(k, w) for _, k, w in plan} == {(k, w) for k in KINDS for w in WIDTHS}
     assert street_plan([5, 6], "mixed", 2048) == [(5, "mixed", 2048), (6, "mixed", 2048)]
