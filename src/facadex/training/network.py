@@ -78,7 +78,7 @@ def count_parameters(model: nn.Module) -> int:
     return sum(p.numel() for p in model.parameters())
 
 
-def load_folded_onnx(model: "FacadeNet", onnx_path, calibration: torch.Tensor) -> "FacadeNet":
+def load_folded_onnx(model: FacadeNet, onnx_path, calibration: torch.Tensor) -> FacadeNet:
     """Load an exported FacadeNet (ONNX, batch norm folded into the convolutions) back into
     ``model`` so that training can go on from it; returns ``model``.
 
