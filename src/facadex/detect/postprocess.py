@@ -500,15 +500,12 @@ def grow_to_frames(dets: list[Detection], image: np.ndarray, valid: np.ndarray, 
         keep.append(rect)
     # pixel-edge boxes snapped to whole pixels (x = col - 0.5 is an edge → integer index col)
     ibox = [(int(round(b[0] + 0.5)), int(round(b[1] + 0.5)), int(round(b[2] + 0.5)), int(round(b[3] + 0.5))) for b in boxes]
-    occupied = np.zeros((h, w), np.int32)
-    for i, (x0, y0, x1, y1) in enumerate(ibox):
-        occupied[max(y0, 0):y1, max(x0, 0):x1] = i + 1
     if cfg.frame_merge_gap_m > 0:
         dets, ibox, keep = _merge_framed(dets, ibox, keep, nonwall, max(1, int(round(cfg.frame_merge_gap_m / m_per_px))),
                                          cfg.frame_merge_fraction)
-        occupied = np.zeros((h, w), np.int32)
-        for i, (x0, y0, x1, y1) in enumerate(ibox):
-            occupied[max(y0, 0):y1, max(x0, 0):x1] = i + 1
+    occupied = np.zeros((h, w), np.int32)
+    for i, (x0, y0, x1, y1) in enumerate(ibox):
+        occupied[max(y0, 0):y1, max(x0, 0):x1] = i + 1
     grown = list(ibox)
     for i in range(len(dets)):
         if not keep[i]:
@@ -530,11 +527,17 @@ def grow_to_frames(dets: list[Detection], image: np.ndarray, valid: np.ndarray, 
         if len(members) == 1 and grown[best] == ibox[best]:
             out.append(replace(dets[best], glazing_fraction=min(1.0, glass[best] / area)))
             continue
-        poly = np.array([[x0 - 0.5, y1 - 0.5], [x1 - 0.5, y1 - 0.5], [x1 - 0.5, y0 - 0.5], [x0 - 0.5, y0 - 0.5]], float)
-        kinds = {dets[i].kind for i in members}
-        out.append(Detection(kind="door" if "door" in kinds else "window", polygon_px=poly,
-                             score=max(dets[i].score for i in members), glazing_fraction=gf))
+        out.append(_joined(dets, members, (x0, y0, x1, y1), glazing_fraction=gf))
     return out
+
+
+def _joined(dets: list[Detection], members, box, glazing_fraction: float | None = None) -> Detection:
+    """One rectangular opening for the pieces ``members`` of ``dets`` over the pixel-index box
+    ``(x0, y0, x1, y1)`` (end exclusive): a door if any piece is one, the best piece's score."""
+    x0, y0, x1, y1 = box
+    kind = "door" if any(dets[i].kind == "door" for i in members) else "window"
+    return Detection(kind=kind, polygon_px=rectangle_px(x0, y0, x1 - 1, y1 - 1),
+                     score=max(dets[i].score for i in members), glazing_fraction=glazing_fraction)
 
 
 def _merge_framed(dets, ibox, rect, nonwall, max_gap: int, fraction: float):
@@ -578,13 +581,9 @@ def _merge_framed(dets, ibox, rect, nonwall, max_gap: int, fraction: float):
             out_b.append(ibox[m])
             out_r.append(rect[m])
             continue
-        x0, y0 = b[members, 0].min(), b[members, 1].min()
-        x1, y1 = b[members, 2].max(), b[members, 3].max()
-        poly = np.array([[x0 - 0.5, y1 - 0.5], [x1 - 0.5, y1 - 0.5], [x1 - 0.5, y0 - 0.5], [x0 - 0.5, y0 - 0.5]], float)
-        kinds = {dets[m].kind for m in members}
-        out_d.append(Detection(kind="door" if "door" in kinds else "window", polygon_px=poly,
-                               score=max(dets[m].score for m in members)))
-        out_b.append((int(x0), int(y0), int(x1), int(y1)))
+        box = (int(b[members, 0].min()), int(b[members, 1].min()), int(b[members, 2].max()), int(b[members, 3].max()))
+        out_d.append(_joined(dets, members, box))
+        out_b.append(box)
         out_r.append(True)
     return out_d, out_b, out_r
 
