@@ -135,3 +135,18 @@ def test_camera_rejects_bad_input():
 def test_angles_to_pixel_wraps():
     c, _ = angles_to_pixel(np.pi, 0.0, W)  # +180 == -180 -> col 0
     assert float(c) == pytest.approx(0.0)
+
+
+def test_project_equals_vector_to_pixel_bit_for_bit():
+    """project computes the range once; the pixels are those of vector_to_pixel exactly."""
+    rng = np.random.default_rng(3)
+    cam = SphericalCamera.from_pose(rng.normal(size=3), 37.0, 2.0, -1.5, 4096)
+    pts = rng.normal(size=(500, 3)) * 20.0
+    pts[7] = cam.position  # the centre itself: NaN pixel, range 0
+    col, row, r = cam.project(pts)
+    d = (pts - cam.position) @ cam.R_local_from_cam
+    ok = np.arange(500) != 7
+    c_ref, r_ref = vector_to_pixel(d[ok], 4096)
+    assert np.array_equal(col[ok], c_ref) and np.array_equal(row[ok], r_ref)
+    assert np.array_equal(r[ok], np.linalg.norm(d[ok], axis=-1))
+    assert np.isnan(col[7]) and np.isnan(row[7]) and r[7] == 0.0

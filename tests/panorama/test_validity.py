@@ -150,3 +150,21 @@ def test_thin_self_occlusion_is_dropped_a_wide_one_kept():
     assert not out[:, 20:22].any()
     assert out[10:30, 0:8].all() and out[0:4, 30:32].all()
     assert out.sum() == 20 * 8 + 8
+
+
+@pytest.mark.parametrize("seed", range(6))
+def test_fill_holes_is_scipy_fill_holes_with_a_true_row_below(seed):
+    from scipy.ndimage import binary_fill_holes
+
+    from facadex.panorama.validity import _fill_holes_open_below
+
+    rng = np.random.default_rng(seed)
+    mask = rng.random((40, 70)) < (0.35 + 0.1 * seed)  # from sparse specks to a mostly-True field
+    mask[25:35, 10:30] = True
+    mask[28:31, 15:20] = False  # a hole
+    mask[33:, 48:57] = True
+    mask[35:, 50:55] = False  # walled in but open to the bottom edge: filled by the True row below
+    want = binary_fill_holes(np.vstack([mask, np.ones((1, 70), bool)]))[:40]
+    got = _fill_holes_open_below(mask)
+    assert got.dtype == bool and np.array_equal(got, want)
+    assert got[28:31, 15:20].all() and got[35:, 50:55].all()

@@ -147,9 +147,19 @@ class SphericalCamera:
         """
         p = as_points(points, 3, "points")
         d = (p - self.position) @ self._R_cam_from_local.T
-        rng = np.linalg.norm(d, axis=-1)
-        safe = np.where(rng[..., None] > 0, d, np.array([0.0, 1.0, 0.0]))
-        col, row = vector_to_pixel(safe, self.width)
-        col = np.where(rng > 0, col, np.nan)
-        row = np.where(rng > 0, row, np.nan)
+        x, y, z = d[..., 0], d[..., 1], d[..., 2]
+        # the same sums as np.linalg.norm(d, axis=-1) in the same order, without numpy's
+        # slow reduction over a length-3 axis (rectification projects ~10⁵ points a view)
+        rng = np.sqrt(x * x + y * y + z * z)
+        centre = rng == 0
+        if centre.any():
+            x, y, z = np.where(centre, 0.0, x), np.where(centre, 1.0, y), np.where(centre, 0.0, z)
+            norm = np.where(centre, 1.0, rng)
+        else:
+            norm = rng
+        # vector_to_pixel, with the range computed once
+        col, row = angles_to_pixel(np.arctan2(x, y), np.arcsin(np.clip(z / norm, -1.0, 1.0)), self.width)
+        if centre.any():
+            col = np.where(centre, np.nan, col)
+            row = np.where(centre, np.nan, row)
         return col, row, rng

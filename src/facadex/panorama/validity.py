@@ -28,7 +28,6 @@ from __future__ import annotations
 import cv2
 import numpy as np
 import shapely
-from scipy.ndimage import binary_fill_holes
 from shapely.geometry import Polygon, box
 
 from facadex.errors import ImageError
@@ -54,6 +53,18 @@ def _nadir_reference(bottom: np.ndarray, flat_std: float) -> np.ndarray | None:
     if float(flat.std(axis=0).max()) > flat_std:
         return None
     return np.median(flat, axis=0)
+
+
+def _fill_holes_open_below(mask: np.ndarray) -> np.ndarray:
+    """``mask`` with its holes filled, a hole being a False region (4-connected) that
+    touches neither the left, right nor top edge: scipy's ``binary_fill_holes`` of
+    ``mask`` with a True row added below, by one flood fill from a frame around it."""
+    h, w = mask.shape
+    frame = np.zeros((h + 3, w + 2), np.uint8)  # a False frame around mask + a True row
+    frame[1 : h + 1, 1 : w + 1] = mask
+    frame[h + 1, 1 : w + 1] = 1
+    cv2.floodFill(frame, None, (0, 0), 2, flags=4)  # every False pixel the frame reaches
+    return frame[1 : h + 1, 1 : w + 1] != 2
 
 
 def nadir_invalid_mask(
@@ -91,48 +102,49 @@ def nadir_invalid_mask(
     ref = _nadir_reference(small[h - bottom_rows :], flat_std)
     if ref is None:
         return out
-    # channel-wise reductions by hand: numpy reduces a length-3 last axis ~25x slower
-    d = np.abs(small.astype(np.float32) - ref)
-    diff = np.maximum(np.maximum(d[..., 0], d[..., 1]), d[..., 2])
-    f = small.astype(np.float32)
-    gray = (f[..., 0] + f[..., 1] + f[..., 2]) / 3.0
+    # |pixel - ref| <= t in every channel, as one cv2.inRange on the uint8 image: the
+    # pixels are integers, so the float bounds round inwards without changing the test
+    # (numpy reduces a length-3 last axis ~25x slower than this)
+    def near(img, t):
+        lo, hi = tuple(float(x) for x in np.ceil(ref - t)), tuple(float(x) for x in np.floor(ref + t))
+        return cv2.inRange(img, lo, hi) > 0
+
+    channels = [c.astype(np.float32) for c in cv2.split(small)]
+    gray = (channels[0] + channels[1] + channels[2]) / 3.0
     mean = cv2.blur(gray, (5, 5), borderType=cv2.BORDER_REFLECT)
     sq = cv2.blur(gray * gray, (5, 5), borderType=cv2.BORDER_REFLECT)
     std = np.sqrt(np.maximum(sq - mean * mean, 0.0))
-    cand = (diff <= tol) & (std <= flat_std)
-    n, labels = cv2.connectedComponents(cand.astype(np.uint8), connectivity=8)
+    cand = near(small, tol) & (std <= flat_std)
+    n, labels = cv2.connectedComponents(cand.view(np.uint8), connectivity=8)
     if n <= 1:
         return out
     touching = np.unique(labels[h - 1][cand[h - 1]])
     blob = np.isin(labels, touching[touching > 0])
     if not blob.any():
         return out
-    # Fill holes: pad a True row below so regions open to the bottom edge stay filled.
-    blob = binary_fill_holes(np.vstack([blob, np.ones((1, w), bool)]))[:h]
+    # Fill holes, regions open to the bottom edge included (as if a True row lay below)
+    blob = _fill_holes_open_below(blob)
     # The flatness test (5 × 5 window) pulls the blob ~2 px inside its true edge: the
     # rim three reduced pixels around it is decided per full-resolution pixel by colour.
     kernel = np.ones((3, 3), np.uint8)
-    outer = cv2.dilate(blob.astype(np.uint8), kernel, iterations=3).astype(bool)
-    inner = cv2.erode(blob.astype(np.uint8), kernel, iterations=1).astype(bool)
+    outer = cv2.dilate(blob.view(np.uint8), kernel, iterations=3).view(bool)
+    inner = cv2.erode(blob.view(np.uint8), kernel, iterations=1).view(bool)
     # Only rows from the blob's top (less a margin) down need full-resolution work.
     r_small = int(np.argmax(outer.any(axis=1)))
     r0 = max(0, r_small * scale - grow_px - scale)
     sub = lower[r0:]
     if scale > 1:
+        # Within the uncertain rim (outer, not inner), decide per full-resolution pixel by
+        # colour: rows r0.. of the full image are rows r0 // scale.. of the reduced one
         size = (W, lower.shape[0])
-        outer_f = cv2.resize(outer.astype(np.uint8), size, interpolation=cv2.INTER_NEAREST)[r0:].astype(bool)
-        inner_f = cv2.resize(inner.astype(np.uint8), size, interpolation=cv2.INTER_NEAREST)[r0:].astype(bool)
-        # Within the uncertain rim, decide per full-resolution pixel by colour.
-        rim = outer_f & ~inner_f
-        rr, cc = np.nonzero(rim)
-        full = inner_f
-        full[rr, cc] = np.abs(sub[rr, cc].astype(np.float32) - ref).max(axis=1) <= 2 * tol
+        outer_f = cv2.resize(outer.view(np.uint8), size, interpolation=cv2.INTER_NEAREST)[r0:].view(bool)
+        inner_f = cv2.resize(inner.view(np.uint8), size, interpolation=cv2.INTER_NEAREST)[r0:].view(bool)
+        full = inner_f | (outer_f & near(sub, 2 * tol))
     else:
-        rim = (outer & ~blob)[r0:]
-        full = blob[r0:] | (rim & (diff[r0:] <= 2 * tol))
+        full = blob[r0:] | ((outer & ~blob)[r0:] & near(sub, 2 * tol))
     if grow_px > 0:
         k = 2 * grow_px + 1
-        full = cv2.dilate(full.astype(np.uint8), np.ones((k, k), np.uint8), iterations=1).astype(bool)
+        full = cv2.dilate(full.view(np.uint8), np.ones((k, k), np.uint8), iterations=1).view(bool)
     out[top + r0 :] = full
     return out
 
