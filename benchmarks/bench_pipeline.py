@@ -7,9 +7,16 @@ pipeline on it with the shipped detector (``default`` when
 output says which) in each configuration, every one in a fresh child process and with
 ``resume=False``::
 
-    .venv/bin/python benchmarks/bench_pipeline.py [--tile /tmp/facadex-tile]
+    .venv/bin/python benchmarks/bench_pipeline.py [--tile /tmp/facadex-tile [--tile ...]]
         [--configs serial,pool2,dask2,dask2-tuned] [--detector auto] [--limit N] [--json OUT.json]
-        [--keep DIR] [--no-floor] [--exact-poses]
+        [--keep DIR] [--no-floor] [--exact-poses] [--compare BASE_SRC]
+
+Several ``--tile`` folders (e.g. the same street at 2048, 4096 and 8000 px) run one after
+the other and print side by side. ``--compare BASE_SRC`` runs every (tile, configuration)
+twice in a row, first with ``PYTHONPATH=BASE_SRC`` (another checkout's ``src``, e.g. a
+``git worktree`` of main) and then with this tree, so that base and branch are measured
+in one sitting under the same load; the ``openings sha256`` line then says whether the
+two produced the same openings table byte for byte.
 
 Printed per configuration: seconds per building by stage — read (model + table), select
 (= prepare: façades, ray caster, placement, view selection), decode, rectify, detect,
@@ -28,6 +35,7 @@ on a loaded machine it is the better estimate of what an idle one would do.
 from __future__ import annotations
 
 import argparse
+import hashlib
 import json
 import os
 import resource
@@ -248,63 +256,81 @@ def run_one(tile: Path, config: str, detector: str, limit: int | None, work: Pat
     row["cpu_workers_s"] = round(sampler.workers_cpu_s, 2)
     row["cpu_s_per_building"] = round(cpu / max(n, 1), 4)
     row["buildings_per_s"] = round(n / wall, 3) if wall > 0 else 0.0
+    row["openings_sha256"] = hashlib.sha256(out.openings_csv.read_bytes()).hexdigest()
+    import facadex
+
+    row["facadex_src"] = str(Path(facadex.__file__).resolve().parent.parent)
     return row
 
 
-def _child(args, config: str, detector: str) -> dict:
-    """Run one configuration in a fresh interpreter (own peak RSS, no caches shared)."""
+def _child(args, config: str, detector: str, tile: Path | None = None, src: Path | None = None,
+           label: str | None = None) -> dict:
+    """Run one configuration in a fresh interpreter (own peak RSS, no caches shared), on
+    ``tile`` (default ``args.tile``), importing facadex from ``src`` when given."""
+    tile = tile or args.tile
+    label = label or config
     with tempfile.TemporaryDirectory(prefix=f"facadex-bench-{config}-") as tmp:
-        work = args.keep / config if args.keep else Path(tmp)
+        work = args.keep / label if args.keep else Path(tmp)
         work.mkdir(parents=True, exist_ok=True)
-        cmd = [sys.executable, str(Path(__file__).resolve()), "--tile", str(args.tile), "--one", config,
+        cmd = [sys.executable, str(Path(__file__).resolve()), "--tile", str(tile), "--one", config,
                "--detector", detector, "--work", str(work)] + (["--limit", str(args.limit)] if args.limit else []) \
             + ([] if getattr(args, "floor", True) else ["--no-floor"]) \
             + (["--exact-poses"] if getattr(args, "exact_poses", False) else [])
-        proc = subprocess.run(cmd, capture_output=True, text=True, cwd=ROOT)
+        env = dict(os.environ)
+        if src is not None:
+            env["PYTHONPATH"] = os.pathsep.join([str(Path(src).resolve())] + ([env["PYTHONPATH"]] if env.get("PYTHONPATH") else []))
+        proc = subprocess.run(cmd, capture_output=True, text=True, cwd=ROOT, env=env)
         if proc.returncode != 0:
-            raise SystemExit(f"{config} failed:\n{proc.stderr[-3000:]}")
-        return json.loads(proc.stdout.strip().splitlines()[-1])
+            raise SystemExit(f"{label} failed:\n{proc.stderr[-3000:]}")
+        row = json.loads(proc.stdout.strip().splitlines()[-1])
+        row["label"] = label
+        return row
 
 
 def format_rows(rows: list[dict]) -> str:
     base = next((r for r in rows if r["config"] == "serial"), None)
-    names = [r["config"] for r in rows]
-    lines = [f"{'s/building by stage':<22}" + "".join(f"{n:>12}" for n in names)]
+    names = [r.get("label", r["config"]) for r in rows]
+    wide = max([12] + [len(n) + 2 for n in names])
+    lines = [f"{'s/building by stage':<22}" + "".join(f"{n:>{wide}}" for n in names)]
     for st in STAGES:
-        lines.append(f"  {st:<20}" + "".join(f"{r['per_building_s'][st]:>12.4f}" for r in rows))
+        lines.append(f"  {st:<20}" + "".join(f"{r['per_building_s'][st]:>{wide}.4f}" for r in rows))
         if st == "select" and "prepare_s" in rows[0]:
             for k in PREPARE_STAGES:
-                lines.append(f"    {k:<18}" + "".join(f"{r['prepare_s'][k]['wall'] / max(r['buildings'], 1):>12.4f}"
+                lines.append(f"    {k:<18}" + "".join(f"{r['prepare_s'][k]['wall'] / max(r['buildings'], 1):>{wide}.4f}"
                                                  for r in rows))
     lines.append(f"{'CPU s/building by stage':<22}")
     for st in rows[0].get("cpu_seconds_total", {}):
-        lines.append(f"  {st:<20}" + "".join(f"{r['per_building_cpu_s'].get(st, 0.0):>12.4f}" for r in rows))
-    lines.append(f"{'decode floor wall s':<22}" + "".join(f"{r['decode_floor']['wall_s']:>12.2f}" for r in rows))
-    lines.append(f"{'decode floor CPU s':<22}" + "".join(f"{r['decode_floor']['cpu_s']:>12.2f}" for r in rows))
-    lines.append(f"{'run wall / floor wall':<22}" + "".join(f"{r['wall_s'] / max(r['decode_floor']['wall_s'], 1e-9):>12.1f}" for r in rows))
-    lines.append(f"{'run CPU / floor CPU':<22}" + "".join(f"{r['cpu_s'] / max(r['decode_floor']['cpu_s'], 1e-9):>12.1f}" for r in rows))
-    lines.append(f"{'wall s/building':<22}" + "".join(f"{r['s_per_building']:>12.4f}" for r in rows))
-    lines.append(f"{'CPU s/building':<22}" + "".join(f"{r['cpu_s_per_building']:>12.4f}" for r in rows))
-    lines.append(f"{'  of which workers':<22}" + "".join(f"{r['cpu_workers_s'] / max(r['buildings'], 1):>12.4f}" for r in rows))
-    lines.append(f"{'buildings/s':<22}" + "".join(f"{r['buildings_per_s']:>12.2f}" for r in rows))
+        lines.append(f"  {st:<20}" + "".join(f"{r['per_building_cpu_s'].get(st, 0.0):>{wide}.4f}" for r in rows))
+    lines.append(f"{'decode floor wall s':<22}" + "".join(f"{r['decode_floor']['wall_s']:>{wide}.2f}" for r in rows))
+    lines.append(f"{'decode floor CPU s':<22}" + "".join(f"{r['decode_floor']['cpu_s']:>{wide}.2f}" for r in rows))
+    ratio = lambda a, b: f"{a / b:.1f}" if b > 0 else "–"  # noqa: E731 - no floor measured (--no-floor)
+    lines.append(f"{'run wall / floor wall':<22}" + "".join(f"{ratio(r['wall_s'], r['decode_floor']['wall_s']):>{wide}}" for r in rows))
+    lines.append(f"{'run CPU / floor CPU':<22}" + "".join(f"{ratio(r['cpu_s'], r['decode_floor']['cpu_s']):>{wide}}" for r in rows))
+    lines.append(f"{'wall s/building':<22}" + "".join(f"{r['s_per_building']:>{wide}.4f}" for r in rows))
+    lines.append(f"{'CPU s/building':<22}" + "".join(f"{r['cpu_s_per_building']:>{wide}.4f}" for r in rows))
+    lines.append(f"{'  of which workers':<22}" + "".join(f"{r['cpu_workers_s'] / max(r['buildings'], 1):>{wide}.4f}" for r in rows))
+    lines.append(f"{'buildings/s':<22}" + "".join(f"{r['buildings_per_s']:>{wide}.2f}" for r in rows))
     if base:
-        lines.append(f"{'speed-up vs serial':<22}" + "".join(f"{base['wall_s'] / r['wall_s']:>12.2f}" for r in rows))
-    lines.append(f"{'wall s (run)':<22}" + "".join(f"{r['wall_s']:>12.1f}" for r in rows))
-    lines.append(f"{'peak RSS self MB':<22}" + "".join(f"{r['rss']['self_mb']:>12.0f}" for r in rows))
-    lines.append(f"{'peak RSS child MB':<22}" + "".join(f"{r['rss']['children_mb']:>12.0f}" for r in rows))
-    lines.append(f"{'peak RSS worker MB':<22}" + "".join(f"{r['rss']['worker_max_mb']:>12.0f}" for r in rows))
-    lines.append(f"{'peak RSS workers Σ MB':<22}" + "".join(f"{r['rss']['workers_sum_mb']:>12.0f}" for r in rows))
-    lines.append(f"{'load 1-min before':<22}" + "".join(f"{r['load_before'][0]:>12.2f}" for r in rows))
-    lines.append(f"{'load 1-min after':<22}" + "".join(f"{r['load_after'][0]:>12.2f}" for r in rows))
-    lines.append(f"{'done/buildings':<22}" + "".join(f"{str(r['buildings_done']) + '/' + str(r['buildings']):>12}" for r in rows))
-    lines.append(f"{'openings':<22}" + "".join(f"{r['openings']:>12}" for r in rows))
-    lines.append(f"{'façades failed':<22}" + "".join(f"{r['facades_failed']:>12}" for r in rows))
+        lines.append(f"{'speed-up vs serial':<22}" + "".join(f"{base['wall_s'] / r['wall_s']:>{wide}.2f}" for r in rows))
+    lines.append(f"{'wall s (run)':<22}" + "".join(f"{r['wall_s']:>{wide}.1f}" for r in rows))
+    lines.append(f"{'peak RSS self MB':<22}" + "".join(f"{r['rss']['self_mb']:>{wide}.0f}" for r in rows))
+    lines.append(f"{'peak RSS child MB':<22}" + "".join(f"{r['rss']['children_mb']:>{wide}.0f}" for r in rows))
+    lines.append(f"{'peak RSS worker MB':<22}" + "".join(f"{r['rss']['worker_max_mb']:>{wide}.0f}" for r in rows))
+    lines.append(f"{'peak RSS workers Σ MB':<22}" + "".join(f"{r['rss']['workers_sum_mb']:>{wide}.0f}" for r in rows))
+    lines.append(f"{'load 1-min before':<22}" + "".join(f"{r['load_before'][0]:>{wide}.2f}" for r in rows))
+    lines.append(f"{'load 1-min after':<22}" + "".join(f"{r['load_after'][0]:>{wide}.2f}" for r in rows))
+    lines.append(f"{'done/buildings':<22}" + "".join(f"{str(r['buildings_done']) + '/' + str(r['buildings']):>{wide}}" for r in rows))
+    lines.append(f"{'openings':<22}" + "".join(f"{r['openings']:>{wide}}" for r in rows))
+    lines.append(f"{'façades failed':<22}" + "".join(f"{r['facades_failed']:>{wide}}" for r in rows))
+    lines.append(f"{'decode floor s/bldg':<22}" + "".join(f"{r['decode_floor']['wall_s'] / max(r['buildings'], 1):>{wide}.4f}" for r in rows))
+    lines.append(f"{'openings sha256':<22}" + "".join(f"{r.get('openings_sha256', '?')[:10]:>{wide}}" for r in rows))
     return "\n".join(lines)
 
 
 def main(argv=None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--tile", type=Path, default=Path("/tmp/facadex-tile"), help="tile folder (made if missing)")
+    parser.add_argument("--tile", type=Path, action="append", default=None,
+                        help="tile folder (made if missing; default /tmp/facadex-tile); repeat to run several side by side")
     parser.add_argument("--streets", type=int, default=26, help="(for a new tile; an existing one is used as made)")
     parser.add_argument("--remake", action="store_true", help="make the tile with --streets/--buildings/--width")
     parser.add_argument("--buildings", type=int, default=8, help="buildings per street")
@@ -313,46 +339,59 @@ def main(argv=None) -> int:
     parser.add_argument("--detector", default="auto", help="auto (shipped model, else classical), or a detector spec")
     parser.add_argument("--limit", type=int, default=None, help="only the first N buildings (quick runs)")
     parser.add_argument("--json", type=Path, default=None, help="also write the figures here")
-    parser.add_argument("--keep", type=Path, default=None, help="keep each run's outputs in KEEP/<config>")
+    parser.add_argument("--keep", type=Path, default=None, help="keep each run's outputs in KEEP/<label>")
     parser.add_argument("--no-floor", dest="floor", action="store_false",
                         help="skip the decode floor (decoding every panorama once before each run)")
     parser.add_argument("--exact-poses", action="store_true",
                         help="take the table's poses as exact (no pose refinement; the synthetic tile's are)")
+    parser.add_argument("--compare", type=Path, default=None, metavar="BASE_SRC",
+                        help="also run each case with PYTHONPATH=BASE_SRC (another checkout's src), just before this tree")
     parser.add_argument("--one", choices=sorted(CONFIGS), help=argparse.SUPPRESS)
     parser.add_argument("--work", type=Path, help=argparse.SUPPRESS)
     args = parser.parse_args(argv)
+    tiles = args.tile or [Path("/tmp/facadex-tile")]
     detector = pick_detector(args.detector)
     if args.one:
-        print(json.dumps(run_one(args.tile, args.one, detector, args.limit, args.work, args.floor,
-                                    refine_pose=not args.exact_poses)))
+        print(json.dumps(run_one(tiles[0], args.one, detector, args.limit, args.work, args.floor,
+                                 refine_pose=not args.exact_poses)))
         return 0
 
     sys.path.insert(0, str(HERE))
     from make_tile import make_tile
 
-    manifest = args.tile / "tile.json"
-    if manifest.is_file() and not args.remake:  # a tile made earlier, with whatever parameters
-        p = json.loads(manifest.read_text())["params"]
-        args.streets, args.buildings, args.width = p["streets"], p["buildings"], p["width"]
-        extra = {"seed": p["seed"], "spacing": p["spacing_m"], "columns": p["columns"]}
-    else:
-        extra = {}
-    tile = make_tile(args.tile, streets=args.streets, buildings=args.buildings, width=args.width,
-                     log=lambda m: print(m, file=sys.stderr, flush=True), **extra)
-    print(f"tile: {tile.n_buildings} buildings, {tile.n_panoramas} panoramas ({tile.folder}); detector: {detector}"
-          + ("" if detector == "default" else f" (shipped model {'absent' if not SHIPPED_MODEL.is_file() else 'present'})"))
-    print(f"machine: {os.cpu_count()} cores, load average {' '.join(f'{x:.2f}' for x in os.getloadavg())}")
-    rows = []
-    for config in [c.strip() for c in args.configs.split(",") if c.strip()]:
+    configs = [c.strip() for c in args.configs.split(",") if c.strip()]
+    for config in configs:
         if config not in CONFIGS:
             raise SystemExit(f"unknown config {config!r}; valid: {', '.join(CONFIGS)}")
-        rows.append(_child(args, config, detector))
-        r = rows[-1]
-        print(f"  {config}: {r['wall_s']:.1f} s, {r['backend']}, load {r['load_before'][0]:.2f} → {r['load_after'][0]:.2f}",
-              flush=True)
+    rows, made = [], []
+    for folder in tiles:
+        manifest = folder / "tile.json"
+        if manifest.is_file() and not args.remake:  # a tile made earlier, with whatever parameters
+            p = json.loads(manifest.read_text())["params"]
+            streets, buildings, width = p["streets"], p["buildings"], p["width"]
+            extra = {"seed": p["seed"], "spacing": p["spacing_m"], "columns": p["columns"]}
+        else:
+            streets, buildings, width, extra = args.streets, args.buildings, args.width, {}
+        tile = make_tile(folder, streets=streets, buildings=buildings, width=width,
+                         log=lambda m: print(m, file=sys.stderr, flush=True), **extra)
+        made.append({"folder": str(folder), "width": width, "buildings": tile.n_buildings, "panoramas": tile.n_panoramas})
+        print(f"tile: {tile.n_buildings} buildings, {tile.n_panoramas} panoramas of {width} px ({tile.folder}); "
+              f"detector: {detector}"
+              + ("" if detector == "default" else f" (shipped model {'absent' if not SHIPPED_MODEL.is_file() else 'present'})"))
+        print(f"machine: {os.cpu_count()} cores, load average {' '.join(f'{x:.2f}' for x in os.getloadavg())}")
+        for config in configs:
+            runs = ([("base", args.compare)] if args.compare else []) + [("this", None)]
+            for who, src in runs:
+                label = config if len(tiles) == 1 and not args.compare else \
+                    "/".join(x for x in (str(width) if len(tiles) > 1 else "", config, who if args.compare else "") if x)
+                rows.append(_child(args, config, detector, tile=folder, src=src, label=label))
+                r = rows[-1]
+                r["tile_width"] = width
+                print(f"  {label}: {r['wall_s']:.1f} s, {r['backend']}, facadex from {r.get('facadex_src', '?')}, "
+                      f"load {r['load_before'][0]:.2f} → {r['load_after'][0]:.2f}", flush=True)
     print(format_rows(rows))
     if args.json:
-        args.json.write_text(json.dumps({"tile": {"buildings": tile.n_buildings, "panoramas": tile.n_panoramas},
+        args.json.write_text(json.dumps({"tiles": made, "tile": {k: made[0][k] for k in ("buildings", "panoramas")},
                                          "detector": detector, "rows": rows}, indent=1))
     return 0
 
