@@ -35,6 +35,7 @@ centre is closest, ``floor(x + 0.5)``, with the same wrap.
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from functools import cached_property
 
 import cv2
 import numpy as np
@@ -112,8 +113,13 @@ class FacadeSampling:
         Pixel centre inside the façade polygon.
     front : (H, W) bool
         The camera sees the façade's outer side there.
+    camera : SphericalCamera
+        The camera at ``width``.
+    u_axes, v_axes : (W, 3) float64
+        The façade's axes in each rectified column (its segment's).
     m_per_px_source : (H, W) float32
-        Metres on the façade per source pixel (worst direction).
+        Metres on the façade per source pixel (worst direction); computed on first use
+        (the pipeline does not need it: a few ms a view).
     """
 
     facade_id: str
@@ -124,7 +130,18 @@ class FacadeSampling:
     points: np.ndarray = field(repr=False)
     inside: np.ndarray = field(repr=False)
     front: np.ndarray = field(repr=False)
-    m_per_px_source: np.ndarray = field(repr=False)
+    camera: SphericalCamera = field(repr=False)
+    u_axes: np.ndarray = field(repr=False)
+    v_axes: np.ndarray = field(repr=False)
+
+    @cached_property
+    def m_per_px_source(self) -> np.ndarray:
+        X, cam = self.points, self.camera
+        return _smooth_field(
+            lambda r, c: surface_m_per_px(X[np.ix_(r, c)], cam.position, cam.R_local_from_cam, self.width,
+                                          self.u_axes[c][None], self.v_axes[c][None]),
+            self.grid.shape,
+        )
 
 
 def polygon_mask(facade, grid: FacadeGrid) -> np.ndarray:
@@ -240,11 +257,8 @@ def facade_sampling(facade, camera: SphericalCamera, *, px_per_m: float = 20.0, 
     ref, _, _ = camera.project(facade.centroid_local)
     W = camera.width
     col = float(ref) + np.mod(col - float(ref) + W / 2.0, W) - W / 2.0
-    mpp = _smooth_field(
-        lambda r, c: surface_m_per_px(X[np.ix_(r, c)], C, camera.R_local_from_cam, W, u_axes[c][None], v_axes[c][None]),
-        grid.shape,
-    )
-    return FacadeSampling(facade.facade_id, grid, W, col, row, X, polygon_mask(facade, grid), front, mpp)
+    return FacadeSampling(facade.facade_id, grid, W, col, row, X, polygon_mask(facade, grid), front, camera,
+                          u_axes, v_axes)
 
 
 def _coarse_index(n: int, step: int) -> np.ndarray:
@@ -372,6 +386,7 @@ def rectify_facade(
     occlusion_eps_m: float = 0.05,
     self_tolerance_m: float = 0.3,
     sampling: FacadeSampling | None = None,
+    source_density: bool = True,
 ) -> RectifiedFacade:
     """Resample a panorama onto a façade's (u, v) frame.
 
@@ -408,11 +423,14 @@ def rectify_facade(
         building (see ``facade_building_id``).
     sampling : FacadeSampling, optional
         Reuse a mapping computed by :func:`facade_sampling` for this camera and width.
+    source_density : bool
+        Fill in the result's ``m_per_px_source`` (``False``: leave it ``None`` and save
+        computing it, unless ``min_px_per_m`` needs it anyway).
 
     Returns
     -------
     RectifiedFacade
-        With ``m_per_px_source`` filled in.
+        With ``m_per_px_source`` filled in (unless ``source_density=False``).
     """
     img = _check_equirect(image, "image")
     if img.ndim != 3 or img.shape[2] != 3 or img.dtype != np.uint8:
@@ -443,7 +461,7 @@ def rectify_facade(
         px_per_m=g.px_per_m,
         u_min=g.u_min,
         v_max=g.v_max,
-        m_per_px_source=sampling.m_per_px_source,
+        m_per_px_source=sampling.m_per_px_source if source_density else None,
     )
 
 

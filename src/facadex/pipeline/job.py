@@ -638,7 +638,8 @@ def _view_spherical(job, facade, cand, timer, t0, building_index):
     t0 = timer.add("decode", t0)
     cam = pano.camera(image.shape[1])
     rect = rectify_facade(facade, image, cam, px_per_m=opts.px_per_m, raycaster=_raycaster(job),
-                          facade_building_id=building_index, usable=usable, panorama_id=cand.image_id)
+                          facade_building_id=building_index, usable=usable, panorama_id=cand.image_id,
+                          source_density=False)  # nothing downstream reads it
     t0 = timer.add("rectify", t0)
     dets = _detect(opts.detector, rect.image, rect.valid, rect.m_per_px, pano.record.image_path,
                    lambda L: rectify_labels(facade, L, pano.camera(L.shape[1]), px_per_m=rect.px_per_m))
