@@ -182,6 +182,12 @@ def test_usable_mask_and_density_floor(flat_pano):
     assert dense.valid[60, 75] and not dense.valid[0, 0]
     m = rect.m_per_px_source
     np.testing.assert_array_equal(dense.valid, m <= 1 / 12.0)
+    # without the density the rest is the same, and the floor still applies
+    lean = rectify_facade(FLAT, img, cam, px_per_m=10.0, usable=usable[::2, ::2], source_density=False)
+    assert lean.m_per_px_source is None
+    assert np.array_equal(lean.image, rect.image) and np.array_equal(lean.valid, rect.valid)
+    lean_dense = rectify_facade(FLAT, img, cam, px_per_m=10.0, min_px_per_m=12.0, source_density=False)
+    assert lean_dense.m_per_px_source is None and np.array_equal(lean_dense.valid, dense.valid)
 
 
 def test_m_per_px_against_numerical_jacobian():
