@@ -168,3 +168,19 @@ def test_fill_holes_is_scipy_fill_holes_with_a_true_row_below(seed):
     got = _fill_holes_open_below(mask)
     assert got.dtype == bool and np.array_equal(got, want)
     assert got[28:31, 15:20].all() and got[35:, 50:55].all()
+
+
+@pytest.mark.parametrize("h, max_width", [(600, 400), (600, 300), (597, 400), (400, 800)])
+def test_mask_on_a_reduced_copy_is_the_mask_of_that_copy(h, max_width):
+    """max_width: the mask of the area-reduced image (2:1, a whole factor), whether the
+    lower half is reduced alone (whole factor both ways) or the whole image (597 rows)."""
+    import cv2
+
+    img, _, _ = wavy_band(scene(h), base_frac=0.8, amp_px=6.0)
+    w = img.shape[1]
+    f = -(-w // max_width)
+    small = img if f == 1 else cv2.resize(img, (2 * (h // f), h // f), interpolation=cv2.INTER_AREA)
+    got = usable_mask(img, max_width=max_width)
+    assert got.shape == small.shape[:2]
+    assert np.array_equal(got, usable_mask(small))
+    assert 0.1 < (~got).mean() < 0.3  # the band (bottom fifth), found

@@ -74,6 +74,7 @@ def nadir_invalid_mask(
     flat_std: float = 6.0,
     work_width: int = 1024,
     grow_px: int = 2,
+    max_width: int | None = None,
 ) -> np.ndarray:
     """``(H, W)`` bool, True on the nadir blob (the complement of :func:`usable_mask`).
 
@@ -89,12 +90,31 @@ def nadir_invalid_mask(
         Width of the reduced copy the connected region is searched on.
     grow_px : int
         Full-resolution pixels added around the blob (JPEG ringing at its edge).
+    max_width : int, optional
+        Find the mask on the image reduced by a whole factor ``f`` to at most this many
+        columns, ``(H // f, 2 · (H // f))`` (area average), and return it at that size:
+        its cost at full resolution grows with the image, and callers sample it at their
+        own scale. "Full resolution" above then means the reduced copy's.
     """
     img = _check_image(image)
     H, W = img.shape[:2]
+    f = 1 if max_width is None else -(-W // int(max_width))
+    if f > 1:
+        h = H // f
+        if h < 4:
+            raise ImageError(f"image {img.shape} reduced to {max_width} px wide is too small to look for a nadir mask")
+        top = h // 2
+        if h * f == H and W == 2 * H:
+            # a whole factor both ways: reduced row r averages source rows f·r … f·r + f − 1,
+            # so the lower half (all the search reads) is reduced alone, to the same pixels
+            lower = cv2.resize(img[top * f :], (2 * h, h - top), interpolation=cv2.INTER_AREA)
+        else:
+            lower = cv2.resize(img, (2 * h, h), interpolation=cv2.INTER_AREA)[top:]
+        H, W = h, 2 * h
+    else:
+        top = H // 2
+        lower = img[top:]
     out = np.zeros((H, W), dtype=bool)
-    top = H // 2
-    lower = img[top:]
     scale = max(1, int(np.ceil(W / work_width)))
     small = cv2.resize(lower, (max(1, W // scale), max(1, lower.shape[0] // scale)), interpolation=cv2.INTER_AREA) if scale > 1 else lower
     h, w = small.shape[:2]

@@ -532,18 +532,9 @@ def _decoded(path: Path, min_width: int):
     hit = cache.get(key)
     if hit is None:
         img = decode_panorama(path, min_width=min_width)
-        hit = (img, usable_mask(_reduced(img, USABLE_MASK_WIDTH)))
+        hit = (img, usable_mask(img, max_width=USABLE_MASK_WIDTH))
         cache.put(key, hit)
     return hit
-
-
-def _reduced(image: np.ndarray, max_width: int) -> np.ndarray:
-    """``image`` reduced by a whole factor to at most ``max_width`` columns (area average)."""
-    f = -(-image.shape[1] // max_width)
-    if f <= 1:
-        return image
-    h = image.shape[0] // f
-    return cv2.resize(image, (2 * h, h), interpolation=cv2.INTER_AREA)  # stays exactly 2:1
 
 
 def _enlarged(mask: np.ndarray, shape: tuple[int, int]) -> np.ndarray:
