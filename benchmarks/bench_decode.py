@@ -3,7 +3,8 @@
 Usage: ``python benchmarks/bench_decode.py [IMAGE]`` (default: panorama 000149 in
 ../shared/data/amsterdam or $FACADEX_DATA/amsterdam). Prints wall and CPU milliseconds per
 decode through JPEG DCT scaling (Pillow's draft mode), against a full decode reduced with
-``cv2.resize`` (INTER_AREA) to the same size, and for the usable-pixel mask of each decode.
+``cv2.resize`` (INTER_AREA) to the same size, and for the usable-pixel mask of each decode
+(in full, and as the pipeline finds it: on a copy at most 2048 px wide).
 """
 
 from __future__ import annotations
@@ -18,6 +19,7 @@ import cv2
 
 from facadex.panorama.decode import decode_panorama, read_panorama_size
 from facadex.panorama.validity import usable_mask
+from facadex.pipeline.job import USABLE_MASK_WIDTH
 
 
 def default_image() -> Path:
@@ -62,6 +64,14 @@ def main(argv: list[str]) -> int:
             usable_mask(img)
             mask_runs.append(time.perf_counter() - t0)
         print(f"    usable_mask            {1000 * statistics.median(mask_runs):8.1f} ms (median of 3)")
+        if img.shape[1] > USABLE_MASK_WIDTH:  # what the pipeline does: the mask of a ≤ 2048-px copy
+            mask_cpu = []
+            for _ in range(3):
+                c0 = time.process_time()
+                usable_mask(img, max_width=USABLE_MASK_WIDTH)
+                mask_cpu.append(time.process_time() - c0)
+            print(f"    usable_mask(max_width={USABLE_MASK_WIDTH}) {1000 * statistics.median(mask_cpu):6.1f} ms CPU "
+                  f"(median of 3; reduction included)")
     return 0
 
 
