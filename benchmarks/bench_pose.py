@@ -3,7 +3,8 @@
 Usage: ``python benchmarks/bench_pose.py [--runs N] [--widths 2048,4096,8000]``. Renders the
 synthetic street of seed 3 ("modern", 8 buildings) from its middle camera at each width,
 writes it as a JPEG (quality 90), perturbs the pose by the fixed draw of seed 3 (±1 m,
-±0.5 m, ±1°) and prints, per width, the wall and CPU seconds (median and max of N runs
+±0.5 m, ±1°) — and, on a second line, leaves it exact (what a good pose costs: it is
+confirmed after the first coarse fit) — and prints, per width, the wall and CPU seconds (median and max of N runs
 after one warm-up) of what the batch does per panorama: decode at the pose fit's width
 (``facadex.pipeline.job.POSE_DECODE_WIDTH``, JPEG DCT scaling) and
 :func:`facadex.reconstruct.pose.refine_pose` at ``POSE_WORK_WIDTH``, beside the position
@@ -27,7 +28,7 @@ from PIL import Image
 from facadex.panorama.decode import decode_panorama
 from facadex.panorama.record import PanoramaRecord, PlacedPanorama
 from facadex.pipeline import job
-from facadex.reconstruct.pose import refine_pose
+from facadex.reconstruct.pose import CONFIRMED, refine_pose
 from facadex.synthetic.render import render_panorama
 from facadex.synthetic.street import make_street
 
@@ -47,26 +48,29 @@ def main(argv: list[str]) -> int:
             rgb = render_panorama(scene, cam.position, cam.heading_deg, 0.0, 0.0, width, seed=3, threads=1).rgb
             path = Path(tmp) / f"pano{width}.jpg"
             Image.fromarray(rgb).save(path, quality=90)
-            record = PanoramaRecord("pano", path, 52.37, 4.90, heading)
-            placed = PlacedPanorama(record, cam.position + d[:3], heading, "camera_z_m")
+            for label, offset, head in (("1 m / 1° draw", d[:3], heading), ("exact pose", np.zeros(3), cam.heading_deg)):
+                record = PanoramaRecord("pano", path, 52.37, 4.90, head)
+                placed = PlacedPanorama(record, cam.position + offset, head, "camera_z_m")
 
-            def once(path=path, placed=placed):
-                img = decode_panorama(path, min_width=decode_width)
-                return img, refine_pose(img, placed, scene.facades, work_width=job.POSE_WORK_WIDTH)
+                def once(path=path, placed=placed):
+                    img = decode_panorama(path, min_width=decode_width)
+                    return img, refine_pose(img, placed, scene.facades, work_width=job.POSE_WORK_WIDTH)
 
-            img, res = once()  # warm-up (imports, caches)
-            wall, cpu = [], []
-            for _ in range(args.runs):
-                t, tc = time.perf_counter(), time.process_time()
-                img, res = once()
-                wall.append(time.perf_counter() - t)
-                cpu.append(time.process_time() - tc)
-            before = float(np.hypot(d[0], d[1]))
-            after = float(np.hypot(*(res.position - cam.position)[:2]))
-            print(f"{width} px (decoded {img.shape[1]}, fit at {res.work_width}): {res.n_edges} edge samples, "
-                  f"{'accepted' if res.accepted else 'refused: ' + res.reason}, horizontal error {before:.3f} m -> "
-                  f"{after:.3f} m; wall {statistics.median(wall):.3f} s median, {max(wall):.3f} s max; "
-                  f"CPU {statistics.median(cpu):.3f} s median, {max(cpu):.3f} s max ({args.runs} runs)")
+                img, res = once()  # warm-up (imports, caches)
+                wall, cpu = [], []
+                for _ in range(args.runs):
+                    t, tc = time.perf_counter(), time.process_time()
+                    img, res = once()
+                    wall.append(time.perf_counter() - t)
+                    cpu.append(time.process_time() - tc)
+                before = float(np.hypot(offset[0], offset[1]))
+                after = float(np.hypot(*(res.position - cam.position)[:2]))
+                verdict = (("confirmed" if res.reason == CONFIRMED else "accepted") if res.accepted
+                           else "refused: " + res.reason)
+                print(f"{width} px (decoded {img.shape[1]}, fit at {res.work_width}), {label}: {res.n_edges} edge "
+                      f"samples, {verdict} after {res.starts} start(s), horizontal error {before:.3f} m -> "
+                      f"{after:.3f} m; wall {statistics.median(wall):.3f} s median, {max(wall):.3f} s max; "
+                      f"CPU {statistics.median(cpu):.3f} s median, {max(cpu):.3f} s max ({args.runs} runs)")
     return 0
 
 

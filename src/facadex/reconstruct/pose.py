@@ -39,10 +39,13 @@ Method (a moving-edges / ICP scheme, coarse to fine):
    rounds per level). **Unknown height** (``z_range``: the table gives no elevation, e.g.
    a camera on a bridge): a 1-D scan over z every ``z_step_m`` at the coarsest level,
    scored by the edge and sky costs, gives the start (and the runner-up basin one more).
-   The coarsest level starts from there; when the given pose already fits (cost ≤
-   ``good_cost_px``) or that fit, carried through every level, ends within 0.15 m / 0.15°
-   of it at such a cost, the pose is good and nothing else is tried (``starts == 1``:
-   exact or nearly exact poses cost a fifth); otherwise ten more starts around it (heading
+   The coarsest level starts from there. When the given pose already fits the edges at
+   the finest level (the fit's points and the held-out ones, cost ≤ ``good_cost_px``) and
+   the first coarse fit stays within half a coarse pixel of it, the pose is **confirmed
+   right there**: no finer level and no other start is run (an exact pose costs the
+   edge images, the sky and one coarse fit: about 0.1 s). When the given pose fits, or
+   the first fit, carried through every level, ends within 0.15 m / 0.15° of it at such a
+   cost, the pose is good and nothing else is tried (``starts == 1``); otherwise ten more starts around it (heading
    ±1.5°, x/y ±1 m, diagonals) escape a wrong basin, and the finest-level cost plus the
    prior's pull (:data:`BASIN_PRIOR_PX` per σ²) picks the basin.
 5. **The judge** (evidence the fit did not minimise). The fit is *accepted* when it lies
@@ -473,7 +476,10 @@ def refine_pose(
         levels and the one with the lowest finest-level cost **inside the bounds** is kept
         (one pinned at a bound wins only when no other is left, and is then rejected).
     good_cost_px : float
-        When the finest-level cost at the given pose is at most this, or the fit from it
+        When the finest-level cost at the given pose is at most this on the fit's and on
+        the held-out points and the first coarse fit stays within half a coarse pixel, the
+        given pose is confirmed after that coarse fit (``delta`` zero, ``cost_after ==
+        cost_before``). When the cost at the given pose is at most this, or the fit from it
         (the first start, all levels) ends within 0.15 m and 0.15° of it with a cost at most
         this, the pose is taken as good and the other starts are skipped
         (``PoseRefinement.starts == 1``). A fit whose held-out cost ends at most this is
@@ -580,7 +586,16 @@ def refine_pose(
         sky_valid = cv2.erode(cv2.resize(usable.astype(np.uint8), (ws, hs), interpolation=cv2.INTER_NEAREST),
                               np.ones((7, 7), np.uint8)).astype(bool)
         sky &= sky_valid
-    sky_levels = _mask_pyramid(sky, widths, sky_valid)
+    sky_cache: dict = {}
+
+    def sky_level(k):
+        """The sky's gradient level ``k``, made when first needed (the finest one only
+        serves basin selection, which a pose recognised as good never reaches)."""
+        k %= nlev
+        if k not in sky_cache:
+            sky_cache[k] = _mask_pyramid(sky, [widths[k]], sky_valid)[0]
+        return sky_cache[k]
+
     use_sky = sky_weight > 0 and sky_fit.points.shape[0] > 0 and bool(sky.any())
     z0 = float(C0[2])
     lb = np.array([-max_shift_m, -max_shift_m, -max_height_m, -max_heading_deg])
@@ -615,7 +630,7 @@ def refine_pose(
     def sky_cost(p, k=-1):
         if not use_sky:
             return 0.0
-        s = measure(sky_fit, sky_levels[k], p, search_px[k], SKY_MIN_STEP)[4]
+        s = measure(sky_fit, sky_level(k), p, search_px[k], SKY_MIN_STEP)[4]
         return float(capped(s, float(search_px[k])).mean())
 
     def total_cost(p, k=-1):
@@ -648,10 +663,12 @@ def refine_pose(
             if n_used < min_edges:
                 return None
             if n_used > cap:  # evenly thinned: the coarse levels need no more
-                m[np.flatnonzero(m)[np.setdiff1d(np.arange(n_used), np.linspace(0, n_used - 1, cap).astype(int))]] = False
+                thin = np.ones(n_used, bool)
+                thin[np.linspace(0, n_used - 1, cap).astype(int)] = False
+                m[np.flatnonzero(m)[thin]] = False
             groups.append((fit_pts.points[m], c[m] + s[m] * nx[m], r[m] + s[m] * ny[m], nx[m], ny[m], 1.0))
             if use_sky and k < nlev - 1:  # the sky steers the coarse levels; the finest is the edges'
-                c, r, nx, ny, s = measure(sky_fit, sky_levels[k], p, radius, SKY_MIN_STEP)
+                c, r, nx, ny, s = measure(sky_fit, sky_level(k), p, radius, SKY_MIN_STEP)
                 m = np.isfinite(s)
                 if np.any(m):
                     groups.append((sky_fit.points[m], c[m] + s[m] * nx[m], r[m] + s[m] * ny[m], nx[m], ny[m],
@@ -705,7 +722,7 @@ def refine_pose(
                 break
         base[2] = z_starts[0]
 
-    cost_before, _ = cost_at(zero)
+    cost_before, n_before = cost_at(zero)
     judged.update(held_out_before=cost_at(zero, held_pts)[0], sky_inside_before=sky_inside(zero))
     sh, hd = min(1.0, max_shift_m), min(1.5, max_heading_deg)
     offsets = [np.array(v, float) for v in ((0, 0, 0, 0), (0, 0, 0, hd), (0, 0, 0, -hd), (sh, 0, 0, 0), (-sh, 0, 0, 0),
@@ -735,6 +752,19 @@ def refine_pose(
     # a fifth of the work. The judge below still decides on the first fit.
     first = icp(0, starts[0], caps[0])
     refined, failed = [], None
+    hb = judged["held_out_before"]
+    coarse_px = x_scale * 2 ** (nlev - 1)  # one pixel of the coarsest level, roughly (m, m, m, °)
+    if (first is not None and cost_before <= good_cost_px and hb <= good_cost_px and n_before >= min_edges
+            and np.all(np.abs(first) < 0.5 * coarse_px)):
+        # The given pose fits the edges at the finest level (the points the fit uses and
+        # the held-out ones) and the coarse fit from it stays within half a coarse pixel:
+        # no other basin pulls. It is confirmed here, without the finer levels (which would
+        # end in this basin, and a pose this good is kept anyway: see the judge below).
+        n_tried = 1
+        judged.update(held_out_after=hb, sky_inside_after=judged["sky_inside_before"])
+        # (the correction reported is none: the coarse fit only checked the basin)
+        return PoseRefinement(C0.copy(), h0, zero.copy(), cost_before, cost_before, n_before, True, CONFIRMED, W,
+                              n_tried, height_searched=searched, **judged)
     if first is not None:
         q, failed = finer(first)
         if q is not None and (cost_before <= good_cost_px
@@ -771,7 +801,7 @@ def refine_pose(
     if p is None:
         return rejected(f"too few contrasting edges at width {failed}", zero, cost_before)
     cost_after, n_edges = cost_at(p)
-    hb, ha = judged["held_out_before"], cost_at(p, held_pts)[0]
+    ha = cost_at(p, held_pts)[0]
     sb, sa = judged["sky_inside_before"], sky_inside(p)
     judged.update(held_out_after=ha, sky_inside_after=sa)
 
