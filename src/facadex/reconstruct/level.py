@@ -1,0 +1,187 @@
+"""How level a panorama is: the true vertical measured from its vertical edges.
+
+A "levelled" panorama (north-centred, horizon straight: City of Amsterdam, Google) is
+levelled by its capture system's inertial unit, to a few tenths of a degree. At street
+distances that does not matter (0.2° at 10 m is 3 cm on a wall); at 70 m it is 0.25 m,
+enough to move every rectified window off its true place. The image itself says how far
+off it is: the vertical edges of buildings, lamp posts and sign poles are vertical lines in
+the world, and in an equirectangular panorama a vertical line lies on a great circle
+through the zenith. Each such edge fixes its great circle's normal ``n`` (the cross
+product of the rays through its two ends), and the true up direction ``u`` (in the camera
+frame) is perpendicular to all of them: ``n · u = 0``.
+
+:func:`measure_tilt` finds the near-vertical line segments (OpenCV's LSD) in the band of
+elevations where buildings stand, refines each segment's lean to sub-pixel precision (the
+peak of the horizontal gradient across it at nine points, a straight line through them:
+LSD's own end points are quantised and bias a tilt of a few tenths of a degree towards
+zero), and solves ``n · (tx, ty, 1) = 0`` for the tilt ``(tx, ty)`` by iteratively
+reweighted least squares (segments weighed by their length², Cauchy weights: a leaning
+pole or a tree trunk weighs almost nothing), with the standard error from the fit.
+
+With the camera convention ``R_local_from_cam = Rz(−heading) · Rx(pitch) · Ry(roll)``
+(docs/conventions.md) the camera-frame up vector is ``Rᵀ e_z = (−sin roll · cos pitch,
+sin pitch, cos pitch cos roll)``, independent of the heading: ``pitch = asin(u_y)``,
+``roll = atan2(−u_x, u_z)``.
+
+What a tilt does to a façade at bearing ``φ`` (clockwise from north, in the camera frame)
+and distance ``d``: its elevation in the image changes by ``−(u · h(φ))`` with
+``h = (sin φ, cos φ, 0)``, so the rectified openings move by about ``d · tan(u · h)`` up the
+wall when the tilt is ignored (:meth:`Tilt.wall_shift_m`).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import cv2
+import numpy as np
+
+from facadex.errors import ImageError
+from facadex.geometry.spherical import pixel_to_vector
+
+__all__ = ["Tilt", "measure_tilt"]
+
+
+@dataclass(frozen=True)
+class Tilt:
+    """The true vertical of a panorama, measured from its vertical edges.
+
+    Attributes
+    ----------
+    up_cam : (3,) float64
+        The true up direction in the camera frame (unit).
+    pitch_deg, roll_deg : float
+        The camera's pitch and roll that make ``up_cam`` vertical (docs/conventions.md).
+    se_deg : float
+        Standard error of the tilt (the larger of its two components), degrees.
+    n_edges : int
+        Vertical edges that took part.
+    width : int
+        Width of the image it was measured on.
+    """
+
+    up_cam: np.ndarray
+    pitch_deg: float
+    roll_deg: float
+    se_deg: float
+    n_edges: int
+    width: int
+
+    @property
+    def tilt_deg(self) -> float:
+        """Angle between the camera's z axis and the true vertical."""
+        return float(np.degrees(np.arccos(np.clip(self.up_cam[2], -1.0, 1.0))))
+
+    def elevation_error_deg(self, bearing_cam_deg: float) -> float:
+        """How much higher than level a thing at this bearing (camera frame, clockwise from
+        the image's centre column) appears in the image, degrees."""
+        b = np.radians(bearing_cam_deg)
+        return float(-np.degrees(np.arcsin(np.clip(self.up_cam[0] * np.sin(b) + self.up_cam[1] * np.cos(b), -1, 1))))
+
+    def wall_shift_m(self, bearing_cam_deg: float, distance_m: float) -> float:
+        """How far up a wall at this bearing and distance its openings move when the tilt is
+        ignored (metres; negative: down)."""
+        return float(distance_m * np.tan(np.radians(self.elevation_error_deg(bearing_cam_deg))))
+
+    def note(self, image_id: str) -> str:
+        return (f"levelling of {image_id} from {self.n_edges} vertical edges: pitch {self.pitch_deg:+.2f}°, "
+                f"roll {self.roll_deg:+.2f}° (tilt {self.tilt_deg:.2f}° ± {self.se_deg:.2f}°, at {self.width} px)")
+
+
+def _vertical_segments(gray: np.ndarray, row0: int, width: int, min_length_px: float, max_slope: float,
+                       n_samples: int = 9, radius: int = 3):
+    """Great-circle normals ``(N, 3)`` and angular lengths ``(N,)`` of the near-vertical
+    segments of ``gray`` (rows ``row0 …`` of a panorama ``width`` wide), refined to sub-pixel."""
+    lines = cv2.createLineSegmentDetector().detect(gray)[0]
+    if lines is None:
+        return np.zeros((0, 3)), np.zeros(0)
+    x1, y1, x2, y2 = np.asarray(lines, np.float64).reshape(-1, 4).T
+    length = np.hypot(x2 - x1, y2 - y1)
+    keep = (np.abs(x2 - x1) < max_slope * np.abs(y2 - y1)) & (length >= min_length_px)
+    x1, y1, x2, y2 = x1[keep], y1[keep], x2[keep], y2[keep]
+    if x1.size == 0:
+        return np.zeros((0, 3)), np.zeros(0)
+    gx = cv2.Sobel(cv2.GaussianBlur(gray.astype(np.float32), (0, 0), 0.8), cv2.CV_32F, 1, 0, ksize=3)
+    s = np.linspace(0.1, 0.9, n_samples)
+    ys = y1[:, None] + s[None] * (y2 - y1)[:, None]
+    xs = x1[:, None] + s[None] * (x2 - x1)[:, None]
+    off = np.arange(-radius, radius + 1, dtype=np.float32)
+    n = xs.shape[0]
+    mx = (xs[:, :, None] + off).astype(np.float32).reshape(n, -1)
+    my = np.repeat(ys, off.size, axis=1).astype(np.float32)
+    prof = np.abs(cv2.remap(gx, mx, my, cv2.INTER_LINEAR)).reshape(n, n_samples, -1)
+    k = np.clip(np.argmax(prof, axis=2), 1, 2 * radius - 1)
+    a, b, c = (np.take_along_axis(prof, (k + d)[..., None], 2)[..., 0] for d in (-1, 0, 1))
+    den = a - 2.0 * b + c
+    sub = np.where(den < 0, 0.5 * (a - c) / np.where(den < 0, den, -1.0), 0.0)
+    xr = xs + (k - radius) + np.clip(sub, -0.5, 0.5)
+    ym, xm = ys.mean(axis=1, keepdims=True), xr.mean(axis=1, keepdims=True)
+    slope = ((ys - ym) * (xr - xm)).sum(axis=1) / np.maximum(((ys - ym) ** 2).sum(axis=1), 1e-9)
+    straight = np.sqrt(((xr - xm - slope[:, None] * (ys - ym)) ** 2).mean(axis=1)) < 0.5  # one edge, not two
+    top = xm[:, 0] + slope * (ys[:, 0] - ym[:, 0])
+    bottom = xm[:, 0] + slope * (ys[:, -1] - ym[:, 0])
+    d1 = pixel_to_vector(top[straight], ys[straight, 0] + row0, width)
+    d2 = pixel_to_vector(bottom[straight], ys[straight, -1] + row0, width)
+    nrm = np.cross(d1, d2)
+    ang = np.linalg.norm(nrm, axis=1)
+    return nrm / np.maximum(ang, 1e-12)[:, None], ang
+
+
+def measure_tilt(image: np.ndarray, *, elevation_range_deg: tuple[float, float] = (-30.0, 60.0),
+                 min_length_deg: float = 2.5, max_slope: float = 0.1, scale_deg: float = 0.3,
+                 min_edges: int = 20) -> Tilt | None:
+    """The true vertical of an equirectangular panorama from its vertical edges.
+
+    Parameters
+    ----------
+    image : (H, 2H, 3) or (H, 2H) uint8
+        The panorama (RGB or grey). Precision grows with the width: about 0.03–0.05° of
+        standard error at 4000 px on a street; at 2000 px few edges are long enough in
+        pixels and the estimate is not to be trusted on real images (module docstring).
+    elevation_range_deg : (float, float)
+        Band of elevations searched (above the recording car, below the zenith's distortion).
+    min_length_deg : float
+        Shortest segment taken, degrees of arc.
+    max_slope : float
+        Largest lean (columns per row) of a segment taken as near-vertical.
+    scale_deg : float
+        Scale of the Cauchy weights, degrees of residual.
+    min_edges : int
+        Fewest vertical edges for an answer.
+
+    Returns
+    -------
+    Tilt or None
+        None when fewer than ``min_edges`` vertical edges were found.
+
+    Raises
+    ------
+    ImageError
+        When ``image`` is not an equirectangular uint8 array.
+    """
+    img = np.asarray(image)
+    if img.dtype != np.uint8 or img.ndim not in (2, 3) or img.shape[1] != 2 * img.shape[0]:
+        raise ImageError(f"panorama must be (H, 2H[, 3]) uint8; got {img.shape} {img.dtype}")
+    width, height = img.shape[1], img.shape[0]
+    lo, hi = elevation_range_deg
+    row0, row1 = int((90.0 - hi) / 180.0 * height), int(np.ceil((90.0 - lo) / 180.0 * height))
+    band = img[row0:row1]
+    gray = cv2.cvtColor(band, cv2.COLOR_RGB2GRAY) if band.ndim == 3 else band
+    nrm, ang = _vertical_segments(gray, row0, width, min_length_deg / 360.0 * width, max_slope)
+    if nrm.shape[0] < min_edges:
+        return None
+    A, b = nrm[:, :2], nrm[:, 2]
+    base = ang**2  # a segment's lean is known to (pixel noise / length): weigh by length²
+    t = np.zeros(2)
+    sigma = np.radians(scale_deg)
+    for _ in range(10):
+        r = A @ t + b
+        wt = base / (1.0 + (r / sigma) ** 2)
+        M = A.T @ (A * wt[:, None])
+        t = np.linalg.solve(M, -A.T @ (wt * b))
+    r = A @ t + b
+    cov = np.sum(wt * r**2) / max(r.size - 2, 1) * np.linalg.inv(M)
+    up = np.array([t[0], t[1], 1.0])
+    up /= np.linalg.norm(up)
+    return Tilt(up, float(np.degrees(np.arcsin(up[1]))), float(np.degrees(np.arctan2(-up[0], up[2]))),
+                float(np.degrees(np.sqrt(np.max(np.diag(cov))))), int(r.size), int(width))

@@ -1,0 +1,53 @@
+"""The levelling of a panorama from its vertical edges: known tilts recovered."""
+
+import numpy as np
+import pytest
+
+from facadex.errors import ImageError
+from facadex.geometry.rotation import R_local_from_cam
+from facadex.geometry.spherical import pixel_to_vector
+from facadex.reconstruct.level import measure_tilt
+
+
+def poles(width: int, pitch_deg: float, roll_deg: float, heading_deg: float = 20.0) -> np.ndarray:
+    """A panorama of vertical edges seen by a tilted camera: the world's azimuth cut into 72
+    dark and bright sectors (each border is a vertical plane through the camera, so the
+    image of a vertical line), between 10° below and 40° above the horizon, broken every
+    10° of elevation; drawn smoothly (no aliasing: a real lens blurs too)."""
+    h = width // 2
+    rows, cols = np.mgrid[0:h, 0:width].astype(np.float64)
+    d = pixel_to_vector(cols.ravel(), rows.ravel(), width) @ R_local_from_cam(heading_deg, pitch_deg, roll_deg).T
+    az = np.arctan2(d[:, 0], d[:, 1])
+    el = np.degrees(np.arcsin(np.clip(d[:, 2], -1, 1)))
+    px = 2 * np.pi / width  # one pixel, radians
+    n = 36
+    edge = np.sin(n * az) / (n * px)  # ≈ signed distance to the nearest sector border, pixels
+    band = (el > -10) & (el < 40) & (np.abs(((el + 10) % 10) - 5) < 4.5)
+    grey = np.where(band, 128 + 90 * np.tanh(edge / 0.8), 128.0)
+    return np.clip(grey, 0, 255).astype(np.uint8).reshape(h, width)
+
+
+@pytest.mark.parametrize("pitch, roll", [(0.0, 0.0), (0.4, -0.25), (-0.3, 0.5)])
+def test_a_known_tilt_is_recovered(pitch, roll):
+    t = measure_tilt(poles(2048, pitch, roll))
+    assert t is not None and t.n_edges >= 100 and t.width == 2048
+    assert t.pitch_deg == pytest.approx(pitch, abs=0.03) and t.roll_deg == pytest.approx(roll, abs=0.03)
+    assert 0.0 <= t.se_deg < 0.02
+    assert t.tilt_deg == pytest.approx(np.hypot(pitch, roll), abs=0.04)
+
+
+def test_what_a_tilt_does_to_a_far_facade():
+    """Pitch up 0.5° (the true up leans forward): what lies ahead (bearing 0) looks lower,
+    what lies behind higher; a wall 70 m behind the camera has its openings 0.61 m up."""
+    t = measure_tilt(poles(2048, 0.5, 0.0, heading_deg=0.0))
+    assert t.elevation_error_deg(0.0) == pytest.approx(-0.5, abs=0.03)
+    assert t.elevation_error_deg(180.0) == pytest.approx(0.5, abs=0.03)
+    assert abs(t.elevation_error_deg(90.0)) < 0.03
+    assert t.wall_shift_m(180.0, 70.0) == pytest.approx(70 * np.tan(np.radians(0.5)), abs=0.04)
+    assert "pitch +0.5" in t.note("p") and "vertical edges" in t.note("p")
+
+
+def test_no_edges_no_answer_and_bad_input():
+    assert measure_tilt(np.full((512, 1024), 128, np.uint8)) is None
+    with pytest.raises(ImageError, match="panorama"):
+        measure_tilt(np.zeros((100, 100), np.uint8))
