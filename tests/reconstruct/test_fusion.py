@@ -87,3 +87,49 @@ def test_a_view_with_a_poorly_confirmed_pose_moves_the_fused_opening_less():
     expected = (good * 1.0 + poor * 1.4) / (good + poor)
     assert out.bounds[0] == pytest.approx(expected) and 1.05 < out.bounds[0] < 1.15
     assert out.panorama_id == "a"
+
+
+def lattice(du=0.0, dv=0.0, pano="x", cols=(0.0, 2.0, 4.0, 6.0), rows=(1.0, 4.0, 7.0)):
+    return tuple(win(u + du, v + dv, u + du + 1.0, v + dv + 1.8, pano) for u in cols for v in rows)
+
+
+def test_register_openings_finds_the_shift_of_a_lattice():
+    from facadex.reconstruct.fusion import register_openings
+
+    ref = lattice()
+    # the other view: centres 0.425 m up and 0.135 m right, one window missed, one false one, sizes off a little
+    other = [win(*(np.array(o.bounds) + [0.12, 0.45, 0.15, 0.4]), "b") for o in lattice()[1:]]
+    other.append(win(9.0, 1.0, 10.0, 2.5, "b"))
+    r = register_openings(ref, other)
+    assert r.n_pairs == 11
+    assert r.du_m == pytest.approx(-0.135, abs=0.01) and r.dv_m == pytest.approx(-0.425, abs=0.01)
+
+
+def test_register_openings_refuses_what_it_cannot_tell():
+    from facadex.reconstruct.fusion import register_openings
+
+    assert register_openings(lattice(), lattice(dv=0.4)[:2]) is None  # too few pairs
+    # a whole bay away (2 m) is beyond the shifts searched: not taken for a match
+    assert register_openings(lattice(cols=(0.0, 2.0, 4.0)), lattice(du=2.0, cols=(0.0, 2.0, 4.0))) is not None
+    r = register_openings(lattice(cols=(0.0, 2.0, 4.0)), lattice(du=2.0, cols=(0.0, 2.0, 4.0)))
+    assert (r.du_m, r.dv_m) == (0.0, 0.0)  # the overlapping columns agree unshifted
+    assert register_openings(lattice(), lattice(du=1.5, dv=1.5)) is None
+
+
+def test_fusion_registers_a_far_view_onto_the_near_one():
+    """A near view (weight 3) and a far one (weight 1) whose windows sit 0.4 m up the wall:
+    the fused windows land within 0.05 m of the near view's (the inverse-variance frame:
+    0.4 / 10 = 0.04 m up), not halfway; without registration the edges average to 0.1 m."""
+    near = ViewOpenings("near", 3.0, lattice(pano="near"))
+    far = ViewOpenings("far", 1.0, lattice(dv=0.4, pano="far"))
+    out = fuse_views([near, far])
+    assert len(out) == 12
+    dv = np.array([o.bounds[1] for o in sorted(out, key=lambda o: o.bounds)]) - \
+        np.array([o.bounds[1] for o in sorted(near.openings, key=lambda o: o.bounds)])
+    np.testing.assert_allclose(dv, 0.04, atol=1e-9)
+    plain = fuse_views([near, far], register=False)
+    assert np.median([o.bounds[1] for o in plain]) - np.median([o.bounds[1] for o in near.openings]) == \
+        pytest.approx(0.1)
+    # views that agree within REGISTER_MIN_SHIFT_M are left as they are
+    close = ViewOpenings("far", 1.0, lattice(dv=0.2, pano="far"))
+    assert [o.bounds for o in fuse_views([near, close])] == [o.bounds for o in fuse_views([near, close], register=False)]

@@ -13,7 +13,17 @@ looked and found nothing, it is trusted.
 The view weight is the view-selection score (distance, angle to the normal, visible fraction,
 resolution: :mod:`facadex.reconstruct.views`) times :func:`pose_weight` of the pose fit's
 held-out edge residual (a view whose pose the image does not confirm moves the fused
-openings less). How far the views of a façade agree is reported beside the fused openings
+openings less). **Registration** (a joint fit of the views of one façade, :func:`register_views`): before
+merging, the views are moved onto a common frame by their matched openings. Each view's
+translation in the wall against the heaviest view is found from the openings both saw
+(one-to-one pairs of like size whose centres differ by one consistent shift, at least
+:data:`REGISTER_MIN_PAIRS` of them), and the common frame is the mean of the views'
+frames weighted by the square of their weights (below; a weight read as an inverse
+uncertainty, this is the inverse-variance mean): a far view whose pose puts its windows
+half a metre up the wall is moved onto the near, well-posed one, not the other way round. A shift
+smaller than :data:`REGISTER_MIN_SHIFT_M` is left alone (within what the pose fits leave: averaging the edges does better there).
+
+How far the views of a façade agree is reported beside the fused openings
 (:func:`pair_weights` weighs each pair; the pipeline measures each pair's mask IoU in the
 wall and records their weighted mean as the façade's ``agreement``), and
 :func:`facade_confidence` sums both up in one figure.
@@ -22,6 +32,7 @@ wall and records their weighted mean as the façade's ``agreement``), and
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass, replace
 
 import numpy as np
@@ -119,9 +130,131 @@ def pair_weights(views: list[ViewOpenings]) -> list[tuple[int, int, float]]:
             for i in range(len(views)) for j in range(i + 1, len(views))]
 
 
+#: Fewest matched opening pairs that register one view onto another.
+REGISTER_MIN_PAIRS = 3
+#: Largest registration shift searched (m): below half the spacing of a façade's windows,
+#: so that a lattice shifted by one whole bay is not taken for a match.
+REGISTER_MAX_SHIFT_M = 1.0
+#: Shifts smaller than this are not applied (m): within what the pose fits leave, where
+#: averaging the views' edges does better (on the synthetic streets with noisy poses,
+#: registering shifts of 0.1-0.25 m raised the oracle's corner error, median 0.051 ->
+#: 0.076 m; from 0.25 m on it left them as they were).
+REGISTER_MIN_SHIFT_M = 0.25
+#: Pairs agree on a shift when their centre differences lie this close to it (m).
+REGISTER_TOLERANCE_M = 0.15
+
+
+@dataclass(frozen=True)
+class Registration:
+    """The shift that puts a view's openings onto a reference view's (wall metres)."""
+
+    du_m: float
+    dv_m: float
+    n_pairs: int
+
+    @property
+    def shift(self) -> np.ndarray:
+        return np.array([self.du_m, self.dv_m])
+
+
+def _centres_and_sizes(openings) -> tuple[np.ndarray, np.ndarray]:
+    b = np.array([o.bounds for o in openings], float).reshape(-1, 4)
+    return (b[:, :2] + b[:, 2:]) / 2.0, b[:, 2:] - b[:, :2]
+
+
+def register_openings(reference: Sequence[Opening], other: Sequence[Opening], *,
+                      max_shift_m: float = REGISTER_MAX_SHIFT_M, tolerance_m: float = REGISTER_TOLERANCE_M,
+                      min_pairs: int = REGISTER_MIN_PAIRS, size_ratio: float = 1.35) -> Registration | None:
+    """The translation ``t`` with ``other + t ≈ reference``, from openings both show.
+
+    Candidate pairs are one opening of each side of like size (width and height within
+    ``size_ratio``) whose centres lie within ``max_shift_m``; every pair proposes its
+    centre difference as the shift, the shift that the most pairs agree with (within
+    ``tolerance_m``, each opening used once; ties go to the smaller shift) wins, and the
+    median of its pairs' differences is the answer. None when fewer than ``min_pairs``
+    pairs agree.
+
+    >>> from facadex.citymodel.opening import rectangle_uv
+    >>> ref = [Opening("f", "window", rectangle_uv(u, 2, u + 1, 4)) for u in (0, 2, 4)]
+    >>> oth = [Opening("f", "window", rectangle_uv(u + 0.1, 2.5, u + 1.1, 4.5)) for u in (0, 2, 4)]
+    >>> r = register_openings(ref, oth); round(r.du_m, 2), round(r.dv_m, 2), r.n_pairs
+    (-0.1, -0.5, 3)
+    """
+    if len(reference) < min_pairs or len(other) < min_pairs:
+        return None
+    ca, sa = _centres_and_sizes(reference)
+    cb, sb = _centres_and_sizes(other)
+    d = ca[:, None, :] - cb[None, :, :]  # (A, B, 2): the shift each pair proposes
+    ratio = np.maximum(sa[:, None, :], sb[None, :, :]) / np.maximum(np.minimum(sa[:, None, :], sb[None, :, :]), 1e-6)
+    cand = (np.linalg.norm(d, axis=2) <= max_shift_m) & np.all(ratio <= size_ratio, axis=2)
+    ia, ib = np.nonzero(cand)
+    if ia.size < min_pairs:
+        return None
+    best, best_key = None, (0, 0.0)
+    for k in range(ia.size):
+        t = d[ia[k], ib[k]]
+        near = np.linalg.norm(d[ia, ib] - t, axis=1) <= tolerance_m
+        # one-to-one: each opening of either side counts once
+        used_a, used_b, pairs = set(), set(), []
+        for j in np.flatnonzero(near)[np.argsort(np.linalg.norm(d[ia[near], ib[near]] - t, axis=1))]:
+            if ia[j] not in used_a and ib[j] not in used_b:
+                used_a.add(ia[j])
+                used_b.add(ib[j])
+                pairs.append(j)
+        key = (len(pairs), -float(np.linalg.norm(t)))
+        if key > best_key:
+            best, best_key = pairs, key
+    if best is None or len(best) < min_pairs:
+        return None
+    t = np.median(d[ia[best], ib[best]], axis=0)
+    return Registration(float(t[0]), float(t[1]), len(best))
+
+
+def _shifted(o: Opening, t: np.ndarray) -> Opening:
+    return replace(o, polygon_uv=np.asarray(o.polygon_uv, float) + t)
+
+
+def register_views(views: list[ViewOpenings], *, min_shift_m: float = REGISTER_MIN_SHIFT_M
+                   ) -> tuple[list[ViewOpenings], list[np.ndarray]]:
+    """The views moved onto a common frame by their matched openings (a joint fit).
+
+    Each view is registered onto the heaviest (:func:`register_openings`); with ``t_v`` the
+    shift that puts view ``v`` on the heaviest one (0 for it, and for a view that cannot be
+    registered or needs less than ``min_shift_m``), the common frame is the mean
+    ``c = Σ w_v² t_v / Σ w_v²`` (a view's weight read as its inverse uncertainty) and view
+    ``v`` moves by ``t_v − c``. Returns the moved views
+    and each view's move (m, in the given order).
+
+    >>> from facadex.citymodel.opening import rectangle_uv
+    >>> ws = lambda dv: tuple(Opening("f", "window", rectangle_uv(u, 2 + dv, u + 1, 4 + dv)) for u in (0, 2, 4))
+    >>> _, moves = register_views([ViewOpenings("near", 3.0, ws(0.0)), ViewOpenings("far", 1.0, ws(0.4))])
+    >>> [np.round(m, 2).tolist() for m in moves]
+    [[0.0, 0.04], [0.0, -0.36]]
+    """
+    if len(views) < 2:
+        return list(views), [np.zeros(2) for _ in views]
+    ref = int(np.argmax([v.weight for v in views]))
+    t = []
+    for k, v in enumerate(views):
+        r = None if k == ref else register_openings(views[ref].openings, v.openings)
+        t.append(np.zeros(2) if r is None or np.linalg.norm(r.shift) < min_shift_m else r.shift)
+    w = np.array([max(v.weight, 0.0) for v in views]) ** 2
+    c = (w[:, None] * np.array(t)).sum(axis=0) / max(w.sum(), 1e-12)
+    moves = [tk - c for tk in t]
+    if not any(np.any(tk) for tk in t):
+        return list(views), [np.zeros(2) for _ in views]
+    out = [replace(v, openings=tuple(_shifted(o, m) for o in v.openings)) for v, m in zip(views, moves)]
+    return out, moves
+
+
 def fuse_views(views: list[ViewOpenings], *, match_iou: float = 0.3, seen_threshold: float = 0.5,
-               contain_threshold: float = 0.7) -> list[Opening]:
-    """Merge the openings of several views of the same façade (module docstring)."""
+               contain_threshold: float = 0.7, register: bool = True) -> list[Opening]:
+    """Merge the openings of several views of the same façade (module docstring); with
+    ``register``, the views are first moved onto a common frame (:func:`register_views`)."""
+    moved = {}  # id(view) -> its move: its rectified image stays in its own frame
+    if register:
+        views, moves = register_views(list(views))
+        moved = {id(v): m for v, m in zip(views, moves)}
     views = sorted(views, key=lambda v: -v.weight)
     if not views:
         return []
@@ -151,7 +284,8 @@ def fuse_views(views: list[ViewOpenings], *, match_iou: float = 0.3, seen_thresh
                     fused[i] = o
                     weights[i] = view.weight * max(o.score, 1e-3)
                 continue
-            seen = max((seen_fraction(e.rectified, o.polygon_uv) for e in earlier if e.rectified is not None), default=0.0)
+            seen = max((seen_fraction(e.rectified, o.polygon_uv - moved.get(id(e), 0.0)) for e in earlier
+                        if e.rectified is not None), default=0.0)
             if seen < seen_threshold:
                 fused.append(o)
                 weights.append(view.weight * max(o.score, 1e-3))
