@@ -115,6 +115,20 @@ def test_benchmark_real_on_the_shared_panoramas(shared_data, tmp_path):
     assert 0.75 <= views["palace-stair-block from 001622"]["centre_f1"] <= 1.0
     assert 0.0 <= res["pooled"]["wwr_abs_error"] <= 0.3
     assert "| pooled |" in (tmp_path / "real.md").read_text()
+    # the west façade with both its views in one run (fusion registers them): as good as the near view
+    (fused,) = res["fused"]
+    assert fused["label"].startswith("kattenburg-west fused") and fused["status"] == "done"
+    assert 0.85 <= fused["centre_f1"] <= 1.0 and 0.7 <= fused["f1"] <= 1.0
+    # the pair registered by their matched openings: 000215's windows sit up the wall
+    (agree,) = res["agreement"]
+    assert agree["shift_pairs"] >= 3 and -0.8 <= agree["shift_dv_m"] <= -0.2
+    assert agree["mask_iou"] < agree["registered_mask_iou"] <= 1.0
+    # the levelling: 000215 (68 m) is tilted enough to lift the west windows; the near views are not
+    level = {v["view"]: v for v in res["levelling"]}
+    assert len(level) == 4 and all(v["n_edges"] >= 50 and v["se_deg"] < 0.1 for v in level.values())
+    assert 0.35 <= level["kattenburg-west from 000215"]["tilt_deg"] <= 1.0
+    assert 0.3 <= level["kattenburg-west from 000215"]["wall_shift_m"] <= 1.2
+    assert abs(level["kattenburg-west from 000063"]["wall_shift_m"]) < 0.1
 
 
 def test_benchmark_real_without_camera_heights(shared_data, tmp_path):

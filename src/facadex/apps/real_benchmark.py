@@ -18,7 +18,17 @@ floor). Each *view* of the set names a panorama; the pipeline runs on that panor
 A prediction whose area lies mostly (≥ 50 %) inside an ignore region is left out before
 scoring (it is neither a true nor a false positive). Pooled scores add the counts of all
 views. Where a façade has several views, their cross-view agreement (mask IoU in the wall,
-:func:`facadex.evaluate.agreement.cross_view_agreement`) is reported too.
+:func:`facadex.evaluate.agreement.cross_view_agreement`) is reported too: as the single-view
+runs give it, and after registering the pair by their matched openings
+(:func:`facadex.reconstruct.fusion.register_openings`: the shift found is the pose error
+between the views, as the openings see it); and the façade is run once more with all its
+views together (the pipeline's fusion, which registers the views, weighted by their
+quality), scored against the truth as "fused".
+
+Per view, the panorama's **levelling** is measured from its vertical edges
+(:func:`facadex.reconstruct.level.measure_tilt`, at :data:`LEVEL_WIDTH` px) with what the
+tilt, ignored, does to the façade: the rise of its openings up the wall at the façade's
+bearing and distance (:meth:`facadex.reconstruct.level.Tilt.wall_shift_m`).
 """
 
 from __future__ import annotations
@@ -26,6 +36,7 @@ from __future__ import annotations
 import csv
 import json
 import math
+import pickle
 from collections.abc import Callable, Sequence
 from dataclasses import asdict, dataclass
 from pathlib import Path
@@ -42,13 +53,18 @@ from facadex.citymodel.reader import load_city_model
 from facadex.errors import InputError
 from facadex.evaluate.agreement import cross_view_agreement
 from facadex.evaluate.metrics import detection_scores, json_clean, match_openings
+from facadex.panorama.decode import decode_panorama
 from facadex.pipeline.job import ReconstructOptions, opening_from_dict
 from facadex.pipeline.run import reconstruct
 from facadex.pipeline.store import ResultStore
+from facadex.reconstruct.fusion import register_openings
+from facadex.reconstruct.level import measure_tilt
 
 #: The truth set kept in this repository (found from a source checkout).
 DEFAULT_TRUTH = Path(__file__).resolve().parents[3] / "benchmarks" / "data" / "real_truth" / "amsterdam_openings.json"
 IGNORE_FRACTION = 0.5  # a prediction this much inside an ignore region is not scored
+#: Width at which each view's levelling is measured (the tilt needs long edges in pixels).
+LEVEL_WIDTH = 4000
 
 
 @dataclass(frozen=True)
@@ -231,22 +247,33 @@ def pooled(scores: Sequence[ViewScore], label: str = "pooled") -> ViewScore:
 # ----------------------------------------------------------------------------- running
 
 
-def panorama_table(src: Path, dst: Path, panorama_id: str, *, camera_z_from_ellipsoidal: bool,
-                   geoid_height_m: float) -> Path:
-    """One row of a panorama table; with ``camera_z_from_ellipsoidal``, ``camera_z_m = h − N``
-    (no geoid grid offline: ``N`` is the truth set's stated quasi-geoid height)."""
+def panorama_table(src: Path, dst: Path, panorama_id: str | Sequence[str], *,
+                   camera_z_from_ellipsoidal: bool | Sequence[bool], geoid_height_m: float) -> Path:
+    """Rows of a panorama table (one per id, in order); with ``camera_z_from_ellipsoidal``
+    (per id, or one for all), ``camera_z_m = h − N`` (no geoid grid offline: ``N`` is the
+    truth set's stated quasi-geoid height)."""
+    ids = [panorama_id] if isinstance(panorama_id, str) else list(panorama_id)
+    with_z = ([camera_z_from_ellipsoidal] * len(ids) if isinstance(camera_z_from_ellipsoidal, bool)
+              else list(camera_z_from_ellipsoidal))
     with open(src, newline="") as fh:
         reader = csv.DictReader(fh)
-        rows = [r for r in reader if panorama_id in (r.get("pano_id"), r.get("image_id"), r.get("id"))]
+        table = list(reader)
         fields = list(reader.fieldnames or [])
-    if len(rows) != 1:
-        raise InputError(f"{src} has {len(rows)} rows for panorama {panorama_id} (one expected)")
-    if camera_z_from_ellipsoidal:
-        h = rows[0].get("h_ellipsoidal_m") or rows[0].get("altitude_ellipsoidal_m")
-        if not h:
-            raise InputError(f"{src}: panorama {panorama_id} has no ellipsoidal height for camera_z_m")
+    rows = []
+    for pid in ids:
+        found = [r for r in table if pid in (r.get("pano_id"), r.get("image_id"), r.get("id"))]
+        if len(found) != 1:
+            raise InputError(f"{src} has {len(found)} rows for panorama {pid} (one expected)")
+        rows.append(dict(found[0]))
+    if any(with_z):
         fields.append("camera_z_m")
-        rows[0]["camera_z_m"] = f"{float(h) - geoid_height_m:.3f}"
+    for pid, row, z in zip(ids, rows, with_z):
+        if not z:
+            continue
+        h = row.get("h_ellipsoidal_m") or row.get("altitude_ellipsoidal_m")
+        if not h:
+            raise InputError(f"{src}: panorama {pid} has no ellipsoidal height for camera_z_m")
+        row["camera_z_m"] = f"{float(h) - geoid_height_m:.3f}"
     with open(dst, "w", newline="") as fh:
         w = csv.DictWriter(fh, fieldnames=fields)
         w.writeheader()
@@ -274,11 +301,14 @@ class RealBenchmarkResult:
     total: ViewScore
     agreement: tuple[dict, ...]
     notes: tuple[str, ...]
+    fused: tuple[ViewScore, ...] = ()
+    levelling: tuple[dict, ...] = ()
 
     def as_dict(self) -> dict:
         return json_clean({"detector": self.detector, "views": [v.as_dict() for v in self.views],
                            "by_facade": [v.as_dict() for v in self.by_facade], "pooled": self.total.as_dict(),
-                           "agreement": list(self.agreement), "notes": list(self.notes)})
+                           "fused": [v.as_dict() for v in self.fused], "agreement": list(self.agreement),
+                           "levelling": list(self.levelling), "notes": list(self.notes)})
 
     def markdown(self) -> str:
         head = ("| view | status | truth / found | F1@0.5 (P / R) | centre F1 | mean IoU | corner median / p95 (m) "
@@ -288,15 +318,43 @@ class RealBenchmarkResult:
         def f(x, d=3):
             return "–" if x is None or not math.isfinite(x) else f"{x:.{d}f}"
 
-        for s in (*self.views, *self.by_facade, self.total):
+        for s in (*self.views, *self.by_facade, self.total, *self.fused):
             lines.append(f"| {s.label} | {s.status} | {s.n_truth} / {s.n_pred} | {f(s.f1, 2)} ({f(s.precision, 2)} / "
                          f"{f(s.recall, 2)}) | {f(s.centre_f1, 2)} | {f(s.mean_iou)} | {f(s.corner_median_m, 2)} / "
                          f"{f(s.corner_p95_m, 2)} | {f(s.wwr_truth)} / {f(s.wwr_pred)} | {f(s.wwr_abs_error)} |")
         if self.agreement:
-            lines += ["", "| façade | views | mask IoU | F1@0.5 |", "|---|---|---|---|"]
+            lines += ["", "| façade | views | mask IoU | F1@0.5 | registered: shift du, dv (m), pairs | mask IoU | F1@0.5 |",
+                      "|---|---|---|---|---|---|---|"]
             for a in self.agreement:
-                lines.append(f"| {a['facade']} | {a['view_a']} vs {a['view_b']} | {f(a['mask_iou'])} | {f(a['f1'], 2)} |")
+                reg = (f"{a['shift_du_m']:+.2f}, {a['shift_dv_m']:+.2f}, {a['shift_pairs']}" if a.get("shift_pairs")
+                       else "not registered")
+                lines.append(f"| {a['facade']} | {a['view_a']} vs {a['view_b']} | {f(a['mask_iou'])} | {f(a['f1'], 2)} "
+                             f"| {reg} | {f(a.get('registered_mask_iou'))} | {f(a.get('registered_f1'), 2)} |")
+        if self.levelling:
+            lines += ["", "| view | tilt ° (± se) | pitch ° | roll ° | vertical edges | bearing ° | distance m "
+                      "| openings' rise if ignored (m) |", "|---|---|---|---|---|---|---|---|"]
+            for v in self.levelling:
+                lines.append(f"| {v['view']} | {f(v['tilt_deg'], 2)} (± {f(v['se_deg'], 2)}) | {f(v['pitch_deg'], 2)} "
+                             f"| {f(v['roll_deg'], 2)} | {v['n_edges']} | {f(v['bearing_deg'], 1)} "
+                             f"| {f(v['distance_m'], 1)} | {f(v['wall_shift_m'], 2)} |")
         return "\n".join(lines + [f"- {n}" for n in self.notes])
+
+
+def _levelling(out, image_path: Path, facade_id: str, label: str) -> dict | None:
+    """The panorama's tilt (:func:`measure_tilt`) and what it does to the façade, from the
+    run's prepared job (the pose the run used)."""
+    with open(out.work_dir / "job.pkl", "rb") as fh:
+        job = pickle.load(fh)  # the run's own work file
+    placed = next(iter(job.panoramas.values()))
+    tilt = measure_tilt(decode_panorama(image_path, min_width=LEVEL_WIDTH))
+    if tilt is None:
+        return None
+    d = job.facades[facade_id].centroid_local - placed.position
+    bearing = float(np.degrees(np.arctan2(d[0], d[1])) - placed.heading_grid_deg)
+    dist = float(np.hypot(d[0], d[1]))
+    return {"view": label, "tilt_deg": tilt.tilt_deg, "se_deg": tilt.se_deg, "pitch_deg": tilt.pitch_deg,
+            "roll_deg": tilt.roll_deg, "n_edges": tilt.n_edges, "bearing_deg": bearing % 360.0, "distance_m": dist,
+            "wall_shift_m": tilt.wall_shift_m(bearing, dist)}
 
 
 def _facade_row(out, building_id: str, facade_id: str) -> dict | None:
@@ -306,9 +364,40 @@ def _facade_row(out, building_id: str, facade_id: str) -> dict | None:
     return next((r for r in oc.payload.get("facades", []) if r["facade_id"] == facade_id), None)
 
 
+def _fused_run(ts: TruthSet, key: str, idx: list[int], data_root: Path, out_dir: Path, base: ReconstructOptions,
+               detector: str, camera_z: bool, models: dict, polygons: dict, notes: list,
+               progress: Callable[[str], None] | None) -> ViewScore:
+    """One run of façade ``key`` with all its views ``idx`` together, scored against the truth."""
+    tf = ts.facades[key]
+    views = [ts.views[k] for k in idx]
+    label = f"{key} fused ({' + '.join(v.panorama_id.rsplit('_', 1)[-1] for v in views)})"
+    run_dir = out_dir / f"fused_{key}"
+    run_dir.mkdir(exist_ok=True)
+    table = panorama_table(data_root / "amsterdam" / "panoramas.csv", run_dir / "panoramas.csv",
+                           [v.panorama_id for v in views],
+                           camera_z_from_ellipsoidal=[camera_z and v.camera_z_from_ellipsoidal for v in views],
+                           geoid_height_m=ts.geoid_height_m)
+    opts = ReconstructOptions(**{**base.as_dict(), "detector": detector,
+                                 "max_distance_m": max(v.max_distance_m for v in views), "max_views": len(views)})
+    if progress:
+        progress(f"{label}: reconstruct")
+    out = reconstruct(models[views[0].city_model], table, run_dir / "out.city.json", images_dir=data_root / "amsterdam",
+                      options=opts, building_ids=[tf.building_id], workers=1, resume=False)
+    row = _facade_row(out, tf.building_id, tf.facade_id)
+    if row is None or row["status"] != "done":
+        why = "no result" if row is None else f"{row['status']}: {row.get('reason', '')}"
+        notes.append(f"{label}: {why}")
+        return score_view(label, tf, [], polygons[tf.facade_id], why.split(":")[0])
+    seen = sorted(r["panorama_id"].rsplit("_", 1)[-1] for r in row["views"])
+    notes.append(f"{label}: views used {', '.join(seen)}; agreement {row.get('agreement')}")
+    return score_view(label, tf, [opening_from_dict(tf.facade_id, o) for o in row["openings"]],
+                      polygons[tf.facade_id])
+
+
 def run_real_benchmark(data_root: str | Path, out_dir: str | Path, *, truth: str | Path = DEFAULT_TRUTH,
                        detector: str = "default", options: ReconstructOptions | None = None,
-                       camera_z: bool = True, progress: Callable[[str], None] | None = None) -> RealBenchmarkResult:
+                       camera_z: bool = True, progress: Callable[[str], None] | None = None, fuse: bool = True,
+                       levelling: bool = True) -> RealBenchmarkResult:
     """Run every view of the truth set through ``facadex reconstruct`` and score it.
 
     Parameters
@@ -327,12 +416,16 @@ def run_real_benchmark(data_root: str | Path, out_dir: str | Path, *, truth: str
         Give ``camera_z_m`` where a view asks for it (``camera_z_from_ellipsoidal``);
         False gives it to none: every camera stands on the ground of the façades within
         the view's reach at an assumed height, which the pose fit searches.
+    fuse : bool
+        Run each façade with several views once more with all of them (scored as "fused").
+    levelling : bool
+        Measure each view's levelling (:func:`facadex.reconstruct.level.measure_tilt`).
     """
     ts = load_truth(truth)
     data_root, out_dir = Path(data_root), Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
     base = options or ReconstructOptions()
-    models, polygons, scores, notes, per_view_openings = {}, {}, [], [], {}
+    models, polygons, scores, notes, per_view_openings, levels, fused = {}, {}, [], [], {}, [], []
     for k, view in enumerate(ts.views):
         tf = ts.facades[view.facade]
         if view.city_model not in models:
@@ -361,6 +454,10 @@ def run_real_benchmark(data_root: str | Path, out_dir: str | Path, *, truth: str
             pred, status = [opening_from_dict(tf.facade_id, o) for o in row["openings"]], "done"
         per_view_openings[k] = pred
         scores.append(score_view(view.label, tf, pred, polygons[tf.facade_id], status))
+        if levelling and row is not None:
+            lv = _levelling(out, data_root / "amsterdam" / f"{view.panorama_id}.jpg", tf.facade_id, view.label)
+            if lv is not None:
+                levels.append(lv)
     by_facade = []
     agreement = []
     for key in ts.facades:
@@ -371,11 +468,21 @@ def run_real_benchmark(data_root: str | Path, out_dir: str | Path, *, truth: str
             for a, b in zip(idx, idx[1:]):
                 s = cross_view_agreement(per_view_openings[a], per_view_openings[b], region_uv=polygons[tf.facade_id],
                                          facade_id=tf.facade_id)
-                agreement.append({"facade": key, "view_a": ts.views[a].panorama_id.rsplit("_", 1)[-1],
-                                  "view_b": ts.views[b].panorama_id.rsplit("_", 1)[-1],
-                                  "mask_iou": s.mask_iou, "f1": s.f1})
+                entry = {"facade": key, "view_a": ts.views[a].panorama_id.rsplit("_", 1)[-1],
+                         "view_b": ts.views[b].panorama_id.rsplit("_", 1)[-1], "mask_iou": s.mask_iou, "f1": s.f1}
+                reg = register_openings(per_view_openings[a], per_view_openings[b])
+                if reg is not None:
+                    moved = [Opening(o.facade_id, o.kind, o.polygon_uv + reg.shift) for o in per_view_openings[b]]
+                    r = cross_view_agreement(per_view_openings[a], moved, region_uv=polygons[tf.facade_id],
+                                             facade_id=tf.facade_id)
+                    entry.update(shift_du_m=reg.du_m, shift_dv_m=reg.dv_m, shift_pairs=reg.n_pairs,
+                                 registered_mask_iou=r.mask_iou, registered_f1=r.f1)
+                agreement.append(entry)
+            if fuse:
+                fused.append(_fused_run(ts, key, idx, data_root, out_dir, base, detector, camera_z, models, polygons,
+                                        notes, progress))
     result = RealBenchmarkResult(detector, tuple(scores), tuple(by_facade), pooled(scores), tuple(agreement),
-                                 tuple(notes))
+                                 tuple(notes), tuple(fused), tuple(levels))
     (out_dir / "real.json").write_text(json.dumps(result.as_dict(), indent=1))
     (out_dir / "real.md").write_text(result.markdown() + "\n")
     return result
