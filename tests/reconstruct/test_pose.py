@@ -114,7 +114,8 @@ def test_exact_pose_stays_put(cases):
         # the fitted correction itself is tiny, and nothing clearly better is found
         assert np.hypot(res.delta[0], res.delta[1]) < 0.06 and abs(res.delta[2]) < 0.03 and abs(res.delta[3]) < 0.1
         assert 0.3 < res.cost_before < 2.5
-        assert res.starts == 1  # recognised as good after the first fit: no other start was run
+        # recognised as good before any fit: its edges (fit and held-out points) already fit
+        assert res.starts == 0 and res.cost_after == res.cost_before
         eh, ez, ea = errors(res, case)
         assert eh < 0.06 and ez < 0.03 and ea < 0.1
         # the judge confirms the given pose: the held-out points end good, and a fit that is

@@ -40,14 +40,13 @@ Method (a moving-edges / ICP scheme, coarse to fine):
    a camera on a bridge): a 1-D scan over z every ``z_step_m`` at the coarsest level,
    scored by the edge and sky costs, gives the start (and the runner-up basin one more).
    The coarsest level starts from there. When the given pose already fits the edges at
-   the finest level (the fit's points and the held-out ones, cost ≤ ``good_cost_px``) and
-   the first coarse fit stays within half a coarse pixel of it, the pose is **confirmed
-   right there**: no finer level and no other start is run (an exact pose costs the
-   edge images, the sky and one coarse fit: about 0.1 s). When the given pose fits, or
+   the finest level (the fit's points and the held-out ones, cost ≤ ``good_cost_px``;
+   the height known), it is **confirmed before any fit** (``starts == 0``: an exact pose
+   costs the edge images, the sky and two cost evaluations, about 0.1 s). When it fits, or
    the first fit, carried through every level, ends within 0.15 m / 0.15° of it at such a
-   cost, the pose is good and nothing else is tried (``starts == 1``); otherwise ten more starts around it (heading
-   ±1.5°, x/y ±1 m, diagonals) escape a wrong basin, and the finest-level cost plus the
-   prior's pull (:data:`BASIN_PRIOR_PX` per σ²) picks the basin.
+   cost, the pose is good and nothing else is tried (``starts == 1``); otherwise ten more
+   starts around it (heading ±1.5°, x/y ±1 m, diagonals) escape a wrong basin, and the
+   finest-level cost plus the prior's pull (:data:`BASIN_PRIOR_PX` per σ²) picks the basin.
 5. **The judge** (evidence the fit did not minimise). The fit is *accepted* when it lies
    inside the bounds with at least ``min_edges`` supported points, its cost on the
    **held-out points** (mean capped normal distance to the nearest strong edge at the
@@ -109,8 +108,9 @@ class PoseRefinement:
     work_width : int
         Width (pixels) of the finest search level; the costs are in its pixels.
     starts : int
-        Coarse-level starts fitted: 1 when the given pose was recognised as good after the
-        first fit, else ``n_starts`` (one more with a second height basin).
+        Coarse-level starts fitted: 0 when the given pose fitted the edges well enough to be
+        confirmed before any fit, 1 when it was recognised as good after the first fit,
+        else ``n_starts`` (one more with a second height basin).
     held_out_before, held_out_after : float
         The same cost on the held-out outline points (the fit never saw them): the judge.
     sky_inside_before, sky_inside_after : float
@@ -477,9 +477,9 @@ def refine_pose(
         (one pinned at a bound wins only when no other is left, and is then rejected).
     good_cost_px : float
         When the finest-level cost at the given pose is at most this on the fit's and on
-        the held-out points and the first coarse fit stays within half a coarse pixel, the
-        given pose is confirmed after that coarse fit (``delta`` zero, ``cost_after ==
-        cost_before``). When the cost at the given pose is at most this, or the fit from it
+        the held-out points (and ``z_range`` is not given), the given pose is confirmed
+        before any fit (``starts == 0``, ``delta`` zero, ``cost_after == cost_before``).
+        When the cost at the given pose is at most this, or the fit from it
         (the first start, all levels) ends within 0.15 m and 0.15° of it with a cost at most
         this, the pose is taken as good and the other starts are skipped
         (``PoseRefinement.starts == 1``). A fit whose held-out cost ends at most this is
@@ -708,6 +708,20 @@ def refine_pose(
                 break
         return p
 
+    cost_before, n_before = cost_at(zero)
+    judged.update(held_out_before=cost_at(zero, held_pts)[0], sky_inside_before=sky_inside(zero))
+    if (not searched and n_before >= min_edges and cost_before <= good_cost_px
+            and judged["held_out_before"] <= good_cost_px):
+        # The given pose already fits the edges at the finest level, on the points a fit
+        # would use and on the held-out ones: it is confirmed before any fit. (A fit from
+        # here would end in this basin, and the judge keeps a pose this good unless the
+        # held-out points improve by min_gain; the coarsest level says nothing more: from
+        # exact poses its fit wanders up to a metre in z and a degree in heading, as its
+        # pixels are 1.4° wide.)
+        judged.update(held_out_after=judged["held_out_before"], sky_inside_after=judged["sky_inside_before"])
+        return PoseRefinement(C0.copy(), h0, zero.copy(), cost_before, cost_before, n_before, True, CONFIRMED, W,
+                              0, height_searched=searched, **judged)
+
     # -- the height: scanned at the coarsest level when the table gives none
     base = zero.copy()
     z_starts = [0.0]
@@ -722,8 +736,6 @@ def refine_pose(
                 break
         base[2] = z_starts[0]
 
-    cost_before, n_before = cost_at(zero)
-    judged.update(held_out_before=cost_at(zero, held_pts)[0], sky_inside_before=sky_inside(zero))
     sh, hd = min(1.0, max_shift_m), min(1.5, max_heading_deg)
     offsets = [np.array(v, float) for v in ((0, 0, 0, 0), (0, 0, 0, hd), (0, 0, 0, -hd), (sh, 0, 0, 0), (-sh, 0, 0, 0),
                                               (0, sh, 0, 0), (0, -sh, 0, 0), (sh, sh, 0, hd), (-sh, -sh, 0, -hd),
@@ -753,18 +765,6 @@ def refine_pose(
     first = icp(0, starts[0], caps[0])
     refined, failed = [], None
     hb = judged["held_out_before"]
-    coarse_px = x_scale * 2 ** (nlev - 1)  # one pixel of the coarsest level, roughly (m, m, m, °)
-    if (first is not None and cost_before <= good_cost_px and hb <= good_cost_px and n_before >= min_edges
-            and np.all(np.abs(first) < 0.5 * coarse_px)):
-        # The given pose fits the edges at the finest level (the points the fit uses and
-        # the held-out ones) and the coarse fit from it stays within half a coarse pixel:
-        # no other basin pulls. It is confirmed here, without the finer levels (which would
-        # end in this basin, and a pose this good is kept anyway: see the judge below).
-        n_tried = 1
-        judged.update(held_out_after=hb, sky_inside_after=judged["sky_inside_before"])
-        # (the correction reported is none: the coarse fit only checked the basin)
-        return PoseRefinement(C0.copy(), h0, zero.copy(), cost_before, cost_before, n_before, True, CONFIRMED, W,
-                              n_tried, height_searched=searched, **judged)
     if first is not None:
         q, failed = finer(first)
         if q is not None and (cost_before <= good_cost_px
