@@ -39,12 +39,14 @@ Method (a moving-edges / ICP scheme, coarse to fine):
    rounds per level). **Unknown height** (``z_range``: the table gives no elevation, e.g.
    a camera on a bridge): a 1-D scan over z every ``z_step_m`` at the coarsest level,
    scored by the edge and sky costs, gives the start (and the runner-up basin one more).
-   The coarsest level starts from there; when the given pose already fits (cost ≤
-   ``good_cost_px``) or that fit, carried through every level, ends within 0.15 m / 0.15°
-   of it at such a cost, the pose is good and nothing else is tried (``starts == 1``:
-   exact or nearly exact poses cost a fifth); otherwise ten more starts around it (heading
-   ±1.5°, x/y ±1 m, diagonals) escape a wrong basin, and the finest-level cost plus the
-   prior's pull (:data:`BASIN_PRIOR_PX` per σ²) picks the basin.
+   The coarsest level starts from there. When the given pose already fits the edges at
+   the finest level (the fit's points and the held-out ones, cost ≤ ``good_cost_px``;
+   the height known), it is **confirmed before any fit** (``starts == 0``: an exact pose
+   costs the edge images, the sky and two cost evaluations, about 0.1 s). When it fits, or
+   the first fit, carried through every level, ends within 0.15 m / 0.15° of it at such a
+   cost, the pose is good and nothing else is tried (``starts == 1``); otherwise ten more
+   starts around it (heading ±1.5°, x/y ±1 m, diagonals) escape a wrong basin, and the
+   finest-level cost plus the prior's pull (:data:`BASIN_PRIOR_PX` per σ²) picks the basin.
 5. **The judge** (evidence the fit did not minimise). The fit is *accepted* when it lies
    inside the bounds with at least ``min_edges`` supported points, its cost on the
    **held-out points** (mean capped normal distance to the nearest strong edge at the
@@ -106,8 +108,9 @@ class PoseRefinement:
     work_width : int
         Width (pixels) of the finest search level; the costs are in its pixels.
     starts : int
-        Coarse-level starts fitted: 1 when the given pose was recognised as good after the
-        first fit, else ``n_starts`` (one more with a second height basin).
+        Coarse-level starts fitted: 0 when the given pose fitted the edges well enough to be
+        confirmed before any fit, 1 when it was recognised as good after the first fit,
+        else ``n_starts`` (one more with a second height basin).
     held_out_before, held_out_after : float
         The same cost on the held-out outline points (the fit never saw them): the judge.
     sky_inside_before, sky_inside_after : float
@@ -473,7 +476,10 @@ def refine_pose(
         levels and the one with the lowest finest-level cost **inside the bounds** is kept
         (one pinned at a bound wins only when no other is left, and is then rejected).
     good_cost_px : float
-        When the finest-level cost at the given pose is at most this, or the fit from it
+        When the finest-level cost at the given pose is at most this on the fit's and on
+        the held-out points (and ``z_range`` is not given), the given pose is confirmed
+        before any fit (``starts == 0``, ``delta`` zero, ``cost_after == cost_before``).
+        When the cost at the given pose is at most this, or the fit from it
         (the first start, all levels) ends within 0.15 m and 0.15° of it with a cost at most
         this, the pose is taken as good and the other starts are skipped
         (``PoseRefinement.starts == 1``). A fit whose held-out cost ends at most this is
@@ -580,7 +586,16 @@ def refine_pose(
         sky_valid = cv2.erode(cv2.resize(usable.astype(np.uint8), (ws, hs), interpolation=cv2.INTER_NEAREST),
                               np.ones((7, 7), np.uint8)).astype(bool)
         sky &= sky_valid
-    sky_levels = _mask_pyramid(sky, widths, sky_valid)
+    sky_cache: dict = {}
+
+    def sky_level(k):
+        """The sky's gradient level ``k``, made when first needed (the finest one only
+        serves basin selection, which a pose recognised as good never reaches)."""
+        k %= nlev
+        if k not in sky_cache:
+            sky_cache[k] = _mask_pyramid(sky, [widths[k]], sky_valid)[0]
+        return sky_cache[k]
+
     use_sky = sky_weight > 0 and sky_fit.points.shape[0] > 0 and bool(sky.any())
     z0 = float(C0[2])
     lb = np.array([-max_shift_m, -max_shift_m, -max_height_m, -max_heading_deg])
@@ -615,7 +630,7 @@ def refine_pose(
     def sky_cost(p, k=-1):
         if not use_sky:
             return 0.0
-        s = measure(sky_fit, sky_levels[k], p, search_px[k], SKY_MIN_STEP)[4]
+        s = measure(sky_fit, sky_level(k), p, search_px[k], SKY_MIN_STEP)[4]
         return float(capped(s, float(search_px[k])).mean())
 
     def total_cost(p, k=-1):
@@ -648,10 +663,12 @@ def refine_pose(
             if n_used < min_edges:
                 return None
             if n_used > cap:  # evenly thinned: the coarse levels need no more
-                m[np.flatnonzero(m)[np.setdiff1d(np.arange(n_used), np.linspace(0, n_used - 1, cap).astype(int))]] = False
+                thin = np.ones(n_used, bool)
+                thin[np.linspace(0, n_used - 1, cap).astype(int)] = False
+                m[np.flatnonzero(m)[thin]] = False
             groups.append((fit_pts.points[m], c[m] + s[m] * nx[m], r[m] + s[m] * ny[m], nx[m], ny[m], 1.0))
             if use_sky and k < nlev - 1:  # the sky steers the coarse levels; the finest is the edges'
-                c, r, nx, ny, s = measure(sky_fit, sky_levels[k], p, radius, SKY_MIN_STEP)
+                c, r, nx, ny, s = measure(sky_fit, sky_level(k), p, radius, SKY_MIN_STEP)
                 m = np.isfinite(s)
                 if np.any(m):
                     groups.append((sky_fit.points[m], c[m] + s[m] * nx[m], r[m] + s[m] * ny[m], nx[m], ny[m],
@@ -691,6 +708,20 @@ def refine_pose(
                 break
         return p
 
+    cost_before, n_before = cost_at(zero)
+    judged.update(held_out_before=cost_at(zero, held_pts)[0], sky_inside_before=sky_inside(zero))
+    if (not searched and n_before >= min_edges and cost_before <= good_cost_px
+            and judged["held_out_before"] <= good_cost_px):
+        # The given pose already fits the edges at the finest level, on the points a fit
+        # would use and on the held-out ones: it is confirmed before any fit. (A fit from
+        # here would end in this basin, and the judge keeps a pose this good unless the
+        # held-out points improve by min_gain; the coarsest level says nothing more: from
+        # exact poses its fit wanders up to a metre in z and a degree in heading, as its
+        # pixels are 1.4° wide.)
+        judged.update(held_out_after=judged["held_out_before"], sky_inside_after=judged["sky_inside_before"])
+        return PoseRefinement(C0.copy(), h0, zero.copy(), cost_before, cost_before, n_before, True, CONFIRMED, W,
+                              0, height_searched=searched, **judged)
+
     # -- the height: scanned at the coarsest level when the table gives none
     base = zero.copy()
     z_starts = [0.0]
@@ -705,8 +736,6 @@ def refine_pose(
                 break
         base[2] = z_starts[0]
 
-    cost_before, _ = cost_at(zero)
-    judged.update(held_out_before=cost_at(zero, held_pts)[0], sky_inside_before=sky_inside(zero))
     sh, hd = min(1.0, max_shift_m), min(1.5, max_heading_deg)
     offsets = [np.array(v, float) for v in ((0, 0, 0, 0), (0, 0, 0, hd), (0, 0, 0, -hd), (sh, 0, 0, 0), (-sh, 0, 0, 0),
                                               (0, sh, 0, 0), (0, -sh, 0, 0), (sh, sh, 0, hd), (-sh, -sh, 0, -hd),
@@ -735,6 +764,7 @@ def refine_pose(
     # a fifth of the work. The judge below still decides on the first fit.
     first = icp(0, starts[0], caps[0])
     refined, failed = [], None
+    hb = judged["held_out_before"]
     if first is not None:
         q, failed = finer(first)
         if q is not None and (cost_before <= good_cost_px
@@ -771,7 +801,7 @@ def refine_pose(
     if p is None:
         return rejected(f"too few contrasting edges at width {failed}", zero, cost_before)
     cost_after, n_edges = cost_at(p)
-    hb, ha = judged["held_out_before"], cost_at(p, held_pts)[0]
+    ha = cost_at(p, held_pts)[0]
     sb, sa = judged["sky_inside_before"], sky_inside(p)
     judged.update(held_out_after=ha, sky_inside_after=sa)
 
