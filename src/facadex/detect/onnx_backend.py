@@ -29,6 +29,10 @@ from facadex.errors import DetectorError
 
 MEAN = np.array([0.485, 0.456, 0.406], np.float32)
 STD = np.array([0.229, 0.224, 0.225], np.float32)
+#: ``(1, 256, 3)``: the normalised value of each 8-bit level per channel, computed as the
+#: model contract says (float32 ``(v / 255 − mean) / std``), so a table look-up gives the
+#: same floats as the arithmetic on every pixel.
+_NORMALISED = ((np.arange(256, dtype=np.float32)[:, None] / 255.0 - MEAN) / STD).reshape(1, 256, 3)
 DEFAULT_MODEL = Path(__file__).with_name("models") / "facade_openings.onnx"
 DEFAULT_M_PER_PX = 0.05
 #: Post-processing for the learned models, tuned on the CMP validation split with the
@@ -129,8 +133,7 @@ class OnnxDetector:
     def logits_at_model_scale(self, image: np.ndarray) -> np.ndarray:
         """``(3, h, w)`` logits for an RGB uint8 image already at model resolution."""
         h, w = image.shape[:2]
-        x = (image.astype(np.float32) / 255.0 - MEAN) / STD
-        x = x.transpose(2, 0, 1)
+        x = cv2.LUT(np.ascontiguousarray(image), _NORMALISED).transpose(2, 0, 1)
         H, W = max(32, -(-h // 32) * 32), max(32, -(-w // 32) * 32)
         zero = ((0 - MEAN) / STD).astype(np.float32)[:, None, None]
         if H <= self.tile and W <= self.tile:
@@ -156,7 +159,8 @@ class OnnxDetector:
         """Class probabilities ``(3, H, W)`` float32 at the input image's resolution."""
         check_inputs(image, valid, m_per_px)
         h, w = valid.shape
-        img = np.where(np.asarray(valid, bool)[..., None], image, 0).astype(np.uint8)
+        image = np.ascontiguousarray(image)
+        img = cv2.bitwise_and(image, image, mask=np.asarray(valid, np.uint8))  # invalid pixels black
         f = m_per_px / self.model_m_per_px
         if abs(f - 1) > 0.02:
             nh, nw = max(8, int(round(h * f))), max(8, int(round(w * f)))
@@ -165,8 +169,9 @@ class OnnxDetector:
         logits = self.logits_at_model_scale(img)
         if self.flip_tta:
             logits = 0.5 * (logits + self.logits_at_model_scale(np.ascontiguousarray(img[:, ::-1]))[:, :, ::-1])
-        e = np.exp(logits - logits.max(axis=0, keepdims=True))
-        p = e / e.sum(axis=0, keepdims=True)
+        p = logits - logits.max(axis=0, keepdims=True)  # softmax, in place
+        np.exp(p, out=p)
+        p /= p.sum(axis=0, keepdims=True)
         if p.shape[1:] != (h, w):
             p = cv2.resize(p.transpose(1, 2, 0), (w, h), interpolation=cv2.INTER_LINEAR).transpose(2, 0, 1)
         return np.ascontiguousarray(p, dtype=np.float32)

@@ -172,8 +172,8 @@ def split_component(support: np.ndarray, min_part: int, ratio: float, depth: int
     h, w = support.shape
     if depth > 6 or h == 0 or w == 0:
         return [(slice(0, h), slice(0, w))]
-    col = support.mean(axis=0)
-    row = support.mean(axis=1)
+    col = support.sum(axis=0) / h  # the means (sum / count, as numpy's mean does it)
+    row = support.sum(axis=1) / w
     cut_c = _valley_cut(col, ratio, min_part)
     cut_r = _valley_cut(row, ratio, min_part)
     # the deeper valley first
@@ -289,18 +289,34 @@ def is_rectangular(inside: np.ndarray, fill_min: float = 0.8, corner_max: float 
     False
     """
     h, w = inside.shape
-    if inside.mean() < fill_min:
+    if np.count_nonzero(inside) / inside.size < fill_min:
         return False
     s = max(1, int(round(0.2 * min(h, w))))
     if h < 3 * s or w < 3 * s:
         return True
-    corners = np.array([inside[:s, :s].mean(), inside[:s, -s:].mean(),
-                        inside[-s:, :s].mean(), inside[-s:, -s:].mean()])
-    top_mid = inside[:s, w // 2 - s // 2:w // 2 - s // 2 + s].mean()
+    patch = s * s  # the share of a corner patch that is filled
+    corners = np.array([np.count_nonzero(inside[:s, :s]), np.count_nonzero(inside[:s, -s:]),
+                        np.count_nonzero(inside[-s:, :s]), np.count_nonzero(inside[-s:, -s:])]) / patch
+    top_mid = np.count_nonzero(inside[:s, w // 2 - s // 2:w // 2 - s // 2 + s]) / patch
     empty = corners < corner_max
     if top_mid < 0.85:
         return True
     return not ((empty[0] and empty[1]) or empty.sum() >= 3)
+
+
+def fill_holes(mask: np.ndarray) -> np.ndarray:
+    """``mask`` with every background region that does not reach its border (4-connected)
+    set: :func:`scipy.ndimage.binary_fill_holes` by one flood fill.
+
+    >>> ring = np.ones((5, 5), bool); ring[2, 2] = False
+    >>> bool(fill_holes(ring)[2, 2])
+    True
+    """
+    h, w = mask.shape
+    canvas = np.zeros((h + 2, w + 2), np.uint8)  # a background margin joins every border pixel
+    canvas[1:-1, 1:-1] = mask
+    cv2.floodFill(canvas, None, (0, 0), 2, flags=4)
+    return canvas[1:-1, 1:-1] != 2
 
 
 def contour_polygon(mask: np.ndarray, tol_px: float, offset=(0, 0)) -> np.ndarray | None:
@@ -341,6 +357,13 @@ def judge_kind(door_vote: float, window_vote: float, bottom_gap_m: float, height
         if wmin <= width_m <= wmax and hmin <= height_m <= hmax and width_m * height_m >= MIN_AREA_M2:
             return k
     return None
+
+
+def _median_int(values: np.ndarray) -> float:
+    """:func:`numpy.median` of a short integer array, by a sort (no partition machinery)."""
+    v = np.sort(values)
+    n = len(v)
+    return float(v[n // 2]) if n % 2 else 0.5 * (float(v[n // 2 - 1]) + float(v[n // 2]))
 
 
 def _bottom_of_valid(valid: np.ndarray) -> np.ndarray:
@@ -389,7 +412,7 @@ def probabilities_to_detections(probs: np.ndarray, valid: np.ndarray, m_per_px: 
         v = valid[sl]
         if (comp & ~v).sum() > cfg.max_invalid_fraction * comp.sum():
             continue
-        comp = ndimage.binary_fill_holes(comp & v)  # panes and mullions inside stay one opening
+        comp = fill_holes(comp & v)  # panes and mullions inside stay one opening
         support = comp.astype(np.float32)
         pieces = split_component(support, min_part, cfg.valley_ratio)
         if cfg.soft_split_ratio is not None:  # optional second pass on the probability
@@ -412,6 +435,17 @@ def probabilities_to_detections(probs: np.ndarray, valid: np.ndarray, m_per_px: 
 
 
 # ---------------------------------------------------------------------------- outer outline
+def _median_of_histogram(counts: np.ndarray) -> float:
+    """The median of the integer values whose histogram is ``counts`` (bin k: value k), as
+    :func:`numpy.median` gives it: the middle value, or the mean of the two middle ones."""
+    cum = np.cumsum(counts)
+    n = int(cum[-1])
+    upper = int(np.searchsorted(cum, n // 2, side="right"))
+    if n % 2:
+        return float(upper)
+    return 0.5 * (int(np.searchsorted(cum, n // 2 - 1, side="right")) + upper)
+
+
 def wall_colour_distance(image: np.ndarray, valid: np.ndarray, openings_mask: np.ndarray, m_per_px: float,
                          smooth_m: float, factor: float) -> tuple[np.ndarray, float] | None:
     """Per pixel, the colour distance (smoothed CIE Lab) from the façade's wall colour, and the
@@ -420,18 +454,22 @@ def wall_colour_distance(image: np.ndarray, valid: np.ndarray, openings_mask: np
     None without enough wall."""
     k = max(1, int(round(smooth_m / m_per_px))) | 1
     image = np.ascontiguousarray(image)
-    lab = cv2.cvtColor(cv2.blur(image, (k, k)), cv2.COLOR_RGB2LAB).astype(np.float32)
-    raw = cv2.cvtColor(cv2.medianBlur(image, 3), cv2.COLOR_RGB2LAB).astype(np.float32)  # edges kept
+    lab = cv2.cvtColor(cv2.blur(image, (k, k)), cv2.COLOR_RGB2LAB)
+    raw = cv2.cvtColor(cv2.medianBlur(image, 3), cv2.COLOR_RGB2LAB)  # edges kept
     d = max(1, int(round(0.2 / m_per_px))) | 1
     near = cv2.dilate(openings_mask.astype(np.uint8), cv2.getStructuringElement(cv2.MORPH_RECT, (d, d))).astype(bool)
     wall = valid & ~near
     if wall.sum() < max(100, 0.05 * valid.sum()):
         return None
-    median = np.median(lab[wall], axis=0)
-    dist = np.linalg.norm(lab - median, axis=2)
+    # 8-bit Lab: the per-channel median from a histogram, and the squared distances from
+    # a table per channel; both are exact in float32 (halves and quarters of integers)
+    median = [_median_of_histogram(np.bincount(channel[wall], minlength=256)) for channel in cv2.split(lab)]
+    table = ((np.arange(256, dtype=np.float32)[:, None] - np.float32(median)) ** 2).reshape(1, 256, 3)
+    ones = np.ones((1, 3), np.float32)
     # a pixel is as far as the nearer of its smoothed and its median-filtered colour: mortar
     # is not a frame, and the smoothing does not carry a frame's colour onto the wall beside it
-    dist = np.minimum(dist, np.linalg.norm(raw - median, axis=2))
+    squared = np.minimum(cv2.transform(cv2.LUT(lab, table), ones), cv2.transform(cv2.LUT(raw, table), ones))
+    dist = cv2.sqrt(squared)
     return dist, max(factor * float(np.median(dist[wall])), MIN_WALL_DISTANCE)
 
 
@@ -439,49 +477,73 @@ def _box_of(poly: np.ndarray) -> tuple[float, float, float, float]:
     return float(poly[:, 0].min()), float(poly[:, 1].min()), float(poly[:, 0].max()), float(poly[:, 1].max())
 
 
-def _grow_box(box, nonwall, valid, taken, limits_px, fraction):
-    """Push each edge of ``box`` (pixel-edge coordinates) outwards over non-wall lines."""
+class _BoxSums:
+    """Pixel counts over any rectangle of a boolean image in O(1) (an integral image)."""
+
+    def __init__(self, mask: np.ndarray):
+        self.shape = mask.shape
+        self.sat = cv2.integral(mask.astype(np.uint8), sdepth=cv2.CV_32S)
+
+    def count(self, r0: int, r1: int, c0: int, c1: int) -> int:
+        """True pixels in rows ``r0:r1``, columns ``c0:c1`` (numpy slice semantics)."""
+        h, w = self.shape
+        r0, r1 = min(max(r0, 0), h), min(max(r1, 0), h)
+        c0, c1 = min(max(c0, 0), w), min(max(c1, 0), w)
+        if r1 <= r0 or c1 <= c0:
+            return 0
+        s = self.sat
+        return int(s[r1, c1] - s[r0, c1] - s[r1, c0] + s[r0, c0])
+
+
+def _grow_box(box, nonwall: _BoxSums, invalid: _BoxSums, taken: _BoxSums, limits_px, fraction):
+    """Push each edge of ``box`` (pixel-edge coordinates) outwards over non-wall lines.
+
+    ``taken`` marks the pixels of the other openings' boxes; a line tested here lies outside
+    ``box``, so the opening's own box never counts as taken.
+    """
     x0, y0, x1, y1 = (int(round(b)) for b in box)  # pixel edges: columns x0..x1-1, rows y0..y1-1
     h, w = nonwall.shape
     up, down, side = limits_px
     side_m = max(2, (x1 - x0) // 8)  # beside the opening: the wall must resume there
 
-    def line_ok(r=None, c=None, ra=None, rb=None, ca=None, cb=None, bounded=True):
-        if r is not None:
-            if not 0 <= r < h:
-                return False
-            a, b = ca + (cb - ca) // 10, cb - (cb - ca) // 10
-            seg, ok, tk = nonwall[r, a:b], valid[r, ca:cb], taken[r, ca:cb]
-            beside = np.r_[nonwall[r, max(ca - side_m, 0):ca], nonwall[r, cb:cb + side_m]]
-        else:
-            if not 0 <= c < w:
-                return False
-            a, b = ra + (rb - ra) // 10, rb - (rb - ra) // 10
-            seg, ok, tk = nonwall[a:b, c], valid[ra:rb, c], taken[ra:rb, c]
-            beside = np.zeros(0)
-        if seg.size == 0 or not ok.all() or tk.any():
+    def row_ok(r, ca, cb):
+        if not 0 <= r < h:
             return False
-        return seg.mean() >= fraction and (not bounded or beside.size == 0 or beside.mean() < 0.5)
+        a, b = ca + (cb - ca) // 10, cb - (cb - ca) // 10
+        if b <= a or invalid.count(r, r + 1, ca, cb) or taken.count(r, r + 1, ca, cb):
+            return False
+        if nonwall.count(r, r + 1, a, b) / (b - a) < fraction:
+            return False
+        left, right = max(ca - side_m, 0), min(cb + side_m, w)
+        n_beside = (ca - left) + max(right - cb, 0)
+        beside = nonwall.count(r, r + 1, left, ca) + nonwall.count(r, r + 1, cb, right)
+        return n_beside == 0 or beside / n_beside < 0.5
 
-    def reach(step, limit, **line):
+    def col_ok(c, ra, rb):
+        if not 0 <= c < w:
+            return False
+        a, b = ra + (rb - ra) // 10, rb - (rb - ra) // 10
+        if b <= a or invalid.count(ra, rb, c, c + 1) or taken.count(ra, rb, c, c + 1):
+            return False
+        return nonwall.count(a, b, c, c + 1) / (b - a) >= fraction
+
+    def reach(line_ok, limit):
         """Lines crossed outwards from an edge, or 0 when the wall does not resume within
         ``limit`` (no frame edge found: a shutter, a band, a dark doorway beside it)."""
         n = 0
-        while n < limit and line_ok(**step(n)):
+        while n < limit and line_ok(n):
             n += 1
-        if n == limit and line_ok(**step(n)):
+        if n == limit and line_ok(n):
             return 0
         return n if n >= 2 else 0  # one line out is the edge's own blur, not a frame
 
     # sideways first (the frame around a pane), then up and down, where the wall must
     # resume right beside the grown sides at each line
-    x0 -= reach(lambda n: dict(c=x0 - 1 - n, ra=y0, rb=y1), side)
-    x1 += reach(lambda n: dict(c=x1 + n, ra=y0, rb=y1), side)
-    y1 += reach(lambda n: dict(r=y1 + n, ca=x0, cb=x1), down)
-    y0 -= reach(lambda n: dict(r=y0 - 1 - n, ca=x0, cb=x1), up)
+    x0 -= reach(lambda n: col_ok(x0 - 1 - n, y0, y1), side)
+    x1 += reach(lambda n: col_ok(x1 + n, y0, y1), side)
+    y1 += reach(lambda n: row_ok(y1 + n, x0, x1), down)
+    y0 -= reach(lambda n: row_ok(y0 - 1 - n, x0, x1), up)
     return x0, y0, x1, y1
-
-
 def grow_to_frames(dets: list[Detection], image: np.ndarray, valid: np.ndarray, mask: np.ndarray, m_per_px: float,
                    cfg: PostprocessConfig) -> list[Detection]:
     """Rectangular detections grown to the outer edge of their frame (step 6 of the module text)."""
@@ -495,7 +557,7 @@ def grow_to_frames(dets: list[Detection], image: np.ndarray, valid: np.ndarray, 
     boxes, keep = [], []
     for d in dets:
         poly = np.asarray(d.polygon_px, float)
-        rect = len(poly) == 4 and len(np.unique(np.round(poly[:, 0], 6))) == 2 and len(np.unique(np.round(poly[:, 1], 6))) == 2
+        rect = len(poly) == 4 and all(len(set(np.round(poly[:, k], 6).tolist())) == 2 for k in (0, 1))
         boxes.append(_box_of(poly))
         keep.append(rect)
     # pixel-edge boxes snapped to whole pixels (x = col - 0.5 is an edge → integer index col)
@@ -503,16 +565,14 @@ def grow_to_frames(dets: list[Detection], image: np.ndarray, valid: np.ndarray, 
     if cfg.frame_merge_gap_m > 0:
         dets, ibox, keep = _merge_framed(dets, ibox, keep, nonwall, max(1, int(round(cfg.frame_merge_gap_m / m_per_px))),
                                          cfg.frame_merge_fraction)
-    occupied = np.zeros((h, w), np.int32)
-    for i, (x0, y0, x1, y1) in enumerate(ibox):
-        occupied[max(y0, 0):y1, max(x0, 0):x1] = i + 1
-    grown = list(ibox)
-    for i in range(len(dets)):
-        if not keep[i]:
-            continue
-        taken = (occupied != 0) & (occupied != i + 1)
-        grown[i] = _grow_box(ibox[i], nonwall, valid, taken, limits, cfg.frame_line_fraction)
-    glass = [float((mask[max(y0, 0):y1, max(x0, 0):x1]).sum()) for x0, y0, x1, y1 in ibox]
+    occupied = np.zeros((h, w), bool)
+    for x0, y0, x1, y1 in ibox:
+        occupied[max(y0, 0):y1, max(x0, 0):x1] = True
+    sums = _BoxSums(nonwall), _BoxSums(~valid), _BoxSums(occupied)
+    grown = [_grow_box(ibox[i], *sums, limits, cfg.frame_line_fraction) if keep[i] else ibox[i]
+             for i in range(len(dets))]
+    glazed = _BoxSums(mask)
+    glass = [float(glazed.count(y0, y1, x0, x1)) for x0, y0, x1, y1 in ibox]
     # pieces of one frame (glass above a panel) whose grown boxes meet become one opening
     merged = _merge_stacked(grown, keep)
     out = []
@@ -608,9 +668,9 @@ def _part_to_detection(part, r_off, c_off, probs, valid, grey, bottom, m_per_px,
     r0, r1, c0, c1 = ext
     inside = part[r0:r1 + 1, c0:c1 + 1]
     rectangular = is_rectangular(inside, cfg.rect_fill_min)
-    rr, cc = np.nonzero(part)
-    pw = probs[1][rr + r_off, cc + c_off]
-    pd = probs[2][rr + r_off, cc + c_off]
+    window = (slice(r_off, r_off + part.shape[0]), slice(c_off, c_off + part.shape[1]))
+    pw = probs[1][window][part]
+    pd = probs[2][window][part]
     score = float(np.mean(np.maximum(pw + pd, 0)))  # opening probability
     if score < cfg.min_score:
         return None
@@ -629,7 +689,7 @@ def _part_to_detection(part, r_off, c_off, probs, valid, grey, bottom, m_per_px,
     cols = np.arange(max(C0, 0), C1 + 1)
     bot = bottom[cols]
     bot = bot[bot >= 0]
-    gap_px = (float(np.median(bot)) + 0.5 - poly[:, 1].max()) if len(bot) else np.inf
+    gap_px = (_median_int(bot) + 0.5 - poly[:, 1].max()) if len(bot) else np.inf
     kind = judge_kind(float(pd.sum()), float(pw.sum()), gap_px * m_per_px, height_m, width_m, cfg)
     if kind is None:
         return None
