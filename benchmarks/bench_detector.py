@@ -7,6 +7,11 @@ Prints the median and the 90th percentile of (a) onnxruntime inference alone (on
 softmax, post-processing to openings), plus the classical backend for comparison. The
 image is a drawn toy façade (facadex.detect.toy) at 0.05 m/px, the model's own resolution,
 so no resampling is timed.
+
+Inference and ``detect`` are timed in alternation (one call of each per round), so both see
+the same load: on a shared machine their CPU ratio is steadier than either time, and the
+script prints ``detect`` scaled to an inference time you measured on a quiet machine
+(``--quiet-inference-ms``).
 """
 
 from __future__ import annotations
@@ -31,6 +36,22 @@ def timeit(fn, repeat):
     return float(np.median(ts)), float(np.percentile(ts, 90)), float(np.median(cs) * 1000)
 
 
+def timeit_alternating(fns, repeat):
+    """Per function: (median wall ms, p90 wall ms, median CPU ms), calling each once per round."""
+    for fn in fns:
+        fn()  # warm-up
+    ts = [[] for _ in fns]
+    cs = [[] for _ in fns]
+    for _ in range(repeat):
+        for k, fn in enumerate(fns):
+            t0, c0 = time.perf_counter(), time.process_time()
+            fn()
+            ts[k].append(time.perf_counter() - t0)
+            cs[k].append(time.process_time() - c0)
+    return [(float(np.median(t) * 1000), float(np.percentile(t, 90) * 1000), float(np.median(c) * 1000))
+            for t, c in zip(ts, cs)]
+
+
 def main(argv=None):
     from facadex.detect import ClassicalDetector, OnnxDetector
     from facadex.detect.onnx_backend import DEFAULT_MODEL
@@ -40,6 +61,8 @@ def main(argv=None):
     p.add_argument("--threads", type=int, default=2)
     p.add_argument("--repeat", type=int, default=20)
     p.add_argument("--model", default=str(DEFAULT_MODEL))
+    p.add_argument("--quiet-inference-ms", type=float, default=None,
+                   help="inference CPU ms measured on a quiet machine: detect() is also printed scaled to it")
     a = p.parse_args(argv)
 
     f = grid_facade(rows=9, cols=10, m_per_px=0.05)
@@ -49,8 +72,8 @@ def main(argv=None):
     det = OnnxDetector(a.model, threads=a.threads)
     x = np.zeros((1, 3, 512, 512), np.float32)
     x[0] = ((img / 255.0 - [0.485, 0.456, 0.406]) / [0.229, 0.224, 0.225]).transpose(2, 0, 1)
-    inf = timeit(lambda: det.session.run(None, {det.input_name: x}), a.repeat)
-    full = timeit(lambda: det.detect(img, valid, 0.05), a.repeat)
+    inf, full = timeit_alternating([lambda: det.session.run(None, {det.input_name: x}),
+                                    lambda: det.detect(img, valid, 0.05)], a.repeat)
     cls = timeit(lambda: ClassicalDetector().detect(img, valid, 0.05), max(3, a.repeat // 4))
     n = len(det.detect(img, valid, 0.05))
     load = os.getloadavg()[0]
@@ -63,6 +86,10 @@ def main(argv=None):
                      ("classical detect() for comparison", cls)):
         print(f"{label:34s}: wall median {t[0]:6.1f} ms  p90 {t[1]:6.1f} ms  | CPU {t[2]:6.1f} ms")
     print(f"({n} openings found by detect())")
+    ratio = full[2] / inf[2]
+    print(f"detect() / inference CPU ratio: {ratio:.2f}" + (
+        f" -> detect() at a quiet inference of {a.quiet_inference_ms:.1f} ms: {ratio * a.quiet_inference_ms:.1f} ms CPU"
+        if a.quiet_inference_ms else ""))
     print(f"budget 150 ms wall for inference: {'met' if inf[0] <= 150 else 'NOT met'}"
           f" (CPU time / threads = {inf[2] / a.threads:.1f} ms)")
 

@@ -146,6 +146,8 @@ def _valley_cut(profile: np.ndarray, ratio: float, min_part: int) -> int | None:
     n = len(profile)
     if n < 2 * min_part + 1:
         return None
+    if profile[min_part:n - min_part].min() >= ratio * profile.max():  # no cut can qualify
+        return None
     left_max = np.maximum.accumulate(profile)
     right_max = np.maximum.accumulate(profile[::-1])[::-1]
     idx = np.arange(n)
@@ -200,8 +202,8 @@ def split_component(support: np.ndarray, min_part: int, ratio: float, depth: int
 # ---------------------------------------------------------------------------- shapes
 def robust_extent(mask: np.ndarray, fraction: float) -> tuple[int, int, int, int] | None:
     """``(r0, r1, c0, c1)`` inclusive: rows / columns filled ≥ fraction of the fullest one."""
-    rows = mask.sum(axis=1)
-    cols = mask.sum(axis=0)
+    rows = np.count_nonzero(mask, axis=1)  # a bool sum along an axis is many times slower
+    cols = np.count_nonzero(mask, axis=0)
     if rows.max() == 0:
         return None
     rr = np.flatnonzero(rows >= fraction * rows.max())
@@ -361,6 +363,8 @@ def judge_kind(door_vote: float, window_vote: float, bottom_gap_m: float, height
 
 def _median_int(values: np.ndarray) -> float:
     """:func:`numpy.median` of a short integer array, by a sort (no partition machinery)."""
+    if values.min() == values.max():  # the usual case: the façade's bottom is level
+        return float(values[0])
     v = np.sort(values)
     n = len(v)
     return float(v[n // 2]) if n % 2 else 0.5 * (float(v[n // 2 - 1]) + float(v[n // 2]))
@@ -410,9 +414,11 @@ def probabilities_to_detections(probs: np.ndarray, valid: np.ndarray, m_per_px: 
             continue
         comp = labels[sl] == lab_id
         v = valid[sl]
-        if (comp & ~v).sum() > cfg.max_invalid_fraction * comp.sum():
-            continue
-        comp = fill_holes(comp & v)  # panes and mullions inside stay one opening
+        if not v.all():
+            if np.count_nonzero(comp & ~v) > cfg.max_invalid_fraction * np.count_nonzero(comp):
+                continue
+            comp &= v
+        comp = fill_holes(comp)  # panes and mullions inside stay one opening
         support = comp.astype(np.float32)
         pieces = split_component(support, min_part, cfg.valley_ratio)
         if cfg.soft_split_ratio is not None:  # optional second pass on the probability
@@ -422,7 +428,7 @@ def probabilities_to_detections(probs: np.ndarray, valid: np.ndarray, m_per_px: 
                       for r2, c2 in split_component(soft[rs, cs], min_part, cfg.soft_split_ratio)]
         for rs, cs in pieces:
             part = comp[rs, cs]
-            if part.sum() < 4:
+            if np.count_nonzero(part) < 4:
                 continue
             r_off, c_off = sl[0].start + rs.start, sl[1].start + cs.start
             det = _part_to_detection(part, r_off, c_off, probs, valid, grey, bottom,
@@ -459,7 +465,7 @@ def wall_colour_distance(image: np.ndarray, valid: np.ndarray, openings_mask: np
     d = max(1, int(round(0.2 / m_per_px))) | 1
     near = cv2.dilate(openings_mask.astype(np.uint8), cv2.getStructuringElement(cv2.MORPH_RECT, (d, d))).astype(bool)
     wall = valid & ~near
-    if wall.sum() < max(100, 0.05 * valid.sum()):
+    if np.count_nonzero(wall) < max(100, 0.05 * np.count_nonzero(valid)):
         return None
     # 8-bit Lab: the per-channel median from a histogram, and the squared distances from
     # a table per channel; both are exact in float32 (halves and quarters of integers)
@@ -557,7 +563,8 @@ def grow_to_frames(dets: list[Detection], image: np.ndarray, valid: np.ndarray, 
     boxes, keep = [], []
     for d in dets:
         poly = np.asarray(d.polygon_px, float)
-        rect = len(poly) == 4 and all(len(set(np.round(poly[:, k], 6).tolist())) == 2 for k in (0, 1))
+        rounded = np.round(poly, 6)
+        rect = len(poly) == 4 and all(len(set(rounded[:, k].tolist())) == 2 for k in (0, 1))
         boxes.append(_box_of(poly))
         keep.append(rect)
     # pixel-edge boxes snapped to whole pixels (x = col - 0.5 is an edge → integer index col)
@@ -666,16 +673,15 @@ def _part_to_detection(part, r_off, c_off, probs, valid, grey, bottom, m_per_px,
     if ext is None:
         return None
     r0, r1, c0, c1 = ext
-    inside = part[r0:r1 + 1, c0:c1 + 1]
-    rectangular = is_rectangular(inside, cfg.rect_fill_min)
     window = (slice(r_off, r_off + part.shape[0]), slice(c_off, c_off + part.shape[1]))
     pw = probs[1][window][part]
     pd = probs[2][window][part]
-    score = float(np.mean(np.maximum(pw + pd, 0)))  # opening probability
+    p_open = pw + pd
+    score = float(np.maximum(p_open, 0, out=p_open).mean())  # opening probability
     if score < cfg.min_score:
         return None
     R0, R1, C0, C1 = r0 + r_off, r1 + r_off, c0 + c_off, c1 + c_off
-    if rectangular:
+    if is_rectangular(part[r0:r1 + 1, c0:c1 + 1], cfg.rect_fill_min):
         x0, y0, x1, y1 = C0 - 0.5, R0 - 0.5, C1 + 0.5, R1 + 0.5
         if grey is not None:
             x0, y0, x1, y1 = refine_rectangle(grey, valid, (x0, y0, x1, y1), reach)
@@ -684,12 +690,13 @@ def _part_to_detection(part, r_off, c_off, probs, valid, grey, bottom, m_per_px,
         poly = contour_polygon(part, tol, offset=(c_off, r_off))
         if poly is None:
             return None
-    width_m = float(np.ptp(poly[:, 0])) * m_per_px
-    height_m = float(np.ptp(poly[:, 1])) * m_per_px
-    cols = np.arange(max(C0, 0), C1 + 1)
-    bot = bottom[cols]
+    xs, ys = poly[:, 0], poly[:, 1]
+    y_max = ys.max()
+    width_m = float(xs.max() - xs.min()) * m_per_px
+    height_m = float(y_max - ys.min()) * m_per_px
+    bot = bottom[max(C0, 0):C1 + 1]
     bot = bot[bot >= 0]
-    gap_px = (_median_int(bot) + 0.5 - poly[:, 1].max()) if len(bot) else np.inf
+    gap_px = (_median_int(bot) + 0.5 - y_max) if len(bot) else np.inf
     kind = judge_kind(float(pd.sum()), float(pw.sum()), gap_px * m_per_px, height_m, width_m, cfg)
     if kind is None:
         return None
