@@ -159,3 +159,25 @@ def test_shipped_onnx_loads_back_into_facadenet():
         net.eval()
         ref = net(calib).numpy()
     assert np.abs(again - ref).max() < 1e-2 * max(1.0, np.abs(ref).max())
+
+
+def test_door_centred_crops_hold_the_door():
+    # a wide façade with one small door far from most crop positions
+    image = np.full((300, 1200, 3), 180, np.uint8)
+    classes = np.zeros((300, 1200), np.uint8)
+    classes[240:300, 1100:1130] = 2
+    plain = dict(size=96, scale_range=(1.0, 1.0), corner_sigma_px=0.0, p_flip=0, p_blur=0, p_noise=0,
+                 p_jpeg=0, p_occluder=0, p_invalid=0, p_vignette=0, p_lowres=0)
+
+    def share_with_door(p_door):
+        rng = np.random.default_rng(0)
+        cfg = AugmentConfig(p_door_centre=p_door, **plain)
+        return np.mean([(random_crop(image, classes, 0.05, 0.05, rng, cfg)[1] == 2).any() for _ in range(60)])
+
+    assert share_with_door(0.0) < 0.2  # a uniform crop seldom meets it
+    assert share_with_door(1.0) == 1.0  # a door-centred crop always holds door pixels
+    assert 0.3 <= share_with_door(0.5) <= 0.8
+    # an image without doors: the option changes nothing but the draw
+    no_door = np.zeros_like(classes)
+    lab = random_crop(image, no_door, 0.05, 0.05, np.random.default_rng(1), AugmentConfig(p_door_centre=1.0, **plain))[1]
+    assert lab.shape == (96, 96) and not lab.any()

@@ -46,6 +46,10 @@ class AugmentConfig:
     #: The resolution the low-resolution round trip passes through (px/m; the crop is at
     #: 20 px/m ÷ the scale factor).
     lowres_px_per_m: tuple[float, float] = (9.0, 15.0)
+    #: Probability that a crop of an image with doors is centred on a random door pixel
+    #: (doors are ~2 % of the pixels and one per façade at most; without it a crop seldom
+    #: holds one). 0 keeps the plain uniform crop position.
+    p_door_centre: float = 0.0
 
 
 def _colour(img: np.ndarray, rng: np.random.Generator) -> np.ndarray:
@@ -120,6 +124,12 @@ def random_crop(image: np.ndarray, classes: np.ndarray, m_per_px: float, target_
     span = s / f  # crop side in source pixels
     x0 = rng.uniform(min(0.0, w - span), max(0.0, w - span))
     y0 = rng.uniform(min(0.0, h - span), max(0.0, h - span))
+    if cfg.p_door_centre > 0 and rng.random() < cfg.p_door_centre:
+        rows, cols = np.nonzero(classes == 2)
+        if rows.size:
+            k = int(rng.integers(rows.size))
+            x0 = float(np.clip(cols[k] - span / 2, min(0.0, w - span), max(0.0, w - span)))
+            y0 = float(np.clip(rows[k] - span / 2, min(0.0, h - span), max(0.0, h - span)))
     src = np.array([[x0, y0], [x0 + span, y0], [x0 + span, y0 + span], [x0, y0 + span]], np.float32)
     dst = np.array([[0, 0], [s, 0], [s, s], [0, s]], np.float32)
     dst = dst + rng.normal(0, cfg.corner_sigma_px, size=(4, 2)).astype(np.float32)

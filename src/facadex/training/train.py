@@ -65,6 +65,9 @@ class TrainConfig:
     #: Procedural streets rendered and rectified as extra training façades
     #: (:mod:`facadex.datasets.synthetic_training`); 0 trains on CMP alone.
     synthetic_streets: int = 16
+    #: Share of the crops of images with doors that are centred on a door
+    #: (:attr:`facadex.training.augment.AugmentConfig.p_door_centre`).
+    door_crops: float = 0.0
 
 
 def _cache(names, data_root, m_per_px):
@@ -183,7 +186,7 @@ def train(cfg: TrainConfig) -> Path:
 
     (out / "config.json").write_text(json.dumps(asdict(cfg), indent=1))
     model = FacadeNet()
-    aug = AugmentConfig(size=cfg.crop)
+    aug = AugmentConfig(size=cfg.crop, p_door_centre=cfg.door_crops)
     if cfg.resume and str(cfg.resume).endswith(".onnx"):
         # an exported model (the shipped one): its folded batch norms are measured again on
         # 32 plain training crops (a generator of its own, so the run's draws stay the same)
@@ -290,6 +293,8 @@ def main(argv=None) -> int:
     p.add_argument("--synthetic", type=int, default=TrainConfig.synthetic_streets, metavar="N",
                    help="render N synthetic streets as extra rectified training façades (0: CMP only; "
                         "cached in OUT/synthetic_train.npz)")
+    p.add_argument("--door-crops", type=float, default=TrainConfig.door_crops, metavar="P",
+                   help="centre this share of the crops of images with doors on a door (default 0)")
     p.add_argument("--no-card", action="store_true", help="skip the evaluation + model card")
     p.add_argument("--export-only", default=None, metavar="CKPT",
                    help="only export CKPT to OUT/facade_openings.onnx (and write the card)")
@@ -303,7 +308,8 @@ def main(argv=None) -> int:
                              synthetic_streets=checkpoint_synthetic_streets(a.export_only))
         return 0
     run(a.out, a.data, a.epochs, a.minutes, a.device, a.threads, card=not a.no_card,
-        resume=a.resume, lr=a.lr, synthetic=a.synthetic, seed=a.seed)
+        resume=a.resume, lr=a.lr, synthetic=a.synthetic, seed=a.seed,
+        door_crops=a.door_crops)
     return 0
 
 
@@ -320,12 +326,13 @@ def checkpoint_synthetic_streets(checkpoint: str | Path) -> int | None:
 
 def run(out, data=None, epochs=TrainConfig.epochs, minutes=TrainConfig.time_limit_min,
         device="cpu", threads=2, card=True, resume=None, lr=TrainConfig.lr,
-        synthetic=TrainConfig.synthetic_streets, seed=TrainConfig.seed) -> Path:
+        synthetic=TrainConfig.synthetic_streets, seed=TrainConfig.seed,
+        door_crops=TrainConfig.door_crops) -> Path:
     """Train, export ``DIR/facade_openings.onnx`` and (optionally) write ``DIR/MODEL_CARD.md``."""
     data = resolve_data_root(data)
     cfg = TrainConfig(out=str(out), data_root=str(data), epochs=epochs, time_limit_min=minutes,
                       device=device, threads=threads, resume=resume, lr=lr,
-                      synthetic_streets=synthetic, seed=seed)
+                      synthetic_streets=synthetic, seed=seed, door_crops=door_crops)
     best = train(cfg)
     onnx_path = export_onnx(best, Path(out) / "facade_openings.onnx")
     if card:
@@ -344,6 +351,8 @@ def _command(cfg: TrainConfig) -> str:
         cmd += f" --threads {cfg.threads}"
     if cfg.seed != TrainConfig.seed:
         cmd += f" --seed {cfg.seed}"
+    if cfg.door_crops != TrainConfig.door_crops:
+        cmd += f" --door-crops {cfg.door_crops:g}"
     return cmd
 
 
