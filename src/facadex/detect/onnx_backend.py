@@ -137,6 +137,8 @@ class OnnxDetector:
         H, W = max(32, -(-h // 32) * 32), max(32, -(-w // 32) * 32)
         zero = ((0 - MEAN) / STD).astype(np.float32)[:, None, None]
         if H <= self.tile and W <= self.tile:
+            if (H, W) == (h, w):
+                return self._run(np.ascontiguousarray(x)[None])[0]
             pad = np.broadcast_to(zero, (3, H, W)).copy()
             pad[:, :h, :w] = x
             return self._run(pad[None])[0, :, :h, :w]

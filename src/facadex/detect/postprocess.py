@@ -202,13 +202,19 @@ def split_component(support: np.ndarray, min_part: int, ratio: float, depth: int
 # ---------------------------------------------------------------------------- shapes
 def robust_extent(mask: np.ndarray, fraction: float) -> tuple[int, int, int, int] | None:
     """``(r0, r1, c0, c1)`` inclusive: rows / columns filled ≥ fraction of the fullest one."""
-    rows = np.count_nonzero(mask, axis=1)  # a bool sum along an axis is many times slower
-    cols = np.count_nonzero(mask, axis=0)
-    if rows.max() == 0:
+    # counts as Python lists: for the small parts of a façade, list scans beat array calls
+    rows = np.add.reduce(mask, axis=1, dtype=np.intp).tolist()
+    cols = np.add.reduce(mask, axis=0, dtype=np.intp).tolist()
+    if max(rows) == 0:
         return None
-    rr = np.flatnonzero(rows >= fraction * rows.max())
-    cc = np.flatnonzero(cols >= fraction * cols.max())
-    return int(rr[0]), int(rr[-1]), int(cc[0]), int(cc[-1])
+
+    def span(counts):
+        floor = fraction * max(counts)
+        kept = [i for i, v in enumerate(counts) if v >= floor]
+        return kept[0], kept[-1]
+
+    (r0, r1), (c0, c1) = span(rows), span(cols)
+    return r0, r1, c0, c1
 
 
 def _refine_edge(grad_line: np.ndarray, pos: float, reach: int, lo: float, hi: float) -> float:
@@ -405,6 +411,8 @@ def probabilities_to_detections(probs: np.ndarray, valid: np.ndarray, m_per_px: 
     if image is not None and cfg.refine_edges:
         grey = cv2.cvtColor(np.ascontiguousarray(image), cv2.COLOR_RGB2GRAY)
     bottom = _bottom_of_valid(valid)
+    if bottom[0] >= 0 and (bottom == bottom[0]).all():  # a level bottom: one row for every part
+        bottom = float(bottom[0])
     min_part = max(2, int(round(cfg.min_part_m / m_per_px)))
     reach = max(1, int(round(cfg.refine_m / m_per_px)))
     tol = cfg.polygon_tol_m / m_per_px
@@ -431,7 +439,7 @@ def probabilities_to_detections(probs: np.ndarray, valid: np.ndarray, m_per_px: 
             if np.count_nonzero(part) < 4:
                 continue
             r_off, c_off = sl[0].start + rs.start, sl[1].start + cs.start
-            det = _part_to_detection(part, r_off, c_off, probs, valid, grey, bottom,
+            det = _part_to_detection(part, r_off, c_off, probs, p_open, valid, grey, bottom,
                                      m_per_px, reach, tol, cfg)
             if det is not None:
                 out.append(det)
@@ -480,7 +488,8 @@ def wall_colour_distance(image: np.ndarray, valid: np.ndarray, openings_mask: np
 
 
 def _box_of(poly: np.ndarray) -> tuple[float, float, float, float]:
-    return float(poly[:, 0].min()), float(poly[:, 1].min()), float(poly[:, 0].max()), float(poly[:, 1].max())
+    (x0, y0), (x1, y1) = poly.min(axis=0).tolist(), poly.max(axis=0).tolist()
+    return x0, y0, x1, y1
 
 
 class _BoxSums:
@@ -668,7 +677,7 @@ def _merge_stacked(boxes, rect, overlap: float = 0.7) -> list[list[int]]:
     return [np.flatnonzero(label == k).tolist() for k in np.unique(label)]
 
 
-def _part_to_detection(part, r_off, c_off, probs, valid, grey, bottom, m_per_px, reach, tol, cfg):
+def _part_to_detection(part, r_off, c_off, probs, p_open, valid, grey, bottom, m_per_px, reach, tol, cfg):
     ext = robust_extent(part, cfg.extent_fraction)
     if ext is None:
         return None
@@ -676,8 +685,7 @@ def _part_to_detection(part, r_off, c_off, probs, valid, grey, bottom, m_per_px,
     window = (slice(r_off, r_off + part.shape[0]), slice(c_off, c_off + part.shape[1]))
     pw = probs[1][window][part]
     pd = probs[2][window][part]
-    p_open = pw + pd
-    score = float(np.maximum(p_open, 0, out=p_open).mean())  # opening probability
+    score = float(p_open[window][part].mean())  # opening probability (P(window) + P(door) ≥ 0)
     if score < cfg.min_score:
         return None
     R0, R1, C0, C1 = r0 + r_off, r1 + r_off, c0 + c_off, c1 + c_off
@@ -694,9 +702,12 @@ def _part_to_detection(part, r_off, c_off, probs, valid, grey, bottom, m_per_px,
     y_max = ys.max()
     width_m = float(xs.max() - xs.min()) * m_per_px
     height_m = float(y_max - ys.min()) * m_per_px
-    bot = bottom[max(C0, 0):C1 + 1]
-    bot = bot[bot >= 0]
-    gap_px = (_median_int(bot) + 0.5 - y_max) if len(bot) else np.inf
+    if isinstance(bottom, float):
+        gap_px = bottom + 0.5 - y_max
+    else:
+        bot = bottom[max(C0, 0):C1 + 1]
+        bot = bot[bot >= 0]
+        gap_px = (_median_int(bot) + 0.5 - y_max) if len(bot) else np.inf
     kind = judge_kind(float(pd.sum()), float(pw.sum()), gap_px * m_per_px, height_m, width_m, cfg)
     if kind is None:
         return None
