@@ -303,13 +303,11 @@ def is_rectangular(inside: np.ndarray, fill_min: float = 0.8, corner_max: float 
     if h < 3 * s or w < 3 * s:
         return True
     patch = s * s  # the share of a corner patch that is filled
-    corners = np.array([np.count_nonzero(inside[:s, :s]), np.count_nonzero(inside[:s, -s:]),
-                        np.count_nonzero(inside[-s:, :s]), np.count_nonzero(inside[-s:, -s:])]) / patch
-    top_mid = np.count_nonzero(inside[:s, w // 2 - s // 2:w // 2 - s // 2 + s]) / patch
-    empty = corners < corner_max
-    if top_mid < 0.85:
-        return True
-    return not ((empty[0] and empty[1]) or empty.sum() >= 3)
+    if np.count_nonzero(inside[:s, w // 2 - s // 2:w // 2 - s // 2 + s]) / patch < 0.85:
+        return True  # the top middle is not filled: no arch to look for
+    empty = [np.count_nonzero(c) / patch < corner_max
+             for c in (inside[:s, :s], inside[:s, -s:], inside[-s:, :s], inside[-s:, -s:])]
+    return not ((empty[0] and empty[1]) or sum(empty) >= 3)
 
 
 def fill_holes(mask: np.ndarray) -> np.ndarray:
@@ -473,11 +471,17 @@ def wall_colour_distance(image: np.ndarray, valid: np.ndarray, openings_mask: np
     d = max(1, int(round(0.2 / m_per_px))) | 1
     near = cv2.dilate(openings_mask.astype(np.uint8), cv2.getStructuringElement(cv2.MORPH_RECT, (d, d))).astype(bool)
     wall = valid & ~near
-    if np.count_nonzero(wall) < max(100, 0.05 * np.count_nonzero(valid)):
+    n_wall = np.count_nonzero(wall)
+    if n_wall < max(100, 0.05 * np.count_nonzero(valid)):
         return None
     # 8-bit Lab: the per-channel median from a histogram, and the squared distances from
     # a table per channel; both are exact in float32 (halves and quarters of integers)
-    median = [_median_of_histogram(np.bincount(channel[wall], minlength=256)) for channel in cv2.split(lab)]
+    if n_wall < 2 ** 24:  # OpenCV's float32 bin counts are exact
+        wall_u8 = wall.view(np.uint8)
+        hists = [cv2.calcHist([lab], [c], wall_u8, [256], [0, 256]).ravel().astype(np.int64) for c in range(3)]
+    else:
+        hists = [np.bincount(channel[wall], minlength=256) for channel in cv2.split(lab)]
+    median = [_median_of_histogram(h) for h in hists]
     table = ((np.arange(256, dtype=np.float32)[:, None] - np.float32(median)) ** 2).reshape(1, 256, 3)
     ones = np.ones((1, 3), np.float32)
     # a pixel is as far as the nearer of its smoothed and its median-filtered colour: mortar
@@ -569,13 +573,14 @@ def grow_to_frames(dets: list[Detection], image: np.ndarray, valid: np.ndarray, 
     nonwall = dist > limit
     limits = tuple(max(0, int(round(g / m_per_px))) for g in cfg.frame_grow_m)
     h, w = valid.shape
-    boxes, keep = [], []
-    for d in dets:
-        poly = np.asarray(d.polygon_px, float)
-        rounded = np.round(poly, 6)
-        rect = len(poly) == 4 and all(len(set(rounded[:, k].tolist())) == 2 for k in (0, 1))
-        boxes.append(_box_of(poly))
-        keep.append(rect)
+    polys = [np.asarray(d.polygon_px, float) for d in dets]
+    boxes = [_box_of(poly) for poly in polys]
+    # axis-aligned rectangles: four corners on two distinct x and two distinct y (rounded once for all)
+    quads = [i for i, poly in enumerate(polys) if len(poly) == 4]
+    keep = [False] * len(dets)
+    if quads:
+        for i, corners in zip(quads, np.round(np.stack([polys[i] for i in quads]), 6).tolist()):
+            keep[i] = len({x for x, _ in corners}) == 2 and len({y for _, y in corners}) == 2
     # pixel-edge boxes snapped to whole pixels (x = col - 0.5 is an edge → integer index col)
     ibox = [(int(round(b[0] + 0.5)), int(round(b[1] + 0.5)), int(round(b[2] + 0.5)), int(round(b[3] + 0.5))) for b in boxes]
     if cfg.frame_merge_gap_m > 0:
@@ -672,6 +677,9 @@ def _merge_stacked(boxes, rect, overlap: float = 0.7) -> list[list[int]]:
     gap = np.maximum(b[:, None, 1], b[None, :, 1]) - np.minimum(b[:, None, 3], b[None, :, 3])
     both = np.asarray(rect, bool)[:, None] & np.asarray(rect, bool)[None, :]
     touch = both & (narrow > 0) & (share >= overlap * narrow) & (gap <= 1)
+    np.fill_diagonal(touch, False)
+    if not touch.any():  # the usual case: every box is its own group
+        return [[k] for k in range(len(b))]
     i, j = np.nonzero(touch)
     _, label = connected_components(coo_matrix((np.ones(len(i)), (i, j)), shape=(len(b), len(b))), directed=False)
     return [np.flatnonzero(label == k).tolist() for k in np.unique(label)]
