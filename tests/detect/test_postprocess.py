@@ -324,3 +324,22 @@ def test_panes_cut_by_the_soft_split_are_joined_where_the_bar_is_frame():
     assert len(dets) == 1 and bounds(dets[0]) == pytest.approx((49.5, 39.5, 129.5, 99.5), abs=1.0)
     cut = probabilities_to_detections(pr, np.ones_like(m), M, image=img, cfg=replace(cfg, frame_merge_gap_m=0.0))
     assert len(cut) == 2
+
+
+def test_pieces_join_across_a_gap_the_model_nearly_saw_as_glass():
+    # a light wall, so a light bar looks like wall: only the probability tells bar from pier
+    img = np.full((140, 180, 3), 225, np.uint8)
+    img[40:100, 50:130] = (60, 70, 80)
+    img[40:100, 88:92] = (225, 225, 225)  # the bar
+    m = np.zeros(img.shape[:2], bool)
+    m[40:100, 50:88] = m[40:100, 92:130] = True  # two pieces
+    for gap_prob, joined in ((0.45, 1), (0.05, 2)):  # a bar just under the mask's 0.5; a pier
+        pr = probs_from(m, shape=m.shape)
+        pr[1][40:100, 88:92], pr[0][40:100, 88:92] = gap_prob, 1 - gap_prob
+        cfg = PostprocessConfig(frame_merge_prob=0.4)
+        dets = probabilities_to_detections(pr, np.ones_like(m), M, image=img, cfg=cfg)
+        assert len(dets) == joined
+        if joined == 1:
+            assert bounds(dets[0]) == pytest.approx((49.5, 39.5, 129.5, 99.5), abs=0.01)
+        off = probabilities_to_detections(pr, np.ones_like(m), M, image=img, cfg=replace(cfg, frame_merge_prob=None))
+        assert len(off) == 2  # the wall-coloured bar alone keeps them apart

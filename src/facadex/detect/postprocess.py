@@ -49,7 +49,10 @@ rectified façade image, its validity mask and its pixel size. Output:
    side (or stacked) that overlap by half the smaller one across a gap of at most
    ``frame_merge_gap_m``, where at least ``frame_merge_fraction`` of the gap is not wall
    (a bar of the frame, not a pier, which has the wall's colour; the glass high-rise of
-   the CMP validation split loses its panes' halves this way). The share of the outline
+   the CMP validation split loses its panes' halves this way) or, with
+   ``frame_merge_prob`` set, whose mean opening probability is at least that (a bar the
+   model nearly saw as glass, which a probability valley or the mask's opening cut; a pier
+   has next to none; light bars on a light wall look like wall). The share of the outline
    that the mask covered is the opening's ``glazing_fraction``.
 7. **Plausible sizes in metres** (:data:`SIZE_LIMITS_M`): windows ≥ 0.3 m wide (ribbon
    windows run along whole floors) and 0.3–6 m tall, doors 0.6–4 m wide and 1.5–5 m tall, any opening ≥ 0.2 m²; a "door" out
@@ -104,6 +107,8 @@ class PostprocessConfig:
     frame_grow_m: tuple[float, float, float] = (0.4, 1.2, 0.25)  # up, down, each side
     frame_merge_gap_m: float = 0.2
     frame_merge_fraction: float = 0.8
+    #: Join pieces also across a gap whose mean opening probability reaches this (None: off).
+    frame_merge_prob: float | None = None
 
 
 def check_inputs(image: np.ndarray | None, valid: np.ndarray, m_per_px: float, shape=None):
@@ -442,7 +447,7 @@ def probabilities_to_detections(probs: np.ndarray, valid: np.ndarray, m_per_px: 
             if det is not None:
                 out.append(det)
     if cfg.grow_to_frame and image is not None and out:
-        out = grow_to_frames(out, image, valid, mask, m_per_px, cfg)
+        out = grow_to_frames(out, image, valid, mask, m_per_px, cfg, p_open)
     return out
 
 
@@ -564,8 +569,9 @@ def _grow_box(box, nonwall: _BoxSums, invalid: _BoxSums, taken: _BoxSums, limits
     y0 -= reach(lambda n: row_ok(y0 - 1 - n, x0, x1), up)
     return x0, y0, x1, y1
 def grow_to_frames(dets: list[Detection], image: np.ndarray, valid: np.ndarray, mask: np.ndarray, m_per_px: float,
-                   cfg: PostprocessConfig) -> list[Detection]:
-    """Rectangular detections grown to the outer edge of their frame (step 6 of the module text)."""
+                   cfg: PostprocessConfig, p_open: np.ndarray | None = None) -> list[Detection]:
+    """Rectangular detections grown to the outer edge of their frame (step 6 of the module text);
+    ``p_open`` (``P(window) + P(door)``) serves ``cfg.frame_merge_prob``."""
     measured = wall_colour_distance(image, valid, mask, m_per_px, cfg.frame_smooth_m, cfg.frame_wall_factor)
     if measured is None:
         return dets
@@ -585,7 +591,7 @@ def grow_to_frames(dets: list[Detection], image: np.ndarray, valid: np.ndarray, 
     ibox = [(int(round(b[0] + 0.5)), int(round(b[1] + 0.5)), int(round(b[2] + 0.5)), int(round(b[3] + 0.5))) for b in boxes]
     if cfg.frame_merge_gap_m > 0:
         dets, ibox, keep = _merge_framed(dets, ibox, keep, nonwall, max(1, int(round(cfg.frame_merge_gap_m / m_per_px))),
-                                         cfg.frame_merge_fraction)
+                                         cfg.frame_merge_fraction, p_open, cfg.frame_merge_prob)
     occupied = np.zeros((h, w), bool)
     for x0, y0, x1, y1 in ibox:
         occupied[max(y0, 0):y1, max(x0, 0):x1] = True
@@ -621,14 +627,15 @@ def _joined(dets: list[Detection], members, box, glazing_fraction: float | None 
                      score=max(dets[i].score for i in members), glazing_fraction=glazing_fraction)
 
 
-def _merge_framed(dets, ibox, rect, nonwall, max_gap: int, fraction: float):
+def _merge_framed(dets, ibox, rect, nonwall, max_gap: int, fraction: float, p_open=None, min_prob=None):
     """Pieces of one opening that the mask cut at glazing bars, joined again.
 
     Two boxes (pixel-index ``(x0, y0, x1, y1)``, end exclusive) are pieces of one opening
     when they overlap by at least half the smaller one's extent across the gap, the gap
     is at most ``max_gap`` px and at least ``fraction`` of it is not wall: a bar of the
-    frame, not a pier of the façade (a pier has the wall's colour). Returns the
-    detections, boxes and rectangle flags with each group replaced by one rectangle.
+    frame, not a pier of the façade (a pier has the wall's colour), or, given ``p_open``
+    and ``min_prob``, the gap's mean opening probability is at least ``min_prob``. Returns
+    the detections, boxes and rectangle flags with each group replaced by one rectangle.
     """
     b = np.asarray(ibox, np.int64).reshape(-1, 4)
     n = len(b)
@@ -647,8 +654,14 @@ def _merge_framed(dets, ibox, rect, nonwall, max_gap: int, fraction: float):
             if ga == gb:  # touching (cut inside one mask component): the lines either side of the cut
                 ga, gb = gb + 1, max(gb - 1, 0)
             strip = nonwall[a0:a1, gb:ga] if ax == 0 else nonwall[gb:ga, a0:a1]
-            if strip.size and strip.mean() >= fraction:
+            if not strip.size:
+                continue
+            if strip.mean() >= fraction:
                 pairs.append((i, j))
+            elif min_prob is not None and p_open is not None:
+                soft = p_open[a0:a1, gb:ga] if ax == 0 else p_open[gb:ga, a0:a1]
+                if soft.mean() >= min_prob:
+                    pairs.append((i, j))
     if not pairs:
         return dets, ibox, rect
     i, j = np.array(pairs).T
