@@ -343,3 +343,17 @@ def test_pieces_join_across_a_gap_the_model_nearly_saw_as_glass():
             assert bounds(dets[0]) == pytest.approx((49.5, 39.5, 129.5, 99.5), abs=0.01)
         off = probabilities_to_detections(pr, np.ones_like(m), M, image=img, cfg=replace(cfg, frame_merge_prob=None))
         assert len(off) == 2  # the wall-coloured bar alone keeps them apart
+
+
+def test_a_door_and_the_window_beside_it_do_not_join_on_probability():
+    img = np.full((140, 180, 3), 225, np.uint8)
+    img[60:140, 50:130] = (60, 70, 80)
+    img[60:140, 88:92] = (225, 225, 225)
+    door, window = np.zeros((140, 180), bool), np.zeros((140, 180), bool)
+    door[60:140, 50:88] = True  # reaches the bottom of the façade
+    window[60:140, 92:130] = True
+    pr = probs_from(window, door, shape=door.shape)
+    pr[1][60:140, 88:92], pr[0][60:140, 88:92] = 0.45, 0.55  # a gap the model half saw
+    dets = probabilities_to_detections(pr, np.ones_like(door), M, image=img,
+                                       cfg=PostprocessConfig(frame_merge_prob=0.4))
+    assert sorted(d.kind for d in dets) == ["door", "window"]

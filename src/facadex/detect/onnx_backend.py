@@ -40,11 +40,12 @@ DEFAULT_M_PER_PX = 0.05
 #: 0.53 → 0.72 at about the same recall), parts are also cut at probability valleys below
 #: 0.75 of their peaks (two windows merged over a narrow pier: window IoU +0.01, recall
 #: +0.02), and edge refinement stays off (it moved edges to glass/frame lines inside the
-#: annotated openings: window IoU −0.02). Pieces whose gap holds a mean opening
-#: probability ≥ 0.6 join again (``frame_merge_prob``: the probability split and the mask cut
-#: windows at glazing bars that look like a light wall; CMP validation window F1 0.806 →
-#: 0.833, 0.824 → 0.831 without the glass high-rise cmp_b0045; synthetic 0.937 → 0.939, photo
-#: 0.797 → 0.799; 0.4–0.5 join real windows in the photo split, 0.7 gains less).
+#: annotated openings: window IoU −0.02). Pieces of one kind whose gap keeps a mean opening
+#: probability ≥ 0.6 join again (``frame_merge_prob``: the probability split also cut windows
+#: at glazing bars the model half saw; CMP validation window F1 0.806 → 0.833, 0.824 → 0.831
+#: without the glass high-rise cmp_b0045; synthetic 0.937 → 0.939, photo 0.797 → 0.799; but
+#: canal streets at 4096 px 0.885 → 0.836, whose open shutters between two windows get a high
+#: opening probability; 0.4–0.5 join real windows in the photo split, 0.7 gains less).
 ONNX_POSTPROCESS = PostprocessConfig(min_score=0.8, refine_edges=False, soft_split_ratio=0.75,
                                      frame_merge_prob=0.6)
 

@@ -50,9 +50,10 @@ rectified façade image, its validity mask and its pixel size. Output:
    ``frame_merge_gap_m``, where at least ``frame_merge_fraction`` of the gap is not wall
    (a bar of the frame, not a pier, which has the wall's colour; the glass high-rise of
    the CMP validation split loses its panes' halves this way) or, with
-   ``frame_merge_prob`` set, whose mean opening probability is at least that (a bar the
-   model nearly saw as glass, which a probability valley or the mask's opening cut; a pier
-   has next to none; light bars on a light wall look like wall). The share of the outline
+   ``frame_merge_prob`` set, two pieces of the same kind whose gap keeps a mean opening
+   probability of at least that: the probability split (``soft_split_ratio``) cuts at any
+   valley below its ratio of the peaks, and a valley that stays that high is a glazing bar
+   the model half saw, not a pier. The share of the outline
    that the mask covered is the opening's ``glazing_fraction``.
 7. **Plausible sizes in metres** (:data:`SIZE_LIMITS_M`): windows ≥ 0.3 m wide (ribbon
    windows run along whole floors) and 0.3–6 m tall, doors 0.6–4 m wide and 1.5–5 m tall, any opening ≥ 0.2 m²; a "door" out
@@ -634,7 +635,8 @@ def _merge_framed(dets, ibox, rect, nonwall, max_gap: int, fraction: float, p_op
     when they overlap by at least half the smaller one's extent across the gap, the gap
     is at most ``max_gap`` px and at least ``fraction`` of it is not wall: a bar of the
     frame, not a pier of the façade (a pier has the wall's colour), or, given ``p_open``
-    and ``min_prob``, the gap's mean opening probability is at least ``min_prob``. Returns
+    and ``min_prob``, the two are of one kind and the gap's mean opening probability is at
+    least ``min_prob``. Returns
     the detections, boxes and rectangle flags with each group replaced by one rectangle.
     """
     b = np.asarray(ibox, np.int64).reshape(-1, 4)
@@ -658,7 +660,9 @@ def _merge_framed(dets, ibox, rect, nonwall, max_gap: int, fraction: float, p_op
                 continue
             if strip.mean() >= fraction:
                 pairs.append((i, j))
-            elif min_prob is not None and p_open is not None:
+            elif min_prob is not None and p_open is not None and dets[i].kind == dets[j].kind:
+                # a probability valley that stays high: a bar the model half saw, not a pier
+                # (a door and the shop window beside it stay apart)
                 soft = p_open[a0:a1, gb:ga] if ax == 0 else p_open[gb:ga, a0:a1]
                 if soft.mean() >= min_prob:
                     pairs.append((i, j))
