@@ -58,10 +58,12 @@ with run 5's model: that image F1 0.45 → 0.58, the split 0.744 → 0.782), and
 size any more (ribbon windows; 0.782 → 0.794 with run 5's model). The rest of that image is windows
 the model does not see (mean probability under the 0.8 floor), and `cmp_b0103`, whose glazing bars
 are as wide as 0.6 m at its assigned scale and whose many-coloured wall hides the frame: its
-windows still come out in pieces (second row of the picture below). Light glazing bars on a light
-wall look like wall to the frame test, so pieces now also join across a gap whose mean opening
-probability is at least 0.6 (`frame_merge_prob`; same model: CMP validation window F1 0.806 →
-0.833, 0.824 → 0.831 without `cmp_b0045`; synthetic 0.937 → 0.939; photo 0.797 → 0.799). Doors: 15 of the 34 validation
+windows still come out in pieces (second row of the picture below). The probability split also
+cut windows at glazing bars the model half saw, so pieces of one kind now join again where the
+gap keeps a mean opening probability of at least 0.6 (`frame_merge_prob`; same model: CMP
+validation window F1 0.806 → 0.833, 0.824 → 0.831 without `cmp_b0045`; synthetic 0.937 → 0.939;
+photo 0.797 → 0.799; but canal 4096 px 0.885 → 0.836, where open shutters between two windows
+get a high opening probability and the two join). Doors: 15 of the 34 validation
 doors get no door probability at all (dark doorways, shop entrances); the post-processing cannot
 find them. Against run 5 (same post-processing) run 6 loses a little where doors are few: synthetic
 door F1 0.929 → 0.897 (one spurious door of 15), photo door F1 0.333 → 0.267 (8 doors) and photo
