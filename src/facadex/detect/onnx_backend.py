@@ -29,6 +29,10 @@ from facadex.errors import DetectorError
 
 MEAN = np.array([0.485, 0.456, 0.406], np.float32)
 STD = np.array([0.229, 0.224, 0.225], np.float32)
+#: ``(1, 256, 3)``: the normalised value of each 8-bit level per channel, computed as the
+#: model contract says (float32 ``(v / 255 − mean) / std``), so a table look-up gives the
+#: same floats as the arithmetic on every pixel.
+_NORMALISED = ((np.arange(256, dtype=np.float32)[:, None] / 255.0 - MEAN) / STD).reshape(1, 256, 3)
 DEFAULT_MODEL = Path(__file__).with_name("models") / "facade_openings.onnx"
 DEFAULT_M_PER_PX = 0.05
 #: Post-processing for the learned models, tuned on the CMP validation split with the
@@ -36,8 +40,14 @@ DEFAULT_M_PER_PX = 0.05
 #: 0.53 → 0.72 at about the same recall), parts are also cut at probability valleys below
 #: 0.75 of their peaks (two windows merged over a narrow pier: window IoU +0.01, recall
 #: +0.02), and edge refinement stays off (it moved edges to glass/frame lines inside the
-#: annotated openings: window IoU −0.02).
-ONNX_POSTPROCESS = PostprocessConfig(min_score=0.8, refine_edges=False, soft_split_ratio=0.75)
+#: annotated openings: window IoU −0.02). Pieces of one kind whose gap keeps a mean opening
+#: probability ≥ 0.6 join again (``frame_merge_prob``: the probability split also cut windows
+#: at glazing bars the model half saw; CMP validation window F1 0.806 → 0.833, 0.824 → 0.831
+#: without the glass high-rise cmp_b0045; synthetic 0.937 → 0.939, photo 0.797 → 0.799; but
+#: canal streets at 4096 px 0.885 → 0.836, whose open shutters between two windows get a high
+#: opening probability; 0.4–0.5 join real windows in the photo split, 0.7 gains less).
+ONNX_POSTPROCESS = PostprocessConfig(min_score=0.8, refine_edges=False, soft_split_ratio=0.75,
+                                     frame_merge_prob=0.6)
 
 
 @lru_cache(maxsize=8)
@@ -129,11 +139,12 @@ class OnnxDetector:
     def logits_at_model_scale(self, image: np.ndarray) -> np.ndarray:
         """``(3, h, w)`` logits for an RGB uint8 image already at model resolution."""
         h, w = image.shape[:2]
-        x = (image.astype(np.float32) / 255.0 - MEAN) / STD
-        x = x.transpose(2, 0, 1)
+        x = cv2.LUT(np.ascontiguousarray(image), _NORMALISED).transpose(2, 0, 1)
         H, W = max(32, -(-h // 32) * 32), max(32, -(-w // 32) * 32)
         zero = ((0 - MEAN) / STD).astype(np.float32)[:, None, None]
         if H <= self.tile and W <= self.tile:
+            if (H, W) == (h, w):
+                return self._run(np.ascontiguousarray(x)[None])[0]
             pad = np.broadcast_to(zero, (3, H, W)).copy()
             pad[:, :h, :w] = x
             return self._run(pad[None])[0, :, :h, :w]
@@ -156,7 +167,8 @@ class OnnxDetector:
         """Class probabilities ``(3, H, W)`` float32 at the input image's resolution."""
         check_inputs(image, valid, m_per_px)
         h, w = valid.shape
-        img = np.where(np.asarray(valid, bool)[..., None], image, 0).astype(np.uint8)
+        image = np.ascontiguousarray(image)
+        img = cv2.bitwise_and(image, image, mask=np.asarray(valid, np.uint8))  # invalid pixels black
         f = m_per_px / self.model_m_per_px
         if abs(f - 1) > 0.02:
             nh, nw = max(8, int(round(h * f))), max(8, int(round(w * f)))
@@ -165,8 +177,9 @@ class OnnxDetector:
         logits = self.logits_at_model_scale(img)
         if self.flip_tta:
             logits = 0.5 * (logits + self.logits_at_model_scale(np.ascontiguousarray(img[:, ::-1]))[:, :, ::-1])
-        e = np.exp(logits - logits.max(axis=0, keepdims=True))
-        p = e / e.sum(axis=0, keepdims=True)
+        p = logits - logits.max(axis=0, keepdims=True)  # softmax, in place
+        np.exp(p, out=p)
+        p /= p.sum(axis=0, keepdims=True)
         if p.shape[1:] != (h, w):
             p = cv2.resize(p.transpose(1, 2, 0), (w, h), interpolation=cv2.INTER_LINEAR).transpose(2, 0, 1)
         return np.ascontiguousarray(p, dtype=np.float32)

@@ -49,7 +49,11 @@ rectified façade image, its validity mask and its pixel size. Output:
    side (or stacked) that overlap by half the smaller one across a gap of at most
    ``frame_merge_gap_m``, where at least ``frame_merge_fraction`` of the gap is not wall
    (a bar of the frame, not a pier, which has the wall's colour; the glass high-rise of
-   the CMP validation split loses its panes' halves this way). The share of the outline
+   the CMP validation split loses its panes' halves this way) or, with
+   ``frame_merge_prob`` set, two pieces of the same kind whose gap keeps a mean opening
+   probability of at least that: the probability split (``soft_split_ratio``) cuts at any
+   valley below its ratio of the peaks, and a valley that stays that high is a glazing bar
+   the model half saw, not a pier. The share of the outline
    that the mask covered is the opening's ``glazing_fraction``.
 7. **Plausible sizes in metres** (:data:`SIZE_LIMITS_M`): windows ≥ 0.3 m wide (ribbon
    windows run along whole floors) and 0.3–6 m tall, doors 0.6–4 m wide and 1.5–5 m tall, any opening ≥ 0.2 m²; a "door" out
@@ -104,6 +108,8 @@ class PostprocessConfig:
     frame_grow_m: tuple[float, float, float] = (0.4, 1.2, 0.25)  # up, down, each side
     frame_merge_gap_m: float = 0.2
     frame_merge_fraction: float = 0.8
+    #: Join pieces also across a gap whose mean opening probability reaches this (None: off).
+    frame_merge_prob: float | None = None
 
 
 def check_inputs(image: np.ndarray | None, valid: np.ndarray, m_per_px: float, shape=None):
@@ -146,6 +152,8 @@ def _valley_cut(profile: np.ndarray, ratio: float, min_part: int) -> int | None:
     n = len(profile)
     if n < 2 * min_part + 1:
         return None
+    if profile[min_part:n - min_part].min() >= ratio * profile.max():  # no cut can qualify
+        return None
     left_max = np.maximum.accumulate(profile)
     right_max = np.maximum.accumulate(profile[::-1])[::-1]
     idx = np.arange(n)
@@ -172,8 +180,8 @@ def split_component(support: np.ndarray, min_part: int, ratio: float, depth: int
     h, w = support.shape
     if depth > 6 or h == 0 or w == 0:
         return [(slice(0, h), slice(0, w))]
-    col = support.mean(axis=0)
-    row = support.mean(axis=1)
+    col = support.sum(axis=0) / h  # the means (sum / count, as numpy's mean does it)
+    row = support.sum(axis=1) / w
     cut_c = _valley_cut(col, ratio, min_part)
     cut_r = _valley_cut(row, ratio, min_part)
     # the deeper valley first
@@ -200,13 +208,19 @@ def split_component(support: np.ndarray, min_part: int, ratio: float, depth: int
 # ---------------------------------------------------------------------------- shapes
 def robust_extent(mask: np.ndarray, fraction: float) -> tuple[int, int, int, int] | None:
     """``(r0, r1, c0, c1)`` inclusive: rows / columns filled ≥ fraction of the fullest one."""
-    rows = mask.sum(axis=1)
-    cols = mask.sum(axis=0)
-    if rows.max() == 0:
+    # counts as Python lists: for the small parts of a façade, list scans beat array calls
+    rows = np.add.reduce(mask, axis=1, dtype=np.intp).tolist()
+    cols = np.add.reduce(mask, axis=0, dtype=np.intp).tolist()
+    if max(rows) == 0:
         return None
-    rr = np.flatnonzero(rows >= fraction * rows.max())
-    cc = np.flatnonzero(cols >= fraction * cols.max())
-    return int(rr[0]), int(rr[-1]), int(cc[0]), int(cc[-1])
+
+    def span(counts):
+        floor = fraction * max(counts)
+        kept = [i for i, v in enumerate(counts) if v >= floor]
+        return kept[0], kept[-1]
+
+    (r0, r1), (c0, c1) = span(rows), span(cols)
+    return r0, r1, c0, c1
 
 
 def _refine_edge(grad_line: np.ndarray, pos: float, reach: int, lo: float, hi: float) -> float:
@@ -289,18 +303,32 @@ def is_rectangular(inside: np.ndarray, fill_min: float = 0.8, corner_max: float 
     False
     """
     h, w = inside.shape
-    if inside.mean() < fill_min:
+    if np.count_nonzero(inside) / inside.size < fill_min:
         return False
     s = max(1, int(round(0.2 * min(h, w))))
     if h < 3 * s or w < 3 * s:
         return True
-    corners = np.array([inside[:s, :s].mean(), inside[:s, -s:].mean(),
-                        inside[-s:, :s].mean(), inside[-s:, -s:].mean()])
-    top_mid = inside[:s, w // 2 - s // 2:w // 2 - s // 2 + s].mean()
-    empty = corners < corner_max
-    if top_mid < 0.85:
-        return True
-    return not ((empty[0] and empty[1]) or empty.sum() >= 3)
+    patch = s * s  # the share of a corner patch that is filled
+    if np.count_nonzero(inside[:s, w // 2 - s // 2:w // 2 - s // 2 + s]) / patch < 0.85:
+        return True  # the top middle is not filled: no arch to look for
+    empty = [np.count_nonzero(c) / patch < corner_max
+             for c in (inside[:s, :s], inside[:s, -s:], inside[-s:, :s], inside[-s:, -s:])]
+    return not ((empty[0] and empty[1]) or sum(empty) >= 3)
+
+
+def fill_holes(mask: np.ndarray) -> np.ndarray:
+    """``mask`` with every background region that does not reach its border (4-connected)
+    set: :func:`scipy.ndimage.binary_fill_holes` by one flood fill.
+
+    >>> ring = np.ones((5, 5), bool); ring[2, 2] = False
+    >>> bool(fill_holes(ring)[2, 2])
+    True
+    """
+    h, w = mask.shape
+    canvas = np.zeros((h + 2, w + 2), np.uint8)  # a background margin joins every border pixel
+    canvas[1:-1, 1:-1] = mask
+    cv2.floodFill(canvas, None, (0, 0), 2, flags=4)
+    return canvas[1:-1, 1:-1] != 2
 
 
 def contour_polygon(mask: np.ndarray, tol_px: float, offset=(0, 0)) -> np.ndarray | None:
@@ -343,6 +371,15 @@ def judge_kind(door_vote: float, window_vote: float, bottom_gap_m: float, height
     return None
 
 
+def _median_int(values: np.ndarray) -> float:
+    """:func:`numpy.median` of a short integer array, by a sort (no partition machinery)."""
+    if values.min() == values.max():  # the usual case: the façade's bottom is level
+        return float(values[0])
+    v = np.sort(values)
+    n = len(v)
+    return float(v[n // 2]) if n % 2 else 0.5 * (float(v[n // 2 - 1]) + float(v[n // 2]))
+
+
 def _bottom_of_valid(valid: np.ndarray) -> np.ndarray:
     """Per column: the lowest valid row (−1 where a column has none)."""
     h = valid.shape[0]
@@ -378,6 +415,8 @@ def probabilities_to_detections(probs: np.ndarray, valid: np.ndarray, m_per_px: 
     if image is not None and cfg.refine_edges:
         grey = cv2.cvtColor(np.ascontiguousarray(image), cv2.COLOR_RGB2GRAY)
     bottom = _bottom_of_valid(valid)
+    if bottom[0] >= 0 and (bottom == bottom[0]).all():  # a level bottom: one row for every part
+        bottom = float(bottom[0])
     min_part = max(2, int(round(cfg.min_part_m / m_per_px)))
     reach = max(1, int(round(cfg.refine_m / m_per_px)))
     tol = cfg.polygon_tol_m / m_per_px
@@ -387,9 +426,11 @@ def probabilities_to_detections(probs: np.ndarray, valid: np.ndarray, m_per_px: 
             continue
         comp = labels[sl] == lab_id
         v = valid[sl]
-        if (comp & ~v).sum() > cfg.max_invalid_fraction * comp.sum():
-            continue
-        comp = ndimage.binary_fill_holes(comp & v)  # panes and mullions inside stay one opening
+        if not v.all():
+            if np.count_nonzero(comp & ~v) > cfg.max_invalid_fraction * np.count_nonzero(comp):
+                continue
+            comp &= v
+        comp = fill_holes(comp)  # panes and mullions inside stay one opening
         support = comp.astype(np.float32)
         pieces = split_component(support, min_part, cfg.valley_ratio)
         if cfg.soft_split_ratio is not None:  # optional second pass on the probability
@@ -399,19 +440,30 @@ def probabilities_to_detections(probs: np.ndarray, valid: np.ndarray, m_per_px: 
                       for r2, c2 in split_component(soft[rs, cs], min_part, cfg.soft_split_ratio)]
         for rs, cs in pieces:
             part = comp[rs, cs]
-            if part.sum() < 4:
+            if np.count_nonzero(part) < 4:
                 continue
             r_off, c_off = sl[0].start + rs.start, sl[1].start + cs.start
-            det = _part_to_detection(part, r_off, c_off, probs, valid, grey, bottom,
+            det = _part_to_detection(part, r_off, c_off, probs, p_open, valid, grey, bottom,
                                      m_per_px, reach, tol, cfg)
             if det is not None:
                 out.append(det)
     if cfg.grow_to_frame and image is not None and out:
-        out = grow_to_frames(out, image, valid, mask, m_per_px, cfg)
+        out = grow_to_frames(out, image, valid, mask, m_per_px, cfg, p_open)
     return out
 
 
 # ---------------------------------------------------------------------------- outer outline
+def _median_of_histogram(counts: np.ndarray) -> float:
+    """The median of the integer values whose histogram is ``counts`` (bin k: value k), as
+    :func:`numpy.median` gives it: the middle value, or the mean of the two middle ones."""
+    cum = np.cumsum(counts)
+    n = int(cum[-1])
+    upper = int(np.searchsorted(cum, n // 2, side="right"))
+    if n % 2:
+        return float(upper)
+    return 0.5 * (int(np.searchsorted(cum, n // 2 - 1, side="right")) + upper)
+
+
 def wall_colour_distance(image: np.ndarray, valid: np.ndarray, openings_mask: np.ndarray, m_per_px: float,
                          smooth_m: float, factor: float) -> tuple[np.ndarray, float] | None:
     """Per pixel, the colour distance (smoothed CIE Lab) from the façade's wall colour, and the
@@ -420,71 +472,107 @@ def wall_colour_distance(image: np.ndarray, valid: np.ndarray, openings_mask: np
     None without enough wall."""
     k = max(1, int(round(smooth_m / m_per_px))) | 1
     image = np.ascontiguousarray(image)
-    lab = cv2.cvtColor(cv2.blur(image, (k, k)), cv2.COLOR_RGB2LAB).astype(np.float32)
-    raw = cv2.cvtColor(cv2.medianBlur(image, 3), cv2.COLOR_RGB2LAB).astype(np.float32)  # edges kept
+    lab = cv2.cvtColor(cv2.blur(image, (k, k)), cv2.COLOR_RGB2LAB)
+    raw = cv2.cvtColor(cv2.medianBlur(image, 3), cv2.COLOR_RGB2LAB)  # edges kept
     d = max(1, int(round(0.2 / m_per_px))) | 1
     near = cv2.dilate(openings_mask.astype(np.uint8), cv2.getStructuringElement(cv2.MORPH_RECT, (d, d))).astype(bool)
     wall = valid & ~near
-    if wall.sum() < max(100, 0.05 * valid.sum()):
+    n_wall = np.count_nonzero(wall)
+    if n_wall < max(100, 0.05 * np.count_nonzero(valid)):
         return None
-    median = np.median(lab[wall], axis=0)
-    dist = np.linalg.norm(lab - median, axis=2)
+    # 8-bit Lab: the per-channel median from a histogram, and the squared distances from
+    # a table per channel; both are exact in float32 (halves and quarters of integers)
+    if n_wall < 2 ** 24:  # OpenCV's float32 bin counts are exact
+        wall_u8 = wall.view(np.uint8)
+        hists = [cv2.calcHist([lab], [c], wall_u8, [256], [0, 256]).ravel().astype(np.int64) for c in range(3)]
+    else:
+        hists = [np.bincount(channel[wall], minlength=256) for channel in cv2.split(lab)]
+    median = [_median_of_histogram(h) for h in hists]
+    table = ((np.arange(256, dtype=np.float32)[:, None] - np.float32(median)) ** 2).reshape(1, 256, 3)
+    ones = np.ones((1, 3), np.float32)
     # a pixel is as far as the nearer of its smoothed and its median-filtered colour: mortar
     # is not a frame, and the smoothing does not carry a frame's colour onto the wall beside it
-    dist = np.minimum(dist, np.linalg.norm(raw - median, axis=2))
+    squared = np.minimum(cv2.transform(cv2.LUT(lab, table), ones), cv2.transform(cv2.LUT(raw, table), ones))
+    dist = cv2.sqrt(squared)
     return dist, max(factor * float(np.median(dist[wall])), MIN_WALL_DISTANCE)
 
 
 def _box_of(poly: np.ndarray) -> tuple[float, float, float, float]:
-    return float(poly[:, 0].min()), float(poly[:, 1].min()), float(poly[:, 0].max()), float(poly[:, 1].max())
+    (x0, y0), (x1, y1) = poly.min(axis=0).tolist(), poly.max(axis=0).tolist()
+    return x0, y0, x1, y1
 
 
-def _grow_box(box, nonwall, valid, taken, limits_px, fraction):
-    """Push each edge of ``box`` (pixel-edge coordinates) outwards over non-wall lines."""
+class _BoxSums:
+    """Pixel counts over any rectangle of a boolean image in O(1) (an integral image)."""
+
+    def __init__(self, mask: np.ndarray):
+        self.shape = mask.shape
+        self.sat = cv2.integral(mask.astype(np.uint8), sdepth=cv2.CV_32S)
+
+    def count(self, r0: int, r1: int, c0: int, c1: int) -> int:
+        """True pixels in rows ``r0:r1``, columns ``c0:c1`` (numpy slice semantics)."""
+        h, w = self.shape
+        r0, r1 = min(max(r0, 0), h), min(max(r1, 0), h)
+        c0, c1 = min(max(c0, 0), w), min(max(c1, 0), w)
+        if r1 <= r0 or c1 <= c0:
+            return 0
+        s = self.sat
+        return int(s[r1, c1] - s[r0, c1] - s[r1, c0] + s[r0, c0])
+
+
+def _grow_box(box, nonwall: _BoxSums, invalid: _BoxSums, taken: _BoxSums, limits_px, fraction):
+    """Push each edge of ``box`` (pixel-edge coordinates) outwards over non-wall lines.
+
+    ``taken`` marks the pixels of the other openings' boxes; a line tested here lies outside
+    ``box``, so the opening's own box never counts as taken.
+    """
     x0, y0, x1, y1 = (int(round(b)) for b in box)  # pixel edges: columns x0..x1-1, rows y0..y1-1
     h, w = nonwall.shape
     up, down, side = limits_px
     side_m = max(2, (x1 - x0) // 8)  # beside the opening: the wall must resume there
 
-    def line_ok(r=None, c=None, ra=None, rb=None, ca=None, cb=None, bounded=True):
-        if r is not None:
-            if not 0 <= r < h:
-                return False
-            a, b = ca + (cb - ca) // 10, cb - (cb - ca) // 10
-            seg, ok, tk = nonwall[r, a:b], valid[r, ca:cb], taken[r, ca:cb]
-            beside = np.r_[nonwall[r, max(ca - side_m, 0):ca], nonwall[r, cb:cb + side_m]]
-        else:
-            if not 0 <= c < w:
-                return False
-            a, b = ra + (rb - ra) // 10, rb - (rb - ra) // 10
-            seg, ok, tk = nonwall[a:b, c], valid[ra:rb, c], taken[ra:rb, c]
-            beside = np.zeros(0)
-        if seg.size == 0 or not ok.all() or tk.any():
+    def row_ok(r, ca, cb):
+        if not 0 <= r < h:
             return False
-        return seg.mean() >= fraction and (not bounded or beside.size == 0 or beside.mean() < 0.5)
+        a, b = ca + (cb - ca) // 10, cb - (cb - ca) // 10
+        if b <= a or invalid.count(r, r + 1, ca, cb) or taken.count(r, r + 1, ca, cb):
+            return False
+        if nonwall.count(r, r + 1, a, b) / (b - a) < fraction:
+            return False
+        left, right = max(ca - side_m, 0), min(cb + side_m, w)
+        n_beside = (ca - left) + max(right - cb, 0)
+        beside = nonwall.count(r, r + 1, left, ca) + nonwall.count(r, r + 1, cb, right)
+        return n_beside == 0 or beside / n_beside < 0.5
 
-    def reach(step, limit, **line):
+    def col_ok(c, ra, rb):
+        if not 0 <= c < w:
+            return False
+        a, b = ra + (rb - ra) // 10, rb - (rb - ra) // 10
+        if b <= a or invalid.count(ra, rb, c, c + 1) or taken.count(ra, rb, c, c + 1):
+            return False
+        return nonwall.count(a, b, c, c + 1) / (b - a) >= fraction
+
+    def reach(line_ok, limit):
         """Lines crossed outwards from an edge, or 0 when the wall does not resume within
         ``limit`` (no frame edge found: a shutter, a band, a dark doorway beside it)."""
         n = 0
-        while n < limit and line_ok(**step(n)):
+        while n < limit and line_ok(n):
             n += 1
-        if n == limit and line_ok(**step(n)):
+        if n == limit and line_ok(n):
             return 0
         return n if n >= 2 else 0  # one line out is the edge's own blur, not a frame
 
     # sideways first (the frame around a pane), then up and down, where the wall must
     # resume right beside the grown sides at each line
-    x0 -= reach(lambda n: dict(c=x0 - 1 - n, ra=y0, rb=y1), side)
-    x1 += reach(lambda n: dict(c=x1 + n, ra=y0, rb=y1), side)
-    y1 += reach(lambda n: dict(r=y1 + n, ca=x0, cb=x1), down)
-    y0 -= reach(lambda n: dict(r=y0 - 1 - n, ca=x0, cb=x1), up)
+    x0 -= reach(lambda n: col_ok(x0 - 1 - n, y0, y1), side)
+    x1 += reach(lambda n: col_ok(x1 + n, y0, y1), side)
+    y1 += reach(lambda n: row_ok(y1 + n, x0, x1), down)
+    y0 -= reach(lambda n: row_ok(y0 - 1 - n, x0, x1), up)
     return x0, y0, x1, y1
-
-
 def grow_to_frames(dets: list[Detection], image: np.ndarray, valid: np.ndarray, mask: np.ndarray, m_per_px: float,
-                   cfg: PostprocessConfig) -> list[Detection]:
-    """Rectangular detections grown to the outer edge of their frame (step 6 of the module text)."""
+                   cfg: PostprocessConfig, p_open: np.ndarray | None = None) -> list[Detection]:
+    """Rectangular detections grown to the outer edge of their frame (step 6 of the module text);
+    ``p_open`` (``P(window) + P(door)``) serves ``cfg.frame_merge_prob``."""
     measured = wall_colour_distance(image, valid, mask, m_per_px, cfg.frame_smooth_m, cfg.frame_wall_factor)
     if measured is None:
         return dets
@@ -492,27 +580,27 @@ def grow_to_frames(dets: list[Detection], image: np.ndarray, valid: np.ndarray, 
     nonwall = dist > limit
     limits = tuple(max(0, int(round(g / m_per_px))) for g in cfg.frame_grow_m)
     h, w = valid.shape
-    boxes, keep = [], []
-    for d in dets:
-        poly = np.asarray(d.polygon_px, float)
-        rect = len(poly) == 4 and len(np.unique(np.round(poly[:, 0], 6))) == 2 and len(np.unique(np.round(poly[:, 1], 6))) == 2
-        boxes.append(_box_of(poly))
-        keep.append(rect)
+    polys = [np.asarray(d.polygon_px, float) for d in dets]
+    boxes = [_box_of(poly) for poly in polys]
+    # axis-aligned rectangles: four corners on two distinct x and two distinct y (rounded once for all)
+    quads = [i for i, poly in enumerate(polys) if len(poly) == 4]
+    keep = [False] * len(dets)
+    if quads:
+        for i, corners in zip(quads, np.round(np.stack([polys[i] for i in quads]), 6).tolist()):
+            keep[i] = len({x for x, _ in corners}) == 2 and len({y for _, y in corners}) == 2
     # pixel-edge boxes snapped to whole pixels (x = col - 0.5 is an edge → integer index col)
     ibox = [(int(round(b[0] + 0.5)), int(round(b[1] + 0.5)), int(round(b[2] + 0.5)), int(round(b[3] + 0.5))) for b in boxes]
     if cfg.frame_merge_gap_m > 0:
         dets, ibox, keep = _merge_framed(dets, ibox, keep, nonwall, max(1, int(round(cfg.frame_merge_gap_m / m_per_px))),
-                                         cfg.frame_merge_fraction)
-    occupied = np.zeros((h, w), np.int32)
-    for i, (x0, y0, x1, y1) in enumerate(ibox):
-        occupied[max(y0, 0):y1, max(x0, 0):x1] = i + 1
-    grown = list(ibox)
-    for i in range(len(dets)):
-        if not keep[i]:
-            continue
-        taken = (occupied != 0) & (occupied != i + 1)
-        grown[i] = _grow_box(ibox[i], nonwall, valid, taken, limits, cfg.frame_line_fraction)
-    glass = [float((mask[max(y0, 0):y1, max(x0, 0):x1]).sum()) for x0, y0, x1, y1 in ibox]
+                                         cfg.frame_merge_fraction, p_open, cfg.frame_merge_prob)
+    occupied = np.zeros((h, w), bool)
+    for x0, y0, x1, y1 in ibox:
+        occupied[max(y0, 0):y1, max(x0, 0):x1] = True
+    sums = _BoxSums(nonwall), _BoxSums(~valid), _BoxSums(occupied)
+    grown = [_grow_box(ibox[i], *sums, limits, cfg.frame_line_fraction) if keep[i] else ibox[i]
+             for i in range(len(dets))]
+    glazed = _BoxSums(mask)
+    glass = [float(glazed.count(y0, y1, x0, x1)) for x0, y0, x1, y1 in ibox]
     # pieces of one frame (glass above a panel) whose grown boxes meet become one opening
     merged = _merge_stacked(grown, keep)
     out = []
@@ -540,14 +628,16 @@ def _joined(dets: list[Detection], members, box, glazing_fraction: float | None 
                      score=max(dets[i].score for i in members), glazing_fraction=glazing_fraction)
 
 
-def _merge_framed(dets, ibox, rect, nonwall, max_gap: int, fraction: float):
+def _merge_framed(dets, ibox, rect, nonwall, max_gap: int, fraction: float, p_open=None, min_prob=None):
     """Pieces of one opening that the mask cut at glazing bars, joined again.
 
     Two boxes (pixel-index ``(x0, y0, x1, y1)``, end exclusive) are pieces of one opening
     when they overlap by at least half the smaller one's extent across the gap, the gap
     is at most ``max_gap`` px and at least ``fraction`` of it is not wall: a bar of the
-    frame, not a pier of the façade (a pier has the wall's colour). Returns the
-    detections, boxes and rectangle flags with each group replaced by one rectangle.
+    frame, not a pier of the façade (a pier has the wall's colour), or, given ``p_open``
+    and ``min_prob``, the two are of one kind and the gap's mean opening probability is at
+    least ``min_prob``. Returns
+    the detections, boxes and rectangle flags with each group replaced by one rectangle.
     """
     b = np.asarray(ibox, np.int64).reshape(-1, 4)
     n = len(b)
@@ -566,8 +656,16 @@ def _merge_framed(dets, ibox, rect, nonwall, max_gap: int, fraction: float):
             if ga == gb:  # touching (cut inside one mask component): the lines either side of the cut
                 ga, gb = gb + 1, max(gb - 1, 0)
             strip = nonwall[a0:a1, gb:ga] if ax == 0 else nonwall[gb:ga, a0:a1]
-            if strip.size and strip.mean() >= fraction:
+            if not strip.size:
+                continue
+            if strip.mean() >= fraction:
                 pairs.append((i, j))
+            elif min_prob is not None and p_open is not None and dets[i].kind == dets[j].kind:
+                # a probability valley that stays high: a bar the model half saw, not a pier
+                # (a door and the shop window beside it stay apart)
+                soft = p_open[a0:a1, gb:ga] if ax == 0 else p_open[gb:ga, a0:a1]
+                if soft.mean() >= min_prob:
+                    pairs.append((i, j))
     if not pairs:
         return dets, ibox, rect
     i, j = np.array(pairs).T
@@ -596,26 +694,27 @@ def _merge_stacked(boxes, rect, overlap: float = 0.7) -> list[list[int]]:
     gap = np.maximum(b[:, None, 1], b[None, :, 1]) - np.minimum(b[:, None, 3], b[None, :, 3])
     both = np.asarray(rect, bool)[:, None] & np.asarray(rect, bool)[None, :]
     touch = both & (narrow > 0) & (share >= overlap * narrow) & (gap <= 1)
+    np.fill_diagonal(touch, False)
+    if not touch.any():  # the usual case: every box is its own group
+        return [[k] for k in range(len(b))]
     i, j = np.nonzero(touch)
     _, label = connected_components(coo_matrix((np.ones(len(i)), (i, j)), shape=(len(b), len(b))), directed=False)
     return [np.flatnonzero(label == k).tolist() for k in np.unique(label)]
 
 
-def _part_to_detection(part, r_off, c_off, probs, valid, grey, bottom, m_per_px, reach, tol, cfg):
+def _part_to_detection(part, r_off, c_off, probs, p_open, valid, grey, bottom, m_per_px, reach, tol, cfg):
     ext = robust_extent(part, cfg.extent_fraction)
     if ext is None:
         return None
     r0, r1, c0, c1 = ext
-    inside = part[r0:r1 + 1, c0:c1 + 1]
-    rectangular = is_rectangular(inside, cfg.rect_fill_min)
-    rr, cc = np.nonzero(part)
-    pw = probs[1][rr + r_off, cc + c_off]
-    pd = probs[2][rr + r_off, cc + c_off]
-    score = float(np.mean(np.maximum(pw + pd, 0)))  # opening probability
+    window = (slice(r_off, r_off + part.shape[0]), slice(c_off, c_off + part.shape[1]))
+    pw = probs[1][window][part]
+    pd = probs[2][window][part]
+    score = float(p_open[window][part].mean())  # opening probability (P(window) + P(door) ≥ 0)
     if score < cfg.min_score:
         return None
     R0, R1, C0, C1 = r0 + r_off, r1 + r_off, c0 + c_off, c1 + c_off
-    if rectangular:
+    if is_rectangular(part[r0:r1 + 1, c0:c1 + 1], cfg.rect_fill_min):
         x0, y0, x1, y1 = C0 - 0.5, R0 - 0.5, C1 + 0.5, R1 + 0.5
         if grey is not None:
             x0, y0, x1, y1 = refine_rectangle(grey, valid, (x0, y0, x1, y1), reach)
@@ -624,12 +723,16 @@ def _part_to_detection(part, r_off, c_off, probs, valid, grey, bottom, m_per_px,
         poly = contour_polygon(part, tol, offset=(c_off, r_off))
         if poly is None:
             return None
-    width_m = float(np.ptp(poly[:, 0])) * m_per_px
-    height_m = float(np.ptp(poly[:, 1])) * m_per_px
-    cols = np.arange(max(C0, 0), C1 + 1)
-    bot = bottom[cols]
-    bot = bot[bot >= 0]
-    gap_px = (float(np.median(bot)) + 0.5 - poly[:, 1].max()) if len(bot) else np.inf
+    xs, ys = poly[:, 0], poly[:, 1]
+    y_max = ys.max()
+    width_m = float(xs.max() - xs.min()) * m_per_px
+    height_m = float(y_max - ys.min()) * m_per_px
+    if isinstance(bottom, float):
+        gap_px = bottom + 0.5 - y_max
+    else:
+        bot = bottom[max(C0, 0):C1 + 1]
+        bot = bot[bot >= 0]
+        gap_px = (_median_int(bot) + 0.5 - y_max) if len(bot) else np.inf
     kind = judge_kind(float(pd.sum()), float(pw.sum()), gap_px * m_per_px, height_m, width_m, cfg)
     if kind is None:
         return None
