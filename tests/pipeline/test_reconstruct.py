@@ -216,7 +216,7 @@ def test_changed_options_are_refused_before_any_work(street, run):
     from facadex.pipeline.store import ManifestMismatchError
 
     _, inputs = street
-    job = run.work_dir / "job.pkl"
+    job = run.work_dir / "job" / "index.pkl"
     before = job.stat().st_mtime_ns
     with pytest.raises(ManifestMismatchError, match="px_per_m"):
         reconstruct(inputs.city_model, inputs.panoramas, run.city_model,

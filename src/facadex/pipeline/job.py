@@ -20,7 +20,7 @@ import re
 import tempfile
 import time
 from collections import defaultdict
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 from typing import Literal
 
@@ -480,27 +480,136 @@ def save_mesh(triangles: np.ndarray, ids: np.ndarray, path: Path) -> Path:
 
 
 def save_job(job: PreparedJob, path: Path) -> Path:
+    """The whole job as one pickle (what :func:`load_job` reads back)."""
     return atomic_write_bytes(path, pickle.dumps(job, protocol=pickle.HIGHEST_PROTOCOL))
+
+
+#: Buildings per job shard (consecutive in spatial order). A worker holds the shards of
+#: the buildings it runs now, never the whole district, so its memory does not grow with
+#: the run; a few chunks of buildings share one shard.
+SHARD_BUILDINGS = 32
+#: Margin (m) around a shard's façades and cameras within which its mesh is kept.
+SHARD_MESH_MARGIN_M = 1.0
+_INDEX_NAME = "index.pkl"
+
+
+def job_shard(job: PreparedJob, building_ids) -> PreparedJob:
+    """The part of ``job`` that ``building_ids`` need, with the same result for each of them.
+
+    It keeps their façades, views and rejections, the panoramas those views use, and the
+    mesh triangles whose xy extent meets the box around their façades and cameras (plus
+    :data:`SHARD_MESH_MARGIN_M`): every ray rectification casts runs from a camera to a
+    point of the façade, so it stays inside that box, and so do the triangles it can hit
+    first (the façade's own included). Triangles keep their global building index, and
+    ``mesh_building_ids`` stays whole (a few bytes per building).
+    """
+    ids = [b for b in dict.fromkeys(building_ids) if b in job.facades_by_building]
+    fids = [f for b in ids for f in job.facades_by_building[b]]
+    views = {f: job.views[f] for f in fids if f in job.views}
+    used = sorted({c.image_id for cands in views.values() for c in cands})
+    boxes = []
+    for f in fids:  # one box per façade: its outline and the cameras of its views
+        pts = [job.facades[f].to_local(np.asarray(job.facades[f].polygon_uv, float))[:, :2]]
+        pts += [np.asarray(job.panoramas[c.image_id].position, float)[None, :2] for c in views.get(f, ())]
+        pts = np.concatenate(pts)
+        boxes.append((pts.min(axis=0) - SHARD_MESH_MARGIN_M, pts.max(axis=0) + SHARD_MESH_MARGIN_M))
+    tri = job.mesh_triangles[..., :2]
+    keep = _meets_boxes(tri.min(axis=1), tri.max(axis=1), boxes)
+    return replace(
+        job,
+        facades={f: job.facades[f] for f in fids},
+        facades_by_building={b: job.facades_by_building[b] for b in ids},
+        mesh_triangles=np.ascontiguousarray(job.mesh_triangles[keep]),
+        mesh_ids=np.ascontiguousarray(job.mesh_ids[keep]),
+        panoramas={i: job.panoramas[i] for i in used},
+        native_widths={i: job.native_widths[i] for i in used},
+        decode_widths={i: job.decode_widths[i] for i in used if i in job.decode_widths},
+        views=views,
+        rejections={f: job.rejections[f] for f in fids if f in job.rejections},
+        pose_residual_px={i: job.pose_residual_px[i] for i in used if i in job.pose_residual_px},
+        notes=(),
+    )
+
+
+def _meets_boxes(lo: np.ndarray, hi: np.ndarray, boxes, cell_m: float = 5.0) -> np.ndarray:
+    """Which xy extents ``[lo, hi]`` (n, 2) meet the union of ``boxes`` ((lo, hi) pairs).
+
+    Conservative on a raster of ``cell_m``: an extent that meets a cell some box meets is
+    kept, so nothing a box needs is lost, and a stretch of buildings along two rows of a
+    grid does not keep everything between them (as its bounding box would).
+    """
+    if not boxes or not len(lo):
+        return np.zeros(len(lo), bool)
+    b_lo = np.array([b[0] for b in boxes])
+    b_hi = np.array([b[1] for b in boxes])
+    origin = b_lo.min(axis=0)
+    shape = np.floor((b_hi.max(axis=0) - origin) / cell_m).astype(int) + 1
+    marked = np.zeros(shape[::-1] + 1, np.int64)  # rows y, columns x, one spare row and column
+    for a, b in zip(np.floor((b_lo - origin) / cell_m).astype(int), np.floor((b_hi - origin) / cell_m).astype(int)):
+        marked[a[1]:b[1] + 1, a[0]:b[0] + 1] = 1
+    area = np.zeros((marked.shape[0] + 1, marked.shape[1] + 1), np.int64)  # summed-area table
+    area[1:, 1:] = marked.cumsum(0).cumsum(1)
+    i0 = np.clip(np.floor((lo - origin) / cell_m).astype(int), 0, shape)
+    i1 = np.clip(np.floor((hi - origin) / cell_m).astype(int), -1, shape - 1) + 1
+    inside = np.all(hi >= origin, axis=1) & np.all(i1 > i0, axis=1)
+    i1 = np.maximum(i1, i0)
+    hits = area[i1[:, 1], i1[:, 0]] - area[i0[:, 1], i1[:, 0]] - area[i1[:, 1], i0[:, 0]] + area[i0[:, 1], i0[:, 0]]
+    return inside & (hits > 0)
+
+
+def save_job_shards(job: PreparedJob, order, folder: Path, shard_buildings: int = SHARD_BUILDINGS) -> Path:
+    """The job as shards of ``shard_buildings`` consecutive buildings of ``order``, and an index.
+
+    ``folder/shard-NNNNN.pkl`` holds :func:`job_shard` of each stretch; ``folder/index.pkl``
+    maps every building id to its shard's file name (written last, so a folder with an
+    index is complete). Shards of an earlier run in ``folder`` are removed first. Returns
+    the index's path, which :class:`BuildingWorker` takes.
+    """
+    folder = Path(folder)
+    folder.mkdir(parents=True, exist_ok=True)
+    for old in folder.glob("*.pkl"):
+        old.unlink()
+    order = list(order)
+    where: dict[str, str] = {}
+    for k, start in enumerate(range(0, len(order), shard_buildings)):
+        ids = order[start:start + shard_buildings]
+        name = f"shard-{k:05d}.pkl"
+        atomic_write_bytes(folder / name, pickle.dumps(job_shard(job, ids), protocol=pickle.HIGHEST_PROTOCOL))
+        where.update((b, name) for b in ids)
+    index = {"facadex_job_index": 1, "shards": where}
+    return atomic_write_bytes(folder / _INDEX_NAME, pickle.dumps(index, protocol=pickle.HIGHEST_PROTOCOL))
 
 
 # ----------------------------------------------------------------------------- per worker
 
 
-def _worker_job(job_path: str) -> PreparedJob:
-    """The job at ``job_path``, loaded once per worker and per version of the file.
+def _worker_job(job_path: str, building_id: str | None = None) -> PreparedJob:
+    """The job at ``job_path`` (a :func:`save_job` file, or the index of
+    :func:`save_job_shards`: then the shard that holds ``building_id``).
 
-    The key holds the file's mtime and size: a later run that rewrites the job at the
-    same path (other buildings or options) is never served the earlier one.
+    Each file is loaded once per worker and per version: the keys hold its mtime and
+    size, so a later run that rewrites a job at the same path (other buildings or options)
+    is never served the earlier one. A worker keeps the index and its four most recent
+    shards (consecutive chunks of buildings mostly share one), so its memory stays flat
+    however large the district.
     """
-    st = os.stat(job_path)
-    state = worker_state()
-    key = ("facadex-job", job_path, st.st_mtime_ns, st.st_size)
-    if key not in state:
-        for old in [k for k in state if isinstance(k, tuple) and k[:2] == ("facadex-job", job_path)]:
-            del state[old]
-        with open(job_path, "rb") as fh:
-            state[key] = pickle.load(fh)
-    return state[key]
+    held = _load_versioned(job_path, worker_cache("facadex-job", max_items=4))
+    if not (isinstance(held, dict) and "facadex_job_index" in held):
+        return held
+    name = held["shards"].get(building_id)
+    if name is None:
+        raise InputError(f"building {building_id!r} is not in the job at {job_path}")
+    return _load_versioned(str(Path(job_path).with_name(name)), worker_cache("facadex-job-shards", max_items=4))
+
+
+def _load_versioned(path: str, cache):
+    st = os.stat(path)
+    return cache.get_or_create((path, st.st_mtime_ns, st.st_size), lambda: _read_pickle(path))
+
+
+def _read_pickle(path: str):
+    with open(path, "rb") as fh:
+        return pickle.load(fh)
 
 
 def _raycaster(job: PreparedJob):
@@ -576,13 +685,18 @@ def decode_width(native_width: int, m_per_px_native: float, px_per_m: float, mar
 
 
 class BuildingWorker:
-    """Picklable ``work(building_id)`` for :func:`facadex.pipeline.batch.run_batch`."""
+    """Picklable ``work(building_id)`` for :func:`facadex.pipeline.batch.run_batch`.
+
+    It carries a path only (a Dask task ships its function every time): a job file of
+    :func:`save_job`, or the index of :func:`save_job_shards`, from which each worker
+    loads the shard of the building it runs.
+    """
 
     def __init__(self, job_path: str | Path):
         self.job_path = str(job_path)
 
     def __call__(self, building_id: str) -> TaskOutcome:
-        return process_building(building_id, _worker_job(self.job_path))
+        return process_building(building_id, _worker_job(self.job_path, building_id))
 
 
 # ----------------------------------------------------------------------------- the step

@@ -36,7 +36,7 @@ from facadex.pipeline.job import (
     ReconstructOptions,
     opening_from_dict,
     prepare_job,
-    save_job,
+    save_job_shards,
     spatial_order,
 )
 from facadex.pipeline.report import tile_map_of, write_report
@@ -114,8 +114,10 @@ def reconstruct(city_model_path, panoramas_path, out_path, *, images_dir=None, o
               "report": str(Path(report_dir).resolve()) if report_dir else None}
     if resume:
         store.check_manifest(config)  # changed options are refused before the preparation, not after
+    clock = ClientClock()
     model = load_city_model(city_model_path)
     table = read_panorama_table(panoramas_path, images_dir=images_dir)
+    clock.lap("read")
     if progress is not None:
         for line in table.describe().splitlines():
             progress.note(line)
@@ -126,11 +128,15 @@ def reconstruct(city_model_path, panoramas_path, out_path, *, images_dir=None, o
         job = prepare_job(model, table, options, building_ids=building_ids, report_dir=report_dir,
                           backend=backend, mesh_path=work_dir / "mesh.npz")
         t_prep = time.perf_counter() - t_prep
+        clock.lap("prepare")
         if progress is not None:
             for line in job.notes:
                 progress.note(line)
-        job_path = save_job(job, work_dir / "job.pkl")
         order = spatial_order(job.facades, job.facades_by_building)
+        # each worker loads only the shards of the buildings it runs: its memory does not
+        # grow with the district
+        job_path = save_job_shards(job, order, work_dir / "job")
+        clock.lap("save_job")
         # consecutive buildings (neighbours in spatial order, sharing panoramas) go to one
         # worker, so two workers rarely decode the same panorama; small enough to balance
         # the workers and to lose little when a run is killed (a chunk is stored whole);
@@ -139,12 +145,32 @@ def reconstruct(city_model_path, panoramas_path, out_path, *, images_dir=None, o
         summary = run_batch(dispatch_order(order, chunk, backend.workers), BuildingWorker(job_path), store=store,
                             backend=backend, chunk=chunk,
                             resume=resume, progress=progress, config=config)
+        clock.lap("batch")
     finally:
         backend.close()
     return write_outputs(model, job, store, order, out_path, summary=summary.as_dict(),
                          seconds={"prepare": round(t_prep, 3), "total": round(time.perf_counter() - t0, 3),
                                   "prepare_stages": job.prepare_seconds},
-                         report_dir=report_dir, work_dir=work_dir, table_notes=table.describe())
+                         report_dir=report_dir, work_dir=work_dir, table_notes=table.describe(), clock=clock)
+
+
+class ClientClock:
+    """Wall and CPU seconds of the client's own stages (this process, every thread of it).
+
+    The CPU figure is the process's: with a ``local-dask`` cluster it includes the
+    scheduler, which runs in this process; the workers' CPU is not in it. What the
+    summary's ``seconds.client`` holds, so that the serial part of a run (Amdahl's) can be
+    read without an idle machine.
+    """
+
+    def __init__(self):
+        self.laps: dict[str, dict[str, float]] = {}
+        self._t = (time.perf_counter(), time.process_time())
+
+    def lap(self, name: str) -> None:
+        t = (time.perf_counter(), time.process_time())
+        self.laps[name] = {"wall": round(t[0] - self._t[0], 3), "cpu": round(t[1] - self._t[1], 3)}
+        self._t = t
 
 
 def dispatch_order(order: list[str], chunk: int, workers: int) -> list[str]:
@@ -210,9 +236,18 @@ def collect(job: PreparedJob, store, building_ids) -> tuple[list, list[dict]]:
 
 
 def write_outputs(model, job: PreparedJob, store, building_ids, out_path: Path, *, summary: dict, seconds: dict,
-                  report_dir=None, work_dir=None, table_notes: str = "") -> RunOutputs:
+                  report_dir=None, work_dir=None, table_notes: str = "", clock: ClientClock | None = None
+                  ) -> RunOutputs:
+    """The LOD3 model, the openings tables, the summary (and the report) from the stored results.
+
+    ``clock``, when given, gets a lap per step (``collect``, ``lod3``, ``tables``); its laps
+    go into the summary as ``seconds.client``, and the summary's own write and the report's
+    are added to the returned summary after the file is written.
+    """
+    clock = clock or ClientClock()
     stem = output_stem(out_path)
     openings, outcomes = collect(job, store, building_ids)
+    clock.lap("collect")
     panos = sorted({o.panorama_id for o in openings if o.panorama_id})
     dates = sorted({o.captured_at for o in openings if o.captured_at})
     provenance = {"camera_model": job.options.camera_model, "detector": job.options.detector,
@@ -227,8 +262,10 @@ def write_outputs(model, job: PreparedJob, store, building_ids, out_path: Path, 
                for oc in outcomes for f in (oc.get("payload") or {}).get("facades", []) if f.get("status") == "done"}
     city = write_lod3(model, [f for f in facades if f.facade_id in seen], openings, out_path, provenance=provenance,
                       facade_attributes=quality)
+    clock.lap("lod3")
     csv_path = write_openings_csv(opening_rows(openings, job.facades, model.origin), stem.with_name(stem.name + ".openings.csv"))
     gj_path = write_openings_geojson(openings, job.facades, model.origin, model.crs, stem.with_name(stem.name + ".openings.geojson"))
+    clock.lap("tables")
     timings: dict[str, float] = {}
     cpu: dict[str, float] = {}
     for oc in outcomes:
@@ -242,7 +279,7 @@ def write_outputs(model, job: PreparedJob, store, building_ids, out_path: Path, 
         "inputs": {"panorama_table": table_notes.splitlines(), "notes": list(job.notes)},
         "options": job.options.as_dict(),
         "batch": summary,
-        "seconds": seconds,
+        "seconds": {**seconds, "client": dict(clock.laps)},
         "stage_seconds_total": {k: round(v, 3) for k, v in sorted(timings.items())},
         "stage_cpu_seconds_total": {k: round(v, 3) for k, v in sorted(cpu.items())},
         "counts": {"buildings": len(outcomes), "buildings_done": n_done, "facades": len(facades),
@@ -260,4 +297,6 @@ def write_outputs(model, job: PreparedJob, store, building_ids, out_path: Path, 
                               outcomes, files={"LOD3 model": city.name, "openings table": f"{csv_path.name}, {gj_path.name}",
                                                "summary": summary_path.name},
                               tile_map=tile_map_of(model, job.facades, job.panoramas), model_path=city)
+    clock.lap("summary_report")
+    full["seconds"]["client"] = dict(clock.laps)
     return RunOutputs(city, csv_path, gj_path, summary_path, Path(work_dir) if work_dir else stem, report, full)

@@ -1,0 +1,144 @@
+"""A worker loads the shard of the job its buildings need, never the whole district.
+
+The district is ``benchmarks/district.py``'s: a rendered 4-building street (512 px, oracle
+detector, pose refinement off) repeated on a grid. A building run from its shard must give
+exactly the outcome it gets from the whole job, and a shard must not grow with the
+district (what keeps a worker's memory flat from 1k to 5k buildings).
+"""
+
+from __future__ import annotations
+
+import importlib.util
+import pickle
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from facadex.apps.demo import write_scene_inputs
+from facadex.citymodel.reader import load_city_model
+from facadex.errors import InputError
+from facadex.panorama.metadata import read_panorama_table
+from facadex.pipeline.job import (
+    BuildingWorker,
+    ReconstructOptions,
+    job_shard,
+    prepare_job,
+    process_building,
+    save_job_shards,
+    spatial_order,
+)
+from facadex.synthetic.street import make_street
+
+ROOT = Path(__file__).resolve().parents[2]
+OPTIONS = ReconstructOptions(detector="oracle", refine_pose=False)
+
+
+def _district_module():
+    spec = importlib.util.spec_from_file_location("facadex_bench_district_shards", ROOT / "benchmarks" / "district.py")
+    module = importlib.util.module_from_spec(spec)
+    sys.modules[spec.name] = module  # dataclasses look their module up there
+    spec.loader.exec_module(module)
+    return module
+
+
+@pytest.fixture(scope="module")
+def street(tmp_path_factory):
+    return write_scene_inputs(make_street(11, 4, kind="mixed"), tmp_path_factory.mktemp("street"), width=512, seed=3)
+
+
+def _job(street, folder: Path, copies: int):
+    d = _district_module().make_district(street.city_model, street.panoramas, folder, copies=copies)
+    job = prepare_job(load_city_model(d.city_model), read_panorama_table(d.panoramas), OPTIONS)
+    return job, spatial_order(job.facades, job.facades_by_building)
+
+
+@pytest.fixture(scope="module")
+def jobs(street, tmp_path_factory):
+    return {n: _job(street, tmp_path_factory.mktemp(f"d{n}"), n) for n in (3, 9)}
+
+
+def _comparable(outcome) -> tuple:
+    payload = {k: v for k, v in (outcome.payload or {}).items() if k not in ("timings", "cpu_timings")}
+    return outcome.building_id, outcome.status, outcome.reason, payload
+
+
+def test_a_building_from_its_shard_gets_the_same_outcome(jobs):
+    job, order = jobs[3]
+    ids = order[4:12]  # a stretch of spatial order over two copies of the street
+    shard = job_shard(job, ids)
+    assert sorted(shard.facades_by_building) == sorted(ids)
+    assert 0 < len(shard.mesh_triangles) < len(job.mesh_triangles)
+    assert set(shard.panoramas) < set(job.panoramas)
+    assert {c.image_id for v in shard.views.values() for c in v} == set(shard.panoramas)
+    done = 0
+    for b in ids:
+        whole, part = process_building(b, job), process_building(b, shard)
+        assert _comparable(part) == _comparable(whole), b
+        done += whole.status == "done"
+    assert done >= 6
+
+
+def test_shards_do_not_grow_with_the_district(jobs):
+    (small, s_order), (large, l_order) = jobs[3], jobs[9]
+    assert len(large.facades) == 3 * len(small.facades)
+    # copy 0 of the street (its own ids), in each district
+    a = job_shard(small, [b for b in s_order if "~" not in b])
+    b = job_shard(large, [b for b in l_order if "~" not in b])
+    assert sorted(a.facades) == sorted(b.facades)
+    assert len(a.mesh_triangles) == len(b.mesh_triangles) and len(a.panoramas) == len(b.panoramas)
+    sa, sb = len(pickle.dumps(a)), len(pickle.dumps(b))
+    whole_a, whole_b = len(pickle.dumps(small)), len(pickle.dumps(large))
+    assert whole_b > 2.5 * whole_a  # the whole job grows with the district ...
+    assert sb < 1.1 * sa  # ... a shard only by the list of building ids (a few bytes each)
+
+
+def test_saved_shards_serve_every_building_through_the_index(jobs, tmp_path):
+    job, order = jobs[3]
+    index = save_job_shards(job, order, tmp_path / "job", shard_buildings=5)
+    shards = sorted(p.name for p in (tmp_path / "job").glob("shard-*.pkl"))
+    assert len(shards) == -(-len(order) // 5)
+    with open(index, "rb") as fh:
+        where = pickle.load(fh)["shards"]
+    assert set(where) == set(order) and set(where.values()) == set(shards)
+    work = pickle.loads(pickle.dumps(BuildingWorker(index)))  # what a worker receives: a path
+    for b in (order[0], order[7], order[-1]):
+        assert _comparable(work(b)) == _comparable(process_building(b, job))
+    with pytest.raises(InputError, match="not in the job"):
+        work("no-such-building")
+    # a rewrite (another run in the same folder) replaces every shard: none of the old stays
+    save_job_shards(job, order[:6], tmp_path / "job", shard_buildings=4)
+    assert sorted(p.name for p in (tmp_path / "job").glob("shard-*.pkl")) == ["shard-00000.pkl", "shard-00001.pkl"]
+
+
+def test_a_shard_keeps_the_triangles_between_its_cameras_and_facades(jobs):
+    job, order = jobs[3]
+    ids = order[4:12]
+    shard = job_shard(job, ids)
+    tri = job.mesh_triangles[..., :2]
+    lo, hi = tri.min(axis=1), tri.max(axis=1)
+    needed = np.zeros(len(tri), bool)
+    for f in shard.facades:  # what a ray from a camera of the façade's views to the façade can meet
+        pts = np.concatenate([job.facades[f].to_local(np.asarray(job.facades[f].polygon_uv, float))[:, :2]]
+                             + [np.asarray(job.panoramas[c.image_id].position)[None, :2] for c in shard.views.get(f, ())])
+        needed |= np.all(hi >= pts.min(axis=0), axis=1) & np.all(lo <= pts.max(axis=0), axis=1)
+    kept = {t.tobytes() for t in shard.mesh_triangles}
+    assert {t.tobytes() for t in job.mesh_triangles[needed]} <= kept
+    assert needed.sum() <= len(kept) < len(job.mesh_triangles)
+
+
+def test_meets_boxes_never_misses_and_rarely_keeps_more():
+    from facadex.pipeline.job import _meets_boxes
+
+    rng = np.random.default_rng(0)
+    boxes = [(np.array([0.0, 0.0]), np.array([10.0, 3.0])), (np.array([100.0, 50.0]), np.array([104.0, 58.0]))]
+    lo = rng.uniform(-20, 130, (5000, 2))
+    hi = lo + rng.uniform(0, 8, (5000, 2))
+    exact = np.zeros(len(lo), bool)
+    for a, b in boxes:
+        exact |= np.all(hi >= a, axis=1) & np.all(lo <= b, axis=1)
+    got = _meets_boxes(lo, hi, boxes, cell_m=5.0)
+    assert not np.any(exact & ~got)  # conservative: nothing a box meets is dropped
+    assert exact.sum() >= 30 and got.sum() <= 2 * exact.sum()  # ... and the raster stays tight
+    assert not _meets_boxes(lo, hi, []).any()
