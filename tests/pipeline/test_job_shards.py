@@ -9,6 +9,7 @@ district (what keeps a worker's memory flat from 1k to 5k buildings).
 from __future__ import annotations
 
 import importlib.util
+import json
 import pickle
 import sys
 from pathlib import Path
@@ -17,13 +18,18 @@ import numpy as np
 import pytest
 
 from facadex.apps.demo import write_scene_inputs
+from facadex.citymodel import lod3
+from facadex.citymodel.lod3 import build_lod3_document, cut_facades, lod3_source
 from facadex.citymodel.reader import load_city_model
 from facadex.errors import InputError
 from facadex.panorama.metadata import read_panorama_table
 from facadex.pipeline.job import (
+    LOD3_CUT_KEY,
     BuildingWorker,
     ReconstructOptions,
     job_shard,
+    opening_from_dict,
+    opening_to_dict,
     prepare_job,
     process_building,
     save_job_shards,
@@ -142,3 +148,61 @@ def test_meets_boxes_never_misses_and_rarely_keeps_more():
     assert not np.any(exact & ~got)  # conservative: nothing a box meets is dropped
     assert exact.sum() >= 30 and got.sum() <= 2 * exact.sum()  # ... and the raster stays tight
     assert not _meets_boxes(lo, hi, []).any()
+
+
+@pytest.fixture(scope="module")
+def cut_run(street, jobs, tmp_path_factory):
+    """Every building of the 3-copy district run from shards that carry the LOD3 sources."""
+    job, order = jobs[3]
+    d = _district_module().make_district(street.city_model, street.panoramas, tmp_path_factory.mktemp("cut"), copies=3)
+    model = load_city_model(d.city_model)
+    work = BuildingWorker(save_job_shards(job, order, tmp_path_factory.mktemp("job"), model=model))
+    outcomes = [json.loads(work(b).to_json()) for b in order]  # as the store keeps them
+    return job, model, outcomes
+
+
+def _lod3_inputs(job, outcomes):
+    openings = [opening_from_dict(f["facade_id"], o) for oc in outcomes for f in oc["payload"].get("facades", [])
+                for o in f.get("openings", [])]
+    seen = {f["facade_id"] for oc in outcomes for f in oc["payload"].get("facades", []) if f["status"] == "done"}
+    precut = {k: v for oc in outcomes for k, v in oc["payload"].get(LOD3_CUT_KEY, {}).items()}
+    return [f for f in job.facades.values() if f.facade_id in seen], openings, precut
+
+
+def test_workers_cut_the_lod3_walls_and_the_writer_only_places_them(cut_run, monkeypatch):
+    job, model, outcomes = cut_run
+    facades, openings, precut = _lod3_inputs(job, outcomes)
+    assert len(openings) >= 50 and set(precut) == {f.facade_id for f in facades}
+    assert all(oc["payload"]["cpu_timings"]["lod3_cut"] > 0 for oc in outcomes if LOD3_CUT_KEY in oc["payload"])
+    reference = build_lod3_document(model, facades, openings)
+
+    def no_cutting(*args, **kwargs):
+        raise AssertionError("the writer cut a façade that a worker had cut")
+
+    monkeypatch.setattr(lod3, "_arrange", no_cutting)
+    assert build_lod3_document(model, facades, openings, precut=precut) == reference
+
+
+def test_a_cut_record_that_does_not_fit_is_ignored(cut_run):
+    job, model, outcomes = cut_run
+    facades, openings, precut = _lod3_inputs(job, outcomes)
+    reference = build_lod3_document(model, facades, openings)
+    fid = next(f for f, r in precut.items() if r["kept"])
+    other = dict(precut)
+    other[fid] = {**precut[fid], "opts": {**precut[fid]["opts"], "snap_m": 0.05}}  # other options
+    assert build_lod3_document(model, facades, openings, precut=other) == reference
+    moved = [o if o.facade_id != fid else opening_from_dict(fid, {**opening_to_dict(o), "score": 0.123})
+             for o in openings]  # other openings than the record was cut from
+    assert build_lod3_document(model, facades, moved, precut=precut) == build_lod3_document(model, facades, moved)
+    broken = {fid: {**precut[fid], "cut": [{"pieces": [999]}]}}  # a damaged record
+    assert build_lod3_document(model, facades, openings, precut=broken) == reference
+
+
+def test_a_lod3_source_holds_only_its_buildings_geometry(cut_run):
+    job, model, _ = cut_run
+    b = next(iter(job.facades_by_building))
+    fs = [job.facades[f] for f in job.facades_by_building[b]]
+    src = lod3_source(model, fs)
+    assert set(src.city_objects) == {r.object_id for f in fs for r in f.surfaces}
+    assert 0 < len(src.vertices) < len(model.vertices) / 5
+    assert cut_facades(src, fs, []) == cut_facades(model, fs, [])  # the same cut from the part as from the whole

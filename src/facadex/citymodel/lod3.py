@@ -58,8 +58,11 @@ fall into one 1 mm cell.
 
 from __future__ import annotations
 
+import base64
+import binascii
 import copy
 import dataclasses
+import hashlib
 import itertools
 import json
 from collections import defaultdict
@@ -93,6 +96,8 @@ from facadex.fileio import atomic_write_text
 __all__ = [
     "DEFAULT_LOD3",
     "build_lod3_document",
+    "cut_facades",
+    "lod3_source",
     "reference_system_url",
     "write_lod3",
 ]
@@ -152,11 +157,13 @@ def _grid_points(uv: np.ndarray) -> np.ndarray:
     return np.rint(snapped / GRID_M).astype(np.int64)
 
 
-def _pieces_of(model: CityModel, facade: Facade, claimed: set) -> list[_Piece]:
+def _pieces_of(model: CityModel, facade: Facade, claimed: set, V: np.ndarray | None = None) -> list[_Piece]:
     """The façade's source surfaces in its (u, v) frame. A surface already claimed by an
-    earlier façade (or earlier in this one) is left out: each surface is cut once."""
+    earlier façade (or earlier in this one) is left out: each surface is cut once.
+    ``V``: the model's local vertices, when the caller holds them (computing them for
+    every façade made writing a district quadratic in its size)."""
     out = []
-    V = model.vertices_local
+    V = model.vertices_local if V is None else V
     for k, seg in enumerate(facade.segments):
         for ref in seg.surfaces:
             key = (ref.object_id, ref.geometry_index, tuple(ref.path))
@@ -734,17 +741,28 @@ def _translate(model: CityModel) -> np.ndarray:
     return v0 - np.round((v0 - o) / SCALE) * SCALE
 
 
-def _write_facade(model: CityModel, facade: Facade, ops: list, opts: dict, claimed: set, verts: GridVertices
-                  ) -> tuple[list[_Piece], list[_Placed], list[_Written], dict, int]:
-    """One façade's arrangement as vertex-id rings.
-
-    Returns its pieces, the openings kept, the groups written, the new vertices on source
-    edges and the number of openings dropped.
-    """
-    pieces = _pieces_of(model, facade, claimed)
+def _arrange(pieces: list[_Piece], ops: list, opts: dict) -> tuple[list[_Group], list[_Placed], dict, int]:
+    """A façade's arrangement off the vertex list: its groups, the openings kept, the cut
+    (group index → walls and opening parts, polygons in (u, v)) and the openings dropped."""
     placed, dropped = _place_openings(pieces, ops, opts)
     groups = _group_pieces(pieces, placed, opts["snap_m"])
     kept, cut = _cut(groups, placed, opts["snap_m"])
+    return groups, kept, cut, dropped + len(placed) - len(kept)
+
+
+def _write_facade(model: CityModel, facade: Facade, ops: list, opts: dict, claimed: set, verts: GridVertices,
+                  V: np.ndarray | None = None, precut: dict | None = None
+                  ) -> tuple[list[_Piece], list[_Placed], list[_Written], dict, int]:
+    """One façade's arrangement as vertex-id rings.
+
+    ``precut``: the façade's :func:`cut_facades` record, made elsewhere (a worker) from the
+    same surfaces and openings; used when it matches (same pieces, same options),
+    otherwise the arrangement is made here. Returns its pieces, the openings kept, the
+    groups written, the new vertices on source edges and the number of openings dropped.
+    """
+    pieces = _pieces_of(model, facade, claimed, V)
+    got = _from_record(precut, pieces, ops, opts) if precut is not None else None
+    groups, kept, cut, dropped = got if got is not None else _arrange(pieces, ops, opts)
     written = []
     on_edges: dict[tuple[int, int], dict[int, float]] = defaultdict(dict)
     for k, (walls, parts) in cut.items():
@@ -756,7 +774,131 @@ def _write_facade(model: CityModel, facade: Facade, ops: list, opts: dict, claim
         written.append(_Written(facade, g, wall_rings, part_rings))
         for e, ts in lifter.on_edges.items():
             on_edges[e].update(ts)
-    return pieces, kept, written, on_edges, dropped + len(placed) - len(kept)
+    return pieces, kept, written, on_edges, dropped
+
+
+# --------------------------------------------------------------------------- cut elsewhere
+
+#: Version of the :func:`cut_facades` record.
+CUT_RECORD_VERSION = 1
+
+
+def _piece_refs(pieces: list[_Piece]) -> list:
+    return [[p.ref.object_id, p.ref.geometry_index, list(p.ref.path)] for p in pieces]
+
+
+def _openings_digest(ops: list) -> str:
+    """What a record's arrangement was made from: kind, outline and score of each opening, in order."""
+    data = [[o.kind, np.asarray(o.polygon_uv, np.float64).tolist(), float(o.score)] for _, o in ops]
+    return hashlib.sha256(json.dumps(data).encode()).hexdigest()[:24]
+
+
+def _wkb(geom) -> str:
+    """A polygon as base64 WKB: every coordinate exactly, in a third less room than hex."""
+    return base64.b64encode(shapely.to_wkb(geom)).decode("ascii")
+
+
+def _from_wkb(text: str):
+    return shapely.from_wkb(base64.b64decode(text))
+
+
+def _to_record(pieces, groups, kept, cut, dropped, ops, opts) -> dict:
+    # an opening is named by its place in the façade's list (the second half of its key)
+    return {
+        "v": CUT_RECORD_VERSION, "opts": dict(opts), "pieces": _piece_refs(pieces), "openings": _openings_digest(ops),
+        "dropped": int(dropped),
+        "kept": [[p.key[1], float(p.area)] for p in kept],
+        "cut": [{"group": k, "pieces": [pieces.index(q) for q in groups[k].pieces],
+                 "normal": [float(x) for x in groups[k].normal], "centre": [float(x) for x in groups[k].centre],
+                 "walls": [_wkb(w) for w in walls], "parts": [[o.key[1], _wkb(q)] for o, q in parts]}
+                for k, (walls, parts) in cut.items()],
+    }
+
+
+def _from_record(rec: dict, pieces: list[_Piece], ops: list, opts: dict):
+    """``(groups, kept, cut, dropped)`` of a :func:`cut_facades` record, or None where it
+    does not belong to these pieces, openings and options."""
+    if (rec.get("v") != CUT_RECORD_VERSION or rec.get("opts") != opts or rec.get("pieces") != _piece_refs(pieces)
+            or rec.get("openings") != _openings_digest(ops)):
+        return None
+    try:
+        if any(not 0 <= i < len(ops) for i, _ in rec["kept"]):
+            return None
+        fi = ops[0][0] if ops else 0
+        kept = [_Placed((fi, i), ops[i][1].kind, None, area, ops[i][1]) for i, area in rec["kept"]]
+        by_i = {p.key[1]: p for p in kept}
+        groups: list[_Group] = []
+        cut: dict[int, tuple[list, list]] = {}
+        for entry in rec["cut"]:
+            g = _Group([pieces[j] for j in entry["pieces"]], None, np.asarray(entry["normal"], np.float64),
+                       np.asarray(entry["centre"], np.float64))
+            cut[len(groups)] = ([_from_wkb(w) for w in entry["walls"]],
+                                [(by_i[i], _from_wkb(q)) for i, q in entry["parts"]])
+            groups.append(g)
+    except (KeyError, IndexError, TypeError, ValueError, binascii.Error, shapely.errors.GEOSException):
+        return None
+    return groups, kept, cut, int(rec["dropped"])
+
+
+def lod3_source(model: CityModel, facades: Sequence[Facade]) -> CityModel:
+    """The part of ``model`` that cutting ``facades`` reads: the geometries their surfaces
+    lie in, on the vertices those use (renumbered), so that a worker cuts a building's
+    façades (:func:`cut_facades`) without the whole model. Other geometries of the objects
+    are left empty (their places kept), attributes dropped."""
+    wanted: dict[str, set[int]] = defaultdict(set)
+    for f in facades:
+        for r in f.surfaces:
+            wanted[r.object_id].add(r.geometry_index)
+    flats = {}
+    for oid, gis in wanted.items():
+        geoms = model.city_objects[oid].get("geometry", [])
+        for gi in gis:
+            g = geoms[gi]
+            flats[(oid, gi)] = flatten(g["boundaries"], INDEX_DEPTH[g["type"]])
+    used = np.unique(np.concatenate([fl.indices for fl in flats.values()])) if flats else np.zeros(0, np.int64)
+    objects = {}
+    for oid, gis in wanted.items():
+        geoms = model.city_objects[oid].get("geometry", [])
+        out = [{} for _ in geoms]
+        for gi in gis:
+            g = geoms[gi]
+            out[gi] = {"type": g["type"], "boundaries": unflatten(flats[(oid, gi)],
+                                                                  np.searchsorted(used, flats[(oid, gi)].indices)),
+                       **({"semantics": g["semantics"]} if "semantics" in g else {})}
+        objects[oid] = {"type": model.city_objects[oid].get("type"), "geometry": out}
+    return CityModel({"CityObjects": objects}, model.vertices[used], model.origin, model.crs, model.version)
+
+
+def cut_facades(source: CityModel, facades: Sequence[Facade], openings: Iterable, *, door_ground_tol_m: float = 0.05,
+                snap_m: float = 0.02, min_opening_area_m2: float = 0.05, min_kept_fraction: float = 0.2) -> dict:
+    """The LOD3 arrangement of each façade (one building's, in the order the writer takes
+    them), as JSON records for :func:`build_lod3_document`'s ``precut``.
+
+    The costly part of writing LOD3 — clipping, snapping and de-overlapping the openings
+    and cutting them out of the walls (shapely) — depends only on a façade's own surfaces
+    and openings, so it can run where the building ran; the writer then only puts the
+    cut polygons on the shared vertex list. A record holds the pieces it was made for and
+    the options; the writer uses it only where both match, so the document is the one it
+    would have made itself. ``source``: the model, or :func:`lod3_source` of these
+    façades. A façade whose openings GEOS cannot overlay gets no record.
+    """
+    opts = {"door_ground_tol_m": door_ground_tol_m, "snap_m": snap_m, "min_opening_area_m2": min_opening_area_m2,
+            "min_kept_fraction": min_kept_fraction}
+    grouped = defaultdict(list)
+    for op in openings:
+        grouped[op.facade_id].append(op)
+    V = source.vertices_local
+    claimed: set = set()
+    out = {}
+    for f in facades:
+        ops = [(0, o) for o in grouped.get(f.facade_id, [])]
+        before = set(claimed)
+        try:
+            pieces = _pieces_of(source, f, claimed, V)
+            out[f.facade_id] = _to_record(pieces, *_arrange(pieces, ops, opts), ops, opts)
+        except shapely.errors.GEOSException:
+            claimed |= {(r.object_id, r.geometry_index, tuple(r.path)) for r in f.surfaces} - before
+    return out
 
 
 def build_lod3_document(
@@ -771,6 +913,7 @@ def build_lod3_document(
     snap_m: float = 0.02,
     min_opening_area_m2: float = 0.05,
     min_kept_fraction: float = 0.2,
+    precut: dict | None = None,
 ) -> dict:
     """The LOD3 CityJSON 2.0 document of a model with openings (pure: inputs are not changed).
 
@@ -793,6 +936,11 @@ def build_lod3_document(
         ``facadex_confidence``).
     door_ground_tol_m, snap_m, min_opening_area_m2, min_kept_fraction : float
         See the module docstring.
+    precut : dict, optional
+        Façade id → its :func:`cut_facades` record (made where the building ran): the
+        façade's openings are not cut again here. A record that does not match the
+        façade's surfaces, openings or these options is ignored; the document is
+        the same either way.
 
     Returns
     -------
@@ -835,7 +983,8 @@ def build_lod3_document(
 
     translate = _translate(model)
     origin = np.asarray(model.origin, dtype=np.float64)
-    verts = GridVertices(model.vertices_local, cell_m=SCALE, origin=translate - origin)
+    V = model.vertices_local
+    verts = GridVertices(V, cell_m=SCALE, origin=translate - origin)
     placed_by_facade: dict[str, list[_Placed]] = {}
     dropped_by_facade: dict[str, int] = {}
     not_cut: dict[str, str] = {}
@@ -847,11 +996,12 @@ def build_lod3_document(
         ops = [(fi, o) for o in grouped.get(f.facade_id, [])]
         before = set(claimed)
         try:
-            pieces, placed, written, edges_here, dropped = _write_facade(model, f, ops, opts, claimed, verts)
+            pieces, placed, written, edges_here, dropped = _write_facade(model, f, ops, opts, claimed, verts, V,
+                                                                         (precut or {}).get(f.facade_id))
         except shapely.errors.GEOSException as exc:
             # the façade keeps its walls as they are; the caller reads why in the attributes
             claimed |= {(r.object_id, r.geometry_index, tuple(r.path)) for r in f.surfaces} - before
-            pieces = _pieces_of(model, f, before)
+            pieces = _pieces_of(model, f, before, V)
             placed, written, edges_here, dropped = [], [], {}, len(ops)
             not_cut[f.facade_id] = f"GEOS could not overlay its openings ({exc}); {len(ops)} openings not cut"
         placed_by_facade[f.facade_id] = placed

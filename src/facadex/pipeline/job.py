@@ -29,6 +29,7 @@ import numpy as np
 
 from facadex.citymodel.facade import Facade
 from facadex.citymodel.facades import extract_facades
+from facadex.citymodel.lod3 import cut_facades, lod3_source
 from facadex.citymodel.lod import available_lods
 from facadex.citymodel.mesh import building_triangles
 from facadex.citymodel.opening import Opening
@@ -133,6 +134,10 @@ class PreparedJob:
     #: image_id -> held-out edge residual (px at the pose fit's width) of the pose in use,
     #: for the fusion's view weights (:func:`facadex.reconstruct.fusion.pose_weight`)
     pose_residual_px: dict = field(default_factory=dict)
+    #: building_id -> the part of the city model its façades' LOD3 cut reads
+    #: (:func:`facadex.citymodel.lod3.lod3_source`); only in the shards of
+    #: :func:`save_job_shards`, whose workers then cut the building's LOD3 walls
+    lod3_sources: dict = field(default_factory=dict)
 
 
 def labels_path(image_path: Path) -> Path:
@@ -493,7 +498,7 @@ SHARD_MESH_MARGIN_M = 1.0
 _INDEX_NAME = "index.pkl"
 
 
-def job_shard(job: PreparedJob, building_ids) -> PreparedJob:
+def job_shard(job: PreparedJob, building_ids, model=None) -> PreparedJob:
     """The part of ``job`` that ``building_ids`` need, with the same result for each of them.
 
     It keeps their façades, views and rejections, the panoramas those views use, and the
@@ -501,7 +506,9 @@ def job_shard(job: PreparedJob, building_ids) -> PreparedJob:
     :data:`SHARD_MESH_MARGIN_M`): every ray rectification casts runs from a camera to a
     point of the façade, so it stays inside that box, and so do the triangles it can hit
     first (the façade's own included). Triangles keep their global building index, and
-    ``mesh_building_ids`` stays whole (a few bytes per building).
+    ``mesh_building_ids`` stays whole (a few bytes per building). With the city ``model``,
+    the shard also carries each building's :func:`~facadex.citymodel.lod3.lod3_source`,
+    so that its worker cuts the building's LOD3 walls (:class:`BuildingWorker`).
     """
     ids = [b for b in dict.fromkeys(building_ids) if b in job.facades_by_building]
     fids = [f for b in ids for f in job.facades_by_building[b]]
@@ -528,6 +535,9 @@ def job_shard(job: PreparedJob, building_ids) -> PreparedJob:
         rejections={f: job.rejections[f] for f in fids if f in job.rejections},
         pose_residual_px={i: job.pose_residual_px[i] for i in used if i in job.pose_residual_px},
         notes=(),
+        lod3_sources={} if model is None else
+        {b: lod3_source(model, [job.facades[f] for f in job.facades_by_building[b]]) for b in ids
+         if job.facades_by_building[b]},
     )
 
 
@@ -557,13 +567,15 @@ def _meets_boxes(lo: np.ndarray, hi: np.ndarray, boxes, cell_m: float = 5.0) -> 
     return inside & (hits > 0)
 
 
-def save_job_shards(job: PreparedJob, order, folder: Path, shard_buildings: int = SHARD_BUILDINGS) -> Path:
+def save_job_shards(job: PreparedJob, order, folder: Path, shard_buildings: int = SHARD_BUILDINGS, *,
+                    model=None) -> Path:
     """The job as shards of ``shard_buildings`` consecutive buildings of ``order``, and an index.
 
     ``folder/shard-NNNNN.pkl`` holds :func:`job_shard` of each stretch; ``folder/index.pkl``
     maps every building id to its shard's file name (written last, so a folder with an
-    index is complete). Shards of an earlier run in ``folder`` are removed first. Returns
-    the index's path, which :class:`BuildingWorker` takes.
+    index is complete). Shards of an earlier run in ``folder`` are removed first; with the
+    city ``model``, each shard carries its buildings' LOD3 sources. Returns the index's
+    path, which :class:`BuildingWorker` takes.
     """
     folder = Path(folder)
     folder.mkdir(parents=True, exist_ok=True)
@@ -574,7 +586,7 @@ def save_job_shards(job: PreparedJob, order, folder: Path, shard_buildings: int 
     for k, start in enumerate(range(0, len(order), shard_buildings)):
         ids = order[start:start + shard_buildings]
         name = f"shard-{k:05d}.pkl"
-        atomic_write_bytes(folder / name, pickle.dumps(job_shard(job, ids), protocol=pickle.HIGHEST_PROTOCOL))
+        atomic_write_bytes(folder / name, pickle.dumps(job_shard(job, ids, model), protocol=pickle.HIGHEST_PROTOCOL))
         where.update((b, name) for b in ids)
     index = {"facadex_job_index": 1, "shards": where}
     return atomic_write_bytes(folder / _INDEX_NAME, pickle.dumps(index, protocol=pickle.HIGHEST_PROTOCOL))
@@ -696,7 +708,41 @@ class BuildingWorker:
         self.job_path = str(job_path)
 
     def __call__(self, building_id: str) -> TaskOutcome:
-        return process_building(building_id, _worker_job(self.job_path, building_id))
+        job = _worker_job(self.job_path, building_id)
+        return with_lod3_cut(process_building(building_id, job), job)
+
+
+#: Key of the LOD3 cut records in a building's payload (:func:`with_lod3_cut`).
+LOD3_CUT_KEY = "lod3_cut"
+
+
+def with_lod3_cut(outcome: TaskOutcome, job: PreparedJob) -> TaskOutcome:
+    """``outcome`` with its façades' LOD3 cut (:func:`facadex.citymodel.lod3.cut_facades`)
+    in the payload, where the job carries the building's source (a shard's).
+
+    The LOD3 writer then only puts the cut polygons on its vertex list: the costly
+    shapely part of writing a district runs on the workers, spread like the buildings.
+    The records cover the façades the writer takes (those done, in the job's order) with
+    the openings as stored (the payload's rounded values), so the writer's document is
+    the one it would make itself. A cut that fails leaves the outcome as it was: the
+    writer cuts that building itself.
+    """
+    source = job.lod3_sources.get(outcome.building_id)
+    payload = outcome.payload or {}
+    done = [f for f in payload.get("facades", []) if f.get("status") == "done"]
+    if outcome.status != "done" or source is None or not done:
+        return outcome
+    c0 = _now()
+    try:
+        records = cut_facades(source, [job.facades[f["facade_id"]] for f in done],
+                              [opening_from_dict(f["facade_id"], d) for f in done for d in f.get("openings", [])])
+    except Exception:  # noqa: BLE001 - an optimisation: the writer cuts what is missing
+        return outcome
+    t = _now()
+    payload = {**payload, LOD3_CUT_KEY: records,
+               "timings": {**payload.get("timings", {}), "lod3_cut": round(t[0] - c0[0], 4)},
+               "cpu_timings": {**payload.get("cpu_timings", {}), "lod3_cut": round(t[1] - c0[1], 4)}}
+    return replace(outcome, payload=payload)
 
 
 # ----------------------------------------------------------------------------- the step

@@ -31,6 +31,7 @@ from facadex.fileio import atomic_write_text
 from facadex.panorama.metadata import read_panorama_table
 from facadex.pipeline.batch import run_batch
 from facadex.pipeline.job import (
+    LOD3_CUT_KEY,
     BuildingWorker,
     PreparedJob,
     ReconstructOptions,
@@ -135,7 +136,7 @@ def reconstruct(city_model_path, panoramas_path, out_path, *, images_dir=None, o
         order = spatial_order(job.facades, job.facades_by_building)
         # each worker loads only the shards of the buildings it runs: its memory does not
         # grow with the district
-        job_path = save_job_shards(job, order, work_dir / "job")
+        job_path = save_job_shards(job, order, work_dir / "job", model=model)
         clock.lap("save_job")
         # consecutive buildings (neighbours in spatial order, sharing panoramas) go to one
         # worker, so two workers rarely decode the same panorama; small enough to balance
@@ -260,8 +261,11 @@ def write_outputs(model, job: PreparedJob, store, building_ids, out_path: Path, 
     quality = {f["facade_id"]: {k: v for k, v in (("facadex_agreement", f.get("agreement")),
                                                    ("facadex_confidence", f.get("confidence"))) if v is not None}
                for oc in outcomes for f in (oc.get("payload") or {}).get("facades", []) if f.get("status") == "done"}
+    # each building's walls as its worker cut them (job.with_lod3_cut): placed on the
+    # shared vertex list here, not cut again
+    precut = {k: v for oc in outcomes for k, v in (oc.get("payload") or {}).get(LOD3_CUT_KEY, {}).items()}
     city = write_lod3(model, [f for f in facades if f.facade_id in seen], openings, out_path, provenance=provenance,
-                      facade_attributes=quality)
+                      facade_attributes=quality, precut=precut)
     clock.lap("lod3")
     csv_path = write_openings_csv(opening_rows(openings, job.facades, model.origin), stem.with_name(stem.name + ".openings.csv"))
     gj_path = write_openings_geojson(openings, job.facades, model.origin, model.crs, stem.with_name(stem.name + ".openings.geojson"))
