@@ -206,3 +206,31 @@ def test_a_lod3_source_holds_only_its_buildings_geometry(cut_run):
     assert set(src.city_objects) == {r.object_id for f in fs for r in f.surfaces}
     assert 0 < len(src.vertices) < len(model.vertices) / 5
     assert cut_facades(src, fs, []) == cut_facades(model, fs, [])  # the same cut from the part as from the whole
+
+
+def test_views_selected_in_stretches_are_those_of_one_call(street, tmp_path):
+    from facadex.citymodel.facades import extract_facades
+    from facadex.citymodel.mesh import building_triangles
+    from facadex.geometry.raycast import RayCaster
+    from facadex.panorama.decode import read_panorama_size
+    from facadex.panorama.placement import place_panoramas
+    from facadex.pipeline.job import select_views_on
+    from facadex.pipeline.schedulers import SerialBackend
+    from facadex.reconstruct.views import select_views
+
+    d = _district_module().make_district(street.city_model, street.panoramas, tmp_path / "d", copies=6)
+    model = load_city_model(d.city_model)
+    facades = extract_facades(model)
+    mesh = building_triangles(model)
+    placed = place_panoramas(list(read_panorama_table(d.panoramas).records), crs=model.crs, origin=model.origin,
+                             facades=facades)
+    widths = {p.image_id: read_panorama_size(p.record.image_path)[0] for p in placed}
+    rules = {"max_distance_m": 60.0, "max_angle_deg": 75.0, "min_visible_fraction": 0.3, "max_views": 2,
+             "px_per_m": 20.0}
+    whole = select_views(facades, placed, RayCaster.from_building_mesh(mesh), widths=widths,
+                         building_ids=mesh.building_ids, **rules)
+    parts, cpu = select_views_on(SerialBackend(), facades, placed, mesh, widths, rules, shard_buildings=3)
+    assert len(whole.chosen) >= len(facades) // 5 and whole.rejections  # the street fronts are seen
+    assert parts.chosen == whole.chosen and list(parts.chosen) == list(whole.chosen)
+    assert parts.rejections == whole.rejections
+    assert cpu > 0

@@ -26,6 +26,7 @@ from typing import Literal
 
 import cv2
 import numpy as np
+from scipy.spatial import cKDTree
 
 from facadex.citymodel.facade import Facade
 from facadex.citymodel.facades import extract_facades
@@ -56,7 +57,7 @@ from facadex.reconstruct.fusion import ViewOpenings, facade_confidence, fuse_vie
 from facadex.reconstruct.paper_camera import as_pinhole, estimate_paper_camera, openings_from_crop, perspective_crop
 from facadex.reconstruct.photo_pose import refine_photo_or_note
 from facadex.reconstruct.regularise import RegulariseOptions, regularise
-from facadex.reconstruct.views import select_views
+from facadex.reconstruct.views import ViewSelection, select_views
 
 CameraModel = Literal["spherical", "paper"]
 LABELS_SUFFIX = ".labels.npz"
@@ -162,6 +163,94 @@ def spatial_order(facades: dict[str, Facade], by_building: dict[str, tuple[str, 
     return sorted(by_building, key=lambda b: keys[b])
 
 
+#: Buildings per job shard and per view-selection task (consecutive in spatial order). A
+#: worker holds the shards of the buildings it runs now, never the whole district, so its
+#: memory does not grow with the run; a few chunks of buildings share one shard.
+SHARD_BUILDINGS = 32
+#: Margin (m) around a shard's façades and cameras within which its mesh is kept.
+SHARD_MESH_MARGIN_M = 1.0
+
+
+def select_views_on(backend, facades, panoramas, mesh, widths: dict, rules: dict,
+                    shard_buildings: int = SHARD_BUILDINGS):
+    """:func:`~facadex.reconstruct.views.select_views` of ``facades`` run on ``backend``'s workers.
+
+    The façades go out in stretches of ``shard_buildings`` buildings in spatial order, each
+    with the panoramas within reach of its façades and the mesh triangles between those
+    and the façades (:func:`_meets_boxes`): a view's visibility rays run from its camera to
+    points of the façade, so they stay inside that box. A façade's views depend only on
+    the façade, the panoramas within reach and what lies between (the selection ranks each
+    façade's candidates on their own), so the views are those of one call over everything.
+
+    Returns
+    -------
+    (ViewSelection, float)
+        The selection, and the CPU seconds its tasks took on the workers.
+    """
+    facades = list(facades)
+    by_building: dict[str, list] = {}
+    for f in facades:
+        by_building.setdefault(f.building_id, []).append(f)
+    order = spatial_order({f.facade_id: f for f in facades},
+                          {b: tuple(f.facade_id for f in fs) for b, fs in by_building.items()})
+    P = np.stack([np.asarray(p.position, float) for p in panoramas])
+    tree = cKDTree(P[:, :2])
+    tri = mesh.triangles[..., :2]
+    t_lo, t_hi = tri.min(axis=1), tri.max(axis=1)
+    reach = float(rules["max_distance_m"])
+    tasks = []
+    for start in range(0, len(order), shard_buildings):
+        fs = [f for b in order[start:start + shard_buildings] for f in by_building[b]]
+        boxes, near = [], set()
+        for f in fs:
+            outline = f.to_local(np.asarray(f.polygon_uv, float))[:, :2]
+            centre = outline.mean(axis=0)
+            radius = float(np.max(np.linalg.norm(outline - centre, axis=1)))
+            cand = tree.query_ball_point(centre, radius + reach + SHARD_MESH_MARGIN_M)
+            near.update(cand)
+            pts = np.concatenate([outline, P[cand, :2]]) if cand else outline
+            boxes.append((pts.min(axis=0) - SHARD_MESH_MARGIN_M, pts.max(axis=0) + SHARD_MESH_MARGIN_M))
+        keep = np.flatnonzero(_meets_boxes(t_lo, t_hi, boxes))
+        # building indices renumbered to the buildings present, so a task carries only their ids
+        present, local = np.unique(mesh.building_index[keep], return_inverse=True)
+        panos = tuple(panoramas[i] for i in sorted(near))
+        tasks.append((tuple(fs), panos, mesh.triangles[keep], local.astype(np.int32),
+                      tuple(mesh.building_ids[i] for i in present),
+                      {p.image_id: widths[p.image_id] for p in panos}))
+    chosen: dict = {}
+    rejections: dict = {}
+    stats: dict = {}
+    cpu = 0.0
+    for done in backend.map_unordered(_ViewSelector(rules), tasks):
+        if done.error is not None:
+            raise done.error
+        sel, task_cpu = done.value
+        chosen.update(sel.chosen)
+        rejections.update(sel.rejections)
+        for k, v in sel.stats.items():
+            stats[k] = stats.get(k, 0) + v
+        cpu += task_cpu
+    # in the façades' order, as one call over all of them gives them
+    chosen = {f.facade_id: chosen[f.facade_id] for f in facades if f.facade_id in chosen}
+    rejections = {f.facade_id: rejections[f.facade_id] for f in facades if f.facade_id in rejections}
+    return ViewSelection(chosen, rejections, stats), cpu
+
+
+class _ViewSelector:
+    """Picklable view selection of one stretch of façades:
+    ``(façades, panoramas, triangles, ids, building ids, widths) -> (ViewSelection, CPU s)``."""
+
+    def __init__(self, rules: dict):
+        self.rules = dict(rules)
+
+    def __call__(self, task):
+        facades, panoramas, triangles, ids, building_ids, widths = task
+        c0 = time.process_time()
+        sel = select_views(facades, panoramas, RayCaster(triangles, ids), widths=widths, building_ids=building_ids,
+                           **self.rules)
+        return sel, time.process_time() - c0
+
+
 def prepare_job(model, table, options: ReconstructOptions, *, building_ids=None, report_dir=None,
                 workers: int = 1, backend=None, mesh_path=None) -> PreparedJob:
     """Façades, ray caster, placed panoramas and chosen views for a whole run.
@@ -224,15 +313,21 @@ def prepare_job(model, table, options: ReconstructOptions, *, building_ids=None,
     # pose refinement fit panoramas no façade uses
     max_views = 1 if options.camera_model == "paper" else options.max_views
 
+    rules = {"max_distance_m": options.max_distance_m, "max_angle_deg": options.max_angle_deg,
+             "min_visible_fraction": options.min_visible_fraction, "max_views": max_views,
+             "px_per_m": options.px_per_m}
+    remote_cpu = [0.0]
+
     def select(panos, of=facades):
-        return select_views(of, panos, caster, max_distance_m=options.max_distance_m,
-                            max_angle_deg=options.max_angle_deg,
-                            min_visible_fraction=options.min_visible_fraction,
-                            max_views=max_views, widths=widths, px_per_m=options.px_per_m,
-                            building_ids=mesh.building_ids)
+        if isinstance(backend, SerialBackend) or backend is None or backend.workers < 2:
+            return select_views(of, panos, caster, widths=widths, building_ids=mesh.building_ids, **rules)
+        sel, cpu = select_views_on(backend, of, panos, mesh, widths, rules)
+        remote_cpu[0] += cpu
+        return sel
 
     selection = select(placed)
-    clock.lap("select")
+    clock.lap("select", extra_cpu=remote_cpu[0])
+    remote_cpu[0] = 0.0
     residuals: dict = {}
     if options.refine_pose:
         placed, worker_cpu = refine_poses(placed, selection, all_facades, caster, options, notes, workers=workers,
@@ -244,7 +339,7 @@ def prepare_job(model, table, options: ReconstructOptions, *, building_ids=None,
     # buildings this run does
     everyone = selection if len(facades) == len(all_facades) else select(placed, all_facades)
     decode_widths = panorama_decode_widths(everyone, widths, options)
-    clock.lap("select")
+    clock.lap("select", extra_cpu=remote_cpu[0])
     return PreparedJob(
         options=options,
         facades={f.facade_id: f for f in facades},
@@ -489,12 +584,6 @@ def save_job(job: PreparedJob, path: Path) -> Path:
     return atomic_write_bytes(path, pickle.dumps(job, protocol=pickle.HIGHEST_PROTOCOL))
 
 
-#: Buildings per job shard (consecutive in spatial order). A worker holds the shards of
-#: the buildings it runs now, never the whole district, so its memory does not grow with
-#: the run; a few chunks of buildings share one shard.
-SHARD_BUILDINGS = 32
-#: Margin (m) around a shard's façades and cameras within which its mesh is kept.
-SHARD_MESH_MARGIN_M = 1.0
 _INDEX_NAME = "index.pkl"
 
 

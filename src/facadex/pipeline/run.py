@@ -267,8 +267,10 @@ def write_outputs(model, job: PreparedJob, store, building_ids, out_path: Path, 
     city = write_lod3(model, [f for f in facades if f.facade_id in seen], openings, out_path, provenance=provenance,
                       facade_attributes=quality, precut=precut)
     clock.lap("lod3")
-    csv_path = write_openings_csv(opening_rows(openings, job.facades, model.origin), stem.with_name(stem.name + ".openings.csv"))
-    gj_path = write_openings_geojson(openings, job.facades, model.origin, model.crs, stem.with_name(stem.name + ".openings.geojson"))
+    rows = opening_rows(openings, job.facades, model.origin)
+    csv_path = write_openings_csv(rows, stem.with_name(stem.name + ".openings.csv"))
+    gj_path = write_openings_geojson(openings, job.facades, model.origin, model.crs,
+                                     stem.with_name(stem.name + ".openings.geojson"), rows=rows)
     clock.lap("tables")
     timings: dict[str, float] = {}
     cpu: dict[str, float] = {}

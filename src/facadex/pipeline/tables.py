@@ -56,14 +56,15 @@ def write_openings_csv(rows: list[dict], path: str | Path) -> Path:
 
 
 def write_openings_geojson(openings: Iterable[Opening], facades: Mapping[str, Facade], origin, crs: str | None,
-                           path: str | Path) -> Path:
+                           path: str | Path, rows: list[dict] | None = None) -> Path:
     """GeoJSON FeatureCollection of 3D opening polygons in the model CRS (not WGS84).
 
     The CRS is named in a ``crs`` member (the GeoJSON 2008 form, which GIS tools still
-    read) so that the file is not mistaken for WGS84.
+    read) so that the file is not mistaken for WGS84. ``rows``: the openings'
+    :func:`opening_rows`, when the caller has them (the CSV's), so they are made once.
     """
     openings = list(openings)
-    rows = opening_rows(openings, facades, origin)
+    rows = opening_rows(openings, facades, origin) if rows is None else rows
     origin = np.asarray(origin, float)
     features = []
     for o, row in zip(openings, rows):
