@@ -6,14 +6,20 @@ rendering beyond the tile's). Each size runs ``reconstruct`` in a fresh child pr
 (``bench_pipeline.py --one``, ``resume=False``, no decode floor) and prints wall time,
 CPU time (this process and its workers, from /proc) and peak memory — of the main process
 and of the largest worker — per size, so that time can be checked for linearity and memory
-for flatness; then the same district on a Dask ``LocalCluster`` with 1 and 2 workers::
+for flatness; then the same district on a Dask ``LocalCluster`` with 1 and 2 workers. Per
+run it also prints the client's wall and CPU per stage (``seconds.client`` of the run's
+summary: the serial stages before and after the batch, and the client's CPU during it,
+scheduler included for ``local-dask``), the workers' CPU, and the Amdahl bound those give
+for 2 workers over 1 on 2 idle cores (:func:`amdahl_bound`) — the figure that holds on a
+loaded machine, where a measured speed-up does not::
 
     .venv/bin/python benchmarks/bench_district.py [--tile /tmp/facadex-tile]
         [--sizes 1000,2000,5000] [--config pool2] [--dask-size 1000] [--detector auto]
         [--out /tmp/facadex-district] [--json OUT.json]
 
 ``--sizes`` and ``--dask-size`` (0: no Dask comparison) are parameters because a 5k run
-takes a long time on a small machine. Districts are cached in ``--out/<copies>``.
+takes a long time on a small machine. Districts are cached in ``--out/<copies>``, each
+run's outputs kept in ``--out/runs/<size>/<config>``.
 """
 
 from __future__ import annotations
@@ -31,14 +37,39 @@ sys.path.insert(0, str(HERE))
 from bench_pipeline import _child, pick_detector  # noqa: E402 (after the path)
 from district import make_district  # noqa: E402
 
+#: the client's stages (``seconds.client`` of the run's summary) that run while no worker
+#: works on a building: before the batch and after it
+SERIAL_STAGES = ("read", "start_backend", "prepare", "save_job", "collect", "lod3", "tables", "summary_report")
 
-def _run(tile_folder: Path, config: str, detector: str, exact_poses: bool) -> dict:
-    args = argparse.Namespace(tile=tile_folder, keep=None, limit=None, floor=False, exact_poses=exact_poses)
-    return _child(args, config, detector)
+
+def _run(tile_folder: Path, config: str, detector: str, exact_poses: bool, keep: Path) -> tuple[dict, dict]:
+    """The bench_pipeline figures of one run, and the run's summary (kept in ``keep``)."""
+    args = argparse.Namespace(tile=tile_folder, keep=keep, limit=None, floor=False, exact_poses=exact_poses)
+    row = _child(args, config, detector)
+    summary = json.loads((keep / config / "tile_lod3.summary.json").read_text())
+    return row, summary
 
 
-def _row(size: int, district, r: dict) -> dict:
+def amdahl_bound(serial_cpu_s: float, batch_client_cpu_s: float, workers_cpu_s: float) -> float:
+    """Most that 2 workers can gain over 1 on 2 idle cores, from one run's CPU split.
+
+    With one worker the client's CPU during the batch (scheduling, receiving, storing)
+    runs on the other, idle core; with two it takes its share of the two cores. So
+    ``(S + W) / (S + (W + C) / 2)``: S the client's serial stages, W the workers', C the
+    client's during the batch.
+
+    >>> round(amdahl_bound(0.0, 0.0, 100.0), 2), round(amdahl_bound(10.0, 10.0, 100.0), 2)
+    (2.0, 1.69)
+    """
+    s, c, w = serial_cpu_s, batch_client_cpu_s, workers_cpu_s
+    return (s + w) / (s + (w + c) / 2.0)
+
+
+def _row(size: int, district, r: dict, summary: dict) -> dict:
     n = r["buildings"]
+    client = summary["seconds"].get("client", {})
+    serial_cpu = sum(client.get(k, {}).get("cpu", 0.0) for k in SERIAL_STAGES)
+    batch_cpu = client.get("batch", {}).get("cpu", 0.0)
     return {"size": size, "copies": district.copies, "buildings": n, "panoramas": district.n_panoramas,
             "config": r["config"], "backend": r["backend"], "wall_s": r["wall_s"], "cpu_s": r["cpu_s"],
             "wall_s_per_building": round(r["wall_s"] / max(n, 1), 4),
@@ -47,8 +78,27 @@ def _row(size: int, district, r: dict) -> dict:
             "done": r["buildings_done"], "openings": r["openings"], "load": [r["load_before"][0], r["load_after"][0]],
             # the client's own CPU (preparation, scheduler, writing) and its workers'
             "cpu_client_s": r["cpu_self_s"], "cpu_workers_s": r["cpu_workers_s"],
-            "prepare_wall_s": round(r["seconds_total"]["select"], 2), "write_wall_s": round(r["seconds_total"]["write"], 2),
-            "prepare_cpu_s": round(sum(v["cpu"] for v in r["prepare_s"].values()), 2)}
+            "client_stages": client, "client_serial_cpu_s": round(serial_cpu, 2),
+            "client_batch_cpu_s": round(batch_cpu, 2),
+            "amdahl_2_workers": round(amdahl_bound(serial_cpu, batch_cpu, r["cpu_workers_s"]), 3),
+            "prepare_stages": summary["seconds"].get("prepare_stages", {})}
+
+
+def format_client(rows: list[dict]) -> str:
+    """The client's wall / CPU s per stage, the workers' CPU and the Amdahl bound, per run."""
+    stages = list(dict.fromkeys(k for r in rows for k in r["client_stages"]))
+    head = f"{'client stage, wall / CPU s':<28}" + "".join(f"{r['buildings']:>8} {r['config']:<8}" for r in rows)
+    lines = [head]
+    for st in stages:
+        cells = []
+        for r in rows:
+            v = r["client_stages"].get(st, {"wall": 0.0, "cpu": 0.0})
+            cells.append(f"{v['wall']:>8.1f}/{v['cpu']:<7.1f}")
+        lines.append(f"  {st + (' (serial)' if st in SERIAL_STAGES else ''):<26}" + " ".join(cells))
+    for label, key in (("client serial CPU s", "client_serial_cpu_s"), ("client CPU s in the batch", "client_batch_cpu_s"),
+                       ("workers' CPU s", "cpu_workers_s"), ("Amdahl bound 1 → 2 workers", "amdahl_2_workers")):
+        lines.append(f"{label:<28}" + " ".join(f"{r[key]:>16.2f}" for r in rows))
+    return "\n".join(lines)
 
 
 def format_table(rows: list[dict]) -> str:
@@ -86,7 +136,7 @@ def main(argv=None) -> int:
     for size, config in plan:
         copies = max(1, math.ceil(size / per_copy))
         d = make_district(a.tile / "tile.city.json", a.tile / "panoramas.csv", a.out / str(copies), copies=copies)
-        rows.append(_row(size, d, _run(d.folder, config, detector, a.exact_poses)))
+        rows.append(_row(size, d, *_run(d.folder, config, detector, a.exact_poses, a.out / "runs" / str(size))))
         r = rows[-1]
         print(f"  {r['buildings']} buildings, {config}: {r['wall_s']:.1f} s wall, {r['cpu_s']:.1f} s CPU, "
               f"peak RSS main {r['peak_rss_main_mb']:.0f} MB, worker {r['peak_rss_worker_mb']:.0f} MB, "
@@ -94,6 +144,7 @@ def main(argv=None) -> int:
         if a.json:  # kept after every size: a long run stopped midway still leaves its figures
             a.json.write_text(json.dumps({"tile": tile, "detector": detector, "rows": rows}, indent=1))
     print(format_table(rows))
+    print(format_client(rows))
     main_rows = [r for r in rows if r["config"] == a.config]
     if len(main_rows) >= 2:
         lo, hi = main_rows[0], main_rows[-1]
@@ -106,15 +157,11 @@ def main(argv=None) -> int:
         d1, d2 = dask["dask1"], dask["dask2"]
         print(f"Dask LocalCluster at {d1['buildings']} buildings: 1 → 2 workers "
               f"{d1['wall_s'] / d2['wall_s']:.2f}× (wall; the machine's load is beside each row)")
-        # Amdahl on CPU seconds, which the load disturbs far less than wall time: the
-        # client's part (preparation, scheduler, writing the outputs) runs once, the
-        # workers' part splits over the workers
-        c, w = d1["cpu_client_s"], d1["cpu_workers_s"]
-        print(f"  CPU s: client {d1['cpu_client_s']:.1f} / {d2['cpu_client_s']:.1f} (of which preparation "
-              f"{d1['prepare_cpu_s']:.1f} / {d2['prepare_cpu_s']:.1f}), workers {d1['cpu_workers_s']:.1f} / "
-              f"{d2['cpu_workers_s']:.1f}; wall s writing the outputs {d1['write_wall_s']:.1f} / {d2['write_wall_s']:.1f}")
-        print(f"  bound on 2 idle cores with the client's CPU serial: (client + workers) / (client + workers / 2) "
-              f"= {(c + w) / (c + w / 2):.2f}×")
+        print(f"  CPU s: client serial {d1['client_serial_cpu_s']:.1f} / {d2['client_serial_cpu_s']:.1f}, client in "
+              f"the batch {d1['client_batch_cpu_s']:.1f} / {d2['client_batch_cpu_s']:.1f}, workers "
+              f"{d1['cpu_workers_s']:.1f} / {d2['cpu_workers_s']:.1f}")
+        print(f"  Amdahl bound on 2 idle cores, (S + W) / (S + (W + C) / 2), from each run: "
+              f"{d1['amdahl_2_workers']:.2f}× / {d2['amdahl_2_workers']:.2f}×")
     if a.json:
         a.json.write_text(json.dumps({"tile": tile, "detector": detector, "rows": rows}, indent=1))
     return 0

@@ -17,7 +17,6 @@ district, resumed on a new cluster, ends with exactly the openings of an uninter
 from __future__ import annotations
 
 import csv
-import importlib.util
 import signal
 import subprocess
 import sys
@@ -26,34 +25,18 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from facadex.apps.demo import write_scene_inputs
 from facadex.pipeline.job import ReconstructOptions
 from facadex.pipeline.run import reconstruct
 from facadex.pipeline.store import ResultStore
-from facadex.synthetic.street import make_street
+from tests.pipeline.conftest import load_district_module
 
-ROOT = Path(__file__).resolve().parents[2]
 COPIES = 75
 OPTIONS = ReconstructOptions(detector="oracle", refine_pose=False)
 
 
-def _district_module():
-    spec = importlib.util.spec_from_file_location("facadex_bench_district", ROOT / "benchmarks" / "district.py")
-    module = importlib.util.module_from_spec(spec)
-    sys.modules[spec.name] = module  # dataclasses look their module up there
-    spec.loader.exec_module(module)
-    return module
-
-
 @pytest.fixture(scope="module")
-def street(tmp_path_factory):
-    folder = tmp_path_factory.mktemp("street")
-    return write_scene_inputs(make_street(11, 4, kind="mixed"), folder, width=512, seed=3)
-
-
-@pytest.fixture(scope="module")
-def district(street, tmp_path_factory):
-    mod = _district_module()
+def district(street, district_tools, tmp_path_factory):
+    mod = district_tools
     return mod, mod.make_district(street.city_model, street.panoramas, tmp_path_factory.mktemp("district"),
                                   copies=COPIES)
 
@@ -113,7 +96,7 @@ def _run_and_kill(d, out: Path, results: Path, backend: str, at_least: int) -> d
     # a session of its own: the kill takes the pool's or cluster's workers with it, as a lost machine would
     proc = subprocess.Popen([sys.executable, "-c", code], stdout=subprocess.DEVNULL, stderr=subprocess.PIPE,
                             start_new_session=True)
-    rc, err = _district_module().kill_when_stored(proc, results, at_least, timeout_s=900)
+    rc, err = load_district_module().kill_when_stored(proc, results, at_least, timeout_s=900)
     assert rc == -signal.SIGKILL, err
     stored = {p.name: (p.stat().st_mtime_ns, p.read_bytes()) for p in results.glob("*.json")}
     assert at_least <= len(stored) < d.n_buildings
@@ -154,12 +137,12 @@ DASK_COPIES = 10
 
 
 @pytest.mark.slow
-def test_killed_dask_run_resumes_without_losing_or_redoing(street, tmp_path):
+def test_killed_dask_run_resumes_without_losing_or_redoing(street, district_tools, tmp_path):
     """The same on a Dask LocalCluster (its scheduler lives in the killed client): a
     40-building district, killed once a third is stored and resumed on a new cluster, ends
     with exactly the openings of an uninterrupted (serial) run."""
     pytest.importorskip("distributed")
-    d = _district_module().make_district(street.city_model, street.panoramas, tmp_path / "district",
+    d = district_tools.make_district(street.city_model, street.panoramas, tmp_path / "district",
                                          copies=DASK_COPIES)
     reference = reconstruct(d.city_model, d.panoramas, tmp_path / "serial" / "lod3.city.json", options=OPTIONS,
                             resume=False)

@@ -8,16 +8,13 @@ district (what keeps a worker's memory flat from 1k to 5k buildings).
 
 from __future__ import annotations
 
-import importlib.util
 import json
 import pickle
-import sys
 from pathlib import Path
 
 import numpy as np
 import pytest
 
-from facadex.apps.demo import write_scene_inputs
 from facadex.citymodel import lod3
 from facadex.citymodel.lod3 import build_lod3_document, cut_facades, lod3_source
 from facadex.citymodel.reader import load_city_model
@@ -35,27 +32,13 @@ from facadex.pipeline.job import (
     save_job_shards,
     spatial_order,
 )
-from facadex.synthetic.street import make_street
+from tests.pipeline.conftest import load_district_module
 
-ROOT = Path(__file__).resolve().parents[2]
 OPTIONS = ReconstructOptions(detector="oracle", refine_pose=False)
 
 
-def _district_module():
-    spec = importlib.util.spec_from_file_location("facadex_bench_district_shards", ROOT / "benchmarks" / "district.py")
-    module = importlib.util.module_from_spec(spec)
-    sys.modules[spec.name] = module  # dataclasses look their module up there
-    spec.loader.exec_module(module)
-    return module
-
-
-@pytest.fixture(scope="module")
-def street(tmp_path_factory):
-    return write_scene_inputs(make_street(11, 4, kind="mixed"), tmp_path_factory.mktemp("street"), width=512, seed=3)
-
-
 def _job(street, folder: Path, copies: int):
-    d = _district_module().make_district(street.city_model, street.panoramas, folder, copies=copies)
+    d = load_district_module().make_district(street.city_model, street.panoramas, folder, copies=copies)
     job = prepare_job(load_city_model(d.city_model), read_panorama_table(d.panoramas), OPTIONS)
     return job, spatial_order(job.facades, job.facades_by_building)
 
@@ -154,7 +137,7 @@ def test_meets_boxes_never_misses_and_rarely_keeps_more():
 def cut_run(street, jobs, tmp_path_factory):
     """Every building of the 3-copy district run from shards that carry the LOD3 sources."""
     job, order = jobs[3]
-    d = _district_module().make_district(street.city_model, street.panoramas, tmp_path_factory.mktemp("cut"), copies=3)
+    d = load_district_module().make_district(street.city_model, street.panoramas, tmp_path_factory.mktemp("cut"), copies=3)
     model = load_city_model(d.city_model)
     work = BuildingWorker(save_job_shards(job, order, tmp_path_factory.mktemp("job"), model=model))
     outcomes = [json.loads(work(b).to_json()) for b in order]  # as the store keeps them
@@ -218,7 +201,7 @@ def test_views_selected_in_stretches_are_those_of_one_call(street, tmp_path):
     from facadex.pipeline.schedulers import SerialBackend
     from facadex.reconstruct.views import select_views
 
-    d = _district_module().make_district(street.city_model, street.panoramas, tmp_path / "d", copies=6)
+    d = load_district_module().make_district(street.city_model, street.panoramas, tmp_path / "d", copies=6)
     model = load_city_model(d.city_model)
     facades = extract_facades(model)
     mesh = building_triangles(model)

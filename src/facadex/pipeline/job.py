@@ -30,8 +30,8 @@ from scipy.spatial import cKDTree
 
 from facadex.citymodel.facade import Facade
 from facadex.citymodel.facades import extract_facades
-from facadex.citymodel.lod3 import cut_facades, lod3_source
 from facadex.citymodel.lod import available_lods
+from facadex.citymodel.lod3 import cut_facades, lod3_source
 from facadex.citymodel.mesh import building_triangles
 from facadex.citymodel.opening import Opening
 from facadex.citymodel.reader import building_ids as model_building_ids

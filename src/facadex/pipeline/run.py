@@ -125,6 +125,8 @@ def reconstruct(city_model_path, panoramas_path, out_path, *, images_dir=None, o
     workers = default_workers() if workers is None else int(workers)
     backend = make_backend(workers, scheduler)
     try:
+        backend.start()
+        clock.lap("start_backend")
         t_prep = time.perf_counter()
         job = prepare_job(model, table, options, building_ids=building_ids, report_dir=report_dir,
                           backend=backend, mesh_path=work_dir / "mesh.npz")

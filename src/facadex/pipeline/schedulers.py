@@ -191,6 +191,10 @@ class Backend(ABC):
         stops the run. ``items`` is consumed lazily.
         """
 
+    def start(self) -> None:  # noqa: B027 - most backends start on their first map
+        """Connect or start the workers now rather than on the first :meth:`map_unordered`
+        (so that a run can time its start apart from its work). Idempotent."""
+
     def close(self) -> None:  # noqa: B027 - a backend without resources has nothing to release
         """Release resources (idempotent)."""
 
@@ -553,6 +557,11 @@ class DaskBackend(Backend):
                 f"cannot reach the Dask scheduler at {self.address}: {exc}"
             ) from exc
         return self._client
+
+    def start(self) -> None:
+        """Connect to the scheduler (start the local cluster) and read its thread count."""
+        client = self._connect()
+        self._nthreads = max(1, sum(client.nthreads().values()))
 
     def map_unordered(self, fn: Callable[[T], Any], items: Iterable[T]) -> Iterator[Completed[T]]:
         distributed = _import_distributed()
