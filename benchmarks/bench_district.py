@@ -50,19 +50,23 @@ def _run(tile_folder: Path, config: str, detector: str, exact_poses: bool, keep:
     return row, summary
 
 
-def amdahl_bound(serial_cpu_s: float, batch_client_cpu_s: float, workers_cpu_s: float) -> float:
+def amdahl_bound(serial_cpu_s: float, batch_client_cpu_s: float, batch_wall_s: float, workers_cpu_s: float) -> float:
     """Most that 2 workers can gain over 1 on 2 idle cores, from one run's CPU split.
 
-    With one worker the client's CPU during the batch (scheduling, receiving, storing)
-    runs on the other, idle core; with two it takes its share of the two cores. So
-    ``(S + W) / (S + (W + C) / 2)``: S the client's serial stages, W the workers', C the
-    client's during the batch.
+    S: the client's serial stages (before and after the batch); W: the workers' CPU;
+    c = the client's CPU during the batch / the batch's wall time: the share of a core the
+    client takes while the workers run (scheduling, receiving and storing results, and,
+    with ``local-dask``, the scheduler's and Nannies' periodic work, which costs CPU per
+    second rather than per building). With one worker the client runs on the other, idle
+    core: T1 = S + W. With two, workers and client share both cores: the batch takes
+    B2 = W / (2 − c), so the bound is ``(S + W) / (S + W / (2 − c))``.
 
-    >>> round(amdahl_bound(0.0, 0.0, 100.0), 2), round(amdahl_bound(10.0, 10.0, 100.0), 2)
-    (2.0, 1.69)
+    >>> round(amdahl_bound(0.0, 0.0, 100.0, 100.0), 2), round(amdahl_bound(10.0, 10.0, 100.0, 100.0), 2)
+    (2.0, 1.76)
     """
-    s, c, w = serial_cpu_s, batch_client_cpu_s, workers_cpu_s
-    return (s + w) / (s + (w + c) / 2.0)
+    s, w = serial_cpu_s, workers_cpu_s
+    c = min(batch_client_cpu_s / batch_wall_s, 1.0) if batch_wall_s > 0 else 0.0
+    return (s + w) / (s + w / (2.0 - c))
 
 
 def _row(size: int, district, r: dict, summary: dict) -> dict:
@@ -70,6 +74,7 @@ def _row(size: int, district, r: dict, summary: dict) -> dict:
     client = summary["seconds"].get("client", {})
     serial_cpu = sum(client.get(k, {}).get("cpu", 0.0) for k in SERIAL_STAGES)
     batch_cpu = client.get("batch", {}).get("cpu", 0.0)
+    batch_wall = client.get("batch", {}).get("wall", 0.0)
     return {"size": size, "copies": district.copies, "buildings": n, "panoramas": district.n_panoramas,
             "config": r["config"], "backend": r["backend"], "wall_s": r["wall_s"], "cpu_s": r["cpu_s"],
             "wall_s_per_building": round(r["wall_s"] / max(n, 1), 4),
@@ -80,7 +85,8 @@ def _row(size: int, district, r: dict, summary: dict) -> dict:
             "cpu_client_s": r["cpu_self_s"], "cpu_workers_s": r["cpu_workers_s"],
             "client_stages": client, "client_serial_cpu_s": round(serial_cpu, 2),
             "client_batch_cpu_s": round(batch_cpu, 2),
-            "amdahl_2_workers": round(amdahl_bound(serial_cpu, batch_cpu, r["cpu_workers_s"]), 3),
+            "client_batch_core_share": round(batch_cpu / batch_wall, 4) if batch_wall > 0 else 0.0,
+            "amdahl_2_workers": round(amdahl_bound(serial_cpu, batch_cpu, batch_wall, r["cpu_workers_s"]), 3),
             "prepare_stages": summary["seconds"].get("prepare_stages", {})}
 
 
@@ -95,9 +101,11 @@ def format_client(rows: list[dict]) -> str:
             v = r["client_stages"].get(st, {"wall": 0.0, "cpu": 0.0})
             cells.append(f"{v['wall']:>8.1f}/{v['cpu']:<7.1f}")
         lines.append(f"  {st + (' (serial)' if st in SERIAL_STAGES else ''):<26}" + " ".join(cells))
-    for label, key in (("client serial CPU s", "client_serial_cpu_s"), ("client CPU s in the batch", "client_batch_cpu_s"),
-                       ("workers' CPU s", "cpu_workers_s"), ("Amdahl bound 1 → 2 workers", "amdahl_2_workers")):
-        lines.append(f"{label:<28}" + " ".join(f"{r[key]:>16.2f}" for r in rows))
+    for label, key in (("client serial CPU s (S)", "client_serial_cpu_s"),
+                       ("client CPU s in the batch", "client_batch_cpu_s"),
+                       ("  per batch wall s (c)", "client_batch_core_share"),
+                       ("workers' CPU s (W)", "cpu_workers_s"), ("Amdahl bound 1 → 2 workers", "amdahl_2_workers")):
+        lines.append(f"{label:<28}" + " ".join(f"{r[key]:>16.3f}" for r in rows))
     return "\n".join(lines)
 
 
@@ -160,7 +168,7 @@ def main(argv=None) -> int:
         print(f"  CPU s: client serial {d1['client_serial_cpu_s']:.1f} / {d2['client_serial_cpu_s']:.1f}, client in "
               f"the batch {d1['client_batch_cpu_s']:.1f} / {d2['client_batch_cpu_s']:.1f}, workers "
               f"{d1['cpu_workers_s']:.1f} / {d2['cpu_workers_s']:.1f}")
-        print(f"  Amdahl bound on 2 idle cores, (S + W) / (S + (W + C) / 2), from each run: "
+        print(f"  Amdahl bound on 2 idle cores, (S + W) / (S + W / (2 - c)), from each run: "
               f"{d1['amdahl_2_workers']:.2f}× / {d2['amdahl_2_workers']:.2f}×")
     if a.json:
         a.json.write_text(json.dumps({"tile": tile, "detector": detector, "rows": rows}, indent=1))
