@@ -20,16 +20,18 @@ import re
 import tempfile
 import time
 from collections import defaultdict
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 from typing import Literal
 
 import cv2
 import numpy as np
+from scipy.spatial import cKDTree
 
 from facadex.citymodel.facade import Facade
 from facadex.citymodel.facades import extract_facades
 from facadex.citymodel.lod import available_lods
+from facadex.citymodel.lod3 import cut_facades, lod3_source
 from facadex.citymodel.mesh import building_triangles
 from facadex.citymodel.opening import Opening
 from facadex.citymodel.reader import building_ids as model_building_ids
@@ -55,7 +57,7 @@ from facadex.reconstruct.fusion import ViewOpenings, facade_confidence, fuse_vie
 from facadex.reconstruct.paper_camera import as_pinhole, estimate_paper_camera, openings_from_crop, perspective_crop
 from facadex.reconstruct.photo_pose import refine_photo_or_note
 from facadex.reconstruct.regularise import RegulariseOptions, regularise
-from facadex.reconstruct.views import select_views
+from facadex.reconstruct.views import ViewSelection, select_views
 
 CameraModel = Literal["spherical", "paper"]
 LABELS_SUFFIX = ".labels.npz"
@@ -133,6 +135,10 @@ class PreparedJob:
     #: image_id -> held-out edge residual (px at the pose fit's width) of the pose in use,
     #: for the fusion's view weights (:func:`facadex.reconstruct.fusion.pose_weight`)
     pose_residual_px: dict = field(default_factory=dict)
+    #: building_id -> the part of the city model its façades' LOD3 cut reads
+    #: (:func:`facadex.citymodel.lod3.lod3_source`); only in the shards of
+    #: :func:`save_job_shards`, whose workers then cut the building's LOD3 walls
+    lod3_sources: dict = field(default_factory=dict)
 
 
 def labels_path(image_path: Path) -> Path:
@@ -155,6 +161,94 @@ def spatial_order(facades: dict[str, Facade], by_building: dict[str, tuple[str, 
         c = np.mean([facades[f].centroid_local for f in fids], axis=0)
         keys[b] = (int(c[0] // cell_m), int(c[1] // cell_m), float(c[0]), b)
     return sorted(by_building, key=lambda b: keys[b])
+
+
+#: Buildings per job shard and per view-selection task (consecutive in spatial order). A
+#: worker holds the shards of the buildings it runs now, never the whole district, so its
+#: memory does not grow with the run; a few chunks of buildings share one shard.
+SHARD_BUILDINGS = 32
+#: Margin (m) around a shard's façades and cameras within which its mesh is kept.
+SHARD_MESH_MARGIN_M = 1.0
+
+
+def select_views_on(backend, facades, panoramas, mesh, widths: dict, rules: dict,
+                    shard_buildings: int = SHARD_BUILDINGS):
+    """:func:`~facadex.reconstruct.views.select_views` of ``facades`` run on ``backend``'s workers.
+
+    The façades go out in stretches of ``shard_buildings`` buildings in spatial order, each
+    with the panoramas within reach of its façades and the mesh triangles between those
+    and the façades (:func:`_meets_boxes`): a view's visibility rays run from its camera to
+    points of the façade, so they stay inside that box. A façade's views depend only on
+    the façade, the panoramas within reach and what lies between (the selection ranks each
+    façade's candidates on their own), so the views are those of one call over everything.
+
+    Returns
+    -------
+    (ViewSelection, float)
+        The selection, and the CPU seconds its tasks took on the workers.
+    """
+    facades = list(facades)
+    by_building: dict[str, list] = {}
+    for f in facades:
+        by_building.setdefault(f.building_id, []).append(f)
+    order = spatial_order({f.facade_id: f for f in facades},
+                          {b: tuple(f.facade_id for f in fs) for b, fs in by_building.items()})
+    P = np.stack([np.asarray(p.position, float) for p in panoramas])
+    tree = cKDTree(P[:, :2])
+    tri = mesh.triangles[..., :2]
+    t_lo, t_hi = tri.min(axis=1), tri.max(axis=1)
+    reach = float(rules["max_distance_m"])
+    tasks = []
+    for start in range(0, len(order), shard_buildings):
+        fs = [f for b in order[start:start + shard_buildings] for f in by_building[b]]
+        boxes, near = [], set()
+        for f in fs:
+            outline = f.to_local(np.asarray(f.polygon_uv, float))[:, :2]
+            centre = outline.mean(axis=0)
+            radius = float(np.max(np.linalg.norm(outline - centre, axis=1)))
+            cand = tree.query_ball_point(centre, radius + reach + SHARD_MESH_MARGIN_M)
+            near.update(cand)
+            pts = np.concatenate([outline, P[cand, :2]]) if cand else outline
+            boxes.append((pts.min(axis=0) - SHARD_MESH_MARGIN_M, pts.max(axis=0) + SHARD_MESH_MARGIN_M))
+        keep = np.flatnonzero(_meets_boxes(t_lo, t_hi, boxes))
+        # building indices renumbered to the buildings present, so a task carries only their ids
+        present, local = np.unique(mesh.building_index[keep], return_inverse=True)
+        panos = tuple(panoramas[i] for i in sorted(near))
+        tasks.append((tuple(fs), panos, mesh.triangles[keep], local.astype(np.int32),
+                      tuple(mesh.building_ids[i] for i in present),
+                      {p.image_id: widths[p.image_id] for p in panos}))
+    chosen: dict = {}
+    rejections: dict = {}
+    stats: dict = {}
+    cpu = 0.0
+    for done in backend.map_unordered(_ViewSelector(rules), tasks):
+        if done.error is not None:
+            raise done.error
+        sel, task_cpu = done.value
+        chosen.update(sel.chosen)
+        rejections.update(sel.rejections)
+        for k, v in sel.stats.items():
+            stats[k] = stats.get(k, 0) + v
+        cpu += task_cpu
+    # in the façades' order, as one call over all of them gives them
+    chosen = {f.facade_id: chosen[f.facade_id] for f in facades if f.facade_id in chosen}
+    rejections = {f.facade_id: rejections[f.facade_id] for f in facades if f.facade_id in rejections}
+    return ViewSelection(chosen, rejections, stats), cpu
+
+
+class _ViewSelector:
+    """Picklable view selection of one stretch of façades:
+    ``(façades, panoramas, triangles, ids, building ids, widths) -> (ViewSelection, CPU s)``."""
+
+    def __init__(self, rules: dict):
+        self.rules = dict(rules)
+
+    def __call__(self, task):
+        facades, panoramas, triangles, ids, building_ids, widths = task
+        c0 = time.process_time()
+        sel = select_views(facades, panoramas, RayCaster(triangles, ids), widths=widths, building_ids=building_ids,
+                           **self.rules)
+        return sel, time.process_time() - c0
 
 
 def prepare_job(model, table, options: ReconstructOptions, *, building_ids=None, report_dir=None,
@@ -219,15 +313,21 @@ def prepare_job(model, table, options: ReconstructOptions, *, building_ids=None,
     # pose refinement fit panoramas no façade uses
     max_views = 1 if options.camera_model == "paper" else options.max_views
 
+    rules = {"max_distance_m": options.max_distance_m, "max_angle_deg": options.max_angle_deg,
+             "min_visible_fraction": options.min_visible_fraction, "max_views": max_views,
+             "px_per_m": options.px_per_m}
+    remote_cpu = [0.0]
+
     def select(panos, of=facades):
-        return select_views(of, panos, caster, max_distance_m=options.max_distance_m,
-                            max_angle_deg=options.max_angle_deg,
-                            min_visible_fraction=options.min_visible_fraction,
-                            max_views=max_views, widths=widths, px_per_m=options.px_per_m,
-                            building_ids=mesh.building_ids)
+        if isinstance(backend, SerialBackend) or backend is None or backend.workers < 2:
+            return select_views(of, panos, caster, widths=widths, building_ids=mesh.building_ids, **rules)
+        sel, cpu = select_views_on(backend, of, panos, mesh, widths, rules)
+        remote_cpu[0] += cpu
+        return sel
 
     selection = select(placed)
-    clock.lap("select")
+    clock.lap("select", extra_cpu=remote_cpu[0])
+    remote_cpu[0] = 0.0
     residuals: dict = {}
     if options.refine_pose:
         placed, worker_cpu = refine_poses(placed, selection, all_facades, caster, options, notes, workers=workers,
@@ -239,7 +339,7 @@ def prepare_job(model, table, options: ReconstructOptions, *, building_ids=None,
     # buildings this run does
     everyone = selection if len(facades) == len(all_facades) else select(placed, all_facades)
     decode_widths = panorama_decode_widths(everyone, widths, options)
-    clock.lap("select")
+    clock.lap("select", extra_cpu=remote_cpu[0])
     return PreparedJob(
         options=options,
         facades={f.facade_id: f for f in facades},
@@ -480,27 +580,137 @@ def save_mesh(triangles: np.ndarray, ids: np.ndarray, path: Path) -> Path:
 
 
 def save_job(job: PreparedJob, path: Path) -> Path:
+    """The whole job as one pickle (what :func:`load_job` reads back)."""
     return atomic_write_bytes(path, pickle.dumps(job, protocol=pickle.HIGHEST_PROTOCOL))
+
+
+_INDEX_NAME = "index.pkl"
+
+
+def job_shard(job: PreparedJob, building_ids, model=None) -> PreparedJob:
+    """The part of ``job`` that ``building_ids`` need, with the same result for each of them.
+
+    It keeps their façades, views and rejections, the panoramas those views use, and the
+    mesh triangles whose xy extent meets the box around their façades and cameras (plus
+    :data:`SHARD_MESH_MARGIN_M`): every ray rectification casts runs from a camera to a
+    point of the façade, so it stays inside that box, and so do the triangles it can hit
+    first (the façade's own included). Triangles keep their global building index, and
+    ``mesh_building_ids`` stays whole (a few bytes per building). With the city ``model``,
+    the shard also carries each building's :func:`~facadex.citymodel.lod3.lod3_source`,
+    so that its worker cuts the building's LOD3 walls (:class:`BuildingWorker`).
+    """
+    ids = [b for b in dict.fromkeys(building_ids) if b in job.facades_by_building]
+    fids = [f for b in ids for f in job.facades_by_building[b]]
+    views = {f: job.views[f] for f in fids if f in job.views}
+    used = sorted({c.image_id for cands in views.values() for c in cands})
+    boxes = []
+    for f in fids:  # one box per façade: its outline and the cameras of its views
+        pts = [job.facades[f].to_local(np.asarray(job.facades[f].polygon_uv, float))[:, :2]]
+        pts += [np.asarray(job.panoramas[c.image_id].position, float)[None, :2] for c in views.get(f, ())]
+        pts = np.concatenate(pts)
+        boxes.append((pts.min(axis=0) - SHARD_MESH_MARGIN_M, pts.max(axis=0) + SHARD_MESH_MARGIN_M))
+    tri = job.mesh_triangles[..., :2]
+    keep = _meets_boxes(tri.min(axis=1), tri.max(axis=1), boxes)
+    return replace(
+        job,
+        facades={f: job.facades[f] for f in fids},
+        facades_by_building={b: job.facades_by_building[b] for b in ids},
+        mesh_triangles=np.ascontiguousarray(job.mesh_triangles[keep]),
+        mesh_ids=np.ascontiguousarray(job.mesh_ids[keep]),
+        panoramas={i: job.panoramas[i] for i in used},
+        native_widths={i: job.native_widths[i] for i in used},
+        decode_widths={i: job.decode_widths[i] for i in used if i in job.decode_widths},
+        views=views,
+        rejections={f: job.rejections[f] for f in fids if f in job.rejections},
+        pose_residual_px={i: job.pose_residual_px[i] for i in used if i in job.pose_residual_px},
+        notes=(),
+        lod3_sources={} if model is None else
+        {b: lod3_source(model, [job.facades[f] for f in job.facades_by_building[b]]) for b in ids
+         if job.facades_by_building[b]},
+    )
+
+
+def _meets_boxes(lo: np.ndarray, hi: np.ndarray, boxes, cell_m: float = 5.0) -> np.ndarray:
+    """Which xy extents ``[lo, hi]`` (n, 2) meet the union of ``boxes`` ((lo, hi) pairs).
+
+    Conservative on a raster of ``cell_m``: an extent that meets a cell some box meets is
+    kept, so nothing a box needs is lost, and a stretch of buildings along two rows of a
+    grid does not keep everything between them (as its bounding box would).
+    """
+    if not boxes or not len(lo):
+        return np.zeros(len(lo), bool)
+    b_lo = np.array([b[0] for b in boxes])
+    b_hi = np.array([b[1] for b in boxes])
+    origin = b_lo.min(axis=0)
+    shape = np.floor((b_hi.max(axis=0) - origin) / cell_m).astype(int) + 1
+    marked = np.zeros(shape[::-1] + 1, np.int64)  # rows y, columns x, one spare row and column
+    for a, b in zip(np.floor((b_lo - origin) / cell_m).astype(int), np.floor((b_hi - origin) / cell_m).astype(int)):
+        marked[a[1]:b[1] + 1, a[0]:b[0] + 1] = 1
+    area = np.zeros((marked.shape[0] + 1, marked.shape[1] + 1), np.int64)  # summed-area table
+    area[1:, 1:] = marked.cumsum(0).cumsum(1)
+    i0 = np.clip(np.floor((lo - origin) / cell_m).astype(int), 0, shape)
+    i1 = np.clip(np.floor((hi - origin) / cell_m).astype(int), -1, shape - 1) + 1
+    inside = np.all(hi >= origin, axis=1) & np.all(i1 > i0, axis=1)
+    i1 = np.maximum(i1, i0)
+    hits = area[i1[:, 1], i1[:, 0]] - area[i0[:, 1], i1[:, 0]] - area[i1[:, 1], i0[:, 0]] + area[i0[:, 1], i0[:, 0]]
+    return inside & (hits > 0)
+
+
+def save_job_shards(job: PreparedJob, order, folder: Path, shard_buildings: int = SHARD_BUILDINGS, *,
+                    model=None) -> Path:
+    """The job as shards of ``shard_buildings`` consecutive buildings of ``order``, and an index.
+
+    ``folder/shard-NNNNN.pkl`` holds :func:`job_shard` of each stretch; ``folder/index.pkl``
+    maps every building id to its shard's file name (written last, so a folder with an
+    index is complete). Shards of an earlier run in ``folder`` are removed first; with the
+    city ``model``, each shard carries its buildings' LOD3 sources. Returns the index's
+    path, which :class:`BuildingWorker` takes.
+    """
+    folder = Path(folder)
+    folder.mkdir(parents=True, exist_ok=True)
+    for old in folder.glob("*.pkl"):
+        old.unlink()
+    order = list(order)
+    where: dict[str, str] = {}
+    for k, start in enumerate(range(0, len(order), shard_buildings)):
+        ids = order[start:start + shard_buildings]
+        name = f"shard-{k:05d}.pkl"
+        atomic_write_bytes(folder / name, pickle.dumps(job_shard(job, ids, model), protocol=pickle.HIGHEST_PROTOCOL))
+        where.update((b, name) for b in ids)
+    index = {"facadex_job_index": 1, "shards": where}
+    return atomic_write_bytes(folder / _INDEX_NAME, pickle.dumps(index, protocol=pickle.HIGHEST_PROTOCOL))
 
 
 # ----------------------------------------------------------------------------- per worker
 
 
-def _worker_job(job_path: str) -> PreparedJob:
-    """The job at ``job_path``, loaded once per worker and per version of the file.
+def _worker_job(job_path: str, building_id: str | None = None) -> PreparedJob:
+    """The job at ``job_path`` (a :func:`save_job` file, or the index of
+    :func:`save_job_shards`: then the shard that holds ``building_id``).
 
-    The key holds the file's mtime and size: a later run that rewrites the job at the
-    same path (other buildings or options) is never served the earlier one.
+    Each file is loaded once per worker and per version: the keys hold its mtime and
+    size, so a later run that rewrites a job at the same path (other buildings or options)
+    is never served the earlier one. A worker keeps the index and its four most recent
+    shards (consecutive chunks of buildings mostly share one), so its memory stays flat
+    however large the district.
     """
-    st = os.stat(job_path)
-    state = worker_state()
-    key = ("facadex-job", job_path, st.st_mtime_ns, st.st_size)
-    if key not in state:
-        for old in [k for k in state if isinstance(k, tuple) and k[:2] == ("facadex-job", job_path)]:
-            del state[old]
-        with open(job_path, "rb") as fh:
-            state[key] = pickle.load(fh)
-    return state[key]
+    held = _load_versioned(job_path, worker_cache("facadex-job", max_items=4))
+    if not (isinstance(held, dict) and "facadex_job_index" in held):
+        return held
+    name = held["shards"].get(building_id)
+    if name is None:
+        raise InputError(f"building {building_id!r} is not in the job at {job_path}")
+    return _load_versioned(str(Path(job_path).with_name(name)), worker_cache("facadex-job-shards", max_items=4))
+
+
+def _load_versioned(path: str, cache):
+    st = os.stat(path)
+    return cache.get_or_create((path, st.st_mtime_ns, st.st_size), lambda: _read_pickle(path))
+
+
+def _read_pickle(path: str):
+    with open(path, "rb") as fh:
+        return pickle.load(fh)
 
 
 def _raycaster(job: PreparedJob):
@@ -567,13 +777,52 @@ def decode_width(native_width: int, m_per_px_native: float, px_per_m: float, mar
 
 
 class BuildingWorker:
-    """Picklable ``work(building_id)`` for :func:`facadex.pipeline.batch.run_batch`."""
+    """Picklable ``work(building_id)`` for :func:`facadex.pipeline.batch.run_batch`.
+
+    It carries a path only (a Dask task ships its function every time): a job file of
+    :func:`save_job`, or the index of :func:`save_job_shards`, from which each worker
+    loads the shard of the building it runs.
+    """
 
     def __init__(self, job_path: str | Path):
         self.job_path = str(job_path)
 
     def __call__(self, building_id: str) -> TaskOutcome:
-        return process_building(building_id, _worker_job(self.job_path))
+        job = _worker_job(self.job_path, building_id)
+        return with_lod3_cut(process_building(building_id, job), job)
+
+
+#: Key of the LOD3 cut records in a building's payload (:func:`with_lod3_cut`).
+LOD3_CUT_KEY = "lod3_cut"
+
+
+def with_lod3_cut(outcome: TaskOutcome, job: PreparedJob) -> TaskOutcome:
+    """``outcome`` with its façades' LOD3 cut (:func:`facadex.citymodel.lod3.cut_facades`)
+    in the payload, where the job carries the building's source (a shard's).
+
+    The LOD3 writer then only puts the cut polygons on its vertex list: the costly
+    shapely part of writing a district runs on the workers, spread like the buildings.
+    The records cover the façades the writer takes (those done, in the job's order) with
+    the openings as stored (the payload's rounded values), so the writer's document is
+    the one it would make itself. A cut that fails leaves the outcome as it was: the
+    writer cuts that building itself.
+    """
+    source = job.lod3_sources.get(outcome.building_id)
+    payload = outcome.payload or {}
+    done = [f for f in payload.get("facades", []) if f.get("status") == "done"]
+    if outcome.status != "done" or source is None or not done:
+        return outcome
+    c0 = _now()
+    try:
+        records = cut_facades(source, [job.facades[f["facade_id"]] for f in done],
+                              [opening_from_dict(f["facade_id"], d) for f in done for d in f.get("openings", [])])
+    except Exception:  # noqa: BLE001 - an optimisation: the writer cuts what is missing
+        return outcome
+    t = _now()
+    payload = {**payload, LOD3_CUT_KEY: records,
+               "timings": {**payload.get("timings", {}), "lod3_cut": round(t[0] - c0[0], 4)},
+               "cpu_timings": {**payload.get("cpu_timings", {}), "lod3_cut": round(t[1] - c0[1], 4)}}
+    return replace(outcome, payload=payload)
 
 
 # ----------------------------------------------------------------------------- the step
