@@ -859,7 +859,7 @@ def lod3_source(model: CityModel, facades: Sequence[Facade]) -> CityModel:
     objects = {}
     for oid, gis in wanted.items():
         geoms = model.city_objects[oid].get("geometry", [])
-        out = [{} for _ in geoms]
+        out: list[dict] = [{} for _ in geoms]
         for gi in gis:
             g = geoms[gi]
             out[gi] = {"type": g["type"], "boundaries": unflatten(flats[(oid, gi)],
