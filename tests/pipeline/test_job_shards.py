@@ -29,6 +29,7 @@ from facadex.pipeline.job import (
     opening_to_dict,
     prepare_job,
     process_building,
+    read_job_of,
     save_job_shards,
     spatial_order,
 )
@@ -99,6 +100,20 @@ def test_saved_shards_serve_every_building_through_the_index(jobs, tmp_path):
     # a rewrite (another run in the same folder) replaces every shard: none of the old stays
     save_job_shards(job, order[:6], tmp_path / "job", shard_buildings=4)
     assert sorted(p.name for p in (tmp_path / "job").glob("shard-*.pkl")) == ["shard-00000.pkl", "shard-00001.pkl"]
+
+
+def test_a_finished_runs_job_is_read_back_by_building(jobs, tmp_path):
+    job, order = jobs[3]
+    save_job_shards(job, order, tmp_path / "job", shard_buildings=5)
+    for b in (order[0], order[-1]):
+        got = read_job_of(tmp_path, b)
+        assert b in got.facades_by_building
+        assert set(got.facades_by_building[b]) == set(job.facades_by_building[b])
+        assert set(got.panoramas) <= set(job.panoramas)
+    with pytest.raises(InputError, match="not in the job"):
+        read_job_of(tmp_path, "no-such-building")
+    with pytest.raises(InputError, match="run reconstruct first"):
+        read_job_of(tmp_path / "elsewhere", order[0])
 
 
 def test_a_shard_keeps_the_triangles_between_its_cameras_and_facades(jobs):

@@ -36,7 +36,6 @@ from __future__ import annotations
 import csv
 import json
 import math
-import pickle
 from collections.abc import Callable, Sequence
 from dataclasses import asdict, dataclass
 from pathlib import Path
@@ -54,7 +53,7 @@ from facadex.errors import InputError
 from facadex.evaluate.agreement import cross_view_agreement
 from facadex.evaluate.metrics import detection_scores, json_clean, match_openings
 from facadex.panorama.decode import decode_panorama
-from facadex.pipeline.job import ReconstructOptions, opening_from_dict
+from facadex.pipeline.job import ReconstructOptions, opening_from_dict, read_job_of
 from facadex.pipeline.run import reconstruct
 from facadex.pipeline.store import ResultStore
 from facadex.reconstruct.fusion import register_openings
@@ -340,11 +339,10 @@ class RealBenchmarkResult:
         return "\n".join(lines + [f"- {n}" for n in self.notes])
 
 
-def _levelling(out, image_path: Path, facade_id: str, label: str) -> dict | None:
+def _levelling(out, image_path: Path, building_id: str, facade_id: str, label: str) -> dict | None:
     """The panorama's tilt (:func:`measure_tilt`) and what it does to the façade, from the
     run's prepared job (the pose the run used)."""
-    with open(out.work_dir / "job.pkl", "rb") as fh:
-        job = pickle.load(fh)  # the run's own work file
+    job = read_job_of(out.work_dir, building_id)
     placed = next(iter(job.panoramas.values()))
     tilt = measure_tilt(decode_panorama(image_path, min_width=LEVEL_WIDTH))
     if tilt is None:
@@ -455,7 +453,8 @@ def run_real_benchmark(data_root: str | Path, out_dir: str | Path, *, truth: str
         per_view_openings[k] = pred
         scores.append(score_view(view.label, tf, pred, polygons[tf.facade_id], status))
         if levelling and row is not None:
-            lv = _levelling(out, data_root / "amsterdam" / f"{view.panorama_id}.jpg", tf.facade_id, view.label)
+            lv = _levelling(out, data_root / "amsterdam" / f"{view.panorama_id}.jpg", tf.building_id, tf.facade_id,
+                            view.label)
             if lv is not None:
                 levels.append(lv)
     by_facade = []

@@ -703,6 +703,19 @@ def _worker_job(job_path: str, building_id: str | None = None) -> PreparedJob:
     return _load_versioned(str(Path(job_path).with_name(name)), worker_cache("facadex-job-shards", max_items=4))
 
 
+def read_job_of(work_dir: Path, building_id: str) -> PreparedJob:
+    """The prepared job (its shard) that a finished run in ``work_dir`` (``OUT.work``) used
+    for ``building_id``: the poses, façades and views it ran with (for tools that inspect a
+    run; the workers read shards through :func:`_worker_job`)."""
+    index_path = Path(work_dir) / "job" / _INDEX_NAME
+    if not index_path.exists():
+        raise InputError(f"{work_dir} holds no prepared job ({index_path} is missing): run reconstruct first")
+    name = _read_pickle(str(index_path))["shards"].get(building_id)
+    if name is None:
+        raise InputError(f"building {building_id!r} is not in the job of {work_dir}")
+    return _read_pickle(str(index_path.with_name(name)))
+
+
 def _load_versioned(path: str, cache):
     st = os.stat(path)
     return cache.get_or_create((path, st.st_mtime_ns, st.st_size), lambda: _read_pickle(path))
