@@ -208,8 +208,7 @@ def select_views_on(backend, facades, panoramas, mesh, widths: dict, rules: dict
             radius = float(np.max(np.linalg.norm(outline - centre, axis=1)))
             cand = tree.query_ball_point(centre, radius + reach + SHARD_MESH_MARGIN_M)
             near.update(cand)
-            pts = np.concatenate([outline, P[cand, :2]]) if cand else outline
-            boxes.append((pts.min(axis=0) - SHARD_MESH_MARGIN_M, pts.max(axis=0) + SHARD_MESH_MARGIN_M))
+            boxes.append(_box_around(outline, P[cand, :2]))
         keep = np.flatnonzero(_meets_boxes(t_lo, t_hi, boxes))
         # building indices renumbered to the buildings present, so a task carries only their ids
         present, local = np.unique(mesh.building_index[keep], return_inverse=True)
@@ -605,10 +604,9 @@ def job_shard(job: PreparedJob, building_ids, model=None) -> PreparedJob:
     used = sorted({c.image_id for cands in views.values() for c in cands})
     boxes = []
     for f in fids:  # one box per façade: its outline and the cameras of its views
-        pts = [job.facades[f].to_local(np.asarray(job.facades[f].polygon_uv, float))[:, :2]]
-        pts += [np.asarray(job.panoramas[c.image_id].position, float)[None, :2] for c in views.get(f, ())]
-        pts = np.concatenate(pts)
-        boxes.append((pts.min(axis=0) - SHARD_MESH_MARGIN_M, pts.max(axis=0) + SHARD_MESH_MARGIN_M))
+        outline = job.facades[f].to_local(np.asarray(job.facades[f].polygon_uv, float))[:, :2]
+        cameras = [np.asarray(job.panoramas[c.image_id].position, float)[:2] for c in views.get(f, ())]
+        boxes.append(_box_around(outline, np.reshape(cameras, (-1, 2))))
     tri = job.mesh_triangles[..., :2]
     keep = _meets_boxes(tri.min(axis=1), tri.max(axis=1), boxes)
     return replace(
@@ -628,6 +626,13 @@ def job_shard(job: PreparedJob, building_ids, model=None) -> PreparedJob:
         {b: lod3_source(model, [job.facades[f] for f in job.facades_by_building[b]]) for b in ids
          if job.facades_by_building[b]},
     )
+
+
+def _box_around(outline: np.ndarray, cameras: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The xy box (lo, hi) holding a façade's ``outline`` and the ``cameras`` (k, 2) that
+    may see it, grown by :data:`SHARD_MESH_MARGIN_M`: the rays between them stay inside."""
+    pts = np.concatenate([outline, cameras]) if len(cameras) else outline
+    return pts.min(axis=0) - SHARD_MESH_MARGIN_M, pts.max(axis=0) + SHARD_MESH_MARGIN_M
 
 
 def _meets_boxes(lo: np.ndarray, hi: np.ndarray, boxes, cell_m: float = 5.0) -> np.ndarray:
@@ -697,10 +702,16 @@ def _worker_job(job_path: str, building_id: str | None = None) -> PreparedJob:
     held = _load_versioned(job_path, worker_cache("facadex-job", max_items=4))
     if not (isinstance(held, dict) and "facadex_job_index" in held):
         return held
-    name = held["shards"].get(building_id)
+    return _load_versioned(_shard_path(held, Path(job_path), building_id),
+                           worker_cache("facadex-job-shards", max_items=4))
+
+
+def _shard_path(index: dict, index_path: Path, building_id: str | None) -> str:
+    """The file of the shard that holds ``building_id``, from a :func:`save_job_shards` index."""
+    name = index["shards"].get(building_id)
     if name is None:
-        raise InputError(f"building {building_id!r} is not in the job at {job_path}")
-    return _load_versioned(str(Path(job_path).with_name(name)), worker_cache("facadex-job-shards", max_items=4))
+        raise InputError(f"building {building_id!r} is not in the job at {index_path}")
+    return str(index_path.with_name(name))
 
 
 def read_job_of(work_dir: Path, building_id: str) -> PreparedJob:
@@ -710,10 +721,7 @@ def read_job_of(work_dir: Path, building_id: str) -> PreparedJob:
     index_path = Path(work_dir) / "job" / _INDEX_NAME
     if not index_path.exists():
         raise InputError(f"{work_dir} holds no prepared job ({index_path} is missing): run reconstruct first")
-    name = _read_pickle(str(index_path))["shards"].get(building_id)
-    if name is None:
-        raise InputError(f"building {building_id!r} is not in the job of {work_dir}")
-    return _read_pickle(str(index_path.with_name(name)))
+    return _read_pickle(_shard_path(_read_pickle(str(index_path)), index_path, building_id))
 
 
 def _load_versioned(path: str, cache):
