@@ -65,3 +65,23 @@ def test_pairwise_over_panoramas():
     assert [(r.facade_id, r.view_a, r.view_b) for r in res] == [("f", "p1", "p2"), ("f", "p1", "p3"), ("f", "p2", "p3")]
     assert res[0].f1 == 1.0 and 0.9 < res[0].mask_iou < 1.0
     assert res[1].recall == pytest.approx(0.5) and res[1].mask_iou == pytest.approx(0.5)
+
+
+def test_rasterised_openings_equal_the_point_test_at_every_cell_centre():
+    from facadex.geometry.polygon import points_in_polygon
+
+    rng = np.random.default_rng(11)
+    ops = [w(0.3, 0.5, 1.2), w(2.0, 0.02, 0.98),  # a rectangle, one with edges on cell borders
+           Opening("f", "window", np.array([[4.0, 0.0], [6.0, 0.0], [5.0, 1.7]])),  # a gable
+           Opening("f", "door", rectangle_uv(1.0, 1.0, 2.0, 2.0) + rng.normal(0, 0.01, (4, 2)))]  # a contour
+    bounds, res = (-0.1, -0.1, 6.3, 2.3), 0.02
+    mask = rasterise_openings(ops, bounds, res)
+    h, wd = mask.shape
+    u = bounds[0] + (np.arange(wd) + 0.5) * res
+    v = bounds[3] - (np.arange(h) + 0.5) * res
+    U, V = np.meshgrid(u, v)
+    want = np.zeros_like(mask)
+    for o in ops:
+        want |= points_in_polygon(U, V, o.polygon_uv)
+    np.testing.assert_array_equal(mask, want)
+    assert 0.36 * mask.size > mask.sum() > 0.28 * mask.size  # 5.1 of 15.4 m²

@@ -194,3 +194,17 @@ def test_reproject_to_rectified_known_pixels(wall):
     assert frds(mask, mask) == 1.0
     with pytest.raises(InputError):
         reproject_openings_to_rectified([Opening("x/1", "window", op.polygon_uv)], rect)
+
+
+def test_boolean_masks_score_as_their_float_copies():
+    rng = np.random.default_rng(5)
+    for k in range(20):
+        a, b = rng.random((30, 40)) < 0.3, rng.random((30, 40)) < rng.choice([0.0, 0.5])
+        valid = rng.random((30, 40)) < 0.8 if k % 2 else None
+        assert frds(a, b, valid=valid) == frds(a.astype(float), b.astype(float), valid=valid)
+    empty = np.zeros((3, 3), bool)
+    assert frds(empty, empty) == 1.0 and np.isnan(frds(empty, empty, both_empty=float("nan")))
+    with pytest.raises(InputError):
+        frds(empty, np.zeros((3, 4), bool))
+    with pytest.raises(InputError):
+        frds(empty, empty, valid=np.ones((2, 2), bool))

@@ -168,3 +168,80 @@ def test_lattice_leaves_openings_of_about_the_cells_size():
     # rows that differ on purpose by a few centimetres: the lattice moves none of them
     ops = grid_openings(shrink={(1, 2): (5.02, 4.05, 5.98, 5.97), (0, 0): (1.0, 1.0, 2.1, 3.0)})
     assert [o.bounds for o in fit_lattice(ops)] == [o.bounds for o in ops]
+
+
+# ---- the fast paths give the same openings as the overlay and numpy forms
+
+def _overlay_clip(opening, wall_polygon, min_inside_fraction):
+    """clip_to_wall as it was before its fast paths: always through the shapely overlay."""
+    from dataclasses import replace
+
+    from shapely.geometry import Polygon
+
+    from facadex.geometry.polygon import valid_polygon
+    from facadex.reconstruct.regularise import _ccw
+
+    poly = valid_polygon(opening.polygon_uv)
+    if poly.geom_type != "Polygon":
+        poly = max(getattr(poly, "geoms", [poly]), key=lambda g: g.area)
+    if poly.is_empty or poly.area <= 0:
+        return None
+    inside = poly.intersection(wall_polygon)
+    if inside.is_empty or inside.area < min_inside_fraction * poly.area:
+        return None
+    if inside.geom_type != "Polygon":
+        inside = max(getattr(inside, "geoms", [inside]), key=lambda g: g.area)
+        if inside.geom_type != "Polygon" or inside.area < min_inside_fraction * poly.area:
+            return None
+    if inside.area >= poly.area * (1 - 1e-9) and Polygon(opening.polygon_uv).is_valid:
+        return opening
+    ring = np.asarray(inside.exterior.coords)[:-1]
+    lo, hi = ring.min(axis=0), ring.max(axis=0)
+    if is_axis_rectangle(opening.polygon_uv) and inside.area >= 0.999 * np.prod(hi - lo):
+        ring = rectangle_uv(lo[0], lo[1], hi[0], hi[1])
+    return replace(opening, polygon_uv=_ccw(ring))
+
+
+@pytest.mark.parametrize("gable", [False, True])
+def test_clip_fast_paths_equal_the_overlay(gable):
+    from shapely.geometry import Polygon
+
+    from facadex.reconstruct.regularise import Wall, clip_to_wall
+
+    f = wall(gable=gable)
+    outline = Polygon(f.polygon_uv)
+    rng = np.random.default_rng(7)
+    kept = same = 0
+    for k in range(400):
+        u0, v0 = rng.uniform(-1.5, 12.5), rng.uniform(-1.5, 13.5)
+        w, h = rng.choice([rng.uniform(0.2, 3.0), 0.0]), rng.uniform(0.2, 3.0)
+        poly = rectangle_uv(u0, v0, u0 + w, v0 + h) if w > 0 else rectangle_uv(u0, v0, u0 + 1, v0 + h)
+        if k % 5 == 0:  # a contour, a bow tie, an edge exactly on the wall's
+            poly = {0: poly + rng.normal(0, 0.02, poly.shape), 1: poly[[0, 2, 1, 3]],
+                    2: rectangle_uv(0.0, 0.0, 1.0, 9.0)}[k // 5 % 3]
+        o = Opening("b/0", "window", poly, score=0.8)
+        for frac in (0.5, 0.9, 1.0):
+            want = _overlay_clip(o, outline, frac)
+            got = clip_to_wall(o, Wall.of(Polygon(f.polygon_uv)), frac)
+            assert (got is None) == (want is None)
+            if got is not None:
+                np.testing.assert_array_equal(got.polygon_uv, want.polygon_uv)
+                kept += 1
+                same += got is o
+    assert kept > 300 and same > 150  # both paths were taken
+
+
+def test_is_axis_rectangle_equals_the_numpy_form():
+    from facadex.reconstruct.regularise import _is_axis_rectangle_numpy
+
+    rng = np.random.default_rng(3)
+    seen = set()
+    for k in range(3000):
+        p = rectangle_uv(0, 0, 2, 1) * rng.choice([1, 1e-6, 1e3, 1e7]) + rng.choice([0.0, -3.5, 1e6])
+        p = p + rng.choice([0, 1e-7, 1e-6, 2e-6, 1e-5, 1e-3], size=(4, 2)) * rng.choice([-1, 0, 1], size=(4, 2))
+        if k % 40 == 0:
+            p[rng.integers(4), rng.integers(2)] = rng.choice([np.nan, np.inf, -np.inf])
+        got = is_axis_rectangle(p)
+        assert got == _is_axis_rectangle_numpy(p, 1e-6)
+        seen.add(got)
+    assert seen == {True, False}

@@ -24,7 +24,7 @@ import numpy as np
 from facadex.citymodel.opening import Opening
 from facadex.errors import InputError
 from facadex.evaluate.metrics import DEFAULT_IOU, detection_scores, json_clean, match_openings
-from facadex.geometry.polygon import points_in_polygon
+from facadex.geometry.polygon import points_in_polygon_grid
 
 
 @dataclass(frozen=True)
@@ -80,8 +80,7 @@ def rasterise_openings(openings: Sequence[Opening], bounds: tuple[float, float, 
             continue
         uc = u0 + (np.arange(c0, c1) + 0.5) * resolution_m
         vc = v1 - (np.arange(r0, r1) + 0.5) * resolution_m
-        U, Vv = np.meshgrid(uc, vc)
-        mask[r0:r1, c0:c1] |= points_in_polygon(U, Vv, p)
+        mask[r0:r1, c0:c1] |= points_in_polygon_grid(uc, vc, p)
     return mask
 
 

@@ -8,6 +8,7 @@ self-touching outlines with the IoU built on it (fusion of views, the ground-tru
 
 from __future__ import annotations
 
+import math
 from collections.abc import Iterable, Sequence
 
 import numpy as np
@@ -46,6 +47,74 @@ def points_in_polygon(x, y, poly) -> np.ndarray:
     return inside
 
 
+def exact_rectangle_bounds(poly) -> tuple[float, float, float, float] | None:
+    """``(u0, v0, u1, v1)`` of a polygon that is exactly an axis rectangle of positive size
+    (four vertices, each edge exactly vertical or horizontal, in turn), else None.
+
+    Such an outline is a valid simple polygon without asking shapely.
+
+    >>> exact_rectangle_bounds(np.array([[0, 0], [2, 0], [2, 1], [0, 1.0]]))
+    (0.0, 0.0, 2.0, 1.0)
+    >>> exact_rectangle_bounds(np.array([[0, 0], [2, 0], [2, 1], [1e-9, 1.0]])) is None
+    True
+    """
+    q = np.asarray(poly, dtype=np.float64)
+    if q.shape != (4, 2):
+        return None
+    (a, b), (c, d), (e, f), (g, h) = q.tolist()
+    # edges 1 and 3 vertical, 2 and 4 horizontal, or the other way round
+    if not ((a == c and e == g and d == f and h == b) or (b == d and f == h and c == e and g == a)):
+        return None
+    u0, u1, v0, v1 = min(a, c, e), max(a, c, e), min(b, d, f), max(b, d, f)
+    if not (u1 > u0 and v1 > v0 and math.isfinite(u1 - u0) and math.isfinite(v1 - v0)):
+        return None
+    return u0, v0, u1, v1
+
+
+def points_in_polygon_grid(xs, ys, poly) -> np.ndarray:
+    """:func:`points_in_polygon` of every grid point ``(xs[c], ys[r])``, as ``(len(ys), len(xs))``.
+
+    The same answer, cell for cell, as ``points_in_polygon(*np.meshgrid(xs, ys), poly)``
+    (``xs`` increasing): the crossings of each row are the same floats
+    (:func:`_crossing_x`), and a point is inside when an odd number of them lie to its
+    right, that is, between the first and second crossing, the third and fourth, ...; the
+    row is filled span by span instead of testing every point against every edge.
+
+    >>> sq = np.array([[0.2, 0.2], [2.2, 0.2], [1.2, 2.2]])
+    >>> xs, ys = np.arange(4.0), np.arange(3.0)
+    >>> bool((points_in_polygon_grid(xs, ys, sq) == points_in_polygon(*np.meshgrid(xs, ys), sq)).all())
+    True
+    """
+    xs = np.asarray(xs, float)
+    ys = np.asarray(ys, float)
+    p = np.asarray(poly, float)
+    box = exact_rectangle_bounds(p)
+    if box is not None:  # two vertical edges over [v0, v1), crossed at exactly u0 and u1
+        u0, v0, u1, v1 = box
+        return ((v0 <= ys) & (ys < v1))[:, None] & ((u0 <= xs) & (xs < u1))[None, :]
+    x1, y1 = p[:, 0], p[:, 1]
+    x2, y2 = np.roll(x1, -1), np.roll(y1, -1)
+    rows = ys[:, None]
+    cross = ((y1 > rows) != (y2 > rows)) & (y1 != y2)
+    with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
+        xint = np.where(cross, _crossing_x(x1, y1, x2, y2, rows), np.inf)
+    if not np.all(np.isfinite(xint[cross])) or (len(xs) > 1 and np.any(np.diff(xs) < 0)):
+        return points_in_polygon(*np.meshgrid(xs, ys), p)  # not a case the spans can take
+    xint.sort(axis=1)
+    a, b = xint[:, 0::2], xint[:, 1::2]  # a row crosses an even number of edges
+    k = min(a.shape[1], b.shape[1])
+    a, b = a[:, :k], b[:, :k]
+    ok = np.isfinite(a) & np.isfinite(b)
+    ri = np.broadcast_to(np.arange(len(ys))[:, None], a.shape)[ok]
+    # points with a <= x < b: x < xint for the crossing b and those after it, not for a
+    start = np.searchsorted(xs, a[ok], side="left")
+    stop = np.searchsorted(xs, b[ok], side="left")
+    mask = np.zeros((len(ys), len(xs)), dtype=bool)
+    for r, c0, c1 in zip(ri.tolist(), start.tolist(), stop.tolist()):  # a span or two a row
+        mask[r, c0:c1] = True
+    return mask
+
+
 def fill_polygons(polygons_xy: Iterable[np.ndarray], shape: tuple[int, int]) -> np.ndarray:
     """Rasterise polygons in pixel coordinates (centres at integers) into a bool mask.
 
@@ -65,6 +134,12 @@ def fill_polygons(polygons_xy: Iterable[np.ndarray], shape: tuple[int, int]) -> 
         p = np.asarray(poly, dtype=np.float64).reshape(-1, 2)
         if len(p) < 3 or not np.all(np.isfinite(p)):
             raise GeometryError(f"cannot rasterise a polygon with {len(p)} vertices or non-finite ones")
+        box = exact_rectangle_bounds(p)
+        if box is not None:  # two vertical edges over rows y0 <= row < y1, crossed at x0 and x1
+            x0, y0, x1, y1 = box
+            c0, c1 = (min(max(math.ceil(x), 0), W) for x in (x0, x1))
+            mask[max(0, math.ceil(y0)):min(H, math.ceil(y1)), c0:c1] = True
+            continue
         r0 = max(0, int(np.ceil(p[:, 1].min())))
         r1 = min(H - 1, int(np.floor(p[:, 1].max())))
         if r1 < r0 or p[:, 0].max() < -0.5 or p[:, 0].min() > W - 0.5:
@@ -97,8 +172,19 @@ def valid_polygon(vertices) -> Polygon:
     >>> round(valid_polygon(np.array([[0, 0], [1, 1], [1, 0], [0, 1.]])).area, 6)  # a bow tie
     0.5
     """
+    return repaired_polygon(vertices)[0]
+
+
+def repaired_polygon(vertices) -> tuple[Polygon, bool]:
+    """(:func:`valid_polygon` of ``vertices``, whether the outline was valid as it came).
+
+    >>> [ok for _, ok in map(repaired_polygon, ([[0, 0], [1, 0], [1, 1.]], [[0, 0], [1, 1], [1, 0], [0, 1.]]))]
+    [True, False]
+    """
     p = Polygon(np.asarray(vertices, dtype=np.float64))
-    return p if p.is_valid else shapely.make_valid(p).buffer(0)
+    if p.is_valid:
+        return p, True
+    return shapely.make_valid(p).buffer(0), False
 
 
 def polygon_iou(a, b) -> float:

@@ -38,7 +38,9 @@ Polygons that cross themselves (a detector contour) are repaired first.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, replace
+from functools import lru_cache
 
 import numpy as np
 import shapely
@@ -46,7 +48,7 @@ from shapely.geometry import Polygon
 
 from facadex.citymodel.facade import Facade
 from facadex.citymodel.opening import Opening, rectangle_uv
-from facadex.geometry.polygon import valid_polygon
+from facadex.geometry.polygon import exact_rectangle_bounds, repaired_polygon, valid_polygon
 from facadex.panorama.validity import close_notches
 
 
@@ -68,9 +70,37 @@ class RegulariseOptions:
 
 
 def is_axis_rectangle(poly: np.ndarray, tol: float = 1e-6) -> bool:
-    """True for a 4-vertex polygon whose edges are parallel to u and v."""
+    """True for a 4-vertex polygon whose edges are parallel to u and v.
+
+    Each coordinate must equal its axis's minimum or maximum as ``np.isclose(x, m,
+    atol=tol)`` has it (``|x - m| <= tol + 1e-5 |m|``, or ``x == m``). Called for every
+    opening at every step of :func:`regularise`, so four vertices are compared as Python
+    floats (the same float64 arithmetic, the same answer as the numpy form).
+
+    >>> is_axis_rectangle(np.array([[0, 0], [2, 0], [2, 1], [0, 1.0]])), is_axis_rectangle(np.array([[0, 0], [2, 0], [2.1, 1], [0, 1.0]]))
+    (True, False)
+    """
     if len(poly) != 4:
         return False
+    pts = np.asarray(poly, dtype=np.float64).tolist()
+    if len(pts[0]) != 2 or not all(math.isfinite(c) for pt in pts for c in pt):
+        return _is_axis_rectangle_numpy(np.asarray(poly, dtype=np.float64), tol)
+    for axis in (0, 1):
+        values = [pt[axis] for pt in pts]
+        lo, hi = min(values), max(values)
+        for x in values:
+            if not (_isclose(x, lo, tol) or _isclose(x, hi, tol)):
+                return False
+    return True
+
+
+def _isclose(x: float, m: float, tol: float) -> bool:
+    """``np.isclose(x, m, atol=tol)`` of two finite floats."""
+    return abs(x - m) <= tol + 1e-5 * abs(m) or x == m
+
+
+def _is_axis_rectangle_numpy(poly: np.ndarray, tol: float) -> bool:
+    """:func:`is_axis_rectangle` of any 4-row array (NaN and inf included), with numpy."""
     lo, hi = poly.min(axis=0), poly.max(axis=0)
     on_u = np.isclose(poly[:, 0], lo[0], atol=tol) | np.isclose(poly[:, 0], hi[0], atol=tol)
     on_v = np.isclose(poly[:, 1], lo[1], atol=tol) | np.isclose(poly[:, 1], hi[1], atol=tol)
@@ -83,21 +113,53 @@ def _ccw(poly: np.ndarray) -> np.ndarray:
     return poly if area2 > 0 else poly[::-1].copy()
 
 
-def clip_to_wall(opening: Opening, wall: Polygon, min_inside_fraction: float) -> Opening | None:
-    """The part of ``opening`` that lies on ``wall``; None when too little remains."""
-    poly = valid_polygon(opening.polygon_uv)
+@dataclass(frozen=True)
+class Wall:
+    """A façade outline prepared for clipping: its shapely polygon (prepared for
+    containment tests) and, when it is exactly an axis rectangle, its bounds."""
+
+    polygon: Polygon
+    box: tuple[float, float, float, float] | None
+
+    @classmethod
+    def of(cls, polygon: Polygon) -> Wall:
+        shapely.prepare(polygon)
+        ring = np.asarray(polygon.exterior.coords)[:-1] if polygon.geom_type == "Polygon" and not polygon.interiors \
+            else np.empty((0, 2))
+        return cls(polygon, exact_rectangle_bounds(ring))
+
+
+def clip_to_wall(opening: Opening, wall: Polygon | Wall, min_inside_fraction: float) -> Opening | None:
+    """The part of ``opening`` that lies on ``wall``; None when too little remains.
+
+    An opening wholly on the wall comes back as it is without an overlay (an exact
+    rectangle inside a rectangular wall by its bounds, any valid outline by a prepared
+    containment test): its intersection with the wall is itself.
+    """
+    wall = wall if isinstance(wall, Wall) else Wall.of(wall)
+    # a whole opening passes the inside test (at a fraction of 1 the overlay's rounding
+    # would decide: there it is always asked)
+    whole = min_inside_fraction < 1.0 - 1e-6
+    if whole and wall.box is not None:
+        box = exact_rectangle_bounds(opening.polygon_uv)
+        if box is not None and (wall.box[0] <= box[0] and box[2] <= wall.box[2]
+                                and wall.box[1] <= box[1] and box[3] <= wall.box[3]):
+            return opening
+    poly, as_given = repaired_polygon(opening.polygon_uv)
     if poly.geom_type != "Polygon":  # a repaired contour may fall apart: keep the largest part
         poly = max(getattr(poly, "geoms", [poly]), key=lambda g: g.area)
     if poly.is_empty or poly.area <= 0:
         return None
-    inside = poly.intersection(wall)
+    if whole and as_given and wall.polygon.contains(poly):
+        return opening
+    inside = poly.intersection(wall.polygon)
     if inside.is_empty or inside.area < min_inside_fraction * poly.area:
         return None
     if inside.geom_type != "Polygon":  # several pieces: keep the largest
         inside = max(getattr(inside, "geoms", [inside]), key=lambda g: g.area)
         if inside.geom_type != "Polygon" or inside.area < min_inside_fraction * poly.area:
             return None
-    if inside.area >= poly.area * (1 - 1e-9) and Polygon(opening.polygon_uv).is_valid:
+    if inside.area >= poly.area * (1 - 1e-9) and as_given:
         return opening
     ring = np.asarray(inside.exterior.coords)[:-1]
     lo, hi = ring.min(axis=0), ring.max(axis=0)
@@ -108,7 +170,8 @@ def clip_to_wall(opening: Opening, wall: Polygon, min_inside_fraction: float) ->
 
 def plausible(opening: Opening, opts: RegulariseOptions) -> bool:
     """Size check in metres for the opening's kind."""
-    w, h = opening.width_m, opening.height_m
+    u0, v0, u1, v1 = _bounds(opening)
+    w, h = u1 - u0, v1 - v0  # Opening.width_m, .height_m
     if opening.area_m2 < opts.min_area_m2:
         return False
     if opening.kind == "door":
@@ -116,6 +179,13 @@ def plausible(opening: Opening, opts: RegulariseOptions) -> bool:
     else:
         (w0, w1), (h0, h1) = opts.window_width_m, opts.window_height_m
     return w0 <= w <= w1 and h0 <= h <= h1
+
+
+def _bounds(opening: Opening) -> tuple[float, float, float, float]:
+    """``opening.bounds`` (the same floats) without numpy's per-call cost on four vertices."""
+    pts = opening.polygon_uv.tolist()
+    us, vs = [p[0] for p in pts], [p[1] for p in pts]
+    return min(us), min(vs), max(us), max(vs)
 
 
 def wall_bottom_at(wall: Polygon, u0: float, u1: float) -> float:
@@ -129,7 +199,7 @@ def snap_door_to_ground(opening: Opening, wall: Polygon, snap_m: float) -> Openi
     """Extend a door down to the wall's bottom when it ends just above it."""
     if opening.kind != "door":
         return opening
-    u0, v0, u1, v1 = opening.bounds
+    u0, v0, u1, v1 = _bounds(opening)
     ground = wall_bottom_at(wall, u0, u1)
     if abs(v0 - ground) > snap_m:
         return opening
@@ -191,7 +261,7 @@ def fit_lattice(openings: list[Opening], min_members: int = 3, size_range: tuple
         idx = np.array([i for i, o in enumerate(openings) if o.kind == kind])
         if len(idx) < 2 * min_members - 1:
             continue
-        b = np.array([openings[i].bounds for i in idx])  # u0 v0 u1 v1
+        b = np.array([_bounds(openings[i]) for i in idx])  # u0 v0 u1 v1
         w = np.array([max(openings[i].score, 1e-3) for i in idx])
         rect = np.array([is_axis_rectangle(openings[i].polygon_uv) for i in idx])
         cu, cv = 0.5 * (b[:, 0] + b[:, 2]), 0.5 * (b[:, 1] + b[:, 3])
@@ -235,7 +305,7 @@ def snap_rows_and_columns(openings: list[Opening], tol_m: float) -> list[Opening
     rect_idx = [i for i, o in enumerate(openings) if is_axis_rectangle(o.polygon_uv)]
     if len(rect_idx) < 2:
         return openings
-    b = np.array([openings[i].bounds for i in rect_idx])  # u0 v0 u1 v1
+    b = np.array([_bounds(openings[i]) for i in rect_idx])  # u0 v0 u1 v1
     w = np.array([max(openings[i].score, 1e-3) for i in rect_idx])
     snapped = np.stack([_cluster_1d(b[:, k], w, tol_m) for k in range(4)], axis=1)
     out = list(openings)
@@ -260,7 +330,7 @@ def resolve_overlaps(openings: list[Opening], max_iou: float) -> list[Opening]:
     for i in order:
         cand = openings[i]
         pc = valid_polygon(cand.polygon_uv)
-        b = np.asarray(cand.bounds)
+        b = np.asarray(_bounds(cand))
         near = np.flatnonzero((kept_box[:, 0] < b[2]) & (kept_box[:, 2] > b[0])
                               & (kept_box[:, 1] < b[3]) & (kept_box[:, 3] > b[1]))
         touching = []
@@ -275,21 +345,23 @@ def resolve_overlaps(openings: list[Opening], max_iou: float) -> list[Opening]:
             touching.append(j)
         if drop:
             continue
+        split = False
         for j in touching:
             if is_axis_rectangle(cand.polygon_uv) and is_axis_rectangle(kept[j].polygon_uv):
                 cand, kept[j] = _split_rectangles(cand, kept[j])
                 kept_poly[j] = valid_polygon(kept[j].polygon_uv)
-                kept_box[j] = kept[j].bounds
+                kept_box[j] = _bounds(kept[j])
+                split = True
         kept.append(cand)
-        kept_poly.append(valid_polygon(cand.polygon_uv))
-        kept_box = np.vstack([kept_box, np.asarray(cand.bounds)[None]])
-    return sorted(kept, key=lambda o: (o.bounds[1], o.bounds[0]))
+        kept_poly.append(valid_polygon(cand.polygon_uv) if split else pc)
+        kept_box = np.vstack([kept_box, np.asarray(_bounds(cand))[None]])
+    return sorted(kept, key=lambda o: (_bounds(o)[1], _bounds(o)[0]))
 
 
 def _split_rectangles(a: Opening, b: Opening) -> tuple[Opening, Opening]:
     """Move the shared edge of two slightly overlapping rectangles to the overlap's middle."""
-    au0, av0, au1, av1 = a.bounds
-    bu0, bv0, bu1, bv1 = b.bounds
+    au0, av0, au1, av1 = _bounds(a)
+    bu0, bv0, bu1, bv1 = _bounds(b)
     ou = min(au1, bu1) - max(au0, bu0)
     ov = min(av1, bv1) - max(av0, bv0)
     if ou < ov:  # side by side: split along u
@@ -310,9 +382,7 @@ def _split_rectangles(a: Opening, b: Opening) -> tuple[Opening, Opening]:
 
 def regularise(openings: list[Opening], facade: Facade, opts: RegulariseOptions = RegulariseOptions()) -> list[Opening]:
     """All steps of the module docstring, for the openings of one façade."""
-    wall = Polygon(close_notches(facade.polygon_uv))  # a sliver notch of the model is wall
-    if not wall.is_valid:
-        wall = wall.buffer(0)
+    wall = _wall_of(facade.polygon_uv)
 
     def clipped(ops):
         return [c for o in ops if (c := clip_to_wall(o, wall, opts.min_inside_fraction)) is not None
@@ -324,6 +394,20 @@ def regularise(openings: list[Opening], facade: Facade, opts: RegulariseOptions 
                           2 * opts.snap_tolerance_m)
     out = snap_rows_and_columns(out, opts.snap_tolerance_m)
     out = resolve_overlaps(out, opts.max_overlap_iou)
-    out = [snap_door_to_ground(o, wall, opts.door_ground_snap_m) for o in out]
+    out = [snap_door_to_ground(o, wall.polygon, opts.door_ground_snap_m) for o in out]
     # snapping and splitting may have pushed an edge off the wall: clip once more
     return clipped(out)
+
+
+def _wall_of(polygon_uv: np.ndarray) -> Wall:
+    """The façade's wall for clipping (each façade is regularised once per view and once
+    fused: the last few are kept)."""
+    poly = np.asarray(polygon_uv, dtype=np.float64)
+    return _wall_from_bytes(np.ascontiguousarray(poly).tobytes(), poly.shape)
+
+
+@lru_cache(maxsize=32)
+def _wall_from_bytes(data: bytes, shape: tuple[int, ...]) -> Wall:
+    # a sliver notch of the model is wall
+    outline = Polygon(close_notches(np.frombuffer(data, dtype=np.float64).reshape(shape)))
+    return Wall.of(outline if outline.is_valid else outline.buffer(0))
