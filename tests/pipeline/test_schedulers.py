@@ -51,6 +51,11 @@ def pid_of_worker(_x: int) -> int:
     return os.getpid()
 
 
+def has_module_and_pid(name: str) -> tuple[bool, int]:
+    time.sleep(0.02)
+    return name in sys.modules, os.getpid()
+
+
 class BigFunction:
     """A function whose pickle is larger than what travels with every item."""
 
@@ -298,6 +303,23 @@ def test_a_pool_serves_several_calls_on_the_same_processes():
         assert {c.value[0] for c in pool.map_unordered(big, range(4))}.isdisjoint(first)
         # and a small one after the large one gets a shared pool again
         assert len({c.value for c in pool.map_unordered(pid_of_worker, range(8))}) == 2
+
+
+def test_a_started_pool_has_its_workers_up_with_the_preload_imported():
+    """start() starts every worker, each importing the preload (a module nobody else here
+    imports; a missing one is skipped); the first call runs on those processes."""
+    assert "wave" not in sys.modules
+    with ProcessPoolBackend(2, preload=("wave", "facadex.no_such_module")) as pool:
+        pool.start()
+        pool.start()  # idempotent
+        started = set(pool._executor._processes)
+        assert len(started) == 2
+        out = [c.value for c in pool.map_unordered(has_module_and_pid, ["wave"] * 8)]
+        assert all(loaded for loaded, _ in out)
+        assert {pid for _, pid in out} == started
+    assert make_backend(2, preload=("wave",)).preload == ("wave",)
+    with ProcessPoolBackend(2) as pool:  # without a preload the module is not there
+        assert not any(c.value[0] for c in pool.map_unordered(has_module_and_pid, ["wave"] * 4))
 
 
 def test_default_workers_is_the_affinity():

@@ -17,6 +17,7 @@ Dask is imported only inside :class:`DaskBackend`; without it the error names
 
 from __future__ import annotations
 
+import importlib
 import logging
 import multiprocessing
 import os
@@ -239,8 +240,9 @@ _INSTALLED: dict[str, Callable[[Any], Any]] = {}
 SHIP_WITH_ITEM_BYTES = 16 * 1024
 
 
-def _worker_init(run_pid: int) -> None:
-    """Set up a pool worker: deaf to Ctrl-C, and gone when its run (process ``run_pid``) is."""
+def _worker_init(run_pid: int, preload: tuple[str, ...] = ()) -> None:
+    """Set up a pool worker: deaf to Ctrl-C, gone when its run (process ``run_pid``) is, and
+    with the ``preload`` modules imported."""
     # Ctrl-C reaches the whole process group: let the parent alone handle it (it stops the
     # pool), instead of every worker printing its own KeyboardInterrupt traceback.
     signal.signal(signal.SIGINT, signal.SIG_IGN)
@@ -254,6 +256,11 @@ def _worker_init(run_pid: int) -> None:
         os._exit(1)
 
     threading.Thread(target=exit_with_the_run, name="facadex-run-watch", daemon=True).start()
+    for module in preload:
+        try:
+            importlib.import_module(module)
+        except Exception:  # noqa: BLE001 - an optimisation: the task's own import reports it
+            pass
 
 
 def _process_alive(pid: int) -> bool:
@@ -273,9 +280,14 @@ def _process_alive(pid: int) -> bool:
         return True
 
 
-def _install(run_pid: int, token: str, fn: Callable[[Any], Any]) -> None:
-    _worker_init(run_pid)
+def _install(run_pid: int, preload: tuple[str, ...], token: str, fn: Callable[[Any], Any]) -> None:
+    _worker_init(run_pid, preload)
     _INSTALLED[token] = fn
+
+
+def _started() -> int:
+    """A pool worker's first task at :meth:`ProcessPoolBackend.start`: its process id."""
+    return os.getpid()
 
 
 def _run_installed(token: str, item: Any) -> Any:
@@ -309,6 +321,11 @@ class ProcessPoolBackend(Backend):
     start_method
         ``"forkserver"`` (default on Linux) or ``"spawn"``; never ``"fork"`` by default,
         which is unsafe once the parent has threads.
+    preload
+        Modules each worker imports as it starts (the work's own, e.g.
+        ``("facadex.pipeline.job",)``): with :meth:`start` called early, the workers import
+        them while the caller does its own work (a worker's import of the pipeline takes
+        ~1.4 s of CPU) instead of at their first task.
 
     When a worker process dies the pool is broken and every item in flight fails with it.
     The backend then restarts the pool and reruns those items **one at a time**: an item
@@ -319,12 +336,15 @@ class ProcessPoolBackend(Backend):
     and the worker processes stay up between calls until :meth:`close`: one backend can
     run the preparation's pose fits and then the buildings on the same processes. A
     larger one is installed once per worker of a pool started for that call.
+
+    :meth:`start` starts every worker at once and returns without waiting for them.
     """
 
     name = "process pool"
 
     def __init__(
-        self, workers: int, *, max_inflight: int | None = None, start_method: str | None = None
+        self, workers: int, *, max_inflight: int | None = None, start_method: str | None = None,
+        preload: tuple[str, ...] = (),
     ) -> None:
         if int(workers) < 1:
             raise InputError(f"workers must be >= 1, got {workers}")
@@ -333,6 +353,7 @@ class ProcessPoolBackend(Backend):
         if self.max_inflight < 1:
             raise InputError(f"max_inflight must be >= 1, got {max_inflight}")
         self.start_method = start_method or _default_start_method()
+        self.preload = tuple(preload)
         self.restarts = 0
         self._executor: ProcessPoolExecutor | None = None
         self._shared = False  # the executor serves any small function (kept between calls)
@@ -346,9 +367,24 @@ class ProcessPoolBackend(Backend):
         context = multiprocessing.get_context(self.start_method)
         if fn is None:
             return ProcessPoolExecutor(max_workers=self._workers, mp_context=context, initializer=_worker_init,
-                                       initargs=(os.getpid(),))
+                                       initargs=(os.getpid(), self.preload))
         return ProcessPoolExecutor(max_workers=self._workers, mp_context=context, initializer=_install,
-                                   initargs=(os.getpid(), token, fn))
+                                   initargs=(os.getpid(), self.preload, token, fn))
+
+    def start(self) -> None:
+        """Start the shared pool's workers now, without waiting for them to be ready.
+
+        The pool starts a process per task submitted while none is idle, so one trivial
+        task per worker starts them all; each imports :attr:`preload` first. The first
+        :meth:`map_unordered` of a function that travels with its items then runs on these
+        processes. Idempotent.
+        """
+        if self._executor is not None:
+            return
+        self._executor = self._new_executor(None, None)
+        self._shared = True
+        for _ in range(self._workers):
+            self._executor.submit(_started)
 
     def _shutdown(self, *, wait_: bool) -> None:
         if self._executor is not None:
@@ -634,9 +670,13 @@ def default_workers() -> int:
 
 
 def make_backend(
-    workers: int = 1, scheduler: str | None = None, *, max_inflight: int | None = None
+    workers: int = 1, scheduler: str | None = None, *, max_inflight: int | None = None,
+    preload: tuple[str, ...] = (),
 ) -> Backend:
     """The backend for the CLI's ``--workers N`` / ``--scheduler ADDRESS`` options.
+
+    ``preload``: modules a process pool's workers import as they start
+    (:class:`ProcessPoolBackend`).
 
     >>> make_backend(1).describe()
     'serial (1 worker)'
@@ -651,4 +691,4 @@ def make_backend(
         return DaskBackend(scheduler, workers=workers, max_inflight=max_inflight)
     if int(workers) == 1:
         return SerialBackend()
-    return ProcessPoolBackend(workers, max_inflight=max_inflight)
+    return ProcessPoolBackend(workers, max_inflight=max_inflight, preload=preload)
