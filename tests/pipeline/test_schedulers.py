@@ -311,12 +311,12 @@ def test_a_started_pool_has_its_workers_up_with_the_preload_imported():
     assert "wave" not in sys.modules
     with ProcessPoolBackend(2, preload=("wave", "facadex.no_such_module")) as pool:
         pool.start()
+        executor = pool._executor
         pool.start()  # idempotent
-        started = set(pool._executor._processes)
-        assert len(started) == 2
         out = [c.value for c in pool.map_unordered(has_module_and_pid, ["wave"] * 8)]
+        assert pool._executor is executor  # the call ran on the started pool
         assert all(loaded for loaded, _ in out)
-        assert {pid for _, pid in out} == started
+        assert {pid for _, pid in out} == set(executor._processes) and len(executor._processes) == 2
     assert make_backend(2, preload=("wave",)).preload == ("wave",)
     with ProcessPoolBackend(2) as pool:  # without a preload the module is not there
         assert not any(c.value[0] for c in pool.map_unordered(has_module_and_pid, ["wave"] * 4))

@@ -290,6 +290,15 @@ def _started() -> int:
     return os.getpid()
 
 
+def _start_workers(executor: ProcessPoolExecutor, n: int) -> None:
+    """Start ``n`` processes of ``executor`` (one trivial task each, not waited for)."""
+    try:
+        for _ in range(n):
+            executor.submit(_started)
+    except (RuntimeError, BrokenProcessPool):  # closed or broken meanwhile: the run's own calls report it
+        pass
+
+
 def _run_installed(token: str, item: Any) -> Any:
     return _INSTALLED[token](item)
 
@@ -375,16 +384,23 @@ class ProcessPoolBackend(Backend):
         """Start the shared pool's workers now, without waiting for them to be ready.
 
         The pool starts a process per task submitted while none is idle, so one trivial
-        task per worker starts them all; each imports :attr:`preload` first. The first
-        :meth:`map_unordered` of a function that travels with its items then runs on these
-        processes. Idempotent.
+        task per worker starts them all. With the forkserver start method and a
+        :attr:`preload`, the forkserver (started here, unless this process already runs
+        one) imports the preload once and the workers are forked from it with the modules
+        in place; otherwise each worker imports them as it starts. Starting a process waits
+        for the forkserver to be up, so the processes are started from a thread and this
+        call returns at once. The first :meth:`map_unordered` of a function that travels
+        with its items runs on these processes. Idempotent.
         """
         if self._executor is not None:
             return
+        if self.start_method == "forkserver" and self.preload:
+            # the default preload is the main module; keep it
+            multiprocessing.get_context("forkserver").set_forkserver_preload(["__main__", *self.preload])
         self._executor = self._new_executor(None, None)
         self._shared = True
-        for _ in range(self._workers):
-            self._executor.submit(_started)
+        threading.Thread(target=_start_workers, args=(self._executor, self._workers),
+                         name="facadex-pool-start", daemon=True).start()
 
     def _shutdown(self, *, wait_: bool) -> None:
         if self._executor is not None:
