@@ -305,11 +305,16 @@ def test_a_pool_serves_several_calls_on_the_same_processes():
         assert len({c.value for c in pool.map_unordered(pid_of_worker, range(8))}) == 2
 
 
-def test_a_started_pool_has_its_workers_up_with_the_preload_imported():
-    """start() starts every worker, each importing the preload (a module nobody else here
-    imports; a missing one is skipped); the first call runs on those processes."""
+@pytest.mark.parametrize("method", ["forkserver", "spawn"])
+def test_a_started_pool_has_its_workers_up_with_the_preload_imported(method):
+    """start() starts every worker with the preload imported (a module nobody else here
+    imports; a missing one is skipped): by the forkserver that forks them, or (spawn, or a
+    forkserver already running without it) by each worker as it starts. The first call
+    runs on those processes."""
+    if method not in __import__("multiprocessing").get_all_start_methods():
+        pytest.skip(f"no {method} start method here")
     assert "wave" not in sys.modules
-    with ProcessPoolBackend(2, preload=("wave", "facadex.no_such_module")) as pool:
+    with ProcessPoolBackend(2, start_method=method, preload=("wave", "facadex.no_such_module")) as pool:
         pool.start()
         executor = pool._executor
         pool.start()  # idempotent
@@ -318,7 +323,8 @@ def test_a_started_pool_has_its_workers_up_with_the_preload_imported():
         assert all(loaded for loaded, _ in out)
         assert {pid for _, pid in out} == set(executor._processes) and len(executor._processes) == 2
     assert make_backend(2, preload=("wave",)).preload == ("wave",)
-    with ProcessPoolBackend(2) as pool:  # without a preload the module is not there
+    # fresh interpreters without a preload: the module is not there
+    with ProcessPoolBackend(2, start_method="spawn") as pool:
         assert not any(c.value[0] for c in pool.map_unordered(has_module_and_pid, ["wave"] * 4))
 
 
