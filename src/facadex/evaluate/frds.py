@@ -72,10 +72,11 @@ def frds(pred_mask, ref_mask, *, valid=None, both_empty: float = 1.0) -> float:
     >>> frds(a, a), frds(a, ~a), frds(a, b)
     (1.0, 0.0, 0.5)
     """
-    if _is_bool_mask(pred_mask) and _is_bool_mask(ref_mask):
-        return _binary_frds(np.asarray(pred_mask), np.asarray(ref_mask), valid, both_empty)
-    rp = _mask_values(pred_mask, "pred_mask")
-    gt = _mask_values(ref_mask, "ref_mask")
+    # boolean masks are scored by counting pixels: the same float (sums of ones are exact
+    # integers in float64), without float copies of the images
+    binary = _is_bool_mask(pred_mask) and _is_bool_mask(ref_mask)
+    rp = np.asarray(pred_mask) if binary else _mask_values(pred_mask, "pred_mask")
+    gt = np.asarray(ref_mask) if binary else _mask_values(ref_mask, "ref_mask")
     if rp.shape != gt.shape:
         raise InputError(f"masks differ in shape: {rp.shape} vs {gt.shape}")
     if valid is not None:
@@ -83,32 +84,20 @@ def frds(pred_mask, ref_mask, *, valid=None, both_empty: float = 1.0) -> float:
         if v.shape != rp.shape:
             raise InputError(f"valid must be {rp.shape}; got {v.shape}")
         v = v.astype(bool)
-        rp, gt = rp[v], gt[v]
-    den = float(np.sum(rp * rp) + np.sum(gt * gt))
+        rp, gt = (rp & v, gt & v) if binary else (rp[v], gt[v])
+    if binary:
+        den = float(np.count_nonzero(rp) + np.count_nonzero(gt))
+        both = float(np.count_nonzero(rp & gt))
+    else:
+        den = float(np.sum(rp * rp) + np.sum(gt * gt))
+        both = np.sum(rp * gt)
     if den == 0.0:
         return float(both_empty)
-    return float(2.0 * np.sum(rp * gt) / den)
+    return float(2.0 * both / den)
 
 
 def _is_bool_mask(mask) -> bool:
     return isinstance(mask, np.ndarray) and mask.dtype == bool and mask.ndim == 2
-
-
-def _binary_frds(rp: np.ndarray, gt: np.ndarray, valid, both_empty: float) -> float:
-    """:func:`frds` of two boolean masks by counting pixels: the same float (sums of ones
-    are exact integers in float64), without the float copies of the images."""
-    if rp.shape != gt.shape:
-        raise InputError(f"masks differ in shape: {rp.shape} vs {gt.shape}")
-    if valid is not None:
-        v = np.asarray(valid)
-        if v.shape != rp.shape:
-            raise InputError(f"valid must be {rp.shape}; got {v.shape}")
-        v = v.astype(bool)
-        rp, gt = rp & v, gt & v
-    den = float(np.count_nonzero(rp) + np.count_nonzero(gt))
-    if den == 0.0:
-        return float(both_empty)
-    return float(2.0 * float(np.count_nonzero(rp & gt)) / den)
 
 
 def _opening_points(opening: Opening, facade: Facade, step_m: float | None) -> np.ndarray:
