@@ -119,19 +119,21 @@ def reconstruct(city_model_path, panoramas_path, out_path, *, images_dir=None, o
     if resume:
         store.check_manifest(config)  # changed options are refused before the preparation, not after
     clock = ClientClock()
+    model = load_city_model(city_model_path)
+    table = read_panorama_table(panoramas_path, images_dir=images_dir)
+    clock.lap("read")
+    if progress is not None:
+        for line in table.describe().splitlines():
+            progress.note(line)
     workers = default_workers() if workers is None else int(workers)
-    # a pool's workers start first and import the per-building code (~1.4 s of CPU each)
-    # while this process reads the inputs and extracts the façades
+    # a pool's workers start now, without waiting, and get the per-building code imported
+    # (~1.4 s of CPU: once, by the forkserver) while this process extracts the façades and
+    # places the panoramas; after the inputs are read, so that a file that cannot be read
+    # fails at once rather than after the pool has come up
     backend = make_backend(workers, scheduler, preload=WORKER_PRELOAD)
     try:
         backend.start()
         clock.lap("start_backend")
-        model = load_city_model(city_model_path)
-        table = read_panorama_table(panoramas_path, images_dir=images_dir)
-        clock.lap("read")
-        if progress is not None:
-            for line in table.describe().splitlines():
-                progress.note(line)
         t_prep = time.perf_counter()
         job = prepare_job(model, table, options, building_ids=building_ids, report_dir=report_dir,
                           backend=backend, mesh_path=work_dir / "mesh.npz")
