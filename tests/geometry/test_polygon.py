@@ -75,6 +75,8 @@ _EDGE = st.one_of(st.integers(-3, 23).map(float), st.integers(-6, 46).map(lambda
 @example(u0=2.0, v0=3.0, w=4.0, h=5.0, turn=0, backwards=False)
 @example(u0=-3.0, v0=-3.0, w=2.5, h=30.0, turn=1, backwards=True)
 @example(u0=0.1, v0=0.30000000000000004, w=0.2, h=0.7, turn=2, backwards=False)
+@example(u0=0.0, v0=-1.5, w=1.0, h=0.5, turn=0, backwards=False)  # wholly above the image
+@example(u0=-2.0, v0=25.0, w=1.0, h=0.5, turn=0, backwards=False)  # wholly below it
 def test_rectangle_fast_paths_equal_the_edge_by_edge_rule(u0, v0, w, h, turn, backwards):
     if w <= 0 or h <= 0:
         return

@@ -138,7 +138,8 @@ def fill_polygons(polygons_xy: Iterable[np.ndarray], shape: tuple[int, int]) -> 
         if box is not None:  # two vertical edges over rows y0 <= row < y1, crossed at x0 and x1
             x0, y0, x1, y1 = box
             c0, c1 = (min(max(math.ceil(x), 0), W) for x in (x0, x1))
-            mask[max(0, math.ceil(y0)):min(H, math.ceil(y1)), c0:c1] = True
+            r0, r1 = (min(max(math.ceil(y), 0), H) for y in (y0, y1))
+            mask[r0:r1, c0:c1] = True
             continue
         r0 = max(0, int(np.ceil(p[:, 1].min())))
         r1 = min(H - 1, int(np.floor(p[:, 1].max())))
