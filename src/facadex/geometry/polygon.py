@@ -99,7 +99,8 @@ def points_in_polygon_grid(xs, ys, poly) -> np.ndarray:
     with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
         xint = np.where(cross, _crossing_x(x1, y1, x2, y2, rows), np.inf)
     if not np.all(np.isfinite(xint[cross])) or (len(xs) > 1 and np.any(np.diff(xs) < 0)):
-        return points_in_polygon(*np.meshgrid(xs, ys), p)  # not a case the spans can take
+        grid_x, grid_y = np.meshgrid(xs, ys)
+        return points_in_polygon(grid_x, grid_y, p)  # not a case the spans can take
     xint.sort(axis=1)
     a, b = xint[:, 0::2], xint[:, 1::2]  # a row crosses an even number of edges
     k = min(a.shape[1], b.shape[1])
@@ -135,10 +136,10 @@ def fill_polygons(polygons_xy: Iterable[np.ndarray], shape: tuple[int, int]) -> 
         if len(p) < 3 or not np.all(np.isfinite(p)):
             raise GeometryError(f"cannot rasterise a polygon with {len(p)} vertices or non-finite ones")
         box = exact_rectangle_bounds(p)
-        if box is not None:  # two vertical edges over rows y0 <= row < y1, crossed at x0 and x1
-            x0, y0, x1, y1 = box
-            c0, c1 = (min(max(math.ceil(x), 0), W) for x in (x0, x1))
-            r0, r1 = (min(max(math.ceil(y), 0), H) for y in (y0, y1))
+        if box is not None:  # two vertical edges over rows y_lo <= row < y_hi, crossed at x_lo and x_hi
+            x_lo, y_lo, x_hi, y_hi = box
+            c0, c1 = (min(max(math.ceil(x), 0), W) for x in (x_lo, x_hi))
+            r0, r1 = (min(max(math.ceil(y), 0), H) for y in (y_lo, y_hi))
             mask[r0:r1, c0:c1] = True
             continue
         r0 = max(0, int(np.ceil(p[:, 1].min())))
