@@ -133,3 +133,19 @@ def test_fusion_registers_a_far_view_onto_the_near_one():
     # views that agree within REGISTER_MIN_SHIFT_M are left as they are
     close = ViewOpenings("far", 1.0, lattice(dv=0.2, pano="far"))
     assert [o.bounds for o in fuse_views([near, close])] == [o.bounds for o in fuse_views([near, close], register=False)]
+
+
+def test_view_agreement_is_measured_on_the_registered_views():
+    """Two views of one lattice, the far one 0.4 m up the wall: registered they agree
+    exactly (mask IoU 1); as they come, each 1.0 × 1.8 m window overlaps its twin by
+    1.4 of 2.2 m of height (IoU 7/11 ≈ 0.636)."""
+    from types import SimpleNamespace
+
+    from facadex.pipeline.job import view_agreement
+
+    wall = SimpleNamespace(polygon_uv=np.array([[-1.0, 0.0], [8.0, 0.0], [8.0, 10.0], [-1.0, 10.0]]))
+    near = ViewOpenings("near", 3.0, lattice(pano="near"))
+    far = ViewOpenings("far", 1.0, lattice(dv=0.4, pano="far"))
+    assert view_agreement([near, far], wall) == pytest.approx(1.0, abs=0.01)
+    assert view_agreement([near, far], wall, register=False) == pytest.approx(7.0 / 11.0, abs=0.02)
+    assert view_agreement([near], wall) is None

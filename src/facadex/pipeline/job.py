@@ -53,7 +53,8 @@ from facadex.pipeline.batch import TaskOutcome
 from facadex.pipeline.drawing import draw_on_crop, draw_on_panorama, draw_on_rectified, write_image
 from facadex.pipeline.schedulers import ProcessPoolBackend, SerialBackend, worker_cache, worker_state
 from facadex.reconstruct import pose
-from facadex.reconstruct.fusion import ViewOpenings, facade_confidence, fuse_views, pair_weights, pose_weight
+from facadex.reconstruct.fusion import (ViewOpenings, facade_confidence, fuse_views, pair_weights, pose_weight,
+                                       register_views)
 from facadex.reconstruct.paper_camera import as_pinhole, estimate_paper_camera, openings_from_crop, perspective_crop
 from facadex.reconstruct.photo_pose import refine_photo_or_note
 from facadex.reconstruct.regularise import RegulariseOptions, regularise
@@ -1042,7 +1043,7 @@ def process_building(building_id: str, job: PreparedJob) -> TaskOutcome:
             continue
         t0 = _now()
         fused = regularise(fuse_views(views), facade, reg) if len(views) > 1 else list(views[0].openings)
-        agreement = view_agreement(views, facade)
+        agreement = view_agreement(views, facade)  # on the registered views, as fused
         timer.add("fuse", t0)
         win_area = sum(o.area_m2 for o in fused if o.kind == "window")
         facades_out.append({
@@ -1056,6 +1057,7 @@ def process_building(building_id: str, job: PreparedJob) -> TaskOutcome:
             # how far the views agree (mask IoU in the wall, None with one view), and the
             # façade's confidence (best pose weight × agreement)
             "agreement": agreement,
+            "agreement_unregistered": view_agreement(views, facade, register=False),
             "confidence": facade_confidence([r["pose_weight"] for r in view_rows if "pose_weight" in r], agreement),
             "openings": [opening_to_dict(o) for o in fused],
         })
@@ -1070,11 +1072,20 @@ def process_building(building_id: str, job: PreparedJob) -> TaskOutcome:
     return TaskOutcome.skipped(building_id, reasons, payload, seconds=seconds)
 
 
-def view_agreement(views: list[ViewOpenings], facade: Facade) -> float | None:
-    """Weighted mean mask IoU, in the wall, of every pair of a façade's views (None with one)."""
+def view_agreement(views: list[ViewOpenings], facade: Facade, *, register: bool = True) -> float | None:
+    """Weighted mean mask IoU, in the wall, of every pair of a façade's views (None with one).
+
+    With ``register`` (the default) the views are first moved onto their common frame
+    (:func:`facadex.reconstruct.fusion.register_views`, as fusion does before it merges
+    them): the agreement is then that of the openings fused, not of the poses' offsets
+    between the views, which the registration has taken out (``register=False`` measures
+    the views as they come).
+    """
     pairs = pair_weights(views)
     if not pairs:
         return None
+    if register:
+        views = register_views(list(views))[0]
     ious = [cross_view_agreement(views[i].openings, views[j].openings, region_uv=facade.polygon_uv).mask_iou
             for i, j, _ in pairs]
     w = np.array([max(p[2], 1e-9) for p in pairs])
