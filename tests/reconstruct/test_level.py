@@ -51,3 +51,14 @@ def test_no_edges_no_answer_and_bad_input():
     assert measure_tilt(np.full((512, 1024), 128, np.uint8)) is None
     with pytest.raises(ImageError, match="panorama"):
         measure_tilt(np.zeros((100, 100), np.uint8))
+
+
+def test_a_tilt_differs_from_the_table_by_its_standard_error():
+    from facadex.reconstruct.level import Tilt
+
+    up = np.array([-np.sin(np.radians(0.2)), np.sin(np.radians(0.6)), 1.0])
+    t = Tilt(up / np.linalg.norm(up), 0.6, 0.2, 0.04, 100, 4000)
+    assert t.differs_from(0.0, 0.0)  # 0.63° off, 16 standard errors
+    assert not t.differs_from(0.6, 0.2)  # the table already says it
+    assert not t.differs_from(0.6, 0.3)  # 0.1° off: 2.5 standard errors
+    assert t.differs_from(0.6, 0.4)  # 0.2° off: 5

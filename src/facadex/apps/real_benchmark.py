@@ -26,7 +26,7 @@ views together (the pipeline's fusion, which registers the views, weighted by th
 quality), scored against the truth as "fused".
 
 Per view, the panorama's **levelling** is measured from its vertical edges
-(:func:`facadex.reconstruct.level.measure_tilt`, at :data:`LEVEL_WIDTH` px) with what the
+(:func:`facadex.reconstruct.level.measure_tilt`, at :data:`facadex.reconstruct.level.LEVEL_WIDTH` px) with what the
 tilt, ignored, does to the façade: the rise of its openings up the wall at the façade's
 bearing and distance (:meth:`facadex.reconstruct.level.Tilt.wall_shift_m`).
 """
@@ -57,13 +57,11 @@ from facadex.pipeline.job import ReconstructOptions, opening_from_dict, read_job
 from facadex.pipeline.run import reconstruct
 from facadex.pipeline.store import ResultStore
 from facadex.reconstruct.fusion import register_openings
-from facadex.reconstruct.level import measure_tilt
+from facadex.reconstruct.level import LEVEL_WIDTH, measure_tilt
 
 #: The truth set kept in this repository (found from a source checkout).
 DEFAULT_TRUTH = Path(__file__).resolve().parents[3] / "benchmarks" / "data" / "real_truth" / "amsterdam_openings.json"
 IGNORE_FRACTION = 0.5  # a prediction this much inside an ignore region is not scored
-#: Width at which each view's levelling is measured (the tilt needs long edges in pixels).
-LEVEL_WIDTH = 4000
 
 
 @dataclass(frozen=True)

@@ -52,7 +52,7 @@ from facadex.panorama.validity import usable_mask
 from facadex.pipeline.batch import TaskOutcome
 from facadex.pipeline.drawing import draw_on_crop, draw_on_panorama, draw_on_rectified, write_image
 from facadex.pipeline.schedulers import ProcessPoolBackend, SerialBackend, worker_cache, worker_state
-from facadex.reconstruct import pose
+from facadex.reconstruct import level, pose
 from facadex.reconstruct.fusion import (ViewOpenings, facade_confidence, fuse_views, pair_weights, pose_weight,
                                        register_views)
 from facadex.reconstruct.paper_camera import as_pinhole, estimate_paper_camera, openings_from_crop, perspective_crop
@@ -433,6 +433,12 @@ def refine_poses(placed, selection, facades, caster, options, notes, *, workers:
     """
 
     used = {c.image_id for cands in selection.chosen.values() for c in cands}
+    # how far each panorama looks for the façades it serves: where an unmeasured tilt
+    # would move their openings, its levelling is measured (level_worth_measuring)
+    reach: dict = {}
+    for cands in selection.chosen.values():
+        for c in cands:
+            reach[c.image_id] = max(reach.get(c.image_id, 0.0), float(c.distance_m))
     centres = np.array([f.centroid_local for f in facades])
     tasks = []
     for k, p in enumerate(placed):
@@ -450,7 +456,7 @@ def refine_poses(placed, selection, facades, caster, options, notes, *, workers:
     # the cache key the per-building stage uses for that width
     native = native_widths or {}
     items = [(i, p, near, decoded_width(native[p.image_id], POSE_DECODE_WIDTH) if p.image_id in native
-              else POSE_DECODE_WIDTH) for i, (_, p, near) in enumerate(tasks)]
+              else POSE_DECODE_WIDTH, reach.get(p.image_id, 0.0)) for i, (_, p, near) in enumerate(tasks)]
     results = [None] * len(tasks)
     remote_cpu = 0.0
     with tempfile.TemporaryDirectory(prefix="facadex-pose-") as tmp, _closing(backend if own else None):
@@ -471,7 +477,7 @@ def refine_poses(placed, selection, facades, caster, options, notes, *, workers:
                 results[i] = (new, note, residual)
                 remote_cpu += 0.0 if isinstance(backend, SerialBackend) else cpu
     out = list(placed)
-    n_ok = 0
+    n_ok = n_level = 0
     for (k, p, _), (new, note, residual) in zip(tasks, results):
         if note:
             notes.append(note)
@@ -479,9 +485,11 @@ def refine_poses(placed, selection, facades, caster, options, notes, *, workers:
             residuals[p.image_id] = round(float(residual), 3)
         if new is not None:
             out[k] = new
-            n_ok += 1
+            n_ok += note.startswith(f"pose of {p.image_id} accepted")
+            n_level += (new.record.pitch_deg, new.record.roll_deg) != (p.record.pitch_deg, p.record.roll_deg)
     notes.append(f"pose refined for {n_ok} of {len(used)} panoramas in use (fits accepted, a pose the fit did not "
-                 f"clearly improve kept as confirmed; see each panorama's note)")
+                 f"clearly improve kept as confirmed; see each panorama's note)"
+                 + (f"; {n_level} levelled from their vertical edges" if n_level else ""))
     return out, remote_cpu
 
 
@@ -494,23 +502,52 @@ def _closing(backend):
             backend.close()
 
 
-def _refine_one(p, near, caster, width: int):
+def _refine_one(p, near, caster, width: int, reach_m: float = 0.0):
     """(corrected panorama or None, note, held-out residual px) for one panorama, decoded at ``width``.
 
     The note says whether the fit was accepted or refused and why (the judge's evidence,
     :meth:`facadex.reconstruct.pose.PoseRefinement.note`). A camera whose elevation is
     local ground + an assumed height (no ``camera_z_m``, geoid or ``camera_height_m``)
     has its height searched within :data:`facadex.reconstruct.pose.UNKNOWN_HEIGHT_RANGE_M`.
+    Where the panorama serves façades ``reach_m`` away, farther than an unmeasured tilt
+    tolerates, its levelling is measured first (:func:`_measured_level`) and the fit
+    tries it.
     """
     if p.is_perspective:
         return refine_photo_or_note(p, near, caster)
     try:
+        tilt, level_note = _measured_level(p, reach_m)
         img, usable = _decoded(p.record.image_path, width)
         r = pose.refine_pose(img, p, near, raycaster=caster, usable=usable, work_width=POSE_WORK_WIDTH,
-                             z_range=unknown_height_range(p, near))
+                             z_range=unknown_height_range(p, near), level=tilt)
     except FacadexError as exc:
         return None, f"pose of {p.image_id} not refined: {exc}", float("nan")
-    return (r.apply(p) if r.accepted else None), r.note(p.image_id), r.residual_px
+    new = r.apply(p) if r.accepted or r.levelled else None
+    return new, "; ".join(n for n in (r.note(p.image_id), level_note) if n), r.residual_px
+
+
+def _measured_level(p, reach_m: float) -> tuple[tuple[float, float] | None, str]:
+    """(measured ``(pitch_deg, roll_deg)`` to try, or None; a note) for one panorama.
+
+    Measured (:func:`facadex.reconstruct.level.measure_tilt` at
+    :data:`~facadex.reconstruct.level.LEVEL_WIDTH` px) only where it can matter
+    (:func:`~facadex.reconstruct.level.level_worth_measuring` at ``reach_m``), and offered
+    to the pose fit only where it is confident against the table's own pitch and roll
+    (:meth:`~facadex.reconstruct.level.Tilt.differs_from`: off by more than three standard
+    errors): the data decide, not the source's name. The fit then applies it only where
+    the outline confirms it (``refine_pose(level=...)``). The note is empty where nothing
+    was measured.
+    """
+    if not level.level_worth_measuring(reach_m):
+        return None, ""
+    img, _ = _decoded(p.record.image_path, level.LEVEL_WIDTH)
+    tilt = level.measure_tilt(img)
+    if tilt is None:
+        return None, f"levelling of {p.image_id} not measured: too few vertical edges"
+    rec = p.record
+    if not tilt.differs_from(rec.pitch_deg, rec.roll_deg):
+        return None, tilt.note(p.image_id) + f": the table's pitch {rec.pitch_deg:+.2f}°, roll {rec.roll_deg:+.2f}° agree"
+    return (tilt.pitch_deg, tilt.roll_deg), tilt.note(p.image_id)
 
 
 def unknown_height_range(p, near) -> tuple[float, float] | None:
@@ -527,17 +564,17 @@ def unknown_height_range(p, near) -> tuple[float, float] | None:
     return ground + lo, ground + hi
 
 
-def _refine_or_note(p, near, caster, width: int = POSE_DECODE_WIDTH):
+def _refine_or_note(p, near, caster, width: int = POSE_DECODE_WIDTH, reach_m: float = 0.0):
     """:func:`_refine_one`, with an unexpected error kept as a note (the published pose
     stays), as the process pool reports it: pose refinement never costs the run."""
     try:
-        return _refine_one(p, near, caster, width)
+        return _refine_one(p, near, caster, width, reach_m)
     except Exception as exc:  # noqa: BLE001 - an optional correction; the note says what failed
         return None, f"pose of {p.image_id} not refined: {type(exc).__name__}: {exc}", float("nan")
 
 
 class _PoseFitter:
-    """Picklable pose fit: ``(i, panorama, façades, width) -> (new or None, note, residual px, CPU s)``.
+    """Picklable pose fit: ``(i, panorama, façades, width, reach m) -> (new or None, note, residual px, CPU s)``.
 
     It carries the path of the mesh (``.npz``), not the mesh: a Dask task ships its
     function every time. Each worker process builds its ray caster once per mesh file
@@ -565,9 +602,9 @@ class _PoseFitter:
         return held[1]
 
     def __call__(self, task):
-        _, p, near, width = task
+        _, p, near, width, reach_m = task
         c0 = time.process_time()
-        new, note, residual = _refine_or_note(p, near, self._get_caster(), width)
+        new, note, residual = _refine_or_note(p, near, self._get_caster(), width, reach_m)
         return new, note, residual, time.process_time() - c0
 
 

@@ -37,9 +37,35 @@ import cv2
 import numpy as np
 
 from facadex.errors import ImageError
+from facadex.geometry.rotation import R_local_from_cam
 from facadex.geometry.spherical import pixel_to_vector
 
-__all__ = ["Tilt", "measure_tilt"]
+__all__ = ["LEVEL_ACCURACY_DEG", "LEVEL_TOLERANCE_M", "LEVEL_WIDTH", "Tilt", "level_worth_measuring",
+           "measure_tilt"]
+
+
+#: Width at which a panorama's levelling is measured for use: the tilt needs long edges in
+#: pixels (at 2000 px the City of Amsterdam panoramas give 0.11-0.32°, 0.29° for one that
+#: is 0.52-0.68° off at 4000-8000 px).
+LEVEL_WIDTH = 4000
+#: How level a "levelled" capture is assumed to be without a measurement (degrees): the
+#: inertial units of street-level rigs, and what the shared panoramas measure (0.11-0.68°).
+LEVEL_ACCURACY_DEG = 0.3
+#: Movement of the openings on a wall (m) that an unmeasured tilt may cause before it is
+#: worth measuring: well inside a window's frame.
+LEVEL_TOLERANCE_M = 0.1
+
+
+def level_worth_measuring(distance_m: float, *, accuracy_deg: float = LEVEL_ACCURACY_DEG,
+                          tolerance_m: float = LEVEL_TOLERANCE_M) -> bool:
+    """Whether a tilt of ``accuracy_deg`` would move openings ``distance_m`` away by more
+    than ``tolerance_m``: beyond about 19 m with the defaults. Nearer, the measurement costs
+    more (a 4000-px decode and the line detector, ≈ 0.7 s CPU) than it can change.
+
+    >>> level_worth_measuring(10.0), level_worth_measuring(73.0)
+    (False, True)
+    """
+    return bool(distance_m * np.tan(np.radians(accuracy_deg)) > tolerance_m)
 
 
 @dataclass(frozen=True)
@@ -82,6 +108,13 @@ class Tilt:
         """How far up a wall at this bearing and distance its openings move when the tilt is
         ignored (metres; negative: down)."""
         return float(distance_m * np.tan(np.radians(self.elevation_error_deg(bearing_cam_deg))))
+
+    def differs_from(self, pitch_deg: float, roll_deg: float, min_sigmas: float = 3.0) -> bool:
+        """Whether the camera's given pitch and roll are off the measured true vertical by
+        more than ``min_sigmas`` standard errors: the measurement is then to be used."""
+        given_up = R_local_from_cam(0.0, pitch_deg, roll_deg).T @ np.array([0.0, 0.0, 1.0])
+        off = np.degrees(np.arccos(np.clip(float(given_up @ self.up_cam), -1.0, 1.0)))
+        return bool(off > min_sigmas * max(self.se_deg, 1e-6))
 
     def note(self, image_id: str) -> str:
         return (f"levelling of {image_id} from {self.n_edges} vertical edges: pitch {self.pitch_deg:+.2f}°, "

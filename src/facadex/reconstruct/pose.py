@@ -73,7 +73,7 @@ from scipy.optimize import least_squares
 
 from facadex.errors import ImageError, InputError
 from facadex.geometry.polygon import points_in_polygon
-from facadex.geometry.rotation import rot_z
+from facadex.geometry.rotation import R_local_from_cam, rot_z
 from facadex.geometry.spherical import angles_to_pixel
 from facadex.panorama.record import PlacedPanorama
 from facadex.reconstruct.sky import sky_mask
@@ -118,6 +118,15 @@ class PoseRefinement:
         drawn over the sky): the judge's second test; NaN without sky or roofline.
     height_searched : bool
         Whether the camera height was unknown and scanned (``z_range``).
+    level_deg : (float, float) or None
+        A measured levelling ``(pitch_deg, roll_deg)`` that was tried (``level``), else None.
+    levelled : bool
+        Whether that levelling was confirmed by the outline (held-out edges at the given
+        position at least ``level_min_gain_px`` closer) and used: the fit ran on it, and
+        :meth:`apply` sets it even where the fit itself was refused.
+    level_held_out, level_table_held_out : float
+        The held-out cost at the given position with the tried levelling and with the
+        table's pitch and roll (NaN without a levelling to try).
     """
 
     position: np.ndarray
@@ -135,6 +144,10 @@ class PoseRefinement:
     sky_inside_before: float = float("nan")
     sky_inside_after: float = float("nan")
     height_searched: bool = False
+    level_deg: tuple[float, float] | None = None
+    levelled: bool = False
+    level_held_out: float = float("nan")
+    level_table_held_out: float = float("nan")
 
     @property
     def residual_px(self) -> float:
@@ -154,12 +167,21 @@ class PoseRefinement:
         if np.isfinite(self.sky_inside_before) and np.isfinite(self.sky_inside_after):
             parts.append(f"roofline over sky {self.sky_inside_before:.0%} → {self.sky_inside_after:.0%}")
         parts.append(f"at {self.work_width} px")
+        if self.level_deg is not None:
+            verb = "levelled" if self.levelled else "levelling not applied"
+            parts.append(f"{verb}: measured pitch {self.level_deg[0]:+.2f}°, roll {self.level_deg[1]:+.2f}°, held-out "
+                         f"edges at the given position {self.level_table_held_out:.2f} → {self.level_held_out:.2f} px")
         return "; ".join(parts)
 
     def apply(self, placed: PlacedPanorama) -> PlacedPanorama:
-        """``placed`` with this position and heading (unchanged when not accepted)."""
-        return replace(placed, position=np.array(self.position, dtype=np.float64),
-                       heading_grid_deg=float(self.heading_grid_deg))
+        """``placed`` with this position and heading (unchanged when not accepted) and, when
+        ``levelled``, the measured pitch and roll."""
+        out = replace(placed, position=np.array(self.position, dtype=np.float64),
+                      heading_grid_deg=float(self.heading_grid_deg))
+        if self.levelled:
+            out = replace(out, record=replace(out.record, pitch_deg=float(self.level_deg[0]),
+                                              roll_deg=float(self.level_deg[1])))
+        return out
 
 
 def corrected_panorama(placed: PlacedPanorama, refinement: PoseRefinement) -> PlacedPanorama:
@@ -421,6 +443,8 @@ def refine_pose(
     holdout_every: int = 4,
     sky_weight: float = 1.0,
     max_sky_gain: float = 0.05,
+    level: tuple[float, float] | None = None,
+    level_min_gain_px: float = 0.1,
 ) -> PoseRefinement:
     """Refine a panorama's camera position and heading against the façades' outlines.
 
@@ -494,6 +518,15 @@ def refine_pose(
         levels (0: edges only).
     max_sky_gain : float
         Largest rise of the share of the roofline that lies over sky (the judge's second test).
+    level : (float, float), optional
+        A levelling measured apart from the outline (``(pitch_deg, roll_deg)``, e.g. from the
+        vertical edges: :func:`facadex.reconstruct.level.measure_tilt`) to try instead of the
+        table's pitch and roll. It is used (``levelled``) only when the outline confirms it:
+        the held-out cost at the given position falls by at least ``level_min_gain_px``.
+        (A leaning wall or pole biases the vertical edges by a few tenths of a degree, as
+        much as the tilts it measures: the outline is the check.)
+    level_min_gain_px : float
+        That fall, pixels of the finest level.
 
     Returns
     -------
@@ -708,6 +741,16 @@ def refine_pose(
                 break
         return p
 
+    if level is not None:
+        # a levelling measured elsewhere, checked on the held-out outline at the given position
+        held_table = cost_at(zero, held_pts)[0]
+        R_table, R0 = R0, R_local_from_cam(h0, float(level[0]), float(level[1]))
+        held_level = cost_at(zero, held_pts)[0]
+        ok = bool(np.isfinite(held_level) and held_level <= held_table - level_min_gain_px)
+        if not ok:
+            R0 = R_table
+        judged.update(level_deg=(float(level[0]), float(level[1])), levelled=ok, level_held_out=held_level,
+                      level_table_held_out=held_table)
     cost_before, n_before = cost_at(zero)
     judged.update(held_out_before=cost_at(zero, held_pts)[0], sky_inside_before=sky_inside(zero))
     if (not searched and n_before >= min_edges and cost_before <= good_cost_px
