@@ -16,6 +16,7 @@ from facadex.apps.real_benchmark import (
     load_truth,
     pooled,
     score_view,
+    shift_ceiling,
 )
 from facadex.citymodel.opening import Opening, rectangle_uv
 from facadex.cli.main import cli
@@ -96,6 +97,19 @@ def test_a_bad_truth_file_is_refused(tmp_path):
         load_truth(tmp_path / "t.json")
 
 
+def test_shift_ceiling_known_answer():
+    """Three windows found 0.3 m right and 0.4 m down, one missed: one translation puts the
+    three back (F1 6/7 = 0.857 from 0); the miss stays, whatever the pose."""
+    truth = facade([win(u, 2, u + 1, 4) for u in (0, 2, 4, 6)])
+    pred = [win(u + 0.3, 1.6, u + 1.3, 3.6) for u in (0, 2, 4)]
+    c = shift_ceiling(truth, pred)
+    assert c["f1"] == 0.0  # as found: 0.7 × 1.6 m of each 1 × 2 m window overlap, IoU 1.12 / 2.88 = 0.39
+    assert c["best_f1"] == pytest.approx(6 / 7)
+    assert (c["du_m"], c["dv_m"]) == (pytest.approx(-0.3), pytest.approx(0.4))
+    assert c["mean_iou"] == pytest.approx(1.0)
+    assert shift_ceiling(truth, [])["best_f1"] == 0.0
+
+
 def test_benchmark_real_on_the_shared_panoramas(shared_data, tmp_path):
     if not (shared_data / "amsterdam" / "kattenburg_0363100012143961.city.json").is_file():
         pytest.skip("no Amsterdam data")
@@ -129,6 +143,10 @@ def test_benchmark_real_on_the_shared_panoramas(shared_data, tmp_path):
     assert 0.35 <= level["kattenburg-west from 000215"]["tilt_deg"] <= 1.0
     assert 0.3 <= level["kattenburg-west from 000215"]["wall_shift_m"] <= 1.2
     assert abs(level["kattenburg-west from 000063"]["wall_shift_m"]) < 0.1
+    # what a pose correction could give each view at most (one wall translation)
+    ceil = {c["view"]: c for c in res["shift_ceiling"]}
+    assert len(ceil) == 4 and all(c["f1"] <= c["best_f1"] <= 1.0 for c in ceil.values())
+    assert all(abs(c["du_m"]) <= 1.0 and abs(c["dv_m"]) <= 1.0 for c in ceil.values())
 
 
 def test_benchmark_real_without_camera_heights(shared_data, tmp_path):
@@ -153,5 +171,7 @@ def test_benchmark_real_without_camera_heights(shared_data, tmp_path):
     notes = json.loads((run / "out.summary.json").read_text())["inputs"]["notes"]
     (pose,) = [n for n in notes if n.startswith("pose of ")]
     assert "height searched" in pose
+    # 73 m away: its levelling is measured and put to the outline, which decides
+    assert "levelling of" in pose and ("levelled: measured" in pose or "levelling not applied" in pose)
     (view,) = json.loads((tmp_path / "out" / "real.json").read_text())["views"]
     assert view["status"] == "done" and 0.5 <= view["centre_f1"] <= 1.0

@@ -25,7 +25,9 @@ between the views, as the openings see it); and the façade is run once more wit
 views together (the pipeline's fusion, which registers the views, weighted by their
 quality), scored against the truth as "fused".
 
-Per view, the panorama's **levelling** is measured from its vertical edges
+Per view, the **shift ceiling** (:func:`shift_ceiling`): the best F1@0.5 that one translation
+of the view's openings in the wall gives, i.e. what any pose correction could give it at
+most; what it leaves is the openings' (missed, split, mis-sized). Per view, the panorama's **levelling** is measured from its vertical edges
 (:func:`facadex.reconstruct.level.measure_tilt`, at :data:`facadex.reconstruct.level.LEVEL_WIDTH` px) with what the
 tilt, ignored, does to the façade: the rise of its openings up the wall at the façade's
 bearing and distance (:meth:`facadex.reconstruct.level.Tilt.wall_shift_m`).
@@ -225,6 +227,52 @@ def score_view(label: str, truth: TruthFacade, pred: Sequence[Opening], facade_p
                      tuple(m.iou for m in matches), tuple(c for m in matches for c in m.corner_errors_m))
 
 
+def _box_f1(tb: np.ndarray, pb: np.ndarray, iou_threshold: float) -> tuple[float, float]:
+    """(F1, summed IoU) of one-to-one IoU matches between two sets of boxes ``(N, 4)`` (u0, v0, u1, v1)."""
+    if len(tb) == 0 or len(pb) == 0:
+        return 0.0, 0.0
+    w = np.clip(np.minimum(tb[:, None, 2], pb[None, :, 2]) - np.maximum(tb[:, None, 0], pb[None, :, 0]), 0, None)
+    h = np.clip(np.minimum(tb[:, None, 3], pb[None, :, 3]) - np.maximum(tb[:, None, 1], pb[None, :, 1]), 0, None)
+    inter = w * h
+    area = lambda b: (b[:, 2] - b[:, 0]) * (b[:, 3] - b[:, 1])  # noqa: E731
+    iou = inter / np.maximum(area(tb)[:, None] + area(pb)[None, :] - inter, 1e-12)
+    ok = iou >= iou_threshold - 1e-12
+    if not ok.any():
+        return 0.0, 0.0
+    rows, cols = linear_sum_assignment(np.where(ok, iou, 0.0), maximize=True)
+    hit = ok[rows, cols]
+    return 2.0 * int(hit.sum()) / (len(tb) + len(pb)), float(iou[rows, cols][hit].sum())
+
+
+def shift_ceiling(truth: TruthFacade, pred: Sequence[Opening], *, max_shift_m: float = 1.0, step_m: float = 0.05,
+                  iou_threshold: float = 0.5) -> dict:
+    """The best F1@``iou_threshold`` that one translation of the predictions in the wall gives.
+
+    What a pose correction could give a view at most: at street distances a camera's
+    height or pitch moves the openings of a wall up it, and x, y or heading along it,
+    nearly as one translation; what a translation cannot mend (an opening missed, split
+    or of the wrong size) is the openings'. Scored on the bounding boxes (the openings
+    here are rectangles), after dropping the ignored predictions, over a grid of shifts
+    within ``max_shift_m`` every ``step_m``. Returns ``{"f1": F1 at no shift, "best_f1",
+    "du_m", "dv_m", "mean_iou"}`` (of equal F1, the shift with the largest summed IoU of
+    the matches: where the openings sit best).
+    """
+    pred = drop_ignored(pred, truth.ignore_uv)
+    tb = np.array([o.bounds for o in truth.openings], float).reshape(-1, 4)
+    pb = np.array([o.bounds for o in pred], float).reshape(-1, 4)
+    steps = np.arange(-max_shift_m, max_shift_m + 1e-9, step_m)
+    best = ((-1.0, 0.0), 0.0, 0.0)
+    for du in steps:
+        for dv in steps:
+            key = _box_f1(tb, pb + [du, dv, du, dv], iou_threshold)
+            if key > best[0]:
+                best = (key, float(du), float(dv))
+    (f1, sum_iou), du, dv = best
+    n_hit = f1 * (len(tb) + len(pb)) / 2.0
+    return {"f1": _box_f1(tb, pb, iou_threshold)[0], "best_f1": f1, "du_m": round(du, 3), "dv_m": round(dv, 3),
+            "mean_iou": sum_iou / n_hit if n_hit else math.nan}
+
+
 def pooled(scores: Sequence[ViewScore], label: str = "pooled") -> ViewScore:
     """Counts added over views; IoU and corners over all matches; WWR error averaged."""
     nt, npred = sum(s.n_truth for s in scores), sum(s.n_pred for s in scores)
@@ -300,12 +348,14 @@ class RealBenchmarkResult:
     notes: tuple[str, ...]
     fused: tuple[ViewScore, ...] = ()
     levelling: tuple[dict, ...] = ()
+    ceilings: tuple[dict, ...] = ()
 
     def as_dict(self) -> dict:
         return json_clean({"detector": self.detector, "views": [v.as_dict() for v in self.views],
                            "by_facade": [v.as_dict() for v in self.by_facade], "pooled": self.total.as_dict(),
                            "fused": [v.as_dict() for v in self.fused], "agreement": list(self.agreement),
-                           "levelling": list(self.levelling), "notes": list(self.notes)})
+                           "levelling": list(self.levelling), "shift_ceiling": list(self.ceilings),
+                           "notes": list(self.notes)})
 
     def markdown(self) -> str:
         head = ("| view | status | truth / found | F1@0.5 (P / R) | centre F1 | mean IoU | corner median / p95 (m) "
@@ -334,6 +384,12 @@ class RealBenchmarkResult:
                 lines.append(f"| {v['view']} | {f(v['tilt_deg'], 2)} (± {f(v['se_deg'], 2)}) | {f(v['pitch_deg'], 2)} "
                              f"| {f(v['roll_deg'], 2)} | {v['n_edges']} | {f(v['bearing_deg'], 1)} "
                              f"| {f(v['distance_m'], 1)} | {f(v['wall_shift_m'], 2)} |")
+        if self.ceilings:
+            lines += ["", "| view | F1@0.5 on boxes | at the best wall shift | shift du, dv (m) | mean IoU there |",
+                      "|---|---|---|---|---|"]
+            for c in self.ceilings:
+                lines.append(f"| {c['view']} | {f(c['f1'], 2)} | {f(c['best_f1'], 2)} | {c['du_m']:+.2f}, "
+                             f"{c['dv_m']:+.2f} | {f(c['mean_iou'])} |")
         return "\n".join(lines + [f"- {n}" for n in self.notes])
 
 
@@ -422,7 +478,7 @@ def run_real_benchmark(data_root: str | Path, out_dir: str | Path, *, truth: str
     data_root, out_dir = Path(data_root), Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
     base = options or ReconstructOptions()
-    models, polygons, scores, notes, per_view_openings, levels, fused = {}, {}, [], [], {}, [], []
+    models, polygons, scores, notes, per_view_openings, levels, fused, ceilings = {}, {}, [], [], {}, [], [], []
     for k, view in enumerate(ts.views):
         tf = ts.facades[view.facade]
         if view.city_model not in models:
@@ -451,6 +507,7 @@ def run_real_benchmark(data_root: str | Path, out_dir: str | Path, *, truth: str
             pred, status = [opening_from_dict(tf.facade_id, o) for o in row["openings"]], "done"
         per_view_openings[k] = pred
         scores.append(score_view(view.label, tf, pred, polygons[tf.facade_id], status))
+        ceilings.append({"view": view.label, **shift_ceiling(tf, pred)})
         if levelling and row is not None:
             lv = _levelling(out, data_root / "amsterdam" / f"{view.panorama_id}.jpg", tf.building_id, tf.facade_id,
                             view.label)
@@ -480,7 +537,7 @@ def run_real_benchmark(data_root: str | Path, out_dir: str | Path, *, truth: str
                 fused.append(_fused_run(ts, key, idx, data_root, out_dir, base, detector, camera_z, models, polygons,
                                         notes, progress))
     result = RealBenchmarkResult(detector, tuple(scores), tuple(by_facade), pooled(scores), tuple(agreement),
-                                 tuple(notes), tuple(fused), tuple(levels))
+                                 tuple(notes), tuple(fused), tuple(levels), tuple(ceilings))
     (out_dir / "real.json").write_text(json.dumps(result.as_dict(), indent=1))
     (out_dir / "real.md").write_text(result.markdown() + "\n")
     return result
