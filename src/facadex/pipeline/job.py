@@ -510,36 +510,42 @@ def _refine_one(p, near, caster, width: int, reach_m: float = 0.0):
     local ground + an assumed height (no ``camera_z_m``, geoid or ``camera_height_m``)
     has its height searched within :data:`facadex.reconstruct.pose.UNKNOWN_HEIGHT_RANGE_M`.
     Where the panorama serves façades ``reach_m`` away, farther than an unmeasured tilt
-    tolerates, its levelling is measured first (:func:`_measured_level`) and the fit
-    tries it.
+    tolerates, and its given pose does not already fit, its levelling is measured
+    (:func:`_measured_level`) and the fit tries it.
     """
     if p.is_perspective:
         return refine_photo_or_note(p, near, caster)
+    level_note: list[str] = []
+
+    def measured_level():  # called by the fit only where the given pose does not already fit
+        tilt, note = _measured_level(p)
+        level_note.append(note)
+        return tilt
+
     try:
-        tilt, level_note = _measured_level(p, reach_m)
         img, usable = _decoded(p.record.image_path, width)
         r = pose.refine_pose(img, p, near, raycaster=caster, usable=usable, work_width=POSE_WORK_WIDTH,
-                             z_range=unknown_height_range(p, near), level=tilt)
+                             z_range=unknown_height_range(p, near),
+                             level=measured_level if level.level_worth_measuring(reach_m) else None)
     except FacadexError as exc:
         return None, f"pose of {p.image_id} not refined: {exc}", float("nan")
     new = r.apply(p) if r.accepted or r.levelled else None
-    return new, "; ".join(n for n in (r.note(p.image_id), level_note) if n), r.residual_px
+    return new, "; ".join([r.note(p.image_id), *level_note]), r.residual_px
 
 
-def _measured_level(p, reach_m: float) -> tuple[tuple[float, float] | None, str]:
+def _measured_level(p) -> tuple[tuple[float, float] | None, str]:
     """(measured ``(pitch_deg, roll_deg)`` to try, or None; a note) for one panorama.
 
-    Measured (:func:`facadex.reconstruct.level.measure_tilt` at
-    :data:`~facadex.reconstruct.level.LEVEL_WIDTH` px) only where it can matter
-    (:func:`~facadex.reconstruct.level.level_worth_measuring` at ``reach_m``), and offered
-    to the pose fit only where it is confident against the table's own pitch and roll
+    Measured by :func:`facadex.reconstruct.level.measure_tilt` at
+    :data:`~facadex.reconstruct.level.LEVEL_WIDTH` px, and offered to the pose fit only
+    where it is confident against the table's own pitch and roll
     (:meth:`~facadex.reconstruct.level.Tilt.differs_from`: off by more than three standard
     errors): the data decide, not the source's name. The fit then applies it only where
-    the outline confirms it (``refine_pose(level=...)``). The note is empty where nothing
-    was measured.
+    the outline confirms it (``refine_pose(level=...)``). :func:`_refine_one` asks for it
+    only where the panorama serves façades far enough for a tilt to matter
+    (:func:`~facadex.reconstruct.level.level_worth_measuring`) and its given pose does not
+    already fit.
     """
-    if not level.level_worth_measuring(reach_m):
-        return None, ""
     img, _ = _decoded(p.record.image_path, level.LEVEL_WIDTH)
     tilt = level.measure_tilt(img)
     if tilt is None:

@@ -64,7 +64,7 @@ Heading convention: ``R_local_from_cam = Rz(−heading) · Rx(pitch) · Ry(roll)
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, replace
 
 import cv2
@@ -443,7 +443,7 @@ def refine_pose(
     holdout_every: int = 4,
     sky_weight: float = 1.0,
     max_sky_gain: float = 0.05,
-    level: tuple[float, float] | None = None,
+    level: tuple[float, float] | Callable[[], tuple[float, float] | None] | None = None,
     level_min_gain_px: float = 0.1,
 ) -> PoseRefinement:
     """Refine a panorama's camera position and heading against the façades' outlines.
@@ -518,11 +518,15 @@ def refine_pose(
         levels (0: edges only).
     max_sky_gain : float
         Largest rise of the share of the roofline that lies over sky (the judge's second test).
-    level : (float, float), optional
+    level : (float, float) or callable, optional
         A levelling measured apart from the outline (``(pitch_deg, roll_deg)``, e.g. from the
         vertical edges: :func:`facadex.reconstruct.level.measure_tilt`) to try instead of the
-        table's pitch and roll. It is used (``levelled``) only when the outline confirms it:
-        the held-out cost at the given position falls by at least ``level_min_gain_px``.
+        table's pitch and roll, or a function of no arguments that measures it (returning
+        None when it has nothing to offer): it is called only when the given pose is not
+        confirmed before any fit (a pose whose outline already fits needs no levelling,
+        and the measurement costs more than the fit). It is used (``levelled``) only when
+        the outline confirms it: the held-out cost at the given position falls by at least
+        ``level_min_gain_px``.
         (A leaning wall or pole biases the vertical edges by a few tenths of a degree, as
         much as the tilts it measures: the outline is the check.)
     level_min_gain_px : float
@@ -741,16 +745,6 @@ def refine_pose(
                 break
         return p
 
-    if level is not None:
-        # a levelling measured elsewhere, checked on the held-out outline at the given position
-        held_table = cost_at(zero, held_pts)[0]
-        R_table, R0 = R0, R_local_from_cam(h0, float(level[0]), float(level[1]))
-        held_level = cost_at(zero, held_pts)[0]
-        ok = bool(np.isfinite(held_level) and held_level <= held_table - level_min_gain_px)
-        if not ok:
-            R0 = R_table
-        judged.update(level_deg=(float(level[0]), float(level[1])), levelled=ok, level_held_out=held_level,
-                      level_table_held_out=held_table)
     cost_before, n_before = cost_at(zero)
     judged.update(held_out_before=cost_at(zero, held_pts)[0], sky_inside_before=sky_inside(zero))
     if (not searched and n_before >= min_edges and cost_before <= good_cost_px
@@ -760,10 +754,25 @@ def refine_pose(
         # here would end in this basin, and the judge keeps a pose this good unless the
         # held-out points improve by min_gain; the coarsest level says nothing more: from
         # exact poses its fit wanders up to a metre in z and a degree in heading, as its
-        # pixels are 1.4° wide.)
+        # pixels are 1.4° wide.) No levelling is tried either: the outline already fits.
         judged.update(held_out_after=judged["held_out_before"], sky_inside_after=judged["sky_inside_before"])
         return PoseRefinement(C0.copy(), h0, zero.copy(), cost_before, cost_before, n_before, True, CONFIRMED, W,
                               0, height_searched=searched, **judged)
+
+    level = level() if callable(level) else level
+    if level is not None:
+        # a levelling measured elsewhere, checked on the held-out outline at the given position
+        held_table = judged["held_out_before"]
+        R_table, R0 = R0, R_local_from_cam(h0, float(level[0]), float(level[1]))
+        held_level = cost_at(zero, held_pts)[0]
+        ok = bool(np.isfinite(held_level) and held_level <= held_table - level_min_gain_px)
+        if ok:  # the fit starts from the levelled camera
+            cost_before, n_before = cost_at(zero)
+            judged.update(held_out_before=held_level, sky_inside_before=sky_inside(zero))
+        else:
+            R0 = R_table
+        judged.update(level_deg=(float(level[0]), float(level[1])), levelled=ok, level_held_out=held_level,
+                      level_table_held_out=held_table)
 
     # -- the height: scanned at the coarsest level when the table gives none
     base = zero.copy()
