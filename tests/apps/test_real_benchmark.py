@@ -21,6 +21,7 @@ from facadex.apps.real_benchmark import (
 from facadex.citymodel.opening import Opening, rectangle_uv
 from facadex.cli.main import cli
 from facadex.errors import InputError
+from facadex.pipeline.store import ResultStore
 
 
 def win(u0, v0, u1, v1, kind="window"):
@@ -133,6 +134,13 @@ def test_benchmark_real_on_the_shared_panoramas(shared_data, tmp_path):
     (fused,) = res["fused"]
     assert fused["label"].startswith("kattenburg-west fused") and fused["status"] == "done"
     assert 0.85 <= fused["centre_f1"] <= 1.0 and 0.7 <= fused["f1"] <= 1.0
+    # its summary: the agreement on the registered views, and each view's move onto the
+    # common frame (the near view anchors it; 000215 goes down the wall)
+    oc = ResultStore(tmp_path / "fused_kattenburg-west" / "out.work" / "results").get("NL.IMBAG.Pand.0363100012143961")
+    (row,) = [f for f in oc.payload["facades"] if f["facade_id"] == "NL.IMBAG.Pand.0363100012143961/2"]
+    assert row["agreement_unregistered"] < row["agreement"] <= 1.0
+    moves = {v["panorama_id"].rsplit("_", 1)[-1]: v["registration_shift_m"] for v in row["views"]}
+    assert abs(moves["000063"][1]) < 0.15 and -0.6 <= moves["000215"][1] <= -0.15
     # the pair registered by their matched openings: 000215's windows sit up the wall
     (agree,) = res["agreement"]
     assert agree["shift_pairs"] >= 3 and -0.8 <= agree["shift_dv_m"] <= -0.2

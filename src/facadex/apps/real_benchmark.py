@@ -441,8 +441,11 @@ def _fused_run(ts: TruthSet, key: str, idx: list[int], data_root: Path, out_dir:
         notes.append(f"{label}: {why}")
         return score_view(label, tf, [], polygons[tf.facade_id], why.split(":")[0])
     seen = sorted(r["panorama_id"].rsplit("_", 1)[-1] for r in row["views"])
+    moves = ", ".join(f"{r['panorama_id'].rsplit('_', 1)[-1]} {r['registration_shift_m']}" for r in row["views"]
+                      if r.get("registration_shift_m") is not None)
     notes.append(f"{label}: views used {', '.join(seen)}; agreement {row.get('agreement')} (registered; "
-                 f"{row.get('agreement_unregistered')} as the views come), confidence {row.get('confidence')}")
+                 f"{row.get('agreement_unregistered')} as the views come), confidence {row.get('confidence')}; "
+                 f"each view's move onto the common frame (du, dv m): {moves or 'none'}")
     return score_view(label, tf, [opening_from_dict(tf.facade_id, o) for o in row["openings"]],
                       polygons[tf.facade_id])
 

@@ -1086,7 +1086,12 @@ def process_building(building_id: str, job: PreparedJob) -> TaskOutcome:
             continue
         t0 = _now()
         fused = regularise(fuse_views(views), facade, reg) if len(views) > 1 else list(views[0].openings)
-        agreement = view_agreement(views, facade)  # on the registered views, as fused
+        # the views on their common frame (as fused): how far they agree there, and each
+        # view's move onto it (its pose's disagreement with the others, as the openings see it)
+        moved, moves = register_views(views)
+        agreement = view_agreement(moved, facade, register=False)
+        for row, m in zip((r for r in view_rows if "error" not in r), moves):
+            row["registration_shift_m"] = [round(float(m[0]), 3), round(float(m[1]), 3)] if len(views) > 1 else None
         timer.add("fuse", t0)
         win_area = sum(o.area_m2 for o in fused if o.kind == "window")
         facades_out.append({
