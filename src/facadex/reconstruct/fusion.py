@@ -25,7 +25,8 @@ smaller than :data:`REGISTER_MIN_SHIFT_M` is left alone (within what the pose fi
 
 How far the views of a façade agree is reported beside the fused openings
 (:func:`pair_weights` weighs each pair; the pipeline measures each pair's mask IoU in the
-wall and records their weighted mean as the façade's ``agreement``), and
+wall, on the views as registered, and records their weighted mean as the façade's
+``agreement``, with each view's move onto the common frame), and
 :func:`facade_confidence` sums both up in one figure.
 """
 

@@ -27,6 +27,16 @@ What a tilt does to a façade at bearing ``φ`` (clockwise from north, in the ca
 and distance ``d``: its elevation in the image changes by ``−(u · h(φ))`` with
 ``h = (sin φ, cos φ, 0)``, so the rectified openings move by about ``d · tan(u · h)`` up the
 wall when the tilt is ignored (:meth:`Tilt.wall_shift_m`).
+
+**Use in the pipeline.** The pose fit of a panorama that serves façades far enough for an
+unmeasured tilt to matter (:func:`level_worth_measuring`) and whose given pose does not
+already fit the model's outline measures its levelling at :data:`LEVEL_WIDTH` px; a tilt
+that differs from the table's pitch and roll by more than three standard errors
+(:meth:`Tilt.differs_from`) is tried, and applied only where the model's held-out outline
+confirms it (``facadex.reconstruct.pose.refine_pose(level=...)``). The standard error is
+the fit's: it does not hold the bias of leaning walls and poles, which on the shared
+Amsterdam panoramas is as large as the tilts (000215: 0.68° at 4000 px, 0.52° at 8000 px,
+and the outline does not confirm either).
 """
 
 from __future__ import annotations

@@ -47,6 +47,12 @@ Method (a moving-edges / ICP scheme, coarse to fine):
    cost, the pose is good and nothing else is tried (``starts == 1``); otherwise ten more
    starts around it (heading ±1.5°, x/y ±1 m, diagonals) escape a wrong basin, and the
    finest-level cost plus the prior's pull (:data:`BASIN_PRIOR_PX` per σ²) picks the basin.
+   **A measured levelling** (``level``: pitch and roll from the vertical edges,
+   :func:`facadex.reconstruct.level.measure_tilt`, or a function that measures them) is
+   asked for only when the given pose was not confirmed that way, and used only when the
+   held-out outline points at the given position come ``level_min_gain_px`` closer with it
+   (``PoseRefinement.levelled``); the fit then starts from the levelled camera, and
+   :meth:`PoseRefinement.apply` sets the pitch and roll even where the fit is refused.
 5. **The judge** (evidence the fit did not minimise). The fit is *accepted* when it lies
    inside the bounds with at least ``min_edges`` supported points, its cost on the
    **held-out points** (mean capped normal distance to the nearest strong edge at the
@@ -59,7 +65,9 @@ Method (a moving-edges / ICP scheme, coarse to fine):
    the given pose, which is kept (:data:`CONFIRMED`).
 
 Heading convention: ``R_local_from_cam = Rz(−heading) · Rx(pitch) · Ry(roll)``
-(docs/conventions.md), so a heading change ``dh`` is ``Rz(−dh) · R``; pitch and roll are kept.
+(docs/conventions.md), so a heading change ``dh`` is ``Rz(−dh) · R``; pitch and roll are kept
+(or replaced by a confirmed levelling, never fitted: at façade distances they trade with
+the height almost exactly).
 """
 
 from __future__ import annotations
