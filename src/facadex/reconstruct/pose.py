@@ -452,7 +452,7 @@ def refine_pose(
     sky_weight: float = 1.0,
     max_sky_gain: float = 0.05,
     level: tuple[float, float] | Callable[[], tuple[float, float] | None] | None = None,
-    level_min_gain_px: float = 0.1,
+    level_min_gain_px: float = 0.25,
 ) -> PoseRefinement:
     """Refine a panorama's camera position and heading against the façades' outlines.
 
@@ -538,7 +538,8 @@ def refine_pose(
         (A leaning wall or pole biases the vertical edges by a few tenths of a degree, as
         much as the tilts it measures: the outline is the check.)
     level_min_gain_px : float
-        That fall, pixels of the finest level.
+        That fall, pixels of the finest level (the judge's own noise allowance on the
+        held-out cost: a levelling that does not beat it is not told from no levelling).
 
     Returns
     -------
