@@ -546,8 +546,8 @@ def _measured_level(p) -> tuple[tuple[float, float] | None, str]:
     (:func:`~facadex.reconstruct.level.level_worth_measuring`) and its given pose does not
     already fit.
     """
-    img, _ = _decoded(p.record.image_path, level.LEVEL_WIDTH)
-    tilt = level.measure_tilt(img)
+    # decoded for this alone (no usable mask, not cached: nothing else needs this width)
+    tilt = level.measure_tilt(decode_panorama(p.record.image_path, min_width=level.LEVEL_WIDTH))
     if tilt is None:
         return None, f"levelling of {p.image_id} not measured: too few vertical edges"
     rec = p.record
