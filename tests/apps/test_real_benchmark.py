@@ -151,6 +151,9 @@ def test_benchmark_real_on_the_shared_panoramas(shared_data, tmp_path):
     assert 0.35 <= level["kattenburg-west from 000215"]["tilt_deg"] <= 1.0
     assert 0.3 <= level["kattenburg-west from 000215"]["wall_shift_m"] <= 1.2
     assert abs(level["kattenburg-west from 000063"]["wall_shift_m"]) < 0.1
+    # the near views are never measured by the pipeline, so they run with the table's level
+    assert (level["kattenburg-west from 000063"]["run_pitch_deg"], level["kattenburg-west from 000063"]["run_roll_deg"]) \
+        == (0.0, 0.0)
     # what a pose correction could give each view at most (one wall translation)
     ceil = {c["view"]: c for c in res["shift_ceiling"]}
     assert len(ceil) == 4 and all(c["f1"] <= c["best_f1"] <= 1.0 for c in ceil.values())

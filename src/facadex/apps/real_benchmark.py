@@ -379,11 +379,12 @@ class RealBenchmarkResult:
                              f"| {reg} | {f(a.get('registered_mask_iou'))} | {f(a.get('registered_f1'), 2)} |")
         if self.levelling:
             lines += ["", "| view | tilt ° (± se) | pitch ° | roll ° | vertical edges | bearing ° | distance m "
-                      "| openings' rise if ignored (m) |", "|---|---|---|---|---|---|---|---|"]
+                      "| openings' rise if ignored (m) | the run's pitch, roll ° |", "|---|---|---|---|---|---|---|---|---|"]
             for v in self.levelling:
                 lines.append(f"| {v['view']} | {f(v['tilt_deg'], 2)} (± {f(v['se_deg'], 2)}) | {f(v['pitch_deg'], 2)} "
                              f"| {f(v['roll_deg'], 2)} | {v['n_edges']} | {f(v['bearing_deg'], 1)} "
-                             f"| {f(v['distance_m'], 1)} | {f(v['wall_shift_m'], 2)} |")
+                             f"| {f(v['distance_m'], 1)} | {f(v['wall_shift_m'], 2)} "
+                             f"| {v['run_pitch_deg']:+.2f}, {v['run_roll_deg']:+.2f} |")
         if self.ceilings:
             lines += ["", "| view | F1@0.5 on boxes | at the best wall shift | shift du, dv (m) | mean IoU there |",
                       "|---|---|---|---|---|"]
@@ -406,7 +407,10 @@ def _levelling(out, image_path: Path, building_id: str, facade_id: str, label: s
     dist = float(np.hypot(d[0], d[1]))
     return {"view": label, "tilt_deg": tilt.tilt_deg, "se_deg": tilt.se_deg, "pitch_deg": tilt.pitch_deg,
             "roll_deg": tilt.roll_deg, "n_edges": tilt.n_edges, "bearing_deg": bearing % 360.0, "distance_m": dist,
-            "wall_shift_m": tilt.wall_shift_m(bearing, dist)}
+            "wall_shift_m": tilt.wall_shift_m(bearing, dist),
+            # the pipeline's own pitch and roll for the run (the table's, or a levelling its
+            # pose fit confirmed)
+            "run_pitch_deg": placed.record.pitch_deg, "run_roll_deg": placed.record.roll_deg}
 
 
 def _facade_row(out, building_id: str, facade_id: str) -> dict | None:
