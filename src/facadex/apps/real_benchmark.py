@@ -365,29 +365,31 @@ class RealBenchmarkResult:
         def f(x, d=3):
             return "–" if x is None or not math.isfinite(x) else f"{x:.{d}f}"
 
+        def table(*columns):  # a blank line, a header row and its rule
+            return ["", "| " + " | ".join(columns) + " |", "|" + "---|" * len(columns)]
+
         for s in (*self.views, *self.by_facade, self.total, *self.fused):
             lines.append(f"| {s.label} | {s.status} | {s.n_truth} / {s.n_pred} | {f(s.f1, 2)} ({f(s.precision, 2)} / "
                          f"{f(s.recall, 2)}) | {f(s.centre_f1, 2)} | {f(s.mean_iou)} | {f(s.corner_median_m, 2)} / "
                          f"{f(s.corner_p95_m, 2)} | {f(s.wwr_truth)} / {f(s.wwr_pred)} | {f(s.wwr_abs_error)} |")
         if self.agreement:
-            lines += ["", "| façade | views | mask IoU | F1@0.5 | registered: shift du, dv (m), pairs | mask IoU | F1@0.5 |",
-                      "|---|---|---|---|---|---|---|"]
+            lines += table("façade", "views", "mask IoU", "F1@0.5", "registered: shift du, dv (m), pairs", "mask IoU",
+                           "F1@0.5")
             for a in self.agreement:
                 reg = (f"{a['shift_du_m']:+.2f}, {a['shift_dv_m']:+.2f}, {a['shift_pairs']}" if a.get("shift_pairs")
                        else "not registered")
                 lines.append(f"| {a['facade']} | {a['view_a']} vs {a['view_b']} | {f(a['mask_iou'])} | {f(a['f1'], 2)} "
                              f"| {reg} | {f(a.get('registered_mask_iou'))} | {f(a.get('registered_f1'), 2)} |")
         if self.levelling:
-            lines += ["", "| view | tilt ° (± se) | pitch ° | roll ° | vertical edges | bearing ° | distance m "
-                      "| openings' rise if ignored (m) | the run's pitch, roll ° |", "|---|---|---|---|---|---|---|---|---|"]
+            lines += table("view", "tilt ° (± se)", "pitch °", "roll °", "vertical edges", "bearing °", "distance m",
+                           "openings' rise if ignored (m)", "the run's pitch, roll °")
             for v in self.levelling:
                 lines.append(f"| {v['view']} | {f(v['tilt_deg'], 2)} (± {f(v['se_deg'], 2)}) | {f(v['pitch_deg'], 2)} "
                              f"| {f(v['roll_deg'], 2)} | {v['n_edges']} | {f(v['bearing_deg'], 1)} "
                              f"| {f(v['distance_m'], 1)} | {f(v['wall_shift_m'], 2)} "
                              f"| {v['run_pitch_deg']:+.2f}, {v['run_roll_deg']:+.2f} |")
         if self.ceilings:
-            lines += ["", "| view | F1@0.5 on boxes | at the best wall shift | shift du, dv (m) | mean IoU there |",
-                      "|---|---|---|---|---|"]
+            lines += table("view", "F1@0.5 on boxes", "at the best wall shift", "shift du, dv (m)", "mean IoU there")
             for c in self.ceilings:
                 lines.append(f"| {c['view']} | {f(c['f1'], 2)} | {f(c['best_f1'], 2)} | {c['du_m']:+.2f}, "
                              f"{c['dv_m']:+.2f} | {f(c['mean_iou'])} |")
