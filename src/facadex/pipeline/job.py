@@ -52,8 +52,9 @@ from facadex.panorama.validity import usable_mask
 from facadex.pipeline.batch import TaskOutcome
 from facadex.pipeline.drawing import draw_on_crop, draw_on_panorama, draw_on_rectified, write_image
 from facadex.pipeline.schedulers import ProcessPoolBackend, SerialBackend, worker_cache, worker_state
-from facadex.reconstruct import pose
-from facadex.reconstruct.fusion import ViewOpenings, facade_confidence, fuse_views, pair_weights, pose_weight
+from facadex.reconstruct import level, pose
+from facadex.reconstruct.fusion import (ViewOpenings, facade_confidence, fuse_views, pair_weights, pose_weight,
+                                       register_views)
 from facadex.reconstruct.paper_camera import as_pinhole, estimate_paper_camera, openings_from_crop, perspective_crop
 from facadex.reconstruct.photo_pose import refine_photo_or_note
 from facadex.reconstruct.regularise import RegulariseOptions, regularise
@@ -432,6 +433,12 @@ def refine_poses(placed, selection, facades, caster, options, notes, *, workers:
     """
 
     used = {c.image_id for cands in selection.chosen.values() for c in cands}
+    # how far each panorama looks for the façades it serves: where an unmeasured tilt
+    # would move their openings, its levelling is measured (level_worth_measuring)
+    reach: dict = {}
+    for cands in selection.chosen.values():
+        for c in cands:
+            reach[c.image_id] = max(reach.get(c.image_id, 0.0), float(c.distance_m))
     centres = np.array([f.centroid_local for f in facades])
     tasks = []
     for k, p in enumerate(placed):
@@ -449,7 +456,7 @@ def refine_poses(placed, selection, facades, caster, options, notes, *, workers:
     # the cache key the per-building stage uses for that width
     native = native_widths or {}
     items = [(i, p, near, decoded_width(native[p.image_id], POSE_DECODE_WIDTH) if p.image_id in native
-              else POSE_DECODE_WIDTH) for i, (_, p, near) in enumerate(tasks)]
+              else POSE_DECODE_WIDTH, reach.get(p.image_id, 0.0)) for i, (_, p, near) in enumerate(tasks)]
     results = [None] * len(tasks)
     remote_cpu = 0.0
     with tempfile.TemporaryDirectory(prefix="facadex-pose-") as tmp, _closing(backend if own else None):
@@ -470,7 +477,7 @@ def refine_poses(placed, selection, facades, caster, options, notes, *, workers:
                 results[i] = (new, note, residual)
                 remote_cpu += 0.0 if isinstance(backend, SerialBackend) else cpu
     out = list(placed)
-    n_ok = 0
+    n_ok = n_level = 0
     for (k, p, _), (new, note, residual) in zip(tasks, results):
         if note:
             notes.append(note)
@@ -478,9 +485,11 @@ def refine_poses(placed, selection, facades, caster, options, notes, *, workers:
             residuals[p.image_id] = round(float(residual), 3)
         if new is not None:
             out[k] = new
-            n_ok += 1
+            n_ok += note.startswith(f"pose of {p.image_id} accepted")
+            n_level += (new.record.pitch_deg, new.record.roll_deg) != (p.record.pitch_deg, p.record.roll_deg)
     notes.append(f"pose refined for {n_ok} of {len(used)} panoramas in use (fits accepted, a pose the fit did not "
-                 f"clearly improve kept as confirmed; see each panorama's note)")
+                 f"clearly improve kept as confirmed; see each panorama's note)"
+                 + (f"; {n_level} levelled from their vertical edges" if n_level else ""))
     return out, remote_cpu
 
 
@@ -493,23 +502,58 @@ def _closing(backend):
             backend.close()
 
 
-def _refine_one(p, near, caster, width: int):
+def _refine_one(p, near, caster, width: int, reach_m: float = 0.0):
     """(corrected panorama or None, note, held-out residual px) for one panorama, decoded at ``width``.
 
     The note says whether the fit was accepted or refused and why (the judge's evidence,
     :meth:`facadex.reconstruct.pose.PoseRefinement.note`). A camera whose elevation is
     local ground + an assumed height (no ``camera_z_m``, geoid or ``camera_height_m``)
     has its height searched within :data:`facadex.reconstruct.pose.UNKNOWN_HEIGHT_RANGE_M`.
+    Where the panorama serves façades ``reach_m`` away, farther than an unmeasured tilt
+    tolerates, and its given pose does not already fit, its levelling is measured
+    (:func:`_measured_level`) and the fit tries it.
     """
     if p.is_perspective:
         return refine_photo_or_note(p, near, caster)
+    level_note: list[str] = []
+
+    def measured_level():  # called by the fit only where the given pose does not already fit
+        tilt, note = _measured_level(p)
+        level_note.append(note)
+        return tilt
+
     try:
         img, usable = _decoded(p.record.image_path, width)
         r = pose.refine_pose(img, p, near, raycaster=caster, usable=usable, work_width=POSE_WORK_WIDTH,
-                             z_range=unknown_height_range(p, near))
+                             z_range=unknown_height_range(p, near),
+                             level=measured_level if level.level_worth_measuring(reach_m) else None)
     except FacadexError as exc:
         return None, f"pose of {p.image_id} not refined: {exc}", float("nan")
-    return (r.apply(p) if r.accepted else None), r.note(p.image_id), r.residual_px
+    new = r.apply(p) if r.accepted or r.levelled else None
+    return new, "; ".join([r.note(p.image_id), *level_note]), r.residual_px
+
+
+def _measured_level(p) -> tuple[tuple[float, float] | None, str]:
+    """(measured ``(pitch_deg, roll_deg)`` to try, or None; a note) for one panorama.
+
+    Measured by :func:`facadex.reconstruct.level.measure_tilt` at
+    :data:`~facadex.reconstruct.level.LEVEL_WIDTH` px, and offered to the pose fit only
+    where it is confident against the table's own pitch and roll
+    (:meth:`~facadex.reconstruct.level.Tilt.differs_from`: off by more than three standard
+    errors): the data decide, not the source's name. The fit then applies it only where
+    the outline confirms it (``refine_pose(level=...)``). :func:`_refine_one` asks for it
+    only where the panorama serves façades far enough for a tilt to matter
+    (:func:`~facadex.reconstruct.level.level_worth_measuring`) and its given pose does not
+    already fit.
+    """
+    # decoded for this alone (no usable mask, not cached: nothing else needs this width)
+    tilt = level.measure_tilt(decode_panorama(p.record.image_path, min_width=level.LEVEL_WIDTH))
+    if tilt is None:
+        return None, f"levelling of {p.image_id} not measured: too few vertical edges"
+    rec = p.record
+    if not tilt.differs_from(rec.pitch_deg, rec.roll_deg):
+        return None, tilt.note(p.image_id) + f": the table's pitch {rec.pitch_deg:+.2f}°, roll {rec.roll_deg:+.2f}° agree"
+    return (tilt.pitch_deg, tilt.roll_deg), tilt.note(p.image_id)
 
 
 def unknown_height_range(p, near) -> tuple[float, float] | None:
@@ -526,17 +570,17 @@ def unknown_height_range(p, near) -> tuple[float, float] | None:
     return ground + lo, ground + hi
 
 
-def _refine_or_note(p, near, caster, width: int = POSE_DECODE_WIDTH):
+def _refine_or_note(p, near, caster, width: int = POSE_DECODE_WIDTH, reach_m: float = 0.0):
     """:func:`_refine_one`, with an unexpected error kept as a note (the published pose
     stays), as the process pool reports it: pose refinement never costs the run."""
     try:
-        return _refine_one(p, near, caster, width)
+        return _refine_one(p, near, caster, width, reach_m)
     except Exception as exc:  # noqa: BLE001 - an optional correction; the note says what failed
         return None, f"pose of {p.image_id} not refined: {type(exc).__name__}: {exc}", float("nan")
 
 
 class _PoseFitter:
-    """Picklable pose fit: ``(i, panorama, façades, width) -> (new or None, note, residual px, CPU s)``.
+    """Picklable pose fit: ``(i, panorama, façades, width, reach m) -> (new or None, note, residual px, CPU s)``.
 
     It carries the path of the mesh (``.npz``), not the mesh: a Dask task ships its
     function every time. Each worker process builds its ray caster once per mesh file
@@ -564,9 +608,9 @@ class _PoseFitter:
         return held[1]
 
     def __call__(self, task):
-        _, p, near, width = task
+        _, p, near, width, reach_m = task
         c0 = time.process_time()
-        new, note, residual = _refine_or_note(p, near, self._get_caster(), width)
+        new, note, residual = _refine_or_note(p, near, self._get_caster(), width, reach_m)
         return new, note, residual, time.process_time() - c0
 
 
@@ -1042,7 +1086,12 @@ def process_building(building_id: str, job: PreparedJob) -> TaskOutcome:
             continue
         t0 = _now()
         fused = regularise(fuse_views(views), facade, reg) if len(views) > 1 else list(views[0].openings)
-        agreement = view_agreement(views, facade)
+        # the views on their common frame (as fused): how far they agree there, and each
+        # view's move onto it (its pose's disagreement with the others, as the openings see it)
+        moved, moves = register_views(views)
+        agreement = view_agreement(moved, facade, register=False)
+        for row, m in zip((r for r in view_rows if "error" not in r), moves):
+            row["registration_shift_m"] = [round(float(m[0]), 3), round(float(m[1]), 3)] if len(views) > 1 else None
         timer.add("fuse", t0)
         win_area = sum(o.area_m2 for o in fused if o.kind == "window")
         facades_out.append({
@@ -1056,6 +1105,7 @@ def process_building(building_id: str, job: PreparedJob) -> TaskOutcome:
             # how far the views agree (mask IoU in the wall, None with one view), and the
             # façade's confidence (best pose weight × agreement)
             "agreement": agreement,
+            "agreement_unregistered": view_agreement(views, facade, register=False),
             "confidence": facade_confidence([r["pose_weight"] for r in view_rows if "pose_weight" in r], agreement),
             "openings": [opening_to_dict(o) for o in fused],
         })
@@ -1070,11 +1120,20 @@ def process_building(building_id: str, job: PreparedJob) -> TaskOutcome:
     return TaskOutcome.skipped(building_id, reasons, payload, seconds=seconds)
 
 
-def view_agreement(views: list[ViewOpenings], facade: Facade) -> float | None:
-    """Weighted mean mask IoU, in the wall, of every pair of a façade's views (None with one)."""
+def view_agreement(views: list[ViewOpenings], facade: Facade, *, register: bool = True) -> float | None:
+    """Weighted mean mask IoU, in the wall, of every pair of a façade's views (None with one).
+
+    With ``register`` (the default) the views are first moved onto their common frame
+    (:func:`facadex.reconstruct.fusion.register_views`, as fusion does before it merges
+    them): the agreement is then that of the openings fused, not of the poses' offsets
+    between the views, which the registration has taken out (``register=False`` measures
+    the views as they come).
+    """
     pairs = pair_weights(views)
     if not pairs:
         return None
+    if register:
+        views = register_views(list(views))[0]
     ious = [cross_view_agreement(views[i].openings, views[j].openings, region_uv=facade.polygon_uv).mask_iou
             for i, j, _ in pairs]
     w = np.array([max(p[2], 1e-9) for p in pairs])

@@ -47,6 +47,12 @@ Method (a moving-edges / ICP scheme, coarse to fine):
    cost, the pose is good and nothing else is tried (``starts == 1``); otherwise ten more
    starts around it (heading ±1.5°, x/y ±1 m, diagonals) escape a wrong basin, and the
    finest-level cost plus the prior's pull (:data:`BASIN_PRIOR_PX` per σ²) picks the basin.
+   **A measured levelling** (``level``: pitch and roll from the vertical edges,
+   :func:`facadex.reconstruct.level.measure_tilt`, or a function that measures them) is
+   asked for only when the given pose was not confirmed that way, and used only when the
+   held-out outline points at the given position come ``level_min_gain_px`` closer with it
+   (``PoseRefinement.levelled``); the fit then starts from the levelled camera, and
+   :meth:`PoseRefinement.apply` sets the pitch and roll even where the fit is refused.
 5. **The judge** (evidence the fit did not minimise). The fit is *accepted* when it lies
    inside the bounds with at least ``min_edges`` supported points, its cost on the
    **held-out points** (mean capped normal distance to the nearest strong edge at the
@@ -59,12 +65,14 @@ Method (a moving-edges / ICP scheme, coarse to fine):
    the given pose, which is kept (:data:`CONFIRMED`).
 
 Heading convention: ``R_local_from_cam = Rz(−heading) · Rx(pitch) · Ry(roll)``
-(docs/conventions.md), so a heading change ``dh`` is ``Rz(−dh) · R``; pitch and roll are kept.
+(docs/conventions.md), so a heading change ``dh`` is ``Rz(−dh) · R``; pitch and roll are kept
+(or replaced by a confirmed levelling, never fitted: at façade distances they trade with
+the height almost exactly).
 """
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, replace
 
 import cv2
@@ -73,7 +81,7 @@ from scipy.optimize import least_squares
 
 from facadex.errors import ImageError, InputError
 from facadex.geometry.polygon import points_in_polygon
-from facadex.geometry.rotation import rot_z
+from facadex.geometry.rotation import R_local_from_cam, rot_z
 from facadex.geometry.spherical import angles_to_pixel
 from facadex.panorama.record import PlacedPanorama
 from facadex.reconstruct.sky import sky_mask
@@ -118,6 +126,15 @@ class PoseRefinement:
         drawn over the sky): the judge's second test; NaN without sky or roofline.
     height_searched : bool
         Whether the camera height was unknown and scanned (``z_range``).
+    level_deg : (float, float) or None
+        A measured levelling ``(pitch_deg, roll_deg)`` that was tried (``level``), else None.
+    levelled : bool
+        Whether that levelling was confirmed by the outline (held-out edges at the given
+        position at least ``level_min_gain_px`` closer) and used: the fit ran on it, and
+        :meth:`apply` sets it even where the fit itself was refused.
+    level_held_out, level_table_held_out : float
+        The held-out cost at the given position with the tried levelling and with the
+        table's pitch and roll (NaN without a levelling to try).
     """
 
     position: np.ndarray
@@ -135,6 +152,10 @@ class PoseRefinement:
     sky_inside_before: float = float("nan")
     sky_inside_after: float = float("nan")
     height_searched: bool = False
+    level_deg: tuple[float, float] | None = None
+    levelled: bool = False
+    level_held_out: float = float("nan")
+    level_table_held_out: float = float("nan")
 
     @property
     def residual_px(self) -> float:
@@ -154,12 +175,21 @@ class PoseRefinement:
         if np.isfinite(self.sky_inside_before) and np.isfinite(self.sky_inside_after):
             parts.append(f"roofline over sky {self.sky_inside_before:.0%} → {self.sky_inside_after:.0%}")
         parts.append(f"at {self.work_width} px")
+        if self.level_deg is not None:
+            verb = "levelled" if self.levelled else "levelling not applied"
+            parts.append(f"{verb}: measured pitch {self.level_deg[0]:+.2f}°, roll {self.level_deg[1]:+.2f}°, held-out "
+                         f"edges at the given position {self.level_table_held_out:.2f} → {self.level_held_out:.2f} px")
         return "; ".join(parts)
 
     def apply(self, placed: PlacedPanorama) -> PlacedPanorama:
-        """``placed`` with this position and heading (unchanged when not accepted)."""
-        return replace(placed, position=np.array(self.position, dtype=np.float64),
-                       heading_grid_deg=float(self.heading_grid_deg))
+        """``placed`` with this position and heading (unchanged when not accepted) and, when
+        ``levelled``, the measured pitch and roll."""
+        out = replace(placed, position=np.array(self.position, dtype=np.float64),
+                      heading_grid_deg=float(self.heading_grid_deg))
+        if self.levelled:
+            out = replace(out, record=replace(out.record, pitch_deg=float(self.level_deg[0]),
+                                              roll_deg=float(self.level_deg[1])))
+        return out
 
 
 def corrected_panorama(placed: PlacedPanorama, refinement: PoseRefinement) -> PlacedPanorama:
@@ -421,6 +451,8 @@ def refine_pose(
     holdout_every: int = 4,
     sky_weight: float = 1.0,
     max_sky_gain: float = 0.05,
+    level: tuple[float, float] | Callable[[], tuple[float, float] | None] | None = None,
+    level_min_gain_px: float = 0.25,
 ) -> PoseRefinement:
     """Refine a panorama's camera position and heading against the façades' outlines.
 
@@ -494,6 +526,20 @@ def refine_pose(
         levels (0: edges only).
     max_sky_gain : float
         Largest rise of the share of the roofline that lies over sky (the judge's second test).
+    level : (float, float) or callable, optional
+        A levelling measured apart from the outline (``(pitch_deg, roll_deg)``, e.g. from the
+        vertical edges: :func:`facadex.reconstruct.level.measure_tilt`) to try instead of the
+        table's pitch and roll, or a function of no arguments that measures it (returning
+        None when it has nothing to offer): it is called only when the given pose is not
+        confirmed before any fit (a pose whose outline already fits needs no levelling,
+        and the measurement costs more than the fit). It is used (``levelled``) only when
+        the outline confirms it: the held-out cost at the given position falls by at least
+        ``level_min_gain_px``.
+        (A leaning wall or pole biases the vertical edges by a few tenths of a degree, as
+        much as the tilts it measures: the outline is the check.)
+    level_min_gain_px : float
+        That fall, pixels of the finest level (the judge's own noise allowance on the
+        held-out cost: a levelling that does not beat it is not told from no levelling).
 
     Returns
     -------
@@ -717,10 +763,25 @@ def refine_pose(
         # here would end in this basin, and the judge keeps a pose this good unless the
         # held-out points improve by min_gain; the coarsest level says nothing more: from
         # exact poses its fit wanders up to a metre in z and a degree in heading, as its
-        # pixels are 1.4° wide.)
+        # pixels are 1.4° wide.) No levelling is tried either: the outline already fits.
         judged.update(held_out_after=judged["held_out_before"], sky_inside_after=judged["sky_inside_before"])
         return PoseRefinement(C0.copy(), h0, zero.copy(), cost_before, cost_before, n_before, True, CONFIRMED, W,
                               0, height_searched=searched, **judged)
+
+    level = level() if callable(level) else level
+    if level is not None:
+        # a levelling measured elsewhere, checked on the held-out outline at the given position
+        held_table = judged["held_out_before"]
+        R_table, R0 = R0, R_local_from_cam(h0, float(level[0]), float(level[1]))
+        held_level = cost_at(zero, held_pts)[0]
+        ok = bool(np.isfinite(held_level) and held_level <= held_table - level_min_gain_px)
+        if ok:  # the fit starts from the levelled camera
+            cost_before, n_before = cost_at(zero)
+            judged.update(held_out_before=held_level, sky_inside_before=sky_inside(zero))
+        else:
+            R0 = R_table
+        judged.update(level_deg=(float(level[0]), float(level[1])), levelled=ok, level_held_out=held_level,
+                      level_table_held_out=held_table)
 
     # -- the height: scanned at the coarsest level when the table gives none
     base = zero.copy()
