@@ -143,14 +143,17 @@ def test_shipped_onnx_loads_back_into_facadenet():
 
     from facadex.detect.onnx_backend import DEFAULT_MODEL
     from facadex.training.network import FacadeNet, load_folded_onnx
+    from facadex.training.quantise import FLOAT_MODEL
+
+    float_model = DEFAULT_MODEL.with_name(FLOAT_MODEL)  # the export the shipped int8 model was made from
 
     rng = np.random.default_rng(0)
     calib = torch.from_numpy(rng.normal(size=(4, 3, 64, 64)).astype(np.float32))
-    net = load_folded_onnx(FacadeNet(), DEFAULT_MODEL, calib).eval()
+    net = load_folded_onnx(FacadeNet(), float_model, calib).eval()
     x = rng.normal(size=(1, 3, 64, 96)).astype(np.float32)
     with torch.no_grad():
         ours = net(torch.from_numpy(x)).numpy()
-    theirs = ort.InferenceSession(str(DEFAULT_MODEL), providers=["CPUExecutionProvider"]).run(None, {"image": x})[0]
+    theirs = ort.InferenceSession(str(float_model), providers=["CPUExecutionProvider"]).run(None, {"image": x})[0]
     assert np.abs(ours - theirs).max() < 1e-3 * max(1.0, np.abs(theirs).max())
     # in training mode the calibrated batch norms see their own statistics: same output
     net.train()
@@ -181,3 +184,24 @@ def test_door_centred_crops_hold_the_door():
     no_door = np.zeros_like(classes)
     lab = random_crop(image, no_door, 0.05, 0.05, np.random.default_rng(1), AugmentConfig(p_door_centre=1.0, **plain))[1]
     assert lab.shape == (96, 96) and not lab.any()
+
+
+def test_outline_pixels_mark_a_band_on_both_sides_of_the_outline():
+    torch = pytest.importorskip("torch")
+    from facadex.training.train import _loss, outline_pixels
+
+    t = torch.zeros(1, 20, 24, dtype=torch.int64)
+    t[0, 5:15, 5:15] = 1  # a 10 x 10 opening
+    t[0, :, 20:] = 255  # ignored pixels are neither side of an outline
+    o = outline_pixels(t, 2)[0]
+    # rows/cols 3..16 minus the untouched inside 7..12: 14² − 6² pixels
+    assert o.sum().item() == 14 * 14 - 6 * 6
+    assert o[3:17, 3:17].sum().item() == 160 and not o[7:13, 7:13].any() and not o[:, 20:].any()
+    # a weight above 1 makes the outline count more: a mistake only there costs more
+    logits = torch.zeros(1, 3, 20, 24)
+    logits[0, 0] = 5.0
+    logits[0, 1][t[0] == 1] = 10.0  # right everywhere ...
+    logits[0, 1, 5, 5:15] = -10.0  # ... but the opening's top row
+    w = torch.tensor([1.0, 1.0, 2.0])
+    plain, weighted = _loss(logits, t, w)[1], _loss(logits, t, w, outline_weight=3.0)[1]
+    assert 1.0 < weighted.item() / plain.item() < 3.0

@@ -81,6 +81,13 @@ def build_synthetic_training_set(n_streets: int, data_root: str | Path, *, first
 _BUILD_SIGNATURE = inspect.signature(build_synthetic_training_set)
 
 
+def read_cache(cache_path: str | Path) -> list:
+    """The ``(image, labels, m_per_px, 1.0)`` façades of a cache that :func:`load_or_build`
+    wrote, whatever parameters made it."""
+    with np.load(cache_path, allow_pickle=False) as z:
+        return [(z[f"image{i}"], z[f"labels{i}"], float(z["m_per_px"][i]), 1.0) for i in range(int(z["count"]))]
+
+
 def load_or_build(cache_path: str | Path, n_streets: int, data_root: str | Path, **kwargs) -> list:
     """The set cached at ``cache_path`` if it was made with the same parameters, else built and saved.
 
@@ -98,8 +105,7 @@ def load_or_build(cache_path: str | Path, n_streets: int, data_root: str | Path,
     if cache_path.exists():
         with np.load(cache_path, allow_pickle=False) as z:
             if "key" in z.files and str(z["key"]) == key:
-                k = int(z["count"])
-                return [(z[f"image{i}"], z[f"labels{i}"], float(z["m_per_px"][i]), 1.0) for i in range(k)]
+                return read_cache(cache_path)
         log.info("synthetic cache %s was made with other parameters: rendering again", cache_path)
     samples = build_synthetic_training_set(n_streets, data_root, **kwargs)
     arrays = {"key": np.array(key), "count": np.int64(len(samples)),

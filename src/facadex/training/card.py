@@ -15,6 +15,7 @@ from facadex.datasets import synthetic_training as sd
 from facadex.detect.classical import ClassicalDetector
 from facadex.detect.evaluate import evaluate_many, format_table
 from facadex.detect.onnx_backend import OnnxDetector
+from facadex.training.quantise import FLOAT_MODEL, is_quantised
 
 CITATION = (
     "R. Tyleček and R. Šára, \"Spatial Pattern Templates for Recognition of Objects with "
@@ -45,6 +46,21 @@ def _trained_synthetic_streets(folder: Path) -> int | None:
     return int(json.loads(cfg.read_text()).get("synthetic_streets", 0))
 
 
+def _quantisation_text(quantised: bool, float_beside: bool) -> str:
+    if not quantised:
+        return "Float32 weights and arithmetic (not quantised: `--no-quantise`)."
+    text = ("Quantisation (`facadex.training.quantise`, run by the training after the export): int8 "
+            "static QDQ for onnxruntime's CPU kernels, weights per output channel in 7 bits "
+            "(`reduce_range`: x86 CPUs without VNNI add uint8 × int8 pairs in int16 with saturation), "
+            "uint8 activations whose ranges are the min/max over 256 px crops of the training data "
+            "(two from each of 48 CMP training images, one from each of 48 synthetic training façades, "
+            "seed 0); the stem convolution, which sees the normalised image, stays float.")
+    if float_beside:
+        text += (f" The float export `{FLOAT_MODEL}` lies beside it: `--resume` and the quantisation "
+                 "read that one, and the table below scores it too (\"its float model\").")
+    return text
+
+
 def write_model_card(folder: Path, onnx_path: Path, data_root, command: str,
                      extra_rows: list[dict] | None = None, synthetic: bool = True,
                      training_note: str | None = None, synthetic_streets: int | None = None,
@@ -60,7 +76,11 @@ def write_model_card(folder: Path, onnx_path: Path, data_root, command: str,
     """
     folder = Path(folder)
     model = OnnxDetector(onnx_path, name="shipped model (onnx)")
-    pair = [model, ClassicalDetector()]  # each split read or rendered once for both
+    pair = [model, ClassicalDetector()]  # each split read or rendered once for all
+    float_model = Path(onnx_path).with_name(FLOAT_MODEL)
+    quantised = is_quantised(onnx_path)
+    if quantised and float_model.exists():  # what the quantisation costs, split by split
+        pair.insert(1, OnnxDetector(float_model, name="its float model (onnx fp32)"))
     rows = evaluate_many(pair, "val", data_root) + evaluate_many(pair, "toy")
     if synthetic:
         rows += evaluate_many(pair, "synthetic") + evaluate_many(pair, "photo", data_root)
@@ -147,6 +167,8 @@ narrower than 7 px between openings, i.e. piers, weight 4) + 0.5 × soft Dice (w
 door); CPU. `--resume` takes a checkpoint or an exported model (the shipped ONNX: its
 folded batch norms are calibrated back on training crops,
 `facadex.training.network.load_folded_onnx`). {training_note or _history_summary(folder)}.
+
+{_quantisation_text(quantised, float_model.exists())}
 
 Command:
 

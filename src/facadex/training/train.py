@@ -26,10 +26,11 @@ import numpy as np
 
 from facadex.datasets.cmp import load_sample, read_split, resample, resolve_data_root
 from facadex.datasets.labels import IGNORE
-from facadex.datasets.synthetic_training import load_or_build
+from facadex.datasets.synthetic_training import load_or_build, read_cache
 from facadex.errors import InputError
 from facadex.training.augment import AugmentConfig, random_crop
 from facadex.training.card import _trained_synthetic_streets, write_model_card
+from facadex.training.quantise import FLOAT_MODEL, MODEL, calibration_crops, is_quantised, quantise_model
 
 log = logging.getLogger(__name__)
 
@@ -57,6 +58,11 @@ class TrainConfig:
     #: than a pixel elsewhere.
     gap_weight: float = 4.0
     gap_px: int = 7
+    #: Loss weight of the pixels within ``outline_px`` of an opening's outline (both sides):
+    #: the window IoU and the F1 at IoU 0.5 are decided by where the mask's edges fall
+    #: against CMP's whole-opening boxes, not by the inside of the opening. 1 = off.
+    outline_weight: float = 1.0
+    outline_px: int = 2
     val_every: int = 5
     threads: int = 2
     device: str = "cpu"
@@ -111,15 +117,35 @@ def gap_pixels(target, size: int):
     return (closed[:, 0, pad:-pad, pad:-pad] > 0.5) & (target == 0)
 
 
-def _loss(logits, target, weights, gap_weight: float = 1.0, gap_px: int = 7):
+def outline_pixels(target, width: int):
+    """``(N, H, W)`` bool: pixels of ``target`` ``(N, H, W)`` int64 within ``width`` px
+    (chessboard distance) of an outline between background and an opening (classes 1, 2),
+    on both sides; ignored pixels count as neither."""
+    from torch.nn import functional as F
+
+    size = 2 * width + 1
+    opening = ((target == 1) | (target == 2)).float().unsqueeze(1)
+    back = (target == 0).float().unsqueeze(1)
+    # an opening pixel near background, or a background pixel near an opening
+    near_back = F.max_pool2d(back, size, 1, width)[:, 0] > 0.5
+    near_opening = F.max_pool2d(opening, size, 1, width)[:, 0] > 0.5
+    return (opening[:, 0].bool() & near_back) | (back[:, 0].bool() & near_opening)
+
+
+def _loss(logits, target, weights, gap_weight: float = 1.0, gap_px: int = 7,
+          outline_weight: float = 1.0, outline_px: int = 2):
     from torch.nn import functional as F
 
     pixel = F.cross_entropy(logits, target, weight=weights, ignore_index=IGNORE, reduction="none")
-    # the mean of weighted CE, as cross_entropy's own weighted mean, with gaps weighted more
+    # the mean of weighted CE, as cross_entropy's own weighted mean, with gaps and outlines
+    # weighted more
     w = weights[target.clamp(max=2)] * (target != IGNORE)
     if gap_weight != 1.0:
         g = 1 + (gap_weight - 1) * gap_pixels(target, gap_px).float()
         w, pixel = w * g, pixel * g
+    if outline_weight != 1.0:
+        o = 1 + (outline_weight - 1) * outline_pixels(target, outline_px).float()
+        w, pixel = w * o, pixel * o
     ce = pixel.sum() / w.sum().clamp(min=1e-6)
     valid = (target != IGNORE).unsqueeze(1).float()
     prob = logits.softmax(1) * valid
@@ -163,6 +189,9 @@ def train(cfg: TrainConfig) -> Path:
 
     from facadex.training.network import FacadeNet, count_parameters, load_folded_onnx
 
+    if cfg.resume and str(cfg.resume).endswith(".onnx") and is_quantised(cfg.resume):
+        raise InputError(f"{cfg.resume} is a quantised model; resume from the float model it was made "
+                         f"from ({FLOAT_MODEL} beside it)")
     out = Path(cfg.out)
     out.mkdir(parents=True, exist_ok=True)
     torch.set_num_threads(cfg.threads)
@@ -224,7 +253,7 @@ def train(cfg: TrainConfig) -> Path:
                      for i in idx]
             x = _normalise(np.stack([p[0] for p in pairs])).to(device)
             y = torch.from_numpy(np.stack([p[1] for p in pairs]).astype(np.int64)).to(device)
-            loss, ce = _loss(model(x), y, weights, cfg.gap_weight, cfg.gap_px)
+            loss, ce = _loss(model(x), y, weights, cfg.gap_weight, cfg.gap_px, cfg.outline_weight, cfg.outline_px)
             opt.zero_grad(set_to_none=True)
             loss.backward()
             opt.step()
@@ -295,13 +324,19 @@ def main(argv=None) -> int:
                         "cached in OUT/synthetic_train.npz)")
     p.add_argument("--door-crops", type=float, default=TrainConfig.door_crops, metavar="P",
                    help="centre this share of the crops of images with doors on a door (default 0)")
+    p.add_argument("--door-weight", type=float, default=TrainConfig.door_weight, metavar="W",
+                   help="cross-entropy weight of door pixels (default %(default)g)")
+    p.add_argument("--outline-weight", type=float, default=TrainConfig.outline_weight, metavar="W",
+                   help="cross-entropy weight of pixels within 2 px of an opening outline (default 1: off)")
     p.add_argument("--no-card", action="store_true", help="skip the evaluation + model card")
+    p.add_argument("--no-quantise", action="store_true",
+                   help=f"ship the float export as OUT/{MODEL} (default: OUT/{FLOAT_MODEL} quantised to int8)")
     p.add_argument("--export-only", default=None, metavar="CKPT",
-                   help="only export CKPT to OUT/facade_openings.onnx (and write the card)")
+                   help=f"only export CKPT to OUT/{FLOAT_MODEL} and OUT/{MODEL} (and write the card)")
     a = p.parse_args(argv)
     logging.basicConfig(level=logging.INFO, format="%(asctime)s %(message)s")
     if a.export_only:
-        onnx_path = export_onnx(a.export_only, Path(a.out) / "facade_openings.onnx")
+        onnx_path = export_models(a.export_only, a.out, resolve_data_root(a.data), quantise=not a.no_quantise)
         if not a.no_card:
             write_model_card(Path(a.out), onnx_path, resolve_data_root(a.data),
                              command=f"python -m facadex.training.train --out {a.out} --export-only {a.export_only}",
@@ -309,8 +344,25 @@ def main(argv=None) -> int:
         return 0
     run(a.out, a.data, a.epochs, a.minutes, a.device, a.threads, card=not a.no_card,
         resume=a.resume, lr=a.lr, synthetic=a.synthetic, seed=a.seed,
-        door_crops=a.door_crops)
+        door_crops=a.door_crops, door_weight=a.door_weight, outline_weight=a.outline_weight,
+        quantise=not a.no_quantise)
     return 0
+
+
+def export_models(checkpoint: str | Path, out: str | Path, data_root: str | Path, quantise: bool = True) -> Path:
+    """Export ``checkpoint`` to ``OUT/facade_openings_fp32.onnx`` and quantise it to
+    ``OUT/facade_openings.onnx``, calibrated on crops of the CMP training images and of the
+    run's synthetic façades (``OUT/synthetic_train.npz`` when there); returns the model to ship."""
+    out = Path(out)
+    fp32 = export_onnx(checkpoint, out / FLOAT_MODEL)
+    if not quantise:
+        fp32.replace(out / MODEL)
+        return out / MODEL
+    cache = out / "synthetic_train.npz"
+    synthetic = read_cache(cache) if cache.exists() else None
+    crops = calibration_crops(data_root, TRAIN_M_PER_PX, synthetic)
+    log.info("quantising %s on %d calibration crops", fp32, len(crops))
+    return quantise_model(fp32, out / MODEL, crops)
 
 
 def checkpoint_synthetic_streets(checkpoint: str | Path) -> int | None:
@@ -327,14 +379,17 @@ def checkpoint_synthetic_streets(checkpoint: str | Path) -> int | None:
 def run(out, data=None, epochs=TrainConfig.epochs, minutes=TrainConfig.time_limit_min,
         device="cpu", threads=2, card=True, resume=None, lr=TrainConfig.lr,
         synthetic=TrainConfig.synthetic_streets, seed=TrainConfig.seed,
-        door_crops=TrainConfig.door_crops) -> Path:
-    """Train, export ``DIR/facade_openings.onnx`` and (optionally) write ``DIR/MODEL_CARD.md``."""
+        door_crops=TrainConfig.door_crops, door_weight=TrainConfig.door_weight,
+        outline_weight=TrainConfig.outline_weight, quantise=True) -> Path:
+    """Train, export ``DIR/facade_openings_fp32.onnx`` and its int8 version ``DIR/facade_openings.onnx``
+    (the float one itself with ``quantise=False``), and (optionally) write ``DIR/MODEL_CARD.md``."""
     data = resolve_data_root(data)
     cfg = TrainConfig(out=str(out), data_root=str(data), epochs=epochs, time_limit_min=minutes,
                       device=device, threads=threads, resume=resume, lr=lr,
-                      synthetic_streets=synthetic, seed=seed, door_crops=door_crops)
+                      synthetic_streets=synthetic, seed=seed, door_crops=door_crops,
+                      door_weight=door_weight, outline_weight=outline_weight)
     best = train(cfg)
-    onnx_path = export_onnx(best, Path(out) / "facade_openings.onnx")
+    onnx_path = export_models(best, out, data, quantise)
     if card:
         write_model_card(Path(out), onnx_path, data, command=_command(cfg),
                          synthetic_streets=cfg.synthetic_streets)
@@ -353,6 +408,10 @@ def _command(cfg: TrainConfig) -> str:
         cmd += f" --seed {cfg.seed}"
     if cfg.door_crops != TrainConfig.door_crops:
         cmd += f" --door-crops {cfg.door_crops:g}"
+    if cfg.door_weight != TrainConfig.door_weight:
+        cmd += f" --door-weight {cfg.door_weight:g}"
+    if cfg.outline_weight != TrainConfig.outline_weight:
+        cmd += f" --outline-weight {cfg.outline_weight:g}"
     return cmd
 
 
