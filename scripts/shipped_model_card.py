@@ -2,9 +2,9 @@
 
     python scripts/shipped_model_card.py [--run /tmp/det_run/v2] [--data DATA]
 
-RUN is the training folder of the shipped model (its facade_openings.onnx is scored; the
-card and scores are written there and copied next to the shipped model, the pictures go to
-docs/img/). The training story, the commands and the findings below are this model's; a
+RUN is the training folder of the shipped model (its facade_openings.onnx is scored, and
+its float export facade_openings_fp32.onnx beside it; the card and scores are written there
+and copied next to the shipped model, the pictures go to docs/img/). The training story, the commands and the findings below are this model's; a
 new model gets its own. Besides the score table the card gets the scores per rendered
 street kind and panorama width, the CMP validation images that lose the most windows
 (truth | detections) and the training curve (`facadex.training.evidence`).
@@ -36,7 +36,10 @@ COMMAND = """facadex train-detector --out /tmp/fx/run1 --epochs 150 --minutes 50
     python -m facadex.training.train --out /tmp/fx/run5 --resume /tmp/fx/run3/best.pt --lr 1e-3 --epochs 300 --minutes 75 --synthetic 16
     # run 6, from run 5's exported model (the previous shipped facade_openings.onnx, git 579f86e):
     python -m facadex.training.train --out /tmp/det_run/v2 --resume src/facadex/detect/models/facade_openings.onnx --lr 7e-4 --epochs 300 --minutes 80 --synthetic 24 --threads 1 --seed 0 --no-card
-    # shipped: /tmp/det_run/v2/facade_openings.onnx (run 6's best checkpoint = its last, epoch 27); seed 0 in every run"""
+    # run 6's float export: /tmp/det_run/v2/facade_openings.onnx (its best checkpoint = its last, epoch 27), shipped as
+    # facade_openings_fp32.onnx; seed 0 in every run. The shipped facade_openings.onnx is its int8 version (what
+    # today's training command writes after the export; /tmp/det_run/v2/synthetic_train.npz is run 6's --synthetic 24 cache):
+    python -m facadex.training.quantise src/facadex/detect/models/facade_openings_fp32.onnx --out src/facadex/detect/models/facade_openings.onnx --synthetic-cache /tmp/det_run/v2/synthetic_train.npz --synthetic 24"""
 NOTE = ("Five runs on a CPU shared with other jobs (per-epoch history in `history.json` next to the "
         "model; `run`, `epoch_total`): runs 1–3 on CMP alone (8, 45 and 25 epochs; their training-scale "
         "IoU was logged unweighted and is not comparable with the later runs'), run 5 from run 3's best "

@@ -70,3 +70,14 @@ def test_onnx_normalisation_table_is_the_contracts_arithmetic():
 
     image = np.random.default_rng(3).integers(0, 256, (7, 5, 3), dtype=np.uint8)
     assert np.array_equal(cv2.LUT(image, _NORMALISED), (image.astype(np.float32) / 255.0 - MEAN) / STD)
+
+
+@pytest.mark.parametrize("shape", [(7, 5), (64, 96), (1, 1)])
+def test_onnx_input_planes_are_the_contracts_arithmetic(shape):
+    from facadex.detect.onnx_backend import MEAN, STD, normalised_planes
+
+    image = np.random.default_rng(4).integers(0, 256, (*shape, 3), dtype=np.uint8)
+    planes = normalised_planes(image[:, ::-1])  # a strided view is read as its pixels
+    ref = ((image[:, ::-1].astype(np.float32) / 255.0 - MEAN) / STD).transpose(2, 0, 1)
+    assert planes.flags.c_contiguous and planes.dtype == np.float32 and planes.shape == (3, *shape)
+    assert np.array_equal(planes, ref)

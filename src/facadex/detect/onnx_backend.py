@@ -33,6 +33,7 @@ STD = np.array([0.229, 0.224, 0.225], np.float32)
 #: model contract says (float32 ``(v / 255 − mean) / std``), so a table look-up gives the
 #: same floats as the arithmetic on every pixel.
 _NORMALISED = ((np.arange(256, dtype=np.float32)[:, None] / 255.0 - MEAN) / STD).reshape(1, 256, 3)
+_NORMALISED_PER_CHANNEL = [np.ascontiguousarray(_NORMALISED[0, :, c]) for c in range(3)]
 DEFAULT_MODEL = Path(__file__).with_name("models") / "facade_openings.onnx"
 DEFAULT_M_PER_PX = 0.05
 #: Post-processing for the learned models, tuned on the CMP validation split with the
@@ -67,6 +68,16 @@ def _session(path: str, threads: int):
         return ort.InferenceSession(path, sess_options=opts, providers=["CPUExecutionProvider"])
     except Exception as exc:  # onnxruntime raises its own exception types
         raise DetectorError(f"cannot load ONNX model {path}: {exc}") from exc
+
+
+def normalised_planes(image: np.ndarray) -> np.ndarray:
+    """``(3, h, w)`` float32, C-contiguous: the model input of an RGB uint8 image (the
+    contract's normalisation, tabulated), written plane by plane, so that no interleaved
+    float copy is transposed (a third of the time of one table look-up on all channels)."""
+    out = np.empty((3, *image.shape[:2]), np.float32)
+    for c, plane in enumerate(cv2.split(np.ascontiguousarray(image))):
+        cv2.LUT(plane, _NORMALISED_PER_CHANNEL[c], dst=out[c])
+    return out
 
 
 def _ramp(n: int, overlap: int) -> np.ndarray:
@@ -139,12 +150,12 @@ class OnnxDetector:
     def logits_at_model_scale(self, image: np.ndarray) -> np.ndarray:
         """``(3, h, w)`` logits for an RGB uint8 image already at model resolution."""
         h, w = image.shape[:2]
-        x = cv2.LUT(np.ascontiguousarray(image), _NORMALISED).transpose(2, 0, 1)
+        x = normalised_planes(image)
         H, W = max(32, -(-h // 32) * 32), max(32, -(-w // 32) * 32)
         zero = ((0 - MEAN) / STD).astype(np.float32)[:, None, None]
         if H <= self.tile and W <= self.tile:
             if (H, W) == (h, w):
-                return self._run(np.ascontiguousarray(x)[None])[0]
+                return self._run(x[None])[0]
             pad = np.broadcast_to(zero, (3, H, W)).copy()
             pad[:, :h, :w] = x
             return self._run(pad[None])[0, :, :h, :w]
