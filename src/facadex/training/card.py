@@ -53,8 +53,9 @@ def _quantisation_text(quantised: bool, float_beside: bool) -> str:
             "static QDQ for onnxruntime's CPU kernels, weights per output channel in 7 bits "
             "(`reduce_range`: x86 CPUs without VNNI add uint8 × int8 pairs in int16 with saturation), "
             "uint8 activations whose ranges are the min/max over 256 px crops of the training data "
-            "(two from each of 48 CMP training images, one from each of 48 synthetic training façades, "
-            "seed 0); the stem convolution, which sees the normalised image, stays float.")
+            "(seed 0: two from each of 48 CMP training images drawn, one from each of 48 synthetic training "
+            "façades drawn, of those at least 256 px each way at the training resolution); the stem "
+            "convolution, which sees the normalised image, stays float.")
     if float_beside:
         text += (f" The float export `{FLOAT_MODEL}` lies beside it: `--resume` and the quantisation "
                  "read that one, and the table below scores it too (\"its float model\").")

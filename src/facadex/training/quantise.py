@@ -49,10 +49,11 @@ def calibration_crops(data_root: str | Path, m_per_px: float, synthetic: list | 
                       n_cmp: int = 48, n_synthetic: int = 48, seed: int = 0) -> list[np.ndarray]:
     """RGB uint8 crops (``CALIBRATION_CROP`` square) at ``m_per_px``, drawn with ``seed``.
 
-    Two crops from each of ``n_cmp`` CMP training images (images smaller than a crop give
-    none) and one from each of ``n_synthetic`` of the ``synthetic`` training façades
-    (``(image, labels, m_per_px, weight)`` tuples at the training resolution, as
-    :func:`facadex.datasets.synthetic_training.load_or_build` returns them).
+    Two crops from each of ``n_cmp`` CMP training images drawn and one from each of
+    ``n_synthetic`` of the ``synthetic`` training façades drawn; an image smaller than a crop
+    either way gives none (of run 6's, 23 and 14 were large enough: 60 crops). The façades are
+    ``(image, labels, m_per_px, weight)`` tuples at the training resolution, as
+    :func:`facadex.datasets.synthetic_training.load_or_build` returns them.
     """
     rng = np.random.default_rng(seed)
     names = read_split("train", data_root)
