@@ -53,8 +53,14 @@ from facadex.pipeline.batch import TaskOutcome
 from facadex.pipeline.drawing import draw_on_crop, draw_on_panorama, draw_on_rectified, write_image
 from facadex.pipeline.schedulers import ProcessPoolBackend, SerialBackend, worker_cache, worker_state
 from facadex.reconstruct import level, pose
-from facadex.reconstruct.fusion import (ViewOpenings, facade_confidence, fuse_views, pair_weights, pose_weight,
-                                       register_views)
+from facadex.reconstruct.fusion import (
+    ViewOpenings,
+    facade_confidence,
+    fuse_views,
+    pair_weights,
+    pose_weight,
+    register_views,
+)
 from facadex.reconstruct.paper_camera import as_pinhole, estimate_paper_camera, openings_from_crop, perspective_crop
 from facadex.reconstruct.photo_pose import refine_photo_or_note
 from facadex.reconstruct.regularise import RegulariseOptions, regularise
