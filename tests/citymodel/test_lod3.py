@@ -3,6 +3,7 @@ and holds the openings where they were asked for (areas, notches, splits, attrib
 
 from __future__ import annotations
 
+import dataclasses
 import json
 
 import numpy as np
@@ -546,7 +547,9 @@ def test_door_on_sloping_ground_becomes_a_notch():
     """The ground rises 0.3 m along the south wall; a door whose sill is 2 cm above the
     ground *at the door* (but 0.2 m above the façade's lowest point) is a notch."""
     model, _facades = box_model()
-    model.vertices[[1, 2], 2] += 0.3  # (10, 0, 0) and (10, 8, 0) go up 0.3 m
+    raised = model.vertices.copy()
+    raised[[1, 2], 2] += 0.3  # (10, 0, 0) and (10, 8, 0) go up 0.3 m
+    model = dataclasses.replace(model, vertices=raised)  # a new model: its local vertices are computed anew
     south = _facade(model, "B/0", "B", [_segment(model, [SurfaceRef("B-0", 0, (0, 2))], (0, -1, 0))])
     ops = [Opening("B/0", "door", rectangle_uv(6, 0.2, 7, 2.4)), Opening("B/0", "window", rectangle_uv(2, 0.5, 3, 1.5))]
     doc = build_lod3_document(model, [south], ops)

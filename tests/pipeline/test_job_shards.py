@@ -24,6 +24,7 @@ from facadex.pipeline.job import (
     LOD3_CUT_KEY,
     BuildingWorker,
     ReconstructOptions,
+    facades_and_mesh_on,
     job_shard,
     opening_from_dict,
     opening_to_dict,
@@ -33,6 +34,7 @@ from facadex.pipeline.job import (
     save_job_shards,
     spatial_order,
 )
+from facadex.pipeline.schedulers import Completed, SerialBackend
 from tests.pipeline.conftest import load_district_module
 
 OPTIONS = ReconstructOptions(detector="oracle", refine_pose=False)
@@ -178,6 +180,8 @@ def test_workers_cut_the_lod3_walls_and_the_writer_only_places_them(cut_run, mon
         raise AssertionError("the writer cut a façade that a worker had cut")
 
     monkeypatch.setattr(lod3, "_arrange", no_cutting)
+    monkeypatch.setattr(lod3, "_Lifter", no_cutting)  # nor lifted any vertex: it only welds them
+    monkeypatch.setattr(lod3, "_pieces_of", no_cutting)
     assert build_lod3_document(model, facades, openings, precut=precut) == reference
 
 
@@ -194,6 +198,11 @@ def test_a_cut_record_that_does_not_fit_is_ignored(cut_run):
     assert build_lod3_document(model, facades, moved, precut=precut) == build_lod3_document(model, facades, moved)
     broken = {fid: {**precut[fid], "cut": [{"pieces": [999]}]}}  # a damaged record
     assert build_lod3_document(model, facades, openings, precut=broken) == reference
+    shifted = {fid: {**precut[fid], "translate": [t + 1.0 for t in precut[fid]["translate"]]}}  # another grid
+    assert build_lod3_document(model, facades, openings, precut=shifted) == reference
+    cut = precut[fid]["cut"]
+    far = [{**cut[0], "walls": [[[len(model.vertices) + 5, 0, 1]]]}, *cut[1:]]  # a vertex the model lacks
+    assert build_lod3_document(model, facades, openings, precut={fid: {**precut[fid], "cut": far}}) == reference
 
 
 def test_a_lod3_source_holds_only_its_buildings_geometry(cut_run):
@@ -201,8 +210,9 @@ def test_a_lod3_source_holds_only_its_buildings_geometry(cut_run):
     b = next(iter(job.facades_by_building))
     fs = [job.facades[f] for f in job.facades_by_building[b]]
     src = lod3_source(model, fs)
-    assert set(src.city_objects) == {r.object_id for f in fs for r in f.surfaces}
-    assert 0 < len(src.vertices) < len(model.vertices) / 5
+    assert set(src.model.city_objects) == {r.object_id for f in fs for r in f.surfaces}
+    assert 0 < len(src.model.vertices) < len(model.vertices) / 5
+    np.testing.assert_array_equal(model.vertices[src.vertex_ids], src.model.vertices)
     assert cut_facades(src, fs, []) == cut_facades(model, fs, [])  # the same cut from the part as from the whole
 
 
@@ -232,3 +242,44 @@ def test_views_selected_in_stretches_are_those_of_one_call(street, tmp_path):
     assert parts.chosen == whole.chosen and list(parts.chosen) == list(whole.chosen)
     assert parts.rejections == whole.rejections
     assert cpu > 0
+
+
+class _Shipping(SerialBackend):
+    """Two 'workers' in this process: each item and result goes through pickle, as to a pool."""
+
+    workers = 2
+
+    def map_unordered(self, fn, items):
+        for item in items:
+            shipped = pickle.loads(pickle.dumps(item))
+            yield Completed(item, pickle.loads(pickle.dumps(fn(shipped))), None)
+
+
+def test_facades_and_mesh_made_in_stretches_are_those_of_one_call(street, tmp_path):
+    from facadex.citymodel.facades import extract_facades
+    from facadex.citymodel.mesh import building_triangles
+
+    d = load_district_module().make_district(street.city_model, street.panoramas, tmp_path / "d", copies=5)
+    model = load_city_model(d.city_model)
+    whole, mesh = extract_facades(model), building_triangles(model)
+    facades, parts, cpu = facades_and_mesh_on(_Shipping(), model, stretch_buildings=3)  # stretches across copies
+    assert len(whole) >= 20 and [f.facade_id for f in facades] == [f.facade_id for f in whole]
+    for a, b in zip(facades, whole):
+        assert a.object_ids == b.object_ids and a.lod == b.lod
+        np.testing.assert_array_equal(a.polygon_uv, b.polygon_uv)
+        assert [s.surfaces for s in a.segments] == [s.surfaces for s in b.segments]
+        np.testing.assert_array_equal(np.array([s.origin for s in a.segments]), np.array([s.origin for s in b.segments]))
+    assert parts.building_ids == mesh.building_ids
+    np.testing.assert_array_equal(parts.triangles, mesh.triangles)
+    np.testing.assert_array_equal(parts.building_index, mesh.building_index)
+    assert cpu > 0
+
+
+def test_the_preparation_on_workers_is_the_preparation_here(jobs, street, tmp_path):
+    job, _ = jobs[3]
+    d = load_district_module().make_district(street.city_model, street.panoramas, tmp_path / "d", copies=3)
+    there = prepare_job(load_city_model(d.city_model), read_panorama_table(d.panoramas), OPTIONS, backend=_Shipping())
+    assert list(there.facades) == list(job.facades)
+    assert there.views == job.views and there.rejections == job.rejections
+    assert there.decode_widths == job.decode_widths
+    np.testing.assert_array_equal(there.mesh_triangles, job.mesh_triangles)

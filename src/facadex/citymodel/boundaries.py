@@ -192,11 +192,11 @@ def _grid_keys(points: np.ndarray, cell_m: float, origin: np.ndarray) -> np.ndar
     return np.rint((np.asarray(points, dtype=np.float64).reshape(-1, 3) - origin) / cell_m).astype(np.int64)
 
 
-def weld_ids(vertices: np.ndarray, cell_m: float) -> np.ndarray:
+def weld_ids(vertices: np.ndarray, cell_m: float, anchor: np.ndarray | None = None) -> np.ndarray:
     """An id per vertex, the same for vertices in the same cell of a grid ``cell_m`` wide.
 
-    The grid is anchored at the vertices' minimum corner (so that large world coordinates
-    keep their precision); ids are 0..n-1 in the order of the cells.
+    The grid is anchored at ``anchor``, by default the vertices' minimum corner (so that
+    large world coordinates keep their precision); ids are 0..n-1 in the order of the cells.
 
     >>> weld_ids(np.array([[0, 0, 0], [1, 0, 0], [0, 0, 0.0001]]), 0.001).tolist()
     [0, 1, 0]
@@ -204,7 +204,7 @@ def weld_ids(vertices: np.ndarray, cell_m: float) -> np.ndarray:
     v = np.asarray(vertices, dtype=np.float64).reshape(-1, 3)
     if len(v) == 0:
         return np.zeros(0, np.int64)
-    key = _grid_keys(v, cell_m, v.min(axis=0))
+    key = _grid_keys(v, cell_m, v.min(axis=0) if anchor is None else np.asarray(anchor, np.float64))
     _, inverse = np.unique(key, axis=0, return_inverse=True)
     return inverse.reshape(-1).astype(np.int64)
 
@@ -248,22 +248,38 @@ class GridVertices:
         keys = self.integer_coordinates()[np.asarray(ids, dtype=np.int64)]
         return np.fromiter((self._id[tuple(k)] for k in keys.tolist()), dtype=np.int64, count=len(keys))
 
+    def cells(self, points: np.ndarray) -> np.ndarray:
+        """(n, 3) int64 grid cell of each point (what :meth:`index_keys` takes)."""
+        return _grid_keys(points, self.cell_m, self.origin)
+
     def index_many(self, points: np.ndarray) -> list[int]:
         """The id of each point: the vertex in its cell, or a new vertex."""
         pts = np.asarray(points, dtype=np.float64).reshape(-1, 3)
+        return self._index(self.cells(pts).tolist(), pts)
+
+    def index_keys(self, keys: np.ndarray) -> list[int]:
+        """:meth:`index_many` of points given by their cells (:meth:`cells`); a new vertex
+        is the cell's centre, which is what the file holds for it.
+
+        >>> t = GridVertices(np.zeros((1, 3)), cell_m=0.001, origin=np.zeros(3))
+        >>> t.index_keys(np.array([[0, 0, 0], [5, 0, 0], [5, 0, 0]]))
+        [0, 1, 1]
+        """
+        keys = np.asarray(keys, dtype=np.int64).reshape(-1, 3)
+        return self._index(keys.tolist(), keys * self.cell_m + self.origin)
+
+    def _index(self, keys: list, pts: np.ndarray) -> list[int]:
         out = []
-        fresh_pts: list[np.ndarray] = []
-        fresh_keys: list[list[int]] = []
-        for p, k in zip(pts, _grid_keys(pts, self.cell_m, self.origin).tolist()):
+        fresh: list[int] = []
+        for n, k in enumerate(keys):
             key = (k[0], k[1], k[2])
             i = self._id.get(key)
             if i is None:
-                i = self._id[key] = self._count + len(fresh_pts)
-                fresh_pts.append(p)
-                fresh_keys.append(k)
+                i = self._id[key] = self._count + len(fresh)
+                fresh.append(n)
             out.append(i)
-        if fresh_pts:
-            self._append(np.asarray(fresh_pts, dtype=np.float64), np.asarray(fresh_keys, dtype=np.int64))
+        if fresh:
+            self._append(pts[fresh], np.asarray([keys[n] for n in fresh], dtype=np.int64))
         return out
 
     def _append(self, pts: np.ndarray, keys: np.ndarray) -> None:

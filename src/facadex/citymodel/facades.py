@@ -1008,7 +1008,7 @@ def extract_facades(
         "drop_interior": bool(drop_interior_walls),
     }
     vertices_local = model.vertices_local
-    welded = weld_ids(model.vertices, WELD_TOL_M)
+    welded = weld_ids(model.vertices, WELD_TOL_M, anchor=model.weld_origin)
     out: list[Facade] = []
     for bid in ids:
         try:

@@ -24,6 +24,7 @@ __all__ = [
     "is_building_type",
     "building_ids",
     "building_parts",
+    "descendants",
     "available_lods",
     "choose_lod",
     "building_geometries",
@@ -101,17 +102,24 @@ def building_ids(model: CityModel) -> list[str]:
 
 def building_parts(model: CityModel, building_id: str) -> list[str]:
     """The building and its ``BuildingPart`` descendants, building first, depth first."""
-    objects = model.city_objects
-    if building_id not in objects:
+    if building_id not in model.city_objects:
         raise CityModelError(f"no city object with id {building_id!r} in the model")
-    out, stack, seen = [], [building_id], set()
+    return descendants(model, building_id, only_type="BuildingPart")
+
+
+def descendants(model: CityModel, object_id: str, *, only_type: str | None = None) -> list[str]:
+    """The object and its descendants through ``children`` (those of type ``only_type``
+    where given, and theirs), object first, depth first; ids not in the model are skipped."""
+    objects = model.city_objects
+    out, stack, seen = [], [object_id], set()
     while stack:
         oid = stack.pop()
         if oid in seen or oid not in objects:
             continue
         seen.add(oid)
         out.append(oid)
-        children = [c for c in objects[oid].get("children", []) or [] if objects.get(c, {}).get("type") == "BuildingPart"]
+        children = [c for c in objects[oid].get("children", []) or []
+                    if only_type is None or objects.get(c, {}).get("type") == only_type]
         stack.extend(reversed(children))
     return out
 

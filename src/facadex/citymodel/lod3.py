@@ -58,10 +58,9 @@ fall into one 1 mm cell.
 
 from __future__ import annotations
 
-import base64
-import binascii
 import copy
 import dataclasses
+import functools
 import hashlib
 import itertools
 import json
@@ -90,11 +89,14 @@ from facadex.citymodel.boundaries import (
 from facadex.citymodel.facade import Facade, SurfaceRef
 from facadex.citymodel.lod import normalise_lod
 from facadex.citymodel.model import CityModel
+from facadex.citymodel.part import renumbered_boundaries
 from facadex.errors import CityModelError, InputError, OutputError
 from facadex.fileio import atomic_write_text
 
 __all__ = [
     "DEFAULT_LOD3",
+    "CutOptions",
+    "Lod3Source",
     "build_lod3_document",
     "cut_facades",
     "lod3_source",
@@ -140,7 +142,7 @@ class _Piece:
     rings: list[np.ndarray]  # vertex indices per ring (outer first)
     uv: list[np.ndarray]  # (n, 2) per ring
     xyz: list[np.ndarray]  # (n, 3) local per ring
-    polygon: Polygon  # on the grid, in façade (u, v)
+    polygon: Polygon  # on the grid, in façade (u, v); None (and no rings) for a piece of a cut record
     ccw: bool  # outer ring counter-clockwise in (u, v)
     semantic: int | None  # the surface's semantics value in the source
     semantic_object: dict | None
@@ -157,43 +159,56 @@ def _grid_points(uv: np.ndarray) -> np.ndarray:
     return np.rint(snapped / GRID_M).astype(np.int64)
 
 
-def _pieces_of(model: CityModel, facade: Facade, claimed: set, V: np.ndarray | None = None) -> list[_Piece]:
-    """The façade's source surfaces in its (u, v) frame. A surface already claimed by an
-    earlier façade (or earlier in this one) is left out: each surface is cut once.
-    ``V``: the model's local vertices, when the caller holds them (computing them for
-    every façade made writing a district quadratic in its size)."""
+def _claim(facade: Facade, claimed: set) -> list[tuple[int, SurfaceRef]]:
+    """The façade's source surfaces (segment index, ref) that no earlier façade (nor an
+    earlier segment of this one) took, now taken: each surface is cut once."""
     out = []
-    V = model.vertices_local if V is None else V
     for k, seg in enumerate(facade.segments):
         for ref in seg.surfaces:
             key = (ref.object_id, ref.geometry_index, tuple(ref.path))
-            if key in claimed:
-                continue
-            claimed.add(key)
-            obj = model.city_objects.get(ref.object_id)
-            if obj is None:
-                raise CityModelError(f"façade {facade.facade_id}: object {ref.object_id!r} is not in the model")
-            try:
-                geom = obj["geometry"][ref.geometry_index]
-                rings = [np.asarray(r, dtype=np.int64) for r in surface_at(geom["boundaries"], ref.path)]
-            except (KeyError, IndexError, TypeError) as exc:
-                raise CityModelError(f"façade {facade.facade_id}: surface {ref} is not in the model") from exc
-            sem = geom.get("semantics") or {}
-            values = sem.get("values")
-            try:
-                value = surface_at(values, ref.path) if values is not None else None
-            except (IndexError, TypeError):
-                value = None
-            value = value if isinstance(value, int) and 0 <= value < len(sem.get("surfaces", [])) else None
-            xyz = [V[r] for r in rings]
-            uv = [np.stack([(p - seg.origin) @ seg.u_axis + seg.u_start, (p - seg.origin) @ seg.v_axis], axis=1) for p in xyz]
-            poly = shapely.make_valid(shapely.set_precision(Polygon(uv[0], uv[1:]), GRID_M))
-            if poly.geom_type != "Polygon" or poly.area <= 1e-6:
-                continue
-            x, y = uv[0][:, 0], uv[0][:, 1]
-            ccw = float(np.dot(x, np.roll(y, -1)) - np.dot(y, np.roll(x, -1))) > 0
-            out.append(_Piece(ref, k, rings, uv, xyz, poly, ccw, value,
-                              sem["surfaces"][value] if value is not None else None))
+            if key not in claimed:
+                claimed.add(key)
+                out.append((k, ref))
+    return out
+
+
+def _surface_of(model: CityModel, facade: Facade, ref: SurfaceRef) -> tuple[list, int | None, dict | None]:
+    """A source surface's rings (vertex ids), its semantics value and semantic object."""
+    obj = model.city_objects.get(ref.object_id)
+    if obj is None:
+        raise CityModelError(f"façade {facade.facade_id}: object {ref.object_id!r} is not in the model")
+    try:
+        geom = obj["geometry"][ref.geometry_index]
+        rings = surface_at(geom["boundaries"], ref.path)
+    except (KeyError, IndexError, TypeError) as exc:
+        raise CityModelError(f"façade {facade.facade_id}: surface {ref} is not in the model") from exc
+    sem = geom.get("semantics") or {}
+    values = sem.get("values")
+    try:
+        value = surface_at(values, ref.path) if values is not None else None
+    except (IndexError, TypeError):
+        value = None
+    value = value if isinstance(value, int) and 0 <= value < len(sem.get("surfaces", [])) else None
+    return rings, value, sem["surfaces"][value] if value is not None else None
+
+
+def _pieces_of(model: CityModel, facade: Facade, refs: list[tuple[int, SurfaceRef]]) -> list[_Piece]:
+    """The façade's source surfaces ``refs`` (:func:`_claim`) in its (u, v) frame; a
+    surface that is no polygon there is left out."""
+    out = []
+    V = model.vertices_local
+    for k, ref in refs:
+        seg = facade.segments[k]
+        rings, value, sem_object = _surface_of(model, facade, ref)
+        rings = [np.asarray(r, dtype=np.int64) for r in rings]
+        xyz = [V[r] for r in rings]
+        uv = [np.stack([(p - seg.origin) @ seg.u_axis + seg.u_start, (p - seg.origin) @ seg.v_axis], axis=1) for p in xyz]
+        poly = shapely.make_valid(shapely.set_precision(Polygon(uv[0], uv[1:]), GRID_M))
+        if poly.geom_type != "Polygon" or poly.area <= 1e-6:
+            continue
+        x, y = uv[0][:, 0], uv[0][:, 1]
+        ccw = float(np.dot(x, np.roll(y, -1)) - np.dot(y, np.roll(x, -1))) > 0
+        out.append(_Piece(ref, k, rings, uv, xyz, poly, ccw, value, sem_object))
     return out
 
 
@@ -457,17 +472,38 @@ def _cut(groups: list[_Group], placed: list[_Placed], strip_m: float) -> tuple[l
 # --------------------------------------------------------------------------- vertices
 
 
+class _Lifted:
+    """A façade's arrangement lifted to 3D, before it meets the shared vertex list.
+
+    A ring is a list of entries: ``e >= 0`` is the model's source vertex ``e``; ``e < 0``
+    is new point ``-e - 1`` of :attr:`keys`, the point's cell on the output grid (what the
+    file writes). :attr:`on_edges` names the new points that lie on a source edge:
+    ``(point, a, b, t)`` with ``a``, ``b`` the model's ids of the edge's ends and ``t``
+    measured from ``a``. Only integers and the ``t`` values: it travels as JSON from the
+    worker that cut the façade (:func:`cut_facades`) to the writer, which only welds the
+    points onto its vertex list (:func:`_resolve`).
+    """
+
+    def __init__(self):
+        self.keys: list[list[int]] = []
+        self.on_edges: list[tuple[int, int, int, float]] = []
+
+
 class _Lifter:
-    """(u, v) of a group's arrangement → vertex ids.
+    """(u, v) of a group's arrangement → ring entries of a :class:`_Lifted`.
 
     A grid point of a source vertex is that vertex (every source vertex on it, in ring
     order, where the grid merged some); a point on an outline edge of the group is
-    interpolated between the edge's 3D ends and noted on that edge (``on_edges``); any
-    other point goes onto the group's plane.
+    interpolated between the edge's 3D ends and noted on that edge; any other point goes
+    onto the group's plane. ``source`` gives the source vertices on the output grid (their
+    welds) and their ids in the model.
     """
 
-    def __init__(self, group: _Group, facade: Facade, verts: GridVertices):
+    def __init__(self, group: _Group, facade: Facade, source: Lod3Source, lifted: _Lifted):
+        verts = source.grid
         self.verts = verts
+        self.model_ids = source.vertex_ids
+        self.lifted = lifted
         self.seg = facade.segments[group.pieces[0].seg]
         self.group = group
         self.source: dict[tuple[int, int], list[int]] = {}
@@ -481,7 +517,7 @@ class _Lifter:
                 for key, i, c in zip(map(tuple, keys.tolist()), ids.tolist(), canon.tolist()):
                     if c not in seen[key]:
                         seen[key].add(c)
-                        self.source.setdefault(key, []).append(i)
+                        self.source.setdefault(key, []).append(int(self.model_ids[i]))
                 nxt = np.roll(np.arange(len(ids)), -1)
                 for a, b in zip(range(len(ids)), nxt.tolist()):
                     if canon[a] == canon[b]:
@@ -493,9 +529,8 @@ class _Lifter:
         self.B = np.array([e[1] for e in outline]).reshape(-1, 2)
         self.XA = np.array([e[2] for e in outline]).reshape(-1, 3)
         self.XB = np.array([e[3] for e in outline]).reshape(-1, 3)
-        self.ends = [(e[4], e[5]) for e in outline]
-        #: new vertices on source edges: (a, b) canonical with a < b → {vertex id: t from a}
-        self.on_edges: dict[tuple[int, int], dict[int, float]] = defaultdict(dict)
+        # the ends of each outline edge, as the model numbers them (the writer welds them)
+        self.ends = [(int(self.model_ids[e[4]]), int(self.model_ids[e[5]])) for e in outline]
 
     def _lift(self, uv: np.ndarray) -> tuple[np.ndarray, list[tuple[int, float] | None]]:
         seg, g = self.seg, self.group
@@ -515,7 +550,8 @@ class _Lifter:
         return X, where
 
     def ring(self, coords: np.ndarray) -> list[int]:
-        """Vertex ids of one ring of the arrangement (not closed), repeats dropped."""
+        """The entries of one ring of the arrangement (not closed; repeats are dropped
+        once the entries are vertex ids, :func:`_resolve`)."""
         keys = list(map(tuple, np.rint(coords / GRID_M).astype(np.int64).tolist()))
         slots: list[list[int]] = [self.source.get(k, []) for k in keys]
         fresh = [k for k, s in enumerate(slots) if not s]
@@ -524,16 +560,46 @@ class _Lifter:
             inside = np.array([w is None for w in where])
             if inside.any():
                 X[inside] = _round_to_plane(X[inside], self.group.normal, self.verts)
-            ids = self.verts.index_many(X)
-            for k, vid, w in zip(fresh, ids, where):
-                slots[k] = [vid]
+            cells = self.verts.cells(X).tolist()
+            table = self.lifted
+            for k, cell, w in zip(fresh, cells, where):
+                n = len(table.keys)
+                table.keys.append(cell)
+                slots[k] = [-n - 1]
                 if w is not None:
                     a, b = self.ends[w[0]]
-                    if self.verts.canonical(np.array([vid]))[0] not in (a, b):
-                        self.on_edges[(min(a, b), max(a, b))][vid] = w[1] if a < b else 1.0 - w[1]
-        out = [i for s in slots for i in s]
-        out = [v for k, v in enumerate(out) if v != out[k - 1]] if len(out) > 1 else out
-        return out
+                    table.on_edges.append((n, a, b, w[1]))
+        return [i for s in slots for i in s]
+
+
+def _resolve(lifted: _Lifted, rings_of: list, verts: GridVertices) -> tuple[list, dict]:
+    """The lifted façade on the shared vertex list: ``rings_of`` (surfaces, each a list of
+    ring entries, :class:`_Lifted`) as vertex-id rings, and the new vertices on source
+    edges ((a, b) canonical with a < b → {vertex id: t from a}).
+
+    Consecutive repeats are dropped from each ring, rings of fewer than 3 vertices and
+    surfaces left without rings are dropped (``None`` in their place).
+    """
+    ids = verts.index_keys(np.asarray(lifted.keys, np.int64).reshape(-1, 3))
+    on_edges: dict[tuple[int, int], dict[int, float]] = defaultdict(dict)
+    if lifted.on_edges:
+        pts, ends = zip(*((ids[n], (a, b)) for n, a, b, _ in lifted.on_edges))
+        canon = verts.canonical(np.asarray(pts, np.int64)).tolist()
+        end_canon = verts.canonical(np.asarray(ends, np.int64).reshape(-1)).tolist()
+        for k, (_, _, _, t) in enumerate(lifted.on_edges):
+            a, b = end_canon[2 * k], end_canon[2 * k + 1]
+            if canon[k] not in (a, b):
+                on_edges[(min(a, b), max(a, b))][pts[k]] = t if a < b else 1.0 - t
+    out = []
+    for rings in rings_of:
+        kept = []
+        for entries in rings:
+            r = [e if e >= 0 else ids[-e - 1] for e in entries]
+            r = [v for k, v in enumerate(r) if v != r[k - 1]] if len(r) > 1 else r
+            if len(r) >= 3:
+                kept.append(r)
+        out.append(kept or None)
+    return out, on_edges
 
 
 def _round_to_plane(X: np.ndarray, normal: np.ndarray, verts: GridVertices) -> np.ndarray:
@@ -560,8 +626,8 @@ def _oriented_rings(poly: Polygon, ccw: bool) -> list[np.ndarray]:
     return [np.asarray(p.exterior.coords)[:-1]] + [np.asarray(r.coords)[:-1] for r in p.interiors]
 
 
-def _surface_rings(lifter: _Lifter, poly: Polygon, ccw: bool) -> list[list[int]]:
-    return [r for r in (lifter.ring(c) for c in _oriented_rings(poly, ccw)) if len(r) >= 3]
+def _surface_entries(lifter: _Lifter, poly: Polygon, ccw: bool) -> list[list[int]]:
+    return [lifter.ring(c) for c in _oriented_rings(poly, ccw)]
 
 
 class _EdgeVertices:
@@ -750,37 +816,61 @@ def _arrange(pieces: list[_Piece], ops: list, opts: dict) -> tuple[list[_Group],
     return groups, kept, cut, dropped + len(placed) - len(kept)
 
 
-def _write_facade(model: CityModel, facade: Facade, ops: list, opts: dict, claimed: set, verts: GridVertices,
-                  V: np.ndarray | None = None, precut: dict | None = None
-                  ) -> tuple[list[_Piece], list[_Placed], list[_Written], dict, int]:
-    """One façade's arrangement as vertex-id rings.
-
-    ``precut``: the façade's :func:`cut_facades` record, made elsewhere (a worker) from the
-    same surfaces and openings; used when it matches (same pieces, same options),
-    otherwise the arrangement is made here. Returns its pieces, the openings kept, the
-    groups written, the new vertices on source edges and the number of openings dropped.
-    """
-    pieces = _pieces_of(model, facade, claimed, V)
-    got = _from_record(precut, pieces, ops, opts) if precut is not None else None
-    groups, kept, cut, dropped = got if got is not None else _arrange(pieces, ops, opts)
-    written = []
-    on_edges: dict[tuple[int, int], dict[int, float]] = defaultdict(dict)
+def _lift_facade(source: Lod3Source, facade: Facade, groups: list[_Group], cut: dict) -> tuple[_Lifted, list]:
+    """The cut groups lifted to 3D: the façade's :class:`_Lifted` and, per group cut,
+    ``(group index, ring entries of each wall, [(opening, ring entries of its part)])``."""
+    lifted = _Lifted()
+    out = []
     for k, (walls, parts) in cut.items():
         g = groups[k]
-        lifter = _Lifter(g, facade, verts)
+        lifter = _Lifter(g, facade, source, lifted)
         ccw = g.pieces[0].ccw
-        wall_rings = [r for r in (_surface_rings(lifter, q, ccw) for q in walls) if r]
-        part_rings = [(o, r) for o, r in ((o, _surface_rings(lifter, q, ccw)) for o, q in parts) if r]
-        written.append(_Written(facade, g, wall_rings, part_rings))
-        for e, ts in lifter.on_edges.items():
-            on_edges[e].update(ts)
+        out.append((k, [_surface_entries(lifter, q, ccw) for q in walls],
+                    [(o, _surface_entries(lifter, q, ccw)) for o, q in parts]))
+    return lifted, out
+
+
+def _written(facade: Facade, groups: list[_Group], lifted: _Lifted, lifted_groups: list, verts: GridVertices
+             ) -> tuple[list[_Written], dict]:
+    """The lifted groups on the shared vertex list (:func:`_resolve`), and the new vertices
+    on source edges."""
+    surfaces = [e for _, walls, parts in lifted_groups for e in [*walls, *(e for _, e in parts)]]
+    resolved, on_edges = _resolve(lifted, surfaces, verts)
+    rings = iter(resolved)
+    written = []
+    for k, walls, parts in lifted_groups:
+        wall_rings = [r for r in [next(rings) for _ in walls] if r]
+        part_rings = [(o, r) for o, r in [(o, next(rings)) for o, _ in parts] if r]
+        written.append(_Written(facade, groups[k], wall_rings, part_rings))
+    return written, on_edges
+
+
+def _write_facade(source: Lod3Source, facade: Facade, ops: list, opts: dict, refs: list, verts: GridVertices,
+                  precut: dict | None = None) -> tuple[list[_Piece], list[_Placed], list[_Written], dict, int]:
+    """One façade's arrangement as vertex-id rings.
+
+    ``refs``: the façade's surfaces to cut (:func:`_claim`). ``precut``: the façade's
+    :func:`cut_facades` record, made elsewhere (a worker) from the same surfaces and
+    openings, already lifted to 3D; used when it matches (same pieces, options, openings
+    and output grid), otherwise the arrangement is made here. Returns its pieces, the
+    openings kept, the groups written, the new vertices on source edges and the number
+    of openings dropped.
+    """
+    got = _from_record(precut, source, facade, refs, ops, opts) if precut is not None else None
+    if got is None:
+        pieces = _pieces_of(source.model, facade, refs)
+        groups, kept, cut, dropped = _arrange(pieces, ops, opts)
+        lifted, lifted_groups = _lift_facade(source, facade, groups, cut)
+    else:
+        pieces, groups, kept, lifted, lifted_groups, dropped = got
+    written, on_edges = _written(facade, groups, lifted, lifted_groups, verts)
     return pieces, kept, written, on_edges, dropped
 
 
 # --------------------------------------------------------------------------- cut elsewhere
 
-#: Version of the :func:`cut_facades` record.
-CUT_RECORD_VERSION = 1
+#: Version of the :func:`cut_facades` record (2: the rings lifted to the output grid).
+CUT_RECORD_VERSION = 2
 
 
 def _piece_refs(pieces: list[_Piece]) -> list:
@@ -793,111 +883,173 @@ def _openings_digest(ops: list) -> str:
     return hashlib.sha256(json.dumps(data).encode()).hexdigest()[:24]
 
 
-def _wkb(geom) -> str:
-    """A polygon as base64 WKB: every coordinate exactly, in a third less room than hex."""
-    return base64.b64encode(shapely.to_wkb(geom)).decode("ascii")
-
-
-def _from_wkb(text: str):
-    return shapely.from_wkb(base64.b64decode(text))
-
-
-def _to_record(pieces, groups, kept, cut, dropped, ops, opts) -> dict:
+def _to_record(pieces, groups, kept, lifted: _Lifted, lifted_groups, dropped, ops, opts, translate) -> dict:
     # an opening is named by its place in the façade's list (the second half of its key)
     return {
-        "v": CUT_RECORD_VERSION, "opts": dict(opts), "pieces": _piece_refs(pieces), "openings": _openings_digest(ops),
+        "v": CUT_RECORD_VERSION, "opts": dict(opts), "translate": [float(t) for t in translate],
+        "pieces": _piece_refs(pieces), "ccw": [p.ccw for p in pieces], "openings": _openings_digest(ops),
         "dropped": int(dropped),
         "kept": [[p.key[1], float(p.area)] for p in kept],
-        "cut": [{"group": k, "pieces": [pieces.index(q) for q in groups[k].pieces],
+        "cut": [{"pieces": [pieces.index(q) for q in groups[k].pieces],
                  "normal": [float(x) for x in groups[k].normal], "centre": [float(x) for x in groups[k].centre],
-                 "walls": [_wkb(w) for w in walls], "parts": [[o.key[1], _wkb(q)] for o, q in parts]}
-                for k, (walls, parts) in cut.items()],
+                 "walls": walls, "parts": [[o.key[1], e] for o, e in parts]} for k, walls, parts in lifted_groups],
+        "new": lifted.keys, "on_edges": [list(e) for e in lifted.on_edges],
     }
 
 
-def _from_record(rec: dict, pieces: list[_Piece], ops: list, opts: dict):
-    """``(groups, kept, cut, dropped)`` of a :func:`cut_facades` record, or None where it
-    does not belong to these pieces, openings and options."""
-    if (rec.get("v") != CUT_RECORD_VERSION or rec.get("opts") != opts or rec.get("pieces") != _piece_refs(pieces)
+def _from_record(rec: dict, source: Lod3Source, facade: Facade, refs: list, ops: list, opts: dict):
+    """``(pieces, groups, kept, lifted, lifted groups, dropped)`` of a :func:`cut_facades`
+    record, or None where it does not belong to these surfaces, openings, options and
+    output grid.
+
+    The pieces are taken as the record names them (a subsequence of ``refs``: the
+    surfaces that are polygons in the façade's frame), with only what the document needs
+    of them (ref and semantics): nothing is cut or lifted here.
+    """
+    if (rec.get("v") != CUT_RECORD_VERSION or rec.get("opts") != opts
+            or rec.get("translate") != [float(t) for t in source.translate]
             or rec.get("openings") != _openings_digest(ops)):
         return None
     try:
+        at = {(r.object_id, r.geometry_index, tuple(r.path)): n for n, (_, r) in enumerate(refs)}
+        where = [at[(oid, gi, tuple(path))] for oid, gi, path in rec["pieces"]]
+        if any(b <= a for a, b in itertools.pairwise(where)):
+            return None
+        pieces = []  # without their geometry: the document needs only their refs and semantics
+        for n, ccw in zip(where, rec["ccw"], strict=True):
+            k, ref = refs[n]
+            _, value, sem_object = _surface_of(source.model, facade, ref)
+            pieces.append(_Piece(ref, k, [], [], [], None, bool(ccw), value, sem_object))
         if any(not 0 <= i < len(ops) for i, _ in rec["kept"]):
             return None
         fi = ops[0][0] if ops else 0
-        kept = [_Placed((fi, i), ops[i][1].kind, None, area, ops[i][1]) for i, area in rec["kept"]]
+        kept = [_Placed((fi, i), ops[i][1].kind, None, float(area), ops[i][1]) for i, area in rec["kept"]]
         by_i = {p.key[1]: p for p in kept}
-        groups: list[_Group] = []
-        cut: dict[int, tuple[list, list]] = {}
+        lifted = _Lifted()
+        lifted.keys = [[int(c) for c in k] for k in rec["new"]]
+        if any(len(k) != 3 for k in lifted.keys):
+            return None
+        n_new, n_vertices = len(lifted.keys), len(source.model.vertices)
+        lifted.on_edges = [(int(n), int(a), int(b), float(t)) for n, a, b, t in rec["on_edges"]]
+        if any(not (0 <= n < n_new and 0 <= a < n_vertices and 0 <= b < n_vertices) for n, a, b, _ in lifted.on_edges):
+            return None
+        groups, lifted_groups = [], []
         for entry in rec["cut"]:
-            g = _Group([pieces[j] for j in entry["pieces"]], None, np.asarray(entry["normal"], np.float64),
-                       np.asarray(entry["centre"], np.float64))
-            cut[len(groups)] = ([_from_wkb(w) for w in entry["walls"]],
-                                [(by_i[i], _from_wkb(q)) for i, q in entry["parts"]])
-            groups.append(g)
-    except (KeyError, IndexError, TypeError, ValueError, binascii.Error, shapely.errors.GEOSException):
+            groups.append(_Group([pieces[j] for j in entry["pieces"]], None, np.asarray(entry["normal"], np.float64),
+                                 np.asarray(entry["centre"], np.float64)))
+            lifted_groups.append((len(groups) - 1, entry["walls"], [(by_i[i], e) for i, e in entry["parts"]]))
+        flat = [int(e) for _, walls, parts in lifted_groups
+                for surface in [*walls, *(e for _, e in parts)] for ring in surface for e in ring]
+        if flat and not (-n_new <= min(flat) and max(flat) < n_vertices):
+            return None
+    except (KeyError, IndexError, TypeError, ValueError):
         return None
-    return groups, kept, cut, int(rec["dropped"])
+    return pieces, groups, kept, lifted, lifted_groups, int(rec["dropped"])
 
 
-def lod3_source(model: CityModel, facades: Sequence[Facade]) -> CityModel:
-    """The part of ``model`` that cutting ``facades`` reads: the geometries their surfaces
-    lie in, on the vertices those use (renumbered), so that a worker cuts a building's
-    façades (:func:`cut_facades`) without the whole model. Other geometries of the objects
-    are left empty (their places kept), attributes dropped."""
+@dataclasses.dataclass(frozen=True)
+class Lod3Source:
+    """What cutting some façades reads (:func:`lod3_source`, :func:`cut_facades`).
+
+    Attributes
+    ----------
+    model : CityModel
+        The whole model, or the part of it the façades' surfaces lie in.
+    vertex_ids : (n,) int64
+        The whole model's id of each vertex of ``model``.
+    translate : (3,) float64
+        The output's ``transform`` translate (of the whole model): the grid the cut is
+        lifted onto.
+    """
+
+    model: CityModel
+    vertex_ids: np.ndarray
+    translate: np.ndarray
+
+    @functools.cached_property
+    def grid(self) -> GridVertices:
+        """``model``'s vertices on the output grid (their welds)."""
+        return GridVertices(self.model.vertices_local, cell_m=SCALE,
+                            origin=self.translate - np.asarray(self.model.origin, np.float64))
+
+    def __getstate__(self):  # the grid is rebuilt where it is needed, not shipped
+        return {k: v for k, v in self.__dict__.items() if k != "grid"}
+
+    def __setstate__(self, state):
+        self.__dict__.update(state)
+
+
+def lod3_source(model: CityModel, facades: Sequence[Facade] | None = None) -> Lod3Source:
+    """The part of ``model`` that cutting ``facades`` reads (default: all of it): the
+    geometries their surfaces lie in, on the vertices those use (renumbered), so that a
+    worker cuts a building's façades (:func:`cut_facades`) without the whole model. Other
+    geometries of the objects are left empty (their places kept), attributes dropped."""
+    translate = _translate(model)
+    if facades is None:
+        return Lod3Source(model, np.arange(len(model.vertices), dtype=np.int64), translate)
     wanted: dict[str, set[int]] = defaultdict(set)
     for f in facades:
         for r in f.surfaces:
             wanted[r.object_id].add(r.geometry_index)
-    flats = {}
-    for oid, gis in wanted.items():
-        geoms = model.city_objects[oid].get("geometry", [])
-        for gi in gis:
-            g = geoms[gi]
-            flats[(oid, gi)] = flatten(g["boundaries"], INDEX_DEPTH[g["type"]])
-    used = np.unique(np.concatenate([fl.indices for fl in flats.values()])) if flats else np.zeros(0, np.int64)
+    boundaries, used = renumbered_boundaries(model, wanted)
     objects = {}
     for oid, gis in wanted.items():
         geoms = model.city_objects[oid].get("geometry", [])
         out: list[dict] = [{} for _ in geoms]
         for gi in gis:
             g = geoms[gi]
-            out[gi] = {"type": g["type"], "boundaries": unflatten(flats[(oid, gi)],
-                                                                  np.searchsorted(used, flats[(oid, gi)].indices)),
+            out[gi] = {"type": g["type"], "boundaries": boundaries[(oid, gi)],
                        **({"semantics": g["semantics"]} if "semantics" in g else {})}
         objects[oid] = {"type": model.city_objects[oid].get("type"), "geometry": out}
-    return CityModel({"CityObjects": objects}, model.vertices[used], model.origin, model.crs, model.version)
+    part = CityModel({"CityObjects": objects}, model.vertices[used], model.origin, model.crs, model.version)
+    return Lod3Source(part, used, translate)
 
 
-def cut_facades(source: CityModel, facades: Sequence[Facade], openings: Iterable, *, door_ground_tol_m: float = 0.05,
-                snap_m: float = 0.02, min_opening_area_m2: float = 0.05, min_kept_fraction: float = 0.2) -> dict:
+@dataclasses.dataclass(frozen=True)
+class CutOptions:
+    """How openings are cut out of the walls (see the module docstring); the defaults of
+    :func:`build_lod3_document` and :func:`cut_facades`."""
+
+    door_ground_tol_m: float = 0.05
+    snap_m: float = 0.02
+    min_opening_area_m2: float = 0.05
+    min_kept_fraction: float = 0.2
+
+
+def cut_facades(source: Lod3Source | CityModel, facades: Sequence[Facade], openings: Iterable, *,
+                door_ground_tol_m: float = CutOptions.door_ground_tol_m, snap_m: float = CutOptions.snap_m,
+                min_opening_area_m2: float = CutOptions.min_opening_area_m2,
+                min_kept_fraction: float = CutOptions.min_kept_fraction) -> dict:
     """The LOD3 arrangement of each façade (one building's, in the order the writer takes
-    them), as JSON records for :func:`build_lod3_document`'s ``precut``.
+    them), lifted onto the output's vertex grid, as JSON records for
+    :func:`build_lod3_document`'s ``precut``.
 
-    The costly part of writing LOD3 — clipping, snapping and de-overlapping the openings
-    and cutting them out of the walls (shapely) — depends only on a façade's own surfaces
-    and openings, so it can run where the building ran; the writer then only puts the
-    cut polygons on the shared vertex list. A record holds the pieces it was made for and
-    the options; the writer uses it only where both match, so the document is the one it
-    would have made itself. ``source``: the model, or :func:`lod3_source` of these
-    façades. A façade whose openings GEOS cannot overlay gets no record.
+    The costly part of writing LOD3 — clipping, snapping and de-overlapping the openings,
+    cutting them out of the walls (shapely) and lifting every new vertex to 3D — depends
+    only on a façade's own surfaces and openings, so it can run where the building ran;
+    the writer then only welds the cut rings onto the shared vertex list. A record holds
+    the pieces it was made for, the options and the output grid; the writer uses it only
+    where all match, so the document is the one it would have made itself. ``source``:
+    :func:`lod3_source` of these façades (or the whole model). A façade whose openings
+    GEOS cannot overlay gets no record.
     """
-    opts = {"door_ground_tol_m": door_ground_tol_m, "snap_m": snap_m, "min_opening_area_m2": min_opening_area_m2,
-            "min_kept_fraction": min_kept_fraction}
+    source = source if isinstance(source, Lod3Source) else lod3_source(source)
+    opts = dataclasses.asdict(CutOptions(door_ground_tol_m, snap_m, min_opening_area_m2, min_kept_fraction))
     grouped = defaultdict(list)
     for op in openings:
         grouped[op.facade_id].append(op)
-    V = source.vertices_local
     claimed: set = set()
     out = {}
     for f in facades:
         ops = [(0, o) for o in grouped.get(f.facade_id, [])]
-        before = set(claimed)
+        refs = _claim(f, claimed)
         try:
-            pieces = _pieces_of(source, f, claimed, V)
-            out[f.facade_id] = _to_record(pieces, *_arrange(pieces, ops, opts), ops, opts)
+            pieces = _pieces_of(source.model, f, refs)
+            groups, kept, cut, dropped = _arrange(pieces, ops, opts)
+            lifted, lifted_groups = _lift_facade(source, f, groups, cut)
         except shapely.errors.GEOSException:
-            claimed |= {(r.object_id, r.geometry_index, tuple(r.path)) for r in f.surfaces} - before
+            continue
+        out[f.facade_id] = _to_record(pieces, groups, kept, lifted, lifted_groups, dropped, ops, opts, source.translate)
     return out
 
 
@@ -909,10 +1061,10 @@ def build_lod3_document(
     lod: str = DEFAULT_LOD3,
     provenance: dict | None = None,
     facade_attributes: dict | None = None,
-    door_ground_tol_m: float = 0.05,
-    snap_m: float = 0.02,
-    min_opening_area_m2: float = 0.05,
-    min_kept_fraction: float = 0.2,
+    door_ground_tol_m: float = CutOptions.door_ground_tol_m,
+    snap_m: float = CutOptions.snap_m,
+    min_opening_area_m2: float = CutOptions.min_opening_area_m2,
+    min_kept_fraction: float = CutOptions.min_kept_fraction,
     precut: dict | None = None,
 ) -> dict:
     """The LOD3 CityJSON 2.0 document of a model with openings (pure: inputs are not changed).
@@ -972,8 +1124,7 @@ def build_lod3_document(
             json.dumps(facade_attributes)
         except (TypeError, ValueError) as exc:
             raise InputError(f"facade_attributes must hold JSON values only: {exc}") from exc
-    opts = {"door_ground_tol_m": door_ground_tol_m, "snap_m": snap_m, "min_opening_area_m2": min_opening_area_m2,
-            "min_kept_fraction": min_kept_fraction}
+    opts = dataclasses.asdict(CutOptions(door_ground_tol_m, snap_m, min_opening_area_m2, min_kept_fraction))
     by_id = {f.facade_id: f for f in facades}
     grouped = defaultdict(list)
     for op in openings:
@@ -981,10 +1132,8 @@ def build_lod3_document(
             raise InputError(f"opening on façade {op.facade_id!r}, which is not among the façades given")
         grouped[op.facade_id].append(op)
 
-    translate = _translate(model)
-    origin = np.asarray(model.origin, dtype=np.float64)
-    V = model.vertices_local
-    verts = GridVertices(V, cell_m=SCALE, origin=translate - origin)
+    whole = lod3_source(model)
+    verts = GridVertices(model.vertices_local, cell_m=SCALE, origin=whole.translate - np.asarray(model.origin, np.float64))
     placed_by_facade: dict[str, list[_Placed]] = {}
     dropped_by_facade: dict[str, int] = {}
     not_cut: dict[str, str] = {}
@@ -994,14 +1143,13 @@ def build_lod3_document(
     on_edges: dict[tuple[int, int], dict[int, float]] = defaultdict(dict)
     for fi, f in enumerate(facades):
         ops = [(fi, o) for o in grouped.get(f.facade_id, [])]
-        before = set(claimed)
+        refs = _claim(f, claimed)
         try:
-            pieces, placed, written, edges_here, dropped = _write_facade(model, f, ops, opts, claimed, verts, V,
+            pieces, placed, written, edges_here, dropped = _write_facade(whole, f, ops, opts, refs, verts,
                                                                          (precut or {}).get(f.facade_id))
         except shapely.errors.GEOSException as exc:
             # the façade keeps its walls as they are; the caller reads why in the attributes
-            claimed |= {(r.object_id, r.geometry_index, tuple(r.path)) for r in f.surfaces} - before
-            pieces = _pieces_of(model, f, before, V)
+            pieces = _pieces_of(model, f, refs)
             placed, written, edges_here, dropped = [], [], {}, len(ops)
             not_cut[f.facade_id] = f"GEOS could not overlay its openings ({exc}); {len(ops)} openings not cut"
         placed_by_facade[f.facade_id] = placed
@@ -1061,7 +1209,7 @@ def build_lod3_document(
         objects[oid].setdefault("attributes", {}).update(st)
 
     # vertices, transform, reference system
-    doc["transform"] = {"scale": [SCALE, SCALE, SCALE], "translate": [float(t) for t in translate]}
+    doc["transform"] = {"scale": [SCALE, SCALE, SCALE], "translate": [float(t) for t in whole.translate]}
     doc["vertices"] = verts.integer_coordinates().tolist()
     meta = doc.setdefault("metadata", {})
     url = reference_system_url(model.crs)

@@ -83,7 +83,7 @@ def building_triangles(
         if bid not in model.city_objects:
             raise CityModelError(f"no city object with id {bid!r} in the model")
     vertices_local = model.vertices_local
-    welded = weld_ids(model.vertices, WELD_TOL_M)
+    welded = weld_ids(model.vertices, WELD_TOL_M, anchor=model.weld_origin)
     tris, owners = [], []
     for k, bid in enumerate(ids):
         try:

@@ -12,6 +12,7 @@ CityJSONSeq. The document is normalised so that later stages see one shape:
 
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Literal
@@ -42,6 +43,10 @@ class CityModel:
         For CityJSONSeq: the ids of each feature's objects, in file order (to write back
         per feature). For a plain file: one entry with every object id.
     source_path : Path or None
+    weld_origin : (3,) float64 or None
+        Corner of the grid vertices are welded on (:func:`welded_ids`); None: the
+        vertices' minimum corner. A part of a model (:func:`facadex.citymodel.part.model_part`)
+        keeps its whole's, so that its vertices weld as they do in the whole.
     """
 
     document: dict
@@ -52,14 +57,25 @@ class CityModel:
     source_format: Literal["cityjson", "cityjsonseq"] = "cityjson"
     feature_roots: list[list[str]] = field(default_factory=list)
     source_path: Path | None = None
+    weld_origin: np.ndarray | None = None
 
     @property
     def city_objects(self) -> dict:
         return self.document["CityObjects"]
 
-    @property
+    @functools.cached_property
     def vertices_local(self) -> np.ndarray:
-        return self.vertices - self.origin
+        """(N, 3) :attr:`vertices` in the local frame, computed once (read-only: every
+        stage shares it; replacing :attr:`vertices` is not supported)."""
+        local = np.asarray(self.vertices, np.float64) - self.origin
+        local.flags.writeable = False
+        return local
+
+    def __getstate__(self):  # the local vertices are recomputed where they are needed, not shipped
+        return {k: v for k, v in self.__dict__.items() if k != "vertices_local"}
+
+    def __setstate__(self, state):
+        self.__dict__.update(state)
 
     def to_local(self, xyz) -> np.ndarray:
         return np.asarray(xyz, dtype=np.float64) - self.origin

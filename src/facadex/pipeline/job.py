@@ -32,8 +32,9 @@ from facadex.citymodel.facade import Facade
 from facadex.citymodel.facades import extract_facades
 from facadex.citymodel.lod import available_lods
 from facadex.citymodel.lod3 import cut_facades, lod3_source
-from facadex.citymodel.mesh import building_triangles
+from facadex.citymodel.mesh import BuildingMesh, building_triangles
 from facadex.citymodel.opening import Opening
+from facadex.citymodel.part import model_part
 from facadex.citymodel.reader import building_ids as model_building_ids
 from facadex.detect import get_detector
 from facadex.detect.oracle import OracleDetector
@@ -235,6 +236,64 @@ def select_views_on(backend, facades, panoramas, mesh, widths: dict, rules: dict
     return ViewSelection(chosen, rejections, stats), cpu
 
 
+def _on_workers(backend) -> bool:
+    """Whether the preparation's steps go to ``backend``'s workers: only where there are
+    several (with one, shipping the work costs more than it spreads)."""
+    return backend is not None and not isinstance(backend, SerialBackend) and backend.workers >= 2
+
+
+def facades_and_mesh_on(backend, model, lod=None, stretch_buildings: int = SHARD_BUILDINGS):
+    """:func:`~facadex.citymodel.facades.extract_facades` and
+    :func:`~facadex.citymodel.mesh.building_triangles` of every building of ``model``, run
+    on ``backend``'s workers.
+
+    The buildings go out in stretches of ``stretch_buildings`` in document order, each
+    as its own small model (:func:`~facadex.citymodel.part.model_part`): a building's
+    façades and triangles depend only on its own geometry, so they are those of one call
+    over the whole model, in the same order (tested).
+
+    Returns
+    -------
+    (list of Facade, BuildingMesh, float)
+        The façades, the mesh, and the CPU seconds the tasks took on the workers.
+    """
+    every = model_building_ids(model)
+    stretches = [every[i:i + stretch_buildings] for i in range(0, len(every), stretch_buildings)]
+    tasks = ((k, model_part(model, ids)) for k, ids in enumerate(stretches))
+    got: dict[int, tuple] = {}
+    cpu = 0.0
+    for done in backend.map_unordered(_FacadeMaker(lod), tasks):
+        if done.error is not None:
+            raise done.error
+        k, facades, mesh, task_cpu = done.value
+        got[k] = (facades, mesh)
+        cpu += task_cpu
+    facades = [f for k in range(len(stretches)) for f in got[k][0]]
+    meshes = [got[k][1] for k in range(len(stretches))]
+    offsets = np.cumsum([0] + [len(ids) for ids in stretches])
+    mesh = BuildingMesh(
+        triangles=np.concatenate([m.triangles for m in meshes]) if meshes else np.zeros((0, 3, 3)),
+        building_index=(np.concatenate([m.building_index + offsets[k] for k, m in enumerate(meshes)]).astype(np.int32)
+                        if meshes else np.zeros(0, np.int32)),
+        building_ids=tuple(every))
+    return facades, mesh, cpu
+
+
+class _FacadeMaker:
+    """Picklable façades and mesh of one stretch of buildings:
+    ``(k, model part) -> (k, façades, mesh, CPU s)``."""
+
+    def __init__(self, lod):
+        self.lod = lod
+
+    def __call__(self, task):
+        k, part = task
+        c0 = time.process_time()
+        facades = extract_facades(part, lod=self.lod)
+        mesh = building_triangles(part, lod=self.lod)
+        return k, facades, mesh, time.process_time() - c0
+
+
 class _ViewSelector:
     """Picklable view selection of one stretch of façades:
     ``(façades, panoramas, triangles, ids, building ids, widths) -> (ViewSelection, CPU s)``."""
@@ -260,7 +319,10 @@ def prepare_job(model, table, options: ReconstructOptions, *, building_ids=None,
 
 
     clock = _Clock()
-    all_facades = extract_facades(model, lod=options.lod)
+    if _on_workers(backend):
+        all_facades, mesh, worker_cpu = facades_and_mesh_on(backend, model, options.lod)
+    else:
+        all_facades, mesh, worker_cpu = extract_facades(model, lod=options.lod), None, 0.0
     if not all_facades:
         lods = sorted({str(lod) for b in model_building_ids(model) for lod in available_lods(model, b)})
         raise InputError(f"no walls found in the model{f' at LOD {options.lod}' if options.lod else ''}; "
@@ -275,9 +337,9 @@ def prepare_job(model, table, options: ReconstructOptions, *, building_ids=None,
     by_building: dict[str, list[str]] = {b: [] for b in wanted}  # buildings without walls stay listed
     for f in facades:
         by_building[f.building_id].append(f.facade_id)
-    mesh = building_triangles(model, lod=options.lod)
+    mesh = building_triangles(model, lod=options.lod) if mesh is None else mesh
     caster = RayCaster.from_building_mesh(mesh)
-    clock.lap("facades")
+    clock.lap("facades", extra_cpu=worker_cpu)
     records = list(table.records)
     notes: list[str] = []
     # a camera without an elevation stands on the ground of the façades it can see (within
@@ -318,7 +380,7 @@ def prepare_job(model, table, options: ReconstructOptions, *, building_ids=None,
     remote_cpu = [0.0]
 
     def select(panos, of=facades):
-        if isinstance(backend, SerialBackend) or backend is None or backend.workers < 2:
+        if not _on_workers(backend):
             return select_views(of, panos, caster, widths=widths, building_ids=mesh.building_ids, **rules)
         sel, cpu = select_views_on(backend, of, panos, mesh, widths, rules)
         remote_cpu[0] += cpu

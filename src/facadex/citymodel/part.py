@@ -1,0 +1,66 @@
+"""The part of a city model that some buildings need, as a model of its own.
+
+A worker that extracts the façades of a stretch of buildings, or builds their mesh, needs
+only those buildings' objects and the vertices they use, not the whole model
+(:func:`model_part`): the façades and triangles it makes from the part are those the whole
+model gives for these buildings (the same local frame, the same welding grid; tested).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Iterable, Mapping, Sequence
+
+import numpy as np
+
+from facadex.citymodel.boundaries import INDEX_DEPTH, flatten, unflatten
+from facadex.citymodel.lod import descendants
+from facadex.citymodel.model import CityModel
+
+__all__ = ["model_part", "renumbered_boundaries"]
+
+
+def renumbered_boundaries(model: CityModel, wanted: Mapping[str, Iterable[int]]
+                          ) -> tuple[dict[tuple[str, int], list], np.ndarray]:
+    """The boundaries of the geometries ``wanted`` (object id → geometry indices) on the
+    vertices they use: ``{(object id, geometry index): boundaries}`` renumbered, and
+    ``used``, the model's id of each new vertex (sorted, so the order is the model's).
+    ``model.vertices[used]`` are the part's vertices."""
+    objects = model.city_objects
+    flats = {}
+    for oid, gis in wanted.items():
+        geoms = objects[oid].get("geometry", []) or []
+        for gi in gis:
+            flats[(oid, gi)] = flatten(geoms[gi]["boundaries"], INDEX_DEPTH[geoms[gi]["type"]])
+    used = np.unique(np.concatenate([f.indices for f in flats.values()])) if flats else np.zeros(0, np.int64)
+    return {k: unflatten(f, np.searchsorted(used, f.indices)) for k, f in flats.items()}, used.astype(np.int64)
+
+
+def model_part(model: CityModel, building_ids: Sequence[str]) -> CityModel:
+    """The buildings ``building_ids``, each with its descendants (``children``, all the
+    way down), on the vertices their geometries use (renumbered, in the whole's order).
+
+    Objects are kept whole (every geometry, attribute and link; a link to an object left
+    out stays as it is); the document's other members (metadata, templates, extensions)
+    are shared with ``model``, not copied. The part keeps the model's origin, CRS and
+    welding grid (:attr:`CityModel.weld_origin`).
+    """
+    objects = model.city_objects
+    ids = list(dict.fromkeys(oid for b in building_ids for oid in descendants(model, b)))
+    wanted = {oid: [gi for gi, g in enumerate(objects[oid].get("geometry", []) or [])
+                    if isinstance(g, dict) and g.get("type") in INDEX_DEPTH and g.get("boundaries") is not None]
+              for oid in ids}
+    boundaries, used = renumbered_boundaries(model, wanted)
+    part: dict[str, dict] = {}
+    for oid in ids:
+        obj = objects[oid]
+        geoms = obj.get("geometry")
+        if geoms:
+            obj = {**obj, "geometry": [{**g, "boundaries": boundaries[(oid, gi)]} if (oid, gi) in boundaries else g
+                                       for gi, g in enumerate(geoms)]}
+        part[oid] = obj
+    document = {k: v for k, v in model.document.items() if k != "CityObjects"}
+    document["CityObjects"] = part
+    anchor = model.weld_origin if model.weld_origin is not None else (
+        model.vertices.min(axis=0) if len(model.vertices) else None)
+    return CityModel(document, model.vertices[used], model.origin, model.crs, model.version, model.source_format,
+                     [], model.source_path, weld_origin=anchor)
