@@ -1,18 +1,86 @@
-"""Atomic file writes: an output file is either complete or absent, never half-written.
+"""Files in and out: inputs from local paths or fsspec URLs, outputs written atomically.
 
-A file is written to a temporary sibling (``.NAME.<random>.tmp``) and renamed over the
-target. The temporary file is created with mode ``0o666`` and the process umask applies,
-so outputs get the same permissions as a file made with ``open(path, "w")`` (not the
-``0o600`` of :func:`tempfile.mkstemp`).
+**Inputs** (:func:`open_input`, :func:`read_input_bytes`): a local path, or a URL with a
+protocol (``s3://``, ``gs://``, ``https://``, ``memory://``, ``file://`` …) read through
+`fsspec <https://filesystem-spec.readthedocs.io>`_, an optional dependency
+(``pip install 'facadex[fsspec]'``; the protocol's own package too, e.g. ``s3fs``), so
+that the workers of a cluster read panoramas and models straight from object storage.
+A URL stays a ``str`` (``pathlib.Path`` would fold its ``//``): :func:`is_url` tells the
+two apart.
+
+**Outputs**: an output file is either complete or absent, never half-written. A file is
+written to a temporary sibling (``.NAME.<random>.tmp``) and renamed over the target. The
+temporary file is created with mode ``0o666`` and the process umask applies, so outputs
+get the same permissions as a file made with ``open(path, "w")`` (not the ``0o600`` of
+:func:`tempfile.mkstemp`).
 """
 
 from __future__ import annotations
 
 import os
+import re
 import secrets
 from pathlib import Path
+from typing import BinaryIO
 
-from facadex.errors import OutputError
+from facadex.errors import InputError, OutputError
+
+_URL = re.compile(r"^[A-Za-z][A-Za-z0-9+.-]+://")
+
+
+def is_url(path) -> bool:
+    """Whether ``path`` is a URL with a protocol (read through fsspec), not a local path.
+
+    >>> is_url("s3://bucket/pano.jpg"), is_url("memory://a.jpg"), is_url("/data/pano.jpg"), is_url("C:/x")
+    (True, True, False, False)
+    """
+    return isinstance(path, str) and bool(_URL.match(path))
+
+
+def input_name(path) -> str | Path:
+    """``path`` as the readers keep it: a URL as it is, anything else as a :class:`Path`."""
+    return path if is_url(path) else Path(path)
+
+
+def open_input(path) -> BinaryIO:
+    """A binary file object, seekable, for a local path or an fsspec URL (close it).
+
+    Raises
+    ------
+    FileNotFoundError
+        Nothing at ``path``.
+    InputError
+        A URL without fsspec installed, or with a protocol it does not know.
+    OSError
+        Anything else the file system reports.
+    """
+    if not is_url(path):
+        return open(path, "rb")
+    try:
+        import fsspec  # optional: only URLs need it
+    except ImportError as exc:
+        raise InputError(f"reading {path} needs fsspec: pip install 'facadex[fsspec]'") from exc
+    try:
+        return fsspec.open(path, "rb").open()
+    except (ImportError, ValueError) as exc:  # an unknown protocol, or its package missing
+        raise InputError(f"cannot read {path}: {exc}") from exc
+
+
+def read_input_bytes(path) -> bytes:
+    """The whole content of a local path or an fsspec URL (see :func:`open_input`)."""
+    with open_input(path) as fh:
+        return fh.read()
+
+
+def input_exists(path) -> bool:
+    """Whether a local path or an fsspec URL names an existing file."""
+    if not is_url(path):
+        return Path(path).is_file()
+    try:
+        with open_input(path):
+            return True
+    except (FileNotFoundError, IsADirectoryError):
+        return False
 
 _NEW_FILE_MODE = 0o666  # the umask takes away what the user does not grant
 _TEMP_ATTEMPTS = 16

@@ -52,6 +52,7 @@ from facadex.citymodel.lod import (
 )
 from facadex.citymodel.model import DEFAULT_LOD_PREFERENCE, CityModel
 from facadex.errors import CityModelError, CRSError, UnsupportedGeometryError
+from facadex.fileio import input_name, is_url, read_input_bytes
 from facadex.geometry.crs import parse_reference_system
 
 __all__ = [
@@ -420,14 +421,18 @@ def read_model_text(path) -> str:
 
     Missing files, folders, binary files (a JPEG, a gzip archive: named as such) and text
     that is not UTF-8 are refused with a message naming the file. A UTF-8 BOM is dropped.
+    ``path`` may be an fsspec URL (``s3://…``, :mod:`facadex.fileio`).
     """
-    path = Path(path)
-    if not path.exists():
-        raise CityModelError(f"city model file not found: {path}; check the path")
-    if not path.is_file():
-        raise CityModelError(f"{path} is not a file; give a .city.json or .city.jsonl file")
+    path = input_name(path)
+    if not is_url(path):
+        if not path.exists():
+            raise CityModelError(f"city model file not found: {path}; check the path")
+        if not path.is_file():
+            raise CityModelError(f"{path} is not a file; give a .city.json or .city.jsonl file")
     try:
-        data = path.read_bytes()
+        data = read_input_bytes(path)
+    except FileNotFoundError:
+        raise CityModelError(f"city model file not found: {path}; check the path") from None
     except OSError as exc:
         raise CityModelError(f"cannot read {path}: {exc.strerror or exc}") from None
     for magic, what in _NOT_TEXT:
@@ -479,7 +484,7 @@ def load_city_model(path, *, lod_preference: Sequence = DEFAULT_LOD_PREFERENCE) 
     CRSError
         A ``referenceSystem`` that cannot be read.
     """
-    path = Path(path)
+    path = input_name(path)
     text = read_model_text(path)
     try:
         doc = _parse_json(text, str(path))

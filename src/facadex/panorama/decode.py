@@ -14,6 +14,11 @@ gives the same sizes.
 Images come back as RGB ``uint8`` arrays ``(H, W, 3)``, read-only (they may be shared
 through :class:`PanoramaCache`; call ``.copy()`` to modify one).
 
+A panorama is a local path or an fsspec URL (``s3://bucket/pano.jpg``, ``memory://…``;
+:mod:`facadex.fileio`): the file is read once, as bytes, and decoded from them (OpenCV and
+PIL both take bytes), so an image on object storage is one read; a header read
+(:func:`read_panorama_size`) reads only the first blocks.
+
 Truncated files are errors even when some other library has set PIL's global
 ``ImageFile.LOAD_TRUNCATED_IMAGES``: JPEG and PNG files are checked for their end marker
 before decoding.
@@ -21,6 +26,7 @@ before decoding.
 
 from __future__ import annotations
 
+import io
 import math
 import threading
 from dataclasses import dataclass
@@ -32,15 +38,18 @@ from PIL import Image, UnidentifiedImageError
 
 from facadex.cache import BoundedCache
 from facadex.errors import ImageError
+from facadex.fileio import input_name, is_url, open_input, read_input_bytes
 from facadex.panorama.image_limits import check_image_size
 
 #: Reductions JPEG DCT scaling offers (libjpeg also has 3/8 etc.; PIL's draft uses these).
 REDUCTIONS: tuple[int, ...] = (1, 2, 4, 8)
 
 
-def _open(path: Path):
+def _open(path, data: bytes | None = None):
+    """PIL's image of ``path`` (its header read): from the file's bytes ``data`` when
+    given, else from the local file."""
     try:
-        return Image.open(path)
+        return Image.open(io.BytesIO(data) if data is not None else path)
     except FileNotFoundError as exc:
         raise ImageError(f"panorama image {path} does not exist") from exc
     except UnidentifiedImageError as exc:
@@ -51,6 +60,16 @@ def _open(path: Path):
         raise ImageError(f"cannot open {path}: {exc}") from exc
 
 
+def _read(path) -> bytes:
+    """The file's bytes (a local path or an fsspec URL)."""
+    try:
+        return read_input_bytes(path)
+    except FileNotFoundError as exc:
+        raise ImageError(f"panorama image {path} does not exist") from exc
+    except OSError as exc:
+        raise ImageError(f"cannot read {path}: {exc}") from exc
+
+
 def read_panorama_size(path) -> tuple[int, int]:
     """``(width, height)`` of an image from its header, without decoding the pixels.
 
@@ -59,13 +78,27 @@ def read_panorama_size(path) -> tuple[int, int]:
     ImageError
         When the file is missing, not an image, or larger than any panorama (image_limits).
     """
-    path = Path(path)
-    im = _open(path)
+    path = input_name(path)
+    if not is_url(path):
+        im = _open(path)
+    else:  # only the header's blocks are read
+        try:
+            with open_input(path) as fh:
+                im = _open(path, fh.read(_HEADER_BYTES))
+        except FileNotFoundError as exc:
+            raise ImageError(f"panorama image {path} does not exist") from exc
+        except OSError as exc:
+            raise ImageError(f"cannot read {path}: {exc}") from exc
     try:
         check_image_size(*im.size, path)
         return int(im.size[0]), int(im.size[1])
     finally:
         im.close()
+
+
+#: Bytes read from a URL for a header: JPEG's SOF marker comes after the EXIF block,
+#: which can hold a thumbnail of tens of kB.
+_HEADER_BYTES = 256 * 1024
 
 
 def check_equirectangular_size(width: int, height: int, path=None) -> None:
@@ -107,16 +140,9 @@ def decoded_width(width: int, min_width: int | None) -> int:
     return math.ceil(width / reduction_for(width, min_width))
 
 
-def _check_complete(path: Path, fmt: str | None) -> None:
-    """Refuse JPEG/PNG files whose end marker is missing (a truncated download)."""
-    try:
-        with open(path, "rb") as fh:
-            fh.seek(0, 2)
-            size = fh.tell()
-            fh.seek(max(0, size - 1024))
-            tail = fh.read()
-    except OSError as exc:
-        raise ImageError(f"cannot read {path}: {exc}") from exc
+def _check_complete(path, fmt: str | None, data: bytes) -> None:
+    """Refuse JPEG/PNG files (their bytes ``data``) whose end marker is missing (a truncated download)."""
+    size, tail = len(data), data[-1024:]
     if fmt == "JPEG" and b"\xff\xd9" not in tail:
         raise ImageError(f"{path} is truncated: the JPEG end-of-image marker is missing ({size} bytes)")
     if fmt == "PNG" and b"IEND" not in tail:
@@ -146,8 +172,9 @@ def decode_panorama(path, *, min_width: int | None = None, equirectangular: bool
         Missing, unreadable, truncated or corrupt files; images that are not 2:1 (the
         message names the file and its size).
     """
-    path = Path(path)
-    im = _open(path)
+    path = input_name(path)
+    data = _read(path)
+    im = _open(path, data)
     try:
         width, height = im.size
         check_image_size(width, height, path)
@@ -156,9 +183,9 @@ def decode_panorama(path, *, min_width: int | None = None, equirectangular: bool
         factor = reduction_for(width, min_width)
         target = (math.ceil(width / factor), math.ceil(height / factor))
         fmt = im.format
-        _check_complete(path, fmt)
+        _check_complete(path, fmt, data)
         if fmt == "JPEG" and im.mode in ("RGB", "L"):  # YCbCr or grey: libjpeg's own conversion
-            arr = _decode_jpeg(path, factor, target)
+            arr = _decode_jpeg(path, data, factor, target)
             if arr is not None:
                 return arr
         if fmt == "JPEG" and factor > 1:
@@ -191,14 +218,10 @@ _CV2_FLAGS = {f: (r & ~cv2.IMREAD_COLOR) | cv2.IMREAD_COLOR_RGB | cv2.IMREAD_IGN
                            (8, cv2.IMREAD_REDUCED_COLOR_8))}
 
 
-def _decode_jpeg(path: Path, factor: int, target: tuple[int, int]) -> np.ndarray | None:
-    """A JPEG decoded by OpenCV at 1/``factor``, read-only; ``None`` when it comes out at
-    another size than ``target`` (PIL's path then decides)."""
-    try:
-        data = np.fromfile(path, dtype=np.uint8)
-    except OSError as exc:
-        raise ImageError(f"cannot read {path}: {exc}") from exc
-    arr = cv2.imdecode(data, _CV2_FLAGS[factor])
+def _decode_jpeg(path, data: bytes, factor: int, target: tuple[int, int]) -> np.ndarray | None:
+    """A JPEG (its bytes ``data``) decoded by OpenCV at 1/``factor``, read-only; ``None``
+    when it comes out at another size than ``target`` (PIL's path then decides)."""
+    arr = cv2.imdecode(np.frombuffer(data, dtype=np.uint8), _CV2_FLAGS[factor])
     if arr is None:
         raise ImageError(f"{path} is corrupt or truncated: OpenCV could not decode it")
     if arr.ndim != 3 or (arr.shape[1], arr.shape[0]) != target:
@@ -244,7 +267,7 @@ class PanoramaCache:
 
     @staticmethod
     def _key_path(path) -> str:
-        return str(Path(path).resolve())
+        return path if is_url(path) else str(Path(path).resolve())
 
     def __len__(self) -> int:
         return len(self._images)

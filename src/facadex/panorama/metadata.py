@@ -44,6 +44,7 @@ from typing import Any
 import numpy as np
 
 from facadex.errors import MetadataError
+from facadex.fileio import is_url
 from facadex.panorama.camera_columns import camera_columns, row_intrinsics
 from facadex.panorama.exif import fill_from_exif
 from facadex.panorama.record import PanoramaRecord
@@ -690,7 +691,7 @@ def read_panorama_table(
                 raise MetadataError(
                     f"row {i} has neither an image id nor an image path; add an 'image_id' or 'image_path' column"
                 )
-            ident = img_path.stem
+            ident = Path(img_path).stem
             used_cols.setdefault("image_id", f"stem of {used_cols.get('image_path', 'image_path')}")
         if isinstance(ident, (bool, list, dict)):
             raise MetadataError(f"row {i}: image id {_short(ident)} is not a name; ids are text or whole numbers")
@@ -768,6 +769,8 @@ def _image_path(value: Any, base: Path, base_is_table_folder: bool, row: int) ->
     """
     if not isinstance(value, str) or "\x00" in value:
         raise MetadataError(f"row {row}: image path {_short(value)} is not a file path")
+    if is_url(value):  # an image on object storage (fsspec), read as it is named
+        return value
     p = Path(value)
     try:
         p = p.expanduser()
@@ -790,8 +793,11 @@ def _compass(heading_deg: float) -> float:
     return 0.0 if h >= 360.0 else h
 
 
-def _exists(path: Path) -> bool:
-    """``path.exists()``, False for a name the system cannot even look up (too long)."""
+def _exists(path: Path | str) -> bool:
+    """``path.exists()``, False for a name the system cannot even look up (too long). A
+    URL counts as there: it is read (and its absence reported) where a view uses it."""
+    if is_url(path):
+        return True
     try:
         return path.exists()
     except (OSError, ValueError):

@@ -29,12 +29,12 @@ import json
 import os
 import re
 from collections.abc import Iterable, Iterator, Mapping
-from pathlib import Path
+from pathlib import Path, PurePosixPath
 from typing import Any, NamedTuple
 from urllib.parse import quote
 
 from facadex.errors import InputError, OutputError
-from facadex.fileio import atomic_write_text
+from facadex.fileio import atomic_write_text, input_name, is_url, open_input
 from facadex.pipeline.batch import BuildingStatus, TaskOutcome
 
 __all__ = [
@@ -95,18 +95,20 @@ def input_fingerprint(path: str | os.PathLike, *, content: bool = True) -> dict[
     ``content=False`` skips the hash (size only) for very large files. Fingerprint tables,
     not folders of thousands of images.
 
-    Raises :class:`InputError` naming the file when it cannot be read.
+    ``path`` may be an fsspec URL (:mod:`facadex.fileio`). Raises :class:`InputError`
+    naming the file when it cannot be read.
     """
-    path = Path(path)
+    path = input_name(path)
     try:
-        size = path.stat().st_size
-        out: dict[str, Any] = {"name": path.name, "size": size}
-        if content:
-            digest = hashlib.sha256()
-            with path.open("rb") as fh:
+        with open_input(path) as fh:
+            out: dict[str, Any] = {"name": PurePosixPath(str(path)).name if is_url(path) else path.name,
+                                   "size": fh.seek(0, os.SEEK_END)}
+            if content:
+                fh.seek(0)
+                digest = hashlib.sha256()
                 for block in iter(lambda: fh.read(1 << 20), b""):
                     digest.update(block)
-            out["sha256"] = digest.hexdigest()
+                out["sha256"] = digest.hexdigest()
     except OSError as exc:
         raise InputError(f"cannot read input {path}: {exc.strerror or exc}") from exc
     return out
