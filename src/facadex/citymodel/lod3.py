@@ -54,6 +54,13 @@ so the shell stays closed. Vertices are welded on the output grid itself (1 mm c
 the ``transform``): two vertices are one exactly when the file would hold one integer
 triple for both. Two grid points of the arrangement are at least 2 mm apart, so they never
 fall into one 1 mm cell.
+
+Everything up to the weld depends on one façade's surfaces and openings only, so it can
+run where the building ran (:func:`cut_facades`, on a part of the model,
+:func:`lod3_source`): the record holds each ring as source vertex ids and the integer
+grid cells of its new points, and the writer (``precut``) only gives those points their
+ids on the one vertex list, in the order it would itself, and inserts the new vertices
+on shared source edges. The document is the same either way.
 """
 
 from __future__ import annotations
@@ -834,7 +841,7 @@ def _written(facade: Facade, groups: list[_Group], lifted: _Lifted, lifted_group
              ) -> tuple[list[_Written], dict]:
     """The lifted groups on the shared vertex list (:func:`_resolve`), and the new vertices
     on source edges."""
-    surfaces = [e for _, walls, parts in lifted_groups for e in [*walls, *(e for _, e in parts)]]
+    surfaces = [rings for _, walls, parts in lifted_groups for rings in [*walls, *(part for _, part in parts)]]
     resolved, on_edges = _resolve(lifted, surfaces, verts)
     rings = iter(resolved)
     written = []
