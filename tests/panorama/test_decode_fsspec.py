@@ -91,3 +91,19 @@ def test_a_table_may_name_its_images_by_url(tmp_path, memory):
     assert recs[0].image_path == "memory://facadex-test/p1.jpg"  # kept as the URL, not folded into a path
     assert recs[1].image_path == tmp_path / "p.jpg"
     assert read_panorama_size(recs[0].image_path) == read_panorama_size(recs[1].image_path)
+
+
+def test_a_table_at_a_url_names_its_images_beside_it(tmp_path, memory):
+    from facadex.errors import MetadataError
+    from facadex.panorama.metadata import read_panorama_table
+
+    memory.pipe("/facadex-test/svi/img/p1.jpg", _jpeg(tmp_path / "p.jpg").read_bytes())
+    memory.pipe("/facadex-test/svi/t.csv", b"image_id,image_path,lat,lon,heading_deg\np1,img/p1.jpg,52.0,4.3,10\n")
+    table = read_panorama_table("memory://facadex-test/svi/t.csv")
+    assert table.records[0].image_path == "memory://facadex-test/svi/img/p1.jpg"
+    assert read_panorama_size(table.records[0].image_path) == (256, 128)
+    memory.pipe("/facadex-test/svi/bad.csv", b"image_id,image_path,lat,lon,heading_deg\np1,../../x.jpg,52.0,4.3,10\n")
+    with pytest.raises(MetadataError, match="outside the table's folder"):
+        read_panorama_table("memory://facadex-test/svi/bad.csv")
+    with pytest.raises(MetadataError, match="does not exist"):
+        read_panorama_table("memory://facadex-test/svi/none.csv")

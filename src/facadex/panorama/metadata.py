@@ -34,17 +34,18 @@ import functools
 import json
 import math
 import os
+import posixpath
 import re
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from datetime import UTC, datetime
-from pathlib import Path
+from pathlib import Path, PurePosixPath
 from typing import Any
 
 import numpy as np
 
 from facadex.errors import MetadataError
-from facadex.fileio import is_url
+from facadex.fileio import input_name, is_url, read_input_bytes
 from facadex.panorama.camera_columns import camera_columns, row_intrinsics
 from facadex.panorama.exif import fill_from_exif
 from facadex.panorama.record import PanoramaRecord
@@ -165,16 +166,17 @@ class PanoramaTable:
 # Loading rows
 
 
-def _load_rows(path: Path) -> tuple[list[dict[str, Any]], str]:
-    """Rows as dicts, plus a word for the container kind (for notes)."""
+def _load_rows(path: Path | str) -> tuple[list[dict[str, Any]], str]:
+    """Rows as dicts, plus a word for the container kind (for notes); ``path`` may be an
+    fsspec URL (:mod:`facadex.fileio`)."""
     try:
-        text = path.read_text(encoding="utf-8-sig")
+        text = read_input_bytes(path).decode("utf-8-sig")
     except FileNotFoundError as exc:
         raise MetadataError(f"panorama table {path} does not exist") from exc
     except (OSError, UnicodeDecodeError) as exc:
         raise MetadataError(f"cannot read panorama table {path}: {exc}") from exc
     stripped = text.lstrip()
-    if path.suffix.lower() in {".json", ".geojson"} or stripped[:1] in "[{":
+    if PurePosixPath(str(path)).suffix.lower() in {".json", ".geojson"} or stripped[:1] in "[{":
         try:
             doc = json.loads(text)
         except json.JSONDecodeError as exc:
@@ -481,7 +483,7 @@ def _errors_name_the_table(read):
 
     @functools.wraps(read)
     def wrapper(path, **kwargs):
-        path = Path(path)
+        path = input_name(path)
         try:
             return read(path, **kwargs)
         except MetadataError as exc:
@@ -539,11 +541,16 @@ def read_panorama_table(
         duplicate ids, values out of range, unreadable cells or an image path outside the
         images folder; the message names the table and says how to fix it.
     """
+    path = input_name(path)
     rows, kind = _load_rows(path)
     if not rows:
         raise MetadataError(f"{path} holds no panorama records")
+    # a table at a URL names its relative images beside it, at URLs too
+    base: Path | str = Path(images_dir) if images_dir is not None else (
+        str(path).rsplit("/", 1)[0] if is_url(path) else path.parent)
     # phone photos: position, compass and time from EXIF where the table leaves them empty
-    rows, exif_notes = fill_from_exif(rows, Path(images_dir) if images_dir is not None else path.parent, ALIASES)
+    # (read from local files only)
+    rows, exif_notes = fill_from_exif(rows, base, ALIASES) if not is_url(base) else (rows, [])
     columns = dict(columns or {})
     defaults = dict(defaults or {})
     for k in list(columns) + list(defaults):
@@ -596,11 +603,12 @@ def read_panorama_table(
     angle_units = _angle_units(rows, chosen, src_key, angle_unit, notes)
 
     # Images.
-    base = Path(images_dir) if images_dir is not None else path.parent
     index: dict[str, Path] | None = None
 
     def lookup(image_id: str) -> Path | None:
         nonlocal index
+        if is_url(base):  # object storage is not listed to find images by id
+            return None
         if index is None:
             index = _image_index(base)
         return index.get(image_id)
@@ -761,7 +769,7 @@ def read_panorama_table(
     return PanoramaTable(records=tuple(records), columns=ordered, notes=tuple(notes), path=path)
 
 
-def _image_path(value: Any, base: Path, base_is_table_folder: bool, row: int) -> Path:
+def _image_path(value: Any, base: Path | str, base_is_table_folder: bool, row: int) -> Path | str:
     """The image file a table cell names, refused when it lies outside ``base``.
 
     Relative paths resolve against ``base``; an absolute path, or one whose ``..`` climb
@@ -771,6 +779,12 @@ def _image_path(value: Any, base: Path, base_is_table_folder: bool, row: int) ->
         raise MetadataError(f"row {row}: image path {_short(value)} is not a file path")
     if is_url(value):  # an image on object storage (fsspec), read as it is named
         return value
+    if is_url(base):  # beside a table at a URL: the same store, never above the table's folder
+        rel = posixpath.normpath(value)
+        if value.startswith("/") or rel == ".." or rel.startswith("../"):
+            raise MetadataError(f"row {row}: image path {value!r} lies outside the table's folder {base}")
+        return f"{base}/{rel}"
+    base = Path(base)
     p = Path(value)
     try:
         p = p.expanduser()
