@@ -86,7 +86,8 @@ class Opening:
     @property
     def area_m2(self) -> float:
         x, y = self.polygon_uv[:, 0], self.polygon_uv[:, 1]
-        return float(0.5 * abs(np.dot(x, np.roll(y, -1)) - np.dot(y, np.roll(x, -1))))
+        # the shoelace formula; concatenate is np.roll(·, -1) at a fraction of its cost
+        return float(0.5 * abs(np.dot(x, np.concatenate((y[1:], y[:1]))) - np.dot(y, np.concatenate((x[1:], x[:1])))))
 
 
 def rectangle_uv(u0: float, v0: float, u1: float, v1: float) -> np.ndarray:

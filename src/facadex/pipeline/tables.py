@@ -5,6 +5,7 @@ from __future__ import annotations
 import csv
 import io
 import json
+from collections import defaultdict
 from collections.abc import Iterable, Mapping
 from pathlib import Path
 
@@ -23,26 +24,37 @@ COLUMNS = (
 def opening_rows(openings: Iterable[Opening], facades: Mapping[str, Facade], origin) -> list[dict]:
     """Table rows; ``centre_*`` is the opening's centre in world (model CRS) coordinates."""
     origin = np.asarray(origin, float)
+    openings = list(openings)
+    lo = [o.polygon_uv.min(axis=0) for o in openings]
+    hi = [o.polygon_uv.max(axis=0) for o in openings]
+    # each façade's opening centres lifted in one call: the same numbers as one by one
+    by_facade: dict[str, list[int]] = defaultdict(list)
+    for i, o in enumerate(openings):
+        by_facade[o.facade_id].append(i)
+    centres = np.zeros((len(openings), 3))
+    ground = {}
+    for fid, idx in by_facade.items():
+        uv = np.array([[(lo[i][0] + hi[i][0]) / 2, (lo[i][1] + hi[i][1]) / 2] for i in idx])
+        centres[idx] = facades[fid].to_local(uv) + origin
+        ground[fid] = facades[fid].v_range[0]
     rows = []
-    for o in openings:
+    for o, a, b, centre in zip(openings, lo, hi, centres.tolist()):
         f = facades[o.facade_id]
-        u0, v0, u1, v1 = o.bounds
-        centre = f.to_local([(u0 + u1) / 2, (v0 + v1) / 2]) + origin
         rows.append({
             "building_id": f.building_id,
             "facade_id": o.facade_id,
             "type": o.kind,
-            "width_m": round(o.width_m, 3),
-            "height_m": round(o.height_m, 3),
-            "sill_height_m": round(o.sill_m - f.v_range[0], 3),
+            "width_m": round(float(b[0] - a[0]), 3),
+            "height_m": round(float(b[1] - a[1]), 3),
+            "sill_height_m": round(float(a[1]) - ground[o.facade_id], 3),
             "area_m2": round(o.area_m2, 3),
             "panorama_id": o.panorama_id or "",
             "captured_at": o.captured_at or "",
             "score": round(float(o.score), 4),
             "facadex_glazing_fraction": round(o.glazing, 3),
-            "centre_x": round(float(centre[0]), 3),
-            "centre_y": round(float(centre[1]), 3),
-            "centre_z": round(float(centre[2]), 3),
+            "centre_x": round(centre[0], 3),
+            "centre_y": round(centre[1], 3),
+            "centre_z": round(centre[2], 3),
         })
     return rows
 
