@@ -34,7 +34,7 @@ from facadex.pipeline.job import (
     save_job_shards,
     spatial_order,
 )
-from facadex.pipeline.schedulers import Completed, SerialBackend
+from facadex.pipeline.schedulers import Backend, Completed
 from tests.pipeline.conftest import load_district_module
 
 OPTIONS = ReconstructOptions(detector="oracle", refine_pose=False)
@@ -244,12 +244,17 @@ def test_views_selected_in_stretches_are_those_of_one_call(street, tmp_path):
     assert cpu > 0
 
 
-class _Shipping(SerialBackend):
+class _Shipping(Backend):
     """Two 'workers' in this process: each item and result goes through pickle, as to a pool."""
 
-    workers = 2
+    calls = 0
+
+    @property
+    def workers(self):
+        return 2
 
     def map_unordered(self, fn, items):
+        type(self).calls += 1
         for item in items:
             shipped = pickle.loads(pickle.dumps(item))
             yield Completed(item, pickle.loads(pickle.dumps(fn(shipped))), None)
@@ -278,7 +283,9 @@ def test_facades_and_mesh_made_in_stretches_are_those_of_one_call(street, tmp_pa
 def test_the_preparation_on_workers_is_the_preparation_here(jobs, street, tmp_path):
     job, _ = jobs[3]
     d = load_district_module().make_district(street.city_model, street.panoramas, tmp_path / "d", copies=3)
+    _Shipping.calls = 0
     there = prepare_job(load_city_model(d.city_model), read_panorama_table(d.panoramas), OPTIONS, backend=_Shipping())
+    assert _Shipping.calls == 2  # the façades and the mesh, then the views, on the 'workers'
     assert list(there.facades) == list(job.facades)
     assert there.views == job.views and there.rejections == job.rejections
     assert there.decode_widths == job.decode_widths
