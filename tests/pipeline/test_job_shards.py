@@ -20,6 +20,7 @@ from facadex.citymodel.lod3 import build_lod3_document, cut_facades, lod3_source
 from facadex.citymodel.reader import load_city_model
 from facadex.errors import InputError
 from facadex.panorama.metadata import read_panorama_table
+from facadex.pipeline import job as job_module
 from facadex.pipeline.job import (
     LOD3_CUT_KEY,
     BuildingWorker,
@@ -280,12 +281,18 @@ def test_facades_and_mesh_made_in_stretches_are_those_of_one_call(street, tmp_pa
     assert cpu > 0
 
 
-def test_the_preparation_on_workers_is_the_preparation_here(jobs, street, tmp_path):
+def test_the_preparation_on_workers_is_the_preparation_here(jobs, street, tmp_path, monkeypatch):
     job, _ = jobs[3]
     d = load_district_module().make_district(street.city_model, street.panoramas, tmp_path / "d", copies=3)
+    model, table = load_city_model(d.city_model), read_panorama_table(d.panoramas)
     _Shipping.calls = 0
-    there = prepare_job(load_city_model(d.city_model), read_panorama_table(d.panoramas), OPTIONS, backend=_Shipping())
+    here = prepare_job(model, table, OPTIONS, backend=_Shipping())
+    assert _Shipping.calls == 1  # a small model's façades are made here; only the views go out
+    monkeypatch.setattr(job_module, "FACADES_ON_WORKERS_MIN_BUILDINGS", 1)
+    _Shipping.calls = 0
+    there = prepare_job(model, table, OPTIONS, backend=_Shipping())
     assert _Shipping.calls == 2  # the façades and the mesh, then the views, on the 'workers'
+    assert list(here.facades) == list(there.facades) and here.views == there.views
     assert list(there.facades) == list(job.facades)
     assert there.views == job.views and there.rejections == job.rejections
     assert there.decode_widths == job.decode_widths

@@ -177,6 +177,10 @@ def spatial_order(facades: dict[str, Facade], by_building: dict[str, tuple[str, 
 SHARD_BUILDINGS = 32
 #: Margin (m) around a shard's façades and cameras within which its mesh is kept.
 SHARD_MESH_MARGIN_M = 1.0
+#: Fewest buildings for which the façades and the mesh are made on the workers. The client
+#: makes them at ~6 ms a building (4096-px street, 2 cores) while a fresh pool's workers are
+#: still importing (~1.4 s): below ~500 buildings shipping them waits longer than it spreads.
+FACADES_ON_WORKERS_MIN_BUILDINGS = 512
 
 
 def select_views_on(backend, facades, panoramas, mesh, widths: dict, rules: dict,
@@ -326,7 +330,7 @@ def prepare_job(model, table, options: ReconstructOptions, *, building_ids=None,
 
 
     clock = _Clock()
-    if _on_workers(backend):
+    if _on_workers(backend) and len(model_building_ids(model)) >= FACADES_ON_WORKERS_MIN_BUILDINGS:
         all_facades, mesh, worker_cpu = facades_and_mesh_on(backend, model, options.lod)
     else:
         all_facades, mesh, worker_cpu = extract_facades(model, lod=options.lod), None, 0.0
