@@ -130,3 +130,20 @@ def test_ctrl_c_is_130_and_says_how_to_resume(inputs, monkeypatch):
     assert res.exit_code == exits.INTERRUPTED
     assert res.output.strip().splitlines()[-1] == ("facadex: interrupted; what was finished is kept (reconstruct: run "
                                                    "the same command again to resume)")
+
+
+def test_reconstruct_takes_inputs_as_urls_and_names_a_missing_one(tmp_path):
+    """--city-model and --panoramas take fsspec URLs (docs/batch.md); one with nothing at it,
+    or a local path that does not exist, is a usage error naming it, with nothing written."""
+    pytest.importorskip("fsspec")
+    model = tmp_path / "m.city.json"
+    model.write_text("{}")
+    out = tmp_path / "o.city.json"
+    res = CliRunner().invoke(cli, ["reconstruct", "--city-model", model.as_uri(),
+                                    "--panoramas", (tmp_path / "none.csv").as_uri(), "--out", str(out)])
+    assert res.exit_code == exits.USAGE
+    assert "Invalid value for '--panoramas'" in res.output and "nothing at 'file://" in res.output
+    res = CliRunner().invoke(cli, ["reconstruct", "--city-model", str(tmp_path / "gone.city.json"),
+                                    "--panoramas", model.as_uri(), "--out", str(out)])
+    assert res.exit_code == exits.USAGE and "gone.city.json' does not exist" in res.output
+    assert not out.exists() and not (tmp_path / "o.work").exists()

@@ -10,6 +10,8 @@ from pathlib import Path
 import click
 
 from facadex.detect.registry import VALID_SPECS
+from facadex.errors import InputError
+from facadex.fileio import input_exists, is_url
 
 
 def output_in_existing_folder(ctx, param, value):
@@ -22,6 +24,26 @@ def output_in_existing_folder(ctx, param, value):
         what = "is not a folder" if parent.exists() else "does not exist"
         raise click.BadParameter(f"the folder {str(parent)!r} {what}; create it first or choose another path",
                                  ctx=ctx, param=param)
+    return value
+
+
+def existing_input_file(ctx, param, value):
+    """Click callback: an input file that exists, as a local path or an fsspec URL
+    (``s3://…``, ``file://…``; docs/batch.md), so a mistyped input fails before any work."""
+    if value is None:
+        return value
+    if not is_url(value):
+        path = Path(value)
+        if not path.is_file():
+            what = "is a folder, not a file" if path.is_dir() else "does not exist"
+            raise click.BadParameter(f"{value!r} {what}", ctx=ctx, param=param)
+        return value
+    try:
+        found = input_exists(value)
+    except (InputError, OSError) as exc:
+        raise click.BadParameter(str(exc), ctx=ctx, param=param) from exc
+    if not found:
+        raise click.BadParameter(f"nothing at {value!r}", ctx=ctx, param=param)
     return value
 
 

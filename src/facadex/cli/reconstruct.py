@@ -6,7 +6,7 @@ import sys
 
 import click
 
-from facadex.cli.checks import output_in_existing_folder
+from facadex.cli.checks import existing_input_file, output_in_existing_folder
 from facadex.cli.exits import NEGATIVE_RESULT
 from facadex.cli.options import options_from, pipeline_options
 from facadex.pipeline.progress import make_progress
@@ -14,10 +14,10 @@ from facadex.pipeline.run import reconstruct as run
 
 
 @click.command()
-@click.option("--city-model", "city_model", required=True, type=click.Path(exists=True, dir_okay=False),
-              help="CityJSON (.city.json) or CityJSONSeq (.city.jsonl) LOD1/LOD2 model.")
-@click.option("--panoramas", required=True, type=click.Path(exists=True, dir_okay=False),
-              help="Panorama metadata table (CSV/JSON/GeoJSON; see docs/formats.md).")
+@click.option("--city-model", "city_model", required=True, callback=existing_input_file,
+              help="CityJSON (.city.json) or CityJSONSeq (.city.jsonl) LOD1/LOD2 model: a path or an fsspec URL.")
+@click.option("--panoramas", required=True, callback=existing_input_file,
+              help="Panorama metadata table (CSV/JSON/GeoJSON; see docs/formats.md): a path or an fsspec URL.")
 @click.option("--images", "images_dir", type=click.Path(exists=True, file_okay=False), default=None,
               help="Folder that relative image paths resolve against (default: the table's folder).")
 @click.option("--out", "out_path", required=True, type=click.Path(dir_okay=False), callback=output_in_existing_folder,
