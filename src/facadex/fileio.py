@@ -37,6 +37,17 @@ def is_url(path) -> bool:
     return isinstance(path, str) and bool(_URL.match(path))
 
 
+def url_folder(url: str) -> str:
+    """The folder of a file URL, still a URL (its query and fragment dropped).
+
+    >>> url_folder("s3://bucket/svi/t.csv"), url_folder("memory://t.csv"), url_folder("https://h/a/t.csv?sig=a/b")
+    ('s3://bucket/svi', 'memory://', 'https://h/a')
+    """
+    protocol, rest = url.split("://", 1)
+    rest = re.split(r"[?#]", rest, maxsplit=1)[0]
+    return f"{protocol}://{rest.rsplit('/', 1)[0] if '/' in rest else ''}"
+
+
 def input_name(path) -> str | Path:
     """``path`` as the readers keep it: a URL as it is, anything else as a :class:`Path`."""
     return path if is_url(path) else Path(path)

@@ -297,3 +297,27 @@ def test_the_preparation_on_workers_is_the_preparation_here(jobs, street, tmp_pa
     assert there.views == job.views and there.rejections == job.rejections
     assert there.decode_widths == job.decode_widths
     np.testing.assert_array_equal(there.mesh_triangles, job.mesh_triangles)
+
+
+def test_a_child_linked_one_way_stays_one_building_in_the_stretches(street, tmp_path):
+    """A part listed in a building's ``children`` without ``parents`` of its own is a building
+    of the file (top level); a stretch's part holds it as its parent's child too, and must
+    not count it again there: façades and mesh equal one call over the model."""
+    from facadex.citymodel.facades import extract_facades
+    from facadex.citymodel.mesh import building_triangles
+    from facadex.citymodel.reader import building_ids
+
+    doc = json.loads(Path(street.city_model).read_text())
+    ids = [k for k, v in doc["CityObjects"].items() if v.get("type") == "Building" and not v.get("parents")]
+    parent, child = ids[0], ids[1]
+    doc["CityObjects"][parent].setdefault("children", []).append(child)
+    doc["CityObjects"][child]["type"] = "BuildingPart"  # no "parents": the link goes one way
+    path = tmp_path / "one_way.city.json"
+    path.write_text(json.dumps(doc))
+    model = load_city_model(path)
+    assert child in building_ids(model)
+    whole, mesh = extract_facades(model), building_triangles(model)
+    facades, parts, _ = facades_and_mesh_on(_Shipping(), model, stretch_buildings=1)
+    assert [f.facade_id for f in facades] == [f.facade_id for f in whole]
+    assert parts.building_ids == mesh.building_ids
+    np.testing.assert_array_equal(parts.building_index, mesh.building_index)

@@ -258,3 +258,32 @@ def test_facades_seen_twice_carry_their_views_agreement(run):
     assert all(f["agreement"] is None for f in once)  # one view: nothing to agree with
     # the oracle's openings from two good views of one wall agree closely
     assert all(0.5 <= f["agreement"] <= 1.0 for f in twice), [f["agreement"] for f in twice]
+
+
+def test_a_levelling_that_cannot_be_measured_keeps_the_pose_fit(street, monkeypatch):
+    """The levelling is optional evidence: a panorama whose levelling decode or measurement
+    fails is fitted as if none were asked for, and its note says why."""
+    import facadex.pipeline.job as job
+    import facadex.reconstruct.level as level
+    import facadex.reconstruct.pose as pose
+    from facadex.errors import ImageError
+
+    facades, caster, placed, selection = _pose_inputs(street, 1)
+    plain, _ = job.refine_poses(placed, selection, facades, caster, ORACLE, [], workers=1)
+    fit = pose.refine_pose
+
+    def fit_asking_for_the_level(*args, level=None, **kwargs):
+        if level is not None:
+            assert level() is None  # what the fit gets from a failed measurement
+        return fit(*args, level=None, **kwargs)
+
+    def unreadable(p):
+        raise ImageError(f"{p.image_id}: truncated JPEG")
+
+    monkeypatch.setattr(level, "level_worth_measuring", lambda *a, **k: True)
+    monkeypatch.setattr(pose, "refine_pose", fit_asking_for_the_level)
+    monkeypatch.setattr(job, "_measured_level", unreadable)
+    notes: list[str] = []
+    out, _ = job.refine_poses(placed, selection, facades, caster, ORACLE, notes, workers=1)
+    assert [p.position.tolist() for p in out] == [p.position.tolist() for p in plain]
+    assert any("not measured" in n and "truncated JPEG" in n for n in notes)

@@ -4,7 +4,7 @@ import pytest
 from facadex.citymodel.opening import Opening, rectangle_uv
 from facadex.geometry.polygon import iou_matrix
 from facadex.panorama.rectified import RectifiedFacade
-from facadex.reconstruct.fusion import ViewOpenings, fuse_views, seen_fraction
+from facadex.reconstruct.fusion import ViewOpenings, fuse_views, register_views, seen_fraction
 
 
 def win(u0, v0, u1, v1, pano, score=1.0):
@@ -146,6 +146,6 @@ def test_view_agreement_is_measured_on_the_registered_views():
     wall = SimpleNamespace(polygon_uv=np.array([[-1.0, 0.0], [8.0, 0.0], [8.0, 10.0], [-1.0, 10.0]]))
     near = ViewOpenings("near", 3.0, lattice(pano="near"))
     far = ViewOpenings("far", 1.0, lattice(dv=0.4, pano="far"))
-    assert view_agreement([near, far], wall) == pytest.approx(1.0, abs=0.01)
-    assert view_agreement([near, far], wall, register=False) == pytest.approx(7.0 / 11.0, abs=0.02)
+    assert view_agreement(register_views([near, far])[0], wall) == pytest.approx(1.0, abs=0.01)
+    assert view_agreement([near, far], wall) == pytest.approx(7.0 / 11.0, abs=0.02)
     assert view_agreement([near], wall) is None

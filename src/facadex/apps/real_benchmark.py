@@ -261,7 +261,8 @@ def shift_ceiling(truth: TruthFacade, pred: Sequence[Opening], *, max_shift_m: f
     tb = np.array([o.bounds for o in truth.openings], float).reshape(-1, 4)
     pb = np.array([o.bounds for o in pred], float).reshape(-1, 4)
     steps = np.arange(-max_shift_m, max_shift_m + 1e-9, step_m)
-    best = ((-1.0, 0.0), 0.0, 0.0)
+    unshifted = _box_f1(tb, pb, iou_threshold)
+    best = (unshifted, 0.0, 0.0)  # a shift is reported only where it does better
     for du in steps:
         for dv in steps:
             key = _box_f1(tb, pb + [du, dv, du, dv], iou_threshold)
@@ -269,7 +270,7 @@ def shift_ceiling(truth: TruthFacade, pred: Sequence[Opening], *, max_shift_m: f
                 best = (key, float(du), float(dv))
     (f1, sum_iou), du, dv = best
     n_hit = f1 * (len(tb) + len(pb)) / 2.0
-    return {"f1": _box_f1(tb, pb, iou_threshold)[0], "best_f1": f1, "du_m": round(du, 3), "dv_m": round(dv, 3),
+    return {"f1": unshifted[0], "best_f1": f1, "du_m": round(du, 3), "dv_m": round(dv, 3),
             "mean_iou": sum_iou / n_hit if n_hit else math.nan}
 
 

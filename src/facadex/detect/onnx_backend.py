@@ -74,6 +74,8 @@ def normalised_planes(image: np.ndarray) -> np.ndarray:
     """``(3, h, w)`` float32, C-contiguous: the model input of an RGB uint8 image (the
     contract's normalisation, tabulated), written plane by plane, so that no interleaved
     float copy is transposed (a third of the time of one table look-up on all channels)."""
+    if image.ndim != 3 or image.shape[2] != 3 or image.dtype != np.uint8:
+        raise DetectorError(f"the detector takes an RGB uint8 image of shape (h, w, 3), got {image.dtype} {image.shape}")
     out = np.empty((3, *image.shape[:2]), np.float32)
     for c, plane in enumerate(cv2.split(np.ascontiguousarray(image))):
         cv2.LUT(plane, _NORMALISED_PER_CHANNEL[c], dst=out[c])

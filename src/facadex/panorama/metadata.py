@@ -45,7 +45,7 @@ from typing import Any
 import numpy as np
 
 from facadex.errors import MetadataError
-from facadex.fileio import input_name, is_url, read_input_bytes
+from facadex.fileio import input_name, is_url, read_input_bytes, url_folder
 from facadex.panorama.camera_columns import camera_columns, row_intrinsics
 from facadex.panorama.exif import fill_from_exif
 from facadex.panorama.record import PanoramaRecord
@@ -547,7 +547,7 @@ def read_panorama_table(
         raise MetadataError(f"{path} holds no panorama records")
     # a table at a URL names its relative images beside it, at URLs too
     base: Path | str = Path(images_dir) if images_dir is not None else (
-        str(path).rsplit("/", 1)[0] if is_url(path) else path.parent)
+        url_folder(str(path)) if is_url(path) else path.parent)
     # phone photos: position, compass and time from EXIF where the table leaves them empty
     # (read from local files only)
     rows, exif_notes = fill_from_exif(rows, base, ALIASES) if not is_url(base) else (rows, [])
@@ -783,7 +783,7 @@ def _image_path(value: Any, base: Path | str, base_is_table_folder: bool, row: i
         rel = posixpath.normpath(value)
         if value.startswith("/") or rel == ".." or rel.startswith("../"):
             raise MetadataError(f"row {row}: image path {value!r} lies outside the table's folder {base}")
-        return f"{base}/{rel}"
+        return f"{base}{rel}" if base.endswith("://") else f"{base}/{rel}"
     base = Path(base)
     p = Path(value)
     try:

@@ -270,7 +270,9 @@ def facades_and_mesh_on(backend, model, lod=None, stretch_buildings: int = SHARD
     """
     every = model_building_ids(model)
     stretches = [every[i:i + stretch_buildings] for i in range(0, len(every), stretch_buildings)]
-    tasks = ((k, model_part(model, ids)) for k, ids in enumerate(stretches))
+    # the stretch's own ids go with its part: a part also holds its buildings' children, and
+    # a child without a parent link would otherwise count as a building of its own
+    tasks = ((k, tuple(ids), model_part(model, ids)) for k, ids in enumerate(stretches))
     got: dict[int, tuple] = {}
     cpu = 0.0
     for done in backend.map_unordered(_FacadeMaker(lod), tasks):
@@ -292,16 +294,16 @@ def facades_and_mesh_on(backend, model, lod=None, stretch_buildings: int = SHARD
 
 class _FacadeMaker:
     """Picklable façades and mesh of one stretch of buildings:
-    ``(k, model part) -> (k, façades, mesh, CPU s)``."""
+    ``(k, building ids, model part) -> (k, façades, mesh, CPU s)``."""
 
     def __init__(self, lod):
         self.lod = lod
 
     def __call__(self, task):
-        k, part = task
+        k, ids, part = task
         c0 = time.process_time()
-        facades = extract_facades(part, lod=self.lod)
-        mesh = building_triangles(part, lod=self.lod)
+        facades = extract_facades(part, ids, lod=self.lod)
+        mesh = building_triangles(part, ids, lod=self.lod)
         return k, facades, mesh, time.process_time() - c0
 
 
@@ -590,7 +592,10 @@ def _refine_one(p, near, caster, width: int, reach_m: float = 0.0):
     level_note: list[str] = []
 
     def measured_level():  # called by the fit only where the given pose does not already fit
-        tilt, note = _measured_level(p)
+        try:
+            tilt, note = _measured_level(p)
+        except (FacadexError, cv2.error, MemoryError) as exc:  # optional: the fit goes on level as given
+            tilt, note = None, f"levelling of {p.image_id} not measured: {exc}"
         level_note.append(note)
         return tilt
 
@@ -1157,11 +1162,11 @@ def process_building(building_id: str, job: PreparedJob) -> TaskOutcome:
                                 "views": view_rows, "area_m2": round(facade.area_m2, 3)})
             continue
         t0 = _now()
-        fused = regularise(fuse_views(views), facade, reg) if len(views) > 1 else list(views[0].openings)
-        # the views on their common frame (as fused): how far they agree there, and each
-        # view's move onto it (its pose's disagreement with the others, as the openings see it)
+        # the views on their common frame, once: fused there, how far they agree there, and
+        # each view's move onto it (its pose's disagreement with the others, as the openings see it)
         moved, moves = register_views(views)
-        agreement = view_agreement(moved, facade, register=False)
+        fused = regularise(fuse_views(moved, register=False), facade, reg) if len(views) > 1 else list(views[0].openings)
+        agreement = view_agreement(moved, facade)
         for row, m in zip((r for r in view_rows if "error" not in r), moves):
             row["registration_shift_m"] = [round(float(m[0]), 3), round(float(m[1]), 3)] if len(views) > 1 else None
         timer.add("fuse", t0)
@@ -1177,7 +1182,7 @@ def process_building(building_id: str, job: PreparedJob) -> TaskOutcome:
             # how far the views agree (mask IoU in the wall, None with one view), and the
             # façade's confidence (best pose weight × agreement)
             "agreement": agreement,
-            "agreement_unregistered": view_agreement(views, facade, register=False),
+            "agreement_unregistered": view_agreement(views, facade),
             "confidence": facade_confidence([r["pose_weight"] for r in view_rows if "pose_weight" in r], agreement),
             "openings": [opening_to_dict(o) for o in fused],
         })
@@ -1192,20 +1197,17 @@ def process_building(building_id: str, job: PreparedJob) -> TaskOutcome:
     return TaskOutcome.skipped(building_id, reasons, payload, seconds=seconds)
 
 
-def view_agreement(views: list[ViewOpenings], facade: Facade, *, register: bool = True) -> float | None:
+def view_agreement(views: list[ViewOpenings], facade: Facade) -> float | None:
     """Weighted mean mask IoU, in the wall, of every pair of a façade's views (None with one).
 
-    With ``register`` (the default) the views are first moved onto their common frame
-    (:func:`facadex.reconstruct.fusion.register_views`, as fusion does before it merges
-    them): the agreement is then that of the openings fused, not of the poses' offsets
-    between the views, which the registration has taken out (``register=False`` measures
-    the views as they come).
+    The views as given: :func:`process_building` passes them moved onto their common frame
+    (:func:`facadex.reconstruct.fusion.register_views`, as fused), where the agreement is
+    that of the openings fused rather than of the poses' offsets, and as they come
+    (``agreement_unregistered``).
     """
     pairs = pair_weights(views)
     if not pairs:
         return None
-    if register:
-        views = register_views(list(views))[0]
     ious = [cross_view_agreement(views[i].openings, views[j].openings, region_uv=facade.polygon_uv).mask_iou
             for i, j, _ in pairs]
     w = np.array([max(p[2], 1e-9) for p in pairs])
