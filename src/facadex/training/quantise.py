@@ -28,11 +28,11 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-import cv2
 import numpy as np
 
 from facadex.datasets.cmp import load_sample, read_split, resample, resolve_data_root
 from facadex.datasets.synthetic_training import load_or_build, read_cache
+from facadex.detect.onnx_backend import normalised_planes
 from facadex.errors import InputError
 
 #: What a training run writes: the float export (what ``--resume`` and the quantisation
@@ -92,12 +92,10 @@ def quantise_model(fp32_path: str | Path, out_path: str | Path, crops: list[np.n
     )
     from onnxruntime.quantization.shape_inference import quant_pre_process
 
-    from facadex.detect.onnx_backend import _NORMALISED
-
     fp32_path, out_path = Path(fp32_path), Path(out_path)
     out_path.parent.mkdir(parents=True, exist_ok=True)
     # the input normalised as detect() does it (the model contract)
-    batches = [{"image": cv2.LUT(c, _NORMALISED).transpose(2, 0, 1)[None].copy()} for c in crops]
+    batches = [{"image": normalised_planes(c)[None]} for c in crops]
 
     class _Crops(CalibrationDataReader):
         def __init__(self):
