@@ -3,10 +3,10 @@
 import numpy as np
 import pytest
 
-from facadex.errors import ImageError
+from facadex.errors import ImageError, InputError
 from facadex.geometry.rotation import R_local_from_cam
 from facadex.geometry.spherical import pixel_to_vector
-from facadex.reconstruct.level import measure_tilt
+from facadex.reconstruct.level import LEVEL_SEARCH_SCALE, measure_tilt
 
 
 def poles(width: int, pitch_deg: float, roll_deg: float, heading_deg: float = 20.0) -> np.ndarray:
@@ -47,10 +47,24 @@ def test_what_a_tilt_does_to_a_far_facade():
     assert "pitch +0.5" in t.note("p") and "vertical edges" in t.note("p")
 
 
+@pytest.mark.parametrize("width", [2048, 4096])
+def test_the_reduced_search_finds_the_tilt_of_the_full_one(width):
+    """The line detector searches at LEVEL_SEARCH_SCALE (cheaper) and the leans are
+    measured at full resolution: the tilt is the one OpenCV's own scale (0.8) gives."""
+    img = poles(width, 0.4, -0.25)
+    fast, full = measure_tilt(img), measure_tilt(img, search_scale=0.8)
+    assert LEVEL_SEARCH_SCALE < 0.8 and fast.n_edges >= 100
+    assert fast.pitch_deg == pytest.approx(full.pitch_deg, abs=0.01)
+    assert fast.roll_deg == pytest.approx(full.roll_deg, abs=0.01)
+    assert fast.pitch_deg == pytest.approx(0.4, abs=0.03) and fast.roll_deg == pytest.approx(-0.25, abs=0.03)
+
+
 def test_no_edges_no_answer_and_bad_input():
     assert measure_tilt(np.full((512, 1024), 128, np.uint8)) is None
     with pytest.raises(ImageError, match="panorama"):
         measure_tilt(np.zeros((100, 100), np.uint8))
+    with pytest.raises(InputError, match="search_scale"):
+        measure_tilt(poles(512, 0.0, 0.0), search_scale=0.0)
 
 
 def test_a_tilt_differs_from_the_table_by_its_standard_error():

@@ -10,8 +10,8 @@ through the zenith. Each such edge fixes its great circle's normal ``n`` (the cr
 product of the rays through its two ends), and the true up direction ``u`` (in the camera
 frame) is perpendicular to all of them: ``n · u = 0``.
 
-:func:`measure_tilt` finds the near-vertical line segments (OpenCV's LSD) in the band of
-elevations where buildings stand, refines each segment's lean to sub-pixel precision (the
+:func:`measure_tilt` finds the near-vertical line segments (OpenCV's LSD, searching at
+:data:`LEVEL_SEARCH_SCALE` of the image) in the band of elevations where buildings stand, refines each segment's lean to sub-pixel precision (the
 peak of the horizontal gradient across it at nine points, a straight line through them:
 LSD's own end points are quantised and bias a tilt of a few tenths of a degree towards
 zero), and solves ``n · (tx, ty, 1) = 0`` for the tilt ``(tx, ty)`` by iteratively
@@ -46,18 +46,27 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 
-from facadex.errors import ImageError
+from facadex.errors import ImageError, InputError
 from facadex.geometry.rotation import R_local_from_cam
 from facadex.geometry.spherical import pixel_to_vector
 
-__all__ = ["LEVEL_ACCURACY_DEG", "LEVEL_TOLERANCE_M", "LEVEL_WIDTH", "Tilt", "level_worth_measuring",
-           "measure_tilt"]
+__all__ = ["LEVEL_ACCURACY_DEG", "LEVEL_SEARCH_SCALE", "LEVEL_TOLERANCE_M", "LEVEL_WIDTH", "Tilt",
+           "level_worth_measuring", "measure_tilt"]
 
 
 #: Width at which a panorama's levelling is measured for use: the tilt needs long edges in
 #: pixels (at 2000 px the City of Amsterdam panoramas give 0.11-0.32°, 0.29° for one that
 #: is 0.52-0.68° off at 4000-8000 px).
 LEVEL_WIDTH = 4000
+#: Scale at which the line detector looks for the vertical edges (OpenCV's LSD ``scale``;
+#: its own default is 0.8). It only finds them: each edge's lean is then measured at the
+#: image's full resolution (sub-pixel), which is what the precision rests on — the shared
+#: Amsterdam panoramas decoded at 8000 px give the same tilts within 0.07° searched at 0.8
+#: or 0.4. At 4000 px, 0.6 halves the detector's cost (0.22 s CPU a panorama instead of
+#: 0.42) and keeps the tilts as close to the 8000-px ones as 0.8 does (within 0.10°, 0.8:
+#: 0.13°), with the same decisions (:meth:`Tilt.differs_from`) on those four panoramas and
+#: the synthetic streets; 0.4 (a quarter of the cost) moves one of them 0.23° away.
+LEVEL_SEARCH_SCALE = 0.6
 #: How level a "levelled" capture is assumed to be without a measurement (degrees): the
 #: inertial units of street-level rigs, and what the shared panoramas measure (0.11-0.68°).
 LEVEL_ACCURACY_DEG = 0.3
@@ -70,7 +79,7 @@ def level_worth_measuring(distance_m: float, *, accuracy_deg: float = LEVEL_ACCU
                           tolerance_m: float = LEVEL_TOLERANCE_M) -> bool:
     """Whether a tilt of ``accuracy_deg`` would move openings ``distance_m`` away by more
     than ``tolerance_m``: beyond about 19 m with the defaults. Nearer, the measurement costs
-    more (a 4000-px decode and the line detector, ≈ 0.7 s CPU) than it can change.
+    more (a 4000-px decode and the line detector, ≈ 0.3 s CPU) than it can change.
 
     >>> level_worth_measuring(10.0), level_worth_measuring(73.0)
     (False, True)
@@ -132,10 +141,12 @@ class Tilt:
 
 
 def _vertical_segments(gray: np.ndarray, row0: int, width: int, min_length_px: float, max_slope: float,
-                       n_samples: int = 9, radius: int = 3):
+                       n_samples: int = 9, radius: int = 3, search_scale: float = LEVEL_SEARCH_SCALE):
     """Great-circle normals ``(N, 3)`` and angular lengths ``(N,)`` of the near-vertical
-    segments of ``gray`` (rows ``row0 …`` of a panorama ``width`` wide), refined to sub-pixel."""
-    lines = cv2.createLineSegmentDetector().detect(gray)[0]
+    segments of ``gray`` (rows ``row0 …`` of a panorama ``width`` wide), found by LSD at
+    ``search_scale`` (its end points come back in ``gray``'s pixels) and refined to
+    sub-pixel at full resolution."""
+    lines = cv2.createLineSegmentDetector(cv2.LSD_REFINE_STD, float(search_scale)).detect(gray)[0]
     if lines is None:
         return np.zeros((0, 3)), np.zeros(0)
     x1, y1, x2, y2 = np.asarray(lines, np.float64).reshape(-1, 4).T
@@ -172,7 +183,7 @@ def _vertical_segments(gray: np.ndarray, row0: int, width: int, min_length_px: f
 
 def measure_tilt(image: np.ndarray, *, elevation_range_deg: tuple[float, float] = (-30.0, 60.0),
                  min_length_deg: float = 2.5, max_slope: float = 0.1, scale_deg: float = 0.3,
-                 min_edges: int = 20) -> Tilt | None:
+                 min_edges: int = 20, search_scale: float = LEVEL_SEARCH_SCALE) -> Tilt | None:
     """The true vertical of an equirectangular panorama from its vertical edges.
 
     Parameters
@@ -191,6 +202,9 @@ def measure_tilt(image: np.ndarray, *, elevation_range_deg: tuple[float, float] 
         Scale of the Cauchy weights, degrees of residual.
     min_edges : int
         Fewest vertical edges for an answer.
+    search_scale : float
+        Scale (0, 1] at which the line detector searches for the edges
+        (:data:`LEVEL_SEARCH_SCALE`; 0.8 is OpenCV's own default, about twice the cost).
 
     Returns
     -------
@@ -203,6 +217,8 @@ def measure_tilt(image: np.ndarray, *, elevation_range_deg: tuple[float, float] 
         When ``image`` is not an equirectangular uint8 array.
     """
     img = np.asarray(image)
+    if not 0.0 < search_scale <= 1.0:
+        raise InputError(f"search_scale must lie in (0, 1]; got {search_scale}")
     if img.dtype != np.uint8 or img.ndim not in (2, 3) or img.shape[1] != 2 * img.shape[0]:
         raise ImageError(f"panorama must be (H, 2H[, 3]) uint8; got {img.shape} {img.dtype}")
     width, height = img.shape[1], img.shape[0]
@@ -210,7 +226,8 @@ def measure_tilt(image: np.ndarray, *, elevation_range_deg: tuple[float, float] 
     row0, row1 = int((90.0 - hi) / 180.0 * height), int(np.ceil((90.0 - lo) / 180.0 * height))
     band = img[row0:row1]
     gray = cv2.cvtColor(band, cv2.COLOR_RGB2GRAY) if band.ndim == 3 else band
-    nrm, ang = _vertical_segments(gray, row0, width, min_length_deg / 360.0 * width, max_slope)
+    nrm, ang = _vertical_segments(gray, row0, width, min_length_deg / 360.0 * width, max_slope,
+                                  search_scale=search_scale)
     if nrm.shape[0] < min_edges:
         return None
     A, b = nrm[:, :2], nrm[:, 2]
