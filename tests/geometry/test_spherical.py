@@ -150,3 +150,30 @@ def test_project_equals_vector_to_pixel_bit_for_bit():
     assert np.array_equal(col[ok], c_ref) and np.array_equal(row[ok], r_ref)
     assert np.array_equal(r[ok], np.linalg.norm(d[ok], axis=-1))
     assert np.isnan(col[7]) and np.isnan(row[7]) and r[7] == 0.0
+
+
+@pytest.mark.parametrize("pitch, roll, axis", [
+    (0.0, 0.0, (0.0, 0.0, 1.0)),  # a level camera, an upright wall: per-column azimuths
+    (0.7, -0.4, (0.0, 0.0, 1.0)),  # a tilted camera: per pixel
+    (0.0, 0.0, (0.0, 0.3, 0.954)),  # a leaning wall: per pixel
+])
+def test_project_columns_is_project_of_the_grid(pitch, roll, axis):
+    cam = SphericalCamera.from_pose([1.0, -2.0, 2.5], 37.0, pitch, roll, 4096)
+    u = np.linspace(-6.0, 9.0, 31)
+    base = np.stack([u, np.full_like(u, 12.0), np.zeros_like(u)], axis=1)  # a wall 12 m north
+    axes = np.tile(np.asarray(axis) / np.linalg.norm(axis), (u.size, 1))
+    v = np.linspace(0.1, 15.0, 23)
+    col, row, rng = cam.project_columns(base, axes, v)
+    c0, r0, g0 = cam.project(base[None, :, :] + v[:, None, None] * axes[None, :, :])
+    assert col.shape == row.shape == rng.shape == (v.size, u.size)
+    np.testing.assert_allclose(col, c0, rtol=0, atol=1e-9)
+    np.testing.assert_allclose(row, r0, rtol=0, atol=1e-9)
+    np.testing.assert_allclose(rng, g0, rtol=0, atol=1e-9)
+
+
+def test_project_columns_refuses_the_camera_centre():
+    from facadex.errors import GeometryError
+
+    cam = SphericalCamera.from_pose([0.0, 0.0, 2.0], 0.0, 0.0, 0.0, 512)
+    with pytest.raises(GeometryError, match="camera centre"):
+        cam.project_columns([[0.0, 0.0, 0.0]], [[0.0, 0.0, 1.0]], [1.0, 2.0])

@@ -163,3 +163,50 @@ class SphericalCamera:
             col = np.where(centre, np.nan, col)
             row = np.where(centre, np.nan, row)
         return col, row, rng
+
+    def project_columns(self, base, axes, v) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """:meth:`project` of the grid of points ``base[j] + v[i] · axes[j]``, ``(len(v), len(base))``.
+
+        A rectified façade is such a grid: each column a vertical line of its wall (``base``
+        its point at ``v = 0``, ``axes`` its up direction). The points are taken into the
+        camera frame per column (``(base − C) Rᵀ`` and ``axes Rᵀ``, then ``+ v ·`` per
+        pixel) instead of per pixel; where the columns' axes are vertical in the camera
+        frame too (a level camera, upright walls), each column's azimuth and horizontal
+        range are computed once. The same values as :meth:`project` of the points to within
+        rounding (1e-9 px and m; tested).
+
+        Parameters
+        ----------
+        base, axes : (W, 3)
+            Per column: a point (local frame) and a direction.
+        v : (H,)
+            Offsets along ``axes``.
+
+        Returns
+        -------
+        (col, row, range_m) : (H, W) float64 each, as :meth:`project`.
+
+        Raises
+        ------
+        GeometryError
+            When a grid point is the camera centre (its pixel is undefined).
+        """
+        base = as_points(base, 3, "base").reshape(-1, 3)
+        axes = as_points(axes, 3, "axes").reshape(-1, 3)
+        v = np.asarray(v, dtype=np.float64).reshape(-1, 1)
+        a = (base - self.position) @ self._R_cam_from_local.T  # (W, 3), camera frame
+        b = axes @ self._R_cam_from_local.T
+        z = a[:, 2] + v * b[:, 2]
+        if not (b[:, 0].any() or b[:, 1].any()):  # x and y constant down each column
+            rng = np.sqrt((a[:, 0] * a[:, 0] + a[:, 1] * a[:, 1]) + z * z)
+            col, _ = angles_to_pixel(np.arctan2(a[:, 0], a[:, 1]), 0.0, self.width)
+            col = np.repeat(col[None, :], z.shape[0], axis=0)
+        else:
+            x = a[:, 0] + v * b[:, 0]
+            y = a[:, 1] + v * b[:, 1]
+            rng = np.sqrt(x * x + y * y + z * z)
+            col, _ = angles_to_pixel(np.arctan2(x, y), 0.0, self.width)
+        if np.any(rng == 0):
+            raise GeometryError("a grid point lies at the camera centre: it has no pixel")
+        _, row = angles_to_pixel(0.0, np.arcsin(np.clip(z / rng, -1.0, 1.0)), self.width)
+        return col, row, rng

@@ -251,9 +251,10 @@ def facade_sampling(facade, camera: SphericalCamera, *, px_per_m: float = 20.0, 
     C = camera.position
     # n · (C - X) = n · (C - col_part) - v (n · v_k)
     front = (np.einsum("wi,wi->w", C - col_part, normals)[None, :] - v[:, None] * np.einsum("wi,wi->w", normals, v_axes)[None, :]) > 0
-    col, row, rng = camera.project(X)
-    if np.any(rng == 0):
-        raise GeometryError(f"the camera centre lies on façade {facade.facade_id}")
+    try:  # per column: the grid's columns are vertical lines of the wall
+        col, row, _ = camera.project_columns(col_part, v_axes, v)
+    except GeometryError as exc:
+        raise GeometryError(f"the camera centre lies on façade {facade.facade_id}") from exc
     ref, _, _ = camera.project(facade.centroid_local)
     W = camera.width
     col = float(ref) + np.mod(col - float(ref) + W / 2.0, W) - W / 2.0
