@@ -164,7 +164,7 @@ class SphericalCamera:
             row = np.where(centre, np.nan, row)
         return col, row, rng
 
-    def project_columns(self, base, axes, v) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    def project_columns(self, base, axes, v, *, around: float | None = None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """:meth:`project` of the grid of points ``base[j] + v[i] · axes[j]``, ``(len(v), len(base))``.
 
         A rectified façade is such a grid: each column a vertical line of its wall (``base``
@@ -181,6 +181,10 @@ class SphericalCamera:
             Per column: a point (local frame) and a direction.
         v : (H,)
             Offsets along ``axes``.
+        around : float, optional
+            Unwrap ``col`` to within half a width of this column
+            (``around + ((col − around + W/2) mod W) − W/2``: a façade seen across the
+            panorama's seam keeps continuous columns); None: ``col`` in ``[0, W)``.
 
         Returns
         -------
@@ -200,13 +204,19 @@ class SphericalCamera:
         if not (b[:, 0].any() or b[:, 1].any()):  # x and y constant down each column
             rng = np.sqrt((a[:, 0] * a[:, 0] + a[:, 1] * a[:, 1]) + z * z)
             col, _ = angles_to_pixel(np.arctan2(a[:, 0], a[:, 1]), 0.0, self.width)
-            col = np.repeat(col[None, :], z.shape[0], axis=0)
+            col = np.repeat(self._unwrapped(col, around)[None, :], z.shape[0], axis=0)
         else:
             x = a[:, 0] + v * b[:, 0]
             y = a[:, 1] + v * b[:, 1]
             rng = np.sqrt(x * x + y * y + z * z)
-            col, _ = angles_to_pixel(np.arctan2(x, y), 0.0, self.width)
+            col = self._unwrapped(angles_to_pixel(np.arctan2(x, y), 0.0, self.width)[0], around)
         if np.any(rng == 0):
             raise GeometryError("a grid point lies at the camera centre: it has no pixel")
         _, row = angles_to_pixel(0.0, np.arcsin(np.clip(z / rng, -1.0, 1.0)), self.width)
         return col, row, rng
+
+    def _unwrapped(self, col: np.ndarray, around: float | None) -> np.ndarray:
+        if around is None:
+            return col
+        half = self.width / 2.0
+        return around + np.mod(col - around + half, self.width) - half

@@ -107,8 +107,11 @@ class FacadeSampling:
     col, row : (H, W) float64
         Source pixel coordinates; ``col`` unwrapped around the façade's centre column
         (may lie outside ``[0, width)``: take it modulo ``width``).
-    points : (H, W, 3) float64
-        Local 3D point of each pixel centre.
+    column_points : (W, 3) float64
+        Local 3D point of each column at ``v = 0`` (the wall's line there).
+    v : (H,) float64
+        Each row's height on the façade: the pixel centre ``(i, j)`` is
+        ``column_points[j] + v[i] · v_axes[j]`` (:attr:`points`, :meth:`points_at`).
     inside : (H, W) bool
         Pixel centre inside the façade polygon.
     front : (H, W) bool
@@ -127,18 +130,31 @@ class FacadeSampling:
     width: int
     col: np.ndarray = field(repr=False)
     row: np.ndarray = field(repr=False)
-    points: np.ndarray = field(repr=False)
+    column_points: np.ndarray = field(repr=False)
+    v: np.ndarray = field(repr=False)
     inside: np.ndarray = field(repr=False)
     front: np.ndarray = field(repr=False)
     camera: SphericalCamera = field(repr=False)
     u_axes: np.ndarray = field(repr=False)
     v_axes: np.ndarray = field(repr=False)
 
+    def points_at(self, rows, cols) -> np.ndarray:
+        """``(len(rows), len(cols), 3)``: the local 3D points of the pixel centres at
+        ``rows × cols`` (``points[np.ix_(rows, cols)]``, the same floats, without making
+        every pixel's: the occlusion rays and the source density need a coarse grid)."""
+        rows, cols = np.asarray(rows), np.asarray(cols)
+        return self.column_points[cols][None, :, :] + self.v[rows][:, None, None] * self.v_axes[cols][None, :, :]
+
+    @cached_property
+    def points(self) -> np.ndarray:
+        """``(H, W, 3)`` float64: the local 3D point of each pixel centre."""
+        return self.column_points[None, :, :] + self.v[:, None, None] * self.v_axes[None, :, :]
+
     @cached_property
     def m_per_px_source(self) -> np.ndarray:
-        X, cam = self.points, self.camera
+        cam = self.camera
         return _smooth_field(
-            lambda r, c: surface_m_per_px(X[np.ix_(r, c)], cam.position, cam.R_local_from_cam, self.width,
+            lambda r, c: surface_m_per_px(self.points_at(r, c), cam.position, cam.R_local_from_cam, self.width,
                                           self.u_axes[c][None], self.v_axes[c][None]),
             self.grid.shape,
         )
@@ -247,19 +263,16 @@ def facade_sampling(facade, camera: SphericalCamera, *, px_per_m: float = 20.0, 
     origins = np.stack([s.origin for s in segs])[k]
     u0 = np.array([s.u_start for s in segs])[k]
     col_part = origins + (u - u0)[:, None] * u_axes  # (W, 3)
-    X = col_part[None, :, :] + v[:, None, None] * v_axes[None, :, :]
     C = camera.position
     # n · (C - X) = n · (C - col_part) - v (n · v_k)
     front = (np.einsum("wi,wi->w", C - col_part, normals)[None, :] - v[:, None] * np.einsum("wi,wi->w", normals, v_axes)[None, :]) > 0
+    ref, _, _ = camera.project(facade.centroid_local)
     try:  # per column: the grid's columns are vertical lines of the wall
-        col, row, _ = camera.project_columns(col_part, v_axes, v)
+        col, row, _ = camera.project_columns(col_part, v_axes, v, around=float(ref))
     except GeometryError as exc:
         raise GeometryError(f"the camera centre lies on façade {facade.facade_id}") from exc
-    ref, _, _ = camera.project(facade.centroid_local)
-    W = camera.width
-    col = float(ref) + np.mod(col - float(ref) + W / 2.0, W) - W / 2.0
-    return FacadeSampling(facade.facade_id, grid, W, col, row, X, polygon_mask(facade, grid), front, camera,
-                          u_axes, v_axes)
+    return FacadeSampling(facade.facade_id, grid, camera.width, col, row, col_part, v, polygon_mask(facade, grid),
+                          front, camera, u_axes, v_axes)
 
 
 def _coarse_index(n: int, step: int) -> np.ndarray:
@@ -343,7 +356,7 @@ def _occlusion_mask(sampling: FacadeSampling, camera, raycaster, facade_building
     step = max(1, int(round(step_m * sampling.grid.px_per_m)))
     rows = _coarse_index(h, step)
     cols = _coarse_index(w, step)
-    pts = sampling.points[np.ix_(rows, cols)]
+    pts = sampling.points_at(rows, cols)
     C = camera.position
 
     def cast(p):
