@@ -280,3 +280,19 @@ def test_sampling_points_are_facade_to_local():
         np.testing.assert_allclose(s.row, row, atol=1e-12)
         n = f.normal_at(s.grid.pixel_uv()[..., 0])
         np.testing.assert_array_equal(s.front, np.sum((cam.position - s.points) * n, axis=-1) > 0)
+
+
+def test_sampling_points_at_a_coarse_grid_are_those_of_every_pixel():
+    """The occlusion rays and the source density read the points on a coarse grid
+    (``points_at``): the same floats as every pixel's points there; and a tilted camera
+    (per-pixel azimuths) projects them as :meth:`SphericalCamera.project` does."""
+    pts = [[-9.0, 10.0], [-3.0, 13.0], [3.0, 13.0], [9.0, 10.0]]
+    f = chain_facade(pts, -2.0, 10.0)
+    cam = SphericalCamera.from_pose([0.5, 0.0, 1.0], 190.0, 2.0, -1.5, 4000)
+    s = facade_sampling(f, cam, px_per_m=7.0)
+    rows, cols = np.array([0, 3, 17, s.grid.shape[0] - 1]), np.array([0, 5, 44, s.grid.shape[1] - 1])
+    np.testing.assert_array_equal(s.points_at(rows, cols), s.points[np.ix_(rows, cols)])
+    col, row, _ = cam.project(s.points)
+    np.testing.assert_allclose(np.mod(s.col, 4000), col, atol=1e-9)
+    np.testing.assert_allclose(s.row, row, atol=1e-9)
+    assert np.ptp(s.col) < 2000  # unwrapped across the seam behind the camera: one piece
