@@ -9,8 +9,12 @@ after one warm-up) of what the batch does per panorama: decode at the pose fit's
 (``facadex.pipeline.job.POSE_DECODE_WIDTH``, JPEG DCT scaling) and
 :func:`facadex.reconstruct.pose.refine_pose` at ``POSE_WORK_WIDTH``, beside the position
 error before and after and the fit's verdict. The fit works at a fixed resolution, so the
-figures should not grow with the input's width. The test suite asserts the values, never
-the time; the budget the figures are read against is 1 s per panorama.
+figures should not grow with the input's width. A third line per width times the levelling
+measurement a fit asks for where its panorama serves a far façade and the given pose is not
+confirmed early (decode at ``facadex.reconstruct.level.LEVEL_WIDTH`` and
+:func:`facadex.reconstruct.level.measure_tilt`), with the edge search at
+``LEVEL_SEARCH_SCALE`` and, for comparison, at OpenCV's own 0.8. The test suite asserts the
+values, never the time; the budget the figures are read against is 1 s per panorama.
 """
 
 from __future__ import annotations
@@ -28,6 +32,7 @@ from PIL import Image
 from facadex.panorama.decode import decode_panorama
 from facadex.panorama.record import PanoramaRecord, PlacedPanorama
 from facadex.pipeline import job
+from facadex.reconstruct import level
 from facadex.reconstruct.pose import CONFIRMED, refine_pose
 from facadex.synthetic.render import render_panorama
 from facadex.synthetic.street import make_street
@@ -71,6 +76,16 @@ def main(argv: list[str]) -> int:
                       f"samples, {verdict} after {res.starts} start(s), horizontal error {before:.3f} m -> "
                       f"{after:.3f} m; wall {statistics.median(wall):.3f} s median, {max(wall):.3f} s max; "
                       f"CPU {statistics.median(cpu):.3f} s median, {max(cpu):.3f} s max ({args.runs} runs)")
+            parts = []
+            for scale in (level.LEVEL_SEARCH_SCALE, 0.8):
+                cpu, tilt = [], None
+                for _ in range(args.runs):
+                    tc = time.process_time()
+                    tilt = level.measure_tilt(decode_panorama(path, min_width=level.LEVEL_WIDTH), search_scale=scale)
+                    cpu.append(time.process_time() - tc)
+                parts.append(f"search at {scale}: CPU {statistics.median(cpu):.3f} s median"
+                             + (f" ({tilt.n_edges} edges, tilt {tilt.tilt_deg:.3f}°)" if tilt else " (too few edges)"))
+            print(f"{width} px, levelling measured at {level.LEVEL_WIDTH} px (decode included): " + "; ".join(parts))
     return 0
 
 

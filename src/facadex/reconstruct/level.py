@@ -35,7 +35,7 @@ that differs from the table's pitch and roll by more than three standard errors
 (:meth:`Tilt.differs_from`) is tried, and applied only where the model's held-out outline
 confirms it (``facadex.reconstruct.pose.refine_pose(level=...)``). The standard error is
 the fit's: it does not hold the bias of leaning walls and poles, which on the shared
-Amsterdam panoramas is as large as the tilts (000215: 0.68° at 4000 px, 0.52° at 8000 px,
+Amsterdam panoramas is as large as the tilts (000215: 0.64° at 4000 px, 0.56° at 8000 px,
 and the outline does not confirm either).
 """
 
