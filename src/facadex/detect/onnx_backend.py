@@ -82,6 +82,20 @@ def normalised_planes(image: np.ndarray) -> np.ndarray:
     return out
 
 
+def softmax_in_place(logits: np.ndarray) -> np.ndarray:
+    """The softmax over the classes of ``(3, h, w)`` float32 logits, written over them: the
+    arithmetic of ``exp(l - max) / sum`` over axis 0, plane by plane (the same floats, without
+    the temporaries of the axis reductions)."""
+    top = np.maximum(logits[0], logits[1])
+    np.maximum(top, logits[2], out=top)
+    logits -= top
+    np.exp(logits, out=logits)
+    total = logits[0] + logits[1]
+    total += logits[2]
+    logits /= total
+    return logits
+
+
 def _ramp(n: int, overlap: int) -> np.ndarray:
     w = np.ones(n, np.float32)
     if overlap > 0:
@@ -181,7 +195,7 @@ class OnnxDetector:
         check_inputs(image, valid, m_per_px)
         h, w = valid.shape
         image = np.ascontiguousarray(image)
-        img = cv2.bitwise_and(image, image, mask=np.asarray(valid, np.uint8))  # invalid pixels black
+        img = image if valid.all() else cv2.bitwise_and(image, image, mask=np.asarray(valid, np.uint8))  # invalid pixels black
         f = m_per_px / self.model_m_per_px
         if abs(f - 1) > 0.02:
             nh, nw = max(8, int(round(h * f))), max(8, int(round(w * f)))
@@ -190,9 +204,7 @@ class OnnxDetector:
         logits = self.logits_at_model_scale(img)
         if self.flip_tta:
             logits = 0.5 * (logits + self.logits_at_model_scale(np.ascontiguousarray(img[:, ::-1]))[:, :, ::-1])
-        p = logits - logits.max(axis=0, keepdims=True)  # softmax, in place
-        np.exp(p, out=p)
-        p /= p.sum(axis=0, keepdims=True)
+        p = softmax_in_place(logits)
         if p.shape[1:] != (h, w):
             p = cv2.resize(p.transpose(1, 2, 0), (w, h), interpolation=cv2.INTER_LINEAR).transpose(2, 0, 1)
         return np.ascontiguousarray(p, dtype=np.float32)

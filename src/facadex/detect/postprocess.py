@@ -66,7 +66,7 @@ counter-clockwise in the façade's (u, v) frame, i.e. clockwise on screen (y dow
 
 from __future__ import annotations
 
-from dataclasses import dataclass, replace
+from dataclasses import dataclass
 
 import cv2
 import numpy as np
@@ -152,7 +152,10 @@ def _valley_cut(profile: np.ndarray, ratio: float, min_part: int) -> int | None:
     n = len(profile)
     if n < 2 * min_part + 1:
         return None
-    if profile[min_part:n - min_part].min() >= ratio * profile.max():  # no cut can qualify
+    # no cut can qualify: the test on a list (numpy's per-call cost dominates on the short
+    # profiles of a façade's parts), with numpy's float32 product ``ratio * profile.max()``
+    values = profile.tolist()
+    if min(values[min_part:n - min_part]) >= np.float32(ratio) * np.float32(max(values)):
         return None
     left_max = np.maximum.accumulate(profile)
     right_max = np.maximum.accumulate(profile[::-1])[::-1]
@@ -169,7 +172,7 @@ def _valley_cut(profile: np.ndarray, ratio: float, min_part: int) -> int | None:
 
 
 def split_component(support: np.ndarray, min_part: int, ratio: float, depth: int = 0) -> list[tuple[slice, slice]]:
-    """Recursively cut a (h, w) support map (binary or soft) at profile valleys.
+    """Recursively cut a (h, w) support map (boolean, binary or soft) at profile valleys.
 
     Returns the parts as (row slice, column slice) windows of ``support``.
 
@@ -180,8 +183,9 @@ def split_component(support: np.ndarray, min_part: int, ratio: float, depth: int
     h, w = support.shape
     if depth > 6 or h == 0 or w == 0:
         return [(slice(0, h), slice(0, w))]
-    col = support.sum(axis=0) / h  # the means (sum / count, as numpy's mean does it)
-    row = support.sum(axis=1) / w
+    # the means (sum / count, as numpy's mean does it), in float32 also for a boolean support
+    col = np.add.reduce(support, axis=0, dtype=np.float32) / h
+    row = np.add.reduce(support, axis=1, dtype=np.float32) / w
     cut_c = _valley_cut(col, ratio, min_part)
     cut_r = _valley_cut(row, ratio, min_part)
     # the deeper valley first
@@ -214,10 +218,11 @@ def robust_extent(mask: np.ndarray, fraction: float) -> tuple[int, int, int, int
     if max(rows) == 0:
         return None
 
-    def span(counts):
+    def span(counts):  # the first and the last index filled to the floor, scanned from each end
         floor = fraction * max(counts)
-        kept = [i for i, v in enumerate(counts) if v >= floor]
-        return kept[0], kept[-1]
+        first = next(i for i, v in enumerate(counts) if v >= floor)
+        last = len(counts) - 1 - next(i for i, v in enumerate(reversed(counts)) if v >= floor)
+        return first, last
 
     (r0, r1), (c0, c1) = span(rows), span(cols)
     return r0, r1, c0, c1
@@ -414,25 +419,35 @@ def probabilities_to_detections(probs: np.ndarray, valid: np.ndarray, m_per_px: 
     grey = None
     if image is not None and cfg.refine_edges:
         grey = cv2.cvtColor(np.ascontiguousarray(image), cv2.COLOR_RGB2GRAY)
-    bottom = _bottom_of_valid(valid)
-    if bottom[0] >= 0 and (bottom == bottom[0]).all():  # a level bottom: one row for every part
-        bottom = float(bottom[0])
+    all_valid = bool(valid.all())  # the usual façade: no per-part validity tests
+    if all_valid:
+        bottom = float(valid.shape[0] - 1)
+    else:
+        bottom = _bottom_of_valid(valid)
+        if bottom[0] >= 0 and (bottom == bottom[0]).all():  # a level bottom: one row for every part
+            bottom = float(bottom[0])
     min_part = max(2, int(round(cfg.min_part_m / m_per_px)))
     reach = max(1, int(round(cfg.refine_m / m_per_px)))
     tol = cfg.polygon_tol_m / m_per_px
+    # A component has a hole only where the whole mask has one (a hole of a component is
+    # enclosed by it, so the background in it reaches no border; another component inside it
+    # is ringed by background, not 4-adjacent to it): one fill for the façade tells which
+    # components need their own.
+    holes = fill_holes(mask) & ~mask
     out: list[Detection] = []
     for lab_id, sl in enumerate(ndimage.find_objects(labels), start=1):
         if sl is None:
             continue
         comp = labels[sl] == lab_id
         v = valid[sl]
-        if not v.all():
+        cut = not all_valid and not v.all()
+        if cut:
             if np.count_nonzero(comp & ~v) > cfg.max_invalid_fraction * np.count_nonzero(comp):
                 continue
             comp &= v
-        comp = fill_holes(comp)  # panes and mullions inside stay one opening
-        support = comp.astype(np.float32)
-        pieces = split_component(support, min_part, cfg.valley_ratio)
+        if cut or holes[sl].any():
+            comp = fill_holes(comp)  # panes and mullions inside stay one opening
+        pieces = split_component(comp, min_part, cfg.valley_ratio)
         if cfg.soft_split_ratio is not None:  # optional second pass on the probability
             soft = np.where(comp, p_open[sl], 0.0)
             pieces = [(slice(rs.start + r2.start, rs.start + r2.stop), slice(cs.start + c2.start, cs.start + c2.stop))
@@ -494,7 +509,24 @@ def wall_colour_distance(image: np.ndarray, valid: np.ndarray, openings_mask: np
     # is not a frame, and the smoothing does not carry a frame's colour onto the wall beside it
     squared = np.minimum(cv2.transform(cv2.LUT(lab, table), ones), cv2.transform(cv2.LUT(raw, table), ones))
     dist = cv2.sqrt(squared)
-    return dist, max(factor * float(np.median(dist[wall])), MIN_WALL_DISTANCE)
+    return dist, max(factor * float(_median_distance(squared, dist, wall, n_wall)), MIN_WALL_DISTANCE)
+
+
+def _median_distance(squared: np.ndarray, dist: np.ndarray, wall: np.ndarray, n_wall: int):
+    """``numpy.median(dist[wall])`` where ``dist = cv2.sqrt(squared)`` and ``squared`` holds
+    quarters of integers (sums of squared differences from a median of 8-bit values): the
+    middle ranks from a histogram of quarter-unit bins (exact: bin k holds the value k / 4),
+    a fifth of the time of a partition; the partition where the median lies beyond it."""
+    top = 4096.0  # squared distances up to 64 Lab units, the wall's own
+    if n_wall < 2 ** 24:  # OpenCV's float32 bin counts are exact
+        hist = cv2.calcHist([squared], [0], wall.view(np.uint8), [int(4 * top)], [0, top]).ravel()
+        cum = np.cumsum(hist.astype(np.int64))
+        k_lo, k_hi = (n_wall - 1) // 2, n_wall // 2  # the middle ranks (one for an odd count)
+        if cum[-1] > k_hi:
+            bins = np.searchsorted(cum, [k_lo, k_hi], side="right")
+            a, b = cv2.sqrt((bins / 4).astype(np.float32).reshape(1, 2)).ravel()
+            return a if n_wall % 2 else (a + b) / np.float32(2)  # numpy's mean of the two, in float32
+    return np.median(dist[wall])
 
 
 def _box_of(poly: np.ndarray) -> tuple[float, float, float, float]:
@@ -508,16 +540,24 @@ class _BoxSums:
     def __init__(self, mask: np.ndarray):
         self.shape = mask.shape
         self.sat = cv2.integral(mask.astype(np.uint8), sdepth=cv2.CV_32S)
+        self._at = self.sat.item  # Python ints: numpy scalar arithmetic costs more than the look-ups
 
     def count(self, r0: int, r1: int, c0: int, c1: int) -> int:
         """True pixels in rows ``r0:r1``, columns ``c0:c1`` (numpy slice semantics)."""
+        # called a thousand times per façade by the frame growth: plain comparisons, no min/max
         h, w = self.shape
-        r0, r1 = min(max(r0, 0), h), min(max(r1, 0), h)
-        c0, c1 = min(max(c0, 0), w), min(max(c1, 0), w)
+        if r0 < 0:
+            r0 = 0
+        if r1 > h:
+            r1 = h
+        if c0 < 0:
+            c0 = 0
+        if c1 > w:
+            c1 = w
         if r1 <= r0 or c1 <= c0:
             return 0
-        s = self.sat
-        return int(s[r1, c1] - s[r0, c1] - s[r1, c0] + s[r0, c0])
+        at = self._at
+        return at(r1, c1) - at(r0, c1) - at(r1, c0) + at(r0, c0)
 
 
 def _grow_box(box, nonwall: _BoxSums, invalid: _BoxSums, taken: _BoxSums, limits_px, fraction):
@@ -613,7 +653,8 @@ def grow_to_frames(dets: list[Detection], image: np.ndarray, valid: np.ndarray, 
         area = max((x1 - x0) * (y1 - y0), 1)
         gf = min(1.0, sum(glass[i] for i in members) / area)
         if len(members) == 1 and grown[best] == ibox[best]:
-            out.append(replace(dets[best], glazing_fraction=min(1.0, glass[best] / area)))
+            d = dets[best]  # (dataclasses.replace costs more than the rest of this loop)
+            out.append(Detection(d.kind, d.polygon_px, d.score, glazing_fraction=min(1.0, glass[best] / area)))
             continue
         out.append(_joined(dets, members, (x0, y0, x1, y1), glazing_fraction=gf))
     return out
@@ -708,9 +749,9 @@ def _part_to_detection(part, r_off, c_off, probs, p_open, valid, grey, bottom, m
         return None
     r0, r1, c0, c1 = ext
     window = (slice(r_off, r_off + part.shape[0]), slice(c_off, c_off + part.shape[1]))
-    pw = probs[1][window][part]
-    pd = probs[2][window][part]
-    score = float(p_open[window][part].mean())  # opening probability (P(window) + P(door) ≥ 0)
+    opening = p_open[window][part]
+    # opening probability (P(window) + P(door) ≥ 0): numpy's float32 mean, without its per-call cost
+    score = float(np.float32(float(np.add.reduce(opening)) / opening.size))
     if score < cfg.min_score:
         return None
     R0, R1, C0, C1 = r0 + r_off, r1 + r_off, c0 + c_off, c1 + c_off
@@ -719,21 +760,26 @@ def _part_to_detection(part, r_off, c_off, probs, p_open, valid, grey, bottom, m
         if grey is not None:
             x0, y0, x1, y1 = refine_rectangle(grey, valid, (x0, y0, x1, y1), reach)
         poly = np.array([[x0, y1], [x1, y1], [x1, y0], [x0, y0]], dtype=np.float64)
+        x_lo, x_hi, y_lo, y_max = min(x0, x1), max(x0, x1), min(y0, y1), max(y0, y1)
     else:
         poly = contour_polygon(part, tol, offset=(c_off, r_off))
         if poly is None:
             return None
-    xs, ys = poly[:, 0], poly[:, 1]
-    y_max = ys.max()
-    width_m = float(xs.max() - xs.min()) * m_per_px
-    height_m = float(y_max - ys.min()) * m_per_px
+        (x_lo, y_lo), (x_hi, y_max) = poly.min(axis=0).tolist(), poly.max(axis=0).tolist()
+    width_m = (x_hi - x_lo) * m_per_px
+    height_m = (y_max - y_lo) * m_per_px
     if isinstance(bottom, float):
         gap_px = bottom + 0.5 - y_max
     else:
         bot = bottom[max(C0, 0):C1 + 1]
         bot = bot[bot >= 0]
         gap_px = (_median_int(bot) + 0.5 - y_max) if len(bot) else np.inf
-    kind = judge_kind(float(pd.sum()), float(pw.sum()), gap_px * m_per_px, height_m, width_m, cfg)
+    door_vote = window_vote = 0.0
+    if gap_px * m_per_px <= cfg.door_bottom_m or height_m >= cfg.door_min_tall_m:
+        # the class votes matter only where the geometry allows a door
+        door_vote = float(np.add.reduce(probs[2][window][part]))
+        window_vote = float(np.add.reduce(probs[1][window][part]))
+    kind = judge_kind(door_vote, window_vote, gap_px * m_per_px, height_m, width_m, cfg)
     if kind is None:
         return None
     return Detection(kind=kind, polygon_px=poly, score=score)
