@@ -5,6 +5,7 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
+from facadex.detect.onnx_backend import ONNX_POSTPROCESS
 from facadex.detect.postprocess import (
     SIZE_LIMITS_M,
     PostprocessConfig,
@@ -146,6 +147,13 @@ def test_judge_kind_limits():
     assert judge_kind(1, 10, 0.0, 7.0, 1.0, cfg) is None
     assert judge_kind(10, 1, 0.0, 5.5, 1.0, cfg) == "window"  # too tall a door, plausible window
     assert SIZE_LIMITS_M["window"][0] == 0.3
+
+
+def test_learned_models_call_a_raised_door_a_door_only_from_two_metres():
+    for height_m, kind in ((1.9, "window"), (2.05, "door")):
+        assert judge_kind(10, 1, 3.0, height_m, 1.0, ONNX_POSTPROCESS) == kind  # 3 m above the bottom
+    assert judge_kind(10, 1, 0.2, 1.6, 1.0, ONNX_POSTPROCESS) == "door"  # at the bottom: as before
+    assert judge_kind(10, 1, 3.0, 1.9, 1.0, PostprocessConfig()) == "door"  # the classical backend's 1.8 m
 
 
 def test_edges_refine_a_loose_mask():

@@ -116,10 +116,9 @@ def _probability_cases():
         band = ys[xs == xs[0]]  # the rows of one floor's windows
         r = int(band.mean())
         win[r:r + 8, :] = np.maximum(win[r:r + 8, :], 0.85)  # a sill-like bridge along that floor
-        ys2, xs2 = np.nonzero(f.instances == f.instances.max())
-        c0, c1 = xs2.min(), xs2.max()
-        win[ys2.min():ys2.max() + 1, max(c0 - int(1.0 / m), 0):c0] = np.maximum(
-            win[ys2.min():ys2.max() + 1, max(c0 - int(1.0 / m), 0):c0], 0.62)  # a pier the model half saw
+        ys2, xs2 = np.nonzero(f.instances == f.instances.max())  # the last window
+        pier = (slice(ys2.min(), ys2.max() + 1), slice(max(xs2.min() - int(1.0 / m), 0), xs2.min()))
+        win[pier] = np.maximum(win[pier], 0.62)  # the pier left of it, half seen by the model
         door[-int(0.4 / m):, :] *= 0.6 + 0.4 * seed / 2
         win, door = _box_blur(win, 5), _box_blur(door, 5)
         noise = _box_blur(rng.normal(0, 0.25, (h, w)), 3)

@@ -47,8 +47,13 @@ DEFAULT_M_PER_PX = 0.05
 #: without the glass high-rise cmp_b0045; synthetic 0.937 → 0.939, photo 0.797 → 0.799; but
 #: canal streets at 4096 px 0.885 → 0.836, whose open shutters between two windows get a high
 #: opening probability; 0.4–0.5 join real windows in the photo split, 0.7 gains less).
+#: A part that does not reach the bottom of the façade is a door only from 2.0 m tall (1.8 m
+#: in :class:`PostprocessConfig`): the model calls shop windows and tall upper-floor windows
+#: doors too, and a French door is taller (CMP validation door F1 0.419 → 0.433, window F1
+#: 0.832 → 0.831; synthetic door F1 0.897 → 0.929, window 0.936 → 0.939; photo split, canal
+#: and modern streets unchanged; docs/detector.md, round 5).
 ONNX_POSTPROCESS = PostprocessConfig(min_score=0.8, refine_edges=False, soft_split_ratio=0.75,
-                                     frame_merge_prob=0.6)
+                                     frame_merge_prob=0.6, door_min_tall_m=2.0)
 
 
 @lru_cache(maxsize=8)
