@@ -3,15 +3,16 @@
     python benchmarks/bench_detector.py [--threads 2] [--repeat 20] [--model PATH]
 
 Prints the median and the 90th percentile of (a) onnxruntime inference alone (one
-1×3×512×512 forward pass) and (b) the whole ``detect`` call (normalisation, inference,
-softmax, post-processing to openings), plus the classical backend for comparison. The
-image is a drawn toy façade (facadex.detect.toy) at 0.05 m/px, the model's own resolution,
-so no resampling is timed.
+1×3×512×512 forward pass), (b) the whole ``detect`` call (normalisation, inference,
+softmax, post-processing to openings) and (c) the post-processing alone
+(``probabilities_to_detections`` on the model's probabilities of that façade), plus the
+classical backend for comparison. The image is a drawn toy façade (facadex.detect.toy) at
+0.05 m/px, the model's own resolution, so no resampling is timed.
 
-Inference and ``detect`` are timed in alternation (one call of each per round), so both see
-the same load: on a shared machine their CPU ratio is steadier than either time, and the
-script prints ``detect`` scaled to an inference time you measured on a quiet machine
-(``--quiet-inference-ms``).
+Inference, ``detect`` and the post-processing are timed in alternation (one call of each per
+round), so all three see the same load: on a shared machine their CPU ratios are steadier
+than any one time, and the script prints ``detect`` scaled to an inference time you measured
+on a quiet machine (``--quiet-inference-ms``).
 """
 
 from __future__ import annotations
@@ -55,6 +56,7 @@ def timeit_alternating(fns, repeat):
 def main(argv=None):
     from facadex.detect import ClassicalDetector, OnnxDetector
     from facadex.detect.onnx_backend import DEFAULT_MODEL
+    from facadex.detect.postprocess import probabilities_to_detections
     from facadex.detect.toy import grid_facade
 
     p = argparse.ArgumentParser(description=__doc__.split("\n")[0])
@@ -72,8 +74,11 @@ def main(argv=None):
     det = OnnxDetector(a.model, threads=a.threads)
     x = np.zeros((1, 3, 512, 512), np.float32)
     x[0] = ((img / 255.0 - [0.485, 0.456, 0.406]) / [0.229, 0.224, 0.225]).transpose(2, 0, 1)
-    inf, full = timeit_alternating([lambda: det.session.run(None, {det.input_name: x}),
-                                    lambda: det.detect(img, valid, 0.05)], a.repeat)
+    probs = det.predict_probabilities(img, valid, 0.05)
+    inf, full, post = timeit_alternating([lambda: det.session.run(None, {det.input_name: x}),
+                                          lambda: det.detect(img, valid, 0.05),
+                                          lambda: probabilities_to_detections(probs, valid, 0.05, img, det.postprocess)],
+                                         a.repeat)
     cls = timeit(lambda: ClassicalDetector().detect(img, valid, 0.05), max(3, a.repeat // 4))
     n = len(det.detect(img, valid, 0.05))
     load = os.getloadavg()[0]
@@ -83,7 +88,7 @@ def main(argv=None):
               "of this process, divided by the threads, is what an idle machine would show)")
     print(f"model: {a.model} ({os.path.getsize(a.model) / 1e6:.2f} MB)")
     for label, t in (("onnxruntime inference 1x3x512x512", inf), ("detect() incl. post-processing", full),
-                     ("classical detect() for comparison", cls)):
+                     ("post-processing alone", post), ("classical detect() for comparison", cls)):
         print(f"{label:34s}: wall median {t[0]:6.1f} ms  p90 {t[1]:6.1f} ms  | CPU {t[2]:6.1f} ms")
     print(f"({n} openings found by detect())")
     ratio = full[2] / inf[2]
