@@ -152,10 +152,14 @@ def _valley_cut(profile: np.ndarray, ratio: float, min_part: int) -> int | None:
     n = len(profile)
     if n < 2 * min_part + 1:
         return None
-    # no cut can qualify: the test on a list (numpy's per-call cost dominates on the short
-    # profiles of a façade's parts), with numpy's float32 product ``ratio * profile.max()``
+    # no cut can qualify (``min >= ratio * profile.max()`` in numpy's float32): tested on a
+    # list, numpy's per-call cost dominating on the short profiles of a façade's parts, in
+    # double precision, which differs from the float32 product by < 1e-6 of it; the float32
+    # product itself only in that band
     values = profile.tolist()
-    if min(values[min_part:n - min_part]) >= np.float32(ratio) * np.float32(max(values)):
+    low, top = min(values[min_part:n - min_part]), ratio * max(values)
+    if low >= top * (1 + 1e-6) or (low >= top * (1 - 1e-6)
+                                   and low >= np.float32(ratio) * np.float32(max(values))):
         return None
     left_max = np.maximum.accumulate(profile)
     right_max = np.maximum.accumulate(profile[::-1])[::-1]
