@@ -148,8 +148,11 @@ def test_openings_are_those_of_the_plain_code_before_the_fast_paths(config):
         want = golden[f"{name}/{config}"]
         assert len(dets) == len(want) > 10, name
         for d, g in zip(dets, want):
-            assert d.kind == g["kind"] and d.score == g["score"] and d.glazing_fraction == g["glazing_fraction"], name
-            assert np.array_equal(d.polygon_px, np.array(g["polygon_px"])), name
+            assert d.kind == g["kind"] and np.array_equal(d.polygon_px, np.array(g["polygon_px"])), name
+            # equal here; within a float32 step elsewhere, where numpy may sum a part's
+            # probabilities in another order (its SIMD width)
+            assert d.score == pytest.approx(g["score"], abs=1e-6), name
+            assert d.glazing_fraction == pytest.approx(g["glazing_fraction"], abs=1e-9), name
 
 
 def test_the_golden_cases_split_and_join():
