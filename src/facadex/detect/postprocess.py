@@ -534,8 +534,8 @@ def _median_distance(squared: np.ndarray, dist: np.ndarray, wall: np.ndarray, n_
 
 
 def _box_of(poly: np.ndarray) -> tuple[float, float, float, float]:
-    (x0, y0), (x1, y1) = poly.min(axis=0).tolist(), poly.max(axis=0).tolist()
-    return x0, y0, x1, y1
+    xs, ys = zip(*poly.tolist())  # a few vertices: Python's min / max beat two array reductions
+    return min(xs), min(ys), max(xs), max(ys)
 
 
 class _BoxSums:
@@ -564,11 +564,13 @@ class _BoxSums:
         return at(r1, c1) - at(r0, c1) - at(r1, c0) + at(r0, c0)
 
 
-def _grow_box(box, nonwall: _BoxSums, invalid: _BoxSums, taken: _BoxSums, limits_px, fraction):
+def _grow_box(box, nonwall: _BoxSums, invalid: _BoxSums | None, taken: _BoxSums, limits_px, fraction):
     """Push each edge of ``box`` (pixel-edge coordinates) outwards over non-wall lines.
 
     ``taken`` marks the pixels of the other openings' boxes; a line tested here lies outside
-    ``box``, so the opening's own box never counts as taken.
+    ``box``, so the opening's own box never counts as taken. ``invalid`` is None where every
+    pixel is valid. A line's tests are all required; the one that fails most (the wall's
+    share) goes first.
     """
     x0, y0, x1, y1 = (int(round(b)) for b in box)  # pixel edges: columns x0..x1-1, rows y0..y1-1
     h, w = nonwall.shape
@@ -579,9 +581,9 @@ def _grow_box(box, nonwall: _BoxSums, invalid: _BoxSums, taken: _BoxSums, limits
         if not 0 <= r < h:
             return False
         a, b = ca + (cb - ca) // 10, cb - (cb - ca) // 10
-        if b <= a or invalid.count(r, r + 1, ca, cb) or taken.count(r, r + 1, ca, cb):
+        if b <= a or nonwall.count(r, r + 1, a, b) / (b - a) < fraction:
             return False
-        if nonwall.count(r, r + 1, a, b) / (b - a) < fraction:
+        if (invalid is not None and invalid.count(r, r + 1, ca, cb)) or taken.count(r, r + 1, ca, cb):
             return False
         left, right = max(ca - side_m, 0), min(cb + side_m, w)
         n_beside = (ca - left) + max(right - cb, 0)
@@ -592,9 +594,9 @@ def _grow_box(box, nonwall: _BoxSums, invalid: _BoxSums, taken: _BoxSums, limits
         if not 0 <= c < w:
             return False
         a, b = ra + (rb - ra) // 10, rb - (rb - ra) // 10
-        if b <= a or invalid.count(ra, rb, c, c + 1) or taken.count(ra, rb, c, c + 1):
+        if b <= a or nonwall.count(a, b, c, c + 1) / (b - a) < fraction:
             return False
-        return nonwall.count(a, b, c, c + 1) / (b - a) >= fraction
+        return not ((invalid is not None and invalid.count(ra, rb, c, c + 1)) or taken.count(ra, rb, c, c + 1))
 
     def reach(line_ok, limit):
         """Lines crossed outwards from an edge, or 0 when the wall does not resume within
@@ -640,7 +642,7 @@ def grow_to_frames(dets: list[Detection], image: np.ndarray, valid: np.ndarray, 
     occupied = np.zeros((h, w), bool)
     for x0, y0, x1, y1 in ibox:
         occupied[max(y0, 0):y1, max(x0, 0):x1] = True
-    sums = _BoxSums(nonwall), _BoxSums(~valid), _BoxSums(occupied)
+    sums = _BoxSums(nonwall), None if valid.all() else _BoxSums(~valid), _BoxSums(occupied)
     grown = [_grow_box(ibox[i], *sums, limits, cfg.frame_line_fraction) if keep[i] else ibox[i]
              for i in range(len(dets))]
     glazed = _BoxSums(mask)
