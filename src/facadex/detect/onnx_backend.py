@@ -47,8 +47,13 @@ DEFAULT_M_PER_PX = 0.05
 #: without the glass high-rise cmp_b0045; synthetic 0.937 → 0.939, photo 0.797 → 0.799; but
 #: canal streets at 4096 px 0.885 → 0.836, whose open shutters between two windows get a high
 #: opening probability; 0.4–0.5 join real windows in the photo split, 0.7 gains less).
+#: A part that does not reach the bottom of the façade is a door only from 2.0 m tall (1.8 m
+#: in :class:`PostprocessConfig`): the model calls shop windows and tall upper-floor windows
+#: doors too, and a French door is taller (CMP validation door F1 0.419 → 0.433, window F1
+#: 0.832 → 0.831; synthetic door F1 0.897 → 0.929, window 0.936 → 0.939; photo split, canal
+#: and modern streets unchanged; docs/detector.md, round 5).
 ONNX_POSTPROCESS = PostprocessConfig(min_score=0.8, refine_edges=False, soft_split_ratio=0.75,
-                                     frame_merge_prob=0.6)
+                                     frame_merge_prob=0.6, door_min_tall_m=2.0)
 
 
 @lru_cache(maxsize=8)
@@ -80,6 +85,20 @@ def normalised_planes(image: np.ndarray) -> np.ndarray:
     for c, plane in enumerate(cv2.split(np.ascontiguousarray(image))):
         cv2.LUT(plane, _NORMALISED_PER_CHANNEL[c], dst=out[c])
     return out
+
+
+def softmax_in_place(logits: np.ndarray) -> np.ndarray:
+    """The softmax over the classes of ``(3, h, w)`` float32 logits, written over them: the
+    arithmetic of ``exp(l - max) / sum`` over axis 0, plane by plane (the same floats, without
+    the temporaries of the axis reductions)."""
+    top = np.maximum(logits[0], logits[1])
+    np.maximum(top, logits[2], out=top)
+    logits -= top
+    np.exp(logits, out=logits)
+    total = logits[0] + logits[1]
+    total += logits[2]
+    logits /= total
+    return logits
 
 
 def _ramp(n: int, overlap: int) -> np.ndarray:
@@ -181,7 +200,7 @@ class OnnxDetector:
         check_inputs(image, valid, m_per_px)
         h, w = valid.shape
         image = np.ascontiguousarray(image)
-        img = cv2.bitwise_and(image, image, mask=np.asarray(valid, np.uint8))  # invalid pixels black
+        img = image if valid.all() else cv2.bitwise_and(image, image, mask=np.asarray(valid, np.uint8))  # invalid pixels black
         f = m_per_px / self.model_m_per_px
         if abs(f - 1) > 0.02:
             nh, nw = max(8, int(round(h * f))), max(8, int(round(w * f)))
@@ -190,9 +209,7 @@ class OnnxDetector:
         logits = self.logits_at_model_scale(img)
         if self.flip_tta:
             logits = 0.5 * (logits + self.logits_at_model_scale(np.ascontiguousarray(img[:, ::-1]))[:, :, ::-1])
-        p = logits - logits.max(axis=0, keepdims=True)  # softmax, in place
-        np.exp(p, out=p)
-        p /= p.sum(axis=0, keepdims=True)
+        p = softmax_in_place(logits)
         if p.shape[1:] != (h, w):
             p = cv2.resize(p.transpose(1, 2, 0), (w, h), interpolation=cv2.INTER_LINEAR).transpose(2, 0, 1)
         return np.ascontiguousarray(p, dtype=np.float32)
