@@ -287,7 +287,7 @@ def test_the_preparation_on_workers_is_the_preparation_here(jobs, street, tmp_pa
     model, table = load_city_model(d.city_model), read_panorama_table(d.panoramas)
     _Shipping.calls = 0
     here = prepare_job(model, table, OPTIONS, backend=_Shipping())
-    assert _Shipping.calls == 1  # a small model's façades are made here; only the views go out
+    assert _Shipping.calls == 0  # a small model's façades and first views are made here
     monkeypatch.setattr(job_module, "FACADES_ON_WORKERS_MIN_BUILDINGS", 1)
     _Shipping.calls = 0
     there = prepare_job(model, table, OPTIONS, backend=_Shipping())

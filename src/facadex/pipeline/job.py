@@ -177,9 +177,10 @@ def spatial_order(facades: dict[str, Facade], by_building: dict[str, tuple[str, 
 SHARD_BUILDINGS = 32
 #: Margin (m) around a shard's façades and cameras within which its mesh is kept.
 SHARD_MESH_MARGIN_M = 1.0
-#: Fewest buildings for which the façades and the mesh are made on the workers. The client
-#: makes them at ~6 ms a building (4096-px street, 2 cores) while a fresh pool's workers are
-#: still importing (~1.4 s): below ~500 buildings shipping them waits longer than it spreads.
+#: Fewest buildings for which the façades, the mesh and the first view selection are made on
+#: the workers. The client makes the façades at ~6 ms a building (4096-px street, 2 cores)
+#: while a fresh pool's workers are still importing (~1.4 s): below ~500 buildings shipping
+#: them waits longer than it spreads.
 FACADES_ON_WORKERS_MIN_BUILDINGS = 512
 
 
@@ -392,14 +393,16 @@ def prepare_job(model, table, options: ReconstructOptions, *, building_ids=None,
              "px_per_m": options.px_per_m}
     remote_cpu = [0.0]
 
-    def select(panos, of=facades):
-        if not _on_workers(backend):
+    def select(panos, of=facades, in_client=False):
+        if in_client or not _on_workers(backend):
             return select_views(of, panos, caster, widths=widths, building_ids=mesh.building_ids, **rules)
         sel, cpu = select_views_on(backend, of, panos, mesh, widths, rules)
         remote_cpu[0] += cpu
         return sel
 
-    selection = select(placed)
+    # a small run's first selection is made in the client, like its façades: a fresh pool's
+    # workers are still importing (~1.4 s) and the client would only wait for them
+    selection = select(placed, in_client=len(every) < FACADES_ON_WORKERS_MIN_BUILDINGS)
     clock.lap("select", extra_cpu=remote_cpu[0])
     remote_cpu[0] = 0.0
     residuals: dict = {}
