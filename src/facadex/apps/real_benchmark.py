@@ -423,6 +423,18 @@ def _facade_row(out, building_id: str, facade_id: str) -> dict | None:
     return next((r for r in oc.payload.get("facades", []) if r["facade_id"] == facade_id), None)
 
 
+def run_view(model_path: Path, table: Path, run_dir: Path, images_dir: Path, options: ReconstructOptions,
+             truth: TruthFacade):
+    """``facadex reconstruct`` of the truth façade's building from one table into ``run_dir``:
+    (the run, the façade's openings, ``"done"`` or what it ended as and why)."""
+    out = reconstruct(model_path, table, run_dir / "out.city.json", images_dir=images_dir, options=options,
+                      building_ids=[truth.building_id], workers=1, resume=False)
+    row = _facade_row(out, truth.building_id, truth.facade_id)
+    if row is None or row["status"] != "done":
+        return out, [], "no result" if row is None else f"{row['status']}: {row.get('reason', '')}"
+    return out, [opening_from_dict(truth.facade_id, o) for o in row["openings"]], "done"
+
+
 def _fused_run(ts: TruthSet, key: str, idx: list[int], data_root: Path, out_dir: Path, base: ReconstructOptions,
                detector: str, camera_z: bool, models: dict, polygons: dict, notes: list,
                progress: Callable[[str], None] | None) -> ViewScore:
@@ -506,15 +518,11 @@ def run_real_benchmark(data_root: str | Path, out_dir: str | Path, *, truth: str
                                      "max_views": 1})
         if progress:
             progress(f"{view.label}: reconstruct")
-        out = reconstruct(models[view.city_model], table, run_dir / "out.city.json", images_dir=data_root / "amsterdam",
-                          options=opts, building_ids=[tf.building_id], workers=1, resume=False)
+        out, pred, status = run_view(models[view.city_model], table, run_dir, data_root / "amsterdam", opts, tf)
         row = _facade_row(out, tf.building_id, tf.facade_id)
-        if row is None or row["status"] != "done":
-            why = "no result" if row is None else f"{row['status']}: {row.get('reason', '')}"
-            notes.append(f"{view.label}: {why}")
-            pred, status = [], why.split(":")[0]
-        else:
-            pred, status = [opening_from_dict(tf.facade_id, o) for o in row["openings"]], "done"
+        if status != "done":
+            notes.append(f"{view.label}: {status}")
+            status = status.split(":")[0]
         per_view_openings[k] = pred
         scores.append(score_view(view.label, tf, pred, polygons[tf.facade_id], status))
         ceilings.append({"view": view.label, **shift_ceiling(tf, pred)})

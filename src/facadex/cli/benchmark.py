@@ -9,6 +9,7 @@ import click
 
 from facadex.apps.accuracy import FULL_SET, PHOTO_SET, QUICK_SET, run_accuracy_benchmark
 from facadex.apps.real_benchmark import DEFAULT_TRUTH, run_real_benchmark
+from facadex.apps.real_perturbation import PERTURBATIONS, perturbations_named, run_perturbation_study
 from facadex.cli.checks import detector_spec, output_in_existing_folder
 from facadex.datasets.cmp import resolve_data_root
 
@@ -70,9 +71,26 @@ def accuracy(quick, out_dir, width, must_hold_width, detectors, photos, data, wo
 @click.option("--detector", default="default", show_default=True, help="As `facadex reconstruct --detector`.")
 @click.option("--no-camera-z", is_flag=True,
               help="Give no camera_z_m to any view: every camera height is then assumed and searched by the pose fit.")
-def real(data, truth, out_dir, detector, no_camera_z):
+@click.option("--perturb", "perturb", multiple=True,
+              help="Instead: the perturbation study (repeatable; 'all' or one of: "
+                   + ", ".join(repr(p.name) for p in PERTURBATIONS) + "): each view's table pose perturbed, "
+                   "the fit's verdict, the pose error left and the openings against the unperturbed run "
+                   "(OUT/perturb.md).")
+@click.option("--view", "views", multiple=True,
+              help="With --perturb: only the views whose panorama id ends with this (repeatable).")
+def real(data, truth, out_dir, detector, no_camera_z, perturb, views):
     """F1@0.5, centre F1, mean IoU, corner error and WWR error of the pipeline on real panoramas
     against a hand-checked truth set, per view, per façade and pooled (also in OUT/real.md)."""
+    if views and not perturb:
+        raise click.UsageError("--view goes with --perturb")
+    if perturb:
+        if no_camera_z:
+            raise click.UsageError("--no-camera-z and --perturb: use --perturb 'z unknown' instead")
+        study = run_perturbation_study(Path(resolve_data_root(data)), Path(out_dir), truth=truth or DEFAULT_TRUTH,
+                                       detector=detector, perturbations=perturbations_named(perturb),
+                                       views=views or None, progress=lambda m: click.echo(m, err=True))
+        click.echo(study.markdown())
+        return
     res = run_real_benchmark(Path(resolve_data_root(data)), Path(out_dir), truth=truth or DEFAULT_TRUTH,
                              detector=detector, camera_z=not no_camera_z, progress=lambda m: click.echo(m, err=True))
     click.echo(res.markdown())
