@@ -72,12 +72,60 @@ def test_an_unknown_height_is_found(raised):
     assert "accepted" in res.note("pano") and "height searched" in res.note("pano")
 
 
-def test_without_a_height_range_the_same_error_is_out_of_reach(raised):
+def test_without_a_height_range_the_same_error_is_out_of_the_fits_reach(raised):
     sc, img, truth, heading, ground = raised
     given = np.array([truth[0], truth[1], ground + 2.5])  # 4 m low, beyond ±1.5 m
-    res = refine_pose(img, _placed(given, heading), sc.facades)
+    res = refine_pose(img, _placed(given, heading), sc.facades, rescue=False)
     assert not res.accepted and not res.height_searched
     np.testing.assert_array_equal(res.position, given)
+
+
+def _given(position, heading_deg, pitch_deg=0.0, roll_deg=0.0) -> PlacedPanorama:
+    """A panorama whose table gives its elevation (``camera_z_m``) and levelling."""
+    rec = PanoramaRecord("pano", Path("pano.jpg"), 52.37, 4.90, heading_deg, pitch_deg, roll_deg)
+    return PlacedPanorama(rec, np.asarray(position, float), float(heading_deg), "camera_z_m")
+
+
+@pytest.mark.parametrize("dz_m", [-4.0, 3.0])
+def test_a_wrong_given_height_is_rescued_by_the_height_search(raised, dz_m):
+    """The table gives the height, 4 m too low or 3 m too high (a wrong datum, a bridge): the
+    fit (±1.5 m) is refused, the rescue's height search (±5 m) finds it and is accepted."""
+    sc, img, truth, heading, ground = raised
+    res = refine_pose(img, _given(truth + np.array([0.0, 0.0, dz_m]), heading), sc.facades)
+    assert res.accepted and res.reason == "ok", res.reason
+    assert res.height_searched and "height searched within ±5 m: accepted" in res.rescue
+    assert -0.2 < res.position[2] - truth[2] < 0.2, (res.position[2], truth[2])
+    assert 0.0 <= np.hypot(*(res.position - truth)[:2]) < 0.2
+    assert abs(res.heading_grid_deg - heading) < 0.2
+    assert not res.levelled and "rescue: vertical edges" in res.note("pano")
+
+
+@pytest.mark.parametrize("pitch_deg, roll_deg", [(1.0, 0.0), (0.0, -1.0)])
+def test_a_wrong_given_levelling_is_levelled_by_the_vertical_edges(raised, pitch_deg, roll_deg):
+    """The table says the camera is tilted 1° (it is level): the outline fit cannot tell a
+    tilt from a height and is refused; the vertical edges measure the true vertical (the
+    street is rendered level) and the camera is levelled, its position kept."""
+    sc, img, truth, heading, ground = raised
+    placed = _given(truth, heading, pitch_deg, roll_deg)
+    res = refine_pose(img, placed, sc.facades)
+    assert res.accepted and res.levelled, res.reason
+    out = res.apply(placed)
+    assert abs(out.record.pitch_deg) < 0.1 and abs(out.record.roll_deg) < 0.1
+    np.testing.assert_allclose(out.position, truth, atol=0.05)
+    assert "levelled" in res.rescue and "off the given" in res.rescue
+
+
+def test_a_height_beyond_the_rescue_is_refused_and_the_pose_kept(raised):
+    """7 m too low, beyond the rescue's ±5 m: nothing the judge accepts; the table's pose stays."""
+    sc, img, truth, heading, ground = raised
+    given = truth - np.array([0.0, 0.0, 7.0])
+    placed = _given(given, heading)
+    res = refine_pose(img, placed, sc.facades)
+    assert not res.accepted and not res.levelled
+    assert "height searched within ±5 m: refused" in res.rescue
+    out = res.apply(placed)
+    np.testing.assert_array_equal(out.position, given)
+    assert (out.record.pitch_deg, out.record.roll_deg) == (0.0, 0.0)
 
 
 def test_a_fit_the_sky_does_not_confirm_is_refused(raised):

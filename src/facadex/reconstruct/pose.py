@@ -84,6 +84,7 @@ from facadex.geometry.polygon import points_in_polygon
 from facadex.geometry.rotation import R_local_from_cam, rot_z
 from facadex.geometry.spherical import angles_to_pixel
 from facadex.panorama.record import PlacedPanorama
+from facadex.reconstruct.level import measure_tilt
 from facadex.reconstruct.sky import sky_mask
 
 
@@ -135,6 +136,8 @@ class PoseRefinement:
     level_held_out, level_table_held_out : float
         The held-out cost at the given position with the tried levelling and with the
         table's pitch and roll (NaN without a levelling to try).
+    rescue : str
+        What the rescue of a refused fit did (:func:`refine_pose`), empty when none ran.
     """
 
     position: np.ndarray
@@ -156,6 +159,7 @@ class PoseRefinement:
     levelled: bool = False
     level_held_out: float = float("nan")
     level_table_held_out: float = float("nan")
+    rescue: str = ""
 
     @property
     def residual_px(self) -> float:
@@ -179,6 +183,8 @@ class PoseRefinement:
             verb = "levelled" if self.levelled else "levelling not applied"
             parts.append(f"{verb}: measured pitch {self.level_deg[0]:+.2f}°, roll {self.level_deg[1]:+.2f}°, held-out "
                          f"edges at the given position {self.level_table_held_out:.2f} → {self.level_held_out:.2f} px")
+        if self.rescue:
+            parts.append(f"rescue: {self.rescue}")
         return "; ".join(parts)
 
     def apply(self, placed: PlacedPanorama) -> PlacedPanorama:
@@ -418,12 +424,106 @@ def _search(level, col, row, nx, ny, radius: int, min_gradient: float):
 # ----------------------------------------------------------------------------- main
 
 
+#: A measured vertical this far (degrees) off the given levelling levels the camera without
+#: the outline's confirmation (:func:`refine_pose`): beyond the bias of leaning walls and
+#: poles (up to 0.7° on the shared panoramas, whose levelling is good to 0.3°).
+GROSS_TILT_DEG = 0.75
+#: Half-width (m) of the height window searched when a given height's fit is refused.
+RESCUE_HEIGHT_M = 5.0
+
 #: Camera heights above the local ground searched when the table gives no elevation
 #: (a car mast, a tripod, a bicycle, a camera on a bridge or a balcony), metres.
 UNKNOWN_HEIGHT_RANGE_M = (0.5, 15.0)
 
 
-def refine_pose(
+def refine_pose(image: np.ndarray, placed: PlacedPanorama, facades: Sequence, *, rescue: bool = True,
+                gross_tilt_deg: float = GROSS_TILT_DEG, rescue_height_m: float = RESCUE_HEIGHT_M,
+                **options) -> PoseRefinement:
+    """Refine a panorama's camera position and heading against the façades' outlines; where
+    the judge refuses the fit, try once more with evidence the outline fit does not use.
+
+    The fit itself is :func:`fit_pose` (its parameters, passed as ``options``, are
+    documented there; the module docstring says how it works). A fit it refuses on the
+    judge's evidence (not for want of edges) is **rescued** (``rescue``) in two steps, each
+    judged again by the same judge:
+
+    1. **The vertical edges.** The panorama's true vertical is measured from its vertical
+       edges at the fit's own width (:func:`facadex.reconstruct.level.measure_tilt`, about
+       0.1 s at 2048 px). Where it is off the given pitch and roll by more than
+       ``gross_tilt_deg`` — more than the lean of real walls and poles biases it (up to
+       0.7° on the shared panoramas) — and by more than five standard errors, the given
+       levelling is wrong: the camera is levelled by the measurement (``levelled``; the
+       vertical edges are evidence the outline fit never saw) and fitted again from there.
+    2. **The height.** Where the height was given (no ``z_range``), step 1 found the
+       levelling right and the fit was refused, the height is searched within
+       ``± rescue_height_m`` of the given one (a table's elevation in the wrong datum, a
+       camera on a bridge; the fit's own bounds are ``± max_height_m``), the prior on z
+       dropped.
+
+    The first of these the judge accepts is returned; otherwise the refusal (with the
+    levelling, when step 1 found a gross tilt). ``PoseRefinement.rescue`` says which step
+    ran and what it found. A pose that the judge accepts or confirms at once pays nothing
+    for this.
+
+    Parameters
+    ----------
+    image, placed, facades
+        As :func:`fit_pose`.
+    rescue : bool
+        Whether a refused fit is rescued.
+    gross_tilt_deg : float
+        Smallest difference (degrees) between the measured and the given vertical that
+        levels the camera without the outline's confirmation.
+    rescue_height_m : float
+        Half-width of the height window of step 2.
+    **options
+        The fit's settings (:func:`fit_pose`).
+
+    Returns
+    -------
+    PoseRefinement
+    """
+    res = fit_pose(image, placed, facades, **options)
+    if not rescue or res.accepted or res.reason.startswith(("too few", "no façade")):
+        return res
+    notes = []
+    start = placed
+    if not res.levelled:
+        img = np.asarray(image)
+        tilt = measure_tilt(_reduced_to(img, min(img.shape[1], int(options.get("work_width", 2048))) // 2 * 2))
+        rec = placed.record
+        off = float("nan") if tilt is None else tilt_off_deg(tilt, rec.pitch_deg, rec.roll_deg)
+        if tilt is not None and off > gross_tilt_deg and off > 5.0 * tilt.se_deg:
+            start = replace(placed, record=replace(rec, pitch_deg=tilt.pitch_deg, roll_deg=tilt.roll_deg))
+            notes.append(f"vertical edges: pitch {tilt.pitch_deg:+.2f}°, roll {tilt.roll_deg:+.2f}° "
+                         f"({off:.2f}° off the given, ± {tilt.se_deg:.2f}°), levelled")
+            levelled = fit_pose(image, start, facades, **{**options, "level": None})
+            res = replace(levelled, levelled=True, level_deg=(tilt.pitch_deg, tilt.roll_deg),
+                          level_table_held_out=res.held_out_before, level_held_out=levelled.held_out_before)
+            if res.accepted:
+                return replace(res, rescue="; ".join(notes))
+        elif tilt is not None:
+            notes.append(f"vertical edges: {off:.2f}° off the given levelling (± {tilt.se_deg:.2f}°), kept")
+    if options.get("z_range") is None and rescue_height_m > 0 and start is placed:
+        z0 = float(np.asarray(start.position)[2])
+        searched = fit_pose(image, start, facades, **{**options, "level": None,
+                                                        "z_range": (z0 - rescue_height_m, z0 + rescue_height_m)})
+        notes.append(f"height searched within ±{rescue_height_m:g} m: "
+                     + ("accepted" if searched.accepted else f"refused ({searched.reason})"))
+        if searched.accepted:
+            keep = {k: getattr(res, k) for k in ("levelled", "level_deg", "level_held_out", "level_table_held_out")}
+            return replace(searched, rescue="; ".join(notes), **keep)
+    return replace(res, rescue="; ".join(notes))
+
+
+def tilt_off_deg(tilt, pitch_deg: float, roll_deg: float) -> float:
+    """Angle (degrees) between a measured true vertical (:class:`facadex.reconstruct.level.Tilt`)
+    and the one a camera's ``pitch_deg`` and ``roll_deg`` give."""
+    given_up = R_local_from_cam(0.0, pitch_deg, roll_deg).T @ np.array([0.0, 0.0, 1.0])
+    return float(np.degrees(np.arccos(np.clip(float(given_up @ tilt.up_cam), -1.0, 1.0))))
+
+
+def fit_pose(
     image: np.ndarray,
     placed: PlacedPanorama,
     facades: Sequence,
@@ -454,7 +554,8 @@ def refine_pose(
     level: tuple[float, float] | Callable[[], tuple[float, float] | None] | None = None,
     level_min_gain_px: float = 0.25,
 ) -> PoseRefinement:
-    """Refine a panorama's camera position and heading against the façades' outlines.
+    """Fit a panorama's camera position and heading to the façades' outlines, and judge the fit
+    (:func:`refine_pose` adds the rescue of a refused fit).
 
     Parameters
     ----------
