@@ -150,7 +150,8 @@ class PerturbedRun:
 
     @property
     def recovered(self) -> bool:
-        return bool(self.f1_vs_reference >= RECOVERED_F1 and self.centre_f1_vs_reference >= RECOVERED_CENTRE_F1)
+        eps = 1e-9  # 8 of 10 matched is F1 0.8 to the last bit
+        return bool(self.f1_vs_reference >= RECOVERED_F1 - eps and self.centre_f1_vs_reference >= RECOVERED_CENTRE_F1 - eps)
 
 
 @dataclass(frozen=True)

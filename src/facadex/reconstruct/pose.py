@@ -63,6 +63,16 @@ Method (a moving-edges / ICP scheme, coarse to fine):
    kept (``accepted=False``; ``reason`` and :meth:`PoseRefinement.note` say why). An
    accepted fit that is good but not ``min_gain`` better on the held-out points confirms
    the given pose, which is kept (:data:`CONFIRMED`).
+6. **The rescue** (:func:`refine_pose`; :func:`fit_pose` is steps 1–5). A fit the judge
+   refuses (not for want of edges) is tried again with evidence the outline fit does not
+   use: the **vertical edges** measured at the fit's width
+   (:func:`facadex.reconstruct.level.measure_tilt`, ≈ 0.1 s) level a camera whose given
+   pitch and roll are off by more than :data:`GROSS_TILT_DEG` (beyond what leaning walls
+   bias the measurement), and the fit runs again from the levelled camera; then, where the
+   height was given and the levelling found right, the **height is searched** within
+   ``± RESCUE_HEIGHT_M`` of it (a wrong datum, a camera on a bridge: beyond the fit's
+   ``± max_height_m``). Each is judged again by step 5; the first accepted wins. A pose
+   that is confirmed or accepted at once never pays for it.
 
 Heading convention: ``R_local_from_cam = Rz(−heading) · Rx(pitch) · Ry(roll)``
 (docs/conventions.md), so a heading change ``dh`` is ``Rz(−dh) · R``; pitch and roll are kept
@@ -458,7 +468,8 @@ def refine_pose(image: np.ndarray, placed: PlacedPanorama, facades: Sequence, *,
        levelling right and the fit was refused, the height is searched within
        ``± rescue_height_m`` of the given one (a table's elevation in the wrong datum, a
        camera on a bridge; the fit's own bounds are ``± max_height_m``), the prior on z
-       dropped.
+       dropped: the coarse height scan first, and a fit only where its best height lies
+       beyond ``± max_height_m`` (nearer, the refused fit has already been there).
 
     The first of these the judge accepts is returned; otherwise the refusal (with the
     levelling, when step 1 found a gross tilt). ``PoseRefinement.rescue`` says which step
@@ -507,7 +518,8 @@ def refine_pose(image: np.ndarray, placed: PlacedPanorama, facades: Sequence, *,
     if options.get("z_range") is None and rescue_height_m > 0 and start is placed:
         z0 = float(np.asarray(start.position)[2])
         searched = fit_pose(image, start, facades, **{**options, "level": None,
-                                                        "z_range": (z0 - rescue_height_m, z0 + rescue_height_m)})
+                                                        "z_range": (z0 - rescue_height_m, z0 + rescue_height_m),
+                                                        "z_beyond_m": float(options.get("max_height_m", 1.5))})
         notes.append(f"height searched within ±{rescue_height_m:g} m: "
                      + ("accepted" if searched.accepted else f"refused ({searched.reason})"))
         if searched.accepted:
@@ -553,6 +565,7 @@ def fit_pose(
     max_sky_gain: float = 0.05,
     level: tuple[float, float] | Callable[[], tuple[float, float] | None] | None = None,
     level_min_gain_px: float = 0.25,
+    z_beyond_m: float = 0.0,
 ) -> PoseRefinement:
     """Fit a panorama's camera position and heading to the façades' outlines, and judge the fit
     (:func:`refine_pose` adds the rescue of a refused fit).
@@ -641,6 +654,10 @@ def fit_pose(
     level_min_gain_px : float
         That fall, pixels of the finest level (the judge's own noise allowance on the
         held-out cost: a levelling that does not beat it is not told from no levelling).
+    z_beyond_m : float
+        With ``z_range``: when the height scan's best height lies within this of the given
+        one, stop there, refused (a fit within that reach was already judged; the rescue
+        of :func:`refine_pose` uses it).
 
     Returns
     -------
@@ -897,6 +914,8 @@ def fit_pose(
                 z_starts.append(float(zs[j]))
                 break
         base[2] = z_starts[0]
+        if abs(z_starts[0]) <= z_beyond_m:
+            return rejected(f"the height scan's best is {z_starts[0]:+.1f} m, within the fit's reach")
 
     sh, hd = min(1.0, max_shift_m), min(1.5, max_heading_deg)
     offsets = [np.array(v, float) for v in ((0, 0, 0, 0), (0, 0, 0, hd), (0, 0, 0, -hd), (sh, 0, 0, 0), (-sh, 0, 0, 0),
