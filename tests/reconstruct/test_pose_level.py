@@ -46,12 +46,26 @@ def test_a_confirmed_levelling_is_applied(tilted):
 
 def test_a_levelling_the_outline_does_not_confirm_is_not_applied(tilted):
     sc, img, placed = tilted
-    r = refine_pose(img, placed, sc.facades, level=(-PITCH, -ROLL))
-    assert not r.levelled
+    r = refine_pose(img, placed, sc.facades, level=(-PITCH, -ROLL), rescue=False)
+    assert not r.levelled and not r.accepted
     assert r.level_held_out > r.level_table_held_out  # the wrong tilt doubles the error
     out = r.apply(placed)
     assert (out.record.pitch_deg, out.record.roll_deg) == (0.0, 0.0)
     assert "levelling not applied" in r.note("pano")
+
+
+def test_the_rescue_levels_the_camera_by_its_vertical_edges(tilted):
+    """The same refused fit, rescued: the vertical edges (1.1° off the table's level, far
+    beyond the lean of walls) give the true pitch and roll, and from there the given
+    position fits the outline and is confirmed."""
+    sc, img, placed = tilted
+    r = refine_pose(img, placed, sc.facades, level=(-PITCH, -ROLL))
+    assert r.accepted and r.levelled, r.reason
+    assert abs(r.level_deg[0] - PITCH) < 0.05 and abs(r.level_deg[1] - ROLL) < 0.05
+    assert r.level_table_held_out - r.level_held_out > 1.0
+    out = r.apply(placed)
+    assert np.linalg.norm(out.position - placed.position) < 0.2
+    assert "rescue: vertical edges: pitch +0.9" in r.note("pano") and "levelled" in r.rescue
 
 
 def test_levelling_is_measured_only_where_it_can_move_openings():

@@ -438,6 +438,9 @@ def _search(level, col, row, nx, ny, radius: int, min_gradient: float):
 #: the outline's confirmation (:func:`refine_pose`): beyond the bias of leaning walls and
 #: poles (up to 0.7° on the shared panoramas, whose levelling is good to 0.3°).
 GROSS_TILT_DEG = 0.75
+#: Share of the image that must show the scene (``usable``) for the rescue to measure the
+#: vertical edges: a panorama (less its nadir band), not a photo resampled onto one.
+MIN_USABLE_FOR_TILT = 0.5
 #: Half-width (m) of the height window searched when a given height's fit is refused.
 RESCUE_HEIGHT_M = 5.0
 
@@ -457,8 +460,10 @@ def refine_pose(image: np.ndarray, placed: PlacedPanorama, facades: Sequence, *,
     judge's evidence (not for want of edges) is **rescued** (``rescue``) in two steps, each
     judged again by the same judge:
 
-    1. **The vertical edges.** The panorama's true vertical is measured from its vertical
-       edges at the fit's own width (:func:`facadex.reconstruct.level.measure_tilt`, about
+    1. **The vertical edges** (a panorama: at least :data:`MIN_USABLE_FOR_TILT` of it
+       ``usable``; not a photo resampled onto one, whose frame's edges would count as
+       verticals). The panorama's true vertical is measured from its vertical edges at
+       the fit's own width (:func:`facadex.reconstruct.level.measure_tilt`, about
        0.1 s at 2048 px). Where it is off the given pitch and roll by more than
        ``gross_tilt_deg`` — more than the lean of real walls and poles biases it (up to
        0.7° on the shared panoramas) — and by more than five standard errors, the given
@@ -499,7 +504,11 @@ def refine_pose(image: np.ndarray, placed: PlacedPanorama, facades: Sequence, *,
         return res
     notes = []
     start = placed
-    if not res.levelled:
+    usable = options.get("usable")
+    # a photo made into a panorama (usable inside its frame only) has the frame's edges for
+    # verticals: its levelling is not measured here
+    whole_view = usable is None or float(np.mean(usable)) >= MIN_USABLE_FOR_TILT
+    if not res.levelled and whole_view:
         img = np.asarray(image)
         tilt = measure_tilt(_reduced_to(img, min(img.shape[1], int(options.get("work_width", 2048))) // 2 * 2))
         rec = placed.record
