@@ -141,8 +141,10 @@ class PoseRefinement:
         A measured levelling ``(pitch_deg, roll_deg)`` that was tried (``level``), else None.
     levelled : bool
         Whether that levelling was confirmed by the outline (held-out edges at the given
-        position at least ``level_min_gain_px`` closer) and used: the fit ran on it, and
-        :meth:`apply` sets it even where the fit itself was refused.
+        position at least ``level_min_gain_px`` closer) — or, in the rescue of a refused
+        fit (:func:`refine_pose`), measured from the vertical edges grossly off the given
+        one — and used: the fit ran on it, and :meth:`apply` sets it even where the fit
+        itself was refused.
     level_held_out, level_table_held_out : float
         The held-out cost at the given position with the tried levelling and with the
         table's pitch and roll (NaN without a levelling to try).
