@@ -443,6 +443,11 @@ GROSS_TILT_DEG = 0.75
 #: Share of the image that must show the scene (``usable``) for the rescue to measure the
 #: vertical edges: a panorama (less its nadir band), not a photo resampled onto one.
 MIN_USABLE_FOR_TILT = 0.5
+#: The line detector's scale for that measurement (OpenCV's own 0.8): at the fit's
+#: ~2000 px, the pipeline's :data:`facadex.reconstruct.level.LEVEL_SEARCH_SCALE` (0.6, tuned
+#: at 4000 px) finds fewer edges and puts one shared panorama (000215) 1.05° off level
+#: instead of 0.29° (0.64° at 4000 px): past the gross limit on a pose that is right.
+RESCUE_TILT_SEARCH_SCALE = 0.8
 #: Half-width (m) of the height window searched when a given height's fit is refused.
 RESCUE_HEIGHT_M = 5.0
 
@@ -512,7 +517,8 @@ def refine_pose(image: np.ndarray, placed: PlacedPanorama, facades: Sequence, *,
     whole_view = usable is None or float(np.mean(usable)) >= MIN_USABLE_FOR_TILT
     if not res.levelled and whole_view:
         img = np.asarray(image)
-        tilt = measure_tilt(_reduced_to(img, min(img.shape[1], int(options.get("work_width", 2048))) // 2 * 2))
+        tilt = measure_tilt(_reduced_to(img, min(img.shape[1], int(options.get("work_width", 2048))) // 2 * 2),
+                            search_scale=RESCUE_TILT_SEARCH_SCALE)
         rec = placed.record
         off = float("nan") if tilt is None else tilt_off_deg(tilt, rec.pitch_deg, rec.roll_deg)
         if tilt is not None and off > gross_tilt_deg and off > 5.0 * tilt.se_deg:
