@@ -63,6 +63,16 @@ Method (a moving-edges / ICP scheme, coarse to fine):
    kept (``accepted=False``; ``reason`` and :meth:`PoseRefinement.note` say why). An
    accepted fit that is good but not ``min_gain`` better on the held-out points confirms
    the given pose, which is kept (:data:`CONFIRMED`).
+6. **The rescue** (:func:`refine_pose`; :func:`fit_pose` is steps 1–5). A fit the judge
+   refuses (not for want of edges) is tried again with evidence the outline fit does not
+   use: the **vertical edges** measured at the fit's width
+   (:func:`facadex.reconstruct.level.measure_tilt`, ≈ 0.1 s) level a camera whose given
+   pitch and roll are off by more than :data:`GROSS_TILT_DEG` (beyond what leaning walls
+   bias the measurement), and the fit runs again from the levelled camera; then, where the
+   height was given and the levelling found right, the **height is searched** within
+   ``± RESCUE_HEIGHT_M`` of it (a wrong datum, a camera on a bridge: beyond the fit's
+   ``± max_height_m``). Each is judged again by step 5; the first accepted wins. A pose
+   that is confirmed or accepted at once never pays for it.
 
 Heading convention: ``R_local_from_cam = Rz(−heading) · Rx(pitch) · Ry(roll)``
 (docs/conventions.md), so a heading change ``dh`` is ``Rz(−dh) · R``; pitch and roll are kept
@@ -84,6 +94,7 @@ from facadex.geometry.polygon import points_in_polygon
 from facadex.geometry.rotation import R_local_from_cam, rot_z
 from facadex.geometry.spherical import angles_to_pixel
 from facadex.panorama.record import PlacedPanorama
+from facadex.reconstruct.level import measure_tilt
 from facadex.reconstruct.sky import sky_mask
 
 
@@ -130,11 +141,15 @@ class PoseRefinement:
         A measured levelling ``(pitch_deg, roll_deg)`` that was tried (``level``), else None.
     levelled : bool
         Whether that levelling was confirmed by the outline (held-out edges at the given
-        position at least ``level_min_gain_px`` closer) and used: the fit ran on it, and
-        :meth:`apply` sets it even where the fit itself was refused.
+        position at least ``level_min_gain_px`` closer) — or, in the rescue of a refused
+        fit (:func:`refine_pose`), measured from the vertical edges grossly off the given
+        one — and used: the fit ran on it, and :meth:`apply` sets it even where the fit
+        itself was refused.
     level_held_out, level_table_held_out : float
         The held-out cost at the given position with the tried levelling and with the
         table's pitch and roll (NaN without a levelling to try).
+    rescue : str
+        What the rescue of a refused fit did (:func:`refine_pose`), empty when none ran.
     """
 
     position: np.ndarray
@@ -156,6 +171,7 @@ class PoseRefinement:
     levelled: bool = False
     level_held_out: float = float("nan")
     level_table_held_out: float = float("nan")
+    rescue: str = ""
 
     @property
     def residual_px(self) -> float:
@@ -179,6 +195,8 @@ class PoseRefinement:
             verb = "levelled" if self.levelled else "levelling not applied"
             parts.append(f"{verb}: measured pitch {self.level_deg[0]:+.2f}°, roll {self.level_deg[1]:+.2f}°, held-out "
                          f"edges at the given position {self.level_table_held_out:.2f} → {self.level_held_out:.2f} px")
+        if self.rescue:
+            parts.append(f"rescue: {self.rescue}")
         return "; ".join(parts)
 
     def apply(self, placed: PlacedPanorama) -> PlacedPanorama:
@@ -418,12 +436,123 @@ def _search(level, col, row, nx, ny, radius: int, min_gradient: float):
 # ----------------------------------------------------------------------------- main
 
 
+#: A measured vertical this far (degrees) off the given levelling levels the camera without
+#: the outline's confirmation (:func:`refine_pose`): beyond the bias of leaning walls and
+#: poles (up to 0.7° on the shared panoramas, whose levelling is good to 0.3°).
+GROSS_TILT_DEG = 0.75
+#: Share of the image that must show the scene (``usable``) for the rescue to measure the
+#: vertical edges: a panorama (less its nadir band), not a photo resampled onto one.
+MIN_USABLE_FOR_TILT = 0.5
+#: The line detector's scale for that measurement (OpenCV's own 0.8): at the fit's
+#: ~2000 px, the pipeline's :data:`facadex.reconstruct.level.LEVEL_SEARCH_SCALE` (0.6, tuned
+#: at 4000 px) finds fewer edges and puts one shared panorama (000215) 1.05° off level
+#: instead of 0.29° (0.64° at 4000 px): past the gross limit on a pose that is right.
+RESCUE_TILT_SEARCH_SCALE = 0.8
+#: Half-width (m) of the height window searched when a given height's fit is refused.
+RESCUE_HEIGHT_M = 5.0
+
 #: Camera heights above the local ground searched when the table gives no elevation
 #: (a car mast, a tripod, a bicycle, a camera on a bridge or a balcony), metres.
 UNKNOWN_HEIGHT_RANGE_M = (0.5, 15.0)
 
 
-def refine_pose(
+def refine_pose(image: np.ndarray, placed: PlacedPanorama, facades: Sequence, *, rescue: bool = True,
+                gross_tilt_deg: float = GROSS_TILT_DEG, rescue_height_m: float = RESCUE_HEIGHT_M,
+                **options) -> PoseRefinement:
+    """Refine a panorama's camera position and heading against the façades' outlines; where
+    the judge refuses the fit, try once more with evidence the outline fit does not use.
+
+    The fit itself is :func:`fit_pose` (its parameters, passed as ``options``, are
+    documented there; the module docstring says how it works). A fit it refuses on the
+    judge's evidence (not for want of edges) is **rescued** (``rescue``) in two steps, each
+    judged again by the same judge:
+
+    1. **The vertical edges** (a panorama: at least :data:`MIN_USABLE_FOR_TILT` of it
+       ``usable``; not a photo resampled onto one, whose frame's edges would count as
+       verticals). The panorama's true vertical is measured from its vertical edges at
+       the fit's own width (:func:`facadex.reconstruct.level.measure_tilt`, about
+       0.1 s at 2048 px). Where it is off the given pitch and roll by more than
+       ``gross_tilt_deg`` — more than the lean of real walls and poles biases it (up to
+       0.7° on the shared panoramas) — and by more than five standard errors, the given
+       levelling is wrong: the camera is levelled by the measurement (``levelled``; the
+       vertical edges are evidence the outline fit never saw) and fitted again from there.
+    2. **The height.** Where the height was given (no ``z_range``), step 1 found the
+       levelling right and the fit was refused, the height is searched within
+       ``± rescue_height_m`` of the given one (a table's elevation in the wrong datum, a
+       camera on a bridge; the fit's own bounds are ``± max_height_m``), the prior on z
+       dropped: the coarse height scan first, and a fit only where its best height lies
+       beyond ``± max_height_m`` (nearer, the refused fit has already been there).
+
+    The first of these the judge accepts is returned; otherwise the refusal (with the
+    levelling, when step 1 found a gross tilt). ``PoseRefinement.rescue`` says which step
+    ran and what it found. A pose that the judge accepts or confirms at once pays nothing
+    for this.
+
+    Parameters
+    ----------
+    image, placed, facades
+        As :func:`fit_pose`.
+    rescue : bool
+        Whether a refused fit is rescued.
+    gross_tilt_deg : float
+        Smallest difference (degrees) between the measured and the given vertical that
+        levels the camera without the outline's confirmation.
+    rescue_height_m : float
+        Half-width of the height window of step 2.
+    **options
+        The fit's settings (:func:`fit_pose`).
+
+    Returns
+    -------
+    PoseRefinement
+    """
+    res = fit_pose(image, placed, facades, **options)
+    if not rescue or res.accepted or res.reason.startswith(("too few", "no façade")):
+        return res
+    notes = []
+    start = placed
+    usable = options.get("usable")
+    # a photo made into a panorama (usable inside its frame only) has the frame's edges for
+    # verticals: its levelling is not measured here
+    whole_view = usable is None or float(np.mean(usable)) >= MIN_USABLE_FOR_TILT
+    if not res.levelled and whole_view:
+        img = np.asarray(image)
+        tilt = measure_tilt(_reduced_to(img, min(img.shape[1], int(options.get("work_width", 2048))) // 2 * 2),
+                            search_scale=RESCUE_TILT_SEARCH_SCALE)
+        rec = placed.record
+        off = float("nan") if tilt is None else tilt_off_deg(tilt, rec.pitch_deg, rec.roll_deg)
+        if tilt is not None and off > gross_tilt_deg and off > 5.0 * tilt.se_deg:
+            start = replace(placed, record=replace(rec, pitch_deg=tilt.pitch_deg, roll_deg=tilt.roll_deg))
+            notes.append(f"vertical edges: pitch {tilt.pitch_deg:+.2f}°, roll {tilt.roll_deg:+.2f}° "
+                         f"({off:.2f}° off the given, ± {tilt.se_deg:.2f}°), levelled")
+            levelled = fit_pose(image, start, facades, **{**options, "level": None})
+            res = replace(levelled, levelled=True, level_deg=(tilt.pitch_deg, tilt.roll_deg),
+                          level_table_held_out=res.held_out_before, level_held_out=levelled.held_out_before)
+            if res.accepted:
+                return replace(res, rescue="; ".join(notes))
+        elif tilt is not None:
+            notes.append(f"vertical edges: {off:.2f}° off the given levelling (± {tilt.se_deg:.2f}°), kept")
+    if options.get("z_range") is None and rescue_height_m > 0 and start is placed:
+        z0 = float(np.asarray(start.position)[2])
+        searched = fit_pose(image, start, facades, **{**options, "level": None,
+                                                        "z_range": (z0 - rescue_height_m, z0 + rescue_height_m),
+                                                        "z_beyond_m": float(options.get("max_height_m", 1.5))})
+        notes.append(f"height searched within ±{rescue_height_m:g} m: "
+                     + ("accepted" if searched.accepted else f"refused ({searched.reason})"))
+        if searched.accepted:
+            keep = {k: getattr(res, k) for k in ("levelled", "level_deg", "level_held_out", "level_table_held_out")}
+            return replace(searched, rescue="; ".join(notes), **keep)
+    return replace(res, rescue="; ".join(notes))
+
+
+def tilt_off_deg(tilt, pitch_deg: float, roll_deg: float) -> float:
+    """Angle (degrees) between a measured true vertical (:class:`facadex.reconstruct.level.Tilt`)
+    and the one a camera's ``pitch_deg`` and ``roll_deg`` give."""
+    given_up = R_local_from_cam(0.0, pitch_deg, roll_deg).T @ np.array([0.0, 0.0, 1.0])
+    return float(np.degrees(np.arccos(np.clip(float(given_up @ tilt.up_cam), -1.0, 1.0))))
+
+
+def fit_pose(
     image: np.ndarray,
     placed: PlacedPanorama,
     facades: Sequence,
@@ -453,8 +582,10 @@ def refine_pose(
     max_sky_gain: float = 0.05,
     level: tuple[float, float] | Callable[[], tuple[float, float] | None] | None = None,
     level_min_gain_px: float = 0.25,
+    z_beyond_m: float = 0.0,
 ) -> PoseRefinement:
-    """Refine a panorama's camera position and heading against the façades' outlines.
+    """Fit a panorama's camera position and heading to the façades' outlines, and judge the fit
+    (:func:`refine_pose` adds the rescue of a refused fit).
 
     Parameters
     ----------
@@ -540,6 +671,10 @@ def refine_pose(
     level_min_gain_px : float
         That fall, pixels of the finest level (the judge's own noise allowance on the
         held-out cost: a levelling that does not beat it is not told from no levelling).
+    z_beyond_m : float
+        With ``z_range``: when the height scan's best height lies within this of the given
+        one, stop there, refused (a fit within that reach was already judged; the rescue
+        of :func:`refine_pose` uses it).
 
     Returns
     -------
@@ -796,6 +931,8 @@ def refine_pose(
                 z_starts.append(float(zs[j]))
                 break
         base[2] = z_starts[0]
+        if abs(z_starts[0]) <= z_beyond_m:
+            return rejected(f"the height scan's best is {z_starts[0]:+.1f} m, within the fit's reach")
 
     sh, hd = min(1.0, max_shift_m), min(1.5, max_heading_deg)
     offsets = [np.array(v, float) for v in ((0, 0, 0, 0), (0, 0, 0, hd), (0, 0, 0, -hd), (sh, 0, 0, 0), (-sh, 0, 0, 0),
