@@ -3,7 +3,7 @@ import os
 import pytest
 
 from facadex.errors import OutputError
-from facadex.fileio import atomic_write_text
+from facadex.fileio import atomic_text_writer, atomic_write_text
 
 
 def test_atomic_write_creates_and_replaces(tmp_path):
@@ -39,3 +39,18 @@ def test_replacing_a_file_keeps_no_temporary_and_reads_back(tmp_path):
         atomic_write_text(p, str(i) * (i + 1))
     assert p.read_text() == "44444"
     assert [q.name for q in tmp_path.iterdir()] == ["x.bin"]
+
+
+def test_a_file_written_piece_by_piece_appears_whole_or_not_at_all(tmp_path):
+    target = tmp_path / "out.txt"
+    atomic_write_text(target, "old")
+    with pytest.raises(RuntimeError):
+        with atomic_text_writer(target) as fh:
+            fh.write("half of the new")
+            raise RuntimeError("the writer failed midway")
+    assert target.read_text() == "old" and sorted(p.name for p in tmp_path.iterdir()) == ["out.txt"]
+    with atomic_text_writer(target) as fh:
+        for piece in ("a\n", "b\r\n", "ü"):
+            fh.write(piece)
+    assert target.read_bytes() == "a\nb\r\nü".encode()  # as written: no newline translation
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["out.txt"]

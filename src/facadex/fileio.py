@@ -17,11 +17,13 @@ get the same permissions as a file made with ``open(path, "w")`` (not the ``0o60
 
 from __future__ import annotations
 
+import contextlib
 import os
 import re
 import secrets
 from pathlib import Path
-from typing import BinaryIO
+from collections.abc import Iterator
+from typing import IO, BinaryIO
 
 from facadex.errors import InputError, OutputError
 
@@ -109,12 +111,17 @@ def _create_temp(folder: Path, name: str) -> tuple[int, Path]:
     raise FileExistsError(f"no free temporary name for {name} in {folder}")
 
 
-def atomic_write_bytes(path: str | os.PathLike, data: bytes) -> Path:
-    """Write ``data`` to ``path`` through a temporary file in the same folder + rename.
+@contextlib.contextmanager
+def atomic_writer(path: str | os.PathLike, mode: str = "wb", encoding: str | None = None) -> Iterator[IO]:
+    """An open file whose content replaces ``path`` when the ``with`` block ends without
+    an error (through a temporary file in the same folder + rename); on an error the
+    temporary file goes and ``path`` is left as it was. For outputs written piece by
+    piece (a district's LOD3 model), never held whole in memory.
 
     Creates missing parent folders (commands refuse a missing output folder themselves,
     before any work). The file gets the permissions the umask allows (``0o666 & ~umask``).
-    Raises :class:`OutputError` naming the path when the folder cannot be written.
+    Raises :class:`OutputError` naming the path when the folder or the file cannot be
+    written.
     """
     path = Path(path)
     try:
@@ -123,8 +130,9 @@ def atomic_write_bytes(path: str | os.PathLike, data: bytes) -> Path:
     except OSError as exc:
         raise OutputError(f"cannot write {path}: {exc.strerror or exc}") from exc
     try:
-        with os.fdopen(fd, "wb") as fh:
-            fh.write(data)
+        # text as written: no newline translation, so the bytes are the same everywhere
+        with os.fdopen(fd, mode, encoding=encoding, newline=None if "b" in mode else "") as fh:
+            yield fh
             fh.flush()
             os.fsync(fh.fileno())
         os.replace(tmp, path)
@@ -136,7 +144,18 @@ def atomic_write_bytes(path: str | os.PathLike, data: bytes) -> Path:
         if isinstance(exc, OSError):
             raise OutputError(f"cannot write {path}: {exc.strerror or exc}") from exc
         raise
-    return path
+
+
+def atomic_text_writer(path: str | os.PathLike, encoding: str = "utf-8"):
+    """Text form of :func:`atomic_writer` (a ``with`` block gives the open file)."""
+    return atomic_writer(path, "w", encoding=encoding)
+
+
+def atomic_write_bytes(path: str | os.PathLike, data: bytes) -> Path:
+    """Write ``data`` to ``path`` atomically (:func:`atomic_writer`)."""
+    with atomic_writer(path) as fh:
+        fh.write(data)
+    return Path(path)
 
 
 def atomic_write_text(path: str | os.PathLike, text: str, encoding: str = "utf-8") -> Path:

@@ -813,3 +813,151 @@ def test_a_facade_geos_cannot_overlay_is_reported_not_dropped_silently(monkeypat
     south = g["boundaries"][0][2]
     assert south == model.city_objects["B-0"]["geometry"][0]["boundaries"][0][2]  # uncut
     assert _shell_volume(doc, g) == pytest.approx(480.0, abs=1e-3)
+
+
+# --------------------------------------------------------------------------- streamed writing
+
+
+def terrace_model():
+    """Two boxes side by side, "A" (x 0…10) then "B" (x 10…20), each with its own copy of
+    the vertices of the party wall (welded on the output grid, as 3DBAG's neighbours are),
+    and a Building + BuildingPart each; the south façade of each, in document order."""
+    V, objects = [], {}
+    for name, x0 in (("A", 0.0), ("B", 10.0)):
+        k = len(V)
+        V += [[x0, 0, 0], [x0 + 10, 0, 0], [x0 + 10, 8, 0], [x0, 8, 0],
+              [x0, 0, 6], [x0 + 10, 0, 6], [x0 + 10, 8, 6], [x0, 8, 6]]
+        faces = [[0, 3, 2, 1], [4, 5, 6, 7], [0, 1, 5, 4], [1, 2, 6, 5], [2, 3, 7, 6], [3, 0, 4, 7]]
+        solid = {"type": "Solid", "lod": "2.2", "boundaries": [[[[k + i for i in f]] for f in faces]],
+                 "semantics": {"surfaces": [{"type": "GroundSurface"}, {"type": "RoofSurface"}, {"type": "WallSurface"}],
+                               "values": [[0, 1, 2, 2, 2, 2]]}}
+        objects[name] = {"type": "Building", "children": [f"{name}-0"]}
+        objects[f"{name}-0"] = {"type": "BuildingPart", "parents": [name], "geometry": [solid]}
+    model = _model(V, objects)
+    model.feature_roots[:] = [["A", "A-0"], ["B", "B-0"]]
+    facades = [_facade(model, f"{b}/0", b, [_segment(model, [SurfaceRef(f"{b}-0", 0, (0, 2))], (0, -1, 0))])
+               for b in ("A", "B")]
+    return model, facades
+
+
+def _terrace_openings():
+    # B's window ends 1 cm from the party wall: snapped onto it, it puts two new vertices on
+    # the shared edge x = 10, which A (written before B's façade is cut) must carry too
+    return [Opening("A/0", "window", rectangle_uv(2, 2, 4, 4)), Opening("B/0", "window", rectangle_uv(0.01, 2, 2, 4)),
+            Opening("B/0", "door", rectangle_uv(5, 0.01, 6, 2.2))]
+
+
+#: SHA-256 of the files the writer made before it streamed (main at 81bf69e, which built the
+#: whole document, then one string of it): the streamed files are the same bytes
+BEFORE_STREAMING = {
+    ("street", ".city.json"): "6e1e3fa36e237117dcb679571b6851e3e748b58b0094b33b7c11d5ad2bdaccc9",
+    ("street", ".city.jsonl"): "67097406f96dde5eaa18945adaa77106a5b33fd633ad54e88cc1130b9555bae4",
+    ("street reversed", ".city.json"): "5cf66c37f4d41b0dd08e5d6dc46c6d34204a86714c44dd5d35cfea027a778c03",
+    ("street reversed", ".city.jsonl"): "84c37d4053129b9e5f39157ad87024a009cdec587dc8ebbf901b7f1ad8720d67",
+    ("terrace", ".city.json"): "81e9562ba0b2a798cb132160078463e2db4b5b78f43497ea1612f611862559de",
+    ("terrace", ".city.jsonl"): "65de4d64382e03c1c11e2230b3b7bf05549ea0ab96f63fa173a0cbf5fec7631f",
+    ("terrace reversed", ".city.json"): "b75383f09889ae94b52ed4725e8375916dd82e8517c5617b3674044f4592a7b5",
+    ("terrace reversed", ".city.jsonl"): "891704769d031bdcb969dcaa5c06cd95611e0573aca06666b5cfdd1579f7c286",
+}
+
+
+@pytest.mark.parametrize("suffix", [".city.json", ".city.jsonl"])
+@pytest.mark.parametrize("case", ["street", "street reversed", "terrace", "terrace reversed"])
+def test_the_streamed_file_holds_the_bytes_of_the_whole_document(case, suffix, tmp_path):
+    import hashlib
+
+    from facadex.synthetic.street import make_street
+
+    if case.startswith("street"):
+        s = make_street(3, 6, kind="mixed")
+        model, facades, ops, kw = s.model, list(s.facades), list(s.openings), {"provenance": {"detector": "truth"}}
+    else:
+        (model, facades), ops, kw = terrace_model(), _terrace_openings(), {}
+    if case.endswith("reversed"):  # façades in another order than the objects: all cut before the first
+        facades = facades[::-1]
+        kw = {}
+    path = write_lod3(model, facades, ops, tmp_path / f"out{suffix}", **kw)
+    doc = build_lod3_document(model, facades, ops, **kw)
+    whole = (json.dumps(doc, separators=(",", ":")) if suffix == ".city.json"
+             else "\n".join(lod3.to_cityjsonseq_lines(doc, model)) + "\n")
+    assert path.read_text() == whole
+    if (case, suffix) in BEFORE_STREAMING:
+        assert hashlib.sha256(path.read_bytes()).hexdigest() == BEFORE_STREAMING[(case, suffix)]
+    assert validate(path) == []
+
+
+def test_a_neighbour_carries_the_vertices_a_later_facade_puts_on_their_shared_edge():
+    model, facades = terrace_model()
+    cut_when_made = {}
+    real = lod3._Lod3Assembly.objects
+
+    def watched(self):
+        for oid, obj in real(self):
+            cut_when_made[oid] = self.cut_count
+            yield oid, obj
+
+    lod3._Lod3Assembly.objects = watched
+    try:
+        doc = build_lod3_document(model, facades, _terrace_openings())
+    finally:
+        lod3._Lod3Assembly.objects = real
+    # A shares the party wall's (welded) vertices with B: it waits for B's façade
+    assert cut_when_made == {"A": 1, "A-0": 2, "B": 2, "B-0": 2}
+    V = np.asarray(doc["vertices"]) * lod3.SCALE + np.asarray(doc["transform"]["translate"]) - ORIGIN
+    a_rings = [r for g in doc["CityObjects"]["A-0"]["geometry"] if g["lod"] == "3.0"
+               for shell in g["boundaries"] for surface in shell for r in surface]
+    on_edge = {tuple(np.round(V[i], 3)) for r in a_rings for i in r if abs(V[i][0] - 10) < 1e-6 and V[i][1] == 0}
+    assert on_edge == {(10.0, 0.0, 0.0), (10.0, 0.0, 2.0), (10.0, 0.0, 4.0), (10.0, 0.0, 6.0)}
+    assert validate(doc) == []
+
+
+def test_a_street_is_written_a_building_or_two_at_a_time():
+    from facadex.synthetic.street import make_street
+
+    s = make_street(3, 6, kind="mixed")
+    held = []
+    real = lod3._Lod3Assembly.objects
+
+    def watched(self):
+        for oid, obj in real(self):
+            held.append((len(self.placed), sum(len(v) for v in self.geometries.values())))
+            yield oid, obj
+
+    lod3._Lod3Assembly.objects = watched
+    try:
+        build_lod3_document(s.model, list(s.facades), list(s.openings))
+    finally:
+        lod3._Lod3Assembly.objects = real
+    per_building = max(sum(f.building_id == b for f in s.facades) for b in {f.building_id for f in s.facades})
+    assert len(held) == len(s.model.city_objects) >= 6
+    # a terraced building waits for its neighbour's façades (they share the party wall's
+    # vertices), never for more: two buildings' façades and LOD3 geometries at a time
+    assert max(p for p, _ in held) <= 2 * per_building and max(g for _, g in held) <= 2
+
+
+def test_the_writer_welds_on_one_vertex_grid(monkeypatch):
+    model, facades = terrace_model()
+    made = []
+    real = lod3.GridVertices.__init__
+
+    def counted(self, *a, **k):
+        made.append(len(a[0]))
+        real(self, *a, **k)
+
+    monkeypatch.setattr(lod3.GridVertices, "__init__", counted)
+    doc = build_lod3_document(model, facades, _terrace_openings())  # cut here, not precut
+    assert made == [len(model.vertices)] and validate(doc) == []
+
+
+def test_precut_of_is_asked_once_per_building_and_gives_the_same_document():
+    model, facades = terrace_model()
+    ops = _terrace_openings()
+    records = lod3.cut_facades(model, facades, ops)
+    asked = []
+
+    def of(building_id):
+        asked.append(building_id)
+        return {k: v for k, v in records.items() if k.startswith(building_id + "/")}
+
+    assert build_lod3_document(model, facades, ops, precut_of=of) == build_lod3_document(model, facades, ops)
+    assert asked == ["A", "B"]

@@ -6,6 +6,7 @@ import pytest
 
 from facadex.citymodel.facade import Facade, FacadeSegment
 from facadex.citymodel.opening import Opening, rectangle_uv
+from facadex.pipeline import tables
 from facadex.pipeline.tables import opening_rows, write_openings_csv, write_openings_geojson
 
 
@@ -48,3 +49,24 @@ def test_glazing_fraction_measured_or_the_stated_default(tmp_path):
     # the stored result keeps the measurement, and its absence
     assert opening_from_dict("b/0", opening_to_dict(measured)).glazing_fraction == 0.55
     assert opening_from_dict("b/0", opening_to_dict(window)).glazing_fraction is None
+
+
+@pytest.mark.parametrize("crs", ["EPSG:7415", None])
+def test_tables_written_building_by_building_are_the_tables_of_all_openings(tmp_path, crs):
+    from facadex.pipeline.tables import write_openings_tables
+    from facadex.synthetic.street import make_street
+
+    s = make_street(3, 6, kind="mixed")
+    facades = {f.facade_id: f for f in s.facades}
+    ops = sorted(s.openings, key=lambda o: facades[o.facade_id].building_id)  # each building's together
+    assert len(ops) >= 40
+    groups = [[o for o in ops if facades[o.facade_id].building_id == b]
+              for b in dict.fromkeys(facades[o.facade_id].building_id for o in ops)]
+    write_openings_csv(opening_rows(ops, facades, s.model.origin), tmp_path / "all.csv")
+    write_openings_geojson(ops, facades, s.model.origin, crs, tmp_path / "all.geojson")
+    write_openings_tables(iter(groups), facades, s.model.origin, crs, tmp_path / "b.csv", tmp_path / "b.geojson")
+    assert (tmp_path / "b.csv").read_bytes() == (tmp_path / "all.csv").read_bytes()
+    assert (tmp_path / "b.geojson").read_bytes() == (tmp_path / "all.geojson").read_bytes()
+    write_openings_tables([], facades, s.model.origin, crs, tmp_path / "e.csv", tmp_path / "e.geojson")
+    assert json.loads((tmp_path / "e.geojson").read_text())["features"] == []
+    assert (tmp_path / "e.csv").read_text().splitlines() == [",".join(tables.COLUMNS)]

@@ -72,7 +72,7 @@ import hashlib
 import itertools
 import json
 from collections import defaultdict
-from collections.abc import Iterable, Sequence
+from collections.abc import Callable, Iterable, Iterator, Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -98,7 +98,7 @@ from facadex.citymodel.lod import normalise_lod
 from facadex.citymodel.model import CityModel
 from facadex.citymodel.part import renumbered_boundaries
 from facadex.errors import CityModelError, InputError, OutputError
-from facadex.fileio import atomic_write_text
+from facadex.fileio import atomic_text_writer
 
 __all__ = [
     "DEFAULT_LOD3",
@@ -639,26 +639,40 @@ def _surface_entries(lifter: _Lifter, poly: Polygon, ccw: bool) -> list[list[int
 
 class _EdgeVertices:
     """The new vertices on each source edge, in order, for inserting into the rings that
-    still use the whole edge (or a part of it)."""
+    still use the whole edge (or a part of it).
 
-    def __init__(self, on_edges: dict[tuple[int, int], dict[int, float]], verts: GridVertices):
+    Filled façade by façade (:meth:`add`, in the writer's order): a lookup sees the edges
+    in the order they were first noted, so a ring gets what it would get from the edges
+    of every façade at once, once the façades that share its vertices are added.
+    """
+
+    def __init__(self, verts: GridVertices):
         self.verts = verts
+        self.ts: dict[tuple[int, int], dict[int, float]] = {}
+        self.rank: dict[tuple[int, int], int] = {}  # the order edges were first noted in
         self.chains: dict[tuple[int, int], list[int]] = {}
         self.at: dict[tuple[int, int], dict[int, int]] = {}
-        self.of_vertex: dict[int, list[tuple[int, int]]] = defaultdict(list)
+        self.of_vertex: dict[int, set[tuple[int, int]]] = defaultdict(set)
+
+    def add(self, on_edges: dict[tuple[int, int], dict[int, float]]) -> None:
+        """Note one façade's new vertices on source edges ((a, b) → {vertex: t from a})."""
         for (a, b), ts in on_edges.items():
-            inner = sorted(ts, key=lambda v: ts[v])
-            inner = [v for k, v in enumerate(inner) if k == 0 or v != inner[k - 1]]
-            chain = [a, *inner, b]
-            canon = verts.canonical(np.asarray(chain)).tolist()
+            have = self.ts.get((a, b))
+            if have is None:
+                have = self.ts[(a, b)] = {}
+                self.rank[(a, b)] = len(self.rank)
+            have.update(ts)
+            chain = [a, *sorted(have, key=lambda v: have[v]), b]
+            canon = self.verts.canonical(np.asarray(chain)).tolist()
             self.chains[(a, b)] = chain
             self.at[(a, b)] = {c: k for k, c in enumerate(canon)}
             for c in canon[1:-1]:
-                self.of_vertex[c].append((a, b))
+                self.of_vertex[c].add((a, b))
 
     def between(self, x: int, y: int) -> list[int]:
         """The new vertices strictly between canonical vertices x and y on a source edge."""
-        keys = self.of_vertex.get(x) or self.of_vertex.get(y) or [(min(x, y), max(x, y))]
+        keys = self.of_vertex.get(x) or self.of_vertex.get(y)
+        keys = sorted(keys, key=self.rank.__getitem__) if keys else [(min(x, y), max(x, y))]
         for key in keys:
             at = self.at.get(key)
             if at is None or x not in at or y not in at:
@@ -781,28 +795,6 @@ def _stats(facades: Sequence[Facade], placed_by_facade: dict, dropped_by_facade:
 
 
 # --------------------------------------------------------------------------- document
-
-
-def _upgrade_to_v2(doc: dict) -> None:
-    """CityJSON 1.x → 2.0 in place: ``lod`` values as strings, the metadata contact
-    address as an object, ``+GenericCityObject`` of the old Generic Extension as the 2.0
-    ``GenericCityObject`` (the changes cjio's ``upgrade`` makes)."""
-    for obj in doc["CityObjects"].values():
-        for g in obj.get("geometry", []) or []:
-            if isinstance(g, dict) and "lod" in g:
-                g["lod"] = normalise_lod(g["lod"])
-    contact = (doc.get("metadata") or {}).get("pointOfContact")
-    if isinstance(contact, dict) and isinstance(contact.get("address"), str):
-        contact["address"] = {"address": contact["address"]}
-    ext = doc.get("extensions") or {}
-    generic = ext.get("Generic")
-    if isinstance(generic, dict) and "generic.ext.json" in str(generic.get("url", "")):
-        for obj in doc["CityObjects"].values():
-            if obj.get("type") == "+GenericCityObject":
-                obj["type"] = "GenericCityObject"
-        del ext["Generic"]
-        if not ext:
-            del doc["extensions"]
 
 
 def _translate(model: CityModel) -> np.ndarray:
@@ -1073,6 +1065,7 @@ def build_lod3_document(
     min_opening_area_m2: float = CutOptions.min_opening_area_m2,
     min_kept_fraction: float = CutOptions.min_kept_fraction,
     precut: dict | None = None,
+    precut_of: Callable[[str], Mapping] | None = None,
 ) -> dict:
     """The LOD3 CityJSON 2.0 document of a model with openings (pure: inputs are not changed).
 
@@ -1082,7 +1075,7 @@ def build_lod3_document(
     facades : sequence of Facade
         The façades the openings refer to (usually all façades of the buildings written:
         every (object, geometry) they come from gets an LOD3 geometry, with or without
-        openings).
+        openings). Their order numbers the new vertices.
     openings : iterable of Opening
         ``facade_id`` must name one of ``facades``.
     lod : str
@@ -1100,6 +1093,10 @@ def build_lod3_document(
         façade's openings are not cut again here. A record that does not match the
         façade's surfaces, openings or these options is ignored; the document is
         the same either way.
+    precut_of : callable, optional
+        Instead of ``precut``: building id → its façades' records, asked when the
+        building's façades are cut (so that a writer never holds every building's records;
+        the pipeline reads them back from its result store).
 
     Returns
     -------
@@ -1116,7 +1113,16 @@ def build_lod3_document(
     CityModelError
         A façade whose source surfaces are not in the model.
     """
-    lod = str(lod)
+    asm = _Lod3Assembly(model, facades, openings, lod=lod, provenance=provenance, facade_attributes=facade_attributes,
+                        opts=CutOptions(door_ground_tol_m, snap_m, min_opening_area_m2, min_kept_fraction),
+                        precut=precut, precut_of=precut_of)
+    doc = dict(asm.head)
+    doc["CityObjects"] = dict(asm.objects())
+    doc["vertices"] = asm.integer_vertices().tolist()
+    return doc
+
+
+def _check_document_inputs(lod: str, provenance, facade_attributes) -> None:
     if lod not in ("3", "3.0", "3.1", "3.2", "3.3"):
         raise InputError(f"lod must be one of 3, 3.0, 3.1, 3.2, 3.3; got {lod!r}")
     if provenance is not None:
@@ -1131,112 +1137,259 @@ def build_lod3_document(
             json.dumps(facade_attributes)
         except (TypeError, ValueError) as exc:
             raise InputError(f"facade_attributes must hold JSON values only: {exc}") from exc
-    opts = dataclasses.asdict(CutOptions(door_ground_tol_m, snap_m, min_opening_area_m2, min_kept_fraction))
-    by_id = {f.facade_id: f for f in facades}
-    grouped = defaultdict(list)
-    for op in openings:
-        if op.facade_id not in by_id:
-            raise InputError(f"opening on façade {op.facade_id!r}, which is not among the façades given")
-        grouped[op.facade_id].append(op)
 
-    whole = lod3_source(model)
-    verts = GridVertices(model.vertices_local, cell_m=SCALE, origin=whole.translate - np.asarray(model.origin, np.float64))
-    placed_by_facade: dict[str, list[_Placed]] = {}
-    dropped_by_facade: dict[str, int] = {}
-    not_cut: dict[str, str] = {}
-    geometries: dict[tuple[str, int], list[_Written]] = defaultdict(list)
-    claimed: set = set()
-    opening_info: dict = {}
-    on_edges: dict[tuple[int, int], dict[int, float]] = defaultdict(dict)
-    for fi, f in enumerate(facades):
-        ops = [(fi, o) for o in grouped.get(f.facade_id, [])]
-        refs = _claim(f, claimed)
+
+class _Lod3Assembly:
+    """The document of :func:`build_lod3_document`, made façade by façade and given out
+    object by object, so that a writer streams it to the file (:func:`write_lod3`).
+
+    The façades are cut in their given order (which numbers the new vertices) and the
+    objects come out in the model's order (:meth:`objects`): an object is made once every
+    façade it depends on is cut — its building's, for its LOD3 geometries and attributes,
+    and those of every building sharing a (welded) source vertex with its geometries, whose
+    new vertices on a shared source edge go into its rings too. With façades in the
+    model's order (the pipeline's) only a few buildings are held at a time; in any other
+    order the document is the same, only more of it is held. What the head holds
+    (:attr:`head`: every top-level member in the document's order, ``CityObjects`` and
+    ``vertices`` as None) and the vertices (:meth:`integer_vertices`, complete once every
+    object is out) make up the rest.
+    """
+
+    def __init__(self, model: CityModel, facades: Sequence[Facade], openings: Iterable, *, lod: str,
+                 provenance: dict | None, facade_attributes: dict | None, opts: CutOptions,
+                 precut: dict | None = None, precut_of: Callable[[str], Mapping] | None = None):
+        lod = str(lod)
+        _check_document_inputs(lod, provenance, facade_attributes)
+        self.model, self.lod = model, lod
+        self.facades = list(facades)
+        self.provenance, self.facade_attributes = provenance, facade_attributes
+        self.opts = dataclasses.asdict(opts)
+        self.precut, self.precut_of = precut or {}, precut_of
+        by_id = {f.facade_id: i for i, f in enumerate(self.facades)}
+        self.grouped: dict[str, list] = defaultdict(list)
+        for op in openings:
+            if op.facade_id not in by_id:
+                raise InputError(f"opening on façade {op.facade_id!r}, which is not among the façades given")
+            self.grouped[op.facade_id].append(op)
+        self.whole = lod3_source(model)
+        self.verts = GridVertices(model.vertices_local, cell_m=SCALE,
+                                  origin=self.whole.translate - np.asarray(model.origin, np.float64))
+        # one grid: the cutting looks up the source vertices' welds and the points' cells in
+        # the writer's grid, which appends only new cells after the source's vertices
+        self.whole.__dict__["grid"] = self.verts
+        self.edges = _EdgeVertices(self.verts)
+        self.claimed: set = set()
+        self.cut_count = 0
+        self.records: tuple[str | None, Mapping] = (None, {})
+        # per façade index, until the objects that use it are out
+        self.placed: dict[int, list[_Placed]] = {}
+        self.dropped: dict[int, int] = {}
+        self.not_cut: dict[int, str] = {}
+        self.opening_info: dict = {}
+        self.geometries: dict[str, dict[int, list[_Written]]] = {}  # object id → geometry index → groups
+        self.head, self.generic = self._head()
+        self.need, self.targets, self.users, self._users_of = self._plan()
+
+    # ------------------------------------------------------------------ the plan
+
+    def _head(self) -> tuple[dict, bool]:
+        doc = {k: None if k == "CityObjects" else copy.deepcopy(v)
+               for k, v in self.model.document.items() if k not in ("vertices", "transform")}
+        doc["type"] = "CityJSON"
+        doc["version"] = "2.0"
+        generic = _upgrade_document(doc)
+        doc["transform"] = {"scale": [SCALE, SCALE, SCALE], "translate": [float(t) for t in self.whole.translate]}
+        doc["vertices"] = None
+        meta = doc.setdefault("metadata", {})
+        url = reference_system_url(self.model.crs)
+        if url:
+            meta["referenceSystem"] = url
+        elif "referenceSystem" in meta and not str(meta["referenceSystem"]).startswith(("http://www.opengis.net", "https://www.opengis.net")):
+            del meta["referenceSystem"]
+        if not meta:
+            del doc["metadata"]
+        return doc, generic
+
+    def _plan(self) -> tuple[dict[str, int], dict[str, list[int]], dict[int, int], dict[str, list[int]]]:
+        """Per object, the last façade to cut before it is made and the façades its
+        attributes add up; per façade, how many objects use it (its records go when the
+        last is out), and per object, the façades it uses."""
+        objects = self.model.city_objects
+        canon = self.verts.canonical(np.arange(len(self.model.vertices), dtype=np.int64))
+        last = np.full(len(canon), -1, np.int64)  # the last façade whose geometries use each weld
+        need: dict[str, int] = {}
+        by_object: dict[str, list[int]] = defaultdict(list)
+        by_building: dict[str, list[int]] = defaultdict(list)
+        geometries: dict[tuple[str, int], np.ndarray] = {}
+        users: dict[int, set[str]] = defaultdict(set)
+        for i, f in enumerate(self.facades):
+            by_building[f.building_id].append(i)
+            for oid in f.object_ids:
+                by_object[oid].append(i)
+            for r in f.surfaces:
+                key = (r.object_id, r.geometry_index)
+                if key not in geometries:
+                    geometries[key] = self._vertex_ids(*key)
+                last[canon[geometries[key]]] = i
+                users[i].add(r.object_id)
+                need[r.object_id] = i
+        targets = {**by_object, **by_building}
+        for oid, fis in targets.items():
+            need[oid] = max(need.get(oid, -1), max(fis))
+            for i in fis:
+                users[i].add(oid)
+        for (oid, _), ids in geometries.items():
+            if len(ids):
+                need[oid] = max(need.get(oid, -1), int(last[canon[ids]].max()))
+        users_of: dict[str, list[int]] = defaultdict(list)
+        for i, oids in users.items():
+            for oid in oids:
+                if oid in objects:
+                    users_of[oid].append(i)
+        count = {i: sum(1 for oid in oids if oid in objects) for i, oids in users.items()}
+        return need, {k: v for k, v in targets.items() if k in objects}, count, dict(users_of)
+
+    def _vertex_ids(self, oid: str, gi: int) -> np.ndarray:
         try:
-            pieces, placed, written, edges_here, dropped = _write_facade(whole, f, ops, opts, refs, verts,
-                                                                         (precut or {}).get(f.facade_id))
+            g = self.model.city_objects[oid]["geometry"][gi]
+            return flatten(g["boundaries"], INDEX_DEPTH[g["type"]]).indices.astype(np.int64)
+        except (KeyError, IndexError, TypeError):  # reported when the façade is cut
+            return np.zeros(0, np.int64)
+
+    # ------------------------------------------------------------------ cutting
+
+    def _records_of(self, building_id: str) -> Mapping:
+        if self.precut_of is None:
+            return self.precut
+        if self.records[0] != building_id:
+            self.records = (building_id, self.precut_of(building_id) or {})
+        return self.records[1]
+
+    def _cut_up_to(self, last: int) -> None:
+        while self.cut_count <= last:
+            self._cut(self.cut_count)
+            self.cut_count += 1
+
+    def _cut(self, fi: int) -> None:
+        f = self.facades[fi]
+        ops = [(fi, o) for o in self.grouped.pop(f.facade_id, [])]
+        refs = _claim(f, self.claimed)
+        try:
+            pieces, placed, written, edges_here, dropped = _write_facade(
+                self.whole, f, ops, self.opts, refs, self.verts, self._records_of(f.building_id).get(f.facade_id))
         except shapely.errors.GEOSException as exc:
             # the façade keeps its walls as they are; the caller reads why in the attributes
-            pieces = _pieces_of(model, f, refs)
+            pieces = _pieces_of(self.model, f, refs)
             placed, written, edges_here, dropped = [], [], {}, len(ops)
-            not_cut[f.facade_id] = f"GEOS could not overlay its openings ({exc}); {len(ops)} openings not cut"
-        placed_by_facade[f.facade_id] = placed
-        dropped_by_facade[f.facade_id] = dropped
+            self.not_cut[fi] = f"GEOS could not overlay its openings ({exc}); {len(ops)} openings not cut"
+        self.placed[fi] = placed
+        self.dropped[fi] = dropped
         for p in placed:
             info = {"facadex_opening_id": f"{f.facade_id}#{p.key[1]}", "facadex_score": round(float(p.opening.score), 4),
                     "facadex_glazing_fraction": round(p.opening.glazing, 3)}
             if p.opening.panorama_id:
                 info["facadex_panorama_id"] = str(p.opening.panorama_id)
-            opening_info[p.key] = info
-        for e, ts in edges_here.items():
-            on_edges[e].update(ts)
+            self.opening_info[p.key] = info
+        self.edges.add(edges_here)
         for w in written:
-            geometries[(w.group.pieces[0].ref.object_id, w.group.pieces[0].ref.geometry_index)].append(w)
+            ref = w.group.pieces[0].ref
+            self.geometries.setdefault(ref.object_id, {}).setdefault(ref.geometry_index, []).append(w)
         for piece in pieces:
-            geometries.setdefault((piece.ref.object_id, piece.ref.geometry_index), [])
+            self.geometries.setdefault(piece.ref.object_id, {}).setdefault(piece.ref.geometry_index, [])
+        if not self.users.get(fi):
+            self._release(fi)
 
-    doc = {k: copy.deepcopy(v) for k, v in model.document.items() if k not in ("vertices", "transform")}
-    doc["type"] = "CityJSON"
-    doc["version"] = "2.0"
-    objects = doc["CityObjects"]
-    _upgrade_to_v2(doc)
-    edge_vertices = _EdgeVertices(on_edges, verts)
-    for (oid, gi), written in geometries.items():
-        source = model.city_objects[oid]["geometry"][gi]
-        g = _lod3_geometry(source, written, lod, opening_info, facade_attributes)
-        edge_vertices.insert_into(g["boundaries"], SURFACE_DEPTH[g["type"]])
-        objects[oid].setdefault("geometry", []).append(g)
+    def _release(self, fi: int) -> None:
+        for p in self.placed.pop(fi, []):
+            self.opening_info.pop(p.key, None)
+        self.dropped.pop(fi, None)
+        self.not_cut.pop(fi, None)
 
-    # attributes on the Building and on every object carrying façades
-    by_building = defaultdict(list)
-    by_object = defaultdict(list)
-    for f in facades:
-        by_building[f.building_id].append(f)
-        for oid in f.object_ids:
-            by_object[oid].append(f)
-    targets = dict(by_object)
-    for bid, fs in by_building.items():
-        targets[bid] = fs
-    for oid, fs in targets.items():
-        if oid not in objects:
-            continue
-        st = _stats(fs, placed_by_facade, dropped_by_facade)
+    # ------------------------------------------------------------------ objects
+
+    def objects(self) -> Iterator[tuple[str, dict]]:
+        """``(object id, object)`` of every object of the model, in its order."""
+        for oid, source in self.model.city_objects.items():
+            self._cut_up_to(self.need.get(oid, -1))
+            obj = copy.deepcopy(source)
+            _upgrade_object(obj, self.generic)
+            for gi, written in self.geometries.pop(oid, {}).items():
+                g = _lod3_geometry(source["geometry"][gi], written, self.lod, self.opening_info, self.facade_attributes)
+                self.edges.insert_into(g["boundaries"], SURFACE_DEPTH[g["type"]])
+                obj.setdefault("geometry", []).append(g)
+            fis = self.targets.get(oid)
+            if fis:
+                obj.setdefault("attributes", {}).update(self._attributes(fis))
+            yield oid, obj
+            self._done_with(oid)
+
+    def _done_with(self, oid: str) -> None:
+        for fi in self._users_of.pop(oid, ()):
+            self.users[fi] -= 1
+            if self.users[fi] == 0:
+                self._release(fi)
+
+    def _attributes(self, fis: list[int]) -> dict:
+        fs = [self.facades[i] for i in fis]
+        st = _stats(fs, {self.facades[i].facade_id: self.placed[i] for i in fis},
+                    {self.facades[i].facade_id: self.dropped[i] for i in fis})
         prov = {
             "facadex_version": __version__,
-            "lod3_lod": lod,
+            "lod3_lod": self.lod,
             "source_lod": sorted({f.lod for f in fs}),
             "panorama_ids": st.pop("_panoramas"),
             "captured_at": st.pop("_dates"),
         }
-        if provenance:
-            prov.update(copy.deepcopy(provenance))
+        if self.provenance:
+            prov.update(copy.deepcopy(self.provenance))
         st["facadex_provenance"] = prov
-        failed = {f.facade_id: not_cut[f.facade_id] for f in fs if f.facade_id in not_cut}
+        failed = {self.facades[i].facade_id: self.not_cut[i] for i in fis if i in self.not_cut}
         if failed:
             st["facadex_openings_not_cut"] = failed
-        objects[oid].setdefault("attributes", {}).update(st)
+        return st
 
-    # vertices, transform, reference system
-    doc["transform"] = {"scale": [SCALE, SCALE, SCALE], "translate": [float(t) for t in whole.translate]}
-    doc["vertices"] = verts.integer_coordinates().tolist()
-    meta = doc.setdefault("metadata", {})
-    url = reference_system_url(model.crs)
-    if url:
-        meta["referenceSystem"] = url
-    elif "referenceSystem" in meta and not str(meta["referenceSystem"]).startswith(("http://www.opengis.net", "https://www.opengis.net")):
-        del meta["referenceSystem"]
-    if not meta:
-        del doc["metadata"]
-    return doc
+    def integer_vertices(self) -> np.ndarray:
+        """(n, 3) int64 every vertex on the output grid (complete once :meth:`objects` is done)."""
+        return self.verts.integer_coordinates()
+
+
+def _upgrade_document(doc: dict) -> bool:
+    """CityJSON 1.x → 2.0 of a document's own members, in place: the metadata contact
+    address as an object, the old Generic Extension dropped. Returns whether its
+    ``+GenericCityObject`` objects become 2.0 ``GenericCityObject`` (:func:`_upgrade_object`)."""
+    contact = (doc.get("metadata") or {}).get("pointOfContact")
+    if isinstance(contact, dict) and isinstance(contact.get("address"), str):
+        contact["address"] = {"address": contact["address"]}
+    ext = doc.get("extensions") or {}
+    generic = ext.get("Generic")
+    if isinstance(generic, dict) and "generic.ext.json" in str(generic.get("url", "")):
+        del ext["Generic"]
+        if not ext:
+            del doc["extensions"]
+        return True
+    return False
+
+
+def _upgrade_object(obj: dict, generic: bool) -> None:
+    """CityJSON 1.x → 2.0 of one object, in place: ``lod`` values as strings, and
+    ``+GenericCityObject`` as ``GenericCityObject`` where the document used the old
+    Generic Extension (the changes cjio's ``upgrade`` makes)."""
+    for g in obj.get("geometry", []) or []:
+        if isinstance(g, dict) and "lod" in g:
+            g["lod"] = normalise_lod(g["lod"])
+    if generic and obj.get("type") == "+GenericCityObject":
+        obj["type"] = "GenericCityObject"
 
 
 # --------------------------------------------------------------------------- CityJSONSeq
 
 
-def _features(doc: dict, model: CityModel) -> list[tuple[str, list[str]]]:
-    objects = doc["CityObjects"]
+def _feature_roots(model: CityModel) -> list[tuple[str, list[str]]]:
+    """``(feature id, object ids)`` of each CityJSONFeature: the source's features, or one
+    per top-level object and its descendants (breadth first) for a plain file."""
+    objects = model.city_objects
     roots = [list(r) for r in model.feature_roots if r]
     if model.source_format != "cityjsonseq" or not roots:
-        # one feature per top-level object and its descendants
         roots = []
         for oid, obj in objects.items():
             if obj.get("parents"):
@@ -1255,40 +1408,104 @@ def _features(doc: dict, model: CityModel) -> list[tuple[str, list[str]]]:
     return out
 
 
-def to_cityjsonseq_lines(doc: dict, model: CityModel) -> list[str]:
-    """Split a document from :func:`build_lod3_document` into CityJSONSeq lines."""
-    header = {k: v for k, v in doc.items() if k not in ("CityObjects", "vertices")}
+def _feature_line(fid: str, ids: list[str], objects: Mapping[str, dict], vertices: np.ndarray) -> str:
+    """One CityJSONFeature line: the objects ``ids`` on the vertices they use, renumbered."""
+    flat = {(i, k): flatten(g["boundaries"], INDEX_DEPTH[g["type"]])
+            for i in ids for k, g in enumerate(objects[i].get("geometry", []) or [])
+            if g.get("type") in INDEX_DEPTH and g.get("boundaries")}
+    used = [f.indices for f in flat.values()]  # a GeometryInstance: its anchor
+    uniq = np.unique(np.concatenate(used)) if used else np.zeros(0, np.int64)
+    feat_objects = {}
+    for i in ids:
+        o = dict(objects[i])
+        if o.get("geometry"):
+            o["geometry"] = [{**g, "boundaries": unflatten(flat[(i, k)], np.searchsorted(uniq, flat[(i, k)].indices))}
+                             if (i, k) in flat else g for k, g in enumerate(o["geometry"])]
+        feat_objects[i] = o
+    feature = {"type": "CityJSONFeature", "id": fid, "CityObjects": feat_objects,
+               "vertices": vertices[uniq.astype(np.int64)].tolist()}
+    return json.dumps(feature, separators=_COMPACT)
+
+
+def _header_line(head: dict) -> str:
+    header = {k: v for k, v in head.items() if k not in ("CityObjects", "vertices")}
     header["CityObjects"] = {}
     header["vertices"] = []
-    lines = [json.dumps(header, separators=(",", ":"))]
-    verts = doc["vertices"]
-    objects = doc["CityObjects"]
-    for fid, ids in _features(doc, model):
-        flat = {(i, k): flatten(g["boundaries"], INDEX_DEPTH[g["type"]])
-                for i in ids for k, g in enumerate(objects[i].get("geometry", []) or [])
-                if g.get("type") in INDEX_DEPTH and g.get("boundaries")}
-        used = [f.indices for f in flat.values()]  # a GeometryInstance: its anchor
-        uniq = np.unique(np.concatenate(used)) if used else np.zeros(0, np.int64)
-        feat_objects = {}
+    return json.dumps(header, separators=_COMPACT)
+
+
+def to_cityjsonseq_lines(doc: dict, model: CityModel) -> list[str]:
+    """Split a document from :func:`build_lod3_document` into CityJSONSeq lines."""
+    vertices = np.asarray(doc["vertices"], np.int64).reshape(-1, 3)
+    return [_header_line(doc)] + [_feature_line(fid, ids, doc["CityObjects"], vertices)
+                                  for fid, ids in _feature_roots(model)]
+
+
+def _write_cityjsonseq(fh, asm: _Lod3Assembly) -> None:
+    """The header, then each feature as soon as the assembly has given out its objects."""
+    fh.write(_header_line(asm.head))
+    features = _feature_roots(asm.model)
+    uses: dict[str, int] = defaultdict(int)  # features still to write that hold each object
+    for _, ids in features:
         for i in ids:
-            o = dict(objects[i])
-            if o.get("geometry"):
-                o["geometry"] = [{**g, "boundaries": unflatten(flat[(i, k)], np.searchsorted(uniq, flat[(i, k)].indices))}
-                                 if (i, k) in flat else g for k, g in enumerate(o["geometry"])]
-            feat_objects[i] = o
-        feature = {"type": "CityJSONFeature", "id": fid, "CityObjects": feat_objects,
-                   "vertices": [verts[v] for v in uniq.tolist()]}
-        lines.append(json.dumps(feature, separators=(",", ":")))
-    return lines
+            uses[i] += 1
+    made: dict[str, dict] = {}
+    objects = asm.objects()
+    vertices = asm.verts
+    for fid, ids in features:
+        for oid, obj in objects:
+            if uses.get(oid):
+                made[oid] = obj
+            if all(i in made for i in ids):
+                break
+        fh.write("\n" + _feature_line(fid, ids, made, vertices.integer_coordinates()))
+        for i in ids:
+            uses[i] -= 1
+            if not uses[i]:
+                made.pop(i, None)
+    for _ in objects:  # the rest, in no feature: made (their façades cut) and left out, as before
+        pass
+    fh.write("\n")
+
+
+def _write_cityjson(fh, asm: _Lod3Assembly) -> None:
+    """``json.dumps(document, separators=(",", ":"))``, written member by member and
+    object by object."""
+    fh.write("{")
+    for n, (key, value) in enumerate(asm.head.items()):
+        fh.write(("," if n else "") + json.dumps(key) + ":")
+        if key == "CityObjects":
+            fh.write("{")
+            for k, (oid, obj) in enumerate(asm.objects()):
+                fh.write(("," if k else "") + json.dumps(oid) + ":" + json.dumps(obj, separators=_COMPACT))
+            fh.write("}")
+        elif key == "vertices":
+            coords = asm.integer_vertices()
+            fh.write("[")
+            for start in range(0, len(coords), _VERTEX_CHUNK):
+                text = json.dumps(coords[start:start + _VERTEX_CHUNK].tolist(), separators=_COMPACT)
+                fh.write(("," if start else "") + text[1:-1])
+            fh.write("]")
+        else:
+            fh.write(json.dumps(value, separators=_COMPACT))
+    fh.write("}")
+
+
+_COMPACT = (",", ":")
+#: Vertices turned into text at a time (a district's list is never one string).
+_VERTEX_CHUNK = 65536
 
 
 def write_lod3(model: CityModel, facades: Sequence[Facade], openings: Iterable, path, **kw) -> Path:
-    """Write the LOD3 model to ``path``, atomically.
+    """Write the LOD3 model to ``path``, atomically, object by object.
 
     ``.city.json``/``.json``: one CityJSON 2.0 document. ``.city.jsonl``/``.jsonl``:
     CityJSONSeq, a header line then one ``CityJSONFeature`` per feature of the source
     (per top-level object when the source was a plain file). Keyword arguments go to
-    :func:`build_lod3_document`.
+    :func:`build_lod3_document`; the file holds the bytes of that document's
+    ``json.dumps`` (or :func:`to_cityjsonseq_lines`), but the document is never whole in
+    memory: each object is written once the façades it depends on are cut
+    (:class:`_Lod3Assembly`), so a district's writer holds a few buildings at a time.
 
     Raises
     ------
@@ -1297,11 +1514,18 @@ def write_lod3(model: CityModel, facades: Sequence[Facade], openings: Iterable, 
     """
     path = Path(path)
     name = path.name.lower()
-    doc = build_lod3_document(model, facades, openings, **kw)
     if name.endswith(".jsonl"):
-        text = "\n".join(to_cityjsonseq_lines(doc, model)) + "\n"
+        write = _write_cityjsonseq
     elif name.endswith(".json"):
-        text = json.dumps(doc, separators=(",", ":"))
+        write = _write_cityjson
     else:
         raise OutputError(f"cannot tell the format of {path}: use .city.json/.json (CityJSON) or .city.jsonl/.jsonl (CityJSONSeq)")
-    return atomic_write_text(path, text)
+    opts = {k: kw.pop(k) for k in ("door_ground_tol_m", "snap_m", "min_opening_area_m2", "min_kept_fraction") if k in kw}
+    asm = _Lod3Assembly(model, facades, openings, lod=kw.pop("lod", DEFAULT_LOD3), opts=CutOptions(**opts),
+                        provenance=kw.pop("provenance", None), facade_attributes=kw.pop("facade_attributes", None),
+                        precut=kw.pop("precut", None), precut_of=kw.pop("precut_of", None))
+    if kw:
+        raise TypeError(f"write_lod3() got unexpected keyword arguments: {', '.join(sorted(kw))}")
+    with atomic_text_writer(path) as fh:
+        write(fh, asm)
+    return path

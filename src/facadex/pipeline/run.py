@@ -15,6 +15,7 @@ so a killed run loses nothing finished and a rerun (resume) skips it.
 
 from __future__ import annotations
 
+import itertools
 import json
 import os
 import time
@@ -43,7 +44,7 @@ from facadex.pipeline.job import (
 from facadex.pipeline.report import tile_map_of, write_report
 from facadex.pipeline.schedulers import SerialBackend, default_workers, make_backend
 from facadex.pipeline.store import ResultStore, input_fingerprint
-from facadex.pipeline.tables import opening_rows, write_openings_csv, write_openings_geojson
+from facadex.pipeline.tables import write_openings_tables
 
 CITYJSON_SUFFIXES = (".city.json", ".json")
 CITYJSONSEQ_SUFFIXES = (".city.jsonl", ".jsonl")
@@ -232,17 +233,32 @@ def detector_fingerprint(spec: str) -> dict | None:
 
 
 def collect(job: PreparedJob, store, building_ids) -> tuple[list, list[dict]]:
-    """Openings and stored outcomes of the given buildings."""
+    """Openings and stored outcomes of the given buildings, without their LOD3 cut records
+    (the bulk of a result, read back one building at a time by :func:`stored_cuts`)."""
     openings, outcomes = [], []
     for b in building_ids:
         oc = store.get(b)
         if oc is None:
             continue
-        outcomes.append(oc.as_dict())
+        d = oc.as_dict()
+        if d.get("payload") and LOD3_CUT_KEY in d["payload"]:
+            d["payload"] = {k: v for k, v in d["payload"].items() if k != LOD3_CUT_KEY}
+        outcomes.append(d)
         for f in (oc.payload or {}).get("facades", []):
-            for d in f.get("openings", []):
-                openings.append(opening_from_dict(f["facade_id"], d))
+            for o in f.get("openings", []):
+                openings.append(opening_from_dict(f["facade_id"], o))
     return openings, outcomes
+
+
+def stored_cuts(store):
+    """Building id → the LOD3 cut records its worker made (:func:`~facadex.pipeline.job.with_lod3_cut`),
+    read from ``store`` when the LOD3 writer gets to the building (``precut_of``)."""
+
+    def cuts_of(building_id: str) -> dict:
+        oc = store.get(building_id)
+        return ((oc.payload or {}).get(LOD3_CUT_KEY) or {}) if oc is not None else {}
+
+    return cuts_of
 
 
 def write_outputs(model, job: PreparedJob, store, building_ids, out_path: Path, *, summary: dict, seconds: dict,
@@ -271,15 +287,16 @@ def write_outputs(model, job: PreparedJob, store, building_ids, out_path: Path, 
                                                    ("facadex_confidence", f.get("confidence"))) if v is not None}
                for oc in outcomes for f in (oc.get("payload") or {}).get("facades", []) if f.get("status") == "done"}
     # each building's walls as its worker cut them (job.with_lod3_cut): placed on the
-    # shared vertex list here, not cut again
-    precut = {k: v for oc in outcomes for k, v in (oc.get("payload") or {}).get(LOD3_CUT_KEY, {}).items()}
+    # shared vertex list here, not cut again; read back building by building as the
+    # writer streams the model, so they are never all in memory
     city = write_lod3(model, [f for f in facades if f.facade_id in seen], openings, out_path, provenance=provenance,
-                      facade_attributes=quality, precut=precut)
+                      facade_attributes=quality, precut_of=stored_cuts(store))
     clock.lap("lod3")
-    rows = opening_rows(openings, job.facades, model.origin)
-    csv_path = write_openings_csv(rows, stem.with_name(stem.name + ".openings.csv"))
-    gj_path = write_openings_geojson(openings, job.facades, model.origin, model.crs,
-                                     stem.with_name(stem.name + ".openings.geojson"), rows=rows)
+    # one building's rows at a time (its openings are consecutive in ``openings``)
+    by_building = itertools.groupby(openings, key=lambda o: job.facades[o.facade_id].building_id)
+    csv_path, gj_path = write_openings_tables((group for _, group in by_building), job.facades, model.origin,
+                                              model.crs, stem.with_name(stem.name + ".openings.csv"),
+                                              stem.with_name(stem.name + ".openings.geojson"))
     clock.lap("tables")
     timings: dict[str, float] = {}
     cpu: dict[str, float] = {}

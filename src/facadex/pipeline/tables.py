@@ -13,7 +13,7 @@ import numpy as np
 
 from facadex.citymodel.facade import Facade
 from facadex.citymodel.opening import Opening
-from facadex.fileio import atomic_write_text
+from facadex.fileio import atomic_text_writer, atomic_write_text
 
 COLUMNS = (
     "building_id", "facade_id", "type", "width_m", "height_m", "sill_height_m", "area_m2",
@@ -78,13 +78,41 @@ def write_openings_geojson(openings: Iterable[Opening], facades: Mapping[str, Fa
     openings = list(openings)
     rows = opening_rows(openings, facades, origin) if rows is None else rows
     origin = np.asarray(origin, float)
-    features = []
-    for o, row in zip(openings, rows):
-        ring = facades[o.facade_id].to_local(o.polygon_uv) + origin
-        ring = np.vstack([ring, ring[:1]]).round(3).tolist()
-        features.append({"type": "Feature", "properties": row, "geometry": {"type": "Polygon", "coordinates": [ring]}})
-    doc = {"type": "FeatureCollection", "features": features}
+    doc = {"type": "FeatureCollection",
+           "features": [_feature(o, row, facades, origin) for o, row in zip(openings, rows)]}
     if crs:
-        code = crs.split(":")[-1]
-        doc["crs"] = {"type": "name", "properties": {"name": f"urn:ogc:def:crs:EPSG::{code}"}}
+        doc["crs"] = _crs_member(crs)
     return atomic_write_text(path, json.dumps(doc))
+
+
+def write_openings_tables(groups: Iterable[Iterable[Opening]], facades: Mapping[str, Facade], origin,
+                          crs: str | None, csv_path: str | Path, geojson_path: str | Path) -> tuple[Path, Path]:
+    """Both tables at once, group by group (a building's openings each; a façade's
+    openings all in one group): the bytes of :func:`write_openings_csv` and
+    :func:`write_openings_geojson` of every opening, but only one group's rows are ever
+    held, so that a district's tables take the memory of one building."""
+    origin = np.asarray(origin, float)
+    with atomic_text_writer(csv_path) as table, atomic_text_writer(geojson_path) as gj:
+        writer = csv.DictWriter(table, fieldnames=COLUMNS, lineterminator="\n")
+        writer.writeheader()
+        gj.write('{"type": "FeatureCollection", "features": [')
+        first = True
+        for group in groups:
+            group = list(group)
+            rows = opening_rows(group, facades, origin)
+            writer.writerows(rows)
+            for o, row in zip(group, rows):
+                gj.write(("" if first else ", ") + json.dumps(_feature(o, row, facades, origin)))
+                first = False
+        gj.write("]" + (f', "crs": {json.dumps(_crs_member(crs))}' if crs else "") + "}")
+    return Path(csv_path), Path(geojson_path)
+
+
+def _feature(o: Opening, row: dict, facades: Mapping[str, Facade], origin: np.ndarray) -> dict:
+    ring = facades[o.facade_id].to_local(o.polygon_uv) + origin
+    ring = np.vstack([ring, ring[:1]]).round(3).tolist()
+    return {"type": "Feature", "properties": row, "geometry": {"type": "Polygon", "coordinates": [ring]}}
+
+
+def _crs_member(crs: str) -> dict:
+    return {"type": "name", "properties": {"name": f"urn:ogc:def:crs:EPSG::{crs.split(':')[-1]}"}}
