@@ -876,7 +876,9 @@ def test_the_streamed_file_holds_the_bytes_of_the_whole_document(case, suffix, t
     if case.endswith("reversed"):  # façades in another order than the objects: all cut before the first
         facades = facades[::-1]
         kw = {}
+    before = json.dumps(model.document)
     path = write_lod3(model, facades, ops, tmp_path / f"out{suffix}", **kw)
+    assert json.dumps(model.document) == before  # the streamed objects share the model's members, unchanged
     doc = build_lod3_document(model, facades, ops, **kw)
     whole = (json.dumps(doc, separators=(",", ":")) if suffix == ".city.json"
              else "\n".join(lod3.to_cityjsonseq_lines(doc, model)) + "\n")

@@ -1307,11 +1307,16 @@ class _Lod3Assembly:
 
     # ------------------------------------------------------------------ objects
 
-    def objects(self) -> Iterator[tuple[str, dict]]:
-        """``(object id, object)`` of every object of the model, in its order."""
+    def objects(self, *, shared: bool = False) -> Iterator[tuple[str, dict]]:
+        """``(object id, object)`` of every object of the model, in its order.
+
+        ``shared``: an object shares what it has unchanged (its other geometries'
+        boundaries, its children …) with the model instead of holding a copy, for a
+        writer that turns it into text at once (then the model is not changed either).
+        """
         for oid, source in self.model.city_objects.items():
             self._cut_up_to(self.need.get(oid, -1))
-            obj = copy.deepcopy(source)
+            obj = _own_members(source) if shared else copy.deepcopy(source)
             _upgrade_object(obj, self.generic)
             for gi, written in self.geometries.pop(oid, {}).items():
                 g = _lod3_geometry(source["geometry"][gi], written, self.lod, self.opening_info, self.facade_attributes)
@@ -1351,6 +1356,18 @@ class _Lod3Assembly:
     def integer_vertices(self) -> np.ndarray:
         """(n, 3) int64 every vertex on the output grid (complete once :meth:`objects` is done)."""
         return self.verts.integer_coordinates()
+
+
+def _own_members(obj: dict) -> dict:
+    """A copy of an object holding its own geometry dicts and attributes (what the
+    writer changes: a geometry's ``lod``, the list it appends to, the attributes it
+    adds); everything below them is the source's."""
+    out = dict(obj)
+    if isinstance(obj.get("geometry"), list):
+        out["geometry"] = [dict(g) if isinstance(g, dict) else g for g in obj["geometry"]]
+    if isinstance(obj.get("attributes"), dict):
+        out["attributes"] = dict(obj["attributes"])
+    return out
 
 
 def _upgrade_document(doc: dict) -> bool:
@@ -1450,7 +1467,7 @@ def _write_cityjsonseq(fh, asm: _Lod3Assembly) -> None:
         for i in ids:
             uses[i] += 1
     made: dict[str, dict] = {}
-    objects = asm.objects()
+    objects = asm.objects(shared=True)
     vertices = asm.verts
     for fid, ids in features:
         for oid, obj in objects:
@@ -1476,7 +1493,7 @@ def _write_cityjson(fh, asm: _Lod3Assembly) -> None:
         fh.write(("," if n else "") + json.dumps(key) + ":")
         if key == "CityObjects":
             fh.write("{")
-            for k, (oid, obj) in enumerate(asm.objects()):
+            for k, (oid, obj) in enumerate(asm.objects(shared=True)):
                 fh.write(("," if k else "") + json.dumps(oid) + ":" + json.dumps(obj, separators=_COMPACT))
             fh.write("}")
         elif key == "vertices":
