@@ -3,7 +3,8 @@ import os
 import pytest
 
 from facadex.errors import OutputError
-from facadex.fileio import atomic_text_writer, atomic_write_text
+from facadex import fileio
+from facadex.fileio import atomic_text_writer, atomic_write_text, fetched_once, read_input_bytes
 
 
 def test_atomic_write_creates_and_replaces(tmp_path):
@@ -54,3 +55,45 @@ def test_a_file_written_piece_by_piece_appears_whole_or_not_at_all(tmp_path):
             fh.write(piece)
     assert target.read_bytes() == "a\nb\r\nü".encode()  # as written: no newline translation
     assert sorted(p.name for p in tmp_path.iterdir()) == ["out.txt"]
+
+
+class _Streamed:
+    """A file object as fsspec gives for streamed HTTP: read only, no seek."""
+
+    def __init__(self, data):
+        self.data = data
+
+    def read(self, n=-1):
+        out, self.data = (self.data, b"") if n is None or n < 0 else (self.data[:n], self.data[n:])
+        return out
+
+    def seek(self, *a):
+        raise ValueError("Cannot seek streaming HTTP file")
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc):
+        return False
+
+
+def test_a_url_input_is_fetched_once_for_its_fingerprint_and_its_parse(monkeypatch, tmp_path):
+    from facadex.pipeline.store import input_fingerprint
+
+    content = b"image_id,lat\n1,52.0\n"
+    fetches = []
+
+    def fake_open(path):
+        fetches.append(path)
+        return _Streamed(content)
+
+    monkeypatch.setattr(fileio, "open_input", fake_open)
+    url = "https://example.org/svi/table.csv"
+    with fetched_once():
+        fp = input_fingerprint(url)  # no seek: a streamed file cannot
+        assert read_input_bytes(url) == content
+    assert fetches == [url]
+    (tmp_path / "table.csv").write_bytes(content)
+    assert fp == input_fingerprint(tmp_path / "table.csv")  # name, size and SHA-256 of a local copy
+    read_input_bytes(url)  # outside the block: fetched again, nothing held
+    assert fetches == [url, url]

@@ -18,6 +18,7 @@ get the same permissions as a file made with ``open(path, "w")`` (not the ``0o60
 from __future__ import annotations
 
 import contextlib
+import contextvars
 import os
 import re
 import secrets
@@ -28,6 +29,9 @@ from typing import IO, BinaryIO
 from facadex.errors import InputError, OutputError
 
 _URL = re.compile(r"^[A-Za-z][A-Za-z0-9+.-]+://")
+#: fsspec protocols that name this machine's own files: a table cell with one of them is
+#: held to the rule of a local path (:func:`facadex.panorama.metadata.read_panorama_table`)
+LOCAL_PROTOCOLS = ("file", "local")
 
 
 def is_url(path) -> bool:
@@ -80,9 +84,34 @@ def open_input(path) -> BinaryIO:
 
 
 def read_input_bytes(path) -> bytes:
-    """The whole content of a local path or an fsspec URL (see :func:`open_input`)."""
+    """The whole content of a local path or an fsspec URL (see :func:`open_input`).
+
+    Inside :func:`fetched_once`, a URL is fetched only the first time."""
+    fetched = _FETCHED.get()
+    if fetched is not None and is_url(path) and path in fetched:
+        return fetched[path]
     with open_input(path) as fh:
-        return fh.read()
+        data = fh.read()
+    if fetched is not None and is_url(path):
+        fetched[path] = data
+    return data
+
+
+_FETCHED: contextvars.ContextVar[dict[str, bytes] | None] = contextvars.ContextVar("facadex_fetched", default=None)
+
+
+@contextlib.contextmanager
+def fetched_once() -> Iterator[None]:
+    """Within the block, each URL read with :func:`read_input_bytes` is fetched once: a
+    run that fingerprints its inputs and then parses them reads an object store (or an
+    HTTP server, whose streamed files cannot seek) once per input, not twice. The bytes
+    are held until the block ends; local files are read as usual.
+    """
+    token = _FETCHED.set({})
+    try:
+        yield
+    finally:
+        _FETCHED.reset(token)
 
 
 def input_exists(path) -> bool:

@@ -28,7 +28,7 @@ from facadex.citymodel.reader import load_city_model
 from facadex.detect import get_detector
 from facadex.detect.onnx_backend import DEFAULT_MODEL
 from facadex.errors import InputError, OutputError
-from facadex.fileio import atomic_write_text
+from facadex.fileio import atomic_write_text, fetched_once
 from facadex.panorama.metadata import read_panorama_table
 from facadex.pipeline.batch import run_batch
 from facadex.pipeline.job import (
@@ -112,16 +112,17 @@ def reconstruct(city_model_path, panoramas_path, out_path, *, images_dir=None, o
     work_dir = stem.with_name(stem.name + ".work")
     store = ResultStore(work_dir / "results")
     # what the results depend on: options and the inputs' content (not where they lie)
-    config = {"options": options.as_dict(), "city_model": input_fingerprint(city_model_path),
-              "panoramas": input_fingerprint(panoramas_path), "facadex": __version__,
-              "detector_model": detector_fingerprint(options.detector),
-              "images": str(Path(images_dir).resolve()) if images_dir else None,
-              "report": str(Path(report_dir).resolve()) if report_dir else None}
-    if resume:
-        store.check_manifest(config)  # changed options are refused before the preparation, not after
     clock = ClientClock()
-    model = load_city_model(city_model_path)
-    table = read_panorama_table(panoramas_path, images_dir=images_dir)
+    with fetched_once():  # an input at a URL is fetched once, for its fingerprint and its parse
+        config = {"options": options.as_dict(), "city_model": input_fingerprint(city_model_path),
+                  "panoramas": input_fingerprint(panoramas_path), "facadex": __version__,
+                  "detector_model": detector_fingerprint(options.detector),
+                  "images": str(Path(images_dir).resolve()) if images_dir else None,
+                  "report": str(Path(report_dir).resolve()) if report_dir else None}
+        if resume:
+            store.check_manifest(config)  # changed options are refused before the preparation, not after
+        model = load_city_model(city_model_path)
+        table = read_panorama_table(panoramas_path, images_dir=images_dir)
     clock.lap("read")
     if progress is not None:
         for line in table.describe().splitlines():

@@ -34,7 +34,7 @@ from typing import Any, NamedTuple
 from urllib.parse import quote
 
 from facadex.errors import InputError, OutputError
-from facadex.fileio import atomic_write_text, input_name, is_url, open_input
+from facadex.fileio import atomic_write_text, input_name, is_url, open_input, read_input_bytes
 from facadex.pipeline.batch import BuildingStatus, TaskOutcome
 
 __all__ = [
@@ -99,10 +99,18 @@ def input_fingerprint(path: str | os.PathLike, *, content: bool = True) -> dict[
     naming the file when it cannot be read.
     """
     path = input_name(path)
+    if is_url(path):  # read whole, never seeked (a streamed HTTP file cannot seek)
+        try:
+            data = read_input_bytes(path)
+        except OSError as exc:
+            raise InputError(f"cannot read input {path}: {exc.strerror or exc}") from exc
+        out = {"name": PurePosixPath(str(path)).name, "size": len(data)}
+        if content:
+            out["sha256"] = hashlib.sha256(data).hexdigest()
+        return out
     try:
         with open_input(path) as fh:
-            out: dict[str, Any] = {"name": PurePosixPath(str(path)).name if is_url(path) else path.name,
-                                   "size": fh.seek(0, os.SEEK_END)}
+            out: dict[str, Any] = {"name": path.name, "size": fh.seek(0, os.SEEK_END)}
             if content:
                 fh.seek(0)
                 digest = hashlib.sha256()
