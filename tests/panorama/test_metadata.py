@@ -312,3 +312,33 @@ def test_every_error_names_the_table(tmp_path):
         with pytest.raises(MetadataError) as info:
             read_panorama_table(path)
         assert str(info.value).startswith(str(path)), str(info.value)
+
+
+def test_a_url_cell_of_this_machines_files_obeys_the_rule_of_a_local_path(tmp_path):
+    touch_images(tmp_path / "imgs", "a.jpg")
+    touch_images(tmp_path / "private", "key.jpg")
+    inside, outside = (tmp_path / "imgs" / "a.jpg").as_uri(), (tmp_path / "private" / "key.jpg").as_uri()
+    table = write(tmp_path / "imgs" / "t.csv", "image_id,image_path,lat,lon,heading_deg\n"
+                  f"a,{inside},52.0,4.3,0\ns,s3://bucket/svi/b.jpg,52.0,4.3,0\n")
+    # a file:// URL inside the table's folder is kept as named; a remote store's URL is read as named
+    assert [r.image_path for r in read_panorama_table(table).records] == [inside, "s3://bucket/svi/b.jpg"]
+    for cell in (outside, outside.replace("file://", "local://"), (tmp_path / "imgs").as_uri() + "/../private/key.jpg"):
+        bad = write(tmp_path / "imgs" / "bad.csv", f"image_id,image_path,lat,lon,heading_deg\nk,{cell},52.0,4.3,0\n")
+        with pytest.raises(MetadataError, match="lies outside the table's folder"):
+            read_panorama_table(bad)
+    # the images folder given: a file:// URL under it is read
+    bad = write(tmp_path / "imgs" / "bad.csv", f"image_id,image_path,lat,lon,heading_deg\nk,{outside},52.0,4.3,0\n")
+    assert read_panorama_table(bad, images_dir=tmp_path / "private").records[0].image_path == outside
+
+
+def test_a_table_at_a_url_names_no_local_file_outside_its_folder():
+    fsspec = pytest.importorskip("fsspec")
+    fs = fsspec.filesystem("memory")
+    fs.pipe("/r5cells/svi/t.csv", b"image_id,image_path,lat,lon,heading_deg\n"
+            b"a,memory://r5cells/svi/a.jpg,52.0,4.3,0\nb,s3://bucket/b.jpg,52.0,4.3,0\n")
+    t = read_panorama_table("memory://r5cells/svi/t.csv")
+    assert [r.image_path for r in t.records] == ["memory://r5cells/svi/a.jpg", "s3://bucket/b.jpg"]
+    fs.pipe("/r5cells/svi/bad.csv", b"image_id,image_path,lat,lon,heading_deg\nk,file:///etc/hostname,52.0,4.3,0\n")
+    with pytest.raises(MetadataError, match="lies outside the table's folder memory://r5cells/svi"):
+        read_panorama_table("memory://r5cells/svi/bad.csv")
+    fs.rm("/r5cells", recursive=True)

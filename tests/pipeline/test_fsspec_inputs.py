@@ -26,8 +26,9 @@ def test_a_run_on_urls_is_the_run_on_local_paths(street, tmp_path):
     table.parent.mkdir()
     table.write_text(buf.getvalue())
     options = ReconstructOptions(detector="classical", refine_pose=False)  # the oracle reads labels by local path
+    # file:// URLs are this machine's files: held to the images folder, as paths are
     there = reconstruct(street.city_model.resolve().as_uri(), table.as_uri(), tmp_path / "url" / "out.city.json",
-                        options=options, resume=False)
+                        options=options, resume=False, images_dir=street.panoramas.parent)
     here = reconstruct(street.city_model, street.panoramas, tmp_path / "local" / "out.city.json",
                        options=options, resume=False)
     assert here.summary["counts"]["buildings_done"] == 4 and here.summary["counts"]["openings"] >= 10

@@ -41,11 +41,12 @@ from dataclasses import dataclass, field
 from datetime import UTC, datetime
 from pathlib import Path, PurePosixPath
 from typing import Any
+from urllib.parse import unquote, urlsplit
 
 import numpy as np
 
 from facadex.errors import MetadataError
-from facadex.fileio import input_name, is_url, read_input_bytes, url_folder
+from facadex.fileio import LOCAL_PROTOCOLS, input_name, is_url, read_input_bytes, url_folder
 from facadex.panorama.camera_columns import camera_columns, row_intrinsics
 from facadex.panorama.exif import fill_from_exif
 from facadex.panorama.record import PanoramaRecord
@@ -774,10 +775,23 @@ def _image_path(value: Any, base: Path | str, base_is_table_folder: bool, row: i
 
     Relative paths resolve against ``base``; an absolute path, or one whose ``..`` climb
     out, must still land inside it (a table must not make facadex read arbitrary files).
+    A URL of a remote store (``s3://``, ``https://`` …) is read as it is named; a URL of
+    this machine's files (``file://``, ``local://``) is a path like any other: inside
+    ``base`` (for a table at a URL, under the table's folder URL).
     """
     if not isinstance(value, str) or "\x00" in value:
         raise MetadataError(f"row {row}: image path {_short(value)} is not a file path")
-    if is_url(value):  # an image on object storage (fsspec), read as it is named
+    if is_url(value):
+        protocol, rest = value.split("://", 1)
+        if protocol.lower() not in LOCAL_PROTOCOLS:  # an image on object storage (fsspec), read as it is named
+            return value
+        if not is_url(base):  # this machine's file, named as a URL: the rule of a local path
+            _image_path(unquote(urlsplit(value).path) or "/", base, base_is_table_folder, row)
+            return value
+        b_protocol, b_rest = base.split("://", 1)
+        inside = posixpath.normpath("/" + rest).startswith(posixpath.normpath("/" + b_rest).rstrip("/") + "/")
+        if b_protocol.lower() != protocol.lower() or not inside:
+            raise MetadataError(f"row {row}: image path {value!r} lies outside the table's folder {base}")
         return value
     if is_url(base):  # beside a table at a URL: the same store, never above the table's folder
         rel = posixpath.normpath(value)
