@@ -16,7 +16,10 @@ from facadex.citymodel.boundaries import INDEX_DEPTH, flatten, unflatten
 from facadex.citymodel.lod import descendants
 from facadex.citymodel.model import CityModel
 
-__all__ = ["model_part", "renumbered_boundaries"]
+__all__ = ["WHOLE_MODEL_MEMBERS", "model_part", "renumbered_boundaries"]
+
+#: Top-level members a part leaves out: indexed by the whole model's objects, as large as it.
+WHOLE_MODEL_MEMBERS = ("appearance", "geometry-templates")
 
 
 def renumbered_boundaries(model: CityModel, wanted: Mapping[str, Iterable[int]]
@@ -40,9 +43,13 @@ def model_part(model: CityModel, building_ids: Sequence[str]) -> CityModel:
     way down), on the vertices their geometries use (renumbered, in the whole's order).
 
     Objects are kept whole (every geometry, attribute and link; a link to an object left
-    out stays as it is); the document's other members (metadata, templates, extensions)
-    are shared with ``model``, not copied. The part keeps the model's origin, CRS and
-    welding grid (:attr:`CityModel.weld_origin`).
+    out stays as it is); of the document's other members, the small ones (metadata,
+    extensions …) are shared with ``model``, not copied, and the ones that grow with the
+    whole model, :data:`WHOLE_MODEL_MEMBERS` (textures, materials, templates), are left
+    out: what a part is made for (façades, the mesh, the LOD3 cut) reads none of them
+    (a building drawn with a template is refused before any template is read), and a
+    part shipped to a worker would carry the whole model's with it. The part keeps the
+    model's origin, CRS and welding grid (:attr:`CityModel.weld_origin`).
     """
     objects = model.city_objects
     ids = list(dict.fromkeys(oid for b in building_ids for oid in descendants(model, b)))
@@ -58,7 +65,7 @@ def model_part(model: CityModel, building_ids: Sequence[str]) -> CityModel:
             obj = {**obj, "geometry": [{**g, "boundaries": boundaries[(oid, gi)]} if (oid, gi) in boundaries else g
                                        for gi, g in enumerate(geoms)]}
         part[oid] = obj
-    document = {k: v for k, v in model.document.items() if k != "CityObjects"}
+    document = {k: v for k, v in model.document.items() if k != "CityObjects" and k not in WHOLE_MODEL_MEMBERS}
     document["CityObjects"] = part
     anchor = model.weld_origin if model.weld_origin is not None else (
         model.vertices.min(axis=0) if len(model.vertices) else None)
