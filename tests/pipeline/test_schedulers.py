@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import os
+import subprocess
 import sys
 import threading
 import time
@@ -331,3 +332,22 @@ def test_a_started_pool_has_its_workers_up_with_the_preload_imported(method):
 def test_default_workers_is_the_affinity():
     expected = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count()
     assert default_workers() == expected >= 1
+
+
+@pytest.mark.skipif(sys.platform == "win32", reason="no forkserver on Windows")
+def test_the_forkserver_preload_keeps_the_applications_and_is_left_alone_once_it_runs():
+    # in a fresh interpreter: the preload is process-wide state
+    code = """
+import multiprocessing
+from multiprocessing import forkserver
+from facadex.pipeline.schedulers import add_forkserver_preload
+multiprocessing.set_forkserver_preload(["json"])        # the application's own
+assert add_forkserver_preload(("wave", "json")) is True
+assert forkserver._forkserver._preload_modules == ["json", "wave"], forkserver._forkserver._preload_modules
+forkserver.ensure_running()                               # now it runs: a new preload would be ignored
+assert add_forkserver_preload(("csv",)) is False
+assert forkserver._forkserver._preload_modules == ["json", "wave"]
+print("ok")
+"""
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
+    assert out.returncode == 0 and out.stdout.strip() == "ok", out.stderr[-2000:]

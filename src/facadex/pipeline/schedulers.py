@@ -30,9 +30,10 @@ import uuid
 import warnings
 from abc import ABC, abstractmethod
 from collections import deque
-from collections.abc import Callable, Iterable, Iterator
+from collections.abc import Callable, Iterable, Iterator, Sequence
 from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
 from concurrent.futures.process import BrokenProcessPool
+from multiprocessing import forkserver
 from typing import Any, Generic, NamedTuple, TypeVar
 
 from facadex.cache import BoundedCache
@@ -290,6 +291,22 @@ def _started() -> int:
     return os.getpid()
 
 
+def add_forkserver_preload(modules: Sequence[str]) -> bool:
+    """Add ``modules`` to what this process's forkserver imports when it starts.
+
+    The preload is process-wide: what the application (or an earlier pool) put there is
+    kept, the modules are added after it. A forkserver that already runs imported its
+    preload when it started and ignores a new one: then nothing is changed and False is
+    returned (the workers import the modules themselves as they start, :func:`_worker_init`).
+    """
+    server = forkserver._forkserver  # the module's one server; its fields are private (CPython 3.8+)
+    if getattr(server, "_forkserver_pid", None) is not None:
+        return False
+    have = list(getattr(server, "_preload_modules", ["__main__"]))  # "__main__": multiprocessing's default
+    multiprocessing.get_context("forkserver").set_forkserver_preload(have + [m for m in modules if m not in have])
+    return True
+
+
 def _start_workers(executor: ProcessPoolExecutor, n: int) -> None:
     """Start ``n`` processes of ``executor`` (one trivial task each, not waited for)."""
     try:
@@ -395,8 +412,7 @@ class ProcessPoolBackend(Backend):
         if self._executor is not None:
             return
         if self.start_method == "forkserver" and self.preload:
-            # the default preload is the main module; keep it
-            multiprocessing.get_context("forkserver").set_forkserver_preload(["__main__", *self.preload])
+            add_forkserver_preload(self.preload)
         self._executor = self._new_executor(None, None)
         self._shared = True
         threading.Thread(target=_start_workers, args=(self._executor, self._workers),
