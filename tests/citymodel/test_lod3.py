@@ -862,7 +862,7 @@ BEFORE_STREAMING = {
 
 
 @pytest.mark.parametrize("suffix", [".city.json", ".city.jsonl"])
-@pytest.mark.parametrize("case", ["street", "street reversed", "terrace", "terrace reversed"])
+@pytest.mark.parametrize("case", ["street", "street reversed", "street, run provenance", "terrace", "terrace reversed"])
 def test_the_streamed_file_holds_the_bytes_of_the_whole_document(case, suffix, tmp_path):
     import hashlib
 
@@ -876,6 +876,9 @@ def test_the_streamed_file_holds_the_bytes_of_the_whole_document(case, suffix, t
     if case.endswith("reversed"):  # façades in another order than the objects: all cut before the first
         facades = facades[::-1]
         kw = {}
+    if case.endswith("run provenance"):  # lists every object holds (the run's panoramas): encoded once
+        kw = {"provenance": {"panoramas": sorted({o.panorama_id for o in ops if o.panorama_id}) + ["ü/é"],
+                             "captured": ["2020-05-01"], "options": {"px_per_m": 20.0}, "detector": "truth"}}
     before = json.dumps(model.document)
     path = write_lod3(model, facades, ops, tmp_path / f"out{suffix}", **kw)
     assert json.dumps(model.document) == before  # the streamed objects share the model's members, unchanged
