@@ -2,8 +2,8 @@ import os
 
 import pytest
 
-from facadex.errors import OutputError
 from facadex import fileio
+from facadex.errors import OutputError
 from facadex.fileio import atomic_text_writer, atomic_write_text, fetched_once, read_input_bytes
 
 

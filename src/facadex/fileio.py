@@ -22,8 +22,8 @@ import contextvars
 import os
 import re
 import secrets
-from pathlib import Path
 from collections.abc import Iterator
+from pathlib import Path
 from typing import IO, BinaryIO
 
 from facadex.errors import InputError, OutputError

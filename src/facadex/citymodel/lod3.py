@@ -672,8 +672,8 @@ class _EdgeVertices:
 
     def between(self, x: int, y: int) -> list[int]:
         """The new vertices strictly between canonical vertices x and y on a source edge."""
-        keys = self.of_vertex.get(x) or self.of_vertex.get(y)
-        keys = sorted(keys, key=self.rank.__getitem__) if keys else [(min(x, y), max(x, y))]
+        near = self.of_vertex.get(x) or self.of_vertex.get(y)
+        keys = sorted(near, key=self.rank.__getitem__) if near else [(min(x, y), max(x, y))]
         for key in keys:
             at = self.at.get(key)
             if at is None or x not in at or y not in at:
@@ -1194,8 +1194,8 @@ class _Lod3Assembly:
     # ------------------------------------------------------------------ the plan
 
     def _head(self) -> tuple[dict, bool]:
-        doc = {k: None if k == "CityObjects" else copy.deepcopy(v)
-               for k, v in self.model.document.items() if k not in ("vertices", "transform")}
+        doc: dict[str, Any] = {k: None if k == "CityObjects" else copy.deepcopy(v)
+                               for k, v in self.model.document.items() if k not in ("vertices", "transform")}
         doc["type"] = "CityJSON"
         doc["version"] = "2.0"
         generic = _upgrade_document(doc)
@@ -1433,7 +1433,7 @@ class _ObjectText:
     object's text: the same bytes, without encoding the same list for every object."""
 
     def __init__(self, provenance: dict | None):
-        self.shared = {}
+        self.shared: dict[str, tuple[Any, str, str, str]] = {}
         for k, v in (provenance or {}).items():
             if isinstance(v, (list, dict)) and v:
                 mark = f"\x00facadex-shared-{secrets.token_hex(8)}-{len(self.shared)}"  # never in a model
@@ -1538,8 +1538,8 @@ def _write_cityjson(fh, asm: _Lod3Assembly) -> None:
             coords = asm.integer_vertices()
             fh.write("[")
             for start in range(0, len(coords), _VERTEX_CHUNK):
-                text = json.dumps(coords[start:start + _VERTEX_CHUNK].tolist(), separators=_COMPACT)
-                fh.write(("," if start else "") + text[1:-1])
+                chunk = json.dumps(coords[start:start + _VERTEX_CHUNK].tolist(), separators=_COMPACT)
+                fh.write(("," if start else "") + chunk[1:-1])
             fh.write("]")
         else:
             fh.write(json.dumps(value, separators=_COMPACT))
