@@ -43,9 +43,11 @@ SERIAL_STAGES = ("read", "start_backend", "prepare", "save_job", "collect", "lod
 
 
 def _run(tile_folder: Path, config: str, detector: str, exact_poses: bool, keep: Path) -> tuple[dict, dict]:
-    """The bench_pipeline figures of one run, and the run's summary (kept in ``keep``)."""
+    """The bench_pipeline figures of one run (with the LOD3 file's size), and the run's
+    summary (kept in ``keep``)."""
     args = argparse.Namespace(tile=tile_folder, keep=keep, limit=None, floor=False, exact_poses=exact_poses)
     row = _child(args, config, detector)
+    row["lod3_mb"] = round((keep / config / "tile_lod3.city.json").stat().st_size / 2**20, 1)
     summary = json.loads((keep / config / "tile_lod3.summary.json").read_text())
     return row, summary
 
@@ -81,6 +83,7 @@ def _row(size: int, district, r: dict, summary: dict) -> dict:
             "cpu_s_per_building": round(r["cpu_s"] / max(n, 1), 4),
             "peak_rss_main_mb": r["rss"]["self_mb"], "peak_rss_worker_mb": r["rss"]["worker_max_mb"],
             "done": r["buildings_done"], "openings": r["openings"], "load": [r["load_before"][0], r["load_after"][0]],
+            "lod3_mb": r.get("lod3_mb"),
             # the client's own CPU (preparation, scheduler, writing) and its workers'
             "cpu_client_s": r["cpu_self_s"], "cpu_workers_s": r["cpu_workers_s"],
             "client_stages": client, "client_serial_cpu_s": round(serial_cpu, 2),
@@ -111,12 +114,13 @@ def format_client(rows: list[dict]) -> str:
 
 def format_table(rows: list[dict]) -> str:
     head = (f"{'buildings':>9} {'config':>8} {'wall s':>8} {'CPU s':>8} {'wall/b':>7} {'CPU/b':>7} "
-            f"{'RSS main MB':>11} {'RSS worker MB':>13} {'openings':>8} {'load':>11}")
+            f"{'RSS main MB':>11} {'RSS worker MB':>13} {'openings':>8} {'LOD3 MB':>7} {'load':>11}")
     lines = [head]
     for r in rows:
         lines.append(f"{r['buildings']:>9} {r['config']:>8} {r['wall_s']:>8.1f} {r['cpu_s']:>8.1f} "
                      f"{r['wall_s_per_building']:>7.3f} {r['cpu_s_per_building']:>7.3f} "
                      f"{r['peak_rss_main_mb']:>11.0f} {r['peak_rss_worker_mb']:>13.0f} {r['openings']:>8} "
+                     f"{r['lod3_mb'] or 0:>7.1f} "
                      f"{r['load'][0]:>5.1f}→{r['load'][1]:<5.1f}")
     return "\n".join(lines)
 
