@@ -239,14 +239,28 @@ class GridVertices:
         self._id: dict[tuple[int, int, int], int] = {}
         for i, (a, b, c) in enumerate(self._keys.tolist()):
             self._id.setdefault((a, b, c), i)
+        # the weld of each first vertex; a vertex added later always opens a cell of its own
+        # (:meth:`_index`), so it is its own weld
+        self._first = np.fromiter((self._id[(a, b, c)] for a, b, c in self._keys.tolist()), dtype=np.int64,
+                                  count=len(pts))
 
     def __len__(self) -> int:
         return self._count
 
     def canonical(self, ids: np.ndarray) -> np.ndarray:
-        """The first vertex in the cell of each id (the one every weld goes to)."""
-        keys = self.integer_coordinates()[np.asarray(ids, dtype=np.int64)]
-        return np.fromiter((self._id[tuple(k)] for k in keys.tolist()), dtype=np.int64, count=len(keys))
+        """The first vertex in the cell of each id (the one every weld goes to).
+
+        >>> t = GridVertices(np.array([[0.0, 0, 0], [0.0002, 0, 0]]), cell_m=0.001, origin=np.zeros(3))
+        >>> t.index_many(np.array([[5.0, 0, 0]]))
+        [2]
+        >>> t.canonical(np.array([1, 2, 0])).tolist()
+        [0, 2, 0]
+        """
+        ids = np.asarray(ids, dtype=np.int64).reshape(-1)
+        if len(ids) and (ids.min() < 0 or ids.max() >= self._count):
+            raise IndexError(f"vertex ids outside 0…{self._count - 1}")
+        first = len(self._first)
+        return np.where(ids < first, self._first[np.minimum(ids, max(first - 1, 0))] if first else ids, ids)
 
     def cells(self, points: np.ndarray) -> np.ndarray:
         """(n, 3) int64 grid cell of each point (what :meth:`index_keys` takes)."""

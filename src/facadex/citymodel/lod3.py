@@ -654,6 +654,7 @@ class _EdgeVertices:
         self.chains: dict[tuple[int, int], list[int]] = {}
         self.at: dict[tuple[int, int], dict[int, int]] = {}
         self.of_vertex: dict[int, set[tuple[int, int]]] = defaultdict(set)
+        self.on_chain = np.zeros(0, bool)  # by vertex id: on some chain (its ends included)
 
     def add(self, on_edges: dict[tuple[int, int], dict[int, float]]) -> None:
         """Note one façade's new vertices on source edges ((a, b) → {vertex: t from a})."""
@@ -664,7 +665,13 @@ class _EdgeVertices:
                 self.rank[(a, b)] = len(self.rank)
             have.update(ts)
             chain = [a, *sorted(have, key=lambda v: have[v]), b]
-            canon = self.verts.canonical(np.asarray(chain)).tolist()
+            welds = self.verts.canonical(np.asarray(chain))
+            if welds.max() >= len(self.on_chain):
+                grown = np.zeros(max(2 * len(self.on_chain), int(welds.max()) + 1), bool)
+                grown[:len(self.on_chain)] = self.on_chain
+                self.on_chain = grown
+            self.on_chain[welds] = True
+            canon = welds.tolist()
             self.chains[(a, b)] = chain
             self.at[(a, b)] = {c: k for k, c in enumerate(canon)}
             for c in canon[1:-1]:
@@ -684,16 +691,28 @@ class _EdgeVertices:
         return []
 
     def insert_into(self, boundaries: list, depth: int) -> None:
+        """Put the new vertices into every ring of ``boundaries`` that runs along their edges."""
         if not self.chains:
             return
+        on_chain = self.on_chain
         for _, surface, _ in iter_surfaces(boundaries, depth):
             for ring in surface:
-                canon = self.verts.canonical(np.asarray(ring, dtype=np.int64)).tolist()
-                n = len(ring)
+                canon = self.verts.canonical(np.asarray(ring, dtype=np.int64))
+                # only an edge whose two ends lie on one chain can get vertices
+                ends = np.zeros(len(canon), bool)
+                known = canon < len(on_chain)
+                ends[known] = on_chain[canon[known]]
+                pairs = np.flatnonzero(ends & np.roll(ends, -1))
+                if not len(pairs):
+                    continue
+                c, n = canon.tolist(), len(ring)
                 out: list[int] = []
-                for k in range(n):
-                    out.append(ring[k])
-                    out.extend(self.between(canon[k], canon[(k + 1) % n]))
+                start = 0
+                for k in pairs.tolist():
+                    out.extend(ring[start:k + 1])
+                    out.extend(self.between(c[k], c[(k + 1) % n]))
+                    start = k + 1
+                out.extend(ring[start:])
                 ring[:] = out
 
 
