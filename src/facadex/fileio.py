@@ -17,15 +17,21 @@ get the same permissions as a file made with ``open(path, "w")`` (not the ``0o60
 
 from __future__ import annotations
 
+import contextlib
+import contextvars
 import os
 import re
 import secrets
+from collections.abc import Iterator
 from pathlib import Path
-from typing import BinaryIO
+from typing import IO, BinaryIO
 
 from facadex.errors import InputError, OutputError
 
 _URL = re.compile(r"^[A-Za-z][A-Za-z0-9+.-]+://")
+#: fsspec protocols that name this machine's own files: a table cell with one of them is
+#: held to the rule of a local path (:func:`facadex.panorama.metadata.read_panorama_table`)
+LOCAL_PROTOCOLS = ("file", "local")
 
 
 def is_url(path) -> bool:
@@ -78,9 +84,34 @@ def open_input(path) -> BinaryIO:
 
 
 def read_input_bytes(path) -> bytes:
-    """The whole content of a local path or an fsspec URL (see :func:`open_input`)."""
+    """The whole content of a local path or an fsspec URL (see :func:`open_input`).
+
+    Inside :func:`fetched_once`, a URL is fetched only the first time."""
+    fetched = _FETCHED.get()
+    if fetched is not None and is_url(path) and path in fetched:
+        return fetched[path]
     with open_input(path) as fh:
-        return fh.read()
+        data = fh.read()
+    if fetched is not None and is_url(path):
+        fetched[path] = data
+    return data
+
+
+_FETCHED: contextvars.ContextVar[dict[str, bytes] | None] = contextvars.ContextVar("facadex_fetched", default=None)
+
+
+@contextlib.contextmanager
+def fetched_once() -> Iterator[None]:
+    """Within the block, each URL read with :func:`read_input_bytes` is fetched once: a
+    run that fingerprints its inputs and then parses them reads an object store (or an
+    HTTP server, whose streamed files cannot seek) once per input, not twice. The bytes
+    are held until the block ends; local files are read as usual.
+    """
+    token = _FETCHED.set({})
+    try:
+        yield
+    finally:
+        _FETCHED.reset(token)
 
 
 def input_exists(path) -> bool:
@@ -109,12 +140,17 @@ def _create_temp(folder: Path, name: str) -> tuple[int, Path]:
     raise FileExistsError(f"no free temporary name for {name} in {folder}")
 
 
-def atomic_write_bytes(path: str | os.PathLike, data: bytes) -> Path:
-    """Write ``data`` to ``path`` through a temporary file in the same folder + rename.
+@contextlib.contextmanager
+def atomic_writer(path: str | os.PathLike, mode: str = "wb", encoding: str | None = None) -> Iterator[IO]:
+    """An open file whose content replaces ``path`` when the ``with`` block ends without
+    an error (through a temporary file in the same folder + rename); on an error the
+    temporary file goes and ``path`` is left as it was. For outputs written piece by
+    piece (a district's LOD3 model), never held whole in memory.
 
     Creates missing parent folders (commands refuse a missing output folder themselves,
     before any work). The file gets the permissions the umask allows (``0o666 & ~umask``).
-    Raises :class:`OutputError` naming the path when the folder cannot be written.
+    Raises :class:`OutputError` naming the path when the folder or the file cannot be
+    written.
     """
     path = Path(path)
     try:
@@ -123,8 +159,9 @@ def atomic_write_bytes(path: str | os.PathLike, data: bytes) -> Path:
     except OSError as exc:
         raise OutputError(f"cannot write {path}: {exc.strerror or exc}") from exc
     try:
-        with os.fdopen(fd, "wb") as fh:
-            fh.write(data)
+        # text as written: no newline translation, so the bytes are the same everywhere
+        with os.fdopen(fd, mode, encoding=encoding, newline=None if "b" in mode else "") as fh:
+            yield fh
             fh.flush()
             os.fsync(fh.fileno())
         os.replace(tmp, path)
@@ -136,7 +173,18 @@ def atomic_write_bytes(path: str | os.PathLike, data: bytes) -> Path:
         if isinstance(exc, OSError):
             raise OutputError(f"cannot write {path}: {exc.strerror or exc}") from exc
         raise
-    return path
+
+
+def atomic_text_writer(path: str | os.PathLike, encoding: str = "utf-8"):
+    """Text form of :func:`atomic_writer` (a ``with`` block gives the open file)."""
+    return atomic_writer(path, "w", encoding=encoding)
+
+
+def atomic_write_bytes(path: str | os.PathLike, data: bytes) -> Path:
+    """Write ``data`` to ``path`` atomically (:func:`atomic_writer`)."""
+    with atomic_writer(path) as fh:
+        fh.write(data)
+    return Path(path)
 
 
 def atomic_write_text(path: str | os.PathLike, text: str, encoding: str = "utf-8") -> Path:
