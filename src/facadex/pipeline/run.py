@@ -277,8 +277,11 @@ def write_outputs(model, job: PreparedJob, store, building_ids, out_path: Path, 
     clock.lap("collect")
     panos = sorted({o.panorama_id for o in openings if o.panorama_id})
     dates = sorted({o.captured_at for o in openings if o.captured_at})
+    # each object's provenance names its own panoramas (``panorama_ids``); the run's whole
+    # list goes to the summary only: in every object it made the file grow as buildings ×
+    # panoramas (13.8 kB a building at 1,000 buildings and 775 panoramas)
     provenance = {"camera_model": job.options.camera_model, "detector": job.options.detector,
-                  "px_per_m": job.options.px_per_m, "panoramas": panos, "captured": dates}
+                  "px_per_m": job.options.px_per_m}
     # only façades that were seen get LOD3 openings and a WWR; the others stay as they were
     seen = {f["facade_id"] for oc in outcomes for f in (oc.get("payload") or {}).get("facades", [])
             if f.get("status") == "done"}
@@ -315,6 +318,7 @@ def write_outputs(model, job: PreparedJob, store, building_ids, out_path: Path, 
         "seconds": {**seconds, "client": dict(clock.laps)},
         "stage_seconds_total": {k: round(v, 3) for k, v in sorted(timings.items())},
         "stage_cpu_seconds_total": {k: round(v, 3) for k, v in sorted(cpu.items())},
+        "panoramas_used": {"ids": panos, "captured": dates},
         "counts": {"buildings": len(outcomes), "buildings_done": n_done, "facades": len(facades),
                    "openings": len(openings), "windows": sum(o.kind == "window" for o in openings),
                    "doors": sum(o.kind == "door" for o in openings)},
