@@ -177,3 +177,14 @@ def test_project_columns_refuses_the_camera_centre():
     cam = SphericalCamera.from_pose([0.0, 0.0, 2.0], 0.0, 0.0, 0.0, 512)
     with pytest.raises(GeometryError, match="camera centre"):
         cam.project_columns([[0.0, 0.0, 0.0]], [[0.0, 0.0, 1.0]], [1.0, 2.0])
+
+
+@pytest.mark.parametrize("base, axes, v", [
+    ([[0.0, 5.0, 0.0]] * 4, [[0.0, 0.0, 1.0]] * 3, [1.0]),  # one axis short
+    ([[0.0, 5.0, 0.0]] * 3, [[0.0, 0.0, 1.0]], [1.0]),  # one axis for three columns
+    ([[0.0, 5.0, 0.0]] * 3, [[0.0, 0.0, 1.0]] * 3, [[1.0, 2.0]]),  # a 2-D v
+])
+def test_project_columns_refuses_mismatched_shapes(base, axes, v):
+    cam = SphericalCamera.from_pose([0.0, 0.0, 2.0], 0.0, 0.0, 0.0, 512)
+    with pytest.raises(InputError, match="one axis per base point"):
+        cam.project_columns(base, axes, v)

@@ -152,7 +152,8 @@ def _valley_cut(profile: np.ndarray, ratio: float, min_part: int) -> int | None:
     n = len(profile)
     if n < 2 * min_part + 1:
         return None
-    # no cut can qualify (``min >= ratio * profile.max()`` in numpy's float32): tested on a
+    # no cut can qualify (``min >= ratio * profile.max()`` in float32, as numpy >= 2 computes
+    # a Python float times a float32 scalar — hence numpy >= 2 in pyproject.toml): tested on a
     # list, numpy's per-call cost dominating on the short profiles of a façade's parts, in
     # double precision, which differs from the float32 product by < 1e-6 of it; the float32
     # product itself only in that band
@@ -367,11 +368,16 @@ def _orient(poly: np.ndarray) -> np.ndarray:
 
 
 # ---------------------------------------------------------------------------- kinds, sizes
+def door_possible(bottom_gap_m: float, height_m: float, cfg: PostprocessConfig) -> bool:
+    """Whether the geometry allows a door: it reaches the façade's bottom, or is door-tall."""
+    return bottom_gap_m <= cfg.door_bottom_m or height_m >= cfg.door_min_tall_m
+
+
 def judge_kind(door_vote: float, window_vote: float, bottom_gap_m: float, height_m: float,
                width_m: float, cfg: PostprocessConfig) -> str | None:
     """Window, door or None (implausible), from the class vote and the geometry."""
     kind = "window"
-    if door_vote > window_vote and (bottom_gap_m <= cfg.door_bottom_m or height_m >= cfg.door_min_tall_m):
+    if door_vote > window_vote and door_possible(bottom_gap_m, height_m, cfg):
         kind = "door"
     for k in ((kind, "window") if kind == "door" else ("window",)):
         wmin, wmax, hmin, hmax = SIZE_LIMITS_M[k]
@@ -781,7 +787,7 @@ def _part_to_detection(part, r_off, c_off, probs, p_open, valid, grey, bottom, m
         bot = bot[bot >= 0]
         gap_px = (_median_int(bot) + 0.5 - y_max) if len(bot) else np.inf
     door_vote = window_vote = 0.0
-    if gap_px * m_per_px <= cfg.door_bottom_m or height_m >= cfg.door_min_tall_m:
+    if door_possible(gap_px * m_per_px, height_m, cfg):
         # the class votes matter only where the geometry allows a door
         door_vote = float(np.add.reduce(probs[2][window][part]))
         window_vote = float(np.add.reduce(probs[1][window][part]))

@@ -192,12 +192,18 @@ class SphericalCamera:
 
         Raises
         ------
+        InputError
+            When ``base`` and ``axes`` differ in shape or ``v`` is not 1-D.
         GeometryError
             When a grid point is the camera centre (its pixel is undefined).
         """
         base = as_points(base, 3, "base").reshape(-1, 3)
         axes = as_points(axes, 3, "axes").reshape(-1, 3)
-        v = np.asarray(v, dtype=np.float64).reshape(-1, 1)
+        v = np.asarray(v, dtype=np.float64)
+        if base.shape != axes.shape or v.ndim != 1:
+            raise InputError(f"project_columns needs one axis per base point and a 1-D v; got base {base.shape}, "
+                                f"axes {axes.shape}, v {v.shape}")
+        v = v.reshape(-1, 1)
         a = (base - self.position) @ self._R_cam_from_local.T  # (W, 3), camera frame
         b = axes @ self._R_cam_from_local.T
         z = a[:, 2] + v * b[:, 2]

@@ -402,7 +402,7 @@ def prepare_job(model, table, options: ReconstructOptions, *, building_ids=None,
 
     # a small run's first selection is made in the client, like its façades: a fresh pool's
     # workers are still importing (~1.4 s) and the client would only wait for them
-    selection = select(placed, in_client=len(every) < FACADES_ON_WORKERS_MIN_BUILDINGS)
+    selection = select(placed, in_client=len(wanted) < FACADES_ON_WORKERS_MIN_BUILDINGS)
     clock.lap("select", extra_cpu=remote_cpu[0])
     remote_cpu[0] = 0.0
     residuals: dict = {}
