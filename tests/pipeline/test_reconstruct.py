@@ -55,6 +55,15 @@ def test_outputs_are_valid_and_consistent(run):
     summary = json.loads(run.summary_json.read_text())
     statuses = {b["status"] for b in summary["buildings"]}
     assert statuses <= {"done", "skipped"} and "done" in statuses
+    # each object names the panoramas of its own openings; the run's list is the summary's
+    doc = json.loads(run.city_model.read_text())
+    provs = [o["attributes"]["facadex_provenance"] for o in doc["CityObjects"].values()
+             if "facadex_provenance" in o.get("attributes", {})]
+    assert provs and all(set(p) >= {"panorama_ids", "camera_model", "detector", "px_per_m"} for p in provs)
+    assert not any({"panoramas", "captured"} & set(p) for p in provs)
+    used = {r["panorama_id"] for r in rows}
+    assert summary["panoramas_used"]["ids"] == sorted(used)
+    assert set().union(*(p["panorama_ids"] for p in provs)) == used
     page = run.report.read_text()
     imgs = [s.split('"')[1] for s in page.split('src=')[1:]]
     assert imgs and all((run.report.parent / i).is_file() for i in imgs)
