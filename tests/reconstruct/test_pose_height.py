@@ -93,7 +93,9 @@ def test_a_wrong_given_height_is_rescued_by_the_height_search(raised, dz_m):
     sc, img, truth, heading, ground = raised
     res = refine_pose(img, _given(truth + np.array([0.0, 0.0, dz_m]), heading), sc.facades)
     assert res.accepted and res.reason == "ok", res.reason
-    assert res.height_searched and "height searched within ±5 m: accepted" in res.rescue
+    # 4 m low the ±5 m window would reach underground: it is floored at the ground + 0.5 m
+    window = "±5 m" if dz_m > 0 else f"{ground + 0.5 - (truth[2] + dz_m):+.1f} … +5 m (floored above the ground)"
+    assert res.height_searched and f"height searched within {window}: accepted" in res.rescue, res.rescue
     assert -0.2 < res.position[2] - truth[2] < 0.2, (res.position[2], truth[2])
     assert 0.0 <= np.hypot(*(res.position - truth)[:2]) < 0.2
     assert abs(res.heading_grid_deg - heading) < 0.2
@@ -122,7 +124,7 @@ def test_a_height_beyond_the_rescue_is_refused_and_the_pose_kept(raised):
     placed = _given(given, heading)
     res = refine_pose(img, placed, sc.facades)
     assert not res.accepted and not res.levelled
-    assert "height searched within ±5 m: refused" in res.rescue
+    assert "floored above the ground): refused" in res.rescue  # the given height is underground
     out = res.apply(placed)
     np.testing.assert_array_equal(out.position, given)
     assert (out.record.pitch_deg, out.record.roll_deg) == (0.0, 0.0)

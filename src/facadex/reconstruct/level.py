@@ -33,7 +33,10 @@ unmeasured tilt to matter (:func:`level_worth_measuring`) and whose given pose d
 already fit the model's outline measures its levelling at :data:`LEVEL_WIDTH` px; a tilt
 that differs from the table's pitch and roll by more than three standard errors
 (:meth:`Tilt.differs_from`) is tried, and applied only where the model's held-out outline
-confirms it (``facadex.reconstruct.pose.refine_pose(level=...)``). The standard error is
+confirms it (``facadex.reconstruct.pose.refine_pose(level=...)``). The rescue of a refused
+pose fit measures it again at the fit's width and levels the camera only where it is also
+grossly off (:data:`facadex.reconstruct.pose.GROSS_TILT_DEG`) and the judge or the same
+held-out test confirms it. The standard error is
 the fit's: it does not hold the bias of leaning walls and poles, which on the shared
 Amsterdam panoramas is as large as the tilts (000215: 0.64° at 4000 px, 0.56° at 8000 px,
 and the outline does not confirm either).
@@ -50,7 +53,7 @@ from facadex.errors import ImageError, InputError
 from facadex.geometry.rotation import R_local_from_cam
 from facadex.geometry.spherical import pixel_to_vector
 
-__all__ = ["LEVEL_ACCURACY_DEG", "LEVEL_SEARCH_SCALE", "LEVEL_TOLERANCE_M", "LEVEL_WIDTH", "Tilt",
+__all__ = ["LEVEL_ACCURACY_DEG", "LEVEL_SEARCH_SCALE", "LEVEL_TOLERANCE_M", "LEVEL_WIDTH", "TILT_MIN_SIGMAS", "Tilt",
            "level_worth_measuring", "measure_tilt"]
 
 
@@ -73,6 +76,10 @@ LEVEL_ACCURACY_DEG = 0.3
 #: Movement of the openings on a wall (m) that an unmeasured tilt may cause before it is
 #: worth measuring: well inside a window's frame.
 LEVEL_TOLERANCE_M = 0.1
+#: Standard errors by which a measured vertical must be off a camera's given pitch and roll
+#: to be offered instead of them (:meth:`Tilt.differs_from`): the pipeline's measurement
+#: and the pose rescue (:func:`facadex.reconstruct.pose.refine_pose`) both use it.
+TILT_MIN_SIGMAS = 3.0
 
 
 def level_worth_measuring(distance_m: float, *, accuracy_deg: float = LEVEL_ACCURACY_DEG,
@@ -128,12 +135,17 @@ class Tilt:
         ignored (metres; negative: down)."""
         return float(distance_m * np.tan(np.radians(self.elevation_error_deg(bearing_cam_deg))))
 
-    def differs_from(self, pitch_deg: float, roll_deg: float, min_sigmas: float = 3.0) -> bool:
-        """Whether the camera's given pitch and roll are off the measured true vertical by
-        more than ``min_sigmas`` standard errors: the measurement is then to be used."""
+    def off_deg(self, pitch_deg: float, roll_deg: float) -> float:
+        """Angle (degrees) between this true vertical and the one a camera's given pitch and
+        roll imply."""
         given_up = R_local_from_cam(0.0, pitch_deg, roll_deg).T @ np.array([0.0, 0.0, 1.0])
-        off = np.degrees(np.arccos(np.clip(float(given_up @ self.up_cam), -1.0, 1.0)))
-        return bool(off > min_sigmas * max(self.se_deg, 1e-6))
+        return float(np.degrees(np.arccos(np.clip(float(given_up @ self.up_cam), -1.0, 1.0))))
+
+    def differs_from(self, pitch_deg: float, roll_deg: float, min_sigmas: float = TILT_MIN_SIGMAS) -> bool:
+        """Whether the camera's given pitch and roll are off the measured true vertical by
+        more than ``min_sigmas`` standard errors (:meth:`off_deg`): the measurement is then
+        to be offered."""
+        return bool(self.off_deg(pitch_deg, roll_deg) > min_sigmas * max(self.se_deg, 1e-6))
 
     def note(self, image_id: str) -> str:
         return (f"levelling of {image_id} from {self.n_edges} vertical edges: pitch {self.pitch_deg:+.2f}°, "

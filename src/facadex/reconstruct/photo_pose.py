@@ -9,7 +9,9 @@ has exactly the photo's pose (position, heading, pitch, roll), so the fitted cor
 the photo's. Outside the photo's frame the panorama repeats the photo's border pixels (no
 step there for the edge search to lock on) and is marked unusable, with a margin, so no
 outline point is taken from there; the fit's own acceptance test (the edge cost must fall)
-then decides as for panoramas.
+then decides as for panoramas. A refused photo fit is not rescued (the rescue's levelling
+by vertical edges and its height search are for panoramas:
+:func:`~facadex.reconstruct.pose.refine_pose`): the photo keeps its given pose.
 """
 
 from __future__ import annotations
@@ -53,7 +55,8 @@ def photo_as_panorama(image: np.ndarray, camera: PerspectiveCamera, width: int =
 
 def refine_photo_pose(image: np.ndarray, placed: PlacedPanorama, facades, *, raycaster=None,
                       work_width: int = 2048, **kwargs) -> PoseRefinement:
-    """:func:`~facadex.reconstruct.pose.refine_pose` for a perspective photo (``kwargs`` go to it)."""
+    """:func:`~facadex.reconstruct.pose.refine_pose` for a perspective photo (``kwargs`` go to
+    it; a refused fit is not rescued)."""
     h, w = image.shape[:2]
     pano, usable = photo_as_panorama(image, placed.photo_camera(w, h), work_width)
     return refine_pose(pano, placed, facades, raycaster=raycaster, usable=usable, work_width=work_width, **kwargs)

@@ -63,16 +63,18 @@ Method (a moving-edges / ICP scheme, coarse to fine):
    kept (``accepted=False``; ``reason`` and :meth:`PoseRefinement.note` say why). An
    accepted fit that is good but not ``min_gain`` better on the held-out points confirms
    the given pose, which is kept (:data:`CONFIRMED`).
-6. **The rescue** (:func:`refine_pose`; :func:`fit_pose` is steps 1–5). A fit the judge
-   refuses (not for want of edges) is tried again with evidence the outline fit does not
-   use: the **vertical edges** measured at the fit's width
-   (:func:`facadex.reconstruct.level.measure_tilt`, ≈ 0.1 s) level a camera whose given
-   pitch and roll are off by more than :data:`GROSS_TILT_DEG` (beyond what leaning walls
-   bias the measurement), and the fit runs again from the levelled camera; then, where the
-   height was given and the levelling found right, the **height is searched** within
-   ``± RESCUE_HEIGHT_M`` of it (a wrong datum, a camera on a bridge: beyond the fit's
-   ``± max_height_m``). Each is judged again by step 5; the first accepted wins. A pose
-   that is confirmed or accepted at once never pays for it.
+6. **The rescue** (:func:`refine_pose`; :func:`fit_pose` is steps 1–5; panoramas only, a
+   perspective photo's refusal stands). A fit the judge refuses (not for want of edges)
+   is tried again with evidence the outline fit does not use: the **vertical edges**
+   measured at the fit's width (:func:`facadex.reconstruct.level.measure_tilt`, ≈ 0.1 s)
+   level a camera whose given pitch and roll are off by more than :data:`GROSS_TILT_DEG`
+   (beyond what leaning walls bias the measurement), and the fit runs again from the
+   levelled camera; the levelling is kept where that fit is accepted or the held-out
+   outline confirms it as for ``level`` (``level_min_gain_px``). Then, where the height
+   was given, the **height is searched** within ``± RESCUE_HEIGHT_M`` of it, not below the
+   local ground (a wrong datum, a camera on a bridge: beyond the fit's ``± max_height_m``),
+   with the levelling in effect. Each is judged again by step 5; the first accepted wins.
+   A pose that is confirmed or accepted at once never pays for it.
 
 Heading convention: ``R_local_from_cam = Rz(−heading) · Rx(pitch) · Ry(roll)``
 (docs/conventions.md), so a heading change ``dh`` is ``Rz(−dh) · R``; pitch and roll are kept
@@ -89,7 +91,7 @@ import cv2
 import numpy as np
 from scipy.optimize import least_squares
 
-from facadex.errors import ImageError, InputError
+from facadex.errors import FacadexError, ImageError, InputError
 from facadex.geometry.polygon import points_in_polygon
 from facadex.geometry.rotation import R_local_from_cam, rot_z
 from facadex.geometry.spherical import angles_to_pixel
@@ -143,8 +145,8 @@ class PoseRefinement:
         Whether that levelling was confirmed by the outline (held-out edges at the given
         position at least ``level_min_gain_px`` closer) — or, in the rescue of a refused
         fit (:func:`refine_pose`), measured from the vertical edges grossly off the given
-        one — and used: the fit ran on it, and :meth:`apply` sets it even where the fit
-        itself was refused.
+        one and accepted by the judge or confirmed by that same test — and used: the fit
+        ran on it, and :meth:`apply` sets it even where the fit itself was refused.
     level_held_out, level_table_held_out : float
         The held-out cost at the given position with the tried levelling and with the
         table's pitch and roll (NaN without a levelling to try).
@@ -451,6 +453,13 @@ RESCUE_TILT_SEARCH_SCALE = 0.8
 #: Half-width (m) of the height window searched when a given height's fit is refused.
 RESCUE_HEIGHT_M = 5.0
 
+#: Default width (pixels) of the fit's finest search level (:func:`fit_pose` ``work_width``).
+WORK_WIDTH = 2048
+#: Default bound (m) of the fit's height change when the height is given (``max_height_m``).
+MAX_HEIGHT_M = 1.5
+#: Default fall (pixels) of the held-out cost that confirms a levelling (``level_min_gain_px``).
+LEVEL_MIN_GAIN_PX = 0.25
+
 #: Camera heights above the local ground searched when the table gives no elevation
 #: (a car mast, a tripod, a bicycle, a camera on a bridge or a balcony), metres.
 UNKNOWN_HEIGHT_RANGE_M = (0.5, 15.0)
@@ -463,30 +472,38 @@ def refine_pose(image: np.ndarray, placed: PlacedPanorama, facades: Sequence, *,
     the judge refuses the fit, try once more with evidence the outline fit does not use.
 
     The fit itself is :func:`fit_pose` (its parameters, passed as ``options``, are
-    documented there; the module docstring says how it works). A fit it refuses on the
-    judge's evidence (not for want of edges) is **rescued** (``rescue``) in two steps, each
-    judged again by the same judge:
+    documented there; the module docstring says how it works). A panorama's fit it refuses
+    on the judge's evidence (not for want of edges) is **rescued** (``rescue``) in two
+    steps, each judged again by the same judge. A perspective photo
+    (``placed.is_perspective``) is not rescued: its refused fit is returned as it is (its
+    resampled frame's edges would count as verticals, and the height search is not
+    measured on photos).
 
-    1. **The vertical edges** (a panorama: at least :data:`MIN_USABLE_FOR_TILT` of it
-       ``usable``; not a photo resampled onto one, whose frame's edges would count as
-       verticals). The panorama's true vertical is measured from its vertical edges at
-       the fit's own width (:func:`facadex.reconstruct.level.measure_tilt`, about
-       0.1 s at 2048 px). Where it is off the given pitch and roll by more than
-       ``gross_tilt_deg`` — more than the lean of real walls and poles biases it (up to
-       0.7° on the shared panoramas) — and by more than five standard errors, the given
-       levelling is wrong: the camera is levelled by the measurement (``levelled``; the
-       vertical edges are evidence the outline fit never saw) and fitted again from there.
-    2. **The height.** Where the height was given (no ``z_range``), step 1 found the
-       levelling right and the fit was refused, the height is searched within
-       ``± rescue_height_m`` of the given one (a table's elevation in the wrong datum, a
-       camera on a bridge; the fit's own bounds are ``± max_height_m``), the prior on z
-       dropped: the coarse height scan first, and a fit only where its best height lies
+    1. **The vertical edges** (at least :data:`MIN_USABLE_FOR_TILT` of the panorama
+       ``usable``; skipped where the first fit already confirmed a ``level`` option). The
+       panorama's true vertical is measured from its vertical edges at the fit's own width
+       (:func:`facadex.reconstruct.level.measure_tilt`, about 0.1 s at 2048 px). Where it
+       is off the given pitch and roll by more than ``gross_tilt_deg`` — more than the
+       lean of real walls and poles biases it (up to 0.7° on the shared panoramas) — and
+       by more than :data:`~facadex.reconstruct.level.TILT_MIN_SIGMAS` standard errors
+       (:meth:`~facadex.reconstruct.level.Tilt.differs_from`), the camera is levelled by
+       the measurement and fitted again from there. The levelling is kept (``levelled``)
+       when that fit is accepted or, refused, when the held-out outline cost at the given
+       position falls with it by at least ``level_min_gain_px`` (the ``level`` option's
+       own test); otherwise it is dropped and the first fit's refusal stands. A failed
+       measurement is noted and skipped.
+    2. **The height.** Where the height was given (no ``z_range``) and the fit is still
+       refused, the height is searched within ``± rescue_height_m`` of the given one (a
+       table's elevation in the wrong datum, a camera on a bridge; the fit's own bounds are
+       ``± max_height_m``), never lower than the local ground (:func:`local_ground_z`)
+       plus the least of :data:`UNKNOWN_HEIGHT_RANGE_M`, the prior on z dropped, with the
+       levelling in effect (a confirmed ``level`` option or one kept by step 1, else the
+       table's): the coarse height scan first, and a fit only where its best height lies
        beyond ``± max_height_m`` (nearer, the refused fit has already been there).
 
     The first of these the judge accepts is returned; otherwise the refusal (with the
-    levelling, when step 1 found a gross tilt). ``PoseRefinement.rescue`` says which step
-    ran and what it found. A pose that the judge accepts or confirms at once pays nothing
-    for this.
+    levelling, when one was kept). ``PoseRefinement.rescue`` says which step ran and what
+    it found. A pose that the judge accepts or confirms at once pays nothing for this.
 
     Parameters
     ----------
@@ -507,49 +524,82 @@ def refine_pose(image: np.ndarray, placed: PlacedPanorama, facades: Sequence, *,
     PoseRefinement
     """
     res = fit_pose(image, placed, facades, **options)
-    if not rescue or res.accepted or res.reason.startswith(("too few", "no façade")):
+    if (not rescue or res.accepted or placed.is_perspective
+            or res.reason.startswith(("too few", "no façade"))):
         return res
-    notes = []
-    start = placed
-    usable = options.get("usable")
-    # a photo made into a panorama (usable inside its frame only) has the frame's edges for
-    # verticals: its levelling is not measured here
-    whole_view = usable is None or float(np.mean(usable)) >= MIN_USABLE_FOR_TILT
-    if not res.levelled and whole_view:
-        img = np.asarray(image)
-        tilt = measure_tilt(_reduced_to(img, min(img.shape[1], int(options.get("work_width", 2048))) // 2 * 2),
-                            search_scale=RESCUE_TILT_SEARCH_SCALE)
-        rec = placed.record
-        off = float("nan") if tilt is None else tilt_off_deg(tilt, rec.pitch_deg, rec.roll_deg)
-        if tilt is not None and off > gross_tilt_deg and off > 5.0 * tilt.se_deg:
-            start = replace(placed, record=replace(rec, pitch_deg=tilt.pitch_deg, roll_deg=tilt.roll_deg))
-            notes.append(f"vertical edges: pitch {tilt.pitch_deg:+.2f}°, roll {tilt.roll_deg:+.2f}° "
-                         f"({off:.2f}° off the given, ± {tilt.se_deg:.2f}°), levelled")
-            levelled = fit_pose(image, start, facades, **{**options, "level": None})
-            res = replace(levelled, levelled=True, level_deg=(tilt.pitch_deg, tilt.roll_deg),
-                          level_table_held_out=res.held_out_before, level_held_out=levelled.held_out_before)
-            if res.accepted:
-                return replace(res, rescue="; ".join(notes))
-        elif tilt is not None:
-            notes.append(f"vertical edges: {off:.2f}° off the given levelling (± {tilt.se_deg:.2f}°), kept")
-    if options.get("z_range") is None and rescue_height_m > 0 and start is placed:
+    notes: list[str] = []
+    rec = placed.record
+    if not res.levelled:
+        res = _rescue_levelling(image, placed, facades, res, notes, gross_tilt_deg, options)
+        if res.accepted:
+            return replace(res, rescue="; ".join(notes))
+    if options.get("z_range") is None and rescue_height_m > 0:
+        start = (replace(placed, record=replace(rec, pitch_deg=float(res.level_deg[0]), roll_deg=float(res.level_deg[1])))
+                 if res.levelled else placed)
         z0 = float(np.asarray(start.position)[2])
-        searched = fit_pose(image, start, facades, **{**options, "level": None,
-                                                        "z_range": (z0 - rescue_height_m, z0 + rescue_height_m),
-                                                        "z_beyond_m": float(options.get("max_height_m", 1.5))})
-        notes.append(f"height searched within ±{rescue_height_m:g} m: "
-                     + ("accepted" if searched.accepted else f"refused ({searched.reason})"))
-        if searched.accepted:
-            keep = {k: getattr(res, k) for k in ("levelled", "level_deg", "level_held_out", "level_table_held_out")}
-            return replace(searched, rescue="; ".join(notes), **keep)
+        lo, hi = z0 - rescue_height_m, z0 + rescue_height_m
+        ground = local_ground_z(facades)
+        if ground is not None:
+            lo = max(lo, ground + UNKNOWN_HEIGHT_RANGE_M[0])  # a camera stands above the ground
+        if lo < hi:
+            searched = fit_pose(image, start, facades, **{**options, "level": None, "z_range": (lo, hi),
+                                                            "z_beyond_m": float(options.get("max_height_m", MAX_HEIGHT_M))})
+            window = (f"±{rescue_height_m:g} m" if lo == z0 - rescue_height_m
+                      else f"{lo - z0:+.1f} … +{rescue_height_m:g} m (floored above the ground)")
+            notes.append(f"height searched within {window}{' (levelled)' if res.levelled else ''}: "
+                         + ("accepted" if searched.accepted else f"refused ({searched.reason})"))
+            if searched.accepted:
+                keep = {k: getattr(res, k) for k in ("levelled", "level_deg", "level_held_out", "level_table_held_out")}
+                return replace(searched, rescue="; ".join(notes), **keep)
     return replace(res, rescue="; ".join(notes))
 
 
-def tilt_off_deg(tilt, pitch_deg: float, roll_deg: float) -> float:
-    """Angle (degrees) between a measured true vertical (:class:`facadex.reconstruct.level.Tilt`)
-    and the one a camera's ``pitch_deg`` and ``roll_deg`` give."""
-    given_up = R_local_from_cam(0.0, pitch_deg, roll_deg).T @ np.array([0.0, 0.0, 1.0])
-    return float(np.degrees(np.arccos(np.clip(float(given_up @ tilt.up_cam), -1.0, 1.0))))
+def _rescue_levelling(image, placed, facades, res: PoseRefinement, notes: list[str], gross_tilt_deg: float,
+                      options: dict) -> PoseRefinement:
+    """Step 1 of :func:`refine_pose`'s rescue: the refused fit ``res`` fitted again from the
+    camera levelled by its vertical edges, or ``res`` itself (levelling not measured, not
+    grossly off, or not confirmed by the held-out outline); ``notes`` gets what happened."""
+    usable = options.get("usable")
+    # a photo made into a panorama (usable inside its frame only) has the frame's edges for
+    # verticals: its levelling is not measured here
+    if usable is not None and float(np.mean(usable)) < MIN_USABLE_FOR_TILT:
+        return res
+    img = np.asarray(image)
+    try:
+        tilt = measure_tilt(_reduced_to(img, min(img.shape[1], int(options.get("work_width", WORK_WIDTH))) // 2 * 2),
+                            search_scale=RESCUE_TILT_SEARCH_SCALE)
+    except (FacadexError, cv2.error, MemoryError) as exc:  # optional evidence: the refusal stands
+        notes.append(f"vertical edges not measured: {exc}")
+        return res
+    if tilt is None:
+        notes.append("vertical edges: too few to measure the levelling")
+        return res
+    rec = placed.record
+    off = tilt.off_deg(rec.pitch_deg, rec.roll_deg)
+    if not (off > gross_tilt_deg and tilt.differs_from(rec.pitch_deg, rec.roll_deg)):
+        notes.append(f"vertical edges: {off:.2f}° off the given levelling (± {tilt.se_deg:.2f}°), kept")
+        return res
+    start = replace(placed, record=replace(rec, pitch_deg=tilt.pitch_deg, roll_deg=tilt.roll_deg))
+    refit = fit_pose(image, start, facades, **{**options, "level": None})
+    gain = res.held_out_before - refit.held_out_before  # at the given position: the level option's test
+    seen = (f"vertical edges: pitch {tilt.pitch_deg:+.2f}°, roll {tilt.roll_deg:+.2f}° "
+            f"({off:.2f}° off the given, ± {tilt.se_deg:.2f}°), held-out edges at the given position "
+            f"{res.held_out_before:.2f} → {refit.held_out_before:.2f} px")
+    min_gain = float(options.get("level_min_gain_px", LEVEL_MIN_GAIN_PX))
+    if not refit.accepted and not gain >= min_gain:
+        notes.append(seen + ", not levelled (the outline does not confirm it)")
+        return res
+    notes.append(seen + ", levelled")
+    return replace(refit, levelled=True, level_deg=(tilt.pitch_deg, tilt.roll_deg),
+                   level_table_held_out=res.held_out_before, level_held_out=refit.held_out_before)
+
+
+def local_ground_z(facades: Sequence) -> float | None:
+    """The local ground's elevation under a camera: the lowest wall vertex of the façades
+    it sees (local frame), None without façades."""
+    lows = [float(np.min(f.to_local(np.asarray(f.polygon_uv, float))[:, 2])) for f in facades
+            if len(f.polygon_uv) > 0]
+    return min(lows) if lows else None
 
 
 def fit_pose(
@@ -561,10 +611,10 @@ def fit_pose(
     usable: np.ndarray | None = None,
     max_shift_m: float = 5.0,
     max_heading_deg: float = 3.0,
-    max_height_m: float = 1.5,
+    max_height_m: float = MAX_HEIGHT_M,
     z_range: tuple[float, float] | None = None,
     z_step_m: float = 0.5,
-    work_width: int = 2048,
+    work_width: int = WORK_WIDTH,
     step_m: float = 0.25,
     max_points: int = 4000,
     min_gradient: float = 3.0,
@@ -581,7 +631,7 @@ def fit_pose(
     sky_weight: float = 1.0,
     max_sky_gain: float = 0.05,
     level: tuple[float, float] | Callable[[], tuple[float, float] | None] | None = None,
-    level_min_gain_px: float = 0.25,
+    level_min_gain_px: float = LEVEL_MIN_GAIN_PX,
     z_beyond_m: float = 0.0,
 ) -> PoseRefinement:
     """Fit a panorama's camera position and heading to the façades' outlines, and judge the fit
