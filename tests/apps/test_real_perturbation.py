@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 import math
+from types import SimpleNamespace
 
 import numpy as np
 import pytest
@@ -13,9 +14,12 @@ from facadex.apps.real_perturbation import (
     M_PER_DEG_LAT,
     PERTURBATIONS,
     Perturbation,
+    PerturbationStudy,
     PoseOf,
+    not_placed_run,
     perturbations_named,
     perturbed_row,
+    pose_left,
     pose_verdict,
 )
 from facadex.cli.main import cli
@@ -34,8 +38,10 @@ def test_perturbed_rows_move_what_they_say():
     assert (float(north["lat"]) - 52.379205) * M_PER_DEG_LAT == pytest.approx(-1.0, abs=1e-3)
     up = perturbed_row(ROW, Perturbation("z", dz_m=0.6), 3.5)
     assert float(up["camera_z_m"]) == pytest.approx(4.1) and up["h_ellipsoidal_m"] == "47.011"
-    gone = perturbed_row({**ROW, "camera_z_m": "3.5"}, Perturbation("z?", drop_z=True), 3.5)
-    assert gone["camera_z_m"] == "" and gone["h_ellipsoidal_m"] == ""
+    gone = perturbed_row({**ROW, "camera_z_m": "3.5", "Camera_Height": "2.5", "source": "x"},
+                         Perturbation("z?", drop_z=True), 3.5)
+    assert gone["camera_z_m"] == "" and gone["h_ellipsoidal_m"] == "" and gone["Camera_Height"] == ""
+    assert gone["source"] == "x" and float(gone["lat"]) == pytest.approx(52.379205, abs=1e-12)
     turned = perturbed_row(ROW, Perturbation("a", dheading_deg=-1.0, dpitch_deg=1.0, droll_deg=-1.0), 3.5)
     assert [float(turned[k]) for k in ("heading_deg", "pitch_deg", "roll_deg")] == [-1.0, 1.0, -1.0]
     assert ROW["lat"] == "52.379205"  # the given row is left alone
@@ -69,6 +75,31 @@ def test_perturbations_by_name():
     assert perturbations_named(["z+0.6m", "z unknown"])[1].drop_z
     with pytest.raises(InputError, match="unknown perturbation"):
         perturbations_named(["z +7 m"])
+    with pytest.raises(InputError, match="'all' stands alone"):
+        perturbations_named(["all", "z +3 m"])
+    assert perturbations_named(["all", "all"]) == PERTURBATIONS
+    twice = perturbations_named(["z +3 m", "x +1 m", "z+3m"])
+    assert [p.name for p in twice] == ["z +3 m", "x +1 m"]
+
+
+def test_an_unplaceable_perturbation_is_a_verdict():
+    r = not_placed_run("000149 view", "z unknown", "table.csv: its panorama could not be placed")
+    assert r.verdict == "not placed" and not r.recovered
+    assert math.isnan(r.error_in["dz_m"]) and math.isnan(r.f1_vs_reference)
+    md = PerturbationStudy((), (r,)).markdown()
+    assert "| 000149 view | z unknown | not placed (table.csv: its panorama could not be placed) | – | – |" in md
+    assert "recovered: 0 of 1" in md
+    json.dumps(PerturbationStudy((), (r,)).as_dict(), allow_nan=False)  # NaN written as null
+
+
+def test_the_pose_left_of_a_panorama_the_run_did_not_place_is_unknown():
+    ref = PoseOf(1.0, 2.0, 3.0, 10.0, 0.0, 0.0)
+    placed = SimpleNamespace(position=np.array([1.5, 2.0, 3.0]), heading_grid_deg=11.0,
+                             record=SimpleNamespace(pitch_deg=0.0, roll_deg=0.0))
+    job = SimpleNamespace(panoramas={"a": placed})
+    assert pose_left(job, "a", ref)["dx_m"] == pytest.approx(0.5)
+    assert pose_left(job, "a", ref)["dheading_deg"] == pytest.approx(1.0)
+    assert all(math.isnan(v) for v in pose_left(job, "b", ref).values())
 
 
 def test_a_tilted_table_on_the_street_front_is_levelled(shared_data, tmp_path):

@@ -46,7 +46,7 @@ from facadex.citymodel.facades import extract_facades
 from facadex.citymodel.reader import load_city_model
 from facadex.errors import InputError
 from facadex.evaluate.metrics import json_clean
-from facadex.panorama.metadata import read_panorama_table
+from facadex.panorama.metadata import ALIASES, read_panorama_table
 from facadex.panorama.placement import GROUND_RADIUS_M, place_panoramas
 from facadex.pipeline.job import ReconstructOptions, read_job_of
 
@@ -64,8 +64,8 @@ class Perturbation:
     """A change to one table row, relative to the view's reference pose.
 
     ``dz_m`` sets ``camera_z_m`` to the reference camera elevation + ``dz_m`` (a table that
-    gives the height, wrongly); ``drop_z`` empties it (and the ellipsoidal height: the
-    height is then unknown and searched). ``dx_m`` / ``dy_m`` move the position east /
+    gives the height, wrongly); ``drop_z`` empties it (and the ellipsoidal height and the
+    camera's height above the ground: the height is then unknown and searched). ``dx_m`` / ``dy_m`` move the position east /
     north; the angles are added to the row's heading, pitch and roll.
     """
 
@@ -95,17 +95,28 @@ PERTURBATIONS = (
 
 
 def perturbations_named(names: Sequence[str]) -> tuple[Perturbation, ...]:
-    """The :data:`PERTURBATIONS` with these names (all of them for ``["all"]``)."""
-    if list(names) == ["all"]:
+    """The :data:`PERTURBATIONS` with these names, each once, in the order given (all of
+    them for ``["all"]``).
+
+    Raises
+    ------
+    InputError
+        For an unknown name, or ``"all"`` given beside other names.
+    """
+    names = list(names)
+    if "all" in names:
+        if len(set(names)) > 1:
+            raise InputError(f"perturbation 'all' stands alone; got {names}: give 'all' or a list of names")
         return PERTURBATIONS
     known = {p.name.replace(" ", ""): p for p in PERTURBATIONS}
-    out = []
+    out: list[Perturbation] = []
     for n in names:
         key = n.replace(" ", "")
         if key not in known:
             raise InputError(f"unknown perturbation {n!r}: choose from {', '.join(p.name for p in PERTURBATIONS)} "
                              "or 'all'")
-        out.append(known[key])
+        if known[key] not in out:
+            out.append(known[key])
     return tuple(out)
 
 
@@ -168,6 +179,8 @@ class PerturbationStudy:
             return "–" if x is None or not math.isfinite(x) else f"{x:.{d}f}"
 
         def err(e):
+            if not all(math.isfinite(v) for v in e.values()):
+                return "–"
             return (f"{e['dx_m']:+.2f}, {e['dy_m']:+.2f}, {e['dz_m']:+.2f} m; {e['dheading_deg']:+.2f}°, "
                     f"{e['dpitch_deg']:+.2f}°, {e['droll_deg']:+.2f}°")
 
@@ -206,6 +219,12 @@ def pose_verdict(notes: Sequence[str], image_id: str) -> tuple[str, str, str]:
     return "not fitted", "", ""
 
 
+#: The table columns (any spelling :data:`facadex.panorama.metadata.ALIASES` reads) that give
+#: a camera's height: all emptied by ``drop_z``.
+_HEIGHT_COLUMNS = frozenset(name for canon in ("camera_z_m", "altitude_ellipsoidal_m", "camera_height_m")
+                            for name in (canon, *ALIASES[canon]))
+
+
 def perturbed_row(row: dict, p: Perturbation, reference_z_m: float) -> dict:
     """A table row (csv ``dict``) with perturbation ``p``; ``reference_z_m`` is the reference
     camera elevation in the model's vertical datum."""
@@ -217,8 +236,8 @@ def perturbed_row(row: dict, p: Perturbation, reference_z_m: float) -> dict:
         out[col] = f"{float(row.get(col) or 0.0) + d:.6f}"
     if p.drop_z:
         out["camera_z_m"] = ""
-        for col in ("h_ellipsoidal_m", "altitude_ellipsoidal_m"):
-            if col in out:
+        for col in out:  # every spelling the table reader takes for a height
+            if col.strip().lower() in _HEIGHT_COLUMNS:
                 out[col] = ""
     elif p.dz_m is not None:
         out["camera_z_m"] = f"{reference_z_m + p.dz_m:.3f}"
@@ -232,6 +251,26 @@ def _write_rows(path: Path, rows: list[dict]) -> Path:
         w.writeheader()
         w.writerows(rows)
     return path
+
+
+#: The pose differences of a panorama that has no pose (not placed).
+NO_POSE = {"dx_m": math.nan, "dy_m": math.nan, "dz_m": math.nan, "dheading_deg": math.nan, "dpitch_deg": math.nan,
+           "droll_deg": math.nan}
+
+
+def not_placed_run(view: str, perturbation: str, reason: str) -> PerturbedRun:
+    """The record of a perturbation that leaves the panorama unplaceable: no run, no pose,
+    no openings (never recovered)."""
+    nan = math.nan
+    return PerturbedRun(view, perturbation, "not placed", reason, dict(NO_POSE), dict(NO_POSE), nan, nan, nan, nan,
+                        f"{perturbation}: {reason}")
+
+
+def pose_left(job, image_id: str, reference: PoseOf) -> dict:
+    """The run's pose of ``image_id`` minus the reference pose (:data:`NO_POSE` when the run
+    did not place the panorama)."""
+    placed = job.panoramas.get(image_id)
+    return dict(NO_POSE) if placed is None else PoseOf.of(placed).minus(reference)
 
 
 def _run_notes(out) -> list[str]:
@@ -292,7 +331,7 @@ def run_perturbation_study(data_root: str | Path, out_dir: str | Path, *, truth:
         model_path = models[view.city_model]
         opts = ReconstructOptions(**{**base.as_dict(), "detector": detector, "max_distance_m": view.max_distance_m,
                                      "max_views": 1})
-        short = view.panorama_id.rsplit("_", 1)[-1]
+        short = f"view{k}_{view.panorama_id.rsplit('_', 1)[-1]}"  # two views may share a panorama
         ref_dir = out_dir / f"{short}_reference"
         ref_dir.mkdir(exist_ok=True)
         table = panorama_table(images / "panoramas.csv", ref_dir / "panoramas.csv", view.panorama_id,
@@ -317,13 +356,19 @@ def run_perturbation_study(data_root: str | Path, out_dir: str | Path, *, truth:
             run_dir = out_dir / f"{short}_{name}"
             run_dir.mkdir(exist_ok=True)
             ptable = _write_rows(run_dir / "panoramas.csv", [perturbed_row(row, p, z_datum)])
-            put_in = _table_pose(model_path, ptable, images, opts, facades_of[view.city_model]).minus(ref_pose)
+            try:
+                put_in = _table_pose(model_path, ptable, images, opts, facades_of[view.city_model]).minus(ref_pose)
+            except InputError as exc:  # the perturbed row cannot be placed: a verdict, not the study's end
+                runs.append(not_placed_run(view.label, p.name, str(exc)))
+                continue
             if progress:
                 progress(f"{view.label}: {p.name}")
             out, pred, status = run_view(model_path, ptable, run_dir, images, opts, tf)
             job = read_job_of(out.work_dir, tf.building_id)
-            left = PoseOf.of(job.panoramas[view.panorama_id]).minus(ref_pose)
+            left = pose_left(job, view.panorama_id, ref_pose)
             verdict, reason, note = pose_verdict(_run_notes(out), view.panorama_id)
+            if view.panorama_id not in job.panoramas:
+                verdict, reason = "not placed", reason or "the run did not place the panorama"
             vs_ref = score_view(view.label, as_truth, pred, polygons[tf.facade_id], status)
             vs_truth = score_view(view.label, tf, pred, polygons[tf.facade_id], status)
             runs.append(PerturbedRun(view.label, p.name, verdict, reason, put_in, left, vs_ref.f1, vs_ref.centre_f1,
