@@ -187,3 +187,16 @@ def test_a_failed_levelling_measurement_keeps_the_refusal(monkeypatch):
     assert not r.accepted and not r.levelled and r.reason == "held-out edges rose"
     assert "vertical edges not measured: " in r.rescue and "LSD failed" in r.rescue
     assert len(fit.calls) == 2 and "height searched" in r.rescue
+
+
+def test_a_refusal_for_want_of_evidence_is_not_rescued(monkeypatch, no_tilt):
+    fit = _Fit(lambda n, p, o: _refusal(p, reason="too few contrasting edges (12)", no_evidence=True))
+    monkeypatch.setattr(pose, "fit_pose", fit)
+    r = pose.refine_pose(IMAGE, _placed(), FACADES)
+    assert len(fit.calls) == 1 and r.no_evidence and r.rescue == ""
+
+
+def test_a_fit_without_outline_says_it_lacks_evidence():
+    """The real fit, with no façade at all: refused for want of evidence, not on the judge's."""
+    r = pose.fit_pose(np.zeros((512, 1024, 3), np.uint8), _placed(), [])
+    assert not r.accepted and r.no_evidence and r.reason == "no façade outline"

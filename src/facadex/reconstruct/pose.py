@@ -152,6 +152,10 @@ class PoseRefinement:
         table's pitch and roll (NaN without a levelling to try).
     rescue : str
         What the rescue of a refused fit did (:func:`refine_pose`), empty when none ran.
+    no_evidence : bool
+        Whether the fit was refused for want of evidence (no façade outline, too few
+        visible outline points or contrasting edges) rather than on the judge's: such a
+        refusal is not rescued.
     """
 
     position: np.ndarray
@@ -174,6 +178,7 @@ class PoseRefinement:
     level_held_out: float = float("nan")
     level_table_held_out: float = float("nan")
     rescue: str = ""
+    no_evidence: bool = False
 
     @property
     def residual_px(self) -> float:
@@ -524,8 +529,7 @@ def refine_pose(image: np.ndarray, placed: PlacedPanorama, facades: Sequence, *,
     PoseRefinement
     """
     res = fit_pose(image, placed, facades, **options)
-    if (not rescue or res.accepted or placed.is_perspective
-            or res.reason.startswith(("too few", "no façade"))):
+    if not rescue or res.accepted or res.no_evidence or placed.is_perspective:
         return res
     notes: list[str] = []
     rec = placed.record
@@ -765,9 +769,9 @@ def fit_pose(
     n_tried = 0
     judged: dict = {}
 
-    def rejected(reason, delta=zero, cb=np.nan, ca=np.nan, n=0):
+    def rejected(reason, delta=zero, cb=np.nan, ca=np.nan, n=0, no_evidence=False):
         return PoseRefinement(C0.copy(), h0, np.asarray(delta, float), float(cb), float(ca), int(n), False, reason, W,
-                              n_tried, height_searched=searched, **judged)
+                              n_tried, height_searched=searched, no_evidence=no_evidence, **judged)
 
     # -- visible outline points at the given pose (at a height inside the scanned range,
     # the visibility hardly changes: the façades face the street either way)
@@ -779,7 +783,7 @@ def fit_pose(
                                                                 (E.normals, G.normals))))
         is_ground = np.concatenate([is_ground, np.ones(G.points.shape[0], bool)])
     if E.points.shape[0] == 0:
-        return rejected("no façade outline")
+        return rejected("no façade outline", no_evidence=True)
     V = C0 - E.points
     rng = np.linalg.norm(V, axis=1)
     keep = (np.einsum("ij,ij->i", V, E.normals) > 0.05 * rng) & (rng > 1.0) & (rng < max_range_m)
@@ -800,7 +804,7 @@ def fit_pose(
     if idx.size > max_points:
         idx = idx[np.linspace(0, idx.size - 1, max_points).astype(int)]
     if idx.size < min_edges:
-        return rejected(f"too few visible outline points ({idx.size})")
+        return rejected(f"too few visible outline points ({idx.size})", no_evidence=True)
     # every k-th point (along the outline) is held out: the fit never sees it, the judge does
     held = (np.arange(idx.size) % max(holdout_every, 2)) == max(holdout_every, 2) - 1
     roof = (np.abs(E.tangents[idx, 2]) < 0.8) & ~is_ground[idx]  # not vertical: an eave, a ridge, a gable
@@ -1028,7 +1032,7 @@ def fit_pose(
                 basins.append(q)
         n_tried = len(starts)
         if not basins:
-            return rejected("too few contrasting edges at the coarsest level", zero, cost_before)
+            return rejected("too few contrasting edges at the coarsest level", zero, cost_before, no_evidence=True)
         for q in basins:
             q, f = finer(q)
             if q is None:
@@ -1047,7 +1051,7 @@ def fit_pose(
         if key < best_key:
             p, best_key = q, key
     if p is None:
-        return rejected(f"too few contrasting edges at width {failed}", zero, cost_before)
+        return rejected(f"too few contrasting edges at width {failed}", zero, cost_before, no_evidence=True)
     cost_after, n_edges = cost_at(p)
     ha = cost_at(p, held_pts)[0]
     sb, sa = judged["sky_inside_before"], sky_inside(p)
@@ -1057,7 +1061,8 @@ def fit_pose(
     if at_bounds(p):
         return rejected("correction at the bounds", p, cost_before, cost_after, n_edges)
     if n_edges < min_edges:
-        return rejected(f"too few contrasting edges ({n_edges})", p, cost_before, cost_after, n_edges)
+        return rejected(f"too few contrasting edges ({n_edges})", p, cost_before, cost_after, n_edges,
+                        no_evidence=True)
     if ha > hb + 0.25:
         return rejected(f"held-out edges disagree ({hb:.2f} → {ha:.2f} px)", p, cost_before, cost_after, n_edges)
     if not (ha <= good_cost_px or ha <= (1.0 - min_gain) * hb):
