@@ -643,9 +643,11 @@ def unknown_height_range(p, near) -> tuple[float, float] | None:
     unknown; the range is local ground (the lowest wall vertex of ``near``) +
     :data:`~facadex.reconstruct.pose.UNKNOWN_HEIGHT_RANGE_M`.
     """
-    if p.z_source != "ground+height" or p.record.camera_height_m is not None or not near:
+    if p.z_source != "ground+height" or p.record.camera_height_m is not None:
         return None
-    ground = min(float(np.min(f.to_local(np.asarray(f.polygon_uv, float))[:, 2])) for f in near)
+    ground = pose.local_ground_z(near)
+    if ground is None:
+        return None
     lo, hi = pose.UNKNOWN_HEIGHT_RANGE_M
     return ground + lo, ground + hi
 
