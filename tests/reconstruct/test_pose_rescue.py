@@ -103,11 +103,12 @@ def test_the_height_search_runs_with_a_confirmed_level_option(monkeypatch, no_ti
     assert "(levelled): accepted" in r.rescue
 
 
-@pytest.mark.parametrize("levelled_held_out, kept", [(3.9, False), (3.7, True)])
-def test_a_refused_levelling_is_kept_only_where_the_outline_confirms_it(monkeypatch, levelled_held_out, kept):
-    """A gross tilt (1.5° off the table's level) whose refit is refused: kept only when the
-    held-out cost at the given position falls by ``level_min_gain_px`` (0.25 px): 4.0 → 3.9
-    is not, 4.0 → 3.7 is. The height search (refused too) then runs with what was kept."""
+@pytest.mark.parametrize("levelled_held_out, kept", [(5.1, False), (4.9, True), (3.7, True)])
+def test_a_refused_levelling_is_kept_unless_the_outline_contradicts_it(monkeypatch, levelled_held_out, kept):
+    """A gross tilt (1.5° off the table's level) whose refit is refused: kept unless the
+    held-out cost at the given position rises by more than ``LEVEL_VETO_PX`` (1 px): 4.0 →
+    5.1 is vetoed, 4.0 → 4.9 and 4.0 → 3.7 are not. The height search (refused too) then
+    runs with what was kept."""
     placed = _placed()
     monkeypatch.setattr(pose, "measure_tilt", lambda *a, **k: _tilt(1.5, 0.0))
 
@@ -124,7 +125,7 @@ def test_a_refused_levelling_is_kept_only_where_the_outline_confirms_it(monkeypa
     out = r.apply(placed)
     assert out.record.pitch_deg == (1.5 if kept else 0.0)
     np.testing.assert_array_equal(out.position, placed.position)
-    assert ("not levelled (the outline does not confirm it)" in r.rescue) != kept
+    assert ("not levelled (the outline contradicts it)" in r.rescue) != kept
 
 
 def test_an_accepted_levelled_refit_is_kept(monkeypatch):

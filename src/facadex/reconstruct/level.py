@@ -35,8 +35,8 @@ that differs from the table's pitch and roll by more than three standard errors
 (:meth:`Tilt.differs_from`) is tried, and applied only where the model's held-out outline
 confirms it (``facadex.reconstruct.pose.refine_pose(level=...)``). The rescue of a refused
 pose fit measures it again at the fit's width and levels the camera only where it is also
-grossly off (:data:`facadex.reconstruct.pose.GROSS_TILT_DEG`) and the judge or the same
-held-out test confirms it. The standard error is
+grossly off (:data:`facadex.reconstruct.pose.GROSS_TILT_DEG`) and the held-out outline
+does not clearly contradict it (:data:`facadex.reconstruct.pose.LEVEL_VETO_PX`). The standard error is
 the fit's: it does not hold the bias of leaning walls and poles, which on the shared
 Amsterdam panoramas is as large as the tilts (000215: 0.64° at 4000 px, 0.56° at 8000 px,
 and the outline does not confirm either).

@@ -69,8 +69,9 @@ Method (a moving-edges / ICP scheme, coarse to fine):
    measured at the fit's width (:func:`facadex.reconstruct.level.measure_tilt`, ≈ 0.1 s)
    level a camera whose given pitch and roll are off by more than :data:`GROSS_TILT_DEG`
    (beyond what leaning walls bias the measurement), and the fit runs again from the
-   levelled camera; the levelling is kept where that fit is accepted or the held-out
-   outline confirms it as for ``level`` (``level_min_gain_px``). Then, where the height
+   levelled camera; the levelling is kept unless that fit is refused and the held-out
+   outline at the given position gets clearly worse with it (:data:`LEVEL_VETO_PX`: a
+   refused fit's outline is weak evidence). Then, where the height
    was given, the **height is searched** within ``± RESCUE_HEIGHT_M`` of it, not below the
    local ground (a wrong datum, a camera on a bridge: beyond the fit's ``± max_height_m``),
    with the levelling in effect. Each is judged again by step 5; the first accepted wins.
@@ -145,7 +146,7 @@ class PoseRefinement:
         Whether that levelling was confirmed by the outline (held-out edges at the given
         position at least ``level_min_gain_px`` closer) — or, in the rescue of a refused
         fit (:func:`refine_pose`), measured from the vertical edges grossly off the given
-        one and accepted by the judge or confirmed by that same test — and used: the fit
+        one and not contradicted by the outline (:data:`LEVEL_VETO_PX`) — and used: the fit
         ran on it, and :meth:`apply` sets it even where the fit itself was refused.
     level_held_out, level_table_held_out : float
         The held-out cost at the given position with the tried levelling and with the
@@ -447,6 +448,10 @@ def _search(level, col, row, nx, ny, radius: int, min_gradient: float):
 #: the outline's confirmation (:func:`refine_pose`): beyond the bias of leaning walls and
 #: poles (up to 0.7° on the shared panoramas, whose levelling is good to 0.3°).
 GROSS_TILT_DEG = 0.75
+#: Rise (pixels) of the held-out cost at the given position that vetoes such a levelling.
+#: A refused fit's outline is weak evidence (on the shared panoramas a right levelling of a
+#: 1° table error raised it by up to 0.57 px), so it vetoes only a clear contradiction.
+LEVEL_VETO_PX = 1.0
 #: Share of the image that must show the scene (``usable``) for the rescue to measure the
 #: vertical edges: a panorama (less its nadir band), not a photo resampled onto one.
 MIN_USABLE_FOR_TILT = 0.5
@@ -493,9 +498,9 @@ def refine_pose(image: np.ndarray, placed: PlacedPanorama, facades: Sequence, *,
        by more than :data:`~facadex.reconstruct.level.TILT_MIN_SIGMAS` standard errors
        (:meth:`~facadex.reconstruct.level.Tilt.differs_from`), the camera is levelled by
        the measurement and fitted again from there. The levelling is kept (``levelled``)
-       when that fit is accepted or, refused, when the held-out outline cost at the given
-       position falls with it by at least ``level_min_gain_px`` (the ``level`` option's
-       own test); otherwise it is dropped and the first fit's refusal stands. A failed
+       unless that fit is refused and the held-out outline cost at the given position
+       rises with it by more than :data:`LEVEL_VETO_PX`; then it is dropped and the first
+       fit's refusal stands. A failed
        measurement is noted and skipped.
     2. **The height.** Where the height was given (no ``z_range``) and the fit is still
        refused, the height is searched within ``± rescue_height_m`` of the given one (a
@@ -562,7 +567,8 @@ def _rescue_levelling(image, placed, facades, res: PoseRefinement, notes: list[s
                       options: dict) -> PoseRefinement:
     """Step 1 of :func:`refine_pose`'s rescue: the refused fit ``res`` fitted again from the
     camera levelled by its vertical edges, or ``res`` itself (levelling not measured, not
-    grossly off, or not confirmed by the held-out outline); ``notes`` gets what happened."""
+    grossly off, or contradicted by the held-out outline: :data:`LEVEL_VETO_PX`); ``notes``
+    gets what happened."""
     usable = options.get("usable")
     # a photo made into a panorama (usable inside its frame only) has the frame's edges for
     # verticals: its levelling is not measured here
@@ -589,9 +595,8 @@ def _rescue_levelling(image, placed, facades, res: PoseRefinement, notes: list[s
     seen = (f"vertical edges: pitch {tilt.pitch_deg:+.2f}°, roll {tilt.roll_deg:+.2f}° "
             f"({off:.2f}° off the given, ± {tilt.se_deg:.2f}°), held-out edges at the given position "
             f"{res.held_out_before:.2f} → {refit.held_out_before:.2f} px")
-    min_gain = float(options.get("level_min_gain_px", LEVEL_MIN_GAIN_PX))
-    if not refit.accepted and not gain >= min_gain:
-        notes.append(seen + ", not levelled (the outline does not confirm it)")
+    if not refit.accepted and gain < -LEVEL_VETO_PX:
+        notes.append(seen + ", not levelled (the outline contradicts it)")
         return res
     notes.append(seen + ", levelled")
     return replace(refit, levelled=True, level_deg=(tilt.pitch_deg, tilt.roll_deg),
