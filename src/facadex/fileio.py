@@ -54,6 +54,24 @@ def url_folder(url: str) -> str:
     return f"{protocol}://{rest.rsplit('/', 1)[0] if '/' in rest else ''}"
 
 
+def local_url_path(url: str) -> str:
+    """The local path fsspec opens for a ``file://`` or ``local://`` URL: no ``%xx``
+    decoding, a host read as a folder under the working folder (``file://h/p`` is
+    ``./h/p``), the protocol matched in any case.
+
+    Raises
+    ------
+    InputError
+        fsspec is not installed (such a URL cannot be read without it).
+    """
+    try:
+        from fsspec.implementations.local import LocalFileSystem  # optional: only URLs need it
+    except ImportError as exc:
+        raise InputError(f"reading {url} needs fsspec: pip install 'facadex[fsspec]'") from exc
+    protocol, rest = url.split("://", 1)
+    return LocalFileSystem._strip_protocol(f"{protocol.lower()}://{rest}")
+
+
 def input_name(path) -> str | Path:
     """``path`` as the readers keep it: a URL as it is, anything else as a :class:`Path`."""
     return path if is_url(path) else Path(path)

@@ -331,6 +331,64 @@ def test_a_url_cell_of_this_machines_files_obeys_the_rule_of_a_local_path(tmp_pa
     assert read_panorama_table(bad, images_dir=tmp_path / "private").records[0].image_path == outside
 
 
+def _table_with_cell(folder, cell):
+    return write(folder / "one.csv", f"image_id,image_path,lat,lon,heading_deg\nk,{cell},52.0,4.3,0\n")
+
+
+def test_a_local_url_cell_is_checked_as_the_path_fsspec_opens(tmp_path):
+    pytest.importorskip("fsspec")
+    base = tmp_path / "imgs"
+    touch_images(base, "a.jpg")
+    touch_images(tmp_path / "private", "key.jpg")
+    # fsspec reads a host as a folder under the working folder: file://evil/<base>/a.jpg is ./evil/<base>/a.jpg
+    for cell in (f"file://evil{base}/a.jpg", f"file://..{base}/a.jpg", f"local://x{base}/a.jpg",
+                 f"file://localhost{base}/a.jpg", f"FILE://evil{base}/a.jpg"):
+        with pytest.raises(MetadataError, match=r"names a host .*three slashes"):
+            read_panorama_table(_table_with_cell(base, cell))
+    # fsspec does not decode %xx: "a%2fb" is one folder, so the two ".." climb out of base
+    with pytest.raises(MetadataError, match="lies outside the table's folder"):
+        read_panorama_table(_table_with_cell(base, f"file://{base}/a%2fb/../../private/key.jpg"))
+    # a %xx name inside base is kept as named (the file "a%20b.jpg", not "a b.jpg")
+    touch_images(base, "a%20b.jpg")
+    cell = f"file://{base}/a%20b.jpg"
+    assert read_panorama_table(_table_with_cell(base, cell)).records[0].image_path == cell
+
+
+def test_an_fsspec_chain_through_this_machines_files_is_refused(tmp_path):
+    pytest.importorskip("fsspec")
+    base = tmp_path / "imgs"
+    touch_images(base, "a.jpg")
+    for cell in (f"zip://k.jpg::file://{tmp_path}/elsewhere/s.zip", f"tar://k.jpg::local://{tmp_path}/s.tar",
+                 f"zip://k.jpg::FILE://{base}/s.zip", f"file://{base}/a.jpg::s3://bucket/x"):
+        with pytest.raises(MetadataError, match=r"chains a file of this machine .*extract the image into the table's folder"):
+            read_panorama_table(_table_with_cell(base, cell))
+    # a chain on remote stores only is read as named
+    cell = "zip://k.jpg::s3://bucket/s.zip"
+    assert read_panorama_table(_table_with_cell(base, cell)).records[0].image_path == cell
+
+
+def test_a_table_at_a_file_url_keeps_its_local_cells_inside_its_folder(tmp_path):
+    pytest.importorskip("fsspec")
+    base = tmp_path / "imgs"
+    touch_images(base, "a.jpg")
+    touch_images(tmp_path / "private", "key.jpg")
+    inside = (base / "a.jpg").as_uri()
+    _table_with_cell(base, inside)
+    assert read_panorama_table((base / "one.csv").as_uri()).records[0].image_path == inside
+    _table_with_cell(base, (tmp_path / "private" / "key.jpg").as_uri())
+    with pytest.raises(MetadataError, match="lies outside the table's folder"):
+        read_panorama_table((base / "one.csv").as_uri())
+
+
+def test_a_relative_cell_of_a_table_at_a_url_chains_no_local_file():
+    fsspec = pytest.importorskip("fsspec")
+    fs = fsspec.filesystem("memory")
+    fs.pipe("/r5chain/svi/t.csv", b"image_id,image_path,lat,lon,heading_deg\nk,a.jpg::file:///etc/hostname,52.0,4.3,0\n")
+    with pytest.raises(MetadataError, match="chains a file of this machine"):
+        read_panorama_table("memory://r5chain/svi/t.csv")
+    fs.rm("/r5chain", recursive=True)
+
+
 def test_a_table_at_a_url_names_no_local_file_outside_its_folder():
     fsspec = pytest.importorskip("fsspec")
     fs = fsspec.filesystem("memory")

@@ -41,12 +41,11 @@ from dataclasses import dataclass, field
 from datetime import UTC, datetime
 from pathlib import Path, PurePosixPath
 from typing import Any
-from urllib.parse import unquote, urlsplit
 
 import numpy as np
 
 from facadex.errors import MetadataError
-from facadex.fileio import LOCAL_PROTOCOLS, input_name, is_url, read_input_bytes, url_folder
+from facadex.fileio import LOCAL_PROTOCOLS, input_name, is_url, local_url_path, read_input_bytes, url_folder
 from facadex.panorama.camera_columns import camera_columns, row_intrinsics
 from facadex.panorama.exif import fill_from_exif
 from facadex.panorama.record import PanoramaRecord
@@ -777,21 +776,37 @@ def _image_path(value: Any, base: Path | str, base_is_table_folder: bool, row: i
     out, must still land inside it (a table must not make facadex read arbitrary files).
     A URL of a remote store (``s3://``, ``https://`` …) is read as it is named; a URL of
     this machine's files (``file://``, ``local://``) is a path like any other: inside
-    ``base`` (for a table at a URL, under the table's folder URL).
+    ``base`` (for a table at a ``file://`` URL, under the table's folder), checked as the
+    path fsspec will open, and never with a host (fsspec would read ``file://h/p`` as
+    ``h/p`` under the working folder). An fsspec chain (``zip://a.jpg::file:///s.zip``)
+    with a part on this machine is refused.
     """
     if not isinstance(value, str) or "\x00" in value:
         raise MetadataError(f"row {row}: image path {_short(value)} is not a file path")
+    where = "the table's folder" if base_is_table_folder else "the images folder"
+    if (is_url(value) or is_url(base)) and "::" in value:
+        chained = [part.split("://", 1)[0].lower() for part in value.split("::")]
+        if any(protocol in LOCAL_PROTOCOLS for protocol in chained):
+            raise MetadataError(
+                f"row {row}: image path {value!r} chains a file of this machine through fsspec ('::'); "
+                f"extract the image into {where} {base} and name it there"
+            )
     if is_url(value):
         protocol, rest = value.split("://", 1)
         if protocol.lower() not in LOCAL_PROTOCOLS:  # an image on object storage (fsspec), read as it is named
             return value
-        if not is_url(base):  # this machine's file, named as a URL: the rule of a local path
-            _image_path(unquote(urlsplit(value).path) or "/", base, base_is_table_folder, row)
-            return value
-        b_protocol, b_rest = base.split("://", 1)
-        inside = posixpath.normpath("/" + rest).startswith(posixpath.normpath("/" + b_rest).rstrip("/") + "/")
-        if b_protocol.lower() != protocol.lower() or not inside:
+        host = rest.split("/", 1)[0]
+        if host:
+            raise MetadataError(
+                f"row {row}: image path {value!r} names a host ({host!r}), which fsspec reads as a folder under "
+                f"the working folder; write {protocol}:///ABSOLUTE/PATH (three slashes) or a path inside {where}"
+            )
+        if is_url(base) and base.split("://", 1)[0].lower() not in LOCAL_PROTOCOLS:
             raise MetadataError(f"row {row}: image path {value!r} lies outside the table's folder {base}")
+        # the path as fsspec opens it (no %xx decoding), under the rule of a local path
+        opened = local_url_path(value)
+        local_base = local_url_path(base) if is_url(base) else base
+        _image_path(opened, local_base, base_is_table_folder, row)
         return value
     if is_url(base):  # beside a table at a URL: the same store, never above the table's folder
         rel = posixpath.normpath(value)
