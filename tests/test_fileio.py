@@ -1,10 +1,12 @@
+import errno
+import io
 import os
 
 import pytest
 
 from facadex import fileio
 from facadex.errors import OutputError
-from facadex.fileio import atomic_text_writer, atomic_write_text, fetched_once, read_input_bytes
+from facadex.fileio import atomic_text_writer, atomic_write_text, atomic_writer, fetched_once, read_input_bytes
 
 
 def test_atomic_write_creates_and_replaces(tmp_path):
@@ -55,6 +57,68 @@ def test_a_file_written_piece_by_piece_appears_whole_or_not_at_all(tmp_path):
             fh.write(piece)
     assert target.read_bytes() == "a\nb\r\nü".encode()  # as written: no newline translation
     assert sorted(p.name for p in tmp_path.iterdir()) == ["out.txt"]
+
+
+def test_an_input_error_inside_the_block_passes_through_as_it_is(tmp_path):
+    target = atomic_write_text(tmp_path / "out.txt", "old")
+    with pytest.raises(FileNotFoundError) as info:
+        with atomic_text_writer(target) as fh:
+            fh.write("new")
+            open(tmp_path / "missing-input.json")  # the caller reads an input inside the block
+    assert not isinstance(info.value, OutputError) and info.value.filename == str(tmp_path / "missing-input.json")
+    assert target.read_text() == "old" and sorted(p.name for p in tmp_path.iterdir()) == ["out.txt"]
+
+
+def test_nested_writers_name_only_the_file_that_failed(tmp_path, monkeypatch):
+    real_fsync = os.fsync
+    inner_fd = []
+
+    def fsync(fd):
+        if fd in inner_fd:
+            raise OSError(errno.EIO, "Input/output error")
+        return real_fsync(fd)
+
+    monkeypatch.setattr(fileio.os, "fsync", fsync)
+    with pytest.raises(OutputError) as info:
+        with atomic_text_writer(tmp_path / "a.csv") as a, atomic_text_writer(tmp_path / "b.geojson") as b:
+            inner_fd.append(b.fileno())
+            a.write("x")
+            b.write("y")
+    assert str(info.value) == f"cannot write {tmp_path / 'b.geojson'}: Input/output error"
+    assert list(tmp_path.iterdir()) == []  # neither file nor any temporary
+
+
+class _FullDisk(io.FileIO):
+    def write(self, data):
+        raise OSError(errno.ENOSPC, "No space left on device")
+
+
+@pytest.mark.parametrize("mode, size", [("wb", 100_000), ("wb", 10), ("w", 100_000), ("w", 10)])
+def test_the_writers_own_write_failure_is_an_output_error(tmp_path, monkeypatch, mode, size):
+    # 100 000 bytes pass the buffer and fail in write(); 10 bytes fail when the block ends (flush)
+    monkeypatch.setattr(fileio.io, "FileIO", _FullDisk)
+    with pytest.raises(OutputError, match=r"^cannot write .*out\.bin: No space left on device$"):
+        with atomic_writer(tmp_path / "out.bin", mode, encoding="utf-8") as fh:
+            fh.write(b"x" * size if mode == "wb" else "x" * size)
+    assert list(tmp_path.iterdir()) == []
+
+
+def test_a_failed_rename_is_an_output_error_and_leaves_no_temporary(tmp_path):
+    (tmp_path / "out.txt").mkdir()  # a folder in the way: os.replace cannot put the file there
+    (tmp_path / "out.txt" / "keep").write_text("k")
+    with pytest.raises(OutputError, match="cannot write .*out.txt"):
+        atomic_write_text(tmp_path / "out.txt", "new")
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["out.txt"] and (tmp_path / "out.txt" / "keep").exists()
+
+
+def test_an_unknown_mode_or_encoding_is_refused_before_any_file(tmp_path):
+    with pytest.raises(ValueError, match="mode must be"):
+        with atomic_writer(tmp_path / "out.txt", "a"):
+            pass
+    with pytest.raises(LookupError):
+        with atomic_writer(tmp_path / "out.txt", "w", encoding="no-such-codec"):
+            pass
+    assert list(tmp_path.iterdir()) == []
 
 
 class _Streamed:

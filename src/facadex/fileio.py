@@ -19,6 +19,7 @@ from __future__ import annotations
 
 import contextlib
 import contextvars
+import io
 import os
 import re
 import secrets
@@ -158,6 +159,49 @@ def _create_temp(folder: Path, name: str) -> tuple[int, Path]:
     raise FileExistsError(f"no free temporary name for {name} in {folder}")
 
 
+def _cannot_write(path: Path, exc: OSError) -> OutputError:
+    return OutputError(f"cannot write {path}: {exc.strerror or exc}")
+
+
+class _OutputFile(io.BufferedWriter):
+    """A buffered file whose own write failures (a full disk, an I/O error) are
+    :class:`OutputError` naming the target, so that an ``OSError`` the caller meets
+    inside an :func:`atomic_writer` block (reading an input) stays what it is."""
+
+    def __init__(self, raw: io.FileIO, target: Path):
+        super().__init__(raw)
+        self._target = target
+
+    def write(self, data) -> int:
+        try:
+            return super().write(data)
+        except OutputError:
+            raise
+        except OSError as exc:
+            raise _cannot_write(self._target, exc) from exc
+
+    def flush(self) -> None:
+        try:
+            super().flush()
+        except OutputError:
+            raise
+        except OSError as exc:
+            raise _cannot_write(self._target, exc) from exc
+
+
+def _open_output(fd: int, mode: str, encoding: str | None, target: Path) -> IO:
+    """The temporary file's descriptor as a binary or text file object (``mode`` ``"wb"``
+    or ``"w"``); text as written: no newline translation, the same bytes everywhere."""
+    buffered = _OutputFile(io.FileIO(fd, "wb", closefd=True), target)
+    if mode == "wb":
+        return buffered
+    try:
+        return io.TextIOWrapper(buffered, encoding=encoding, newline="")
+    except BaseException:  # an unknown encoding: the descriptor is not left open
+        buffered.close()
+        raise
+
+
 @contextlib.contextmanager
 def atomic_writer(path: str | os.PathLike, mode: str = "wb", encoding: str | None = None) -> Iterator[IO]:
     """An open file whose content replaces ``path`` when the ``with`` block ends without
@@ -168,28 +212,42 @@ def atomic_writer(path: str | os.PathLike, mode: str = "wb", encoding: str | Non
     Creates missing parent folders (commands refuse a missing output folder themselves,
     before any work). The file gets the permissions the umask allows (``0o666 & ~umask``).
     Raises :class:`OutputError` naming the path when the folder or the file cannot be
-    written.
+    written (creating, writing, flushing, syncing or renaming it). Any other exception
+    raised in the block (an input the caller cannot read, an inner writer's
+    :class:`OutputError`) passes through as it is.
     """
+    if mode not in ("wb", "w"):
+        raise ValueError(f"atomic_writer mode must be 'wb' or 'w', not {mode!r}")
     path = Path(path)
     try:
         path.parent.mkdir(parents=True, exist_ok=True)
         fd, tmp = _create_temp(path.parent, path.name)
     except OSError as exc:
-        raise OutputError(f"cannot write {path}: {exc.strerror or exc}") from exc
+        raise _cannot_write(path, exc) from exc
+    fh = None
     try:
-        # text as written: no newline translation, so the bytes are the same everywhere
-        with os.fdopen(fd, mode, encoding=encoding, newline=None if "b" in mode else "") as fh:
+        fh = _open_output(fd, mode, encoding, path)
+        try:
             yield fh
+        except BaseException:
+            with contextlib.suppress(OSError):  # the block's own error is the one to report
+                fh.close()
+            raise
+        try:
             fh.flush()
             os.fsync(fh.fileno())
-        os.replace(tmp, path)
-    except BaseException as exc:
-        try:
+            fh.close()
+            os.replace(tmp, path)
+        except OutputError:
+            raise
+        except OSError as exc:
+            raise _cannot_write(path, exc) from exc
+    except BaseException:
+        if fh is not None:
+            with contextlib.suppress(OSError):
+                fh.close()
+        with contextlib.suppress(OSError):
             os.unlink(tmp)
-        except OSError:
-            pass
-        if isinstance(exc, OSError):
-            raise OutputError(f"cannot write {path}: {exc.strerror or exc}") from exc
         raise
 
 
