@@ -133,6 +133,11 @@ def fetched_once() -> Iterator[None]:
         _FETCHED.reset(token)
 
 
+def fetching_once() -> bool:
+    """Whether the caller runs inside a :func:`fetched_once` block."""
+    return _FETCHED.get() is not None
+
+
 def input_exists(path) -> bool:
     """Whether a local path or an fsspec URL names an existing file."""
     if not is_url(path):

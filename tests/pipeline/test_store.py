@@ -250,3 +250,62 @@ def test_input_fingerprint_known_answer_and_change_detection(tmp_path):
         store.check_manifest({"city_model": input_fingerprint(model)})
     with pytest.raises(InputError, match="cannot read input"):
         input_fingerprint(tmp_path / "missing.json")
+
+
+class _RecordedReads:
+    """An opened input that records how much each read asked for (and may hide its size,
+    as a streamed HTTP file does)."""
+
+    def __init__(self, fh, reads, size=True):
+        self._fh, self._reads, self._size = fh, reads, size
+
+    @property
+    def size(self):
+        return self._fh.size if self._size else None
+
+    def read(self, n=-1):
+        self._reads.append(n)
+        return self._fh.read(n)
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc):
+        self._fh.close()
+        return False
+
+
+def test_a_url_is_fingerprinted_block_by_block_and_sized_without_reading(tmp_path, monkeypatch):
+    fsspec = pytest.importorskip("fsspec")
+    import hashlib
+
+    from facadex.fileio import fetched_once
+    from facadex.pipeline import store as store_module
+
+    data = bytes(range(256)) * 10_000  # 2.56 MB: more than two read blocks
+    fsspec.filesystem("memory").pipe("/r5fp/model.city.json", data)
+    url = "memory://r5fp/model.city.json"
+    local = tmp_path / "model.city.json"
+    local.write_bytes(data)
+    want = {"name": "model.city.json", "size": len(data), "sha256": hashlib.sha256(data).hexdigest()}
+    reads, hide_size = [], [False]
+    real_open = store_module.open_input
+    monkeypatch.setattr(store_module, "open_input",
+                        lambda p: _RecordedReads(real_open(p), reads, not hide_size[0]) if isinstance(p, str) else real_open(p))
+    try:
+        assert store_module.input_fingerprint(url) == want == store_module.input_fingerprint(local)
+        assert reads and all(0 < n <= 1 << 20 for n in reads)  # never the whole file at once
+        reads.clear()
+        assert store_module.input_fingerprint(url, content=False) == {"name": "model.city.json", "size": len(data)}
+        assert reads == []  # the size from the store, nothing read
+        hide_size[0] = True  # a streamed file that does not know its size: counted block by block
+        assert store_module.input_fingerprint(url, content=False) == {"name": "model.city.json", "size": len(data)}
+        assert reads and all(0 < n <= 1 << 20 for n in reads)
+        reads.clear()
+        with fetched_once():  # the run parses it next: read whole once, the parse gets it from memory
+            assert store_module.input_fingerprint(url) == want
+            fsspec.filesystem("memory").rm("/r5fp/model.city.json")
+            assert store_module.read_input_bytes(url) == data
+    finally:
+        if fsspec.filesystem("memory").exists("/r5fp/model.city.json"):
+            fsspec.filesystem("memory").rm("/r5fp/model.city.json")

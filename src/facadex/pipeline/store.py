@@ -34,7 +34,7 @@ from typing import Any, NamedTuple
 from urllib.parse import quote
 
 from facadex.errors import InputError, OutputError
-from facadex.fileio import atomic_write_text, input_name, is_url, open_input, read_input_bytes
+from facadex.fileio import atomic_write_text, fetching_once, input_name, is_url, open_input, read_input_bytes
 from facadex.pipeline.batch import BuildingStatus, TaskOutcome
 
 __all__ = [
@@ -86,6 +86,9 @@ def building_file_name(building_id: str) -> str:
     return stem + ".json"
 
 
+_READ_BLOCK = 1 << 20  # what a fingerprint holds of a file at a time
+
+
 def input_fingerprint(path: str | os.PathLike, *, content: bool = True) -> dict[str, Any]:
     """Identity of an input file for the run configuration: name, size and SHA-256.
 
@@ -95,30 +98,37 @@ def input_fingerprint(path: str | os.PathLike, *, content: bool = True) -> dict[
     ``content=False`` skips the hash (size only) for very large files. Fingerprint tables,
     not folders of thousands of images.
 
-    ``path`` may be an fsspec URL (:mod:`facadex.fileio`). Raises :class:`InputError`
+    ``path`` may be an fsspec URL (:mod:`facadex.fileio`), read block by block (its size
+    from the store where ``content=False``); inside :func:`~facadex.fileio.fetched_once`
+    a URL is read whole, once, for the parse that follows. Raises :class:`InputError`
     naming the file when it cannot be read.
     """
     path = input_name(path)
-    if is_url(path):  # read whole, never seeked (a streamed HTTP file cannot seek)
-        try:
-            data = read_input_bytes(path)
-        except OSError as exc:
-            raise InputError(f"cannot read input {path}: {exc.strerror or exc}") from exc
-        out = {"name": PurePosixPath(str(path)).name, "size": len(data)}
-        if content:
-            out["sha256"] = hashlib.sha256(data).hexdigest()
-        return out
+    name = PurePosixPath(str(path)).name if is_url(path) else path.name
     try:
-        with open_input(path) as fh:
-            out: dict[str, Any] = {"name": path.name, "size": fh.seek(0, os.SEEK_END)}
+        if is_url(path) and fetching_once():  # the run parses it next: fetched once, held for the block
+            data = read_input_bytes(path)
+            out = {"name": name, "size": len(data)}
             if content:
+                out["sha256"] = hashlib.sha256(data).hexdigest()
+            return out
+        with open_input(path) as fh:
+            size = fh.seek(0, os.SEEK_END) if not is_url(path) else getattr(fh, "size", None)
+            if not content and isinstance(size, int):
+                return {"name": name, "size": size}
+            if not is_url(path):
                 fh.seek(0)
-                digest = hashlib.sha256()
-                for block in iter(lambda: fh.read(1 << 20), b""):
+            # block by block, never seeked (a streamed HTTP file cannot seek, nor tell its size)
+            digest, counted = hashlib.sha256(), 0
+            for block in iter(lambda: fh.read(_READ_BLOCK), b""):
+                counted += len(block)
+                if content:
                     digest.update(block)
-                out["sha256"] = digest.hexdigest()
     except OSError as exc:
         raise InputError(f"cannot read input {path}: {exc.strerror or exc}") from exc
+    out: dict[str, Any] = {"name": name, "size": counted}
+    if content:
+        out["sha256"] = digest.hexdigest()
     return out
 
 
