@@ -801,11 +801,11 @@ def _image_path(value: Any, base: Path | str, base_is_table_folder: bool, row: i
                 f"row {row}: image path {value!r} names a host ({host!r}), which fsspec reads as a folder under "
                 f"the working folder; write {protocol}:///ABSOLUTE/PATH (three slashes) or a path inside {where}"
             )
-        if is_url(base) and base.split("://", 1)[0].lower() not in LOCAL_PROTOCOLS:
+        if is_url(base) and str(base).split("://", 1)[0].lower() not in LOCAL_PROTOCOLS:
             raise MetadataError(f"row {row}: image path {value!r} lies outside the table's folder {base}")
         # the path as fsspec opens it (no %xx decoding), under the rule of a local path
         opened = local_url_path(value)
-        local_base = local_url_path(base) if is_url(base) else base
+        local_base = local_url_path(str(base)) if is_url(base) else base
         _image_path(opened, local_base, base_is_table_folder, row)
         return value
     if is_url(base):  # beside a table at a URL: the same store, never above the table's folder

@@ -104,14 +104,14 @@ def input_fingerprint(path: str | os.PathLike, *, content: bool = True) -> dict[
     naming the file when it cannot be read.
     """
     path = input_name(path)
-    name = PurePosixPath(str(path)).name if is_url(path) else path.name
+    name = PurePosixPath(str(path)).name if is_url(path) else Path(path).name
     try:
         if is_url(path) and fetching_once():  # the run parses it next: fetched once, held for the block
             data = read_input_bytes(path)
-            out = {"name": name, "size": len(data)}
+            whole: dict[str, Any] = {"name": name, "size": len(data)}
             if content:
-                out["sha256"] = hashlib.sha256(data).hexdigest()
-            return out
+                whole["sha256"] = hashlib.sha256(data).hexdigest()
+            return whole
         with open_input(path) as fh:
             size = fh.seek(0, os.SEEK_END) if not is_url(path) else getattr(fh, "size", None)
             if not content and isinstance(size, int):
