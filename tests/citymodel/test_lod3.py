@@ -847,6 +847,35 @@ def _terrace_openings():
             Opening("B/0", "door", rectangle_uv(5, 0.01, 6, 2.2))]
 
 
+def t_junction_model():
+    """A box "A" (x 0…10, y 0…8) and, first in the model, a 4 × 3 × 3 m annex "B" (x 3…7,
+    y -3…0) against A's south wall, whose vertices lie on A's edges without being A's (a
+    T-junction); the south façades of B then A, in document order."""
+    faces = [[0, 3, 2, 1], [4, 5, 6, 7], [0, 1, 5, 4], [1, 2, 6, 5], [2, 3, 7, 6], [3, 0, 4, 7]]
+    V, objects = [], {}
+    for name, (x0, y0, x1, y1, h) in (("B", (3, -3, 7, 0, 3)), ("A", (0, 0, 10, 8, 6))):
+        k = len(V)
+        V += [[x0, y0, 0], [x1, y0, 0], [x1, y1, 0], [x0, y1, 0], [x0, y0, h], [x1, y0, h], [x1, y1, h], [x0, y1, h]]
+        solid = {"type": "Solid", "lod": "2.2", "boundaries": [[[[k + i for i in f]] for f in faces]],
+                 "semantics": {"surfaces": [{"type": "GroundSurface"}, {"type": "RoofSurface"}, {"type": "WallSurface"}],
+                               "values": [[0, 1, 2, 2, 2, 2]]}}
+        objects[name] = {"type": "Building", "children": [f"{name}-0"]}
+        objects[f"{name}-0"] = {"type": "BuildingPart", "parents": [name], "geometry": [solid]}
+    model = _model(V, objects)
+    model.feature_roots[:] = [["B", "B-0"], ["A", "A-0"]]
+    facades = [_facade(model, f"{b}/0", b, [_segment(model, [SurfaceRef(f"{b}-0", 0, (0, 2))], (0, -1, 0))])
+               for b in ("B", "A")]
+    return model, facades
+
+
+def _t_junction_openings():
+    # A's doors stand on its ground edge, which runs under B's north wall: their corners at
+    # x 3 and 7 are B's vertices, those at x 5 and 5.5 go into B's ground ring, which is
+    # made before A's façade is cut
+    return [Opening("B/0", "window", rectangle_uv(1, 1, 2, 2)),
+            Opening("A/0", "door", rectangle_uv(3, 0, 5, 2.2)), Opening("A/0", "door", rectangle_uv(5.5, 0, 7, 2.2))]
+
+
 #: SHA-256 of the files the writer made before it streamed (main at 81bf69e, which built the
 #: whole document, then one string of it): the streamed files are the same bytes
 BEFORE_STREAMING = {
@@ -858,11 +887,16 @@ BEFORE_STREAMING = {
     ("terrace", ".city.jsonl"): "65de4d64382e03c1c11e2230b3b7bf05549ea0ab96f63fa173a0cbf5fec7631f",
     ("terrace reversed", ".city.json"): "b75383f09889ae94b52ed4725e8375916dd82e8517c5617b3674044f4592a7b5",
     ("terrace reversed", ".city.jsonl"): "891704769d031bdcb969dcaa5c06cd95611e0573aca06666b5cfdd1579f7c286",
+    ("t-junction", ".city.json"): "be2eff20de0e38e5bd9af720239c156b2bce8dc1335d08f78eeb7fed1b8908dc",
+    ("t-junction", ".city.jsonl"): "804627b99f726514838bb10041f26116b5eb200c11d38038fabf947c028acf24",
+    ("t-junction reversed", ".city.json"): "0f9c88389c8c07dd82912d1ebafed87637b03a0e861df2f12298ef54f2ec760c",
+    ("t-junction reversed", ".city.jsonl"): "37567904a9ca87851c1f22130dbd2e34ddc639aa715b369e1df0a91279037986",
 }
 
 
 @pytest.mark.parametrize("suffix", [".city.json", ".city.jsonl"])
-@pytest.mark.parametrize("case", ["street", "street reversed", "street, run provenance", "terrace", "terrace reversed"])
+@pytest.mark.parametrize("case", ["street", "street reversed", "street, run provenance", "terrace", "terrace reversed",
+                                  "t-junction", "t-junction reversed"])
 def test_the_streamed_file_holds_the_bytes_of_the_whole_document(case, suffix, tmp_path):
     import hashlib
 
@@ -871,8 +905,10 @@ def test_the_streamed_file_holds_the_bytes_of_the_whole_document(case, suffix, t
     if case.startswith("street"):
         s = make_street(3, 6, kind="mixed")
         model, facades, ops, kw = s.model, list(s.facades), list(s.openings), {"provenance": {"detector": "truth"}}
-    else:
+    elif case.startswith("terrace"):
         (model, facades), ops, kw = terrace_model(), _terrace_openings(), {}
+    else:
+        (model, facades), ops, kw = t_junction_model(), _t_junction_openings(), {}
     if case.endswith("reversed"):  # façades in another order than the objects: all cut before the first
         facades = facades[::-1]
         kw = {}

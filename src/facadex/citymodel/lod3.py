@@ -122,6 +122,10 @@ GRID_M = 0.002
 MERGE_PLANE_TOL_M = 0.002
 #: Parts of an opening or a wall smaller than this (m²) are dropped as overlay dust.
 _DUST_M2 = 1e-4
+#: A geometry whose edge comes this close (m) to a façade's source edge may get that
+#: façade's new vertices (a T-junction: a point in the millimetre cell of one of its
+#: vertices); far more than the 1.7 mm a cell spans: a streamed writer only holds it longer.
+_NEAR_EDGE_M = 0.01
 
 
 def reference_system_url(crs: str | None) -> str | None:
@@ -1159,6 +1163,13 @@ def _check_document_inputs(lod: str, provenance, facade_attributes) -> None:
             raise InputError(f"facade_attributes must hold JSON values only: {exc}") from exc
 
 
+def _point_segment_distance(p: np.ndarray, a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """(n,) distances of points ``p`` from segments ``a``–``b`` (each (n, 3))."""
+    ab = b - a
+    t = np.clip(((p - a) * ab).sum(axis=1) / np.maximum((ab * ab).sum(axis=1), 1e-18), 0.0, 1.0)
+    return np.linalg.norm(p - (a + t[:, None] * ab), axis=1)
+
+
 class _Lod3Assembly:
     """The document of :func:`build_lod3_document`, made façade by façade and given out
     object by object, so that a writer streams it to the file (:func:`write_lod3`).
@@ -1166,8 +1177,9 @@ class _Lod3Assembly:
     The façades are cut in their given order (which numbers the new vertices) and the
     objects come out in the model's order (:meth:`objects`): an object is made once every
     façade it depends on is cut — its building's, for its LOD3 geometries and attributes,
-    and those of every building sharing a (welded) source vertex with its geometries, whose
-    new vertices on a shared source edge go into its rings too. With façades in the
+    and those of every building sharing a (welded) source vertex with its geometries or
+    whose source edges touch theirs (a T-junction), whose new vertices on a shared source
+    edge go into its rings too. With façades in the
     model's order (the pipeline's) only a few buildings are held at a time; in any other
     order the document is the same, only more of it is held. What the head holds
     (:attr:`head`: every top-level member in the document's order, ``CityObjects`` and
@@ -1261,6 +1273,8 @@ class _Lod3Assembly:
         for (oid, _), ids in geometries.items():
             if len(ids):
                 need[oid] = max(need.get(oid, -1), int(last[canon[ids]].max()))
+        for oid, i in self._near_edges(geometries).items():
+            need[oid] = max(need.get(oid, -1), i)
         users_of: dict[str, list[int]] = defaultdict(list)
         for i, oids in users.items():
             for oid in oids:
@@ -1268,6 +1282,62 @@ class _Lod3Assembly:
                     users_of[oid].append(i)
         count = {i: sum(1 for oid in oids if oid in objects) for i, oids in users.items()}
         return need, {k: v for k, v in targets.items() if k in objects}, count, dict(users_of)
+
+    def _near_edges(self, geometries: dict[tuple[str, int], np.ndarray]) -> dict[str, int]:
+        """Per object, the last façade whose source edges touch an edge of one of its
+        geometries that get LOD3 versions (``geometries``), welded or not.
+
+        A façade's new point on its edge that lands in the cell of another building's
+        vertex (a T-junction) is that vertex, and the new vertices beside it on the edge go
+        into the other building's rings (:class:`_EdgeVertices`). Two edges touch where an
+        end of one lies within ``_NEAR_EDGE_M`` of the other (so do collinear overlapping
+        ones), found among the pairs whose boxes meet.
+        """
+        V = np.asarray(self.model.vertices_local, np.float64)
+        fa, fb, owner = [], [], []  # the façades' source edges
+        for i, f in enumerate(self.facades):
+            for r in f.surfaces:
+                try:
+                    rings = surface_at(self.model.city_objects[r.object_id]["geometry"][r.geometry_index]["boundaries"], r.path)
+                except (KeyError, IndexError, TypeError):  # reported when the façade is cut
+                    continue
+                for ring in rings:
+                    ids = np.asarray(ring, np.int64)
+                    fa.append(ids)
+                    fb.append(np.roll(ids, -1))
+                    owner.append(np.full(len(ids), i, np.int64))
+        ga, gb, keys = [], [], []  # the geometries' edges
+        oids = [key for key, ids in geometries.items() if len(ids)]
+        for n, (oid, gi) in enumerate(oids):
+            g = self.model.city_objects[oid]["geometry"][gi]
+            for _, surface, _ in iter_surfaces(g["boundaries"], SURFACE_DEPTH[g["type"]]):
+                for ring in surface:
+                    ids = np.asarray(ring, np.int64)
+                    ga.append(ids)
+                    gb.append(np.roll(ids, -1))
+                    keys.append(np.full(len(ids), n, np.int64))
+        if not fa or not ga:
+            return {}
+        fa, fb, owner = V[np.concatenate(fa)], V[np.concatenate(fb)], np.concatenate(owner)
+        ga, gb, keys = V[np.concatenate(ga)], V[np.concatenate(gb)], np.concatenate(keys)
+        half = _NEAR_EDGE_M / 2
+
+        def boxes(a, b):
+            lo, hi = np.minimum(a, b) - half, np.maximum(a, b) + half
+            return shapely.box(lo[:, 0], lo[:, 1], hi[:, 0], hi[:, 1]), lo[:, 2], hi[:, 2]
+
+        g_box, g_lo, g_hi = boxes(ga, gb)
+        f_box, f_lo, f_hi = boxes(fa, fb)
+        e, k = shapely.STRtree(g_box).query(f_box, predicate="intersects")
+        keep = (f_lo[e] <= g_hi[k]) & (g_lo[k] <= f_hi[e])
+        e, k = e[keep], k[keep]
+        near = np.minimum.reduce([_point_segment_distance(ga[k], fa[e], fb[e]), _point_segment_distance(gb[k], fa[e], fb[e]),
+                                  _point_segment_distance(fa[e], ga[k], gb[k]), _point_segment_distance(fb[e], ga[k], gb[k])])
+        out: dict[str, int] = {}
+        for fi, g in zip(owner[e[near <= _NEAR_EDGE_M]].tolist(), keys[k[near <= _NEAR_EDGE_M]].tolist()):
+            oid = oids[g][0]
+            out[oid] = max(out.get(oid, -1), fi)
+        return out
 
     def _vertex_ids(self, oid: str, gi: int) -> np.ndarray:
         try:
