@@ -912,7 +912,7 @@ def test_the_streamed_file_holds_the_bytes_of_the_whole_document(case, suffix, t
     if case.endswith("reversed"):  # façades in another order than the objects: all cut before the first
         facades = facades[::-1]
         kw = {}
-    if case.endswith("run provenance"):  # lists every object holds (the run's panoramas): encoded once
+    if case.endswith("run provenance"):  # lists and dicts every object holds, shared with the caller
         kw = {"provenance": {"panoramas": sorted({o.panorama_id for o in ops if o.panorama_id}) + ["ü/é"],
                              "captured": ["2020-05-01"], "options": {"px_per_m": 20.0}, "detector": "truth"}}
     before = json.dumps(model.document)

@@ -71,7 +71,6 @@ import functools
 import hashlib
 import itertools
 import json
-import secrets
 from collections import defaultdict
 from collections.abc import Callable, Iterable, Iterator, Mapping, Sequence
 from pathlib import Path
@@ -1435,7 +1434,7 @@ class _Lod3Assembly:
             "panorama_ids": st.pop("_panoramas"),
             "captured_at": st.pop("_dates"),
         }
-        if self.provenance:  # shared: the same values in every object (:class:`_ObjectText` encodes them once)
+        if self.provenance:  # shared: the same values in every object, turned into text at once
             prov.update(self.provenance if shared else copy.deepcopy(self.provenance))
         st["facadex_provenance"] = prov
         failed = {self.facades[i].facade_id: self.not_cut[i] for i in fis if i in self.not_cut}
@@ -1515,40 +1514,7 @@ def _feature_roots(model: CityModel) -> list[tuple[str, list[str]]]:
     return out
 
 
-class _ObjectText:
-    """``json.dumps`` of streamed objects, with the values every object's
-    ``facadex_provenance`` shares (the caller's ``provenance``: the pipeline's are the
-    run's panoramas, thousands in a district) encoded once and spliced into each
-    object's text: the same bytes, without encoding the same list for every object."""
-
-    def __init__(self, provenance: dict | None):
-        self.shared: dict[str, tuple[Any, str, str, str]] = {}
-        for k, v in (provenance or {}).items():
-            if isinstance(v, (list, dict)) and v:
-                mark = f"\x00facadex-shared-{secrets.token_hex(8)}-{len(self.shared)}"  # never in a model
-                self.shared[k] = (v, mark, json.dumps(mark), json.dumps(v, separators=_COMPACT))
-
-    def __call__(self, value, objects: Iterable[dict]) -> str:
-        """The text of ``value``, which holds ``objects`` (streamed objects)."""
-        swapped = []
-        for obj in objects if self.shared else ():
-            prov = (obj.get("attributes") or {}).get("facadex_provenance")
-            if isinstance(prov, dict):
-                for k, (v, mark, _, _) in self.shared.items():
-                    if prov.get(k) is v:
-                        prov[k] = mark
-                        swapped.append((prov, k))
-        text = json.dumps(value, separators=_COMPACT)
-        for k in {k for _, k in swapped}:
-            _, _, encoded_mark, encoded = self.shared[k]
-            text = text.replace(encoded_mark, encoded)
-        for prov, k in swapped:  # as they were
-            prov[k] = self.shared[k][0]
-        return text
-
-
-def _feature_line(fid: str, ids: list[str], objects: Mapping[str, dict], vertices: np.ndarray,
-                  text: Callable[[Any, Iterable[dict]], str] | None = None) -> str:
+def _feature_line(fid: str, ids: list[str], objects: Mapping[str, dict], vertices: np.ndarray) -> str:
     """One CityJSONFeature line: the objects ``ids`` on the vertices they use, renumbered."""
     flat = {(i, k): flatten(g["boundaries"], INDEX_DEPTH[g["type"]])
             for i in ids for k, g in enumerate(objects[i].get("geometry", []) or [])
@@ -1564,8 +1530,6 @@ def _feature_line(fid: str, ids: list[str], objects: Mapping[str, dict], vertice
         feat_objects[i] = o
     feature = {"type": "CityJSONFeature", "id": fid, "CityObjects": feat_objects,
                "vertices": vertices[uniq.astype(np.int64)].tolist()}
-    if text is not None:
-        return text(feature, feat_objects.values())
     return json.dumps(feature, separators=_COMPACT)
 
 
@@ -1592,7 +1556,6 @@ def _write_cityjsonseq(fh, asm: _Lod3Assembly) -> None:
         for i in ids:
             uses[i] += 1
     made: dict[str, dict] = {}
-    text = _ObjectText(asm.provenance)
     objects = asm.objects(shared=True)
     vertices = asm.verts
     for fid, ids in features:
@@ -1601,7 +1564,7 @@ def _write_cityjsonseq(fh, asm: _Lod3Assembly) -> None:
                 made[oid] = obj
             if all(i in made for i in ids):
                 break
-        fh.write("\n" + _feature_line(fid, ids, made, vertices.integer_coordinates(), text))
+        fh.write("\n" + _feature_line(fid, ids, made, vertices.integer_coordinates()))
         for i in ids:
             uses[i] -= 1
             if not uses[i]:
@@ -1619,9 +1582,8 @@ def _write_cityjson(fh, asm: _Lod3Assembly) -> None:
         fh.write(("," if n else "") + json.dumps(key) + ":")
         if key == "CityObjects":
             fh.write("{")
-            text = _ObjectText(asm.provenance)
             for k, (oid, obj) in enumerate(asm.objects(shared=True)):
-                fh.write(("," if k else "") + json.dumps(oid) + ":" + text(obj, (obj,)))
+                fh.write(("," if k else "") + json.dumps(oid) + ":" + json.dumps(obj, separators=_COMPACT))
             fh.write("}")
         elif key == "vertices":
             coords = asm.integer_vertices()
