@@ -927,6 +927,16 @@ def test_the_streamed_file_holds_the_bytes_of_the_whole_document(case, suffix, t
     assert validate(path) == []
 
 
+def test_a_facade_id_given_twice_is_refused(tmp_path):
+    model, facades = terrace_model()
+    twice = [facades[0], facades[1], facades[0]]
+    with pytest.raises(InputError, match="'A/0'"):
+        build_lod3_document(model, twice, _terrace_openings())
+    with pytest.raises(InputError, match="given more than once"):
+        write_lod3(model, twice, _terrace_openings(), tmp_path / "out.city.json")
+    assert not (tmp_path / "out.city.json").exists()
+
+
 def test_a_neighbour_carries_the_vertices_a_later_facade_puts_on_their_shared_edge():
     model, facades = terrace_model()
     cut_when_made = {}

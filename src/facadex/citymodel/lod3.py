@@ -71,7 +71,7 @@ import functools
 import hashlib
 import itertools
 import json
-from collections import defaultdict
+from collections import Counter, defaultdict
 from collections.abc import Callable, Iterable, Iterator, Mapping, Sequence
 from pathlib import Path
 from typing import Any
@@ -1132,7 +1132,7 @@ def build_lod3_document(
     Raises
     ------
     InputError
-        An opening whose façade is not given, or a bad ``lod``.
+        An opening whose façade is not given, a façade id given twice, or a bad ``lod``.
     CityModelError
         A façade whose source surfaces are not in the model.
     """
@@ -1197,6 +1197,10 @@ class _Lod3Assembly:
         self.opts = dataclasses.asdict(opts)
         self.precut, self.precut_of = precut or {}, precut_of
         by_id = {f.facade_id: i for i, f in enumerate(self.facades)}
+        if len(by_id) < len(self.facades):
+            twice = sorted(k for k, n in Counter(f.facade_id for f in self.facades).items() if n > 1)
+            raise InputError(f"façade ids must be unique; given more than once: {', '.join(map(repr, twice[:5]))}"
+                             " (pass each façade once)")
         self.grouped: dict[str, list] = defaultdict(list)
         for op in openings:
             if op.facade_id not in by_id:
