@@ -818,26 +818,31 @@ def test_a_facade_geos_cannot_overlay_is_reported_not_dropped_silently(monkeypat
 # --------------------------------------------------------------------------- streamed writing
 
 
-def terrace_model():
-    """Two boxes side by side, "A" (x 0…10) then "B" (x 10…20), each with its own copy of
-    the vertices of the party wall (welded on the output grid, as 3DBAG's neighbours are),
-    and a Building + BuildingPart each; the south façade of each, in document order."""
+def _box_buildings(boxes):
+    """Boxes ``(name, (x0, y0, x1, y1, height))``, each with its own vertices and a Building
+    + BuildingPart, in the given order; the south façade of each, in the same order."""
+    faces = [[0, 3, 2, 1], [4, 5, 6, 7], [0, 1, 5, 4], [1, 2, 6, 5], [2, 3, 7, 6], [3, 0, 4, 7]]
     V, objects = [], {}
-    for name, x0 in (("A", 0.0), ("B", 10.0)):
+    for name, (x0, y0, x1, y1, h) in boxes:
         k = len(V)
-        V += [[x0, 0, 0], [x0 + 10, 0, 0], [x0 + 10, 8, 0], [x0, 8, 0],
-              [x0, 0, 6], [x0 + 10, 0, 6], [x0 + 10, 8, 6], [x0, 8, 6]]
-        faces = [[0, 3, 2, 1], [4, 5, 6, 7], [0, 1, 5, 4], [1, 2, 6, 5], [2, 3, 7, 6], [3, 0, 4, 7]]
+        V += [[x0, y0, 0], [x1, y0, 0], [x1, y1, 0], [x0, y1, 0], [x0, y0, h], [x1, y0, h], [x1, y1, h], [x0, y1, h]]
         solid = {"type": "Solid", "lod": "2.2", "boundaries": [[[[k + i for i in f]] for f in faces]],
                  "semantics": {"surfaces": [{"type": "GroundSurface"}, {"type": "RoofSurface"}, {"type": "WallSurface"}],
                                "values": [[0, 1, 2, 2, 2, 2]]}}
         objects[name] = {"type": "Building", "children": [f"{name}-0"]}
         objects[f"{name}-0"] = {"type": "BuildingPart", "parents": [name], "geometry": [solid]}
     model = _model(V, objects)
-    model.feature_roots[:] = [["A", "A-0"], ["B", "B-0"]]
+    model.feature_roots[:] = [[b, f"{b}-0"] for b, _ in boxes]
     facades = [_facade(model, f"{b}/0", b, [_segment(model, [SurfaceRef(f"{b}-0", 0, (0, 2))], (0, -1, 0))])
-               for b in ("A", "B")]
+               for b, _ in boxes]
     return model, facades
+
+
+def terrace_model():
+    """Two boxes side by side, "A" (x 0…10) then "B" (x 10…20), each with its own copy of
+    the vertices of the party wall (welded on the output grid, as 3DBAG's neighbours are),
+    and a Building + BuildingPart each; the south façade of each, in document order."""
+    return _box_buildings([("A", (0.0, 0, 10.0, 8, 6)), ("B", (10.0, 0, 20.0, 8, 6))])
 
 
 def _terrace_openings():
@@ -851,21 +856,7 @@ def t_junction_model():
     """A box "A" (x 0…10, y 0…8) and, first in the model, a 4 × 3 × 3 m annex "B" (x 3…7,
     y -3…0) against A's south wall, whose vertices lie on A's edges without being A's (a
     T-junction); the south façades of B then A, in document order."""
-    faces = [[0, 3, 2, 1], [4, 5, 6, 7], [0, 1, 5, 4], [1, 2, 6, 5], [2, 3, 7, 6], [3, 0, 4, 7]]
-    V, objects = [], {}
-    for name, (x0, y0, x1, y1, h) in (("B", (3, -3, 7, 0, 3)), ("A", (0, 0, 10, 8, 6))):
-        k = len(V)
-        V += [[x0, y0, 0], [x1, y0, 0], [x1, y1, 0], [x0, y1, 0], [x0, y0, h], [x1, y0, h], [x1, y1, h], [x0, y1, h]]
-        solid = {"type": "Solid", "lod": "2.2", "boundaries": [[[[k + i for i in f]] for f in faces]],
-                 "semantics": {"surfaces": [{"type": "GroundSurface"}, {"type": "RoofSurface"}, {"type": "WallSurface"}],
-                               "values": [[0, 1, 2, 2, 2, 2]]}}
-        objects[name] = {"type": "Building", "children": [f"{name}-0"]}
-        objects[f"{name}-0"] = {"type": "BuildingPart", "parents": [name], "geometry": [solid]}
-    model = _model(V, objects)
-    model.feature_roots[:] = [["B", "B-0"], ["A", "A-0"]]
-    facades = [_facade(model, f"{b}/0", b, [_segment(model, [SurfaceRef(f"{b}-0", 0, (0, 2))], (0, -1, 0))])
-               for b in ("B", "A")]
-    return model, facades
+    return _box_buildings([("B", (3, -3, 7, 0, 3)), ("A", (0, 0, 10, 8, 6))])
 
 
 def _t_junction_openings():
