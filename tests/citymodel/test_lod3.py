@@ -918,6 +918,21 @@ def test_the_streamed_file_holds_the_bytes_of_the_whole_document(case, suffix, t
     assert validate(path) == []
 
 
+@pytest.mark.parametrize("chunk", [1, 8192])
+def test_an_annex_waits_for_the_facade_its_vertices_lie_on(chunk, monkeypatch):
+    # B's vertices lie on A's ground edge (not welded to A's): B-0 is made once A/0 is cut
+    monkeypatch.setattr(lod3, "_NEAR_CHUNK", chunk)
+    model, facades = t_junction_model()
+    asm = lod3._Lod3Assembly(model, facades, _t_junction_openings(), lod="3.0", provenance=None,
+                             facade_attributes=None, opts=lod3.CutOptions())
+    assert asm.need == {"B": 0, "B-0": 1, "A": 1, "A-0": 1}
+    doc = build_lod3_document(model, facades, _t_junction_openings())
+    (g,) = _lod3(doc, "B-0")
+    ground = g["boundaries"][0][0][0]
+    V = np.asarray(doc["vertices"]) * 0.001 + doc["transform"]["translate"] - np.asarray(model.origin)
+    assert [tuple(np.round(V[i], 3)) for i in ground] == [(3, -3, 0), (3, 0, 0), (5, 0, 0), (5.5, 0, 0), (7, 0, 0), (7, -3, 0)]
+
+
 def test_a_facade_id_given_twice_is_refused(tmp_path):
     model, facades = terrace_model()
     twice = [facades[0], facades[1], facades[0]]

@@ -125,6 +125,8 @@ _DUST_M2 = 1e-4
 #: façade's new vertices (a T-junction: a point in the millimetre cell of one of its
 #: vertices); far more than the 1.7 mm a cell spans: a streamed writer only holds it longer.
 _NEAR_EDGE_M = 0.01
+#: Façade edges looked up at a time for the geometries they touch (bounds the pairs held).
+_NEAR_CHUNK = 8192
 
 
 def reference_system_url(crs: str | None) -> str | None:
@@ -1331,15 +1333,22 @@ class _Lod3Assembly:
 
         g_box, g_lo, g_hi = boxes(ga, gb)
         f_box, f_lo, f_hi = boxes(fa, fb)
-        e, k = shapely.STRtree(g_box).query(f_box, predicate="intersects")
-        keep = (f_lo[e] <= g_hi[k]) & (g_lo[k] <= f_hi[e])
-        e, k = e[keep], k[keep]
-        near = np.minimum.reduce([_point_segment_distance(ga[k], fa[e], fb[e]), _point_segment_distance(gb[k], fa[e], fb[e]),
-                                  _point_segment_distance(fa[e], ga[k], gb[k]), _point_segment_distance(fb[e], ga[k], gb[k])])
+        tree = shapely.STRtree(g_box)
+        last = np.full(len(oids), -1, np.int64)  # per geometry
+        for start in range(0, len(f_box), _NEAR_CHUNK):  # the pairs of a district's edges, a part at a time
+            e, k = tree.query(f_box[start:start + _NEAR_CHUNK], predicate="intersects")
+            e = e + start
+            keep = (f_lo[e] <= g_hi[k]) & (g_lo[k] <= f_hi[e])
+            e, k = e[keep], k[keep]
+            near = np.minimum.reduce([
+                _point_segment_distance(ga[k], fa[e], fb[e]), _point_segment_distance(gb[k], fa[e], fb[e]),
+                _point_segment_distance(fa[e], ga[k], gb[k]), _point_segment_distance(fb[e], ga[k], gb[k])])
+            touch = near <= _NEAR_EDGE_M
+            np.maximum.at(last, keys[k[touch]], owner[e[touch]])
         out: dict[str, int] = {}
-        for fi, g in zip(owner[e[near <= _NEAR_EDGE_M]].tolist(), keys[k[near <= _NEAR_EDGE_M]].tolist()):
-            oid = oids[g][0]
-            out[oid] = max(out.get(oid, -1), fi)
+        for (oid, _), fi in zip(oids, last.tolist()):
+            if fi >= 0:
+                out[oid] = max(out.get(oid, -1), fi)
         return out
 
     def _vertex_ids(self, oid: str, gi: int) -> np.ndarray:
