@@ -1180,12 +1180,11 @@ class _Lod3Assembly:
     façade it depends on is cut — its building's, for its LOD3 geometries and attributes,
     and those of every building sharing a (welded) source vertex with its geometries or
     whose source edges touch theirs (a T-junction), whose new vertices on a shared source
-    edge go into its rings too. With façades in the
-    model's order (the pipeline's) only a few buildings are held at a time; in any other
-    order the document is the same, only more of it is held. What the head holds
-    (:attr:`head`: every top-level member in the document's order, ``CityObjects`` and
-    ``vertices`` as None) and the vertices (:meth:`integer_vertices`, complete once every
-    object is out) make up the rest.
+    edge go into its rings too. With façades in the model's order (the pipeline's) only a
+    few buildings are held at a time; in any other order the document is the same, only
+    more of it is held. What the head holds (:attr:`head`: every top-level member in the
+    document's order, ``CityObjects`` and ``vertices`` as None) and the vertices
+    (:meth:`integer_vertices`, complete once every object is out) make up the rest.
     """
 
     def __init__(self, model: CityModel, facades: Sequence[Facade], openings: Iterable, *, lod: str,
