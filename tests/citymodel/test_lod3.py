@@ -818,26 +818,31 @@ def test_a_facade_geos_cannot_overlay_is_reported_not_dropped_silently(monkeypat
 # --------------------------------------------------------------------------- streamed writing
 
 
-def terrace_model():
-    """Two boxes side by side, "A" (x 0…10) then "B" (x 10…20), each with its own copy of
-    the vertices of the party wall (welded on the output grid, as 3DBAG's neighbours are),
-    and a Building + BuildingPart each; the south façade of each, in document order."""
+def _box_buildings(boxes):
+    """Boxes ``(name, (x0, y0, x1, y1, height))``, each with its own vertices and a Building
+    + BuildingPart, in the given order; the south façade of each, in the same order."""
+    faces = [[0, 3, 2, 1], [4, 5, 6, 7], [0, 1, 5, 4], [1, 2, 6, 5], [2, 3, 7, 6], [3, 0, 4, 7]]
     V, objects = [], {}
-    for name, x0 in (("A", 0.0), ("B", 10.0)):
+    for name, (x0, y0, x1, y1, h) in boxes:
         k = len(V)
-        V += [[x0, 0, 0], [x0 + 10, 0, 0], [x0 + 10, 8, 0], [x0, 8, 0],
-              [x0, 0, 6], [x0 + 10, 0, 6], [x0 + 10, 8, 6], [x0, 8, 6]]
-        faces = [[0, 3, 2, 1], [4, 5, 6, 7], [0, 1, 5, 4], [1, 2, 6, 5], [2, 3, 7, 6], [3, 0, 4, 7]]
+        V += [[x0, y0, 0], [x1, y0, 0], [x1, y1, 0], [x0, y1, 0], [x0, y0, h], [x1, y0, h], [x1, y1, h], [x0, y1, h]]
         solid = {"type": "Solid", "lod": "2.2", "boundaries": [[[[k + i for i in f]] for f in faces]],
                  "semantics": {"surfaces": [{"type": "GroundSurface"}, {"type": "RoofSurface"}, {"type": "WallSurface"}],
                                "values": [[0, 1, 2, 2, 2, 2]]}}
         objects[name] = {"type": "Building", "children": [f"{name}-0"]}
         objects[f"{name}-0"] = {"type": "BuildingPart", "parents": [name], "geometry": [solid]}
     model = _model(V, objects)
-    model.feature_roots[:] = [["A", "A-0"], ["B", "B-0"]]
+    model.feature_roots[:] = [[b, f"{b}-0"] for b, _ in boxes]
     facades = [_facade(model, f"{b}/0", b, [_segment(model, [SurfaceRef(f"{b}-0", 0, (0, 2))], (0, -1, 0))])
-               for b in ("A", "B")]
+               for b, _ in boxes]
     return model, facades
+
+
+def terrace_model():
+    """Two boxes side by side, "A" (x 0…10) then "B" (x 10…20), each with its own copy of
+    the vertices of the party wall (welded on the output grid, as 3DBAG's neighbours are),
+    and a Building + BuildingPart each; the south façade of each, in document order."""
+    return _box_buildings([("A", (0.0, 0, 10.0, 8, 6)), ("B", (10.0, 0, 20.0, 8, 6))])
 
 
 def _terrace_openings():
@@ -845,6 +850,21 @@ def _terrace_openings():
     # the shared edge x = 10, which A (written before B's façade is cut) must carry too
     return [Opening("A/0", "window", rectangle_uv(2, 2, 4, 4)), Opening("B/0", "window", rectangle_uv(0.01, 2, 2, 4)),
             Opening("B/0", "door", rectangle_uv(5, 0.01, 6, 2.2))]
+
+
+def t_junction_model():
+    """A box "A" (x 0…10, y 0…8) and, first in the model, a 4 × 3 × 3 m annex "B" (x 3…7,
+    y -3…0) against A's south wall, whose vertices lie on A's edges without being A's (a
+    T-junction); the south façades of B then A, in document order."""
+    return _box_buildings([("B", (3, -3, 7, 0, 3)), ("A", (0, 0, 10, 8, 6))])
+
+
+def _t_junction_openings():
+    # A's doors stand on its ground edge, which runs under B's north wall: their corners at
+    # x 3 and 7 are B's vertices, those at x 5 and 5.5 go into B's ground ring, which is
+    # made before A's façade is cut
+    return [Opening("B/0", "window", rectangle_uv(1, 1, 2, 2)),
+            Opening("A/0", "door", rectangle_uv(3, 0, 5, 2.2)), Opening("A/0", "door", rectangle_uv(5.5, 0, 7, 2.2))]
 
 
 #: SHA-256 of the files the writer made before it streamed (main at 81bf69e, which built the
@@ -858,11 +878,16 @@ BEFORE_STREAMING = {
     ("terrace", ".city.jsonl"): "65de4d64382e03c1c11e2230b3b7bf05549ea0ab96f63fa173a0cbf5fec7631f",
     ("terrace reversed", ".city.json"): "b75383f09889ae94b52ed4725e8375916dd82e8517c5617b3674044f4592a7b5",
     ("terrace reversed", ".city.jsonl"): "891704769d031bdcb969dcaa5c06cd95611e0573aca06666b5cfdd1579f7c286",
+    ("t-junction", ".city.json"): "be2eff20de0e38e5bd9af720239c156b2bce8dc1335d08f78eeb7fed1b8908dc",
+    ("t-junction", ".city.jsonl"): "804627b99f726514838bb10041f26116b5eb200c11d38038fabf947c028acf24",
+    ("t-junction reversed", ".city.json"): "0f9c88389c8c07dd82912d1ebafed87637b03a0e861df2f12298ef54f2ec760c",
+    ("t-junction reversed", ".city.jsonl"): "37567904a9ca87851c1f22130dbd2e34ddc639aa715b369e1df0a91279037986",
 }
 
 
 @pytest.mark.parametrize("suffix", [".city.json", ".city.jsonl"])
-@pytest.mark.parametrize("case", ["street", "street reversed", "street, run provenance", "terrace", "terrace reversed"])
+@pytest.mark.parametrize("case", ["street", "street reversed", "street, run provenance", "terrace", "terrace reversed",
+                                  "t-junction", "t-junction reversed"])
 def test_the_streamed_file_holds_the_bytes_of_the_whole_document(case, suffix, tmp_path):
     import hashlib
 
@@ -871,12 +896,14 @@ def test_the_streamed_file_holds_the_bytes_of_the_whole_document(case, suffix, t
     if case.startswith("street"):
         s = make_street(3, 6, kind="mixed")
         model, facades, ops, kw = s.model, list(s.facades), list(s.openings), {"provenance": {"detector": "truth"}}
-    else:
+    elif case.startswith("terrace"):
         (model, facades), ops, kw = terrace_model(), _terrace_openings(), {}
+    else:
+        (model, facades), ops, kw = t_junction_model(), _t_junction_openings(), {}
     if case.endswith("reversed"):  # façades in another order than the objects: all cut before the first
         facades = facades[::-1]
         kw = {}
-    if case.endswith("run provenance"):  # lists every object holds (the run's panoramas): encoded once
+    if case.endswith("run provenance"):  # lists and dicts every object holds, shared with the caller
         kw = {"provenance": {"panoramas": sorted({o.panorama_id for o in ops if o.panorama_id}) + ["ü/é"],
                              "captured": ["2020-05-01"], "options": {"px_per_m": 20.0}, "detector": "truth"}}
     before = json.dumps(model.document)
@@ -889,6 +916,31 @@ def test_the_streamed_file_holds_the_bytes_of_the_whole_document(case, suffix, t
     if (case, suffix) in BEFORE_STREAMING:
         assert hashlib.sha256(path.read_bytes()).hexdigest() == BEFORE_STREAMING[(case, suffix)]
     assert validate(path) == []
+
+
+@pytest.mark.parametrize("chunk", [1, 8192])
+def test_an_annex_waits_for_the_facade_its_vertices_lie_on(chunk, monkeypatch):
+    # B's vertices lie on A's ground edge (not welded to A's): B-0 is made once A/0 is cut
+    monkeypatch.setattr(lod3, "_NEAR_CHUNK", chunk)
+    model, facades = t_junction_model()
+    asm = lod3._Lod3Assembly(model, facades, _t_junction_openings(), lod="3.0", provenance=None,
+                             facade_attributes=None, opts=lod3.CutOptions())
+    assert asm.need == {"B": 0, "B-0": 1, "A": 1, "A-0": 1}
+    doc = build_lod3_document(model, facades, _t_junction_openings())
+    (g,) = _lod3(doc, "B-0")
+    ground = g["boundaries"][0][0][0]
+    V = np.asarray(doc["vertices"]) * 0.001 + doc["transform"]["translate"] - np.asarray(model.origin)
+    assert [tuple(np.round(V[i], 3)) for i in ground] == [(3, -3, 0), (3, 0, 0), (5, 0, 0), (5.5, 0, 0), (7, 0, 0), (7, -3, 0)]
+
+
+def test_a_facade_id_given_twice_is_refused(tmp_path):
+    model, facades = terrace_model()
+    twice = [facades[0], facades[1], facades[0]]
+    with pytest.raises(InputError, match="'A/0'"):
+        build_lod3_document(model, twice, _terrace_openings())
+    with pytest.raises(InputError, match="given more than once"):
+        write_lod3(model, twice, _terrace_openings(), tmp_path / "out.city.json")
+    assert not (tmp_path / "out.city.json").exists()
 
 
 def test_a_neighbour_carries_the_vertices_a_later_facade_puts_on_their_shared_edge():

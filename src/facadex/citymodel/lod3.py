@@ -71,8 +71,7 @@ import functools
 import hashlib
 import itertools
 import json
-import secrets
-from collections import defaultdict
+from collections import Counter, defaultdict
 from collections.abc import Callable, Iterable, Iterator, Mapping, Sequence
 from pathlib import Path
 from typing import Any
@@ -122,6 +121,12 @@ GRID_M = 0.002
 MERGE_PLANE_TOL_M = 0.002
 #: Parts of an opening or a wall smaller than this (m²) are dropped as overlay dust.
 _DUST_M2 = 1e-4
+#: A geometry whose edge comes this close (m) to a façade's source edge may get that
+#: façade's new vertices (a T-junction: a point in the millimetre cell of one of its
+#: vertices); far more than the 1.7 mm a cell spans: a streamed writer only holds it longer.
+_NEAR_EDGE_M = 0.01
+#: Façade edges looked up at a time for the geometries they touch (bounds the pairs held).
+_NEAR_CHUNK = 8192
 
 
 def reference_system_url(crs: str | None) -> str | None:
@@ -1129,7 +1134,7 @@ def build_lod3_document(
     Raises
     ------
     InputError
-        An opening whose façade is not given, or a bad ``lod``.
+        An opening whose façade is not given, a façade id given twice, or a bad ``lod``.
     CityModelError
         A façade whose source surfaces are not in the model.
     """
@@ -1159,6 +1164,13 @@ def _check_document_inputs(lod: str, provenance, facade_attributes) -> None:
             raise InputError(f"facade_attributes must hold JSON values only: {exc}") from exc
 
 
+def _point_segment_distance(p: np.ndarray, a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """(n,) distances of points ``p`` from segments ``a``–``b`` (each (n, 3))."""
+    ab = b - a
+    t = np.clip(((p - a) * ab).sum(axis=1) / np.maximum((ab * ab).sum(axis=1), 1e-18), 0.0, 1.0)
+    return np.linalg.norm(p - (a + t[:, None] * ab), axis=1)
+
+
 class _Lod3Assembly:
     """The document of :func:`build_lod3_document`, made façade by façade and given out
     object by object, so that a writer streams it to the file (:func:`write_lod3`).
@@ -1166,13 +1178,13 @@ class _Lod3Assembly:
     The façades are cut in their given order (which numbers the new vertices) and the
     objects come out in the model's order (:meth:`objects`): an object is made once every
     façade it depends on is cut — its building's, for its LOD3 geometries and attributes,
-    and those of every building sharing a (welded) source vertex with its geometries, whose
-    new vertices on a shared source edge go into its rings too. With façades in the
-    model's order (the pipeline's) only a few buildings are held at a time; in any other
-    order the document is the same, only more of it is held. What the head holds
-    (:attr:`head`: every top-level member in the document's order, ``CityObjects`` and
-    ``vertices`` as None) and the vertices (:meth:`integer_vertices`, complete once every
-    object is out) make up the rest.
+    and those of every building sharing a (welded) source vertex with its geometries or
+    whose source edges touch theirs (a T-junction), whose new vertices on a shared source
+    edge go into its rings too. With façades in the model's order (the pipeline's) only a
+    few buildings are held at a time; in any other order the document is the same, only
+    more of it is held. What the head holds (:attr:`head`: every top-level member in the
+    document's order, ``CityObjects`` and ``vertices`` as None) and the vertices
+    (:meth:`integer_vertices`, complete once every object is out) make up the rest.
     """
 
     def __init__(self, model: CityModel, facades: Sequence[Facade], openings: Iterable, *, lod: str,
@@ -1186,6 +1198,10 @@ class _Lod3Assembly:
         self.opts = dataclasses.asdict(opts)
         self.precut, self.precut_of = precut or {}, precut_of
         by_id = {f.facade_id: i for i, f in enumerate(self.facades)}
+        if len(by_id) < len(self.facades):
+            twice = sorted(k for k, n in Counter(f.facade_id for f in self.facades).items() if n > 1)
+            raise InputError(f"façade ids must be unique; given more than once: {', '.join(map(repr, twice[:5]))}"
+                             " (pass each façade once)")
         self.grouped: dict[str, list] = defaultdict(list)
         for op in openings:
             if op.facade_id not in by_id:
@@ -1261,6 +1277,8 @@ class _Lod3Assembly:
         for (oid, _), ids in geometries.items():
             if len(ids):
                 need[oid] = max(need.get(oid, -1), int(last[canon[ids]].max()))
+        for oid, i in self._near_edges(geometries).items():
+            need[oid] = max(need.get(oid, -1), i)
         users_of: dict[str, list[int]] = defaultdict(list)
         for i, oids in users.items():
             for oid in oids:
@@ -1268,6 +1286,69 @@ class _Lod3Assembly:
                     users_of[oid].append(i)
         count = {i: sum(1 for oid in oids if oid in objects) for i, oids in users.items()}
         return need, {k: v for k, v in targets.items() if k in objects}, count, dict(users_of)
+
+    def _near_edges(self, geometries: dict[tuple[str, int], np.ndarray]) -> dict[str, int]:
+        """Per object, the last façade whose source edges touch an edge of one of its
+        geometries that get LOD3 versions (``geometries``), welded or not.
+
+        A façade's new point on its edge that lands in the cell of another building's
+        vertex (a T-junction) is that vertex, and the new vertices beside it on the edge go
+        into the other building's rings (:class:`_EdgeVertices`). Two edges touch where an
+        end of one lies within ``_NEAR_EDGE_M`` of the other (so do collinear overlapping
+        ones), found among the pairs whose boxes meet.
+        """
+        V = np.asarray(self.model.vertices_local, np.float64)
+        fa, fb, owner = [], [], []  # the façades' source edges
+        for i, f in enumerate(self.facades):
+            for r in f.surfaces:
+                try:
+                    rings = surface_at(self.model.city_objects[r.object_id]["geometry"][r.geometry_index]["boundaries"], r.path)
+                except (KeyError, IndexError, TypeError):  # reported when the façade is cut
+                    continue
+                for ring in rings:
+                    ids = np.asarray(ring, np.int64)
+                    fa.append(ids)
+                    fb.append(np.roll(ids, -1))
+                    owner.append(np.full(len(ids), i, np.int64))
+        ga, gb, keys = [], [], []  # the geometries' edges
+        oids = [key for key, ids in geometries.items() if len(ids)]
+        for n, (oid, gi) in enumerate(oids):
+            g = self.model.city_objects[oid]["geometry"][gi]
+            for _, surface, _ in iter_surfaces(g["boundaries"], SURFACE_DEPTH[g["type"]]):
+                for ring in surface:
+                    ids = np.asarray(ring, np.int64)
+                    ga.append(ids)
+                    gb.append(np.roll(ids, -1))
+                    keys.append(np.full(len(ids), n, np.int64))
+        if not fa or not ga:
+            return {}
+        fa, fb, owner = V[np.concatenate(fa)], V[np.concatenate(fb)], np.concatenate(owner)
+        ga, gb, keys = V[np.concatenate(ga)], V[np.concatenate(gb)], np.concatenate(keys)
+        half = _NEAR_EDGE_M / 2
+
+        def boxes(a, b):
+            lo, hi = np.minimum(a, b) - half, np.maximum(a, b) + half
+            return shapely.box(lo[:, 0], lo[:, 1], hi[:, 0], hi[:, 1]), lo[:, 2], hi[:, 2]
+
+        g_box, g_lo, g_hi = boxes(ga, gb)
+        f_box, f_lo, f_hi = boxes(fa, fb)
+        tree = shapely.STRtree(g_box)
+        last = np.full(len(oids), -1, np.int64)  # per geometry
+        for start in range(0, len(f_box), _NEAR_CHUNK):  # the pairs of a district's edges, a part at a time
+            e, k = tree.query(f_box[start:start + _NEAR_CHUNK], predicate="intersects")
+            e = e + start
+            keep = (f_lo[e] <= g_hi[k]) & (g_lo[k] <= f_hi[e])
+            e, k = e[keep], k[keep]
+            near = np.minimum.reduce([
+                _point_segment_distance(ga[k], fa[e], fb[e]), _point_segment_distance(gb[k], fa[e], fb[e]),
+                _point_segment_distance(fa[e], ga[k], gb[k]), _point_segment_distance(fb[e], ga[k], gb[k])])
+            touch = near <= _NEAR_EDGE_M
+            np.maximum.at(last, keys[k[touch]], owner[e[touch]])
+        out: dict[str, int] = {}
+        for (oid, _), fi in zip(oids, last.tolist()):
+            if fi >= 0:
+                out[oid] = max(out.get(oid, -1), fi)
+        return out
 
     def _vertex_ids(self, oid: str, gi: int) -> np.ndarray:
         try:
@@ -1365,7 +1446,7 @@ class _Lod3Assembly:
             "panorama_ids": st.pop("_panoramas"),
             "captured_at": st.pop("_dates"),
         }
-        if self.provenance:  # shared: the same values in every object (:class:`_ObjectText` encodes them once)
+        if self.provenance:  # shared: the same values in every object, turned into text at once
             prov.update(self.provenance if shared else copy.deepcopy(self.provenance))
         st["facadex_provenance"] = prov
         failed = {self.facades[i].facade_id: self.not_cut[i] for i in fis if i in self.not_cut}
@@ -1445,40 +1526,7 @@ def _feature_roots(model: CityModel) -> list[tuple[str, list[str]]]:
     return out
 
 
-class _ObjectText:
-    """``json.dumps`` of streamed objects, with the values every object's
-    ``facadex_provenance`` shares (the caller's ``provenance``: the pipeline's are the
-    run's panoramas, thousands in a district) encoded once and spliced into each
-    object's text: the same bytes, without encoding the same list for every object."""
-
-    def __init__(self, provenance: dict | None):
-        self.shared: dict[str, tuple[Any, str, str, str]] = {}
-        for k, v in (provenance or {}).items():
-            if isinstance(v, (list, dict)) and v:
-                mark = f"\x00facadex-shared-{secrets.token_hex(8)}-{len(self.shared)}"  # never in a model
-                self.shared[k] = (v, mark, json.dumps(mark), json.dumps(v, separators=_COMPACT))
-
-    def __call__(self, value, objects: Iterable[dict]) -> str:
-        """The text of ``value``, which holds ``objects`` (streamed objects)."""
-        swapped = []
-        for obj in objects if self.shared else ():
-            prov = (obj.get("attributes") or {}).get("facadex_provenance")
-            if isinstance(prov, dict):
-                for k, (v, mark, _, _) in self.shared.items():
-                    if prov.get(k) is v:
-                        prov[k] = mark
-                        swapped.append((prov, k))
-        text = json.dumps(value, separators=_COMPACT)
-        for k in {k for _, k in swapped}:
-            _, _, encoded_mark, encoded = self.shared[k]
-            text = text.replace(encoded_mark, encoded)
-        for prov, k in swapped:  # as they were
-            prov[k] = self.shared[k][0]
-        return text
-
-
-def _feature_line(fid: str, ids: list[str], objects: Mapping[str, dict], vertices: np.ndarray,
-                  text: Callable[[Any, Iterable[dict]], str] | None = None) -> str:
+def _feature_line(fid: str, ids: list[str], objects: Mapping[str, dict], vertices: np.ndarray) -> str:
     """One CityJSONFeature line: the objects ``ids`` on the vertices they use, renumbered."""
     flat = {(i, k): flatten(g["boundaries"], INDEX_DEPTH[g["type"]])
             for i in ids for k, g in enumerate(objects[i].get("geometry", []) or [])
@@ -1494,8 +1542,6 @@ def _feature_line(fid: str, ids: list[str], objects: Mapping[str, dict], vertice
         feat_objects[i] = o
     feature = {"type": "CityJSONFeature", "id": fid, "CityObjects": feat_objects,
                "vertices": vertices[uniq.astype(np.int64)].tolist()}
-    if text is not None:
-        return text(feature, feat_objects.values())
     return json.dumps(feature, separators=_COMPACT)
 
 
@@ -1522,7 +1568,6 @@ def _write_cityjsonseq(fh, asm: _Lod3Assembly) -> None:
         for i in ids:
             uses[i] += 1
     made: dict[str, dict] = {}
-    text = _ObjectText(asm.provenance)
     objects = asm.objects(shared=True)
     vertices = asm.verts
     for fid, ids in features:
@@ -1531,7 +1576,7 @@ def _write_cityjsonseq(fh, asm: _Lod3Assembly) -> None:
                 made[oid] = obj
             if all(i in made for i in ids):
                 break
-        fh.write("\n" + _feature_line(fid, ids, made, vertices.integer_coordinates(), text))
+        fh.write("\n" + _feature_line(fid, ids, made, vertices.integer_coordinates()))
         for i in ids:
             uses[i] -= 1
             if not uses[i]:
@@ -1549,9 +1594,8 @@ def _write_cityjson(fh, asm: _Lod3Assembly) -> None:
         fh.write(("," if n else "") + json.dumps(key) + ":")
         if key == "CityObjects":
             fh.write("{")
-            text = _ObjectText(asm.provenance)
             for k, (oid, obj) in enumerate(asm.objects(shared=True)):
-                fh.write(("," if k else "") + json.dumps(oid) + ":" + text(obj, (obj,)))
+                fh.write(("," if k else "") + json.dumps(oid) + ":" + json.dumps(obj, separators=_COMPACT))
             fh.write("}")
         elif key == "vertices":
             coords = asm.integer_vertices()
