@@ -1298,7 +1298,9 @@ class _Lod3Assembly:
         ones), found among the pairs whose boxes meet.
         """
         V = np.asarray(self.model.vertices_local, np.float64)
-        fa, fb, owner = [], [], []  # the façades' source edges
+        fa: list = []  # the façades' source edges (ends a → b, owning façade), then as arrays
+        fb: list = []
+        owner: list = []
         for i, f in enumerate(self.facades):
             for r in f.surfaces:
                 try:
@@ -1310,7 +1312,9 @@ class _Lod3Assembly:
                     fa.append(ids)
                     fb.append(np.roll(ids, -1))
                     owner.append(np.full(len(ids), i, np.int64))
-        ga, gb, keys = [], [], []  # the geometries' edges
+        ga: list = []  # the geometries' edges (ends, owning geometry), then as arrays
+        gb: list = []
+        keys: list = []
         oids = [key for key, ids in geometries.items() if len(ids)]
         for n, (oid, gi) in enumerate(oids):
             g = self.model.city_objects[oid]["geometry"][gi]
@@ -1322,16 +1326,16 @@ class _Lod3Assembly:
                     keys.append(np.full(len(ids), n, np.int64))
         if not fa or not ga:
             return {}
-        fa, fb, owner = V[np.concatenate(fa)], V[np.concatenate(fb)], np.concatenate(owner)
-        ga, gb, keys = V[np.concatenate(ga)], V[np.concatenate(gb)], np.concatenate(keys)
+        fa_, fb_, owner_ = V[np.concatenate(fa)], V[np.concatenate(fb)], np.concatenate(owner)
+        ga_, gb_, keys_ = V[np.concatenate(ga)], V[np.concatenate(gb)], np.concatenate(keys)
         half = _NEAR_EDGE_M / 2
 
         def boxes(a, b):
             lo, hi = np.minimum(a, b) - half, np.maximum(a, b) + half
             return shapely.box(lo[:, 0], lo[:, 1], hi[:, 0], hi[:, 1]), lo[:, 2], hi[:, 2]
 
-        g_box, g_lo, g_hi = boxes(ga, gb)
-        f_box, f_lo, f_hi = boxes(fa, fb)
+        g_box, g_lo, g_hi = boxes(ga_, gb_)
+        f_box, f_lo, f_hi = boxes(fa_, fb_)
         tree = shapely.STRtree(g_box)
         last = np.full(len(oids), -1, np.int64)  # per geometry
         for start in range(0, len(f_box), _NEAR_CHUNK):  # the pairs of a district's edges, a part at a time
@@ -1340,10 +1344,10 @@ class _Lod3Assembly:
             keep = (f_lo[e] <= g_hi[k]) & (g_lo[k] <= f_hi[e])
             e, k = e[keep], k[keep]
             near = np.minimum.reduce([
-                _point_segment_distance(ga[k], fa[e], fb[e]), _point_segment_distance(gb[k], fa[e], fb[e]),
-                _point_segment_distance(fa[e], ga[k], gb[k]), _point_segment_distance(fb[e], ga[k], gb[k])])
+                _point_segment_distance(ga_[k], fa_[e], fb_[e]), _point_segment_distance(gb_[k], fa_[e], fb_[e]),
+                _point_segment_distance(fa_[e], ga_[k], gb_[k]), _point_segment_distance(fb_[e], ga_[k], gb_[k])])
             touch = near <= _NEAR_EDGE_M
-            np.maximum.at(last, keys[k[touch]], owner[e[touch]])
+            np.maximum.at(last, keys_[k[touch]], owner_[e[touch]])
         out: dict[str, int] = {}
         for (oid, _), fi in zip(oids, last.tolist()):
             if fi >= 0:
