@@ -215,6 +215,29 @@ def test_errors_say_what_to_do(tmp_path):
         load_city_model(tmp_path)
 
 
+@pytest.mark.parametrize("x, transform", [
+    (2**63, None),  # a corrupt integer read as world coordinates
+    (10**9 + 1, None),
+    (2_000_000, {"scale": [1000.0, 1.0, 1.0], "translate": [0.0, 0.0, 0.0]}),  # a wrong scale: 2e9
+])
+def test_coordinates_beyond_any_projection_are_refused(x, transform):
+    doc = bag_like_document()
+    doc.pop("transform", None)
+    if transform is not None:
+        doc["transform"] = transform
+    doc["vertices"][0] = [x, 0, 0]
+    with pytest.raises(CityModelError, match="coordinates beyond 1e\\+09"):
+        load_city_model_from_dict(doc)
+
+
+def test_coordinates_within_a_projection_are_read():
+    doc = bag_like_document()
+    doc.pop("transform", None)
+    doc["vertices"][0] = [3.9e7, -3.9e7, 100]
+    model = load_city_model_from_dict(doc)
+    assert model.vertices[0].tolist() == [3.9e7, -3.9e7, 100.0]
+
+
 def test_bad_reference_system():
     doc = bag_like_document()
     doc["metadata"]["referenceSystem"] = "Amersfoort please"

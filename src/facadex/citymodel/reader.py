@@ -96,6 +96,12 @@ def _version(doc: dict, where: str) -> str:
     return major_minor
 
 
+#: Largest world coordinate accepted (model CRS units): projected CRSs stay within ~4e7 m
+#: (and geocentric within ~6.4e6 m); beyond, a vertex is corrupt, and the welding grids'
+#: integer cells would overflow.
+MAX_COORDINATE = 1e9
+
+
 def _vertices(raw, transform: dict | None, where: str) -> np.ndarray:
     if raw is None:
         raw = []
@@ -114,6 +120,10 @@ def _vertices(raw, transform: dict | None, where: str) -> np.ndarray:
     if transform is not None:
         scale, translate = _transform(transform, where)
         v = v * scale + translate
+    if np.any(np.abs(v) > MAX_COORDINATE):
+        raise CityModelError(f"{where}: 'vertices' has coordinates beyond {MAX_COORDINATE:.0e} (largest "
+                             f"{float(np.max(np.abs(v))):.3g}): no map projection reaches them; the file is corrupt "
+                             f"or its 'transform' is wrong")
     return v
 
 
