@@ -113,10 +113,11 @@ def reconstruct(city_model_path, panoramas_path, out_path, *, images_dir=None, o
     store = ResultStore(work_dir / "results")
     # what the results depend on: options and the inputs' content (not where they lie)
     clock = ClientClock()
+    detector_model = detector_fingerprint(options.detector)  # read once here only: not kept
     with fetched_once():  # an input at a URL is fetched once, for its fingerprint and its parse
         config = {"options": options.as_dict(), "city_model": input_fingerprint(city_model_path),
                   "panoramas": input_fingerprint(panoramas_path), "facadex": __version__,
-                  "detector_model": detector_fingerprint(options.detector),
+                  "detector_model": detector_model,
                   "images": str(Path(images_dir).resolve()) if images_dir else None,
                   "report": str(Path(report_dir).resolve()) if report_dir else None}
         if resume:
