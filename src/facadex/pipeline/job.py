@@ -52,6 +52,7 @@ from facadex.panorama.rectify_perspective import rectify_perspective, rectify_pe
 from facadex.panorama.validity import usable_mask
 from facadex.pipeline.batch import TaskOutcome
 from facadex.pipeline.drawing import draw_on_crop, draw_on_panorama, draw_on_rectified, write_image
+from facadex.pipeline.helper import InProcessHelper, SharedItems
 from facadex.pipeline.schedulers import ProcessPoolBackend, SerialBackend, worker_cache, worker_state
 from facadex.reconstruct import level, pose
 from facadex.reconstruct.fusion import (
@@ -536,6 +537,18 @@ def refine_poses(placed, selection, facades, caster, options, notes, *, workers:
               else POSE_DECODE_WIDTH, reach.get(p.image_id, 0.0)) for i, (_, p, near) in enumerate(tasks)]
     results = [None] * len(tasks)
     remote_cpu = 0.0
+
+    def record(done, remote: bool) -> None:
+        nonlocal remote_cpu
+        i, p = done.item[:2]
+        if done.error:
+            results[i] = (None, f"pose of {p.image_id} not refined: {type(done.error).__name__}: {done.error}",
+                          float("nan"))
+        else:
+            new, note, residual, cpu = done.value
+            results[i] = (new, note, residual)
+            remote_cpu += cpu if remote else 0.0
+
     with tempfile.TemporaryDirectory(prefix="facadex-pose-") as tmp, _closing(backend if own else None):
         if isinstance(backend, SerialBackend):
             fit = _PoseFitter(None, caster)
@@ -544,15 +557,20 @@ def refine_poses(placed, selection, facades, caster, options, notes, *, workers:
             fit = _PoseFitter(str(mesh_path))
         # The batch's isolating backends: a panorama whose fit kills its worker (out of
         # memory, a native crash) keeps its published pose, the others go on.
-        for done in backend.map_unordered(fit, items):
-            i, p = done.item[:2]
-            if done.error:
-                results[i] = (None, f"pose of {p.image_id} not refined: {type(done.error).__name__}: {done.error}",
-                              float("nan"))
-            else:
-                new, note, residual, cpu = done.value
-                results[i] = (new, note, residual)
-                remote_cpu += 0.0 if isinstance(backend, SerialBackend) else cpu
+        # while a pool starts (its workers import the pipeline), this process fits too,
+        # from the same items, until the pool's first result: the same fits, sooner
+        source = SharedItems(items)
+        helper = (InProcessHelper(_PoseFitter(None, caster, cached=False), source)
+                  if isinstance(backend, ProcessPoolBackend) else None)
+        try:
+            for done in backend.map_unordered(fit, source):
+                if helper is not None:
+                    helper.stop()  # the pool is up: its workers take the rest
+                record(done, remote=not isinstance(backend, SerialBackend))
+        finally:
+            helped = helper.join() if helper is not None else []
+        for done in helped:
+            record(done, remote=False)
     out = list(placed)
     n_ok = n_level = 0
     for (k, p, _), (new, note, residual) in zip(tasks, results):
@@ -579,7 +597,7 @@ def _closing(backend):
             backend.close()
 
 
-def _refine_one(p, near, caster, width: int, reach_m: float = 0.0):
+def _refine_one(p, near, caster, width: int, reach_m: float = 0.0, decoded=None):
     """(corrected panorama or None, note, held-out residual px) for one panorama, decoded at ``width``.
 
     The note says whether the fit was accepted or refused and why (the judge's evidence,
@@ -603,7 +621,7 @@ def _refine_one(p, near, caster, width: int, reach_m: float = 0.0):
         return tilt
 
     try:
-        img, usable = _decoded(p.record.image_path, width)
+        img, usable = (decoded or _decoded)(p.record.image_path, width)
         r = pose.refine_pose(img, p, near, raycaster=caster, usable=usable, work_width=POSE_WORK_WIDTH,
                              z_range=unknown_height_range(p, near),
                              level=measured_level if level.level_worth_measuring(reach_m) else None)
@@ -652,11 +670,11 @@ def unknown_height_range(p, near) -> tuple[float, float] | None:
     return ground + lo, ground + hi
 
 
-def _refine_or_note(p, near, caster, width: int = POSE_DECODE_WIDTH, reach_m: float = 0.0):
+def _refine_or_note(p, near, caster, width: int = POSE_DECODE_WIDTH, reach_m: float = 0.0, decoded=None):
     """:func:`_refine_one`, with an unexpected error kept as a note (the published pose
     stays), as the process pool reports it: pose refinement never costs the run."""
     try:
-        return _refine_one(p, near, caster, width, reach_m)
+        return _refine_one(p, near, caster, width, reach_m, decoded=decoded or _decoded)
     except Exception as exc:  # noqa: BLE001 - an optional correction; the note says what failed
         return None, f"pose of {p.image_id} not refined: {type(exc).__name__}: {exc}", float("nan")
 
@@ -669,11 +687,11 @@ class _PoseFitter:
     (in :func:`worker_state`). In this process a caster can be handed over directly.
     """
 
-    def __init__(self, mesh_path: str | None, caster=None):
-        self.mesh_path, self._caster = mesh_path, caster
+    def __init__(self, mesh_path: str | None, caster=None, cached: bool = True):
+        self.mesh_path, self._caster, self.cached = mesh_path, caster, cached
 
     def __getstate__(self):
-        return {"mesh_path": self.mesh_path, "_caster": None}
+        return {"mesh_path": self.mesh_path, "_caster": None, "cached": self.cached}
 
     def _get_caster(self):
         if self._caster is not None:
@@ -692,7 +710,8 @@ class _PoseFitter:
     def __call__(self, task):
         _, p, near, width, reach_m = task
         c0 = time.process_time()
-        new, note, residual = _refine_or_note(p, near, self._get_caster(), width, reach_m)
+        new, note, residual = _refine_or_note(p, near, self._get_caster(), width, reach_m,
+                                              decoded=_decoded if self.cached else _decoded_uncached)
         return new, note, residual, time.process_time() - c0
 
 
@@ -888,10 +907,16 @@ def _decoded(path: Path, min_width: int):
     key = (str(path), int(min_width))
     hit = cache.get(key)
     if hit is None:
-        img = decode_panorama(path, min_width=min_width)
-        hit = (img, usable_mask(img, max_width=USABLE_MASK_WIDTH))
+        hit = _decoded_uncached(path, min_width)
         cache.put(key, hit)
     return hit
+
+
+def _decoded_uncached(path: Path, min_width: int):
+    """:func:`_decoded` without the cache: the same arrays, kept by no one (a pose fit the
+    client makes while a pool starts: its buildings run in the workers)."""
+    img = decode_panorama(path, min_width=min_width)
+    return img, usable_mask(img, max_width=USABLE_MASK_WIDTH)
 
 
 def _enlarged(mask: np.ndarray, shape: tuple[int, int]) -> np.ndarray:

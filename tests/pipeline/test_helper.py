@@ -1,0 +1,68 @@
+"""The calling process taking items of a pool's map (pipeline/helper.py)."""
+
+from __future__ import annotations
+
+import threading
+
+from facadex.pipeline.helper import InProcessHelper, SharedItems
+from facadex.pipeline.schedulers import ProcessPoolBackend
+
+
+def _square(x: int) -> int:
+    if x == 7:
+        raise ValueError("seven")
+    return x * x
+
+
+def test_shared_items_go_to_one_consumer_each():
+    source = SharedItems(range(2000))
+    got: list[list[int]] = [[], [], []]
+
+    def drain(k):
+        for item in source:
+            got[k].append(item)
+
+    threads = [threading.Thread(target=drain, args=(k,)) for k in range(3)]
+    for t in threads:
+        t.start()
+    for t in threads:
+        t.join()
+    every = sorted(x for g in got for x in g)
+    assert every == list(range(2000))
+
+
+def test_a_helper_and_a_pool_run_every_item_once():
+    source = SharedItems(range(40))
+    with ProcessPoolBackend(2) as pool:
+        helper = InProcessHelper(_square, source)
+        from_pool = list(pool.map_unordered(_square, source))
+        from_here = helper.join()
+    done = from_pool + from_here
+    assert sorted(d.item for d in done) == list(range(40))
+    for d in done:
+        if d.item == 7:
+            assert isinstance(d.error, ValueError) and d.value is None
+        else:
+            assert d.error is None and d.value == d.item * d.item
+
+
+def test_a_stopped_helper_finishes_its_item_and_takes_no_more():
+    go, started = threading.Event(), threading.Event()
+
+    def slow(x):
+        started.set()
+        go.wait(10)
+        return -x
+
+    source = SharedItems(range(5))
+    helper = InProcessHelper(slow, source)
+    assert started.wait(10)
+    helper.stop()
+    go.set()
+    done = helper.join()
+    assert [(d.item, d.value, d.error) for d in done] == [(0, 0, None)]
+    assert list(source) == [1, 2, 3, 4]  # left for the pool
+
+
+def test_a_helper_on_an_empty_source_completes_nothing():
+    assert InProcessHelper(_square, SharedItems([])).join() == []
