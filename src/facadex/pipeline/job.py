@@ -185,11 +185,24 @@ SHARD_MESH_MARGIN_M = 1.0
 FACADES_ON_WORKERS_MIN_BUILDINGS = 512
 
 
+def selection_stretch(n_buildings: int, workers: int) -> int:
+    """Buildings per view-selection task: :data:`SHARD_BUILDINGS`, or fewer where that
+    would leave a worker without one (a street of 40 buildings on 2 workers: 20 and 20,
+    not 32 and 8, so the selection between the pose fits and the buildings takes half
+    as long on the wall).
+
+    >>> selection_stretch(40, 2), selection_stretch(5000, 2), selection_stretch(3, 4)
+    (20, 32, 1)
+    """
+    return max(1, min(SHARD_BUILDINGS, -(-int(n_buildings) // max(1, int(workers)))))
+
+
 def select_views_on(backend, facades, panoramas, mesh, widths: dict, rules: dict,
-                    shard_buildings: int = SHARD_BUILDINGS):
+                    shard_buildings: int | None = None):
     """:func:`~facadex.reconstruct.views.select_views` of ``facades`` run on ``backend``'s workers.
 
-    The façades go out in stretches of ``shard_buildings`` buildings in spatial order, each
+    The façades go out in stretches of ``shard_buildings`` buildings in spatial order
+    (default :func:`selection_stretch`), each
     with the panoramas within reach of its façades and the mesh triangles between those
     and the façades (:func:`_meets_boxes`): a view's visibility rays run from its camera to
     points of the façade, so they stay inside that box. A façade's views depend only on
@@ -207,6 +220,8 @@ def select_views_on(backend, facades, panoramas, mesh, widths: dict, rules: dict
         by_building.setdefault(f.building_id, []).append(f)
     order = spatial_order({f.facade_id: f for f in facades},
                           {b: tuple(f.facade_id for f in fs) for b, fs in by_building.items()})
+    if shard_buildings is None:
+        shard_buildings = selection_stretch(len(order), backend.workers)
     P = np.stack([np.asarray(p.position, float) for p in panoramas])
     tree = cKDTree(P[:, :2])
     tri = mesh.triangles[..., :2]
