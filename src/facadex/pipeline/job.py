@@ -515,8 +515,13 @@ def refine_poses(placed, selection, facades, caster, options, notes, *, workers:
     lie where the workers see it). The panorama goes through the worker's panorama
     cache, keyed by its decoded width (``native_widths`` gives it): where the worker lives
     on after the fits (this process, a Dask worker) a building whose views need the same
-    width finds it decoded. ``residuals``, when given, receives ``{image_id: held-out edge
-    residual px}`` of the pose each panorama keeps (where a fit ran).
+    width finds it decoded. With a process pool, this process fits too, from the same
+    items, until the pool's first fit comes back (:mod:`facadex.pipeline.helper`): the
+    pool's workers take a second or more to start, and the same fits made here come out
+    the same (they are not isolated: a fit that crashed its process natively would take
+    the run with it, as in a serial run; its image is not cached here). ``residuals``,
+    when given, receives ``{image_id: held-out edge residual px}`` of the pose each
+    panorama keeps (where a fit ran).
 
     Returns
     -------
