@@ -62,8 +62,9 @@ CONFIGS = {
 STAGES = ("read", "select", "decode", "rectify", "detect", "regularise", "fuse", "report", "batch_overhead", "write")
 #: the preparation's parts (``select`` above is their sum), from the summary's ``prepare_stages``
 PREPARE_STAGES = ("facades", "placement", "select", "pose")
-#: per-building stages with a CPU figure in the summary (``stage_cpu_seconds_total``)
-CPU_STAGES = ("decode", "rectify", "detect", "regularise", "score", "fuse", "report")
+#: per-building stages with a CPU figure in the summary (``stage_cpu_seconds_total``);
+#: ``lod3_cut``: the building's LOD3 walls cut on its worker (``job.with_lod3_cut``)
+CPU_STAGES = ("decode", "rectify", "detect", "regularise", "score", "fuse", "report", "lod3_cut")
 
 
 def decode_floor(table_path: Path) -> dict:
