@@ -15,11 +15,19 @@ confirmed early (decode at ``facadex.reconstruct.level.LEVEL_WIDTH`` and
 :func:`facadex.reconstruct.level.measure_tilt`), with the edge search at
 ``LEVEL_SEARCH_SCALE`` and, for comparison, at OpenCV's own 0.8. The test suite asserts the
 values, never the time; the budget the figures are read against is 1 s per panorama.
+
+``--tile DIR`` (a tile of ``benchmarks/make_tile.py``: ``tile.city.json``, ``panoramas.csv``)
+instead times the batch's own pose preparation (``facadex.pipeline.job.prepare_job``,
+default options, one process) and prints, per panorama, the CPU seconds of
+:func:`~facadex.reconstruct.pose.refine_pose` (the levelling measurement it asks for
+included), the fits it ran, the verdict and what the rescue of a refused fit did, then the
+mean and the sum.
 """
 
 from __future__ import annotations
 
 import argparse
+import os
 import statistics
 import sys
 import tempfile
@@ -42,7 +50,10 @@ def main(argv: list[str]) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--runs", type=int, default=3)
     parser.add_argument("--widths", default="2048,4096,8000")
+    parser.add_argument("--tile", help="time the pose preparation of every panorama of this tile instead")
     args = parser.parse_args(argv[1:])
+    if args.tile:
+        return time_tile(Path(args.tile))
     scene = make_street(3, 8, "modern")
     cam = scene.cameras[len(scene.cameras) // 2]
     d = np.random.default_rng(3).uniform(-1.0, 1.0, 4) * np.array([1.0, 1.0, 0.5, 1.0])
@@ -86,6 +97,43 @@ def main(argv: list[str]) -> int:
                 parts.append(f"search at {scale}: CPU {statistics.median(cpu):.3f} s median"
                              + (f" ({tilt.n_edges} edges, tilt {tilt.tilt_deg:.3f}°)" if tilt else " (too few edges)"))
             print(f"{width} px, levelling measured at {level.LEVEL_WIDTH} px (decode included): " + "; ".join(parts))
+    return 0
+
+
+def time_tile(tile: Path) -> int:
+    """Per-panorama CPU of the pose preparation of a tile (module docstring)."""
+    from facadex.citymodel.reader import load_city_model
+    from facadex.panorama.metadata import read_panorama_table
+    from facadex.reconstruct import pose
+
+    rows, fits = [], [0]
+    refine, fit = pose.refine_pose, pose.fit_pose
+
+    def counted_fit(*a, **k):
+        fits[0] += 1
+        return fit(*a, **k)
+
+    def timed(image, placed, facades, **options):
+        fits[0] = 0
+        t, tc = time.perf_counter(), time.process_time()
+        res = refine(image, placed, facades, **options)
+        rows.append((placed.image_id, time.process_time() - tc, time.perf_counter() - t, fits[0], res))
+        return res
+
+    pose.refine_pose, pose.fit_pose = timed, counted_fit
+    try:
+        job.prepare_job(load_city_model(tile / "tile.city.json"), read_panorama_table(tile / "panoramas.csv"),
+                        job.ReconstructOptions(), workers=1)
+    finally:
+        pose.refine_pose, pose.fit_pose = refine, fit
+    for image_id, cpu, wall, n_fits, res in rows:
+        verdict = (("confirmed" if res.reason == CONFIRMED else "accepted") if res.accepted
+                   else "refused: " + res.reason)
+        print(f"{image_id}: CPU {cpu:.3f} s, wall {wall:.3f} s, {n_fits} fit(s), {res.starts} start(s), {verdict}"
+              + (f"; rescue: {res.rescue}" if res.rescue else ""))
+    cpu = [r[1] for r in rows]
+    print(f"{len(rows)} panoramas: pose CPU {statistics.mean(cpu):.3f} s mean, {max(cpu):.3f} s max, "
+          f"{sum(cpu):.2f} s in all (load {os.getloadavg()[0]:.1f})")
     return 0
 
 

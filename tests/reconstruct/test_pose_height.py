@@ -99,7 +99,7 @@ def test_a_wrong_given_height_is_rescued_by_the_height_search(raised, dz_m):
     assert -0.2 < res.position[2] - truth[2] < 0.2, (res.position[2], truth[2])
     assert 0.0 <= np.hypot(*(res.position - truth)[:2]) < 0.2
     assert abs(res.heading_grid_deg - heading) < 0.2
-    assert not res.levelled and "rescue: vertical edges" in res.note("pano")
+    assert not res.levelled and "; vertical edges: " in res.note("pano")
 
 
 @pytest.mark.parametrize("pitch_deg, roll_deg", [(1.0, 0.0), (0.0, -1.0)])

@@ -65,7 +65,7 @@ def test_the_rescue_levels_the_camera_by_its_vertical_edges(tilted):
     assert r.level_table_held_out - r.level_held_out > 1.0
     out = r.apply(placed)
     assert np.linalg.norm(out.position - placed.position) < 0.2
-    assert "rescue: vertical edges: pitch +0.9" in r.note("pano") and "levelled" in r.rescue
+    assert "vertical edges: pitch +0.9" in r.rescue and "levelled" in r.rescue and "rescue: roofline " in r.note("pano")
 
 
 def test_levelling_is_measured_only_where_it_can_move_openings():

@@ -201,3 +201,18 @@ def test_a_fit_without_outline_says_it_lacks_evidence():
     """The real fit, with no façade at all: refused for want of evidence, not on the judge's."""
     r = pose.fit_pose(np.zeros((512, 1024, 3), np.uint8), _placed(), [])
     assert not r.accepted and r.no_evidence and r.reason == "no façade outline"
+
+
+@pytest.mark.parametrize("offset_px, rescued", [(0.3, False), (0.5, False), (0.6, True), (float("nan"), True)])
+def test_a_start_with_its_roofline_on_the_image_is_not_rescued(monkeypatch, offset_px, rescued):
+    """The rescue's cue: the refused fit's start has its non-vertical outline edges within
+    RESCUE_MIN_OFFSET_PX (0.5 px) of the image's: no levelling measured, no height search.
+    Beyond it, or not measured (NaN), the rescue runs."""
+    calls = []
+    monkeypatch.setattr(pose, "measure_tilt", lambda *a, **k: calls.append("tilt") or _tilt(0.0, 0.0))
+    fit = _Fit(lambda n, p, o: _refusal(p, vertical_offset_px=offset_px))
+    monkeypatch.setattr(pose, "fit_pose", fit)
+    r = pose.refine_pose(IMAGE, _placed(), FACADES)
+    assert not r.accepted and r.reason == "held-out edges rose"
+    assert len(fit.calls) == (2 if rescued else 1) and calls == (["tilt"] if rescued else [])
+    assert r.rescue.startswith("not tried") != rescued

@@ -75,7 +75,13 @@ Method (a moving-edges / ICP scheme, coarse to fine):
    was given, the **height is searched** within ``± RESCUE_HEIGHT_M`` of it, not below the
    local ground (a wrong datum, a camera on a bridge: beyond the fit's ``± max_height_m``),
    with the levelling in effect. Each is judged again by step 5; the first accepted wins.
-   A pose that is confirmed or accepted at once never pays for it.
+   A pose that is confirmed or accepted at once never pays for it, nor does a refused fit
+   whose start has its **non-vertical outline edges** (eaves, ridges) on their image
+   edges: their median distance to them at the given pose (``vertical_offset_px``) at most
+   :data:`RESCUE_MIN_OFFSET_PX`. What the rescue mends lifts or lowers them by pixels (a
+   tilt by a sine of the bearing, a height error by the inverse distance), while the
+   outline cost of an exact pose may be as high as that of a wrong one (a street with
+   little contrast: edges not found count as the cap).
 
 Heading convention: ``R_local_from_cam = Rz(−heading) · Rx(pitch) · Ry(roll)``
 (docs/conventions.md), so a heading change ``dh`` is ``Rz(−dh) · R``; pitch and roll are kept
@@ -153,6 +159,13 @@ class PoseRefinement:
         table's pitch and roll (NaN without a levelling to try).
     rescue : str
         What the rescue of a refused fit did (:func:`refine_pose`), empty when none ran.
+    vertical_offset_px : float
+        Median normal distance (pixels of the finest level) from the non-vertical outline
+        edges (eaves, ridges, roof lines: within 60° of horizontal on the image) at the pose
+        the fit starts from to the image edges found for them: how far a tilt or a height
+        error lifts or lowers the model on the image (:data:`RESCUE_MIN_OFFSET_PX`); NaN
+        where not measured (a pose confirmed before any fit, fewer than
+        :data:`MIN_OFFSET_EDGES` such edges found).
     no_evidence : bool
         Whether the fit was refused for want of evidence (no façade outline, too few
         visible outline points or contrasting edges) rather than on the judge's: such a
@@ -179,6 +192,7 @@ class PoseRefinement:
     level_held_out: float = float("nan")
     level_table_held_out: float = float("nan")
     rescue: str = ""
+    vertical_offset_px: float = float("nan")
     no_evidence: bool = False
 
     @property
@@ -460,9 +474,24 @@ MIN_USABLE_FOR_TILT = 0.5
 #: at 4000 px) finds fewer edges and puts one shared panorama (000215) 1.05° off level
 #: instead of 0.29° (0.64° at 4000 px): past the gross limit on a pose that is right.
 RESCUE_TILT_SEARCH_SCALE = 0.8
+#: Median distance (pixels of the fit's finest level) from the given pose's non-vertical
+#: outline edges to their image edges (``PoseRefinement.vertical_offset_px``) up to which a
+#: refused fit is not rescued. The errors the rescue mends lift or lower those edges by
+#: pixels: on synthetic streets at 2048 px (14 camera spots, JPEG and noise) z +1.5 m,
+#: z +3 m, pitch 1° and roll 0.75° or 1° give 1.39-4.50 px (z -1.5 m, the fit's own reach,
+#: 0.69 once); on the shared Amsterdam panoramas, right or perturbed (their models' roofs
+#: are approximate), 0.79-4.6 px. Exact poses leave 0.07-0.20 px on the same streets and
+#: 0.09-0.49 px on 59 of the 60 panoramas of the 2048- and 4096-px synthetic tiles (the
+#: other 0.68: it pays for a rescue that finds nothing, as every refused fit did before).
+RESCUE_MIN_OFFSET_PX = 0.5
+#: Fewest such edges with an image edge found that measure that offset (fewer: not measured,
+#: and a refused fit is rescued).
+MIN_OFFSET_EDGES = 10
 #: Half-width (m) of the height window searched when a given height's fit is refused.
 RESCUE_HEIGHT_M = 5.0
 
+#: Outline cost (pixels of the finest level) of a good pose (:func:`fit_pose` ``good_cost_px``).
+GOOD_COST_PX = 2.0
 #: Default width (pixels) of the fit's finest search level (:func:`fit_pose` ``work_width``).
 WORK_WIDTH = 2048
 #: Default bound (m) of the fit's height change when the height is given (``max_height_m``).
@@ -513,7 +542,11 @@ def refine_pose(image: np.ndarray, placed: PlacedPanorama, facades: Sequence, *,
 
     The first of these the judge accepts is returned; otherwise the refusal (with the
     levelling, when one was kept). ``PoseRefinement.rescue`` says which step ran and what
-    it found. A pose that the judge accepts or confirms at once pays nothing for this.
+    it found. A pose that the judge accepts or confirms at once pays nothing for this, nor
+    does a refused fit whose given pose has its non-vertical outline edges on the image's
+    (``vertical_offset_px`` at most :data:`RESCUE_MIN_OFFSET_PX`): a tilt beyond
+    :data:`GROSS_TILT_DEG` or a height off by more than ``max_height_m``, all the rescue
+    can mend, would lift or lower them by pixels. Its note says so.
 
     Parameters
     ----------
@@ -536,7 +569,12 @@ def refine_pose(image: np.ndarray, placed: PlacedPanorama, facades: Sequence, *,
     res = fit_pose(image, placed, facades, **options)
     if not rescue or res.accepted or res.no_evidence or placed.is_perspective:
         return res
-    notes: list[str] = []
+    if res.vertical_offset_px <= RESCUE_MIN_OFFSET_PX:
+        # the given pose's eaves and ridges sit on their image edges: the errors the rescue
+        # mends (a gross tilt, a height off by metres) would lift or lower them by pixels
+        return replace(res, rescue=f"not tried: the roofline at the given pose is {res.vertical_offset_px:.2f} px off "
+                                   f"its image edges (≤ {RESCUE_MIN_OFFSET_PX:g} px: no gross tilt or height error)")
+    notes: list[str] = [f"roofline {res.vertical_offset_px:.2f} px off its image edges at the given pose"]
     rec = placed.record
     if not res.levelled:
         res = _rescue_levelling(image, placed, facades, res, notes, gross_tilt_deg, options)
@@ -634,7 +672,7 @@ def fit_pose(
     max_range_m: float = 80.0,
     min_height_m: float = 2.0,
     n_starts: int = 11,
-    good_cost_px: float = 2.0,
+    good_cost_px: float = GOOD_COST_PX,
     use_ground_line: bool = False,
     holdout_every: int = 4,
     sky_weight: float = 1.0,
@@ -976,6 +1014,13 @@ def fit_pose(
             R0 = R_table
         judged.update(level_deg=(float(level[0]), float(level[1])), levelled=ok, level_held_out=held_level,
                       level_table_held_out=held_table)
+
+    # how far the start's eaves and ridges sit above or below their image edges: what a
+    # tilt or a height error does, and the rescue's cue (refine_pose)
+    _, _, _, ny0, s0 = measure(fit_pts, levels[-1], zero, search_px[-1], min_gradient)
+    flat = np.isfinite(s0) & (np.abs(ny0) > 0.5)  # edges within 60° of horizontal on the image
+    if int(flat.sum()) >= MIN_OFFSET_EDGES:
+        judged["vertical_offset_px"] = float(np.median(np.abs(s0[flat])))
 
     # -- the height: scanned at the coarsest level when the table gives none
     base = zero.copy()
