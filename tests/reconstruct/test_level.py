@@ -6,7 +6,7 @@ import pytest
 from facadex.errors import ImageError, InputError
 from facadex.geometry.rotation import R_local_from_cam
 from facadex.geometry.spherical import pixel_to_vector
-from facadex.reconstruct.level import LEVEL_SEARCH_SCALE, measure_tilt
+from facadex.reconstruct.level import LEVEL_MIN_SEARCH_WIDTH, LEVEL_SEARCH_SCALE, detector_scale, measure_tilt
 
 
 def poles(width: int, pitch_deg: float, roll_deg: float, heading_deg: float = 20.0) -> np.ndarray:
@@ -52,7 +52,7 @@ def test_the_reduced_search_finds_the_tilt_of_the_full_one(width):
     """The line detector searches at LEVEL_SEARCH_SCALE (cheaper) and the leans are
     measured at full resolution: the tilt is the one OpenCV's own scale (0.8) gives."""
     img = poles(width, 0.4, -0.25)
-    fast, full = measure_tilt(img), measure_tilt(img, search_scale=0.8)
+    fast, full = measure_tilt(img, search_scale=LEVEL_SEARCH_SCALE), measure_tilt(img, search_scale=0.8)
     assert LEVEL_SEARCH_SCALE < 0.8 and fast.n_edges >= 100
     assert fast.pitch_deg == pytest.approx(full.pitch_deg, abs=0.01)
     assert fast.roll_deg == pytest.approx(full.roll_deg, abs=0.01)
@@ -76,3 +76,14 @@ def test_a_tilt_differs_from_the_table_by_its_standard_error():
     assert not t.differs_from(0.6, 0.2)  # the table already says it
     assert not t.differs_from(0.6, 0.3)  # 0.1° off: 2.5 standard errors
     assert t.differs_from(0.6, 0.4)  # 0.2° off: 5
+
+
+def test_the_detector_never_searches_below_its_least_width():
+    """One rule for every width: LEVEL_SEARCH_SCALE (0.6) where that leaves at least
+    LEVEL_MIN_SEARCH_WIDTH (1600) px across — the pipeline's 4000-px measurement — and
+    more below: 0.8 at the pose fit's 2000 px, the whole image at 1600 px and less."""
+    assert detector_scale(4000) == LEVEL_SEARCH_SCALE == 0.6 and detector_scale(8000) == 0.6
+    assert detector_scale(2000) == pytest.approx(0.8) and detector_scale(2048) == pytest.approx(1600 / 2048)
+    assert detector_scale(LEVEL_MIN_SEARCH_WIDTH) == 1.0 and detector_scale(512) == 1.0
+    img = poles(2048, 0.4, -0.25)
+    assert measure_tilt(img).n_edges == measure_tilt(img, search_scale=1600 / 2048).n_edges  # the default

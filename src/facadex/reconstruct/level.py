@@ -11,7 +11,8 @@ product of the rays through its two ends), and the true up direction ``u`` (in t
 frame) is perpendicular to all of them: ``n · u = 0``.
 
 :func:`measure_tilt` finds the near-vertical line segments (OpenCV's LSD, searching at
-:data:`LEVEL_SEARCH_SCALE` of the image) in the band of elevations where buildings stand, refines each segment's lean to sub-pixel precision (the
+:func:`detector_scale` of the image: :data:`LEVEL_SEARCH_SCALE`, never below
+:data:`LEVEL_MIN_SEARCH_WIDTH` px across) in the band of elevations where buildings stand, refines each segment's lean to sub-pixel precision (the
 peak of the horizontal gradient across it at nine points, a straight line through them:
 LSD's own end points are quantised and bias a tilt of a few tenths of a degree towards
 zero), and solves ``n · (tx, ty, 1) = 0`` for the tilt ``(tx, ty)`` by iteratively
@@ -34,7 +35,8 @@ already fit the model's outline measures its levelling at :data:`LEVEL_WIDTH` px
 that differs from the table's pitch and roll by more than three standard errors
 (:meth:`Tilt.differs_from`) is tried, and applied only where the model's held-out outline
 confirms it (``facadex.reconstruct.pose.refine_pose(level=...)``). The rescue of a refused
-pose fit measures it again at the fit's width and levels the camera only where it is also
+pose fit measures it again at the fit's width (≈ 2000 px, so the detector searches at 0.8)
+and levels the camera only where it is also
 grossly off (:data:`facadex.reconstruct.pose.GROSS_TILT_DEG`) and the held-out outline
 does not clearly contradict it (:data:`facadex.reconstruct.pose.LEVEL_VETO_PX`). The standard error is
 the fit's: it does not hold the bias of leaning walls and poles, which on the shared
@@ -53,8 +55,8 @@ from facadex.errors import ImageError, InputError
 from facadex.geometry.rotation import R_local_from_cam
 from facadex.geometry.spherical import pixel_to_vector
 
-__all__ = ["LEVEL_ACCURACY_DEG", "LEVEL_SEARCH_SCALE", "LEVEL_TOLERANCE_M", "LEVEL_WIDTH", "TILT_MIN_SIGMAS", "Tilt",
-           "level_worth_measuring", "measure_tilt"]
+__all__ = ["LEVEL_ACCURACY_DEG", "LEVEL_MIN_SEARCH_WIDTH", "LEVEL_SEARCH_SCALE", "LEVEL_TOLERANCE_M", "LEVEL_WIDTH",
+           "TILT_MIN_SIGMAS", "Tilt", "detector_scale", "level_worth_measuring", "measure_tilt"]
 
 
 #: Width at which a panorama's levelling is measured for use: the tilt needs long edges in
@@ -62,7 +64,8 @@ __all__ = ["LEVEL_ACCURACY_DEG", "LEVEL_SEARCH_SCALE", "LEVEL_TOLERANCE_M", "LEV
 #: is 0.52-0.68° off at 4000-8000 px).
 LEVEL_WIDTH = 4000
 #: Scale at which the line detector looks for the vertical edges (OpenCV's LSD ``scale``;
-#: its own default is 0.8). It only finds them: each edge's lean is then measured at the
+#: its own default is 0.8), at most: see :data:`LEVEL_MIN_SEARCH_WIDTH` and
+#: :func:`detector_scale`. It only finds them: each edge's lean is then measured at the
 #: image's full resolution (sub-pixel), which is what the precision rests on — the shared
 #: Amsterdam panoramas decoded at 8000 px give the same tilts within 0.07° searched at 0.8
 #: or 0.4. At 4000 px, 0.6 halves the detector's cost (0.22 s CPU a panorama instead of
@@ -70,6 +73,14 @@ LEVEL_WIDTH = 4000
 #: 0.13°), with the same decisions (:meth:`Tilt.differs_from`) on those four panoramas and
 #: the synthetic streets; 0.4 (a quarter of the cost) moves one of them 0.23° away.
 LEVEL_SEARCH_SCALE = 0.6
+#: Fewest pixels across at which the line detector searches (:func:`detector_scale`): the
+#: shortest edge taken (``min_length_deg``, 2.5°) must stay about 11 px long in the
+#: detector's image. Narrower, it loses the short edges: the shared panoramas at 2000 px
+#: searched at 0.6 (1200 px) give 93-240 edges instead of 112-278 and put 000215 1.05° off
+#: level (0.29° at 1600 px, 0.64° at 4000 px), past the pose rescue's gross limit on a pose
+#: that is right. At 4000 px the rule gives :data:`LEVEL_SEARCH_SCALE` (2400 px across), at
+#: 2000 px 0.8 (the rescue's measurement at the pose fit's width).
+LEVEL_MIN_SEARCH_WIDTH = 1600
 #: How level a "levelled" capture is assumed to be without a measurement (degrees): the
 #: inertial units of street-level rigs, and what the shared panoramas measure (0.11-0.68°).
 LEVEL_ACCURACY_DEG = 0.3
@@ -80,6 +91,18 @@ LEVEL_TOLERANCE_M = 0.1
 #: to be offered instead of them (:meth:`Tilt.differs_from`): the pipeline's measurement
 #: and the pose rescue (:func:`facadex.reconstruct.pose.refine_pose`) both use it.
 TILT_MIN_SIGMAS = 3.0
+
+
+def detector_scale(width: int) -> float:
+    """The line detector's scale for a panorama ``width`` pixels wide:
+    :data:`LEVEL_SEARCH_SCALE`, raised so that it searches at least
+    :data:`LEVEL_MIN_SEARCH_WIDTH` px across (1 at most).
+
+    >>> detector_scale(4000), detector_scale(2000), detector_scale(1024)
+    (0.6, 0.8, 1.0)
+    """
+    return float(min(1.0, max(LEVEL_SEARCH_SCALE, LEVEL_MIN_SEARCH_WIDTH / max(int(width), 1))))
+
 
 
 def level_worth_measuring(distance_m: float, *, accuracy_deg: float = LEVEL_ACCURACY_DEG,
@@ -195,7 +218,7 @@ def _vertical_segments(gray: np.ndarray, row0: int, width: int, min_length_px: f
 
 def measure_tilt(image: np.ndarray, *, elevation_range_deg: tuple[float, float] = (-30.0, 60.0),
                  min_length_deg: float = 2.5, max_slope: float = 0.1, scale_deg: float = 0.3,
-                 min_edges: int = 20, search_scale: float = LEVEL_SEARCH_SCALE) -> Tilt | None:
+                 min_edges: int = 20, search_scale: float | None = None) -> Tilt | None:
     """The true vertical of an equirectangular panorama from its vertical edges.
 
     Parameters
@@ -214,9 +237,10 @@ def measure_tilt(image: np.ndarray, *, elevation_range_deg: tuple[float, float] 
         Scale of the Cauchy weights, degrees of residual.
     min_edges : int
         Fewest vertical edges for an answer.
-    search_scale : float
-        Scale (0, 1] at which the line detector searches for the edges
-        (:data:`LEVEL_SEARCH_SCALE`; 0.8 is OpenCV's own default, about twice the cost).
+    search_scale : float, optional
+        Scale (0, 1] at which the line detector searches for the edges; by default
+        :func:`detector_scale` of the image's width (0.6 at 4000 px, 0.8 at 2000 px; 0.8 is
+        OpenCV's own default, about twice the cost of 0.6).
 
     Returns
     -------
@@ -229,7 +253,9 @@ def measure_tilt(image: np.ndarray, *, elevation_range_deg: tuple[float, float] 
         When ``image`` is not an equirectangular uint8 array.
     """
     img = np.asarray(image)
-    if not 0.0 < search_scale <= 1.0:
+    if search_scale is None and img.ndim >= 2:
+        search_scale = detector_scale(img.shape[1])
+    if search_scale is None or not 0.0 < search_scale <= 1.0:
         raise InputError(f"search_scale must lie in (0, 1]; got {search_scale}")
     if img.dtype != np.uint8 or img.ndim not in (2, 3) or img.shape[1] != 2 * img.shape[0]:
         raise ImageError(f"panorama must be (H, 2H[, 3]) uint8; got {img.shape} {img.dtype}")

@@ -469,11 +469,6 @@ LEVEL_VETO_PX = 1.0
 #: Share of the image that must show the scene (``usable``) for the rescue to measure the
 #: vertical edges: a panorama (less its nadir band), not a photo resampled onto one.
 MIN_USABLE_FOR_TILT = 0.5
-#: The line detector's scale for that measurement (OpenCV's own 0.8): at the fit's
-#: ~2000 px, the pipeline's :data:`facadex.reconstruct.level.LEVEL_SEARCH_SCALE` (0.6, tuned
-#: at 4000 px) finds fewer edges and puts one shared panorama (000215) 1.05° off level
-#: instead of 0.29° (0.64° at 4000 px): past the gross limit on a pose that is right.
-RESCUE_TILT_SEARCH_SCALE = 0.8
 #: Median distance (pixels of the fit's finest level) from the given pose's non-vertical
 #: outline edges to their image edges (``PoseRefinement.vertical_offset_px``) up to which a
 #: refused fit is not rescued. The errors the rescue mends lift or lower those edges by
@@ -614,8 +609,8 @@ def _rescue_levelling(image, placed, facades, res: PoseRefinement, notes: list[s
         return res
     img = np.asarray(image)
     try:
-        tilt = measure_tilt(_reduced_to(img, min(img.shape[1], int(options.get("work_width", WORK_WIDTH))) // 2 * 2),
-                            search_scale=RESCUE_TILT_SEARCH_SCALE)
+        # at the fit's width (≈ 2000 px: the detector searches at 0.8, level.detector_scale)
+        tilt = measure_tilt(_reduced_to(img, min(img.shape[1], int(options.get("work_width", WORK_WIDTH))) // 2 * 2))
     except (FacadexError, cv2.error, MemoryError) as exc:  # optional evidence: the refusal stands
         notes.append(f"vertical edges not measured: {exc}")
         return res
