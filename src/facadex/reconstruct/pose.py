@@ -82,6 +82,14 @@ Method (a moving-edges / ICP scheme, coarse to fine):
    tilt by a sine of the bearing, a height error by the inverse distance), while the
    outline cost of an exact pose may be as high as that of a wrong one (a street with
    little contrast: edges not found count as the cap).
+7. **The tilt check** (:func:`refine_pose`, panoramas only). An outline fit can absorb a
+   real tilt into position and heading and still be accepted (a 1° roll: the camera
+   0.2–0.4 m off). A fit accepted as ``"ok"`` that leaves its roofline more than
+   :data:`TILT_CHECK_OFFSET_PX` off the image's (``vertical_offset_after_px``; fits of a
+   plain position and heading error leave a quarter of that) has its vertical edges
+   measured as in step 6; grossly off the given levelling, the fit runs again from the
+   levelled camera and replaces the first where the judge accepts it and its held-out
+   cost is no more than 0.25 px higher.
 
 Heading convention: ``R_local_from_cam = Rz(−heading) · Rx(pitch) · Ry(roll)``
 (docs/conventions.md), so a heading change ``dh`` is ``Rz(−dh) · R``; pitch and roll are kept
@@ -158,7 +166,8 @@ class PoseRefinement:
         The held-out cost at the given position with the tried levelling and with the
         table's pitch and roll (NaN without a levelling to try).
     rescue : str
-        What the rescue of a refused fit did (:func:`refine_pose`), empty when none ran.
+        What the rescue of a refused fit, or the tilt check of an accepted one, did
+        (:func:`refine_pose`), empty when neither ran.
     vertical_offset_px : float
         Median normal distance (pixels of the finest level) from the non-vertical outline
         edges (eaves, ridges, roof lines: within 60° of horizontal on the image) at the pose
@@ -166,6 +175,9 @@ class PoseRefinement:
         error lifts or lowers the model on the image (:data:`RESCUE_MIN_OFFSET_PX`); NaN
         where not measured (a pose confirmed before any fit, fewer than
         :data:`MIN_OFFSET_EDGES` such edges found).
+    vertical_offset_after_px : float
+        The same at the fitted pose of a fit accepted as ``"ok"`` (NaN otherwise): what is
+        left there, the cue of the tilt check (:data:`TILT_CHECK_OFFSET_PX`).
     no_evidence : bool
         Whether the fit was refused for want of evidence (no façade outline, too few
         visible outline points or contrasting edges) rather than on the judge's: such a
@@ -193,6 +205,7 @@ class PoseRefinement:
     level_table_held_out: float = float("nan")
     rescue: str = ""
     vertical_offset_px: float = float("nan")
+    vertical_offset_after_px: float = float("nan")
     no_evidence: bool = False
 
     @property
@@ -479,6 +492,13 @@ MIN_USABLE_FOR_TILT = 0.5
 #: 0.09-0.49 px on 59 of the 60 panoramas of the 2048- and 4096-px synthetic tiles (the
 #: other 0.68: it pays for a rescue that finds nothing, as every refused fit did before).
 RESCUE_MIN_OFFSET_PX = 0.5
+#: Roofline offset left at an accepted fit's pose (``vertical_offset_after_px``) above which
+#: its vertical edges are checked for a tilt the fit absorbed into position and heading
+#: (:func:`refine_pose`). On synthetic streets at 2048 px (10 camera spots) fits accepted
+#: from 1 m / 1° errors leave 0.08-0.23 px; those accepted with a 1° roll left in the table
+#: (8 of 20 such cases; the rest are refused, and rescued) leave 0.33-2.30 px, their
+#: positions 0.22-0.39 m off.
+TILT_CHECK_OFFSET_PX = 0.3
 #: Fewest such edges with an image edge found that measure that offset (fewer: not measured,
 #: and a refused fit is rescued).
 MIN_OFFSET_EDGES = 10
@@ -500,8 +520,8 @@ UNKNOWN_HEIGHT_RANGE_M = (0.5, 15.0)
 
 
 def refine_pose(image: np.ndarray, placed: PlacedPanorama, facades: Sequence, *, rescue: bool = True,
-                gross_tilt_deg: float = GROSS_TILT_DEG, rescue_height_m: float = RESCUE_HEIGHT_M,
-                **options) -> PoseRefinement:
+                tilt_check: bool = True, gross_tilt_deg: float = GROSS_TILT_DEG,
+                rescue_height_m: float = RESCUE_HEIGHT_M, **options) -> PoseRefinement:
     """Refine a panorama's camera position and heading against the façades' outlines; where
     the judge refuses the fit, try once more with evidence the outline fit does not use.
 
@@ -549,6 +569,13 @@ def refine_pose(image: np.ndarray, placed: PlacedPanorama, facades: Sequence, *,
         As :func:`fit_pose`.
     rescue : bool
         Whether a refused fit is rescued.
+    tilt_check : bool
+        Whether a fit accepted as ``"ok"`` that leaves its roofline more than
+        :data:`TILT_CHECK_OFFSET_PX` off the image's has its vertical edges measured (as in
+        step 1): where they are grossly off the given levelling, the fit runs again from the
+        levelled camera, and that fit is kept when the judge accepts it and its held-out
+        cost is at most 0.25 px above the first's (the fit had absorbed a tilt into the
+        position and heading). ``rescue`` notes what it found.
     gross_tilt_deg : float
         Smallest difference (degrees) between the measured and the given vertical that
         levels the camera without the outline's confirmation.
@@ -562,6 +589,9 @@ def refine_pose(image: np.ndarray, placed: PlacedPanorama, facades: Sequence, *,
     PoseRefinement
     """
     res = fit_pose(image, placed, facades, **options)
+    if (tilt_check and res.accepted and res.reason == "ok" and not res.levelled and not placed.is_perspective
+            and res.vertical_offset_after_px > TILT_CHECK_OFFSET_PX):
+        return _checked_tilt(image, placed, facades, res, gross_tilt_deg, options)
     if not rescue or res.accepted or res.no_evidence or placed.is_perspective:
         return res
     if res.vertical_offset_px <= RESCUE_MIN_OFFSET_PX:
@@ -596,43 +626,83 @@ def refine_pose(image: np.ndarray, placed: PlacedPanorama, facades: Sequence, *,
     return replace(res, rescue="; ".join(notes))
 
 
-def _rescue_levelling(image, placed, facades, res: PoseRefinement, notes: list[str], gross_tilt_deg: float,
-                      options: dict) -> PoseRefinement:
-    """Step 1 of :func:`refine_pose`'s rescue: the refused fit ``res`` fitted again from the
-    camera levelled by its vertical edges, or ``res`` itself (levelling not measured, not
-    grossly off, or contradicted by the held-out outline: :data:`LEVEL_VETO_PX`); ``notes``
-    gets what happened."""
+def _gross_tilt(image, placed, notes: list[str], gross_tilt_deg: float, options: dict):
+    """The panorama's vertical edges measured at the fit's width where they are grossly off
+    the given levelling (:data:`GROSS_TILT_DEG` and :meth:`Tilt.differs_from`), else None;
+    ``notes`` gets what was seen."""
     usable = options.get("usable")
     # a photo made into a panorama (usable inside its frame only) has the frame's edges for
     # verticals: its levelling is not measured here
     if usable is not None and float(np.mean(usable)) < MIN_USABLE_FOR_TILT:
-        return res
+        return None
     img = np.asarray(image)
     try:
         # at the fit's width (≈ 2000 px: the detector searches at 0.8, level.detector_scale)
         tilt = measure_tilt(_reduced_to(img, min(img.shape[1], int(options.get("work_width", WORK_WIDTH))) // 2 * 2))
     except (FacadexError, cv2.error, MemoryError) as exc:  # optional evidence: the refusal stands
         notes.append(f"vertical edges not measured: {exc}")
-        return res
+        return None
     if tilt is None:
         notes.append("vertical edges: too few to measure the levelling")
-        return res
+        return None
     rec = placed.record
     off = tilt.off_deg(rec.pitch_deg, rec.roll_deg)
     if not (off > gross_tilt_deg and tilt.differs_from(rec.pitch_deg, rec.roll_deg)):
         notes.append(f"vertical edges: {off:.2f}° off the given levelling (± {tilt.se_deg:.2f}°), kept")
-        return res
-    start = replace(placed, record=replace(rec, pitch_deg=tilt.pitch_deg, roll_deg=tilt.roll_deg))
-    refit = fit_pose(image, start, facades, **{**options, "level": None})
-    gain = res.held_out_before - refit.held_out_before  # at the given position: the level option's test
-    seen = (f"vertical edges: pitch {tilt.pitch_deg:+.2f}°, roll {tilt.roll_deg:+.2f}° "
+        return None
+    return tilt
+
+
+def _levelled_start(placed, tilt):
+    """``placed`` with the measured pitch and roll."""
+    return replace(placed, record=replace(placed.record, pitch_deg=tilt.pitch_deg, roll_deg=tilt.roll_deg))
+
+
+def _tilt_seen(tilt, placed, held_given: float, held_levelled: float) -> str:
+    """What the vertical edges said, for the notes."""
+    off = tilt.off_deg(placed.record.pitch_deg, placed.record.roll_deg)
+    return (f"vertical edges: pitch {tilt.pitch_deg:+.2f}°, roll {tilt.roll_deg:+.2f}° "
             f"({off:.2f}° off the given, ± {tilt.se_deg:.2f}°), held-out edges at the given position "
-            f"{res.held_out_before:.2f} → {refit.held_out_before:.2f} px")
+            f"{held_given:.2f} → {held_levelled:.2f} px")
+
+
+def _rescue_levelling(image, placed, facades, res: PoseRefinement, notes: list[str], gross_tilt_deg: float,
+                      options: dict) -> PoseRefinement:
+    """Step 1 of :func:`refine_pose`'s rescue: the refused fit ``res`` fitted again from the
+    camera levelled by its vertical edges, or ``res`` itself (levelling not measured, not
+    grossly off, or contradicted by the held-out outline: :data:`LEVEL_VETO_PX`); ``notes``
+    gets what happened."""
+    tilt = _gross_tilt(image, placed, notes, gross_tilt_deg, options)
+    if tilt is None:
+        return res
+    refit = fit_pose(image, _levelled_start(placed, tilt), facades, **{**options, "level": None})
+    gain = res.held_out_before - refit.held_out_before  # at the given position: the level option's test
+    seen = _tilt_seen(tilt, placed, res.held_out_before, refit.held_out_before)
     if not refit.accepted and gain < -LEVEL_VETO_PX:
         notes.append(seen + ", not levelled (the outline contradicts it)")
         return res
     notes.append(seen + ", levelled")
     return replace(refit, levelled=True, level_deg=(tilt.pitch_deg, tilt.roll_deg),
+                   level_table_held_out=res.held_out_before, level_held_out=refit.held_out_before)
+
+
+def _checked_tilt(image, placed, facades, res: PoseRefinement, gross_tilt_deg: float,
+                  options: dict) -> PoseRefinement:
+    """The tilt check of :func:`refine_pose`: the accepted fit ``res``, or the fit from the
+    camera levelled by its vertical edges where they are grossly off and that fit is
+    accepted, its held-out cost at most 0.25 px above ``res``'s."""
+    notes = [f"tilt check (roofline {res.vertical_offset_after_px:.2f} px off at the fitted pose)"]
+    tilt = _gross_tilt(image, placed, notes, gross_tilt_deg, options)
+    if tilt is None:
+        return replace(res, rescue="; ".join(notes))
+    refit = fit_pose(image, _levelled_start(placed, tilt), facades, **{**options, "level": None})
+    seen = _tilt_seen(tilt, placed, res.held_out_before, refit.held_out_before)
+    if not (refit.accepted and refit.residual_px <= res.residual_px + 0.25):
+        why = f"held-out edges {refit.residual_px:.2f} px" if refit.accepted else f"refused: {refit.reason}"
+        notes.append(seen + f", not levelled (the levelled fit: {why})")
+        return replace(res, rescue="; ".join(notes))
+    notes.append(seen + ", levelled")
+    return replace(refit, levelled=True, level_deg=(tilt.pitch_deg, tilt.roll_deg), rescue="; ".join(notes),
                    level_table_held_out=res.held_out_before, level_held_out=refit.held_out_before)
 
 
@@ -1121,5 +1191,9 @@ def fit_pose(
         # confirms the given pose, and a change it does not call for is not applied
         return PoseRefinement(C0.copy(), h0, p.copy(), cost_before, cost_after, n_edges, True, CONFIRMED, W, n_tried,
                               height_searched=searched, **judged)
+    _, _, _, ny1, s1 = measure(fit_pts, levels[-1], p, search_px[-1], min_gradient)
+    flat = np.isfinite(s1) & (np.abs(ny1) > 0.5)
+    if int(flat.sum()) >= MIN_OFFSET_EDGES:  # what the fit left of a tilt (refine_pose's tilt check)
+        judged["vertical_offset_after_px"] = float(np.median(np.abs(s1[flat])))
     return PoseRefinement(C0 + p[:3], h0 + float(p[3]), p.copy(), cost_before, cost_after, n_edges, True, "ok", W,
                           n_tried, height_searched=searched, **judged)
