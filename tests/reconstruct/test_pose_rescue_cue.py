@@ -86,3 +86,13 @@ def test_a_roll_of_1_degree_is_rescued(street, spies):
     out = r.apply(placed)
     assert abs(out.record.roll_deg) < 0.15 and abs(out.record.pitch_deg) < 0.15
     assert np.linalg.norm(out.position - C) < 0.1
+
+
+def test_an_unknown_height_whose_scan_finds_the_assumed_one_is_fitted(street):
+    """The height unknown and searched around the right elevation: the scan's best is the
+    assumed height itself (dz 0 of -2, 0, +2 m), which is fitted and accepted, not refused as
+    "within the fit's reach" (that stop is the rescue's, ``z_beyond_m`` > 0)."""
+    sc, img, C, h = street
+    r = pose.fit_pose(img, _placed(C, h), sc.facades, z_range=(C[2] - 2.0, C[2] + 2.0), z_step_m=2.0)
+    assert r.accepted and r.height_searched, r.reason
+    assert abs(r.position[2] - C[2]) < 0.1 and np.linalg.norm(r.position[:2] - C[:2]) < 0.1

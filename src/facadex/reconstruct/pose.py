@@ -836,7 +836,8 @@ def fit_pose(
     z_beyond_m : float
         With ``z_range``: when the height scan's best height lies within this of the given
         one, stop there, refused (a fit within that reach was already judged; the rescue
-        of :func:`refine_pose` uses it).
+        of :func:`refine_pose` uses it). 0 (the default) never stops: a best height equal
+        to the given one is fitted like any other.
 
     Returns
     -------
@@ -1100,7 +1101,7 @@ def fit_pose(
                 z_starts.append(float(zs[j]))
                 break
         base[2] = z_starts[0]
-        if abs(z_starts[0]) <= z_beyond_m:
+        if z_beyond_m > 0 and abs(z_starts[0]) <= z_beyond_m:  # (0: a best at the given height is fitted too)
             return rejected(f"the height scan's best is {z_starts[0]:+.1f} m, within the fit's reach")
 
     sh, hd = min(1.0, max_shift_m), min(1.5, max_heading_deg)
