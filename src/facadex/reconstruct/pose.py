@@ -75,7 +75,21 @@ Method (a moving-edges / ICP scheme, coarse to fine):
    was given, the **height is searched** within ``± RESCUE_HEIGHT_M`` of it, not below the
    local ground (a wrong datum, a camera on a bridge: beyond the fit's ``± max_height_m``),
    with the levelling in effect. Each is judged again by step 5; the first accepted wins.
-   A pose that is confirmed or accepted at once never pays for it.
+   A pose that is confirmed or accepted at once never pays for it, nor does a refused fit
+   whose start has its **non-vertical outline edges** (eaves, ridges) on their image
+   edges: their median distance to them at the given pose (``vertical_offset_px``) at most
+   :data:`RESCUE_MIN_OFFSET_PX`. What the rescue mends lifts or lowers them by pixels (a
+   tilt by a sine of the bearing, a height error by the inverse distance), while the
+   outline cost of an exact pose may be as high as that of a wrong one (a street with
+   little contrast: edges not found count as the cap).
+7. **The tilt check** (:func:`refine_pose`, panoramas only). An outline fit can absorb a
+   real tilt into position and heading and still be accepted (a 1° roll: the camera
+   0.2–0.4 m off). A fit accepted as ``"ok"`` that leaves its roofline more than
+   :data:`TILT_CHECK_OFFSET_PX` off the image's (``vertical_offset_after_px``; fits of a
+   plain position and heading error leave a quarter of that) has its vertical edges
+   measured as in step 6; grossly off the given levelling, the fit runs again from the
+   levelled camera and replaces the first where the judge accepts it and its held-out
+   cost is no more than 0.25 px higher.
 
 Heading convention: ``R_local_from_cam = Rz(−heading) · Rx(pitch) · Ry(roll)``
 (docs/conventions.md), so a heading change ``dh`` is ``Rz(−dh) · R``; pitch and roll are kept
@@ -152,7 +166,18 @@ class PoseRefinement:
         The held-out cost at the given position with the tried levelling and with the
         table's pitch and roll (NaN without a levelling to try).
     rescue : str
-        What the rescue of a refused fit did (:func:`refine_pose`), empty when none ran.
+        What the rescue of a refused fit, or the tilt check of an accepted one, did
+        (:func:`refine_pose`), empty when neither ran.
+    vertical_offset_px : float
+        Median normal distance (pixels of the finest level) from the non-vertical outline
+        edges (eaves, ridges, roof lines: within 60° of horizontal on the image) at the pose
+        the fit starts from to the image edges found for them: how far a tilt or a height
+        error lifts or lowers the model on the image (:data:`RESCUE_MIN_OFFSET_PX`); NaN
+        where not measured (a pose confirmed before any fit, fewer than
+        :data:`MIN_OFFSET_EDGES` such edges found).
+    vertical_offset_after_px : float
+        The same at the fitted pose of a fit accepted as ``"ok"`` (NaN otherwise): what is
+        left there, the cue of the tilt check (:data:`TILT_CHECK_OFFSET_PX`).
     no_evidence : bool
         Whether the fit was refused for want of evidence (no façade outline, too few
         visible outline points or contrasting edges) rather than on the judge's: such a
@@ -179,6 +204,8 @@ class PoseRefinement:
     level_held_out: float = float("nan")
     level_table_held_out: float = float("nan")
     rescue: str = ""
+    vertical_offset_px: float = float("nan")
+    vertical_offset_after_px: float = float("nan")
     no_evidence: bool = False
 
     @property
@@ -455,14 +482,31 @@ LEVEL_VETO_PX = 1.0
 #: Share of the image that must show the scene (``usable``) for the rescue to measure the
 #: vertical edges: a panorama (less its nadir band), not a photo resampled onto one.
 MIN_USABLE_FOR_TILT = 0.5
-#: The line detector's scale for that measurement (OpenCV's own 0.8): at the fit's
-#: ~2000 px, the pipeline's :data:`facadex.reconstruct.level.LEVEL_SEARCH_SCALE` (0.6, tuned
-#: at 4000 px) finds fewer edges and puts one shared panorama (000215) 1.05° off level
-#: instead of 0.29° (0.64° at 4000 px): past the gross limit on a pose that is right.
-RESCUE_TILT_SEARCH_SCALE = 0.8
+#: Median distance (pixels of the fit's finest level) from the given pose's non-vertical
+#: outline edges to their image edges (``PoseRefinement.vertical_offset_px``) up to which a
+#: refused fit is not rescued. The errors the rescue mends lift or lower those edges by
+#: pixels: on synthetic streets at 2048 px (14 camera spots, JPEG and noise) z +1.5 m,
+#: z +3 m, pitch 1° and roll 0.75° or 1° give 1.39-4.50 px (z -1.5 m, the fit's own reach,
+#: 0.69 once); on the shared Amsterdam panoramas, right or perturbed (their models' roofs
+#: are approximate), 0.79-4.6 px. Exact poses leave 0.07-0.20 px on the same streets and
+#: 0.09-0.49 px on 59 of the 60 panoramas of the 2048- and 4096-px synthetic tiles (the
+#: other 0.68: it pays for a rescue that finds nothing, as every refused fit did before).
+RESCUE_MIN_OFFSET_PX = 0.5
+#: Roofline offset left at an accepted fit's pose (``vertical_offset_after_px``) above which
+#: its vertical edges are checked for a tilt the fit absorbed into position and heading
+#: (:func:`refine_pose`). On synthetic streets at 2048 px (10 camera spots) fits accepted
+#: from 1 m / 1° errors leave 0.08-0.23 px; those accepted with a 1° roll left in the table
+#: (8 of 20 such cases; the rest are refused, and rescued) leave 0.33-2.30 px, their
+#: positions 0.22-0.39 m off.
+TILT_CHECK_OFFSET_PX = 0.3
+#: Fewest such edges with an image edge found that measure that offset (fewer: not measured,
+#: and a refused fit is rescued).
+MIN_OFFSET_EDGES = 10
 #: Half-width (m) of the height window searched when a given height's fit is refused.
 RESCUE_HEIGHT_M = 5.0
 
+#: Outline cost (pixels of the finest level) of a good pose (:func:`fit_pose` ``good_cost_px``).
+GOOD_COST_PX = 2.0
 #: Default width (pixels) of the fit's finest search level (:func:`fit_pose` ``work_width``).
 WORK_WIDTH = 2048
 #: Default bound (m) of the fit's height change when the height is given (``max_height_m``).
@@ -476,8 +520,8 @@ UNKNOWN_HEIGHT_RANGE_M = (0.5, 15.0)
 
 
 def refine_pose(image: np.ndarray, placed: PlacedPanorama, facades: Sequence, *, rescue: bool = True,
-                gross_tilt_deg: float = GROSS_TILT_DEG, rescue_height_m: float = RESCUE_HEIGHT_M,
-                **options) -> PoseRefinement:
+                tilt_check: bool = True, gross_tilt_deg: float = GROSS_TILT_DEG,
+                rescue_height_m: float = RESCUE_HEIGHT_M, **options) -> PoseRefinement:
     """Refine a panorama's camera position and heading against the façades' outlines; where
     the judge refuses the fit, try once more with evidence the outline fit does not use.
 
@@ -513,7 +557,11 @@ def refine_pose(image: np.ndarray, placed: PlacedPanorama, facades: Sequence, *,
 
     The first of these the judge accepts is returned; otherwise the refusal (with the
     levelling, when one was kept). ``PoseRefinement.rescue`` says which step ran and what
-    it found. A pose that the judge accepts or confirms at once pays nothing for this.
+    it found. A pose that the judge accepts or confirms at once pays nothing for this, nor
+    does a refused fit whose given pose has its non-vertical outline edges on the image's
+    (``vertical_offset_px`` at most :data:`RESCUE_MIN_OFFSET_PX`): a tilt beyond
+    :data:`GROSS_TILT_DEG` or a height off by more than ``max_height_m``, all the rescue
+    can mend, would lift or lower them by pixels. Its note says so.
 
     Parameters
     ----------
@@ -521,6 +569,13 @@ def refine_pose(image: np.ndarray, placed: PlacedPanorama, facades: Sequence, *,
         As :func:`fit_pose`.
     rescue : bool
         Whether a refused fit is rescued.
+    tilt_check : bool
+        Whether a fit accepted as ``"ok"`` that leaves its roofline more than
+        :data:`TILT_CHECK_OFFSET_PX` off the image's has its vertical edges measured (as in
+        step 1): where they are grossly off the given levelling, the fit runs again from the
+        levelled camera, and that fit is kept when the judge accepts it and its held-out
+        cost is at most 0.25 px above the first's (the fit had absorbed a tilt into the
+        position and heading). ``rescue`` notes what it found.
     gross_tilt_deg : float
         Smallest difference (degrees) between the measured and the given vertical that
         levels the camera without the outline's confirmation.
@@ -534,9 +589,17 @@ def refine_pose(image: np.ndarray, placed: PlacedPanorama, facades: Sequence, *,
     PoseRefinement
     """
     res = fit_pose(image, placed, facades, **options)
+    if (tilt_check and res.accepted and res.reason == "ok" and not res.levelled and not placed.is_perspective
+            and res.vertical_offset_after_px > TILT_CHECK_OFFSET_PX):
+        return _checked_tilt(image, placed, facades, res, gross_tilt_deg, options)
     if not rescue or res.accepted or res.no_evidence or placed.is_perspective:
         return res
-    notes: list[str] = []
+    if res.vertical_offset_px <= RESCUE_MIN_OFFSET_PX:
+        # the given pose's eaves and ridges sit on their image edges: the errors the rescue
+        # mends (a gross tilt, a height off by metres) would lift or lower them by pixels
+        return replace(res, rescue=f"not tried: the roofline at the given pose is {res.vertical_offset_px:.2f} px off "
+                                   f"its image edges (≤ {RESCUE_MIN_OFFSET_PX:g} px: no gross tilt or height error)")
+    notes: list[str] = [f"roofline {res.vertical_offset_px:.2f} px off its image edges at the given pose"]
     rec = placed.record
     if not res.levelled:
         res = _rescue_levelling(image, placed, facades, res, notes, gross_tilt_deg, options)
@@ -563,43 +626,83 @@ def refine_pose(image: np.ndarray, placed: PlacedPanorama, facades: Sequence, *,
     return replace(res, rescue="; ".join(notes))
 
 
+def _gross_tilt(image, placed, notes: list[str], gross_tilt_deg: float, options: dict):
+    """The panorama's vertical edges measured at the fit's width where they are grossly off
+    the given levelling (:data:`GROSS_TILT_DEG` and :meth:`Tilt.differs_from`), else None;
+    ``notes`` gets what was seen."""
+    usable = options.get("usable")
+    # a photo made into a panorama (usable inside its frame only) has the frame's edges for
+    # verticals: its levelling is not measured here
+    if usable is not None and float(np.mean(usable)) < MIN_USABLE_FOR_TILT:
+        return None
+    img = np.asarray(image)
+    try:
+        # at the fit's width (≈ 2000 px: the detector searches at 0.8, level.detector_scale)
+        tilt = measure_tilt(_reduced_to(img, min(img.shape[1], int(options.get("work_width", WORK_WIDTH))) // 2 * 2))
+    except (FacadexError, cv2.error, MemoryError) as exc:  # optional evidence: the refusal stands
+        notes.append(f"vertical edges not measured: {exc}")
+        return None
+    if tilt is None:
+        notes.append("vertical edges: too few to measure the levelling")
+        return None
+    rec = placed.record
+    off = tilt.off_deg(rec.pitch_deg, rec.roll_deg)
+    if not (off > gross_tilt_deg and tilt.differs_from(rec.pitch_deg, rec.roll_deg)):
+        notes.append(f"vertical edges: {off:.2f}° off the given levelling (± {tilt.se_deg:.2f}°), kept")
+        return None
+    return tilt
+
+
+def _levelled_start(placed, tilt):
+    """``placed`` with the measured pitch and roll."""
+    return replace(placed, record=replace(placed.record, pitch_deg=tilt.pitch_deg, roll_deg=tilt.roll_deg))
+
+
+def _tilt_seen(tilt, placed, held_given: float, held_levelled: float) -> str:
+    """What the vertical edges said, for the notes."""
+    off = tilt.off_deg(placed.record.pitch_deg, placed.record.roll_deg)
+    return (f"vertical edges: pitch {tilt.pitch_deg:+.2f}°, roll {tilt.roll_deg:+.2f}° "
+            f"({off:.2f}° off the given, ± {tilt.se_deg:.2f}°), held-out edges at the given position "
+            f"{held_given:.2f} → {held_levelled:.2f} px")
+
+
 def _rescue_levelling(image, placed, facades, res: PoseRefinement, notes: list[str], gross_tilt_deg: float,
                       options: dict) -> PoseRefinement:
     """Step 1 of :func:`refine_pose`'s rescue: the refused fit ``res`` fitted again from the
     camera levelled by its vertical edges, or ``res`` itself (levelling not measured, not
     grossly off, or contradicted by the held-out outline: :data:`LEVEL_VETO_PX`); ``notes``
     gets what happened."""
-    usable = options.get("usable")
-    # a photo made into a panorama (usable inside its frame only) has the frame's edges for
-    # verticals: its levelling is not measured here
-    if usable is not None and float(np.mean(usable)) < MIN_USABLE_FOR_TILT:
-        return res
-    img = np.asarray(image)
-    try:
-        tilt = measure_tilt(_reduced_to(img, min(img.shape[1], int(options.get("work_width", WORK_WIDTH))) // 2 * 2),
-                            search_scale=RESCUE_TILT_SEARCH_SCALE)
-    except (FacadexError, cv2.error, MemoryError) as exc:  # optional evidence: the refusal stands
-        notes.append(f"vertical edges not measured: {exc}")
-        return res
+    tilt = _gross_tilt(image, placed, notes, gross_tilt_deg, options)
     if tilt is None:
-        notes.append("vertical edges: too few to measure the levelling")
         return res
-    rec = placed.record
-    off = tilt.off_deg(rec.pitch_deg, rec.roll_deg)
-    if not (off > gross_tilt_deg and tilt.differs_from(rec.pitch_deg, rec.roll_deg)):
-        notes.append(f"vertical edges: {off:.2f}° off the given levelling (± {tilt.se_deg:.2f}°), kept")
-        return res
-    start = replace(placed, record=replace(rec, pitch_deg=tilt.pitch_deg, roll_deg=tilt.roll_deg))
-    refit = fit_pose(image, start, facades, **{**options, "level": None})
+    refit = fit_pose(image, _levelled_start(placed, tilt), facades, **{**options, "level": None})
     gain = res.held_out_before - refit.held_out_before  # at the given position: the level option's test
-    seen = (f"vertical edges: pitch {tilt.pitch_deg:+.2f}°, roll {tilt.roll_deg:+.2f}° "
-            f"({off:.2f}° off the given, ± {tilt.se_deg:.2f}°), held-out edges at the given position "
-            f"{res.held_out_before:.2f} → {refit.held_out_before:.2f} px")
+    seen = _tilt_seen(tilt, placed, res.held_out_before, refit.held_out_before)
     if not refit.accepted and gain < -LEVEL_VETO_PX:
         notes.append(seen + ", not levelled (the outline contradicts it)")
         return res
     notes.append(seen + ", levelled")
     return replace(refit, levelled=True, level_deg=(tilt.pitch_deg, tilt.roll_deg),
+                   level_table_held_out=res.held_out_before, level_held_out=refit.held_out_before)
+
+
+def _checked_tilt(image, placed, facades, res: PoseRefinement, gross_tilt_deg: float,
+                  options: dict) -> PoseRefinement:
+    """The tilt check of :func:`refine_pose`: the accepted fit ``res``, or the fit from the
+    camera levelled by its vertical edges where they are grossly off and that fit is
+    accepted, its held-out cost at most 0.25 px above ``res``'s."""
+    notes = [f"tilt check (roofline {res.vertical_offset_after_px:.2f} px off at the fitted pose)"]
+    tilt = _gross_tilt(image, placed, notes, gross_tilt_deg, options)
+    if tilt is None:
+        return replace(res, rescue="; ".join(notes))
+    refit = fit_pose(image, _levelled_start(placed, tilt), facades, **{**options, "level": None})
+    seen = _tilt_seen(tilt, placed, res.held_out_before, refit.held_out_before)
+    if not (refit.accepted and refit.residual_px <= res.residual_px + 0.25):
+        why = f"held-out edges {refit.residual_px:.2f} px" if refit.accepted else f"refused: {refit.reason}"
+        notes.append(seen + f", not levelled (the levelled fit: {why})")
+        return replace(res, rescue="; ".join(notes))
+    notes.append(seen + ", levelled")
+    return replace(refit, levelled=True, level_deg=(tilt.pitch_deg, tilt.roll_deg), rescue="; ".join(notes),
                    level_table_held_out=res.held_out_before, level_held_out=refit.held_out_before)
 
 
@@ -634,7 +737,7 @@ def fit_pose(
     max_range_m: float = 80.0,
     min_height_m: float = 2.0,
     n_starts: int = 11,
-    good_cost_px: float = 2.0,
+    good_cost_px: float = GOOD_COST_PX,
     use_ground_line: bool = False,
     holdout_every: int = 4,
     sky_weight: float = 1.0,
@@ -733,7 +836,8 @@ def fit_pose(
     z_beyond_m : float
         With ``z_range``: when the height scan's best height lies within this of the given
         one, stop there, refused (a fit within that reach was already judged; the rescue
-        of :func:`refine_pose` uses it).
+        of :func:`refine_pose` uses it). 0 (the default) never stops: a best height equal
+        to the given one is fitted like any other.
 
     Returns
     -------
@@ -977,6 +1081,13 @@ def fit_pose(
         judged.update(level_deg=(float(level[0]), float(level[1])), levelled=ok, level_held_out=held_level,
                       level_table_held_out=held_table)
 
+    # how far the start's eaves and ridges sit above or below their image edges: what a
+    # tilt or a height error does, and the rescue's cue (refine_pose)
+    _, _, _, ny0, s0 = measure(fit_pts, levels[-1], zero, search_px[-1], min_gradient)
+    flat = np.isfinite(s0) & (np.abs(ny0) > 0.5)  # edges within 60° of horizontal on the image
+    if int(flat.sum()) >= MIN_OFFSET_EDGES:
+        judged["vertical_offset_px"] = float(np.median(np.abs(s0[flat])))
+
     # -- the height: scanned at the coarsest level when the table gives none
     base = zero.copy()
     z_starts = [0.0]
@@ -990,7 +1101,7 @@ def fit_pose(
                 z_starts.append(float(zs[j]))
                 break
         base[2] = z_starts[0]
-        if abs(z_starts[0]) <= z_beyond_m:
+        if z_beyond_m > 0 and abs(z_starts[0]) <= z_beyond_m:  # (0: a best at the given height is fitted too)
             return rejected(f"the height scan's best is {z_starts[0]:+.1f} m, within the fit's reach")
 
     sh, hd = min(1.0, max_shift_m), min(1.5, max_heading_deg)
@@ -1081,5 +1192,9 @@ def fit_pose(
         # confirms the given pose, and a change it does not call for is not applied
         return PoseRefinement(C0.copy(), h0, p.copy(), cost_before, cost_after, n_edges, True, CONFIRMED, W, n_tried,
                               height_searched=searched, **judged)
+    _, _, _, ny1, s1 = measure(fit_pts, levels[-1], p, search_px[-1], min_gradient)
+    flat = np.isfinite(s1) & (np.abs(ny1) > 0.5)
+    if int(flat.sum()) >= MIN_OFFSET_EDGES:  # what the fit left of a tilt (refine_pose's tilt check)
+        judged["vertical_offset_after_px"] = float(np.median(np.abs(s1[flat])))
     return PoseRefinement(C0 + p[:3], h0 + float(p[3]), p.copy(), cost_before, cost_after, n_edges, True, "ok", W,
                           n_tried, height_searched=searched, **judged)
