@@ -666,7 +666,8 @@ def grow_to_frames(dets: list[Detection], image: np.ndarray, valid: np.ndarray, 
         gf = min(1.0, sum(glass[i] for i in members) / area)
         if len(members) == 1 and grown[best] == ibox[best]:
             d = dets[best]  # (dataclasses.replace costs more than the rest of this loop)
-            out.append(Detection(d.kind, d.polygon_px, d.score, glazing_fraction=min(1.0, glass[best] / area)))
+            out.append(Detection(kind=d.kind, polygon_px=d.polygon_px, score=d.score,
+                                 glazing_fraction=min(1.0, glass[best] / area)))
             continue
         out.append(_joined(dets, members, (x0, y0, x1, y1), glazing_fraction=gf))
     return out
