@@ -18,6 +18,12 @@ round trip** (the crop shrunk to ``lowres_px_per_m`` and resampled back up: a fa
 occluders (random blobs whose pixels get the ignore label) and partial invalid masks
 (black half-planes and boxes labelled background, as the rectification leaves where the
 façade is not seen).
+
+With ``p_door_occluder`` > 0 a car, van, person or tree is drawn in front of a door of the
+crop (:mod:`facadex.training.street_occluders`) right after the warp, so that it gets the
+colour and the blur of the rest of the crop; unlike the blobs its pixels **keep** their
+truth: the model is asked for the door behind the car, as CMP's whole-opening boxes and
+the opening convention want.
 """
 
 from __future__ import annotations
@@ -28,6 +34,7 @@ import cv2
 import numpy as np
 
 from facadex.datasets.labels import IGNORE
+from facadex.training.street_occluders import occlude_ground_openings
 
 
 @dataclass(frozen=True)
@@ -50,6 +57,11 @@ class AugmentConfig:
     #: (doors are ~2 % of the pixels and one per façade at most; without it a crop seldom
     #: holds one). 0 keeps the plain uniform crop position.
     p_door_centre: float = 0.0
+    #: Probability that a crop holding a door gets a street occluder (car, van, person,
+    #: tree) in front of it with the truth under it kept
+    #: (:func:`facadex.training.street_occluders.occlude_ground_openings`). 0: off, and
+    #: no random number is drawn for it (earlier runs' crops stay the same).
+    p_door_occluder: float = 0.0
 
 
 def _colour(img: np.ndarray, rng: np.random.Generator) -> np.ndarray:
@@ -140,6 +152,8 @@ def random_crop(image: np.ndarray, classes: np.ndarray, m_per_px: float, target_
     img = cv2.warpPerspective(image, M, (s, s), flags=interp, borderMode=cv2.BORDER_CONSTANT, borderValue=0)
     lab = cv2.warpPerspective(classes, M, (s, s), flags=cv2.INTER_NEAREST,
                               borderMode=cv2.BORDER_CONSTANT, borderValue=0)
+    if cfg.p_door_occluder > 0 and rng.random() < cfg.p_door_occluder:
+        occlude_ground_openings(img, lab, 1.0 / (target_m_per_px * scale), rng)
     img = _colour(img, rng)
     if rng.random() < cfg.p_vignette:
         img = _vignette(img, rng)

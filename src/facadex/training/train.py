@@ -26,7 +26,8 @@ import numpy as np
 
 from facadex.datasets.cmp import load_sample, read_split, resample, resolve_data_root
 from facadex.datasets.labels import IGNORE
-from facadex.datasets.synthetic_training import load_or_build, read_cache
+from facadex.datasets.synthetic_training import (SHOP_FIRST_SEED, SHOP_KINDS, SHOP_PHOTO_FRACTION, load_or_build,
+                                                 read_cache)
 from facadex.errors import InputError
 from facadex.training.augment import AugmentConfig, random_crop
 from facadex.training.card import _trained_synthetic_streets, write_model_card
@@ -71,9 +72,15 @@ class TrainConfig:
     #: Procedural streets rendered and rectified as extra training façades
     #: (:mod:`facadex.datasets.synthetic_training`); 0 trains on CMP alone.
     synthetic_streets: int = 16
+    #: Shopping streets rendered as a second synthetic set (``OUT/synthetic_shops.npz``;
+    #: :data:`facadex.datasets.synthetic_training.SHOP_KINDS`); 0: none.
+    shop_streets: int = 0
     #: Share of the crops of images with doors that are centred on a door
     #: (:attr:`facadex.training.augment.AugmentConfig.p_door_centre`).
     door_crops: float = 0.0
+    #: Share of the crops holding a door that get a car, person or tree in front of it,
+    #: the door's truth kept (:attr:`facadex.training.augment.AugmentConfig.p_door_occluder`).
+    door_occluders: float = 0.0
 
 
 def _cache(names, data_root, m_per_px):
@@ -212,10 +219,15 @@ def train(cfg: TrainConfig) -> Path:
         log.info("%d rectified synthetic façades from %d streets join the training set",
                  len(synthetic), cfg.synthetic_streets)
         train_set = train_set + synthetic
+    if cfg.shop_streets > 0:
+        shops = load_or_build(out / "synthetic_shops.npz", cfg.shop_streets, cfg.data_root,
+                              first_seed=SHOP_FIRST_SEED, kinds=SHOP_KINDS, photo_fraction=SHOP_PHOTO_FRACTION)
+        log.info("%d rectified façades from %d shopping streets join the training set", len(shops), cfg.shop_streets)
+        train_set = train_set + shops
 
     (out / "config.json").write_text(json.dumps(asdict(cfg), indent=1))
     model = FacadeNet()
-    aug = AugmentConfig(size=cfg.crop, p_door_centre=cfg.door_crops)
+    aug = AugmentConfig(size=cfg.crop, p_door_centre=cfg.door_crops, p_door_occluder=cfg.door_occluders)
     if cfg.resume and str(cfg.resume).endswith(".onnx"):
         # an exported model (the shipped one): its folded batch norms are measured again on
         # 32 plain training crops (a generator of its own, so the run's draws stay the same)
@@ -322,8 +334,13 @@ def main(argv=None) -> int:
     p.add_argument("--synthetic", type=int, default=TrainConfig.synthetic_streets, metavar="N",
                    help="render N synthetic streets as extra rectified training façades (0: CMP only; "
                         "cached in OUT/synthetic_train.npz)")
+    p.add_argument("--shop-streets", type=int, default=TrainConfig.shop_streets, metavar="N",
+                   help="also render N shopping streets (mostly shop fronts; cached in OUT/synthetic_shops.npz)")
     p.add_argument("--door-crops", type=float, default=TrainConfig.door_crops, metavar="P",
                    help="centre this share of the crops of images with doors on a door (default 0)")
+    p.add_argument("--door-occluders", type=float, default=TrainConfig.door_occluders, metavar="P",
+                   help="draw a car, person or tree over a door in this share of the crops holding one, "
+                        "the door's truth kept in the loss (default 0)")
     p.add_argument("--door-weight", type=float, default=TrainConfig.door_weight, metavar="W",
                    help="cross-entropy weight of door pixels (default %(default)g)")
     p.add_argument("--outline-weight", type=float, default=TrainConfig.outline_weight, metavar="W",
@@ -345,7 +362,7 @@ def main(argv=None) -> int:
     run(a.out, a.data, a.epochs, a.minutes, a.device, a.threads, card=not a.no_card,
         resume=a.resume, lr=a.lr, synthetic=a.synthetic, seed=a.seed,
         door_crops=a.door_crops, door_weight=a.door_weight, outline_weight=a.outline_weight,
-        quantise=not a.no_quantise)
+        door_occluders=a.door_occluders, shop_streets=a.shop_streets, quantise=not a.no_quantise)
     return 0
 
 
@@ -380,14 +397,16 @@ def run(out, data=None, epochs=TrainConfig.epochs, minutes=TrainConfig.time_limi
         device="cpu", threads=2, card=True, resume=None, lr=TrainConfig.lr,
         synthetic=TrainConfig.synthetic_streets, seed=TrainConfig.seed,
         door_crops=TrainConfig.door_crops, door_weight=TrainConfig.door_weight,
-        outline_weight=TrainConfig.outline_weight, quantise=True) -> Path:
+        outline_weight=TrainConfig.outline_weight, door_occluders=TrainConfig.door_occluders,
+        shop_streets=TrainConfig.shop_streets, quantise=True) -> Path:
     """Train, export ``DIR/facade_openings_fp32.onnx`` and its int8 version ``DIR/facade_openings.onnx``
     (the float one itself with ``quantise=False``), and (optionally) write ``DIR/MODEL_CARD.md``."""
     data = resolve_data_root(data)
     cfg = TrainConfig(out=str(out), data_root=str(data), epochs=epochs, time_limit_min=minutes,
                       device=device, threads=threads, resume=resume, lr=lr,
                       synthetic_streets=synthetic, seed=seed, door_crops=door_crops,
-                      door_weight=door_weight, outline_weight=outline_weight)
+                      door_weight=door_weight, outline_weight=outline_weight,
+                      door_occluders=door_occluders, shop_streets=shop_streets)
     best = train(cfg)
     onnx_path = export_models(best, out, data, quantise)
     if card:
@@ -408,6 +427,10 @@ def _command(cfg: TrainConfig) -> str:
         cmd += f" --seed {cfg.seed}"
     if cfg.door_crops != TrainConfig.door_crops:
         cmd += f" --door-crops {cfg.door_crops:g}"
+    if cfg.shop_streets != TrainConfig.shop_streets:
+        cmd += f" --shop-streets {cfg.shop_streets}"
+    if cfg.door_occluders != TrainConfig.door_occluders:
+        cmd += f" --door-occluders {cfg.door_occluders:g}"
     if cfg.door_weight != TrainConfig.door_weight:
         cmd += f" --door-weight {cfg.door_weight:g}"
     if cfg.outline_weight != TrainConfig.outline_weight:
