@@ -96,3 +96,47 @@ def test_card_reads_the_synthetic_streets_or_says_it_does_not_know(tmp_path):
     assert _trained_synthetic_streets(tmp_path) == 16
     (tmp_path / "config.json").write_text(json.dumps({"epochs": 3}))
     assert _trained_synthetic_streets(tmp_path) == 0
+
+
+def _shop_front_share(kind: str, seeds=range(2000, 2006)) -> float:
+    """Share of the street façades with a door that have a shop window (a ground-floor
+    window from below 0.7 m, at least 2.5 m tall)."""
+    from facadex.synthetic.street import make_street
+
+    n_shop = n_facades = 0
+    for seed in seeds:
+        by_facade: dict = {}
+        for o in make_street(seed, n_buildings=6, kind=kind).openings:
+            by_facade.setdefault(o.facade_id, []).append(o)
+        for ops in by_facade.values():
+            if not any(o.kind == "door" for o in ops):
+                continue
+            ground = min(o.polygon_uv[:, 1].min() for o in ops)
+            n_facades += 1
+            n_shop += any(o.kind == "window" and o.polygon_uv[:, 1].min() - ground < 0.7
+                          and np.ptp(o.polygon_uv[:, 1]) >= 2.5 for o in ops)
+    return n_shop / n_facades
+
+
+def test_shopping_streets_are_mostly_shop_fronts():
+    # 25 of 36 door façades for these seeds; a canal street 4 of 36, a mixed one 11
+    assert 0.55 <= _shop_front_share("shops") <= 0.9
+    assert _shop_front_share("canal") <= 0.25
+    assert _shop_front_share("mixed") <= 0.45
+
+
+def test_street_kinds_are_part_of_the_cache_key(one_street, shared_data, tmp_path, monkeypatch):
+    import shutil
+
+    import facadex.datasets.synthetic_training as sd
+
+    cache, samples = one_street
+    copy = tmp_path / "copy.npz"
+    shutil.copy(cache, copy)
+    calls = []
+    monkeypatch.setattr(sd, "build_synthetic_training_set", lambda n, root, **kw: calls.append(kw) or samples[:1])
+    # the default kinds given by name: the cache made without the argument still serves
+    assert len(sd.load_or_build(copy, 1, shared_data, cameras_per_street=1, kinds=sd.KINDS)) == len(samples)
+    assert calls == []
+    assert len(sd.load_or_build(copy, 1, shared_data, cameras_per_street=1, kinds=sd.SHOP_KINDS)) == 1
+    assert calls == [{"cameras_per_street": 1, "kinds": sd.SHOP_KINDS}]

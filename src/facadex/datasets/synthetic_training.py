@@ -50,6 +50,13 @@ FIRST_TRAIN_SEED = 1000
 #: the detector misses most.
 KINDS = ("canal", "modern", "mixed", "modern")
 WIDTHS = (2048, 4096, 8192)
+#: Shopping streets (:func:`facadex.synthetic.street.make_street` kind "shops": three in
+#: four buildings a shop front), an optional second set: the shop entrances and glass doors
+#: between shop windows that the detector misses on CMP. Their seeds start here, and fewer
+#: of their façades wear a CMP photo (which would replace the rendered shop front).
+SHOP_KINDS = ("shops",)
+SHOP_FIRST_SEED = 2000
+SHOP_PHOTO_FRACTION = 0.25
 
 
 def cmp_training_photos(data_root: str | Path) -> list:
@@ -58,15 +65,20 @@ def cmp_training_photos(data_root: str | Path) -> list:
 
 
 def build_synthetic_training_set(n_streets: int, data_root: str | Path, *, first_seed: int = FIRST_TRAIN_SEED,
-                                 cameras_per_street: int = 3, photo_fraction: float = 0.5) -> list:
-    """Render ``n_streets`` streets and return their rectified façades as training tuples."""
+                                 cameras_per_street: int = 3, photo_fraction: float = 0.5,
+                                 kinds: tuple[str, ...] = KINDS) -> list:
+    """Render ``n_streets`` streets and return their rectified façades as training tuples.
+
+    ``kinds`` cycle over the seeds (:func:`facadex.datasets.synthetic_split.street_plan`);
+    e.g. :data:`SHOP_KINDS` with :data:`SHOP_FIRST_SEED` for the shopping streets.
+    """
     if n_streets < 1:
         raise InputError(f"n_streets must be >= 1, got {n_streets}")
     photos = cmp_training_photos(data_root)
     t0 = time.time()
     out = []
     seeds = range(first_seed, first_seed + n_streets)
-    for _name, f in synthetic_facades(seeds=seeds, n_buildings=6, width=WIDTHS, kind=KINDS,
+    for _name, f in synthetic_facades(seeds=seeds, n_buildings=6, width=WIDTHS, kind=tuple(kinds),
                                      cameras_per_scene=cameras_per_street, photos=photos,
                                      photo_fraction=photo_fraction, max_angle_deg=65.0,
                                      max_distance_m=35.0, min_valid_fraction=0.25):
@@ -99,8 +111,9 @@ def load_or_build(cache_path: str | Path, n_streets: int, data_root: str | Path,
     cache_path = Path(cache_path)
     bound = _BUILD_SIGNATURE.bind(n_streets, data_root, **kwargs)
     bound.apply_defaults()
-    args = {k: v for k, v in bound.arguments.items() if k != "data_root"}
-    key = json.dumps({"version": CACHE_VERSION, "kinds": KINDS, "widths": WIDTHS, **args,
+    # "kinds" keeps its old place in the key, so a cache made before it was a parameter still matches
+    args = {k: v for k, v in bound.arguments.items() if k not in ("data_root", "kinds")}
+    key = json.dumps({"version": CACHE_VERSION, "kinds": tuple(bound.arguments["kinds"]), "widths": WIDTHS, **args,
                       "train_photos": sorted(read_split("train", data_root))}, sort_keys=True)
     if cache_path.exists():
         with np.load(cache_path, allow_pickle=False) as z:

@@ -32,7 +32,7 @@ from facadex.synthetic.scene import (
 )
 from facadex.synthetic.textures import FacadeAppearance, random_appearance
 
-KINDS: tuple[str, ...] = ("canal", "modern", "mixed")
+KINDS: tuple[str, ...] = ("canal", "modern", "mixed", "shops")
 CRS_URL = "https://www.opengis.net/def/crs/EPSG/0/7415"
 _ROOF_TILES = [(0.55, 0.22, 0.15), (0.42, 0.18, 0.13), (0.2, 0.2, 0.22), (0.12, 0.12, 0.13), (0.5, 0.35, 0.25)]
 
@@ -53,6 +53,8 @@ class _Building:
 
 
 def _style_for(rng, kind: str) -> str:
+    if kind == "shops":  # a shopping street: mostly shop fronts (training data for shop entrances)
+        return "shop" if rng.random() < 0.75 else str(rng.choice(["canal", "modern"]))
     if kind == "canal":
         return "shop" if rng.random() < 0.15 else "canal"
     if kind == "modern":
@@ -186,10 +188,11 @@ def make_street(
         Everything follows from ``np.random.default_rng(seed)``: same seed, same scene.
     n_buildings : int
         Buildings in all (split over the two sides when ``both_sides``).
-    kind : {"canal", "modern", "mixed"}
+    kind : {"canal", "modern", "mixed", "shops"}
         "canal": narrow gabled brick houses along water with quays (far façades 24–40 m
         away); "modern": wide blocks with ribbons/wide windows along a road; "mixed": any
-        style per building, shop fronts included.
+        style per building, shop fronts included; "shops": a road of mostly (3 in 4) shop
+        fronts, glazed ground floors beside their doors.
     bearing_deg : float, optional
         Grid bearing of the street (default: random).
     origin_world : (3,) array_like, optional
