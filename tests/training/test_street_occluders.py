@@ -114,3 +114,16 @@ def test_the_run_command_records_the_occluders_and_the_shopping_streets():
     assert "--door-occluders 0.6" in cmd and "--shop-streets 6" in cmd and "--threads 1" in cmd
     plain = _command(TrainConfig(out="/tmp/r", data_root="/d"))
     assert "--door-occluders" not in plain and "--shop-streets" not in plain
+
+
+def test_the_card_names_the_occluders_and_the_shopping_streets_of_its_run(tmp_path):
+    import json
+
+    from facadex.training.card import run_extras_text
+
+    assert run_extras_text(tmp_path) == ""  # nothing recorded
+    (tmp_path / "config.json").write_text(json.dumps({"synthetic_streets": 24}))
+    assert run_extras_text(tmp_path) == ""  # neither used
+    (tmp_path / "config.json").write_text(json.dumps({"shop_streets": 6, "door_occluders": 0.6}))
+    text = run_extras_text(tmp_path)
+    assert text.startswith("6 more streets") and "In 60% of the crops holding a door" in text

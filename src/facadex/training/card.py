@@ -46,6 +46,29 @@ def _trained_synthetic_streets(folder: Path) -> int | None:
     return int(json.loads(cfg.read_text()).get("synthetic_streets", 0))
 
 
+def run_extras_text(folder: Path) -> str:
+    """The card's sentences on what a run added to the data and the augmentation (shopping
+    streets, street occluders over doors), from the ``config.json`` of its folder; "" when
+    it used neither or records nothing."""
+    cfg = folder / "config.json"
+    if not cfg.exists():
+        return ""
+    c = json.loads(cfg.read_text())
+    parts = []
+    if c.get("shop_streets", 0):
+        parts.append(
+            f"{c['shop_streets']} more streets of the generator's \"shops\" kind (three in four buildings a "
+            f"shop front; seeds from {sd.SHOP_FIRST_SEED}, {sd.SHOP_PHOTO_FRACTION:.0%} of their façades "
+            "in a CMP training photo) join them (`--shop-streets`).")
+    if c.get("door_occluders", 0):
+        parts.append(
+            f"In {c['door_occluders']:.0%} of the crops holding a door a car, van, person or tree is drawn "
+            "in front of it, standing on its bottom edge, with the truth under it **kept** in the loss "
+            "(`--door-occluders`, `facadex.training.street_occluders`): CMP boxes the whole door behind "
+            "a parked car.")
+    return " ".join(parts)
+
+
 def _quantisation_text(quantised: bool, float_beside: bool) -> str:
     if not quantised:
         return "Float32 weights and arithmetic (not quantised: `--no-quantise`)."
@@ -97,6 +120,9 @@ def write_model_card(folder: Path, onnx_path: Path, data_root, command: str,
             "each and rectified at 20 px/m with the pipeline's own rectification; what a panorama "
             "cannot show (out of view, behind trees, cars, poles) is ignored by the loss. They join "
             "the CMP images in every epoch.")
+        extras = run_extras_text(folder)
+        if extras:
+            synthetic_text += " " + extras
         seen = "the synthetic rows use other streets than training; the photo split uses CMP validation photos"
     elif n_streets == 0:
         synthetic_text = "No synthetic façades in training (`--synthetic 0`)."
