@@ -39,40 +39,42 @@ COMMAND = """facadex train-detector --out /tmp/fx/run1 --epochs 150 --minutes 50
     # run 6's float export: /tmp/det_run/v2/facade_openings.onnx (its best checkpoint = its last, epoch 27), shipped as
     # facade_openings_fp32.onnx; seed 0 in every run. The shipped facade_openings.onnx is its int8 version (what
     # today's training command writes after the export; /tmp/det_run/v2/synthetic_train.npz is run 6's --synthetic 24 cache):
-    python -m facadex.training.quantise src/facadex/detect/models/facade_openings_fp32.onnx --out src/facadex/detect/models/facade_openings.onnx --synthetic-cache /tmp/det_run/v2/synthetic_train.npz --synthetic 24"""
-NOTE = ("Five runs on a CPU shared with other jobs (per-epoch history in `history.json` next to the "
+    python -m facadex.training.quantise src/facadex/detect/models/facade_openings_fp32.onnx --out src/facadex/detect/models/facade_openings.onnx --synthetic-cache /tmp/det_run/v2/synthetic_train.npz --synthetic 24
+    # run 9 (shipped), from run 6's float export (then the shipped facade_openings_fp32.onnx, git b1f4f47),
+    # run 6's --synthetic 24 cache copied into the run folder first (it still matches: nothing rendered again):
+    nice -n 10 python -m facadex.training.train --out /tmp/det_run/v9 --resume src/facadex/detect/models/facade_openings_fp32.onnx --lr 5e-4 --epochs 300 --minutes 62 --synthetic 24 --shop-streets 6 --threads 1 --seed 0 --door-occluders 0.6 --no-card
+    # it exports its best checkpoint (epoch 10 of 19) to facade_openings_fp32.onnx and quantises it to
+    # facade_openings.onnx (60 calibration crops, seed 0); both shipped"""
+NOTE = ("Six runs on a CPU shared with other jobs (per-epoch history in `history.json` next to the "
         "model; `run`, `epoch_total`): runs 1–3 on CMP alone (8, 45 and 25 epochs; their training-scale "
         "IoU was logged unweighted and is not comparable with the later runs'), run 5 from run 3's best "
         "checkpoint with 16 synthetic streets (206 rectified façades; lr 1e-3, 141 epochs in 75 min, "
-        "2 threads), whose best checkpoint shipped before this one, then run 6: fine-tuned from run 5's "
-        "exported ONNX with the vignetting, the low-resolution round trip, the pier weight of the loss "
-        "and 24 synthetic streets with modern streets twice (321 rectified façades) joining the 281 CMP "
-        "images; lr 7e-4, cosine over 80 min, 1 torch thread on a machine at load average 5–9, so only "
-        "27 epochs. Its training-scale validation window IoU dipped to 0.700 at epoch 5 and came back to "
-        "0.747 at the end (run 5's best: 0.753); its last checkpoint is the best and is shipped, since "
-        "with the post-processing it beats run 5 on the CMP validation window F1, the synthetic and photo "
-        "window F1 and the demo (run 5, same post-processing: val F1 0.794, IoU 0.752; synthetic F1 "
-        "0.917; photo F1 0.794; demo seen-façade recall 0.929)")
-FINDINGS = """Where the window F1 falls short: one glass high-rise, `cmp_b0045`, holds 311 of the split's
-1557 window instances (ribbon windows between piers, 20 % of the split). The model's probability
-dips at the mullion in the middle of each pane, so the probability split cut most panes in halves
-there; the post-processing now joins pieces whose gap is frame, not wall (`frame_merge_gap_m`;
-with run 5's model: that image F1 0.45 → 0.58, the split 0.744 → 0.782), and windows have no widest
-size any more (ribbon windows; 0.782 → 0.794 with run 5's model). The rest of that image is windows
-the model does not see (mean probability under the 0.8 floor), and `cmp_b0103`, whose glazing bars
-are as wide as 0.6 m at its assigned scale and whose many-coloured wall hides the frame: its
-windows still come out in pieces (second row of the picture below). The probability split also
-cut windows at glazing bars the model half saw, so pieces of one kind now join again where the
-gap keeps a mean opening probability of at least 0.6 (`frame_merge_prob`; same model: CMP
-validation window F1 0.806 → 0.833, 0.824 → 0.831 without `cmp_b0045`; synthetic 0.937 → 0.939;
-photo 0.797 → 0.799; but canal 4096 px 0.885 → 0.836, where open shutters between two windows
-get a high opening probability and the two join). Doors: 15 of the 34 validation
-doors get no door probability at all (dark doorways, shop entrances); the post-processing cannot
-find them. Against run 5 (same post-processing) run 6 loses a little where doors are few: synthetic
-door F1 0.929 → 0.897 (one spurious door of 15), photo door F1 0.333 → 0.267 (8 doors) and photo
-window IoU 0.669 → 0.651. What would close the rest: an instance signal learnt by the network (a
-boundary or centre head) rather than profiles of the mask, more modern glazing and doors in real
-photographs, and a longer run than 27 epochs."""
+        "2 threads), run 6 fine-tuned from run 5's exported ONNX with the vignetting, the low-resolution "
+        "round trip, the pier weight of the loss and 24 synthetic streets (321 rectified façades; lr 7e-4, "
+        "27 epochs in 80 min, 1 thread), shipped until this one; then run 9 (runs 7 and 8, not shipped, "
+        "are in docs/detector.md): fine-tuned from run 6's float export with the street occluders over "
+        "doors (truth kept) in 60 % of the crops holding a door and 6 shopping streets (93 more rectified "
+        "façades, 88 with a door) beside run 6's 24 streets and the 281 CMP images; lr 5e-4, cosine over "
+        "62 min, 1 torch thread under `nice -n 10` on a machine at load average 5–11, 19 epochs. Its "
+        "training-scale validation IoU (window / door) at epochs 5, 10, 15, 19: 0.739 / 0.309, "
+        "0.749 / 0.342, 0.746 / 0.334, 0.748 / 0.320 (run 6 at its end: 0.747 / 0.319); the best, epoch 10, "
+        "is exported and shipped")
+FINDINGS = """Against run 6 (the model shipped before, int8, the same post-processing): CMP validation window
+F1 0.831 → 0.860, window IoU 0.748 → 0.752, door F1 0.433 → 0.475 (door precision 0.500 → 0.560,
+recall 0.382 → 0.412: 14 of the 34 doors found instead of 13); photo split window F1 0.804 → 0.818,
+IoU 0.655 → 0.681, door F1 0.267 → 0.353; canal street at 4096 px window F1 0.836 → 0.891, modern
+0.779 → 0.823. It loses on the synthetic split (window F1 0.939 → 0.918, IoU 0.875 → 0.864, door F1
+0.929 → 0.867: two spurious doors, the same 13 of 15 found), on the mixed street at 4096 px (window
+F1 0.930 → 0.884) and on the demo (seen-façade recall 0.971 → 0.943). Of
+the validation doors that got no opening, `cmp_b0001`'s two dark arched entrances now get one (one
+found as a door, one as a window) and `cmp_b0116`'s door comes out as a window; a door of `cmp_b0245`
+that came out as a window is now a door, one of `cmp_b0155` goes the other way. The five doors half
+hidden by parked cars are still missed. Where the window F1 still falls short: one glass high-rise, `cmp_b0045`, holds 311 of the
+split's 1557 window instances (ribbon windows between piers), whose panes the probability split cuts
+at their mullions (the joins of the post-processing mend most of it, docs/detector.md), and
+`cmp_b0103`, whose glazing bars are as wide as 0.6 m at its assigned scale. What would close the
+rest: an instance signal learnt by the network (a boundary or centre head) rather than profiles of
+the mask, and more real photographs of doors behind cars and of shop entrances."""
 
 
 def curve_history(history: list[dict]) -> list[dict]:
@@ -84,7 +86,7 @@ def curve_history(history: list[dict]) -> list[dict]:
 
 def main(argv=None) -> int:
     p = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    p.add_argument("--run", default="/tmp/det_run/v2")
+    p.add_argument("--run", default="/tmp/det_run/v9")
     p.add_argument("--data", default=None)
     p.add_argument("--threads", type=int, default=2, help="onnxruntime threads")
     a = p.parse_args(argv)
