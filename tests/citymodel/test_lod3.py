@@ -973,11 +973,15 @@ def test_a_street_is_written_a_building_or_two_at_a_time():
 
     s = make_street(3, 6, kind="mixed")
     held = []
+    edges_added: set = set()
     real = lod3._Lod3Assembly.objects
+    assemblies = []
 
     def watched(self):
+        assemblies.append(self)
         for oid, obj in real(self):
-            held.append((len(self.placed), sum(len(v) for v in self.geometries.values())))
+            held.append((len(self.placed), sum(len(v) for v in self.geometries.values()), len(self.edges.chains)))
+            edges_added.update(self.edges.chains)
             yield oid, obj
 
     lod3._Lod3Assembly.objects = watched
@@ -989,7 +993,12 @@ def test_a_street_is_written_a_building_or_two_at_a_time():
     assert len(held) == len(s.model.city_objects) >= 6
     # a terraced building waits for its neighbour's façades (they share the party wall's
     # vertices), never for more: two buildings' façades and LOD3 geometries at a time
-    assert max(p for p, _ in held) <= 2 * per_building and max(g for _, g in held) <= 2
+    assert max(p for p, _, _ in held) <= 2 * per_building and max(g for _, g, _ in held) <= 2
+    # and the new vertices on source edges go with the last object that can take them
+    # (the bytes are pinned by the streaming test): 6 edges in all, at most 3 held
+    assert len(edges_added) == 6 and max(e for _, _, e in held) == 3
+    edges = assemblies[0].edges
+    assert (edges.chains, edges.ts, edges.at, edges.rank, dict(edges.of_vertex), edges.adders) == ({},) * 6
 
 
 def test_the_writer_welds_on_one_vertex_grid(monkeypatch):

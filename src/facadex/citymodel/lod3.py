@@ -659,15 +659,25 @@ class _EdgeVertices:
         self.chains: dict[tuple[int, int], list[int]] = {}
         self.at: dict[tuple[int, int], dict[int, int]] = {}
         self.of_vertex: dict[int, set[tuple[int, int]]] = defaultdict(set)
-        self.on_chain = np.zeros(0, bool)  # by vertex id: on some chain (its ends included)
+        # by vertex id: on some chain (its ends included); a released chain's stay marked,
+        # which only costs a lookup that finds nothing
+        self.on_chain = np.zeros(0, bool)
+        self.edges_of: dict[int, list[tuple[int, int]]] = {}  # façade → the edges it added to
+        self.adders: dict[tuple[int, int], int] = {}  # edge → façades added and not released
+        self._ranks = 0
 
-    def add(self, on_edges: dict[tuple[int, int], dict[int, float]]) -> None:
-        """Note one façade's new vertices on source edges ((a, b) → {vertex: t from a})."""
+    def add(self, on_edges: dict[tuple[int, int], dict[int, float]], facade: int = -1) -> None:
+        """Note one façade's new vertices on source edges ((a, b) → {vertex: t from a});
+        ``facade`` names it for :meth:`release`."""
         for (a, b), ts in on_edges.items():
             have = self.ts.get((a, b))
             if have is None:
                 have = self.ts[(a, b)] = {}
-                self.rank[(a, b)] = len(self.rank)
+                self.rank[(a, b)] = self._ranks
+                self._ranks += 1
+            if facade >= 0:
+                self.edges_of.setdefault(facade, []).append((a, b))
+                self.adders[(a, b)] = self.adders.get((a, b), 0) + 1
             have.update(ts)
             chain = [a, *sorted(have, key=lambda v: have[v]), b]
             welds = self.verts.canonical(np.asarray(chain))
@@ -681,6 +691,24 @@ class _EdgeVertices:
             self.at[(a, b)] = {c: k for k, c in enumerate(canon)}
             for c in canon[1:-1]:
                 self.of_vertex[c].add((a, b))
+
+    def release(self, facade: int) -> None:
+        """Forget the edges ``facade`` added to once no other façade still holding them
+        did: no ring still to be written runs along them (the writer's plan), and a
+        district's edges are never all in memory."""
+        for key in self.edges_of.pop(facade, ()):
+            self.adders[key] -= 1
+            if self.adders[key]:
+                continue
+            del self.adders[key]
+            chain = self.chains.pop(key)
+            for c in self.verts.canonical(np.asarray(chain[1:-1], np.int64)).tolist():
+                held = self.of_vertex.get(c)
+                if held is not None:
+                    held.discard(key)
+                    if not held:
+                        del self.of_vertex[c]
+            del self.ts[key], self.rank[key], self.at[key]
 
     def between(self, x: int, y: int) -> list[int]:
         """The new vertices strictly between canonical vertices x and y on a source edge."""
@@ -699,26 +727,46 @@ class _EdgeVertices:
         """Put the new vertices into every ring of ``boundaries`` that runs along their edges."""
         if not self.chains:
             return
-        on_chain = self.on_chain
-        for _, surface, _ in iter_surfaces(boundaries, depth):
-            for ring in surface:
-                canon = self.verts.canonical(np.asarray(ring, dtype=np.int64))
-                # only an edge whose two ends lie on one chain can get vertices
-                ends = np.zeros(len(canon), bool)
-                known = canon < len(on_chain)
-                ends[known] = on_chain[canon[known]]
-                pairs = np.flatnonzero(ends & np.roll(ends, -1))
-                if not len(pairs):
-                    continue
-                c, n = canon.tolist(), len(ring)
-                out: list[int] = []
-                start = 0
-                for k in pairs.tolist():
-                    out.extend(ring[start:k + 1])
-                    out.extend(self.between(c[k], c[(k + 1) % n]))
-                    start = k + 1
-                out.extend(ring[start:])
-                ring[:] = out
+        rings = [ring for _, surface, _ in iter_surfaces(boundaries, depth) for ring in surface if len(ring)]
+        if not rings:
+            return
+        if len({id(r) for r in rings}) < len(rings):  # one list at two places: ring by ring, in order
+            for ring in rings:
+                self._insert_many([ring])
+        else:
+            self._insert_many(rings)
+
+    def _insert_many(self, rings: list[list[int]]) -> None:
+        """:meth:`insert_into` of distinct rings, looked up all at once (a geometry has
+        dozens; one ``canonical`` call each cost more than the insertion itself)."""
+        lengths = np.fromiter((len(r) for r in rings), dtype=np.int64, count=len(rings))
+        ends_at = np.cumsum(lengths)
+        flat = np.fromiter((v for r in rings for v in r), dtype=np.int64, count=int(ends_at[-1]))
+        canon = self.verts.canonical(flat)
+        # only an edge whose two ends lie on one chain can get vertices
+        on = np.zeros(len(canon), bool)
+        known = canon < len(self.on_chain)
+        on[known] = self.on_chain[canon[known]]
+        following = np.arange(1, len(canon) + 1)
+        following[ends_at - 1] = ends_at - lengths  # a ring's last vertex is followed by its first
+        pairs = np.flatnonzero(on & on[following])
+        if not len(pairs):
+            return
+        which = np.searchsorted(ends_at, pairs, side="right")
+        starts = (ends_at - lengths).tolist()
+        c, at = canon.tolist(), pairs.tolist()
+        hit, first = np.unique(which, return_index=True)  # ``which`` is sorted
+        for r_index, lo, hi in zip(hit.tolist(), first.tolist(), [*first[1:].tolist(), len(at)]):
+            ring, s0 = rings[r_index], starts[r_index]
+            n = len(ring)
+            out: list[int] = []
+            start = 0
+            for k in (a - s0 for a in at[lo:hi]):
+                out.extend(ring[start:k + 1])
+                out.extend(self.between(c[s0 + k], c[s0 + (k + 1) % n]))
+                start = k + 1
+            out.extend(ring[start:])
+            ring[:] = out
 
 
 # --------------------------------------------------------------------------- geometry
@@ -1214,6 +1262,7 @@ class _Lod3Assembly:
         # the writer's grid, which appends only new cells after the source's vertices
         self.whole.__dict__["grid"] = self.verts
         self.edges = _EdgeVertices(self.verts)
+        self._edges_free_after: dict[int, list[int]] = defaultdict(list)  # object position → façades
         self.claimed: set = set()
         self.cut_count = 0
         self.records: tuple[str | None, Mapping] = (None, {})
@@ -1277,8 +1326,14 @@ class _Lod3Assembly:
         for (oid, _), ids in geometries.items():
             if len(ids):
                 need[oid] = max(need.get(oid, -1), int(last[canon[ids]].max()))
-        for oid, i in self._near_edges(geometries).items():
+        near, edges_until = self._near_edges(geometries)
+        for oid, i in near.items():
             need[oid] = max(need.get(oid, -1), i)
+        # a façade's new edge vertices are let go once the last object whose rings may
+        # take them is out (-1, no such object: kept to the end, as they cost nothing)
+        for i, k in enumerate(edges_until.tolist()):
+            if k >= 0:
+                self._edges_free_after[k].append(i)
         users_of: dict[str, list[int]] = defaultdict(list)
         for i, oids in users.items():
             for oid in oids:
@@ -1287,9 +1342,11 @@ class _Lod3Assembly:
         count = {i: sum(1 for oid in oids if oid in objects) for i, oids in users.items()}
         return need, {k: v for k, v in targets.items() if k in objects}, count, dict(users_of)
 
-    def _near_edges(self, geometries: dict[tuple[str, int], np.ndarray]) -> dict[str, int]:
+    def _near_edges(self, geometries: dict[tuple[str, int], np.ndarray]) -> tuple[dict[str, int], np.ndarray]:
         """Per object, the last façade whose source edges touch an edge of one of its
-        geometries that get LOD3 versions (``geometries``), welded or not.
+        geometries that get LOD3 versions (``geometries``), welded or not; and per façade,
+        the position (in the document's object order) of the last object with such a
+        geometry touching its edges (-1: none), after which its new edge vertices go.
 
         A façade's new point on its edge that lands in the cell of another building's
         vertex (a T-junction) is that vertex, and the new vertices beside it on the edge go
@@ -1298,9 +1355,9 @@ class _Lod3Assembly:
         ones), found among the pairs whose boxes meet.
         """
         V = np.asarray(self.model.vertices_local, np.float64)
-        fa: list = []  # the façades' source edges (ends a → b, owning façade), then as arrays
-        fb: list = []
-        owner: list = []
+        position = {oid: k for k, oid in enumerate(self.model.city_objects)}
+        facade_rings: list[np.ndarray] = []  # vertex ids of the façades' source rings
+        facade_of_ring: list[int] = []
         for i, f in enumerate(self.facades):
             for r in f.surfaces:
                 try:
@@ -1308,51 +1365,57 @@ class _Lod3Assembly:
                 except (KeyError, IndexError, TypeError):  # reported when the façade is cut
                     continue
                 for ring in rings:
-                    ids = np.asarray(ring, np.int64)
-                    fa.append(ids)
-                    fb.append(np.roll(ids, -1))
-                    owner.append(np.full(len(ids), i, np.int64))
-        ga: list = []  # the geometries' edges (ends, owning geometry), then as arrays
-        gb: list = []
-        keys: list = []
+                    facade_rings.append(np.asarray(ring, np.int64))
+                    facade_of_ring.append(i)
+        geometry_rings: list[np.ndarray] = []  # vertex ids of the rings of those geometries
+        geometry_of_ring: list[int] = []
         oids = [key for key, ids in geometries.items() if len(ids)]
         for n, (oid, gi) in enumerate(oids):
             g = self.model.city_objects[oid]["geometry"][gi]
             for _, surface, _ in iter_surfaces(g["boundaries"], SURFACE_DEPTH[g["type"]]):
                 for ring in surface:
-                    ids = np.asarray(ring, np.int64)
-                    ga.append(ids)
-                    gb.append(np.roll(ids, -1))
-                    keys.append(np.full(len(ids), n, np.int64))
-        if not fa or not ga:
-            return {}
-        fa_, fb_, owner_ = V[np.concatenate(fa)], V[np.concatenate(fb)], np.concatenate(owner)
-        ga_, gb_, keys_ = V[np.concatenate(ga)], V[np.concatenate(gb)], np.concatenate(keys)
+                    geometry_rings.append(np.asarray(ring, np.int64))
+                    geometry_of_ring.append(n)
+        until = np.full(len(self.facades), -1, np.int64)
+        if not facade_rings or not geometry_rings:
+            return {}, until
+
+        def edges(rings: list[np.ndarray], owners: list[int]) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+            """Every edge of ``rings``: start and end points, and the owner of its ring."""
+            return (V[np.concatenate(rings)], V[np.concatenate([np.roll(r, -1) for r in rings])],
+                    np.repeat(np.asarray(owners, np.int64), [len(r) for r in rings]))
+
+        f_start, f_end, f_facade = edges(facade_rings, facade_of_ring)
+        g_start, g_end, g_geometry = edges(geometry_rings, geometry_of_ring)
+        g_position = np.asarray([position[oid] for oid, _ in oids], np.int64)
         half = _NEAR_EDGE_M / 2
 
         def boxes(a, b):
             lo, hi = np.minimum(a, b) - half, np.maximum(a, b) + half
             return shapely.box(lo[:, 0], lo[:, 1], hi[:, 0], hi[:, 1]), lo[:, 2], hi[:, 2]
 
-        g_box, g_lo, g_hi = boxes(ga_, gb_)
-        f_box, f_lo, f_hi = boxes(fa_, fb_)
+        g_box, g_lo, g_hi = boxes(g_start, g_end)
+        f_box, f_lo, f_hi = boxes(f_start, f_end)
         tree = shapely.STRtree(g_box)
         last = np.full(len(oids), -1, np.int64)  # per geometry
-        for start in range(0, len(f_box), _NEAR_CHUNK):  # the pairs of a district's edges, a part at a time
-            e, k = tree.query(f_box[start:start + _NEAR_CHUNK], predicate="intersects")
-            e = e + start
+        for first in range(0, len(f_box), _NEAR_CHUNK):  # the pairs of a district's edges, a part at a time
+            e, k = tree.query(f_box[first:first + _NEAR_CHUNK], predicate="intersects")
+            e = e + first
             keep = (f_lo[e] <= g_hi[k]) & (g_lo[k] <= f_hi[e])
             e, k = e[keep], k[keep]
             near = np.minimum.reduce([
-                _point_segment_distance(ga_[k], fa_[e], fb_[e]), _point_segment_distance(gb_[k], fa_[e], fb_[e]),
-                _point_segment_distance(fa_[e], ga_[k], gb_[k]), _point_segment_distance(fb_[e], ga_[k], gb_[k])])
+                _point_segment_distance(g_start[k], f_start[e], f_end[e]),
+                _point_segment_distance(g_end[k], f_start[e], f_end[e]),
+                _point_segment_distance(f_start[e], g_start[k], g_end[k]),
+                _point_segment_distance(f_end[e], g_start[k], g_end[k])])
             touch = near <= _NEAR_EDGE_M
-            np.maximum.at(last, keys_[k[touch]], owner_[e[touch]])
+            np.maximum.at(last, g_geometry[k[touch]], f_facade[e[touch]])
+            np.maximum.at(until, f_facade[e[touch]], g_position[g_geometry[k[touch]]])
         out: dict[str, int] = {}
         for (oid, _), fi in zip(oids, last.tolist()):
             if fi >= 0:
                 out[oid] = max(out.get(oid, -1), fi)
-        return out
+        return out, until
 
     def _vertex_ids(self, oid: str, gi: int) -> np.ndarray:
         try:
@@ -1395,7 +1458,7 @@ class _Lod3Assembly:
             if p.opening.panorama_id:
                 info["facadex_panorama_id"] = str(p.opening.panorama_id)
             self.opening_info[p.key] = info
-        self.edges.add(edges_here)
+        self.edges.add(edges_here, fi)
         for w in written:
             ref = w.group.pieces[0].ref
             self.geometries.setdefault(ref.object_id, {}).setdefault(ref.geometry_index, []).append(w)
@@ -1419,7 +1482,7 @@ class _Lod3Assembly:
         boundaries, its children …) with the model instead of holding a copy, for a
         writer that turns it into text at once (then the model is not changed either).
         """
-        for oid, source in self.model.city_objects.items():
+        for position, (oid, source) in enumerate(self.model.city_objects.items()):
             self._cut_up_to(self.need.get(oid, -1))
             obj = _own_members(source) if shared else copy.deepcopy(source)
             _upgrade_object(obj, self.generic)
@@ -1432,6 +1495,8 @@ class _Lod3Assembly:
                 obj.setdefault("attributes", {}).update(self._attributes(fis, shared))
             yield oid, obj
             self._done_with(oid)
+            for fi in self._edges_free_after.pop(position, ()):
+                self.edges.release(fi)
 
     def _done_with(self, oid: str) -> None:
         for fi in self._users_of.pop(oid, ()):
