@@ -164,8 +164,23 @@ def _create_temp(folder: Path, name: str) -> tuple[int, Path]:
     raise FileExistsError(f"no free temporary name for {name} in {folder}")
 
 
-def _cannot_write(path: Path, exc: OSError) -> OutputError:
-    return OutputError(f"cannot write {path}: {exc.strerror or exc}")
+class _WritingTo:
+    """A ``with`` block in which an ``OSError`` (a full disk, an I/O error, a folder that
+    cannot be made) becomes an :class:`OutputError` naming ``target``; an
+    ``OutputError`` raised inside passes as it is (it already names its file)."""
+
+    __slots__ = ("target",)
+
+    def __init__(self, target: Path):
+        self.target = target
+
+    def __enter__(self) -> None:
+        return None
+
+    def __exit__(self, kind, exc, tb) -> bool:
+        if isinstance(exc, OSError) and not isinstance(exc, OutputError):
+            raise OutputError(f"cannot write {self.target}: {exc.strerror or exc}") from exc
+        return False
 
 
 class _OutputFile(io.BufferedWriter):
@@ -175,23 +190,15 @@ class _OutputFile(io.BufferedWriter):
 
     def __init__(self, raw: io.FileIO, target: Path):
         super().__init__(raw)
-        self._target = target
+        self._writing = _WritingTo(target)
 
     def write(self, data) -> int:
-        try:
+        with self._writing:
             return super().write(data)
-        except OutputError:
-            raise
-        except OSError as exc:
-            raise _cannot_write(self._target, exc) from exc
 
     def flush(self) -> None:
-        try:
+        with self._writing:
             super().flush()
-        except OutputError:
-            raise
-        except OSError as exc:
-            raise _cannot_write(self._target, exc) from exc
 
 
 def _open_output(fd: int, mode: str, encoding: str | None, target: Path) -> IO:
@@ -224,11 +231,9 @@ def atomic_writer(path: str | os.PathLike, mode: str = "wb", encoding: str | Non
     if mode not in ("wb", "w"):
         raise ValueError(f"atomic_writer mode must be 'wb' or 'w', not {mode!r}")
     path = Path(path)
-    try:
+    with _WritingTo(path):
         path.parent.mkdir(parents=True, exist_ok=True)
         fd, tmp = _create_temp(path.parent, path.name)
-    except OSError as exc:
-        raise _cannot_write(path, exc) from exc
     fh = None
     try:
         fh = _open_output(fd, mode, encoding, path)
@@ -238,15 +243,11 @@ def atomic_writer(path: str | os.PathLike, mode: str = "wb", encoding: str | Non
             with contextlib.suppress(OSError):  # the block's own error is the one to report
                 fh.close()
             raise
-        try:
+        with _WritingTo(path):
             fh.flush()
             os.fsync(fh.fileno())
             fh.close()
             os.replace(tmp, path)
-        except OutputError:
-            raise
-        except OSError as exc:
-            raise _cannot_write(path, exc) from exc
     except BaseException:
         if fh is not None:
             with contextlib.suppress(OSError):
