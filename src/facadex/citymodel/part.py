@@ -16,10 +16,15 @@ from facadex.citymodel.boundaries import INDEX_DEPTH, flatten, unflatten
 from facadex.citymodel.lod import descendants
 from facadex.citymodel.model import CityModel
 
-__all__ = ["WHOLE_MODEL_MEMBERS", "model_part", "renumbered_boundaries"]
+__all__ = ["INDEXES_INTO_WHOLE_MODEL", "WHOLE_MODEL_MEMBERS", "model_part", "renumbered_boundaries"]
 
 #: Top-level members a part leaves out: indexed by the whole model's objects, as large as it.
 WHOLE_MODEL_MEMBERS = ("appearance", "geometry-templates")
+#: Members of a geometry that index into :data:`WHOLE_MODEL_MEMBERS` (textures and
+#: materials into ``appearance``, a GeometryInstance's ``template`` into
+#: ``geometry-templates``): a part's geometries go without them, so that it holds no index
+#: into a member it lacks.
+INDEXES_INTO_WHOLE_MODEL = ("texture", "material", "template")
 
 
 def renumbered_boundaries(model: CityModel, wanted: Mapping[str, Iterable[int]]
@@ -47,9 +52,11 @@ def model_part(model: CityModel, building_ids: Sequence[str]) -> CityModel:
     extensions …) are shared with ``model``, not copied, and the ones that grow with the
     whole model, :data:`WHOLE_MODEL_MEMBERS` (textures, materials, templates), are left
     out: what a part is made for (façades, the mesh, the LOD3 cut) reads none of them
-    (a building drawn with a template is refused before any template is read), and a
-    part shipped to a worker would carry the whole model's with it. The part keeps the
-    model's origin, CRS and welding grid (:attr:`CityModel.weld_origin`).
+    (a building drawn with a template is refused, by its geometry's type, before any
+    template is read), and a part shipped to a worker would carry the whole model's with
+    it. So are the geometries' indices into them (:data:`INDEXES_INTO_WHOLE_MODEL`): a
+    part never points into a member it does not have. The part keeps the model's origin,
+    CRS and welding grid (:attr:`CityModel.weld_origin`).
     """
     objects = model.city_objects
     ids = list(dict.fromkeys(oid for b in building_ids for oid in descendants(model, b)))
@@ -62,8 +69,7 @@ def model_part(model: CityModel, building_ids: Sequence[str]) -> CityModel:
         obj = objects[oid]
         geoms = obj.get("geometry")
         if geoms:
-            obj = {**obj, "geometry": [{**g, "boundaries": boundaries[(oid, gi)]} if (oid, gi) in boundaries else g
-                                       for gi, g in enumerate(geoms)]}
+            obj = {**obj, "geometry": [_part_geometry(g, boundaries.get((oid, gi))) for gi, g in enumerate(geoms)]}
         part[oid] = obj
     document = {k: v for k, v in model.document.items() if k != "CityObjects" and k not in WHOLE_MODEL_MEMBERS}
     document["CityObjects"] = part
@@ -71,3 +77,14 @@ def model_part(model: CityModel, building_ids: Sequence[str]) -> CityModel:
         model.vertices.min(axis=0) if len(model.vertices) else None)
     return CityModel(document, model.vertices[used], model.origin, model.crs, model.version, model.source_format,
                      [], model.source_path, weld_origin=anchor)
+
+
+def _part_geometry(geometry, boundaries: list | None):
+    """A geometry of the part: on its renumbered ``boundaries`` (None: as it was), without
+    its indices into the members a part leaves out; the rest shared with the whole."""
+    if not isinstance(geometry, dict):
+        return geometry
+    out = {k: v for k, v in geometry.items() if k not in INDEXES_INTO_WHOLE_MODEL}
+    if boundaries is not None:
+        out["boundaries"] = boundaries
+    return out
