@@ -79,7 +79,7 @@ def write_openings_geojson(openings: Iterable[Opening], facades: Mapping[str, Fa
     rows = opening_rows(openings, facades, origin) if rows is None else rows
     origin = np.asarray(origin, float)
     doc = {"type": "FeatureCollection",
-           "features": [_feature(o, row, facades, origin) for o, row in zip(openings, rows)]}
+           "features": _features(openings, rows, facades, origin)}
     if crs:
         doc["crs"] = _crs_member(crs)
     return atomic_write_text(path, json.dumps(doc))
@@ -99,19 +99,36 @@ def write_openings_tables(groups: Iterable[Iterable[Opening]], facades: Mapping[
         first = True
         for group in groups:
             group = list(group)
+            if not group:
+                continue
             rows = opening_rows(group, facades, origin)
             writer.writerows(rows)
-            for o, row in zip(group, rows):
-                gj.write(("" if first else ", ") + json.dumps(_feature(o, row, facades, origin)))
-                first = False
+            # the group's features as one list's text: its items joined by ", ", as before
+            gj.write(("" if first else ", ") + json.dumps(_features(group, rows, facades, origin))[1:-1])
+            first = False
         gj.write("]" + (f', "crs": {json.dumps(_crs_member(crs))}' if crs else "") + "}")
     return Path(csv_path), Path(geojson_path)
 
 
-def _feature(o: Opening, row: dict, facades: Mapping[str, Facade], origin: np.ndarray) -> dict:
-    ring = facades[o.facade_id].to_local(o.polygon_uv) + origin
-    ring = np.vstack([ring, ring[:1]]).round(3).tolist()
-    return {"type": "Feature", "properties": row, "geometry": {"type": "Polygon", "coordinates": [ring]}}
+def _features(openings: list[Opening], rows: list[dict], facades: Mapping[str, Facade],
+              origin: np.ndarray) -> list[dict]:
+    """The GeoJSON feature of each opening (its row as properties, its outline lifted into
+    the model CRS, closed, rounded to the millimetre); each façade's outlines lifted in
+    one call (the lift is elementwise: the same numbers as one by one)."""
+    by_facade: dict[str, list[int]] = defaultdict(list)
+    for i, o in enumerate(openings):
+        by_facade[o.facade_id].append(i)
+    rings: list = [None] * len(openings)
+    for fid, idx in by_facade.items():
+        outlines = [openings[i].polygon_uv for i in idx]
+        closed = np.concatenate([np.vstack([p, p[:1]]) for p in outlines])  # each ring closed on its first corner
+        lifted = (facades[fid].to_local(closed) + origin).round(3).tolist()
+        start = 0
+        for i, p in zip(idx, outlines):
+            rings[i] = lifted[start:start + len(p) + 1]
+            start += len(p) + 1
+    return [{"type": "Feature", "properties": row, "geometry": {"type": "Polygon", "coordinates": [ring]}}
+            for row, ring in zip(rows, rings)]
 
 
 def _crs_member(crs: str) -> dict:
