@@ -606,3 +606,21 @@ def test_store_write_error_stops_the_batch_and_keeps_the_rest(tmp_path):
     assert_clean(tmp_path)
     summary = run_batch(ids, never_fails, store=ResultStore(tmp_path))
     assert summary.processed == 40 - len(kept) and summary.counts["done"] == 40
+
+
+def bulky_work(building_id: str) -> TaskOutcome:
+    n = _number(building_id)
+    payload = {"n": n, "bulk": list(range(n % 5))} if n % 2 else {"n": n}
+    return TaskOutcome.done(building_id, payload)
+
+
+@pytest.mark.parametrize("workers", [1, 2])
+def test_detached_members_travel_and_are_stored_apart(tmp_path, workers):
+    store = ResultStore(tmp_path / "r")
+    summary = run_batch(IDS, bulky_work, store=store, workers=workers, detach=("bulk",), chunk=3)
+    assert summary.counts == {"done": len(IDS), "skipped": 0, "failed": 0}
+    for bid in IDS:
+        assert store.get(bid) == TaskOutcome(bid, "done", None, bulky_work(bid).payload, store.get(bid).seconds)
+        assert store.get(bid, detached=False).payload == {"n": _number(bid)}
+        # only the buildings that had the member have a detached file
+        assert store.detached_path_for(bid).exists() == ("bulk" in bulky_work(bid).payload)

@@ -309,3 +309,39 @@ def test_a_url_is_fingerprinted_block_by_block_and_sized_without_reading(tmp_pat
     finally:
         if fsspec.filesystem("memory").exists("/r5fp/model.city.json"):
             fsspec.filesystem("memory").rm("/r5fp/model.city.json")
+
+
+# ----------------------------------------------------------------- detached members
+
+
+def test_detached_members_are_stored_apart_and_read_only_when_asked(tmp_path):
+    from facadex.pipeline.batch import detached_json
+
+    store = ResultStore(tmp_path / "s")
+    store.prepare()
+    main = TaskOutcome.done("tile/1:a", {"facades": [1, 2]}, seconds=0.5)
+    store.put_json(main.building_id, main.to_json(), detached=detached_json(main.building_id, {"cut": {"f": [3]}}))
+    # the outcome's own file is a whole outcome without them; they lie in detached/
+    on_disk = json.loads(store.path_for("tile/1:a").read_text())
+    assert on_disk["payload"] == {"facades": [1, 2]}
+    assert store.detached_path_for("tile/1:a") == tmp_path / "s" / "detached" / "tile%2F1%3Aa.json"
+    assert store.get("tile/1:a") == TaskOutcome.done("tile/1:a", {"facades": [1, 2], "cut": {"f": [3]}}, seconds=0.5)
+    assert store.get("tile/1:a", detached=False) == main
+    assert store.detached("tile/1:a") == {"cut": {"f": [3]}} and store.detached("absent") == {}
+    assert [o.payload for o in store.iter_outcomes()] == [{"facades": [1, 2], "cut": {"f": [3]}}]
+    assert [o.payload for o in store.iter_outcomes(["tile/1:a"], detached=False)] == [{"facades": [1, 2]}]
+    assert store.statuses() == {"tile/1:a": ("done", None)} and len(store) == 1
+    # an outcome stored without detached members takes the old ones away (a rerun that failed)
+    store.put(TaskOutcome.failed("tile/1:a", "ValueError: boom"))
+    assert not store.detached_path_for("tile/1:a").exists() and store.get("tile/1:a").payload == {}
+    # another building's file, or one that is not facadex's, is not taken
+    store.put(TaskOutcome.done("b", {"n": 1}))
+    store.detached_path_for("b").write_text(detached_json("c", {"cut": 1}))
+    assert store.detached("b") == {} and store.get("b").payload == {"n": 1}
+    store.detached_path_for("b").write_text('{"cut": 1}')
+    assert store.detached("b") == {}
+    # and they go with their outcome
+    store.put_json("d", TaskOutcome.done("d").to_json(), detached=detached_json("d", {"cut": 2}))
+    assert store.delete("d") and not store.detached_path_for("d").exists()
+    store.put_json("e", TaskOutcome.done("e").to_json(), detached=detached_json("e", {"cut": 2}))
+    assert store.clear() == 3 and not list(store.detached_dir.glob("*.json"))

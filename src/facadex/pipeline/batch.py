@@ -70,6 +70,7 @@ __all__ = [
     "STATUSES",
     "TaskOutcome",
     "call_work",
+    "detached_json",
     "run_batch",
     "worker_cache",
     "worker_state",
@@ -258,17 +259,38 @@ def call_work(work: Callable[[str], TaskOutcome], building_id: str) -> TaskOutco
 
 
 class _Record(NamedTuple):
-    """What travels back from a worker: the status line plus the serialised outcome."""
+    """What travels back from a worker: the status line plus the serialised outcome, and
+    the payload's detached members apart (:func:`detached_json`; None: none)."""
 
     building_id: str
     status: BuildingStatus
     reason: str | None
     seconds: float
     text: str
+    detached: str | None = None
 
 
-def _record(outcome: TaskOutcome) -> _Record:
+def detached_json(building_id: str, members: Mapping[str, Any]) -> str:
+    """Strict JSON text of payload members kept beside an outcome (the store's
+    ``detached/`` files): read only by who needs them, so that reading the outcome does
+    not parse them.
+
+    >>> detached_json("b1", {"cut": [1, 2]})
+    '{"facadex_detached": 1, "building_id": "b1", "payload": {"cut": [1, 2]}}'
+    """
+    return json.dumps({"facadex_detached": OUTCOME_VERSION, "building_id": building_id, "payload": dict(members)},
+                      allow_nan=False, default=_json_default)
+
+
+def _record(outcome: TaskOutcome, detach: tuple[str, ...] = ()) -> _Record:
     try:
+        payload = outcome.payload or {}
+        apart = {k: payload[k] for k in detach if k in payload}
+        if apart:
+            kept = TaskOutcome(outcome.building_id, outcome.status, outcome.reason,
+                               {k: v for k, v in payload.items() if k not in apart}, outcome.seconds)
+            return _Record(outcome.building_id, outcome.status, outcome.reason, outcome.seconds, kept.to_json(),
+                           detached_json(outcome.building_id, apart))
         text = outcome.to_json()
     except (TypeError, ValueError) as exc:
         outcome = TaskOutcome.failed(
@@ -285,10 +307,11 @@ class _BatchTask:
     work: Callable[[str], TaskOutcome]
     worker_init: Callable[[], None] | None
     init_key: str
+    detach: tuple[str, ...] = ()
 
     def __call__(self, ids: tuple[str, ...]) -> list[_Record]:
         ensure_worker_initialised(self.init_key, self.worker_init)
-        return [_record(call_work(self.work, bid)) for bid in ids]
+        return [_record(call_work(self.work, bid), self.detach) for bid in ids]
 
 
 @dataclass(frozen=True)
@@ -381,8 +404,12 @@ class _StoreWriter:
         self._pending: deque = deque()
         self.written = 0
 
-    def submit(self, building_id: str, text: str) -> None:
-        self._pending.append(self._pool.submit(self.store.put_json, building_id, text))
+    def submit(self, building_id: str, text: str, detached: str | None = None) -> None:
+        # the keyword only where there is something detached: a store of one's own with the
+        # older ``put_json(building_id, text)`` keeps working for the runs that detach nothing
+        put = (self._pool.submit(self.store.put_json, building_id, text) if detached is None
+               else self._pool.submit(self.store.put_json, building_id, text, detached=detached))
+        self._pending.append(put)
         while self._pending and (len(self._pending) > self.max_pending or self._pending[0].done()):
             self._pending.popleft().result()  # re-raises OutputError from the writer
             self.written += 1
@@ -426,6 +453,7 @@ def run_batch(
     config: Mapping[str, Any] | None = None,
     max_inflight: int | None = None,
     backend: Backend | None = None,
+    detach: Sequence[str] = (),
 ) -> BatchSummary:
     """Run ``work`` on each building, storing each outcome as it arrives.
 
@@ -468,6 +496,10 @@ def run_batch(
         An explicit :class:`~facadex.pipeline.schedulers.Backend` (e.g. a one-worker
         process pool, or one of your own); overrides ``workers``, ``scheduler`` and
         ``max_inflight``. ``run_batch`` closes it.
+    detach
+        Payload members stored apart from the outcome (:meth:`ResultStore.detached`;
+        e.g. a bulky record only one reader needs): :meth:`ResultStore.get` still gives
+        the whole payload, ``get(..., detached=False)`` reads the outcome without them.
 
     Returns
     -------
@@ -527,7 +559,7 @@ def run_batch(
 
     if backend is None:
         backend = make_backend(workers, scheduler, max_inflight=max_inflight)
-    task = _BatchTask(work, worker_init, uuid.uuid4().hex)
+    task = _BatchTask(work, worker_init, uuid.uuid4().hex, tuple(detach))
     reporter.start(len(ids), completed=len(resumed))
     if resumed:
         reporter.note(f"resuming: {len(resumed)} of {len(ids)} buildings already finished")
@@ -548,7 +580,7 @@ def run_batch(
                 else:
                     records = item.value
                 for r in records:
-                    writer.submit(r.building_id, r.text)
+                    writer.submit(r.building_id, r.text, r.detached)
                     statuses[r.building_id] = r.status
                     if r.status != "done" and r.reason:
                         reasons[r.building_id] = r.reason

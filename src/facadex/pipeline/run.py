@@ -156,7 +156,7 @@ def reconstruct(city_model_path, panoramas_path, out_path, *, images_dir=None, o
         # one by one only in this process (a one-thread Dask cluster pays per task too)
         chunk = 1 if isinstance(backend, SerialBackend) else max(1, min(MAX_CHUNK, len(order) // (4 * backend.workers)))
         summary = run_batch(dispatch_order(order, chunk, backend.workers), BuildingWorker(job_path), store=store,
-                            backend=backend, chunk=chunk,
+                            backend=backend, chunk=chunk, detach=(LOD3_CUT_KEY,),
                             resume=resume, progress=progress, config=config)
         clock.lap("batch")
     finally:
@@ -239,7 +239,7 @@ def collect(job: PreparedJob, store, building_ids) -> tuple[list, list[dict]]:
     (the bulk of a result, read back one building at a time by :func:`stored_cuts`)."""
     openings, outcomes = [], []
     for b in building_ids:
-        oc = store.get(b)
+        oc = store.get(b, detached=False)  # the cut is stored apart (run_batch(detach=))
         if oc is None:
             continue
         d = oc.as_dict()
@@ -256,9 +256,8 @@ def stored_cuts(store):
     """Building id → the LOD3 cut records its worker made (:func:`~facadex.pipeline.job.with_lod3_cut`),
     read from ``store`` when the LOD3 writer gets to the building (``precut_of``)."""
 
-    def cuts_of(building_id: str) -> dict:
-        oc = store.get(building_id)
-        return ((oc.payload or {}).get(LOD3_CUT_KEY) or {}) if oc is not None else {}
+    def cuts_of(building_id: str) -> dict:  # only the detached file: the outcome was read by collect
+        return store.detached(building_id).get(LOD3_CUT_KEY) or {}
 
     return cuts_of
 

@@ -4,6 +4,7 @@ Layout under the store's root folder::
 
     manifest.json              the run configuration the results were made with
     buildings/<name>.json      one TaskOutcome per building
+    detached/<name>.json       the payload members a run keeps apart (``run_batch(detach=)``)
 
 ``<name>`` is the building id with every character outside ``[A-Za-z0-9._-]`` percent-
 encoded (``"/"`` → ``%2F``, ``":"`` → ``%3A``; a leading ``"."`` → ``%2E``), so
@@ -14,6 +15,14 @@ authority: a file whose id does not match its name is never mistaken for another
 Every write goes through :func:`facadex.fileio.atomic_write_text`, so a file is complete
 or absent; a run killed at any moment loses nothing it had finished. One run writes to a
 store at a time.
+
+A building's detached members (a bulky record that one reader needs, e.g. the LOD3 cut
+the writer takes) are written before its outcome, and removed before an outcome without
+them replaces it, so an outcome file never stands beside another run's detached file
+except when a run was killed between the two writes of one building's new outcome (then
+the detached file is that new one's: a reader must check that what it takes still fits,
+as the LOD3 writer does). Reading an outcome without them (``get(..., detached=False)``)
+parses only its own file.
 
 The manifest fingerprints the options that shape the results (detector, camera model,
 thresholds, input files...). Resuming into a store made with other options is refused
@@ -35,7 +44,7 @@ from urllib.parse import quote
 
 from facadex.errors import InputError, OutputError
 from facadex.fileio import atomic_write_text, fetching_once, input_name, is_url, open_input, read_input_bytes
-from facadex.pipeline.batch import BuildingStatus, TaskOutcome
+from facadex.pipeline.batch import OUTCOME_VERSION, BuildingStatus, TaskOutcome
 
 __all__ = [
     "ManifestMismatchError",
@@ -166,6 +175,7 @@ class ResultStore:
     def __init__(self, root: str | os.PathLike) -> None:
         self.root = Path(root)
         self.buildings_dir = self.root / "buildings"
+        self.detached_dir = self.root / "detached"
         self.manifest_path = self.root / "manifest.json"
 
     def __repr__(self) -> str:
@@ -188,7 +198,7 @@ class ResultStore:
         Only safe when no other run writes to this store at the same time.
         """
         removed = 0
-        for folder in (self.root, self.buildings_dir):
+        for folder in (self.root, self.buildings_dir, self.detached_dir):
             if not folder.is_dir():
                 continue
             for path in folder.glob(".*.tmp"):
@@ -209,8 +219,13 @@ class ResultStore:
         """Store ``outcome`` atomically, replacing any earlier outcome of that building."""
         return self.put_json(outcome.building_id, outcome.to_json())
 
-    def put_json(self, building_id: str, text: str) -> Path:
-        """Store an outcome already serialised with :meth:`TaskOutcome.to_json`.
+    def detached_path_for(self, building_id: str) -> Path:
+        """The file that holds (or will hold) a building's detached payload members."""
+        return self.detached_dir / building_file_name(building_id)
+
+    def put_json(self, building_id: str, text: str, *, detached: str | None = None) -> Path:
+        """Store an outcome already serialised with :meth:`TaskOutcome.to_json`, and its
+        detached members (:func:`~facadex.pipeline.batch.detached_json`), if any.
 
         The batch runner uses this: workers serialise, the main process only writes.
         Raises :class:`OutputError` when the file cannot be written, or when the file of
@@ -225,21 +240,51 @@ class ResultStore:
                     f"cannot store building {building_id!r}: {path} already holds building "
                     f"{other!r} (ids that differ only in case on a case-insensitive file system?)"
                 )
+        apart = self.detached_path_for(building_id)
+        if detached is not None:  # first: an outcome on disk has its detached members
+            atomic_write_text(apart, detached)
+        else:
+            try:
+                apart.unlink(missing_ok=True)
+            except OSError as exc:
+                raise OutputError(f"cannot remove the old {apart}: {exc.strerror or exc}") from exc
         return atomic_write_text(path, text)
 
-    def get(self, building_id: str) -> TaskOutcome | None:
-        """The stored outcome of a building, or ``None`` when there is none (or it is unreadable)."""
+    def get(self, building_id: str, *, detached: bool = True) -> TaskOutcome | None:
+        """The stored outcome of a building, or ``None`` when there is none (or it is unreadable).
+
+        ``detached=False``: without its detached members (only its own file is read)."""
         path = self.path_for(building_id)
         outcome = self._read(path)
         if outcome is None or outcome.building_id != building_id:
             return None
-        return outcome
+        return self._joined(outcome) if detached else outcome
+
+    def _joined(self, outcome: TaskOutcome) -> TaskOutcome:
+        members = self.detached(outcome.building_id)
+        if not members:
+            return outcome
+        return TaskOutcome(outcome.building_id, outcome.status, outcome.reason,
+                           {**(outcome.payload or {}), **members}, outcome.seconds)
+
+    def detached(self, building_id: str) -> dict[str, Any]:
+        """A building's detached payload members (``{}`` when it has none, or the file is
+        unreadable or holds another building's)."""
+        try:
+            data = json.loads(self.detached_path_for(building_id).read_text(encoding="utf-8"))
+        except (OSError, ValueError):
+            return {}
+        if (not isinstance(data, dict) or data.get("facadex_detached") != OUTCOME_VERSION
+                or data.get("building_id") != building_id or not isinstance(data.get("payload"), dict)):
+            return {}
+        return data["payload"]
 
     def __contains__(self, building_id: str) -> bool:
         return self.get(building_id) is not None
 
     def delete(self, building_id: str) -> bool:
         """Remove a building's outcome; returns whether there was one."""
+        self.detached_path_for(building_id).unlink(missing_ok=True)
         try:
             self.path_for(building_id).unlink()
             return True
@@ -253,6 +298,9 @@ class ResultStore:
             for path in self.buildings_dir.glob("*.json"):
                 path.unlink(missing_ok=True)
                 removed += 1
+        if self.detached_dir.is_dir():
+            for path in self.detached_dir.glob("*.json"):
+                path.unlink(missing_ok=True)
         self.manifest_path.unlink(missing_ok=True)
         self.remove_stale_temp_files()
         return removed
@@ -278,8 +326,9 @@ class ResultStore:
         except (OSError, ValueError, AttributeError):
             return None
 
-    def iter_outcomes(self, ids: Iterable[str] | None = None) -> Iterator[TaskOutcome]:
-        """Stored outcomes, one at a time (payloads are never all held at once).
+    def iter_outcomes(self, ids: Iterable[str] | None = None, *, detached: bool = True) -> Iterator[TaskOutcome]:
+        """Stored outcomes, one at a time (payloads are never all held at once); with
+        ``detached=False``, without their detached members.
 
         With ``ids``: the outcomes of those buildings in that order (ids without a readable
         outcome are passed over), e.g. to write the LOD3 model in request order. Without:
@@ -288,14 +337,14 @@ class ResultStore:
         """
         if ids is not None:
             for bid in ids:
-                outcome = self.get(bid)
+                outcome = self.get(bid, detached=detached)
                 if outcome is not None:
                     yield outcome
             return
         for path in self._files():
             outcome = self._read(path)
             if outcome is not None:
-                yield outcome
+                yield self._joined(outcome) if detached else outcome
 
     def scan(self) -> tuple[dict[str, StoredStatus], list[Path]]:
         """Status and reason of every stored building, and the files that could not be read."""
