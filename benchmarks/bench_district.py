@@ -15,11 +15,12 @@ loaded machine, where a measured speed-up does not::
 
     .venv/bin/python benchmarks/bench_district.py [--tile /tmp/facadex-tile]
         [--sizes 1000,2000,5000] [--config pool2] [--dask-size 1000] [--detector auto]
-        [--out /tmp/facadex-district] [--json OUT.json]
+        [--out /tmp/facadex-district] [--json OUT.json] [--src OTHER/src]
 
 ``--sizes`` and ``--dask-size`` (0: no Dask comparison) are parameters because a 5k run
-takes a long time on a small machine. Districts are cached in ``--out/<copies>``, each
-run's outputs kept in ``--out/runs/<size>/<config>``.
+takes a long time on a small machine; ``--src`` runs another version of facadex (a base
+checkout's ``src``) on the same districts, for a before/after in one sitting. Districts
+are cached in ``--out/<copies>``, each run's outputs kept in ``--out/runs/<size>/<config>``.
 """
 
 from __future__ import annotations
@@ -42,11 +43,12 @@ from district import make_district  # noqa: E402
 SERIAL_STAGES = ("read", "start_backend", "prepare", "save_job", "collect", "lod3", "tables", "summary_report")
 
 
-def _run(tile_folder: Path, config: str, detector: str, exact_poses: bool, keep: Path) -> tuple[dict, dict]:
+def _run(tile_folder: Path, config: str, detector: str, exact_poses: bool, keep: Path,
+         src: Path | None = None) -> tuple[dict, dict]:
     """The bench_pipeline figures of one run (with the LOD3 file's size), and the run's
-    summary (kept in ``keep``)."""
+    summary (kept in ``keep``); facadex imported from ``src`` when given."""
     args = argparse.Namespace(tile=tile_folder, keep=keep, limit=None, floor=False, exact_poses=exact_poses)
-    row = _child(args, config, detector)
+    row = _child(args, config, detector, src=src)
     row["lod3_mb"] = round((keep / config / "tile_lod3.city.json").stat().st_size / 2**20, 1)
     summary = json.loads((keep / config / "tile_lod3.summary.json").read_text())
     return row, summary
@@ -90,7 +92,7 @@ def _row(size: int, district, r: dict, summary: dict) -> dict:
             "client_batch_cpu_s": round(batch_cpu, 2),
             "client_batch_core_share": round(batch_cpu / batch_wall, 4) if batch_wall > 0 else 0.0,
             "amdahl_2_workers": round(amdahl_bound(serial_cpu, batch_cpu, batch_wall, r["cpu_workers_s"]), 3),
-            "prepare_stages": summary["seconds"].get("prepare_stages", {})}
+            "prepare_stages": summary["seconds"].get("prepare_stages", {}), "facadex_src": r.get("facadex_src")}
 
 
 def format_client(rows: list[dict]) -> str:
@@ -135,12 +137,15 @@ def main(argv=None) -> int:
     parser.add_argument("--exact-poses", action="store_true", help="no pose refinement (the tile's poses are exact)")
     parser.add_argument("--out", type=Path, default=Path("/tmp/facadex-district"))
     parser.add_argument("--json", type=Path, default=None)
+    parser.add_argument("--src", type=Path, default=None,
+                        help="import facadex from this src folder (another version, e.g. a base to compare with)")
     a = parser.parse_args(argv)
     tile = json.loads((a.tile / "tile.json").read_text())
     per_copy = tile["buildings"]
     detector = pick_detector(a.detector)
     print(f"tile: {per_copy} buildings, {tile['panoramas']} panoramas, {tile['params']['width']} px; "
-          f"detector {detector}; {os.cpu_count()} cores, load {os.getloadavg()[0]:.2f}", flush=True)
+          f"detector {detector}; {os.cpu_count()} cores, load {os.getloadavg()[0]:.2f}"
+          + (f"; facadex from {a.src}" if a.src else ""), flush=True)
     plan = [(int(s), a.config) for s in a.sizes.split(",") if s.strip()]
     if a.dask_size:
         plan += [(a.dask_size, "dask1"), (a.dask_size, "dask2")]
@@ -148,7 +153,7 @@ def main(argv=None) -> int:
     for size, config in plan:
         copies = max(1, math.ceil(size / per_copy))
         d = make_district(a.tile / "tile.city.json", a.tile / "panoramas.csv", a.out / str(copies), copies=copies)
-        rows.append(_row(size, d, *_run(d.folder, config, detector, a.exact_poses, a.out / "runs" / str(size))))
+        rows.append(_row(size, d, *_run(d.folder, config, detector, a.exact_poses, a.out / "runs" / str(size), a.src)))
         r = rows[-1]
         print(f"  {r['buildings']} buildings, {config}: {r['wall_s']:.1f} s wall, {r['cpu_s']:.1f} s CPU, "
               f"peak RSS main {r['peak_rss_main_mb']:.0f} MB, worker {r['peak_rss_worker_mb']:.0f} MB, "
