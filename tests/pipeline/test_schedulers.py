@@ -2,11 +2,14 @@
 
 from __future__ import annotations
 
+import json
 import os
 import subprocess
 import sys
+import textwrap
 import threading
 import time
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -351,3 +354,32 @@ print("ok")
 """
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
     assert out.returncode == 0 and out.stdout.strip() == "ok", out.stderr[-2000:]
+
+
+def opencv_threads(_item) -> int:
+    import cv2
+
+    return cv2.getNumThreads()
+
+
+def test_a_pool_or_dask_worker_runs_opencv_on_one_thread_and_the_run_keeps_its_own():
+    pytest.importorskip("distributed")
+    # in a fresh interpreter: the run's own OpenCV pool (one thread per core, or what
+    # OPENCV_FOR_THREADS_NUM says) is left alone, every worker's is one thread
+    code = textwrap.dedent("""
+        import json, cv2
+        from facadex.pipeline.schedulers import DaskBackend, ProcessPoolBackend
+        from tests.pipeline.test_schedulers import opencv_threads
+        if __name__ == "__main__":
+            own = cv2.getNumThreads()
+            with ProcessPoolBackend(2) as pool:
+                in_pool = sorted({c.value for c in pool.map_unordered(opencv_threads, range(6))})
+            with DaskBackend("local-dask", workers=1) as dask:
+                on_dask = sorted({c.value for c in dask.map_unordered(opencv_threads, range(3))})
+            print(json.dumps([own, cv2.getNumThreads(), in_pool, on_dask]))
+        """)
+    env = {**os.environ, "OPENCV_FOR_THREADS_NUM": "3"}
+    proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=env, timeout=300,
+                          cwd=Path(__file__).resolve().parents[2])
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    assert json.loads(proc.stdout.strip().splitlines()[-1]) == [3, 3, [1], [1]]

@@ -33,8 +33,11 @@ from collections import deque
 from collections.abc import Callable, Iterable, Iterator, Sequence
 from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
 from concurrent.futures.process import BrokenProcessPool
+from dataclasses import dataclass
 from multiprocessing import forkserver
 from typing import Any, Generic, NamedTuple, TypeVar
+
+import cv2
 
 from facadex.cache import BoundedCache
 from facadex.errors import FacadexError, InputError
@@ -257,11 +260,43 @@ def _worker_init(run_pid: int, preload: tuple[str, ...] = ()) -> None:
         os._exit(1)
 
     threading.Thread(target=exit_with_the_run, name="facadex-run-watch", daemon=True).start()
+    native_code_on_one_thread()
     for module in preload:
         try:
             importlib.import_module(module)
         except Exception:  # noqa: BLE001 - an optimisation: the task's own import reports it
             pass
+
+
+def native_code_on_one_thread() -> None:
+    """Keep OpenCV's own thread pool to one thread in this process: a worker is one core.
+
+    OpenCV starts a pool of one thread per core (``cv2.remap``, resizing and decoding run on
+    it), so each of N one-thread workers would compete for every core: the N workers
+    oversubscribe the machine, and a single worker quietly takes more than its core (a
+    one-worker Dask run used 1.11 cores, which made "1 → 2 workers" compare 1.1 cores with
+    2). Called in every pool worker and before the first task of each Dask worker process;
+    the run's own process (``workers=1``) keeps OpenCV's default.
+    """
+    global _NATIVE_LIMITED
+    if not _NATIVE_LIMITED:
+        cv2.setNumThreads(1)
+        _NATIVE_LIMITED = True
+
+
+_NATIVE_LIMITED = False
+
+
+@dataclass(frozen=True)
+class _OnOneNativeThread:
+    """A Dask task's function, run with :func:`native_code_on_one_thread` done first in its
+    worker process (a cluster started elsewhere gets it too)."""
+
+    fn: Callable[[Any], Any]
+
+    def __call__(self, item):
+        native_code_on_one_thread()
+        return self.fn(item)
 
 
 def _process_alive(pid: int) -> bool:
@@ -639,13 +674,14 @@ class DaskBackend(Backend):
         source = iter(items)
         pending: dict[Any, T] = {}
         queue = distributed.as_completed()
+        task = _OnOneNativeThread(fn)
 
         def submit_next() -> bool:
             try:
                 item = next(source)
             except StopIteration:
                 return False
-            fut = client.submit(fn, item, pure=False)
+            fut = client.submit(task, item, pure=False)
             pending[fut] = item
             queue.add(fut)
             return True
