@@ -10,7 +10,8 @@ The district is ``benchmarks/district.py``'s (the benchmark tile repeated on a g
 3. **resumed**: the same command again (``resume=True``, what rerunning the CLI does).
 
 Checked and printed: the resumed run took every stored result as it was (``resumed`` =
-the files stored before the kill; each file's mtime and content unchanged), processed
+the files stored before the kill; each file's mtime and content unchanged, and those of
+its detached LOD3 cut, ``results/detached/``), processed
 exactly the others (``processed`` = total - stored), failed none, left one result per
 building; and its openings table and LOD3 model are byte-identical to the uninterrupted
 run's. Wall and CPU seconds (the child and its workers, sampled from /proc) per run::
@@ -128,6 +129,9 @@ def main(argv=None) -> int:
 
     rc, kill_wall, kill_cpu, _ = _timed(killed)
     before = _stored(results)
+    # a stored result's detached members (its LOD3 cut, written just before it) stay too
+    detached = results.parent / "detached"
+    before_apart = {k: v for k, v in _stored(detached).items() if k in before}
     half_written = out.exists()
     print(f"  killed (return code {rc}) after {kill_wall:.1f} s wall, {kill_cpu:.1f} s CPU: "
           f"{len(before)} results stored", flush=True)
@@ -135,6 +139,7 @@ def main(argv=None) -> int:
     batch, res_wall, res_cpu, res_rss = _timed(lambda: _finish(_start(_args(district, out, a.config, options, True)),
                                                       "resumed"))
     after = _stored(results)
+    after_apart = _stored(detached)
     print(f"  resumed: {len(batch['resumed'])} taken from the store, {batch['processed']} processed, "
           f"{res_wall:.1f} s wall, {res_cpu:.1f} s CPU, largest process {res_rss} MB", flush=True)
 
@@ -145,6 +150,8 @@ def main(argv=None) -> int:
         "every stored result taken as it was": len(batch["resumed"]) == len(before),
         "only the others processed": batch["processed"] == n - len(before),
         "stored files untouched (mtime and content)": all(after.get(k) == v for k, v in before.items()),
+        "their detached LOD3 cuts untouched": bool(before_apart) and all(
+            after_apart.get(k) == v for k, v in before_apart.items()),
         "one result per building": len(after) == n,
         "no failures": batch["counts"].get("failed", 0) == 0 and ref["counts"].get("failed", 0) == 0,
         "openings table identical to the uninterrupted run": (
