@@ -271,12 +271,13 @@ def _worker_init(run_pid: int, preload: tuple[str, ...] = ()) -> None:
 def native_code_on_one_thread() -> None:
     """Keep OpenCV's own thread pool to one thread in this process: a worker is one core.
 
-    OpenCV starts a pool of one thread per core (``cv2.remap``, resizing and decoding run on
-    it), so each of N one-thread workers would compete for every core: the N workers
-    oversubscribe the machine, and a single worker quietly takes more than its core (a
-    one-worker Dask run used 1.11 cores, which made "1 → 2 workers" compare 1.1 cores with
-    2). Called in every pool worker and before the first task of each Dask worker process;
-    the run's own process (``workers=1``) keeps OpenCV's default.
+    OpenCV starts a pool of one thread per core (``cv2.remap`` and resizing run on it), so
+    each of N one-thread workers on an N-core node would start N threads of its own. On
+    the 2-core development machine those threads did little (0.13 of 10.0 CPU s in a
+    serial run of the 40-building street at 2048 px, 0.22 of 16.9 at 4096 px), but a
+    worker should be one core's work. Called in every pool worker and before the first
+    task of each Dask worker process; the run's own process (``workers=1``) keeps
+    OpenCV's default.
     """
     global _NATIVE_LIMITED
     if not _NATIVE_LIMITED:
