@@ -177,10 +177,9 @@ class _WritingTo:
     def __enter__(self) -> None:
         return None
 
-    def __exit__(self, kind, exc, tb) -> bool:
+    def __exit__(self, kind, exc, tb) -> None:  # None: nothing is swallowed
         if isinstance(exc, OSError) and not isinstance(exc, OutputError):
             raise OutputError(f"cannot write {self.target}: {exc.strerror or exc}") from exc
-        return False
 
 
 class _OutputFile(io.BufferedWriter):
