@@ -659,8 +659,8 @@ class _EdgeVertices:
         self.chains: dict[tuple[int, int], list[int]] = {}
         self.at: dict[tuple[int, int], dict[int, int]] = {}
         self.of_vertex: dict[int, set[tuple[int, int]]] = defaultdict(set)
-        # by vertex id: on some chain (its ends included); a released chain's stay marked,
-        # which only costs a lookup that finds nothing
+        # by vertex id: on some chain (its ends included); a released chain's vertices stay
+        # marked, which only costs a lookup that finds nothing
         self.on_chain = np.zeros(0, bool)
         self.edges_of: dict[int, list[tuple[int, int]]] = {}  # façade → the edges it added to
         self.adders: dict[tuple[int, int], int] = {}  # edge → façades added and not released
