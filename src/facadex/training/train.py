@@ -26,8 +26,13 @@ import numpy as np
 
 from facadex.datasets.cmp import load_sample, read_split, resample, resolve_data_root
 from facadex.datasets.labels import IGNORE
-from facadex.datasets.synthetic_training import (SHOP_FIRST_SEED, SHOP_KINDS, SHOP_PHOTO_FRACTION, load_or_build,
-                                                 read_cache)
+from facadex.datasets.synthetic_training import (
+    SHOP_FIRST_SEED,
+    SHOP_KINDS,
+    SHOP_PHOTO_FRACTION,
+    load_or_build,
+    read_cache,
+)
 from facadex.errors import InputError
 from facadex.training.augment import AugmentConfig, random_crop
 from facadex.training.card import _trained_synthetic_streets, write_model_card
