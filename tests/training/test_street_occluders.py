@@ -116,14 +116,53 @@ def test_the_run_command_records_the_occluders_and_the_shopping_streets():
     assert "--door-occluders" not in plain and "--shop-streets" not in plain
 
 
-def test_the_card_names_the_occluders_and_the_shopping_streets_of_its_run(tmp_path):
+def _card_text(monkeypatch, folder, config, synthetic_streets):
+    """The card ``write_model_card`` writes for a run folder holding ``config``, with the
+    scoring replaced by one fixed row (the text is under test, not the scores)."""
     import json
 
-    from facadex.training.card import run_extras_text
+    from facadex.training import card
 
-    assert run_extras_text(tmp_path) == ""  # nothing recorded
-    (tmp_path / "config.json").write_text(json.dumps({"synthetic_streets": 24}))
-    assert run_extras_text(tmp_path) == ""  # neither used
-    (tmp_path / "config.json").write_text(json.dumps({"shop_streets": 6, "door_occluders": 0.6}))
-    text = run_extras_text(tmp_path)
-    assert text.startswith("6 more streets") and "In 60% of the crops holding a door" in text
+    row = {"window_iou": 0.75, "window_f1": 0.86, "door_f1": 0.47, "door_n_true": 34}
+    monkeypatch.setattr(card, "evaluate_many", lambda *a, **k: [dict(row)])
+    monkeypatch.setattr(card, "format_table", lambda rows: "(table)")
+    monkeypatch.setattr(card, "OnnxDetector", lambda *a, **k: None)
+    monkeypatch.setattr(card, "ClassicalDetector", lambda: None)
+    monkeypatch.setattr(card, "is_quantised", lambda path: False)
+    onnx = folder / "facade_openings.onnx"
+    onnx.write_bytes(b"0" * 1000)
+    if config is not None:
+        (folder / "config.json").write_text(json.dumps(config))
+    return card.write_model_card(folder, onnx, None, command="cmd", synthetic=False,
+                                 synthetic_streets=synthetic_streets).read_text()
+
+
+def test_a_run_of_shopping_streets_alone_has_a_card_that_says_it_saw_synthetic_data(monkeypatch, tmp_path):
+    text = _card_text(monkeypatch, tmp_path, {"synthetic_streets": 0, "shop_streets": 6,
+                                              "door_occluders": 0.6}, synthetic_streets=0)
+    assert "never saw synthetic data" not in text and "No synthetic façades" not in text
+    assert "6 streets of the generator's \"shops\" kind" in text and "`--synthetic 0`" in text
+    assert "the synthetic rows use other streets than training" in text
+    # the occluders are augmentation (CMP crops get them too), in that paragraph
+    augmentation = text[text.index("Augmentation ("):text.index("Training: 256")]
+    assert "In 60% of the crops holding a door" in augmentation
+
+
+def test_the_card_names_the_occluders_and_the_shopping_streets_of_its_run(monkeypatch, tmp_path):
+    from facadex.training.card import door_occluders_text, synthetic_data_text
+
+    assert door_occluders_text(tmp_path) == ""  # nothing recorded
+    text, seen = synthetic_data_text(tmp_path, None)
+    assert "is not recorded" in text and "not recorded" in seen
+    text, seen = synthetic_data_text(tmp_path, 0)
+    assert text == "No synthetic façades in training (`--synthetic 0`)."
+    assert seen == "the model never saw synthetic data"
+    full = _card_text(monkeypatch, tmp_path, {"synthetic_streets": 24}, synthetic_streets=24)
+    assert "24 procedural streets" in full and "shops" not in full  # neither extra used
+    assert "crops holding a door" not in full
+    full = _card_text(monkeypatch, tmp_path, {"synthetic_streets": 24, "shop_streets": 6,
+                                              "door_occluders": 0.6}, synthetic_streets=24)
+    assert "24 procedural streets" in full
+    assert "6 streets of the generator's \"shops\" kind" in full and "join them." in full
+    augmentation = full[full.index("Augmentation ("):full.index("Training: 256")]
+    assert "In 60% of the crops holding a door" in augmentation

@@ -37,36 +37,79 @@ def _history_summary(folder: Path) -> str:
     return s
 
 
+def _run_config(folder: Path) -> dict | None:
+    """The ``config.json`` that :func:`facadex.training.train.train` writes into its run
+    folder; None when the folder has none."""
+    cfg = folder / "config.json"
+    return json.loads(cfg.read_text()) if cfg.exists() else None
+
+
 def _trained_synthetic_streets(folder: Path) -> int | None:
-    """How many synthetic streets the run in ``folder`` trained on (from the ``config.json``
-    that :func:`facadex.training.train.train` writes); None when it is not recorded."""
-    cfg = folder / "config.json"
-    if not cfg.exists():
-        return None
-    return int(json.loads(cfg.read_text()).get("synthetic_streets", 0))
+    """How many synthetic streets the run in ``folder`` trained on (from its ``config.json``);
+    None when it is not recorded."""
+    c = _run_config(folder)
+    return None if c is None else int(c.get("synthetic_streets", 0))
 
 
-def run_extras_text(folder: Path) -> str:
-    """The card's sentences on what a run added to the data and the augmentation (shopping
-    streets, street occluders over doors), from the ``config.json`` of its folder; "" when
-    it used neither or records nothing."""
-    cfg = folder / "config.json"
-    if not cfg.exists():
+def synthetic_data_text(folder: Path, n_streets: int | None) -> tuple[str, str]:
+    """The card's paragraph on the synthetic training data and its note on what the model saw.
+
+    Parameters
+    ----------
+    folder : Path
+        The run folder; its ``config.json`` says whether shopping streets joined (they are
+        synthetic data too, with or without the ``--synthetic`` streets).
+    n_streets : int or None
+        The ``--synthetic`` streets trained on; None when that is not recorded.
+
+    Returns
+    -------
+    (str, str)
+        The paragraph, and the note for the photo split ("seen").
+    """
+    n_shops = int((_run_config(folder) or {}).get("shop_streets", 0))
+    shops = (f"{n_shops} streets of the generator's \"shops\" kind (three in four buildings a shop "
+             f"front; seeds from {sd.SHOP_FIRST_SEED}, {sd.SHOP_PHOTO_FRACTION:.0%} of their façades in a "
+             "CMP training photo; `--shop-streets`)")
+    other_streets = "the synthetic rows use other streets than training; the photo split uses CMP validation photos"
+    if n_streets:
+        build = sd._BUILD_SIGNATURE.parameters
+        widths = ", ".join(str(w) for w in sd.WIDTHS)
+        text = (
+            f"Synthetic façades (`facadex.datasets.synthetic_training`): {n_streets} procedural streets "
+            f"(seeds from {sd.FIRST_TRAIN_SEED}; the evaluation streets use seeds 1–3), "
+            f"{build['photo_fraction'].default:.0%} of whose façades wear a CMP **training** photo, "
+            f"rendered as panoramas at {widths} px from {build['cameras_per_street'].default} cameras "
+            "each and rectified at 20 px/m with the pipeline's own rectification; what a panorama "
+            "cannot show (out of view, behind trees, cars, poles) is ignored by the loss. They join "
+            "the CMP images in every epoch.")
+        if n_shops:
+            text += f" {shops} join them."
+        return text, other_streets
+    if n_shops:  # shopping streets without the --synthetic ones are still synthetic data
+        text = ("Synthetic façades (`facadex.datasets.synthetic_training`): no procedural streets of "
+                f"the mixed kinds (`--synthetic 0`), but {shops}, rendered as panoramas and rectified at "
+                "20 px/m with the pipeline's own rectification; what a panorama cannot show is ignored "
+                "by the loss. They join the CMP images in every epoch.")
+        return text, other_streets
+    if n_streets == 0:
+        return "No synthetic façades in training (`--synthetic 0`).", "the model never saw synthetic data"
+    return ("Whether synthetic façades were in the training data is not recorded "
+            "(the checkpoint holds no training configuration).",
+            "the model's training data beyond CMP is not recorded")
+
+
+def door_occluders_text(folder: Path) -> str:
+    """The augmentation paragraph's sentence on street occluders over doors (drawn over CMP
+    and synthetic crops alike), from the run's ``config.json``, with a leading space; "" when
+    the run used none or records nothing."""
+    p = (_run_config(folder) or {}).get("door_occluders", 0)
+    if not p:
         return ""
-    c = json.loads(cfg.read_text())
-    parts = []
-    if c.get("shop_streets", 0):
-        parts.append(
-            f"{c['shop_streets']} more streets of the generator's \"shops\" kind (three in four buildings a "
-            f"shop front; seeds from {sd.SHOP_FIRST_SEED}, {sd.SHOP_PHOTO_FRACTION:.0%} of their façades "
-            "in a CMP training photo) join them (`--shop-streets`).")
-    if c.get("door_occluders", 0):
-        parts.append(
-            f"In {c['door_occluders']:.0%} of the crops holding a door a car, van, person or tree is drawn "
-            "in front of it, standing on its bottom edge, with the truth under it **kept** in the loss "
-            "(`--door-occluders`, `facadex.training.street_occluders`): CMP boxes the whole door behind "
-            "a parked car.")
-    return " ".join(parts)
+    return (f" In {p:.0%} of the crops holding a door a car, van, person or tree is drawn in front "
+            "of it, standing on its bottom edge, with the truth under it **kept** in the loss "
+            "(`--door-occluders`, `facadex.training.street_occluders`): CMP boxes the whole door "
+            "behind a parked car.")
 
 
 def _quantisation_text(quantised: bool, float_beside: bool) -> str:
@@ -108,29 +151,7 @@ def write_model_card(folder: Path, onnx_path: Path, data_root, command: str,
     rows = evaluate_many(pair, "val", data_root) + evaluate_many(pair, "toy")
     if synthetic:
         rows += evaluate_many(pair, "synthetic") + evaluate_many(pair, "photo", data_root)
-    n_streets = synthetic_streets
-    if n_streets:
-        build = sd._BUILD_SIGNATURE.parameters
-        widths = ", ".join(str(w) for w in sd.WIDTHS)
-        synthetic_text = (
-            f"Synthetic façades (`facadex.datasets.synthetic_training`): {n_streets} procedural streets "
-            f"(seeds from {sd.FIRST_TRAIN_SEED}; the evaluation streets use seeds 1–3), "
-            f"{build['photo_fraction'].default:.0%} of whose façades wear a CMP **training** photo, "
-            f"rendered as panoramas at {widths} px from {build['cameras_per_street'].default} cameras "
-            "each and rectified at 20 px/m with the pipeline's own rectification; what a panorama "
-            "cannot show (out of view, behind trees, cars, poles) is ignored by the loss. They join "
-            "the CMP images in every epoch.")
-        extras = run_extras_text(folder)
-        if extras:
-            synthetic_text += " " + extras
-        seen = "the synthetic rows use other streets than training; the photo split uses CMP validation photos"
-    elif n_streets == 0:
-        synthetic_text = "No synthetic façades in training (`--synthetic 0`)."
-        seen = "the model never saw synthetic data"
-    else:
-        synthetic_text = ("Whether synthetic façades were in the training data is not recorded "
-                          "(the checkpoint holds no training configuration).")
-        seen = "the model's training data beyond CMP is not recorded"
+    synthetic_text, seen = synthetic_data_text(folder, synthetic_streets)
     rows += extra_rows or []
     (folder / "scores.json").write_text(json.dumps(rows, indent=1))
     size_mb = Path(onnx_path).stat().st_size / 1e6
@@ -186,7 +207,7 @@ moved by N(0, 3 px)), horizontal flip, colour (saturation, brightness, contrast,
 balance, gamma), vignetting, a low-resolution round trip (shrunk to 9–15 px/m and resampled
 back: a façade 30–40 m from the camera), Gaussian blur, noise, JPEG re-encoding, occluders
 (textured ellipses, ignored by the loss) and partial invalid masks (black half-planes and
-boxes labelled background).
+boxes labelled background).{door_occluders_text(folder)}
 
 Training: 256×256 crops, batch 8, AdamW (weight decay 1e-4), warm-up + cosine schedule over
 the wall-clock budget, loss = cross-entropy (door weight 2; background pixels in gaps
