@@ -15,7 +15,7 @@ from facadex.detect.evaluate import evaluate_many, format_table
 from facadex.detect.registry import get_detector
 from facadex.errors import InputError
 from facadex.fileio import atomic_write_text
-from facadex.training.train import run
+from facadex.training.train import TrainConfig, run
 
 
 @click.command("evaluate-detector")
@@ -47,7 +47,20 @@ def evaluate_detector(specs, split, data, limit, threads, json_out):
 @click.option("--threads", type=int, default=2, show_default=True, help="torch threads.")
 @click.option("--synthetic", type=int, default=16, show_default=True, metavar="N",
               help="Synthetic streets rendered as extra rectified training façades (0: CMP only).")
-def train_detector(out, data, epochs, minutes, device, threads, synthetic):
+@click.option("--shop-streets", type=int, default=TrainConfig.shop_streets, show_default=True, metavar="N",
+              help="Also render N shopping streets (mostly shop fronts) as training façades.")
+@click.option("--seed", type=int, default=TrainConfig.seed, show_default=True)
+@click.option("--door-crops", type=float, default=TrainConfig.door_crops, show_default=True, metavar="P",
+              help="Centre this share of the crops of images with doors on a door.")
+@click.option("--door-occluders", type=float, default=TrainConfig.door_occluders, show_default=True, metavar="P",
+              help="Draw a car, van, person or tree over a door in this share of the crops holding one, "
+                   "the door's truth kept in the loss.")
+@click.option("--door-weight", type=float, default=TrainConfig.door_weight, show_default=True, metavar="W",
+              help="Cross-entropy weight of door pixels.")
+@click.option("--outline-weight", type=float, default=TrainConfig.outline_weight, show_default=True, metavar="W",
+              help="Cross-entropy weight of pixels within 2 px of an opening outline (1: off).")
+def train_detector(out, data, epochs, minutes, device, threads, synthetic, shop_streets, seed, door_crops,
+                   door_occluders, door_weight, outline_weight):
     """Train the window/door model on CMP (+ rectified synthetic façades), export ONNX and
     write the model card (needs torch)."""
     try:
@@ -56,6 +69,8 @@ def train_detector(out, data, epochs, minutes, device, threads, synthetic):
         raise InputError("training needs torch: pip install 'facadex[train]' (torch==2.13.0)") from exc
 
     logging.basicConfig(level=logging.INFO, format="%(asctime)s %(message)s")
-    path = run(out, resolve_data_root(data), epochs, minutes, device, threads, synthetic=synthetic)
+    path = run(out, resolve_data_root(data), epochs, minutes, device, threads, synthetic=synthetic,
+               seed=seed, door_crops=door_crops, door_weight=door_weight, outline_weight=outline_weight,
+               door_occluders=door_occluders, shop_streets=shop_streets)
     click.echo(f"model: {path}")
     click.echo(f"card:  {Path(out) / 'MODEL_CARD.md'}")

@@ -87,6 +87,16 @@ class TrainConfig:
     #: the door's truth kept (:attr:`facadex.training.augment.AugmentConfig.p_door_occluder`).
     door_occluders: float = 0.0
 
+    def __post_init__(self):
+        # the shares are probabilities and the street counts counts: refused here, before the
+        # minutes of rendering and caching a run spends ahead of its first epoch
+        for name in ("door_crops", "door_occluders"):
+            if not 0.0 <= getattr(self, name) <= 1.0:
+                raise InputError(f"--{name.replace('_', '-')} is a share of the crops, "
+                                 f"between 0 and 1; got {getattr(self, name):g}")
+        if self.shop_streets < 0:
+            raise InputError(f"--shop-streets counts streets, 0 or more; got {self.shop_streets}")
+
 
 def _cache(names, data_root, m_per_px):
     """``(image, classes, m_per_px, weight)`` per name, resampled to ``m_per_px``.
@@ -421,6 +431,9 @@ def run(out, data=None, epochs=TrainConfig.epochs, minutes=TrainConfig.time_limi
 
 
 def _command(cfg: TrainConfig) -> str:
+    """The command line that repeats the run of ``cfg``: ``facadex train-detector`` (every
+    option written here is one of its options), or ``python -m facadex.training.train`` for a
+    fine-tuning run (``--resume``, ``--lr``)."""
     cmd = (f"facadex train-detector --out {cfg.out} --epochs {cfg.epochs} "
            f"--minutes {cfg.time_limit_min:g} --device {cfg.device} --synthetic {cfg.synthetic_streets}")
     if cfg.resume:
