@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 
 from facadex.datasets.labels import IGNORE
-from facadex.training import street_occluders
+from facadex.training import augment, street_occluders
 from facadex.training.augment import AugmentConfig, random_crop
 from facadex.training.street_occluders import ground_openings, occlude_ground_openings
 
@@ -88,21 +88,41 @@ def test_a_crop_without_a_door_is_left_alone():
     assert rng.bit_generator.state == state  # nothing drawn from the generator either
 
 
-def test_random_crop_keeps_the_door_truth_under_its_occluder():
+@pytest.mark.parametrize("scale", [1.0, 1.25])
+def test_random_crop_draws_an_occluder_at_the_crop_scale_and_keeps_the_door_truth(monkeypatch, scale):
     img, lab = _street_front()
-    plain = dict(size=128, scale_range=(1.0, 1.0), corner_sigma_px=0.0, p_flip=0, p_blur=0, p_noise=0,
+    plain = dict(size=128, scale_range=(scale, scale), corner_sigma_px=0.0, p_flip=0, p_blur=0, p_noise=0,
                  p_jpeg=0, p_occluder=0, p_invalid=0, p_vignette=0, p_lowres=0, p_door_centre=1.0)
+    # colour jitter off (it draws from the generator, so the crops with and without the
+    # occluder would differ everywhere); every other step is off by its probability
+    monkeypatch.setattr(augment, "_colour", lambda im, rng: im)
+    calls = []
+
+    def spy(image, labels, px_per_m, rng):
+        before = image.copy()
+        drawn = occlude_ground_openings(image, labels, px_per_m, rng)
+        calls.append((px_per_m, before, image.copy(), drawn))
+        return drawn
+
+    monkeypatch.setattr(augment, "occlude_ground_openings", spy)
     for seed in range(6):
+        calls.clear()
         a_img, a_lab = random_crop(img, lab, 0.05, 0.05, np.random.default_rng(seed),
                                    AugmentConfig(p_door_occluder=1.0, **plain))
-        b_img, b_lab = random_crop(img, lab, 0.05, 0.05, np.random.default_rng(seed),
-                                   AugmentConfig(p_door_occluder=1.0, **plain))
-        np.testing.assert_array_equal(a_img, b_img)  # deterministic per seed
-        assert IGNORE not in a_lab and (a_lab == 2).any()  # the door is still asked for
-        # the labels are those of the same crop without an occluder
-        _, ref_lab = random_crop(img, lab, 0.05, 0.05, np.random.default_rng(seed),
+        assert len(calls) == 1
+        px_per_m, before, after, drawn = calls[0]
+        assert px_per_m == pytest.approx(PPM / scale)  # the crop's own scale, not the source's
+        assert drawn.any()
+        ref_img, ref_lab = random_crop(img, lab, 0.05, 0.05, np.random.default_rng(seed),
                                        AugmentConfig(p_door_occluder=0.0, **plain))
-        np.testing.assert_array_equal(a_lab, ref_lab)
+        assert len(calls) == 1  # off: not called
+        np.testing.assert_array_equal(before, ref_img)  # drawn on the crop itself
+        np.testing.assert_array_equal(a_img, after)  # and the drawing reaches the output
+        np.testing.assert_array_equal(a_img[~drawn], ref_img[~drawn])  # only under its mask
+        assert (a_img[drawn] != ref_img[drawn]).any(axis=1).mean() > 0.9
+        assert (drawn & (a_lab > 0)).any()  # in front of the door or the shop window beside it
+        np.testing.assert_array_equal(a_lab, ref_lab)  # whose truth is still asked for
+        assert IGNORE not in a_lab and (a_lab == 2).any()
 
 
 def test_the_run_command_records_the_occluders_and_the_shopping_streets():
