@@ -140,3 +140,34 @@ def test_street_kinds_are_part_of_the_cache_key(one_street, shared_data, tmp_pat
     assert calls == []
     assert len(sd.load_or_build(copy, 1, shared_data, cameras_per_street=1, kinds=sd.SHOP_KINDS)) == 1
     assert calls == [{"cameras_per_street": 1, "kinds": sd.SHOP_KINDS}]
+
+
+def test_a_cache_keyed_before_street_kinds_were_a_parameter_still_serves(shared_data, tmp_path, monkeypatch):
+    """The key as ``load_or_build`` wrote it before ``kinds`` was an argument of the build
+    (commit b517105): the module's fixed ``KINDS`` in the "kinds" field and the other build
+    arguments beside it, written out here field by field, not by the code under test."""
+    import json
+
+    import facadex.datasets.synthetic_training as sd
+    from facadex.datasets.cmp import read_split
+
+    old_key = json.dumps({"version": sd.CACHE_VERSION, "kinds": sd.KINDS, "widths": sd.WIDTHS,
+                          "n_streets": 2, "first_seed": sd.FIRST_TRAIN_SEED, "cameras_per_street": 1,
+                          "photo_fraction": 0.5,
+                          "train_photos": sorted(read_split("train", shared_data))}, sort_keys=True)
+    image = np.arange(4 * 6 * 3, dtype=np.uint8).reshape(4, 6, 3)
+    labels = np.array([[0, 1, 2, IGNORE, 0, 1]] * 4, np.uint8)
+    cache = tmp_path / "synthetic_train.npz"
+    np.savez_compressed(cache, key=np.array(old_key), count=np.int64(1), m_per_px=np.array([0.05]),
+                        image0=image, labels0=labels)
+    built = []
+    monkeypatch.setattr(sd, "build_synthetic_training_set", lambda n, root, **kw: built.append(kw) or [])
+    for kwargs in ({}, {"kinds": sd.KINDS}):  # the default kinds, implicit or by name
+        (got,) = sd.load_or_build(cache, 2, shared_data, cameras_per_street=1, **kwargs)
+        np.testing.assert_array_equal(got[0], image)
+        np.testing.assert_array_equal(got[1], labels)
+        assert got[2:] == (0.05, 1.0)
+    assert built == []
+    # any other parameter still renders again
+    assert sd.load_or_build(cache, 2, shared_data, cameras_per_street=2) == []
+    assert built == [{"cameras_per_street": 2}]
