@@ -1,6 +1,6 @@
 """Write MODEL_CARD.md, scores.json and the card's pictures for the shipped model.
 
-    python scripts/shipped_model_card.py [--run /tmp/det_run/v2] [--data DATA]
+    python scripts/shipped_model_card.py [--run /tmp/det_run/v9] [--data DATA] [--threads 2] [--load TEXT]
 
 RUN is the training folder of the shipped model (its facade_openings.onnx is scored, and
 its float export facade_openings_fp32.onnx beside it; the card and scores are written there
@@ -11,6 +11,7 @@ street kind and panorama width, the CMP validation images that lose the most win
 """
 import argparse
 import json
+import os
 import shutil
 from pathlib import Path
 
@@ -89,12 +90,16 @@ def main(argv=None) -> int:
     p.add_argument("--run", default="/tmp/det_run/v9")
     p.add_argument("--data", default=None)
     p.add_argument("--threads", type=int, default=2, help="onnxruntime threads")
+    p.add_argument("--load", default=None, metavar="TEXT",
+                   help="the machine's load while the card was scored, as the card should state it "
+                        "(e.g. '4-11'); default: the 1- and 15-minute load averages when scoring ends")
     a = p.parse_args(argv)
     run = Path(a.run)
     data = resolve_data_root(a.data)
     onnx_path = run / "facade_openings.onnx"
     model = OnnxDetector(onnx_path, threads=a.threads, name="shipped model (onnx)")
     kinds = scores_by_street_kind(model)
+    load = a.load or "{:.1f} (1 min) and {:.1f} (15 min) as the scoring ended".format(*os.getloadavg()[::2])
     write_png(IMAGES / WORST_PNG, worst_images_grid(worst_images(model, data, n=4), height=240), levels=16)
     history = run / "history.json"
     if not history.exists():
@@ -104,7 +109,7 @@ def main(argv=None) -> int:
 rows `<kind> <width> px` of the table above, model only): a 2048 px panorama gives the blurry
 façades of the demo, 4096 px sharper ones. The modern streets (ribbon windows, curtain walls,
 dark glass) score lowest. "ms/img" is wall time on the machine the card was made on, shared
-with other jobs (load average about 9 when this card was written): compare CPU figures from
+with other jobs (load average {load}): compare CPU figures from
 `benchmarks/bench_detector.py`, not these.
 
 The four CMP validation images that lose the most window instances (missed + spurious): truth
