@@ -52,7 +52,7 @@ from facadex.panorama.rectify_perspective import rectify_perspective, rectify_pe
 from facadex.panorama.validity import usable_mask
 from facadex.pipeline.batch import TaskOutcome
 from facadex.pipeline.drawing import draw_on_crop, draw_on_panorama, draw_on_rectified, write_image
-from facadex.pipeline.helper import InProcessHelper, SharedItems
+from facadex.pipeline.client_assist import ClientWorker, SharedItems
 from facadex.pipeline.schedulers import ProcessPoolBackend, SerialBackend, worker_cache, worker_state
 from facadex.reconstruct import level, pose
 from facadex.reconstruct.fusion import (
@@ -516,7 +516,7 @@ def refine_poses(placed, selection, facades, caster, options, notes, *, workers:
     cache, keyed by its decoded width (``native_widths`` gives it): where the worker lives
     on after the fits (this process, a Dask worker) a building whose views need the same
     width finds it decoded. With a process pool, this process fits too, from the same
-    items, until the pool's first fit comes back (:mod:`facadex.pipeline.helper`): the
+    items, until the pool's first fit comes back (:mod:`facadex.pipeline.client_assist`): the
     pool's workers take a second or more to start, and the same fits made here come out
     the same (they are not isolated: a fit that crashed its process natively would take
     the run with it, as in a serial run; its image is not cached here). ``residuals``,
@@ -580,16 +580,16 @@ def refine_poses(placed, selection, facades, caster, options, notes, *, workers:
         # while a pool starts (its workers import the pipeline), this process fits too,
         # from the same items, until the pool's first result: the same fits, sooner
         source = SharedItems(items)
-        helper = (InProcessHelper(_PoseFitter(None, caster, cached=False), source)
+        assist = (ClientWorker(_PoseFitter(None, caster, cached=False), source)
                   if isinstance(backend, ProcessPoolBackend) else None)
         try:
             for done in backend.map_unordered(fit, source):
-                if helper is not None:
-                    helper.stop()  # the pool is up: its workers take the rest
+                if assist is not None:
+                    assist.stop()  # the pool is up: its workers take the rest
                 record(done, remote=not isinstance(backend, SerialBackend))
         finally:
-            helped = helper.join() if helper is not None else []
-        for done in helped:
+            assisted = assist.join() if assist is not None else []
+        for done in assisted:
             record(done, remote=False)
     out = list(placed)
     n_ok = n_level = 0

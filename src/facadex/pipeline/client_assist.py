@@ -2,13 +2,13 @@
 
 A pool's workers need a second or more to come up (the forkserver imports the pipeline),
 and the caller often has nothing to do meanwhile: the preparation's pose fits, for one,
-wait for them with a core idle. :class:`InProcessHelper` runs the same function in a
+wait for them with a core idle. :class:`ClientWorker` runs the same function in a
 thread of this process on items drawn from the same :class:`SharedItems` that the pool's
 ``map_unordered`` draws from, until it is told to stop (when the pool's first result comes
 back), so that every item runs exactly once, in one place or the other.
 
 What runs here is not isolated: an item that kills its process kills the caller. The
-helper is meant for the few items of the start-up window only, of work whose result does
+worker is meant for the few items of the start-up window only, of work whose result does
 not depend on where it runs.
 """
 
@@ -41,7 +41,7 @@ class SharedItems:
             return next(self._items)
 
 
-class InProcessHelper:
+class ClientWorker:
     """Runs ``fn`` on items of ``source`` in a thread of this process until :meth:`stop`.
 
     Started on construction. Each item it takes it finishes (a stop is seen between
@@ -55,7 +55,7 @@ class InProcessHelper:
         self._source = source
         self._stop = threading.Event()
         self._done: list[Completed] = []
-        self._thread = threading.Thread(target=self._run, name="facadex-in-process-helper", daemon=True)
+        self._thread = threading.Thread(target=self._run, name="facadex-client-worker", daemon=True)
         self._thread.start()
 
     def _run(self) -> None:
@@ -74,7 +74,7 @@ class InProcessHelper:
         self._stop.set()
 
     def join(self) -> list[Completed]:
-        """Stop, wait for the item in hand, and return what this helper completed."""
+        """Stop, wait for the item in hand, and return what this worker completed."""
         self.stop()
         self._thread.join()
         return list(self._done)

@@ -1,10 +1,10 @@
-"""The calling process taking items of a pool's map (pipeline/helper.py)."""
+"""The calling process taking items of a pool's map (pipeline/client_assist.py)."""
 
 from __future__ import annotations
 
 import threading
 
-from facadex.pipeline.helper import InProcessHelper, SharedItems
+from facadex.pipeline.client_assist import ClientWorker, SharedItems
 from facadex.pipeline.schedulers import ProcessPoolBackend
 
 
@@ -31,12 +31,12 @@ def test_shared_items_go_to_one_consumer_each():
     assert every == list(range(2000))
 
 
-def test_a_helper_and_a_pool_run_every_item_once():
+def test_a_client_worker_and_a_pool_run_every_item_once():
     source = SharedItems(range(40))
     with ProcessPoolBackend(2) as pool:
-        helper = InProcessHelper(_square, source)
+        worker = ClientWorker(_square, source)
         from_pool = list(pool.map_unordered(_square, source))
-        from_here = helper.join()
+        from_here = worker.join()
     done = from_pool + from_here
     assert sorted(d.item for d in done) == list(range(40))
     for d in done:
@@ -46,7 +46,7 @@ def test_a_helper_and_a_pool_run_every_item_once():
             assert d.error is None and d.value == d.item * d.item
 
 
-def test_a_stopped_helper_finishes_its_item_and_takes_no_more():
+def test_a_stopped_client_worker_finishes_its_item_and_takes_no_more():
     go, started = threading.Event(), threading.Event()
 
     def slow(x):
@@ -55,14 +55,14 @@ def test_a_stopped_helper_finishes_its_item_and_takes_no_more():
         return -x
 
     source = SharedItems(range(5))
-    helper = InProcessHelper(slow, source)
+    worker = ClientWorker(slow, source)
     assert started.wait(10)
-    helper.stop()
+    worker.stop()
     go.set()
-    done = helper.join()
+    done = worker.join()
     assert [(d.item, d.value, d.error) for d in done] == [(0, 0, None)]
     assert list(source) == [1, 2, 3, 4]  # left for the pool
 
 
-def test_a_helper_on_an_empty_source_completes_nothing():
-    assert InProcessHelper(_square, SharedItems([])).join() == []
+def test_a_client_worker_on_an_empty_source_completes_nothing():
+    assert ClientWorker(_square, SharedItems([])).join() == []
