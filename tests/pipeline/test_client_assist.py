@@ -66,3 +66,16 @@ def test_a_stopped_client_worker_finishes_its_item_and_takes_no_more():
 
 def test_a_client_worker_on_an_empty_source_completes_nothing():
     assert ClientWorker(_square, SharedItems([])).join() == []
+
+
+def test_a_base_exception_is_kept_with_its_item_and_ends_the_thread():
+    def exits(x):
+        if x == 1:
+            raise SystemExit(3)
+        return x
+
+    source = SharedItems(range(5))
+    done = ClientWorker(exits, source).join()
+    assert [(d.item, d.value) for d in done] == [(0, 0), (1, None)]
+    assert isinstance(done[1].error, SystemExit) and done[1].error.code == 3
+    assert list(source) == [2, 3, 4]  # left for the pool

@@ -171,6 +171,30 @@ def test_pose_refinement_in_a_pool_equals_serial(street):
         assert np.linalg.norm(a.position - p.position) < 0.1
 
 
+def test_a_pose_item_no_backend_reports_keeps_its_pose_with_a_note(street, monkeypatch):
+    """An item taken but never reported (a client thread gone) is a note, not a TypeError."""
+    from facadex.pipeline import job
+
+    class LosesOne:  # takes the first item before the pool starts and never reports it
+        def __init__(self, fn, source):
+            self.lost = next(source)
+
+        def stop(self):
+            pass
+
+        def join(self):
+            return []
+
+    monkeypatch.setattr(job, "ClientWorker", LosesOne)
+    facades, caster, placed, selection = _pose_inputs(street, 2)  # 4 tasks: a pool on 2 workers
+    notes: list[str] = []
+    out, _ = job.refine_poses(placed, selection, facades, caster, ORACLE, notes, workers=2)
+    lost = [n for n in notes if n.endswith("not refined: its fit reported no result")]
+    assert len(lost) == 1
+    k = next(i for i, p in enumerate(placed) if lost[0].startswith(f"pose of {p.image_id} "))
+    np.testing.assert_array_equal(out[k].position, placed[k].position)
+
+
 def test_pose_refinement_on_dask_equals_serial(street, tmp_path):
     """The pose fits run on a Dask cluster too (its workers read the mesh from a file)."""
     pytest.importorskip("distributed")

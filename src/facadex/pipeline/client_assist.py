@@ -47,7 +47,9 @@ class ClientWorker:
     Started on construction. Each item it takes it finishes (a stop is seen between
     items); :meth:`join` waits for the last and returns a :class:`Completed` per item, in
     the order they were taken, an ``Exception`` from ``fn`` kept as its ``error`` as a
-    pool's ``map_unordered`` reports it.
+    pool's ``map_unordered`` reports it. A ``BaseException`` (``SystemExit`` raised by a
+    library, ``KeyboardInterrupt``) cannot reach the caller from a thread: it is kept as
+    that item's ``error`` too, and the thread takes no further item.
     """
 
     def __init__(self, fn: Callable[[Any], Any], source: SharedItems):
@@ -68,6 +70,11 @@ class ClientWorker:
                 self._done.append(Completed(item, self._fn(item), None))
             except Exception as exc:  # noqa: BLE001 - reported with the item, as the pool does
                 self._done.append(Completed(item, None, exc))
+            except BaseException as exc:  # noqa: BLE001 - SystemExit from a library, an interrupt
+                # a thread cannot pass it on to the caller: the item it took is reported
+                # (not lost), and the thread takes no more (the pool takes the rest)
+                self._done.append(Completed(item, None, exc))
+                return
 
     def stop(self) -> None:
         """Take no further item (the one in hand is finished)."""

@@ -591,6 +591,9 @@ def refine_poses(placed, selection, facades, caster, options, notes, *, workers:
             assisted = assist.join() if assist is not None else []
         for done in assisted:
             record(done, remote=False)
+    for i, (_, p, _) in enumerate(tasks):
+        if results[i] is None:  # an item no backend reported: keep the published pose, say so
+            results[i] = (None, f"pose of {p.image_id} not refined: its fit reported no result", float("nan"))
     out = list(placed)
     n_ok = n_level = 0
     for (k, p, _), (new, note, residual) in zip(tasks, results):
