@@ -3,6 +3,7 @@
 import csv
 import json
 import shutil
+import threading
 
 import numpy as np
 import pytest
@@ -13,6 +14,7 @@ from facadex.errors import CityModelError, CRSError, FacadexError, MetadataError
 from facadex.evaluate.metrics import evaluate_files
 from facadex.pipeline.job import ReconstructOptions
 from facadex.pipeline.run import reconstruct
+from facadex.pipeline.schedulers import Completed, ProcessPoolBackend
 from facadex.pipeline.store import ResultStore
 from facadex.synthetic.street import make_street
 
@@ -193,6 +195,74 @@ def test_a_pose_item_no_backend_reports_keeps_its_pose_with_a_note(street, monke
     assert len(lost) == 1
     k = next(i for i, p in enumerate(placed) if lost[0].startswith(f"pose of {p.image_id} "))
     np.testing.assert_array_equal(out[k].position, placed[k].position)
+
+
+class _InProcessPool(ProcessPoolBackend):
+    """A process pool in name whose "workers" run here, its first result held back
+    until ``hold_until`` is set (a pool still starting), so the client worker's share
+    does not depend on a race."""
+
+    def __init__(self, workers, hold_until, **kwargs):
+        super().__init__(workers, **kwargs)
+        self.hold_until = hold_until
+
+    def map_unordered(self, fn, items):
+        for n, item in enumerate(items):
+            try:
+                done = Completed(item, fn(item), None)
+            except Exception as exc:  # noqa: BLE001 - reported with the item, as the pool does
+                done = Completed(item, None, exc)
+            if n == 0:
+                assert self.hold_until.wait(120), "the client worker fitted nothing"
+            yield done
+
+
+def _counting_client_worker(monkeypatch, fitted: list, first_fit: threading.Event):
+    from facadex.pipeline import job
+
+    class Counting(job.ClientWorker):
+        def __init__(self, fn, source):
+            def counted(item):
+                try:
+                    return fn(item)
+                finally:
+                    fitted.append(item[0])
+                    first_fit.set()
+            super().__init__(counted, source)
+
+    monkeypatch.setattr(job, "ClientWorker", Counting)
+
+
+def test_pose_fits_shared_with_the_client_equal_serial(street, monkeypatch):
+    from facadex.pipeline.job import refine_poses
+
+    facades, caster, placed, selection = _pose_inputs(street, 2)  # 4 tasks on 2 "workers"
+    serial_notes, serial_res = [], {}
+    serial, _ = refine_poses(placed, selection, facades, caster, ORACLE, serial_notes, workers=1,
+                             residuals=serial_res)
+    fitted, first_fit = [], threading.Event()
+    _counting_client_worker(monkeypatch, fitted, first_fit)
+    shared_notes, shared_res = [], {}
+    shared, _ = refine_poses(placed, selection, facades, caster, ORACLE, shared_notes,
+                             backend=_InProcessPool(2, first_fit), residuals=shared_res)
+    assert 1 <= len(fitted) < len(placed)  # the client fitted some, the pool the rest
+    for a, b in zip(serial, shared):
+        np.testing.assert_array_equal(a.position, b.position)
+        assert a.heading_grid_deg == b.heading_grid_deg
+    assert shared_notes == serial_notes and shared_res == serial_res
+
+
+def test_no_client_worker_beside_a_fork_pool(street, monkeypatch):
+    from facadex.pipeline.job import refine_poses
+
+    facades, caster, placed, selection = _pose_inputs(street, 2)
+    fitted, first_fit = [], threading.Event()
+    _counting_client_worker(monkeypatch, fitted, first_fit)
+    first_fit.set()  # nothing to wait for: the pool fits alone
+    notes = []
+    refine_poses(placed, selection, facades, caster, ORACLE, notes,
+                 backend=_InProcessPool(2, first_fit, start_method="fork"))
+    assert fitted == [] and notes[-1].startswith("pose refined for")
 
 
 def test_pose_refinement_on_dask_equals_serial(street, tmp_path):

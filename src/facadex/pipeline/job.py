@@ -581,7 +581,7 @@ def refine_poses(placed, selection, facades, caster, options, notes, *, workers:
         # from the same items, until the pool's first result: the same fits, sooner
         source = SharedItems(items)
         assist = (ClientWorker(_PoseFitter(None, caster, cached=False), source)
-                  if isinstance(backend, ProcessPoolBackend) else None)
+                  if _client_may_assist(backend) else None)
         try:
             for done in backend.map_unordered(fit, source):
                 if assist is not None:
@@ -609,6 +609,17 @@ def refine_poses(placed, selection, facades, caster, options, notes, *, workers:
                  f"clearly improve kept as confirmed; see each panorama's note)"
                  + (f"; {n_level} levelled from their vertical edges" if n_level else ""))
     return out, remote_cpu
+
+
+def _client_may_assist(backend) -> bool:
+    """Whether this process may fit beside ``backend``'s workers while they start.
+
+    Only a process pool's workers start slowly enough to be worth it (a Dask cluster's are
+    up). Not with the ``fork`` start method: the pool forks its workers as items are
+    submitted, and a child forked while the client's thread is inside OpenCV or numpy
+    inherits their locks held, and may deadlock.
+    """
+    return isinstance(backend, ProcessPoolBackend) and backend.start_method != "fork"
 
 
 @contextlib.contextmanager

@@ -170,7 +170,7 @@ class Completed(NamedTuple, Generic[T]):
 
     item: T
     value: Any
-    error: Exception | None
+    error: BaseException | None
 
 
 class Backend(ABC):
