@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import threading
+import time
 
 from facadex.pipeline.client_assist import ClientWorker, SharedItems
 from facadex.pipeline.schedulers import ProcessPoolBackend
@@ -15,18 +16,28 @@ def _square(x: int) -> int:
 
 
 def test_shared_items_go_to_one_consumer_each():
-    source = SharedItems(range(2000))
+    def slow_items(n):  # a generator, which two threads may not run at once
+        for i in range(n):
+            time.sleep(0)  # hands the GIL over mid-step
+            yield i
+
+    source = SharedItems(slow_items(2000))
     got: list[list[int]] = [[], [], []]
+    errors: list[BaseException] = []
 
     def drain(k):
-        for item in source:
-            got[k].append(item)
+        try:
+            for item in source:
+                got[k].append(item)
+        except BaseException as exc:  # noqa: BLE001 - the test's finding ("generator already executing")
+            errors.append(exc)
 
     threads = [threading.Thread(target=drain, args=(k,)) for k in range(3)]
     for t in threads:
         t.start()
     for t in threads:
         t.join()
+    assert errors == []
     every = sorted(x for g in got for x in g)
     assert every == list(range(2000))
 
