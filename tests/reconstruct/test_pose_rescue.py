@@ -216,3 +216,31 @@ def test_a_start_with_its_roofline_on_the_image_is_not_rescued(monkeypatch, offs
     assert not r.accepted and r.reason == "held-out edges rose"
     assert len(fit.calls) == (2 if rescued else 1) and calls == (["tilt"] if rescued else [])
     assert r.rescue.startswith("not tried") != rescued
+
+
+@pytest.mark.parametrize("work_width, tried", [(2048, False), (1024, True)])
+def test_the_rescue_cue_is_an_angle_not_a_pixel_count(monkeypatch, work_width, tried):
+    """0.3 px off at 2048 px is within RESCUE_MIN_OFFSET_PX (0.5 px at 2048); the same
+    0.3 px at a 1024-px working width is twice the angle, beyond it (0.25 px there)."""
+    placed = _placed()
+    monkeypatch.setattr(pose, "measure_tilt", lambda *a, **k: _tilt(0.0, 0.0))
+    fit = _Fit(lambda n, p, o: _refusal(p, work_width=work_width, vertical_offset_px=0.3))
+    monkeypatch.setattr(pose, "fit_pose", fit)
+    r = pose.refine_pose(IMAGE, placed, FACADES)
+    assert r.rescue.startswith("not tried") != tried
+    assert len(fit.calls) == (2 if tried else 1)  # the height search ran (the levelling was not grossly off)
+
+
+@pytest.mark.parametrize("work_width, checked", [(2048, False), (1024, True)])
+def test_the_tilt_check_cue_is_an_angle_not_a_pixel_count(monkeypatch, work_width, checked):
+    """0.2 px left at 2048 px is within TILT_CHECK_OFFSET_PX (0.3 px at 2048); at 1024 px
+    it is beyond (0.15 px there), and the vertical edges are measured."""
+    placed = _placed()
+    measured = []
+    monkeypatch.setattr(pose, "measure_tilt", lambda *a, **k: measured.append(1) or _tilt(0.0, 0.0))
+    accepted = replace(_acceptance(placed, 0.0), work_width=work_width, vertical_offset_after_px=0.2,
+                       height_searched=False)
+    monkeypatch.setattr(pose, "fit_pose", _Fit(lambda n, p, o: accepted))
+    r = pose.refine_pose(IMAGE, placed, FACADES)
+    assert r.accepted and bool(measured) == checked
+    assert r.rescue.startswith("tilt check") == checked

@@ -63,7 +63,7 @@ def test_an_exact_pose_whose_fit_is_refused_is_not_rescued(street, spies):
     assert not r.accepted and not r.levelled
     assert 0.0 <= r.vertical_offset_px <= 0.2  # eaves and ridges on their image edges
     assert spies == {"fits": 1, "tilts": 0}  # no levelling measured, no height searched
-    assert r.rescue.startswith("not tried: the roofline at the given pose is 0.")
+    assert r.rescue.startswith("not tried: the roofline at the start pose is 0.")
     np.testing.assert_array_equal(r.apply(_placed(C, h)).position, C)
 
 

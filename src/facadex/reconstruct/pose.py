@@ -57,7 +57,7 @@ Method (a moving-edges / ICP scheme, coarse to fine):
    inside the bounds with at least ``min_edges`` supported points, its cost on the
    **held-out points** (mean capped normal distance to the nearest strong edge at the
    finest level, no-edge points counting as the cap) ends at most ``good_cost_px`` or
-   falls by ``min_gain`` (relative) and never rises by more than 0.25 px, and the share of
+   falls by ``min_gain`` (relative) and never rises by more than :data:`MAX_HELD_OUT_RISE_PX`, and the share of
    the roofline drawn **over the sky** (its pixel just inside the façade is sky) does not
    rise by more than ``max_sky_gain``; otherwise it is *refused* and the original pose is
    kept (``accepted=False``; ``reason`` and :meth:`PoseRefinement.note` say why). An
@@ -77,19 +77,22 @@ Method (a moving-edges / ICP scheme, coarse to fine):
    with the levelling in effect. Each is judged again by step 5; the first accepted wins.
    A pose that is confirmed or accepted at once never pays for it, nor does a refused fit
    whose start has its **non-vertical outline edges** (eaves, ridges) on their image
-   edges: their median distance to them at the given pose (``vertical_offset_px``) at most
-   :data:`RESCUE_MIN_OFFSET_PX`. What the rescue mends lifts or lowers them by pixels (a
+   edges: their median distance to them at the pose the fit starts from (the given pose,
+   or its levelled camera where a ``level`` was confirmed; ``vertical_offset_px``) at most
+   :data:`RESCUE_MIN_OFFSET_PX` (stated at 2048 px, scaled to the fit's working width:
+   :func:`at_work_width`). What the rescue mends lifts or lowers them by pixels (a
    tilt by a sine of the bearing, a height error by the inverse distance), while the
    outline cost of an exact pose may be as high as that of a wrong one (a street with
    little contrast: edges not found count as the cap).
 7. **The tilt check** (:func:`refine_pose`, panoramas only). An outline fit can absorb a
    real tilt into position and heading and still be accepted (a 1° roll: the camera
    0.2–0.4 m off). A fit accepted as ``"ok"`` that leaves its roofline more than
-   :data:`TILT_CHECK_OFFSET_PX` off the image's (``vertical_offset_after_px``; fits of a
-   plain position and heading error leave a quarter of that) has its vertical edges
+   :data:`TILT_CHECK_OFFSET_PX` off the image's (``vertical_offset_after_px``, scaled as
+   the rescue's; fits of a plain position and heading error leave 0.08–0.23 px at 2048 px,
+   up to three quarters of it) has its vertical edges
    measured as in step 6; grossly off the given levelling, the fit runs again from the
    levelled camera and replaces the first where the judge accepts it and its held-out
-   cost is no more than 0.25 px higher.
+   cost is no more than :data:`MAX_HELD_OUT_RISE_PX` higher.
 
 Heading convention: ``R_local_from_cam = Rz(−heading) · Rx(pitch) · Ry(roll)``
 (docs/conventions.md), so a heading change ``dh`` is ``Rz(−dh) · R``; pitch and roll are kept
@@ -482,9 +485,10 @@ LEVEL_VETO_PX = 1.0
 #: Share of the image that must show the scene (``usable``) for the rescue to measure the
 #: vertical edges: a panorama (less its nadir band), not a photo resampled onto one.
 MIN_USABLE_FOR_TILT = 0.5
-#: Median distance (pixels of the fit's finest level) from the given pose's non-vertical
-#: outline edges to their image edges (``PoseRefinement.vertical_offset_px``) up to which a
-#: refused fit is not rescued. The errors the rescue mends lift or lower those edges by
+#: Median distance (pixels at the :data:`WORK_WIDTH` of 2048 px: at a fit's working width
+#: ``W`` it is ``W / WORK_WIDTH`` of this, :func:`at_work_width`, so the same angle) from the
+#: start pose's non-vertical outline edges to their image edges
+#: (``PoseRefinement.vertical_offset_px``) up to which a refused fit is not rescued. The errors the rescue mends lift or lower those edges by
 #: pixels: on synthetic streets at 2048 px (14 camera spots, JPEG and noise) z +1.5 m,
 #: z +3 m, pitch 1° and roll 0.75° or 1° give 1.39-4.50 px (z -1.5 m, the fit's own reach,
 #: 0.69 once); on the shared Amsterdam panoramas, right or perturbed (their models' roofs
@@ -492,7 +496,8 @@ MIN_USABLE_FOR_TILT = 0.5
 #: 0.09-0.49 px on 59 of the 60 panoramas of the 2048- and 4096-px synthetic tiles (the
 #: other 0.68: it pays for a rescue that finds nothing, as every refused fit did before).
 RESCUE_MIN_OFFSET_PX = 0.5
-#: Roofline offset left at an accepted fit's pose (``vertical_offset_after_px``) above which
+#: Roofline offset left at an accepted fit's pose (``vertical_offset_after_px``; pixels at
+#: the :data:`WORK_WIDTH` of 2048 px, scaled as :data:`RESCUE_MIN_OFFSET_PX`) above which
 #: its vertical edges are checked for a tilt the fit absorbed into position and heading
 #: (:func:`refine_pose`). On synthetic streets at 2048 px (10 camera spots) fits accepted
 #: from 1 m / 1° errors leave 0.08-0.23 px; those accepted with a 1° roll left in the table
@@ -513,6 +518,19 @@ WORK_WIDTH = 2048
 MAX_HEIGHT_M = 1.5
 #: Default fall (pixels) of the held-out cost that confirms a levelling (``level_min_gain_px``).
 LEVEL_MIN_GAIN_PX = 0.25
+#: Most the held-out cost (pixels of the finest level) may rise and a fit still be accepted
+#: (the judge), and a tilt check's levelled fit still replace the first.
+MAX_HELD_OUT_RISE_PX = 0.25
+
+
+def at_work_width(px: float, work_width: int) -> float:
+    """``px`` pixels stated at the :data:`WORK_WIDTH` of 2048 px, in pixels of a fit at
+    ``work_width`` (the same angle on the panorama; ``px`` itself where the width is unknown).
+
+    >>> at_work_width(0.5, 2048), at_work_width(0.5, 1024), at_work_width(0.5, 0)
+    (0.5, 0.25, 0.5)
+    """
+    return float(px) * work_width / WORK_WIDTH if work_width > 0 else float(px)
 
 #: Camera heights above the local ground searched when the table gives no elevation
 #: (a car mast, a tripod, a bicycle, a camera on a bridge or a balcony), metres.
@@ -558,8 +576,9 @@ def refine_pose(image: np.ndarray, placed: PlacedPanorama, facades: Sequence, *,
     The first of these the judge accepts is returned; otherwise the refusal (with the
     levelling, when one was kept). ``PoseRefinement.rescue`` says which step ran and what
     it found. A pose that the judge accepts or confirms at once pays nothing for this, nor
-    does a refused fit whose given pose has its non-vertical outline edges on the image's
-    (``vertical_offset_px`` at most :data:`RESCUE_MIN_OFFSET_PX`): a tilt beyond
+    does a refused fit whose start pose (the given one, levelled where ``level`` was
+    confirmed) has its non-vertical outline edges on the image's (``vertical_offset_px`` at
+    most :data:`RESCUE_MIN_OFFSET_PX`, scaled to the fit's width: :func:`at_work_width`): a tilt beyond
     :data:`GROSS_TILT_DEG` or a height off by more than ``max_height_m``, all the rescue
     can mend, would lift or lower them by pixels. Its note says so.
 
@@ -571,10 +590,10 @@ def refine_pose(image: np.ndarray, placed: PlacedPanorama, facades: Sequence, *,
         Whether a refused fit is rescued.
     tilt_check : bool
         Whether a fit accepted as ``"ok"`` that leaves its roofline more than
-        :data:`TILT_CHECK_OFFSET_PX` off the image's has its vertical edges measured (as in
+        :data:`TILT_CHECK_OFFSET_PX` (scaled to the fit's width) off the image's has its vertical edges measured (as in
         step 1): where they are grossly off the given levelling, the fit runs again from the
         levelled camera, and that fit is kept when the judge accepts it and its held-out
-        cost is at most 0.25 px above the first's (the fit had absorbed a tilt into the
+        cost is at most :data:`MAX_HELD_OUT_RISE_PX` above the first's (the fit had absorbed a tilt into the
         position and heading). ``rescue`` notes what it found.
     gross_tilt_deg : float
         Smallest difference (degrees) between the measured and the given vertical that
@@ -590,16 +609,18 @@ def refine_pose(image: np.ndarray, placed: PlacedPanorama, facades: Sequence, *,
     """
     res = fit_pose(image, placed, facades, **options)
     if (tilt_check and res.accepted and res.reason == "ok" and not res.levelled and not placed.is_perspective
-            and res.vertical_offset_after_px > TILT_CHECK_OFFSET_PX):
+            and res.vertical_offset_after_px > at_work_width(TILT_CHECK_OFFSET_PX, res.work_width)):
         return _checked_tilt(image, placed, facades, res, gross_tilt_deg, options)
     if not rescue or res.accepted or res.no_evidence or placed.is_perspective:
         return res
-    if res.vertical_offset_px <= RESCUE_MIN_OFFSET_PX:
-        # the given pose's eaves and ridges sit on their image edges: the errors the rescue
+    min_offset = at_work_width(RESCUE_MIN_OFFSET_PX, res.work_width)
+    if res.vertical_offset_px <= min_offset:
+        # the start pose's eaves and ridges sit on their image edges: the errors the rescue
         # mends (a gross tilt, a height off by metres) would lift or lower them by pixels
-        return replace(res, rescue=f"not tried: the roofline at the given pose is {res.vertical_offset_px:.2f} px off "
-                                   f"its image edges (≤ {RESCUE_MIN_OFFSET_PX:g} px: no gross tilt or height error)")
-    notes: list[str] = [f"roofline {res.vertical_offset_px:.2f} px off its image edges at the given pose"]
+        return replace(res, rescue=f"not tried: the roofline at the start pose is {res.vertical_offset_px:.2f} px off "
+                                   f"its image edges (≤ {min_offset:.2g} px at {res.work_width} px: no gross tilt "
+                                   f"or height error)")
+    notes: list[str] = [f"roofline {res.vertical_offset_px:.2f} px off its image edges at the start pose"]
     rec = placed.record
     if not res.levelled:
         res = _rescue_levelling(image, placed, facades, res, notes, gross_tilt_deg, options)
@@ -690,14 +711,14 @@ def _checked_tilt(image, placed, facades, res: PoseRefinement, gross_tilt_deg: f
                   options: dict) -> PoseRefinement:
     """The tilt check of :func:`refine_pose`: the accepted fit ``res``, or the fit from the
     camera levelled by its vertical edges where they are grossly off and that fit is
-    accepted, its held-out cost at most 0.25 px above ``res``'s."""
+    accepted, its held-out cost at most :data:`MAX_HELD_OUT_RISE_PX` above ``res``'s."""
     notes = [f"tilt check (roofline {res.vertical_offset_after_px:.2f} px off at the fitted pose)"]
     tilt = _gross_tilt(image, placed, notes, gross_tilt_deg, options)
     if tilt is None:
         return replace(res, rescue="; ".join(notes))
     refit = fit_pose(image, _levelled_start(placed, tilt), facades, **{**options, "level": None})
     seen = _tilt_seen(tilt, placed, res.held_out_before, refit.held_out_before)
-    if not (refit.accepted and refit.residual_px <= res.residual_px + 0.25):
+    if not (refit.accepted and refit.residual_px <= res.residual_px + MAX_HELD_OUT_RISE_PX):
         why = f"held-out edges {refit.residual_px:.2f} px" if refit.accepted else f"refused: {refit.reason}"
         notes.append(seen + f", not levelled (the levelled fit: {why})")
         return replace(res, rescue="; ".join(notes))
@@ -1179,7 +1200,7 @@ def fit_pose(
     if n_edges < min_edges:
         return rejected(f"too few contrasting edges ({n_edges})", p, cost_before, cost_after, n_edges,
                         no_evidence=True)
-    if ha > hb + 0.25:
+    if ha > hb + MAX_HELD_OUT_RISE_PX:
         return rejected(f"held-out edges disagree ({hb:.2f} → {ha:.2f} px)", p, cost_before, cost_after, n_edges)
     if not (ha <= good_cost_px or ha <= (1.0 - min_gain) * hb):
         return rejected(f"held-out edges did not confirm it ({hb:.2f} → {ha:.2f} px)", p, cost_before, cost_after,
