@@ -63,6 +63,8 @@ def test_no_edges_no_answer_and_bad_input():
     assert measure_tilt(np.full((512, 1024), 128, np.uint8)) is None
     with pytest.raises(ImageError, match="panorama"):
         measure_tilt(np.zeros((100, 100), np.uint8))
+    with pytest.raises(ImageError, match="panorama"):  # the shape is checked before the scale it sets
+        measure_tilt(np.zeros(2048, np.uint8))
     with pytest.raises(InputError, match="search_scale"):
         measure_tilt(poles(512, 0.0, 0.0), search_scale=0.0)
 

@@ -104,7 +104,6 @@ def detector_scale(width: int) -> float:
     return float(min(1.0, max(LEVEL_SEARCH_SCALE, LEVEL_MIN_SEARCH_WIDTH / max(int(width), 1))))
 
 
-
 def level_worth_measuring(distance_m: float, *, accuracy_deg: float = LEVEL_ACCURACY_DEG,
                           tolerance_m: float = LEVEL_TOLERANCE_M) -> bool:
     """Whether a tilt of ``accuracy_deg`` would move openings ``distance_m`` away by more
@@ -253,12 +252,12 @@ def measure_tilt(image: np.ndarray, *, elevation_range_deg: tuple[float, float] 
         When ``image`` is not an equirectangular uint8 array.
     """
     img = np.asarray(image)
-    if search_scale is None and img.ndim >= 2:
-        search_scale = detector_scale(img.shape[1])
-    if search_scale is None or not 0.0 < search_scale <= 1.0:
-        raise InputError(f"search_scale must lie in (0, 1]; got {search_scale}")
     if img.dtype != np.uint8 or img.ndim not in (2, 3) or img.shape[1] != 2 * img.shape[0]:
         raise ImageError(f"panorama must be (H, 2H[, 3]) uint8; got {img.shape} {img.dtype}")
+    if search_scale is None:
+        search_scale = detector_scale(img.shape[1])
+    if not 0.0 < search_scale <= 1.0:
+        raise InputError(f"search_scale must lie in (0, 1]; got {search_scale}")
     width, height = img.shape[1], img.shape[0]
     lo, hi = elevation_range_deg
     row0, row1 = int((90.0 - hi) / 180.0 * height), int(np.ceil((90.0 - lo) / 180.0 * height))
