@@ -321,3 +321,14 @@ def test_a_child_linked_one_way_stays_one_building_in_the_stretches(street, tmp_
     assert [f.facade_id for f in facades] == [f.facade_id for f in whole]
     assert parts.building_ids == mesh.building_ids
     np.testing.assert_array_equal(parts.building_index, mesh.building_index)
+
+
+@pytest.mark.parametrize("n, workers, stretch, tasks", [
+    (70, 2, 18, (18, 18, 18, 16)), (100, 2, 25, (25, 25, 25, 25)), (65, 1, 22, (22, 22, 21)),
+    (40, 2, 20, (20, 20)), (33, 4, 9, (9, 9, 9, 6)),
+])
+def test_the_selection_stretches_are_even(n, workers, stretch, tasks):
+    """A multiple of ``workers`` tasks of at most SHARD_BUILDINGS, the last not a short tail."""
+    s = job_module.selection_stretch(n, workers)
+    assert s == stretch <= job_module.SHARD_BUILDINGS
+    assert tuple(len(range(n)[i:i + s]) for i in range(0, n, s)) == tasks

@@ -186,15 +186,18 @@ FACADES_ON_WORKERS_MIN_BUILDINGS = 512
 
 
 def selection_stretch(n_buildings: int, workers: int) -> int:
-    """Buildings per view-selection task: :data:`SHARD_BUILDINGS`, or fewer where that
-    would leave a worker without one (a street of 40 buildings on 2 workers: 20 and 20,
-    not 32 and 8, so the selection between the pose fits and the buildings takes half
-    as long on the wall).
+    """Buildings per view-selection task: at most :data:`SHARD_BUILDINGS`, in a number of
+    tasks that is a multiple of ``workers``, as even as that allows, so that no worker is
+    left with a short tail while the others wait (a street of 40 buildings on 2 workers:
+    20 and 20, not 32 and 8; 70 buildings: 18, 18, 18 and 16, not 32, 32 and 6).
 
-    >>> selection_stretch(40, 2), selection_stretch(5000, 2), selection_stretch(3, 4)
-    (20, 32, 1)
+    >>> selection_stretch(40, 2), selection_stretch(70, 2), selection_stretch(5000, 2), selection_stretch(3, 4)
+    (20, 18, 32, 1)
     """
-    return max(1, min(SHARD_BUILDINGS, -(-int(n_buildings) // max(1, int(workers)))))
+    n, w = max(1, int(n_buildings)), max(1, int(workers))
+    n_tasks = -(-n // SHARD_BUILDINGS)
+    n_tasks = -(-n_tasks // w) * w  # every worker gets as many tasks
+    return max(1, -(-n // n_tasks))
 
 
 def select_views_on(backend, facades, panoramas, mesh, widths: dict, rules: dict,
