@@ -51,8 +51,8 @@ from facadex.panorama.rectify import rectify_facade, rectify_labels
 from facadex.panorama.rectify_perspective import rectify_perspective, rectify_perspective_labels
 from facadex.panorama.validity import usable_mask
 from facadex.pipeline.batch import TaskOutcome
-from facadex.pipeline.drawing import draw_on_crop, draw_on_panorama, draw_on_rectified, write_image
 from facadex.pipeline.client_assist import ClientWorker, SharedItems
+from facadex.pipeline.drawing import draw_on_crop, draw_on_panorama, draw_on_rectified, write_image
 from facadex.pipeline.schedulers import ProcessPoolBackend, SerialBackend, worker_cache, worker_state
 from facadex.reconstruct import level, pose
 from facadex.reconstruct.fusion import (
