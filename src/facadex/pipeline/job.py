@@ -51,8 +51,8 @@ from facadex.panorama.rectify import rectify_facade, rectify_labels
 from facadex.panorama.rectify_perspective import rectify_perspective, rectify_perspective_labels
 from facadex.panorama.validity import usable_mask
 from facadex.pipeline.batch import TaskOutcome
+from facadex.pipeline.client_assist import ClientWorker, SharedItems
 from facadex.pipeline.drawing import draw_on_crop, draw_on_panorama, draw_on_rectified, write_image
-from facadex.pipeline.helper import InProcessHelper, SharedItems
 from facadex.pipeline.schedulers import ProcessPoolBackend, SerialBackend, worker_cache, worker_state
 from facadex.reconstruct import level, pose
 from facadex.reconstruct.fusion import (
@@ -186,15 +186,18 @@ FACADES_ON_WORKERS_MIN_BUILDINGS = 512
 
 
 def selection_stretch(n_buildings: int, workers: int) -> int:
-    """Buildings per view-selection task: :data:`SHARD_BUILDINGS`, or fewer where that
-    would leave a worker without one (a street of 40 buildings on 2 workers: 20 and 20,
-    not 32 and 8, so the selection between the pose fits and the buildings takes half
-    as long on the wall).
+    """Buildings per view-selection task: at most :data:`SHARD_BUILDINGS`, in a number of
+    tasks that is a multiple of ``workers``, as even as that allows, so that no worker is
+    left with a short tail while the others wait (a street of 40 buildings on 2 workers:
+    20 and 20, not 32 and 8; 70 buildings: 18, 18, 18 and 16, not 32, 32 and 6).
 
-    >>> selection_stretch(40, 2), selection_stretch(5000, 2), selection_stretch(3, 4)
-    (20, 32, 1)
+    >>> selection_stretch(40, 2), selection_stretch(70, 2), selection_stretch(5000, 2), selection_stretch(3, 4)
+    (20, 18, 32, 1)
     """
-    return max(1, min(SHARD_BUILDINGS, -(-int(n_buildings) // max(1, int(workers)))))
+    n, w = max(1, int(n_buildings)), max(1, int(workers))
+    n_tasks = -(-n // SHARD_BUILDINGS)
+    n_tasks = -(-n_tasks // w) * w  # every worker gets as many tasks
+    return max(1, -(-n // n_tasks))
 
 
 def select_views_on(backend, facades, panoramas, mesh, widths: dict, rules: dict,
@@ -516,7 +519,7 @@ def refine_poses(placed, selection, facades, caster, options, notes, *, workers:
     cache, keyed by its decoded width (``native_widths`` gives it): where the worker lives
     on after the fits (this process, a Dask worker) a building whose views need the same
     width finds it decoded. With a process pool, this process fits too, from the same
-    items, until the pool's first fit comes back (:mod:`facadex.pipeline.helper`): the
+    items, until the pool's first fit comes back (:mod:`facadex.pipeline.client_assist`): the
     pool's workers take a second or more to start, and the same fits made here come out
     the same (they are not isolated: a fit that crashed its process natively would take
     the run with it, as in a serial run; its image is not cached here). ``residuals``,
@@ -580,17 +583,20 @@ def refine_poses(placed, selection, facades, caster, options, notes, *, workers:
         # while a pool starts (its workers import the pipeline), this process fits too,
         # from the same items, until the pool's first result: the same fits, sooner
         source = SharedItems(items)
-        helper = (InProcessHelper(_PoseFitter(None, caster, cached=False), source)
-                  if isinstance(backend, ProcessPoolBackend) else None)
+        assist = (ClientWorker(_PoseFitter(None, caster, cached=False), source)
+                  if _client_may_assist(backend) else None)
         try:
             for done in backend.map_unordered(fit, source):
-                if helper is not None:
-                    helper.stop()  # the pool is up: its workers take the rest
+                if assist is not None:
+                    assist.stop()  # the pool is up: its workers take the rest
                 record(done, remote=not isinstance(backend, SerialBackend))
         finally:
-            helped = helper.join() if helper is not None else []
-        for done in helped:
+            assisted = assist.join() if assist is not None else []
+        for done in assisted:
             record(done, remote=False)
+    for i, (_, p, _) in enumerate(tasks):
+        if results[i] is None:  # an item no backend reported: keep the published pose, say so
+            results[i] = (None, f"pose of {p.image_id} not refined: its fit reported no result", float("nan"))
     out = list(placed)
     n_ok = n_level = 0
     for (k, p, _), (new, note, residual) in zip(tasks, results):
@@ -606,6 +612,17 @@ def refine_poses(placed, selection, facades, caster, options, notes, *, workers:
                  f"clearly improve kept as confirmed; see each panorama's note)"
                  + (f"; {n_level} levelled from their vertical edges" if n_level else ""))
     return out, remote_cpu
+
+
+def _client_may_assist(backend) -> bool:
+    """Whether this process may fit beside ``backend``'s workers while they start.
+
+    Only a process pool's workers start slowly enough to be worth it (a Dask cluster's are
+    up). Not with the ``fork`` start method: the pool forks its workers as items are
+    submitted, and a child forked while the client's thread is inside OpenCV or numpy
+    inherits their locks held, and may deadlock.
+    """
+    return isinstance(backend, ProcessPoolBackend) and backend.start_method != "fork"
 
 
 @contextlib.contextmanager
