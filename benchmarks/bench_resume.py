@@ -11,7 +11,7 @@ The district is ``benchmarks/district.py``'s (the benchmark tile repeated on a g
 
 Checked and printed: the resumed run took every stored result as it was (``resumed`` =
 the files stored before the kill; each file's mtime and content unchanged, and those of
-its detached LOD3 cut, ``results/detached/``), processed
+its detached LOD3 cut, ``results/detached/<name>.<pair>.json``), processed
 exactly the others (``processed`` = total - stored), failed none, left one result per
 building; and its openings table and LOD3 model are byte-identical to the uninterrupted
 run's. Wall and CPU seconds (the child and its workers, sampled from /proc) per run::
@@ -129,9 +129,9 @@ def main(argv=None) -> int:
 
     rc, kill_wall, kill_cpu, _ = _timed(killed)
     before = _stored(results)
-    # a stored result's detached members (its LOD3 cut, written just before it) stay too
+    # a stored result's detached members (its LOD3 cut, ``<name>.<pair>.json``, written just before it) stay too
     detached = results.parent / "detached"
-    before_apart = {k: v for k, v in _stored(detached).items() if k in before}
+    before_apart = {k: v for k, v in _stored(detached).items() if k.rsplit(".", 2)[0] + ".json" in before}
     half_written = out.exists()
     print(f"  killed (return code {rc}) after {kill_wall:.1f} s wall, {kill_cpu:.1f} s CPU: "
           f"{len(before)} results stored", flush=True)

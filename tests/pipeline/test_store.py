@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import hashlib
 import json
 import os
 import re
@@ -324,7 +325,9 @@ def test_detached_members_are_stored_apart_and_read_only_when_asked(tmp_path):
     # the outcome's own file is a whole outcome without them; they lie in detached/
     on_disk = json.loads(store.path_for("tile/1:a").read_text())
     assert on_disk["payload"] == {"facades": [1, 2]}
-    assert store.detached_path_for("tile/1:a") == tmp_path / "s" / "detached" / "tile%2F1%3Aa.json"
+    # named after the outcome's file and a hash of its text
+    pair = hashlib.sha256(main.to_json().encode()).hexdigest()[:16]
+    assert store.detached_path_for("tile/1:a") == tmp_path / "s" / "detached" / f"tile%2F1%3Aa.{pair}.json"
     assert store.get("tile/1:a") == TaskOutcome.done("tile/1:a", {"facades": [1, 2], "cut": {"f": [3]}}, seconds=0.5)
     assert store.get("tile/1:a", detached=False) == main
     assert store.detached("tile/1:a") == {"cut": {"f": [3]}} and store.detached("absent") == {}
@@ -333,7 +336,7 @@ def test_detached_members_are_stored_apart_and_read_only_when_asked(tmp_path):
     assert store.statuses() == {"tile/1:a": ("done", None)} and len(store) == 1
     # an outcome stored without detached members takes the old ones away (a rerun that failed)
     store.put(TaskOutcome.failed("tile/1:a", "ValueError: boom"))
-    assert not store.detached_path_for("tile/1:a").exists() and store.get("tile/1:a").payload == {}
+    assert not list(store.detached_dir.glob("tile*")) and store.get("tile/1:a").payload == {}
     # another building's file, or one that is not facadex's, is not taken
     store.put(TaskOutcome.done("b", {"n": 1}))
     store.detached_path_for("b").write_text(detached_json("c", {"cut": 1}))
@@ -342,6 +345,99 @@ def test_detached_members_are_stored_apart_and_read_only_when_asked(tmp_path):
     assert store.detached("b") == {}
     # and they go with their outcome
     store.put_json("d", TaskOutcome.done("d").to_json(), detached=detached_json("d", {"cut": 2}))
-    assert store.delete("d") and not store.detached_path_for("d").exists()
+    assert store.delete("d") and store.detached_path_for("d") is None and not list(store.detached_dir.glob("d.*"))
+    assert not store.delete("d") and "d" not in store
     store.put_json("e", TaskOutcome.done("e").to_json(), detached=detached_json("e", {"cut": 2}))
     assert store.clear() == 3 and not list(store.detached_dir.glob("*.json"))
+
+
+class _Killed(BaseException):
+    """A kill between two writes (not an Exception: nothing may catch it on the way)."""
+
+
+def _dies_at_write(monkeypatch, n, kill=_Killed):
+    """Make the store's ``n``-th write from now (0-based) raise ``kill``."""
+    from facadex.pipeline import store as store_module
+
+    real, calls = store_module.atomic_write_text, [0]
+
+    def write(path, text):
+        calls[0] += 1
+        if calls[0] == n + 1:
+            raise kill
+        return real(path, text)
+
+    monkeypatch.setattr(store_module, "atomic_write_text", write)
+
+
+@pytest.mark.parametrize("kill", [_Killed, OutputError("cannot write x: No space left on device")])
+def test_a_write_cut_short_leaves_the_old_outcome_with_its_own_members(tmp_path, monkeypatch, kill):
+    from facadex.pipeline.batch import detached_json
+
+    store = ResultStore(tmp_path)
+    store.prepare()
+    old = TaskOutcome.done("b", {"facades": ["OLD"]})
+    store.put_json("b", old.to_json(), detached=detached_json("b", {"cut": "OLD"}))
+    # the new members are written, the new outcome is not
+    _dies_at_write(monkeypatch, 1, kill)
+    with pytest.raises(kill if isinstance(kill, type) else type(kill)):
+        store.put_json("b", TaskOutcome.done("b", {"facades": ["NEW"]}).to_json(),
+                       detached=detached_json("b", {"cut": "NEW"}))
+    monkeypatch.undo()
+    assert store.get("b").payload == {"facades": ["OLD"], "cut": "OLD"}
+    assert store.detached("b") == {"cut": "OLD"}
+    assert [o.payload for o in store.iter_outcomes()] == [{"facades": ["OLD"], "cut": "OLD"}]
+    assert len(list(store.detached_dir.glob("b.*.json"))) == 2  # the new one is left over...
+    assert store.remove_stale_temp_files() == 1  # ...until the next run's clean-up
+    assert list(store.detached_dir.glob("b.*.json")) == [store.detached_path_for("b")]
+    assert store.get("b").payload == {"facades": ["OLD"], "cut": "OLD"}
+
+
+def test_an_outcome_without_members_replaces_one_with_them_without_losing_them(tmp_path, monkeypatch):
+    from facadex.pipeline.batch import detached_json
+    from facadex.pipeline import store as store_module
+
+    store = ResultStore(tmp_path)
+    store.prepare()
+    old = TaskOutcome.done("b", {"facades": ["OLD"]})
+    store.put_json("b", old.to_json(), detached=detached_json("b", {"cut": "OLD"}))
+    # killed before the new (failed) outcome is written: the old one keeps its members
+    _dies_at_write(monkeypatch, 0)
+    with pytest.raises(_Killed):
+        store.put(TaskOutcome.failed("b", "boom"))
+    monkeypatch.undo()
+    assert store.get("b").payload == {"facades": ["OLD"], "cut": "OLD"} and store.finished_ids() == {"b"}
+    # killed after the new outcome, before the old members went: they are not joined to it
+    monkeypatch.setattr(store_module.ResultStore, "_members_files", lambda self, bid: [])
+    store.put(TaskOutcome.failed("b", "boom"))
+    monkeypatch.undo()
+    assert store.get("b").payload == {} and store.detached("b") == {} and store.finished_ids() == set()
+    assert store.remove_stale_temp_files() == 1 and not list(store.detached_dir.iterdir())
+
+
+def test_members_files_of_another_building_with_a_dotted_id_are_left_alone(tmp_path):
+    from facadex.pipeline.batch import detached_json
+
+    store = ResultStore(tmp_path)
+    store.prepare()
+    for bid in ("NL", "NL.1"):
+        store.put_json(bid, TaskOutcome.done(bid).to_json(), detached=detached_json(bid, {"cut": bid}))
+    store.put(TaskOutcome.failed("NL", "boom"))  # removes NL's members, not NL.1's
+    assert store.detached("NL.1") == {"cut": "NL.1"} and store.detached("NL") == {}
+    assert store.remove_stale_temp_files() == 0
+    assert store.delete("NL") and store.detached("NL.1") == {"cut": "NL.1"}
+
+
+def test_delete_that_cannot_remove_names_the_file(tmp_path, monkeypatch):
+    store = ResultStore(tmp_path)
+    store.prepare()
+    store.put(TaskOutcome.done("a"))
+
+    def refused(self, missing_ok=False):
+        raise PermissionError(13, "Permission denied")
+
+    monkeypatch.setattr(type(store.path_for("a")), "unlink", refused)
+    with pytest.raises(OutputError, match=r"cannot remove the stored result .*a\.json: Permission denied; check"):
+        store.delete("a")
+    monkeypatch.undo()
+    assert store.get("a") == TaskOutcome.done("a")

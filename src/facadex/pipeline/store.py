@@ -4,7 +4,7 @@ Layout under the store's root folder::
 
     manifest.json              the run configuration the results were made with
     buildings/<name>.json      one TaskOutcome per building
-    detached/<name>.json       the payload members a run keeps apart (``run_batch(detach=)``)
+    detached/<name>.<pair>.json  the payload members a run keeps apart (``run_batch(detach=)``)
 
 ``<name>`` is the building id with every character outside ``[A-Za-z0-9._-]`` percent-
 encoded (``"/"`` → ``%2F``, ``":"`` → ``%3A``; a leading ``"."`` → ``%2E``), so
@@ -17,12 +17,14 @@ or absent; a run killed at any moment loses nothing it had finished. One run wri
 store at a time.
 
 A building's detached members (a bulky record that one reader needs, e.g. the LOD3 cut
-the writer takes) are written before its outcome, and removed before an outcome without
-them replaces it, so an outcome file never stands beside another run's detached file
-except when a run was killed between the two writes of one building's new outcome (then
-the detached file is that new one's: a reader must check that what it takes still fits,
-as the LOD3 writer does). Reading an outcome without them (``get(..., detached=False)``)
-parses only its own file.
+the writer takes) are tied to the outcome they belong to: ``<pair>`` is the first 16 hex
+digits of the SHA-256 of that outcome file's text, and readers take only the members file
+named after the outcome file that stands now. A new outcome is stored in three steps: its
+members file (a new name), then the outcome, then the old members file is removed. A run
+killed (or a write that fails, e.g. a full disk) between any two steps leaves either the
+old outcome with its own members or the new one with its own, never a mix; the leftover
+is ignored by readers and deleted by :meth:`ResultStore.remove_stale_temp_files`.
+Reading an outcome without them (``get(..., detached=False)``) parses only its own file.
 
 The manifest fingerprints the options that shape the results (detector, camera model,
 thresholds, input files...). Resuming into a store made with other options is refused
@@ -33,6 +35,7 @@ would be silently wrong.
 
 from __future__ import annotations
 
+import glob
 import hashlib
 import json
 import os
@@ -57,6 +60,8 @@ __all__ = [
 MANIFEST_VERSION = 1
 _MAX_STEM = 160  # bytes; leaves room for the ".json" suffix and the temp-file affixes
 _SAFE = re.compile(r"[A-Za-z0-9._-]")
+_PAIR_DIGITS = 16  # hex digits of an outcome's hash in the name of its members file
+_MEMBERS_NAME = re.compile(rf"(?P<stem>.+)\.(?P<pair>[0-9a-f]{{{_PAIR_DIGITS}}})\.json")
 
 
 class ManifestMismatchError(InputError):
@@ -68,6 +73,15 @@ class StoredStatus(NamedTuple):
 
     status: BuildingStatus
     reason: str | None
+
+
+def _unlinked(path: Path) -> int:
+    """Remove ``path``; 1 when it was removed, 0 when it was already gone."""
+    try:
+        path.unlink()
+        return 1
+    except FileNotFoundError:
+        return 0
 
 
 def building_file_name(building_id: str) -> str:
@@ -141,6 +155,11 @@ def input_fingerprint(path: str | os.PathLike, *, content: bool = True) -> dict[
     return out
 
 
+def _pair_of(text: str) -> str:
+    """The tag that names an outcome text's members file (a hash of the text)."""
+    return hashlib.sha256(text.encode("utf-8")).hexdigest()[:_PAIR_DIGITS]
+
+
 def _canonical(config: Mapping[str, Any]) -> Any:
     try:
         return json.loads(json.dumps(dict(config), sort_keys=True, allow_nan=False))
@@ -193,8 +212,10 @@ class ResultStore:
             raise OutputError(f"cannot write to the result store {self.buildings_dir}: permission denied")
 
     def remove_stale_temp_files(self) -> int:
-        """Delete temporary files left by a process killed mid-write; returns how many.
+        """Delete what a process killed mid-write (or a failed write) left; returns how many.
 
+        That is temporary files, and detached members files that belong to no stored
+        outcome (written before an outcome that never was, or left beside a newer one).
         Only safe when no other run writes to this store at the same time.
         """
         removed = 0
@@ -202,11 +223,19 @@ class ResultStore:
             if not folder.is_dir():
                 continue
             for path in folder.glob(".*.tmp"):
-                try:
-                    path.unlink()
-                    removed += 1
-                except FileNotFoundError:
-                    pass
+                removed += _unlinked(path)
+        if self.detached_dir.is_dir():
+            pairs: dict[str, str | None] = {}  # outcome file stem -> its pair tag (None: no outcome)
+            for path in self.detached_dir.glob("*.json"):
+                name = _MEMBERS_NAME.fullmatch(path.name)
+                if name is None:
+                    continue
+                stem = name["stem"]
+                if stem not in pairs:
+                    text = self._read_text(self.buildings_dir / f"{stem}.json")
+                    pairs[stem] = None if text is None else _pair_of(text)
+                if pairs[stem] != name["pair"]:
+                    removed += _unlinked(path)
         return removed
 
     # ----------------------------------------------------------------- outcomes
@@ -219,9 +248,21 @@ class ResultStore:
         """Store ``outcome`` atomically, replacing any earlier outcome of that building."""
         return self.put_json(outcome.building_id, outcome.to_json())
 
-    def detached_path_for(self, building_id: str) -> Path:
-        """The file that holds (or will hold) a building's detached payload members."""
-        return self.detached_dir / building_file_name(building_id)
+    def detached_path_for(self, building_id: str, text: str | None = None) -> Path | None:
+        """The file that holds (or will hold) the detached payload members of a building's
+        outcome: the one whose text is ``text``, by default the outcome stored now
+        (``None`` when none is stored)."""
+        if text is None:
+            text = self._read_text(self.path_for(building_id))
+            if text is None:
+                return None
+        return self.detached_dir / f"{building_file_name(building_id)[:-5]}.{_pair_of(text)}.json"
+
+    def _members_files(self, building_id: str) -> list[Path]:
+        """Every detached members file of a building, paired with its outcome or not."""
+        stem = building_file_name(building_id)[:-5]
+        return [p for p in self.detached_dir.glob(f"{glob.escape(stem)}.*.json")
+                if (name := _MEMBERS_NAME.fullmatch(p.name)) is not None and name["stem"] == stem]
 
     def put_json(self, building_id: str, text: str, *, detached: str | None = None) -> Path:
         """Store an outcome already serialised with :meth:`TaskOutcome.to_json`, and its
@@ -240,38 +281,48 @@ class ResultStore:
                     f"cannot store building {building_id!r}: {path} already holds building "
                     f"{other!r} (ids that differ only in case on a case-insensitive file system?)"
                 )
-        apart = self.detached_path_for(building_id)
-        if detached is not None:  # first: an outcome on disk has its detached members
+        apart = None if detached is None else self.detached_path_for(building_id, text)
+        if apart is not None:  # first: an outcome on disk has its detached members
             atomic_write_text(apart, detached)
-        else:
-            try:
-                apart.unlink(missing_ok=True)
-            except OSError as exc:
-                raise OutputError(f"cannot remove the old {apart}: {exc.strerror or exc}") from exc
-        return atomic_write_text(path, text)
+        written = atomic_write_text(path, text)
+        for old in self._members_files(building_id):  # last: until now they were the old outcome's
+            if old != apart:
+                try:
+                    old.unlink()
+                except OSError:
+                    pass  # paired with no outcome now: ignored, and removed by remove_stale_temp_files
+        return written
 
     def get(self, building_id: str, *, detached: bool = True) -> TaskOutcome | None:
         """The stored outcome of a building, or ``None`` when there is none (or it is unreadable).
 
         ``detached=False``: without its detached members (only its own file is read)."""
-        path = self.path_for(building_id)
-        outcome = self._read(path)
+        text = self._read_text(self.path_for(building_id))
+        outcome = None if text is None else self._parse(text)
         if outcome is None or outcome.building_id != building_id:
             return None
-        return self._joined(outcome) if detached else outcome
+        return self._joined(outcome, text) if detached else outcome
 
-    def _joined(self, outcome: TaskOutcome) -> TaskOutcome:
-        members = self.detached(outcome.building_id)
+    def _joined(self, outcome: TaskOutcome, text: str) -> TaskOutcome:
+        """``outcome`` (parsed from ``text``) with the detached members paired with it."""
+        members = self._members(outcome.building_id, self.detached_path_for(outcome.building_id, text))
         if not members:
             return outcome
         return TaskOutcome(outcome.building_id, outcome.status, outcome.reason,
                            {**(outcome.payload or {}), **members}, outcome.seconds)
 
     def detached(self, building_id: str) -> dict[str, Any]:
-        """A building's detached payload members (``{}`` when it has none, or the file is
-        unreadable or holds another building's)."""
+        """The detached payload members of a building's stored outcome (``{}`` when it has
+        none, or the file is unreadable or holds another building's). Reads the outcome's
+        own file (small) to find which members file is its."""
+        return self._members(building_id, self.detached_path_for(building_id))
+
+    @staticmethod
+    def _members(building_id: str, path: Path | None) -> dict[str, Any]:
+        if path is None:
+            return {}
         try:
-            data = json.loads(self.detached_path_for(building_id).read_text(encoding="utf-8"))
+            data = json.loads(path.read_text(encoding="utf-8"))
         except (OSError, ValueError):
             return {}
         if (not isinstance(data, dict) or data.get("facadex_detached") != OUTCOME_VERSION
@@ -280,16 +331,31 @@ class ResultStore:
         return data["payload"]
 
     def __contains__(self, building_id: str) -> bool:
-        return self.get(building_id) is not None
+        return self.get(building_id, detached=False) is not None
 
     def delete(self, building_id: str) -> bool:
-        """Remove a building's outcome; returns whether there was one."""
-        self.detached_path_for(building_id).unlink(missing_ok=True)
+        """Remove a building's outcome and its detached members; returns whether there was one.
+
+        The outcome goes first: a run killed in between leaves members that belong to no
+        outcome (ignored, and removed by :meth:`remove_stale_temp_files`). Raises
+        :class:`OutputError` naming the file that cannot be removed.
+        """
+        path = self.path_for(building_id)
         try:
-            self.path_for(building_id).unlink()
-            return True
+            path.unlink()
+            had = True
         except FileNotFoundError:
-            return False
+            had = False
+        except OSError as exc:
+            raise OutputError(f"cannot remove the stored result {path}: {exc.strerror or exc}; "
+                              "check the folder's permissions, or delete the file by hand") from exc
+        for members in self._members_files(building_id):
+            try:
+                members.unlink(missing_ok=True)
+            except OSError as exc:
+                raise OutputError(f"cannot remove the detached members {members}: {exc.strerror or exc}; "
+                                  "check the folder's permissions, or delete the file by hand") from exc
+        return had
 
     def clear(self) -> int:
         """Remove every stored outcome and the manifest; returns how many outcomes went."""
@@ -311,11 +377,23 @@ class ResultStore:
         return (p for p in sorted(self.buildings_dir.glob("*.json")) if not p.name.startswith("."))
 
     @staticmethod
-    def _read(path: Path) -> TaskOutcome | None:
+    def _read_text(path: Path) -> str | None:
         try:
-            return TaskOutcome.from_json(path.read_text(encoding="utf-8"))
-        except (OSError, ValueError, TypeError, KeyError):
+            return path.read_text(encoding="utf-8")
+        except (OSError, ValueError):  # ValueError: not UTF-8
             return None
+
+    @staticmethod
+    def _parse(text: str) -> TaskOutcome | None:
+        try:
+            return TaskOutcome.from_json(text)
+        except (ValueError, TypeError, KeyError):
+            return None
+
+    @classmethod
+    def _read(cls, path: Path) -> TaskOutcome | None:
+        text = cls._read_text(path)
+        return None if text is None else cls._parse(text)
 
     @staticmethod
     def _read_id(path: Path) -> str | None:
@@ -342,9 +420,10 @@ class ResultStore:
                     yield outcome
             return
         for path in self._files():
-            outcome = self._read(path)
+            text = self._read_text(path)
+            outcome = None if text is None else self._parse(text)
             if outcome is not None:
-                yield self._joined(outcome) if detached else outcome
+                yield self._joined(outcome, text) if detached else outcome
 
     def scan(self) -> tuple[dict[str, StoredStatus], list[Path]]:
         """Status and reason of every stored building, and the files that could not be read."""
