@@ -365,7 +365,8 @@ def opencv_threads(_item) -> int:
 def test_a_pool_or_dask_worker_runs_opencv_on_one_thread_and_the_run_keeps_its_own():
     pytest.importorskip("distributed")
     # in a fresh interpreter: the run's own OpenCV pool (one thread per core, or what
-    # OPENCV_FOR_THREADS_NUM says) is left alone, every worker's is one thread
+    # OPENCV_FOR_THREADS_NUM says) is left alone, every worker process's is one thread,
+    # and an in-process cluster (its workers are threads of the run) leaves the run's alone
     code = textwrap.dedent("""
         import json, cv2
         from facadex.pipeline.schedulers import DaskBackend, ProcessPoolBackend
@@ -376,10 +377,12 @@ def test_a_pool_or_dask_worker_runs_opencv_on_one_thread_and_the_run_keeps_its_o
                 in_pool = sorted({c.value for c in pool.map_unordered(opencv_threads, range(6))})
             with DaskBackend("local-dask", workers=1) as dask:
                 on_dask = sorted({c.value for c in dask.map_unordered(opencv_threads, range(3))})
-            print(json.dumps([own, cv2.getNumThreads(), in_pool, on_dask]))
+            with DaskBackend("local-dask", workers=1, processes=False) as dask:  # threads of this process
+                in_process = sorted({c.value for c in dask.map_unordered(opencv_threads, range(3))})
+            print(json.dumps([own, in_pool, on_dask, in_process, cv2.getNumThreads()]))
         """)
     env = {**os.environ, "OPENCV_FOR_THREADS_NUM": "3"}
     proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=env, timeout=300,
                           cwd=Path(__file__).resolve().parents[2])
     assert proc.returncode == 0, proc.stderr[-2000:]
-    assert json.loads(proc.stdout.strip().splitlines()[-1]) == [3, 3, [1], [1]]
+    assert json.loads(proc.stdout.strip().splitlines()[-1]) == [3, [1], [1], [3], 3]

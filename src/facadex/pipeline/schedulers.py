@@ -291,12 +291,16 @@ _NATIVE_LIMITED = False
 @dataclass(frozen=True)
 class _OnOneNativeThread:
     """A Dask task's function, run with :func:`native_code_on_one_thread` done first in its
-    worker process (a cluster started elsewhere gets it too)."""
+    worker process (a cluster started elsewhere gets it too), except in the process that
+    submitted it (``client_pid``: an in-process cluster, ``processes=False``), whose own
+    OpenCV setting is the caller's to keep."""
 
     fn: Callable[[Any], Any]
+    client_pid: int
 
     def __call__(self, item):
-        native_code_on_one_thread()
+        if os.getpid() != self.client_pid:
+            native_code_on_one_thread()
         return self.fn(item)
 
 
@@ -675,7 +679,7 @@ class DaskBackend(Backend):
         source = iter(items)
         pending: dict[Any, T] = {}
         queue = distributed.as_completed()
-        task = _OnOneNativeThread(fn)
+        task = _OnOneNativeThread(fn, os.getpid())
 
         def submit_next() -> bool:
             try:
