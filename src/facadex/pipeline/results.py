@@ -35,7 +35,7 @@ def read_run_results(work_dir) -> tuple[list, dict[str, list[dict]], int]:
     """
     store = ResultStore(Path(work_dir) / "results")
     openings, views, n_errors = [], {}, 0
-    for oc in store.iter_outcomes():
+    for oc in store.iter_outcomes(detached=False):  # the facades only: the bulky LOD3 cuts stay unread
         for f in (oc.payload or {}).get("facades", []):
             rows = list(f.get("views") or [])
             views[f["facade_id"]] = [v for v in rows if "error" not in v]
