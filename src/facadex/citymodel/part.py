@@ -57,6 +57,12 @@ def model_part(model: CityModel, building_ids: Sequence[str]) -> CityModel:
     it. So are the geometries' indices into them (:data:`INDEXES_INTO_WHOLE_MODEL`): a
     part never points into a member it does not have. The part keeps the model's origin,
     CRS and welding grid (:attr:`CityModel.weld_origin`).
+
+    A part is an in-memory view for façade and mesh extraction (and the LOD3 cut), never
+    written out or validated: it is not valid CityJSON where the model has a
+    GeometryInstance (one without its ``template`` breaks the schema) or textures and
+    materials (their geometries' indices are gone while an ``appearance`` is not there to
+    match). Write and validate the whole model, never a part.
     """
     objects = model.city_objects
     ids = list(dict.fromkeys(oid for b in building_ids for oid in descendants(model, b)))
