@@ -59,10 +59,9 @@ def model_part(model: CityModel, building_ids: Sequence[str]) -> CityModel:
     CRS and welding grid (:attr:`CityModel.weld_origin`).
 
     A part is an in-memory view for façade and mesh extraction (and the LOD3 cut), never
-    written out or validated: it is not valid CityJSON where the model has a
-    GeometryInstance (one without its ``template`` breaks the schema) or textures and
-    materials (their geometries' indices are gone while an ``appearance`` is not there to
-    match). Write and validate the whole model, never a part.
+    written out or validated: where the model has a GeometryInstance, the part is not
+    valid CityJSON (a GeometryInstance without its ``template`` breaks the schema). Write
+    and validate the whole model, never a part.
     """
     objects = model.city_objects
     ids = list(dict.fromkeys(oid for b in building_ids for oid in descendants(model, b)))

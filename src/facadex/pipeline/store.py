@@ -269,7 +269,8 @@ class ResultStore:
         detached members (:func:`~facadex.pipeline.batch.detached_json`), if any.
 
         The batch runner uses this: workers serialise, the main process only writes.
-        Raises :class:`OutputError` when the file cannot be written, or when the file of
+        The members file first (named after ``text``'s hash), the outcome next, the
+        building's other members files last (module docstring). Raises :class:`OutputError` when the file cannot be written, or when the file of
         this name already holds a *different* building (ids that differ only in case on a
         case-insensitive file system).
         """
