@@ -408,8 +408,12 @@ def test_an_outcome_without_members_replaces_one_with_them_without_losing_them(t
     monkeypatch.undo()
     assert store.get("b").payload == {"facades": ["OLD"], "cut": "OLD"} and store.finished_ids() == {"b"}
     # killed after the new outcome, before the old members went: they are not joined to it
-    monkeypatch.setattr(store_module.ResultStore, "_members_files", lambda self, bid: [])
-    store.put(TaskOutcome.failed("b", "boom"))
+    def killed(path):
+        raise _Killed
+
+    monkeypatch.setattr(store_module.ResultStore, "_drop_members", staticmethod(killed))
+    with pytest.raises(_Killed):
+        store.put(TaskOutcome.failed("b", "boom"))
     monkeypatch.undo()
     assert store.get("b").payload == {} and store.detached("b") == {} and store.finished_ids() == set()
     assert store.remove_stale_temp_files() == 1 and not list(store.detached_dir.iterdir())
@@ -424,6 +428,7 @@ def test_members_files_of_another_building_with_a_dotted_id_are_left_alone(tmp_p
         store.put_json(bid, TaskOutcome.done(bid).to_json(), detached=detached_json(bid, {"cut": bid}))
     store.put(TaskOutcome.failed("NL", "boom"))  # removes NL's members, not NL.1's
     assert store.detached("NL.1") == {"cut": "NL.1"} and store.detached("NL") == {}
+    assert [p.name.split(".")[:2] for p in store.detached_dir.iterdir()] == [["NL", "1"]]
     assert store.remove_stale_temp_files() == 0
     assert store.delete("NL") and store.detached("NL.1") == {"cut": "NL.1"}
 

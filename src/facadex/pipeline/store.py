@@ -35,7 +35,6 @@ would be silently wrong.
 
 from __future__ import annotations
 
-import glob
 import hashlib
 import json
 import os
@@ -82,6 +81,15 @@ def _unlinked(path: Path) -> int:
         return 1
     except FileNotFoundError:
         return 0
+
+
+def _id_in(text: str) -> str | None:
+    """The building id an outcome file's text names, or ``None`` when it names none."""
+    try:
+        bid = json.loads(text).get("building_id")
+    except (ValueError, AttributeError):
+        return None
+    return bid if isinstance(bid, str) else None
 
 
 def building_file_name(building_id: str) -> str:
@@ -258,25 +266,29 @@ class ResultStore:
                 return None
         return self.detached_dir / f"{building_file_name(building_id)[:-5]}.{_pair_of(text)}.json"
 
-    def _members_files(self, building_id: str) -> list[Path]:
-        """Every detached members file of a building, paired with its outcome or not."""
-        stem = building_file_name(building_id)[:-5]
-        return [p for p in self.detached_dir.glob(f"{glob.escape(stem)}.*.json")
-                if (name := _MEMBERS_NAME.fullmatch(p.name)) is not None and name["stem"] == stem]
+    @staticmethod
+    def _drop_members(path: Path) -> None:
+        """Remove a members file that no outcome is paired with any more."""
+        try:
+            path.unlink(missing_ok=True)
+        except OSError:
+            pass  # ignored by readers, and removed by remove_stale_temp_files
 
     def put_json(self, building_id: str, text: str, *, detached: str | None = None) -> Path:
         """Store an outcome already serialised with :meth:`TaskOutcome.to_json`, and its
         detached members (:func:`~facadex.pipeline.batch.detached_json`), if any.
 
         The batch runner uses this: workers serialise, the main process only writes.
-        The members file first (named after ``text``'s hash), the outcome next, the
-        building's other members files last (module docstring). Raises :class:`OutputError` when the file cannot be written, or when the file of
-        this name already holds a *different* building (ids that differ only in case on a
-        case-insensitive file system).
+        The members file first (named after ``text``'s hash), the outcome next, the old
+        outcome's members file last (module docstring). Raises :class:`OutputError` when
+        the file cannot be written, or when the file of this name already holds a
+        *different* building (ids that differ only in case on a case-insensitive file
+        system).
         """
         path = self.path_for(building_id)
-        if path.exists():
-            other = self._read_id(path)
+        old_text = self._read_text(path)
+        if old_text is not None:
+            other = _id_in(old_text)
             if other is not None and other != building_id:
                 raise OutputError(
                     f"cannot store building {building_id!r}: {path} already holds building "
@@ -286,12 +298,10 @@ class ResultStore:
         if apart is not None:  # first: an outcome on disk has its detached members
             atomic_write_text(apart, detached)
         written = atomic_write_text(path, text)
-        for old in self._members_files(building_id):  # last: until now they were the old outcome's
-            if old != apart:
-                try:
-                    old.unlink()
-                except OSError:
-                    pass  # paired with no outcome now: ignored, and removed by remove_stale_temp_files
+        if old_text is not None:  # last: until now they were the old outcome's
+            old_apart = self.detached_path_for(building_id, old_text)
+            if old_apart != apart:
+                self._drop_members(old_apart)
         return written
 
     def get(self, building_id: str, *, detached: bool = True) -> TaskOutcome | None:
@@ -342,21 +352,21 @@ class ResultStore:
         :class:`OutputError` naming the file that cannot be removed.
         """
         path = self.path_for(building_id)
+        members = self.detached_path_for(building_id)
         try:
             path.unlink()
-            had = True
         except FileNotFoundError:
-            had = False
+            return False
         except OSError as exc:
             raise OutputError(f"cannot remove the stored result {path}: {exc.strerror or exc}; "
                               "check the folder's permissions, or delete the file by hand") from exc
-        for members in self._members_files(building_id):
+        if members is not None:
             try:
                 members.unlink(missing_ok=True)
             except OSError as exc:
                 raise OutputError(f"cannot remove the detached members {members}: {exc.strerror or exc}; "
                                   "check the folder's permissions, or delete the file by hand") from exc
-        return had
+        return True
 
     def clear(self) -> int:
         """Remove every stored outcome and the manifest; returns how many outcomes went."""
@@ -396,14 +406,6 @@ class ResultStore:
         text = cls._read_text(path)
         return None if text is None else cls._parse(text)
 
-    @staticmethod
-    def _read_id(path: Path) -> str | None:
-        try:
-            data = json.loads(path.read_text(encoding="utf-8"))
-            bid = data.get("building_id")
-            return bid if isinstance(bid, str) else None
-        except (OSError, ValueError, AttributeError):
-            return None
 
     def iter_outcomes(self, ids: Iterable[str] | None = None, *, detached: bool = True) -> Iterator[TaskOutcome]:
         """Stored outcomes, one at a time (payloads are never all held at once); with
