@@ -57,6 +57,11 @@ def model_part(model: CityModel, building_ids: Sequence[str]) -> CityModel:
     it. So are the geometries' indices into them (:data:`INDEXES_INTO_WHOLE_MODEL`): a
     part never points into a member it does not have. The part keeps the model's origin,
     CRS and welding grid (:attr:`CityModel.weld_origin`).
+
+    A part is an in-memory view for façade and mesh extraction (and the LOD3 cut), never
+    written out or validated: where the model has a GeometryInstance, the part is not
+    valid CityJSON (a GeometryInstance without its ``template`` breaks the schema). Write
+    and validate the whole model, never a part.
     """
     objects = model.city_objects
     ids = list(dict.fromkeys(oid for b in building_ids for oid in descendants(model, b)))
