@@ -394,8 +394,8 @@ def test_a_write_cut_short_leaves_the_old_outcome_with_its_own_members(tmp_path,
 
 
 def test_an_outcome_without_members_replaces_one_with_them_without_losing_them(tmp_path, monkeypatch):
-    from facadex.pipeline.batch import detached_json
     from facadex.pipeline import store as store_module
+    from facadex.pipeline.batch import detached_json
 
     store = ResultStore(tmp_path)
     store.prepare()
