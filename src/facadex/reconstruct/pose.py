@@ -985,6 +985,14 @@ def fit_pose(
     def capped(s, cap):
         return np.where(np.isfinite(s), np.minimum(np.abs(s), cap), cap)
 
+    def roofline_offset(p) -> float | None:
+        """Median distance (finest level) from the outline edges within 60° of horizontal on
+        the image (eaves, ridges) to their image edges at ``p``; None with too few found:
+        what a tilt or a height error lifts or lowers (the rescue's cue, the tilt check)."""
+        _, _, _, ny, s = measure(fit_pts, levels[-1], p, search_px[-1], min_gradient)
+        flat = np.isfinite(s) & (np.abs(ny) > 0.5)
+        return float(np.median(np.abs(s[flat]))) if int(flat.sum()) >= MIN_OFFSET_EDGES else None
+
     def cost_at(p, pts=fit_pts, k=-1):
         """(mean capped edge distance, supported points) at level ``k``; NaN without points."""
         if pts.points.shape[0] == 0:
@@ -1104,10 +1112,8 @@ def fit_pose(
 
     # how far the start's eaves and ridges sit above or below their image edges: what a
     # tilt or a height error does, and the rescue's cue (refine_pose)
-    _, _, _, ny0, s0 = measure(fit_pts, levels[-1], zero, search_px[-1], min_gradient)
-    flat = np.isfinite(s0) & (np.abs(ny0) > 0.5)  # edges within 60° of horizontal on the image
-    if int(flat.sum()) >= MIN_OFFSET_EDGES:
-        judged["vertical_offset_px"] = float(np.median(np.abs(s0[flat])))
+    if (offset := roofline_offset(zero)) is not None:
+        judged["vertical_offset_px"] = offset
 
     # -- the height: scanned at the coarsest level when the table gives none
     base = zero.copy()
@@ -1213,9 +1219,7 @@ def fit_pose(
         # confirms the given pose, and a change it does not call for is not applied
         return PoseRefinement(C0.copy(), h0, p.copy(), cost_before, cost_after, n_edges, True, CONFIRMED, W, n_tried,
                               height_searched=searched, **judged)
-    _, _, _, ny1, s1 = measure(fit_pts, levels[-1], p, search_px[-1], min_gradient)
-    flat = np.isfinite(s1) & (np.abs(ny1) > 0.5)
-    if int(flat.sum()) >= MIN_OFFSET_EDGES:  # what the fit left of a tilt (refine_pose's tilt check)
-        judged["vertical_offset_after_px"] = float(np.median(np.abs(s1[flat])))
+    if (offset := roofline_offset(p)) is not None:  # what the fit left of a tilt (the tilt check)
+        judged["vertical_offset_after_px"] = offset
     return PoseRefinement(C0 + p[:3], h0 + float(p[3]), p.copy(), cost_before, cost_after, n_edges, True, "ok", W,
                           n_tried, height_searched=searched, **judged)
