@@ -83,6 +83,19 @@ def _unlinked(path: Path) -> int:
         return 0
 
 
+def _removed(path: Path, what: str) -> bool:
+    """Remove ``path`` (``what`` it holds, for the message); False when it was already gone.
+    Raises :class:`OutputError` naming the file when it cannot be removed."""
+    try:
+        path.unlink()
+        return True
+    except FileNotFoundError:
+        return False
+    except OSError as exc:
+        raise OutputError(f"cannot remove {what} {path}: {exc.strerror or exc}; "
+                          "check the folder's permissions, or delete the file by hand") from exc
+
+
 def _id_in(text: str) -> str | None:
     """The building id an outcome file's text names, or ``None`` when it names none."""
     try:
@@ -353,19 +366,10 @@ class ResultStore:
         """
         path = self.path_for(building_id)
         members = self.detached_path_for(building_id)
-        try:
-            path.unlink()
-        except FileNotFoundError:
+        if not _removed(path, "the stored result"):
             return False
-        except OSError as exc:
-            raise OutputError(f"cannot remove the stored result {path}: {exc.strerror or exc}; "
-                              "check the folder's permissions, or delete the file by hand") from exc
         if members is not None:
-            try:
-                members.unlink(missing_ok=True)
-            except OSError as exc:
-                raise OutputError(f"cannot remove the detached members {members}: {exc.strerror or exc}; "
-                                  "check the folder's permissions, or delete the file by hand") from exc
+            _removed(members, "the detached members")
         return True
 
     def clear(self) -> int:
